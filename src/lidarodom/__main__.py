@@ -1,0 +1,3 @@
+from lidarodom.cli import main
+
+main()

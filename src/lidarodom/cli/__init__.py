@@ -1,0 +1,18 @@
+"""Command-line interface: thin wrappers that parse, call one library function, summarise.
+
+Each command lives in its own module and registers itself on :data:`app`.
+"""
+
+from __future__ import annotations
+
+from lidarodom.cli.app import app
+
+# Importing the command modules registers their commands (order = --help order).
+from lidarodom.cli import image_cmd  # noqa: E402,F401
+
+
+def main() -> None:
+    app()
+
+
+__all__ = ["app", "main"]

@@ -1,0 +1,40 @@
+"""The Typer application that every command module registers itself on."""
+
+from __future__ import annotations
+
+import typer
+from rich.console import Console
+
+import lidarodom
+
+app = typer.Typer(
+    name="lidarodom",
+    help="Vehicle speed and yaw rate from 3D LiDAR with a convolutional network.",
+    no_args_is_help=True,
+    add_completion=False,
+    rich_markup_mode="rich",
+    pretty_exceptions_enable=False,
+)
+console = Console()
+err_console = Console(stderr=True)
+
+
+def _version_callback(value: bool) -> None:
+    if value:
+        console.print(f"lidarodom {lidarodom.__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(
+        False, "--version", callback=_version_callback, is_eager=True, help="Show the version and exit."
+    ),
+) -> None:
+    """Vehicle speed and yaw rate from 3D LiDAR with a convolutional network."""
+
+
+def fail(message: str, code: int = 1) -> "typer.Exit":
+    """Print a clear error on stderr and return the Exit to raise (non-zero)."""
+    err_console.print(f"[bold red]error:[/] {message}")
+    return typer.Exit(code)

@@ -1,0 +1,49 @@
+"""``lidarodom image``: render the data image of one scan."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import typer
+
+from lidarodom.cli.app import app, console, fail
+
+
+@app.command("image")
+def image_command(
+    scan: Path = typer.Argument(..., help="A scan: KITTI .bin, .npy (N, >=3) or .pcd."),
+    out: Path = typer.Option(Path("image.png"), "--out", "-o", help="PNG (or PDF/SVG) to write."),
+    spec: str = typer.Option("paper", help="Image spec: paper, vlp16_rows, full360, half_degree."),
+    previous: Path = typer.Option(None, help="The scan at t-1, drawn below (the network's second channel)."),
+    npy: Path = typer.Option(None, help="Also save the image array (float32) as .npy."),
+) -> None:
+    """Render a scan's data image like the paper's Figure 4 (both sectors, rows, columns, colour bar).
+
+    Example:
+
+        lidarodom image ../shared/data/real/kitti_odom_mini/dataset/sequences/05/velodyne/000001.bin --out image.png
+    """
+    from lidarodom.image import get_spec, make_image
+    from lidarodom.io_utils import atomic_path, save_figure
+    from lidarodom.plotting import plot_data_image
+    from lidarodom.scans import read_scan
+
+    try:
+        image_spec = get_spec(spec)
+        points = read_scan(scan)
+        image = make_image(points, spec=image_spec)
+        prev_image = make_image(read_scan(previous), spec=image_spec) if previous else None
+    except (ValueError, FileNotFoundError, ImportError) as exc:
+        raise fail(str(exc)) from None
+    fig = plot_data_image(image, spec=image_spec, title=f"{scan.name} (t)", previous=prev_image)
+    save_figure(fig, out)
+    if npy:
+        with atomic_path(npy) as tmp:
+            np.save(tmp, image)
+    filled = float((image < 1.0).mean())
+    console.print(
+        f"[green]wrote[/] {out}  ·  {points.shape[0]:,} points → image {image.shape[0]}×{image.shape[1]} "
+        f"(spec {image_spec.name}), {filled:.0%} of pixels nearer than r_max, "
+        f"values {image.min():.3f}…{image.max():.3f}"
+    )

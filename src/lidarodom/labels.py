@@ -1,0 +1,114 @@
+"""Ground-truth labels of a transition: mean speed and mean yaw rate over (t-1, t].
+
+Two ways to get them, both pure numpy:
+
+* from poses (:func:`motion_from_poses`): the relative motion between two
+  consecutive scans, its translation length and yaw angle divided by the time
+  between them;
+* from sampled instrument streams (:func:`mean_over_intervals`): the exact
+  time average of the linearly interpolated signal over each interval, as the
+  paper's speedometer and gyro give (also OXTS ``vf``/``wu``, CAN bus).
+
+Units are SI: m/s and rad/s.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from lidarodom.geometry import as_transforms, invert_transforms, relative_transforms, yaw_of
+
+__all__ = ["motion_from_poses", "mean_over_intervals", "mirror_labels", "check_times"]
+
+
+def check_times(times: np.ndarray, *, name: str = "times") -> np.ndarray:
+    """Return ``times`` as float64 (N,), raising ValueError unless finite and strictly increasing."""
+    t = np.asarray(times, dtype=np.float64)
+    if t.ndim != 1:
+        raise ValueError(f"{name}: expected a 1-D array of seconds, got shape {t.shape}")
+    if not np.all(np.isfinite(t)):
+        bad = int(np.flatnonzero(~np.isfinite(t))[0])
+        raise ValueError(f"{name}: non-finite value at index {bad}")
+    steps = np.diff(t)
+    if np.any(steps <= 0):
+        bad = int(np.flatnonzero(steps <= 0)[0])
+        kind = "duplicate" if steps[bad] == 0 else "decreasing"
+        raise ValueError(f"{name}: {kind} timestamp at index {bad + 1} ({t[bad + 1]!r} after {t[bad]!r})")
+    return t
+
+
+def motion_from_poses(
+    poses: np.ndarray, times: np.ndarray, *, T_pose_sensor: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Mean speed [m/s] and yaw rate [rad/s] of the sensor between consecutive poses.
+
+    ``poses`` (N, 4, 4) give frame i in a fixed world frame (``T_world_pose_i``);
+    ``T_pose_sensor`` (4, 4) maps sensor coordinates into the frame the poses
+    describe (KITTI odometry: ``Tr`` = T_cam0_velo; identity when omitted).
+    The sensor's relative motion is ``D = inv(T_i) @ T_{i+1}`` with
+    ``T_i = inv(Tr) @ P_i @ Tr`` and gives speed ``|D[:3, 3]| / dt`` and yaw rate
+    ``atan2(D[1, 0], D[0, 0]) / dt``.  Returns two (N-1,) arrays.
+    """
+    P = as_transforms(poses)
+    t = check_times(times)
+    if t.shape[0] != P.shape[0]:
+        raise ValueError(f"got {P.shape[0]} poses but {t.shape[0]} times")
+    if T_pose_sensor is not None:
+        Tr = as_transforms(T_pose_sensor, name="T_pose_sensor")[0]
+        P = invert_transforms(Tr) @ P @ Tr
+    D = relative_transforms(P)
+    dt = np.diff(t)
+    speed = np.linalg.norm(D[:, :3, 3], axis=1) / dt
+    yaw_rate = yaw_of(D) / dt
+    return speed, yaw_rate
+
+
+def _cumulative_integral(t: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Integral of the piecewise-linear signal from t[0] to each t[k] (trapezoids are exact)."""
+    areas = 0.5 * (v[1:] + v[:-1]) * np.diff(t)[(...,) + (None,) * (v.ndim - 1)]
+    return np.concatenate([np.zeros((1,) + v.shape[1:]), np.cumsum(areas, axis=0)])
+
+
+def _integral_at(t: np.ndarray, v: np.ndarray, F: np.ndarray, tq: np.ndarray) -> np.ndarray:
+    """Integral from t[0] to each query time tq (inside [t[0], t[-1]])."""
+    k = np.clip(np.searchsorted(t, tq, side="right") - 1, 0, len(t) - 2)
+    h = tq - t[k]
+    frac = (h / (t[k + 1] - t[k]))[(...,) + (None,) * (v.ndim - 1)]
+    v_q = v[k] + (v[k + 1] - v[k]) * frac
+    return F[k] + 0.5 * (v[k] + v_q) * h[(...,) + (None,) * (v.ndim - 1)]
+
+
+def mean_over_intervals(t_samples: np.ndarray, values: np.ndarray, t_edges: np.ndarray) -> np.ndarray:
+    """Exact mean of a linearly interpolated signal over consecutive intervals.
+
+    ``t_samples`` (M,) strictly increasing sample times [s], ``values`` (M,) or
+    (M, K) the samples, ``t_edges`` (E,) increasing interval edges [s].
+    Returns (E-1,) or (E-1, K): ``(1 / (b - a)) * integral_a^b v(t) dt`` for
+    each interval [a, b].  Edges outside the sampled span raise ValueError
+    rather than extrapolate: a label must never be silently invented.
+    """
+    t = check_times(t_samples, name="t_samples")
+    v = np.asarray(values, dtype=np.float64)
+    e = check_times(t_edges, name="t_edges")
+    if t.shape[0] < 2:
+        raise ValueError("t_samples: at least two samples are needed to interpolate")
+    if v.shape[0] != t.shape[0]:
+        raise ValueError(f"values: expected {t.shape[0]} samples along axis 0, got shape {v.shape}")
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f"values: non-finite sample at index {int(np.flatnonzero(~np.isfinite(v).reshape(len(v), -1).all(1))[0])}")
+    if e[0] < t[0] or e[-1] > t[-1]:
+        raise ValueError(
+            f"t_edges span [{e[0]:.6f}, {e[-1]:.6f}] s leaves the sampled span [{t[0]:.6f}, {t[-1]:.6f}] s"
+        )
+    F = _cumulative_integral(t, v)
+    G = _integral_at(t, v, F, e)
+    return np.diff(G, axis=0) / np.diff(e)[(...,) + (None,) * (v.ndim - 1)]
+
+
+def mirror_labels(labels: np.ndarray) -> np.ndarray:
+    """Labels (..., 2) = (speed, yaw rate) of the mirrored world: (speed, -yaw rate)."""
+    out = np.array(labels, dtype=np.float64 if np.asarray(labels).dtype == np.float64 else np.float32, copy=True)
+    if out.shape[-1] != 2:
+        raise ValueError(f"expected labels (..., 2) = (speed, yaw rate), got shape {out.shape}")
+    out[..., 1] *= -1
+    return out

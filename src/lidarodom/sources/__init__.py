@@ -1,0 +1,1 @@
+"""Readers for LiDAR recordings, one module per format."""
