@@ -1,13 +1,44 @@
-"""KITTI Velodyne scans (``.bin``: float32 x, y, z, reflectance, little-endian)."""
+"""KITTI Odometry layout (and the simulator's output, which uses the same layout).
+
+::
+
+    ROOT/[dataset/]sequences/NN/velodyne/NNNNNN.bin   float32 x, y, z, reflectance
+    ROOT/[dataset/]sequences/NN/times.txt             one time [s] per frame (line = frame)
+    ROOT/[dataset/]sequences/NN/calib.txt             ``Tr:`` = T_cam0_velo (3x4)
+    ROOT/[dataset/]poses/NN.txt                       cam0 pose of each frame (3x4)
+    ROOT/[dataset/]sequences/NN/imu.csv               simulator only: t, speed, yaw_rate (SI)
+    ROOT/manifest.json                                simulator only: roles and areas
+
+Scans and poses are matched by frame number (the file name), so a partial download
+works.  Poses come from ``poses/NN.txt``, else ``sequences/NN/poses.txt``, else the
+single ``poses*.txt`` in the sequence folder.
+
+Labels (``labels=``): ``auto`` takes ``imu.csv`` when present (the instruments, as in
+the paper) and the poses otherwise; ``imu`` and ``poses`` force one.  Pose labels need
+``Tr`` from calib.txt; its absence is an error.
+
+Times: ``times.txt`` is used as given.  KITTI derives it from the scanner's
+synchronisation with the cameras, i.e. the moment the scanner faces forward, which
+for KITTI's rear-starting sweeps is mid-sweep; labels from poses use the same times,
+so every label matches its scans.  The simulator writes the end of each sweep.
+"""
 
 from __future__ import annotations
 
+import json
+import logging
 import os
+import re
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["read_kitti_bin", "write_kitti_bin"]
+from lidarodom.sources.base import Sequence, SourceError, TransitionLabels, check_times
+from lidarodom.sources.streams import read_gt_csv
+
+__all__ = ["read_kitti_bin", "write_kitti_bin", "read_kitti_calib", "KittiOdometrySequence", "open_kitti"]
+
+log = logging.getLogger(__name__)
 
 
 def read_kitti_bin(path: str | os.PathLike) -> np.ndarray:
@@ -35,3 +66,203 @@ def write_kitti_bin(path: str | os.PathLike, points: np.ndarray) -> None:
     tmp = path.with_name(path.name + ".tmp")
     pts.tofile(tmp)
     os.replace(tmp, path)
+
+
+def read_kitti_calib(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """``calib.txt`` -> {key: float64 array}; e.g. ``Tr`` (12,), ``P0`` (12,)."""
+    out: dict[str, np.ndarray] = {}
+    for lineno, line in enumerate(Path(path).read_text().splitlines(), 1):
+        if not line.strip():
+            continue
+        key, sep, rest = line.partition(":")
+        try:
+            out[key.strip()] = np.array(rest.split(), dtype=np.float64)
+        except ValueError:
+            raise SourceError(f"{path}: line {lineno}: unreadable numbers for '{key.strip()}'") from None
+        if not sep:
+            raise SourceError(f"{path}: line {lineno}: expected 'KEY: numbers'")
+    return out
+
+
+def _read_poses(path: Path) -> np.ndarray:
+    from lidarodom.geometry import kitti_line_to_transform
+
+    try:
+        values = np.loadtxt(path, dtype=np.float64, ndmin=2)
+    except ValueError as exc:
+        raise SourceError(f"{path}: unreadable pose file ({exc})") from None
+    if values.shape[1] != 12:
+        raise SourceError(f"{path}: expected 12 numbers per line (3x4 [R|t]), got {values.shape[1]}")
+    bad = np.flatnonzero(~np.isfinite(values).all(axis=1))
+    if bad.size:
+        raise SourceError(f"{path}: line {int(bad[0]) + 1} (frame {int(bad[0])}): non-finite pose")
+    return kitti_line_to_transform(values)
+
+
+def _find_poses(seq_dir: Path) -> Path | None:
+    official = seq_dir.parent.parent / "poses" / f"{seq_dir.name}.txt"
+    if official.is_file():
+        return official
+    if (seq_dir / "poses.txt").is_file():
+        return seq_dir / "poses.txt"
+    candidates = sorted(seq_dir.glob("poses*.txt"))
+    if len(candidates) > 1:
+        raise SourceError(f"{seq_dir}: several pose files {[c.name for c in candidates]}; pass poses=PATH")
+    return candidates[0] if candidates else None
+
+
+class KittiOdometrySequence(Sequence):
+    """One ``sequences/NN`` folder; see the module docstring for layout and label choice."""
+
+    format = "kitti"
+
+    def __init__(self, seq_dir: str | os.PathLike, *, labels: str = "auto", poses: str | os.PathLike | None = None,
+                 manifest: dict | None = None) -> None:
+        super().__init__()
+        self.path = Path(seq_dir)
+        self.name = self.path.name
+        if labels not in ("auto", "imu", "poses"):
+            raise SourceError(f"{self.path}: labels must be auto, imu or poses, not {labels!r}")
+        self.bins = sorted(self.path.glob("velodyne/*.bin"))
+        if not self.bins:
+            raise SourceError(f"{self.path}: no velodyne/*.bin scans")
+        self._list_frames()
+        imu = self.path / "imu.csv"
+        self.label_mode = ("imu" if imu.is_file() else "poses") if labels == "auto" else labels
+        self.stream = None
+        self.poses = self.Tr = None
+        if self.label_mode == "imu":
+            if not imu.is_file():
+                raise SourceError(f"{imu}: labels='imu' but the sequence has no imu.csv")
+            self.stream = read_gt_csv(imu, source="imu")
+        else:
+            self._load_poses(poses)
+        self._apply_manifest(manifest or {})
+
+    def _list_frames(self) -> None:
+        numbers = []
+        for b in self.bins:
+            if not re.fullmatch(r"\d+", b.stem):
+                raise SourceError(f"{b}: scan names must be frame numbers (NNNNNN.bin)")
+            numbers.append(int(b.stem))
+        self.frame_numbers = np.array(numbers, dtype=np.int64)
+        times_path = self.path / "times.txt"
+        if not times_path.is_file():
+            raise SourceError(f"{times_path}: missing (one timestamp per frame)")
+        try:
+            all_times = np.loadtxt(times_path, dtype=np.float64, ndmin=1)
+        except ValueError as exc:
+            raise SourceError(f"{times_path}: unreadable ({exc})") from None
+        beyond = self.frame_numbers[self.frame_numbers >= len(all_times)]
+        if beyond.size:
+            raise SourceError(f"{times_path}: has {len(all_times)} lines, no timestamp for frame {int(beyond[0])}")
+        check_times(all_times, where=str(times_path))
+        self.times = all_times[self.frame_numbers]
+
+    def _load_poses(self, poses: str | os.PathLike | None) -> None:
+        pose_path = Path(poses) if poses else _find_poses(self.path)
+        if pose_path is None:
+            raise SourceError(f"{self.path}: labels from poses but no poses/{self.name}.txt or poses*.txt found")
+        calib_path = self.path / "calib.txt"
+        if not calib_path.is_file():
+            raise SourceError(f"{calib_path}: missing; it must hold the Tr: line (T_cam0_velo)")
+        calib = read_kitti_calib(calib_path)
+        if "Tr" not in calib:
+            raise SourceError(f"{calib_path}: no 'Tr:' line (T_cam0_velo), needed to put the poses in the LiDAR frame")
+        if calib["Tr"].size != 12:
+            raise SourceError(f"{calib_path}: Tr has {calib['Tr'].size} numbers, expected 12")
+        from lidarodom.geometry import kitti_line_to_transform
+
+        self.Tr = kitti_line_to_transform(calib["Tr"])
+        self.poses = _read_poses(pose_path)
+        self.pose_path = pose_path
+
+    def _apply_manifest(self, manifest: dict) -> None:
+        entry = _manifest_entry(manifest, self.name)
+        self.role = str(entry.get("role", "") or "")
+        areas = entry.get("areas")
+        if areas is None and isinstance(entry.get("frames"), list):
+            areas = [f.get("area", "") if isinstance(f, dict) else f for f in entry["frames"]]
+        if areas is not None:
+            areas = np.asarray([str(a) for a in areas])
+            if len(areas) <= int(self.frame_numbers.max()):
+                raise SourceError(f"manifest.json: sequence {self.name}: {len(areas)} area tags for "
+                                  f"frames up to {int(self.frame_numbers.max())}")
+            self.areas = areas[self.frame_numbers]
+
+    def frame_path(self, i: int) -> str:
+        return str(self.bins[i])
+
+    def read_points(self, i: int) -> np.ndarray:
+        return read_kitti_bin(self.bins[i])
+
+    def labels(self, kept: np.ndarray) -> TransitionLabels:
+        kept = np.asarray(kept, dtype=np.int64)
+        if self.stream is not None:
+            return self.stream.labels_for(self.times[kept])
+        from lidarodom.labels import motion_from_poses
+
+        frames = self.frame_numbers[kept]
+        have = frames < len(self.poses)  # poses cover frames 0 .. len-1
+        poses = self.poses[np.where(have, frames, 0)]
+        speed, yaw = motion_from_poses(poses, self.times[kept], T_pose_sensor=self.Tr)
+        missing = ~(have[:-1] & have[1:])
+        speed[missing] = yaw[missing] = np.nan
+        return TransitionLabels(speed, yaw, "poses")
+
+    def key_options(self) -> dict:
+        return {"labels": self.label_mode}
+
+    def tags(self) -> dict:
+        tags = super().tags()
+        tags["label_source_file"] = str(getattr(self, "pose_path", self.path / "imu.csv"))
+        return tags
+
+
+def _manifest_entry(manifest: dict, name: str) -> dict:
+    seqs = manifest.get("sequences", {})
+    if isinstance(seqs, dict):
+        for key, value in seqs.items():
+            if str(key) == name or (str(key).isdigit() and name.isdigit() and int(key) == int(name)):
+                return value if isinstance(value, dict) else {}
+        return {}
+    for value in seqs:
+        if isinstance(value, dict) and str(value.get("name", value.get("id", ""))).zfill(len(name)) == name:
+            return value
+    return {}
+
+
+def _sequence_dirs(root: Path) -> list[Path]:
+    if (root / "velodyne").is_dir():
+        return [root]
+    for base in (root / "dataset" / "sequences", root / "sequences", root):
+        if base.is_dir():
+            found = sorted(d for d in base.iterdir() if d.is_dir() and (d / "velodyne").is_dir())
+            if found:
+                return found
+    raise SourceError(f"{root}: no KITTI odometry sequences (expected [dataset/]sequences/NN/velodyne/*.bin)")
+
+
+def _find_manifest(seq_dir: Path) -> dict:
+    for parent in list(seq_dir.parents)[:4]:
+        path = parent / "manifest.json"
+        if path.is_file():
+            try:
+                return json.loads(path.read_text())
+            except json.JSONDecodeError as exc:
+                raise SourceError(f"{path}: not valid JSON ({exc})") from None
+    return {}
+
+
+def open_kitti(path: str | os.PathLike, *, labels: str = "auto", sequences: list[str] | None = None,
+               poses: str | os.PathLike | None = None) -> list[KittiOdometrySequence]:
+    """All sequences under a KITTI odometry root (or one sequence folder) that hold scans."""
+    root = Path(path)
+    dirs = _sequence_dirs(root)
+    if sequences:
+        wanted = set(sequences)
+        dirs = [d for d in dirs if d.name in wanted]
+        if not dirs:
+            raise SourceError(f"{root}: none of the sequences {sorted(wanted)} has scans")
+    manifest = _find_manifest(dirs[0])
+    return [KittiOdometrySequence(d, labels=labels, poses=poses, manifest=manifest) for d in dirs]

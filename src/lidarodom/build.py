@@ -1,0 +1,216 @@
+"""Build a store from sources: data images in a process pool, labels and writing in this process.
+
+Work is cut into chunks of frames (a long drive is parallel too); results come back
+in order, a bounded number in flight, so memory stays flat.  Per frame:
+
+- an unreadable scan (e.g. a truncated ``.bin``) is skipped with a warning and
+  counted (``strict=True`` raises instead, naming file and frame);
+- non-finite points are dropped and counted; a scan with no point left is skipped
+  as ``empty scan``;
+- labels are computed for the transitions between consecutive stored frames;
+  uncovered transitions are NaN (no pair), implausible ones raise.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing as mp
+from collections import Counter, deque
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import Executor, Future, ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from lidarodom.image import ImageSpec, make_image
+from lidarodom.sources.base import LabelLimits, Sequence, SourceError, check_labels, clean_points
+from lidarodom.store import StoreWriter, sequence_key, valid_pairs
+
+__all__ = ["SequenceReport", "build_store", "write_sequence"]
+
+log = logging.getLogger(__name__)
+CHUNK_FRAMES = 32
+
+
+@dataclass
+class SequenceReport:
+    """What happened to one sequence: the build summary's row."""
+
+    name: str
+    source: str
+    status: str = "built"  # built | already in store
+    frames: int = 0  # listed in the source
+    stored: int = 0
+    pairs: int = 0
+    skipped: Counter = field(default_factory=Counter)  # reason -> frames
+    nonfinite_points: int = 0
+    no_label: int = 0  # transitions without ground truth
+    label_source: str = ""
+    warnings: list[str] = field(default_factory=list)
+
+
+@dataclass
+class _Chunk:
+    images: np.ndarray  # (k, H, W) float32 of the kept frames
+    kept: np.ndarray  # indices into the sequence
+    skipped: Counter
+    nonfinite: int
+    warnings: list[str]
+
+
+def _image_of(seq: Sequence, i: int, spec: ImageSpec, strict: bool, chunk: _Chunk) -> np.ndarray | None:
+    where = seq.describe(i)
+    try:
+        raw = seq.read_points(i)
+        points, n_bad = clean_points(raw, where=where)
+    except (ValueError, OSError) as exc:
+        if strict:
+            raise SourceError(f"{where}: {exc}") from exc
+        chunk.skipped["unreadable scan"] += 1
+        chunk.warnings.append(f"{where}: skipped, {exc}")
+        return None
+    chunk.nonfinite += n_bad
+    if points.shape[0] == 0:
+        chunk.skipped["empty scan"] += 1
+        chunk.warnings.append(f"{where}: skipped, empty scan")
+        return None
+    return make_image(points, spec=spec)
+
+
+def _chunk_images(seq: Sequence, start: int, stop: int, spec: ImageSpec, strict: bool) -> _Chunk:
+    chunk = _Chunk(np.zeros((0, *spec.shape), np.float32), np.zeros(0, np.int64), Counter(), 0, [])
+    images, kept = [], []
+    for i in range(start, stop):
+        img = _image_of(seq, i, spec, strict, chunk)
+        if img is not None:
+            images.append(img)
+            kept.append(i)
+    if images:
+        chunk.images, chunk.kept = np.stack(images), np.array(kept, dtype=np.int64)
+    return chunk
+
+
+_WORKER: dict = {}
+
+
+def _init_worker(sequences: list[Sequence], spec: ImageSpec, strict: bool) -> None:
+    _WORKER.update(sequences=sequences, spec=spec, strict=strict)
+
+
+def _worker_chunk(k: int, start: int, stop: int) -> _Chunk:
+    return _chunk_images(_WORKER["sequences"][k], start, stop, _WORKER["spec"], _WORKER["strict"])
+
+
+class _InlineExecutor(Executor):
+    """Runs tasks when submitted: one worker, no processes (tests, tiny builds)."""
+
+    def submit(self, fn, *args, **kwargs) -> Future:
+        fut: Future = Future()
+        try:
+            fut.set_result(fn(*args, **kwargs))
+        except BaseException as exc:  # re-raised by result(), as a pool would
+            fut.set_exception(exc)
+        return fut
+
+
+def _ordered(executor: Executor, tasks: Iterable[tuple], window: int) -> Iterator[tuple[tuple, _Chunk]]:
+    pending: deque[tuple[tuple, Future]] = deque()
+    for task in tasks:
+        pending.append((task, executor.submit(_worker_chunk, *task)))
+        if len(pending) >= window:
+            t, fut = pending.popleft()
+            yield t, fut.result()
+    while pending:
+        t, fut = pending.popleft()
+        yield t, fut.result()
+
+
+def write_sequence(writer: StoreWriter, seq: Sequence, chunks: Iterable[_Chunk], report: SequenceReport,
+                   limits: LabelLimits = LabelLimits(), max_gap_factor: float = 1.5) -> None:
+    """Append the chunks of ``seq`` to the store, label its transitions and publish it."""
+    tags = seq.tags()
+    out = writer.sequence(sequence_key(tags, seq.key_options(), writer.spec), tags)
+    try:
+        kept_all = []
+        for chunk in chunks:
+            areas = None if seq.areas is None else seq.areas[chunk.kept]
+            out.append(chunk.images, seq.times[chunk.kept], seq.frame_numbers[chunk.kept], areas)
+            kept_all.append(chunk.kept)
+            report.skipped.update(chunk.skipped)
+            report.nonfinite_points += chunk.nonfinite
+            report.warnings.extend(chunk.warnings)
+        kept = np.concatenate(kept_all) if kept_all else np.zeros(0, np.int64)
+        labels = np.full((len(kept), 2), np.nan)
+        label_source = ""
+        if len(kept) >= 2:
+            lab = check_labels(seq.labels(kept), where=str(seq.path), frames=seq.frame_numbers[kept], limits=limits)
+            labels[1:, 0], labels[1:, 1], label_source = lab.speed, lab.yaw_rate, lab.source
+        report.stored, report.label_source = len(kept), label_source
+        report.no_label = int(np.count_nonzero(~np.isfinite(labels[1:]).all(axis=1)))
+        report.pairs = int(len(valid_pairs(seq.times[kept], labels, max_gap_factor=max_gap_factor)))
+        summary = {"frames": report.frames, "skipped": dict(report.skipped),
+                   "nonfinite_points": report.nonfinite_points, "no_label": report.no_label,
+                   "pairs": report.pairs, "listing_skips": dict(seq.skipped)}
+        out.commit(labels, label_source=label_source, summary=summary)
+    except BaseException:
+        out.abort()
+        raise
+
+
+def build_store(
+    sequences: list[Sequence], out: str | Path, *, spec: ImageSpec = ImageSpec(), image_dtype: str = "float16",
+    workers: int = 2, strict: bool = False, limits: LabelLimits = LabelLimits(),
+    on_progress: Callable[[str, int, int], None] | None = None,
+) -> list[SequenceReport]:
+    """Add ``sequences`` to the store at ``out`` (created if needed); returns one report each.
+
+    Idempotent: a sequence already stored with the same source, options and spec is
+    reported as ``already in store`` and not rebuilt.  ``on_progress(name, done, total)``
+    is called as frames are processed.
+    """
+    reports: list[SequenceReport] = []
+    with StoreWriter(out, spec=spec, image_dtype=image_dtype) as writer:
+        todo = []
+        for k, seq in enumerate(sequences):
+            rep = SequenceReport(seq.name, str(seq.path), frames=len(seq) + sum(seq.skipped.values()))
+            rep.skipped.update(seq.skipped)
+            reports.append(rep)
+            if writer.has(sequence_key(seq.tags(), seq.key_options(), spec)):
+                rep.status = "already in store"
+                if on_progress:
+                    on_progress(seq.name, len(seq), len(seq))
+            else:
+                todo.append(k)
+        if not todo:
+            return reports
+        tasks = [(k, a, min(a + CHUNK_FRAMES, len(sequences[k]))) for k in todo
+                 for a in range(0, len(sequences[k]), CHUNK_FRAMES)]
+        executor = _make_executor(sequences, spec, strict, min(workers, len(tasks)))
+        with executor:
+            stream = _ordered(executor, tasks, window=4 * max(workers, 1))
+            for k in todo:
+                seq = sequences[k]
+                write_sequence(writer, seq, _chunks_of(stream, k, seq, on_progress), reports[k], limits)
+                for w in reports[k].warnings[:20]:
+                    log.warning(w)
+    return reports
+
+
+def _chunks_of(stream: Iterator, k: int, seq: Sequence, on_progress) -> Iterator[_Chunk]:
+    n_chunks = -(-len(seq) // CHUNK_FRAMES)
+    for _ in range(n_chunks):
+        (kk, _, stop), chunk = next(stream)
+        assert kk == k, "chunks arrive in submission order"
+        if on_progress:
+            on_progress(seq.name, stop, len(seq))
+        yield chunk
+
+
+def _make_executor(sequences: list[Sequence], spec: ImageSpec, strict: bool, workers: int) -> Executor:
+    if workers <= 1:
+        _init_worker(sequences, spec, strict)
+        return _InlineExecutor()
+    # spawn, not fork: the parent may hold torch/numba threads, which fork does not copy safely.
+    return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+                               initializer=_init_worker, initargs=(sequences, spec, strict))

@@ -1,0 +1,203 @@
+"""The source protocol shared by every reader, and the checks every reader applies.
+
+A *source* is a list of :class:`Sequence` objects.  A sequence is random access:
+``len(seq)`` frames, ``seq[i]`` a :class:`Frame` (points, timestamp, frame number),
+and ``seq.labels(kept)`` the ground-truth speed and yaw rate of each transition
+between consecutive kept frames.  Readers list frames cheaply when opened (file
+names, timestamps, ground truth) and read the points only on ``seq[i]``, so a
+sequence pickles small and a process pool can share the work.
+
+Everything here is SI: metres, seconds, m/s, rad/s.
+"""
+
+from __future__ import annotations
+
+import logging
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+__all__ = [
+    "Frame",
+    "TransitionLabels",
+    "LabelLimits",
+    "Sequence",
+    "SourceError",
+    "check_times",
+    "check_labels",
+    "clean_points",
+    "require_extra",
+]
+
+log = logging.getLogger(__name__)
+
+
+class SourceError(ValueError):
+    """A recording cannot be read as asked; the message names file, frame and field."""
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One scan: float32 (N, >=3) points x, y, z [m] in the sensor frame, time [s], frame number."""
+
+    points: np.ndarray
+    t: float
+    frame: int
+
+
+@dataclass(frozen=True)
+class TransitionLabels:
+    """Ground truth of the transitions between consecutive kept frames.
+
+    ``speed[k]`` [m/s] and ``yaw_rate[k]`` [rad/s] describe (t_k, t_{k+1}]; NaN where
+    the ground truth does not cover the transition (the pair is then skipped and
+    counted, never guessed).  ``source`` says where they come from (``imu``,
+    ``poses``, ``oxts``, ``csv``, ``topic:/name``...).
+    """
+
+    speed: np.ndarray
+    yaw_rate: np.ndarray
+    source: str
+
+
+class LabelLimits(BaseModel):
+    """Plausibility limits for a road vehicle; a label beyond them is an error.
+
+    They catch ground truth in the wrong units (km/h read as m/s, deg/s read as rad/s):
+    a 200 m/s "speed" is never stored as a label.
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    max_speed_mps: float = Field(70.0, gt=0, description="252 km/h")
+    max_abs_yaw_rate_rads: float = Field(3.0, gt=0, description="about 172 deg/s")
+    min_speed_mps: float = Field(-0.05, description="speeds are magnitudes; small noise tolerated")
+
+
+def require_extra(module: str, extra: str):
+    """Import an optional dependency or raise ImportError with the install hint."""
+    import importlib
+
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:  # pragma: no cover - depends on the environment
+        raise ImportError(
+            f"this source needs the optional package '{module}': pip install 'lidarodom[{extra}]'"
+        ) from exc
+
+
+def check_times(times: np.ndarray, *, where: str, frames: np.ndarray | None = None) -> np.ndarray:
+    """Return float64 times, raising when they are non-finite, duplicate or going backwards.
+
+    An out-of-order timestamp makes every label around it wrong, so it is an error
+    rather than a skip.
+    """
+    t = np.asarray(times, dtype=np.float64)
+    frames = np.arange(len(t)) if frames is None else np.asarray(frames)
+    bad = np.flatnonzero(~np.isfinite(t))
+    if bad.size:
+        raise SourceError(f"{where}: frame {int(frames[bad[0]])}: timestamp is not finite ({t[bad[0]]})")
+    step = np.diff(t)
+    bad = np.flatnonzero(step <= 0)
+    if bad.size:
+        k = int(bad[0])
+        kind = "duplicate" if step[k] == 0 else "non-monotonic"
+        raise SourceError(
+            f"{where}: frame {int(frames[k + 1])}: {kind} timestamp {t[k + 1]!r} s "
+            f"after {t[k]!r} s at frame {int(frames[k])}"
+        )
+    return t
+
+
+def check_labels(
+    labels: TransitionLabels, *, where: str, frames: np.ndarray, limits: LabelLimits = LabelLimits()
+) -> TransitionLabels:
+    """Raise when a finite label is implausible; ``frames`` are the kept frame numbers."""
+    for name, values, lo, hi, unit in (
+        ("speed", labels.speed, limits.min_speed_mps, limits.max_speed_mps, "m/s"),
+        ("yaw_rate", labels.yaw_rate, -limits.max_abs_yaw_rate_rads, limits.max_abs_yaw_rate_rads, "rad/s"),
+    ):
+        v = np.asarray(values, dtype=np.float64)
+        bad = np.flatnonzero(np.isfinite(v) & ((v < lo) | (v > hi)))
+        if bad.size:
+            k = int(bad[0])
+            raise SourceError(
+                f"{where}: transition frame {int(frames[k])} -> {int(frames[k + 1])}: "
+                f"{name} {v[k]:.4g} {unit} ({labels.source}) is outside [{lo:g}, {hi:g}] {unit}; "
+                f"{bad.size} such transitions. Wrong units in the ground truth?"
+            )
+    return labels
+
+
+def clean_points(points: np.ndarray, *, where: str) -> tuple[np.ndarray, int]:
+    """Float32 (N, >=3) points with non-finite rows dropped, and how many were dropped."""
+    pts = np.asarray(points)
+    if pts.ndim != 2 or pts.shape[1] < 3:
+        raise SourceError(f"{where}: expected points of shape (N, >=3), got {pts.shape}")
+    pts = pts.astype(np.float32, copy=False)
+    finite = np.isfinite(pts[:, :3]).all(axis=1)
+    n_bad = int(pts.shape[0] - np.count_nonzero(finite))
+    if n_bad:
+        pts = pts[finite]
+    return pts, n_bad
+
+
+class Sequence(ABC):
+    """One continuous recording of one sensor: frames in time order plus ground truth.
+
+    Subclasses set ``name``, ``path`` (file or folder read), ``format`` and the
+    per-frame arrays ``times`` (float64 s, strictly increasing) and
+    ``frame_numbers`` (int64), and may set ``role`` (``train``/``test``) and
+    ``areas`` (one string per frame).  ``skipped`` counts frames dropped while
+    listing (reason -> count), for the build summary.
+    """
+
+    name: str
+    path: Path
+    format: str
+    times: np.ndarray
+    frame_numbers: np.ndarray
+    role: str = ""
+    areas: np.ndarray | None = None
+    time_reference: str = "end of sweep"
+
+    def __init__(self) -> None:
+        self.skipped: dict[str, int] = {}
+
+    def __len__(self) -> int:
+        return len(self.times)
+
+    def __getitem__(self, i: int) -> Frame:
+        n = len(self)
+        if not -n <= i < n:
+            raise IndexError(f"{self.name}: frame index {i} out of range for {n} frames")
+        i %= n
+        return Frame(self.read_points(i), float(self.times[i]), int(self.frame_numbers[i]))
+
+    def describe(self, i: int) -> str:
+        """``path, frame N`` for error messages."""
+        return f"{self.frame_path(i)}, frame {int(self.frame_numbers[i])}"
+
+    def frame_path(self, i: int) -> str:
+        """The file that holds frame ``i`` (the recording itself unless one file per frame)."""
+        return str(self.path)
+
+    def tags(self) -> dict:
+        """Provenance stored with the sequence (small, JSON-serialisable)."""
+        return {"name": self.name, "path": str(self.path), "format": self.format, "role": self.role,
+                "time_reference": self.time_reference}
+
+    @abstractmethod
+    def read_points(self, i: int) -> np.ndarray:
+        """Float32 (N, >=3) points of frame ``i`` (raw: may contain non-finite rows)."""
+
+    @abstractmethod
+    def labels(self, kept: np.ndarray) -> TransitionLabels:
+        """Ground truth of the transitions between consecutive frames ``kept`` (indices, increasing)."""
+
+    def key_options(self) -> dict:
+        """Options that change what is stored; part of the idempotency key."""
+        return {}

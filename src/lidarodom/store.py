@@ -1,0 +1,353 @@
+"""The training dataset store: data images, times and labels of many sequences (docs/store.md).
+
+A store is a folder::
+
+    STORE/store.json            format name + version, ImageSpec, image dtype, sequence list
+    STORE/seq-NAME-KEY/          one folder per stored sequence
+        images.npy              (n, H, W) float16 (default) | float32 | uint8, values in [0, 1]
+        times.npy               (n,) float64 [s]
+        frames.npy              (n,) int64 frame number in the source
+        labels.npy              (n, 2) float64 (speed m/s, yaw rate rad/s) of (t[i-1], t[i]]; row 0 NaN
+        areas.npy               (n,) unicode area tag per frame ('' = unknown)
+        meta.json               provenance, role, label source, skip counts
+
+Only sequences listed in ``store.json`` exist; it is replaced atomically after each
+sequence folder is complete and renamed into place, so a killed build never leaves a
+sequence that looks complete.  Arrays are memory-mapped on reading.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import hashlib
+import json
+import logging
+import os
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from lidarodom.image import ImageSpec
+
+__all__ = [
+    "STORE_FORMAT", "STORE_VERSION", "IMAGE_DTYPES", "StoreError", "Store", "StoredSequence",
+    "StoreWriter", "SequenceWriter", "open_store", "valid_pairs", "sequence_key",
+]
+
+log = logging.getLogger(__name__)
+
+STORE_FORMAT = "lidarodom-store"
+STORE_VERSION = 1
+IMAGE_DTYPES = ("float16", "float32", "uint8")
+_HEADER_BYTES = 128  # npy v1 header of a 3-D array is always padded to 128 bytes
+
+
+class StoreError(ValueError):
+    """A store is missing, incomplete, of another version or inconsistent with a request."""
+
+
+def encode_images(images: np.ndarray, dtype: str) -> np.ndarray:
+    """Float images in [0, 1] -> the store's dtype (uint8: round(255 v))."""
+    if dtype == "uint8":
+        return np.rint(np.clip(images, 0.0, 1.0) * 255.0).astype(np.uint8)
+    return np.asarray(images, dtype=dtype)
+
+
+def decode_images(stored: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """Stored images -> float32 in [0, 1]."""
+    if stored.dtype == np.uint8:
+        res = np.multiply(stored, np.float32(1 / 255.0), out=out, dtype=np.float32)
+        return res
+    if out is None:
+        return stored.astype(np.float32)
+    out[...] = stored
+    return out
+
+
+def valid_pairs(times: np.ndarray, labels: np.ndarray, *, max_gap_factor: float = 1.5) -> np.ndarray:
+    """Indices i >= 1 of frames whose transition (i-1, i] is a training pair.
+
+    A pair needs a finite label and ``t[i] - t[i-1] <= max_gap_factor`` x the
+    sequence's nominal period (the median step), so a dropped scan is a gap, not a pair.
+    """
+    if len(times) < 2:
+        return np.zeros(0, dtype=np.int64)
+    dt = np.diff(times)
+    nominal = float(np.median(dt))
+    ok = (dt <= max_gap_factor * nominal) & np.isfinite(labels[1:]).all(axis=1)
+    return np.flatnonzero(ok) + 1
+
+
+def sequence_key(tags: dict, options: dict, spec: ImageSpec) -> str:
+    """Idempotency key: same source, options and spec -> same key (the sequence is not rebuilt)."""
+    blob = json.dumps({"path": str(Path(tags["path"]).resolve()), "format": tags["format"], "name": tags["name"],
+                       "options": options, "spec": spec.model_dump(mode="json")}, sort_keys=True)
+    return hashlib.sha1(blob.encode()).hexdigest()[:12]
+
+
+@dataclass
+class StoredSequence:
+    """One stored sequence, arrays memory-mapped on first use."""
+
+    root: Path
+    entry: dict
+    _cache: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def name(self) -> str:
+        return self.entry["name"]
+
+    @property
+    def key(self) -> str:
+        return self.entry["key"]
+
+    @property
+    def role(self) -> str:
+        return self.entry.get("role", "")
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.entry["n_frames"])
+
+    @property
+    def folder(self) -> Path:
+        return self.root / self.entry["dir"]
+
+    def _array(self, name: str) -> np.ndarray:
+        if name not in self._cache:
+            path = self.folder / f"{name}.npy"
+            try:
+                arr = np.load(path, mmap_mode="r" if name == "images" else None, allow_pickle=False)
+            except (OSError, ValueError) as exc:
+                raise StoreError(f"{path}: unreadable ({exc})") from None
+            if len(arr) != self.n_frames:
+                raise StoreError(f"{path}: {len(arr)} rows, store.json says {self.n_frames} frames")
+            self._cache[name] = arr
+        return self._cache[name]
+
+    images = property(lambda self: self._array("images"), doc="(n, H, W) stored dtype, memory-mapped")
+    times = property(lambda self: self._array("times"), doc="(n,) float64 s")
+    frames = property(lambda self: self._array("frames"), doc="(n,) int64 source frame numbers")
+    labels = property(lambda self: self._array("labels"), doc="(n, 2) float64 (m/s, rad/s) of (t[i-1], t[i]]")
+    areas = property(lambda self: self._array("areas"), doc="(n,) str area tag per frame")
+
+    @property
+    def meta(self) -> dict:
+        if "meta" not in self._cache:
+            self._cache["meta"] = json.loads((self.folder / "meta.json").read_text())
+        return self._cache["meta"]
+
+    def __getstate__(self) -> dict:  # memmaps are reopened in each DataLoader worker
+        return {"root": self.root, "entry": self.entry, "_cache": {}}
+
+
+class Store:
+    """A complete store opened for reading (see :func:`open_store`)."""
+
+    def __init__(self, root: str | os.PathLike) -> None:
+        self.root = Path(root)
+        index = self.root / "store.json"
+        if not index.is_file():
+            hint = " (an unfinished build?)" if self.root.is_dir() else ""
+            raise StoreError(f"{self.root}: not a lidarodom store, no store.json{hint}")
+        try:
+            self.index = json.loads(index.read_text())
+        except json.JSONDecodeError as exc:
+            raise StoreError(f"{index}: corrupt ({exc})") from None
+        if self.index.get("format") != STORE_FORMAT:
+            raise StoreError(f"{index}: format {self.index.get('format')!r}, expected {STORE_FORMAT!r}")
+        if self.index.get("version") != STORE_VERSION:
+            raise StoreError(f"{index}: store version {self.index.get('version')}, this lidarodom reads "
+                             f"version {STORE_VERSION}; rebuild the store with `lidarodom build`")
+        self.spec = ImageSpec(**self.index["spec"])
+        self.image_dtype = self.index["image_dtype"]
+        self.sequences = [StoredSequence(self.root, e) for e in self.index["sequences"]]
+
+    def __repr__(self) -> str:
+        return f"Store({str(self.root)!r}, {len(self.sequences)} sequences, {self.n_frames} frames)"
+
+    @property
+    def n_frames(self) -> int:
+        return sum(s.n_frames for s in self.sequences)
+
+    def sequence(self, name: str) -> StoredSequence:
+        found = [s for s in self.sequences if s.name == name or s.key == name]
+        if len(found) != 1:
+            raise StoreError(f"{self.root}: {len(found)} sequences named {name!r}; "
+                             f"have {[s.name for s in self.sequences]}")
+        return found[0]
+
+    def info(self, *, max_gap_factor: float = 1.5) -> dict:
+        """Frames, pairs, sequences, duration, distance, label ranges, spec (SI units)."""
+        per_seq, all_labels = [], []
+        for s in self.sequences:
+            pairs = valid_pairs(s.times, s.labels, max_gap_factor=max_gap_factor)
+            lab = s.labels[pairs]
+            dt = s.times[pairs] - s.times[pairs - 1]
+            per_seq.append({"name": s.name, "role": s.role, "frames": s.n_frames, "pairs": int(len(pairs)),
+                            "duration_s": float(s.times[-1] - s.times[0]) if s.n_frames else 0.0,
+                            "distance_m": float(np.sum(lab[:, 0] * dt)), "label_source": s.entry.get("label_source"),
+                            "areas": _counts(s.areas), "source": s.entry.get("path"), "format": s.entry.get("format")})
+            all_labels.append(lab)
+        lab = np.concatenate(all_labels) if all_labels else np.zeros((0, 2))
+        ranges = {}
+        if len(lab):
+            ranges = {"speed_mps": [float(lab[:, 0].min()), float(lab[:, 0].max())],
+                      "yaw_rate_rads": [float(lab[:, 1].min()), float(lab[:, 1].max())]}
+        return {"path": str(self.root), "format": STORE_FORMAT, "version": STORE_VERSION,
+                "image_dtype": self.image_dtype, "spec": self.index["spec"],
+                "frames": self.n_frames, "pairs": sum(p["pairs"] for p in per_seq),
+                "sequences": per_seq, "duration_s": sum(p["duration_s"] for p in per_seq),
+                "distance_m": sum(p["distance_m"] for p in per_seq), "label_ranges": ranges,
+                "size_bytes": sum(f.stat().st_size for f in self.root.rglob("*") if f.is_file())}
+
+
+def _counts(values: np.ndarray) -> dict[str, int]:
+    tags, counts = np.unique(np.asarray(values), return_counts=True)
+    return {str(t): int(c) for t, c in zip(tags, counts) if str(t)}
+
+
+def open_store(path: str | os.PathLike) -> Store:
+    """Open a complete store for reading; raises :class:`StoreError` with the reason otherwise."""
+    return Store(path)
+
+
+class SequenceWriter:
+    """Appends the frames of one sequence into a temporary folder; ``commit`` publishes it.
+
+    Frames can arrive in chunks or one by one (a streaming simulator), so images go
+    straight to disk; the ``.npy`` header is rewritten with the final count at the end.
+    """
+
+    def __init__(self, store: "StoreWriter", key: str, tags: dict) -> None:
+        self.store, self.key, self.tags = store, key, dict(tags)
+        self.dirname = f"seq-{_safe(tags['name'])}-{key}"
+        self.tmp = store.root / f".tmp-{self.dirname}-{os.getpid()}"
+        shutil.rmtree(self.tmp, ignore_errors=True)
+        self.tmp.mkdir(parents=True)
+        self.shape = store.spec.shape
+        self._fh = open(self.tmp / "images.npy", "wb")
+        self._write_header(0)
+        self.times: list[float] = []
+        self.frames: list[int] = []
+        self.areas: list[str] = []
+
+    def _write_header(self, n: int) -> None:
+        self._fh.seek(0)
+        header = {"descr": np.dtype(self.store.image_dtype).descr[0][1], "fortran_order": False,
+                  "shape": (n, *self.shape)}
+        np.lib.format.write_array_header_1_0(self._fh, header)
+        if self._fh.tell() != _HEADER_BYTES:  # pragma: no cover - guarded by the npy padding rule
+            raise StoreError(f"{self.tmp}: unexpected npy header size {self._fh.tell()}")
+        self._fh.seek(0, os.SEEK_END)
+
+    def append(self, images: np.ndarray, times, frames, areas=None) -> None:
+        """Append k frames: images (k, H, W) or (H, W) floats in [0, 1], times [s], frame numbers."""
+        imgs = np.asarray(images)
+        imgs = imgs[None] if imgs.ndim == 2 else imgs
+        if imgs.shape[1:] != self.shape:
+            raise StoreError(f"{self.tags['name']}: image shape {imgs.shape[1:]} != spec shape {self.shape}")
+        t = np.atleast_1d(np.asarray(times, dtype=np.float64))
+        f = np.atleast_1d(np.asarray(frames, dtype=np.int64))
+        if not len(imgs) == len(t) == len(f):
+            raise StoreError(f"{self.tags['name']}: {len(imgs)} images, {len(t)} times, {len(f)} frame numbers")
+        self._fh.write(np.ascontiguousarray(encode_images(imgs, self.store.image_dtype)).tobytes())
+        self.times.extend(t.tolist())
+        self.frames.extend(f.tolist())
+        self.areas.extend([""] * len(t) if areas is None else [str(a) for a in np.atleast_1d(areas)])
+
+    def commit(self, labels: np.ndarray, *, label_source: str, summary: dict | None = None) -> dict:
+        """Write labels (n, 2) (row 0 NaN) and metadata, then publish the sequence."""
+        n = len(self.times)
+        labels = np.asarray(labels, dtype=np.float64)
+        if labels.shape != (n, 2):
+            raise StoreError(f"{self.tags['name']}: labels shape {labels.shape}, expected ({n}, 2)")
+        self._write_header(n)
+        self._fh.flush()
+        os.fsync(self._fh.fileno())
+        self._fh.close()
+        for name, arr in (("times", np.array(self.times)), ("frames", np.array(self.frames, dtype=np.int64)),
+                          ("labels", labels), ("areas", np.array(self.areas, dtype=str))):
+            np.save(self.tmp / f"{name}.npy", arr)
+        entry = {"dir": self.dirname, "key": self.key, "n_frames": n, "label_source": label_source,
+                 **self.tags, "summary": summary or {}}
+        (self.tmp / "meta.json").write_text(json.dumps(entry, indent=1))
+        target = self.store.root / self.dirname
+        shutil.rmtree(target, ignore_errors=True)  # an orphan from a killed build: never listed
+        os.replace(self.tmp, target)
+        self.store._add(entry)
+        return entry
+
+    def abort(self) -> None:
+        if not self._fh.closed:
+            self._fh.close()
+        shutil.rmtree(self.tmp, ignore_errors=True)
+
+
+def _safe(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in name)[:40]
+
+
+class StoreWriter:
+    """Open (or create) a store for appending; one writer at a time (a lock file)."""
+
+    def __init__(self, root: str | os.PathLike, *, spec: ImageSpec, image_dtype: str = "float16") -> None:
+        if image_dtype not in IMAGE_DTYPES:
+            raise StoreError(f"image dtype must be one of {IMAGE_DTYPES}, not {image_dtype!r}")
+        self.root = Path(root)
+        if self.root.exists() and not self.root.is_dir():
+            raise StoreError(f"{self.root}: exists and is not a folder")
+        self.root.mkdir(parents=True, exist_ok=True)
+        self._lock = open(self.root / ".lock", "w")
+        try:
+            fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            self._lock.close()
+            raise StoreError(f"{self.root}: another build is writing this store") from None
+        for stale in self.root.glob(".tmp-*"):  # left by a killed build; we hold the lock
+            shutil.rmtree(stale, ignore_errors=True)
+        self.spec, self.image_dtype = spec, image_dtype
+        self.index = {"format": STORE_FORMAT, "version": STORE_VERSION, "spec": spec.model_dump(mode="json"),
+                      "image_dtype": image_dtype, "sequences": []}
+        if (self.root / "store.json").is_file():
+            self._check_existing(Store(self.root))
+
+    def _check_existing(self, existing: Store) -> None:
+        if existing.spec != self.spec:
+            raise StoreError(f"{self.root}: the store was built with ImageSpec {existing.spec.name!r} "
+                             f"({existing.index['spec']}), not {self.spec.name!r}; use another --out")
+        if existing.image_dtype != self.image_dtype:
+            raise StoreError(f"{self.root}: the store holds {existing.image_dtype} images, not {self.image_dtype}")
+        self.index = existing.index
+
+    def has(self, key: str) -> bool:
+        return any(e["key"] == key for e in self.index["sequences"])
+
+    def sequence(self, key: str, tags: dict) -> SequenceWriter:
+        if self.has(key):
+            raise StoreError(f"{self.root}: sequence {tags['name']} (key {key}) is already in the store")
+        return SequenceWriter(self, key, tags)
+
+    def _add(self, entry: dict) -> None:
+        self.index["sequences"].append({k: v for k, v in entry.items() if k != "summary"})
+        self.index["updated"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+        tmp = self.root / ".store.json.tmp"
+        with open(tmp, "w") as fh:
+            json.dump(self.index, fh, indent=1)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, self.root / "store.json")
+
+    def close(self) -> None:
+        if not self._lock.closed:
+            fcntl.flock(self._lock, fcntl.LOCK_UN)
+            self._lock.close()
+
+    def __enter__(self) -> "StoreWriter":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
