@@ -11,6 +11,7 @@ each sector.  Pure numpy-in, numpy-out; no I/O.
 from __future__ import annotations
 
 import math
+import threading
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
@@ -160,15 +161,17 @@ def make_image(points: np.ndarray, *, spec: ImageSpec = PAPER_SPEC) -> np.ndarra
     check_points(points)
     ranges = np.full(spec.shape, np.inf)
     if points.shape[0]:
-        n, (xs, ys, zs, rhos, rs) = _candidates(points, spec)
-        # Vectorised trigonometry (SIMD in numpy) beats scalar atan2 in the loop 5x.
-        elevation = np.arctan2(zs[:n], rhos[:n])
+        n, (xs, ys, zs, rho2s, r2s) = _candidates(points, spec)
+        # Vectorised roots and trigonometry (SIMD in numpy) beat scalar calls in the loop 5x.
+        rhos = np.sqrt(rho2s[:n])
+        elevation = np.arctan2(zs[:n], rhos)
         azimuth = np.arctan2(ys[:n], xs[:n])
+        rs = np.sqrt(r2s[:n])
         starts = np.array([a for a, _ in spec.sectors_deg], dtype=np.float64)
         stops = np.array([b for _, b in spec.sectors_deg], dtype=np.float64)
         offsets = np.concatenate([[0], np.cumsum(spec.sector_columns)]).astype(np.int64)
         bin_and_fill(
-            rs[:n], elevation, azimuth, ranges, spec.r_max, spec.elevation_top_deg,
+            rs, elevation, azimuth, ranges, spec.r_max, spec.elevation_top_deg,
             spec.row_height_deg, spec.column_width_deg, starts, stops, offsets,
         )
     else:
@@ -177,14 +180,29 @@ def make_image(points: np.ndarray, *, spec: ImageSpec = PAPER_SPEC) -> np.ndarra
 
 
 _BAND_MARGIN_DEG = 0.01  # the prefilter's band is widened; the exact row test uses the angle
+_scratch = threading.local()
+
+
+def _scratch_buffers(m: int, dtype: np.dtype) -> tuple[np.ndarray, ...]:
+    """Per-thread scratch buffers reused across calls.
+
+    A fresh megabyte-sized array is a fresh mmap whose first touch costs a
+    page fault per 4 kB: for a 120k-point scan that was a third of the time.
+    """
+    key = np.dtype(dtype).str
+    cached = getattr(_scratch, key, None)
+    if cached is None or cached[0].shape[0] < m:
+        size = max(m, 1 << 15)
+        cached = tuple(np.empty(size, dtype=dtype) for _ in range(5))
+        setattr(_scratch, key, cached)
+    return cached
 
 
 def _candidates(points: np.ndarray, spec: ImageSpec) -> tuple[int, tuple[np.ndarray, ...]]:
-    """Points that may land in a row, as contiguous x, y, z, rho (input precision) and range (float64)."""
+    """Points that may land in a row: contiguous x, y, z, rho² and r², all in the input's precision."""
     top = min(spec.elevation_top_deg + _BAND_MARGIN_DEG, 89.999)
     bottom = max(spec.elevation_top_deg - spec.n_rows * spec.row_height_deg - _BAND_MARGIN_DEG, -89.999)
-    m = points.shape[0]
-    buffers = tuple(np.empty(m, dtype=points.dtype) for _ in range(4)) + (np.empty(m),)
+    buffers = _scratch_buffers(points.shape[0], points.dtype)
     n = gather_candidates(points, spec.r_min, math.tan(math.radians(top)), math.tan(math.radians(bottom)), *buffers)
     return n, buffers
 
