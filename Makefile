@@ -9,7 +9,6 @@ STAMP := $(VENV)/.installed
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --upgrade pip
 	# The CPU wheel of this exact version is already on these machines; any
 	# other torch spec would download a multi-GB CUDA build.
 	$(PY) -m pip install --quiet torch==2.13.0
