@@ -1,0 +1,83 @@
+"""The command line: version, help, and the image command end to end."""
+
+from __future__ import annotations
+
+import numpy as np
+from typer.testing import CliRunner
+
+import lidarodom
+from lidarodom.cli import app
+from lidarodom.sources.kitti import write_kitti_bin
+
+from conftest import polar_points
+
+runner = CliRunner()
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def test_version():
+    result = runner.invoke(app, ["--version"])
+    assert result.exit_code == 0 and lidarodom.__version__ in result.output
+
+
+def test_help_lists_every_command_with_a_line():
+    result = runner.invoke(app, ["--help"], terminal_width=200)
+    assert result.exit_code == 0
+    names = [c.name or c.callback.__name__ for c in app.registered_commands]
+    assert "image" in names
+    for name in names:
+        assert name in result.output
+
+
+def test_every_command_help_has_a_worked_example():
+    for command in app.registered_commands:
+        name = command.name or command.callback.__name__.replace("_", "-")
+        result = runner.invoke(app, [name, "--help"], terminal_width=200)
+        assert result.exit_code == 0, name
+        assert "Example" in result.output and f"lidarodom {name}" in result.output, name
+
+
+def _scan_file(tmp_path):
+    rng = np.random.default_rng(0)
+    pts = polar_points(rng.uniform(0, 360, 5000), rng.uniform(-12, 4, 5000), rng.uniform(2, 60, 5000))
+    scan = np.hstack([pts, rng.uniform(0, 1, (5000, 1))]).astype(np.float32)
+    path = tmp_path / "000000.bin"
+    write_kitti_bin(path, scan)
+    return path, scan
+
+
+def test_image_command_writes_a_png_and_the_array(tmp_path):
+    scan_path, scan = _scan_file(tmp_path)
+    out, npy = tmp_path / "fig" / "image.png", tmp_path / "image.npy"
+    result = runner.invoke(app, ["image", str(scan_path), "--out", str(out), "--npy", str(npy)])
+    assert result.exit_code == 0, result.output
+    assert out.read_bytes()[:8] == PNG_SIGNATURE and out.stat().st_size > 10_000
+    from lidarodom.image import make_image
+
+    np.testing.assert_array_equal(np.load(npy), make_image(scan))
+    assert not list(out.parent.glob(".*"))  # no temporary file left behind
+
+
+def test_image_command_with_previous_scan_and_other_spec(tmp_path):
+    scan_path, _ = _scan_file(tmp_path)
+    out = tmp_path / "pair.png"
+    result = runner.invoke(app, ["image", str(scan_path), "--previous", str(scan_path), "--spec", "vlp16_rows", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert "16×300" in result.output and out.read_bytes()[:8] == PNG_SIGNATURE
+
+
+def test_image_command_names_a_truncated_file_and_fails(tmp_path):
+    bad = tmp_path / "broken.bin"
+    bad.write_bytes(b"\x00" * 18)
+    result = runner.invoke(app, ["image", str(bad), "--out", str(tmp_path / "x.png")])
+    assert result.exit_code != 0
+    assert "broken.bin" in result.output and "multiple of 16" in result.output
+    assert not (tmp_path / "x.png").exists()
+
+
+def test_image_command_rejects_missing_file_and_unknown_spec(tmp_path):
+    result = runner.invoke(app, ["image", str(tmp_path / "nope.bin")])
+    assert result.exit_code != 0 and "nope.bin" in result.output
+    scan_path, _ = _scan_file(tmp_path)
+    result = runner.invoke(app, ["image", str(scan_path), "--spec", "wide"])
+    assert result.exit_code != 0 and "unknown image spec" in result.output
