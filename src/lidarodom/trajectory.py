@@ -1,0 +1,107 @@
+"""Trajectories from speed and yaw rate, and how far they drift (numpy in, numpy out).
+
+Dead reckoning integrates per-transition mean speed v and yaw rate w exactly,
+as a circular arc over each interval (a straight segment when w is ~0).  The
+same integration of the ground-truth labels gives the reference trajectory,
+so the drift measured is the drift caused by the errors in v and w alone.
+Drift follows the KITTI odometry benchmark: relative pose errors over
+segments of 100 ... 800 m, as % of the distance (translation) and deg/100 m
+(rotation).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from lidarodom.geometry import invert_transforms, transform_from_xy_yaw, yaw_of
+
+__all__ = ["dead_reckon", "path_lengths", "segment_drift", "endpoint_error", "DEFAULT_SEGMENTS_M"]
+
+DEFAULT_SEGMENTS_M = (100.0, 200.0, 300.0, 400.0, 500.0, 600.0, 700.0, 800.0)
+_STRAIGHT_EPS = 1e-9  # rad/s below which an interval is integrated as a straight line
+
+
+def _check_motion(speed, yaw_rate, dt) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    v, w, dt = (np.asarray(a, dtype=np.float64) for a in (speed, yaw_rate, dt))
+    v, w, dt = np.broadcast_arrays(v, w, dt)
+    if v.ndim != 1:
+        raise ValueError(f"speed, yaw_rate and dt must be 1-D (one per transition), got shape {v.shape}")
+    if np.any(dt <= 0) or not np.all(np.isfinite(dt)):
+        raise ValueError("dt must be finite and positive for every transition")
+    return v, w, dt
+
+
+def dead_reckon(speed, yaw_rate, dt, *, x0: float = 0.0, y0: float = 0.0, yaw0: float = 0.0) -> np.ndarray:
+    """Planar poses (N+1, 3) = (x, y, yaw) after each of N transitions, starting at (x0, y0, yaw0).
+
+    Each interval is an arc of constant speed ``v`` [m/s] and yaw rate ``w``
+    [rad/s] lasting ``dt`` [s]; constant v and w trace a circle of radius v/w.
+    """
+    v, w, dt = _check_motion(speed, yaw_rate, dt)
+    yaw = yaw0 + np.concatenate([[0.0], np.cumsum(w * dt)])
+    a, b = yaw[:-1], yaw[1:]
+    turning = np.abs(w) > _STRAIGHT_EPS
+    safe_w = np.where(turning, w, 1.0)
+    dx = np.where(turning, v / safe_w * (np.sin(b) - np.sin(a)), v * dt * np.cos(a))
+    dy = np.where(turning, -v / safe_w * (np.cos(b) - np.cos(a)), v * dt * np.sin(a))
+    x = x0 + np.concatenate([[0.0], np.cumsum(dx)])
+    y = y0 + np.concatenate([[0.0], np.cumsum(dy)])
+    return np.stack([x, y, yaw], axis=1)
+
+
+def path_lengths(xy_yaw: np.ndarray) -> np.ndarray:
+    """Cumulative distance travelled along a trajectory (N,) [m], 0 at the start."""
+    p = np.asarray(xy_yaw, dtype=np.float64)
+    steps = np.hypot(np.diff(p[:, 0]), np.diff(p[:, 1]))
+    return np.concatenate([[0.0], np.cumsum(steps)])
+
+
+def segment_drift(
+    true_xy_yaw: np.ndarray, est_xy_yaw: np.ndarray, *, lengths_m=DEFAULT_SEGMENTS_M, step: int = 10
+) -> dict:
+    """KITTI-style relative errors over segments of each length, from every ``step``-th frame.
+
+    Returns ``{"segments": [{"length_m", "n", "translation_pct", "rotation_deg_per_100m"}...],
+    "translation_pct", "rotation_deg_per_100m"}`` with the averages over all
+    segments (NaN when the drive is shorter than the shortest segment).
+    """
+    gt, est = np.asarray(true_xy_yaw, float), np.asarray(est_xy_yaw, float)
+    if gt.shape != est.shape or gt.ndim != 2 or gt.shape[1] != 3:
+        raise ValueError(f"expected two trajectories (N, 3) of the same shape, got {gt.shape} and {est.shape}")
+    T_gt = transform_from_xy_yaw(gt[:, 0], gt[:, 1], gt[:, 2])
+    T_est = transform_from_xy_yaw(est[:, 0], est[:, 1], est[:, 2])
+    dist = path_lengths(gt)
+    rows, t_all, r_all = [], [], []
+    for length in lengths_m:
+        starts = np.arange(0, len(gt), step)
+        ends = np.searchsorted(dist, dist[starts] + length)
+        ok = ends < len(gt)
+        s, e = starts[ok], ends[ok]
+        if len(s) == 0:
+            continue
+        rel_gt = invert_transforms(T_gt[s]) @ T_gt[e]
+        rel_est = invert_transforms(T_est[s]) @ T_est[e]
+        err = invert_transforms(rel_est) @ rel_gt
+        t_err = np.linalg.norm(err[:, :2, 3], axis=1) / length
+        r_err = np.abs(yaw_of(err)) / length
+        rows.append({"length_m": float(length), "n": int(len(s)),
+                     "translation_pct": float(100 * t_err.mean()),
+                     "rotation_deg_per_100m": float(np.degrees(r_err.mean()) * 100)})
+        t_all.append(t_err)
+        r_all.append(r_err)
+    if not rows:
+        return {"segments": [], "translation_pct": float("nan"), "rotation_deg_per_100m": float("nan")}
+    return {"segments": rows,
+            "translation_pct": float(100 * np.concatenate(t_all).mean()),
+            "rotation_deg_per_100m": float(np.degrees(np.concatenate(r_all).mean()) * 100)}
+
+
+def endpoint_error(true_xy_yaw: np.ndarray, est_xy_yaw: np.ndarray) -> dict:
+    """Distance between the final positions [m], also as % of the distance travelled, and final heading error."""
+    gt, est = np.asarray(true_xy_yaw, float), np.asarray(est_xy_yaw, float)
+    err = float(np.hypot(*(est[-1, :2] - gt[-1, :2])))
+    travelled = float(path_lengths(gt)[-1])
+    heading = float(np.degrees(np.angle(np.exp(1j * (est[-1, 2] - gt[-1, 2])))))
+    return {"endpoint_error_m": err, "distance_m": travelled,
+            "endpoint_error_pct": 100 * err / travelled if travelled > 0 else float("nan"),
+            "heading_error_deg": heading}
