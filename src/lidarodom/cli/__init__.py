@@ -9,6 +9,8 @@ from lidarodom.cli.app import app
 
 # Importing the command modules registers their commands (order = --help order).
 from lidarodom.cli import image_cmd  # noqa: E402,F401
+from lidarodom.cli import build_cmd  # noqa: E402,F401
+from lidarodom.cli import info_cmd  # noqa: E402,F401
 
 
 def main() -> None:

@@ -1,0 +1,95 @@
+"""``lidarodom build``: recordings -> the training dataset store."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import typer
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from lidarodom.cli.app import app, console, err_console, fail
+
+FORMAT_CHOICES = ("auto", "kitti", "kitti-raw", "pcap", "rosbag", "pcd")
+
+
+@app.command("build")
+def build_command(
+    sources: list[Path] = typer.Argument(..., help="Recordings: KITTI folders, KITTI raw drives, .pcap, bags, PCD folders."),
+    out: Path = typer.Option(..., "--out", "-o", help="The store folder (created, or appended to)."),
+    format: str = typer.Option("auto", "--format", "-f", help="auto | kitti | kitti-raw | pcap | rosbag | pcd."),
+    spec: str = typer.Option("paper", help="Image spec name (see `lidarodom image --help`)."),
+    labels: str = typer.Option("auto", help="KITTI layout: auto (imu.csv if present, else poses) | imu | poses."),
+    gt: Path = typer.Option(None, help="pcap / PCD: CSV of t, speed, yaw_rate (units in the header)."),
+    scan_topic: str = typer.Option(None, help="rosbag: PointCloud2 or VelodyneScan topic (auto when unique)."),
+    gt_topic: str = typer.Option(None, help="rosbag: Odometry or TwistStamped topic (auto when unique)."),
+    yaw_topic: str = typer.Option(None, help="rosbag: Imu topic for the yaw rate (optional)."),
+    model: str = typer.Option(None, help="pcap / VelodyneScan: sensor model, e.g. VLP16, HDL32E."),
+    image_dtype: str = typer.Option("float16", help="Stored image dtype: float16 | float32 | uint8."),
+    workers: int = typer.Option(2, min=1, max=2, help="Processes computing images (at most 2)."),
+    strict: bool = typer.Option(False, help="Stop at the first unreadable scan instead of skipping it."),
+) -> None:
+    """Build (or extend) a dataset store of data images and labels from recordings.
+
+    Appendable and idempotent: sequences already in the store are not rebuilt. A
+    killed build leaves no half-written sequence (see docs/store.md).
+
+    Example:
+
+        lidarodom build ../shared/data/real/kitti_odom_mini --out kitti_mini.store
+    """
+    from lidarodom.build import build_store
+    from lidarodom.image import get_spec
+    from lidarodom.sources import open_source
+
+    if format not in FORMAT_CHOICES:
+        raise fail(f"--format must be one of {', '.join(FORMAT_CHOICES)}, not {format!r}")
+    fmt_opts = {"kitti": {"labels": labels}, "pcap": {"gt": gt, "model": model}, "pcd": {"gt": gt},
+                "rosbag": {"scan_topic": scan_topic, "gt_topic": gt_topic, "yaw_topic": yaw_topic, "model": model}}
+    logging.basicConfig(level=logging.ERROR)  # warnings are summarised in the table below
+    try:
+        from lidarodom.sources import guess_format
+
+        image_spec = get_spec(spec)
+        sequences = []
+        for src in sources:
+            fmt = guess_format(src) if format == "auto" else format
+            sequences += open_source(src, fmt, **fmt_opts.get(fmt, {}))
+        with _progress() as progress:
+            bars: dict[str, int] = {}
+
+            def on_progress(name: str, done: int, total: int) -> None:
+                if name not in bars:
+                    bars[name] = progress.add_task(name, total=total)
+                progress.update(bars[name], completed=done)
+
+            reports = build_store(sequences, out, spec=image_spec, image_dtype=image_dtype, workers=workers,
+                                  strict=strict, on_progress=on_progress)
+    except (ValueError, OSError, ImportError) as exc:
+        raise fail(str(exc)) from None
+    console.print(_summary(reports))
+    warnings = [w for r in reports for w in r.warnings]
+    for w in warnings[:10]:
+        err_console.print(f"[yellow]warning:[/] {w}")
+    if len(warnings) > 10:
+        err_console.print(f"[yellow]... {len(warnings) - 10} more warnings[/]")
+    console.print(f"[green]store[/] {out}: run `lidarodom info {out}` for totals")
+
+
+def _progress() -> Progress:
+    return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                    console=err_console, transient=True)
+
+
+def _summary(reports) -> Table:
+    table = Table(title="build summary (no GT: transitions without ground truth; bad pts: NaN/inf points dropped)")
+    # short headers: the table must fit an 80-column terminal
+    for col in ("seq", "status", "frames", "stored", "pairs", "skipped (why)", "no GT", "bad pts", "labels"):
+        table.add_column(col, justify="right" if col in ("frames", "stored", "pairs", "no GT", "bad pts") else "left")
+    for r in reports:
+        why = ", ".join(f"{n} {reason}" for reason, n in sorted(r.skipped.items())) or "-"
+        table.add_row(r.name, r.status, str(r.frames), str(r.stored) if r.status == "built" else "-",
+                      str(r.pairs) if r.status == "built" else "-", why, str(r.no_label),
+                      str(r.nonfinite_points), r.label_source or "-")
+    return table

@@ -1,0 +1,204 @@
+"""ROS bags via ``rosbags`` (no ROS install): ROS1 ``.bag``, ROS2 ``.db3`` and ``.mcap``.
+
+Scans: ``sensor_msgs/PointCloud2`` (fields x, y, z as float32/float64) or
+``velodyne_msgs/VelodyneScan`` (decoded with ``velodyne-decoder``; pass ``model=``,
+e.g. ``VLP16``).  Ground truth: ``nav_msgs/Odometry`` or ``geometry_msgs/TwistStamped``
+give speed = |linear| and yaw rate = angular.z; ``sensor_msgs/Imu`` (angular_velocity.z)
+can supply the yaw rate (``yaw_topic=``), never the speed.
+
+Topics are chosen by ``scan_topic=`` / ``gt_topic=`` / ``yaw_topic=``, or auto-detected
+when exactly one topic of a suitable type exists (an error lists the candidates
+otherwise).  Times are the messages' header stamps (the driver's convention; the ROS
+Velodyne driver stamps a scan with its last packet, i.e. the end of the sweep).
+The frame number is the message's index on the scan topic.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import struct
+from pathlib import Path
+
+import numpy as np
+
+from lidarodom.sources.base import Sequence, SourceError, TransitionLabels, check_times, require_extra
+from lidarodom.sources.streams import GroundTruthStream
+
+__all__ = ["RosbagSequence", "open_rosbag", "pointcloud2_to_points"]
+
+log = logging.getLogger(__name__)
+SCAN_TYPES = ("sensor_msgs/msg/PointCloud2", "velodyne_msgs/msg/VelodyneScan")
+GT_TYPES = ("nav_msgs/msg/Odometry", "geometry_msgs/msg/TwistStamped")
+IMU_TYPE = "sensor_msgs/msg/Imu"
+_PF_DTYPES = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4", 8: "f8"}
+
+
+def pointcloud2_to_points(msg) -> np.ndarray:
+    """A deserialised PointCloud2 -> float32 (N, 3 or 4): x, y, z (+ intensity)."""
+    fields = {f.name: f for f in msg.fields}
+    missing = {"x", "y", "z"} - set(fields)
+    if missing:
+        raise SourceError(f"PointCloud2 lacks field(s) {sorted(missing)} (has {sorted(fields)})")
+    names = ["x", "y", "z"] + [n for n in ("intensity",) if n in fields]
+    order = ">" if msg.is_bigendian else "<"
+    dtype = np.dtype({"names": names, "offsets": [fields[n].offset for n in names],
+                      "formats": [order + _PF_DTYPES[fields[n].datatype] for n in names],
+                      "itemsize": msg.point_step})
+    data = np.asarray(msg.data, dtype=np.uint8)
+    rows = data[: msg.height * msg.row_step].reshape(msg.height, msg.row_step)[:, : msg.width * msg.point_step]
+    cloud = np.ascontiguousarray(rows).view(dtype).reshape(-1)
+    return np.stack([cloud[n].astype(np.float32) for n in names], axis=1)
+
+
+def _bag_paths(path: Path) -> list[Path]:
+    if path.is_dir() or path.suffix == ".bag":
+        return [path]
+    if path.suffix in (".db3", ".mcap"):
+        # a ROS2 bag is its folder (metadata.yaml); a bare .mcap may stand alone
+        return [path.parent] if (path.parent / "metadata.yaml").is_file() else [path]
+    raise SourceError(f"{path}: not a ROS bag (.bag, .db3, .mcap or a ROS2 bag folder)")
+
+
+def _open_reader(path: Path):
+    rosbags = require_extra("rosbags.highlevel", "ros")
+    from rosbags.typesys import Stores, get_typestore
+
+    try:
+        reader = rosbags.AnyReader(_bag_paths(path), default_typestore=get_typestore(Stores.ROS2_HUMBLE))
+        reader.open()
+    except SourceError:
+        raise
+    except Exception as exc:  # rosbags raises its own error types for corrupt files
+        raise SourceError(f"{path}: cannot open as a ROS bag ({type(exc).__name__}: {exc})") from None
+    return reader
+
+
+def _pick(reader, path: Path, wanted: str | None, types: tuple[str, ...], what: str) -> str | None:
+    topics = {c.topic: c.msgtype for c in reader.connections}
+    if wanted is not None:
+        if wanted not in topics:
+            raise SourceError(f"{path}: no topic {wanted!r}; topics: {sorted(topics)}")
+        if topics[wanted] not in types:
+            raise SourceError(f"{path}: topic {wanted!r} is {topics[wanted]}, expected one of {types} for {what}")
+        return wanted
+    found = sorted(t for t, ty in topics.items() if ty in types)
+    if len(found) > 1:
+        raise SourceError(f"{path}: several {what} topics {found}; choose one with the {what}_topic option")
+    return found[0] if found else None
+
+
+def _stamp(raw: bytes) -> float:
+    # ROS1 Header: seq u32, then stamp (u32 s, u32 ns); CDR: 4-byte encapsulation, then
+    # stamp (i32 s, u32 ns).  Either way the stamp sits at bytes 4..12, little-endian.
+    sec, nsec = struct.unpack_from("<iI", raw, 4)
+    return sec + nsec * 1e-9
+
+
+class RosbagSequence(Sequence):
+    """The scans on one topic of one bag, with ground truth from other topics."""
+
+    format = "rosbag"
+
+    def __init__(self, path: str | os.PathLike, *, scan_topic: str | None = None, gt_topic: str | None = None,
+                 yaw_topic: str | None = None, model: str | None = None) -> None:
+        super().__init__()
+        self.path = Path(path)
+        self.model = model
+        reader = _open_reader(self.path)
+        try:
+            self.scan_topic = _pick(reader, self.path, scan_topic, SCAN_TYPES, "scan")
+            if self.scan_topic is None:
+                raise SourceError(f"{self.path}: no PointCloud2 or VelodyneScan topic")
+            self.name = f"{self.path.stem}{self.scan_topic.replace('/', '_')}"
+            self.gt_topic = _pick(reader, self.path, gt_topic, GT_TYPES, "gt")
+            self.yaw_topic = _pick(reader, self.path, yaw_topic, (IMU_TYPE,), "yaw") if yaw_topic else None
+            if self.gt_topic is None:
+                raise SourceError(f"{self.path}: no Odometry or TwistStamped topic for the speed; "
+                                  f"topics: {sorted({c.topic for c in reader.connections})}")
+            self._index_scans(reader)
+            self.speed_stream = self._read_gt(reader, self.gt_topic)
+            self.yaw_stream = self._read_gt(reader, self.yaw_topic) if self.yaw_topic else self.speed_stream
+        finally:
+            reader.close()
+        self._reader = None
+
+    def _index_scans(self, reader) -> None:
+        conns = [c for c in reader.connections if c.topic == self.scan_topic]
+        self.msgtype = conns[0].msgtype
+        log_ns, stamps = [], []
+        try:
+            for _, ns, raw in reader.messages(connections=conns):
+                log_ns.append(ns)
+                stamps.append(_stamp(raw))
+        except Exception as exc:
+            raise SourceError(f"{self.path}: topic {self.scan_topic}: message {len(log_ns)}: unreadable "
+                              f"({type(exc).__name__}: {exc}); the bag is corrupt") from None
+        if not stamps:
+            raise SourceError(f"{self.path}: topic {self.scan_topic} has no messages")
+        self.log_ns = np.array(log_ns, dtype=np.int64)
+        self.frame_numbers = np.arange(len(stamps), dtype=np.int64)
+        self.times = check_times(np.array(stamps), where=f"{self.path} topic {self.scan_topic} (header stamps)")
+
+    def _read_gt(self, reader, topic: str) -> GroundTruthStream:
+        conns = [c for c in reader.connections if c.topic == topic]
+        t, speed, yaw = [], [], []
+        for k, (conn, _, raw) in enumerate(reader.messages(connections=conns)):
+            try:
+                msg = reader.deserialize(raw, conn.msgtype)
+            except Exception as exc:
+                raise SourceError(f"{self.path}: topic {topic}: message {k}: unreadable ({exc})") from None
+            twist = (msg.twist.twist if conn.msgtype == GT_TYPES[0] else msg.twist) if conn.msgtype != IMU_TYPE else None
+            lin = (twist.linear.x, twist.linear.y, twist.linear.z) if twist else (np.nan,) * 3
+            t.append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
+            speed.append(float(np.linalg.norm(lin)))
+            yaw.append(twist.angular.z if twist else msg.angular_velocity.z)
+        if len(t) < 2:
+            raise SourceError(f"{self.path}: topic {topic}: fewer than two ground-truth messages")
+        times = check_times(np.array(t), where=f"{self.path} topic {topic} (header stamps)")
+        return GroundTruthStream(times, np.array(speed), np.array(yaw), f"topic:{topic}")
+
+    def __getstate__(self) -> dict:  # an open reader does not cross processes
+        return {**self.__dict__, "_reader": None}
+
+    def read_points(self, i: int) -> np.ndarray:
+        if self._reader is None:
+            self._reader = _open_reader(self.path)
+        reader = self._reader
+        conns = [c for c in reader.connections if c.topic == self.scan_topic]
+        ns = int(self.log_ns[i])
+        ordinal = int(i - np.searchsorted(self.log_ns, ns))  # several messages may share a log time
+        try:
+            msgs = [(c, raw) for c, _, raw in reader.messages(connections=conns, start=ns, stop=ns + 1)]
+            conn, raw = msgs[ordinal]
+            msg = reader.deserialize(raw, conn.msgtype)
+            if conn.msgtype == SCAN_TYPES[0]:
+                return pointcloud2_to_points(msg)
+            return self._decode_velodyne(msg)
+        except SourceError as exc:
+            raise SourceError(f"{self.describe(i)}: {exc}") from None
+        except Exception as exc:
+            raise SourceError(f"{self.describe(i)}: unreadable scan message ({type(exc).__name__}: {exc})") from None
+
+    def _decode_velodyne(self, msg) -> np.ndarray:
+        vd = require_extra("velodyne_decoder", "pcap")
+        config = vd.Config(model=self.model) if self.model else vd.Config()
+        _, points = vd.ScanDecoder(config).decode_message(msg)
+        return np.asarray(points[:, :4], dtype=np.float32)
+
+    def describe(self, i: int) -> str:
+        return f"{self.path}, topic {self.scan_topic}, frame {int(self.frame_numbers[i])}"
+
+    def labels(self, kept: np.ndarray) -> TransitionLabels:
+        t = self.times[np.asarray(kept)]
+        a = self.speed_stream.labels_for(t)
+        b = self.yaw_stream.labels_for(t) if self.yaw_stream is not self.speed_stream else a
+        src = a.source if b is a else f"{a.source}+{b.source}"
+        return TransitionLabels(a.speed, b.yaw_rate, src)
+
+    def key_options(self) -> dict:
+        return {"scan_topic": self.scan_topic, "gt_topic": self.gt_topic, "yaw_topic": self.yaw_topic}
+
+
+def open_rosbag(path: str | os.PathLike, **opts) -> list[RosbagSequence]:
+    return [RosbagSequence(path, **opts)]
