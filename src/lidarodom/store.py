@@ -312,8 +312,12 @@ class StoreWriter:
         self.spec, self.image_dtype = spec, image_dtype
         self.index = {"format": STORE_FORMAT, "version": STORE_VERSION, "spec": spec.model_dump(mode="json"),
                       "image_dtype": image_dtype, "sequences": []}
-        if (self.root / "store.json").is_file():
-            self._check_existing(Store(self.root))
+        try:
+            if (self.root / "store.json").is_file():
+                self._check_existing(Store(self.root))
+        except BaseException:
+            self.close()
+            raise
 
     def _check_existing(self, existing: Store) -> None:
         if existing.spec != self.spec:
