@@ -161,6 +161,15 @@ class RosbagSequence(Sequence):
     def __getstate__(self) -> dict:  # an open reader does not cross processes
         return {**self.__dict__, "_reader": None}
 
+    def close(self) -> None:
+        """Close the reader kept open for random access (reopened on the next read)."""
+        reader, self._reader = getattr(self, "_reader", None), None
+        if reader is not None:
+            reader.close()
+
+    def __del__(self) -> None:
+        self.close()
+
     def read_points(self, i: int) -> np.ndarray:
         if self._reader is None:
             self._reader = _open_reader(self.path)

@@ -1,0 +1,108 @@
+"""ROS bag source: ROS1 .bag and ROS2 (sqlite3 and mcap) bags written here with rosbags."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from _synthetic import synthetic_scan
+
+from lidarodom.build import build_store
+from lidarodom.sources import SourceError, guess_format, open_source
+
+rosbags = pytest.importorskip("rosbags")
+from rosbags.typesys import Stores, get_typestore  # noqa: E402
+
+N_SCANS, DT, SPEED, YAW = 5, 0.1, 7.5, 0.4
+T0 = 1_700_000_000
+
+
+def _stamp(ts, t):
+    Time = ts.types["builtin_interfaces/msg/Time"]
+    return Time(sec=int(T0 + t), nanosec=int(round((t % 1) * 1e9)))
+
+
+def _header(ts, t, frame="velodyne"):
+    Header = ts.types["std_msgs/msg/Header"]
+    has_seq = any(name == "seq" for name, _ in ts.fielddefs["std_msgs/msg/Header"][1])  # ROS1 only
+    return Header(seq=0, stamp=_stamp(ts, t), frame_id=frame) if has_seq else Header(stamp=_stamp(ts, t),
+                                                                                        frame_id=frame)
+
+
+def _cloud(ts, t, pts):
+    PF = ts.types["sensor_msgs/msg/PointField"]
+    fields = [PF(name=n, offset=4 * k, datatype=7, count=1) for k, n in enumerate(("x", "y", "z", "intensity"))]
+    data = np.ascontiguousarray(pts, dtype="<f4").view(np.uint8).reshape(-1)
+    return ts.types["sensor_msgs/msg/PointCloud2"](header=_header(ts, t), height=1, width=len(pts), fields=fields,
+                                                   is_bigendian=False, point_step=16, row_step=16 * len(pts),
+                                                   data=data, is_dense=True)
+
+
+def _twist(ts, t):
+    V3 = ts.types["geometry_msgs/msg/Vector3"]
+    twist = ts.types["geometry_msgs/msg/Twist"](linear=V3(x=SPEED, y=0.0, z=0.0), angular=V3(x=0.0, y=0.0, z=YAW))
+    return ts.types["geometry_msgs/msg/TwistStamped"](header=_header(ts, t, "base_link"), twist=twist)
+
+
+def _messages(ts):
+    for k in range(N_SCANS):
+        yield "/velodyne_points", "sensor_msgs/msg/PointCloud2", k * DT, _cloud(ts, k * DT, synthetic_scan(k))
+    for k in range(int(N_SCANS * DT / 0.02) + 2):
+        yield "/vehicle/twist", "geometry_msgs/msg/TwistStamped", k * 0.02 - 0.01, _twist(ts, k * 0.02 - 0.01)
+
+
+def write_bag(path, kind: str):
+    if kind == "ros1":
+        from rosbags.rosbag1 import Writer
+
+        ts, writer, ser = get_typestore(Stores.ROS1_NOETIC), Writer(path), "serialize_ros1"
+    else:
+        from rosbags.rosbag2 import StoragePlugin, Writer
+
+        plugin = StoragePlugin.MCAP if kind == "mcap" else StoragePlugin.SQLITE3
+        ts, writer, ser = get_typestore(Stores.ROS2_HUMBLE), Writer(path, version=9, storage_plugin=plugin), \
+            "serialize_cdr"
+    conns = {}
+    with writer:
+        for topic, msgtype, t, msg in sorted(_messages(ts), key=lambda m: m[2]):
+            if topic not in conns:
+                conns[topic] = writer.add_connection(topic, msgtype, typestore=ts)
+            writer.write(conns[topic], int((T0 + t) * 1e9), getattr(ts, ser)(msg, msgtype))
+    return path
+
+
+@pytest.mark.parametrize("kind", ["ros1", "sqlite3", "mcap"])
+def test_bag_round_trip(tmp_path, kind):
+    path = write_bag(tmp_path / ("drive.bag" if kind == "ros1" else "drive"), kind)
+    assert guess_format(path) == "rosbag"
+    (seq,) = open_source(path)
+    assert seq.scan_topic == "/velodyne_points" and seq.gt_topic == "/vehicle/twist"
+    assert len(seq) == N_SCANS
+    np.testing.assert_allclose(np.diff(seq.times), DT, atol=1e-6)
+    for k in (3, 0, 4):  # random access
+        np.testing.assert_array_equal(seq[k].points, synthetic_scan(k))
+    lab = seq.labels(np.arange(N_SCANS))
+    np.testing.assert_allclose(lab.speed, SPEED)
+    np.testing.assert_allclose(lab.yaw_rate, YAW)
+    (rep,) = build_store([seq], tmp_path / "s", workers=1)
+    assert rep.pairs == N_SCANS - 1 and rep.label_source == "topic:/vehicle/twist"
+
+
+def test_unknown_topic_is_an_error_listing_topics(tmp_path):
+    path = write_bag(tmp_path / "drive.bag", "ros1")
+    with pytest.raises(SourceError, match=r"no topic '/points'; topics: \['/vehicle/twist', '/velodyne_points'\]"):
+        open_source(path, scan_topic="/points")
+    with pytest.raises(SourceError, match="is geometry_msgs/msg/TwistStamped, expected"):
+        open_source(path, scan_topic="/vehicle/twist")
+
+
+def test_corrupted_bag_is_an_error_naming_the_file(tmp_path):
+    path = write_bag(tmp_path / "drive.bag", "ros1")
+    data = bytearray(path.read_bytes())
+    bad = tmp_path / "cut.bag"
+    bad.write_bytes(bytes(data[: len(data) // 2]))
+    with pytest.raises(SourceError, match="cut.bag"):
+        open_source(bad)
+    garbage = tmp_path / "garbage.bag"
+    garbage.write_bytes(b"#ROSBAG V2.0\n" + bytes(200))
+    with pytest.raises(SourceError, match="garbage.bag: cannot open as a ROS bag"):
+        open_source(garbage)
