@@ -28,6 +28,7 @@ __all__ = [
     "make_pair",
     "mirror_image",
     "check_points",
+    "field_of_view_mask",
 ]
 
 
@@ -205,6 +206,25 @@ def _candidates(points: np.ndarray, spec: ImageSpec) -> tuple[int, tuple[np.ndar
     buffers = _scratch_buffers(points.shape[0], points.dtype)
     n = gather_candidates(points, spec.r_min, math.tan(math.radians(top)), math.tan(math.radians(bottom)), *buffers)
     return n, buffers
+
+
+def field_of_view_mask(points: np.ndarray, *, spec: ImageSpec = PAPER_SPEC) -> np.ndarray:
+    """Boolean (N,): the points that the data image of ``spec`` uses (rows, sectors, r_min).
+
+    For giving a classical method (ICP) exactly the field of view the network sees.
+    """
+    check_points(points)
+    p = points[:, :3].astype(np.float64)
+    with np.errstate(invalid="ignore"):
+        r = np.sqrt((p**2).sum(axis=1))
+        e = np.degrees(np.arctan2(p[:, 2], np.hypot(p[:, 0], p[:, 1])))
+        a = np.degrees(np.arctan2(p[:, 1], p[:, 0])) % 360.0
+        row = np.floor((spec.elevation_top_deg - e) / spec.row_height_deg)
+        keep = np.isfinite(r) & (r >= spec.r_min) & (row >= 0) & (row < spec.n_rows)
+        in_sector = np.zeros(len(p), dtype=bool)
+        for start, stop in spec.sectors_deg:
+            in_sector |= (a >= start) & (a < stop)
+    return keep & in_sector
 
 
 def make_pair(image_t: np.ndarray, image_t_minus_1: np.ndarray) -> np.ndarray:
