@@ -162,12 +162,13 @@ def make_image(points: np.ndarray, *, spec: ImageSpec = PAPER_SPEC) -> np.ndarra
     check_points(points)
     ranges = np.full(spec.shape, np.inf)
     if points.shape[0]:
-        n, (xs, ys, zs, rho2s, r2s) = _candidates(points, spec)
+        n, (xs, ys, zs, rho2s, r2s, *outputs) = _candidates(points, spec)
+        rhos, elevation, azimuth, rs = (buf[:n] for buf in outputs)
         # Vectorised roots and trigonometry (SIMD in numpy) beat scalar calls in the loop 5x.
-        rhos = np.sqrt(rho2s[:n])
-        elevation = np.arctan2(zs[:n], rhos)
-        azimuth = np.arctan2(ys[:n], xs[:n])
-        rs = np.sqrt(r2s[:n])
+        np.sqrt(rho2s[:n], out=rhos)
+        np.arctan2(zs[:n], rhos, out=elevation)
+        np.arctan2(ys[:n], xs[:n], out=azimuth)
+        np.sqrt(r2s[:n], out=rs)
         starts = np.array([a for a, _ in spec.sectors_deg], dtype=np.float64)
         stops = np.array([b for _, b in spec.sectors_deg], dtype=np.float64)
         offsets = np.concatenate([[0], np.cumsum(spec.sector_columns)]).astype(np.int64)
@@ -194,17 +195,18 @@ def _scratch_buffers(m: int, dtype: np.dtype) -> tuple[np.ndarray, ...]:
     cached = getattr(_scratch, key, None)
     if cached is None or cached[0].shape[0] < m:
         size = max(m, 1 << 15)
-        cached = tuple(np.empty(size, dtype=dtype) for _ in range(5))
+        cached = tuple(np.empty(size, dtype=dtype) for _ in range(9))
         setattr(_scratch, key, cached)
     return cached
 
 
 def _candidates(points: np.ndarray, spec: ImageSpec) -> tuple[int, tuple[np.ndarray, ...]]:
-    """Points that may land in a row: contiguous x, y, z, rho² and r², all in the input's precision."""
+    """Points that may land in a row: contiguous x, y, z, rho² and r² in the input's precision,
+    followed by four output buffers of the same size (rho, elevation, azimuth, r)."""
     top = min(spec.elevation_top_deg + _BAND_MARGIN_DEG, 89.999)
     bottom = max(spec.elevation_top_deg - spec.n_rows * spec.row_height_deg - _BAND_MARGIN_DEG, -89.999)
     buffers = _scratch_buffers(points.shape[0], points.dtype)
-    n = gather_candidates(points, spec.r_min, math.tan(math.radians(top)), math.tan(math.radians(bottom)), *buffers)
+    n = gather_candidates(points, spec.r_min, math.tan(math.radians(top)), math.tan(math.radians(bottom)), *buffers[:5])
     return n, buffers
 
 
