@@ -11,6 +11,7 @@ from lidarodom.cli.app import app
 from lidarodom.cli import image_cmd  # noqa: E402,F401
 from lidarodom.cli import build_cmd  # noqa: E402,F401
 from lidarodom.cli import info_cmd  # noqa: E402,F401
+from lidarodom.cli import simulate_cmd  # noqa: E402,F401
 
 
 def main() -> None:

@@ -1,0 +1,171 @@
+"""A spinning multi-beam LiDAR sweeping the town from a moving vehicle.
+
+One revolution takes 1/rotation_hz seconds and is cut at a fixed azimuth
+(behind the car, where the data image does not look).  It starts at a random
+fraction of an azimuth step (a new one each revolution, in 0.01-degree steps
+as a VLP-16 reports azimuth), so that rays do not sit on image column edges.
+The head turns clockwise seen from above, as Velodyne sensors do.  With motion
+distortion on, every column is fired from the pose of the vehicle at its own
+firing time and the point is expressed in the sensor frame of that instant,
+as a real driver delivers raw points; with it off, the whole scan is fired
+from the pose at the scan time (the end of the sweep).
+
+Returns are lost beyond range, into the sky, more often at grazing incidence
+and on dark surfaces (a detection probability that falls with
+albedo x cos(incidence) / range^2), and at random (dropouts).  Ranges get
+Gaussian noise and are quantised like the packet format.  Reflectivity is a
+byte as in Velodyne packets (0-100 diffuse, 101-255 retro-reflective);
+intensity = byte / 255.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from lidarodom.sensors import SensorModel
+from lidarodom.sim.raycast import RayCaster, cast_nearest
+
+__all__ = ["LidarConfig", "LidarSweep", "sweep", "laser_azimuth_offsets", "laser_vertical_offsets"]
+
+# VLP-16 manual: one laser fires every 2.304 us, a firing sequence every 55.296 us.
+VLP16_LASER_DT_S = 2.304e-6
+VLP16_SEQUENCE_DT_S = 55.296e-6
+# VLP-16 manual, vertical correction per laser (firing order): the lasers sit
+# a few millimetres above or below the optical centre.
+VLP16_VERTICAL_OFFSETS_M = np.array(
+    [11.2, -0.7, 9.7, -2.2, 8.1, -3.7, 6.6, -5.1, 5.1, -6.6, 3.7, -8.1, 2.2, -9.7, 0.7, -11.2]
+) * 1e-3
+
+
+class LidarConfig(BaseModel):
+    """How the simulated sensor behaves (beyond its data sheet, :class:`SensorModel`)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    motion_distortion: bool = True
+    random_phase: bool = True
+    cut_azimuth_deg: float = Field(180.0, description="where a revolution starts and ends (180 = behind)")
+    dropout_probability: float = Field(0.01, ge=0, le=1)
+    detection_range_m: float = Field(
+        100.0, gt=0, description="range at which a 10% target at normal incidence returns with p=0.63"
+    )
+    range_noise_std_m: float | None = Field(None, ge=0, description="None: the sensor's data-sheet value")
+    reflectivity_noise: float = Field(2.0, ge=0, description="1-sigma, in reflectivity units")
+
+
+@dataclass
+class LidarSweep:
+    """One revolution as the sensor reports it, column by column (firing order)."""
+
+    ranges_m: np.ndarray  # float32 (n_cols, n_beams), 0 where there is no return
+    reflectivity: np.ndarray  # uint8 (n_cols, n_beams)
+    azimuth_rad: np.ndarray  # float64 (n_cols, n_beams), sensor frame, counter-clockwise from x
+    elevation_rad: np.ndarray  # float64 (n_beams,)
+    vertical_offset_m: np.ndarray  # float64 (n_beams,), laser height above the optical centre
+    column_times: np.ndarray  # float64 (n_cols,), absolute (drive) time of each firing column
+    t_end: float
+
+    @property
+    def first_azimuth_deg(self) -> float:
+        return float(np.degrees(self.azimuth_rad[0, 0]))
+
+    def points(self) -> np.ndarray:
+        """float32 (N, 4): x, y, z (sensor frame at firing time), intensity; returns only."""
+        valid = self.ranges_m > 0
+        r = self.ranges_m[valid].astype(np.float64)
+        az = self.azimuth_rad[valid]
+        el = np.broadcast_to(self.elevation_rad, self.ranges_m.shape)[valid]
+        ce = np.cos(el)
+        out = np.empty((r.size, 4), np.float32)
+        out[:, 0] = r * ce * np.cos(az)
+        out[:, 1] = r * ce * np.sin(az)
+        out[:, 2] = r * np.sin(el) + np.broadcast_to(self.vertical_offset_m, self.ranges_m.shape)[valid]
+        out[:, 3] = self.reflectivity[valid] / 255.0
+        return out
+
+    def point_times(self) -> np.ndarray:
+        """Firing time of every returned point (same order as :meth:`points`)."""
+        valid = self.ranges_m > 0
+        return np.broadcast_to(self.column_times[:, None], self.ranges_m.shape)[valid]
+
+
+def laser_azimuth_offsets(sensor: SensorModel) -> np.ndarray:
+    """Azimuth lag (rad, >= 0) of each laser behind its column: lasers fire one after another."""
+    if sensor.n_beams != 16:
+        return np.zeros(sensor.n_beams)  # HDL lasers fire in simultaneous groups: ignored
+    step = np.radians(sensor.azimuth_resolution_deg)
+    return np.arange(16) * VLP16_LASER_DT_S / VLP16_SEQUENCE_DT_S * step
+
+
+def laser_vertical_offsets(sensor: SensorModel) -> np.ndarray:
+    """Height (m) of each laser above the sensor origin (VLP-16 manual; 0 for others)."""
+    return VLP16_VERTICAL_OFFSETS_M.copy() if sensor.n_beams == 16 else np.zeros(sensor.n_beams)
+
+
+def column_layout(sensor: SensorModel, cfg: LidarConfig, t_end: float, rng: np.random.Generator):
+    """Column azimuths (rad, decreasing: clockwise) and firing times of one revolution."""
+    n_cols = int(round(360.0 / sensor.azimuth_resolution_deg))
+    step_deg = 360.0 / n_cols
+    phase_deg = 0.0
+    if cfg.random_phase:
+        phase_deg = 0.01 * rng.integers(0, max(int(round(step_deg / 0.01)), 1))
+    frac = (phase_deg + step_deg * np.arange(n_cols)) / 360.0
+    azimuth = np.radians(cfg.cut_azimuth_deg) - 2 * np.pi * frac
+    period = 1.0 / sensor.rotation_hz
+    times = t_end - period + frac * period
+    return azimuth, times
+
+
+def sweep(sensor: SensorModel, cfg: LidarConfig, pose_at, casters: list[RayCaster],
+          t_end: float, rng: np.random.Generator) -> LidarSweep:
+    """Simulate the revolution that ends at ``t_end``.
+
+    ``pose_at(times) -> (x, y, yaw)`` gives the sensor's planar pose (world
+    frame, arrays) at the given times; the sensor sits ``mount_height_m`` above
+    the road.
+    """
+    col_az, col_t = column_layout(sensor, cfg, t_end, rng)
+    az = col_az[:, None] - laser_azimuth_offsets(sensor)[None, :]
+    el = sensor.elevations_rad()
+    x, y, yaw = pose_at(col_t if cfg.motion_distortion else np.full(1, t_end))
+    ce, se = np.cos(el)[None, :], np.sin(el)[None, :]
+    world_az = az + np.asarray(yaw)[:, None]
+    n_rays = az.size
+    dirs = np.empty((n_rays, 3), np.float32)
+    dirs[:, 0] = (ce * np.cos(world_az)).ravel()
+    dirs[:, 1] = (ce * np.sin(world_az)).ravel()
+    dirs[:, 2] = np.broadcast_to(se, az.shape).ravel()
+    origins = np.empty((n_rays, 3), np.float32)
+    origins[:, 0] = np.broadcast_to(np.asarray(x)[:, None], az.shape).ravel()
+    origins[:, 1] = np.broadcast_to(np.asarray(y)[:, None], az.shape).ravel()
+    dz = laser_vertical_offsets(sensor)
+    origins[:, 2] = np.broadcast_to(sensor.mount_height_m + dz[None, :], az.shape).ravel()
+    hits = cast_nearest(casters, origins, dirs, sensor.max_range_m)
+    ranges, refl = _returns(sensor, cfg, hits, rng)
+    return LidarSweep(ranges.reshape(az.shape), refl.reshape(az.shape), az, el, dz, col_t, float(t_end))
+
+
+def _returns(sensor: SensorModel, cfg: LidarConfig, hits, rng):
+    """Detection, noise and quantisation: (ranges with 0 = none, reflectivity bytes)."""
+    n = len(hits.range_m)
+    r = hits.range_m.astype(np.float64)
+    albedo = hits.albedo.astype(np.float64)
+    retro = hits.retro
+    signal = np.where(retro, 1.0, albedo * hits.cos_incidence)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        q = signal / (0.1 * (r / cfg.detection_range_m) ** 2)
+    p_detect = (1.0 - np.exp(-np.nan_to_num(q, nan=0.0, posinf=0.0) ** 2)) * (1.0 - cfg.dropout_probability)
+    detected = np.isfinite(r) & (rng.random(n) < p_detect)
+    sigma = sensor.range_noise_std_m if cfg.range_noise_std_m is None else cfg.range_noise_std_m
+    noisy = r + rng.normal(0.0, sigma, n)
+    res = sensor.range_resolution_m
+    noisy = np.round(noisy / res) * res
+    keep = detected & (noisy >= sensor.min_range_m) & (noisy <= sensor.max_range_m)
+    diffuse = 100.0 * albedo * (0.6 + 0.4 * hits.cos_incidence) + rng.normal(0, cfg.reflectivity_noise, n)
+    strong = rng.uniform(180.0, 255.0, n)
+    refl = np.clip(np.where(retro, strong, np.clip(diffuse, 1.0, 100.0)), 0, 255).round().astype(np.uint8)
+    ranges = np.where(keep, noisy, 0.0).astype(np.float32)
+    return ranges, np.where(keep, refl, 0).astype(np.uint8)

@@ -1,0 +1,225 @@
+"""The simulation: a town, drives through it, and the LiDAR frames of each drive, streamed.
+
+:func:`iter_frames` (or :meth:`Simulation.iter_frames`) yields one
+:class:`SimFrame` per scan without touching the disk, so a long drive can go
+straight into the dataset store; :mod:`lidarodom.sim.writer` writes the same
+frames in the KITTI Odometry layout.  Every random draw comes from a
+generator seeded by (seed, purpose, drive, frame), so the same configuration
+gives the same frames in any order of consumption.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from typing import Iterator, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from lidarodom.geometry import transform_from_xy_yaw
+from lidarodom.sensors import SensorModel, get_sensor
+from lidarodom.sim.instruments import InstrumentConfig, InstrumentStreams, measure
+from lidarodom.sim.lidar import LidarConfig, LidarSweep, sweep
+from lidarodom.sim.network import StreetNetwork, TownConfig
+from lidarodom.sim.raycast import RayCaster
+from lidarodom.sim.traffic import Traffic, TrafficConfig
+from lidarodom.sim.vehicle import DriveStyle, Trajectory, plan_trajectory, random_walk
+from lidarodom.sim.world import World, build_world
+
+__all__ = ["DriveConfig", "SimConfig", "SimFrame", "Drive", "Simulation", "iter_frames"]
+
+log = logging.getLogger(__name__)
+
+_WORLD, _ROUTE, _TRAFFIC, _LIDAR, _INSTR = range(5)  # purposes of the random streams
+
+
+class DriveConfig(BaseModel):
+    """One drive = one KITTI sequence."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    sequence: str = Field("00", pattern=r"^\d{2}$")
+    role: Literal["train", "test"] = "train"
+    n_frames: int = Field(100, ge=2)
+    areas: Literal["A", "B", "AB"] = Field("A", description="AB: first in A, then across to B")
+    fraction_in_a: float = Field(0.55, gt=0, lt=1, description="for AB: share of the time in A")
+    skip_s: float = Field(0.0, ge=0, description="start recording this long after the car set off")
+    style: DriveStyle = Field(default_factory=DriveStyle)
+
+
+class SimConfig(BaseModel):
+    """Everything that defines a simulation (the presets are instances of it)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    seed: int = 0
+    preset: str = "custom"
+    sensor: str = "vlp16"
+    town: TownConfig = Field(default_factory=TownConfig)
+    drives: list[DriveConfig] = Field(default_factory=lambda: [DriveConfig()])
+    lidar: LidarConfig = Field(default_factory=LidarConfig)
+    instruments: InstrumentConfig = Field(default_factory=InstrumentConfig)
+    traffic: TrafficConfig = Field(default_factory=TrafficConfig)
+
+
+@dataclass
+class SimFrame:
+    """One scan and its ground truth."""
+
+    sequence: str
+    index: int
+    role: str  # "train" | "test"
+    area: str  # "A" | "B"
+    time_s: float  # scan time = end of the sweep, from the start of the drive
+    points: np.ndarray  # float32 (N, 4): x, y, z in the sensor frame, intensity in [0, 1]
+    T_world_lidar: np.ndarray  # (4, 4) sensor pose at the scan time
+    speed: float  # true speed [m/s] at the scan time
+    yaw_rate: float  # true yaw rate [rad/s] at the scan time
+    sweep: LidarSweep = field(repr=False)  # column-wise raw data (for the pcap writer)
+
+
+@dataclass
+class Drive:
+    """A planned drive: its trajectory, frame times, areas and instrument streams."""
+
+    config: DriveConfig
+    trajectory: Trajectory
+    frame_times: np.ndarray  # (n_frames,) scan times
+    frame_areas: np.ndarray  # (n_frames,) "A" | "B"
+    T_world_lidar: np.ndarray  # (n_frames, 4, 4)
+    instruments: InstrumentStreams
+    traffic: Traffic
+
+    @property
+    def distance_m(self) -> float:
+        s = self.trajectory.sample(self.frame_times[[0, -1]])["s"]
+        return float(s[1] - s[0])
+
+
+def _rng(seed: int, *keys: int) -> np.random.Generator:
+    return np.random.default_rng([seed, *keys])
+
+
+def _route_for(net: StreetNetwork, cfg: DriveConfig, length_m: float, length_a_m: float, rng) -> list[int]:
+    """Node list for a drive: a walk in A, in B, or ``length_a_m`` in A then along the link into B."""
+    turn = cfg.style.turn_weight
+    if cfg.areas in ("A", "B"):
+        return random_walk(net, int(rng.choice(net.nodes_in(cfg.areas))), length_m, rng,
+                           areas=(cfg.areas,), turn_weight=turn)
+    link = net.link_nodes
+    walk_a = random_walk(net, _start_near_link(net, length_a_m, rng), length_a_m, rng, areas=("A",),
+                         turn_weight=turn)
+    to_link = net.shortest_path(walk_a[-1], link[0])
+    b_rng = np.random.default_rng(rng.integers(2**63))  # the B part does not depend on the A part's length
+    walk_b = random_walk(net, link[-1], length_m, b_rng, areas=("B",), turn_weight=turn, previous=link[-2])
+    return walk_a + to_link[1:] + link[1:-1] + walk_b
+
+
+def _path_length(net: StreetNetwork, nodes: list[int]) -> float:
+    return float(np.sum(np.linalg.norm(np.diff(net.xy[nodes], axis=0), axis=1)))
+
+
+def _start_near_link(net: StreetNetwork, length_a_m: float, rng) -> int:
+    """A start node in A from which the link road is at most about ``length_a_m`` away."""
+    nodes = net.nodes_in("A")
+    dist = np.array([_path_length(net, net.shortest_path(n, net.link_nodes[0])) for n in nodes])
+    ok = [n for n, d in zip(nodes, dist) if d <= 0.6 * length_a_m]
+    return int(rng.choice(ok)) if ok else int(nodes[int(np.argmin(dist))])
+
+
+def _plan_route(world: World, cfg: DriveConfig, sim: SimConfig, index: int, duration: float) -> Trajectory:
+    """Plan until the trajectory is long enough (and, for AB, until A takes about its share)."""
+    net = world.network
+    length = duration * 7.0 + 200.0
+    length_a = cfg.fraction_in_a * duration * 6.0
+    best, best_err = None, np.inf
+    for attempt in range(8):
+        rng = _rng(sim.seed, _ROUTE, index)
+        traj = plan_trajectory(net, _route_for(net, cfg, length, length_a, rng), cfg.style, rng)
+        if traj.duration < duration:
+            length *= 1.6
+            continue
+        if cfg.areas != "AB":
+            return traj
+        t = np.arange(cfg.skip_s, duration, 0.1)
+        in_b = np.flatnonzero(traj.sample(t)["x"] >= net.x_split)
+        t_cross = t[in_b[0]] if in_b.size else 2 * duration
+        err = abs((t_cross - cfg.skip_s) / (duration - cfg.skip_s) - cfg.fraction_in_a)
+        if err < best_err:
+            best, best_err = traj, err
+        if err < 0.03:
+            break
+        length_a *= 0.5 + 0.5 * cfg.fraction_in_a * duration / max(t_cross, 1.0)
+    if best is None:
+        raise RuntimeError(f"could not plan a drive of {duration:.0f} s for sequence {cfg.sequence}")
+    return best
+
+
+def plan_drive(world: World, cfg: DriveConfig, sim: SimConfig, index: int, sensor: SensorModel) -> Drive:
+    """Route, trajectory, frame times, instruments and traffic of one drive."""
+    period = 1.0 / sensor.rotation_hz
+    duration = cfg.n_frames * period
+    traj = _plan_route(world, cfg, sim, index, duration + period + cfg.skip_s)
+    traj.t = traj.t - cfg.skip_s  # recording time 0 = skip_s into the drive
+    traj.traffic_stops = [(s, t0 - cfg.skip_s, t1 - cfg.skip_s) for s, t0, t1 in traj.traffic_stops]
+    times = period * np.arange(1, cfg.n_frames + 1)
+    st = traj.sample(times)
+    poses = transform_from_xy_yaw(st["x"], st["y"], st["yaw"], sensor.mount_height_m)
+    instruments = measure(traj, float(times[-1]), sim.instruments, _rng(sim.seed, _INSTR, index))
+    traffic = Traffic(world, sim.traffic, traj, float(times[-1]) + 1.0, _rng(sim.seed, _TRAFFIC, index))
+    return Drive(cfg, traj, times, world.network.area_of_xy(st["x"]), poses, instruments, traffic)
+
+
+class Simulation:
+    """A built town plus planned drives; frames are rendered on demand."""
+
+    def __init__(self, config: SimConfig) -> None:
+        self.config = config
+        self.sensor = get_sensor(config.sensor)
+        sequences = [d.sequence for d in config.drives]
+        if len(set(sequences)) != len(sequences):
+            raise ValueError(f"sequence ids must be unique, got {sequences}")
+        self.world = build_world(config.town, int(np.random.SeedSequence([config.seed, _WORLD]).generate_state(1)[0]))
+        self._static = RayCaster(self.world.vertices, self.world.faces, self.world.materials)
+        self.drives = [plan_drive(self.world, d, config, i, self.sensor) for i, d in enumerate(config.drives)]
+        log.info("town of %d triangles, %d drives", self.world.n_triangles, len(self.drives))
+
+    @property
+    def n_frames(self) -> int:
+        return sum(d.config.n_frames for d in self.drives)
+
+    def render(self, drive_index: int, frame: int) -> SimFrame:
+        """Simulate scan ``frame`` of drive ``drive_index``."""
+        drive = self.drives[drive_index]
+        t_end = float(drive.frame_times[frame])
+        traj = drive.trajectory
+
+        def pose_at(times):
+            st = traj.sample(times)
+            return st["x"], st["y"], st["yaw"]
+
+        period = 1.0 / self.sensor.rotation_hz
+        xy = drive.T_world_lidar[frame, :2, 3]
+        dynamic = drive.traffic.caster_at(t_end - period / 2, xy)
+        rng = _rng(self.config.seed, _LIDAR, drive_index, frame)
+        sw = sweep(self.sensor, self.config.lidar, pose_at, [self._static, dynamic], t_end, rng)
+        st = traj.sample(np.array([t_end]))
+        return SimFrame(
+            sequence=drive.config.sequence, index=frame, role=drive.config.role,
+            area=str(drive.frame_areas[frame]), time_s=t_end, points=sw.points(),
+            T_world_lidar=drive.T_world_lidar[frame], speed=float(st["speed"][0]),
+            yaw_rate=float(st["yaw_rate"][0]), sweep=sw,
+        )
+
+    def iter_frames(self, drive_index: int | None = None) -> Iterator[SimFrame]:
+        """All frames of one drive (or of all drives, in order)."""
+        indices = range(len(self.drives)) if drive_index is None else [drive_index]
+        for i in indices:
+            for k in range(self.drives[i].config.n_frames):
+                yield self.render(i, k)
+
+
+def iter_frames(config: SimConfig) -> Iterator[SimFrame]:
+    """Stream every frame of every drive of ``config`` (no files written)."""
+    yield from Simulation(config).iter_frames()

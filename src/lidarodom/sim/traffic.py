@@ -1,0 +1,120 @@
+"""Moving things: other cars driving the network, a car ahead at traffic stops, pedestrians.
+
+Other cars random-walk the streets of their area with their own speed
+profiles (so the ego meets cars ahead, oncoming on two-way streets and
+crossing at intersections); they do not react to the ego, which is why the
+ones within a few metres of the sensor are not drawn.  When the ego stops
+behind traffic, a car is placed ahead of it on its own path, stops with it
+and drives off first.  Pedestrians walk up and down sidewalks or across
+streets.  Everything is posed at the middle of each sweep and cast as a
+small per-scan Embree scene.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from lidarodom.sim.meshes import MATERIAL_ID, boxes_mesh
+from lidarodom.sim.raycast import RayCaster
+from lidarodom.sim.vehicle import DriveStyle, Trajectory, plan_trajectory, random_walk
+from lidarodom.sim.world import World
+
+__all__ = ["TrafficConfig", "Traffic"]
+
+
+class TrafficConfig(BaseModel):
+    """How much moves around the ego vehicle."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    cars_area_a: int = Field(30, ge=0)
+    cars_area_b: int = Field(20, ge=0)
+    pedestrians_area_a: int = Field(80, ge=0)
+    pedestrians_area_b: int = Field(25, ge=0)
+    lead_cars: bool = Field(True, description="a car ahead when the ego stops behind traffic")
+    draw_radius_m: float = Field(100.0, gt=0)
+    min_distance_m: float = Field(4.0, ge=0, description="cars closer than this to the sensor are not drawn")
+
+
+_OTHER_DRIVERS = DriveStyle(stop_probability=0.25, traffic_stops_per_km=0.0, turn_weight=1.0,
+                            street_speed_kmh=(25.0, 50.0))
+
+
+class Traffic:
+    """All moving objects of one drive (time 0 = start of the drive)."""
+
+    def __init__(self, world: World, cfg: TrafficConfig, ego: Trajectory, duration_s: float,
+                 rng: np.random.Generator) -> None:
+        self.cfg = cfg
+        self.ego = ego
+        net = world.network
+        self.cars: list[tuple[Trajectory, float, float, bool]] = []  # trajectory, length, width, dark
+        for area, count in (("A", cfg.cars_area_a), ("B", cfg.cars_area_b)):
+            nodes = net.nodes_in(area)
+            for _ in range(count):
+                route = random_walk(net, int(rng.choice(nodes)), duration_s * 14.0 + 100.0, rng, areas=(area,),
+                                    turn_weight=1.0)
+                style = _OTHER_DRIVERS.model_copy(update={"start_dwell_s": float(rng.uniform(0, 30))})
+                traj = plan_trajectory(net, route, style, rng)
+                self.cars.append((traj, rng.uniform(3.8, 4.8), rng.uniform(1.7, 1.9), bool(rng.random() < 0.5)))
+        paths = world.walkways + world.crossings
+        n_peds = cfg.pedestrians_area_a + cfg.pedestrians_area_b
+        self.peds = []
+        if paths and n_peds:
+            area_of = net.area_of_xy(np.array([p[0][0] for p in paths]))
+            for area, count in (("A", cfg.pedestrians_area_a), ("B", cfg.pedestrians_area_b)):
+                pool = np.flatnonzero(area_of == area)
+                for k in rng.choice(pool, size=count) if pool.size else []:
+                    p0, p1 = paths[int(k)]
+                    self.peds.append((p0, p1, rng.uniform(0.9, 1.6), rng.uniform(0, 2)))
+
+    def _lead_car(self, t: float):
+        """(x, y, yaw) of the car ahead while the ego waits behind it, else None."""
+        for s_stop, t0, t1 in self.ego.traffic_stops:
+            if t0 - 8.0 <= t <= t1 + 10.0:
+                st = self.ego.sample(np.array([t]))
+                s = st["s"][0] + 7.0 + 1.5 * st["speed"][0] + (1.5 * (t - t1) ** 2 if t > t1 else 0.0)
+                pose = self.ego.state_at_s(np.array([s]))
+                return pose["x"][0], pose["y"][0], pose["yaw"][0]
+        return None
+
+    def boxes_at(self, t: float, sensor_xy: np.ndarray):
+        """Boxes (centres, sizes, yaws, material ids) of everything near the sensor at time t."""
+        centers, sizes, yaws, mats = [], [], [], []
+        r2_max, r2_min = self.cfg.draw_radius_m ** 2, self.cfg.min_distance_m ** 2
+
+        def car(x, y, yaw, length, width, dark):
+            d2 = (x - sensor_xy[0]) ** 2 + (y - sensor_xy[1]) ** 2
+            if not r2_min < d2 < r2_max:
+                return
+            back = -0.15 * length
+            centers.extend([(x, y, 0.6), (x + np.cos(yaw) * back, y + np.sin(yaw) * back, 1.25)])
+            sizes.extend([(length, width, 0.8), (0.55 * length, width - 0.1, 0.5)])
+            yaws.extend([yaw, yaw])
+            mats.extend([MATERIAL_ID["car_dark" if dark else "car_light"], MATERIAL_ID["car_glass"]])
+
+        tt = np.array([t])
+        for traj, length, width, dark in self.cars:
+            st = traj.sample(tt)
+            car(st["x"][0], st["y"][0], st["yaw"][0], length, width, dark)
+        if self.cfg.lead_cars:
+            lead = self._lead_car(t)
+            if lead is not None:
+                car(*lead, 4.5, 1.8, False)
+        for p0, p1, speed, phase in self.peds:
+            length = float(np.linalg.norm(p1 - p0))
+            u = (phase + speed * t / max(length, 1e-3)) % 2.0
+            xy = p0 + (p1 - p0) * (u if u < 1 else 2 - u)
+            if np.sum((xy - sensor_xy) ** 2) < r2_max:
+                centers.append((xy[0], xy[1], 0.9))
+                sizes.append((0.45, 0.6, 1.75))
+                yaws.append(float(np.arctan2(*(p1 - p0)[::-1])))
+                mats.append(MATERIAL_ID["person"])
+        return np.array(centers).reshape(-1, 3), np.array(sizes).reshape(-1, 3), np.array(yaws), np.array(mats)
+
+    def caster_at(self, t: float, sensor_xy: np.ndarray) -> RayCaster:
+        """A small Embree scene of everything that moves, posed at time t."""
+        centers, sizes, yaws, mats = self.boxes_at(t, sensor_xy)
+        v, f = boxes_mesh(centers, sizes, yaws)
+        return RayCaster(v, f, np.repeat(mats.astype(np.int16), 12))

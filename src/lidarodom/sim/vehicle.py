@@ -1,0 +1,189 @@
+"""The ego vehicle (and the other cars): a route planner and a speed profile.
+
+The route is a random walk over the directed street network (no U-turns,
+turns weighted up to make drives curve-rich).  The speed profile along the
+path respects a per-street target speed (up to 50 km/h), a lateral
+acceleration limit and a yaw-rate limit in bends, stops at some stop lines
+and behind traffic, and accelerates/brakes within limits (forward/backward
+passes on v^2).  The result is a :class:`Trajectory` that can be sampled at any
+time: position, heading, speed and yaw rate (= speed x curvature).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numba
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from lidarodom.sim.network import StreetNetwork
+from lidarodom.sim.path import PathGeometry, build_path
+
+__all__ = ["DriveStyle", "Trajectory", "random_walk", "plan_trajectory"]
+
+log = logging.getLogger(__name__)
+
+
+class DriveStyle(BaseModel):
+    """How a vehicle drives."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    street_speed_kmh: tuple[float, float] = (30.0, 50.0)
+    max_lateral_accel: float = Field(3.0, gt=0, description="m/s^2 in bends")
+    max_yaw_rate_degs: float = Field(29.0, gt=0)
+    max_accel: float = Field(2.2, gt=0, description="m/s^2")
+    max_brake: float = Field(2.8, gt=0, description="m/s^2 (deceleration)")
+    stop_probability: float = Field(0.3, ge=0, le=1, description="per stop line")
+    stop_dwell_s: tuple[float, float] = (2.0, 12.0)
+    traffic_stops_per_km: float = Field(0.6, ge=0, description="stops behind a car ahead")
+    traffic_dwell_s: tuple[float, float] = (2.0, 8.0)
+    turn_weight: float = Field(2.5, gt=0, description="weight of a turn vs. 1 for straight on")
+    start_dwell_s: float = Field(1.0, ge=0)
+
+
+@dataclass
+class Trajectory:
+    """A vehicle's motion: samples in arc length, with duplicate samples for standstills."""
+
+    t: np.ndarray
+    s: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    yaw: np.ndarray
+    v: np.ndarray
+    kappa: np.ndarray
+    traffic_stops: list[tuple[float, float, float]] = field(default_factory=list)  # (s, t0, t1)
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1])
+
+    @property
+    def length(self) -> float:
+        return float(self.s[-1])
+
+    def sample(self, t: np.ndarray) -> dict[str, np.ndarray]:
+        """State at times ``t``: x, y, yaw, speed, yaw_rate, s (linear between samples)."""
+        t = np.asarray(t, float)
+        pos = np.interp(t, self.t, np.arange(len(self.t), dtype=float))
+        i0 = np.minimum(pos.astype(np.int64), len(self.t) - 2)
+        f = pos - i0
+
+        def lerp(a):
+            return a[i0] * (1 - f) + a[i0 + 1] * f
+
+        v, kappa = lerp(self.v), lerp(self.kappa)
+        return {"x": lerp(self.x), "y": lerp(self.y), "yaw": lerp(self.yaw), "speed": v,
+                "yaw_rate": v * kappa, "s": lerp(self.s)}
+
+    def state_at_s(self, s: np.ndarray) -> dict[str, np.ndarray]:
+        """Position and heading at arc lengths ``s`` (for cars that follow this path)."""
+        s = np.clip(np.asarray(s, float), 0.0, self.length)
+        return {"x": np.interp(s, self.s, self.x), "y": np.interp(s, self.s, self.y),
+                "yaw": np.interp(s, self.s, self.yaw)}
+
+
+def random_walk(net: StreetNetwork, start: int, length_m: float, rng: np.random.Generator,
+                areas: tuple[str, ...] = ("A", "B", "L"), turn_weight: float = 2.5,
+                previous: int = -1) -> list[int]:
+    """Nodes of a random drive of about ``length_m`` metres, staying in ``areas``."""
+    route, dist = [start], 0.0
+    prev = previous
+    while dist < length_m:
+        here = route[-1]
+        options = [m for m, _ in net.out[here] if net.node_area[m] in areas and m != prev]
+        if not options:
+            options = [m for m, _ in net.out[here] if net.node_area[m] in areas]
+        if not options:
+            raise ValueError(f"node {here} has no exit inside areas {areas}")
+        weights = []
+        u_in = net.xy[here] - net.xy[prev] if prev >= 0 else None
+        for m in options:
+            u_out = net.xy[m] - net.xy[here]
+            straight = u_in is not None and (u_in @ u_out) / (np.linalg.norm(u_in) * np.linalg.norm(u_out)) > 0.8
+            weights.append(1.0 if straight else turn_weight)
+        w = np.array(weights) / sum(weights)
+        nxt = int(options[int(rng.choice(len(options), p=w))])
+        dist += float(np.linalg.norm(net.xy[nxt] - net.xy[here]))
+        prev = here
+        route.append(nxt)
+    return route
+
+
+@numba.njit(cache=True)
+def _limit_accel(v_lim: np.ndarray, ds: np.ndarray, a_acc: float, a_brk: float) -> np.ndarray:
+    """Largest profile under v_lim with |dv/dt| bounded (v dv/ds = a)."""
+    v = v_lim.copy()
+    for i in range(1, len(v)):
+        v[i] = min(v[i], np.sqrt(v[i - 1] ** 2 + 2.0 * a_acc * ds[i - 1]))
+    for i in range(len(v) - 2, -1, -1):
+        v[i] = min(v[i], np.sqrt(v[i + 1] ** 2 + 2.0 * a_brk * ds[i]))
+    return v
+
+
+def _speed_limits(path: PathGeometry, style: DriveStyle, rng) -> np.ndarray:
+    """Per-sample speed limit: street target speed and bend limits."""
+    lo, hi = (v / 3.6 for v in style.street_speed_kmh)
+    edges = np.r_[path.node_s, np.inf]
+    targets = rng.uniform(lo, hi, len(edges))
+    v_street = targets[np.clip(np.searchsorted(edges, path.s, side="right") - 1, 0, len(targets) - 1)]
+    k = np.maximum(np.abs(path.kappa), 1e-6)
+    v_bend = np.minimum(np.sqrt(style.max_lateral_accel / k), np.radians(style.max_yaw_rate_degs) / k)
+    return np.minimum(v_street, v_bend)
+
+
+def _choose_stops(path: PathGeometry, style: DriveStyle, rng):
+    """Indices of samples where the car stands still, their dwell times and which are traffic stops."""
+    ds = path.s[1] - path.s[0]
+    idx, dwell, traffic = [0], [style.start_dwell_s], [False]
+    for s in path.stop_s:
+        if rng.random() < style.stop_probability:
+            idx.append(int(s / ds))
+            dwell.append(rng.uniform(*style.stop_dwell_s))
+            traffic.append(False)
+    n_traffic = rng.poisson(style.traffic_stops_per_km * path.s[-1] / 1000.0)
+    for s in rng.uniform(30.0, max(path.s[-1] - 30.0, 31.0), n_traffic):
+        i = int(s / ds)
+        if np.max(np.abs(path.kappa[max(i - 80, 0): i + 80])) < 0.01:  # on a straight only
+            idx.append(i)
+            dwell.append(rng.uniform(*style.traffic_dwell_s))
+            traffic.append(True)
+    order = np.argsort(idx, kind="stable")
+    idx = np.minimum(np.array(idx)[order], len(path.s) - 1)
+    idx, first = np.unique(idx, return_index=True)
+    return idx, np.array(dwell)[order][first], np.array(traffic)[order][first]
+
+
+def plan_trajectory(net: StreetNetwork, route: list[int], style: DriveStyle,
+                    rng: np.random.Generator) -> Trajectory:
+    """Path geometry + speed profile + timing for driving ``route``."""
+    path = build_path(net, route, rng)
+    v_lim = _speed_limits(path, style, rng)
+    stop_idx, dwell, is_traffic = _choose_stops(path, style, rng)
+    v_lim[stop_idx] = 0.0
+    ds = np.diff(path.s)
+    v = _limit_accel(v_lim, ds, style.max_accel, style.max_brake)
+    v_sum = v[:-1] + v[1:]
+    dt = 2.0 * ds / np.maximum(v_sum, 1e-9)
+    t = np.r_[0.0, np.cumsum(dt)]
+    # Standstills: every stop sample appears twice, the second copy after the dwell.
+    reps = np.ones(len(v), dtype=np.int64)
+    reps[stop_idx] = 2
+    shift = np.zeros(len(v))
+    shift[stop_idx] = dwell
+    t_shift = np.cumsum(shift)
+    t_before = t + t_shift - shift  # time of arrival at each sample
+    t_rep = np.repeat(t_before, reps)
+    second = np.cumsum(reps) - 1
+    t_rep[second[stop_idx]] = (t + t_shift)[stop_idx]
+    traffic = [(float(path.s[i]), float(t_before[i]), float((t + t_shift)[i]))
+               for i, flag in zip(stop_idx, is_traffic) if flag]
+    log.debug("planned %.0f m in %.0f s", path.s[-1], t_rep[-1])
+    return Trajectory(
+        t=t_rep, s=np.repeat(path.s, reps), x=np.repeat(path.x, reps), y=np.repeat(path.y, reps),
+        yaw=np.repeat(path.yaw, reps), v=np.repeat(v, reps), kappa=np.repeat(path.kappa, reps),
+        traffic_stops=traffic,
+    )
