@@ -184,8 +184,8 @@ def build_store(
                 todo.append(k)
         if not todo:
             return reports
-        tasks = [(k, a, min(a + CHUNK_FRAMES, len(sequences[k]))) for k in todo
-                 for a in range(0, len(sequences[k]), CHUNK_FRAMES)]
+        tasks = [(k, a, min(a + _chunk_size(sequences[k]), len(sequences[k]))) for k in todo
+                 for a in range(0, len(sequences[k]), _chunk_size(sequences[k]))]
         executor = _make_executor(sequences, spec, strict, min(workers, len(tasks)))
         with executor:
             stream = _ordered(executor, tasks, window=4 * max(workers, 1))
@@ -197,8 +197,13 @@ def build_store(
     return reports
 
 
+def _chunk_size(seq: Sequence) -> int:
+    # A stream that decodes sequentially (pcap) is one task: restarting it per chunk is quadratic.
+    return max(len(seq), 1) if getattr(seq, "sequential", False) else CHUNK_FRAMES
+
+
 def _chunks_of(stream: Iterator, k: int, seq: Sequence, on_progress) -> Iterator[_Chunk]:
-    n_chunks = -(-len(seq) // CHUNK_FRAMES)
+    n_chunks = -(-len(seq) // _chunk_size(seq))
     for _ in range(n_chunks):
         (kk, _, stop), chunk = next(stream)
         assert kk == k, "chunks arrive in submission order"

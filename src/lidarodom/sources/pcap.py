@@ -1,0 +1,185 @@
+"""Velodyne pcap captures (VLP-16, VLP-32, HDL-32E, HDL-64E) via ``velodyne-decoder``.
+
+Packets are cut into revolutions by the decoder (at its ``cut_angle``); each
+revolution is one frame with per-point times.  The frame time is the decoder's
+scan stamp in the chosen clock (``clock=``): ``host`` (default), the capture time
+of the revolution's last packet, i.e. the end of the sweep, in the pcap's
+(epoch) seconds; or ``device``, the sensor's own top-of-hour clock.
+
+Ground truth comes from a CSV (``gt=``: t, speed, yaw_rate, units in the header,
+times in the same clock as the frames).  GPRMC speed from position packets is
+not read (it has no yaw rate).
+
+The capture must be classic libpcap (not pcapng); a file cut off mid-record is an
+error naming the record.  The first and last frames of a capture may be partial
+revolutions (the capture starts and stops anywhere).
+
+Random access decodes sequentially: reading frame i after frame i-1 continues the
+stream, anything else restarts it; the build reads a pcap in one ordered pass
+(``sequential = True``), so sequences, not frames, run in parallel.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import os
+import struct
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+
+from lidarodom.sources.base import Sequence, SourceError, TransitionLabels, check_times, require_extra
+from lidarodom.sources.streams import read_gt_csv
+
+__all__ = ["PcapSequence", "open_pcap"]
+
+log = logging.getLogger(__name__)
+
+
+def _config(vd, path: Path, model: str | None):
+    config = vd.Config()
+    if model is None:
+        try:  # only the HDL-64E says what it is inside the capture
+            config.model, config.calibration = vd.hdl64e.detect_hdl64e(str(path))
+        except Exception:
+            raise SourceError(f"{path}: cannot tell the sensor model from the capture; pass model= "
+                              "(VLP16, VLP32C, HDL32E, HDL64E_S2, ...)") from None
+        return config
+    try:
+        config.model = getattr(vd.Model, model.upper().replace("-", "_"))
+    except AttributeError:
+        raise SourceError(f"unknown Velodyne model {model!r}; known: {list(vd.Model.__members__)}") from None
+    return config
+
+
+_PCAP_MAGIC = {b"\xd4\xc3\xb2\xa1": ("<", 1e-6), b"\xa1\xb2\xc3\xd4": (">", 1e-6),
+               b"\x4d\x3c\xb2\xa1": ("<", 1e-9), b"\xa1\xb2\x3c\x4d": (">", 1e-9)}
+
+
+def iter_udp_payloads(path: Path) -> Iterator[tuple[int, float, bytes]]:
+    """(record index, capture time [s], UDP payload) of a classic libpcap file of Ethernet frames.
+
+    Unlike dpkt, which stops quietly at a cut-off record, a truncated file is an error.
+    """
+    with open(path, "rb") as fh:
+        head = fh.read(24)
+        if len(head) < 24 or head[:4] not in _PCAP_MAGIC:
+            raise SourceError(f"{path}: not a libpcap capture (bad magic {head[:4].hex()}; pcapng is not read)")
+        order, tick = _PCAP_MAGIC[head[:4]]
+        record = struct.Struct(order + "IIII")
+        for k in itertools.count():
+            rec = fh.read(16)
+            if not rec:
+                return
+            if len(rec) < 16:
+                raise SourceError(f"{path}: record {k}: truncated header; the capture is cut off")
+            sec, frac, incl, _ = record.unpack(rec)
+            frame = fh.read(incl)
+            if len(frame) < incl:
+                raise SourceError(f"{path}: record {k}: {len(frame)} of {incl} bytes; the capture is cut off")
+            payload = _udp_payload(frame)
+            if payload is not None:
+                yield k, sec + frac * tick, payload
+
+
+def _udp_payload(frame: bytes) -> bytes | None:
+    """The UDP payload of an Ethernet (optionally VLAN-tagged) IPv4 frame, else None."""
+    offset, ethertype = 14, frame[12:14]
+    if ethertype == b"\x81\x00":
+        offset, ethertype = 18, frame[16:18]
+    if ethertype != b"\x08\x00" or len(frame) < offset + 28 or frame[offset + 9] != 17:
+        return None
+    ihl = (frame[offset] & 0x0F) * 4
+    return frame[offset + ihl + 8:]
+
+
+def _iter_revolutions(path: Path, config) -> Iterator[tuple]:
+    """Yield (TimePair, points (N, 8)) per revolution; SourceError naming the record on corruption."""
+    vd = require_extra("velodyne_decoder", "pcap")
+    decoder = vd.StreamDecoder(config)
+    k = -1
+    try:
+        for k, host_stamp, data in iter_udp_payloads(path):
+            if len(data) != vd.PACKET_SIZE:
+                continue  # position / telemetry packets and foreign traffic
+            result = decoder.decode(host_stamp, data)
+            if result is not None:
+                yield result
+        result = decoder.finish()
+    except SourceError:
+        raise
+    except Exception as exc:  # the decoder raises its own types on corrupt data
+        raise SourceError(f"{path}: record {k}: undecodable packet ({type(exc).__name__}: {exc})") from None
+    if result is not None:
+        yield result
+
+
+class PcapSequence(Sequence):
+    """All revolutions of one pcap capture."""
+
+    format = "pcap"
+    sequential = True
+
+    def __init__(self, path: str | os.PathLike, *, gt: str | os.PathLike | None = None, model: str | None = None,
+                 clock: str = "host") -> None:
+        super().__init__()
+        vd = require_extra("velodyne_decoder", "pcap")
+        self.path = Path(path)
+        self.name = self.path.stem
+        if not self.path.is_file():
+            raise SourceError(f"{self.path}: no such capture")
+        if clock not in ("host", "device"):
+            raise SourceError(f"{self.path}: clock must be host or device, not {clock!r}")
+        self.model, self.clock = model, clock
+        self._config = _config(vd, self.path, model)
+        stamps = [getattr(stamp, clock) for stamp, _ in _iter_revolutions(self.path, self._config)]
+        if not stamps:
+            raise SourceError(f"{self.path}: no Velodyne data packets (port 2368, 1206-byte payloads)")
+        self.frame_numbers = np.arange(len(stamps), dtype=np.int64)
+        self.times = check_times(np.array(stamps), where=f"{self.path} (scan stamps)")
+        if gt is None:
+            raise SourceError(f"{self.path}: pass gt=CSV (t, speed, yaw_rate) for the ground truth")
+        self.gt_path = Path(gt)
+        self.stream = read_gt_csv(self.gt_path, source="csv")
+        self._cursor = None
+
+    def __getstate__(self) -> dict:  # the decoder stream does not cross processes
+        state = {**self.__dict__, "_cursor": None}
+        state.pop("_config")
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._config = _config(require_extra("velodyne_decoder", "pcap"), self.path, self.model)
+
+    def read_points(self, i: int) -> np.ndarray:
+        if self._cursor is None or self._cursor[0] > i:
+            self._cursor = (0, _iter_revolutions(self.path, self._config))
+        pos, it = self._cursor
+        for _ in range(i - pos):
+            next(it, None)
+        item = next(it, None)
+        self._cursor = (i + 1, it)
+        if item is None:
+            raise SourceError(f"{self.describe(i)}: the capture ended early (read it again?)")
+        return np.ascontiguousarray(item[1][:, :4], dtype=np.float32)
+
+    def labels(self, kept: np.ndarray) -> TransitionLabels:
+        return self.stream.labels_for(self.times[np.asarray(kept)])
+
+    def key_options(self) -> dict:
+        return {"model": self.model, "clock": self.clock, "gt": str(self.gt_path.resolve())}
+
+    def tags(self) -> dict:
+        return {**super().tags(), "label_source_file": str(self.gt_path)}
+
+
+def open_pcap(path: str | os.PathLike, **opts) -> list[PcapSequence]:
+    """One capture file, or every ``*.pcap`` in a folder (the same options for each)."""
+    root = Path(path)
+    files = sorted(root.glob("*.pcap")) if root.is_dir() else [root]
+    if not files:
+        raise SourceError(f"{root}: no .pcap files")
+    return [PcapSequence(f, **opts) for f in files]
