@@ -68,12 +68,18 @@ def write_kitti_sequence(root: Path, name: str = "00", n: int = 12, *, dt: float
     np.savetxt(root / "dataset" / "poses" / f"{name}.txt", P[: n_poses or n, :3, :4].reshape(-1, 12), fmt="%.12e")
     if imu:
         ti = np.arange(0, t[-1] + 0.05, 0.01)
-        rows = np.stack([ti, np.full_like(ti, speed), np.full_like(ti, yaw_rate), np.zeros_like(ti)], axis=1)
-        np.savetxt(seq / "imu.csv", rows, delimiter=",", header="t,speed,yaw_rate,extra", comments="", fmt="%.6f")
+        # the simulator's columns: instruments, then the noise-free truth
+        rows = np.stack([ti, np.full_like(ti, speed), np.full_like(ti, yaw_rate), np.full_like(ti, speed + 0.5),
+                         np.full_like(ti, yaw_rate + 0.01)], axis=1)
+        np.savetxt(seq / "imu.csv", rows, delimiter=",", header="t,speed,yaw_rate,speed_true,yaw_rate_true",
+                   comments="", fmt="%.6f")
     return seq
 
 
 def write_manifest(root: Path, sequences: dict[str, dict]) -> None:
-    """The simulator's manifest.json: role per sequence, area per frame."""
-    (root / "manifest.json").write_text(json.dumps({"seed": 0, "preset": "test", "sensor": "hdl64e",
-                                                    "sequences": sequences}))
+    """The simulator's manifest.json (lidarodom.sim.writer): a list of sequences, each with its
+    role and ``frame_areas``, one character per frame."""
+    entries = [{"sequence": name, "role": e["role"], "frame_areas": "".join(e["areas"])}
+               for name, e in sequences.items()]
+    (root / "manifest.json").write_text(json.dumps({"format": "kitti_odometry", "generator": "lidarodom.sim",
+                                                    "seed": 0, "sensor": "hdl64e", "sequences": entries}))

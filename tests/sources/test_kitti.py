@@ -50,6 +50,8 @@ def test_imu_csv_is_the_default_and_poses_an_option(tmp_path):
     np.testing.assert_allclose(lab.yaw_rate, 0.5)
     (poses,) = open_kitti(tmp_path, labels="poses")
     assert poses.labels(np.arange(5)).source == "poses"
+    (true,) = open_kitti(tmp_path, labels="imu-true")
+    np.testing.assert_allclose(true.labels(np.arange(5)).speed, 8.5)
 
 
 def test_manifest_roles_and_areas_reach_the_store(tmp_path):

@@ -20,7 +20,7 @@ def build_command(
     out: Path = typer.Option(..., "--out", "-o", help="The store folder (created, or appended to)."),
     format: str = typer.Option("auto", "--format", "-f", help="auto | kitti | kitti-raw | pcap | rosbag | pcd."),
     spec: str = typer.Option("paper", help="Image spec name (see `lidarodom image --help`)."),
-    labels: str = typer.Option("auto", help="KITTI layout: auto (imu.csv if present, else poses) | imu | poses."),
+    labels: str = typer.Option("auto", help="KITTI layout: auto (imu.csv if present, else poses) | imu | imu-true | poses."),
     gt: Path = typer.Option(None, help="pcap / PCD: CSV of t, speed, yaw_rate (units in the header)."),
     scan_topic: str = typer.Option(None, help="rosbag: PointCloud2 or VelodyneScan topic (auto when unique)."),
     gt_topic: str = typer.Option(None, help="rosbag: Odometry or TwistStamped topic (auto when unique)."),

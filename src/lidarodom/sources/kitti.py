@@ -14,7 +14,8 @@ works.  Poses come from ``poses/NN.txt``, else ``sequences/NN/poses.txt``, else 
 single ``poses*.txt`` in the sequence folder.
 
 Labels (``labels=``): ``auto`` takes ``imu.csv`` when present (the instruments, as in
-the paper) and the poses otherwise; ``imu`` and ``poses`` force one.  Pose labels need
+the paper) and the poses otherwise; ``imu`` and ``poses`` force one; ``imu-true``
+takes the simulator's noise-free ``speed_true``/``yaw_rate_true`` columns.  Pose labels need
 ``Tr`` from calib.txt; its absence is an error.
 
 Times: ``times.txt`` is used as given.  KITTI derives it from the scanner's
@@ -39,6 +40,7 @@ from lidarodom.sources.streams import read_gt_csv
 __all__ = ["read_kitti_bin", "write_kitti_bin", "read_kitti_calib", "KittiOdometrySequence", "open_kitti"]
 
 log = logging.getLogger(__name__)
+LABEL_CHOICES = ("auto", "imu", "imu-true", "poses")
 
 
 def read_kitti_bin(path: str | os.PathLike) -> np.ndarray:
@@ -121,8 +123,8 @@ class KittiOdometrySequence(Sequence):
         super().__init__()
         self.path = Path(seq_dir)
         self.name = self.path.name
-        if labels not in ("auto", "imu", "poses"):
-            raise SourceError(f"{self.path}: labels must be auto, imu or poses, not {labels!r}")
+        if labels not in LABEL_CHOICES:
+            raise SourceError(f"{self.path}: labels must be one of {', '.join(LABEL_CHOICES)}, not {labels!r}")
         self.bins = sorted(self.path.glob("velodyne/*.bin"))
         if not self.bins:
             raise SourceError(f"{self.path}: no velodyne/*.bin scans")
@@ -131,10 +133,11 @@ class KittiOdometrySequence(Sequence):
         self.label_mode = ("imu" if imu.is_file() else "poses") if labels == "auto" else labels
         self.stream = None
         self.poses = self.Tr = None
-        if self.label_mode == "imu":
+        if self.label_mode in ("imu", "imu-true"):
             if not imu.is_file():
-                raise SourceError(f"{imu}: labels='imu' but the sequence has no imu.csv")
-            self.stream = read_gt_csv(imu, source="imu")
+                raise SourceError(f"{imu}: labels={self.label_mode!r} but the sequence has no imu.csv")
+            suffix = "_true" if self.label_mode == "imu-true" else ""
+            self.stream = read_gt_csv(imu, source=self.label_mode, columns=("speed" + suffix, "yaw_rate" + suffix))
         else:
             self._load_poses(poses)
         self._apply_manifest(manifest or {})
@@ -180,11 +183,8 @@ class KittiOdometrySequence(Sequence):
     def _apply_manifest(self, manifest: dict) -> None:
         entry = _manifest_entry(manifest, self.name)
         self.role = str(entry.get("role", "") or "")
-        areas = entry.get("areas")
-        if areas is None and isinstance(entry.get("frames"), list):
-            areas = [f.get("area", "") if isinstance(f, dict) else f for f in entry["frames"]]
+        areas = _manifest_areas(entry)
         if areas is not None:
-            areas = np.asarray([str(a) for a in areas])
             if len(areas) <= int(self.frame_numbers.max()):
                 raise SourceError(f"manifest.json: sequence {self.name}: {len(areas)} area tags for "
                                   f"frames up to {int(self.frame_numbers.max())}")
@@ -220,16 +220,32 @@ class KittiOdometrySequence(Sequence):
 
 
 def _manifest_entry(manifest: dict, name: str) -> dict:
-    seqs = manifest.get("sequences", {})
-    if isinstance(seqs, dict):
-        for key, value in seqs.items():
-            if str(key) == name or (str(key).isdigit() and name.isdigit() and int(key) == int(name)):
-                return value if isinstance(value, dict) else {}
-        return {}
-    for value in seqs:
-        if isinstance(value, dict) and str(value.get("name", value.get("id", ""))).zfill(len(name)) == name:
-            return value
+    """The simulator's entry for sequence ``name`` (a list of {"sequence": ..}, or a dict by name)."""
+    seqs = manifest.get("sequences", [])
+    items = seqs.items() if isinstance(seqs, dict) else (
+        (e.get("sequence", e.get("name", e.get("id"))), e) for e in seqs if isinstance(e, dict))
+    for key, value in items:
+        key = str(key)
+        if key == name or (key.isdigit() and name.isdigit() and int(key) == int(name)):
+            return value if isinstance(value, dict) else {}
     return {}
+
+
+def _manifest_areas(entry: dict) -> np.ndarray | None:
+    """Per-frame area tags: ``frame_areas`` (one character per frame, or a list), ``areas``,
+    or ``area_segments`` ([{"area", "first", "last"}])."""
+    areas = entry.get("frame_areas", entry.get("areas"))
+    if isinstance(areas, str):
+        return np.array(list(areas))
+    if areas is not None:
+        return np.asarray([str(a) for a in areas])
+    segments = entry.get("area_segments")
+    if segments:
+        out = np.full(max(int(s["last"]) for s in segments) + 1, "", dtype=object)
+        for seg in segments:
+            out[int(seg["first"]): int(seg["last"]) + 1] = str(seg["area"])
+        return out.astype(str)
+    return None
 
 
 def _sequence_dirs(root: Path) -> list[Path]:

@@ -77,27 +77,39 @@ class GroundTruthStream:
         return ok
 
 
-def _parse_column(name: str) -> tuple[str, float] | None:
-    """Column header -> (quantity, factor to SI) or None when not a ground-truth column."""
+def _parse_column(name: str, quantities: dict[str, str]) -> tuple[str, float] | None:
+    """Column header -> (quantity, factor to SI), or None when it is not one we read.
+
+    ``quantities`` maps the column base names to read (e.g. ``speed_true``) to the
+    quantity.  A unit in brackets that we do not know is an error; an unknown suffix
+    (``speed_true`` when reading ``speed``) is another column.
+    """
     raw = name.strip().lower()
     m = re.fullmatch(r"([a-z_ ]+?)\s*(?:\[([^\]]*)\]|\(([^)]*)\))?", raw)
     if not m:
         return None
-    base, unit = m.group(1).strip().replace(" ", "_"), (m.group(2) or m.group(3) or "").strip()
-    for quantity in ("yaw_rate", "speed"):
-        if base == quantity or base.startswith(quantity + "_"):
-            suffix = unit or base[len(quantity) + 1:]
-            factors = _UNIT_FACTORS[quantity]
-            if suffix not in factors:
-                raise SourceError(f"column '{name}': unknown unit '{suffix}' (known: {sorted(factors)})")
+    base, bracket = m.group(1).strip().replace(" ", "_"), (m.group(2) or m.group(3) or "").strip()
+    for column, quantity in sorted(quantities.items(), key=lambda kv: -len(kv[0])):
+        if quantity == "t" and base in _TIME_NAMES | {f"{n}_s" for n in _TIME_NAMES}:
+            return "t", 1.0
+        if base != column and not base.startswith(column + "_"):
+            continue
+        suffix = bracket or base[len(column) + 1:]
+        factors = _UNIT_FACTORS[quantity]
+        if suffix in factors:
             return quantity, factors[suffix]
-    if base in _TIME_NAMES or base in {f"{n}_s" for n in _TIME_NAMES}:
-        return "t", 1.0
+        if bracket:
+            raise SourceError(f"column '{name}': unknown unit '{suffix}' (known: {sorted(factors)})")
     return None
 
 
-def read_gt_csv(path: str | Path, *, source: str = "csv", max_gap_s: float = 0.25) -> GroundTruthStream:
-    """Read a CSV of time, speed and yaw rate (units from the header) into SI."""
+def read_gt_csv(path: str | Path, *, source: str = "csv", max_gap_s: float = 0.25,
+                columns: tuple[str, str] = ("speed", "yaw_rate")) -> GroundTruthStream:
+    """Read a CSV of time, speed and yaw rate (units from the header) into SI.
+
+    ``columns`` names the speed and yaw-rate columns (without unit suffix).
+    """
+    quantities = {"t": "t", columns[0]: "speed", columns[1]: "yaw_rate"}
     path = Path(path)
     with path.open(newline="") as fh:
         reader = csv.reader(fh)
@@ -108,7 +120,7 @@ def read_gt_csv(path: str | Path, *, source: str = "csv", max_gap_s: float = 0.2
         columns: dict[str, tuple[int, float]] = {}
         for j, name in enumerate(header):
             try:
-                parsed = _parse_column(name)
+                parsed = _parse_column(name, quantities)
             except SourceError as exc:
                 raise SourceError(f"{path}: {exc}") from None
             if parsed and parsed[0] not in columns:
