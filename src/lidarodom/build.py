@@ -24,10 +24,12 @@ from pathlib import Path
 import numpy as np
 
 from lidarodom.image import ImageSpec, make_image
-from lidarodom.sources.base import LabelLimits, Sequence, SourceError, check_labels, clean_points
+from lidarodom.sources.base import (LabelLimits, Sequence, SourceError, TransitionLabels, check_labels,
+                                    check_times, clean_points)
+from lidarodom.sources.streams import GroundTruthStream
 from lidarodom.store import StoreWriter, sequence_key, valid_pairs
 
-__all__ = ["SequenceReport", "build_store", "write_sequence"]
+__all__ = ["SequenceReport", "build_store", "build_from_frames", "write_sequence"]
 
 log = logging.getLogger(__name__)
 CHUNK_FRAMES = 32
@@ -141,21 +143,81 @@ def write_sequence(writer: StoreWriter, seq: Sequence, chunks: Iterable[_Chunk],
             report.nonfinite_points += chunk.nonfinite
             report.warnings.extend(chunk.warnings)
         kept = np.concatenate(kept_all) if kept_all else np.zeros(0, np.int64)
-        labels = np.full((len(kept), 2), np.nan)
-        label_source = ""
-        if len(kept) >= 2:
-            lab = check_labels(seq.labels(kept), where=str(seq.path), frames=seq.frame_numbers[kept], limits=limits)
-            labels[1:, 0], labels[1:, 1], label_source = lab.speed, lab.yaw_rate, lab.source
-        report.stored, report.label_source = len(kept), label_source
-        report.no_label = int(np.count_nonzero(~np.isfinite(labels[1:]).all(axis=1)))
-        report.pairs = int(len(valid_pairs(seq.times[kept], labels, max_gap_factor=max_gap_factor)))
-        summary = {"frames": report.frames, "skipped": dict(report.skipped),
-                   "nonfinite_points": report.nonfinite_points, "no_label": report.no_label,
-                   "pairs": report.pairs, "listing_skips": dict(seq.skipped)}
-        out.commit(labels, label_source=label_source, summary=summary)
+        _label_and_commit(out, report, seq.times[kept], seq.frame_numbers[kept],
+                          lambda: seq.labels(kept), str(seq.path), limits, max_gap_factor)
     except BaseException:
         out.abort()
         raise
+
+
+def _label_and_commit(out, report: SequenceReport, times: np.ndarray, frames: np.ndarray,
+                      make_labels: Callable[[], TransitionLabels], where: str, limits: LabelLimits,
+                      max_gap_factor: float) -> None:
+    labels = np.full((len(times), 2), np.nan)
+    label_source = ""
+    if len(times) >= 2:
+        lab = check_labels(make_labels(), where=where, frames=frames, limits=limits)
+        labels[1:, 0], labels[1:, 1], label_source = lab.speed, lab.yaw_rate, lab.source
+    report.stored, report.label_source = len(times), label_source
+    report.no_label = int(np.count_nonzero(~np.isfinite(labels[1:]).all(axis=1)))
+    report.pairs = int(len(valid_pairs(times, labels, max_gap_factor=max_gap_factor)))
+    summary = {"frames": report.frames, "skipped": dict(report.skipped),
+               "nonfinite_points": report.nonfinite_points, "no_label": report.no_label, "pairs": report.pairs}
+    out.commit(labels, label_source=label_source, summary=summary)
+
+
+def _unpack_frame(item) -> tuple[np.ndarray, float, int, str]:
+    """A streamed frame: an object with points, t/time_s, frame/index[, area], or a tuple of those."""
+    if isinstance(item, tuple):
+        points, t, number, *rest = item
+        return points, float(t), int(number), str(rest[0]) if rest else ""
+    t = getattr(item, "t", None)
+    t = getattr(item, "time_s") if t is None else t
+    number = getattr(item, "frame", None)
+    number = getattr(item, "index") if number is None else number
+    return item.points, float(t), int(number), str(getattr(item, "area", "") or "")
+
+
+def build_from_frames(
+    out: str | Path, frames: Iterable, *, name: str, path: str, gt: GroundTruthStream, role: str = "",
+    format: str = "stream", spec: ImageSpec = ImageSpec(), image_dtype: str = "float16",
+    options: dict | None = None, limits: LabelLimits = LabelLimits(), max_gap_factor: float = 1.5,
+) -> SequenceReport:
+    """Stream one sequence's frames straight into the store (e.g. ``lidarodom.sim``'s ``iter_frames``).
+
+    ``frames`` yields ``(points, t, frame[, area])`` or objects with those attributes
+    (``SimFrame``: ``points``, ``time_s``, ``index``, ``area``); ``gt`` gives the labels,
+    averaged over each transition.  Images are made in this process, one frame at a
+    time; ``(path, format, name, options, spec)`` is the idempotency key.
+    """
+    report = SequenceReport(name, str(path))
+    tags = {"name": name, "path": str(path), "format": format, "role": role, "time_reference": "end of sweep"}
+    with StoreWriter(out, spec=spec, image_dtype=image_dtype) as writer:
+        key = sequence_key(tags, options or {}, spec)
+        if writer.has(key):
+            report.status = "already in store"
+            return report
+        seq_out = writer.sequence(key, tags)
+        try:
+            times, numbers = [], []
+            for item in frames:
+                points, t, number, area = _unpack_frame(item)
+                report.frames += 1
+                pts, n_bad = clean_points(points, where=f"{path}, frame {number}")
+                report.nonfinite_points += n_bad
+                if pts.shape[0] == 0:
+                    report.skipped["empty scan"] += 1
+                    continue
+                seq_out.append(make_image(pts, spec=spec), t, number, [area])
+                times.append(t)
+                numbers.append(number)
+            t_arr = check_times(np.array(times), where=f"{path} (streamed times)", frames=np.array(numbers))
+            _label_and_commit(seq_out, report, t_arr, np.array(numbers), lambda: gt.labels_for(t_arr),
+                              str(path), limits, max_gap_factor)
+        except BaseException:
+            seq_out.abort()
+            raise
+    return report
 
 
 def build_store(
