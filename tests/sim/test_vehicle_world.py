@@ -1,0 +1,89 @@
+"""The town and the drives: areas, bounds on speed, acceleration and yaw rate, stops, turns."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from lidarodom.sim import DriveConfig, SimConfig, Simulation
+from lidarodom.sim.meshes import MATERIAL_ID
+from lidarodom.sim.network import TownConfig
+from lidarodom.sim.presets import _CURVY, _tiny_town
+from lidarodom.sim.vehicle import plan_trajectory, random_walk
+from lidarodom.sim.world import build_world
+
+
+@pytest.fixture(scope="module")
+def town():
+    return build_world(TownConfig(), seed=11)
+
+
+@pytest.fixture(scope="module")
+def long_drive(town):
+    rng = np.random.default_rng(5)
+    route = random_walk(town.network, 8, 6000.0, rng, areas=("A",), turn_weight=_CURVY.turn_weight)
+    traj = plan_trajectory(town.network, route, _CURVY, rng)
+    t = np.arange(0.0, traj.duration, 0.01)
+    return traj, t, traj.sample(t)
+
+
+def test_speed_acceleration_and_yaw_rate_stay_in_bounds(long_drive):
+    traj, t, st = long_drive
+    assert st["speed"].min() >= 0.0 and st["speed"].max() * 3.6 <= 50.0 + 1e-6
+    accel = np.diff(st["speed"]) / np.diff(t)
+    assert np.abs(accel).max() <= 3.0 + 1e-3
+    yaw_rate = np.degrees(st["yaw_rate"])
+    assert np.abs(yaw_rate).max() <= 30.0
+    # Curve-rich: the training style spends real time in tight bends, both ways.
+    assert np.mean(np.abs(yaw_rate) > 20.0) > 0.05
+    assert yaw_rate.min() < -25.0 and yaw_rate.max() > 25.0
+    assert st["speed"].max() * 3.6 > 40.0
+    # The yaw rate is the derivative of the heading: compare over 0.1 s windows, as labels do.
+    w = st["yaw_rate"]
+    mean_w = np.convolve(0.5 * (w[1:] + w[:-1]), np.ones(10) / 10, "valid")[::10]
+    d_yaw = (st["yaw"][10:] - st["yaw"][:-10])[::10] / 0.1
+    np.testing.assert_allclose(d_yaw, mean_w, atol=np.radians(0.5))
+
+
+def test_the_car_stops_now_and_then(long_drive):
+    traj, t, st = long_drive
+    still = st["speed"] < 0.01
+    starts = np.flatnonzero(np.diff(still.astype(int)) == 1)
+    assert len(starts) >= 3  # stop lines and traffic
+    assert still.mean() < 0.4
+
+
+def test_bends_down_to_about_ten_metres(long_drive):
+    traj, _, _ = long_drive
+    radius = 1.0 / np.maximum(np.abs(traj.kappa), 1e-9)
+    assert 6.0 < radius.min() < 12.0
+
+
+def test_areas_a_and_b_are_disjoint_and_different(town):
+    net = town.network
+    xa = net.xy[net.nodes_in("A"), 0]
+    xb = net.xy[net.nodes_in("B"), 0]
+    assert xa.max() < net.x_split < xb.min()
+    one_way_a = [not tw for tw, area in zip(net.edge_two_way, net.edge_area) if area == "A"]
+    assert np.mean(one_way_a) > 0.3
+    assert all(tw for tw, area in zip(net.edge_two_way, net.edge_area) if area == "B")
+    assert "roundabout" in [k for k, a in zip(net.node_kind, net.node_area) if a == "A"]
+    assert "roundabout" in [k for k, a in zip(net.node_kind, net.node_area) if a == "B"]
+    centroid_x = town.vertices[town.faces].mean(axis=1)[:, 0]
+    doors = town.materials == MATERIAL_ID["door"]
+    assert np.sum(doors & (centroid_x < net.x_split)) > 100 and np.sum(doors & (centroid_x > xb.min() - 20)) == 0
+    halls = town.materials == MATERIAL_ID["concrete"]
+    assert np.sum(halls & (centroid_x > net.x_split)) > np.sum(halls & (centroid_x < net.x_split))
+
+
+def test_training_stays_in_a_and_the_test_drive_goes_from_a_to_b():
+    config = SimConfig(seed=2, town=_tiny_town(), drives=[
+        DriveConfig(sequence="00", role="train", n_frames=1500, areas="A"),
+        DriveConfig(sequence="01", role="test", n_frames=900, areas="AB", fraction_in_a=0.5),
+    ])
+    sim = Simulation(config)
+    assert set(sim.drives[0].frame_areas) == {"A"}
+    areas = "".join(sim.drives[1].frame_areas)
+    assert areas.startswith("A") and areas.endswith("B")
+    assert "BA" not in areas  # once in B, it stays there
+    assert 0.25 < areas.count("A") / len(areas) < 0.8
