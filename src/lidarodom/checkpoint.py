@@ -1,0 +1,92 @@
+"""Checkpoints: everything needed to rebuild the predictor, and to resume training.
+
+A checkpoint is a plain dict of tensors, numbers, strings, lists and dicts, so it
+loads with ``torch.load(..., weights_only=True)``: loading never runs pickled code.
+It carries the model's registry name and constructor arguments, the ImageSpec the
+model was trained for, the target normalisation, and (for resuming) the epoch, step,
+optimiser and schedule state, the RNG state and the metrics so far.  Files are
+written to a temporary name beside the target and renamed (``os.replace``), so a
+kill during a save leaves the previous checkpoint intact.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+import torch.nn as nn
+
+from lidarodom.image import ImageSpec
+from lidarodom.io_utils import atomic_path
+from lidarodom.models import create_model
+
+__all__ = ["CHECKPOINT_FORMAT", "CHECKPOINT_VERSION", "Checkpoint", "CheckpointError", "save_checkpoint",
+           "load_checkpoint", "build_model"]
+
+CHECKPOINT_FORMAT = "lidarodom-checkpoint"
+CHECKPOINT_VERSION = 1
+
+
+class CheckpointError(ValueError):
+    """A file is not a readable lidarodom checkpoint of a supported version."""
+
+
+@dataclass
+class Checkpoint:
+    """The content of one ``.pt`` file (SI units for the target normalisation)."""
+
+    model_name: str
+    model_kwargs: dict[str, Any]
+    spec: dict[str, Any]
+    target_mean: list[float]  # (speed m/s, yaw rate rad/s)
+    target_std: list[float]
+    model_state: dict[str, torch.Tensor]
+    epoch: int = 0  # epochs completed
+    step: int = 0  # optimiser steps completed
+    optimizer_state: dict | None = None
+    schedule_state: dict | None = None
+    rng_state: dict | None = None
+    metrics: dict[str, Any] = field(default_factory=dict)
+    config: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def image_spec(self) -> ImageSpec:
+        return ImageSpec(**self.spec)
+
+
+def save_checkpoint(ckpt: Checkpoint, path: str | os.PathLike) -> Path:
+    """Write ``ckpt`` atomically to ``path``."""
+    payload = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, **asdict(ckpt)}
+    with atomic_path(path) as tmp:
+        torch.save(payload, tmp)
+    return Path(path)
+
+
+def load_checkpoint(path: str | os.PathLike, *, map_location: str | torch.device = "cpu") -> Checkpoint:
+    """Read a checkpoint with ``weights_only=True`` (no arbitrary code runs)."""
+    try:
+        payload = torch.load(path, map_location=map_location, weights_only=True)
+    except FileNotFoundError:
+        raise CheckpointError(f"{path}: no such checkpoint") from None
+    except Exception as exc:  # corrupt file, or a pickle that is not plain data
+        raise CheckpointError(f"{path}: not a loadable checkpoint ({type(exc).__name__}: {exc})") from None
+    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
+        raise CheckpointError(f"{path}: not a lidarodom checkpoint")
+    if payload.get("version") != CHECKPOINT_VERSION:
+        raise CheckpointError(f"{path}: checkpoint version {payload.get('version')}, "
+                              f"this lidarodom reads version {CHECKPOINT_VERSION}")
+    fields = {k: v for k, v in payload.items() if k not in ("format", "version")}
+    try:
+        return Checkpoint(**fields)
+    except TypeError as exc:
+        raise CheckpointError(f"{path}: unexpected checkpoint content ({exc})") from None
+
+
+def build_model(ckpt: Checkpoint, *, device: str | torch.device = "cpu") -> nn.Module:
+    """The trained network of ``ckpt``, weights loaded, in eval mode."""
+    model = create_model(ckpt.model_name, **ckpt.model_kwargs)
+    model.load_state_dict(ckpt.model_state)
+    return model.to(device).eval()
