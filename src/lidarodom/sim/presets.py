@@ -22,7 +22,7 @@ PRESETS = ("tiny", "demo", "paper")
 
 # Training drives favour turns: the learned model fails where it has few
 # training pairs above 20 deg/s, and corners are where those come from.
-_CURVY = DriveStyle(turn_weight=4.0, stop_probability=0.25)
+_CURVY = DriveStyle(turn_weight=4.0, stop_probability=0.2, street_speed_kmh=(35.0, 50.0), stop_dwell_s=(2.0, 10.0))
 _TEST = DriveStyle(turn_weight=2.0)
 
 

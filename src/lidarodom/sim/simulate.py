@@ -168,6 +168,7 @@ def plan_drive(world: World, cfg: DriveConfig, sim: SimConfig, index: int, senso
     poses = transform_from_xy_yaw(st["x"], st["y"], st["yaw"], sensor.mount_height_m)
     instruments = measure(traj, float(times[-1]), sim.instruments, _rng(sim.seed, _INSTR, index))
     traffic = Traffic(world, sim.traffic, traj, float(times[-1]) + 1.0, _rng(sim.seed, _TRAFFIC, index))
+    traffic.prepare(times - period / 2)
     return Drive(cfg, traj, times, world.network.area_of_xy(st["x"]), poses, instruments, traffic)
 
 

@@ -60,14 +60,38 @@ class Traffic:
                 self.cars.append((traj, rng.uniform(3.8, 4.8), rng.uniform(1.7, 1.9), bool(rng.random() < 0.5)))
         paths = world.walkways + world.crossings
         n_peds = cfg.pedestrians_area_a + cfg.pedestrians_area_b
-        self.peds = []
+        peds = []
         if paths and n_peds:
             area_of = net.area_of_xy(np.array([p[0][0] for p in paths]))
             for area, count in (("A", cfg.pedestrians_area_a), ("B", cfg.pedestrians_area_b)):
                 pool = np.flatnonzero(area_of == area)
                 for k in rng.choice(pool, size=count) if pool.size else []:
                     p0, p1 = paths[int(k)]
-                    self.peds.append((p0, p1, rng.uniform(0.9, 1.6), rng.uniform(0, 2)))
+                    peds.append((*p0, *p1, rng.uniform(0.9, 1.6), rng.uniform(0, 2)))
+        # Pedestrians as arrays: start xy, end xy, walking speed, phase (in half-laps).
+        table = np.array(peds, float).reshape(-1, 6)
+        self._ped_p0, self._ped_p1 = table[:, 0:2], table[:, 2:4]
+        self._ped_speed, self._ped_phase = table[:, 4], table[:, 5]
+        self._ped_len = np.maximum(np.linalg.norm(self._ped_p1 - self._ped_p0, axis=1), 1e-3)
+        self._ped_yaw = np.arctan2(*(self._ped_p1 - self._ped_p0).T[::-1])
+
+    def prepare(self, times: np.ndarray) -> None:
+        """Pose every car at these times in one go (the mid-sweep times of the drive's frames)."""
+        self._times = np.asarray(times, float)
+        states = [traj.sample(self._times) for traj, *_ in self.cars]
+        self._car_states = np.array([[st["x"], st["y"], st["yaw"]] for st in states]).reshape(
+            len(self.cars), 3, len(self._times))
+
+    def _car_poses(self, t: float) -> np.ndarray:
+        """(n_cars, 3) x, y, yaw at time t (from :meth:`prepare` when t is one of its times)."""
+        times = getattr(self, "_times", None)
+        if times is not None and len(times):
+            k = int(np.searchsorted(times, t))
+            if k < len(times) and times[k] == t:
+                return self._car_states[:, :, k]
+        tt = np.array([t])
+        return np.array([[st["x"][0], st["y"][0], st["yaw"][0]]
+                         for st in (traj.sample(tt) for traj, *_ in self.cars)]).reshape(-1, 3)
 
     def _lead_car(self, t: float):
         """(x, y, yaw) of the car ahead while the ego waits behind it, else None."""
@@ -94,24 +118,26 @@ class Traffic:
             yaws.extend([yaw, yaw])
             mats.extend([MATERIAL_ID["car_dark" if dark else "car_light"], MATERIAL_ID["car_glass"]])
 
-        tt = np.array([t])
-        for traj, length, width, dark in self.cars:
-            st = traj.sample(tt)
-            car(st["x"][0], st["y"][0], st["yaw"][0], length, width, dark)
+        poses = self._car_poses(t)
+        d2 = np.sum((poses[:, :2] - sensor_xy) ** 2, axis=1)
+        for k in np.flatnonzero((d2 > r2_min) & (d2 < r2_max)):
+            _, length, width, dark = self.cars[k]
+            car(poses[k, 0], poses[k, 1], poses[k, 2], length, width, dark)
         if self.cfg.lead_cars:
             lead = self._lead_car(t)
             if lead is not None:
                 car(*lead, 4.5, 1.8, False)
-        for p0, p1, speed, phase in self.peds:
-            length = float(np.linalg.norm(p1 - p0))
-            u = (phase + speed * t / max(length, 1e-3)) % 2.0
-            xy = p0 + (p1 - p0) * (u if u < 1 else 2 - u)
-            if np.sum((xy - sensor_xy) ** 2) < r2_max:
-                centers.append((xy[0], xy[1], 0.9))
-                sizes.append((0.45, 0.6, 1.75))
-                yaws.append(float(np.arctan2(*(p1 - p0)[::-1])))
-                mats.append(MATERIAL_ID["person"])
-        return np.array(centers).reshape(-1, 3), np.array(sizes).reshape(-1, 3), np.array(yaws), np.array(mats)
+        u = (self._ped_phase + self._ped_speed * t / self._ped_len) % 2.0
+        u = np.where(u < 1.0, u, 2.0 - u)  # up and down the path
+        xy = self._ped_p0 + (self._ped_p1 - self._ped_p0) * u[:, None]
+        near = np.sum((xy - sensor_xy) ** 2, axis=1) < r2_max
+        n = int(near.sum())
+        centers = np.array(centers).reshape(-1, 3)
+        ped_centers = np.c_[xy[near], np.full(n, 0.9)]
+        return (np.vstack([centers, ped_centers]),
+                np.vstack([np.array(sizes).reshape(-1, 3), np.tile((0.45, 0.6, 1.75), (n, 1))]),
+                np.r_[np.array(yaws, float), self._ped_yaw[near]],
+                np.r_[np.array(mats, int), np.full(n, MATERIAL_ID["person"])])
 
     def caster_at(self, t: float, sensor_xy: np.ndarray) -> RayCaster:
         """A small Embree scene of everything that moves, posed at time t."""

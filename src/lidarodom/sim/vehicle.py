@@ -68,7 +68,9 @@ class Trajectory:
     def sample(self, t: np.ndarray) -> dict[str, np.ndarray]:
         """State at times ``t``: x, y, yaw, speed, yaw_rate, s (linear between samples)."""
         t = np.asarray(t, float)
-        pos = np.interp(t, self.t, np.arange(len(self.t), dtype=float))
+        if getattr(self, "_index", None) is None or len(self._index) != len(self.t):
+            self._index = np.arange(len(self.t), dtype=float)
+        pos = np.interp(t, self.t, self._index)
         i0 = np.minimum(pos.astype(np.int64), len(self.t) - 2)
         f = pos - i0
 
