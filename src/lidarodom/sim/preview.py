@@ -64,7 +64,11 @@ def write_preview(sim: Simulation, path: str | os.PathLike, frame_index: int | N
 
     path = Path(path)
     drive = sim.drives[0]
-    k = drive.config.n_frames // 2 if frame_index is None else frame_index
+    if frame_index is None:  # a frame under way, near the middle of the drive
+        moving = np.flatnonzero(drive.trajectory.sample(drive.frame_times)["speed"] > 4.0)
+        middle = drive.config.n_frames // 2
+        frame_index = int(moving[np.argmin(np.abs(moving - middle))]) if moving.size else middle
+    k = frame_index
     frame = sim.render(0, k)
     fig, (ax_map, ax_scan) = plt.subplots(1, 2, figsize=(16, 7), gridspec_kw={"width_ratios": [1.6, 1]})
     _draw_map(ax_map, sim)

@@ -38,7 +38,11 @@ class TrafficConfig(BaseModel):
 
 
 _OTHER_DRIVERS = DriveStyle(stop_probability=0.25, traffic_stops_per_km=0.0, turn_weight=1.0,
-                            street_speed_kmh=(25.0, 50.0))
+                            street_speed_kmh=(25.0, 50.0), start_dwell_s=0.0)
+_PULL_OUT_ACCEL = 1.5  # m/s^2
+_PULL_OUT_SPEED = 8.0  # m/s
+_PULL_OUT_M = 12.0  # length of the manoeuvre from the kerb into the lane
+_GONE_AFTER_M = 150.0  # drawn until this far from its parking space
 
 
 class Traffic:
@@ -53,11 +57,15 @@ class Traffic:
         for area, count in (("A", cfg.cars_area_a), ("B", cfg.cars_area_b)):
             nodes = net.nodes_in(area)
             for _ in range(count):
-                route = random_walk(net, int(rng.choice(nodes)), duration_s * 14.0 + 100.0, rng, areas=(area,),
-                                    turn_weight=1.0)
-                style = _OTHER_DRIVERS.model_copy(update={"start_dwell_s": float(rng.uniform(0, 30))})
-                traj = plan_trajectory(net, route, style, rng)
+                head_start = float(rng.uniform(20.0, 80.0))  # already under way at time 0
+                route = random_walk(net, int(rng.choice(nodes)), (duration_s + head_start) * 9.0 + 100.0, rng,
+                                    areas=(area,), turn_weight=1.0)
+                traj = plan_trajectory(net, route, _OTHER_DRIVERS, rng)
+                traj.t = traj.t - head_start
                 self.cars.append((traj, rng.uniform(3.8, 4.8), rng.uniform(1.7, 1.9), bool(rng.random() < 0.5)))
+        spots = np.array(world.leaving_spots, float).reshape(-1, 4)
+        self._spots = spots  # x, y, heading, lateral shift into the lane
+        self._t_leave = rng.uniform(0.0, max(duration_s, 1.0), len(spots))
         paths = world.walkways + world.crossings
         n_peds = cfg.pedestrians_area_a + cfg.pedestrians_area_b
         peds = []
@@ -93,6 +101,22 @@ class Traffic:
         return np.array([[st["x"][0], st["y"][0], st["yaw"][0]]
                          for st in (traj.sample(tt) for traj, *_ in self.cars)]).reshape(-1, 3)
 
+    def _leaving_cars(self, t: float) -> np.ndarray:
+        """(n, 3) x, y, yaw of the parked cars that pull out (parked until their time comes)."""
+        tau = np.maximum(t - self._t_leave, 0.0)
+        t_acc = _PULL_OUT_SPEED / _PULL_OUT_ACCEL
+        d = np.where(tau < t_acc, 0.5 * _PULL_OUT_ACCEL * tau**2,
+                     0.5 * _PULL_OUT_SPEED * t_acc + _PULL_OUT_SPEED * (tau - t_acc))
+        f = np.clip(d / _PULL_OUT_M, 0.0, 1.0)
+        shift = self._spots[:, 3]
+        lateral = shift * (1 - np.cos(np.pi * f)) / 2
+        slope = np.where(f < 1, shift * np.pi / (2 * _PULL_OUT_M) * np.sin(np.pi * f), 0.0)
+        h = self._spots[:, 2]
+        x = self._spots[:, 0] + np.cos(h) * d - np.sin(h) * lateral
+        y = self._spots[:, 1] + np.sin(h) * d + np.cos(h) * lateral
+        keep = d < _GONE_AFTER_M
+        return np.c_[x, y, h + np.arctan(slope)][keep]
+
     def _lead_car(self, t: float):
         """(x, y, yaw) of the car ahead while the ego waits behind it, else None."""
         for s_stop, t0, t1 in self.ego.traffic_stops:
@@ -123,6 +147,8 @@ class Traffic:
         for k in np.flatnonzero((d2 > r2_min) & (d2 < r2_max)):
             _, length, width, dark = self.cars[k]
             car(poses[k, 0], poses[k, 1], poses[k, 2], length, width, dark)
+        for x, y, yaw in self._leaving_cars(t):
+            car(x, y, yaw, 4.4, 1.8, True)
         if self.cfg.lead_cars:
             lead = self._lead_car(t)
             if lead is not None:

@@ -37,6 +37,9 @@ class World:
     footprints: list[np.ndarray] = field(default_factory=list)  # building outlines, for the preview
     walkways: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)  # pedestrian paths
     crossings: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)  # across streets
+    # Parking spaces whose car pulls out during a drive (drawn by the traffic, not in the mesh):
+    # (x, y, travel heading, parking offset, lane offset) in the street's travel frame.
+    leaving_spots: list[tuple[float, float, float, float]] = field(default_factory=list)
 
     @property
     def n_triangles(self) -> int:
@@ -171,11 +174,19 @@ def _box_along(mb, world, f: _Frame2D, s0, s1, off0, off1, z0, z1, material) -> 
         world.footprints.append(np.array([f.xy(s0, off0), f.xy(s1, off0), f.xy(s1, off1), f.xy(s0, off1)]))
 
 
-def _parked_cars(mb, f: _Frame2D, s0, s1, off, occupancy, rng) -> None:
+def _parked_cars(mb, f: _Frame2D, s0, s1, off, occupancy, rng, leaving=None) -> None:
+    """A row of parked cars; with ``leaving`` = (world, travel sign, lane offset), a few spaces
+    are handed to the traffic as cars that will pull out."""
     s = s0
     while s < s1 - 5.0:
         length = rng.uniform(3.8, 4.8)
-        if rng.random() < occupancy:
+        if leaving is not None and rng.random() < 0.04:
+            world, sign, lane = leaving
+            xy = f.xy(s + length / 2, off)
+            heading = f.yaw + (0.0 if sign > 0 else np.pi)
+            # Offsets as seen in the direction of travel (left positive).
+            world.leaving_spots.append((float(xy[0]), float(xy[1]), float(heading), float(sign * (lane - off))))
+        elif rng.random() < occupancy:
             yaw = f.yaw + rng.normal(0, 0.03) + (np.pi if rng.random() < 0.1 else 0.0)
             add_car(mb, f.xy(s + length / 2, off + rng.normal(0, 0.12)), yaw, rng, length=length)
         s += length + rng.uniform(0.6, 1.6)
@@ -199,7 +210,12 @@ def _street_side(mb, world, net, e, side, cell_kind, rng) -> None:
         _open_land(mb, f, length, hw, side, rng)
         return
     if m1 - m0 > 6.0:
-        _parked_cars(mb, f, m0, m1, side * (hw - 1.1), 0.8 if urban else 0.45, rng)
+        # Cars pull out into the nearest lane, in a legal direction of travel.
+        if net.edge_two_way[e]:
+            sign, lane = -side, side * 0.32 * hw
+        else:
+            sign, lane = (1 if net.edge_forward[e] else -1), side * 1.6
+        _parked_cars(mb, f, m0, m1, side * (hw - 1.1), 0.8 if urban else 0.45, rng, leaving=(world, sign, lane))
     kerb = side * (hw + 0.5)
     for s in np.arange(m0, m1, rng.uniform(8.0, 14.0) if urban else 17.0):
         if rng.random() < (0.75 if urban else 0.3):
