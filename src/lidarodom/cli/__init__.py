@@ -11,6 +11,9 @@ from lidarodom.cli.app import app
 from lidarodom.cli import image_cmd  # noqa: E402,F401
 from lidarodom.cli import build_cmd  # noqa: E402,F401
 from lidarodom.cli import info_cmd  # noqa: E402,F401
+from lidarodom.cli import export_cmd  # noqa: E402,F401
+from lidarodom.cli import live_cmd  # noqa: E402,F401
+from lidarodom.cli import replay_cmd  # noqa: E402,F401
 from lidarodom.cli import simulate_cmd  # noqa: E402,F401
 
 

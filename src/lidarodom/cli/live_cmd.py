@@ -1,0 +1,98 @@
+"""``lidarodom live``: speed and yaw rate from a Velodyne's UDP stream, one JSON line per scan."""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+
+import typer
+
+from lidarodom.cli.app import app, err_console, fail
+
+
+class _StatusLine:
+    """Scans/s, estimates and dropped packets since the last line (stderr)."""
+
+    def __init__(self, pipeline, receiver) -> None:
+        self.pipeline, self.receiver = pipeline, receiver
+        self._last_time, self._last_scans = time.monotonic(), 0
+
+    def __call__(self) -> None:
+        now, status = time.monotonic(), self.pipeline.status()
+        scans = status["scans"]["scans"]
+        rate = (scans - self._last_scans) / max(now - self._last_time, 1e-9)
+        self._last_time, self._last_scans = now, scans
+        p = status["packets"]
+        err_console.print(f"{rate:5.1f} scans/s · {status['scans']['estimates']} estimates · packets "
+                          f"{p['received']:,} received, {p['dropped'] + self.receiver.overflow} dropped "
+                          f"(garbage {p['garbage']}, duplicate {p['duplicate']}, reordered {p['reordered']}, "
+                          f"overflow {self.receiver.overflow}), {p['lost']} lost, {p['restarts']} restarts",
+                          highlight=False)
+
+
+def _summary(pipeline, receiver) -> dict:
+    status = pipeline.status()
+    status["packets"]["overflow"] = receiver.overflow
+    status["packets"]["dropped"] += receiver.overflow
+    return status
+
+
+@app.command("live")
+def live_command(
+    model: Path = typer.Argument(..., help="A checkpoint (.pt) or a graph from `lidarodom export` (.onnx)."),
+    port: int = typer.Option(2368, help="UDP port of the Velodyne data packets."),
+    host: str = typer.Option("0.0.0.0", help="Address to listen on (the sensor's network interface)."),
+    sensor: str = typer.Option("vlp16", help="Sensor: vlp16, puck-hires, hdl32e, vlp32c."),
+    out: Path = typer.Option(None, "--out", "-o", help="Write the JSON lines here (default: stdout)."),
+    backend: str = typer.Option("onnx-int8", help="For a .pt checkpoint: torch, onnx or onnx-int8."),
+    duration: float = typer.Option(0.0, help="Stop after this many seconds (0 = until Ctrl-C/SIGTERM)."),
+    status_every: float = typer.Option(1.0, help="Seconds between status lines on stderr (0 = none)."),
+    summary: Path = typer.Option(None, help="Write the final counters (what was dropped and why) as JSON."),
+) -> None:
+    """Receive Velodyne packets, assemble revolutions, and print one estimate per scan as a JSON line.
+
+    Each line: sensor_time [s], speed_kmh, yaw_rate_dps (positive = left turn), latency_ms (from the
+    packet that completed the scan to the estimate), dt [s] and points.  Ctrl-C or SIGTERM stops it
+    within 0.2 s and prints the counters of dropped, duplicate, reordered and lost packets.
+
+    Example:
+
+        lidarodom live paper.int8.onnx --port 2368 --out estimates.jsonl
+    """
+    from lidarodom.infer import Predictor
+    from lidarodom.live import LivePipeline, UdpReceiver, estimate_record, run_live
+
+    try:
+        predictor = Predictor.load(model, backend=backend)
+        pipeline = LivePipeline(predictor, sensor=sensor)
+        receiver = UdpReceiver(host, port)
+    except (ImportError, ValueError, FileNotFoundError, OSError) as exc:
+        raise fail(str(exc)) from None
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    deadline = time.monotonic() + duration if duration > 0 else float("inf")
+    sink = open(out, "w", encoding="utf-8") if out else sys.stdout
+
+    def emit(item) -> None:
+        sink.write(json.dumps(estimate_record(item)) + "\n")
+        sink.flush()  # one line per scan, visible to a consumer at once
+
+    err_console.print(f"listening on {receiver.address[0]}:{receiver.port} ({sensor}, {predictor.backend})",
+                      highlight=False)
+    try:
+        run_live(pipeline, receiver, emit=emit, should_stop=lambda: stop.is_set() or time.monotonic() > deadline,
+                 on_tick=_StatusLine(pipeline, receiver) if status_every > 0 else None,
+                 tick_s=status_every or 1.0)
+    finally:
+        receiver.close()
+        if out:
+            sink.close()
+    final = _summary(pipeline, receiver)
+    if summary:
+        summary.write_text(json.dumps(final, indent=2))
+    err_console.print(f"stopped: {json.dumps(final)}", highlight=False)

@@ -1,0 +1,204 @@
+"""Streaming inference: one estimate per incoming scan, each scan imaged once.
+
+    predictor = Predictor.from_checkpoint("RUN/best.pt", backend="onnx-int8")
+    for points, stamp in scans:
+        est = predictor.update(points, stamp)  # None for the first scan
+        if est: print(est.speed, est.yaw_rate)  # m/s, rad/s
+
+The predictor keeps the previous scan's data image; a new scan is imaged once and
+paired with it (channel 0 = t, channel 1 = t-1).  A pair whose scans are further
+apart than ``max_gap_s`` (lost scans, a sensor restart) or out of order is not a
+transition the network was trained on: the predictor starts over instead
+(``update`` returns None and ``resets`` counts it).
+
+Backends: ``torch`` (the reference), ``onnx`` (ONNX Runtime fp32, equal within
+1e-4 relative) and ``onnx-int8`` (static int8 quantisation, the fast path; see
+:mod:`lidarodom.export`).  All run on ``threads`` CPU threads (1 by default: the
+latency of one scan on one core is what a vehicle computer budget needs).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+import torch.nn as nn
+
+from lidarodom.image import ImageSpec, make_image
+
+__all__ = ["Estimate", "Predictor", "BACKENDS", "DEFAULT_MAX_GAP_S"]
+
+BACKENDS = ("torch", "onnx", "onnx-int8")
+# 1.5 revolutions at 10 Hz: jitter passes, a lost scan (a 0.2 s pair, twice the trained motion) resets
+DEFAULT_MAX_GAP_S = 0.15
+_CALIBRATION_PAIRS = 32
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """The motion over the transition ending at ``stamp`` (SI units)."""
+
+    speed: float  # m/s, mean over (t-1, t]
+    yaw_rate: float  # rad/s, positive counter-clockwise (left turn)
+    stamp: float  # s, the scan's timestamp (end of its sweep)
+    latency_s: float  # data image + network, measured around update()
+    dt: float  # s, time since the previous scan
+
+    @property
+    def speed_kmh(self) -> float:
+        return self.speed * 3.6
+
+    @property
+    def yaw_rate_dps(self) -> float:
+        return float(np.degrees(self.yaw_rate))
+
+
+Runner = Callable[[np.ndarray], np.ndarray]  # (B, 2, H, W) float32 -> (B, 2) standardised
+
+
+class Predictor:
+    """A network, the ImageSpec it reads, its target normalisation, and the previous image."""
+
+    def __init__(self, model: nn.Module | None = None, *, spec: ImageSpec, target_mean, target_std,
+                 backend: str = "torch", threads: int = 1, max_gap_s: float = DEFAULT_MAX_GAP_S,
+                 calibration_pairs: np.ndarray | None = None, runner: Runner | None = None) -> None:
+        """Either ``model`` (run with ``backend``, exported on the fly for the ONNX ones) or a ready ``runner``.
+
+        ``calibration_pairs`` (N, 2, H, W) set the int8 activation ranges; without them
+        synthetic street scans are used (see :func:`lidarodom.export.synthetic_pairs`).
+        """
+        if backend not in BACKENDS:
+            raise ValueError(f"unknown backend {backend!r}; known: {', '.join(BACKENDS)}")
+        self.spec, self.backend, self.max_gap_s = spec, backend, float(max_gap_s)
+        self.mean = np.asarray(target_mean, np.float64).reshape(2)
+        self.std = np.asarray(target_std, np.float64).reshape(2)
+        if runner is None:
+            if model is None:
+                raise ValueError("Predictor needs a model or a runner")
+            runner = _make_runner(model, backend, spec, self.mean, self.std, threads, calibration_pairs)
+        self._run = runner
+        self._previous: np.ndarray | None = None
+        self._previous_stamp: float | None = None
+        self.resets = 0  # starts over after a gap or a step back in time
+        self.scans = 0
+
+    # -- construction -----------------------------------------------------------------------
+    @classmethod
+    def from_checkpoint(cls, path: str | os.PathLike, *, backend: str = "torch", threads: int = 1,
+                        max_gap_s: float = DEFAULT_MAX_GAP_S,
+                        calibration_pairs: np.ndarray | None = None) -> "Predictor":
+        """A predictor for a training checkpoint (``.pt``, loaded with ``weights_only=True``)."""
+        from lidarodom.checkpoint import build_model, load_checkpoint
+
+        ckpt = load_checkpoint(path)
+        return cls(build_model(ckpt), spec=ckpt.image_spec, target_mean=ckpt.target_mean,
+                   target_std=ckpt.target_std, backend=backend, threads=threads, max_gap_s=max_gap_s,
+                   calibration_pairs=calibration_pairs)
+
+    @classmethod
+    def from_onnx(cls, path: str | os.PathLike | bytes, *, threads: int = 1,
+                  max_gap_s: float = DEFAULT_MAX_GAP_S) -> "Predictor":
+        """A predictor for a graph written by ``lidarodom export`` (fp32 or int8; spec in its metadata)."""
+        from lidarodom.export import onnx_session, read_onnx_info, run_onnx
+
+        info = read_onnx_info(path)
+        session = onnx_session(path, threads=threads)
+        backend = "onnx-int8" if info.get("precision") == "int8" else "onnx"
+        return cls(spec=info.spec, target_mean=info["target_mean"], target_std=info["target_std"],
+                   backend=backend, max_gap_s=max_gap_s, runner=lambda x: run_onnx(session, x))
+
+    @classmethod
+    def load(cls, path: str | os.PathLike, *, backend: str = "torch", threads: int = 1,
+             max_gap_s: float = DEFAULT_MAX_GAP_S) -> "Predictor":
+        """``from_onnx`` for ``.onnx`` files (``backend`` is then the file's), else ``from_checkpoint``."""
+        if Path(path).suffix.lower() == ".onnx":
+            return cls.from_onnx(path, threads=threads, max_gap_s=max_gap_s)
+        return cls.from_checkpoint(path, backend=backend, threads=threads, max_gap_s=max_gap_s)
+
+    # -- streaming --------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Forget the previous scan: the next update starts a new sequence."""
+        self._previous, self._previous_stamp = None, None
+
+    def update(self, points: np.ndarray, stamp: float) -> Estimate | None:
+        """Image ``points`` (N, >=3, sensor frame) taken at ``stamp`` [s]; the estimate since the previous scan.
+
+        None for the first scan, and after a gap longer than ``max_gap_s`` or a stamp
+        that is not after the previous one (the pair would not be a 0.1 s transition).
+        """
+        start = time.perf_counter()
+        image = make_image(points, spec=self.spec)
+        return self._advance(image, float(stamp), start)
+
+    def update_image(self, image: np.ndarray, stamp: float) -> Estimate | None:
+        """:meth:`update` for a scan already imaged with this predictor's spec."""
+        if tuple(image.shape) != self.spec.shape:
+            raise ValueError(f"image {image.shape} does not match the spec {self.spec.name!r} {self.spec.shape}")
+        return self._advance(np.asarray(image, np.float32), float(stamp), time.perf_counter())
+
+    def _advance(self, image: np.ndarray, stamp: float, start: float) -> Estimate | None:
+        self.scans += 1
+        previous, previous_stamp = self._previous, self._previous_stamp
+        self._previous, self._previous_stamp = image, stamp
+        if previous is None:
+            return None
+        dt = stamp - previous_stamp
+        if not (0.0 < dt <= self.max_gap_s):
+            self.resets += 1
+            return None
+        pair = np.stack([image, previous])[None]  # (1, 2, H, W), channel 0 = t
+        speed, yaw_rate = self._to_si(self._run(pair))[0]
+        return Estimate(float(speed), float(yaw_rate), stamp, time.perf_counter() - start, dt)
+
+    # -- offline ----------------------------------------------------------------------------
+    def predict_batch(self, pairs: np.ndarray, *, batch_size: int = 256) -> np.ndarray:
+        """Pairs (B, 2, H, W) or (2, H, W) -> (B, 2) float64: speed m/s, yaw rate rad/s."""
+        x = np.asarray(pairs, np.float32)
+        x = x[None] if x.ndim == 3 else x
+        if x.ndim != 4 or tuple(x.shape[1:]) != (2, *self.spec.shape):
+            raise ValueError(f"pairs: expected (B, 2, {self.spec.shape[0]}, {self.spec.shape[1]}), got {x.shape}")
+        out = np.empty((len(x), 2))
+        for a in range(0, len(x), batch_size):
+            out[a:a + batch_size] = self._to_si(self._run(np.ascontiguousarray(x[a:a + batch_size])))
+        return out
+
+    def predict_scans(self, scans, stamps) -> list[Estimate | None]:
+        """:meth:`update` over a sequence of scans from a fresh state (the offline twin of ``live``)."""
+        self.reset()
+        return [self.update(points, stamp) for points, stamp in zip(scans, stamps)]
+
+    def _to_si(self, standardised: np.ndarray) -> np.ndarray:
+        return np.asarray(standardised, np.float64) * self.std + self.mean
+
+
+def _make_runner(model: nn.Module, backend: str, spec: ImageSpec, mean: np.ndarray, std: np.ndarray,
+                 threads: int, calibration_pairs: np.ndarray | None) -> Runner:
+    if backend == "torch":
+        return _torch_runner(model, threads)
+    from lidarodom.export import export_onnx, onnx_session, quantize_int8, run_onnx, synthetic_pairs
+
+    graph = export_onnx(model, None, spec=spec, target_mean=mean, target_std=std)
+    if backend == "onnx-int8":
+        if calibration_pairs is None:
+            calibration_pairs = synthetic_pairs(spec, _CALIBRATION_PAIRS)
+        graph = quantize_int8(graph, calibration_pairs)
+    session = onnx_session(graph, threads=threads)
+    return lambda x: run_onnx(session, x)
+
+
+def _torch_runner(model: nn.Module, threads: int) -> Runner:
+    model = model.eval()
+    if threads and torch.get_num_threads() != threads:
+        # process-wide in torch; a predictor asks for what it was configured with
+        torch.set_num_threads(threads)
+
+    @torch.inference_mode()
+    def run(x: np.ndarray) -> np.ndarray:
+        return model(torch.from_numpy(x)).float().numpy()
+
+    return run

@@ -1,0 +1,169 @@
+"""From Velodyne datagrams to estimates: gate, stream decoder, revolution checks, predictor.
+
+:class:`LivePipeline.feed` is synchronous and socket-free (the tests drive it
+directly); :func:`run_live` connects it to a :class:`~lidarodom.live.receiver.UdpReceiver`.
+
+The stream decoder (``velodyne_decoder.StreamDecoder``) returns a revolution when
+the first packet of the next one arrives.  A revolution is dropped (counted in
+``incomplete_scans``) when more than ``max_lost_fraction`` of its packets were lost;
+after a sensor restart the decoder is replaced, so a half-assembled revolution from
+before the restart never reaches the network.  The scan's time is the sensor's
+(``TimePair.device``: the packet clock, end of the sweep), so pairing does not
+depend on network jitter.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import asdict, dataclass
+from typing import Callable
+
+import numpy as np
+
+from lidarodom.infer import Estimate, Predictor
+from lidarodom.live.packets import PacketCounters, PacketGate, Verdict
+
+__all__ = ["LivePipeline", "ScanCounters", "LiveEstimate", "estimate_record", "require_decoder", "run_live"]
+
+log = logging.getLogger(__name__)
+
+_DECODER_MODELS = {"vlp16": "VLP16", "puck-hires": "PuckHiRes", "hdl32e": "HDL32E", "vlp32c": "VLP32C"}
+
+
+def require_decoder():
+    """The ``velodyne_decoder`` module, or ImportError with the install hint."""
+    try:
+        import velodyne_decoder
+    except ImportError as exc:
+        raise ImportError(f"live Velodyne input needs the 'pcap' extra: pip install 'lidarodom[pcap]' ({exc})") from None
+    return velodyne_decoder
+
+
+@dataclass
+class ScanCounters:
+    scans: int = 0  # revolutions out of the decoder
+    incomplete_scans: int = 0  # dropped: too many of their packets lost
+    empty_scans: int = 0  # dropped: no point at all
+    estimates: int = 0
+    sequence_starts: int = 0  # scans that started a new pair sequence (first, after a gap, a restart)
+    errors: int = 0  # decoder or predictor exceptions (logged, never raised)
+
+
+@dataclass(frozen=True)
+class LiveEstimate:
+    """An estimate with the live context: sensor time and host-side latency."""
+
+    estimate: Estimate
+    sensor_time: float  # s, the sensor clock (hour of the host clock + packet microseconds)
+    latency_s: float  # from the arrival of the packet that completed the scan to the estimate
+    points: int
+
+
+def estimate_record(item: LiveEstimate) -> dict:
+    """One JSON line: sensor time [s], speed [km/h], yaw rate [deg/s], latency [ms]."""
+    est = item.estimate
+    return {"sensor_time": round(item.sensor_time, 6), "speed_kmh": round(est.speed_kmh, 6),
+            "yaw_rate_dps": round(est.yaw_rate_dps, 6), "latency_ms": round(item.latency_s * 1e3, 3),
+            "dt": round(est.dt, 6), "points": item.points}
+
+
+class LivePipeline:
+    """Datagrams in, :class:`LiveEstimate` out (one per complete revolution after the first)."""
+
+    def __init__(self, predictor: Predictor, *, sensor: str = "vlp16", max_lost_fraction: float = 0.1,
+                 restart_after_s: float = 1.0) -> None:
+        self._vd = require_decoder()
+        if sensor not in _DECODER_MODELS:
+            raise ValueError(f"unknown sensor {sensor!r}; known: {', '.join(_DECODER_MODELS)}")
+        self.predictor, self.sensor = predictor, sensor
+        self.max_lost_fraction = float(max_lost_fraction)
+        self.gate = PacketGate(sensor, restart_after_s=restart_after_s)
+        self.scan_counters = ScanCounters()
+        self._new_decoder()
+        self.predictor.reset()
+
+    @property
+    def packet_counters(self) -> PacketCounters:
+        return self.gate.counters
+
+    def _new_decoder(self) -> None:
+        config = self._vd.Config(model=getattr(self._vd.Model, _DECODER_MODELS[self.sensor]))
+        self._decoder = self._vd.StreamDecoder(config)
+        self._scan_packets = 0  # accepted packets of the revolution being assembled
+        self._scan_lost_at_start = self.gate.counters.lost
+
+    def feed(self, payload: bytes, arrival: float | None = None) -> LiveEstimate | None:
+        """One datagram (``arrival``: host time.time() of its reception); an estimate when it completes one."""
+        arrival = time.time() if arrival is None else arrival
+        lost_before = self.gate.counters.lost
+        verdict = self.gate.check(payload)
+        if verdict in (Verdict.GARBAGE, Verdict.DUPLICATE, Verdict.REORDERED):
+            return None
+        if verdict == Verdict.RESTART:
+            self._new_decoder()
+            self.predictor.reset()
+        try:
+            result = self._decoder.decode(arrival, payload)
+        except Exception as exc:  # a corrupt packet the gate let through must not stop the stream
+            self.scan_counters.errors += 1
+            log.warning("decoder error: %s", exc)
+            self._new_decoder()
+            return None
+        if result is None:
+            self._scan_packets += 1
+            return None
+        # This packet opened the next revolution: the finished one is everything before it.
+        packets, lost = self._scan_packets, lost_before - self._scan_lost_at_start
+        self._scan_packets, self._scan_lost_at_start = 1, lost_before
+        return self._finish_scan(result, packets, lost, arrival)
+
+    def _finish_scan(self, result, packets: int, lost: int, arrival: float) -> LiveEstimate | None:
+        stamps, points = result
+        counters = self.scan_counters
+        counters.scans += 1
+        if lost > self.max_lost_fraction * max(packets + lost, 1):
+            counters.incomplete_scans += 1
+            self.predictor.reset()  # the next pair would span two revolutions
+            return None
+        if len(points) == 0:
+            counters.empty_scans += 1
+            self.predictor.reset()
+            return None
+        try:
+            estimate = self.predictor.update(np.ascontiguousarray(points[:, :3]), float(stamps.device))
+        except Exception as exc:  # never let one bad scan end the run
+            counters.errors += 1
+            log.warning("predictor error: %s", exc)
+            self.predictor.reset()
+            return None
+        if estimate is None:
+            counters.sequence_starts += 1
+            return None
+        counters.estimates += 1
+        return LiveEstimate(estimate, float(stamps.device), time.time() - arrival, int(len(points)))
+
+    def status(self) -> dict:
+        """Every counter, for the status line and the final summary."""
+        out = {"packets": self.gate.counters.as_dict(), "scans": asdict(self.scan_counters)}
+        out["scans"]["predictor_resets"] = self.predictor.resets
+        return out
+
+
+def run_live(pipeline: LivePipeline, receiver, *, emit: Callable[[LiveEstimate], None],
+             should_stop: Callable[[], bool], poll_s: float = 0.1,
+             on_tick: Callable[[], None] | None = None, tick_s: float = 1.0, max_batch: int = 256) -> None:
+    """Feed ``receiver``'s datagrams to ``pipeline`` until ``should_stop()``; ``emit`` each estimate.
+
+    Waits at most ``poll_s`` for a datagram and handles at most ``max_batch`` (~3 scans) per
+    round, so a stop request is seen within ~0.1 s even in a burst; ``on_tick`` runs every ``tick_s`` (the CLI's status line).
+    """
+    next_tick = time.monotonic() + tick_s
+    while not should_stop():
+        for payload, arrival in receiver.drain(timeout=poll_s, max_items=max_batch):
+            item = pipeline.feed(payload, arrival)
+            if item is not None:
+                emit(item)
+        if on_tick is not None and time.monotonic() >= next_tick:
+            next_tick = time.monotonic() + tick_s
+            on_tick()
