@@ -113,6 +113,29 @@ def _bus_stop(mb: MeshBuilder, f: _Frame2D, s, off, side) -> None:
         mb.add_box((p[0], p[1], 1.3), (0.05, 1.4, 2.2), f.yaw, "glass")
 
 
+def _fits(world: World, f: _Frame2D, s0, s1, off0, off1) -> bool:
+    """True when a footprint keeps clear of every street and its sidewalks (and of roundabouts).
+
+    Corner buildings of one street would otherwise poke into the cross street,
+    which meets at 70-110 degrees rather than square.
+    """
+    net = world.network
+    if not hasattr(world, "_segments"):
+        a = net.xy[[e[0] for e in net.edges]]
+        b = net.xy[[e[1] for e in net.edges]]
+        world._segments = (a, b - a, np.array(net.edge_half_width) + SIDEWALK_M - 0.05,
+                           net.xy[[n for n, k in enumerate(net.node_kind) if k == "roundabout"]])
+    a, ab, clearance, rb = world._segments
+    ss = np.array([s0, (s0 + s1) / 2, s1])
+    oo = np.array([off0, (off0 + off1) / 2, off1])
+    pts = np.array([f.xy(si, oi) for si in ss for oi in oo])  # corners, side midpoints, centre
+    t = np.clip(np.einsum("kej,ej->ke", pts[:, None, :] - a[None], ab) / np.einsum("ej,ej->e", ab, ab), 0, 1)
+    d = np.linalg.norm(pts[:, None, :] - (a[None] + t[..., None] * ab[None]), axis=2)
+    if np.any(d < clearance[None, :]):
+        return False
+    return not (len(rb) and np.any(np.linalg.norm(pts[:, None, :] - rb[None], axis=2) < 24.0))
+
+
 def _urban_facades(mb, world, f, s0, s1, front, side, rng) -> None:
     """Continuous facades: buildings of varied width/height, recessed doors and shop fronts."""
     s = s0
@@ -121,6 +144,9 @@ def _urban_facades(mb, world, f, s0, s1, front, side, rng) -> None:
         setback = rng.uniform(0.0, 1.5) if rng.random() > 0.1 else rng.uniform(3.0, 6.0)
         height, depth = rng.uniform(9.0, 21.0), rng.uniform(10.0, 16.0)
         base = front + side * setback
+        if not _fits(world, f, s, s + width, base, base + side * depth):
+            s += width
+            continue
         _box_along(mb, world, f, s, s + width, base + side * 1.0, base + side * depth, 0.0, height, "facade")
         x = s
         while x < s + width - 0.5:  # ground-floor front: piers, shop windows, door recesses
@@ -143,6 +169,8 @@ def _suburban_lots(mb, world, f, s0, s1, front, side, rng) -> None:
     """Detached houses behind fences or hedges; now and then an industrial hall far back."""
     if rng.random() < 0.25:
         setback = rng.uniform(10.0, 20.0)
+        if not _fits(world, f, s0 + 2, s1 - 2, front + side * setback, front + side * (setback + 25)):
+            return
         _box_along(mb, world, f, s0 + 2, s1 - 2, front + side * setback, front + side * (setback + 25),
                    0.0, rng.uniform(7.0, 10.0), "concrete")
         return
@@ -150,6 +178,9 @@ def _suburban_lots(mb, world, f, s0, s1, front, side, rng) -> None:
     while s < s1 - 8.0:
         width = min(rng.uniform(9.0, 15.0), s1 - s)
         setback, depth = rng.uniform(4.0, 9.0), rng.uniform(8.0, 12.0)
+        if not _fits(world, f, s + 1.5, s + width - 1.5, front + side * setback, front + side * (setback + depth)):
+            s += width
+            continue
         _box_along(mb, world, f, s + 1.5, s + width - 1.5, front + side * setback,
                    front + side * (setback + depth), 0.0, rng.uniform(5.0, 8.0), "facade")
         if rng.random() < 0.6:  # fence with a gate gap
