@@ -50,13 +50,15 @@ class Predictor:
         was_training = self.model.training
         self.model.eval()
         try:
-            out = self.model(x)  # (B, 2) standardised
-            if self.mirror:
-                flipped = self.model(x.flip(-1)) * torch.tensor([1.0, -1.0], device=self.device)
-                out = 0.5 * (out + flipped)
+            out = self._si(self.model(x))  # (B, 2) m/s, rad/s
+            if self.mirror:  # the mirrored world turns the other way: negate yaw rate in SI, not standardised
+                out = 0.5 * (out + self._si(self.model(x.flip(-1))) * torch.tensor([1.0, -1.0], device=self.device))
         finally:
             self.model.train(was_training)
-        return (out.float() * self.std + self.mean).double().cpu().numpy()
+        return out.double().cpu().numpy()
+
+    def _si(self, standardised: torch.Tensor) -> torch.Tensor:
+        return standardised.float() * self.std + self.mean
 
     def predict_dataset(self, dataset: PairDataset, *, batch_size: int = 512) -> np.ndarray:
         """Predictions (len(dataset), 2) in SI, in the dataset's sample order."""

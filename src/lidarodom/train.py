@@ -30,7 +30,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from lidarodom.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
-from lidarodom.dataset import PairDataset
+from lidarodom.dataset import PairDataset, check_spec
 from lidarodom.io_utils import atomic_path
 from lidarodom.metrics import motion_metrics, to_report_units
 from lidarodom.models import create_model
@@ -45,7 +45,7 @@ __all__ = ["TrainError", "TrainResult", "TrainState", "train", "make_optimizer",
 
 log = logging.getLogger(__name__)
 ProgressFn = Callable[[dict], None]
-_CALIBRATION_STEPS = (3, 15)  # time steps 3..15 to size a time-budgeted run
+_CALIBRATION_STEPS = (3, 12)  # skip 3 steps, then time 12 to size a time-budgeted run
 
 
 class TrainError(RuntimeError):
@@ -62,6 +62,7 @@ class TrainState:
     best_score: float = math.inf
     best_epoch: int = 0
     elapsed_s: float = 0.0  # training + validation time over all invocations
+    calibrated: bool = False  # a time-budgeted schedule has been sized
 
 
 @dataclass
@@ -198,6 +199,7 @@ class _Loop:
     std: torch.Tensor
     progress: ProgressFn | None
     started: float = field(default_factory=time.perf_counter)  # this invocation's start, for the time budget
+    calibration: tuple[int, float] | None = None  # (step, time) where the step timing began
 
 
 def _train_step(loop: _Loop, x: torch.Tensor, y: torch.Tensor, lr: float) -> torch.Tensor:
@@ -240,10 +242,8 @@ def _run_epoch(loop: _Loop, state: TrainState, epoch: int) -> dict:
         loss_sum += loss * len(idx)
         n_seen += len(idx)
         state.step += 1
-        if state.step == _CALIBRATION_STEPS[0]:
-            t_cal = time.perf_counter()
-        if state.step == _CALIBRATION_STEPS[1] and cfg.optim.time_budget_s and epoch == 0:
-            _size_to_budget(loop, state, (time.perf_counter() - t_cal) / (_CALIBRATION_STEPS[1] - _CALIBRATION_STEPS[0]))
+        if cfg.optim.time_budget_s and not state.calibrated:
+            _calibrate(loop, state)
         if loop.progress and rt.is_main and (i % 5 == 4 or i == len(batches) - 1):
             rate = n_seen * rt.world_size / (time.perf_counter() - t0)
             loop.progress({"event": "step", "epoch": epoch + 1, "step": state.step, "total_steps": state.total_steps,
@@ -252,6 +252,17 @@ def _run_epoch(loop: _Loop, state: TrainState, epoch: int) -> dict:
     seconds = time.perf_counter() - t0
     return {"train_loss": float(loss_sum) / max(n_seen, 1), "samples_per_s": n_seen * rt.world_size / seconds,
             "epoch_time_s": seconds}
+
+
+def _calibrate(loop: _Loop, state: TrainState) -> None:
+    """Time a few steps (after the first, slow ones) of this invocation, then size the schedule."""
+    skip, count = _CALIBRATION_STEPS
+    if loop.calibration is None and state.step >= skip:
+        loop.calibration = (state.step, time.perf_counter())
+    elif loop.calibration is not None and state.step - loop.calibration[0] >= count:
+        first_step, t0 = loop.calibration
+        _size_to_budget(loop, state, (time.perf_counter() - t0) / (state.step - first_step))
+        state.calibrated = True
 
 
 def _size_to_budget(loop: _Loop, state: TrainState, step_s: float) -> None:
@@ -286,6 +297,18 @@ def _validate(loop: _Loop) -> dict:
     return {"val_loss": score, "val_rms_speed_kmh": rep["speed_kmh"]["rms"],
             "val_rms_yaw_degs": rep["yaw_rate_degs"]["rms"], "val_mae_speed_kmh": rep["speed_kmh"]["mae"],
             "val_mae_yaw_degs": rep["yaw_rate_degs"]["mae"]}
+
+
+def _over_budget(loop: _Loop, state: TrainState) -> bool:
+    """All ranks agree (rank 0 decides) whether the time budget is spent: a safety net for the sizing."""
+    budget = loop.cfg.optim.time_budget_s
+    if not budget:
+        loop.rt.barrier()
+        return False
+    over = torch.tensor([int(time.perf_counter() - loop.started >= budget)])
+    if loop.rt.distributed:
+        dist.broadcast(over, src=0)
+    return bool(over)
 
 
 # ----------------------------------------------------------------------------- the run
@@ -337,6 +360,8 @@ def _train(store: Store, run_dir: Path, config: TrainConfig, rt: Runtime, resume
     core, kwargs = _build(store, cfg, rt)
     opt = make_optimizer(core, cfg.optim)
     ckpt = load_checkpoint(run_dir / "last.pt", map_location=rt.device) if resuming else None
+    if ckpt:
+        check_spec(ckpt.image_spec, store)  # resuming on a store of another spec would misread its images
     norm = (ckpt.target_mean, ckpt.target_std) if ckpt else target_normalisation(train_ds, cfg.optim.standardise_targets)
     state = _restore(ckpt, core, opt, rt) if ckpt else TrainState()
     if not ckpt:
@@ -388,7 +413,8 @@ def _epochs(loop: _Loop, state: TrainState, store: Store, norm, kwargs, run_dir:
             rows.append(row)
             if loop.progress:
                 loop.progress({"event": "epoch", **row})
-        rt.barrier()
+        if _over_budget(loop, state):
+            return "time budget", rows
         done_here = epoch + 1 - first_epoch
         if cfg.run.stop_after_epochs and done_here >= cfg.run.stop_after_epochs and state.epoch < cfg.optim.epochs:
             return "stop_after_epochs", rows

@@ -60,7 +60,7 @@ class OptimConfig(BaseModel):
         None, gt=0, description="stop after this much training time; the schedule then runs on elapsed time")
     loss: Literal["mse", "huber"] = "mse"
     standardise_targets: bool = Field(True, description="train on (y - mean) / std of the training labels")
-    grad_clip: float | None = Field(5.0, gt=0)
+    grad_clip: float = Field(5.0, ge=0, description="max gradient norm; 0 = no clipping")
 
 
 class RunConfig(BaseModel):

@@ -1,0 +1,113 @@
+"""``lidarodom train``: train a model on a store into a run folder (one GPU, CPU, or torchrun DDP)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import typer
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+from rich.table import Table
+
+from lidarodom.cli.app import app, console, fail
+
+
+class TrainProgress:
+    """A rich progress bar fed by :func:`lidarodom.train.train`'s progress events."""
+
+    def __init__(self) -> None:
+        self.bar = Progress(TextColumn("[bold]epoch {task.fields[epoch]}"), BarColumn(),
+                            TextColumn("{task.completed}/{task.total} steps"),
+                            TextColumn("{task.fields[rate]:>6.0f} samples/s  loss {task.fields[loss]:.4f}"),
+                            TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(), console=console)
+        self.task = None
+
+    def __enter__(self) -> "TrainProgress":
+        self.bar.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.bar.stop()
+
+    def __call__(self, event: dict) -> None:
+        kind = event["event"]
+        if kind == "start":
+            console.print(f"[bold]{event['model']}[/] ({event['parameters']:,} parameters) on {event['device']} "
+                          f"({event['precision']}, {event['world_size']} process(es)): "
+                          f"{event['train_samples']:,} training / {event['val_samples']:,} validation samples")
+            self.task = self.bar.add_task("train", total=event["total_steps"], completed=event["step"],
+                                          epoch=event["start_epoch"] + 1, rate=0.0, loss=float("nan"))
+        elif kind == "calibrated":
+            self.bar.update(self.task, total=event["total_steps"])
+        elif kind == "step":
+            self.bar.update(self.task, completed=event["step"], total=event["total_steps"], epoch=event["epoch"],
+                            rate=event["samples_per_s"], loss=event["loss"])
+        elif kind == "epoch":
+            mark = " [green]best[/]" if event["best"] else ""
+            self.bar.console.print(f"epoch {event['epoch']:>3}: loss {event['train_loss']:.4f}  val RMS "
+                                   f"{event['val_rms_speed_kmh']:.2f} km/h, {event['val_rms_yaw_degs']:.2f} deg/s  "
+                                   f"{event['samples_per_s']:.0f} samples/s{mark}")
+
+
+def _summary(result) -> Table:
+    table = Table(title=f"run {result.run_dir} ({result.stopped})")
+    for col in ("", "epoch", "val RMS speed [km/h]", "val RMS yaw rate [deg/s]"):
+        table.add_column(col, justify="right")
+    for name, row in (("best", result.best), ("last", result.last)):
+        if row:
+            table.add_row(name, str(row["epoch"]), f"{row['val_rms_speed_kmh']:.2f}", f"{row['val_rms_yaw_degs']:.2f}")
+    return table
+
+
+@app.command("train")
+def train_command(
+    store: Path = typer.Argument(..., help="A store made by `lidarodom build`."),
+    out: Path = typer.Option(..., "--out", "-o", help="Run folder: config.json, metrics.jsonl, best.pt, last.pt."),
+    config: str = typer.Option("default", "--config", "-c", help="Recipe name (default, paper) or a .toml/.json file."),
+    model: str = typer.Option(None, help="Model name (paper, odonet); overrides the recipe."),
+    epochs: int = typer.Option(None, help="Number of epochs; overrides the recipe."),
+    batch_size: int = typer.Option(None, help="Batch size per process; overrides the recipe."),
+    time_budget: float = typer.Option(None, help="Stop after this many seconds of training (schedule fits it)."),
+    device: str = typer.Option("auto", help="auto, cpu or cuda."),
+    seed: int = typer.Option(None, help="Random seed; overrides the recipe."),
+    resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from its last.pt."),
+    stop_after_epochs: int = typer.Option(None, hidden=True, help="End after so many epochs (resumable)."),
+) -> None:
+    """Train a network on a store; prints progress and a summary of the validation RMS.
+
+    Examples:
+
+        lidarodom train store --out runs/default --epochs 8
+
+        lidarodom train store --out runs/paper --config paper --epochs 20
+
+        torchrun --nproc_per_node 2 -m lidarodom.train store --out runs/ddp
+    """
+    from lidarodom.models import ModelError
+    from lidarodom.store import StoreError
+    from lidarodom.train import TrainError, train
+    from lidarodom.train_config import load_config
+
+    if device not in ("auto", "cpu", "cuda"):
+        raise fail(f"--device must be auto, cpu or cuda, not {device!r}")
+    try:
+        cfg = load_config(config)
+        if model and model != cfg.model.name:
+            cfg = cfg.with_overrides(**{"model.name": model, "model.kwargs": {}})
+        cfg = cfg.with_overrides(**{"optim.epochs": epochs, "data.batch_size": batch_size, "run.device": device,
+                                    "optim.time_budget_s": time_budget, "run.seed": seed,
+                                    "run.stop_after_epochs": stop_after_epochs})
+    except (OSError, ValueError) as exc:
+        raise fail(f"config: {exc}") from None
+    is_main = int(os.environ.get("RANK", "0")) == 0
+    try:
+        if is_main:
+            with TrainProgress() as progress:
+                result = train(store, out, cfg, resume=resume, progress=progress)
+        else:
+            result = train(store, out, cfg, resume=resume)
+    except (TrainError, StoreError, ModelError, ValueError, RuntimeError) as exc:
+        raise fail(str(exc)) from None
+    if is_main:
+        console.print(_summary(result))
+        console.print(f"checkpoints: {out / 'best.pt'}, {out / 'last.pt'}; log: {out / 'metrics.jsonl'}")

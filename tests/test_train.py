@@ -1,0 +1,145 @@
+"""Training: the loss falls, the run folder, resume after a kill, the schedule, and 2-process DDP."""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from _synthetic_store import make_synthetic_store
+from lidarodom.checkpoint import load_checkpoint
+from lidarodom.dataset import SpecMismatchError
+from lidarodom.image import get_spec
+from lidarodom.predict import Predictor
+from lidarodom.store import open_store
+from lidarodom.train import TrainError, epoch_batches, lr_at, train
+from lidarodom.train_config import OptimConfig, TrainConfig, load_config
+
+SMALL = {"width": 8, "fc": 32, "dropout": 0.1}
+
+
+def _config(**over) -> TrainConfig:
+    cfg = TrainConfig().with_overrides(**{"model.kwargs": SMALL, "data.batch_size": 32, "optim.epochs": 2,
+                                          "optim.lr": 3e-3, "run.threads": 1})
+    return cfg.with_overrides(**over)
+
+
+@pytest.fixture(scope="module")
+def store(tmp_path_factory):
+    return open_store(make_synthetic_store(tmp_path_factory.mktemp("train") / "store", n_train=150, n_test=40))
+
+
+def test_recipes_load_and_reject_typos(tmp_path):
+    paper, default = load_config("paper"), load_config("default")
+    assert paper.model.name == "paper" and paper.optim.lr == 1e-5 and paper.optim.epochs == 3000
+    assert paper.optim.optimizer == "adam" and paper.model.kwargs["dropout"] == 0.1
+    assert default.optim.schedule == "onecycle" and default.optim.standardise_targets
+    (tmp_path / "bad.toml").write_text("[optim]\nlearning_rate = 1\n")
+    with pytest.raises(ValueError, match="learning_rate"):
+        load_config(tmp_path / "bad.toml")
+    (tmp_path / "ok.json").write_text(json.dumps({"optim": {"epochs": 3}}))
+    assert load_config(tmp_path / "ok.json").optim.epochs == 3
+
+
+def test_one_cycle_schedule_shape():
+    cfg = OptimConfig(lr=1e-3, schedule="onecycle", warmup_fraction=0.25, final_lr_fraction=1e-3)
+    assert lr_at(0.0, cfg) == pytest.approx(1e-3 / 25)
+    assert lr_at(0.25, cfg) == pytest.approx(1e-3)
+    assert lr_at(1.0, cfg) == pytest.approx(1e-6)
+    lrs = [lr_at(p, cfg) for p in np.linspace(0.25, 1, 20)]
+    assert all(a >= b for a, b in zip(lrs, lrs[1:]))
+    assert lr_at(0.7, OptimConfig(lr=2e-5, schedule="constant")) == 2e-5
+
+
+def test_epoch_batches_shard_disjointly():
+    one = np.concatenate(epoch_batches(102, 10, seed=3, epoch=1))
+    assert sorted(one) == list(range(102))
+    assert len(np.concatenate(epoch_batches(101, 10, seed=3, epoch=1))) == 100, "a 1-sample batch is dropped"
+    shards = [np.concatenate(epoch_batches(101, 10, seed=3, epoch=1, rank=r, world_size=2)) for r in (0, 1)]
+    assert len(shards[0]) == len(shards[1]) == 50 and not set(shards[0]) & set(shards[1])
+    assert not np.array_equal(one, np.concatenate(epoch_batches(102, 10, seed=3, epoch=2)))
+
+
+def test_training_reduces_the_loss_and_writes_the_run(store, tmp_path):
+    events = []
+    result = train(store, tmp_path / "run", _config(**{"optim.epochs": 3}), progress=events.append)
+    rows = [json.loads(s) for s in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
+    assert [r["epoch"] for r in rows] == [1, 2, 3] and result.epochs == 3
+    assert rows[-1]["train_loss"] < rows[0]["train_loss"]
+    assert result.best["val_loss"] < 0.9, "below the constant prediction's 1.0"
+    for key in ("val_rms_speed_kmh", "val_rms_yaw_degs", "lr", "samples_per_s", "elapsed_s", "train_loss"):
+        assert np.isfinite(rows[-1][key])
+    assert {e["event"] for e in events} >= {"start", "step", "epoch"}
+    saved = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert TrainConfig(**saved).model.kwargs == SMALL
+    ckpt = load_checkpoint(tmp_path / "run" / "best.pt")
+    assert ckpt.model_name == "odonet" and ckpt.image_spec == store.spec and ckpt.epoch == result.best_epoch
+    assert ckpt.target_std[0] > 0 and abs(ckpt.target_mean[1]) < 1e-6, "mirroring centres the yaw rate"
+    pred = Predictor.from_checkpoint(tmp_path / "run" / "best.pt").predict_batch(torch.rand(2, 2, 8, 300))
+    assert pred.shape == (2, 2) and np.isfinite(pred).all()
+    with pytest.raises(TrainError, match="already holds a run"):
+        train(store, tmp_path / "run", _config())
+
+
+def test_paper_model_trains_a_few_steps(store, tmp_path):
+    cfg = load_config("paper").with_overrides(**{"optim.epochs": 1, "optim.lr": 1e-4, "run.threads": 1,
+                                                 "data.batch_size": 64})
+    result = train(store, tmp_path / "paper", cfg)
+    assert result.steps == 4 and np.isfinite(result.last["val_loss"])
+
+
+def test_resume_continues_exactly(store, tmp_path):
+    full = train(store, tmp_path / "full", _config())
+    first = train(store, tmp_path / "killed", _config(**{"run.stop_after_epochs": 1}))
+    assert first.stopped == "stop_after_epochs" and first.epochs == 1
+    resumed = train(store, tmp_path / "killed", _config(), resume=True)
+    assert resumed.epochs == 2 and resumed.steps == full.steps
+    rows = [json.loads(s) for s in (tmp_path / "killed" / "metrics.jsonl").read_text().splitlines()]
+    assert [r["epoch"] for r in rows] == [1, 2]
+    a = load_checkpoint(tmp_path / "full" / "last.pt").model_state
+    b = load_checkpoint(tmp_path / "killed" / "last.pt").model_state
+    assert all(torch.equal(a[k], b[k]) for k in a), "resumed run equals the uninterrupted one"
+
+
+def test_resume_on_a_store_of_another_spec_fails(store, tmp_path):
+    train(store, tmp_path / "run", _config(**{"optim.epochs": 1}))
+    other = make_synthetic_store(tmp_path / "wide", spec=get_spec("vlp16_rows"), n_train=60, n_test=20)
+    with pytest.raises(SpecMismatchError):
+        train(other, tmp_path / "run", _config(**{"optim.epochs": 2}), resume=True)
+
+
+def test_time_budget_fits_the_schedule(store, tmp_path):
+    result = train(store, tmp_path / "budget", _config(**{"optim.epochs": 50, "optim.time_budget_s": 3.0}))
+    assert result.stopped == "time budget" and result.epochs < 50
+    assert result.elapsed_s < 8.0
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_ddp_two_processes_gloo(store, tmp_path):
+    cfg = _config(**{"optim.epochs": 2, "run.threads": None})
+    (tmp_path / "cfg.json").write_text(cfg.model_dump_json())
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nnodes", "1", "--nproc_per_node", "2",
+           "--master_addr", "127.0.0.1", "--master_port", str(_free_port()), "-m", "lidarodom.train",
+           str(store.root), "--out", str(tmp_path / "ddp"), "--config", str(tmp_path / "cfg.json"), "--device", "cpu"]
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rows = [json.loads(s) for s in (tmp_path / "ddp" / "metrics.jsonl").read_text().splitlines()]
+    assert [r["epoch"] for r in rows] == [1, 2], "rank 0 alone logs"
+    ckpt = load_checkpoint(tmp_path / "ddp" / "last.pt")
+    n_train = len(train.__globals__["make_datasets"](store, cfg.data)[0])
+    per_rank_batches = len(epoch_batches(n_train, 32, seed=0, epoch=0, rank=0, world_size=2))
+    assert ckpt.step == 2 * per_rank_batches, "each rank took its shard's steps, not the whole epoch's"
+    assert not list(Path(tmp_path / "ddp").glob(".*.pt*"))
