@@ -169,10 +169,12 @@ def _suburban_lots(mb, world, f, s0, s1, front, side, rng) -> None:
     """Detached houses behind fences or hedges; now and then an industrial hall far back."""
     if rng.random() < 0.25:
         setback = rng.uniform(10.0, 20.0)
-        if not _fits(world, f, s0 + 2, s1 - 2, front + side * setback, front + side * (setback + 25)):
-            return
-        _box_along(mb, world, f, s0 + 2, s1 - 2, front + side * setback, front + side * (setback + 25),
-                   0.0, rng.uniform(7.0, 10.0), "concrete")
+        near, far = front + side * setback, front + side * (setback + 25)
+        for margin in (10.0, 18.0, 28.0):  # as long as it stays clear of the cross streets
+            if s1 - s0 - 2 * margin > 20.0 and _fits(world, f, s0 + margin, s1 - margin, near, far):
+                _box_along(mb, world, f, s0 + margin, s1 - margin, near, far, 0.0, rng.uniform(7.0, 10.0),
+                           "concrete")
+                break
         return
     s = s0
     while s < s1 - 8.0:
