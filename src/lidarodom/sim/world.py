@@ -144,8 +144,10 @@ def _urban_facades(mb, world, f, s0, s1, front, side, rng) -> None:
         setback = rng.uniform(0.0, 1.5) if rng.random() > 0.1 else rng.uniform(3.0, 6.0)
         height, depth = rng.uniform(9.0, 21.0), rng.uniform(10.0, 16.0)
         base = front + side * setback
-        if not _fits(world, f, s, s + width, base, base + side * depth):
-            s += width
+        while width >= 6.0 and not _fits(world, f, s, s + width, base, base + side * depth):
+            width *= 0.75  # a narrower building may still fit beside the cross street
+        if width < 6.0:
+            s += 2.0  # not here: try a little further along
             continue
         _box_along(mb, world, f, s, s + width, base + side * 1.0, base + side * depth, 0.0, height, "facade")
         x = s
@@ -181,7 +183,7 @@ def _suburban_lots(mb, world, f, s0, s1, front, side, rng) -> None:
         width = min(rng.uniform(9.0, 15.0), s1 - s)
         setback, depth = rng.uniform(4.0, 9.0), rng.uniform(8.0, 12.0)
         if not _fits(world, f, s + 1.5, s + width - 1.5, front + side * setback, front + side * (setback + depth)):
-            s += width
+            s += 3.0
             continue
         _box_along(mb, world, f, s + 1.5, s + width - 1.5, front + side * setback,
                    front + side * (setback + depth), 0.0, rng.uniform(5.0, 8.0), "facade")
