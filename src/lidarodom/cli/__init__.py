@@ -9,6 +9,7 @@ from lidarodom.cli.app import app
 
 # Importing the command modules registers their commands (order = --help order).
 from lidarodom.cli import image_cmd  # noqa: E402,F401
+from lidarodom.cli import evaluate_cmd  # noqa: E402,F401
 from lidarodom.cli import build_cmd  # noqa: E402,F401
 from lidarodom.cli import info_cmd  # noqa: E402,F401
 from lidarodom.cli import export_cmd  # noqa: E402,F401

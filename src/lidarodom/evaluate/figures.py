@@ -1,0 +1,65 @@
+"""Write the evaluation's figures for a prediction table (PNG files in the report folder)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from lidarodom.evaluate.plots import plot_error_histograms, plot_scatter, plot_time_series, plot_trajectories
+from lidarodom.io_utils import save_figure
+from lidarodom.metrics import MPS_TO_KMH, RADS_TO_DEGS
+
+__all__ = ["write_all"]
+
+MAX_SEQUENCE_FIGURES = 6  # per-sequence plots beyond this would drown the report
+_OVERLAID = ("kiss-icp", "kiss-icp-fov")  # floors (zero, constant) would only clutter the time plots
+
+
+def _safe(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_" else "_" for c in name)
+
+
+def _sequence_figures(out: Path, name: str, table: dict, rows: np.ndarray, preds: dict) -> list[tuple[str, str]]:
+    t = table["t"][rows] - table["t"][rows][0]
+    unseen = table["area"][rows] == "B"
+    written = []
+    for column, quantity, unit, scale, figure in ((0, "speed", "km/h", MPS_TO_KMH, "Figure 6"),
+                                                  (1, "yaw rate", "deg/s", RADS_TO_DEGS, "Figure 7")):
+        fig = plot_time_series(
+            t, table["truth"][rows, column] * scale, preds["network"][rows, column] * scale,
+            quantity=quantity, unit=unit, unseen=unseen if unseen.any() else None,
+            baselines={k: preds[k][rows, column] * scale for k in _OVERLAID if k in preds},
+            title=f"{name} — ",
+        )
+        file = f"{quantity.replace(' ', '_')}_{_safe(name)}.png"
+        save_figure(fig, out / file)
+        written.append((f"{quantity} over time, sequence {name} (as the paper's {figure})", file))
+    return written
+
+
+def _trajectory_figure(out: Path, name: str, track: dict) -> tuple[str, str]:
+    estimates = {k: v[:, :2] for k, v in track.items() if k != "truth" and k in ("network",) + _OVERLAID}
+    fig = plot_trajectories(track["truth"][:, :2], estimates, title=f"{name}: dead-reckoned trajectories")
+    file = f"trajectory_{_safe(name)}.png"
+    save_figure(fig, out / file)
+    return (f"trajectory from speed and yaw rate, sequence {name}", file)
+
+
+def write_all(out: Path, table: dict, preds: dict[str, np.ndarray], tracks: dict) -> list[tuple[str, str]]:
+    """All figures; returns (caption, file name) pairs in report order."""
+    written = []
+    for name in list(dict.fromkeys(table["sequence"].tolist()))[:MAX_SEQUENCE_FIGURES]:
+        rows = np.flatnonzero(table["sequence"] == name)
+        written += _sequence_figures(out, name, table, rows, preds)
+        written.append(_trajectory_figure(out, name, tracks[name]))
+    err = preds["network"] - table["truth"]
+    units = {"speed": "km/h", "yaw rate": "deg/s"}
+    save_figure(plot_error_histograms({"speed": err[:, 0] * MPS_TO_KMH, "yaw rate": err[:, 1] * RADS_TO_DEGS}, units),
+                out / "error_histograms.png")
+    written.append(("error histograms of the network", "error_histograms.png"))
+    pairs = {"speed": (table["truth"][:, 0] * MPS_TO_KMH, preds["network"][:, 0] * MPS_TO_KMH),
+             "yaw rate": (table["truth"][:, 1] * RADS_TO_DEGS, preds["network"][:, 1] * RADS_TO_DEGS)}
+    save_figure(plot_scatter(pairs, units), out / "scatter.png")
+    written.append(("truth against prediction", "scatter.png"))
+    return written

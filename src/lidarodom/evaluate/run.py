@@ -1,0 +1,151 @@
+"""``evaluate``: a checkpoint against a store or a recording, with baselines, plots and a report.
+
+Everything lands in one folder::
+
+    REPORT/predictions.csv            the network, one row per transition
+    REPORT/predictions_<baseline>.csv each baseline on the same transitions
+    REPORT/metrics.json               headline RMS + per sequence / area / speed band, drift, timings
+    REPORT/*.png                      Figures 6 and 7, histograms, scatter, trajectories
+    REPORT/report.md, report.html     one page with the tables and the plots
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from lidarodom.checkpoint import load_checkpoint
+from lidarodom.dataset import PairDataset, check_spec
+from lidarodom.evaluate import figures
+from lidarodom.evaluate.baseline_runs import run_baselines
+from lidarodom.evaluate.report import write_reports
+from lidarodom.evaluate.table import breakdown, write_predictions_csv
+from lidarodom.io_utils import atomic_path
+from lidarodom.metrics import PAPER_TEST_RMS
+from lidarodom.predict import Predictor
+from lidarodom.store import Store, open_store
+from lidarodom.trajectory import dead_reckon, endpoint_error, segment_drift
+
+__all__ = ["EvaluationResult", "evaluate", "open_or_build_store"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class EvaluationResult:
+    out_dir: Path
+    metrics: dict
+
+    @property
+    def speed_rms_kmh(self) -> float:
+        return self.metrics["speed_rms_kmh"]
+
+    @property
+    def yaw_rate_rms_degs(self) -> float:
+        return self.metrics["yaw_rate_rms_degs"]
+
+
+def open_or_build_store(data: str | os.PathLike, spec, out_dir: Path, *, fmt: str = "auto") -> Store:
+    """A store as it is, or any readable recording converted on the fly with ``spec`` into OUT/store."""
+    data = Path(data)
+    if (data / "store.json").is_file():
+        store = open_store(data)
+        check_spec(spec, store)
+        return store
+    from lidarodom.build import build_store
+    from lidarodom.sources import open_source
+
+    build_store(open_source(data, fmt), out_dir / "store", spec=spec)
+    return open_store(out_dir / "store")
+
+
+def _choose_dataset(store: Store, roles: list[str] | None, spec) -> PairDataset:
+    """The test sequences when the store marks any, else every sequence."""
+    if roles is None:
+        roles = ["test"] if any(s.role == "test" for s in store.sequences) else None
+    return PairDataset(store, roles=roles, mirror=False, spec=spec)
+
+
+def _table(dataset: PairDataset) -> dict[str, np.ndarray]:
+    info = dataset.pair_info()
+    return {"sequence": info["sequence"], "frame": info["frame_to"], "t": info["t_to"],
+            "t_from": info["t_from"], "area": info["area"].astype(str), "truth": dataset.labels.astype(np.float64)}
+
+
+def _predict(predictor: Predictor, dataset: PairDataset) -> tuple[np.ndarray, float]:
+    start = time.perf_counter()
+    pred = predictor.predict_dataset(dataset)
+    return pred, 1e3 * (time.perf_counter() - start) / max(len(dataset), 1)
+
+
+def _trajectory_metrics(table: dict, predictions: dict[str, np.ndarray]) -> tuple[dict, dict]:
+    """Drift and end-point error of every model per sequence; also the trajectories for the plots."""
+    metrics, tracks = {}, {}
+    for name in dict.fromkeys(table["sequence"].tolist()):
+        rows = np.flatnonzero(table["sequence"] == name)
+        dt = table["t"][rows] - table["t_from"][rows]
+        truth = dead_reckon(table["truth"][rows, 0], table["truth"][rows, 1], dt)
+        tracks[name] = {"truth": truth}
+        metrics[name] = {}
+        for model, pred in predictions.items():
+            p = np.nan_to_num(pred[rows])
+            est = dead_reckon(p[:, 0], p[:, 1], dt)
+            tracks[name][model] = est
+            metrics[name][model] = {**endpoint_error(truth, est), "drift": segment_drift(truth, est)}
+    return metrics, tracks
+
+
+def evaluate(
+    checkpoint: str | os.PathLike, data: str | os.PathLike, out_dir: str | os.PathLike, *,
+    baselines: list[str] = ("constant", "zero"), roles: list[str] | None = None, mirror: bool = False,
+    fmt: str = "auto", on_step: Callable[[str], None] | None = None,
+) -> EvaluationResult:
+    """Evaluate ``checkpoint`` on ``data`` (a store or a recording); write the report folder."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    step = on_step or (lambda _msg: None)
+    ckpt = load_checkpoint(checkpoint)
+    predictor = Predictor.from_checkpoint(ckpt, mirror=mirror)
+    step("reading data")
+    store = open_or_build_store(data, ckpt.image_spec, out, fmt=fmt)
+    dataset = _choose_dataset(store, roles, ckpt.image_spec)
+    if len(dataset) == 0:
+        raise ValueError(f"{data}: no transition with ground truth to evaluate on")
+    table = _table(dataset)
+    step("network")
+    pred, ms_network = _predict(predictor, dataset)
+    runs = {"network": (pred, ms_network)}
+    runs.update(run_baselines(store, table, list(baselines), spec=ckpt.image_spec, on_step=step))
+    step("metrics and plots")
+    metrics = _metrics(ckpt, checkpoint, data, table, runs)
+    metrics["trajectory"], tracks = _trajectory_metrics(table, {k: v[0] for k, v in runs.items()})
+    for name, (p, _) in runs.items():
+        write_predictions_csv(out / ("predictions.csv" if name == "network" else f"predictions_{name}.csv"), table, p)
+    plots = figures.write_all(out, table, {k: v[0] for k, v in runs.items()}, tracks)
+    with atomic_path(out / "metrics.json") as tmp:
+        tmp.write_text(json.dumps(metrics, indent=2))
+    write_reports(out, metrics, plots)
+    return EvaluationResult(out, metrics)
+
+
+def _metrics(ckpt, checkpoint, data, table: dict, runs: dict) -> dict:
+    per_model = {}
+    for name, (p, ms) in runs.items():
+        per_model[name] = {**breakdown(table, p), "ms_per_frame": ms}
+    headline = per_model["network"]["overall"]
+    return {
+        "speed_rms_kmh": headline["speed_kmh"]["rms"],
+        "yaw_rate_rms_degs": headline["yaw_rate_degs"]["rms"],
+        "paper_test_rms": {"speed_kmh": PAPER_TEST_RMS["speed_kmh"], "yaw_rate_degs": PAPER_TEST_RMS["yaw_rate_degs"]},
+        "checkpoint": str(checkpoint), "model": ckpt.model_name, "spec": ckpt.image_spec.name, "data": str(data),
+        "n_transitions": int(len(table["truth"])),
+        "sequences": sorted(set(table["sequence"].tolist())),
+        "models": per_model,
+    }

@@ -1,0 +1,67 @@
+"""Per-transition prediction tables and their breakdowns (per sequence, area, speed band).
+
+A table is a dict of equal-length numpy columns in SI units; the CSV writer
+converts to the report units (km/h, deg/s) with the column names of the
+evaluation report.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+
+import numpy as np
+
+from lidarodom.io_utils import atomic_path
+from lidarodom.metrics import MPS_TO_KMH, RADS_TO_DEGS, motion_metrics, to_report_units
+
+__all__ = ["SPEED_BANDS_KMH", "breakdown", "write_predictions_csv"]
+
+#: Speed bands of the breakdown, by true speed [km/h]; the last one is open.
+SPEED_BANDS_KMH = (0.0, 10.0, 20.0, 30.0, 40.0, 50.0)
+
+
+def _stats(pred: np.ndarray, truth: np.ndarray) -> dict:
+    return to_report_units(motion_metrics(pred, truth))
+
+
+def _band_names() -> list[tuple[str, float, float]]:
+    edges = list(SPEED_BANDS_KMH) + [np.inf]
+    return [(f"{a:g}-{b:g} km/h" if np.isfinite(b) else f">={a:g} km/h", a, b) for a, b in zip(edges[:-1], edges[1:])]
+
+
+def breakdown(table: dict[str, np.ndarray], pred: np.ndarray) -> dict:
+    """Metrics (report units) overall, per sequence, per area and per true-speed band.
+
+    ``table`` holds ``sequence``, ``area`` and ``truth`` (N, 2) in SI; ``pred``
+    is (N, 2) in SI.  Groups without a transition are left out.
+    """
+    truth = table["truth"]
+    out = {"overall": _stats(pred, truth), "per_sequence": {}, "per_area": {}, "per_speed_band": {}}
+    for name in dict.fromkeys(table["sequence"].tolist()):
+        m = table["sequence"] == name
+        out["per_sequence"][str(name)] = _stats(pred[m], truth[m])
+    for area in dict.fromkeys(table["area"].tolist()):
+        m = table["area"] == area
+        out["per_area"][str(area) or "unknown"] = _stats(pred[m], truth[m])
+    speed_kmh = truth[:, 0] * MPS_TO_KMH
+    for label, lo, hi in _band_names():
+        m = (speed_kmh >= lo) & (speed_kmh < hi)
+        if m.any():
+            out["per_speed_band"][label] = _stats(pred[m], truth[m])
+    return out
+
+
+def write_predictions_csv(path: str | os.PathLike, table: dict[str, np.ndarray], pred: np.ndarray) -> None:
+    """One row per transition: sequence, frame (at t), t, area, truth and prediction in km/h and deg/s."""
+    columns = ["sequence", "frame", "t", "area", "speed_kmh_true", "speed_kmh_pred",
+               "yaw_rate_degs_true", "yaw_rate_degs_pred"]
+    with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(columns)
+        for i in range(len(pred)):
+            writer.writerow([
+                table["sequence"][i], int(table["frame"][i]), f"{table['t'][i]:.6f}", table["area"][i],
+                f"{table['truth'][i, 0] * MPS_TO_KMH:.4f}", f"{pred[i, 0] * MPS_TO_KMH:.4f}",
+                f"{table['truth'][i, 1] * RADS_TO_DEGS:.4f}", f"{pred[i, 1] * RADS_TO_DEGS:.4f}",
+            ])

@@ -1,0 +1,91 @@
+"""End to end: evaluate a checkpoint on a simulated store and on real KITTI scans."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from lidarodom.build import build_store
+from lidarodom.checkpoint import Checkpoint, save_checkpoint
+from lidarodom.evaluate import evaluate
+from lidarodom.image import PAPER_SPEC
+from lidarodom.models import create_model
+from lidarodom.sources import open_source
+
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def _random_checkpoint(path, *, mean=(8.0, 0.0), std=(3.0, 0.2)):
+    torch.manual_seed(0)
+    kwargs = {"width": 8, "fc": 32}
+    model = create_model("odonet", **kwargs)
+    ckpt = Checkpoint(model_name="odonet", model_kwargs=kwargs, spec=PAPER_SPEC.model_dump(mode="json"),
+                      target_mean=list(mean), target_std=list(std), model_state=model.state_dict())
+    return save_checkpoint(ckpt, path)
+
+
+@pytest.fixture(scope="module")
+def sim_store(tmp_path_factory):
+    pytest.importorskip("embreex", reason="the simulator needs the [sim] extra")
+    from lidarodom.sim import Simulation, make_preset, write_kitti_dataset
+
+    root = tmp_path_factory.mktemp("sim")
+    write_kitti_dataset(Simulation(make_preset("tiny", seed=3)), root / "drive")
+    build_store(open_source(root / "drive"), root / "store", workers=1)
+    return root / "store"
+
+
+def test_report_is_complete_and_consistent(sim_store, tmp_path):
+    ckpt = _random_checkpoint(tmp_path / "model.pt")
+    result = evaluate(ckpt, sim_store, tmp_path / "report", baselines=["constant", "zero"])
+    out = result.out_dir
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["speed_rms_kmh"] == pytest.approx(result.speed_rms_kmh) and metrics["yaw_rate_rms_degs"] > 0
+    assert set(metrics["models"]) == {"network", "constant", "zero"}
+    assert set(metrics["sequences"]) == {"01"}  # the test drive only, by default
+    for model in metrics["models"].values():
+        for group in ("per_sequence", "per_area", "per_speed_band"):
+            assert model[group], group
+        assert set(model["overall"]["speed_kmh"]) >= {"rms", "mae", "bias", "p95", "max"}
+    rows = (out / "predictions.csv").read_text().splitlines()
+    assert rows[0].startswith("sequence,frame,t,area,speed_kmh_true,speed_kmh_pred,yaw_rate_degs_true,yaw_rate_degs_pred")
+    assert len(rows) - 1 == metrics["n_transitions"]
+    zero = np.genfromtxt(out / "predictions_zero.csv", delimiter=",", names=True, dtype=None, encoding=None)
+    truth = zero["speed_kmh_true"]
+    assert metrics["models"]["zero"]["overall"]["speed_kmh"]["rms"] == pytest.approx(np.sqrt(np.mean(truth**2)), rel=1e-3)
+    pngs = sorted(out.glob("*.png"))
+    assert {p.name for p in pngs} >= {"speed_01.png", "yaw_rate_01.png", "trajectory_01.png", "error_histograms.png", "scatter.png"}
+    assert all(p.read_bytes()[:8] == PNG for p in pngs)
+    html = (out / "report.html").read_text()
+    assert html.count("data:image/png;base64,") == len(pngs) and "Per area" in html
+    assert "speed RMS" in (out / "report.md").read_text()
+
+
+def test_evaluate_on_real_kitti_with_kiss_icp(kitti_mini, tmp_path):
+    pytest.importorskip("kiss_icp", reason="kiss-icp not installed")
+    ckpt = _random_checkpoint(tmp_path / "model.pt", mean=(8.0, 0.0))
+    seq05 = kitti_mini / "dataset" / "sequences" / "05"
+    result = evaluate(ckpt, seq05, tmp_path / "report", baselines=["kiss-icp", "constant"])
+    m = result.metrics["models"]
+    assert result.metrics["n_transitions"] == 9
+    assert m["kiss-icp"]["overall"]["speed_kmh"]["rms"] < 2.0  # KISS-ICP on real scans: near the truth
+    assert m["kiss-icp"]["ms_per_frame"] > 0
+    assert (tmp_path / "report" / "store" / "store.json").is_file()  # converted on the fly, kept for reuse
+
+
+def test_evaluate_rejects_a_store_of_another_spec(sim_store, tmp_path):
+    from lidarodom.dataset import SpecMismatchError
+
+    torch.manual_seed(0)
+    kwargs = {"input_shape": (2, 16, 300), "width": 8, "fc": 32}
+    model = create_model("odonet", **kwargs)
+    from lidarodom.image import get_spec
+
+    ckpt = Checkpoint(model_name="odonet", model_kwargs=kwargs, spec=get_spec("vlp16_rows").model_dump(mode="json"),
+                      target_mean=[8.0, 0.0], target_std=[3.0, 0.2], model_state=model.state_dict())
+    path = save_checkpoint(ckpt, tmp_path / "wide.pt")
+    with pytest.raises(SpecMismatchError, match="vlp16_rows"):
+        evaluate(path, sim_store, tmp_path / "r")
