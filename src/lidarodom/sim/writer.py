@@ -129,6 +129,9 @@ def write_kitti_dataset(sim: Simulation, out: str | os.PathLike, *, pcap: bool =
         finally:
             if pcap_writer is not None:
                 pcap_writer.close()
+        for stale in (seq_dir / "velodyne").glob("*.bin"):  # left over from a longer earlier run
+            if not stale.stem.isdigit() or int(stale.stem) >= drive.config.n_frames:
+                stale.unlink()
         _write_sequence_files(seq_dir, out / "dataset" / "poses" / f"{seq}.txt", drive)
         sequences.append({"sequence": seq, "role": drive.config.role, **drive_summary(drive),
                           "area_segments": _area_segments(drive.frame_areas),
