@@ -33,7 +33,7 @@ def simulate(
 
         lidarodom simulate --preset tiny --out sim_tiny --seed 1 --preview
     """
-    from lidarodom.sim import Simulation, make_preset, write_kitti_dataset
+    from lidarodom.sim import Simulation, make_preset
     from lidarodom.sim.writer import drive_summary
 
     try:
@@ -50,6 +50,21 @@ def simulate(
         sim = Simulation(config)
     except (ValueError, RuntimeError) as exc:
         raise fail(f"could not set up the simulation: {exc}")
+    _write_with_progress(sim, out, pcap)
+    elapsed = time.perf_counter() - started
+    _print_summary(sim, [drive_summary(d) for d in sim.drives], elapsed)
+    if preview:
+        from lidarodom.sim.preview import write_preview
+
+        write_preview(sim, out / "preview.png")
+        console.print(f"preview: {out / 'preview.png'}")
+    console.print(f"[green]done[/]: {out}  ({sim.n_frames} frames in {elapsed:.1f} s, "
+                  f"{sim.n_frames / elapsed:.0f} frames/s)")
+
+
+def _write_with_progress(sim, out: Path, pcap: bool) -> None:
+    from lidarodom.sim import write_kitti_dataset
+
     columns = (TextColumn("[bold]simulating"), BarColumn(), MofNCompleteColumn(),
                TextColumn("{task.fields[fps]:.0f} frames/s"), TimeRemainingColumn())
     with Progress(*columns, console=console, transient=False) as progress:
@@ -63,15 +78,6 @@ def simulate(
             write_kitti_dataset(sim, out, pcap=pcap, on_frame=on_frame)
         except (OSError, ValueError) as exc:
             raise fail(f"could not write {out}: {exc}")
-    elapsed = time.perf_counter() - started
-    _print_summary(sim, [drive_summary(d) for d in sim.drives], elapsed)
-    if preview:
-        from lidarodom.sim.preview import write_preview
-
-        write_preview(sim, out / "preview.png")
-        console.print(f"preview: {out / 'preview.png'}")
-    console.print(f"[green]done[/]: {out}  ({sim.n_frames} frames in {elapsed:.1f} s, "
-                  f"{sim.n_frames / elapsed:.0f} frames/s)")
 
 
 def _print_summary(sim, summaries: list[dict], elapsed: float) -> None:

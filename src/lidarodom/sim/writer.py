@@ -99,9 +99,43 @@ def _write_sequence_files(seq_dir: Path, pose_file: Path, drive: Drive) -> None:
     _write_text(seq_dir / "imu.csv", "".join(lines))
 
 
+def _write_drive(sim: Simulation, index: int, out: Path, pcap: bool,
+                 on_frame: Callable[[SimFrame], None] | None) -> dict:
+    """Render and write one drive (one sequence); returns its manifest entry."""
+    drive = sim.drives[index]
+    seq = drive.config.sequence
+    seq_dir = out / "dataset" / "sequences" / seq
+    (seq_dir / "velodyne").mkdir(parents=True, exist_ok=True)
+    pcap_writer = None
+    if pcap:
+        from lidarodom.sim.pcap import Vlp16PcapWriter
+
+        pcap_writer = Vlp16PcapWriter(seq_dir / "velodyne.pcap")
+    try:
+        for frame in sim.iter_frames(index):
+            write_kitti_bin(seq_dir / "velodyne" / f"{frame.index:06d}.bin", frame.points)
+            if pcap_writer is not None:
+                pcap_writer.write_sweep(frame.sweep)
+            if on_frame is not None:
+                on_frame(frame)
+    finally:
+        if pcap_writer is not None:
+            pcap_writer.close()
+    for stale in (seq_dir / "velodyne").glob("*.bin"):  # left over from a longer earlier run
+        if not stale.stem.isdigit() or int(stale.stem) >= drive.config.n_frames:
+            stale.unlink()
+    _write_sequence_files(seq_dir, out / "dataset" / "poses" / f"{seq}.txt", drive)
+    return {"sequence": seq, "role": drive.config.role, **drive_summary(drive),
+            "area_segments": _area_segments(drive.frame_areas),
+            "frame_areas": "".join(drive.frame_areas.tolist())}
+
+
 def write_kitti_dataset(sim: Simulation, out: str | os.PathLike, *, pcap: bool = False,
                         on_frame: Callable[[SimFrame], None] | None = None) -> dict:
-    """Simulate every frame and write the dataset under ``out``; returns the manifest."""
+    """Simulate every frame and write the dataset under ``out``; returns the manifest.
+
+    ``on_frame(frame)`` is called after each frame is written (progress bars).
+    """
     out = Path(out)
     manifest_path = out / "manifest.json"
     if manifest_path.exists():
@@ -109,33 +143,7 @@ def write_kitti_dataset(sim: Simulation, out: str | os.PathLike, *, pcap: bool =
     if pcap and sim.sensor.n_beams != 16:
         raise ValueError(f"--pcap needs the VLP-16 (16 beams), not {sim.sensor.name}")
     (out / "dataset" / "poses").mkdir(parents=True, exist_ok=True)
-    sequences = []
-    for i, drive in enumerate(sim.drives):
-        seq = drive.config.sequence
-        seq_dir = out / "dataset" / "sequences" / seq
-        (seq_dir / "velodyne").mkdir(parents=True, exist_ok=True)
-        pcap_writer = None
-        if pcap:
-            from lidarodom.sim.pcap import Vlp16PcapWriter
-
-            pcap_writer = Vlp16PcapWriter(seq_dir / "velodyne.pcap")
-        try:
-            for frame in sim.iter_frames(i):
-                write_kitti_bin(seq_dir / "velodyne" / f"{frame.index:06d}.bin", frame.points)
-                if pcap_writer is not None:
-                    pcap_writer.write_sweep(frame.sweep)
-                if on_frame is not None:
-                    on_frame(frame)
-        finally:
-            if pcap_writer is not None:
-                pcap_writer.close()
-        for stale in (seq_dir / "velodyne").glob("*.bin"):  # left over from a longer earlier run
-            if not stale.stem.isdigit() or int(stale.stem) >= drive.config.n_frames:
-                stale.unlink()
-        _write_sequence_files(seq_dir, out / "dataset" / "poses" / f"{seq}.txt", drive)
-        sequences.append({"sequence": seq, "role": drive.config.role, **drive_summary(drive),
-                          "area_segments": _area_segments(drive.frame_areas),
-                          "frame_areas": "".join(drive.frame_areas.tolist())})
+    sequences = [_write_drive(sim, i, out, pcap, on_frame) for i in range(len(sim.drives))]
     manifest = {
         "format": "kitti_odometry", "generator": "lidarodom.sim", "seed": sim.config.seed,
         "preset": sim.config.preset, "sensor": sim.sensor.name,
