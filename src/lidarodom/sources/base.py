@@ -138,6 +138,8 @@ def clean_points(points: np.ndarray, *, where: str) -> tuple[np.ndarray, int]:
     if pts.ndim != 2 or pts.shape[1] < 3:
         raise SourceError(f"{where}: expected points of shape (N, >=3), got {pts.shape}")
     pts = pts.astype(np.float32, copy=False)
+    if pts.flags.c_contiguous and np.isfinite(pts.reshape(-1)).all():
+        return pts, 0  # the common case, checked on the contiguous buffer (row-wise is 10x slower)
     finite = np.isfinite(pts[:, :3]).all(axis=1)
     n_bad = int(pts.shape[0] - np.count_nonzero(finite))
     if n_bad:
