@@ -99,3 +99,13 @@ def test_iter_batches_and_dataloader(store):
     loader = torch.utils.data.DataLoader(ds, batch_size=4, shuffle=True)
     x, y = next(iter(loader))
     assert x.shape == (4, 2, 8, 300) and y.shape == (4, 2)
+
+
+def test_pickles_without_copying_images(store):
+    import pickle
+
+    ds = PairDataset(store, mirror=True)
+    blob = pickle.dumps(ds)
+    assert len(blob) < 20_000  # indices and labels only; 18 frames of images would be 86 kB
+    again = pickle.loads(blob)
+    assert torch.equal(again.get_batch([0, 20])[0], ds.get_batch([0, 20])[0])

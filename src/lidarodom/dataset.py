@@ -92,6 +92,15 @@ class PairDataset(torch.utils.data.Dataset):
     def __len__(self) -> int:
         return self.n_pairs * (2 if self.mirror else 1)
 
+    def __getstate__(self) -> dict:
+        # DataLoader workers started by spawn get the index arrays, not a copy of the images:
+        # each reopens the memory maps.
+        return {**self.__dict__, "_images": sorted(self._images)}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._images = {k: self.store.sequences[k].images for k in state["_images"]}
+
     @property
     def labels(self) -> np.ndarray:
         """All labels (len, 2) float32, in sample order (mirrored half included): for target statistics."""
