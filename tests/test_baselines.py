@@ -11,7 +11,7 @@ from lidarodom.baselines import constant_velocity, kiss_icp_motion, zero_motion
 from lidarodom.image import PAPER_SPEC, field_of_view_mask, make_image
 from lidarodom.sources.kitti import read_kitti_bin
 
-from conftest import polar_points
+from _shared import polar_points
 
 
 def _kitti_sequence(root, seq: str):

@@ -9,7 +9,7 @@ import lidarodom
 from lidarodom.cli import app
 from lidarodom.sources.kitti import write_kitti_bin
 
-from conftest import polar_points
+from _shared import polar_points
 
 runner = CliRunner()
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"

@@ -16,7 +16,7 @@ from lidarodom.geometry import (
 from lidarodom.image import PAPER_SPEC, make_image
 from lidarodom.sensors import HDL64E, VLP16, SensorModel, get_sensor, list_sensors
 
-from conftest import polar_points
+from _shared import polar_points
 
 
 def test_inverse_and_relative_transforms():

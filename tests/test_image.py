@@ -13,7 +13,7 @@ from lidarodom._image_reference import make_image_reference
 from lidarodom.image import PAPER_SPEC, ImageSpec, get_spec, list_specs, make_image, make_pair, mirror_image
 from lidarodom.sources.kitti import read_kitti_bin
 
-from conftest import KITTI_MINI_SEQUENCES, polar_points
+from _shared import KITTI_MINI_SEQUENCES, polar_points
 
 
 def v_of(r: float) -> float:

@@ -10,7 +10,7 @@ import pytest
 from lidarodom.geometry import invert_transforms, kitti_line_to_transform, transform_from_xy_yaw
 from lidarodom.labels import check_times, mean_over_intervals, mirror_labels, motion_from_poses
 
-from conftest import KITTI_MINI_SEQUENCES
+from _shared import KITTI_MINI_SEQUENCES
 
 
 def test_straight_line_at_constant_speed():
