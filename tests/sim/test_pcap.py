@@ -7,7 +7,8 @@ import struct
 import numpy as np
 import pytest
 
-from lidarodom.sim.pcap import PAYLOAD_BYTES, encode_vlp16_packets, write_vlp16_pcap
+from lidarodom.sim.pcap import (DECODER_CUT_ANGLE_DEG, PAYLOAD_BYTES, PCAP_EPOCH_S, encode_vlp16_packets,
+                                write_vlp16_pcap)
 
 
 def test_packet_layout():
@@ -61,9 +62,13 @@ def test_round_trip_through_velodyne_decoder(tiny_sim, tmp_path):
     path = tmp_path / "v.pcap"
     write_vlp16_pcap(path, [f.sweep for f in frames])
     config = vd.Config(model=vd.Model.VLP16, min_range=0.0, max_range=300.0)
-    decoded = np.vstack([pc for _, pc in vd.read_pcap(str(path), config)])
+    config.cut_angle = DECODER_CUT_ANGLE_DEG
+    scans = list(vd.read_pcap(str(path), config))
+    # One decoded scan per simulated revolution, stamped at the scan time (end of sweep).
+    assert [len(pc) for _, pc in scans] == [len(f.points) for f in frames]
+    np.testing.assert_allclose([st.host - PCAP_EPOCH_S for st, _ in scans], [f.time_s for f in frames], atol=1e-4)
+    decoded = np.vstack([pc for _, pc in scans])
     ours = np.vstack([f.points for f in frames])
-    assert decoded.shape[0] == ours.shape[0]
     r_dec, r_ours = np.linalg.norm(decoded[:, :3], axis=1), np.linalg.norm(ours[:, :3], axis=1)
     assert np.abs(r_dec - r_ours).max() < 0.002
     assert np.abs(decoded[:, 2] - ours[:, 2]).max() < 0.002

@@ -11,6 +11,12 @@ The Velodyne azimuth runs clockwise from the sensor's forward axis, so a point
 at our (counter-clockwise) azimuth a has Velodyne azimuth (360 - a) mod 360.
 Each packet is wrapped in Ethernet / IPv4 / UDP from 192.168.1.201 and stamped
 in the pcap record with the time its last firing ends.
+
+Revolutions start behind the sensor (Velodyne azimuth 180 degrees plus the
+random phase), so the last packet of each one spans about 175.2-180 degrees:
+decode with velodyne-decoder's ``cut_angle`` = :data:`DECODER_CUT_ANGLE_DEG`
+(degrees) and its scans are exactly the simulated frames, stamped (host time)
+at the simulated scan times plus :data:`PCAP_EPOCH_S`.
 """
 
 from __future__ import annotations
@@ -24,13 +30,14 @@ import numpy as np
 
 from lidarodom.sim.lidar import VLP16_SEQUENCE_DT_S, LidarSweep
 
-__all__ = ["encode_vlp16_packets", "write_vlp16_pcap", "Vlp16PcapWriter", "PCAP_EPOCH_S",
+__all__ = ["encode_vlp16_packets", "write_vlp16_pcap", "Vlp16PcapWriter", "PCAP_EPOCH_S", "DECODER_CUT_ANGLE_DEG",
            "VLP16_PORT", "PAYLOAD_BYTES"]
 
 VLP16_PORT = 2368
 PAYLOAD_BYTES = 1206
 FIRINGS_PER_PACKET = 24  # 12 blocks x 2 firing sequences
 PCAP_EPOCH_S = 1_767_225_600  # 2026-01-01T00:00:00Z: drive time 0 in the pcap clock
+DECODER_CUT_ANGLE_DEG = 178.0  # inside the last packet of every simulated revolution
 
 _BLOCK = np.dtype([("flag", "<u2"), ("azimuth", "<u2"), ("ch", [("dist", "<u2"), ("refl", "u1")], (32,))])
 _PACKET = np.dtype([("blocks", _BLOCK, (12,)), ("stamp", "<u4"), ("mode", "u1"), ("model", "u1")])
