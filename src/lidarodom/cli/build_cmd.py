@@ -26,6 +26,7 @@ def build_command(
     gt_topic: str = typer.Option(None, help="rosbag: Odometry or TwistStamped topic (auto when unique)."),
     yaw_topic: str = typer.Option(None, help="rosbag: Imu topic for the yaw rate (optional)."),
     model: str = typer.Option(None, help="pcap / VelodyneScan: sensor model, e.g. VLP16, HDL32E."),
+    gt_time_offset: float = typer.Option(None, help="pcap: seconds added to the --gt times (into the capture clock)."),
     image_dtype: str = typer.Option("float16", help="Stored image dtype: float16 | float32 | uint8."),
     workers: int = typer.Option(2, min=1, max=2, help="Processes computing images (at most 2)."),
     strict: bool = typer.Option(False, help="Stop at the first unreadable scan instead of skipping it."),
@@ -45,7 +46,7 @@ def build_command(
 
     if format not in FORMAT_CHOICES:
         raise fail(f"--format must be one of {', '.join(FORMAT_CHOICES)}, not {format!r}")
-    fmt_opts = {"kitti": {"labels": labels}, "pcap": {"gt": gt, "model": model}, "pcd": {"gt": gt},
+    fmt_opts = {"kitti": {"labels": labels}, "pcap": {"gt": gt, "model": model, "gt_time_offset_s": gt_time_offset}, "pcd": {"gt": gt},
                 "rosbag": {"scan_topic": scan_topic, "gt_topic": gt_topic, "yaw_topic": yaw_topic, "model": model}}
     logging.basicConfig(level=logging.ERROR)  # warnings are summarised in the table below
     try:

@@ -20,7 +20,7 @@ __all__ = ["FORMATS", "guess_format", "open_source", "Frame", "Sequence", "Sourc
 FORMATS: dict[str, tuple[str, str, tuple[str, ...]]] = {
     "kitti": ("lidarodom.sources.kitti", "open_kitti", ("labels", "sequences", "poses")),
     "kitti-raw": ("lidarodom.sources.kitti_raw", "open_kitti_raw", ("time",)),
-    "pcap": ("lidarodom.sources.pcap", "open_pcap", ("gt", "model", "clock")),
+    "pcap": ("lidarodom.sources.pcap", "open_pcap", ("gt", "model", "clock", "gt_time_offset_s")),
     "rosbag": ("lidarodom.sources.rosbag", "open_rosbag", ("scan_topic", "gt_topic", "yaw_topic", "model")),
     "pcd": ("lidarodom.sources.pcd", "open_pcd", ("times", "gt")),
 }

@@ -7,7 +7,8 @@ of the revolution's last packet, i.e. the end of the sweep, in the pcap's
 (epoch) seconds; or ``device``, the sensor's own top-of-hour clock.
 
 Ground truth comes from a CSV (``gt=``: t, speed, yaw_rate, units in the header,
-times in the same clock as the frames).  GPRMC speed from position packets is
+times in the same clock as the frames, or shifted into it by ``gt_time_offset_s``:
+the simulator's pcap clock is its drive time + ``lidarodom.sim.pcap.PCAP_EPOCH_S``).  GPRMC speed from position packets is
 not read (it has no yaw rate).
 
 The capture must be classic libpcap (not pcapng); a file cut off mid-record is an
@@ -21,6 +22,7 @@ stream, anything else restarts it; the build reads a pcap in one ordered pass
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import logging
 import os
@@ -123,7 +125,7 @@ class PcapSequence(Sequence):
     sequential = True
 
     def __init__(self, path: str | os.PathLike, *, gt: str | os.PathLike | None = None, model: str | None = None,
-                 clock: str = "host") -> None:
+                 clock: str = "host", gt_time_offset_s: float = 0.0) -> None:
         super().__init__()
         vd = require_extra("velodyne_decoder", "pcap")
         self.path = Path(path)
@@ -142,7 +144,9 @@ class PcapSequence(Sequence):
         if gt is None:
             raise SourceError(f"{self.path}: pass gt=CSV (t, speed, yaw_rate) for the ground truth")
         self.gt_path = Path(gt)
-        self.stream = read_gt_csv(self.gt_path, source="csv")
+        stream = read_gt_csv(self.gt_path, source="csv")
+        self.gt_time_offset_s = float(gt_time_offset_s)
+        self.stream = dataclasses.replace(stream, t=stream.t + self.gt_time_offset_s)
         self._cursor = None
 
     def __getstate__(self) -> dict:  # the decoder stream does not cross processes
@@ -170,7 +174,8 @@ class PcapSequence(Sequence):
         return self.stream.labels_for(self.times[np.asarray(kept)])
 
     def key_options(self) -> dict:
-        return {"model": self.model, "clock": self.clock, "gt": str(self.gt_path.resolve())}
+        return {"model": self.model, "clock": self.clock, "gt": str(self.gt_path.resolve()),
+                "gt_time_offset_s": self.gt_time_offset_s}
 
     def tags(self) -> dict:
         return {**super().tags(), "label_source_file": str(self.gt_path)}
