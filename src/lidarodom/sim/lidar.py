@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -74,17 +75,8 @@ class LidarSweep:
 
     def points(self) -> np.ndarray:
         """float32 (N, 4): x, y, z (sensor frame at firing time), intensity; returns only."""
-        valid = self.ranges_m > 0
-        r = self.ranges_m[valid].astype(np.float64)
-        az = self.azimuth_rad[valid]
-        el = np.broadcast_to(self.elevation_rad, self.ranges_m.shape)[valid]
-        ce = np.cos(el)
-        out = np.empty((r.size, 4), np.float32)
-        out[:, 0] = r * ce * np.cos(az)
-        out[:, 1] = r * ce * np.sin(az)
-        out[:, 2] = r * np.sin(el) + np.broadcast_to(self.vertical_offset_m, self.ranges_m.shape)[valid]
-        out[:, 3] = self.reflectivity[valid] / 255.0
-        return out
+        return _points_kernel(self.ranges_m, self.reflectivity, self.azimuth_rad,
+                              np.asarray(self.elevation_rad, np.float64), np.asarray(self.vertical_offset_m, np.float64))
 
     def point_times(self) -> np.ndarray:
         """Firing time of every returned point (same order as :meth:`points`)."""
@@ -143,29 +135,72 @@ def sweep(sensor: SensorModel, cfg: LidarConfig, pose_at, casters: list[RayCaste
     origins[:, 1] = np.broadcast_to(np.asarray(y)[:, None], az.shape).ravel()
     dz = laser_vertical_offsets(sensor)
     origins[:, 2] = np.broadcast_to(sensor.mount_height_m + dz[None, :], az.shape).ravel()
-    hits = cast_nearest(casters, origins, dirs, sensor.max_range_m)
+    hits = cast_nearest(casters, origins, dirs, sensor.max_range_m, ray_azimuth=world_az.ravel())
     ranges, refl = _returns(sensor, cfg, hits, rng)
-    return LidarSweep(ranges.reshape(az.shape), refl.reshape(az.shape), az, el, dz, col_t, float(t_end))
+    return LidarSweep(ranges.reshape(az.shape), refl.reshape(az.shape), np.ascontiguousarray(az), el, dz,
+                      col_t, float(t_end))
 
 
 def _returns(sensor: SensorModel, cfg: LidarConfig, hits, rng):
     """Detection, noise and quantisation: (ranges with 0 = none, reflectivity bytes)."""
     n = len(hits.range_m)
-    r = hits.range_m.astype(np.float64)
-    albedo = hits.albedo.astype(np.float64)
-    retro = hits.retro
-    signal = np.where(retro, 1.0, albedo * hits.cos_incidence)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        q = signal / (0.1 * (r / cfg.detection_range_m) ** 2)
-    p_detect = (1.0 - np.exp(-np.nan_to_num(q, nan=0.0, posinf=0.0) ** 2)) * (1.0 - cfg.dropout_probability)
-    detected = np.isfinite(r) & (rng.random(n) < p_detect)
+    draws = rng.random((3, n), dtype=np.float32)  # detection, reflectivity noise, retro strength
+    noise = rng.standard_normal(n, dtype=np.float32)
     sigma = sensor.range_noise_std_m if cfg.range_noise_std_m is None else cfg.range_noise_std_m
-    noisy = r + rng.normal(0.0, sigma, n)
-    res = sensor.range_resolution_m
-    noisy = np.round(noisy / res) * res
-    keep = detected & (noisy >= sensor.min_range_m) & (noisy <= sensor.max_range_m)
-    diffuse = 100.0 * albedo * (0.6 + 0.4 * hits.cos_incidence) + rng.normal(0, cfg.reflectivity_noise, n)
-    strong = rng.uniform(180.0, 255.0, n)
-    refl = np.clip(np.where(retro, strong, np.clip(diffuse, 1.0, 100.0)), 0, 255).round().astype(np.uint8)
-    ranges = np.where(keep, noisy, 0.0).astype(np.float32)
-    return ranges, np.where(keep, refl, 0).astype(np.uint8)
+    return _returns_kernel(
+        hits.range_m, hits.albedo, hits.cos_incidence, hits.retro, draws, noise, float(sigma),
+        float(cfg.detection_range_m), float(cfg.dropout_probability), float(cfg.reflectivity_noise),
+        float(sensor.range_resolution_m), float(sensor.min_range_m), float(sensor.max_range_m),
+    )
+
+
+@numba.njit(cache=True)
+def _returns_kernel(r, albedo, cos_inc, retro, draws, noise, sigma, det_range, dropout, refl_noise,
+                    res, r_min, r_max):
+    """One pass over the rays (see the module docstring for the model)."""
+    n = r.shape[0]
+    ranges = np.zeros(n, np.float32)
+    refl = np.zeros(n, np.uint8)
+    for i in range(n):
+        if not np.isfinite(r[i]):
+            continue  # into the sky or beyond range
+        signal = 1.0 if retro[i] else albedo[i] * cos_inc[i]
+        q = signal / (0.1 * (r[i] / det_range) ** 2)
+        if draws[0, i] >= (1.0 - np.exp(-q * q)) * (1.0 - dropout):
+            continue
+        noisy = np.round((r[i] + sigma * noise[i]) / res) * res
+        if noisy < r_min or noisy > r_max:
+            continue
+        ranges[i] = noisy
+        if retro[i]:
+            refl[i] = np.uint8(np.round(180.0 + 75.0 * draws[2, i]))
+        else:
+            # Uniform noise of the same spread as the configured 1-sigma (cheaper than a second normal).
+            v = 100.0 * albedo[i] * (0.6 + 0.4 * cos_inc[i]) + refl_noise * 3.4641 * (draws[1, i] - 0.5)
+            refl[i] = np.uint8(np.round(min(max(v, 1.0), 100.0)))
+    return ranges, refl
+
+
+@numba.njit(cache=True)
+def _points_kernel(ranges, reflectivity, azimuth, elevation, dz):
+    """float32 (N, 4) points of the returns, in column-major (firing) order."""
+    n_cols, n_beams = ranges.shape
+    n = 0
+    for c in range(n_cols):
+        for b in range(n_beams):
+            if ranges[c, b] > 0:
+                n += 1
+    out = np.empty((n, 4), np.float32)
+    ce, se = np.cos(elevation), np.sin(elevation)
+    k = 0
+    for c in range(n_cols):
+        for b in range(n_beams):
+            r = ranges[c, b]
+            if r > 0:
+                a = azimuth[c, b]
+                out[k, 0] = r * ce[b] * np.cos(a)
+                out[k, 1] = r * ce[b] * np.sin(a)
+                out[k, 2] = r * se[b] + dz[b]
+                out[k, 3] = reflectivity[c, b] / 255.0
+                k += 1
+    return out

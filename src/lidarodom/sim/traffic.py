@@ -169,4 +169,11 @@ class Traffic:
         """A small Embree scene of everything that moves, posed at time t."""
         centers, sizes, yaws, mats = self.boxes_at(t, sensor_xy)
         v, f = boxes_mesh(centers, sizes, yaws)
-        return RayCaster(v, f, np.repeat(mats.astype(np.int16), 12))
+        # Which ray azimuths can reach each object: its angular size as seen from the sensor,
+        # widened for the sensor's own motion during the sweep (up to 1.4 m at 50 km/h).
+        rel = centers[:, :2] - sensor_xy
+        dist = np.maximum(np.hypot(rel[:, 0], rel[:, 1]), 0.1)
+        radius = 0.5 * np.hypot(sizes[:, 0], sizes[:, 1]) + 1.5
+        half = np.where(radius < dist, np.arcsin(np.minimum(radius / dist, 1.0)), np.pi) + np.radians(1.0)
+        windows = np.c_[np.arctan2(rel[:, 1], rel[:, 0]), half]
+        return RayCaster(v, f, np.repeat(mats.astype(np.int16), 12), azimuth_windows=windows)
