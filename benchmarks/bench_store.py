@@ -138,7 +138,7 @@ def bench_read(n_frames: int, workdir: Path, batch: int = 256) -> list[tuple[str
             (f"`PairDataset.get_batch`, memory-mapped store, batch {batch}, mirror on", _rate(store_batch, batch),
              "samples/s"),
             ("`PairDataset[i]`, one sample at a time", _rate(lambda: ds[int(next(it) % len(ds))], 1), "samples/s"),
-            (f"HDF5 (h5py, chunks of 64 frames), same batches (format candidate)", _rate(hdf5_batch, batch),
+            ("HDF5 (h5py, chunks of 64 frames), same batches (format candidate)", _rate(hdf5_batch, batch),
              "samples/s")]
     fh.close()
     return rows

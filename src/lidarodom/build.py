@@ -172,9 +172,9 @@ def _unpack_frame(item) -> tuple[np.ndarray, float, int, str]:
         points, t, number, *rest = item
         return points, float(t), int(number), str(rest[0]) if rest else ""
     t = getattr(item, "t", None)
-    t = getattr(item, "time_s") if t is None else t
+    t = item.time_s if t is None else t
     number = getattr(item, "frame", None)
-    number = getattr(item, "index") if number is None else number
+    number = item.index if number is None else number
     return item.points, float(t), int(number), str(getattr(item, "area", "") or "")
 
 

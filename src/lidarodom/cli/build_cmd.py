@@ -16,17 +16,20 @@ FORMAT_CHOICES = ("auto", "kitti", "kitti-raw", "pcap", "rosbag", "pcd")
 
 @app.command("build")
 def build_command(
-    sources: list[Path] = typer.Argument(..., help="Recordings: KITTI folders, KITTI raw drives, .pcap, bags, PCD folders."),
+    sources: list[Path] = typer.Argument(
+        ..., help="Recordings: KITTI folders, KITTI raw drives, .pcap, bags, PCD folders."),
     out: Path = typer.Option(..., "--out", "-o", help="The store folder (created, or appended to)."),
     format: str = typer.Option("auto", "--format", "-f", help="auto | kitti | kitti-raw | pcap | rosbag | pcd."),
     spec: str = typer.Option("paper", help="Image spec name (see `lidarodom image --help`)."),
-    labels: str = typer.Option("auto", help="KITTI layout: auto (imu.csv if present, else poses) | imu | imu-true | poses."),
+    labels: str = typer.Option(
+        "auto", help="KITTI layout: auto (imu.csv if present, else poses) | imu | imu-true | poses."),
     gt: Path = typer.Option(None, help="pcap / PCD: CSV of t, speed, yaw_rate (units in the header)."),
     scan_topic: str = typer.Option(None, help="rosbag: PointCloud2 or VelodyneScan topic (auto when unique)."),
     gt_topic: str = typer.Option(None, help="rosbag: Odometry or TwistStamped topic (auto when unique)."),
     yaw_topic: str = typer.Option(None, help="rosbag: Imu topic for the yaw rate (optional)."),
     model: str = typer.Option(None, help="pcap / VelodyneScan: sensor model, e.g. VLP16, HDL32E."),
-    gt_time_offset: float = typer.Option(None, help="pcap: seconds added to the --gt times (into the capture clock)."),
+    gt_time_offset: float = typer.Option(
+        None, help="pcap: seconds added to the --gt times (into the capture clock)."),
     image_dtype: str = typer.Option("float16", help="Stored image dtype: float16 | float32 | uint8."),
     workers: int = typer.Option(2, min=1, max=2, help="Processes computing images (at most 2)."),
     strict: bool = typer.Option(False, help="Stop at the first unreadable scan instead of skipping it."),
@@ -42,21 +45,16 @@ def build_command(
     """
     from lidarodom.build import build_store
     from lidarodom.image import get_spec
-    from lidarodom.sources import open_source
 
     if format not in FORMAT_CHOICES:
         raise fail(f"--format must be one of {', '.join(FORMAT_CHOICES)}, not {format!r}")
-    fmt_opts = {"kitti": {"labels": labels}, "pcap": {"gt": gt, "model": model, "gt_time_offset_s": gt_time_offset}, "pcd": {"gt": gt},
-                "rosbag": {"scan_topic": scan_topic, "gt_topic": gt_topic, "yaw_topic": yaw_topic, "model": model}}
-    logging.basicConfig(level=logging.ERROR)  # warnings are summarised in the table below
+    options = {"kitti": {"labels": labels}, "pcd": {"gt": gt},
+               "pcap": {"gt": gt, "model": model, "gt_time_offset_s": gt_time_offset},
+               "rosbag": {"scan_topic": scan_topic, "gt_topic": gt_topic, "yaw_topic": yaw_topic, "model": model}}
+    logging.basicConfig(level=logging.ERROR)  # warnings are summarised after the table
     try:
-        from lidarodom.sources import guess_format
-
         image_spec = get_spec(spec)
-        sequences = []
-        for src in sources:
-            fmt = guess_format(src) if format == "auto" else format
-            sequences += open_source(src, fmt, **fmt_opts.get(fmt, {}))
+        sequences = _open_all(sources, format, options)
         with _progress() as progress:
             bars: dict[str, int] = {}
 
@@ -70,12 +68,25 @@ def build_command(
     except (ValueError, OSError, ImportError) as exc:
         raise fail(str(exc)) from None
     console.print(_summary(reports))
-    warnings = [w for r in reports for w in r.warnings]
-    for w in warnings[:10]:
-        err_console.print(f"[yellow]warning:[/] {w}")
-    if len(warnings) > 10:
-        err_console.print(f"[yellow]... {len(warnings) - 10} more warnings[/]")
+    _print_warnings([w for r in reports for w in r.warnings])
     console.print(f"[green]store[/] {out}: run `lidarodom info {out}` for totals")
+
+
+def _open_all(sources: list[Path], format: str, options: dict[str, dict]) -> list:
+    from lidarodom.sources import guess_format, open_source
+
+    sequences = []
+    for src in sources:
+        fmt = guess_format(src) if format == "auto" else format
+        sequences += open_source(src, fmt, **options.get(fmt, {}))
+    return sequences
+
+
+def _print_warnings(warnings: list[str], limit: int = 10) -> None:
+    for w in warnings[:limit]:
+        err_console.print(f"[yellow]warning:[/] {w}")
+    if len(warnings) > limit:
+        err_console.print(f"[yellow]... {len(warnings) - limit} more warnings[/]")
 
 
 def _progress() -> Progress:

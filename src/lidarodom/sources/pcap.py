@@ -8,8 +8,8 @@ of the revolution's last packet, i.e. the end of the sweep, in the pcap's
 
 Ground truth comes from a CSV (``gt=``: t, speed, yaw_rate, units in the header,
 times in the same clock as the frames, or shifted into it by ``gt_time_offset_s``:
-the simulator's pcap clock is its drive time + ``lidarodom.sim.pcap.PCAP_EPOCH_S``).  GPRMC speed from position packets is
-not read (it has no yaw rate).
+the simulator's pcap clock is its drive time + ``lidarodom.sim.pcap.PCAP_EPOCH_S``).
+GPRMC speed from position packets is not read (it has no yaw rate).
 
 The capture must be classic libpcap (not pcapng); a file cut off mid-record is an
 error naming the record.  The first and last frames of a capture may be partial

@@ -148,7 +148,10 @@ class RosbagSequence(Sequence):
                 msg = reader.deserialize(raw, conn.msgtype)
             except Exception as exc:
                 raise SourceError(f"{self.path}: topic {topic}: message {k}: unreadable ({exc})") from None
-            twist = (msg.twist.twist if conn.msgtype == GT_TYPES[0] else msg.twist) if conn.msgtype != IMU_TYPE else None
+            if conn.msgtype == IMU_TYPE:
+                twist = None  # yaw rate only
+            else:
+                twist = msg.twist.twist if conn.msgtype == GT_TYPES[0] else msg.twist  # Odometry | TwistStamped
             lin = (twist.linear.x, twist.linear.y, twist.linear.z) if twist else (np.nan,) * 3
             t.append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
             speed.append(float(np.linalg.norm(lin)))
