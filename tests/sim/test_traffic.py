@@ -63,3 +63,30 @@ def test_parked_cars_pull_out():
     t = traffic._t_leave[k]
     moved = traffic._leaving_cars(t + 4.0)[k] - traffic._leaving_cars(t)[k]
     assert 8.0 < np.hypot(*moved[:2]) < 13.0  # 1.5 m/s^2 for 4 s
+
+
+def test_casting_moving_objects_only_in_their_azimuth_windows_loses_nothing(tiny_sim):
+    from lidarodom.sim.lidar import sweep
+
+    drive = tiny_sim.drives[0]
+    traj = drive.trajectory
+
+    def pose_at(times):
+        st = traj.sample(times)
+        return st["x"], st["y"], st["yaw"]
+
+    hits_on_moving = []
+    for k in (5, 30, 55):
+        t = float(drive.frame_times[k])
+        dynamic = drive.traffic.caster_at(t - 0.05, drive.T_world_lidar[k, :2, 3])
+        assert dynamic.n_triangles > 0
+        windowed = sweep(tiny_sim.sensor, tiny_sim.config.lidar, pose_at, [tiny_sim._static, dynamic], t,
+                         np.random.default_rng(k))
+        dynamic.azimuth_windows = None
+        full = sweep(tiny_sim.sensor, tiny_sim.config.lidar, pose_at, [tiny_sim._static, dynamic], t,
+                     np.random.default_rng(k))
+        np.testing.assert_array_equal(windowed.ranges_m, full.ranges_m)
+        static_only = sweep(tiny_sim.sensor, tiny_sim.config.lidar, pose_at, [tiny_sim._static], t,
+                            np.random.default_rng(k))
+        hits_on_moving.append(int(np.sum(static_only.ranges_m != full.ranges_m)))
+    assert max(hits_on_moving) > 50  # the check above did involve moving objects
