@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from lidarodom.geometry import invert_transforms, transform_from_xy_yaw
+from lidarodom.sensors import VLP16
 from lidarodom.sources.kitti import write_kitti_bin
 
 # Tr of KITTI sequences 04-10 (T_cam0_velo), so pose labels go through a real extrinsic.
@@ -83,3 +84,26 @@ def write_manifest(root: Path, sequences: dict[str, dict]) -> None:
                for name, e in sequences.items()]
     (root / "manifest.json").write_text(json.dumps({"format": "kitti_odometry", "generator": "lidarodom.sim",
                                                     "seed": 0, "sensor": "hdl64e", "sequences": entries}))
+
+
+FIRING_DT = 2.304e-6  # VLP-16 manual: one laser every 2.304 us, 16 per 55.296 us sequence
+SEQUENCE_DT = 55.296e-6
+STEP_DEG = 0.2  # azimuth per firing sequence at 10 Hz
+# VLP-16 manual, per-laser vertical offset of the beam origin [mm], applied by decoders
+VERTICAL_CORRECTION_MM = np.array([11.2, -0.7, 9.7, -2.2, 8.1, -3.7, 6.6, -5.1, 5.1, -6.6, 3.7, -8.1, 2.2, -9.7,
+                                   0.7, -11.2])
+
+
+def known_vlp16_scan(n_sequences: int, seed: int = 0):
+    """Firing table (ranges, azimuths, times) and the points it describes (firing order)."""
+    rng = np.random.default_rng(seed)
+    cols = np.arange(n_sequences)
+    az_vel = (cols * STEP_DEG + 0.05) % 360.0  # Velodyne azimuth: clockwise from forward
+    ranges = np.round(rng.uniform(2.0, 15.0, (n_sequences, 16)) / 0.002) * 0.002  # the format's 2 mm
+    # each laser fires a little later, so a little further round: the manual's precise azimuth
+    alpha = az_vel[:, None] + STEP_DEG * np.arange(16)[None] * FIRING_DT / SEQUENCE_DT
+    a = np.radians(-alpha)  # counter-clockwise from x
+    el = np.radians(np.asarray(VLP16.beam_elevations_deg, float))[None]
+    pts = np.stack([ranges * np.cos(el) * np.cos(a), ranges * np.cos(el) * np.sin(a),
+                    ranges * np.sin(el) + VERTICAL_CORRECTION_MM[None] / 1000.0], axis=-1)
+    return ranges, az_vel, cols * SEQUENCE_DT, pts.reshape(-1, 3)

@@ -106,3 +106,40 @@ def test_corrupted_bag_is_an_error_naming_the_file(tmp_path):
     garbage.write_bytes(b"#ROSBAG V2.0\n" + bytes(200))
     with pytest.raises(SourceError, match="garbage.bag: cannot open as a ROS bag"):
         open_source(garbage)
+
+
+VELODYNE_MSGS = {"velodyne_msgs/msg/VelodynePacket": "time stamp\nuint8[1206] data\n",
+                 "velodyne_msgs/msg/VelodyneScan": "std_msgs/Header header\nvelodyne_msgs/VelodynePacket[] packets\n"}
+
+
+def test_velodyne_scan_packets_decode_like_the_pcap(tmp_path):
+    pytest.importorskip("velodyne_decoder")
+    sim_pcap = pytest.importorskip("lidarodom.sim.pcap")
+    from rosbags.rosbag1 import Writer
+    from rosbags.typesys import get_types_from_msg
+    from _synthetic import known_vlp16_scan
+
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    for name, text in VELODYNE_MSGS.items():
+        ts.register(get_types_from_msg(text, name))
+    ranges, az, t, expected = known_vlp16_scan(2 * 1800)
+    payloads, first = sim_pcap.encode_vlp16_packets(ranges, np.full(ranges.shape, 9, np.uint8), az, t)
+    Packet, Scan = ts.types["velodyne_msgs/msg/VelodynePacket"], ts.types["velodyne_msgs/msg/VelodyneScan"]
+    per_rev = len(payloads) // 2
+    with Writer(tmp_path / "v.bag") as writer:
+        scans = writer.add_connection("/velodyne_packets", "velodyne_msgs/msg/VelodyneScan", typestore=ts)
+        twist = writer.add_connection("/vehicle/twist", "geometry_msgs/msg/TwistStamped", typestore=ts)
+        for r in range(2):
+            pk = [Packet(stamp=_stamp(ts, first[k]), data=payloads[k]) for k in range(r * per_rev, (r + 1) * per_rev)]
+            t_end = first[(r + 1) * per_rev - 1]
+            writer.write(scans, int((T0 + t_end) * 1e9), ts.serialize_ros1(Scan(header=_header(ts, t_end),
+                                                                                packets=pk), Scan.__msgtype__))
+        for k in range(12):
+            tk = k * 0.02
+            writer.write(twist, int((T0 + tk) * 1e9), ts.serialize_ros1(_twist(ts, tk), "geometry_msgs/msg/TwistStamped"))
+    with pytest.raises(SourceError, match="pass model="):
+        open_source(tmp_path / "v.bag")[0][0]
+    (seq,) = open_source(tmp_path / "v.bag", model="VLP16")
+    decoded = np.concatenate([seq[i].points for i in range(len(seq))])
+    assert decoded.shape == (len(expected), 4)
+    assert np.linalg.norm(decoded[:, :3] - expected, axis=1).max() < 0.002

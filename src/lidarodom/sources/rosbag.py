@@ -193,9 +193,20 @@ class RosbagSequence(Sequence):
             raise SourceError(f"{self.describe(i)}: unreadable scan message ({type(exc).__name__}: {exc})") from None
 
     def _decode_velodyne(self, msg) -> np.ndarray:
+        # The packets are handed over explicitly: decode_message expects rospy's classes.
         vd = require_extra("velodyne_decoder", "pcap")
-        config = vd.Config(model=self.model) if self.model else vd.Config()
-        _, points = vd.ScanDecoder(config).decode_message(msg)
+        if self.model is None:
+            raise SourceError(f"{self.path}: topic {self.scan_topic} holds VelodyneScan packets; pass model= "
+                              f"(one of {list(vd.Model.__members__)})")
+        config = vd.Config()
+        try:
+            config.model = getattr(vd.Model, self.model.upper().replace("-", "_"))
+        except AttributeError:
+            raise SourceError(f"unknown Velodyne model {self.model!r}; known: {list(vd.Model.__members__)}") from None
+        packets = vd.PacketVector()
+        for p in msg.packets:
+            packets.append(vd.VelodynePacket(p.stamp.sec + p.stamp.nanosec * 1e-9, bytes(p.data)))
+        _, points = vd.ScanDecoder(config).decode(packets)
         return np.asarray(points[:, :4], dtype=np.float32)
 
     def describe(self, i: int) -> str:
