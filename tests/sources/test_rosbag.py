@@ -136,7 +136,8 @@ def test_velodyne_scan_packets_decode_like_the_pcap(tmp_path):
                                                                                 packets=pk), Scan.__msgtype__))
         for k in range(12):
             tk = k * 0.02
-            writer.write(twist, int((T0 + tk) * 1e9), ts.serialize_ros1(_twist(ts, tk), "geometry_msgs/msg/TwistStamped"))
+            raw = ts.serialize_ros1(_twist(ts, tk), "geometry_msgs/msg/TwistStamped")
+            writer.write(twist, int((T0 + tk) * 1e9), raw)
     with pytest.raises(SourceError, match="pass model="):
         open_source(tmp_path / "v.bag")[0][0]
     (seq,) = open_source(tmp_path / "v.bag", model="VLP16")
