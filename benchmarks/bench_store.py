@@ -69,11 +69,11 @@ def bench_build(n_frames: int, workdir: Path) -> list[tuple[str, float, str]]:
     image_fps = 100 / (time.perf_counter() - t)
     rows = [("read .bin only (reference, 1 core)", read_fps, "frames/s"),
             ("read .bin + make_image (reference, 1 core)", image_fps, "frames/s")]
-    for workers in (1, 2):
-        out = workdir / f"store{workers}"
+    for workers, executor in ((1, "inline"), (2, "process"), (2, "thread")):
+        out = workdir / f"store_{executor}"
         t = time.perf_counter()
-        build_store(open_source(data), out, workers=workers)
-        rows.append((f"`build_store`, {workers} worker(s), {len(bins)} frames, start-up included",
+        build_store(open_source(data), out, workers=workers, executor="thread" if workers == 1 else executor)
+        rows.append((f"`build_store`, {workers} {executor} worker(s), {len(bins)} frames, start-up included",
                      len(bins) / (time.perf_counter() - t), "frames/s"))
     return rows
 

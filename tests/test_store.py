@@ -105,10 +105,12 @@ def test_image_dtypes(two_sequences, tmp_path, dtype, tol):
     assert np.abs(decode_images(s.images[2:3])[0] - expected).max() <= tol
 
 
-def test_parallel_build_equals_serial(two_sequences, tmp_path):
+@pytest.mark.parametrize("executor", ["process", "thread"])
+def test_parallel_build_equals_serial(two_sequences, tmp_path, executor):
     build_store(open_source(two_sequences), tmp_path / "a", workers=1)
-    build_store(open_source(two_sequences), tmp_path / "b", workers=2)
+    build_store(open_source(two_sequences), tmp_path / "b", workers=2, executor=executor)
     a, b = open_store(tmp_path / "a"), open_store(tmp_path / "b")
+    assert len(a.sequences) == len(b.sequences) == 2
     for sa, sb in zip(a.sequences, b.sequences):
         np.testing.assert_array_equal(sa.images, sb.images)
         np.testing.assert_array_equal(sa.labels, sb.labels)

@@ -13,11 +13,12 @@ in order, a bounded number in flight, so memory stays flat.  Per frame:
 
 from __future__ import annotations
 
+import functools
 import logging
 import multiprocessing as mp
 from collections import Counter, deque
 from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import Executor, Future, ProcessPoolExecutor
+from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -116,10 +117,10 @@ class _InlineExecutor(Executor):
         return fut
 
 
-def _ordered(executor: Executor, tasks: Iterable[tuple], window: int) -> Iterator[tuple[tuple, _Chunk]]:
+def _ordered(executor: Executor, fn: Callable, tasks: Iterable[tuple], window: int) -> Iterator[tuple[tuple, _Chunk]]:
     pending: deque[tuple[tuple, Future]] = deque()
     for task in tasks:
-        pending.append((task, executor.submit(_worker_chunk, *task)))
+        pending.append((task, executor.submit(fn, *task)))
         if len(pending) >= window:
             t, fut = pending.popleft()
             yield t, fut.result()
@@ -222,14 +223,16 @@ def build_from_frames(
 
 def build_store(
     sequences: list[Sequence], out: str | Path, *, spec: ImageSpec = ImageSpec(), image_dtype: str = "float16",
-    workers: int = 2, strict: bool = False, limits: LabelLimits = LabelLimits(),
+    workers: int = 2, executor: str = "process", strict: bool = False, limits: LabelLimits = LabelLimits(),
     on_progress: Callable[[str, int, int], None] | None = None,
 ) -> list[SequenceReport]:
     """Add ``sequences`` to the store at ``out`` (created if needed); returns one report each.
 
     Idempotent: a sequence already stored with the same source, options and spec is
     reported as ``already in store`` and not rebuilt.  ``on_progress(name, done, total)``
-    is called as frames are processed.
+    is called as frames are processed.  ``executor``: ``process`` (a pool of ``workers``
+    spawned processes, the default) or ``thread`` (``workers`` threads: no start-up, and
+    the image kernels release the GIL); ``workers=1`` runs in this thread.
     """
     reports: list[SequenceReport] = []
     with StoreWriter(out, spec=spec, image_dtype=image_dtype) as writer:
@@ -248,9 +251,9 @@ def build_store(
             return reports
         tasks = [(k, a, min(a + _chunk_size(sequences[k]), len(sequences[k]))) for k in todo
                  for a in range(0, len(sequences[k]), _chunk_size(sequences[k]))]
-        executor = _make_executor(sequences, spec, strict, min(workers, len(tasks)))
-        with executor:
-            stream = _ordered(executor, tasks, window=4 * max(workers, 1))
+        pool, fn = _make_executor(executor, sequences, spec, strict, min(workers, len(tasks)))
+        with pool:
+            stream = _ordered(pool, fn, tasks, window=4 * max(workers, 1))
             for k in todo:
                 seq = sequences[k]
                 write_sequence(writer, seq, _chunks_of(stream, k, seq, on_progress), reports[k], limits)
@@ -274,10 +277,21 @@ def _chunks_of(stream: Iterator, k: int, seq: Sequence, on_progress) -> Iterator
         yield chunk
 
 
-def _make_executor(sequences: list[Sequence], spec: ImageSpec, strict: bool, workers: int) -> Executor:
+def _make_executor(kind: str, sequences: list[Sequence], spec: ImageSpec, strict: bool,
+                   workers: int) -> tuple[Executor, Callable[[int, int, int], _Chunk]]:
+    """The pool and the task function (sequence index, start, stop) -> chunk."""
+    if kind not in ("process", "thread"):
+        raise ValueError(f"executor must be 'process' or 'thread', not {kind!r}")
+    local = functools.partial(_indexed_chunk, sequences, spec, strict)
     if workers <= 1:
-        _init_worker(sequences, spec, strict)
-        return _InlineExecutor()
+        return _InlineExecutor(), local
+    if kind == "thread":
+        return ThreadPoolExecutor(max_workers=workers, thread_name_prefix="lidarodom-build"), local
     # spawn, not fork: the parent may hold torch/numba threads, which fork does not copy safely.
-    return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
                                initializer=_init_worker, initargs=(sequences, spec, strict))
+    return pool, _worker_chunk
+
+
+def _indexed_chunk(sequences: list[Sequence], spec: ImageSpec, strict: bool, k: int, start: int, stop: int) -> _Chunk:
+    return _chunk_images(sequences[k], start, stop, spec, strict)

@@ -31,7 +31,8 @@ def build_command(
     gt_time_offset: float = typer.Option(
         None, help="pcap: seconds added to the --gt times (into the capture clock)."),
     image_dtype: str = typer.Option("float16", help="Stored image dtype: float16 | float32 | uint8."),
-    workers: int = typer.Option(2, min=1, max=2, help="Processes computing images (at most 2)."),
+    workers: int = typer.Option(2, min=1, max=2, help="Processes (or threads) computing images (at most 2)."),
+    executor: str = typer.Option("process", help="process (spawned pool) | thread (no start-up cost)."),
     strict: bool = typer.Option(False, help="Stop at the first unreadable scan instead of skipping it."),
 ) -> None:
     """Build (or extend) a dataset store of data images and labels from recordings.
@@ -64,7 +65,7 @@ def build_command(
                 progress.update(bars[name], completed=done)
 
             reports = build_store(sequences, out, spec=image_spec, image_dtype=image_dtype, workers=workers,
-                                  strict=strict, on_progress=on_progress)
+                                  executor=executor, strict=strict, on_progress=on_progress)
     except (ValueError, OSError, ImportError) as exc:
         raise fail(str(exc)) from None
     console.print(_summary(reports))

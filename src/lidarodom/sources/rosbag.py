@@ -18,6 +18,7 @@ from __future__ import annotations
 import logging
 import os
 import struct
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -121,7 +122,7 @@ class RosbagSequence(Sequence):
             self.yaw_stream = self._read_gt(reader, self.yaw_topic) if self.yaw_topic else self.speed_stream
         finally:
             reader.close()
-        self._reader = None
+        self._readers: dict[int, object] = {}  # one open reader per thread, for random access
 
     def _index_scans(self, reader) -> None:
         conns = [c for c in reader.connections if c.topic == self.scan_topic]
@@ -162,21 +163,21 @@ class RosbagSequence(Sequence):
         return GroundTruthStream(times, np.array(speed), np.array(yaw), f"topic:{topic}")
 
     def __getstate__(self) -> dict:  # an open reader does not cross processes
-        return {**self.__dict__, "_reader": None}
+        return {**self.__dict__, "_readers": {}}
 
     def close(self) -> None:
-        """Close the reader kept open for random access (reopened on the next read)."""
-        reader, self._reader = getattr(self, "_reader", None), None
-        if reader is not None:
+        """Close the readers kept open for random access (reopened on the next read)."""
+        readers, self._readers = getattr(self, "_readers", {}), {}
+        for reader in readers.values():
             reader.close()
 
     def __del__(self) -> None:
         self.close()
 
     def read_points(self, i: int) -> np.ndarray:
-        if self._reader is None:
-            self._reader = _open_reader(self.path)
-        reader = self._reader
+        reader = self._readers.get(threading.get_ident())
+        if reader is None:
+            reader = self._readers[threading.get_ident()] = _open_reader(self.path)
         conns = [c for c in reader.connections if c.topic == self.scan_topic]
         ns = int(self.log_ns[i])
         ordinal = int(i - np.searchsorted(self.log_ns, ns))  # several messages may share a log time
