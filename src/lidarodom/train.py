@@ -45,7 +45,6 @@ __all__ = ["TrainError", "TrainResult", "TrainState", "train", "make_optimizer",
 
 log = logging.getLogger(__name__)
 ProgressFn = Callable[[dict], None]
-_CALIBRATION_STEPS = (3, 12)  # skip 3 steps, then time 12 to size a time-budgeted run
 
 
 class TrainError(RuntimeError):
@@ -62,7 +61,6 @@ class TrainState:
     best_score: float = math.inf
     best_epoch: int = 0
     elapsed_s: float = 0.0  # training + validation time over all invocations
-    calibrated: bool = False  # a time-budgeted schedule has been sized
 
 
 @dataclass
@@ -199,7 +197,7 @@ class _Loop:
     std: torch.Tensor
     progress: ProgressFn | None
     started: float = field(default_factory=time.perf_counter)  # this invocation's start, for the time budget
-    calibration: tuple[int, float] | None = None  # (step, time) where the step timing began
+    elapsed_before: float = 0.0  # run time of earlier invocations (resume)
 
 
 def _train_step(loop: _Loop, x: torch.Tensor, y: torch.Tensor, lr: float) -> torch.Tensor:
@@ -234,55 +232,41 @@ def _run_epoch(loop: _Loop, state: TrainState, epoch: int) -> dict:
     loop.model.train()
     loss_sum, n_seen, t0 = torch.zeros((), device=rt.device), 0, time.perf_counter()
     for i, idx in enumerate(batches):
-        if state.step >= state.total_steps:
+        progress = _progress(loop, state)
+        if progress >= 1.0:
             break
         x, y = loop.train_ds.get_batch(idx)
         x = shift_columns(x, cfg.data.column_shift, aug, sectors)
-        loss = _train_step(loop, x, y, lr_at(state.step / state.total_steps, cfg.optim))
+        loss = _train_step(loop, x, y, lr_at(progress, cfg.optim))
         loss_sum += loss * len(idx)
         n_seen += len(idx)
         state.step += 1
-        if cfg.optim.time_budget_s and not state.calibrated:
-            _calibrate(loop, state)
         if loop.progress and rt.is_main and (i % 5 == 4 or i == len(batches) - 1):
             rate = n_seen * rt.world_size / (time.perf_counter() - t0)
             loop.progress({"event": "step", "epoch": epoch + 1, "step": state.step, "total_steps": state.total_steps,
-                           "loss": float(loss), "lr": lr_at(state.step / state.total_steps, cfg.optim),
+                           "progress": progress, "loss": float(loss), "lr": lr_at(progress, cfg.optim),
                            "samples_per_s": rate})
     seconds = time.perf_counter() - t0
     return {"train_loss": float(loss_sum) / max(n_seen, 1), "samples_per_s": n_seen * rt.world_size / seconds,
             "epoch_time_s": seconds}
 
 
-def _calibrate(loop: _Loop, state: TrainState) -> None:
-    """Time a few steps (after the first, slow ones) of this invocation, then size the schedule."""
-    skip, count = _CALIBRATION_STEPS
-    if loop.calibration is None and state.step >= skip:
-        loop.calibration = (state.step, time.perf_counter())
-    elif loop.calibration is not None and state.step - loop.calibration[0] >= count:
-        first_step, t0 = loop.calibration
-        _size_to_budget(loop, state, (time.perf_counter() - t0) / (state.step - first_step))
-        state.calibrated = True
+def _progress(loop: _Loop, state: TrainState, *, sync: bool = True) -> float:
+    """Fraction of the run done: steps of the schedule, or elapsed time of a time budget if that is further.
 
-
-def _size_to_budget(loop: _Loop, state: TrainState, step_s: float) -> None:
-    """Fix the schedule's length so that training plus validation fits ``time_budget_s``.
-
-    Measured once, early in epoch 0, on rank 0 and broadcast, so every rank runs the
-    same schedule; after that the run is step-based and resumable like any other.
+    With a budget the schedule runs on the clock, so a machine that slows down (a
+    shared CPU) still gets a complete one-cycle; rank 0's clock is broadcast so all
+    ranks use one learning rate and stop together.
     """
-    cfg = loop.cfg
-    steps_per_epoch = len(loop.train_ds) // loop.rt.world_size / cfg.data.batch_size
-    eval_s_per_epoch = step_s / cfg.data.batch_size * 0.4 * len(loop.val_ds) * (2 if cfg.run.eval_mirror else 1)
-    budget = cfg.optim.time_budget_s * 0.97 - (time.perf_counter() - loop.started)
-    fit = int(budget / (step_s + eval_s_per_epoch / max(steps_per_epoch, 1)))
-    total = torch.tensor([max(min(state.total_steps, state.step + fit), state.step + 1)])
-    if loop.rt.distributed:
-        dist.broadcast(total, src=0)
-    state.total_steps = int(total)
-    log.info("time budget %.0f s: %.3f s/step -> %d steps", cfg.optim.time_budget_s, step_s, state.total_steps)
-    if loop.progress and loop.rt.is_main:
-        loop.progress({"event": "calibrated", "total_steps": state.total_steps, "step_s": step_s})
+    p = state.step / state.total_steps
+    budget = loop.cfg.optim.time_budget_s
+    if budget:
+        elapsed = loop.elapsed_before + time.perf_counter() - loop.started
+        clock = torch.tensor([elapsed / budget], dtype=torch.float64)
+        if loop.rt.distributed and sync:
+            dist.broadcast(clock, src=0)
+        p = max(p, float(clock))
+    return p
 
 
 def _validate(loop: _Loop) -> dict:
@@ -299,25 +283,13 @@ def _validate(loop: _Loop) -> dict:
             "val_mae_yaw_degs": rep["yaw_rate_degs"]["mae"]}
 
 
-def _over_budget(loop: _Loop, state: TrainState) -> bool:
-    """All ranks agree (rank 0 decides) whether the time budget is spent: a safety net for the sizing."""
-    budget = loop.cfg.optim.time_budget_s
-    if not budget:
-        loop.rt.barrier()
-        return False
-    over = torch.tensor([int(time.perf_counter() - loop.started >= budget)])
-    if loop.rt.distributed:
-        dist.broadcast(over, src=0)
-    return bool(over)
-
-
 # ----------------------------------------------------------------------------- the run
 def train(store: Store | str | os.PathLike, run_dir: str | os.PathLike, config: TrainConfig | None = None, *,
           resume: bool = False, progress: ProgressFn | None = None) -> TrainResult:
     """Train on ``store`` into ``run_dir``; ``resume=True`` continues from ``run_dir/last.pt``.
 
-    ``progress(event)`` receives dicts with ``event`` = ``start``, ``calibrated``, ``step``
-    and ``epoch`` (rank 0 only).  Under torchrun (``WORLD_SIZE > 1``) this joins the
+    ``progress(event)`` receives dicts with ``event`` = ``start``, ``step`` (with
+    ``progress`` in [0, 1]) and ``epoch`` (rank 0 only).  Under torchrun (``WORLD_SIZE > 1``) this joins the
     process group and every rank must call it.
     """
     store = store if isinstance(store, Store) else open_store(store)
@@ -370,7 +342,7 @@ def _train(store: Store, run_dir: Path, config: TrainConfig, rt: Runtime, resume
     model = nn.parallel.DistributedDataParallel(core) if rt.distributed else core
     loop = _Loop(cfg, rt, model, core, opt, torch.amp.GradScaler(rt.device.type, enabled=rt.amp_dtype == torch.float16),
                  train_ds, val_ds, torch.tensor(norm[0], device=rt.device), torch.tensor(norm[1], device=rt.device),
-                 progress)
+                 progress, elapsed_before=state.elapsed_s)
     mlog = None
     if rt.is_main:
         run_dir.mkdir(parents=True, exist_ok=True)
@@ -393,15 +365,15 @@ def _epochs(loop: _Loop, state: TrainState, store: Store, norm, kwargs, run_dir:
     """The epoch loop: train, validate and save on rank 0, stop on schedule, budget or stop_after_epochs."""
     cfg, rt, rows, first_epoch = loop.cfg, loop.rt, [], state.epoch
     for epoch in range(first_epoch, cfg.optim.epochs):
-        if state.step >= state.total_steps:
-            return "time budget", rows
+        if _progress(loop, state) >= 1.0:
+            return ("time budget" if state.step < state.total_steps else "completed"), rows
         t0 = time.perf_counter()
         row = {"epoch": epoch + 1, **_run_epoch(loop, state, epoch)}
         state.epoch = epoch + 1
         if rt.is_main:
             row |= _validate(loop)
             state.elapsed_s += time.perf_counter() - t0
-            row |= {"step": state.step, "lr": lr_at(state.step / state.total_steps, cfg.optim),
+            row |= {"step": state.step, "lr": lr_at(_progress(loop, state, sync=False), cfg.optim),
                     "elapsed_s": state.elapsed_s, "best": row["val_loss"] < state.best_score}
             if row["best"]:
                 state.best_score, state.best_epoch = row["val_loss"], state.epoch
@@ -413,8 +385,7 @@ def _epochs(loop: _Loop, state: TrainState, store: Store, norm, kwargs, run_dir:
             rows.append(row)
             if loop.progress:
                 loop.progress({"event": "epoch", **row})
-        if _over_budget(loop, state):
-            return "time budget", rows
+        rt.barrier()
         done_here = epoch + 1 - first_epoch
         if cfg.run.stop_after_epochs and done_here >= cfg.run.stop_after_epochs and state.epoch < cfg.optim.epochs:
             return "stop_after_epochs", rows

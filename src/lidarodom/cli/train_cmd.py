@@ -17,7 +17,7 @@ class TrainProgress:
 
     def __init__(self) -> None:
         self.bar = Progress(TextColumn("[bold]epoch {task.fields[epoch]}"), BarColumn(),
-                            TextColumn("{task.completed}/{task.total} steps"),
+                            TextColumn("{task.percentage:>3.0f}%  step {task.fields[step]}"),
                             TextColumn("{task.fields[rate]:>6.0f} samples/s  loss {task.fields[loss]:.4f}"),
                             TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(), console=console)
         self.task = None
@@ -35,12 +35,11 @@ class TrainProgress:
             console.print(f"[bold]{event['model']}[/] ({event['parameters']:,} parameters) on {event['device']} "
                           f"({event['precision']}, {event['world_size']} process(es)): "
                           f"{event['train_samples']:,} training / {event['val_samples']:,} validation samples")
-            self.task = self.bar.add_task("train", total=event["total_steps"], completed=event["step"],
+            done = event["step"] / max(event["total_steps"], 1)
+            self.task = self.bar.add_task("train", total=1.0, completed=done, step=event["step"],
                                           epoch=event["start_epoch"] + 1, rate=0.0, loss=float("nan"))
-        elif kind == "calibrated":
-            self.bar.update(self.task, total=event["total_steps"])
-        elif kind == "step":
-            self.bar.update(self.task, completed=event["step"], total=event["total_steps"], epoch=event["epoch"],
+        elif kind == "step":  # the bar shows the run's progress: steps, or the clock of a time budget
+            self.bar.update(self.task, completed=event["progress"], step=event["step"], epoch=event["epoch"],
                             rate=event["samples_per_s"], loss=event["loss"])
         elif kind == "epoch":
             mark = " [green]best[/]" if event["best"] else ""

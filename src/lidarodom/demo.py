@@ -1,0 +1,211 @@
+"""The demo: simulate the ``demo`` drives, build the store, train the default recipe, evaluate.
+
+``run_demo(out_dir)`` does the whole job within a time budget (10 minutes on two CPU
+cores) and writes, under ``out_dir``::
+
+    sim/            the simulated KITTI-layout drives (reused when already complete)
+    store/          the dataset store
+    run/            the training run (config.json, metrics.jsonl, best.pt, last.pt)
+    speed.png       prediction vs truth over the test drive, area B shaded (paper Figure 6)
+    yaw_rate.png    the same for the yaw rate (paper Figure 7)
+    report.md       a short report; metrics.json the numbers (km/h, deg/s)
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from lidarodom.dataset import PairDataset
+from lidarodom.io_utils import atomic_path, save_figure
+from lidarodom.metrics import PAPER_TEST_RMS, PAPER_TRAIN_RMS, motion_metrics, to_report_units
+from lidarodom.predict import Predictor
+from lidarodom.store import open_store
+from lidarodom.train import train
+from lidarodom.train_config import TrainConfig, load_config
+
+__all__ = ["DemoResult", "run_demo", "evaluate_checkpoint", "plot_test_drive"]
+
+log = logging.getLogger(__name__)
+ProgressFn = Callable[[dict], None]
+EVAL_RESERVE_S = 45.0  # kept back from training for evaluation, plots and the report
+
+
+@dataclass
+class DemoResult:
+    out_dir: Path
+    test: dict  # {"speed_kmh": stats, "yaw_rate_degs": stats} on the whole test drive
+    by_area: dict  # area tag -> the same
+    train_rms: dict  # RMS on the training drive (the paper's "learning RMS")
+    timings_s: dict
+    files: dict = field(default_factory=dict)
+
+    @property
+    def beats_paper(self) -> bool:
+        return (self.test["speed_kmh"]["rms"] < PAPER_TEST_RMS["speed_kmh"]
+                and self.test["yaw_rate_degs"]["rms"] < PAPER_TEST_RMS["yaw_rate_degs"])
+
+
+def _simulate(sim_dir: Path, preset: str, seed: int, progress: ProgressFn | None) -> None:
+    """The preset's drives in KITTI layout; a complete earlier simulation of the same preset is reused."""
+    from lidarodom.sim import Simulation, make_preset, write_kitti_dataset
+
+    manifest = sim_dir / "manifest.json"
+    if manifest.is_file():
+        old = json.loads(manifest.read_text())
+        if old.get("preset") == preset and old.get("seed") == seed:
+            log.info("reusing the simulation in %s", sim_dir)
+            return
+    shutil.rmtree(sim_dir, ignore_errors=True)
+    sim = Simulation(make_preset(preset, seed=seed))
+    total, done = sim.n_frames, [0]
+
+    def on_frame(_frame) -> None:
+        done[0] += 1
+        if progress and (done[0] % 25 == 0 or done[0] == total):
+            progress({"stage": "simulate", "done": done[0], "total": total})
+
+    write_kitti_dataset(sim, sim_dir, on_frame=on_frame)
+
+
+def _build(sim_dir: Path, store_dir: Path, progress: ProgressFn | None) -> None:
+    from lidarodom.build import build_store
+    from lidarodom.sources.kitti import open_kitti
+
+    sequences = open_kitti(sim_dir)
+    total = sum(len(s) for s in sequences)
+    done: dict[str, int] = {}
+
+    def on_progress(name: str, k: int, _n: int) -> None:
+        done[name] = k
+        if progress:
+            progress({"stage": "build", "done": sum(done.values()), "total": total})
+
+    build_store(sequences, store_dir, workers=2, on_progress=on_progress)
+
+
+def evaluate_checkpoint(checkpoint: str | os.PathLike, dataset: PairDataset, *, mirror: bool = True) -> dict:
+    """Predictions, truth, times and areas of ``dataset``, with metrics overall and per area (report units)."""
+    pred = Predictor.from_checkpoint(checkpoint, mirror=mirror).predict_dataset(dataset)
+    truth = dataset.labels.astype(np.float64)
+    info = dataset.pair_info()
+    by_area = {}
+    for area in sorted(set(info["area"].tolist()) - {""}):
+        keep = info["area"] == area
+        by_area[area] = to_report_units(motion_metrics(pred[keep], truth[keep]))
+    return {"pred": pred, "truth": truth, "t": info["t_to"], "area": info["area"],
+            "metrics": to_report_units(motion_metrics(pred, truth)), "by_area": by_area}
+
+
+def _training_rms(checkpoint: Path, store, max_pairs: int = 1500) -> dict:
+    """RMS over (an even subsample of) the training drive, the paper's 'learning RMS'."""
+    ds = PairDataset(store, roles=["train"])
+    idx = np.linspace(0, len(ds) - 1, min(max_pairs, len(ds))).astype(int)
+    x, y = ds.get_batch(idx)
+    pred = Predictor.from_checkpoint(checkpoint, mirror=True)
+    p = np.concatenate([pred.predict_batch(x[a:a + 512]) for a in range(0, len(x), 512)])
+    m = to_report_units(motion_metrics(p, y.numpy().astype(np.float64)))
+    return {"speed_kmh": m["speed_kmh"]["rms"], "yaw_rate_degs": m["yaw_rate_degs"]["rms"]}
+
+
+def _segments(mask: np.ndarray, t: np.ndarray) -> list[tuple[float, float]]:
+    """Time spans where ``mask`` holds (for shading area B)."""
+    edges = np.flatnonzero(np.diff(np.r_[0, mask.astype(int), 0]))
+    return [(float(t[a]), float(t[b - 1])) for a, b in zip(edges[::2], edges[1::2])]
+
+
+def plot_test_drive(ev: dict, *, quantity: str):
+    """Prediction vs truth over the test drive like the paper's Figure 6 (speed) or 7 (yaw rate)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    col, scale, unit, name = ((0, 3.6, "km/h", "speed") if quantity == "speed"
+                              else (1, 180 / np.pi, "deg/s", "yaw rate"))
+    key = "speed_kmh" if quantity == "speed" else "yaw_rate_degs"
+    t = ev["t"] - ev["t"][0]
+    fig, ax = plt.subplots(figsize=(10, 3.6), constrained_layout=True)
+    for k, (a, b) in enumerate(_segments(ev["area"] == "B", t)):
+        ax.axvspan(a, b, color="0.85", label="area B (never seen in training)" if k == 0 else None)
+    ax.plot(t, ev["truth"][:, col] * scale, color="k", lw=1.2, label="truth (instruments)")
+    ax.plot(t, ev["pred"][:, col] * scale, color="tab:red", lw=0.9, alpha=0.85, label="CNN estimate")
+    rms = ev["metrics"][key]["rms"]
+    ax.set(xlabel="time [s]", ylabel=f"{name} [{unit}]",
+           title=f"{name} on the test drive: RMS {rms:.2f} {unit} (paper {PAPER_TEST_RMS[key]} {unit})")
+    ax.legend(loc="upper right", fontsize=8)
+    ax.grid(alpha=0.3)
+    return fig
+
+
+def _report(result: DemoResult, cfg: TrainConfig, train_info: dict) -> str:
+    t, a = result.test, result.by_area
+    lines = ["# lidarodom demo", "",
+             f"Model `{cfg.model.name}`, recipe `{cfg.recipe}`, {train_info['epochs']} epochs in "
+             f"{result.timings_s['train']:.0f} s; total {result.timings_s['total']:.0f} s.", "",
+             "| | speed RMS [km/h] | yaw rate RMS [deg/s] |", "|---|---:|---:|",
+             f"| this demo, whole test drive | {t['speed_kmh']['rms']:.2f} | {t['yaw_rate_degs']['rms']:.2f} |"]
+    for area, m in a.items():
+        lines.append(f"| this demo, test drive in area {area} | {m['speed_kmh']['rms']:.2f} | "
+                     f"{m['yaw_rate_degs']['rms']:.2f} |")
+    lines += [f"| paper, test drive (real data) | {PAPER_TEST_RMS['speed_kmh']} | {PAPER_TEST_RMS['yaw_rate_degs']} |",
+              f"| this demo, training drive | {result.train_rms['speed_kmh']:.2f} | "
+              f"{result.train_rms['yaw_rate_degs']:.2f} |",
+              f"| paper, training drive | {PAPER_TRAIN_RMS['speed_kmh']} | {PAPER_TRAIN_RMS['yaw_rate_degs']} |", "",
+              "Area B was never driven in training. Figures: `speed.png`, `yaw_rate.png`; numbers: "
+              "`metrics.json`. The paper's figures are on real data, ours on the simulator's `demo` "
+              "preset, so the comparison is indicative only.", ""]
+    return "\n".join(lines)
+
+
+def run_demo(out_dir: str | os.PathLike = "demo_out", *, budget_s: float = 540.0, seed: int = 0,
+             preset: str = "demo", config: TrainConfig | None = None,
+             progress: ProgressFn | None = None) -> DemoResult:
+    """Simulate, build, train (in what is left of ``budget_s``), evaluate, plot and report."""
+    t0 = time.perf_counter()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    timings: dict[str, float] = {}
+    _simulate(out / "sim", preset, seed, progress)
+    timings["simulate"] = time.perf_counter() - t0
+    _build(out / "sim", out / "store", progress)
+    timings["build"] = time.perf_counter() - t0 - timings["simulate"]
+    store = open_store(out / "store")
+    cfg = config or load_config("default")
+    train_budget = max(budget_s - (time.perf_counter() - t0) - EVAL_RESERVE_S, 10.0)
+    cfg = cfg.with_overrides(**{"optim.time_budget_s": min(cfg.optim.time_budget_s or train_budget, train_budget),
+                                "run.seed": seed})
+    shutil.rmtree(out / "run", ignore_errors=True)  # the demo always trains afresh
+    t_train = time.perf_counter()
+    trained = train(store, out / "run", cfg, progress=(lambda e: progress({"stage": "train", **e})) if progress else None)
+    timings["train"] = time.perf_counter() - t_train
+    if progress:
+        progress({"stage": "evaluate"})
+    ckpt = out / "run" / "best.pt"
+    ev = evaluate_checkpoint(ckpt, PairDataset(store, roles=["test"]))
+    result = DemoResult(out, ev["metrics"], ev["by_area"], _training_rms(ckpt, store), timings)
+    result.files = {"speed_plot": save_figure(plot_test_drive(ev, quantity="speed"), out / "speed.png"),
+                    "yaw_rate_plot": save_figure(plot_test_drive(ev, quantity="yaw_rate"), out / "yaw_rate.png"),
+                    "report": out / "report.md", "metrics": out / "metrics.json", "run": out / "run"}
+    timings["total"] = time.perf_counter() - t0
+    _write(out / "report.md", _report(result, cfg, {"epochs": trained.epochs}))
+    _write(out / "metrics.json", json.dumps({"test": result.test, "by_area": result.by_area,
+                                             "train_rms": result.train_rms, "paper_test_rms": PAPER_TEST_RMS,
+                                             "paper_train_rms": PAPER_TRAIN_RMS, "beats_paper": result.beats_paper,
+                                             "timings_s": timings, "epochs": trained.epochs,
+                                             "stopped": trained.stopped, "preset": preset, "seed": seed,
+                                             "config": cfg.model_dump(mode="json")}, indent=1))
+    return result
+
+
+def _write(path: Path, text: str) -> None:
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)

@@ -1,0 +1,31 @@
+"""The demo pipeline end to end on the simulator's ``tiny`` preset (skipped without the simulator)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from lidarodom.train_config import load_config
+
+pytest.importorskip("lidarodom.sim", reason="the simulator (lidarodom.sim) is not installed")
+
+
+def test_demo_pipeline_on_the_tiny_preset(tmp_path):
+    from lidarodom.demo import run_demo
+
+    cfg = load_config("default").with_overrides(**{"model.kwargs": {"width": 8, "fc": 32}, "optim.epochs": 2,
+                                                   "data.batch_size": 32, "run.threads": 1})
+    events = []
+    result = run_demo(tmp_path / "demo", preset="tiny", budget_s=120, config=cfg, progress=events.append)
+    assert {e["stage"] for e in events} >= {"simulate", "build", "train", "evaluate"}
+    for name in ("speed_plot", "yaw_rate_plot", "report", "metrics"):
+        assert result.files[name].is_file() and result.files[name].stat().st_size > 0
+    metrics = json.loads(result.files["metrics"].read_text())
+    assert metrics["paper_test_rms"] == {"speed_kmh": 3.61, "yaw_rate_degs": 2.8}
+    assert metrics["test"]["speed_kmh"]["n"] == 39, "the tiny test drive's 39 pairs"
+    assert set(result.by_area) <= {"A", "B"} and result.test["speed_kmh"]["rms"] >= 0
+    assert "paper" in result.files["report"].read_text()
+    # a second run reuses the simulation and the store
+    again = run_demo(tmp_path / "demo", preset="tiny", budget_s=120, config=cfg)
+    assert again.timings_s["simulate"] < 2.0 and again.test["speed_kmh"]["n"] == 39
