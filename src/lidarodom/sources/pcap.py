@@ -9,7 +9,8 @@ of the revolution's last packet, i.e. the end of the sweep, in the pcap's
 Ground truth comes from a CSV (``gt=``: t, speed, yaw_rate, units in the header,
 times in the same clock as the frames, or shifted into it by ``gt_time_offset_s``:
 the simulator's pcap clock is its drive time + ``lidarodom.sim.pcap.PCAP_EPOCH_S``).
-GPRMC speed from position packets is not read (it has no yaw rate).
+``gt="gprmc"`` takes the GNSS fixes of the capture's position packets instead
+(``lidarodom.sources.nmea``: coarse, ~1 Hz, yaw rate from the course).
 
 The capture must be classic libpcap (not pcapng); a file cut off mid-record is an
 error naming the record.  The first and last frames of a capture may be partial
@@ -33,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from lidarodom.sources.base import Sequence, SourceError, TransitionLabels, check_times, require_extra
+from lidarodom.sources.nmea import GprmcGroundTruth, parse_gprmc
 from lidarodom.sources.streams import read_gt_csv
 
 __all__ = ["PcapSequence", "open_pcap"]
@@ -97,14 +99,19 @@ def _udp_payload(frame: bytes) -> bytes | None:
     return frame[offset + ihl + 8:]
 
 
-def _iter_revolutions(path: Path, config) -> Iterator[tuple]:
-    """Yield (TimePair, points (N, 8)) per revolution; SourceError naming the record on corruption."""
+def _iter_revolutions(path: Path, config, fixes: list | None = None) -> Iterator[tuple]:
+    """Yield (TimePair, points (N, 8)) per revolution; SourceError naming the record on corruption.
+
+    GPRMC fixes found in position packets are appended to ``fixes`` when given.
+    """
     vd = require_extra("velodyne_decoder", "pcap")
     decoder = vd.StreamDecoder(config)
     k = -1
     try:
         for k, host_stamp, data in iter_udp_payloads(path):
             if len(data) != vd.PACKET_SIZE:
+                if fixes is not None:
+                    _collect_gprmc(data, fixes)
                 continue  # position / telemetry packets and foreign traffic
             result = decoder.decode(host_stamp, data)
             if result is not None:
@@ -116,6 +123,17 @@ def _iter_revolutions(path: Path, config) -> Iterator[tuple]:
         raise SourceError(f"{path}: record {k}: undecodable packet ({type(exc).__name__}: {exc})") from None
     if result is not None:
         yield result
+
+
+def _collect_gprmc(payload: bytes, fixes: list) -> None:
+    for tag in (b"$GPRMC", b"$GNRMC"):
+        at = payload.find(tag)
+        if at >= 0:
+            end = payload.find(b"\n", at)
+            fix = parse_gprmc(payload[at: end if end > 0 else len(payload)].decode("ascii", "replace"))
+            if fix is not None:
+                fixes.append(fix)
+            return
 
 
 class PcapSequence(Sequence):
@@ -136,17 +154,21 @@ class PcapSequence(Sequence):
             raise SourceError(f"{self.path}: clock must be host or device, not {clock!r}")
         self.model, self.clock = model, clock
         self._config = _config(vd, self.path, model)
-        stamps = [getattr(stamp, clock) for stamp, _ in _iter_revolutions(self.path, self._config)]
+        fixes: list = []
+        stamps = [getattr(stamp, clock) for stamp, _ in _iter_revolutions(self.path, self._config, fixes)]
         if not stamps:
             raise SourceError(f"{self.path}: no Velodyne data packets (port 2368, 1206-byte payloads)")
         self.frame_numbers = np.arange(len(stamps), dtype=np.int64)
         self.times = check_times(np.array(stamps), where=f"{self.path} (scan stamps)")
         if gt is None:
-            raise SourceError(f"{self.path}: pass gt=CSV (t, speed, yaw_rate) for the ground truth")
+            raise SourceError(f"{self.path}: pass gt=CSV (t, speed, yaw_rate) or gt=gprmc for the ground truth")
         self.gt_path = Path(gt)
-        stream = read_gt_csv(self.gt_path, source="csv")
         self.gt_time_offset_s = float(gt_time_offset_s)
-        self.stream = dataclasses.replace(stream, t=stream.t + self.gt_time_offset_s)
+        if str(gt) == "gprmc":
+            self.stream = GprmcGroundTruth(fixes, where=self.path)
+        else:
+            stream = read_gt_csv(self.gt_path, source="csv")
+            self.stream = dataclasses.replace(stream, t=stream.t + self.gt_time_offset_s)
         self._cursor = None
 
     def __getstate__(self) -> dict:  # the decoder stream does not cross processes
@@ -174,7 +196,8 @@ class PcapSequence(Sequence):
         return self.stream.labels_for(self.times[np.asarray(kept)])
 
     def key_options(self) -> dict:
-        return {"model": self.model, "clock": self.clock, "gt": str(self.gt_path.resolve()),
+        gt = "gprmc" if str(self.gt_path) == "gprmc" else str(self.gt_path.resolve())
+        return {"model": self.model, "clock": self.clock, "gt": gt,
                 "gt_time_offset_s": self.gt_time_offset_s}
 
     def tags(self) -> dict:
