@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import signal
 import sys
 import threading
@@ -96,3 +97,17 @@ def live_command(
     if summary:
         summary.write_text(json.dumps(final, indent=2))
     err_console.print(f"stopped: {json.dumps(final)}", highlight=False)
+    _exit_now_if_standalone()
+
+
+def _exit_now_if_standalone() -> None:
+    """Skip the interpreter's teardown when this process is ``lidarodom live`` itself.
+
+    Everything is closed and flushed by now; unloading torch alone takes 0.3-1.2 s
+    here, which would break the promise to stop within a second of Ctrl-C/SIGTERM.
+    Inside another program (tests calling the app in-process) it returns normally.
+    """
+    if os.path.basename(sys.argv[0]) in ("lidarodom", "__main__.py") and "live" in sys.argv[1:]:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(0)

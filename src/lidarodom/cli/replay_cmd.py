@@ -14,11 +14,12 @@ from lidarodom.cli.app import app, console, fail
 @app.command("replay")
 def replay_command(
     pcap: Path = typer.Argument(..., help="A classic libpcap file with Velodyne UDP packets."),
-    port: int = typer.Option(2368, help="Destination UDP port (and the port the pcap's packets were sent to)."),
+    port: int = typer.Option(2368, help="Destination UDP port."),
     host: str = typer.Option("127.0.0.1", help="Destination address (loopback by default)."),
     rate: float = typer.Option(1.0, help="Speed-up of the recorded timing; 0 = as fast as possible."),
     loop: bool = typer.Option(False, "--loop", help="Start over at the end until interrupted."),
-    source_port: int = typer.Option(None, help="Take the pcap's packets to this port (default: --port)."),
+    source_port: int = typer.Option(2368, help="Replay the recorded datagrams to this port (Velodyne data: 2368); "
+                                                "-1 = every UDP datagram."),
 ) -> None:
     """Replay a recorded (or simulated) drive into ``lidarodom live`` on this machine.
 
@@ -31,9 +32,9 @@ def replay_command(
     from lidarodom.live.replay import PcapError, load_datagrams, replay_datagrams
 
     try:
-        datagrams = load_datagrams(pcap, port=source_port if source_port is not None else port)
+        datagrams = load_datagrams(pcap, port=None if source_port < 0 else source_port)
         if not datagrams:
-            raise PcapError(f"{pcap}: no UDP packets to port {source_port or port}")
+            raise PcapError(f"{pcap}: no UDP datagrams to port {source_port} (see --source-port)")
     except (PcapError, FileNotFoundError) as exc:
         raise fail(str(exc)) from None
     stop = threading.Event()
