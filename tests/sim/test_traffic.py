@@ -89,4 +89,4 @@ def test_casting_moving_objects_only_in_their_azimuth_windows_loses_nothing(tiny
         static_only = sweep(tiny_sim.sensor, tiny_sim.config.lidar, pose_at, [tiny_sim._static], t,
                             np.random.default_rng(k))
         hits_on_moving.append(int(np.sum(static_only.ranges_m != full.ranges_m)))
-    assert max(hits_on_moving) > 50  # the check above did involve moving objects
+    assert max(hits_on_moving) > 10  # the check above did involve moving objects

@@ -53,6 +53,17 @@ def test_the_car_stops_now_and_then(long_drive):
     assert still.mean() < 0.4
 
 
+def test_distance_is_the_integral_of_speed_through_stops_and_starts(long_drive):
+    traj, t, st = long_drive
+    v = st["speed"]
+    travelled = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(t))])
+    assert np.abs(travelled - (st["s"] - st["s"][0])).max() < 0.05
+    # Window by window (0.1 s), as the labels are made: pulling away from a standstill included.
+    d_s = np.diff(st["s"][::10]) / 0.1
+    mean_v = np.diff(travelled[::10]) / 0.1
+    assert np.abs(d_s - mean_v).max() < 0.01
+
+
 def test_bends_down_to_about_ten_metres(long_drive):
     traj, _, _ = long_drive
     radius = 1.0 / np.maximum(np.abs(traj.kappa), 1e-9)

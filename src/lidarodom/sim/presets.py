@@ -41,7 +41,9 @@ def make_preset(name: str, *, seed: int = 0, sensor: str = "vlp16") -> SimConfig
         return SimConfig(
             seed=seed, preset=name, sensor=sensor, town=_tiny_town(),
             traffic=TrafficConfig(cars_area_a=6, cars_area_b=4, pedestrians_area_a=15, pedestrians_area_b=5),
-            drives=[DriveConfig(sequence="00", role="train", n_frames=60, areas="A", style=_CURVY, skip_s=20.0),
+            # The tiny training drive never stops, so the 6 s it records are sure to move and turn.
+            drives=[DriveConfig(sequence="00", role="train", n_frames=60, areas="A", skip_s=20.0,
+                                style=_CURVY.model_copy(update={"stop_probability": 0.0, "traffic_stops_per_km": 0.0})),
                     DriveConfig(sequence="01", role="test", n_frames=40, areas="B", style=_TEST, skip_s=20.0)],
         )
     if name == "demo":

@@ -72,14 +72,23 @@ class Trajectory:
             self._index = np.arange(len(self.t), dtype=float)
         pos = np.interp(t, self.t, self._index)
         i0 = np.minimum(pos.astype(np.int64), len(self.t) - 2)
-        f = pos - i0
+        f = pos - i0  # fraction of the time step
+        # Constant acceleration within a step (that is how the steps were timed), so the
+        # distance covered grows quadratically: this keeps poses and speeds consistent
+        # even when pulling away from a standstill, where one step lasts half a second.
+        v0, v1 = self.v[i0], self.v[i0 + 1]
+        dt = self.t[i0 + 1] - self.t[i0]
+        ds = self.s[i0 + 1] - self.s[i0]
+        covered = f * dt * (v0 + 0.5 * (v1 - v0) * f)
+        g = np.clip(np.where(ds > 1e-12, covered / np.maximum(ds, 1e-12), f), 0.0, 1.0)  # fraction of the step's arc
 
-        def lerp(a):
-            return a[i0] * (1 - f) + a[i0 + 1] * f
+        def along(a):
+            return a[i0] * (1 - g) + a[i0 + 1] * g
 
-        v, kappa = lerp(self.v), lerp(self.kappa)
-        return {"x": lerp(self.x), "y": lerp(self.y), "yaw": lerp(self.yaw), "speed": v,
-                "yaw_rate": v * kappa, "s": lerp(self.s)}
+        v = v0 * (1 - f) + v1 * f
+        kappa = along(self.kappa)
+        return {"x": along(self.x), "y": along(self.y), "yaw": along(self.yaw), "speed": v,
+                "yaw_rate": v * kappa, "s": along(self.s)}
 
     def state_at_s(self, s: np.ndarray) -> dict[str, np.ndarray]:
         """Position and heading at arc lengths ``s`` (for cars that follow this path)."""
@@ -132,8 +141,13 @@ def _speed_limits(path: PathGeometry, style: DriveStyle, rng) -> np.ndarray:
     edges = np.r_[path.node_s, np.inf]
     targets = rng.uniform(lo, hi, len(edges))
     v_street = targets[np.clip(np.searchsorted(edges, path.s, side="right") - 1, 0, len(targets) - 1)]
+    seg = np.clip(np.searchsorted(edges, path.s, side="right") - 1, 0, len(targets) - 1)
+    # Each corner is taken a little differently (drivers vary), so peak yaw rates spread
+    # below the limits instead of piling up at them.
+    a_lat = style.max_lateral_accel * rng.uniform(0.75, 1.0, len(edges))[seg]
+    w_max = np.radians(style.max_yaw_rate_degs) * rng.uniform(0.8, 1.0, len(edges))[seg]
     k = np.maximum(np.abs(path.kappa), 1e-6)
-    v_bend = np.minimum(np.sqrt(style.max_lateral_accel / k), np.radians(style.max_yaw_rate_degs) / k)
+    v_bend = np.minimum(np.sqrt(a_lat / k), w_max / k)
     return np.minimum(v_street, v_bend)
 
 
