@@ -154,3 +154,43 @@ def test_streamed_frames_go_straight_into_the_store(tmp_path):
     np.testing.assert_allclose(s.labels[1:], [[6.0, -0.2]] * 7)
     again = build_from_frames(tmp_path / "s", iter([]), name="sim00", path="sim://seed0/00", gt=gt)
     assert again.status == "already in store"
+
+
+KILLED_BUILD = """
+import sys, time
+from lidarodom.build import build_store
+from lidarodom.sources import open_source
+from lidarodom.sources.kitti import KittiOdometrySequence
+
+class Slow(KittiOdometrySequence):
+    def read_points(self, i):
+        if self.name == "01" and i == 3:
+            time.sleep(60)  # killed here, in the middle of sequence 01
+        return super().read_points(i)
+
+seqs = open_source(sys.argv[1])
+for s in seqs:
+    s.__class__ = Slow
+build_store(seqs, sys.argv[2], workers=1)
+"""
+
+
+def test_a_build_killed_by_sigkill_leaves_only_complete_sequences(two_sequences, tmp_path):
+    import subprocess
+    import sys
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-c", KILLED_BUILD, str(two_sequences), str(tmp_path / "s")])
+    try:
+        deadline = time.monotonic() + 30
+        while not list((tmp_path / "s").glob(".tmp-seq-01-*")) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(0.2)
+    finally:
+        proc.kill()
+        proc.wait()
+    assert list((tmp_path / "s").glob(".tmp-seq-01-*")), "the build never reached sequence 01"
+    assert [s.name for s in open_store(tmp_path / "s").sequences] == ["00"]
+    reports = build_store(open_source(two_sequences), tmp_path / "s", workers=1)
+    assert [r.status for r in reports] == ["already in store", "built"]
+    assert not list((tmp_path / "s").glob(".tmp-*"))

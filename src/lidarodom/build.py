@@ -251,9 +251,11 @@ def build_store(
             return reports
         tasks = [(k, a, min(a + _chunk_size(sequences[k]), len(sequences[k]))) for k in todo
                  for a in range(0, len(sequences[k]), _chunk_size(sequences[k]))]
-        pool, fn = _make_executor(executor, sequences, spec, strict, min(workers, len(tasks)))
+        n_workers = min(workers, len(tasks))
+        pool, fn = _make_executor(executor, sequences, spec, strict, n_workers)
         with pool:
-            stream = _ordered(pool, fn, tasks, window=4 * max(workers, 1))
+            # inline: compute each chunk when it is consumed; pools: keep both workers busy
+            stream = _ordered(pool, fn, tasks, window=4 * n_workers if n_workers > 1 else 1)
             for k in todo:
                 seq = sequences[k]
                 write_sequence(writer, seq, _chunks_of(stream, k, seq, on_progress), reports[k], limits)
