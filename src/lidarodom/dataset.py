@@ -58,6 +58,9 @@ class PairDataset(torch.utils.data.Dataset):
         if spec is not None:
             check_spec(spec, self.store)
         self.spec, self.mirror = self.store.spec, bool(mirror)
+        if self.mirror and not self.spec.is_mirror_symmetric:
+            raise ValueError(f"{self.store.root}: ImageSpec {self.spec.name!r} is not mirror-symmetric "
+                             f"(sectors {self.spec.sectors_deg}); a column flip is not the mirror, use mirror=False")
         chosen = self._choose_sequences(sequences, roles)
         seq_idx, frame_idx = [], []
         for k, s in chosen:
