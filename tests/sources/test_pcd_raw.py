@@ -105,3 +105,15 @@ def test_registry_guesses_and_rejects(tmp_path):
         open_source(tmp_path / "k", "zarr")
     with pytest.raises(SourceError, match="do not apply"):
         open_source(tmp_path / "k", "kitti", scan_topic="/x")
+
+
+def test_holes_in_a_ground_truth_stream_spoil_only_the_transitions_they_overlap():
+    from lidarodom.sources.streams import GroundTruthStream
+
+    t = np.r_[np.arange(0.0, 1.0, 0.01), np.arange(1.5, 2.0, 0.01), np.arange(2.6, 3.0, 0.01)]
+    gt = GroundTruthStream(t, np.full_like(t, 3.0), np.zeros_like(t), "test", max_gap_s=0.25)
+    edges = np.arange(0.05, 2.95, 0.1)
+    lab = gt.labels_for(edges)
+    lo, hi = edges[:-1], edges[1:]
+    holes = ((lo < 1.5) & (hi > t[99])) | ((lo < 2.6) & (hi > t[149]))
+    assert np.isnan(lab.speed[holes]).all() and np.allclose(lab.speed[~holes], 3.0)

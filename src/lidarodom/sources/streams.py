@@ -71,10 +71,14 @@ class GroundTruthStream:
         lo, hi = edges[:-1], edges[1:]
         inside = (lo >= self.t[0]) & (hi <= self.t[-1])
         gaps = np.flatnonzero(np.diff(self.t) > self.max_gap_s)
-        ok = inside.copy()
-        for g in gaps:  # a hole (t[g], t[g+1]) spoils every interval overlapping it
-            ok &= ~((lo < self.t[g + 1]) & (hi > self.t[g]))
-        return ok
+        if not gaps.size:
+            return inside
+        # A hole (t[g], t[g+1]) spoils every interval overlapping it.  Holes are disjoint and
+        # sorted: only the last one starting before an interval's end can overlap it.
+        starts, ends = self.t[gaps], self.t[gaps + 1]
+        last = np.searchsorted(starts, hi, side="left") - 1
+        overlaps = (last >= 0) & (ends[np.maximum(last, 0)] > lo)
+        return inside & ~overlaps
 
 
 def _parse_column(name: str, quantities: dict[str, str]) -> tuple[str, float] | None:
