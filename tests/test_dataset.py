@@ -109,3 +109,14 @@ def test_pickles_without_copying_images(store):
     assert len(blob) < 20_000  # indices and labels only; 18 frames of images would be 86 kB
     again = pickle.loads(blob)
     assert torch.equal(again.get_batch([0, 20])[0], ds.get_batch([0, 20])[0])
+
+
+@pytest.mark.parametrize("dtype", ["uint8", "float32"])
+def test_batches_from_other_image_dtypes(tmp_path, dtype):
+    write_kitti_sequence(tmp_path / "src", "00", n=4)
+    build_store(open_source(tmp_path / "src"), tmp_path / "s", workers=1, image_dtype=dtype)
+    ds = PairDataset(tmp_path / "s", mirror=True)
+    x, _ = ds.get_batch([0, 4])
+    s = open_store(tmp_path / "s").sequences[0]
+    np.testing.assert_array_equal(x[0, 0].numpy(), decode_images(s.images[1:2])[0])
+    np.testing.assert_array_equal(x[1, 1].numpy(), mirror_image(decode_images(s.images[1:2])[0]))
