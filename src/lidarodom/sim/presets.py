@@ -22,7 +22,8 @@ PRESETS = ("tiny", "demo", "paper")
 
 # Training drives favour turns: the learned model fails where it has few
 # training pairs above 20 deg/s, and corners are where those come from.
-_CURVY = DriveStyle(turn_weight=4.0, stop_probability=0.2, street_speed_kmh=(35.0, 50.0), stop_dwell_s=(2.0, 10.0))
+_CURVY = DriveStyle(turn_weight=4.0, stop_probability=0.15, street_speed_kmh=(38.0, 50.0),
+                    stop_dwell_s=(2.0, 8.0), traffic_dwell_s=(2.0, 6.0))
 _TEST = DriveStyle(turn_weight=2.0)
 
 
