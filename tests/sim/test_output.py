@@ -131,3 +131,19 @@ def test_a_rerun_is_incomplete_until_the_manifest_is_written(tiny_out, tmp_path,
     with pytest.raises(KeyboardInterrupt):
         write_kitti_dataset(sim, out, on_frame=boom)
     assert not (out / "manifest.json").exists()
+
+
+def test_the_kitti_reader_reads_the_simulation(tiny_out):
+    from lidarodom.sources.kitti import open_kitti
+
+    out, manifest = tiny_out
+    by_poses = open_kitti(out, labels="poses")
+    by_imu = open_kitti(out, labels="imu-true")
+    assert [s.name for s in by_poses] == ["00", "01"]
+    for seq_p, seq_i, entry in zip(by_poses, by_imu, manifest["sequences"]):
+        assert seq_p.role == entry["role"]
+        assert "".join(seq_p.areas) == entry["frame_areas"]
+        kept = np.arange(entry["n_frames"])
+        a, b = seq_p.labels(kept), seq_i.labels(kept)
+        assert np.max(np.abs(a.speed - b.speed)) < 0.02
+        assert np.max(np.abs(a.yaw_rate - b.yaw_rate)) < np.radians(0.2)
