@@ -72,6 +72,14 @@ def test_a_killed_build_never_leaves_a_complete_looking_sequence(two_sequences, 
     assert [r.status for r in reports] == ["already in store", "built"]
 
 
+def test_the_same_recording_with_other_options_is_refused(tmp_path):
+    write_kitti_sequence(tmp_path / "src", "00", n=4, imu=True)
+    build_store(open_source(tmp_path / "src"), tmp_path / "s", workers=1)
+    with pytest.raises(StoreError, match="already stored with other options"):
+        build_store(open_source(tmp_path / "src", labels="poses"), tmp_path / "s", workers=1)
+    assert len(open_store(tmp_path / "s").sequences) == 1
+
+
 def test_a_store_without_index_is_not_a_store(tmp_path):
     (tmp_path / "s").mkdir()
     with pytest.raises(StoreError, match="no store.json.*unfinished build"):

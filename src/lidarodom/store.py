@@ -333,6 +333,11 @@ class StoreWriter:
     def sequence(self, key: str, tags: dict) -> SequenceWriter:
         if self.has(key):
             raise StoreError(f"{self.root}: sequence {tags['name']} (key {key}) is already in the store")
+        same = [e for e in self.index["sequences"] if (e["name"], e["format"]) == (tags["name"], tags["format"])
+                and Path(e["path"]).resolve() == Path(tags["path"]).resolve()]
+        if same:  # the same recording with other options (labels, topics): its frames would count twice
+            raise StoreError(f"{self.root}: {tags['path']} (sequence {tags['name']}) is already stored with other "
+                             f"options (label source {same[0].get('label_source')!r}); build into another --out")
         return SequenceWriter(self, key, tags)
 
     def _add(self, entry: dict) -> None:
