@@ -125,3 +125,7 @@ def test_hdl64e_sweeps_its_64_beams():
     assert sw.ranges_m.shape == (4000, 64)
     el = np.degrees(np.arctan2(sw.points()[:, 2], np.hypot(*sw.points()[:, :2].T)))
     assert len(np.unique(np.round(el, 1))) > 50
+    # Mounted as on the KITTI car: the road lies 1.73 m below the sensor.
+    road = _scene(((0.0, 0.0, -0.5), (400.0, 400.0, 1.0), "asphalt"))
+    pts = sweep(HDL64E, EXACT, _standing(), [road], 0.1, np.random.default_rng(0)).points()
+    assert np.median(pts[:, 2]) == pytest.approx(-1.73, abs=0.003)
