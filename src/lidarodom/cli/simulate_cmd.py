@@ -50,6 +50,7 @@ def simulate(
         sim = Simulation(config)
     except (ValueError, RuntimeError) as exc:
         raise fail(f"could not set up the simulation: {exc}")
+    _check_disk(sim, out, pcap)
     _write_with_progress(sim, out, pcap)
     elapsed = time.perf_counter() - started
     _print_summary(sim, [drive_summary(d) for d in sim.drives], elapsed)
@@ -60,6 +61,22 @@ def simulate(
         console.print(f"preview: {out / 'preview.png'}")
     console.print(f"[green]done[/]: {out}  ({sim.n_frames} frames in {elapsed:.1f} s, "
                   f"{sim.n_frames / elapsed:.0f} frames/s)")
+
+
+def _check_disk(sim, out: Path, pcap: bool) -> None:
+    """Refuse to start a run that cannot fit (the paper preset's raw scans take ~17 GB)."""
+    import shutil
+
+    rays = sim.sensor.points_per_revolution
+    need = sim.n_frames * rays * 16 * (1.6 if pcap else 1.0)  # float32 x4 per return (+ packets)
+    probe = out
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    free = shutil.disk_usage(probe).free
+    console.print(f"about {need / 1e9:.1f} GB of scans will be written ({free / 1e9:.0f} GB free)")
+    if need > free:
+        raise fail(f"{out}: needs about {need / 1e9:.1f} GB but only {free / 1e9:.1f} GB are free; "
+                   "stream long drives into the dataset store instead (lidarodom.sim.iter_frames)")
 
 
 def _write_with_progress(sim, out: Path, pcap: bool) -> None:
