@@ -39,7 +39,7 @@ import torch.nn.functional as F
 
 from lidarodom.image import ImageSpec, make_image, make_pair
 
-__all__ = ["ONNX_INPUT", "ONNX_OUTPUT", "OnnxModelInfo", "ExportableLRN", "export_ready", "export_onnx",
+__all__ = ["ONNX_INPUT", "ONNX_OUTPUT", "FP32_GROUPS", "DEFAULT_FP32_GROUPS", "fp32_node_names", "OnnxModelInfo", "ExportableLRN", "export_ready", "export_onnx",
            "read_onnx_info", "quantize_int8", "onnx_session", "run_onnx", "compare_outputs",
            "synthetic_scan", "synthetic_pairs", "store_calibration_pairs", "require_onnx"]
 
@@ -48,6 +48,8 @@ log = logging.getLogger(__name__)
 ONNX_INPUT = "pair"  # (B, 2, H, W) float32, channel 0 = t
 ONNX_OUTPUT = "motion"  # (B, 2) standardised (speed, yaw rate)
 OPSET = 17
+FP32_GROUPS = ("first_conv", "lrn", "last_fc", "fc")
+DEFAULT_FP32_GROUPS = ("first_conv", "lrn", "last_fc")
 _META_KEY = "lidarodom"
 
 
@@ -174,12 +176,15 @@ def _write_atomic(path: Path, data: bytes) -> None:
 
 
 def quantize_int8(fp32_model: bytes, calibration_pairs: np.ndarray, path: str | os.PathLike | None = None, *,
-                  keep_fp32: bool = True) -> bytes:
+                  keep_fp32: tuple[str, ...] = DEFAULT_FP32_GROUPS) -> bytes:
     """Static int8 QDQ quantisation (per-channel weights) of an exported graph.
 
     ``calibration_pairs`` (N, 2, H, W) float32: realistic network inputs (data images of
     real or simulated scans; a few dozen suffice) that set the activation ranges.
-    ``keep_fp32`` leaves the first convolution and the LRN arithmetic in fp32.
+    ``keep_fp32``: the groups of nodes left in fp32, any of :data:`FP32_GROUPS`:
+    ``first_conv`` (it reads the image, whose log-range steps int8 would coarsen),
+    ``lrn`` (the LRN arithmetic: its tiny ``alpha`` is lost in 8 bits), ``last_fc``
+    (512 x 2: free in fp32), ``fc`` (every fully connected layer).
     """
     require_onnx()
     import onnx
@@ -205,13 +210,13 @@ def quantize_int8(fp32_model: bytes, calibration_pairs: np.ndarray, path: str | 
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             quant_pre_process(str(src), str(pre), skip_symbolic_shape=True)
-            excluded = _lrn_and_first_conv(onnx.load(str(pre))) if keep_fp32 else []
+            excluded = fp32_node_names(onnx.load(str(pre)), keep_fp32)
             quantize_static(str(pre), str(out), _Reader(), quant_format=QuantFormat.QDQ, per_channel=True,
                             activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
                             nodes_to_exclude=excluded)
         proto = onnx.load(str(out))
     info["precision"] = "int8"
-    info["fp32_nodes"] = len(excluded)
+    info["fp32_groups"] = list(keep_fp32)
     _set_info(proto, info)
     data = proto.SerializeToString()
     if path is not None:
@@ -219,25 +224,35 @@ def quantize_int8(fp32_model: bytes, calibration_pairs: np.ndarray, path: str | 
     return data
 
 
-def _lrn_and_first_conv(proto: Any) -> list[str]:
-    """Names of the first Conv and of every node that belongs to an ExportableLRN.
+def fp32_node_names(proto: Any, groups: tuple[str, ...]) -> list[str]:
+    """Names of the nodes of ``groups`` (see :func:`quantize_int8`) in an exported graph.
 
-    The TorchScript exporter names nodes after the module path; an LRN's nodes are
-    the elementwise ops plus the Conv whose weight is a folded LRN band (an input
-    that is an initializer of shape (C, C, 1, 1) with only non-negative entries).
+    An LRN's nodes are its elementwise ops plus the Conv whose weight is a folded
+    LRN band: an initializer (C, C, 1, 1) holding only 0 and alpha / size.
     """
     from onnx import numpy_helper
 
+    unknown = set(groups) - set(FP32_GROUPS)
+    if unknown:
+        raise ValueError(f"unknown fp32 groups {sorted(unknown)}; known: {', '.join(FP32_GROUPS)}")
     inits = {t.name: t for t in proto.graph.initializer}
     convs = [n for n in proto.graph.node if n.op_type == "Conv"]
-    keep = [convs[0].name] if convs else []
-    for node in convs[1:]:
-        w = inits.get(node.input[1])
-        if w is not None and len(w.dims) == 4 and w.dims[0] == w.dims[1] and tuple(w.dims[2:]) == (1, 1):
-            arr = numpy_helper.to_array(w)
-            if (arr >= 0).all() and len(np.unique(arr)) <= 2:
-                keep.append(node.name)
-    keep += [n.name for n in proto.graph.node if n.op_type in ("Mul", "Div", "Sqrt", "Pow", "Add")]
+    gemms = [n for n in proto.graph.node if n.op_type in ("Gemm", "MatMul")]
+    keep = []
+    if "first_conv" in groups and convs:
+        keep.append(convs[0].name)
+    if "lrn" in groups:
+        for node in convs[1:]:
+            w = inits.get(node.input[1])
+            if w is not None and len(w.dims) == 4 and w.dims[0] == w.dims[1] and tuple(w.dims[2:]) == (1, 1):
+                arr = numpy_helper.to_array(w)
+                if (arr >= 0).all() and len(np.unique(arr)) <= 2:
+                    keep.append(node.name)
+        keep += [n.name for n in proto.graph.node if n.op_type in ("Mul", "Div", "Sqrt", "Pow", "Add")]
+    if "fc" in groups:
+        keep += [n.name for n in gemms]
+    elif "last_fc" in groups and gemms:
+        keep.append(gemms[-1].name)
     return keep
 
 

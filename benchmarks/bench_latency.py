@@ -1,0 +1,235 @@
+"""Per-scan latency on one CPU core: data image + network, per backend, against KISS-ICP; live sustained rate.
+
+    python benchmarks/bench_latency.py                      # random-weight paper network
+    python benchmarks/bench_latency.py --checkpoint RUN/best.pt --store STORE --role test
+    python benchmarks/bench_latency.py --live-seconds 10    # also replay 10 s at rate 1.0 into `live`
+
+Pins the process to one core (``os.sched_setaffinity``) and one thread
+(``torch.set_num_threads(1)``, one ONNX Runtime thread).  Scans are VLP-16-like
+(16 beams x 1800 azimuths, a street; ``lidarodom.export.synthetic_scan``).  The
+backends are measured in interleaved rounds, so a neighbour's load on a shared
+machine hits all of them alike; only ratios to the PyTorch reference measured in
+the same run mean something there.  Prints markdown tables.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+BACKENDS = ("torch", "onnx", "onnx-int8")
+
+
+def pin_to_one_core(core: int | None) -> int:
+    import torch
+
+    allowed = sorted(os.sched_getaffinity(0))
+    chosen = allowed[-1] if core is None else core
+    os.sched_setaffinity(0, {chosen})
+    torch.set_num_threads(1)
+    return chosen
+
+
+def load_model(checkpoint: Path | None):
+    """(model, spec, target_mean, target_std): a checkpoint's, or the random-weight paper network."""
+    import torch
+
+    from lidarodom.image import PAPER_SPEC
+    from lidarodom.models import create_model
+
+    if checkpoint is None:
+        torch.manual_seed(0)
+        return create_model("paper").eval(), PAPER_SPEC, [5.0, 0.0], [6.0, 0.44], "paper (random weights)"
+    from lidarodom.checkpoint import build_model, load_checkpoint
+
+    ckpt = load_checkpoint(checkpoint)
+    return build_model(ckpt), ckpt.image_spec, ckpt.target_mean, ckpt.target_std, f"{ckpt.model_name} ({checkpoint})"
+
+
+def make_scans(n: int, seed: int = 0) -> list[np.ndarray]:
+    from lidarodom.export import synthetic_scan
+
+    return [synthetic_scan(np.random.default_rng(seed), shift_m=1.0 * k) for k in range(n)]
+
+
+def measure_latency(predictors: dict, scans: list[np.ndarray], rounds: int) -> dict[str, np.ndarray]:
+    """Latency of update() per backend (seconds), backends interleaved scan by scan."""
+    out = {name: [] for name in predictors}
+    for p in predictors.values():  # warm-up: allocations, first-call compilation
+        for k, s in enumerate(scans[:4]):
+            p.update(s, 0.1 * k)
+    for r in range(rounds):
+        for k, s in enumerate(scans):
+            for name, p in predictors.items():
+                est = p.update(s, 1000.0 + 0.1 * (r * len(scans) + k))
+                if est is not None:
+                    out[name].append(est.latency_s)
+    return {k: np.asarray(v) for k, v in out.items()}
+
+
+def measure_kiss_icp(scans: list[np.ndarray], rounds: int) -> np.ndarray | None:
+    """Seconds per frame of KISS-ICP's registration on the same VLP-16-like scans (None if not installed)."""
+    try:
+        from kiss_icp.config import KISSConfig
+        from kiss_icp.kiss_icp import KissICP
+    except ImportError:
+        return None
+    times = []
+    for _ in range(rounds):
+        config = KISSConfig()  # as lidarodom.baselines.kiss_icp_motion configures it
+        config.data.max_range, config.data.min_range, config.data.deskew = 100.0, 1.0, False
+        config.mapping.voxel_size = 1.0  # KISS-ICP's rule: max_range / 100
+        config.registration.max_num_threads = 1
+        odometry = KissICP(config)
+        for s in scans:
+            points = np.asarray(s[:, :3], np.float64)
+            t0 = time.perf_counter()
+            odometry.register_frame(points, np.zeros(len(points)))
+            times.append(time.perf_counter() - t0)
+    return np.asarray(times[1:])  # the first frame has no map to register against
+
+
+def accuracy(model, spec, mean, std, store: Path | None, role: str, n_calibration: int) -> dict:
+    """int8 vs fp32 ONNX on held-out pairs: the difference, and (with a store) each one's error vs the labels."""
+    from lidarodom.export import (compare_outputs, export_onnx, onnx_session, quantize_int8, run_onnx,
+                                  store_calibration_pairs, synthetic_pairs)
+
+    if store is not None:
+        from lidarodom.dataset import PairDataset
+
+        data = PairDataset(store, roles=[role], spec=spec)
+        x, y = data.get_batch(np.arange(len(data)))
+        pairs, labels = np.asarray(x, np.float32), np.asarray(y, np.float64)
+        calibration = store_calibration_pairs(store, spec, n_calibration)  # all roles: ranges, not labels
+        source = f"{len(pairs)} pairs of role {role!r} in {store}"
+    else:
+        pairs, labels = synthetic_pairs(spec, 64, seed=99), None
+        calibration = synthetic_pairs(spec, n_calibration, seed=1)
+        source = f"{len(pairs)} synthetic street pairs"
+    graph = export_onnx(model, None, spec=spec, target_mean=mean, target_std=std)
+    int8 = quantize_int8(graph, calibration)
+    s, m = np.asarray(std), np.asarray(mean)
+    fp32_out = np.concatenate([run_onnx(onnx_session(graph), pairs[a:a + 256]) for a in range(0, len(pairs), 256)])
+    int8_out = np.concatenate([run_onnx(onnx_session(int8), pairs[a:a + 256]) for a in range(0, len(pairs), 256)])
+    fp32_si, int8_si = fp32_out * s + m, int8_out * s + m
+    report = {"source": source, "diff": compare_outputs(fp32_si, int8_si, label_scale=s),
+              "spread": (fp32_si.std(axis=0)).tolist()}
+    if labels is not None:
+        report["rms_fp32"] = np.sqrt(((fp32_si - labels) ** 2).mean(axis=0)).tolist()
+        report["rms_int8"] = np.sqrt(((int8_si - labels) ** 2).mean(axis=0)).tolist()
+    return report
+
+
+def live_sustained(seconds: float, onnx_path: Path) -> dict:
+    """Replay ``seconds`` of a 10 Hz VLP-16 drive at rate 1.0 into a `lidarodom live` process; its counters."""
+    sys.path.insert(0, str(ROOT / "tests" / "live"))
+    from vlp16_packets import drive_packets, write_pcap
+
+    with tempfile.TemporaryDirectory(prefix="lidarodom-live-") as tmp:
+        tmp = Path(tmp)
+        write_pcap(tmp / "drive.pcap", drive_packets(seconds * 10 + 0.2, speed=10.0))
+        port = 23000 + os.getpid() % 1000
+        live = subprocess.Popen([sys.executable, "-m", "lidarodom", "live", str(onnx_path), "--host", "127.0.0.1",
+                                 "--port", str(port), "--out", str(tmp / "est.jsonl"), "--summary",
+                                 str(tmp / "summary.json"), "--status-every", "0"],
+                                stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
+        while "listening on" not in (line := live.stderr.readline()) and line:
+            pass
+        t0 = time.monotonic()
+        subprocess.run([sys.executable, "-m", "lidarodom", "replay", str(tmp / "drive.pcap"), "--port", str(port),
+                        "--rate", "1.0"], check=True, capture_output=True)
+        elapsed = time.monotonic() - t0
+        time.sleep(0.5)
+        live.send_signal(signal.SIGINT)
+        live.wait(timeout=10)
+        live.stderr.close()
+        summary = json.loads((tmp / "summary.json").read_text())
+        lines = [json.loads(x) for x in (tmp / "est.jsonl").read_text().splitlines()]
+    lat = np.array([r["latency_ms"] for r in lines]) if lines else np.zeros(1)
+    return {"seconds": elapsed, "scans": summary["scans"]["scans"], "estimates": len(lines),
+            "rate_hz": summary["scans"]["scans"] / elapsed, "dropped": summary["packets"]["dropped"],
+            "lost": summary["packets"]["lost"], "incomplete": summary["scans"]["incomplete_scans"],
+            "latency_p50_ms": float(np.percentile(lat, 50)), "latency_p99_ms": float(np.percentile(lat, 99))}
+
+
+def _row(name: str, t: np.ndarray, ref: float) -> str:
+    p50, p99 = np.percentile(t, 50) * 1e3, np.percentile(t, 99) * 1e3
+    return f"| {name} | {p50:.2f} | {p99:.2f} | {np.mean(t) * 1e3:.2f} | {ref * 1e3 / p50:.2f}x |"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--checkpoint", type=Path, help="a trained checkpoint (default: random paper weights)")
+    parser.add_argument("--store", type=Path, help="a dataset store for the accuracy check (labels)")
+    parser.add_argument("--role", default="test", help="the store's sequences to evaluate on")
+    parser.add_argument("--scans", type=int, default=20)
+    parser.add_argument("--rounds", type=int, default=10)
+    parser.add_argument("--core", type=int, help="CPU to pin to (default: the last allowed one)")
+    parser.add_argument("--live-seconds", type=float, default=0.0, help="also measure `live` at rate 1.0")
+    args = parser.parse_args()
+
+    import torch
+
+    from lidarodom.export import export_onnx, quantize_int8, store_calibration_pairs, synthetic_pairs
+    from lidarodom.infer import Predictor
+
+    core = pin_to_one_core(args.core)
+    model, spec, mean, std, label = load_model(args.checkpoint)
+    calibration = (store_calibration_pairs(args.store, spec) if args.store else synthetic_pairs(spec, 32, seed=1))
+    predictors = {b: Predictor(model, spec=spec, target_mean=mean, target_std=std, backend=b, threads=1,
+                               calibration_pairs=calibration) for b in BACKENDS}
+    scans = make_scans(args.scans)
+    lat = measure_latency(predictors, scans, args.rounds)
+    kiss = measure_kiss_icp(scans, max(1, args.rounds // 5))
+    ref = float(np.percentile(lat["torch"], 50))
+
+    print(f"## Per-scan latency, one core (CPU {core}, torch {torch.__version__}, {len(lat['torch'])} scans "
+          f"per backend, {len(scans[0]):,} points each)\n\nModel: {label}; latency = data image + network.\n")
+    print("| backend | p50 [ms] | p99 [ms] | mean [ms] | speed-up vs PyTorch p50 |\n|---|---:|---:|---:|---:|")
+    names = {"torch": "PyTorch fp32 (reference)", "onnx": "ONNX Runtime fp32", "onnx-int8": "ONNX Runtime int8 (fast path)"}
+    for b in BACKENDS:
+        print(_row(names[b], lat[b], ref))
+    if kiss is not None:
+        print(_row("KISS-ICP, per frame (same scans, full 360°)", kiss, ref))
+    else:
+        print("| KISS-ICP | not installed (extra `baseline`) | | | |")
+
+    acc = accuracy(model, spec, mean, std, args.store, args.role, 64)
+    d = acc["diff"]
+    print(f"\n## int8 vs fp32 ({acc['source']})\n")
+    print("| | speed | yaw rate |\n|---|---:|---:|")
+    print(f"| RMS int8 - fp32 | {d['rms'][0] * 3.6:.4f} km/h | {np.degrees(d['rms'][1]):.4f} deg/s |")
+    print(f"| ... relative to the label std | {d['rel_rms'][0]:.3%} | {d['rel_rms'][1]:.3%} |")
+    print(f"| spread (std) of the fp32 outputs | {acc['spread'][0] * 3.6:.4f} km/h | "
+          f"{np.degrees(acc['spread'][1]):.4f} deg/s |")
+    if "rms_fp32" in acc:
+        f, q = acc["rms_fp32"], acc["rms_int8"]
+        print(f"| RMS error vs labels, fp32 | {f[0] * 3.6:.3f} km/h | {np.degrees(f[1]):.3f} deg/s |")
+        print(f"| RMS error vs labels, int8 | {q[0] * 3.6:.3f} km/h | {np.degrees(q[1]):.3f} deg/s |")
+        print(f"| int8 / fp32 error | {q[0] / f[0]:.4f} | {q[1] / f[1]:.4f} |")
+
+    if args.live_seconds > 0:
+        with tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / "m.int8.onnx"
+            quantize_int8(export_onnx(model, None, spec=spec, target_mean=mean, target_std=std), calibration, path)
+            os.sched_setaffinity(0, set(range(os.cpu_count() or 1)))  # the child picks its own cores
+            live = live_sustained(args.live_seconds, path)
+        print(f"\n## `lidarodom live` (int8), replay at rate 1.0 for {live['seconds']:.1f} s\n")
+        print("| scans/s | scans | estimates | dropped packets | lost packets | incomplete scans | "
+              "latency p50 [ms] | p99 [ms] |\n|---:|---:|---:|---:|---:|---:|---:|---:|")
+        print(f"| {live['rate_hz']:.2f} | {live['scans']} | {live['estimates']} | {live['dropped']} | "
+              f"{live['lost']} | {live['incomplete']} | {live['latency_p50_ms']:.2f} | {live['latency_p99_ms']:.2f} |")
+
+
+if __name__ == "__main__":
+    main()
