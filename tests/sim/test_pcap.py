@@ -72,7 +72,8 @@ def test_round_trip_through_velodyne_decoder(tiny_sim, tmp_path):
     r_dec, r_ours = np.linalg.norm(decoded[:, :3], axis=1), np.linalg.norm(ours[:, :3], axis=1)
     assert np.abs(r_dec - r_ours).max() < 0.002
     assert np.abs(decoded[:, 2] - ours[:, 2]).max() < 0.002
-    # The decoder rounds each laser's azimuth to 0.01 degree (its sin/cos tables).
+    # Packets carry block azimuths in 0.01 degree and the decoder rounds each laser's azimuth
+    # to 0.01 degree (its sin/cos tables), while the simulated firing azimuths are continuous.
     d_az = np.angle(np.exp(1j * (np.arctan2(decoded[:, 1], decoded[:, 0]) - np.arctan2(ours[:, 1], ours[:, 0]))))
-    assert np.degrees(np.abs(d_az)).max() < 0.0051
+    assert np.degrees(np.abs(d_az)).max() < 0.0101
     np.testing.assert_array_equal(decoded[:, 3], np.round(ours[:, 3] * 255))

@@ -2,8 +2,8 @@
 
 One revolution takes 1/rotation_hz seconds and is cut at a fixed azimuth
 (behind the car, where the data image does not look).  It starts at a random
-fraction of an azimuth step (a new one each revolution, in 0.01-degree steps
-as a VLP-16 reports azimuth), so that rays do not sit on image column edges.
+fraction of an azimuth step (a new one each revolution, any real number), so
+that rays do not sit on image column edges.
 The head turns clockwise seen from above, as Velodyne sensors do.  With motion
 distortion on, every column is fired from the pose of the vehicle at its own
 firing time and the point is expressed in the sensor frame of that instant,
@@ -101,9 +101,10 @@ def column_layout(sensor: SensorModel, cfg: LidarConfig, t_end: float, rng: np.r
     """Column azimuths (rad, decreasing: clockwise) and firing times of one revolution."""
     n_cols = int(round(360.0 / sensor.azimuth_resolution_deg))
     step_deg = 360.0 / n_cols
-    phase_deg = 0.0
-    if cfg.random_phase:
-        phase_deg = 0.01 * rng.integers(0, max(int(round(step_deg / 0.01)), 1))
+    # A continuous phase: with any grid of phases (even the packets' 0.01 degree), some
+    # laser of the VLP-16 (they lag by 1/120 degree each) would sit on the image's
+    # column edges in some revolutions.
+    phase_deg = float(rng.uniform(0.0, step_deg)) if cfg.random_phase else 0.0
     frac = (phase_deg + step_deg * np.arange(n_cols)) / 360.0
     azimuth = np.radians(cfg.cut_azimuth_deg) - 2 * np.pi * frac
     period = 1.0 / sensor.rotation_hz
