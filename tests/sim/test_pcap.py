@@ -76,4 +76,7 @@ def test_round_trip_through_velodyne_decoder(tiny_sim, tmp_path):
     # to 0.01 degree (its sin/cos tables), while the simulated firing azimuths are continuous.
     d_az = np.angle(np.exp(1j * (np.arctan2(decoded[:, 1], decoded[:, 0]) - np.arctan2(ours[:, 1], ours[:, 0]))))
     assert np.degrees(np.abs(d_az)).max() < 0.0101
+    near = r_ours < 11.0  # where 0.01 degree is under 2 mm, the points agree within 2 mm
+    assert near.sum() > 1000
+    assert np.abs(decoded[near, :3] - ours[near, :3]).max() < 0.002
     np.testing.assert_array_equal(decoded[:, 3], np.round(ours[:, 3] * 255))
