@@ -12,7 +12,7 @@ $(STAMP): pyproject.toml
 	# The CPU wheel of this exact version is already on these machines; any
 	# other torch spec would download a multi-GB CUDA build.
 	$(PY) -m pip install --quiet torch==2.13.0
-	$(PY) -m pip install --quiet -e ".[dev,sim,baseline]"
+	$(PY) -m pip install --quiet -e ".[dev,sim,baseline,pcap,ros,pcd,onnx]"
 	touch $(STAMP)
 
 demo: $(STAMP)

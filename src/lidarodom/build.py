@@ -223,16 +223,16 @@ def build_from_frames(
 
 def build_store(
     sequences: list[Sequence], out: str | Path, *, spec: ImageSpec = ImageSpec(), image_dtype: str = "float16",
-    workers: int = 2, executor: str = "process", strict: bool = False, limits: LabelLimits = LabelLimits(),
+    workers: int = 2, executor: str = "thread", strict: bool = False, limits: LabelLimits = LabelLimits(),
     on_progress: Callable[[str, int, int], None] | None = None,
 ) -> list[SequenceReport]:
     """Add ``sequences`` to the store at ``out`` (created if needed); returns one report each.
 
     Idempotent: a sequence already stored with the same source, options and spec is
     reported as ``already in store`` and not rebuilt.  ``on_progress(name, done, total)``
-    is called as frames are processed.  ``executor``: ``process`` (a pool of ``workers``
-    spawned processes, the default) or ``thread`` (``workers`` threads: no start-up, and
-    the image kernels release the GIL); ``workers=1`` runs in this thread.
+    is called as frames are processed.  ``executor``: ``thread`` (the default:
+    ``workers`` threads, no start-up, the image kernels release the GIL; measured faster
+    than processes in every run, BENCHMARKS.md) or ``process`` (a pool of spawned processes); ``workers=1`` runs in this thread.
     """
     reports: list[SequenceReport] = []
     with StoreWriter(out, spec=spec, image_dtype=image_dtype) as writer:

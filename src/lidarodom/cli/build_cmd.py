@@ -32,7 +32,7 @@ def build_command(
         None, help="pcap: seconds added to the --gt times (into the capture clock)."),
     image_dtype: str = typer.Option("float16", help="Stored image dtype: float16 | float32 | uint8."),
     workers: int = typer.Option(2, min=1, max=2, help="Processes (or threads) computing images (at most 2)."),
-    executor: str = typer.Option("process", help="process (spawned pool) | thread (no start-up cost)."),
+    executor: str = typer.Option("thread", help="thread (default: no start-up cost; the kernels release the GIL) | process (spawned pool)."),
     strict: bool = typer.Option(False, help="Stop at the first unreadable scan instead of skipping it."),
 ) -> None:
     """Build (or extend) a dataset store of data images and labels from recordings.
