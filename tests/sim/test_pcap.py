@@ -7,8 +7,13 @@ import struct
 import numpy as np
 import pytest
 
-from lidarodom.sim.pcap import (DECODER_CUT_ANGLE_DEG, PAYLOAD_BYTES, PCAP_EPOCH_S, encode_vlp16_packets,
-                                write_vlp16_pcap)
+from lidarodom.sim.pcap import (
+    DECODER_CUT_ANGLE_DEG,
+    PAYLOAD_BYTES,
+    PCAP_EPOCH_S,
+    encode_vlp16_packets,
+    write_vlp16_pcap,
+)
 
 
 def test_packet_layout():

@@ -49,8 +49,8 @@ def test_moving_objects_are_seen_and_move(tiny_sim):
 
 
 def test_parked_cars_pull_out():
-    from lidarodom.sim.world import build_world
     from lidarodom.sim.traffic import Traffic
+    from lidarodom.sim.world import build_world
 
     world = build_world(_tiny_town(), seed=1)
     assert len(world.leaving_spots) > 3

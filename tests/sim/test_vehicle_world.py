@@ -28,7 +28,7 @@ def long_drive(town):
 
 
 def test_speed_acceleration_and_yaw_rate_stay_in_bounds(long_drive):
-    traj, t, st = long_drive
+    _, t, st = long_drive
     assert st["speed"].min() >= 0.0 and st["speed"].max() * 3.6 <= 50.0 + 1e-6
     accel = np.diff(st["speed"]) / np.diff(t)
     assert np.abs(accel).max() <= 3.0 + 1e-3
@@ -46,7 +46,7 @@ def test_speed_acceleration_and_yaw_rate_stay_in_bounds(long_drive):
 
 
 def test_the_car_stops_now_and_then(long_drive):
-    traj, t, st = long_drive
+    st = long_drive[2]
     still = st["speed"] < 0.01
     starts = np.flatnonzero(np.diff(still.astype(int)) == 1)
     assert len(starts) >= 3  # stop lines and traffic
@@ -54,7 +54,7 @@ def test_the_car_stops_now_and_then(long_drive):
 
 
 def test_distance_is_the_integral_of_speed_through_stops_and_starts(long_drive):
-    traj, t, st = long_drive
+    _, t, st = long_drive
     v = st["speed"]
     travelled = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(t))])
     assert np.abs(travelled - (st["s"] - st["s"][0])).max() < 0.05

@@ -16,13 +16,34 @@ from lidarodom.sim.instruments import InstrumentConfig, InstrumentStreams
 from lidarodom.sim.lidar import LidarConfig, LidarSweep
 from lidarodom.sim.network import AreaConfig, TownConfig
 from lidarodom.sim.presets import PRESETS, make_preset
-from lidarodom.sim.simulate import Drive, DriveConfig, SimConfig, SimFrame, Simulation, iter_frames
+from lidarodom.sim.simulate import (
+    Drive,
+    DriveConfig,
+    SimConfig,
+    SimFrame,
+    Simulation,
+    iter_frames,
+)
 from lidarodom.sim.traffic import TrafficConfig
 from lidarodom.sim.vehicle import DriveStyle
 from lidarodom.sim.writer import write_kitti_dataset
 
 __all__ = [
-    "AreaConfig", "Drive", "DriveConfig", "DriveStyle", "InstrumentConfig", "InstrumentStreams",
-    "LidarConfig", "LidarSweep", "PRESETS", "SimConfig", "SimFrame", "Simulation", "TownConfig",
-    "TrafficConfig", "iter_frames", "make_preset", "write_kitti_dataset",
+    "PRESETS",
+    "AreaConfig",
+    "Drive",
+    "DriveConfig",
+    "DriveStyle",
+    "InstrumentConfig",
+    "InstrumentStreams",
+    "LidarConfig",
+    "LidarSweep",
+    "SimConfig",
+    "SimFrame",
+    "Simulation",
+    "TownConfig",
+    "TrafficConfig",
+    "iter_frames",
+    "make_preset",
+    "write_kitti_dataset",
 ]

@@ -29,7 +29,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from lidarodom.sensors import SensorModel
 from lidarodom.sim.raycast import RayCaster, cast_nearest
 
-__all__ = ["LidarConfig", "LidarSweep", "sweep", "laser_azimuth_offsets", "laser_vertical_offsets"]
+__all__ = ["LidarConfig", "LidarSweep", "laser_azimuth_offsets", "laser_vertical_offsets", "sweep"]
 
 # VLP-16 manual: one laser fires every 2.304 us, a firing sequence every 55.296 us.
 VLP16_LASER_DT_S = 2.304e-6

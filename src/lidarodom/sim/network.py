@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-__all__ = ["AreaConfig", "TownConfig", "StreetNetwork", "build_network"]
+__all__ = ["AreaConfig", "StreetNetwork", "TownConfig", "build_network"]
 
 
 class AreaConfig(BaseModel):

@@ -17,7 +17,7 @@ import numpy as np
 
 from lidarodom.sim.network import StreetNetwork
 
-__all__ = ["PathGeometry", "build_path", "ROUNDABOUT_RADIUS_M"]
+__all__ = ["ROUNDABOUT_RADIUS_M", "PathGeometry", "build_path"]
 
 ROUNDABOUT_RADIUS_M = 10.0  # circulating (driven) radius
 ROUNDABOUT_FILLET_M = 12.0

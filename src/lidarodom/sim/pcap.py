@@ -23,15 +23,22 @@ from __future__ import annotations
 
 import os
 import struct
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Iterable
 
 import numpy as np
 
 from lidarodom.sim.lidar import VLP16_SEQUENCE_DT_S, LidarSweep
 
-__all__ = ["encode_vlp16_packets", "write_vlp16_pcap", "Vlp16PcapWriter", "PCAP_EPOCH_S", "DECODER_CUT_ANGLE_DEG",
-           "VLP16_PORT", "PAYLOAD_BYTES"]
+__all__ = [
+    "DECODER_CUT_ANGLE_DEG",
+    "PAYLOAD_BYTES",
+    "PCAP_EPOCH_S",
+    "VLP16_PORT",
+    "Vlp16PcapWriter",
+    "encode_vlp16_packets",
+    "write_vlp16_pcap",
+]
 
 VLP16_PORT = 2368
 PAYLOAD_BYTES = 1206

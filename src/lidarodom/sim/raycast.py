@@ -15,7 +15,7 @@ import numpy as np
 
 from lidarodom.sim.meshes import MATERIAL_ALBEDO, MATERIAL_RETRO
 
-__all__ = ["RayCaster", "Hits", "cast_nearest"]
+__all__ = ["Hits", "RayCaster", "cast_nearest"]
 
 
 @dataclass

@@ -11,8 +11,9 @@ gives the same frames in any order of consumption.
 from __future__ import annotations
 
 import logging
+from collections.abc import Iterator
 from dataclasses import dataclass, field
-from typing import Iterator, Literal
+from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -27,7 +28,7 @@ from lidarodom.sim.traffic import Traffic, TrafficConfig
 from lidarodom.sim.vehicle import DriveStyle, Trajectory, plan_trajectory, random_walk
 from lidarodom.sim.world import World, build_world
 
-__all__ = ["DriveConfig", "SimConfig", "SimFrame", "Drive", "Simulation", "iter_frames"]
+__all__ = ["Drive", "DriveConfig", "SimConfig", "SimFrame", "Simulation", "iter_frames"]
 
 log = logging.getLogger(__name__)
 

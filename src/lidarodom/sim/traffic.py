@@ -20,7 +20,7 @@ from lidarodom.sim.raycast import RayCaster
 from lidarodom.sim.vehicle import DriveStyle, Trajectory, plan_trajectory, random_walk
 from lidarodom.sim.world import World
 
-__all__ = ["TrafficConfig", "Traffic"]
+__all__ = ["Traffic", "TrafficConfig"]
 
 
 class TrafficConfig(BaseModel):

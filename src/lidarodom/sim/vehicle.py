@@ -21,7 +21,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from lidarodom.sim.network import StreetNetwork
 from lidarodom.sim.path import PathGeometry, build_path
 
-__all__ = ["DriveStyle", "Trajectory", "random_walk", "plan_trajectory"]
+__all__ = ["DriveStyle", "Trajectory", "plan_trajectory", "random_walk"]
 
 log = logging.getLogger(__name__)
 

@@ -19,7 +19,7 @@ import numpy as np
 from lidarodom.sim.meshes import MeshBuilder, cylinder_mesh, ellipsoid_mesh, prism_mesh
 from lidarodom.sim.network import StreetNetwork, TownConfig, build_network
 
-__all__ = ["World", "build_world", "CAR_SIZE", "add_car"]
+__all__ = ["CAR_SIZE", "World", "add_car", "build_world"]
 
 KERB_HEIGHT_M = 0.15
 SIDEWALK_M = 3.0

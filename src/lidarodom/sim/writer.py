@@ -19,8 +19,8 @@ from __future__ import annotations
 import json
 import logging
 import os
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -28,7 +28,7 @@ from lidarodom.geometry import invert_transforms, kitti_line_to_transform
 from lidarodom.sim.simulate import Drive, SimFrame, Simulation
 from lidarodom.sources.kitti import write_kitti_bin
 
-__all__ = ["write_kitti_dataset", "KITTI_TR_04_10", "KITTI_P_04_10", "drive_summary"]
+__all__ = ["KITTI_P_04_10", "KITTI_TR_04_10", "drive_summary", "write_kitti_dataset"]
 
 log = logging.getLogger(__name__)
 
