@@ -12,7 +12,7 @@ pytest.importorskip("lidarodom.sim", reason="the simulator (lidarodom.sim) is no
 
 
 def test_demo_pipeline_on_the_tiny_preset(tmp_path):
-    from lidarodom.demo import run_demo
+    from lidarodom.demo import _simulate, run_demo
 
     cfg = load_config("default").with_overrides(**{"model.kwargs": {"width": 8, "fc": 32}, "optim.epochs": 2,
                                                    "data.batch_size": 32, "run.threads": 1})
@@ -26,6 +26,7 @@ def test_demo_pipeline_on_the_tiny_preset(tmp_path):
     assert metrics["test"]["speed_kmh"]["n"] == 39, "the tiny test drive's 39 pairs"
     assert set(result.by_area) <= {"A", "B"} and result.test["speed_kmh"]["rms"] >= 0
     assert "paper" in result.files["report"].read_text()
-    # a second run reuses the simulation and the store
-    again = run_demo(tmp_path / "demo", preset="tiny", budget_s=120, config=cfg)
-    assert again.timings_s["simulate"] < 2.0 and again.test["speed_kmh"]["n"] == 39
+    manifest = tmp_path / "demo" / "sim" / "manifest.json"
+    before = manifest.stat().st_mtime_ns
+    _simulate(tmp_path / "demo" / "sim", "tiny", 0, None)  # a re-run reuses a complete simulation
+    assert manifest.stat().st_mtime_ns == before

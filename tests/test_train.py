@@ -143,3 +143,19 @@ def test_ddp_two_processes_gloo(store, tmp_path):
     per_rank_batches = len(epoch_batches(n_train, 32, seed=0, epoch=0, rank=0, world_size=2))
     assert ckpt.step == 2 * per_rank_batches, "each rank took its shard's steps, not the whole epoch's"
     assert not list(Path(tmp_path / "ddp").glob(".*.pt*"))
+
+
+def test_rotation_augmentation_shifts_the_image_at_t_and_the_yaw_rate():
+    from lidarodom.train_data import add_rotation
+
+    ramp = torch.arange(300, dtype=torch.float32).repeat(2, 8, 1)  # (2, 8, 300): value = column
+    x = ramp[None].repeat(64, 1, 1, 1)
+    y = torch.zeros(64, 2)
+    add_rotation(x, y, np.full(64, 0.1), max_columns=3, prob=0.5, rng=np.random.default_rng(1),
+                 sectors=(150, 150), column_width_deg=1.0)
+    k = np.rint(y[:, 1].numpy() * 0.1 / np.radians(1.0)).astype(int)
+    assert set(k) <= {-3, -2, -1, 0, 1, 2, 3} and (k == 0).any() and (k != 0).any()
+    for b in range(64):
+        assert torch.equal(x[b, 1], ramp[1]), "the image at t-1 is untouched"
+        expected = np.concatenate([np.clip(np.arange(150) + k[b], 0, 149), 150 + np.clip(np.arange(150) + k[b], 0, 149)])
+        assert np.array_equal(x[b, 0, 0].numpy(), expected), "x_t[c] <- x_t[c + k] inside each sector"

@@ -38,7 +38,8 @@ from lidarodom.predict import Predictor
 from lidarodom.runtime import Runtime, resolve_runtime, shutdown_runtime
 from lidarodom.store import Store, open_store
 from lidarodom.train_config import OptimConfig, TrainConfig
-from lidarodom.train_data import epoch_batches, make_datasets, shift_columns, target_normalisation
+from lidarodom.train_data import (add_rotation, epoch_batches, make_datasets, pair_periods, shift_columns,
+                                  target_normalisation)
 
 __all__ = ["TrainError", "TrainResult", "TrainState", "train", "make_optimizer", "lr_at", "make_datasets",
            "target_normalisation", "epoch_batches"]
@@ -198,6 +199,7 @@ class _Loop:
     progress: ProgressFn | None
     started: float = field(default_factory=time.perf_counter)  # this invocation's start, for the time budget
     elapsed_before: float = 0.0  # run time of earlier invocations (resume)
+    periods: np.ndarray | None = None  # (len(train_ds),) time step of each training sample [s]
 
 
 def _train_step(loop: _Loop, x: torch.Tensor, y: torch.Tensor, lr: float) -> torch.Tensor:
@@ -235,8 +237,11 @@ def _run_epoch(loop: _Loop, state: TrainState, epoch: int) -> dict:
         progress = _progress(loop, state)
         if progress >= 1.0:
             break
-        x, y = loop.train_ds.get_batch(idx)
+        x, y = loop.train_ds.get_batch(idx)  # (B, 2, H, W), (B, 2) SI
         x = shift_columns(x, cfg.data.column_shift, aug, sectors)
+        if cfg.data.rotation_columns:
+            add_rotation(x, y, loop.periods[idx], max_columns=cfg.data.rotation_columns, prob=cfg.data.rotation_prob,
+                         rng=aug, sectors=sectors, column_width_deg=loop.train_ds.spec.column_width_deg)
         loss = _train_step(loop, x, y, lr_at(progress, cfg.optim))
         loss_sum += loss * len(idx)
         n_seen += len(idx)
@@ -342,7 +347,7 @@ def _train(store: Store, run_dir: Path, config: TrainConfig, rt: Runtime, resume
     model = nn.parallel.DistributedDataParallel(core) if rt.distributed else core
     loop = _Loop(cfg, rt, model, core, opt, torch.amp.GradScaler(rt.device.type, enabled=rt.amp_dtype == torch.float16),
                  train_ds, val_ds, torch.tensor(norm[0], device=rt.device), torch.tensor(norm[1], device=rt.device),
-                 progress, elapsed_before=state.elapsed_s)
+                 progress, elapsed_before=state.elapsed_s, periods=pair_periods(train_ds))
     mlog = None
     if rt.is_main:
         run_dir.mkdir(parents=True, exist_ok=True)

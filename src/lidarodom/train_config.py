@@ -33,6 +33,9 @@ class DataConfig(BaseModel):
     val_sequences: list[str] = Field([], description="names of the validation sequences (val_split='sequence')")
     mirror: bool = Field(True, description="add the mirrored pair of every training pair (paper section III)")
     column_shift: int = Field(0, ge=0, description="random roll of each sector by up to this many columns")
+    rotation_columns: int = Field(
+        0, ge=0, description="synthesise extra yaw by shifting the image at t by up to this many columns (0 = off)")
+    rotation_prob: float = Field(0.5, ge=0, le=1, description="share of training pairs given extra yaw")
     batch_size: int = Field(128, gt=0, description="per process")
     eval_batch_size: int = Field(512, gt=0)
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import torch
 
@@ -9,7 +11,8 @@ from lidarodom.dataset import PairDataset
 from lidarodom.store import Store
 from lidarodom.train_config import DataConfig
 
-__all__ = ["DataSplitError", "make_datasets", "target_normalisation", "epoch_batches", "shift_columns"]
+__all__ = ["DataSplitError", "make_datasets", "target_normalisation", "epoch_batches", "shift_columns",
+           "pair_periods", "add_rotation"]
 
 
 class DataSplitError(ValueError):
@@ -69,3 +72,37 @@ def shift_columns(x: torch.Tensor, max_shift: int, rng: np.random.Generator, sec
         parts.append(torch.roll(x[..., start:start + n], shifts=k, dims=-1))
         start += n
     return torch.cat(parts, dim=-1)
+
+
+def pair_periods(dataset: PairDataset) -> np.ndarray:
+    """Time step t - (t-1) [s] of every sample (mirrored samples included)."""
+    info = dataset.pair_info()
+    dt = (info["t_to"] - info["t_from"]).astype(np.float64)
+    return np.concatenate([dt, dt]) if dataset.mirror else dt
+
+
+def add_rotation(x: torch.Tensor, y: torch.Tensor, dt: np.ndarray, *, max_columns: int, prob: float,
+                 rng: np.random.Generator, sectors: tuple[int, ...], column_width_deg: float) -> None:
+    """Synthesise extra yaw: shift the image at t of some pairs by k whole columns (in place).
+
+    A left turn by an extra angle d_psi between the scans moves every static point's
+    azimuth by -d_psi, i.e. the content of the image at t moves d_psi / column width
+    columns towards lower column numbers in both sectors (checked on simulated turns),
+    while the translation part of the motion is unchanged.  So ``x_t[c] <- x_t[c + k]``
+    with label ``yaw_rate += k * column width / dt`` is a valid pair of another motion:
+    turns at speeds the drive never turned at (a single drive ties sharp turns to
+    corner speeds).  Whole columns copy pixels exactly (no interpolation blur for the
+    network to spot); the k columns that enter at a sector edge repeat the edge column.
+    ``x`` (B, 2, H, W), ``y`` (B, 2) SI, ``dt`` (B,) seconds.
+    """
+    batch = x.shape[0]
+    k = rng.integers(1, max_columns + 1, batch) * rng.choice([-1, 1], batch) * (rng.random(batch) < prob)
+    if not k.any():
+        return
+    start = 0
+    for n in sectors:
+        src = np.clip(np.arange(n)[None, :] + k[:, None], 0, n - 1)  # (B, n) source column of each column
+        index = torch.from_numpy(src + start)[:, None, :].expand(-1, x.shape[2], -1)  # (B, H, n)
+        x[:, 0, :, start:start + n] = torch.gather(x[:, 0], 2, index)
+        start += n
+    y[:, 1] += torch.from_numpy(k * math.radians(column_width_deg) / dt).float()
