@@ -54,7 +54,7 @@ class SimConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    seed: int = 0
+    seed: int = Field(0, ge=0)
     preset: str = "custom"
     sensor: str = "vlp16"
     town: TownConfig = Field(default_factory=TownConfig)
