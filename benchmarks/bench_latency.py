@@ -99,7 +99,8 @@ def measure_kiss_icp(scans: list[np.ndarray], rounds: int) -> np.ndarray | None:
     return np.asarray(times[1:])  # the first frame has no map to register against
 
 
-def accuracy(model, spec, mean, std, store: Path | None, role: str, n_calibration: int) -> dict:
+def accuracy(model, spec, mean, std, store: Path | None, role: str, n_calibration: int,
+             keep_fp32: tuple[str, ...] | None = None) -> dict:
     """int8 vs fp32 ONNX on held-out pairs: the difference, and (with a store) each one's error vs the labels."""
     from lidarodom.export import (compare_outputs, export_onnx, onnx_session, quantize_int8, run_onnx,
                                   store_calibration_pairs, synthetic_pairs)
@@ -117,7 +118,7 @@ def accuracy(model, spec, mean, std, store: Path | None, role: str, n_calibratio
         calibration = synthetic_pairs(spec, n_calibration, seed=1)
         source = f"{len(pairs)} synthetic street pairs"
     graph = export_onnx(model, None, spec=spec, target_mean=mean, target_std=std)
-    int8 = quantize_int8(graph, calibration)
+    int8 = quantize_int8(graph, calibration, **({} if keep_fp32 is None else {"keep_fp32": keep_fp32}))
     s, m = np.asarray(std), np.asarray(mean)
     fp32_out = np.concatenate([run_onnx(onnx_session(graph), pairs[a:a + 256]) for a in range(0, len(pairs), 256)])
     int8_out = np.concatenate([run_onnx(onnx_session(int8), pairs[a:a + 256]) for a in range(0, len(pairs), 256)])
@@ -133,11 +134,13 @@ def accuracy(model, spec, mean, std, store: Path | None, role: str, n_calibratio
 def live_sustained(seconds: float, onnx_path: Path) -> dict:
     """Replay ``seconds`` of a 10 Hz VLP-16 drive at rate 1.0 into a `lidarodom live` process; its counters."""
     sys.path.insert(0, str(ROOT / "tests" / "live"))
-    from vlp16_packets import drive_packets, write_pcap
+    from vlp16_packets import drive_packets
 
+    from lidarodom.live import replay_datagrams
+
+    datagrams = drive_packets(seconds * 10 + 0.2, speed=10.0)
     with tempfile.TemporaryDirectory(prefix="lidarodom-live-") as tmp:
         tmp = Path(tmp)
-        write_pcap(tmp / "drive.pcap", drive_packets(seconds * 10 + 0.2, speed=10.0))
         port = 23000 + os.getpid() % 1000
         live = subprocess.Popen([sys.executable, "-m", "lidarodom", "live", str(onnx_path), "--host", "127.0.0.1",
                                  "--port", str(port), "--out", str(tmp / "est.jsonl"), "--summary",
@@ -145,10 +148,7 @@ def live_sustained(seconds: float, onnx_path: Path) -> dict:
                                 stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
         while "listening on" not in (line := live.stderr.readline()) and line:
             pass
-        t0 = time.monotonic()
-        subprocess.run([sys.executable, "-m", "lidarodom", "replay", str(tmp / "drive.pcap"), "--port", str(port),
-                        "--rate", "1.0"], check=True, capture_output=True)
-        elapsed = time.monotonic() - t0
+        stats = replay_datagrams(datagrams, port=port, rate=1.0)
         time.sleep(0.5)
         live.send_signal(signal.SIGINT)
         live.wait(timeout=10)
@@ -156,9 +156,11 @@ def live_sustained(seconds: float, onnx_path: Path) -> dict:
         summary = json.loads((tmp / "summary.json").read_text())
         lines = [json.loads(x) for x in (tmp / "est.jsonl").read_text().splitlines()]
     lat = np.array([r["latency_ms"] for r in lines]) if lines else np.zeros(1)
-    return {"seconds": elapsed, "scans": summary["scans"]["scans"], "estimates": len(lines),
-            "rate_hz": summary["scans"]["scans"] / elapsed, "dropped": summary["packets"]["dropped"],
+    return {"seconds": stats.elapsed_s, "sent": stats.sent, "late_sends": stats.late,
+            "scans": summary["scans"]["scans"], "estimates": len(lines),
+            "rate_hz": summary["scans"]["scans"] / stats.elapsed_s, "dropped": summary["packets"]["dropped"],
             "lost": summary["packets"]["lost"], "incomplete": summary["scans"]["incomplete_scans"],
+            "received": summary["packets"]["received"],
             "latency_p50_ms": float(np.percentile(lat, 50)), "latency_p99_ms": float(np.percentile(lat, 99))}
 
 
@@ -225,10 +227,11 @@ def main() -> None:
             os.sched_setaffinity(0, set(range(os.cpu_count() or 1)))  # the child picks its own cores
             live = live_sustained(args.live_seconds, path)
         print(f"\n## `lidarodom live` (int8), replay at rate 1.0 for {live['seconds']:.1f} s\n")
-        print("| scans/s | scans | estimates | dropped packets | lost packets | incomplete scans | "
-              "latency p50 [ms] | p99 [ms] |\n|---:|---:|---:|---:|---:|---:|---:|---:|")
-        print(f"| {live['rate_hz']:.2f} | {live['scans']} | {live['estimates']} | {live['dropped']} | "
-              f"{live['lost']} | {live['incomplete']} | {live['latency_p50_ms']:.2f} | {live['latency_p99_ms']:.2f} |")
+        print("| scans/s | scans | estimates | packets sent / received | dropped | lost | incomplete scans | "
+              "latency p50 [ms] | p99 [ms] |\n|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+        print(f"| {live['rate_hz']:.2f} | {live['scans']} | {live['estimates']} | {live['sent']} / {live['received']} | "
+              f"{live['dropped']} | {live['lost']} | {live['incomplete']} | {live['latency_p50_ms']:.2f} | "
+              f"{live['latency_p99_ms']:.2f} |")
 
 
 if __name__ == "__main__":

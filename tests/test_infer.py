@@ -105,3 +105,11 @@ def test_onnx_backend_and_file_match_torch(model, scans, tmp_path):
     for p in (on_the_fly, from_file):
         got = np.array([[e.speed, e.yaw_rate] for e in p.predict_scans(scans, stamps) if e])
         np.testing.assert_allclose(got, ref, rtol=1e-4, atol=1e-6)
+
+
+def test_warm_up_leaves_the_stream_state_alone(model, scans):
+    p = Predictor(model, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD)
+    assert p.update(scans[0], 0.0) is None
+    p.warm_up()
+    est = p.update(scans[1], 0.1)
+    assert est is not None and p.scans == 2

@@ -12,10 +12,11 @@ cost 1.4 ms of 6 ms), and its constants ``alpha / size`` and ``k`` are folded in
 the banded 1x1 convolution that sums the channel window.
 
 ``quantize_int8`` makes the fast path: static QDQ quantisation (per-channel int8
-weights, uint8 activations) with ONNX Runtime, calibrated on data images.  The
-first convolution and the LRN arithmetic stay fp32: the input image's log-range
-resolution and the LRN's tiny ``alpha`` would be lost to 8-bit steps, and together
-they cost ~0.3 ms.  :func:`compare_outputs` reports what the quantisation costs.
+weights, uint8 activations) with ONNX Runtime, calibrated on data images.  Only the
+last 512 x 2 layer stays fp32 by default (free); keeping the first convolution or
+the LRN arithmetic in fp32 as well (``keep_fp32``) costs 0.1-0.3 ms and, on a
+simulated test drive, changed nothing that mattered (docs/realtime.md).
+:func:`compare_outputs` reports what the quantisation costs.
 
 Needs the ``onnx`` extra (``pip install 'lidarodom[onnx]'``).
 """
@@ -49,7 +50,7 @@ ONNX_INPUT = "pair"  # (B, 2, H, W) float32, channel 0 = t
 ONNX_OUTPUT = "motion"  # (B, 2) standardised (speed, yaw rate)
 OPSET = 17
 FP32_GROUPS = ("first_conv", "lrn", "last_fc", "fc")
-DEFAULT_FP32_GROUPS = ("first_conv", "lrn", "last_fc")
+DEFAULT_FP32_GROUPS = ("last_fc",)  # measured: the other groups cost 0.1-0.3 ms and no accuracy
 _META_KEY = "lidarodom"
 
 

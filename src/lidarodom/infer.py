@@ -121,6 +121,19 @@ class Predictor:
         return cls.from_checkpoint(path, backend=backend, threads=threads, max_gap_s=max_gap_s)
 
     # -- streaming --------------------------------------------------------------------------
+    def warm_up(self, runs: int = 3) -> None:
+        """Run the data image and the network a few times on dummy data (state unchanged).
+
+        The first calls compile the image kernel (numba) and let ONNX Runtime plan its
+        memory; without this the first live scan waits hundreds of milliseconds.
+        """
+        ring = np.linspace(0.0, 2.0 * np.pi, 720, endpoint=False)
+        dummy = np.stack([10.0 * np.cos(ring), 10.0 * np.sin(ring), np.full_like(ring, -0.2)], axis=1)
+        image = make_image(dummy.astype(np.float32), spec=self.spec)
+        pair = np.stack([image, image])[None]
+        for _ in range(max(1, runs)):
+            self._run(pair)
+
     def reset(self) -> None:
         """Forget the previous scan: the next update starts a new sequence."""
         self._previous, self._previous_stamp = None, None

@@ -82,6 +82,7 @@ class LivePipeline:
         self.scan_counters = ScanCounters()
         self._new_decoder()
         self.predictor.reset()
+        self.predictor.warm_up()  # the first scan must not pay for compilation
 
     @property
     def packet_counters(self) -> PacketCounters:
