@@ -87,7 +87,9 @@ HDL32E = SensorModel(
 
 # HDL-64E (S2, as on the KITTI car at 1.73 m): upper block of 32 lasers from
 # +2.0 to -8.33 deg in 1/3 deg steps, lower block of 32 from -8.83 to
-# -24.33 deg in 1/2 deg steps; about 0.09 deg at 10 Hz, 120 m, +-2 cm.
+# -24.33 deg in 1/2 deg steps; 120 m, +-2 cm.  The data sheet's 0.09 deg is
+# at 5 Hz: at 10 Hz the ~1.33 M points/s give ~2,083 firings per revolution,
+# 0.1728 deg, ~133k rays (KITTI scans hold 120-127k points).
 HDL64E = SensorModel(
     name="hdl64e",
     beam_elevations_deg=tuple(
@@ -96,7 +98,7 @@ HDL64E = SensorModel(
             np.concatenate([2.0 - np.arange(32) / 3.0, -8.83 - 0.5 * np.arange(32)]), 3
         )
     ),
-    azimuth_resolution_deg=0.09,
+    azimuth_resolution_deg=0.1728,
     rotation_hz=10.0,
     min_range_m=0.9,
     max_range_m=120.0,

@@ -122,7 +122,7 @@ def test_range_noise_has_the_sensor_spread():
 def test_hdl64e_sweeps_its_64_beams():
     caster = _scene(((20.5, 0.0, 2.0), (1.0, 40.0, 30.0), "facade"))
     sw = sweep(HDL64E, EXACT, _standing(), [caster], 0.1, np.random.default_rng(0))
-    assert sw.ranges_m.shape == (4000, 64)
+    assert sw.ranges_m.shape == (int(round(360 / HDL64E.azimuth_resolution_deg)), 64)  # 2,083 firings at 10 Hz
     el = np.degrees(np.arctan2(sw.points()[:, 2], np.hypot(*sw.points()[:, :2].T)))
     assert len(np.unique(np.round(el, 1))) > 50
     # Mounted as on the KITTI car: the road lies 1.73 m below the sensor.
