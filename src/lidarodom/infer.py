@@ -134,6 +134,11 @@ class Predictor:
         for _ in range(max(1, runs)):
             self._run(pair)
 
+    @property
+    def last_image(self) -> np.ndarray | None:
+        """The data image of the latest scan (channel 1 of the next pair), None after a reset."""
+        return self._previous
+
     def reset(self) -> None:
         """Forget the previous scan: the next update starts a new sequence."""
         self._previous, self._previous_stamp = None, None

@@ -152,3 +152,11 @@ def test_any_datagram_sequence_never_raises(drive, shared_predictor, data):
         pipe.feed(payload, 100.0)
     p = pipe.status()["packets"]
     assert p["received"] == len(data) == p["accepted"] + p["dropped"]
+
+
+def test_a_cut_angle_drops_the_partial_first_revolution(predictor, drive):
+    pipe = LivePipeline(predictor, cut_angle_deg=178.0)
+    est = feed_all(pipe, drive)  # the drive starts at azimuth 123.4: 55 degrees to the first cut
+    status = pipe.status()["scans"]
+    assert status["partial_scans"] == 1 and status["scans"] == 7
+    assert len(est) == 5 and all(0.09 < e.estimate.dt < 0.11 for e in est)

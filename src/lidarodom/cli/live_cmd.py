@@ -50,6 +50,8 @@ def live_command(
     sensor: str = typer.Option("vlp16", help="Sensor: vlp16, puck-hires, hdl32e, vlp32c."),
     out: Path = typer.Option(None, "--out", "-o", help="Write the JSON lines here (default: stdout)."),
     backend: str = typer.Option("onnx-int8", help="For a .pt checkpoint: torch, onnx or onnx-int8."),
+    cut_angle: float = typer.Option(None, help="Velodyne azimuth [deg] where revolutions are cut (default: where "
+                                               "the stream starts); 178 for the simulator's pcaps."),
     duration: float = typer.Option(0.0, help="Stop after this many seconds (0 = until Ctrl-C/SIGTERM)."),
     status_every: float = typer.Option(1.0, help="Seconds between status lines on stderr (0 = none)."),
     summary: Path = typer.Option(None, help="Write the final counters (what was dropped and why) as JSON."),
@@ -69,7 +71,7 @@ def live_command(
 
     try:
         predictor = Predictor.load(model, backend=backend)
-        pipeline = LivePipeline(predictor, sensor=sensor)
+        pipeline = LivePipeline(predictor, sensor=sensor, cut_angle_deg=cut_angle)
         receiver = UdpReceiver(host, port)
     except (ImportError, ValueError, FileNotFoundError, OSError) as exc:
         raise fail(str(exc)) from None

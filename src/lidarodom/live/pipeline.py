@@ -44,6 +44,7 @@ def require_decoder():
 class ScanCounters:
     scans: int = 0  # revolutions out of the decoder
     incomplete_scans: int = 0  # dropped: too many of their packets lost
+    partial_scans: int = 0  # dropped: the first revolution after a (re)start, cut short by the cut angle
     empty_scans: int = 0  # dropped: no point at all
     estimates: int = 0
     sequence_starts: int = 0  # scans that started a new pair sequence (first, after a gap, a restart)
@@ -72,12 +73,15 @@ class LivePipeline:
     """Datagrams in, :class:`LiveEstimate` out (one per complete revolution after the first)."""
 
     def __init__(self, predictor: Predictor, *, sensor: str = "vlp16", max_lost_fraction: float = 0.1,
-                 restart_after_s: float = 1.0) -> None:
+                 restart_after_s: float = 1.0, cut_angle_deg: float | None = None) -> None:
+        """``cut_angle_deg``: the Velodyne azimuth where revolutions are cut (None: where the stream
+        started); the simulator's pcaps need ``lidarodom.sim.pcap.DECODER_CUT_ANGLE_DEG`` (178)."""
         self._vd = require_decoder()
         if sensor not in _DECODER_MODELS:
             raise ValueError(f"unknown sensor {sensor!r}; known: {', '.join(_DECODER_MODELS)}")
         self.predictor, self.sensor = predictor, sensor
         self.max_lost_fraction = float(max_lost_fraction)
+        self.cut_angle_deg = None if cut_angle_deg is None else float(cut_angle_deg) % 360.0
         self.gate = PacketGate(sensor, restart_after_s=restart_after_s)
         self.scan_counters = ScanCounters()
         self._new_decoder()
@@ -90,8 +94,12 @@ class LivePipeline:
 
     def _new_decoder(self) -> None:
         config = self._vd.Config(model=getattr(self._vd.Model, _DECODER_MODELS[self.sensor]))
+        if self.cut_angle_deg is not None:
+            config.cut_angle = self.cut_angle_deg
         self._decoder = self._vd.StreamDecoder(config)
         self._scan_packets = 0  # accepted packets of the revolution being assembled
+        # With a cut angle the first revolution runs from wherever the stream began to the cut.
+        self._next_scan_is_partial = self.cut_angle_deg is not None
         self._scan_lost_at_start = self.gate.counters.lost
 
     def feed(self, payload: bytes, arrival: float | None = None) -> LiveEstimate | None:
@@ -123,6 +131,10 @@ class LivePipeline:
         stamps, points = result
         counters = self.scan_counters
         counters.scans += 1
+        if self._next_scan_is_partial:
+            self._next_scan_is_partial = False
+            counters.partial_scans += 1
+            return None
         if lost > self.max_lost_fraction * max(packets + lost, 1):
             counters.incomplete_scans += 1
             self.predictor.reset()  # the next pair would span two revolutions
