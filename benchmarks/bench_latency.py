@@ -56,10 +56,32 @@ def load_model(checkpoint: Path | None):
     return build_model(ckpt), ckpt.image_spec, ckpt.target_mean, ckpt.target_std, f"{ckpt.model_name} ({checkpoint})"
 
 
-def make_scans(n: int, seed: int = 0) -> list[np.ndarray]:
-    from lidarodom.export import synthetic_scan
+def make_scans(n: int, seed: int = 0) -> tuple[list[np.ndarray], str]:
+    """Consecutive VLP-16 scans of a simulated drive (the `tiny` preset), or synthetic street scans."""
+    try:
+        from lidarodom.sim import Simulation, make_preset
 
-    return [synthetic_scan(np.random.default_rng(seed), shift_m=1.0 * k) for k in range(n)]
+        sim = Simulation(make_preset("tiny", seed=seed))
+        scans = [np.ascontiguousarray(sim.render(0, k).points[:, :3]) for k in range(n)]
+        return scans, "simulated VLP-16 drive (preset tiny)"
+    except ImportError:
+        from lidarodom.export import synthetic_scan
+
+        scans = [synthetic_scan(np.random.default_rng(seed), shift_m=1.0 * k) for k in range(n)]
+        return scans, "synthetic VLP-16-like street scans"
+
+
+def measure_image(scans: list[np.ndarray], spec, rounds: int) -> np.ndarray:
+    """Seconds per data image alone (the image part of every backend's latency)."""
+    from lidarodom.image import make_image
+
+    times = []
+    for _ in range(rounds):
+        for s in scans:
+            t0 = time.perf_counter()
+            make_image(s, spec=spec)
+            times.append(time.perf_counter() - t0)
+    return np.asarray(times)
 
 
 def measure_latency(predictors: dict, scans: list[np.ndarray], rounds: int) -> dict[str, np.ndarray]:
@@ -190,17 +212,20 @@ def main() -> None:
     calibration = (store_calibration_pairs(args.store, spec) if args.store else synthetic_pairs(spec, 32, seed=1))
     predictors = {b: Predictor(model, spec=spec, target_mean=mean, target_std=std, backend=b, threads=1,
                                calibration_pairs=calibration) for b in BACKENDS}
-    scans = make_scans(args.scans)
+    scans, scans_label = make_scans(args.scans)
     lat = measure_latency(predictors, scans, args.rounds)
+    image_only = measure_image(scans, spec, args.rounds)
     kiss = measure_kiss_icp(scans, max(1, args.rounds // 5))
     ref = float(np.percentile(lat["torch"], 50))
 
     print(f"## Per-scan latency, one core (CPU {core}, torch {torch.__version__}, {len(lat['torch'])} scans "
-          f"per backend, {len(scans[0]):,} points each)\n\nModel: {label}; latency = data image + network.\n")
+          f"per backend)\n\nModel: {label}; scans: {scans_label}, {np.mean([len(s) for s in scans]):,.0f} points "
+          f"on average; latency = data image + network.\n")
     print("| backend | p50 [ms] | p99 [ms] | mean [ms] | speed-up vs PyTorch p50 |\n|---|---:|---:|---:|---:|")
     names = {"torch": "PyTorch fp32 (reference)", "onnx": "ONNX Runtime fp32", "onnx-int8": "ONNX Runtime int8 (fast path)"}
     for b in BACKENDS:
         print(_row(names[b], lat[b], ref))
+    print(_row("(data image alone, warm cache)", image_only, ref))
     if kiss is not None:
         print(_row("KISS-ICP, per frame (same scans, full 360°)", kiss, ref))
     else:

@@ -39,6 +39,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from lidarodom.image import ImageSpec, make_image, make_pair
+from lidarodom.onnx_passes import fold_even_pads
 
 __all__ = ["ONNX_INPUT", "ONNX_OUTPUT", "FP32_GROUPS", "DEFAULT_FP32_GROUPS", "fp32_node_names", "OnnxModelInfo", "ExportableLRN", "export_ready", "export_onnx",
            "read_onnx_info", "quantize_int8", "onnx_session", "run_onnx", "compare_outputs",
@@ -142,6 +143,8 @@ def export_onnx(model: nn.Module, path: str | os.PathLike | None, *, spec: Image
                           dynamic_axes={ONNX_INPUT: {0: "batch"}, ONNX_OUTPUT: {0: "batch"}},
                           opset_version=OPSET, dynamo=False, do_constant_folding=True)
     proto = onnx.load_from_string(buffer.getvalue())
+    fold_even_pads(proto, net)
+    onnx.checker.check_model(proto)
     info = {"spec": spec.model_dump(mode="json"), "target_mean": [float(v) for v in target_mean],
             "target_std": [float(v) for v in target_std], "model": model_name,
             "model_kwargs": model_kwargs or {}, "precision": "fp32"}
