@@ -5,11 +5,11 @@
     python benchmarks/bench_latency.py --live-seconds 10    # also replay 10 s at rate 1.0 into `live`
 
 Pins the process to one core (``os.sched_setaffinity``) and one thread
-(``torch.set_num_threads(1)``, one ONNX Runtime thread).  Scans are VLP-16-like
-(16 beams x 1800 azimuths, a street; ``lidarodom.export.synthetic_scan``).  The
-backends are measured in interleaved rounds, so a neighbour's load on a shared
-machine hits all of them alike; only ratios to the PyTorch reference measured in
-the same run mean something there.  Prints markdown tables.
+(``torch.set_num_threads(1)``, one ONNX Runtime thread).  Scans are a simulated
+VLP-16 drive (``lidarodom.sim``, preset ``tiny``; synthetic street scans without the
+simulator).  The backends take turns in rounds (a block of all scans each), so a
+neighbour's load on a shared machine hits all of them alike; only ratios to the
+PyTorch reference measured in the same run mean something there.  Prints markdown tables.
 """
 
 from __future__ import annotations
@@ -85,16 +85,21 @@ def measure_image(scans: list[np.ndarray], spec, rounds: int) -> np.ndarray:
 
 
 def measure_latency(predictors: dict, scans: list[np.ndarray], rounds: int) -> dict[str, np.ndarray]:
-    """Latency of update() per backend (seconds), backends interleaved scan by scan."""
+    """Latency of update() per backend (seconds).
+
+    Each round runs every backend over all scans in turn: load from neighbours on a
+    shared machine hits all backends alike, while within a block the caches hold what
+    a live system running that one backend would hold (interleaving scan by scan let
+    PyTorch's 20 MB of fp32 weights evict the int8 ones before every scan).
+    """
     out = {name: [] for name in predictors}
-    for p in predictors.values():  # warm-up: allocations, first-call compilation
-        for k, s in enumerate(scans[:4]):
-            p.update(s, 0.1 * k)
-    for r in range(rounds):
-        for k, s in enumerate(scans):
-            for name, p in predictors.items():
-                est = p.update(s, 1000.0 + 0.1 * (r * len(scans) + k))
-                if est is not None:
+    for r in range(rounds + 1):
+        order = list(predictors.items())
+        for name, p in order if r % 2 else order[::-1]:
+            p.reset()
+            for k, s in enumerate(scans):
+                est = p.update(s, 1000.0 + 0.1 * k)
+                if est is not None and r > 0:  # round 0 warms up: allocations, first-call compilation
                     out[name].append(est.latency_s)
     return {k: np.asarray(v) for k, v in out.items()}
 
@@ -219,7 +224,7 @@ def main() -> None:
     ref = float(np.percentile(lat["torch"], 50))
 
     print(f"## Per-scan latency, one core (CPU {core}, torch {torch.__version__}, {len(lat['torch'])} scans "
-          f"per backend)\n\nModel: {label}; scans: {scans_label}, {np.mean([len(s) for s in scans]):,.0f} points "
+          f"per backend, in alternating blocks)\n\nModel: {label}; scans: {scans_label}, {np.mean([len(s) for s in scans]):,.0f} points "
           f"on average; latency = data image + network.\n")
     print("| backend | p50 [ms] | p99 [ms] | mean [ms] | speed-up vs PyTorch p50 |\n|---|---:|---:|---:|---:|")
     names = {"torch": "PyTorch fp32 (reference)", "onnx": "ONNX Runtime fp32", "onnx-int8": "ONNX Runtime int8 (fast path)"}
