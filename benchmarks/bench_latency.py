@@ -129,8 +129,15 @@ def measure_kiss_icp(scans: list[np.ndarray], rounds: int) -> np.ndarray | None:
 def accuracy(model, spec, mean, std, store: Path | None, role: str, n_calibration: int,
              keep_fp32: tuple[str, ...] | None = None) -> dict:
     """int8 vs fp32 ONNX on held-out pairs: the difference, and (with a store) each one's error vs the labels."""
-    from lidarodom.export import (compare_outputs, export_onnx, onnx_session, quantize_int8, run_onnx,
-                                  store_calibration_pairs, synthetic_pairs)
+    from lidarodom.export import (
+        compare_outputs,
+        export_onnx,
+        onnx_session,
+        quantize_int8,
+        run_onnx,
+        store_calibration_pairs,
+        synthetic_pairs,
+    )
 
     if store is not None:
         from lidarodom.dataset import PairDataset
@@ -209,7 +216,12 @@ def main() -> None:
 
     import torch
 
-    from lidarodom.export import export_onnx, quantize_int8, store_calibration_pairs, synthetic_pairs
+    from lidarodom.export import (
+        export_onnx,
+        quantize_int8,
+        store_calibration_pairs,
+        synthetic_pairs,
+    )
     from lidarodom.infer import Predictor
 
     core = pin_to_one_core(args.core)

@@ -10,10 +10,20 @@ import torch
 
 pytest.importorskip("onnxruntime", reason="the export tests need the 'onnx' extra")
 
-from lidarodom.export import (ExportableLRN, compare_outputs, export_onnx, export_ready, onnx_session,  # noqa: E402
-                              quantize_int8, read_onnx_info, require_onnx, run_onnx, synthetic_pairs)
-from lidarodom.image import PAPER_SPEC  # noqa: E402
-from lidarodom.models import LocalResponseNorm, create_model  # noqa: E402
+from lidarodom.export import (
+    ExportableLRN,
+    compare_outputs,
+    export_onnx,
+    export_ready,
+    onnx_session,
+    quantize_int8,
+    read_onnx_info,
+    require_onnx,
+    run_onnx,
+    synthetic_pairs,
+)
+from lidarodom.image import PAPER_SPEC
+from lidarodom.models import LocalResponseNorm, create_model
 
 MEAN, STD = [8.0, 0.0], [4.0, 0.2]
 

@@ -49,7 +49,7 @@ def test_update_equals_the_batch_api_on_the_same_pairs(model, scans):
 
 
 def test_each_scan_is_imaged_once(model, scans, monkeypatch):
-    import lidarodom.infer as infer
+    from lidarodom import infer
 
     calls = []
     real = infer.make_image

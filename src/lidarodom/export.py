@@ -35,15 +35,32 @@ from typing import Any
 
 import numpy as np
 import torch
-import torch.nn as nn
 import torch.nn.functional as F
+from torch import nn
 
 from lidarodom.image import ImageSpec, make_image, make_pair
 from lidarodom.onnx_passes import fold_even_pads
 
-__all__ = ["ONNX_INPUT", "ONNX_OUTPUT", "FP32_GROUPS", "DEFAULT_FP32_GROUPS", "fp32_node_names", "OnnxModelInfo", "ExportableLRN", "export_ready", "export_onnx",
-           "read_onnx_info", "quantize_int8", "onnx_session", "run_onnx", "compare_outputs",
-           "synthetic_scan", "synthetic_pairs", "store_calibration_pairs", "require_onnx"]
+__all__ = [
+    "DEFAULT_FP32_GROUPS",
+    "FP32_GROUPS",
+    "ONNX_INPUT",
+    "ONNX_OUTPUT",
+    "ExportableLRN",
+    "OnnxModelInfo",
+    "compare_outputs",
+    "export_onnx",
+    "export_ready",
+    "fp32_node_names",
+    "onnx_session",
+    "quantize_int8",
+    "read_onnx_info",
+    "require_onnx",
+    "run_onnx",
+    "store_calibration_pairs",
+    "synthetic_pairs",
+    "synthetic_scan",
+]
 
 log = logging.getLogger(__name__)
 
@@ -192,7 +209,12 @@ def quantize_int8(fp32_model: bytes, calibration_pairs: np.ndarray, path: str | 
     """
     require_onnx()
     import onnx
-    from onnxruntime.quantization import CalibrationDataReader, QuantFormat, QuantType, quantize_static
+    from onnxruntime.quantization import (
+        CalibrationDataReader,
+        QuantFormat,
+        QuantType,
+        quantize_static,
+    )
     from onnxruntime.quantization.shape_inference import quant_pre_process
 
     pairs = np.ascontiguousarray(calibration_pairs, dtype=np.float32)

@@ -21,17 +21,17 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 import torch
-import torch.nn as nn
+from torch import nn
 
 from lidarodom.image import ImageSpec, make_image
 
-__all__ = ["Estimate", "Predictor", "BACKENDS", "DEFAULT_MAX_GAP_S"]
+__all__ = ["BACKENDS", "DEFAULT_MAX_GAP_S", "Estimate", "Predictor"]
 
 BACKENDS = ("torch", "onnx", "onnx-int8")
 # 1.5 revolutions at 10 Hz: jitter passes, a lost scan (a 0.2 s pair, twice the trained motion) resets
@@ -91,7 +91,7 @@ class Predictor:
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, *, backend: str = "torch", threads: int = 1,
                         max_gap_s: float = DEFAULT_MAX_GAP_S,
-                        calibration_pairs: np.ndarray | None = None) -> "Predictor":
+                        calibration_pairs: np.ndarray | None = None) -> Predictor:
         """A predictor for a training checkpoint (``.pt``, loaded with ``weights_only=True``)."""
         from lidarodom.checkpoint import build_model, load_checkpoint
 
@@ -102,7 +102,7 @@ class Predictor:
 
     @classmethod
     def from_onnx(cls, path: str | os.PathLike | bytes, *, threads: int = 1,
-                  max_gap_s: float = DEFAULT_MAX_GAP_S) -> "Predictor":
+                  max_gap_s: float = DEFAULT_MAX_GAP_S) -> Predictor:
         """A predictor for a graph written by ``lidarodom export`` (fp32 or int8; spec in its metadata)."""
         from lidarodom.export import onnx_session, read_onnx_info, run_onnx
 
@@ -114,7 +114,7 @@ class Predictor:
 
     @classmethod
     def load(cls, path: str | os.PathLike, *, backend: str = "torch", threads: int = 1,
-             max_gap_s: float = DEFAULT_MAX_GAP_S) -> "Predictor":
+             max_gap_s: float = DEFAULT_MAX_GAP_S) -> Predictor:
         """``from_onnx`` for ``.onnx`` files (``backend`` is then the file's), else ``from_checkpoint``."""
         if Path(path).suffix.lower() == ".onnx":
             return cls.from_onnx(path, threads=threads, max_gap_s=max_gap_s)
@@ -198,7 +198,13 @@ def _make_runner(model: nn.Module, backend: str, spec: ImageSpec, mean: np.ndarr
                  threads: int, calibration_pairs: np.ndarray | None) -> Runner:
     if backend == "torch":
         return _torch_runner(model, threads)
-    from lidarodom.export import export_onnx, onnx_session, quantize_int8, run_onnx, synthetic_pairs
+    from lidarodom.export import (
+        export_onnx,
+        onnx_session,
+        quantize_int8,
+        run_onnx,
+        synthetic_pairs,
+    )
 
     graph = export_onnx(model, None, spec=spec, target_mean=mean, target_std=std)
     if backend == "onnx-int8":

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from typing import Any
 
-import torch.nn as nn
+from torch import nn
 
 __all__ = ["fold_even_pads", "prune_dead_nodes"]
 

@@ -5,15 +5,13 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))  # the packet encoder beside this file
 
-pytest.importorskip("velodyne_decoder", reason="the live tests need the 'pcap' extra (velodyne-decoder)")
+from live_helpers import TARGET_MEAN, TARGET_STD, make_predictor
+from vlp16_packets import drive_packets
 
-from live_helpers import TARGET_MEAN, TARGET_STD, make_predictor  # noqa: E402
-from vlp16_packets import drive_packets  # noqa: E402
 
 @pytest.fixture
 def predictor():

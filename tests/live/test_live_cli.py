@@ -16,6 +16,8 @@ from vlp16_packets import drive_packets, write_pcap
 
 from lidarodom.infer import Predictor
 
+pytest.importorskip("velodyne_decoder", reason="needs the 'pcap' extra (velodyne-decoder)")
+
 pytestmark = pytest.mark.slow
 
 
@@ -70,7 +72,7 @@ def test_replayed_pcap_into_live_equals_the_offline_predictor(onnx_model, tmp_pa
     port = _free_port()
     live = _start_live(onnx_model, port, tmp_path, "--status-every", "0.5")
     replay = subprocess.run([sys.executable, "-m", "lidarodom", "replay", str(pcap), "--port", str(port),
-                             "--rate", "2.0"], capture_output=True, text=True, timeout=120)
+                             "--rate", "2.0"], capture_output=True, text=True, timeout=120, check=False)
     assert replay.returncode == 0, replay.stderr
     time.sleep(0.5)
     assert _stop(live, signal.SIGINT)[0] == 0

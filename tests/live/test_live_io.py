@@ -9,7 +9,15 @@ import time
 import pytest
 from vlp16_packets import write_pcap
 
-from lidarodom.live import LivePipeline, PcapError, UdpReceiver, load_datagrams, read_pcap_udp, replay_datagrams, run_live
+from lidarodom.live import (
+    LivePipeline,
+    PcapError,
+    UdpReceiver,
+    load_datagrams,
+    read_pcap_udp,
+    replay_datagrams,
+    run_live,
+)
 
 
 def _receive(rx: UdpReceiver, n: int, timeout: float = 5.0) -> list[tuple[bytes, float]]:
@@ -75,6 +83,7 @@ def test_receiver_closes_within_a_poll_interval():
 
 
 def test_run_live_over_loopback_with_a_burst_faster_than_real_time(drive, predictor):
+    pytest.importorskip("velodyne_decoder", reason="needs the 'pcap' extra (velodyne-decoder)")
     pipeline = LivePipeline(predictor)
     estimates, stop = [], threading.Event()
     with UdpReceiver("127.0.0.1", 0) as rx:

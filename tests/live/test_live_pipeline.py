@@ -13,6 +13,8 @@ from vlp16_packets import drive_packets
 
 from lidarodom.live import LivePipeline, estimate_record
 
+pytest.importorskip("velodyne_decoder", reason="needs the 'pcap' extra (velodyne-decoder)")
+
 
 @pytest.fixture
 def pipeline(predictor):

@@ -15,6 +15,8 @@ from live_helpers import make_predictor
 from lidarodom.image import make_image
 from lidarodom.live import LivePipeline, read_pcap_udp
 
+pytest.importorskip("velodyne_decoder", reason="needs the 'pcap' extra (velodyne-decoder)")
+
 sim = pytest.importorskip("lidarodom.sim", reason="needs the simulator (extra 'sim')")
 sim_pcap = pytest.importorskip("lidarodom.sim.pcap")
 

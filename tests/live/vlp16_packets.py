@@ -39,7 +39,7 @@ def encode_packet(az_first_deg: float, az_step_deg: float, ranges: np.ndarray, s
     out = bytearray()
     dist = np.clip(np.round(ranges / 0.002), 0, 65535).astype(int)
     for b in range(12):
-        az = int(round((az_first_deg + 2 * b * az_step_deg) * 100)) % 36000
+        az = round((az_first_deg + 2 * b * az_step_deg) * 100) % 36000
         out += struct.pack("<HH", 0xEEFF, az)
         for f in (2 * b, 2 * b + 1):
             for ch in range(16):
@@ -53,13 +53,13 @@ def drive_packets(n_revolutions: float, *, speed: float = 10.0, rpm: float = 600
                   az0_deg: float = 123.4) -> list[tuple[float, bytes]]:
     """(send time [s], payload) for a drive at constant ``speed`` along the street, in order."""
     deg_per_firing = rpm * 6.0 * FIRING_US * 1e-6
-    n_packets = int(round(n_revolutions * 360.0 / (24 * deg_per_firing)))
+    n_packets = round(n_revolutions * 360.0 / (24 * deg_per_firing))
     packets = []
     for k in range(n_packets):
         t_first = t0_s + k * PACKET_US * 1e-6
         az = az0_deg + k * 24 * deg_per_firing + np.arange(24) * deg_per_firing
         ranges = street_ranges(az % 360.0, speed * (t_first - t0_s))
-        payload = encode_packet(az[0] % 360.0, deg_per_firing, ranges, int(round(t_first * 1e6)))
+        payload = encode_packet(az[0] % 360.0, deg_per_firing, ranges, round(t_first * 1e6))
         packets.append((t_first + PACKET_US * 1e-6, payload))
     return packets
 
@@ -73,5 +73,5 @@ def write_pcap(path, datagrams, *, port: int = 2368) -> None:
             ip = struct.pack("!BBHHHBBH4s4s", 0x45, 0, 20 + len(udp), 0, 0x4000, 64, 17, 0,
                              bytes([192, 168, 1, 201]), bytes([255, 255, 255, 255]))
             frame = b"\xff" * 6 + b"\x60\x76\x88\x00\x00\x01" + b"\x08\x00" + ip + udp
-            us = int(round(stamp * 1e6))
+            us = round(stamp * 1e6)
             fh.write(struct.pack("<IIII", us // 1_000_000, us % 1_000_000, len(frame), len(frame)) + frame)

@@ -31,8 +31,15 @@ def export_command(
 
     try:
         from lidarodom.checkpoint import CheckpointError, build_model, load_checkpoint
-        from lidarodom.export import (compare_outputs, export_onnx, onnx_session, quantize_int8, run_onnx,
-                                      store_calibration_pairs, synthetic_pairs)
+        from lidarodom.export import (
+            compare_outputs,
+            export_onnx,
+            onnx_session,
+            quantize_int8,
+            run_onnx,
+            store_calibration_pairs,
+            synthetic_pairs,
+        )
 
         ckpt = load_checkpoint(checkpoint)
         model, spec = build_model(ckpt), ckpt.image_spec

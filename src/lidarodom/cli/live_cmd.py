@@ -79,7 +79,7 @@ def live_command(
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     deadline = time.monotonic() + duration if duration > 0 else float("inf")
-    sink = open(out, "w", encoding="utf-8") if out else sys.stdout
+    sink = open(out, "w", encoding="utf-8") if out else sys.stdout  # noqa: SIM115 - closed in the finally below
 
     def emit(item) -> None:
         sink.write(json.dumps(estimate_record(item)) + "\n")

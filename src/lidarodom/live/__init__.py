@@ -10,13 +10,45 @@
 Decoding needs the ``pcap`` extra (velodyne-decoder).  See ``docs/realtime.md``.
 """
 
-from lidarodom.live.packets import PACKET_BYTES, SENSOR_MODELS, PacketCounters, PacketGate, Verdict
-from lidarodom.live.pipeline import LiveEstimate, LivePipeline, ScanCounters, estimate_record, run_live
+from lidarodom.live.packets import (
+    PACKET_BYTES,
+    SENSOR_MODELS,
+    PacketCounters,
+    PacketGate,
+    Verdict,
+)
+from lidarodom.live.pipeline import (
+    LiveEstimate,
+    LivePipeline,
+    ScanCounters,
+    estimate_record,
+    run_live,
+)
 from lidarodom.live.receiver import DEFAULT_PORT, UdpReceiver
-from lidarodom.live.replay import PcapError, ReplayStats, load_datagrams, read_pcap_udp, replay_datagrams
+from lidarodom.live.replay import (
+    PcapError,
+    ReplayStats,
+    load_datagrams,
+    read_pcap_udp,
+    replay_datagrams,
+)
 
 __all__ = [
-    "PACKET_BYTES", "SENSOR_MODELS", "PacketCounters", "PacketGate", "Verdict", "LiveEstimate", "LivePipeline",
-    "ScanCounters", "estimate_record", "run_live", "DEFAULT_PORT", "UdpReceiver", "PcapError", "ReplayStats",
-    "load_datagrams", "read_pcap_udp", "replay_datagrams",
+    "DEFAULT_PORT",
+    "PACKET_BYTES",
+    "SENSOR_MODELS",
+    "LiveEstimate",
+    "LivePipeline",
+    "PacketCounters",
+    "PacketGate",
+    "PcapError",
+    "ReplayStats",
+    "ScanCounters",
+    "UdpReceiver",
+    "Verdict",
+    "estimate_record",
+    "load_datagrams",
+    "read_pcap_udp",
+    "replay_datagrams",
+    "run_live",
 ]

@@ -26,7 +26,7 @@ import struct
 from collections import deque
 from dataclasses import asdict, dataclass, field
 
-__all__ = ["PACKET_BYTES", "SENSOR_MODELS", "PacketGate", "PacketCounters", "Verdict", "packet_stamp_us"]
+__all__ = ["PACKET_BYTES", "SENSOR_MODELS", "PacketCounters", "PacketGate", "Verdict", "packet_stamp_us"]
 
 PACKET_BYTES = 1206
 BLOCKS = 12
@@ -150,7 +150,7 @@ class PacketGate:
             self._recent_keys.clear()
             return Verdict.RESTART
         period = self.single_return_period_us / RETURN_MODES[mode]
-        missing = int(round(step / period)) - 1
+        missing = round(step / period) - 1
         if missing > 0:
             self.counters.lost += missing
         return Verdict.ACCEPT

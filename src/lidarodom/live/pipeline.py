@@ -16,15 +16,15 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from typing import Callable
 
 import numpy as np
 
 from lidarodom.infer import Estimate, Predictor
 from lidarodom.live.packets import PacketCounters, PacketGate, Verdict
 
-__all__ = ["LivePipeline", "ScanCounters", "LiveEstimate", "estimate_record", "require_decoder", "run_live"]
+__all__ = ["LiveEstimate", "LivePipeline", "ScanCounters", "estimate_record", "require_decoder", "run_live"]
 
 log = logging.getLogger(__name__)
 
@@ -114,7 +114,7 @@ class LivePipeline:
             self.predictor.reset()
         try:
             result = self._decoder.decode(arrival, payload)
-        except Exception as exc:  # a corrupt packet the gate let through must not stop the stream
+        except Exception as exc:  # noqa: BLE001 - a corrupt packet the gate let through must not stop the stream
             self.scan_counters.errors += 1
             log.warning("decoder error: %s", exc)
             self._new_decoder()
@@ -145,7 +145,7 @@ class LivePipeline:
             return None
         try:
             estimate = self.predictor.update(np.ascontiguousarray(points[:, :3]), float(stamps.device))
-        except Exception as exc:  # never let one bad scan end the run
+        except Exception as exc:  # noqa: BLE001 - never let one bad scan end the run
             counters.errors += 1
             log.warning("predictor error: %s", exc)
             self.predictor.reset()
@@ -154,7 +154,7 @@ class LivePipeline:
             counters.sequence_starts += 1
             return None
         counters.estimates += 1
-        return LiveEstimate(estimate, float(stamps.device), time.time() - arrival, int(len(points)))
+        return LiveEstimate(estimate, float(stamps.device), time.time() - arrival, len(points))
 
     def status(self) -> dict:
         """Every counter, for the status line and the final summary."""

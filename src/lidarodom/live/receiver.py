@@ -18,7 +18,7 @@ import socket
 import threading
 import time
 
-__all__ = ["UdpReceiver", "DEFAULT_PORT"]
+__all__ = ["DEFAULT_PORT", "UdpReceiver"]
 
 log = logging.getLogger(__name__)
 
@@ -103,7 +103,7 @@ class UdpReceiver:
         self._thread.join(timeout)
         self._sock.close()
 
-    def __enter__(self) -> "UdpReceiver":
+    def __enter__(self) -> UdpReceiver:  # noqa: PYI034
         return self
 
     def __exit__(self, *exc) -> None:

@@ -12,11 +12,11 @@ import os
 import socket
 import struct
 import time
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterator
 
-__all__ = ["read_pcap_udp", "load_datagrams", "replay_datagrams", "ReplayStats", "PcapError"]
+__all__ = ["PcapError", "ReplayStats", "load_datagrams", "read_pcap_udp", "replay_datagrams"]
 
 _MAGIC = {b"\xd4\xc3\xb2\xa1": ("<", 1e-6), b"\xa1\xb2\xc3\xd4": (">", 1e-6),
           b"\x4d\x3c\xb2\xa1": ("<", 1e-9), b"\xa1\xb2\x3c\x4d": (">", 1e-9)}
