@@ -203,7 +203,48 @@ def _row(name: str, t: np.ndarray, ref: float) -> str:
     return f"| {name} | {p50:.2f} | {p99:.2f} | {np.mean(t) * 1e3:.2f} | {ref * 1e3 / p50:.2f}x |"
 
 
-def main() -> None:
+def print_latency(lat: dict, image_only: np.ndarray, kiss: np.ndarray | None, header: str) -> None:
+    ref = float(np.percentile(lat["torch"], 50))
+    print(header)
+    print("| backend | p50 [ms] | p99 [ms] | mean [ms] | speed-up vs PyTorch p50 |\n|---|---:|---:|---:|---:|")
+    names = {"torch": "PyTorch fp32 (reference)", "onnx": "ONNX Runtime fp32", "onnx-int8": "ONNX Runtime int8 (fast path)"}
+    for b in BACKENDS:
+        print(_row(names[b], lat[b], ref))
+    print(_row("(data image alone, warm cache)", image_only, ref))
+    if kiss is not None:
+        print(_row("KISS-ICP, per frame (same scans, full 360°)", kiss, ref))
+    else:
+        print("| KISS-ICP | not installed (extra `baseline`) | | | |")
+
+
+def print_accuracy(acc: dict) -> None:
+    d = acc["diff"]
+    print(f"\n## int8 vs fp32 ({acc['source']})\n")
+    print("| | speed | yaw rate |\n|---|---:|---:|")
+    print(f"| RMS int8 - fp32 | {d['rms'][0] * 3.6:.4f} km/h | {np.degrees(d['rms'][1]):.4f} deg/s |")
+    print(f"| ... relative to the label std | {d['rel_rms'][0]:.3%} | {d['rel_rms'][1]:.3%} |")
+    print(f"| spread (std) of the fp32 outputs | {acc['spread'][0] * 3.6:.4f} km/h | "
+          f"{np.degrees(acc['spread'][1]):.4f} deg/s |")
+    if "rms_fp32" in acc:
+        f, q = acc["rms_fp32"], acc["rms_int8"]
+        print(f"| RMS error vs labels, fp32 | {f[0] * 3.6:.3f} km/h | {np.degrees(f[1]):.3f} deg/s |")
+        print(f"| RMS error vs labels, int8 | {q[0] * 3.6:.3f} km/h | {np.degrees(q[1]):.3f} deg/s |")
+        print(f"| int8 / fp32 error | {q[0] / f[0]:.4f} | {q[1] / f[1]:.4f} |")
+    else:
+        print("\nWithout labels (no --store) this only shows the size of the difference; with random weights "
+              "the outputs hardly vary, so pass a trained --checkpoint and a --store for a meaningful check.")
+
+
+def print_live(live: dict) -> None:
+    print(f"\n## `lidarodom live` (int8), replay at rate 1.0 for {live['seconds']:.1f} s\n")
+    print("| scans/s | scans | estimates | packets sent / received | dropped | lost | incomplete scans | "
+          "latency p50 [ms] | p99 [ms] |\n|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print(f"| {live['rate_hz']:.2f} | {live['scans']} | {live['estimates']} | {live['sent']} / {live['received']} | "
+          f"{live['dropped']} | {live['lost']} | {live['incomplete']} | {live['latency_p50_ms']:.2f} | "
+          f"{live['latency_p99_ms']:.2f} |")
+
+
+def parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--checkpoint", type=Path, help="a trained checkpoint (default: random paper weights)")
     parser.add_argument("--store", type=Path, help="a dataset store for the accuracy check (labels)")
@@ -212,8 +253,11 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=10)
     parser.add_argument("--core", type=int, help="CPU to pin to (default: the last allowed one)")
     parser.add_argument("--live-seconds", type=float, default=0.0, help="also measure `live` at rate 1.0")
-    args = parser.parse_args()
+    return parser.parse_args()
 
+
+def main() -> None:
+    args = parse_args()
     import torch
 
     from lidarodom.export import (
@@ -233,47 +277,17 @@ def main() -> None:
     lat = measure_latency(predictors, scans, args.rounds)
     image_only = measure_image(scans, spec, args.rounds)
     kiss = measure_kiss_icp(scans, max(1, args.rounds // 5))
-    ref = float(np.percentile(lat["torch"], 50))
-
-    print(f"## Per-scan latency, one core (CPU {core}, torch {torch.__version__}, {len(lat['torch'])} scans "
-          f"per backend, in alternating blocks)\n\nModel: {label}; scans: {scans_label}, {np.mean([len(s) for s in scans]):,.0f} points "
-          f"on average; latency = data image + network.\n")
-    print("| backend | p50 [ms] | p99 [ms] | mean [ms] | speed-up vs PyTorch p50 |\n|---|---:|---:|---:|---:|")
-    names = {"torch": "PyTorch fp32 (reference)", "onnx": "ONNX Runtime fp32", "onnx-int8": "ONNX Runtime int8 (fast path)"}
-    for b in BACKENDS:
-        print(_row(names[b], lat[b], ref))
-    print(_row("(data image alone, warm cache)", image_only, ref))
-    if kiss is not None:
-        print(_row("KISS-ICP, per frame (same scans, full 360°)", kiss, ref))
-    else:
-        print("| KISS-ICP | not installed (extra `baseline`) | | | |")
-
-    acc = accuracy(model, spec, mean, std, args.store, args.role, 64)
-    d = acc["diff"]
-    print(f"\n## int8 vs fp32 ({acc['source']})\n")
-    print("| | speed | yaw rate |\n|---|---:|---:|")
-    print(f"| RMS int8 - fp32 | {d['rms'][0] * 3.6:.4f} km/h | {np.degrees(d['rms'][1]):.4f} deg/s |")
-    print(f"| ... relative to the label std | {d['rel_rms'][0]:.3%} | {d['rel_rms'][1]:.3%} |")
-    print(f"| spread (std) of the fp32 outputs | {acc['spread'][0] * 3.6:.4f} km/h | "
-          f"{np.degrees(acc['spread'][1]):.4f} deg/s |")
-    if "rms_fp32" in acc:
-        f, q = acc["rms_fp32"], acc["rms_int8"]
-        print(f"| RMS error vs labels, fp32 | {f[0] * 3.6:.3f} km/h | {np.degrees(f[1]):.3f} deg/s |")
-        print(f"| RMS error vs labels, int8 | {q[0] * 3.6:.3f} km/h | {np.degrees(q[1]):.3f} deg/s |")
-        print(f"| int8 / fp32 error | {q[0] / f[0]:.4f} | {q[1] / f[1]:.4f} |")
-
+    print_latency(lat, image_only, kiss,
+                  f"## Per-scan latency, one core (CPU {core}, torch {torch.__version__}, {len(lat['torch'])} scans "
+                  f"per backend, in alternating blocks)\n\nModel: {label}; scans: {scans_label}, "
+                  f"{np.mean([len(s) for s in scans]):,.0f} points on average; latency = data image + network.\n")
+    print_accuracy(accuracy(model, spec, mean, std, args.store, args.role, 64))
     if args.live_seconds > 0:
         with tempfile.TemporaryDirectory() as tmp:
             path = Path(tmp) / "m.int8.onnx"
             quantize_int8(export_onnx(model, None, spec=spec, target_mean=mean, target_std=std), calibration, path)
             os.sched_setaffinity(0, set(range(os.cpu_count() or 1)))  # the child picks its own cores
-            live = live_sustained(args.live_seconds, path)
-        print(f"\n## `lidarodom live` (int8), replay at rate 1.0 for {live['seconds']:.1f} s\n")
-        print("| scans/s | scans | estimates | packets sent / received | dropped | lost | incomplete scans | "
-              "latency p50 [ms] | p99 [ms] |\n|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
-        print(f"| {live['rate_hz']:.2f} | {live['scans']} | {live['estimates']} | {live['sent']} / {live['received']} | "
-              f"{live['dropped']} | {live['lost']} | {live['incomplete']} | {live['latency_p50_ms']:.2f} | "
-              f"{live['latency_p99_ms']:.2f} |")
+            print_live(live_sustained(args.live_seconds, path))
 
 
 if __name__ == "__main__":
