@@ -13,8 +13,10 @@ transition the network was trained on: the predictor starts over instead
 
 Backends: ``torch`` (the reference), ``onnx`` (ONNX Runtime fp32, equal within
 1e-4 relative) and ``onnx-int8`` (static int8 quantisation, the fast path; see
-:mod:`lidarodom.export`).  All run on ``threads`` CPU threads (1 by default: the
-latency of one scan on one core is what a vehicle computer budget needs).
+:mod:`lidarodom.export`).  ONNX Runtime runs on ``threads`` CPU threads (1 by
+default: the latency of one scan on one core is what a vehicle computer budgets);
+for ``torch``, ``threads`` sets torch's process-wide thread count, and None (the
+default) leaves it alone.
 """
 
 from __future__ import annotations
@@ -65,7 +67,7 @@ class Predictor:
     """A network, the ImageSpec it reads, its target normalisation, and the previous image."""
 
     def __init__(self, model: nn.Module | None = None, *, spec: ImageSpec, target_mean, target_std,
-                 backend: str = "torch", threads: int = 1, max_gap_s: float = DEFAULT_MAX_GAP_S,
+                 backend: str = "torch", threads: int | None = None, max_gap_s: float = DEFAULT_MAX_GAP_S,
                  calibration_pairs: np.ndarray | None = None, runner: Runner | None = None) -> None:
         """Either ``model`` (run with ``backend``, exported on the fly for the ONNX ones) or a ready ``runner``.
 
@@ -89,7 +91,7 @@ class Predictor:
 
     # -- construction -----------------------------------------------------------------------
     @classmethod
-    def from_checkpoint(cls, path: str | os.PathLike, *, backend: str = "torch", threads: int = 1,
+    def from_checkpoint(cls, path: str | os.PathLike, *, backend: str = "torch", threads: int | None = None,
                         max_gap_s: float = DEFAULT_MAX_GAP_S,
                         calibration_pairs: np.ndarray | None = None) -> Predictor:
         """A predictor for a training checkpoint (``.pt``, loaded with ``weights_only=True``)."""
@@ -101,19 +103,19 @@ class Predictor:
                    calibration_pairs=calibration_pairs)
 
     @classmethod
-    def from_onnx(cls, path: str | os.PathLike | bytes, *, threads: int = 1,
+    def from_onnx(cls, path: str | os.PathLike | bytes, *, threads: int | None = None,
                   max_gap_s: float = DEFAULT_MAX_GAP_S) -> Predictor:
         """A predictor for a graph written by ``lidarodom export`` (fp32 or int8; spec in its metadata)."""
         from lidarodom.export import onnx_session, read_onnx_info, run_onnx
 
         info = read_onnx_info(path)
-        session = onnx_session(path, threads=threads)
+        session = onnx_session(path, threads=threads or 1)
         backend = "onnx-int8" if info.get("precision") == "int8" else "onnx"
         return cls(spec=info.spec, target_mean=info["target_mean"], target_std=info["target_std"],
                    backend=backend, max_gap_s=max_gap_s, runner=lambda x: run_onnx(session, x))
 
     @classmethod
-    def load(cls, path: str | os.PathLike, *, backend: str = "torch", threads: int = 1,
+    def load(cls, path: str | os.PathLike, *, backend: str = "torch", threads: int | None = None,
              max_gap_s: float = DEFAULT_MAX_GAP_S) -> Predictor:
         """``from_onnx`` for ``.onnx`` files (``backend`` is then the file's), else ``from_checkpoint``."""
         if Path(path).suffix.lower() == ".onnx":
@@ -195,7 +197,7 @@ class Predictor:
 
 
 def _make_runner(model: nn.Module, backend: str, spec: ImageSpec, mean: np.ndarray, std: np.ndarray,
-                 threads: int, calibration_pairs: np.ndarray | None) -> Runner:
+                 threads: int | None, calibration_pairs: np.ndarray | None) -> Runner:
     if backend == "torch":
         return _torch_runner(model, threads)
     from lidarodom.export import (
@@ -211,15 +213,14 @@ def _make_runner(model: nn.Module, backend: str, spec: ImageSpec, mean: np.ndarr
         if calibration_pairs is None:
             calibration_pairs = synthetic_pairs(spec, _CALIBRATION_PAIRS)
         graph = quantize_int8(graph, calibration_pairs)
-    session = onnx_session(graph, threads=threads)
+    session = onnx_session(graph, threads=threads or 1)
     return lambda x: run_onnx(session, x)
 
 
-def _torch_runner(model: nn.Module, threads: int) -> Runner:
+def _torch_runner(model: nn.Module, threads: int | None) -> Runner:
     model = model.eval()
     if threads and torch.get_num_threads() != threads:
-        # process-wide in torch; a predictor asks for what it was configured with
-        torch.set_num_threads(threads)
+        torch.set_num_threads(threads)  # process-wide in torch: only when asked for
 
     @torch.inference_mode()
     def run(x: np.ndarray) -> np.ndarray:
