@@ -183,7 +183,12 @@ def read_onnx_info(model: str | os.PathLike | bytes) -> OnnxModelInfo:
     require_onnx()
     import onnx
 
-    proto = onnx.load_from_string(model) if isinstance(model, bytes) else onnx.load(str(model))
+    if not isinstance(model, bytes) and not Path(model).is_file():
+        raise FileNotFoundError(f"{model}: no such ONNX file")
+    try:
+        proto = onnx.load_from_string(model) if isinstance(model, bytes) else onnx.load(str(model))
+    except Exception as exc:  # noqa: BLE001 - protobuf raises its own DecodeError
+        raise ValueError(f"{'graph' if isinstance(model, bytes) else model}: not an ONNX graph ({exc})") from None
     for entry in proto.metadata_props:
         if entry.key == _META_KEY:
             return OnnxModelInfo(json.loads(entry.value))

@@ -111,3 +111,20 @@ def test_receiver_reports_a_busy_port():
         # SO_REUSEADDR does not allow two UDP sockets on one port without SO_REUSEPORT
         with pytest.raises(OSError):
             UdpReceiver("127.0.0.1", port).close()
+
+
+def test_live_and_replay_commands_fail_clearly_on_bad_files(tmp_path):
+    from typer.testing import CliRunner
+
+    from lidarodom.cli import app
+
+    (tmp_path / "bad.onnx").write_bytes(b"not a graph")
+    (tmp_path / "empty.pcap").write_bytes(b"\xd4\xc3\xb2\xa1" + bytes(20))
+    runner = CliRunner()
+    for args, message in ((["live", str(tmp_path / "bad.onnx")], "not an ONNX graph"),
+                          (["live", str(tmp_path / "none.onnx")], "no such ONNX file"),
+                          (["replay", str(tmp_path / "empty.pcap")], "no UDP datagrams"),
+                          (["replay", str(tmp_path / "none.pcap")], "No such file")):
+        result = runner.invoke(app, args, terminal_width=400)
+        assert result.exit_code == 1, (args, result.output)
+        assert message in " ".join(result.output.split()), (args, result.output)
