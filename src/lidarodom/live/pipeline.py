@@ -169,7 +169,8 @@ def run_live(pipeline: LivePipeline, receiver, *, emit: Callable[[LiveEstimate],
     """Feed ``receiver``'s datagrams to ``pipeline`` until ``should_stop()``; ``emit`` each estimate.
 
     Waits at most ``poll_s`` for a datagram and handles at most ``max_batch`` (~3 scans) per
-    round, so a stop request is seen within ~0.1 s even in a burst; ``on_tick`` runs every ``tick_s`` (the CLI's status line).
+    round, so a stop request is seen within ~0.1 s even in a burst; ``on_tick`` runs every
+    ``tick_s`` (the CLI's status line).
     """
     next_tick = time.monotonic() + tick_s
     while not should_stop():
