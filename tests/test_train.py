@@ -159,3 +159,40 @@ def test_rotation_augmentation_shifts_the_image_at_t_and_the_yaw_rate():
         assert torch.equal(x[b, 1], ramp[1]), "the image at t-1 is untouched"
         expected = np.concatenate([np.clip(np.arange(150) + k[b], 0, 149), 150 + np.clip(np.arange(150) + k[b], 0, 149)])
         assert np.array_equal(x[b, 0, 0].numpy(), expected), "x_t[c] <- x_t[c + k] inside each sector"
+
+
+def test_standstill_and_reversal_augmentations():
+    from lidarodom.train_data import add_stops, reverse_time
+
+    x = torch.rand(200, 2, 8, 300)
+    y = torch.rand(200, 2) + 0.5
+    x0, y0 = x.clone(), y.clone()
+    reverse_time(x, y, prob=0.5, rng=np.random.default_rng(0))
+    swapped = (y[:, 1] < 0).numpy()
+    assert 50 < swapped.sum() < 150
+    assert torch.equal(x[swapped][:, 0], x0[swapped][:, 1]) and torch.equal(x[swapped][:, 1], x0[swapped][:, 0])
+    assert torch.equal(y[:, 0], y0[:, 0]) and torch.equal(x[~swapped], x0[~swapped])
+    add_stops(x, y, prob=0.3, noise=0.0, rng=np.random.default_rng(1))
+    stopped = (y == 0).all(dim=1).numpy()
+    assert 20 < stopped.sum() < 100
+    assert torch.equal(x[stopped][:, 0], x[stopped][:, 1])
+
+
+def test_training_with_every_augmentation(store, tmp_path):
+    cfg = _config(**{"optim.epochs": 1, "data.rotation_columns": 3, "data.stop_prob": 0.1,
+                     "data.reverse_prob": 0.2, "data.column_shift": 2})
+    assert np.isfinite(train(store, tmp_path / "aug", cfg).last["val_loss"])
+
+
+def test_train_command(store, tmp_path):
+    from typer.testing import CliRunner
+
+    from lidarodom.cli import app
+
+    cfg = tmp_path / "tiny.json"
+    cfg.write_text(_config(**{"optim.epochs": 1}).model_dump_json())
+    result = CliRunner().invoke(app, ["train", str(store.root), "--out", str(tmp_path / "cli"), "--config", str(cfg)])
+    assert result.exit_code == 0, result.output
+    assert "val RMS" in result.output and (tmp_path / "cli" / "best.pt").is_file()
+    again = CliRunner().invoke(app, ["train", str(store.root), "--out", str(tmp_path / "cli"), "--config", str(cfg)])
+    assert again.exit_code != 0 and "already holds a" in again.output

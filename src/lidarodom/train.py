@@ -38,8 +38,7 @@ from lidarodom.predict import Predictor
 from lidarodom.runtime import Runtime, resolve_runtime, shutdown_runtime
 from lidarodom.store import Store, open_store
 from lidarodom.train_config import OptimConfig, TrainConfig
-from lidarodom.train_data import (add_rotation, epoch_batches, make_datasets, pair_periods, shift_columns,
-                                  target_normalisation)
+from lidarodom.train_data import augment_batch, epoch_batches, make_datasets, pair_periods, target_normalisation
 
 __all__ = ["TrainError", "TrainResult", "TrainState", "train", "make_optimizer", "lr_at", "make_datasets",
            "target_normalisation", "epoch_batches"]
@@ -230,7 +229,6 @@ def _run_epoch(loop: _Loop, state: TrainState, epoch: int) -> dict:
                             rank=rt.rank, world_size=rt.world_size)
     torch.manual_seed(cfg.run.seed * 1_000_003 + epoch * 1009 + rt.rank)  # dropout of this epoch
     aug = np.random.default_rng([cfg.run.seed, epoch, rt.rank, 7])
-    sectors = loop.train_ds.spec.sector_columns
     loop.model.train()
     loss_sum, n_seen, t0 = torch.zeros((), device=rt.device), 0, time.perf_counter()
     for i, idx in enumerate(batches):
@@ -238,10 +236,7 @@ def _run_epoch(loop: _Loop, state: TrainState, epoch: int) -> dict:
         if progress >= 1.0:
             break
         x, y = loop.train_ds.get_batch(idx)  # (B, 2, H, W), (B, 2) SI
-        x = shift_columns(x, cfg.data.column_shift, aug, sectors)
-        if cfg.data.rotation_columns:
-            add_rotation(x, y, loop.periods[idx], max_columns=cfg.data.rotation_columns, prob=cfg.data.rotation_prob,
-                         rng=aug, sectors=sectors, column_width_deg=loop.train_ds.spec.column_width_deg)
+        augment_batch(x, y, loop.periods[idx], cfg.data, aug, loop.train_ds.spec)
         loss = _train_step(loop, x, y, lr_at(progress, cfg.optim))
         loss_sum += loss * len(idx)
         n_seen += len(idx)

@@ -36,6 +36,9 @@ class DataConfig(BaseModel):
     rotation_columns: int = Field(
         0, ge=0, description="synthesise extra yaw by shifting the image at t by up to this many columns (0 = off)")
     rotation_prob: float = Field(0.5, ge=0, le=1, description="share of training pairs given extra yaw")
+    stop_prob: float = Field(0.0, ge=0, le=1, description="share of training pairs turned into a standstill")
+    stop_noise: float = Field(0.002, ge=0, description="noise added to the copied image of a standstill")
+    reverse_prob: float = Field(0.0, ge=0, le=1, description="share of training pairs played backwards")
     batch_size: int = Field(128, gt=0, description="per process")
     eval_batch_size: int = Field(512, gt=0)
 

@@ -8,11 +8,12 @@ import numpy as np
 import torch
 
 from lidarodom.dataset import PairDataset
+from lidarodom.image import ImageSpec
 from lidarodom.store import Store
 from lidarodom.train_config import DataConfig
 
 __all__ = ["DataSplitError", "make_datasets", "target_normalisation", "epoch_batches", "shift_columns",
-           "pair_periods", "add_rotation"]
+           "pair_periods", "add_rotation", "add_stops", "reverse_time", "augment_batch"]
 
 
 class DataSplitError(ValueError):
@@ -56,6 +57,25 @@ def epoch_batches(n: int, batch_size: int, *, seed: int, epoch: int, rank: int =
     mine = order[rank::world_size][:per_rank]
     batches = [np.sort(mine[a:a + batch_size]) for a in range(0, per_rank, batch_size)]
     return [b for b in batches if len(b) >= 2]
+
+
+def augment_batch(x: torch.Tensor, y: torch.Tensor, periods: np.ndarray, cfg: DataConfig,
+                  rng: np.random.Generator, spec: ImageSpec) -> None:
+    """All configured augmentations of a training batch, in place: x (B, 2, H, W), y (B, 2) SI.
+
+    Order matters: reversal and standstills first, so that the extra yaw of
+    :func:`add_rotation` also lands on them (a standstill plus a rotation is a turn
+    on the spot); the sector roll last, as it moves both scans alike.
+    """
+    if cfg.reverse_prob:
+        reverse_time(x, y, prob=cfg.reverse_prob, rng=rng)
+    if cfg.stop_prob:
+        add_stops(x, y, prob=cfg.stop_prob, noise=cfg.stop_noise, rng=rng)
+    if cfg.rotation_columns:
+        add_rotation(x, y, periods, max_columns=cfg.rotation_columns, prob=cfg.rotation_prob, rng=rng,
+                     sectors=spec.sector_columns, column_width_deg=spec.column_width_deg)
+    if cfg.column_shift:
+        x[:] = shift_columns(x, cfg.column_shift, rng, spec.sector_columns)
 
 
 def shift_columns(x: torch.Tensor, max_shift: int, rng: np.random.Generator, sectors: tuple[int, ...]) -> torch.Tensor:
@@ -106,3 +126,35 @@ def add_rotation(x: torch.Tensor, y: torch.Tensor, dt: np.ndarray, *, max_column
         x[:, 0, :, start:start + n] = torch.gather(x[:, 0], 2, index)
         start += n
     y[:, 1] += torch.from_numpy(k * math.radians(column_width_deg) / dt).float()
+
+
+def add_stops(x: torch.Tensor, y: torch.Tensor, *, prob: float, noise: float, rng: np.random.Generator) -> None:
+    """Turn some pairs into a standstill: the image at t-1 becomes the image at t, label (0, 0) (in place).
+
+    A single drive stops only in a few places, so the network can learn "this
+    street looks like 20 km/h" instead of "nothing moved"; a stop anywhere teaches
+    the latter.  Followed by :func:`add_rotation` it gives turns on the spot.  A
+    little noise on the copy stands in for the scan-to-scan range noise of a real stop.
+    """
+    chosen = np.flatnonzero(rng.random(x.shape[0]) < prob)
+    if not len(chosen):
+        return
+    idx = torch.from_numpy(chosen)
+    copy = x[idx, 0]  # (k, H, W)
+    if noise:
+        copy = (copy + noise * torch.from_numpy(rng.standard_normal(copy.shape).astype(np.float32))).clamp(0, 1)
+    x[idx, 1] = copy
+    y[idx] = 0.0
+
+
+def reverse_time(x: torch.Tensor, y: torch.Tensor, *, prob: float, rng: np.random.Generator) -> None:
+    """Swap the two scans of some pairs: the same street driven backwards (in place).
+
+    Played backwards, the vehicle moves at the same speed and turns the other way, so
+    the label becomes (speed, -yaw rate).  The flow of the scene reverses while the
+    places stay, which keeps the network from reading the speed off the look of a street.
+    """
+    chosen = torch.from_numpy(np.flatnonzero(rng.random(x.shape[0]) < prob))
+    if len(chosen):
+        x[chosen] = x[chosen].flip(1)  # (k, 2, H, W): channel 0 <-> channel 1
+        y[chosen, 1] *= -1
