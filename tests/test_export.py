@@ -123,3 +123,19 @@ def test_export_command_writes_both_graphs(paper, tmp_path):
     missing = CliRunner().invoke(app, ["export", str(tmp_path / "none.pt"), "--onnx", str(tmp_path / "x.onnx")],
                                  terminal_width=400)
     assert missing.exit_code != 0 and "no such checkpoint" in " ".join(missing.output.split())
+
+
+def test_fp32_groups_select_the_intended_nodes(paper):
+    import onnx
+
+    from lidarodom.export import fp32_node_names
+
+    proto = onnx.load_from_string(export_onnx(paper, None, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD))
+    ops = {n.name: n.op_type for n in proto.graph.node}
+    tail = [ops[n] for n in fp32_node_names(proto, ("lrn_tail",))]
+    assert sorted(tail) == sorted(["Sqrt"] * 8 + ["Mul"] * 4 + ["Div"] * 4)  # four LRNs
+    lrn = [ops[n] for n in fp32_node_names(proto, ("lrn",))]
+    assert lrn.count("Conv") == 4 and lrn.count("Sqrt") == 8  # the banded window sums and the tails
+    assert [ops[n] for n in fp32_node_names(proto, ("first_conv", "last_fc"))] == ["Conv", "Gemm"]
+    with pytest.raises(ValueError, match="unknown fp32 groups"):
+        fp32_node_names(proto, ("everything",))

@@ -12,9 +12,12 @@ cost 1.4 ms of 6 ms), and its constants ``alpha / size`` and ``k`` are folded in
 the banded 1x1 convolution that sums the channel window.
 
 ``quantize_int8`` makes the fast path: static QDQ quantisation (per-channel int8
-weights, uint8 activations) with ONNX Runtime, calibrated on data images.  Only the
-last 512 x 2 layer stays fp32 by default (free); keeping the first convolution or
-the LRN arithmetic in fp32 as well (``keep_fp32``) costs 0.1-0.3 ms and, on a
+weights, uint8 activations) with ONNX Runtime, calibrated on data images.  Two
+parts stay fp32 by default: the last 512 x 2 layer (free) and the tail of each LRN
+(two square roots, a product, a division: ONNX Runtime has no int8 kernels for
+them, so in int8 each would sit between a Dequantize and a Quantize; in fp32 the
+chain runs 0.15 ms faster).  Keeping the first convolution, the whole LRN or the
+fully connected layers in fp32 as well (``keep_fp32``) costs 0.1-1.5 ms and, on a
 simulated test drive, changed nothing that mattered (docs/realtime.md).
 :func:`compare_outputs` reports what the quantisation costs.
 
@@ -67,8 +70,10 @@ log = logging.getLogger(__name__)
 ONNX_INPUT = "pair"  # (B, 2, H, W) float32, channel 0 = t
 ONNX_OUTPUT = "motion"  # (B, 2) standardised (speed, yaw rate)
 OPSET = 17
-FP32_GROUPS = ("first_conv", "lrn", "last_fc", "fc")
-DEFAULT_FP32_GROUPS = ("last_fc",)  # measured: the other groups cost 0.1-0.3 ms and no accuracy
+FP32_GROUPS = ("first_conv", "lrn", "lrn_tail", "last_fc", "fc")
+# measured (docs/realtime.md): the LRN's roots and division in fp32 are faster than int8 with
+# Quantize/Dequantize pairs between them; first_conv / lrn / fc in fp32 cost time, bought nothing
+DEFAULT_FP32_GROUPS = ("lrn_tail", "last_fc")
 _META_KEY = "lidarodom"
 
 
@@ -209,7 +214,7 @@ def quantize_int8(fp32_model: bytes, calibration_pairs: np.ndarray, path: str | 
     real or simulated scans; a few dozen suffice) that set the activation ranges.
     ``keep_fp32``: the groups of nodes left in fp32, any of :data:`FP32_GROUPS`:
     ``first_conv`` (it reads the image, whose log-range steps int8 would coarsen),
-    ``lrn`` (the LRN arithmetic: its tiny ``alpha`` is lost in 8 bits), ``last_fc``
+    ``lrn`` (all the LRN arithmetic), ``lrn_tail`` (its square roots, product and division), ``last_fc``
     (512 x 2: free in fp32), ``fc`` (every fully connected layer).
     """
     require_onnx()
@@ -267,6 +272,9 @@ def fp32_node_names(proto: Any, groups: tuple[str, ...]) -> list[str]:
     if unknown:
         raise ValueError(f"unknown fp32 groups {sorted(unknown)}; known: {', '.join(FP32_GROUPS)}")
     inits = {t.name: t for t in proto.graph.initializer}
+    for node in proto.graph.node:  # the exporter shares equal weights through Identity nodes
+        if node.op_type == "Identity" and node.input[0] in inits:
+            inits[node.output[0]] = inits[node.input[0]]
     convs = [n for n in proto.graph.node if n.op_type == "Conv"]
     gemms = [n for n in proto.graph.node if n.op_type in ("Gemm", "MatMul")]
     keep = []
@@ -280,11 +288,24 @@ def fp32_node_names(proto: Any, groups: tuple[str, ...]) -> list[str]:
                 if (arr >= 0).all() and len(np.unique(arr)) <= 2:
                     keep.append(node.name)
         keep += [n.name for n in proto.graph.node if n.op_type in ("Mul", "Div", "Sqrt", "Pow", "Add")]
+    if "lrn_tail" in groups and "lrn" not in groups:
+        keep += _lrn_tail_nodes(proto)
     if "fc" in groups:
         keep += [n.name for n in gemms]
     elif "last_fc" in groups and gemms:
         keep.append(gemms[-1].name)
     return keep
+
+
+def _lrn_tail_nodes(proto: Any) -> list[str]:
+    """The square roots, their product and the division of each LRN (``x / (sqrt(u) * sqrt(sqrt(u)))``)."""
+    producers = {out: node for node in proto.graph.node for out in node.output}
+    sqrt = [n for n in proto.graph.node if n.op_type == "Sqrt"]
+    products = [n for n in proto.graph.node if n.op_type == "Mul"
+                and all(producers.get(i) is not None and producers[i].op_type == "Sqrt" for i in n.input)]
+    product_outputs = {n.output[0] for n in products}
+    divisions = [n for n in proto.graph.node if n.op_type == "Div" and n.input[1] in product_outputs]
+    return [n.name for n in sqrt + products + divisions]
 
 
 def onnx_session(model: str | os.PathLike | bytes, *, threads: int = 1):

@@ -86,3 +86,4 @@ def prune_dead_nodes(proto: Any) -> None:
     used = {name for node in graph.node for name in node.input}
     for init in [t for t in graph.initializer if t.name not in used]:
         graph.initializer.remove(init)
+
