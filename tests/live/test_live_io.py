@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import socket
 import threading
 import time
@@ -113,18 +114,26 @@ def test_receiver_reports_a_busy_port():
             UdpReceiver("127.0.0.1", port).close()
 
 
-def test_live_and_replay_commands_fail_clearly_on_bad_files(tmp_path):
+def _fails_with(args: list[str], message: str) -> None:
     from typer.testing import CliRunner
 
     from lidarodom.cli import app
 
-    (tmp_path / "bad.onnx").write_bytes(b"not a graph")
+    result = CliRunner().invoke(app, args, terminal_width=400)
+    assert result.exit_code == 1, (args, result.output)
+    assert message in " ".join(result.output.split()), (args, result.output)
+
+
+def test_replay_fails_clearly_on_bad_files(tmp_path):
     (tmp_path / "empty.pcap").write_bytes(b"\xd4\xc3\xb2\xa1" + bytes(20))
-    runner = CliRunner()
-    for args, message in ((["live", str(tmp_path / "bad.onnx")], "not an ONNX graph"),
-                          (["live", str(tmp_path / "none.onnx")], "no such ONNX file"),
-                          (["replay", str(tmp_path / "empty.pcap")], "no UDP datagrams"),
-                          (["replay", str(tmp_path / "none.pcap")], "No such file")):
-        result = runner.invoke(app, args, terminal_width=400)
-        assert result.exit_code == 1, (args, result.output)
-        assert message in " ".join(result.output.split()), (args, result.output)
+    _fails_with(["replay", str(tmp_path / "empty.pcap")], "no UDP datagrams")
+    _fails_with(["replay", str(tmp_path / "none.pcap")], "No such file")
+
+
+def test_live_fails_clearly_on_bad_models(tmp_path):
+    (tmp_path / "bad.onnx").write_bytes(b"not a graph")
+    if importlib.util.find_spec("onnxruntime") is None:
+        _fails_with(["live", str(tmp_path / "bad.onnx")], "pip install 'lidarodom[onnx]'")
+        return
+    _fails_with(["live", str(tmp_path / "bad.onnx")], "not an ONNX graph")
+    _fails_with(["live", str(tmp_path / "none.onnx")], "no such ONNX file")

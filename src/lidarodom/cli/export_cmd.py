@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import typer
+from rich.markup import escape
 
 from lidarodom.cli.app import app, console, fail
 
@@ -48,7 +49,7 @@ def export_command(
         pairs = (store_calibration_pairs(calibration, spec, n_calibration) if calibration
                  else synthetic_pairs(spec, n_calibration))
     except (ImportError, ValueError, FileNotFoundError, CheckpointError) as exc:
-        raise fail(str(exc)) from None
+        raise fail(escape(str(exc))) from None  # rich would eat "[onnx]"
     import torch
 
     with torch.inference_mode():

@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import typer
+from rich.markup import escape
 
 from lidarodom.cli.app import app, err_console, fail
 
@@ -74,7 +75,7 @@ def live_command(
         pipeline = LivePipeline(predictor, sensor=sensor, cut_angle_deg=cut_angle)
         receiver = UdpReceiver(host, port)
     except (ImportError, ValueError, FileNotFoundError, OSError) as exc:
-        raise fail(str(exc)) from None
+        raise fail(escape(str(exc))) from None  # rich would eat "[onnx]"
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())

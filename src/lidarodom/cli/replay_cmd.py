@@ -7,6 +7,7 @@ import threading
 from pathlib import Path
 
 import typer
+from rich.markup import escape
 
 from lidarodom.cli.app import app, console, fail
 
@@ -36,7 +37,7 @@ def replay_command(
         if not datagrams:
             raise PcapError(f"{pcap}: no UDP datagrams to port {source_port} (see --source-port)")
     except (PcapError, FileNotFoundError) as exc:
-        raise fail(str(exc)) from None
+        raise fail(escape(str(exc))) from None  # rich would eat "[onnx]"
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
@@ -46,6 +47,6 @@ def replay_command(
     try:
         stats = replay_datagrams(datagrams, host=host, port=port, rate=rate, loop=loop, should_stop=stop.is_set)
     except (ValueError, OSError) as exc:
-        raise fail(str(exc)) from None
+        raise fail(escape(str(exc))) from None  # rich would eat "[onnx]"
     console.print(f"sent {stats.sent:,} packets in {stats.elapsed_s:.2f} s ({stats.loops} pass(es)), "
                   f"{stats.late} more than 10 ms late")
