@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 
 import lidarodom
 
@@ -36,5 +37,6 @@ def _root(
 
 def fail(message: str, code: int = 1) -> "typer.Exit":
     """Print a clear error on stderr and return the Exit to raise (non-zero)."""
-    err_console.print(f"[bold red]error:[/] {message}")
+    # Escape: messages quote paths and install hints such as "lidarodom[onnx]".
+    err_console.print(f"[bold red]error:[/] {escape(message)}")
     return typer.Exit(code)
