@@ -88,11 +88,12 @@ def test_training_reduces_the_loss_and_writes_the_run(store, tmp_path):
         train(store, tmp_path / "run", _config())
 
 
-def test_paper_model_trains_a_few_steps(store, tmp_path):
+def test_paper_model_trains_a_few_steps(tmp_path):
+    small = make_synthetic_store(tmp_path / "small", n_train=50, n_test=10)
     cfg = load_config("paper").with_overrides(**{"optim.epochs": 1, "optim.lr": 1e-4, "run.threads": 1,
-                                                 "data.batch_size": 64})
-    result = train(store, tmp_path / "paper", cfg)
-    assert result.steps == 4 and np.isfinite(result.last["val_loss"])
+                                                 "data.batch_size": 32})
+    result = train(small, tmp_path / "paper", cfg)
+    assert result.steps == 3 and np.isfinite(result.last["val_loss"])
 
 
 def test_resume_continues_exactly(store, tmp_path):

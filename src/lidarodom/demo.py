@@ -36,7 +36,7 @@ __all__ = ["DemoResult", "run_demo", "evaluate_checkpoint", "plot_test_drive"]
 
 log = logging.getLogger(__name__)
 ProgressFn = Callable[[dict], None]
-EVAL_RESERVE_S = 45.0  # kept back from training for evaluation, plots and the report
+EVAL_RESERVE_S = 30.0  # kept back from training for evaluation, plots and the report
 
 
 @dataclass
