@@ -5,7 +5,7 @@
 "plain" is the loop anyone would write first: torch's nn.LocalResponseNorm, fp32,
 batch 64, Adam, contiguous tensors.  "ours" is lidarodom.train's step for the same
 network (same parameters, same maths): the banded-matmul LRN, bf16 autocast on
-CPUs with AVX-512 BF16 (fp16 AMP + channels-last on CUDA), batch 128.  The
+CPUs with AVX-512 BF16 and channels-last (fp16 AMP + channels-last on CUDA), batch 128.  The
 intermediate rows show what each change contributes.  Every configuration is timed
 ``--repeats`` times, interleaved, and the best is kept, so a shared, noisy machine
 hurts all rows alike; only the ratios to "plain" in the same run are meaningful.
@@ -23,15 +23,16 @@ import torch.nn.functional as F
 
 from lidarodom.models import create_model
 from lidarodom.runtime import cpu_supports_bf16
+from lidarodom.train_config import load_config
 
 # name, model, batch size, LRN implementation, autocast dtype, channels_last
 CONFIGS = [
     ("plain (torch LRN, fp32, batch 64)", "paper", 64, "torch", None, False),
     ("banded-matmul LRN, fp32, batch 64", "paper", 64, "ours", None, False),
     ("+ bf16 autocast, batch 64", "paper", 64, "ours", torch.bfloat16, False),
-    ("ours: + batch 128 (lidarodom train)", "paper", 128, "ours", torch.bfloat16, False),
-    ("ours + channels-last", "paper", 128, "ours", torch.bfloat16, True),
-    ("odonet (default recipe), batch 128", "odonet", 128, "ours", torch.bfloat16, False),
+    ("+ batch 128", "paper", 128, "ours", torch.bfloat16, False),
+    ("ours: + channels-last (lidarodom train)", "paper", 128, "ours", torch.bfloat16, True),
+    ("odonet (default recipe), batch 128, channels-last", "odonet", 128, "ours", torch.bfloat16, True),
 ]
 
 
@@ -44,7 +45,7 @@ def _with_torch_lrn(model: nn.Module) -> nn.Module:
 
 def _make(name: str, lrn: str, channels_last: bool, device: torch.device) -> nn.Module:
     torch.manual_seed(0)
-    model = create_model(name)
+    model = create_model(name, **(load_config("default").model.kwargs if name == "odonet" else {}))
     if lrn == "torch":
         model = _with_torch_lrn(model)
     model = model.to(device)

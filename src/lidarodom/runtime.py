@@ -115,8 +115,11 @@ def resolve_runtime(cfg: RunConfig) -> Runtime:
     threads = cfg.threads or max(1, (os.cpu_count() or 1) // max(local_world, 1))
     if device.type == "cpu":
         torch.set_num_threads(threads)
-    channels_last = cfg.channels_last == "on" or (cfg.channels_last == "auto" and device.type == "cuda")
-    rt = Runtime(device, _amp_dtype(cfg.precision, device), channels_last, rank, world, local, owns)
+    amp = _amp_dtype(cfg.precision, device)
+    # channels-last pays on CUDA and, with bf16, on oneDNN CPUs (benchmarks/bench_train.py: 1.18x on top of bf16)
+    auto_cl = device.type == "cuda" or amp == torch.bfloat16
+    channels_last = cfg.channels_last == "on" or (cfg.channels_last == "auto" and auto_cl)
+    rt = Runtime(device, amp, channels_last, rank, world, local, owns)
     log.info("runtime: %s, %s, channels_last=%s, rank %d/%d", device, rt.precision, channels_last, rank, world)
     return rt
 

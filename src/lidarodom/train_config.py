@@ -77,7 +77,7 @@ class RunConfig(BaseModel):
     device: Literal["auto", "cpu", "cuda"] = "auto"
     precision: Literal["auto", "fp32", "bf16", "fp16"] = Field(
         "auto", description="auto: fp16 AMP on CUDA, bf16 autocast on CPUs with AVX-512 BF16, else fp32")
-    channels_last: Literal["auto", "on", "off"] = Field("auto", description="auto: on CUDA only")
+    channels_last: Literal["auto", "on", "off"] = Field("auto", description="auto: on CUDA, and on CPU with bf16")
     threads: int | None = Field(None, gt=0, description="torch intra-op threads; None = cores / local processes")
     eval_mirror: bool = Field(True, description="validate with test-time mirror averaging")
     tensorboard: bool = Field(False, description="also log to RUN/tensorboard (skipped if not installed)")
