@@ -21,7 +21,7 @@ def export_command(
 ) -> None:
     """Export a checkpoint to ONNX; check that ONNX Runtime reproduces PyTorch (within 1e-4 relative).
 
-    The graph carries the ImageSpec and the target normalisation, so ``lidarodom live`` runs it alone.
+    The graph carries the ImageSpec and the target normalisation, so `lidarodom live` runs it alone.
     With --int8 the report gives the int8 graph's difference from fp32 on the calibration pairs.
 
     Example:

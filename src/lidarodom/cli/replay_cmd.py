@@ -22,7 +22,7 @@ def replay_command(
     source_port: int = typer.Option(2368, help="Replay the recorded datagrams to this port (Velodyne data: 2368); "
                                                 "-1 = every UDP datagram."),
 ) -> None:
-    """Replay a recorded (or simulated) drive into ``lidarodom live`` on this machine.
+    """Replay a recorded (or simulated) drive into `lidarodom live` on this machine.
 
     Ctrl-C or SIGTERM stops it within 50 ms.
 
