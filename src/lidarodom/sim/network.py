@@ -99,12 +99,8 @@ class StreetNetwork:
             return (-0.32 * self.edge_half_width[e],)
         return (-1.6, 1.6)
 
-    def shortest_path(self, start: int, goal: int, *, arrived_from: int | None = None) -> list[int]:
-        """Fewest-edges directed path (breadth-first), start and goal included.
-
-        ``arrived_from``: the node the car came from; its first step may not go back
-        there (a U-turn on the spot, which a car cannot make at a junction).
-        """
+    def shortest_path(self, start: int, goal: int) -> list[int]:
+        """Fewest-edges directed path (breadth-first), start and goal included."""
         prev = {start: -1}
         queue = deque([start])
         while queue:
@@ -112,8 +108,6 @@ class StreetNetwork:
             if n == goal:
                 break
             for m, _ in self.out[n]:
-                if n == start and m == arrived_from:
-                    continue
                 if m not in prev:
                     prev[m] = n
                     queue.append(m)

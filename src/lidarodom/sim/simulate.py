@@ -111,7 +111,7 @@ def _route_for(net: StreetNetwork, cfg: DriveConfig, length_m: float, length_a_m
     link = net.link_nodes
     walk_a = random_walk(net, _start_near_link(net, length_a_m, rng), length_a_m, rng, areas=("A",),
                          turn_weight=turn)
-    to_link = net.shortest_path(walk_a[-1], link[0], arrived_from=walk_a[-2] if len(walk_a) > 1 else None)
+    to_link = net.shortest_path(walk_a[-1], link[0])
     b_rng = np.random.default_rng(rng.integers(2**63))  # the B part does not depend on the A part's length
     walk_b = random_walk(net, link[-1], length_m, b_rng, areas=("B",), turn_weight=turn, previous=link[-2])
     return walk_a + to_link[1:] + link[1:-1] + walk_b
