@@ -179,9 +179,32 @@ def test_standstill_and_reversal_augmentations():
     assert torch.equal(x[stopped][:, 0], x[stopped][:, 1])
 
 
+def test_world_scale_equals_the_image_of_the_scaled_scan():
+    from _shared import polar_points
+
+    from lidarodom.image import PAPER_SPEC, make_image
+    from lidarodom.train_data import scale_world
+
+    rng = np.random.default_rng(4)
+    scans = [polar_points(rng.uniform(0, 360, 3000), rng.uniform(-12, 4, 3000), rng.uniform(2, 50, 3000))
+             for _ in range(2)]
+    x = torch.from_numpy(np.stack([make_image(s) for s in scans]))[None].repeat(8, 1, 1, 1)  # (8, 2, 8, 300)
+    x[:, :, 0, :10] = 1.0  # pixels without a return must stay without one
+    y = torch.tensor([[10.0, 0.2]]).repeat(8, 1)
+    scale_world(x, y, prob=1.0, scale_range=(0.7, 1.4), rng=np.random.default_rng(0), spec=PAPER_SPEC)
+    factors = (y[:, 0] / 10.0).numpy()
+    assert np.all((factors >= 0.7) & (factors <= 1.4)) and np.ptp(factors) > 0.1
+    assert torch.all(y[:, 1] == 0.2)  # the yaw rate does not change with the size of the world
+    for b, s in enumerate(factors):
+        for channel in range(2):
+            expected = make_image(scans[channel] * s)
+            np.testing.assert_allclose(x[b, channel, :, 10:].numpy(), expected[:, 10:], atol=2e-5)
+            assert torch.all(x[b, channel, 0, :10] == 1.0)
+
+
 def test_training_with_every_augmentation(store, tmp_path):
     cfg = _config(**{"optim.epochs": 1, "data.rotation_columns": 3, "data.stop_prob": 0.1,
-                     "data.reverse_prob": 0.2, "data.column_shift": 2})
+                     "data.reverse_prob": 0.2, "data.column_shift": 2, "data.scale_prob": 0.5})
     assert np.isfinite(train(store, tmp_path / "aug", cfg).last["val_loss"])
 
 

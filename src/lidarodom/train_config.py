@@ -39,6 +39,8 @@ class DataConfig(BaseModel):
     stop_prob: float = Field(0.0, ge=0, le=1, description="share of training pairs turned into a standstill")
     stop_noise: float = Field(0.002, ge=0, description="noise added to the copied image of a standstill")
     reverse_prob: float = Field(0.0, ge=0, le=1, description="share of training pairs played backwards")
+    scale_prob: float = Field(0.0, ge=0, le=1, description="share of training pairs in a world scaled by s")
+    scale_range: tuple[float, float] = Field((0.7, 1.4), description="s is log-uniform in this range")
     batch_size: int = Field(128, gt=0, description="per process")
     eval_batch_size: int = Field(512, gt=0)
 

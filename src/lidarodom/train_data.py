@@ -13,7 +13,7 @@ from lidarodom.store import Store
 from lidarodom.train_config import DataConfig
 
 __all__ = ["DataSplitError", "make_datasets", "target_normalisation", "epoch_batches", "shift_columns",
-           "pair_periods", "add_rotation", "add_stops", "reverse_time", "augment_batch"]
+           "pair_periods", "add_rotation", "add_stops", "reverse_time", "scale_world", "augment_batch"]
 
 
 class DataSplitError(ValueError):
@@ -71,6 +71,8 @@ def augment_batch(x: torch.Tensor, y: torch.Tensor, periods: np.ndarray, cfg: Da
         reverse_time(x, y, prob=cfg.reverse_prob, rng=rng)
     if cfg.stop_prob:
         add_stops(x, y, prob=cfg.stop_prob, noise=cfg.stop_noise, rng=rng)
+    if cfg.scale_prob:
+        scale_world(x, y, prob=cfg.scale_prob, scale_range=cfg.scale_range, rng=rng, spec=spec)
     if cfg.rotation_columns:
         add_rotation(x, y, periods, max_columns=cfg.rotation_columns, prob=cfg.rotation_prob, rng=rng,
                      sectors=spec.sector_columns, column_width_deg=spec.column_width_deg)
@@ -145,6 +147,31 @@ def add_stops(x: torch.Tensor, y: torch.Tensor, *, prob: float, noise: float, rn
         copy = (copy + noise * torch.from_numpy(rng.standard_normal(copy.shape).astype(np.float32))).clamp(0, 1)
     x[idx, 1] = copy
     y[idx] = 0.0
+
+
+def scale_world(x: torch.Tensor, y: torch.Tensor, *, prob: float, scale_range: tuple[float, float],
+                rng: np.random.Generator, spec: ImageSpec) -> None:
+    """Put some pairs in a world scaled by s: every range times s, the speed times s (in place).
+
+    A street s times wider, driven s times faster, gives the same pictures at s times
+    the range; the yaw rate is unchanged.  With the log normalisation a range factor is
+    a shift of ln(s) / ln(r_max / r_min) of every return, the same in both scans;
+    pixels without a return stay so.  One drive's streets have a few typical widths, so
+    without this the network can tie the speed to how far the facades are — which is
+    what failed in the unseen area.  (The road below the sensor scales too, so the ground
+    rows are only approximately right; measured to help anyway: docs/training.md.)
+    """
+    batch = x.shape[0]
+    chosen = np.flatnonzero(rng.random(batch) < prob)
+    if not len(chosen):
+        return
+    lo, hi = np.log(scale_range[0]), np.log(scale_range[1])
+    s = np.exp(rng.uniform(lo, hi, len(chosen)))
+    idx = torch.from_numpy(chosen)
+    shift = torch.from_numpy(np.log(s) / math.log(spec.r_max / spec.r_min)).float()[:, None, None, None]
+    sub = x[idx]  # (k, 2, H, W)
+    x[idx] = torch.where(sub < 1.0, (sub + shift).clamp(0.0, 1.0), sub)
+    y[idx, 0] *= torch.from_numpy(s).float()
 
 
 def reverse_time(x: torch.Tensor, y: torch.Tensor, *, prob: float, rng: np.random.Generator) -> None:
