@@ -116,34 +116,17 @@ def _training_rms(checkpoint: Path, store, max_pairs: int = 1500) -> dict:
     return {"speed_kmh": m["speed_kmh"]["rms"], "yaw_rate_degs": m["yaw_rate_degs"]["rms"]}
 
 
-def _segments(mask: np.ndarray, t: np.ndarray) -> list[tuple[float, float]]:
-    """Time spans where ``mask`` holds (for shading area B)."""
-    edges = np.flatnonzero(np.diff(np.r_[0, mask.astype(int), 0]))
-    return [(float(t[a]), float(t[b - 1])) for a, b in zip(edges[::2], edges[1::2])]
-
-
 def plot_test_drive(ev: dict, *, quantity: str):
     """Prediction vs truth over the test drive like the paper's Figure 6 (speed) or 7 (yaw rate)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from lidarodom.evaluate.plots import plot_time_series
 
     col, scale, unit, name = ((0, 3.6, "km/h", "speed") if quantity == "speed"
                               else (1, 180 / np.pi, "deg/s", "yaw rate"))
     key = "speed_kmh" if quantity == "speed" else "yaw_rate_degs"
-    t = ev["t"] - ev["t"][0]
-    fig, ax = plt.subplots(figsize=(10, 3.6), constrained_layout=True)
-    for k, (a, b) in enumerate(_segments(ev["area"] == "B", t)):
-        ax.axvspan(a, b, color="0.85", label="area B (never seen in training)" if k == 0 else None)
-    ax.plot(t, ev["truth"][:, col] * scale, color="k", lw=1.2, label="truth (instruments)")
-    ax.plot(t, ev["pred"][:, col] * scale, color="tab:red", lw=0.9, alpha=0.85, label="CNN estimate")
-    rms = ev["metrics"][key]["rms"]
-    ax.set(xlabel="time [s]", ylabel=f"{name} [{unit}]",
-           title=f"{name} on the test drive: RMS {rms:.2f} {unit} (paper {PAPER_TEST_RMS[key]} {unit})")
-    ax.legend(loc="upper right", fontsize=8)
-    ax.grid(alpha=0.3)
-    return fig
+    unseen = ev["area"] == "B"
+    return plot_time_series(ev["t"] - ev["t"][0], ev["truth"][:, col] * scale, ev["pred"][:, col] * scale,
+                            quantity=name, unit=unit, unseen=unseen if unseen.any() else None,
+                            title=f"test drive (paper: {PAPER_TEST_RMS[key]} {unit}) — ")
 
 
 def _report(result: DemoResult, cfg: TrainConfig, train_info: dict) -> str:
