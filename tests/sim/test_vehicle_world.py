@@ -98,3 +98,19 @@ def test_training_stays_in_a_and_the_test_drive_goes_from_a_to_b():
     assert areas.startswith("A") and areas.endswith("B")
     assert "BA" not in areas  # once in B, it stays there
     assert 0.25 < areas.count("A") / len(areas) < 0.8
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_a_to_b_drive_takes_its_share_of_a_and_never_turns_on_the_spot(seed):
+    # The demo's test drive once joined its walk in A to the link road by a U-turn
+    # on the spot (radius ~1 m at 2 km/h), which no car can drive.
+    config = SimConfig(seed=seed, drives=[
+        DriveConfig(sequence="01", role="test", n_frames=600, areas="AB", fraction_in_a=0.4)])
+    drive = Simulation(config).drives[0]
+    areas = "".join(drive.frame_areas)
+    assert abs(areas.count("A") / len(areas) - 0.4) < 0.02
+    t = np.arange(0.0, float(drive.frame_times[-1]), 0.01)
+    st = drive.trajectory.sample(t)
+    moving = st["speed"] > 0.3
+    turning_radius = st["speed"][moving] / np.maximum(np.abs(st["yaw_rate"][moving]), 1e-9)
+    assert turning_radius.min() > 4.5  # a passenger car turns no tighter than ~5 m

@@ -99,23 +99,34 @@ class StreetNetwork:
             return (-0.32 * self.edge_half_width[e],)
         return (-1.6, 1.6)
 
-    def shortest_path(self, start: int, goal: int) -> list[int]:
-        """Fewest-edges directed path (breadth-first), start and goal included."""
-        prev = {start: -1}
-        queue = deque([start])
+    def shortest_path(self, start: int, goal: int, *, previous: int = -1) -> list[int]:
+        """Fewest-edges directed path (breadth-first), start and goal included.
+
+        With ``previous`` (the node the car arrives from) the path never turns
+        back along the street it came in on, neither at ``start`` nor later:
+        the search runs over (node, came-from) states, as a car drives.  A dead
+        end is the one place where turning back is allowed.
+        """
+        prev: dict[tuple[int, int], tuple[int, int] | None] = {(start, previous): None}
+        queue = deque([(start, previous)])
+        end = None
         while queue:
-            n = queue.popleft()
-            if n == goal:
+            state = queue.popleft()
+            here, came_from = state
+            if here == goal:
+                end = state
                 break
-            for m, _ in self.out[n]:
-                if m not in prev:
-                    prev[m] = n
-                    queue.append(m)
-        if goal not in prev:
+            exits = [m for m, _ in self.out[here] if m != came_from] or [m for m, _ in self.out[here]]
+            for m in exits:
+                if (m, here) not in prev:
+                    prev[(m, here)] = state
+                    queue.append((m, here))
+        if end is None:
             raise ValueError(f"node {goal} cannot be reached from node {start}")
-        path = [goal]
-        while path[-1] != start:
-            path.append(prev[path[-1]])
+        path = []
+        while end is not None:
+            path.append(end[0])
+            end = prev[end]
         return path[::-1]
 
     def nodes_in(self, area: str) -> list[int]:

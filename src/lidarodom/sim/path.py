@@ -143,6 +143,18 @@ def _corner_radius(net: StreetNetwork, node: int, turn_left: bool, rng) -> float
     return float(rng.uniform(7.0, 10.0) if not turn_left else rng.uniform(9.0, 14.0))
 
 
+def _fitting_radius(radius: float, u_in, u_out, length_in: float, length_out: float) -> float:
+    """The fillet radius, shrunk so that its tangents take at most 40 % of either street.
+
+    Without this a short street between two bends (the tiny town's link road)
+    gets overlapping fillets and the path folds back on itself: a spin on the spot.
+    """
+    turn = abs(np.arctan2(u_in[0] * u_out[1] - u_in[1] * u_out[0], u_in @ u_out))
+    if turn < np.radians(8):
+        return radius
+    return min(radius, 0.4 * min(length_in, length_out) / np.tan(turn / 2))
+
+
 def build_path(net: StreetNetwork, route: list[int], rng: np.random.Generator,
                ds: float = 0.25, smooth_m: float = 1.2) -> PathGeometry:
     """Geometry of driving ``route`` (a node list, consecutive nodes joined by streets)."""
@@ -166,7 +178,8 @@ def build_path(net: StreetNetwork, route: list[int], rng: np.random.Generator,
                 entry, pts, exit_ = _roundabout(b_xy, u, ends[k], w, starts[k + 1])
             else:
                 cross = u[0] * w[1] - u[1] * w[0]
-                radius = _corner_radius(net, node, cross > 0, rng)
+                radius = _fitting_radius(_corner_radius(net, node, cross > 0, rng), u, w, length,
+                                         float(np.linalg.norm(net.xy[route[k + 2]] - b_xy)))
                 entry, pts, exit_ = _corner(b_xy, u, ends[k], w, starts[k + 1], radius)
             s_end = float((entry - a_xy) @ u)
         else:

@@ -2,8 +2,10 @@
 
 - ``tiny``: a small town; a 60-frame training drive in A and a 40-frame test
   drive in B (about 100 frames, a few seconds).
-- ``demo``: a 3,600-frame (6 min) curve-rich training drive in A and an
-  800-frame test drive, first in A then in B.
+- ``demo``: a 3,600-frame (6 min) curve-rich training drive in A and a
+  1,600-frame (about 1 km) test drive, first in A then in B.  The test drive
+  is long enough that its figures do not hang on one stop or one street:
+  at 800 frames, seed 0 stood still 42 % of the time.
 - ``paper``: the paper's protocol: a 1 h (36,000 frames, about 25 km)
   training drive in A and a 4,756-frame test drive on a different route,
   first in A, then in the never-seen area B.
@@ -51,7 +53,7 @@ def make_preset(name: str, *, seed: int = 0, sensor: str = "vlp16") -> SimConfig
         return SimConfig(
             seed=seed, preset=name, sensor=sensor,
             drives=[DriveConfig(sequence="00", role="train", n_frames=3600, areas="A", style=_CURVY),
-                    DriveConfig(sequence="01", role="test", n_frames=800, areas="AB", fraction_in_a=0.5,
+                    DriveConfig(sequence="01", role="test", n_frames=1600, areas="AB", fraction_in_a=0.5,
                                 style=_TEST)],
         )
     if name == "paper":

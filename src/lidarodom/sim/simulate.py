@@ -45,7 +45,7 @@ class DriveConfig(BaseModel):
     n_frames: int = Field(100, ge=2)
     areas: Literal["A", "B", "AB"] = Field("A", description="AB: first in A, then across to B")
     fraction_in_a: float = Field(0.55, gt=0, lt=1, description="for AB: share of the time in A")
-    skip_s: float = Field(0.0, ge=0, description="start recording this long after the car set off")
+    skip_s: float = Field(0.0, ge=0, description="start recording at least this long after the car set off")
     style: DriveStyle = Field(default_factory=DriveStyle)
 
 
@@ -109,61 +109,81 @@ def _route_for(net: StreetNetwork, cfg: DriveConfig, length_m: float, length_a_m
         return random_walk(net, int(rng.choice(net.nodes_in(cfg.areas))), length_m, rng,
                            areas=(cfg.areas,), turn_weight=turn)
     link = net.link_nodes
-    walk_a = random_walk(net, _start_near_link(net, length_a_m, rng), length_a_m, rng, areas=("A",),
-                         turn_weight=turn)
-    to_link = net.shortest_path(walk_a[-1], link[0])
     b_rng = np.random.default_rng(rng.integers(2**63))  # the B part does not depend on the A part's length
+    a_part = _walk_to_link(net, length_a_m, rng, turn)
     walk_b = random_walk(net, link[-1], length_m, b_rng, areas=("B",), turn_weight=turn, previous=link[-2])
-    return walk_a + to_link[1:] + link[1:-1] + walk_b
+    return a_part + link[1:-1] + walk_b
+
+
+def _walk_to_link(net: StreetNetwork, length_a_m: float, rng, turn: float) -> list[int]:
+    """A random drive of about ``length_a_m`` in A that ends where the link road starts.
+
+    It is drawn backwards from the link road, each step to a street that may
+    legally lead into the last one and never the street just taken, so the
+    drive has neither a U-turn nor a loop back to reach the link, and its
+    length follows ``length_a_m`` closely (which keeps the A share on target).
+    """
+    into = {n: [] for n in net.out}  # node -> nodes with a legal street into it
+    for a, exits in net.out.items():
+        for b, _ in exits:
+            into[b].append(a)
+    route, dist = [net.link_nodes[0]], 0.0
+    after = net.link_nodes[1]  # the drive goes on from the link node to here
+    while dist < length_a_m:
+        here = route[-1]
+        options = [m for m in into[here] if net.node_area[m] == "A" and m != after]
+        if not options:
+            break
+        u_out = net.xy[after] - net.xy[here]
+        straight = [(net.xy[here] - net.xy[m]) @ u_out / (np.linalg.norm(net.xy[here] - net.xy[m])
+                                                          * np.linalg.norm(u_out)) > 0.8 for m in options]
+        weights = np.where(straight, 1.0, turn)
+        m = int(options[int(rng.choice(len(options), p=weights / weights.sum()))])
+        dist += float(np.linalg.norm(net.xy[here] - net.xy[m]))
+        route.append(m)
+        after = here
+    return route[::-1]
 
 
 def _path_length(net: StreetNetwork, nodes: list[int]) -> float:
     return float(np.sum(np.linalg.norm(np.diff(net.xy[nodes], axis=0), axis=1)))
 
 
-def _start_near_link(net: StreetNetwork, length_a_m: float, rng) -> int:
-    """A start node in A from which the link road is at most about ``length_a_m`` away."""
-    nodes = net.nodes_in("A")
-    dist = np.array([_path_length(net, net.shortest_path(n, net.link_nodes[0])) for n in nodes])
-    ok = [n for n, d in zip(nodes, dist) if d <= 0.6 * length_a_m]
-    return int(rng.choice(ok)) if ok else int(nodes[int(np.argmin(dist))])
+def _plan_route(world: World, cfg: DriveConfig, sim: SimConfig, index: int, record_s: float) -> tuple[Trajectory, float]:
+    """A trajectory long enough to record ``record_s`` seconds, and the time recording starts.
 
-
-def _plan_route(world: World, cfg: DriveConfig, sim: SimConfig, index: int, duration: float) -> Trajectory:
-    """Plan until the trajectory is long enough (and, for AB, until A takes about its share)."""
+    For an AB drive the A part is lengthened until the car reaches B no
+    earlier than its share of the recording, and the recording then starts
+    late enough that A takes exactly that share.
+    """
     net = world.network
-    length = duration * 7.0 + 200.0
-    length_a = cfg.fraction_in_a * duration * 6.0
-    best, best_err = None, np.inf
-    for attempt in range(8):
+    length = (cfg.skip_s + record_s) * 7.0 + 200.0
+    length_a = cfg.fraction_in_a * record_s * 6.0
+    for attempt in range(12):
         rng = _rng(sim.seed, _ROUTE, index)
         traj = plan_trajectory(net, _route_for(net, cfg, length, length_a, rng), cfg.style, rng)
-        if traj.duration < duration:
-            length *= 1.6
-            continue
-        if cfg.areas != "AB":
-            return traj
-        t = np.arange(cfg.skip_s, duration, 0.1)
-        in_b = np.flatnonzero(traj.sample(t)["x"] >= net.x_split)
-        t_cross = t[in_b[0]] if in_b.size else 2 * duration
-        err = abs((t_cross - cfg.skip_s) / (duration - cfg.skip_s) - cfg.fraction_in_a)
-        if err < best_err:
-            best, best_err = traj, err
-        if err < 0.03:
-            break
-        length_a *= 0.5 + 0.5 * cfg.fraction_in_a * duration / max(t_cross, 1.0)
-    if best is None:
-        raise RuntimeError(f"could not plan a drive of {duration:.0f} s for sequence {cfg.sequence}")
-    return best
+        start = cfg.skip_s
+        if cfg.areas == "AB":
+            t = np.arange(start, traj.duration, 0.1)
+            in_b = np.flatnonzero(traj.sample(t)["x"] >= net.x_split)
+            t_cross = t[in_b[0]] if in_b.size else np.inf
+            start = t_cross - cfg.fraction_in_a * record_s
+            if start < cfg.skip_s:  # the A part is too short for its share
+                length_a *= 1.5
+                continue
+        if traj.duration >= start + record_s:
+            return traj, float(start)
+        length *= 1.6
+    raise RuntimeError(f"could not plan a drive of {record_s:.0f} s for sequence {cfg.sequence}")
 
 
 def plan_drive(world: World, cfg: DriveConfig, sim: SimConfig, index: int, sensor: SensorModel) -> Drive:
     """Route, trajectory, frame times, instruments and traffic of one drive."""
     period = 1.0 / sensor.rotation_hz
     duration = cfg.n_frames * period
-    traj = _plan_route(world, cfg, sim, index, duration + period + cfg.skip_s)
-    traj.t = traj.t - cfg.skip_s  # recording time 0 = skip_s into the drive
-    traj.traffic_stops = [(s, t0 - cfg.skip_s, t1 - cfg.skip_s) for s, t0, t1 in traj.traffic_stops]
+    traj, start = _plan_route(world, cfg, sim, index, duration + period)
+    traj.t = traj.t - start  # recording time 0 = start s into the drive
+    traj.traffic_stops = [(s, t0 - start, t1 - start) for s, t0, t1 in traj.traffic_stops]
     times = period * np.arange(1, cfg.n_frames + 1)
     st = traj.sample(times)
     poses = transform_from_xy_yaw(st["x"], st["y"], st["yaw"], sensor.mount_height_m)
