@@ -1,0 +1,88 @@
+"""End to end against the ground truth: simulate, build a store, train, replay the pcap into `lidarodom live`.
+
+A small network is trained for a few seconds on one simulated VLP-16 drive (it
+memorises that drive); its pcap is then replayed over loopback into a `live`
+process (the default int8 fast path, as on the vehicle), and the JSON lines are
+compared with the simulator's instruments (imu.csv, the true speed and yaw rate
+averaged over each scan interval): the whole chain -- packets, stream decoder,
+revolution assembly, data image, exported and quantised network, output units
+and sensor clock -- must reproduce what the network learned, i.e. be clearly
+better than predicting the drive's mean.
+"""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+from live_helpers import replay_into_live
+
+from lidarodom.labels import mean_over_intervals
+
+pytest.importorskip("velodyne_decoder", reason="needs the 'pcap' extra (velodyne-decoder)")
+pytest.importorskip("onnxruntime", reason="live's default backend needs the 'onnx' extra")
+sim = pytest.importorskip("lidarodom.sim", reason="needs the simulator (extra 'sim')")
+
+pytestmark = pytest.mark.slow
+
+N_FRAMES = 60  # 6 s at 10 Hz
+SMALL_NET = {"width": 8, "fc": 32, "dropout": 0.0}
+# Measured through `live` (int8): 0.31 km/h and 1.7 deg/s RMS, where predicting the drive's mean
+# gives 1.8 km/h and 9.1 deg/s (the drive keeps to 15-22 km/h but turns at up to 26 deg/s); the
+# bounds leave room for another machine's rounding (12 instead of 20 epochs: 0.33 km/h, 2.4 deg/s).
+SPEED_RMS_MAX_KMH, YAW_RMS_MAX_DPS = 1.0, 4.0
+BETTER_THAN_MEAN = 0.5  # RMS at most half the mean predictor's
+
+
+@pytest.fixture(scope="module")
+def trained_drive(tmp_path_factory):
+    """(checkpoint, pcap, sequence folder) of a network trained on one simulated drive."""
+    from lidarodom.build import build_store
+    from lidarodom.sources import open_source
+    from lidarodom.train import train
+    from lidarodom.train_config import TrainConfig
+
+    root = tmp_path_factory.mktemp("e2e_truth")
+    preset = sim.make_preset("tiny", seed=3)
+    drive = preset.drives[0].model_copy(update={"n_frames": N_FRAMES})  # the training drive only
+    sim.write_kitti_dataset(sim.Simulation(preset.model_copy(update={"drives": [drive]})), root / "drive",
+                            pcap=True)
+    build_store(open_source(root / "drive"), root / "store", workers=1)
+    config = TrainConfig().with_overrides(**{
+        "model.kwargs": SMALL_NET, "data.batch_size": 16, "optim.epochs": 20, "optim.lr": 3e-3,
+        "data.val_fraction": 0.1, "run.threads": 1, "run.seed": 0, "run.device": "cpu", "run.eval_mirror": False})
+    train(root / "store", root / "run", config)
+    seq = root / "drive" / "dataset" / "sequences" / drive.sequence
+    return root / "run" / "best.pt", seq / "velodyne.pcap", seq
+
+
+def _truth(seq) -> tuple[np.ndarray, np.ndarray]:
+    """Scan times [s] (N,) and the true (km/h, deg/s) over each (t-1, t] (N-1, 2), from imu.csv."""
+    times = np.loadtxt(seq / "times.txt", ndmin=1)
+    with open(seq / "imu.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    t = np.array([float(r["t"]) for r in rows])
+    true = np.array([[float(r["speed_true"]), float(r["yaw_rate_true"])] for r in rows])
+    mean = mean_over_intervals(t, true, times)
+    return times, np.column_stack([mean[:, 0] * 3.6, np.degrees(mean[:, 1])])
+
+
+def test_live_estimates_of_a_replayed_drive_match_the_ground_truth(trained_drive, tmp_path):
+    from lidarodom.sim.pcap import DECODER_CUT_ANGLE_DEG
+
+    checkpoint, pcap, seq = trained_drive
+    lines, summary = replay_into_live(checkpoint, pcap, tmp_path, "--cut-angle", str(DECODER_CUT_ANGLE_DEG),
+                                      rate=3.0, in_process=True, expect_lines=N_FRAMES - 2)
+    assert summary["packets"]["dropped"] == summary["packets"]["lost"] == 0
+    times, truth = _truth(seq)
+    # live drops the first revolution (partial after the start) and pairs from the next: frames 2..N-1
+    assert len(lines) == N_FRAMES - 2
+    got_t = np.array([r["sensor_time"] % 3600 for r in lines])  # packets carry microseconds past the hour
+    np.testing.assert_allclose(got_t, times[2:], atol=2e-3)
+    got = np.array([[r["speed_kmh"], r["yaw_rate_dps"]] for r in lines])
+    want = truth[1:]  # truth[k] is the transition ending at frame k + 1
+    rms = np.sqrt(np.mean((got - want) ** 2, axis=0))
+    rms_of_mean = want.std(axis=0)  # the best constant prediction
+    assert rms[0] < SPEED_RMS_MAX_KMH and rms[1] < YAW_RMS_MAX_DPS, (rms, rms_of_mean)
+    assert np.all(rms < BETTER_THAN_MEAN * rms_of_mean), (rms, rms_of_mean)
