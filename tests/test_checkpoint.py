@@ -12,8 +12,8 @@ from _synthetic_store import make_synthetic_store
 from lidarodom.checkpoint import Checkpoint, CheckpointError, build_model, load_checkpoint, save_checkpoint
 from lidarodom.dataset import PairDataset, SpecMismatchError
 from lidarodom.image import ImageSpec, get_spec
+from lidarodom.infer import Predictor
 from lidarodom.models import create_model
-from lidarodom.predict import Predictor
 
 KWARGS = {"width": 8, "fc": 16, "input_shape": [2, 8, 300]}
 

@@ -26,6 +26,15 @@ def test_demo_pipeline_on_the_tiny_preset(tmp_path):
     assert metrics["test"]["speed_kmh"]["n"] == 39, "the tiny test drive's 39 pairs"
     assert set(result.by_area) <= {"A", "B"} and result.test["speed_kmh"]["rms"] >= 0
     assert "paper" in result.files["report"].read_text()
+    evaluation = result.files["evaluation"]  # the one evaluation code path, its whole report folder
+    for name in ("predictions.csv", "predictions_constant.csv", "metrics.json", "report.html", "scatter.png"):
+        assert (evaluation / name).is_file(), name
+    evaluated = json.loads((evaluation / "metrics.json").read_text())
+    assert set(evaluated["models"]) == {"network", "constant", "zero"}, "no KISS-ICP inside the demo's budget"
+    network = evaluated["models"]["network"]
+    assert metrics["test"] == network["overall"] and result.test["speed_kmh"]["rms"] == evaluated["speed_rms_kmh"]
+    assert result.by_area == {a: m for a, m in network["per_area"].items() if a != "unknown"}
+    assert len((evaluation / "predictions.csv").read_text().splitlines()) == 1 + 39
     manifest = tmp_path / "demo" / "sim" / "manifest.json"
     before = manifest.stat().st_mtime_ns
     _simulate(tmp_path / "demo" / "sim", "tiny", 0, None)  # a re-run reuses a complete simulation

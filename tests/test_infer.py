@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 import torch
@@ -113,3 +115,78 @@ def test_warm_up_leaves_the_stream_state_alone(model, scans):
     p.warm_up()
     est = p.update(scans[1], 0.1)
     assert est is not None and p.scans == 2
+
+
+# -- the offline API of the same class (it replaced lidarodom.predict.Predictor) ---------------
+def test_mirror_averaging_is_symmetric_on_batches_and_streams(model, scans):
+    images = [make_image(s, spec=PAPER_SPEC) for s in scans]
+    pairs = np.stack([make_pair(images[k], images[k - 1]) for k in range(1, 5)])
+    plain = Predictor(model, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD)
+    mirrored = Predictor(model, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD, mirror=True)
+    a, b = mirrored.predict_batch(pairs), mirrored.predict_batch(pairs[..., ::-1])
+    np.testing.assert_allclose(a[:, 0], b[:, 0], rtol=1e-6)
+    np.testing.assert_allclose(a[:, 1], -b[:, 1], rtol=1e-5, atol=1e-9)
+    expected = 0.5 * (plain.predict_batch(pairs) + plain.predict_batch(pairs[..., ::-1]) * [1.0, -1.0])
+    np.testing.assert_allclose(a, expected, rtol=1e-6, atol=1e-9)
+    assert not np.allclose(a, plain.predict_batch(pairs), rtol=1e-3), "an untrained net is not symmetric"
+    stream = [e for e in mirrored.predict_scans(scans, [0.1 * k for k in range(5)]) if e]
+    np.testing.assert_allclose([[e.speed, e.yaw_rate] for e in stream], a, rtol=1e-6, atol=1e-9)
+
+
+def test_a_model_in_training_mode_predicts_in_eval_mode_and_is_put_back():
+    torch.manual_seed(1)
+    net = create_model("odonet", width=8, fc=16, dropout=0.5)  # dropout and batch norm: mode matters
+    net.train()
+    x = torch.rand(4, 2, 8, 300)
+    p = Predictor(net, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD)
+    first, second = p.predict_batch(x), p.predict_batch(x)
+    assert net.training, "the trainer's module goes on training"
+    np.testing.assert_array_equal(first, second)  # no dropout at inference
+    with torch.inference_mode():
+        raw = net.eval()(x).numpy()
+    np.testing.assert_allclose(first, raw * np.array(STD) + np.array(MEAN), rtol=1e-5, atol=1e-7)
+
+
+def test_predict_dataset_follows_the_dataset_and_checks_its_spec(tmp_path):
+    from _synthetic_store import make_synthetic_store
+    from lidarodom.checkpoint import Checkpoint, save_checkpoint
+    from lidarodom.dataset import PairDataset, SpecMismatchError
+    from lidarodom.image import get_spec
+
+    torch.manual_seed(2)
+    kwargs = {"width": 8, "fc": 16}
+    net = create_model("odonet", **kwargs).eval()
+    path = save_checkpoint(Checkpoint(model_name="odonet", model_kwargs=kwargs, spec=PAPER_SPEC.model_dump(mode="json"),
+                                      target_mean=MEAN, target_std=STD, model_state=net.state_dict()),
+                           tmp_path / "m.pt")
+    dataset = PairDataset(make_synthetic_store(tmp_path / "store", n_train=30, n_test=10))
+    p = Predictor.from_checkpoint(path, mirror=True)
+    got = p.predict_dataset(dataset, batch_size=7)  # several batches, a short last one
+    x, _ = dataset.get_batch(np.arange(len(dataset)))
+    assert got.shape == (len(dataset), 2)
+    np.testing.assert_allclose(got, p.predict_batch(x), rtol=1e-6, atol=1e-9)
+    other = PairDataset(make_synthetic_store(tmp_path / "s16", spec=get_spec("vlp16_rows"), n_train=20, n_test=10))
+    with pytest.raises(SpecMismatchError, match="n_rows"):
+        p.predict_dataset(other)
+
+
+def test_devices_and_the_old_import(model):
+    from lidarodom import predict
+
+    assert predict.Predictor is Predictor
+    assert Predictor(model, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD).device == torch.device("cpu")
+    with pytest.raises(ValueError, match="CPU"):
+        Predictor(model, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD, backend="onnx", device="meta")
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_the_torch_backend_on_cuda_matches_the_cpu(model, scans):
+    images = [make_image(s, spec=PAPER_SPEC) for s in scans]
+    pairs = np.stack([make_pair(images[k], images[k - 1]) for k in range(1, 5)])
+    cpu = Predictor(model, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD, mirror=True).predict_batch(pairs)
+    gpu_model = copy.deepcopy(model).cuda()
+    gpu = Predictor(gpu_model, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD, mirror=True)
+    assert gpu.device.type == "cuda"
+    np.testing.assert_allclose(gpu.predict_batch(torch.from_numpy(pairs)), cpu, rtol=1e-3, atol=1e-5)
+    stream = [e for e in gpu.predict_scans(scans, [0.1 * k for k in range(5)]) if e]
+    np.testing.assert_allclose([[e.speed, e.yaw_rate] for e in stream], cpu, rtol=1e-3, atol=1e-5)

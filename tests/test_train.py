@@ -17,7 +17,7 @@ from _synthetic_store import make_synthetic_store
 from lidarodom.checkpoint import load_checkpoint
 from lidarodom.dataset import SpecMismatchError
 from lidarodom.image import get_spec
-from lidarodom.predict import Predictor
+from lidarodom.infer import Predictor
 from lidarodom.store import open_store
 from lidarodom.train import TrainError, epoch_batches, lr_at, train
 from lidarodom.train_config import OptimConfig, TrainConfig, load_config

@@ -6,9 +6,14 @@ cores) and writes, under ``out_dir``::
     sim/            the simulated KITTI-layout drives (reused when already complete)
     store/          the dataset store
     run/            the training run (config.json, metrics.jsonl, best.pt, last.pt)
+    evaluation/     ``lidarodom evaluate`` of best.pt on the test drive (mirror averaging, the constant
+                    and zero baselines): predictions*.csv, metrics.json, figures, report.md/.html
     speed.png       prediction vs truth over the test drive, area B shaded (paper Figure 6)
     yaw_rate.png    the same for the yaw rate (paper Figure 7)
     report.md       a short report; metrics.json the numbers (km/h, deg/s)
+
+The test figures are those of :func:`lidarodom.evaluate.evaluate`, so the demo and
+``lidarodom evaluate`` report the same numbers for the same checkpoint.
 """
 
 from __future__ import annotations
@@ -25,18 +30,21 @@ from pathlib import Path
 import numpy as np
 
 from lidarodom.dataset import PairDataset
+from lidarodom.evaluate import EvaluationResult, evaluate
+from lidarodom.infer import Predictor
 from lidarodom.io_utils import atomic_path, save_figure
 from lidarodom.metrics import PAPER_TEST_RMS, PAPER_TRAIN_RMS, motion_metrics, to_report_units
-from lidarodom.predict import Predictor
 from lidarodom.store import open_store
 from lidarodom.train import train
 from lidarodom.train_config import TrainConfig, load_config
 
-__all__ = ["DemoResult", "run_demo", "evaluate_checkpoint", "plot_test_drive"]
+__all__ = ["DEMO_BASELINES", "DemoResult", "evaluate_test_drive", "plot_test_drive", "run_demo"]
 
 log = logging.getLogger(__name__)
 ProgressFn = Callable[[dict], None]
 EVAL_RESERVE_S = 30.0  # kept back from training for evaluation, plots and the report
+# the cheap floors only: KISS-ICP would re-read and register every test scan (~17 ms each) inside the budget
+DEMO_BASELINES = ("constant", "zero")
 
 
 @dataclass
@@ -92,17 +100,19 @@ def _build(sim_dir: Path, store_dir: Path, progress: ProgressFn | None) -> None:
     build_store(sequences, store_dir, workers=2, on_progress=on_progress)
 
 
-def evaluate_checkpoint(checkpoint: str | os.PathLike, dataset: PairDataset, *, mirror: bool = True) -> dict:
-    """Predictions, truth, times and areas of ``dataset``, with metrics overall and per area (report units)."""
-    pred = Predictor.from_checkpoint(checkpoint, mirror=mirror).predict_dataset(dataset)
-    truth = dataset.labels.astype(np.float64)
-    info = dataset.pair_info()
-    by_area = {}
-    for area in sorted(set(info["area"].tolist()) - {""}):
-        keep = info["area"] == area
-        by_area[area] = to_report_units(motion_metrics(pred[keep], truth[keep]))
-    return {"pred": pred, "truth": truth, "t": info["t_to"], "area": info["area"],
-            "metrics": to_report_units(motion_metrics(pred, truth)), "by_area": by_area}
+def evaluate_test_drive(checkpoint: str | os.PathLike, store_dir: str | os.PathLike, report_dir: str | os.PathLike,
+                        *, progress: ProgressFn | None = None) -> EvaluationResult:
+    """``lidarodom evaluate`` of ``checkpoint`` on the store's test drive, with mirror averaging as in training."""
+    on_step = (lambda step: progress({"stage": "evaluate", "step": step})) if progress else None
+    return evaluate(checkpoint, store_dir, report_dir, baselines=list(DEMO_BASELINES), roles=["test"],
+                    mirror=True, on_step=on_step)
+
+
+def _test_metrics(evaluation: EvaluationResult) -> tuple[dict, dict]:
+    """The network's metrics on the whole test drive and per known area (report units)."""
+    network = evaluation.metrics["models"]["network"]
+    by_area = {area: m for area, m in sorted(network["per_area"].items()) if area != "unknown"}
+    return network["overall"], by_area
 
 
 def _training_rms(checkpoint: Path, store, max_pairs: int = 1500) -> dict:
@@ -110,21 +120,21 @@ def _training_rms(checkpoint: Path, store, max_pairs: int = 1500) -> dict:
     ds = PairDataset(store, roles=["train"])
     idx = np.linspace(0, len(ds) - 1, min(max_pairs, len(ds))).astype(int)
     x, y = ds.get_batch(idx)
-    pred = Predictor.from_checkpoint(checkpoint, mirror=True)
-    p = np.concatenate([pred.predict_batch(x[a:a + 512]) for a in range(0, len(x), 512)])
+    p = Predictor.from_checkpoint(checkpoint, mirror=True).predict_batch(x, batch_size=512)
     m = to_report_units(motion_metrics(p, y.numpy().astype(np.float64)))
     return {"speed_kmh": m["speed_kmh"]["rms"], "yaw_rate_degs": m["yaw_rate_degs"]["rms"]}
 
 
-def plot_test_drive(ev: dict, *, quantity: str):
+def plot_test_drive(evaluation: EvaluationResult, *, quantity: str):
     """Prediction vs truth over the test drive like the paper's Figure 6 (speed) or 7 (yaw rate)."""
     from lidarodom.evaluate.plots import plot_time_series
 
     col, scale, unit, name = ((0, 3.6, "km/h", "speed") if quantity == "speed"
                               else (1, 180 / np.pi, "deg/s", "yaw rate"))
     key = "speed_kmh" if quantity == "speed" else "yaw_rate_degs"
-    unseen = ev["area"] == "B"
-    return plot_time_series(ev["t"] - ev["t"][0], ev["truth"][:, col] * scale, ev["pred"][:, col] * scale,
+    table, pred = evaluation.table, evaluation.predictions["network"]
+    unseen = table["area"] == "B"
+    return plot_time_series(table["t"] - table["t"][0], table["truth"][:, col] * scale, pred[:, col] * scale,
                             quantity=name, unit=unit, unseen=unseen if unseen.any() else None,
                             title=f"test drive (paper: {PAPER_TEST_RMS[key]} {unit}) — ")
 
@@ -144,8 +154,9 @@ def _report(result: DemoResult, cfg: TrainConfig, train_info: dict) -> str:
               f"{result.train_rms['yaw_rate_degs']:.2f} |",
               f"| paper, training drive | {PAPER_TRAIN_RMS['speed_kmh']} | {PAPER_TRAIN_RMS['yaw_rate_degs']} |", "",
               "Area B was never driven in training. Figures: `speed.png`, `yaw_rate.png`; numbers: "
-              "`metrics.json`. The paper's figures are on real data, ours on the simulator's `demo` "
-              "preset, so the comparison is indicative only.", ""]
+              "`metrics.json`. The full evaluation (per speed band, drift, baselines, every figure) is in "
+              "`evaluation/report.html`. The paper's figures are on real data, ours on the simulator's "
+              "`demo` preset, so the comparison is indicative only.", ""]
     return "\n".join(lines)
 
 
@@ -173,11 +184,16 @@ def run_demo(out_dir: str | os.PathLike = "demo_out", *, budget_s: float = 540.0
     if progress:
         progress({"stage": "evaluate"})
     ckpt = out / "run" / "best.pt"
-    ev = evaluate_checkpoint(ckpt, PairDataset(store, roles=["test"]))
-    result = DemoResult(out, ev["metrics"], ev["by_area"], _training_rms(ckpt, store), timings)
-    result.files = {"speed_plot": save_figure(plot_test_drive(ev, quantity="speed"), out / "speed.png"),
-                    "yaw_rate_plot": save_figure(plot_test_drive(ev, quantity="yaw_rate"), out / "yaw_rate.png"),
-                    "report": out / "report.md", "metrics": out / "metrics.json", "run": out / "run"}
+    t_eval = time.perf_counter()
+    evaluation = evaluate_test_drive(ckpt, out / "store", out / "evaluation", progress=progress)
+    test, by_area = _test_metrics(evaluation)
+    result = DemoResult(out, test, by_area, _training_rms(ckpt, store), timings)
+    result.files = {"speed_plot": save_figure(plot_test_drive(evaluation, quantity="speed"), out / "speed.png"),
+                    "yaw_rate_plot": save_figure(plot_test_drive(evaluation, quantity="yaw_rate"),
+                                                 out / "yaw_rate.png"),
+                    "report": out / "report.md", "metrics": out / "metrics.json", "run": out / "run",
+                    "evaluation": evaluation.out_dir}
+    timings["evaluate"] = time.perf_counter() - t_eval
     timings["total"] = time.perf_counter() - t0
     _write(out / "report.md", _report(result, cfg, {"epochs": trained.epochs}))
     _write(out / "metrics.json", json.dumps({"test": result.test, "by_area": result.by_area,

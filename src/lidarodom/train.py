@@ -31,10 +31,10 @@ import torch.nn.functional as F
 
 from lidarodom.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from lidarodom.dataset import PairDataset, check_spec
+from lidarodom.infer import Predictor
 from lidarodom.io_utils import atomic_path
 from lidarodom.metrics import motion_metrics, to_report_units
 from lidarodom.models import create_model
-from lidarodom.predict import Predictor
 from lidarodom.runtime import Runtime, resolve_runtime, shutdown_runtime
 from lidarodom.store import Store, open_store
 from lidarodom.train_config import OptimConfig, TrainConfig
@@ -272,8 +272,8 @@ def _progress(loop: _Loop, state: TrainState, *, sync: bool = True) -> float:
 def _validate(loop: _Loop) -> dict:
     """Validation metrics (rank 0): RMS etc. in report units plus the standardised MSE score."""
     std = loop.std.cpu().numpy()
-    predictor = Predictor(loop.core, loop.val_ds.spec, loop.mean, loop.std, device=loop.rt.device,
-                          mirror=loop.cfg.run.eval_mirror)
+    predictor = Predictor(loop.core, spec=loop.val_ds.spec, target_mean=loop.mean, target_std=loop.std,
+                          device=loop.rt.device, mirror=loop.cfg.run.eval_mirror)
     pred = predictor.predict_dataset(loop.val_ds, batch_size=loop.cfg.data.eval_batch_size)
     truth = loop.val_ds.labels.astype(np.float64)
     rep = to_report_units(motion_metrics(pred, truth))

@@ -16,7 +16,7 @@ import logging
 import os
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -27,9 +27,9 @@ from lidarodom.evaluate import figures
 from lidarodom.evaluate.baseline_runs import run_baselines
 from lidarodom.evaluate.report import write_reports
 from lidarodom.evaluate.table import breakdown, write_predictions_csv
+from lidarodom.infer import Predictor
 from lidarodom.io_utils import atomic_path
 from lidarodom.metrics import PAPER_TEST_RMS
-from lidarodom.predict import Predictor
 from lidarodom.store import Store, open_store
 from lidarodom.trajectory import dead_reckon, endpoint_error, segment_drift
 
@@ -41,7 +41,9 @@ log = logging.getLogger(__name__)
 @dataclass
 class EvaluationResult:
     out_dir: Path
-    metrics: dict
+    metrics: dict  # as written to metrics.json (report units)
+    table: dict[str, np.ndarray] = field(default_factory=dict)  # the transitions: sequence, t, area, truth (SI)
+    predictions: dict[str, np.ndarray] = field(default_factory=dict)  # model name -> (N, 2) in SI, rows of table
 
     @property
     def speed_rms_kmh(self) -> float:
@@ -132,7 +134,7 @@ def evaluate(
     with atomic_path(out / "metrics.json") as tmp:
         tmp.write_text(json.dumps(metrics, indent=2))
     write_reports(out, metrics, plots)
-    return EvaluationResult(out, metrics)
+    return EvaluationResult(out, metrics, table, {k: v[0] for k, v in runs.items()})
 
 
 def _metrics(ckpt, checkpoint, data, table: dict, runs: dict) -> dict:
