@@ -202,9 +202,34 @@ def test_world_scale_equals_the_image_of_the_scaled_scan():
             assert torch.all(x[b, channel, 0, :10] == 1.0)
 
 
+def test_open_ground_is_what_the_image_builder_makes_of_flat_ground():
+    from lidarodom.image import PAPER_SPEC
+    from lidarodom.train_data import open_ground_row_values
+
+    ground = open_ground_row_values(PAPER_SPEC, sensor="vlp16")  # beams at -1, -3, ..., -15 deg; 1.8 m up
+    expected_ranges = [100.0, 100.0, 100.0] + [1.8 / np.sin(np.radians(e)) for e in (3, 5, 7, 9, 11)]
+    np.testing.assert_allclose(ground, PAPER_SPEC.normalise(np.minimum(expected_ranges, 100.0)), atol=1e-4)
+
+
+def test_open_land_clears_the_same_block_of_both_scans_to_ground():
+    from lidarodom.train_data import add_open_land
+
+    rng = np.random.default_rng(3)
+    x = torch.from_numpy(rng.uniform(0.2, 0.9, (16, 2, 8, 300)).astype(np.float32))
+    before = x.clone()
+    ground = np.linspace(1.0, 0.4, 8).astype(np.float32)
+    add_open_land(x, prob=1.0, share=(0.1, 0.5), rng=np.random.default_rng(0), ground=ground)
+    for b in range(16):
+        cleared = torch.all(x[b] == torch.from_numpy(ground)[None, :, None], dim=(0, 1)).numpy()  # (W,)
+        cols = np.flatnonzero(cleared)
+        assert 30 <= len(cols) <= 150 and np.all(np.diff(cols) == 1)  # one block of 10-50 % of the columns
+        assert torch.equal(x[b][..., ~cleared], before[b][..., ~cleared])  # the rest untouched
+
+
 def test_training_with_every_augmentation(store, tmp_path):
     cfg = _config(**{"optim.epochs": 1, "data.rotation_columns": 3, "data.stop_prob": 0.1,
-                     "data.reverse_prob": 0.2, "data.column_shift": 2, "data.scale_prob": 0.5})
+                     "data.reverse_prob": 0.2, "data.column_shift": 2, "data.scale_prob": 0.5,
+                     "data.open_land_prob": 0.3})
     assert np.isfinite(train(store, tmp_path / "aug", cfg).last["val_loss"])
 
 

@@ -41,6 +41,9 @@ class DataConfig(BaseModel):
     reverse_prob: float = Field(0.0, ge=0, le=1, description="share of training pairs played backwards")
     scale_prob: float = Field(0.0, ge=0, le=1, description="share of training pairs in a world scaled by s")
     scale_range: tuple[float, float] = Field((0.7, 1.4), description="s is log-uniform in this range")
+    open_land_prob: float = Field(0.0, ge=0, le=1, description="share of training pairs with a block of open land")
+    open_land_share: tuple[float, float] = Field((0.1, 0.5), description="the block's share of the columns")
+    open_land_sensor: str = Field("vlp16", description="the sensor whose view of flat ground fills the block")
     batch_size: int = Field(128, gt=0, description="per process")
     eval_batch_size: int = Field(512, gt=0)
 

@@ -8,12 +8,14 @@ import numpy as np
 import torch
 
 from lidarodom.dataset import PairDataset
-from lidarodom.image import ImageSpec
+from lidarodom.image import ImageSpec, make_image
+from lidarodom.sensors import get_sensor
 from lidarodom.store import Store
 from lidarodom.train_config import DataConfig
 
 __all__ = ["DataSplitError", "make_datasets", "target_normalisation", "epoch_batches", "shift_columns",
-           "pair_periods", "add_rotation", "add_stops", "reverse_time", "scale_world", "augment_batch"]
+           "pair_periods", "add_rotation", "add_stops", "reverse_time", "scale_world", "add_open_land",
+           "open_ground_row_values", "augment_batch"]
 
 
 class DataSplitError(ValueError):
@@ -65,7 +67,8 @@ def augment_batch(x: torch.Tensor, y: torch.Tensor, periods: np.ndarray, cfg: Da
 
     Order matters: reversal and standstills first, so that the extra yaw of
     :func:`add_rotation` also lands on them (a standstill plus a rotation is a turn
-    on the spot); the sector roll last, as it moves both scans alike.
+    on the spot); open land before the rotation, so that its edges turn with the
+    scene; the sector roll last, as it moves both scans alike.
     """
     if cfg.reverse_prob:
         reverse_time(x, y, prob=cfg.reverse_prob, rng=rng)
@@ -73,6 +76,9 @@ def augment_batch(x: torch.Tensor, y: torch.Tensor, periods: np.ndarray, cfg: Da
         add_stops(x, y, prob=cfg.stop_prob, noise=cfg.stop_noise, rng=rng)
     if cfg.scale_prob:
         scale_world(x, y, prob=cfg.scale_prob, scale_range=cfg.scale_range, rng=rng, spec=spec)
+    if cfg.open_land_prob:
+        add_open_land(x, prob=cfg.open_land_prob, share=cfg.open_land_share, rng=rng,
+                      ground=open_ground_row_values(spec, sensor=cfg.open_land_sensor))
     if cfg.rotation_columns:
         add_rotation(x, y, periods, max_columns=cfg.rotation_columns, prob=cfg.rotation_prob, rng=rng,
                      sectors=spec.sector_columns, column_width_deg=spec.column_width_deg)
@@ -185,3 +191,43 @@ def reverse_time(x: torch.Tensor, y: torch.Tensor, *, prob: float, rng: np.rando
     if len(chosen):
         x[chosen] = x[chosen].flip(1)  # (k, 2, H, W): channel 0 <-> channel 1
         y[chosen, 1] *= -1
+
+
+def open_ground_row_values(spec: ImageSpec, *, sensor: str) -> np.ndarray:
+    """(H,) image value of each row when ``sensor`` sees nothing but flat, empty ground.
+
+    Made by imaging a synthetic scan of the sensor's beams hitting a flat road
+    from its mount height, so each row holds what the image builder would give
+    (the nearest beam of the bin), and rows above the horizon hold r_max.
+    """
+    model = get_sensor(sensor)
+    azimuth = np.radians(np.arange(0.0, 360.0, model.azimuth_resolution_deg))  # (A,)
+    elevation = np.radians(np.array(model.beam_elevations_deg))
+    elevation = elevation[elevation < 0][:, None]  # (B, 1): beams that hit the ground
+    ranges = np.minimum(model.mount_height_m / np.sin(-elevation), spec.r_max)  # (B, 1)
+    horizontal = ranges * np.cos(elevation)
+    points = np.stack(np.broadcast_arrays(horizontal * np.cos(azimuth), horizontal * np.sin(azimuth),
+                                          -ranges * np.sin(-elevation)), axis=-1).reshape(-1, 3)  # (B*A, 3)
+    return np.median(make_image(points, spec=spec), axis=1).astype(np.float32)
+
+
+def add_open_land(x: torch.Tensor, *, prob: float, share: tuple[float, float], rng: np.random.Generator,
+                  ground: np.ndarray) -> None:
+    """Clear a block of columns of some pairs to empty flat ground, in both scans alike (in place).
+
+    Flat open ground looks the same from anywhere, so a cleared block carries no
+    motion and the label stays: the rest of the scene must tell the speed.  One
+    drive in a dense town never shows a scene with structure on one side only or
+    sparse (a link road through fields, a parking lot), and the network trained on it
+    read those scenes as slow; this shows it such scenes.  ``x`` (B, 2, H, W),
+    ``ground`` (H,) row values from :func:`open_ground_row_values`.
+    """
+    batch, width = x.shape[0], x.shape[-1]
+    chosen = np.flatnonzero(rng.random(batch) < prob)
+    if not len(chosen):
+        return
+    n_cols = np.round(rng.uniform(share[0], share[1], len(chosen)) * width).astype(int)
+    starts = rng.integers(0, width - n_cols + 1)
+    column = torch.from_numpy(ground)[:, None]  # (H, 1), broadcast over the block's columns
+    for i, c0, n in zip(chosen, starts, n_cols):
+        x[i, :, :, c0:c0 + n] = column
