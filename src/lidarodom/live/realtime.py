@@ -5,8 +5,8 @@ Measured on the 2-core development machine (``benchmarks/bench_latency.py``, doc
 * The tail of the per-scan latency is other processes' time slices: the network's
   own CPU time varies little (int8: p50 ~2.3 ms, p99 ~3.0 ms) while 30-70 % of the
   scans of a pinned process on a loaded core are preempted at least once.
-  ``SCHED_FIFO`` (:func:`set_realtime_priority`) removes that: int8 p50 1.83 ms,
-  p99 2.37 ms on the same loaded core.
+  ``SCHED_FIFO`` (:func:`set_realtime_priority`) removes that: int8 p50 1.99 ms,
+  p99 2.45 ms, against p50 2.48 ms, p99 10.5 ms for the same run's blocks at normal priority.
 * Python's cyclic garbage collector: with torch, ONNX Runtime and the decoder loaded
   a process tracks ~280,000 objects; a full collection then takes 100-300 ms and
   even the first young collection after the warm-up took 4 ms, landing on whichever
