@@ -8,7 +8,7 @@ Measured on the 2-core development machine (``benchmarks/bench_latency.py``, doc
   ``SCHED_FIFO`` (:func:`set_realtime_priority`) removes that: int8 p50 1.99 ms,
   p99 2.45 ms, against p50 2.48 ms, p99 10.5 ms for the same run's blocks at normal priority.
 * Python's cyclic garbage collector: with torch, ONNX Runtime and the decoder loaded
-  a process tracks ~280,000 objects; a full collection then takes 100-300 ms and
+  a process tracks ~280,000 objects; a full collection then took 284 ms here and
   even the first young collection after the warm-up took 4 ms, landing on whichever
   scan was running.  :func:`freeze_gc` after the warm-up moves everything allocated
   so far out of the collector's reach (``gc.freeze``): collections in the steady
