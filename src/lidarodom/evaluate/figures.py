@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +13,11 @@ from lidarodom.metrics import MPS_TO_KMH, RADS_TO_DEGS
 
 __all__ = ["write_all"]
 
-MAX_SEQUENCE_FIGURES = 6  # per-sequence plots beyond this would drown the report
+log = logging.getLogger(__name__)
+
+# Per-sequence plots beyond this would drown the report; 8 keeps all 7 sequences of
+# kitti_odom_mini (the 7th, 10, has the network's worst yaw rate: it must not vanish).
+MAX_SEQUENCE_FIGURES = 8
 _OVERLAID = ("kiss-icp", "kiss-icp-fov")  # floors (zero, constant) would only clutter the time plots
 
 
@@ -49,7 +54,11 @@ def _trajectory_figure(out: Path, name: str, track: dict) -> tuple[str, str]:
 def write_all(out: Path, table: dict, preds: dict[str, np.ndarray], tracks: dict) -> list[tuple[str, str]]:
     """All figures; returns (caption, file name) pairs in report order."""
     written = []
-    for name in list(dict.fromkeys(table["sequence"].tolist()))[:MAX_SEQUENCE_FIGURES]:
+    sequences = list(dict.fromkeys(table["sequence"].tolist()))
+    if len(sequences) > MAX_SEQUENCE_FIGURES:
+        log.warning("per-sequence figures only for the first %d of %d sequences; left out: %s",
+                    MAX_SEQUENCE_FIGURES, len(sequences), ", ".join(sequences[MAX_SEQUENCE_FIGURES:]))
+    for name in sequences[:MAX_SEQUENCE_FIGURES]:
         rows = np.flatnonzero(table["sequence"] == name)
         written += _sequence_figures(out, name, table, rows, preds)
         written.append(_trajectory_figure(out, name, tracks[name]))
