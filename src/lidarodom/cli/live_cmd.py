@@ -56,6 +56,8 @@ def live_command(
     duration: float = typer.Option(0.0, help="Stop after this many seconds (0 = until Ctrl-C/SIGTERM)."),
     status_every: float = typer.Option(1.0, help="Seconds between status lines on stderr (0 = none)."),
     summary: Path = typer.Option(None, help="Write the final counters (what was dropped and why) as JSON."),
+    realtime_priority: int = typer.Option(0, help="Run under SCHED_FIFO at this priority (1-99; 0 = normal): "
+                                          "the latency tail on a busy machine is other processes taking the core."),
 ) -> None:
     """Receive Velodyne packets, assemble revolutions, and print one estimate per scan as a JSON line.
 
@@ -69,11 +71,14 @@ def live_command(
     """
     from lidarodom.infer import Predictor
     from lidarodom.live import LivePipeline, UdpReceiver, estimate_record, run_live
+    from lidarodom.live.realtime import freeze_gc, set_realtime_priority
 
     try:
         predictor = Predictor.load(model, backend=backend)
         pipeline = LivePipeline(predictor, sensor=sensor, cut_angle_deg=cut_angle)
         receiver = UdpReceiver(host, port)
+        if realtime_priority:
+            set_realtime_priority(realtime_priority)
     except (ImportError, ValueError, FileNotFoundError, OSError) as exc:
         raise fail(escape(str(exc))) from None  # rich would eat "[onnx]"
     stop = threading.Event()
@@ -88,6 +93,7 @@ def live_command(
 
     err_console.print(f"listening on {receiver.address[0]}:{receiver.port} ({sensor}, {predictor.backend})",
                       highlight=False)
+    freeze_gc()  # everything loaded now lives for the whole run: a full collection here took 284 ms
     try:
         run_live(pipeline, receiver, emit=emit, should_stop=lambda: stop.is_set() or time.monotonic() > deadline,
                  on_tick=_StatusLine(pipeline, receiver) if status_every > 0 else None,
