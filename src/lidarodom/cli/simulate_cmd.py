@@ -1,4 +1,4 @@
-"""``lidarodom simulate``: drive the procedural town and write a KITTI-layout dataset."""
+"""``lidarodom simulate``: drive the procedural town; write a KITTI-layout dataset or stream into a store."""
 
 from __future__ import annotations
 
@@ -21,27 +21,42 @@ from lidarodom.cli.app import app, console, fail
 
 @app.command()
 def simulate(
-    out: Path = typer.Option(..., "--out", "-o", help="Output folder (KITTI Odometry layout inside)."),
+    out: Path = typer.Option(None, "--out", "-o", help="Output folder (KITTI Odometry layout inside)."),
+    store: Path = typer.Option(None, "--store", help="Stream the frames straight into this dataset store instead "
+                               "(no scans on disk; created or appended to)."),
     preset: str = typer.Option("demo", "--preset", "-p", help="tiny | demo | paper"),
     seed: int = typer.Option(0, "--seed", help="Random seed: same seed, same files."),
     sensor: str = typer.Option("vlp16", "--sensor", help="vlp16 | hdl64 (HDL-64E as on the KITTI car)"),
     pcap: bool = typer.Option(False, "--pcap", help="Also write velodyne.pcap per sequence (VLP-16 only)."),
-    preview: bool = typer.Option(False, "--preview", help="Also write OUT/preview.png (map + one scan)."),
+    preview: bool = typer.Option(False, "--preview", help="Also write preview.png (map + one scan)."),
     no_distortion: bool = typer.Option(False, "--no-distortion", help="Fire the whole sweep from one pose."),
+    spec: str = typer.Option("paper", "--spec", help="--store: image spec name (see `lidarodom image --help`)."),
+    image_dtype: str = typer.Option("float16", "--image-dtype", help="--store: float16 | float32 | uint8."),
+    labels: str = typer.Option("imu", "--labels", help="--store: imu (measured, as `lidarodom build` takes "
+                               "imu.csv) | imu-true."),
 ) -> None:
     """Simulate urban drives with a roof LiDAR and exact ground truth.
 
-    Writes OUT/dataset/sequences/NN/{velodyne/*.bin, times.txt, calib.txt, imu.csv},
-    OUT/dataset/poses/NN.txt and, last, OUT/manifest.json.  Sequence 00 is the
-    training drive (area A), 01 the test drive (A, then the unseen area B).
+    With --out: writes OUT/dataset/sequences/NN/{velodyne/*.bin, times.txt, calib.txt,
+    imu.csv}, OUT/dataset/poses/NN.txt and, last, OUT/manifest.json.  With --store:
+    the same drives go straight into the dataset store, as `lidarodom build` of the
+    --out folder would store them, with the side files (no scans) under
+    STORE/simulations/.  Sequence 00 is the training drive (area A), 01 the test
+    drive (A, then the unseen area B).
 
-    Example (about 100 frames, a few seconds):
+    Examples (tiny: about 100 frames, a few seconds; paper: 40,756 frames, ~200 MB):
 
         lidarodom simulate --preset tiny --out sim_tiny --seed 1 --preview
+
+        lidarodom simulate --preset paper --store paper.store
     """
     from lidarodom.sim import Simulation, make_preset
     from lidarodom.sim.writer import drive_summary
 
+    if (out is None) == (store is None):
+        raise fail("give exactly one of --out (KITTI layout) or --store (stream into a dataset store)")
+    if store is not None and pcap:
+        raise fail("--pcap writes the scans as packets; it needs --out, not --store")
     try:
         config = make_preset(preset, seed=seed, sensor=sensor)
     except ValueError as exc:
@@ -56,17 +71,81 @@ def simulate(
         sim = Simulation(config)
     except (ValueError, RuntimeError) as exc:
         raise fail(f"could not set up the simulation: {exc}")
-    _check_disk(sim, out, pcap)
-    _write_with_progress(sim, out, pcap)
+    if store is not None:
+        where = _stream_with_progress(sim, store, spec, image_dtype, labels)
+    else:
+        _check_disk(sim, out, pcap)
+        _write_with_progress(sim, out, pcap)
+        where = out
     elapsed = time.perf_counter() - started
     _print_summary(sim, [drive_summary(d) for d in sim.drives], elapsed)
     if preview:
         from lidarodom.sim.preview import write_preview
 
-        write_preview(sim, out / "preview.png")
-        console.print(f"preview: {out / 'preview.png'}")
-    console.print(f"[green]done[/]: {out}  ({sim.n_frames} frames in {elapsed:.1f} s, "
+        write_preview(sim, where / "preview.png")
+        console.print(f"preview: {where / 'preview.png'}")
+    console.print(f"[green]done[/]: {store or out}  ({sim.n_frames} frames in {elapsed:.1f} s, "
                   f"{sim.n_frames / elapsed:.0f} frames/s)")
+
+
+def _progress_bar() -> Progress:
+    columns = (TextColumn("[bold]simulating"), BarColumn(), MofNCompleteColumn(),
+               TextColumn("{task.fields[fps]:.0f} frames/s"), TimeRemainingColumn())
+    return Progress(*columns, console=console, transient=False)
+
+
+def _stream_with_progress(sim, store: Path, spec_name: str, image_dtype: str, labels: str) -> Path:
+    """Stream into the store with a progress bar; returns the side-file folder."""
+    from lidarodom.image import get_spec
+    from lidarodom.sim.to_store import stream_to_store
+    from lidarodom.store import IMAGE_DTYPES
+
+    if image_dtype not in IMAGE_DTYPES:
+        raise fail(f"--image-dtype must be one of {', '.join(IMAGE_DTYPES)}, not {image_dtype!r}")
+    try:
+        image_spec = get_spec(spec_name)
+    except ValueError as exc:
+        raise fail(str(exc))
+    _check_store_disk(sim, store, image_spec, image_dtype)
+    offset = {d.config.sequence: sum(e.config.n_frames for e in sim.drives[:k]) for k, d in enumerate(sim.drives)}
+    with _progress_bar() as progress:
+        task = progress.add_task("frames", total=sim.n_frames, fps=0.0)
+        t0 = time.perf_counter()
+
+        def on_progress(name: str, done: int, _total: int) -> None:
+            completed = offset[name] + done
+            progress.update(task, completed=completed, fps=completed / max(time.perf_counter() - t0, 1e-9))
+
+        try:
+            folder, reports = stream_to_store(sim, store, spec=image_spec, image_dtype=image_dtype, labels=labels,
+                                              on_progress=on_progress)
+        except (OSError, ValueError) as exc:
+            raise fail(f"could not stream into {store}: {exc}")
+    for r in reports:
+        skipped = ", ".join(f"{n} {why}" for why, n in sorted(r.skipped.items())) or "none skipped"
+        console.print(f"sequence {r.name}: {r.status}" + (f", {r.stored} frames, {r.pairs} pairs, labels "
+                                                          f"{r.label_source}, {skipped}" if r.status == "built" else ""))
+    console.print(f"store {store}; side files (times, poses, imu.csv, manifest; no scans) in {folder}")
+    return folder
+
+
+def _check_store_disk(sim, store: Path, spec, image_dtype: str) -> None:
+    import shutil
+
+    per_image = int(np.prod(spec.shape)) * np.dtype(image_dtype).itemsize
+    imu_rows = sum(d.instruments.t.size for d in sim.drives)
+    need = sim.n_frames * per_image + imu_rows * 50  # images + imu.csv (~50 bytes a row)
+    free = shutil.disk_usage(_existing_parent(store)).free
+    console.print(f"about {need / 1e6:.0f} MB will be written into the store ({free / 1e9:.0f} GB free)")
+    if need > free:
+        raise fail(f"{store}: needs about {need / 1e6:.0f} MB but only {free / 1e6:.0f} MB are free")
+
+
+def _existing_parent(path: Path) -> Path:
+    probe = path
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    return probe
 
 
 def _check_disk(sim, out: Path, pcap: bool) -> None:
@@ -75,22 +154,17 @@ def _check_disk(sim, out: Path, pcap: bool) -> None:
 
     rays = sim.sensor.points_per_revolution
     need = sim.n_frames * rays * 16 * (1.6 if pcap else 1.0)  # float32 x4 per return (+ packets)
-    probe = out
-    while not probe.exists() and probe != probe.parent:
-        probe = probe.parent
-    free = shutil.disk_usage(probe).free
+    free = shutil.disk_usage(_existing_parent(out)).free
     console.print(f"about {need / 1e9:.1f} GB of scans will be written ({free / 1e9:.0f} GB free)")
     if need > free:
         raise fail(f"{out}: needs about {need / 1e9:.1f} GB but only {free / 1e9:.1f} GB are free; "
-                   "stream long drives into the dataset store instead (lidarodom.sim.iter_frames)")
+                   "stream long drives into the dataset store instead (--store STORE)")
 
 
 def _write_with_progress(sim, out: Path, pcap: bool) -> None:
     from lidarodom.sim import write_kitti_dataset
 
-    columns = (TextColumn("[bold]simulating"), BarColumn(), MofNCompleteColumn(),
-               TextColumn("{task.fields[fps]:.0f} frames/s"), TimeRemainingColumn())
-    with Progress(*columns, console=console, transient=False) as progress:
+    with _progress_bar() as progress:
         task = progress.add_task("frames", total=sim.n_frames, fps=0.0)
         t0 = time.perf_counter()
 

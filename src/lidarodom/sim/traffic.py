@@ -4,9 +4,11 @@ Other cars random-walk the streets of their area with their own speed
 profiles (so the ego meets cars ahead, oncoming on two-way streets and
 crossing at intersections); they do not react to the ego, which is why the
 ones within a few metres of the sensor are not drawn.  When the ego stops
-behind traffic, a car is placed ahead of it on its own path, stops with it
-and drives off first.  Pedestrians walk up and down sidewalks or across
-streets.  Everything is posed at the middle of each sweep and cast as a
+behind traffic, a car stands ahead of it on its own path (a queue at a light:
+the ego sees it from out of range as it approaches, and stops 7 m behind it,
+centre to centre), moves off a second before the ego and draws away until it
+is out of range again, so it never pops in or out in view.  Pedestrians walk
+up and down sidewalks or across streets.  Everything is posed at the middle of each sweep and cast as a
 small per-scan Embree scene.
 """
 
@@ -43,6 +45,11 @@ _PULL_OUT_ACCEL = 1.5  # m/s^2
 _PULL_OUT_SPEED = 8.0  # m/s
 _PULL_OUT_M = 12.0  # length of the manoeuvre from the kerb into the lane
 _GONE_AFTER_M = 150.0  # drawn until this far from its parking space
+_LEAD_GAP_M = 7.0  # centre to centre behind a standing lead car: ~2.5 m bumper to bumper
+_LEAD_HEAD_START_S = 1.0  # the lead car moves off this long before the ego
+_LEAD_ACCEL = 2.0  # m/s^2
+_LEAD_SPEED = 15.0  # m/s: a little above the ego's 50 km/h, so it draws away
+_LEAD_WATCH_S = 120.0  # how long after the stop the lead car may stay in range
 
 
 class Traffic:
@@ -82,6 +89,7 @@ class Traffic:
         self._ped_speed, self._ped_phase = table[:, 4], table[:, 5]
         self._ped_len = np.maximum(np.linalg.norm(self._ped_p1 - self._ped_p0, axis=1), 1e-3)
         self._ped_yaw = np.arctan2(*(self._ped_p1 - self._ped_p0).T[::-1])
+        self._leads = [self._plan_lead(*stop) for stop in ego.traffic_stops] if cfg.lead_cars else []
 
     def prepare(self, times: np.ndarray) -> None:
         """Pose every car at these times in one go (the mid-sweep times of the drive's frames)."""
@@ -117,15 +125,45 @@ class Traffic:
         keep = d < _GONE_AFTER_M
         return np.c_[x, y, h + np.arctan(slope)][keep]
 
-    def _lead_car(self, t: float):
-        """(x, y, yaw) of the car ahead while the ego waits behind it, else None."""
-        for s_stop, t0, t1 in self.ego.traffic_stops:
-            if t0 - 8.0 <= t <= t1 + 10.0:
-                st = self.ego.sample(np.array([t]))
-                s = st["s"][0] + 7.0 + 1.5 * st["speed"][0] + (1.5 * (t - t1) ** 2 if t > t1 else 0.0)
-                pose = self.ego.state_at_s(np.array([s]))
-                return pose["x"][0], pose["y"][0], pose["yaw"][0]
-        return None
+    def _lead_s(self, s_stand: float, t_go: float, t: np.ndarray) -> np.ndarray:
+        """Arc length (on the ego's path) of a lead car standing at ``s_stand`` until ``t_go``."""
+        tau = np.maximum(np.asarray(t, float) - t_go, 0.0)
+        t_acc = _LEAD_SPEED / _LEAD_ACCEL
+        d = np.where(tau < t_acc, 0.5 * _LEAD_ACCEL * tau**2, _LEAD_SPEED * (tau - 0.5 * t_acc))
+        # Never closer than the standing gap, whatever the ego does after the stop.
+        return np.maximum(s_stand + d, self.ego.sample(t)["s"] + _LEAD_GAP_M)
+
+    def _plan_lead(self, s_stop: float, t0: float, t1: float) -> tuple[float, float, float, float]:
+        """(s where it stands, time it moves off, first and last time drawn) for one traffic stop.
+
+        It is drawn from the last moment before the stop at which it was out of range
+        until the first moment after it at which it is out of range again (or leaves the
+        path), so the ego never sees it appear or vanish.
+        """
+        s_stand, t_go = s_stop + _LEAD_GAP_M, t1 - _LEAD_HEAD_START_S
+        radius = self.cfg.draw_radius_m
+        spot = self.ego.state_at_s(np.array([s_stand]))
+        before = np.arange(t0, float(self.ego.t[0]) - 0.5, -0.5)
+        ego = self.ego.sample(before)
+        far = np.hypot(ego["x"] - spot["x"][0], ego["y"] - spot["y"][0]) >= radius
+        t_first = float(before[np.argmax(far)]) if far.any() else -np.inf
+        after = t1 + np.arange(0.0, _LEAD_WATCH_S, 0.5)
+        s_lead = self._lead_s(s_stand, t_go, after)
+        lead, ego = self.ego.state_at_s(s_lead), self.ego.sample(after)
+        gone = (np.hypot(lead["x"] - ego["x"], lead["y"] - ego["y"]) >= radius) | (s_lead >= self.ego.length)
+        t_last = float(after[np.argmax(gone)]) if gone.any() else float(after[-1])
+        return s_stand, t_go, t_first, t_last
+
+    def _lead_cars(self, t: float) -> list[tuple[float, float, float]]:
+        """(x, y, yaw) of each car ahead of a traffic stop that is in range at time t."""
+        poses = []
+        for s_stand, t_go, t_first, t_last in self._leads:
+            if t_first <= t <= t_last:
+                s = self._lead_s(s_stand, t_go, np.array([t]))
+                if s[0] < self.ego.length:
+                    pose = self.ego.state_at_s(s)
+                    poses.append((pose["x"][0], pose["y"][0], pose["yaw"][0]))
+        return poses
 
     def boxes_at(self, t: float, sensor_xy: np.ndarray):
         """Boxes (centres, sizes, yaws, material ids) of everything near the sensor at time t."""
@@ -149,10 +187,8 @@ class Traffic:
             car(poses[k, 0], poses[k, 1], poses[k, 2], length, width, dark)
         for x, y, yaw in self._leaving_cars(t):
             car(x, y, yaw, 4.4, 1.8, True)
-        if self.cfg.lead_cars:
-            lead = self._lead_car(t)
-            if lead is not None:
-                car(*lead, 4.5, 1.8, False)
+        for lead in self._lead_cars(t):
+            car(*lead, 4.5, 1.8, False)
         u = (self._ped_phase + self._ped_speed * t / self._ped_len) % 2.0
         u = np.where(u < 1.0, u, 2.0 - u)  # up and down the path
         xy = self._ped_p0 + (self._ped_p1 - self._ped_p0) * u[:, None]

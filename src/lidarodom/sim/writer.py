@@ -12,10 +12,16 @@
 
 Poses are those of cam0, as in KITTI, so that the usual conversion
 ``T_lidar = inv(Tr) @ P @ Tr`` recovers the LiDAR poses.
+
+With ``scans=False`` everything but the scans is written (a drive streamed into
+the dataset store keeps these side files: ``lidarodom.sim.to_store``).  Each
+sequence's ``fingerprint`` in the manifest hashes its poses, the town and its
+first scan, so a later re-simulation can tell whether it reproduces the drive.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 import os
@@ -28,7 +34,7 @@ from lidarodom.geometry import invert_transforms, kitti_line_to_transform
 from lidarodom.sim.simulate import Drive, SimFrame, Simulation
 from lidarodom.sources.kitti import write_kitti_bin
 
-__all__ = ["KITTI_P_04_10", "KITTI_TR_04_10", "drive_summary", "write_kitti_dataset"]
+__all__ = ["KITTI_P_04_10", "KITTI_TR_04_10", "drive_fingerprint", "drive_summary", "write_kitti_dataset"]
 
 log = logging.getLogger(__name__)
 
@@ -80,6 +86,20 @@ def drive_summary(drive: Drive) -> dict:
     }
 
 
+def drive_fingerprint(sim: Simulation, index: int) -> str:
+    """A hash of drive ``index``: its sensor poses, the town's geometry and its first scan.
+
+    Re-simulating the same configuration with the same simulator code gives the same
+    fingerprint; a changed route planner, town or sensor model gives another one.
+    """
+    drive = sim.drives[index]
+    h = hashlib.sha1()
+    h.update(np.round(drive.T_world_lidar, 6).tobytes())
+    h.update(np.round(sim.world.vertices, 4).astype(np.float64).tobytes())
+    h.update(np.round(sim.render(index, 0).points.astype(np.float64), 4).tobytes())
+    return h.hexdigest()[:16]
+
+
 def _area_segments(areas: np.ndarray) -> list[dict]:
     """Runs of frames in one area: [{"area": "A", "first": 0, "last": 424}, ...]."""
     change = np.flatnonzero(areas[1:] != areas[:-1]) + 1
@@ -99,12 +119,24 @@ def _write_sequence_files(seq_dir: Path, pose_file: Path, drive: Drive) -> None:
     _write_text(seq_dir / "imu.csv", "".join(lines))
 
 
-def _write_drive(sim: Simulation, index: int, out: Path, pcap: bool,
+def _write_drive(sim: Simulation, index: int, out: Path, pcap: bool, scans: bool,
                  on_frame: Callable[[SimFrame], None] | None) -> dict:
     """Render and write one drive (one sequence); returns its manifest entry."""
     drive = sim.drives[index]
     seq = drive.config.sequence
     seq_dir = out / "dataset" / "sequences" / seq
+    seq_dir.mkdir(parents=True, exist_ok=True)
+    if scans:
+        _write_scans(sim, index, seq_dir, pcap, on_frame)
+    _write_sequence_files(seq_dir, out / "dataset" / "poses" / f"{seq}.txt", drive)
+    return {"sequence": seq, "role": drive.config.role, **drive_summary(drive),
+            "area_segments": _area_segments(drive.frame_areas),
+            "frame_areas": "".join(drive.frame_areas.tolist()),
+            "fingerprint": drive_fingerprint(sim, index)}
+
+
+def _write_scans(sim: Simulation, index: int, seq_dir: Path, pcap: bool,
+                 on_frame: Callable[[SimFrame], None] | None) -> None:
     (seq_dir / "velodyne").mkdir(parents=True, exist_ok=True)
     pcap_writer = None
     if pcap:
@@ -121,39 +153,41 @@ def _write_drive(sim: Simulation, index: int, out: Path, pcap: bool,
     finally:
         if pcap_writer is not None:
             pcap_writer.close()
+    n_frames = sim.drives[index].config.n_frames
     for stale in (seq_dir / "velodyne").glob("*.bin"):  # left over from a longer earlier run
-        if not stale.stem.isdigit() or int(stale.stem) >= drive.config.n_frames:
+        if not stale.stem.isdigit() or int(stale.stem) >= n_frames:
             stale.unlink()
-    _write_sequence_files(seq_dir, out / "dataset" / "poses" / f"{seq}.txt", drive)
-    return {"sequence": seq, "role": drive.config.role, **drive_summary(drive),
-            "area_segments": _area_segments(drive.frame_areas),
-            "frame_areas": "".join(drive.frame_areas.tolist())}
 
 
-def write_kitti_dataset(sim: Simulation, out: str | os.PathLike, *, pcap: bool = False,
+def write_kitti_dataset(sim: Simulation, out: str | os.PathLike, *, pcap: bool = False, scans: bool = True,
                         on_frame: Callable[[SimFrame], None] | None = None) -> dict:
     """Simulate every frame and write the dataset under ``out``; returns the manifest.
 
     ``on_frame(frame)`` is called after each frame is written (progress bars).
+    ``scans=False`` writes times, calib, poses, imu.csv and the manifest only (no
+    rendering): the side files of a drive streamed into the dataset store.
     """
     out = Path(out)
     manifest_path = out / "manifest.json"
     if manifest_path.exists():
         manifest_path.unlink()  # a re-run must not look complete until it is
+    if pcap and not scans:
+        raise ValueError("pcap=True needs the scans (scans=True)")
     if pcap and sim.sensor.n_beams != 16:
         raise ValueError(f"--pcap needs the VLP-16 (16 beams), not {sim.sensor.name}")
     (out / "dataset" / "poses").mkdir(parents=True, exist_ok=True)
-    sequences = [_write_drive(sim, i, out, pcap, on_frame) for i in range(len(sim.drives))]
+    sequences = [_write_drive(sim, i, out, pcap, scans, on_frame) for i in range(len(sim.drives))]
     manifest = {
         "format": "kitti_odometry", "generator": "lidarodom.sim", "seed": sim.config.seed,
         "preset": sim.config.preset, "sensor": sim.sensor.name,
         "scan_time": "end of sweep", "sweep_period_s": 1.0 / sim.sensor.rotation_hz,
         "motion_distortion": sim.config.lidar.motion_distortion,
+        "scans": "velodyne/*.bin" if scans else "none (streamed into a dataset store)",
         "imu_columns": ["t", "speed", "yaw_rate", "speed_true", "yaw_rate_true"],
         "town_triangles": int(sim.world.n_triangles),
         "sequences": sequences,
         "config": sim.config.model_dump(mode="json"),
     }
     _write_text(manifest_path, json.dumps(manifest, indent=1))
-    log.info("wrote %d frames to %s", sim.n_frames, out)
+    log.info("wrote %d frames%s to %s", sim.n_frames, "" if scans else " (side files only, no scans)", out)
     return manifest

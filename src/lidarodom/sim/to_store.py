@@ -1,0 +1,182 @@
+"""Stream simulated drives straight into the dataset store: no scans on disk.
+
+Next to its sequences, a streamed store keeps the simulation's side files, the
+KITTI layout without the scans (a few MB)::
+
+    STORE/simulations/<preset>-seed<N>-<sensor>-<hash>/manifest.json
+    STORE/simulations/<...>/dataset/sequences/NN/{times.txt, calib.txt, imu.csv}
+    STORE/simulations/<...>/dataset/poses/NN.txt
+
+Each drive is a :class:`SimSequence` that reads those files as the KITTI reader
+reads a simulated folder (times from ``times.txt``; labels from ``imu.csv``, the
+measured columns or with ``labels="imu-true"`` the true ones; role and per-frame
+areas from the manifest) and renders its scans on demand.  So a streamed store
+equals the store built from the same simulation written in KITTI layout (images,
+times, frame numbers, labels, label source, areas, roles, names); only the
+sequences' ``format`` (``sim``) and ``path`` (the side-file folder) differ.
+
+Whoever needs the scans again (KISS-ICP) gets them from :func:`open_sim`, which
+re-simulates the drive from the manifest's configuration and refuses when that
+would not reproduce it (another simulator version: the fingerprint differs).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from lidarodom.image import ImageSpec
+from lidarodom.sources.base import Sequence, SourceError, TransitionLabels, check_times
+from lidarodom.sources.streams import read_gt_csv
+
+__all__ = ["SimSequence", "open_sim", "side_files_folder", "stream_to_store"]
+
+log = logging.getLogger(__name__)
+LABEL_CHOICES = ("auto", "imu", "imu-true")
+
+
+class SimSequence(Sequence):
+    """Drive ``index`` of a simulation: side files read from ``seq_dir``, scans rendered when asked."""
+
+    format = "sim"
+
+    def __init__(self, sim, index: int, seq_dir: str | os.PathLike, manifest: dict, *, labels: str = "imu") -> None:
+        super().__init__()
+        if labels not in LABEL_CHOICES:
+            raise SourceError(f"{seq_dir}: labels must be one of {', '.join(LABEL_CHOICES)}, not {labels!r}")
+        self._sim, self._index = sim, index
+        self.path = Path(seq_dir)
+        self.name = sim.drives[index].config.sequence
+        times_path = self.path / "times.txt"
+        self.times = check_times(np.loadtxt(times_path, dtype=np.float64, ndmin=1), where=str(times_path))
+        self.frame_numbers = np.arange(len(self.times), dtype=np.int64)
+        entry = _manifest_entry(manifest, self.name, where=self.path)
+        self.role = str(entry.get("role", ""))
+        self.areas = np.array(list(entry["frame_areas"]))
+        if len(self.areas) != len(self.times):
+            raise SourceError(f"{self.path}: {len(self.areas)} area tags for {len(self.times)} frames")
+        self.label_mode = "imu" if labels == "auto" else labels
+        suffix = "_true" if self.label_mode == "imu-true" else ""
+        self.stream = read_gt_csv(self.path / "imu.csv", source=self.label_mode,
+                                  columns=("speed" + suffix, "yaw_rate" + suffix))
+
+    def read_points(self, i: int) -> np.ndarray:
+        return self._sim.render(self._index, int(self.frame_numbers[i])).points
+
+    def labels(self, kept: np.ndarray) -> TransitionLabels:
+        return self.stream.labels_for(self.times[np.asarray(kept, dtype=np.int64)])
+
+    def key_options(self) -> dict:
+        return {"labels": self.label_mode}
+
+    def tags(self) -> dict:
+        return {**super().tags(), "label_source_file": str(self.path / "imu.csv")}
+
+
+def _manifest_entry(manifest: dict, name: str, *, where: Path) -> dict:
+    for entry in manifest.get("sequences", []):
+        if entry.get("sequence") == name:
+            return entry
+    raise SourceError(f"{where}: the simulation manifest lists no sequence {name!r}")
+
+
+def _find_manifest(path: Path) -> Path:
+    for folder in [path, *list(path.parents)[:4]]:
+        if (folder / "manifest.json").is_file():
+            return folder / "manifest.json"
+    raise SourceError(f"{path}: no manifest.json here or above; not the side files of a simulation")
+
+
+def open_sim(path: str | os.PathLike, *, labels: str = "auto", sequences: list[str] | None = None) -> list[SimSequence]:
+    """Re-simulate the drives whose side files are at ``path`` (their folder or one sequence folder).
+
+    Builds the town and plans the drives again from the manifest's configuration
+    (seconds; ~10 s for the paper preset), then checks each drive's fingerprint:
+    a simulator that would render other scans raises :class:`SourceError`.
+    """
+    from lidarodom.sim.simulate import SimConfig, Simulation
+    from lidarodom.sim.writer import drive_fingerprint
+
+    path = Path(path)
+    manifest_path = _find_manifest(path)
+    root = manifest_path.parent
+    try:
+        manifest = json.loads(manifest_path.read_text())
+        sim = Simulation(SimConfig(**manifest["config"]))
+    except (ValueError, KeyError) as exc:
+        raise SourceError(f"{manifest_path}: not a simulation manifest this lidarodom can replay ({exc})") from None
+    wanted = set(sequences or [])
+    if path != root and path.parent.name == "sequences":
+        wanted.add(path.name)
+    out = []
+    for i, drive in enumerate(sim.drives):
+        name = drive.config.sequence
+        if wanted and name not in wanted:
+            continue
+        entry = _manifest_entry(manifest, name, where=manifest_path)
+        if entry.get("fingerprint") != drive_fingerprint(sim, i):
+            raise SourceError(
+                f"{manifest_path}: sequence {name}: re-simulating does not reproduce the stored drive (the "
+                "simulator changed since it was streamed), so its raw scans cannot be recovered; simulate it "
+                "again in KITTI layout (lidarodom simulate --out) for baselines that need raw scans")
+        out.append(SimSequence(sim, i, root / "dataset" / "sequences" / name, manifest, labels=labels))
+    if not out:
+        raise SourceError(f"{root}: none of the sequences {sorted(wanted)} is in the simulation")
+    return out
+
+
+def _config_hash(sim) -> str:
+    blob = json.dumps(sim.config.model_dump(mode="json"), sort_keys=True)
+    return hashlib.sha1(blob.encode()).hexdigest()[:8]
+
+
+def side_files_folder(store: str | os.PathLike, sim) -> Path:
+    """Where a simulation's side files go inside ``store`` (one folder per configuration)."""
+    cfg = sim.config
+    return Path(store) / "simulations" / f"{cfg.preset}-seed{cfg.seed}-{cfg.sensor}-{_config_hash(sim)}"
+
+
+def _write_side_files(sim, folder: Path) -> dict:
+    """Write the side files unless the same simulation already wrote them; returns the manifest."""
+    from lidarodom.sim.writer import drive_fingerprint, write_kitti_dataset
+
+    existing = folder / "manifest.json"
+    if existing.is_file():
+        manifest = json.loads(existing.read_text())
+        stored = {e["sequence"]: e.get("fingerprint") for e in manifest.get("sequences", [])}
+        now = {d.config.sequence: drive_fingerprint(sim, i) for i, d in enumerate(sim.drives)}
+        if stored == now:
+            return manifest
+        raise ValueError(f"{folder}: holds a streamed simulation of the same configuration by another "
+                         "simulator version (fingerprints differ); stream into another store")
+    return write_kitti_dataset(sim, folder, scans=False)
+
+
+def stream_to_store(sim, store: str | os.PathLike, *, spec: ImageSpec = ImageSpec(), image_dtype: str = "float16",
+                    labels: str = "imu", on_progress: Callable[[str, int, int], None] | None = None):
+    """Render every drive of ``sim`` straight into the store at ``store``; returns (side folder, reports).
+
+    Appendable and idempotent like ``lidarodom build``: drives already streamed with
+    the same configuration, labels and spec are reported as ``already in store``.
+    ``on_progress(sequence, done, total)`` is called every chunk of frames.
+    """
+    from lidarodom.build import build_store
+    from lidarodom.store import StoreWriter
+
+    StoreWriter(store, spec=spec, image_dtype=image_dtype).close()  # spec/dtype mismatch: fail before writing
+    folder = side_files_folder(store, sim)
+    manifest = _write_side_files(sim, folder)
+    sequences = [SimSequence(sim, i, folder / "dataset" / "sequences" / d.config.sequence, manifest, labels=labels)
+                 for i, d in enumerate(sim.drives)]
+    # One worker: rendering is the cost (~20 ms a frame against <1 ms for the image) and
+    # the simulation is not known to be thread-safe; strict: a failed render is an error.
+    reports = build_store(sequences, store, spec=spec, image_dtype=image_dtype, workers=1, strict=True,
+                          on_progress=on_progress)
+    log.info("streamed %d frames into %s", sim.n_frames, store)
+    return folder, reports
