@@ -107,16 +107,11 @@ def test_cli_refuses_contradictory_outputs(tmp_path):
     assert not (tmp_path / "s").exists()
 
 
-def test_kiss_icp_gets_the_raw_scans_once_format_sim_is_registered(both_stores, tiny_out, monkeypatch):
-    """The evaluate baselines re-read scans with open_source(path, format); with `sim` registered they come back."""
-    import lidarodom.sources as sources
+def test_kiss_icp_gets_the_raw_scans_of_a_streamed_store(both_stores, tiny_out):
+    """The evaluate baselines re-read scans with open_source(path, format="sim"): they are re-simulated."""
     from lidarodom.evaluate.baseline_runs import _scans_of
 
     _, streamed, _, _ = both_stores
-    if "sim" not in sources.FORMATS:
-        with pytest.raises(SourceError, match="unknown format 'sim'"):
-            _scans_of(streamed, "00")
-        monkeypatch.setitem(sources.FORMATS, "sim", ("lidarodom.sim.to_store", "open_sim", ("labels", "sequences")))
     scans, times, frames = _scans_of(streamed, "00")
     kitti_dir, _ = tiny_out
     np.testing.assert_array_equal(times, streamed.sequence("00").times)

@@ -23,6 +23,7 @@ FORMATS: dict[str, tuple[str, str, tuple[str, ...]]] = {
     "pcap": ("lidarodom.sources.pcap", "open_pcap", ("gt", "model", "clock", "gt_time_offset_s")),
     "rosbag": ("lidarodom.sources.rosbag", "open_rosbag", ("scan_topic", "gt_topic", "yaw_topic", "model")),
     "pcd": ("lidarodom.sources.pcd", "open_pcd", ("times", "gt")),
+    "sim": ("lidarodom.sim.to_store", "open_sim", ("labels", "sequences")),  # re-simulates a streamed store's scans
 }
 
 
