@@ -190,3 +190,14 @@ def test_the_torch_backend_on_cuda_matches_the_cpu(model, scans):
     np.testing.assert_allclose(gpu.predict_batch(torch.from_numpy(pairs)), cpu, rtol=1e-3, atol=1e-5)
     stream = [e for e in gpu.predict_scans(scans, [0.1 * k for k in range(5)]) if e]
     np.testing.assert_allclose([[e.speed, e.yaw_rate] for e in stream], cpu, rtol=1e-3, atol=1e-5)
+
+
+def test_speed_is_never_negative(model, scans):
+    # A mean far below zero makes the raw regression negative; the odometer's speed is not.
+    p = Predictor(model, spec=PAPER_SPEC, target_mean=[-50.0, 0.01], target_std=STD)
+    pairs = np.stack([make_pair(make_image(scans[k + 1]), make_image(scans[k])) for k in range(4)])
+    out = p.predict_batch(pairs)
+    assert np.all(out[:, 0] == 0.0)
+    unclamped = Predictor(model, spec=PAPER_SPEC, target_mean=[50.0, 0.01], target_std=STD).predict_batch(pairs)
+    np.testing.assert_allclose(out[:, 1], unclamped[:, 1])  # the yaw rate is left alone
+    assert np.all(unclamped[:, 0] > 0)

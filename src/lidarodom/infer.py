@@ -227,11 +227,14 @@ class Predictor:
         return [self.update(points, stamp) for points, stamp in zip(scans, stamps)]
 
     def _predict_si(self, x: np.ndarray) -> np.ndarray:
-        """Contiguous float32 pairs -> (B, 2) float64 in SI, mirror-averaged when asked for."""
+        """Contiguous float32 pairs -> (B, 2) float64 in SI, mirror-averaged when asked for, speed >= 0."""
         out = self._to_si(self._run(x))
         if self.mirror:
             mirrored = self._to_si(self._run(np.ascontiguousarray(x[..., ::-1])))
             out = 0.5 * (out + mirrored * _MIRRORED)
+        # Speed is the odometer's magnitude: never below zero.  The regression can overshoot
+        # into negative values at a standstill; the nearest physical value is 0.
+        out[:, 0] = np.maximum(out[:, 0], 0.0)
         return out
 
     def _to_si(self, standardised: np.ndarray) -> np.ndarray:
