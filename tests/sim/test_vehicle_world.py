@@ -114,3 +114,23 @@ def test_the_a_to_b_drive_takes_its_share_of_a_and_never_turns_on_the_spot(seed)
     moving = st["speed"] > 0.3
     turning_radius = st["speed"][moving] / np.maximum(np.abs(st["yaw_rate"][moving]), 1e-9)
     assert turning_radius.min() > 4.5  # a passenger car turns no tighter than ~5 m
+
+
+def test_some_outer_streets_of_a_face_open_land_and_b_stays_as_it_was(town):
+    from lidarodom.sim.network import AreaConfig
+
+    closed = build_world(TownConfig(area_a=AreaConfig(open_outer_share=0.0)), seed=11)
+    net = town.network
+
+    def grass_in_a(world):
+        centroid_x = world.vertices[world.faces].mean(axis=1)[:, 0]
+        return np.sum((world.materials == MATERIAL_ID["grass"]) & (centroid_x < net.x_split - 60))
+
+    assert grass_in_a(town) >= grass_in_a(closed) + 12 * 4  # a grass verge (one box) on at least 4 street sides
+    assert town.n_triangles < closed.n_triangles  # fields instead of facades and parked cars
+
+    def grass_in_b(world):
+        centroid_x = world.vertices[world.faces].mean(axis=1)[:, 0]
+        return np.sum((world.materials == MATERIAL_ID["grass"]) & (centroid_x > net.xy[net.link_nodes[-1], 0] + 30))
+
+    assert grass_in_b(town) == grass_in_b(closed)  # B's outer streets still face more town

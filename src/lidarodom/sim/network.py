@@ -33,6 +33,8 @@ class AreaConfig(BaseModel):
     n_roundabouts: int = Field(2, ge=0)
     n_open_cells: int = Field(2, ge=0, description="squares (A) or parking lots (B)")
     style: str = Field("urban", pattern="^(urban|suburban)$")
+    open_outer_share: float = Field(0.0, ge=0, le=1, description="share of the outer street sides that face "
+                                    "open land (the town's edge) instead of more town")
 
 
 def _default_area_b() -> AreaConfig:
@@ -47,7 +49,9 @@ class TownConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    area_a: AreaConfig = Field(default_factory=AreaConfig)
+    # Area A ends in open land on some of its outer streets, so that a training drive
+    # there sees scenes with structure on one side only, as on the link road or in B's lots.
+    area_a: AreaConfig = Field(default_factory=lambda: AreaConfig(open_outer_share=0.4))
     area_b: AreaConfig = Field(default_factory=_default_area_b)
     link_length_m: float = Field(90.0, ge=40.0, description="open land between A and B")
 

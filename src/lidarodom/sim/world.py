@@ -241,7 +241,7 @@ def _street_side(mb, world, net, e, side, cell_kind, rng) -> None:
         return 24.0 if net.node_kind[node] == "roundabout" else hw + 8.0
 
     m0, m1 = margin(a), length - margin(b)
-    if net.edge_area[e] == "L":
+    if net.edge_area[e] == "L" or cell_kind == "edge":
         _open_land(mb, f, length, hw, side, rng)
         return
     if m1 - m0 > 6.0:
@@ -365,9 +365,13 @@ def build_world(cfg: TownConfig, seed: int) -> World:
             a, b = corners[i], corners[(i + 1) % 4]
             e = net.edge_between_any(a, b)
             side_kind[(e, 1 if net.edges[e] == (a, b) else -1)] = kind
+    edge_rng = np.random.default_rng([seed, 1])  # its own stream: the rest of the town stays as it was
+    open_share = {"A": cfg.area_a.open_outer_share, "B": cfg.area_b.open_outer_share, "L": 0.0}
     for e in range(len(net.edges)):
         for side in (1, -1):
             kind = side_kind.get((e, side), "outer")
+            if kind == "outer" and edge_rng.random() < open_share[net.edge_area[e]]:
+                kind = "edge"  # the town ends here: open land beyond this street
             if kind == "outer" and net.edge_area[e] != "L":
                 _outer_slab(mb, net, e, side)
             _street_side(mb, world, net, e, side, kind, rng)
