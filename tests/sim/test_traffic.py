@@ -90,3 +90,17 @@ def test_casting_moving_objects_only_in_their_azimuth_windows_loses_nothing(tiny
                             np.random.default_rng(k))
         hits_on_moving.append(int(np.sum(static_only.ranges_m != full.ranges_m)))
     assert max(hits_on_moving) > 10  # the check above did involve moving objects
+
+
+def test_a_pedestrian_in_the_ego_path_is_not_drawn_around_the_sensor(tiny_sim):
+    # Pedestrians do not step aside; one the car drives through would enclose an HDL-64E
+    # (1.73 m up, below a pedestrian's 1.78 m) and blank the whole scan.
+    traffic = tiny_sim.drives[0].traffic
+    t = 3.0
+    u = (traffic._ped_phase + traffic._ped_speed * t / traffic._ped_len) % 2.0
+    u = np.where(u < 1.0, u, 2.0 - u)
+    pedestrians = traffic._ped_p0 + (traffic._ped_p1 - traffic._ped_p0) * u[:, None]
+    sensor_xy = pedestrians[0] + np.array([0.1, 0.0])  # right where a pedestrian stands
+    centers, sizes, _, _ = traffic.boxes_at(t, sensor_xy)
+    near = np.hypot(centers[:, 0] - sensor_xy[0], centers[:, 1] - sensor_xy[1])
+    assert len(centers) and near.min() > traffic.cfg.min_distance_m

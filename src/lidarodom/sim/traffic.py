@@ -36,7 +36,7 @@ class TrafficConfig(BaseModel):
     pedestrians_area_b: int = Field(25, ge=0)
     lead_cars: bool = Field(True, description="a car ahead when the ego stops behind traffic")
     draw_radius_m: float = Field(100.0, gt=0)
-    min_distance_m: float = Field(4.0, ge=0, description="cars closer than this to the sensor are not drawn")
+    min_distance_m: float = Field(4.0, ge=0, description="cars and pedestrians closer than this to the sensor are not drawn")
 
 
 _OTHER_DRIVERS = DriveStyle(stop_probability=0.25, traffic_stops_per_km=0.0, turn_weight=1.0,
@@ -192,7 +192,10 @@ class Traffic:
         u = (self._ped_phase + self._ped_speed * t / self._ped_len) % 2.0
         u = np.where(u < 1.0, u, 2.0 - u)  # up and down the path
         xy = self._ped_p0 + (self._ped_p1 - self._ped_p0) * u[:, None]
-        near = np.sum((xy - sensor_xy) ** 2, axis=1) < r2_max
+        ped_d2 = np.sum((xy - sensor_xy) ** 2, axis=1)
+        # Pedestrians do not step aside either: one the ego drives through would enclose a
+        # sensor below 1.78 m (the HDL-64E's 1.73 m) and blank the whole scan.
+        near = (ped_d2 > r2_min) & (ped_d2 < r2_max)
         n = int(near.sum())
         centers = np.array(centers).reshape(-1, 3)
         ped_centers = np.c_[xy[near], np.full(n, 0.9)]
