@@ -201,3 +201,5 @@ def test_speed_is_never_negative(model, scans):
     unclamped = Predictor(model, spec=PAPER_SPEC, target_mean=[50.0, 0.01], target_std=STD).predict_batch(pairs)
     np.testing.assert_allclose(out[:, 1], unclamped[:, 1])  # the yaw rate is left alone
     assert np.all(unclamped[:, 0] > 0)
+    mirrored = Predictor(model, spec=PAPER_SPEC, target_mean=[-50.0, 0.01], target_std=STD, mirror=True)
+    assert np.all(mirrored.predict_batch(pairs)[:, 0] == 0.0)  # clamped after the mirror average

@@ -103,4 +103,4 @@ def test_a_pedestrian_in_the_ego_path_is_not_drawn_around_the_sensor(tiny_sim):
     sensor_xy = pedestrians[0] + np.array([0.1, 0.0])  # right where a pedestrian stands
     centers, sizes, _, _ = traffic.boxes_at(t, sensor_xy)
     near = np.hypot(centers[:, 0] - sensor_xy[0], centers[:, 1] - sensor_xy[1])
-    assert len(centers) and near.min() > traffic.cfg.min_distance_m
+    assert len(centers) and near.min() > traffic.cfg.pedestrian_min_distance_m

@@ -116,7 +116,7 @@ def test_the_a_to_b_drive_takes_its_share_of_a_and_never_turns_on_the_spot(seed)
     assert turning_radius.min() > 4.5  # a passenger car turns no tighter than ~5 m
 
 
-def test_some_outer_streets_of_a_face_open_land_and_b_stays_as_it_was(town):
+def test_some_outer_streets_of_a_face_open_land_and_b_has_none(town):
     from lidarodom.sim.network import AreaConfig
 
     closed = build_world(TownConfig(area_a=AreaConfig(open_outer_share=0.0)), seed=11)
@@ -133,4 +133,4 @@ def test_some_outer_streets_of_a_face_open_land_and_b_stays_as_it_was(town):
         centroid_x = world.vertices[world.faces].mean(axis=1)[:, 0]
         return np.sum((world.materials == MATERIAL_ID["grass"]) & (centroid_x > net.xy[net.link_nodes[-1], 0] + 30))
 
-    assert grass_in_b(town) == grass_in_b(closed)  # B's outer streets still face more town
+    assert grass_in_b(town) == grass_in_b(closed)  # B's outer streets still face more town (its details differ)

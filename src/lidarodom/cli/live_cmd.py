@@ -74,11 +74,11 @@ def live_command(
     from lidarodom.live.realtime import freeze_gc, set_realtime_priority
 
     try:
+        if realtime_priority:  # before the receiver starts its thread: threads inherit the policy
+            set_realtime_priority(realtime_priority)
         predictor = Predictor.load(model, backend=backend)
         pipeline = LivePipeline(predictor, sensor=sensor, cut_angle_deg=cut_angle)
         receiver = UdpReceiver(host, port)
-        if realtime_priority:
-            set_realtime_priority(realtime_priority)
     except (ImportError, ValueError, FileNotFoundError, OSError) as exc:
         raise fail(escape(str(exc))) from None  # rich would eat "[onnx]"
     stop = threading.Event()

@@ -145,10 +145,6 @@ def _walk_to_link(net: StreetNetwork, length_a_m: float, rng, turn: float) -> li
     return route[::-1]
 
 
-def _path_length(net: StreetNetwork, nodes: list[int]) -> float:
-    return float(np.sum(np.linalg.norm(np.diff(net.xy[nodes], axis=0), axis=1)))
-
-
 def _plan_route(world: World, cfg: DriveConfig, sim: SimConfig, index: int, record_s: float) -> tuple[Trajectory, float]:
     """A trajectory long enough to record ``record_s`` seconds, and the time recording starts.
 
@@ -174,7 +170,9 @@ def _plan_route(world: World, cfg: DriveConfig, sim: SimConfig, index: int, reco
         if traj.duration >= start + record_s:
             return traj, float(start)
         length *= 1.6
-    raise RuntimeError(f"could not plan a drive of {record_s:.0f} s for sequence {cfg.sequence}")
+    raise RuntimeError(f"could not plan a drive of {record_s:.0f} s for sequence {cfg.sequence} "
+                       f"(areas {cfg.areas}): the route stayed too short"
+                       + (" to reach B after its share of A" if cfg.areas == "AB" else ""))
 
 
 def plan_drive(world: World, cfg: DriveConfig, sim: SimConfig, index: int, sensor: SensorModel) -> Drive:

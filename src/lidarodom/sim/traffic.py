@@ -36,7 +36,9 @@ class TrafficConfig(BaseModel):
     pedestrians_area_b: int = Field(25, ge=0)
     lead_cars: bool = Field(True, description="a car ahead when the ego stops behind traffic")
     draw_radius_m: float = Field(100.0, gt=0)
-    min_distance_m: float = Field(4.0, ge=0, description="cars and pedestrians closer than this to the sensor are not drawn")
+    min_distance_m: float = Field(4.0, ge=0, description="cars closer than this to the sensor are not drawn")
+    pedestrian_min_distance_m: float = Field(
+        2.5, ge=0, description="pedestrians closer than this to the sensor (inside the ego car's body) are not drawn")
 
 
 _OTHER_DRIVERS = DriveStyle(stop_probability=0.25, traffic_stops_per_km=0.0, turn_weight=1.0,
@@ -194,8 +196,9 @@ class Traffic:
         xy = self._ped_p0 + (self._ped_p1 - self._ped_p0) * u[:, None]
         ped_d2 = np.sum((xy - sensor_xy) ** 2, axis=1)
         # Pedestrians do not step aside either: one the ego drives through would enclose a
-        # sensor below 1.78 m (the HDL-64E's 1.73 m) and blank the whole scan.
-        near = (ped_d2 > r2_min) & (ped_d2 < r2_max)
+        # sensor below 1.78 m (the HDL-64E's 1.73 m) and blank the whole scan.  Only those
+        # inside the car's body (half its length plus their own size) are hidden.
+        near = (ped_d2 > self.cfg.pedestrian_min_distance_m ** 2) & (ped_d2 < r2_max)
         n = int(near.sum())
         centers = np.array(centers).reshape(-1, 3)
         ped_centers = np.c_[xy[near], np.full(n, 0.9)]

@@ -365,7 +365,7 @@ def build_world(cfg: TownConfig, seed: int) -> World:
             a, b = corners[i], corners[(i + 1) % 4]
             e = net.edge_between_any(a, b)
             side_kind[(e, 1 if net.edges[e] == (a, b) else -1)] = kind
-    edge_rng = np.random.default_rng([seed, 1])  # its own stream: the rest of the town stays as it was
+    edge_rng = np.random.default_rng([seed, 1])  # its own stream for the choice (the sides drawn after differ)
     open_share = {"A": cfg.area_a.open_outer_share, "B": cfg.area_b.open_outer_share, "L": 0.0}
     for e in range(len(net.edges)):
         for side in (1, -1):

@@ -86,14 +86,19 @@ def drive_summary(drive: Drive) -> dict:
     }
 
 
+# Bump on any change of what the simulator renders that the poses, the town and the first
+# scan would not show (traffic, pedestrians, noise on later frames).
+SIM_VERSION = "2026-12-14.2 (pedestrians within 2.5 m of the sensor not drawn)"
+
+
 def drive_fingerprint(sim: Simulation, index: int) -> str:
-    """A hash of drive ``index``: its sensor poses, the town's geometry and its first scan.
+    """A hash of drive ``index``: :data:`SIM_VERSION`, its sensor poses, the town's geometry and its first scan.
 
     Re-simulating the same configuration with the same simulator code gives the same
     fingerprint; a changed route planner, town or sensor model gives another one.
     """
     drive = sim.drives[index]
-    h = hashlib.sha1()
+    h = hashlib.sha1(SIM_VERSION.encode())
     h.update(np.round(drive.T_world_lidar, 6).tobytes())
     h.update(np.round(sim.world.vertices, 4).astype(np.float64).tobytes())
     h.update(np.round(sim.render(index, 0).points.astype(np.float64), 4).tobytes())
