@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -193,6 +194,7 @@ def reverse_time(x: torch.Tensor, y: torch.Tensor, *, prob: float, rng: np.rando
         y[chosen, 1] *= -1
 
 
+@functools.lru_cache(maxsize=8)  # called for every training batch; the answer depends on the spec alone
 def open_ground_row_values(spec: ImageSpec, *, sensor: str) -> np.ndarray:
     """(H,) image value of each row when ``sensor`` sees nothing but flat, empty ground.
 
