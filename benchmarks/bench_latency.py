@@ -196,18 +196,11 @@ def measure_kiss_icp(scans: list[np.ndarray], rounds: int, *, priority: int | No
     return out.drop_first()  # the first frame has no map to register against
 
 
-def accuracy(model, spec, mean, std, store: Path | None, role: str, n_calibration: int,
-             keep_fp32: tuple[str, ...] | None = None) -> dict:
-    """int8 vs fp32 ONNX on held-out pairs: the difference, and (with a store) each one's error vs the labels."""
-    from lidarodom.export import (
-        compare_outputs,
-        export_onnx,
-        onnx_session,
-        quantize_int8,
-        run_onnx,
-        store_calibration_pairs,
-        synthetic_pairs,
-    )
+def accuracy(model, spec, mean, std, store: Path | None, role: str, n_calibration: int) -> dict:
+    """int8 vs fp32 ONNX on held-out pairs, as the Predictor delivers them (SI, speed >= 0):
+    the difference, and (with a store) each one's error vs the labels."""
+    from lidarodom.export import compare_outputs, store_calibration_pairs, synthetic_pairs
+    from lidarodom.infer import Predictor
 
     if store is not None:
         from lidarodom.dataset import PairDataset
@@ -221,78 +214,15 @@ def accuracy(model, spec, mean, std, store: Path | None, role: str, n_calibratio
         pairs, labels = synthetic_pairs(spec, 64, seed=99), None
         calibration = synthetic_pairs(spec, n_calibration, seed=1)
         source = f"{len(pairs)} synthetic street pairs"
-    graph = export_onnx(model, None, spec=spec, target_mean=mean, target_std=std)
-    int8 = quantize_int8(graph, calibration, **({} if keep_fp32 is None else {"keep_fp32": keep_fp32}))
-    s, m = np.asarray(std), np.asarray(mean)
-    fp32_out = np.concatenate([run_onnx(onnx_session(graph), pairs[a:a + 256]) for a in range(0, len(pairs), 256)])
-    int8_out = np.concatenate([run_onnx(onnx_session(int8), pairs[a:a + 256]) for a in range(0, len(pairs), 256)])
-    fp32_si, int8_si = fp32_out * s + m, int8_out * s + m
-    report = {"source": source, "diff": compare_outputs(fp32_si, int8_si, label_scale=s),
+    common = {"spec": spec, "target_mean": mean, "target_std": std}
+    fp32_si = Predictor(model, backend="onnx", **common).predict_batch(pairs)
+    int8_si = Predictor(model, backend="onnx-int8", calibration_pairs=calibration, **common).predict_batch(pairs)
+    report = {"source": source, "diff": compare_outputs(fp32_si, int8_si, label_scale=np.asarray(std)),
               "spread": (fp32_si.std(axis=0)).tolist()}
     if labels is not None:
         report["rms_fp32"] = np.sqrt(((fp32_si - labels) ** 2).mean(axis=0)).tolist()
         report["rms_int8"] = np.sqrt(((int8_si - labels) ** 2).mean(axis=0)).tolist()
     return report
-
-
-def live_sustained(seconds: float, onnx_path: Path, priority: int | None = None) -> dict:
-    """Replay ``seconds`` of a 10 Hz VLP-16 drive at rate 1.0 into a `lidarodom live` process; its counters.
-
-    With ``priority`` the live process runs under ``chrt -f PRIORITY`` (SCHED_FIFO), as on the vehicle.
-    """
-    sys.path.insert(0, str(ROOT / "tests" / "live"))
-    from vlp16_packets import drive_packets
-
-    from lidarodom.live import replay_datagrams
-
-    datagrams = drive_packets(seconds * 10 + 0.2, speed=10.0)
-    with tempfile.TemporaryDirectory(prefix="lidarodom-live-") as tmp:
-        tmp = Path(tmp)
-        port = 23000 + os.getpid() % 1000
-        chrt = [] if priority is None else ["chrt", "-f", str(priority)]
-        live = subprocess.Popen([*chrt, sys.executable, "-m", "lidarodom", "live", str(onnx_path), "--host", "127.0.0.1",
-                                 "--port", str(port), "--out", str(tmp / "est.jsonl"), "--summary",
-                                 str(tmp / "summary.json"), "--status-every", "0"],
-                                stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
-        while "listening on" not in (line := live.stderr.readline()) and line:
-            pass
-        stats = replay_datagrams(datagrams, port=port, rate=1.0)
-        time.sleep(0.5)
-        live.send_signal(signal.SIGINT)
-        live.wait(timeout=10)
-        live.stderr.close()
-        summary = json.loads((tmp / "summary.json").read_text())
-        lines = [json.loads(x) for x in (tmp / "est.jsonl").read_text().splitlines()]
-    lat = np.array([r["latency_ms"] for r in lines]) if lines else np.zeros(1)
-    return {"priority": priority, "seconds": stats.elapsed_s, "sent": stats.sent, "late_sends": stats.late,
-            "scans": summary["scans"]["scans"], "estimates": len(lines),
-            "rate_hz": summary["scans"]["scans"] / stats.elapsed_s, "dropped": summary["packets"]["dropped"],
-            "lost": summary["packets"]["lost"], "incomplete": summary["scans"]["incomplete_scans"],
-            "received": summary["packets"]["received"],
-            "latency_p50_ms": float(np.percentile(lat, 50)), "latency_p99_ms": float(np.percentile(lat, 99))}
-
-
-def _row(name: str, t: Timings, ref: float) -> str:
-    wall, cpu = np.asarray(t.wall) * 1e3, np.asarray(t.cpu) * 1e3
-    p50, p99 = np.percentile(wall, 50), np.percentile(wall, 99)
-    return (f"| {name} | {p50:.2f} | {p99:.2f} | {np.mean(wall):.2f} | {np.percentile(cpu, 50):.2f} | "
-            f"{np.percentile(cpu, 99):.2f} | {np.mean(t.preempted):.0%} | {ref * 1e3 / p50:.2f}x |")
-
-
-def print_latency(lat: dict[str, Timings], image_only: Timings, kiss: Timings | None, header: str) -> None:
-    ref = float(np.percentile(lat["torch"].wall, 50))
-    print(header)
-    print("| backend | p50 [ms] | p99 [ms] | mean [ms] | CPU p50 [ms] | CPU p99 [ms] | scans preempted | "
-          "speed-up vs PyTorch p50 |\n|---|---:|---:|---:|---:|---:|---:|---:|")
-    names = {"torch": "PyTorch fp32 (reference)", "onnx": "ONNX Runtime fp32", "onnx-int8": "ONNX Runtime int8 (fast path)",
-             INT8_NORMAL: "int8 at normal priority (SCHED_OTHER), same run"}
-    for name, timings in lat.items():
-        print(_row(names[name], timings, ref))
-    print(_row("(data image alone, warm cache)", image_only, ref))
-    if kiss is not None:
-        print(_row("KISS-ICP, per frame (same scans, full 360°)", kiss, ref))
-    else:
-        print("| KISS-ICP | not installed (extra `baseline`) | | | | | | |")
 
 
 def print_accuracy(acc: dict) -> None:
