@@ -2,7 +2,7 @@
 
     python benchmarks/bench_image.py            # prints a markdown table
 
-The reference (lidarodom._image_reference: np.minimum.at + per-row np.interp,
+The reference (lidarodom.image._reference: np.minimum.at + per-row np.interp,
 float64) is timed in the same run, so the ratio holds on a noisy machine.
 Scans: a synthetic VLP-16 revolution (28,800 points against a street of
 walls, parked cars and ground) and real HDL-64E scans from kitti_odom_mini
@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lidarodom._image_reference import make_image_reference
+from lidarodom.image._reference import make_image_reference
 from lidarodom.image import make_image
 from lidarodom.sensors import VLP16
 from lidarodom.sources.kitti import read_kitti_bin

@@ -110,7 +110,7 @@ def load_model(checkpoint: Path | None):
     if checkpoint is None:
         torch.manual_seed(0)
         return create_model("paper").eval(), PAPER_SPEC, [5.0, 0.0], [6.0, 0.44], "paper (random weights)"
-    from lidarodom.checkpoint import build_model, load_checkpoint
+    from lidarodom.models.checkpoint import build_model, load_checkpoint
 
     ckpt = load_checkpoint(checkpoint)
     return build_model(ckpt), ckpt.image_spec, ckpt.target_mean, ckpt.target_std, f"{ckpt.model_name} ({checkpoint})"
@@ -183,7 +183,7 @@ def measure_kiss_icp(scans: list[np.ndarray], rounds: int, *, priority: int | No
         return None
     out = Timings()
     for _ in range(rounds):
-        config = KISSConfig()  # as lidarodom.baselines.kiss_icp_motion configures it
+        config = KISSConfig()  # as lidarodom.evaluate.baselines.kiss_icp_motion configures it
         config.data.max_range, config.data.min_range, config.data.deskew = 100.0, 1.0, False
         config.mapping.voxel_size = 1.0  # KISS-ICP's rule: max_range / 100
         config.registration.max_num_threads = 1
@@ -200,10 +200,10 @@ def accuracy(model, spec, mean, std, store: Path | None, role: str, n_calibratio
     """int8 vs fp32 ONNX on held-out pairs, as the Predictor delivers them (SI, speed >= 0):
     the difference, and (with a store) each one's error vs the labels."""
     from lidarodom.export import compare_outputs, store_calibration_pairs, synthetic_pairs
-    from lidarodom.infer import Predictor
+    from lidarodom.inference.predictor import Predictor
 
     if store is not None:
-        from lidarodom.dataset import PairDataset
+        from lidarodom.data.dataset import PairDataset
 
         data = PairDataset(store, roles=[role], spec=spec)
         x, y = data.get_batch(np.arange(len(data)))
@@ -279,7 +279,7 @@ def main() -> None:
         store_calibration_pairs,
         synthetic_pairs,
     )
-    from lidarodom.infer import Predictor
+    from lidarodom.inference.predictor import Predictor
 
     core = pin_to_one_core(args.core)
     model, spec, mean, std, label = load_model(args.checkpoint)

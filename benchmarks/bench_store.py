@@ -48,7 +48,7 @@ def _symlinked_dataset(root: Path, scans: list[Path], n_frames: int, per_seq: in
 
 
 def bench_build(n_frames: int, workdir: Path) -> list[tuple[str, float, str]]:
-    from lidarodom.build import build_store
+    from lidarodom.data.build import build_store
     from lidarodom.image import make_image
     from lidarodom.sources import open_source
     from lidarodom.sources.kitti import read_kitti_bin
@@ -80,7 +80,7 @@ def bench_build(n_frames: int, workdir: Path) -> list[tuple[str, float, str]]:
 
 def _random_store(root: Path, n_frames: int, dtype: str) -> None:
     from lidarodom.image import ImageSpec
-    from lidarodom.store import StoreWriter
+    from lidarodom.data.store import StoreWriter
 
     rng = np.random.default_rng(0)
     per_seq = 5000
@@ -105,7 +105,7 @@ def bench_read(n_frames: int, workdir: Path, batch: int = 256) -> list[tuple[str
     import h5py
     import torch
 
-    from lidarodom.dataset import PairDataset
+    from lidarodom.data.dataset import PairDataset
 
     torch.set_num_threads(1)
     _random_store(workdir / "read", n_frames, "float16")

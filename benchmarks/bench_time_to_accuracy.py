@@ -23,8 +23,8 @@ import sys
 import tempfile
 from pathlib import Path
 
-from lidarodom.train import train
-from lidarodom.train_config import load_config
+from lidarodom.training.loop import train
+from lidarodom.training.config import load_config
 
 
 def _demo_store(workdir: Path) -> Path:

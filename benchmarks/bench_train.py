@@ -3,7 +3,7 @@
     python benchmarks/bench_train.py [--repeats 3] [--steps 12]     # prints a markdown table
 
 "plain" is the loop anyone would write first: torch's nn.LocalResponseNorm, fp32,
-batch 64, Adam, contiguous tensors.  "ours" is lidarodom.train's step for the same
+batch 64, Adam, contiguous tensors.  "ours" is lidarodom.training.loop's step for the same
 network (same parameters, same maths): the banded-matmul LRN, bf16 autocast on
 CPUs with AVX-512 BF16 and channels-last (fp16 AMP + channels-last on CUDA), batch 128.  The
 intermediate rows show what each change contributes.  Every configuration is timed
@@ -22,8 +22,8 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from lidarodom.models import create_model
-from lidarodom.runtime import cpu_supports_bf16
-from lidarodom.train_config import load_config
+from lidarodom.training.runtime import cpu_supports_bf16
+from lidarodom.training.config import load_config
 
 # name, model, batch size, LRN implementation, autocast dtype, channels_last
 CONFIGS = [

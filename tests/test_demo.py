@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from lidarodom.train_config import load_config
+from lidarodom.training.config import load_config
 
 pytest.importorskip("lidarodom.sim", reason="the simulator (lidarodom.sim) is not installed")
 

@@ -29,14 +29,14 @@ from pathlib import Path
 
 import numpy as np
 
-from lidarodom.dataset import PairDataset
+from lidarodom.data.dataset import PairDataset
 from lidarodom.evaluate import EvaluationResult, evaluate
-from lidarodom.infer import Predictor
+from lidarodom.inference.predictor import Predictor
 from lidarodom.io_utils import atomic_path, save_figure
-from lidarodom.metrics import PAPER_TEST_RMS, PAPER_TRAIN_RMS, motion_metrics, to_report_units
-from lidarodom.store import open_store
-from lidarodom.train import train
-from lidarodom.train_config import TrainConfig, load_config
+from lidarodom.evaluate.metrics import PAPER_TEST_RMS, PAPER_TRAIN_RMS, motion_metrics, to_report_units
+from lidarodom.data.store import open_store
+from lidarodom.training.loop import train
+from lidarodom.training.config import TrainConfig, load_config
 
 __all__ = ["DEMO_BASELINES", "DemoResult", "evaluate_test_drive", "plot_test_drive", "run_demo"]
 
@@ -85,7 +85,7 @@ def _simulate(sim_dir: Path, preset: str, seed: int, progress: ProgressFn | None
 
 
 def _build(sim_dir: Path, store_dir: Path, progress: ProgressFn | None) -> None:
-    from lidarodom.build import build_store
+    from lidarodom.data.build import build_store
     from lidarodom.sources.kitti import open_kitti
 
     sequences = open_kitti(sim_dir)

@@ -8,7 +8,7 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-__all__ = ["atomic_path", "save_figure"]
+__all__ = ["atomic_path", "atomic_write_bytes", "atomic_write_text", "save_figure"]
 
 
 @contextlib.contextmanager
@@ -25,6 +25,21 @@ def atomic_path(path: str | os.PathLike, *, suffix: str | None = None) -> Iterat
     finally:
         if tmp_path.exists():
             tmp_path.unlink()
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
+    """Write ``data`` to ``path`` through a temporary file and a rename; return the path."""
+    target = Path(path)
+    if target.is_dir():
+        raise IsADirectoryError(f"{target}: is a folder; give a file name")
+    with atomic_path(target) as tmp:
+        tmp.write_bytes(data)
+    return target
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` through a temporary file and a rename; return the path."""
+    return atomic_write_bytes(path, text.encode("utf-8"))
 
 
 def save_figure(fig, path: str | os.PathLike, *, dpi: int = 150) -> Path:

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from lidarodom.build import build_store
-from lidarodom.checkpoint import Checkpoint, save_checkpoint
+from lidarodom.data.build import build_store
+from lidarodom.models.checkpoint import Checkpoint, save_checkpoint
 from lidarodom.evaluate import evaluate
 from lidarodom.image import PAPER_SPEC
 from lidarodom.models import create_model
@@ -77,7 +77,7 @@ def test_evaluate_on_real_kitti_with_kiss_icp(kitti_mini, tmp_path):
 
 
 def test_evaluate_rejects_a_store_of_another_spec(sim_store, tmp_path):
-    from lidarodom.dataset import SpecMismatchError
+    from lidarodom.data.dataset import SpecMismatchError
 
     torch.manual_seed(0)
     kwargs = {"input_shape": (2, 16, 300), "width": 8, "fc": 32}

@@ -20,7 +20,7 @@ def make_predictor(backend: str = "torch"):
     import torch
 
     from lidarodom.image import PAPER_SPEC
-    from lidarodom.infer import Predictor
+    from lidarodom.inference.predictor import Predictor
     from lidarodom.models import create_model
 
     torch.manual_seed(0)

@@ -38,10 +38,10 @@ BETTER_THAN_MEAN = 0.5  # RMS at most half the mean predictor's
 @pytest.fixture(scope="module")
 def trained_drive(tmp_path_factory):
     """(checkpoint, pcap, sequence folder) of a network trained on one simulated drive."""
-    from lidarodom.build import build_store
+    from lidarodom.data.build import build_store
     from lidarodom.sources import open_source
-    from lidarodom.train import train
-    from lidarodom.train_config import TrainConfig
+    from lidarodom.training.loop import train
+    from lidarodom.training.config import TrainConfig
 
     root = tmp_path_factory.mktemp("e2e_truth")
     preset = sim.make_preset("tiny", seed=3)

@@ -10,7 +10,7 @@ import pytest
 from live_helpers import free_port, replay_into_live, start_live, stop_process
 from vlp16_packets import drive_packets, write_pcap
 
-from lidarodom.infer import Predictor
+from lidarodom.inference.predictor import Predictor
 
 pytest.importorskip("velodyne_decoder", reason="needs the 'pcap' extra (velodyne-decoder)")
 

@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from lidarodom.build import build_store
+from lidarodom.data.build import build_store
 from lidarodom.cli import app
 from lidarodom.image import get_spec
 from lidarodom.sim.to_store import open_sim, stream_to_store
 from lidarodom.sources import open_source
 from lidarodom.sources.base import SourceError
-from lidarodom.store import open_store
+from lidarodom.data.store import open_store
 
 SPEC = get_spec("paper")
 

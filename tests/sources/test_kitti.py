@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from _synthetic import expected_pose_labels, write_kitti_sequence, write_manifest
 
-from lidarodom.build import build_store
+from lidarodom.data.build import build_store
 from lidarodom.sources import SourceError, open_source
 from lidarodom.sources.kitti import open_kitti, read_kitti_bin, write_kitti_bin
-from lidarodom.store import open_store, valid_pairs
+from lidarodom.data.store import open_store, valid_pairs
 
 
 def test_kitti_mini_gives_63_pairs_matching_derived_gt(kitti_mini, tmp_path):

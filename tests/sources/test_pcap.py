@@ -7,7 +7,7 @@ import pytest
 
 from _synthetic import known_vlp16_scan
 
-from lidarodom.build import build_store
+from lidarodom.data.build import build_store
 from lidarodom.sources import SourceError, open_source
 
 pytest.importorskip("velodyne_decoder")

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from _synthetic import synthetic_scan
 
-from lidarodom.build import build_store
+from lidarodom.data.build import build_store
 from lidarodom.sources import SourceError, guess_format, open_source
 
 rosbags = pytest.importorskip("rosbags")

@@ -44,7 +44,7 @@ def build_command(
 
         lidarodom build ../shared/data/real/kitti_odom_mini --out kitti_mini.store
     """
-    from lidarodom.build import build_store
+    from lidarodom.data.build import build_store
     from lidarodom.image import get_spec
 
     if format not in FORMAT_CHOICES:

@@ -26,7 +26,7 @@ def evaluate_command(
 
         lidarodom evaluate runs/demo/best.pt demo_out/store --out report --baseline kiss-icp,kiss-icp-fov,constant,zero
     """
-    from lidarodom.checkpoint import CheckpointError
+    from lidarodom.models.checkpoint import CheckpointError
     from lidarodom.evaluate import evaluate
     from lidarodom.evaluate.report import headline_rows
 

@@ -31,7 +31,7 @@ def export_command(
     import numpy as np
 
     try:
-        from lidarodom.checkpoint import CheckpointError, build_model, load_checkpoint
+        from lidarodom.models.checkpoint import CheckpointError, build_model, load_checkpoint
         from lidarodom.export import (
             compare_outputs,
             export_onnx,

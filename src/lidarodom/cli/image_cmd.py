@@ -26,8 +26,8 @@ def image_command(
     """
     from lidarodom.image import get_spec, make_image
     from lidarodom.io_utils import atomic_path, save_figure
-    from lidarodom.plotting import plot_data_image
-    from lidarodom.scans import read_scan
+    from lidarodom.image.plot import plot_data_image
+    from lidarodom.sources.scan_file import read_scan
 
     try:
         image_spec = get_spec(spec)

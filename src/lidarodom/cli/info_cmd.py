@@ -23,7 +23,7 @@ def info_command(
 
         lidarodom info kitti_mini.store --json
     """
-    from lidarodom.store import open_store
+    from lidarodom.data.store import open_store
 
     try:
         info = open_store(store).info()

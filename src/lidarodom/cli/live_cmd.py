@@ -69,7 +69,7 @@ def live_command(
 
         lidarodom live paper.int8.onnx --port 2368 --out estimates.jsonl
     """
-    from lidarodom.infer import Predictor
+    from lidarodom.inference.predictor import Predictor
     from lidarodom.live import LivePipeline, UdpReceiver, estimate_record, run_live
     from lidarodom.live.realtime import freeze_gc, set_realtime_priority
 

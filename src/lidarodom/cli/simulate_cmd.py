@@ -98,7 +98,7 @@ def _stream_with_progress(sim, store: Path, spec_name: str, image_dtype: str, la
     """Stream into the store with a progress bar; returns the side-file folder."""
     from lidarodom.image import get_spec
     from lidarodom.sim.to_store import stream_to_store
-    from lidarodom.store import IMAGE_DTYPES
+    from lidarodom.data.store import IMAGE_DTYPES
 
     if image_dtype not in IMAGE_DTYPES:
         raise fail(f"--image-dtype must be one of {', '.join(IMAGE_DTYPES)}, not {image_dtype!r}")

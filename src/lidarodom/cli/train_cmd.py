@@ -13,7 +13,7 @@ from lidarodom.cli.app import app, console, fail
 
 
 class TrainProgress:
-    """A rich progress bar fed by :func:`lidarodom.train.train`'s progress events."""
+    """A rich progress bar fed by :func:`lidarodom.training.loop.train`'s progress events."""
 
     def __init__(self) -> None:
         self.bar = Progress(TextColumn("[bold]epoch {task.fields[epoch]}"), BarColumn(),
@@ -80,12 +80,12 @@ def train_command(
 
         lidarodom train store --out runs/paper --config paper --epochs 20
 
-        torchrun --nproc_per_node 2 -m lidarodom.train store --out runs/ddp
+        torchrun --nproc_per_node 2 -m lidarodom.training.loop store --out runs/ddp
     """
     from lidarodom.models import ModelError
-    from lidarodom.store import StoreError
-    from lidarodom.train import TrainError, train
-    from lidarodom.train_config import load_config
+    from lidarodom.data.store import StoreError
+    from lidarodom.training.loop import TrainError, train
+    from lidarodom.training.config import load_config
 
     if device not in ("auto", "cpu", "cuda"):
         raise fail(f"--device must be auto, cpu or cuda, not {device!r}")

@@ -1,5 +1,10 @@
-"""Evaluation: metrics like the paper's and beyond, baselines side by side, plots and a report."""
+"""Evaluation: metrics like the paper's and beyond, trajectories, baselines side by side, plots and a report."""
 
-from lidarodom.evaluate.run import EvaluationResult, evaluate, open_or_build_store
+from lidarodom._lazy import lazy_exports
 
-__all__ = ["EvaluationResult", "evaluate", "open_or_build_store"]
+_EXPORTS = {
+    "EvaluationResult": "lidarodom.evaluate.run", "evaluate": "lidarodom.evaluate.run",
+    "open_or_build_store": "lidarodom.evaluate.run",
+}
+__all__ = sorted(_EXPORTS)
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

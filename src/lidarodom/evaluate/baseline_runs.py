@@ -11,10 +11,10 @@ from collections.abc import Callable
 
 import numpy as np
 
-from lidarodom.baselines import constant_velocity, kiss_icp_motion, zero_motion
+from lidarodom.evaluate.baselines import constant_velocity, kiss_icp_motion, zero_motion
 from lidarodom.image import ImageSpec
 from lidarodom.sources import open_source
-from lidarodom.store import Store
+from lidarodom.data.store import Store
 
 __all__ = ["run_baselines"]
 

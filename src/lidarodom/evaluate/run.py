@@ -21,17 +21,17 @@ from pathlib import Path
 
 import numpy as np
 
-from lidarodom.checkpoint import load_checkpoint
-from lidarodom.dataset import PairDataset, check_spec
+from lidarodom.models.checkpoint import load_checkpoint
+from lidarodom.data.dataset import PairDataset, check_spec
 from lidarodom.evaluate import figures
 from lidarodom.evaluate.baseline_runs import run_baselines
 from lidarodom.evaluate.report import write_reports
 from lidarodom.evaluate.table import breakdown, write_predictions_csv
-from lidarodom.infer import Predictor
+from lidarodom.inference.predictor import Predictor
 from lidarodom.io_utils import atomic_path
-from lidarodom.metrics import PAPER_TEST_RMS
-from lidarodom.store import Store, open_store
-from lidarodom.trajectory import dead_reckon, endpoint_error, segment_drift
+from lidarodom.evaluate.metrics import PAPER_TEST_RMS
+from lidarodom.data.store import Store, open_store
+from lidarodom.evaluate.trajectory import dead_reckon, endpoint_error, segment_drift
 
 __all__ = ["EvaluationResult", "evaluate", "open_or_build_store"]
 
@@ -61,7 +61,7 @@ def open_or_build_store(data: str | os.PathLike, spec, out_dir: Path, *, fmt: st
         store = open_store(data)
         check_spec(spec, store)
         return store
-    from lidarodom.build import build_store
+    from lidarodom.data.build import build_store
     from lidarodom.sources import open_source
 
     build_store(open_source(data, fmt), out_dir / "store", spec=spec)

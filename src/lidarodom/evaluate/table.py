@@ -13,7 +13,7 @@ import os
 import numpy as np
 
 from lidarodom.io_utils import atomic_path
-from lidarodom.metrics import MPS_TO_KMH, RADS_TO_DEGS, motion_metrics, to_report_units
+from lidarodom.evaluate.metrics import MPS_TO_KMH, RADS_TO_DEGS, motion_metrics, to_report_units
 
 __all__ = ["SPEED_BANDS_KMH", "breakdown", "write_predictions_csv"]
 

@@ -1,6 +1,6 @@
 """Live Velodyne input: UDP receiver, packet gate, revolution assembly, pcap replay.
 
-    from lidarodom.infer import Predictor
+    from lidarodom.inference.predictor import Predictor
     from lidarodom.live import LivePipeline, UdpReceiver, run_live
 
     pipeline = LivePipeline(Predictor.load("model.int8.onnx"), sensor="vlp16")

@@ -21,8 +21,9 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from lidarodom.infer import Estimate, Predictor
+from lidarodom.inference.predictor import Estimate, Predictor
 from lidarodom.live.packets import PacketCounters, PacketGate, Verdict
+from lidarodom.optional import require
 
 __all__ = ["LiveEstimate", "LivePipeline", "ScanCounters", "estimate_record", "require_decoder", "run_live"]
 
@@ -33,11 +34,7 @@ _DECODER_MODELS = {"vlp16": "VLP16", "puck-hires": "PuckHiRes", "hdl32e": "HDL32
 
 def require_decoder():
     """The ``velodyne_decoder`` module, or ImportError with the install hint."""
-    try:
-        import velodyne_decoder
-    except ImportError as exc:
-        raise ImportError(f"live Velodyne input needs the 'pcap' extra: pip install 'lidarodom[pcap]' ({exc})") from None
-    return velodyne_decoder
+    return require("velodyne_decoder", extra="pcap", purpose="live Velodyne input needs the 'pcap' extra")
 
 
 @dataclass

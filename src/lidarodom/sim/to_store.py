@@ -166,8 +166,8 @@ def stream_to_store(sim, store: str | os.PathLike, *, spec: ImageSpec = ImageSpe
     the same configuration, labels and spec are reported as ``already in store``.
     ``on_progress(sequence, done, total)`` is called every chunk of frames.
     """
-    from lidarodom.build import build_store
-    from lidarodom.store import StoreWriter
+    from lidarodom.data.build import build_store
+    from lidarodom.data.store import StoreWriter
 
     StoreWriter(store, spec=spec, image_dtype=image_dtype).close()  # spec/dtype mismatch: fail before writing
     folder = side_files_folder(store, sim)

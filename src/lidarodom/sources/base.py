@@ -20,6 +20,8 @@ from pathlib import Path
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from lidarodom.optional import require
+
 __all__ = [
     "Frame",
     "TransitionLabels",
@@ -78,15 +80,8 @@ class LabelLimits(BaseModel):
 
 
 def require_extra(module: str, extra: str):
-    """Import an optional dependency or raise ImportError with the install hint."""
-    import importlib
-
-    try:
-        return importlib.import_module(module)
-    except ImportError as exc:  # pragma: no cover - depends on the environment
-        raise ImportError(
-            f"this source needs the optional package '{module}': pip install 'lidarodom[{extra}]'"
-        ) from exc
+    """Import an optional dependency of a source, or raise ImportError with the install hint."""
+    return require(module, extra=extra, purpose=f"this source needs the optional package '{module}'")
 
 
 def check_times(times: np.ndarray, *, where: str, frames: np.ndarray | None = None) -> np.ndarray:

@@ -1,0 +1,299 @@
+"""Build a store from sources: data images in a process pool, labels and writing in this process.
+
+Work is cut into chunks of frames (a long drive is parallel too); results come back
+in order, a bounded number in flight, so memory stays flat.  Per frame:
+
+- an unreadable scan (e.g. a truncated ``.bin``) is skipped with a warning and
+  counted (``strict=True`` raises instead, naming file and frame);
+- non-finite points are dropped and counted; a scan with no point left is skipped
+  as ``empty scan``;
+- labels are computed for the transitions between consecutive stored frames;
+  uncovered transitions are NaN (no pair), implausible ones raise.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import multiprocessing as mp
+from collections import Counter, deque
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from lidarodom.image import ImageSpec, make_image
+from lidarodom.sources.base import (LabelLimits, Sequence, SourceError, TransitionLabels, check_labels,
+                                    check_times, clean_points)
+from lidarodom.sources.streams import GroundTruthStream
+from lidarodom.data.store import StoreWriter, sequence_key, valid_pairs
+
+__all__ = ["SequenceReport", "build_store", "build_from_frames", "write_sequence"]
+
+log = logging.getLogger(__name__)
+CHUNK_FRAMES = 32
+
+
+@dataclass
+class SequenceReport:
+    """What happened to one sequence: the build summary's row."""
+
+    name: str
+    source: str
+    status: str = "built"  # built | already in store
+    frames: int = 0  # listed in the source
+    stored: int = 0
+    pairs: int = 0
+    skipped: Counter = field(default_factory=Counter)  # reason -> frames
+    nonfinite_points: int = 0
+    no_label: int = 0  # transitions without ground truth
+    label_source: str = ""
+    warnings: list[str] = field(default_factory=list)
+
+
+@dataclass
+class _Chunk:
+    images: np.ndarray  # (k, H, W) float32 of the kept frames
+    kept: np.ndarray  # indices into the sequence
+    skipped: Counter
+    nonfinite: int
+    warnings: list[str]
+
+
+def _image_of(seq: Sequence, i: int, spec: ImageSpec, strict: bool, chunk: _Chunk) -> np.ndarray | None:
+    where = seq.describe(i)
+    try:
+        raw = seq.read_points(i)
+        points, n_bad = clean_points(raw, where=where)
+    except (ValueError, OSError) as exc:
+        if strict:
+            raise SourceError(f"{where}: {exc}") from exc
+        chunk.skipped["unreadable scan"] += 1
+        chunk.warnings.append(f"{where}: skipped, {exc}")
+        return None
+    chunk.nonfinite += n_bad
+    if points.shape[0] == 0:
+        chunk.skipped["empty scan"] += 1
+        chunk.warnings.append(f"{where}: skipped, empty scan")
+        return None
+    return make_image(points, spec=spec)
+
+
+def _chunk_images(seq: Sequence, start: int, stop: int, spec: ImageSpec, strict: bool) -> _Chunk:
+    chunk = _Chunk(np.zeros((0, *spec.shape), np.float32), np.zeros(0, np.int64), Counter(), 0, [])
+    images, kept = [], []
+    for i in range(start, stop):
+        img = _image_of(seq, i, spec, strict, chunk)
+        if img is not None:
+            images.append(img)
+            kept.append(i)
+    if images:
+        chunk.images, chunk.kept = np.stack(images), np.array(kept, dtype=np.int64)
+    return chunk
+
+
+_WORKER: dict = {}
+
+
+def _init_worker(sequences: list[Sequence], spec: ImageSpec, strict: bool) -> None:
+    _WORKER.update(sequences=sequences, spec=spec, strict=strict)
+
+
+def _worker_chunk(k: int, start: int, stop: int) -> _Chunk:
+    return _chunk_images(_WORKER["sequences"][k], start, stop, _WORKER["spec"], _WORKER["strict"])
+
+
+class _InlineExecutor(Executor):
+    """Runs tasks when submitted: one worker, no processes (tests, tiny builds)."""
+
+    def submit(self, fn, *args, **kwargs) -> Future:
+        fut: Future = Future()
+        try:
+            fut.set_result(fn(*args, **kwargs))
+        except BaseException as exc:  # re-raised by result(), as a pool would
+            fut.set_exception(exc)
+        return fut
+
+
+def _ordered(executor: Executor, fn: Callable, tasks: Iterable[tuple], window: int) -> Iterator[tuple[tuple, _Chunk]]:
+    pending: deque[tuple[tuple, Future]] = deque()
+    for task in tasks:
+        pending.append((task, executor.submit(fn, *task)))
+        if len(pending) >= window:
+            t, fut = pending.popleft()
+            yield t, fut.result()
+    while pending:
+        t, fut = pending.popleft()
+        yield t, fut.result()
+
+
+def write_sequence(writer: StoreWriter, seq: Sequence, chunks: Iterable[_Chunk], report: SequenceReport,
+                   limits: LabelLimits = LabelLimits(), max_gap_factor: float = 1.5) -> None:
+    """Append the chunks of ``seq`` to the store, label its transitions and publish it."""
+    tags = seq.tags()
+    out = writer.sequence(sequence_key(tags, seq.key_options(), writer.spec), tags)
+    try:
+        kept_all = []
+        for chunk in chunks:
+            areas = None if seq.areas is None else seq.areas[chunk.kept]
+            out.append(chunk.images, seq.times[chunk.kept], seq.frame_numbers[chunk.kept], areas)
+            kept_all.append(chunk.kept)
+            report.skipped.update(chunk.skipped)
+            report.nonfinite_points += chunk.nonfinite
+            report.warnings.extend(chunk.warnings)
+        kept = np.concatenate(kept_all) if kept_all else np.zeros(0, np.int64)
+        _label_and_commit(out, report, seq.times[kept], seq.frame_numbers[kept],
+                          lambda: seq.labels(kept), str(seq.path), limits, max_gap_factor)
+    except BaseException:
+        out.abort()
+        raise
+
+
+def _label_and_commit(out, report: SequenceReport, times: np.ndarray, frames: np.ndarray,
+                      make_labels: Callable[[], TransitionLabels], where: str, limits: LabelLimits,
+                      max_gap_factor: float) -> None:
+    labels = np.full((len(times), 2), np.nan)
+    label_source = ""
+    if len(times) >= 2:
+        lab = check_labels(make_labels(), where=where, frames=frames, limits=limits)
+        labels[1:, 0], labels[1:, 1], label_source = lab.speed, lab.yaw_rate, lab.source
+    report.stored, report.label_source = len(times), label_source
+    report.no_label = int(np.count_nonzero(~np.isfinite(labels[1:]).all(axis=1)))
+    report.pairs = int(len(valid_pairs(times, labels, max_gap_factor=max_gap_factor)))
+    summary = {"frames": report.frames, "skipped": dict(report.skipped),
+               "nonfinite_points": report.nonfinite_points, "no_label": report.no_label, "pairs": report.pairs}
+    out.commit(labels, label_source=label_source, summary=summary)
+
+
+def _unpack_frame(item) -> tuple[np.ndarray, float, int, str]:
+    """A streamed frame: an object with points, t/time_s, frame/index[, area], or a tuple of those."""
+    if isinstance(item, tuple):
+        points, t, number, *rest = item
+        return points, float(t), int(number), str(rest[0]) if rest else ""
+    t = getattr(item, "t", None)
+    t = item.time_s if t is None else t
+    number = getattr(item, "frame", None)
+    number = item.index if number is None else number
+    return item.points, float(t), int(number), str(getattr(item, "area", "") or "")
+
+
+def build_from_frames(
+    out: str | Path, frames: Iterable, *, name: str, path: str, gt: GroundTruthStream, role: str = "",
+    format: str = "stream", spec: ImageSpec = ImageSpec(), image_dtype: str = "float16",
+    options: dict | None = None, limits: LabelLimits = LabelLimits(), max_gap_factor: float = 1.5,
+) -> SequenceReport:
+    """Stream one sequence's frames straight into the store (e.g. ``lidarodom.sim``'s ``iter_frames``).
+
+    ``frames`` yields ``(points, t, frame[, area])`` or objects with those attributes
+    (``SimFrame``: ``points``, ``time_s``, ``index``, ``area``); ``gt`` gives the labels,
+    averaged over each transition.  Images are made in this process, one frame at a
+    time; ``(path, format, name, options, spec)`` is the idempotency key.
+    """
+    report = SequenceReport(name, str(path))
+    tags = {"name": name, "path": str(path), "format": format, "role": role, "time_reference": "end of sweep"}
+    with StoreWriter(out, spec=spec, image_dtype=image_dtype) as writer:
+        key = sequence_key(tags, options or {}, spec)
+        if writer.has(key):
+            report.status = "already in store"
+            return report
+        seq_out = writer.sequence(key, tags)
+        try:
+            times, numbers = [], []
+            for item in frames:
+                points, t, number, area = _unpack_frame(item)
+                report.frames += 1
+                pts, n_bad = clean_points(points, where=f"{path}, frame {number}")
+                report.nonfinite_points += n_bad
+                if pts.shape[0] == 0:
+                    report.skipped["empty scan"] += 1
+                    continue
+                seq_out.append(make_image(pts, spec=spec), t, number, [area])
+                times.append(t)
+                numbers.append(number)
+            t_arr = check_times(np.array(times), where=f"{path} (streamed times)", frames=np.array(numbers))
+            _label_and_commit(seq_out, report, t_arr, np.array(numbers), lambda: gt.labels_for(t_arr),
+                              str(path), limits, max_gap_factor)
+        except BaseException:
+            seq_out.abort()
+            raise
+    return report
+
+
+def build_store(
+    sequences: list[Sequence], out: str | Path, *, spec: ImageSpec = ImageSpec(), image_dtype: str = "float16",
+    workers: int = 2, executor: str = "thread", strict: bool = False, limits: LabelLimits = LabelLimits(),
+    on_progress: Callable[[str, int, int], None] | None = None,
+) -> list[SequenceReport]:
+    """Add ``sequences`` to the store at ``out`` (created if needed); returns one report each.
+
+    Idempotent: a sequence already stored with the same source, options and spec is
+    reported as ``already in store`` and not rebuilt.  ``on_progress(name, done, total)``
+    is called as frames are processed.  ``executor``: ``thread`` (the default:
+    ``workers`` threads, no start-up, the image kernels release the GIL; measured faster
+    than processes in every run, BENCHMARKS.md) or ``process`` (a pool of spawned processes); ``workers=1`` runs in this thread.
+    """
+    reports: list[SequenceReport] = []
+    with StoreWriter(out, spec=spec, image_dtype=image_dtype) as writer:
+        todo = []
+        for k, seq in enumerate(sequences):
+            rep = SequenceReport(seq.name, str(seq.path), frames=len(seq) + sum(seq.skipped.values()))
+            rep.skipped.update(seq.skipped)
+            reports.append(rep)
+            if writer.has(sequence_key(seq.tags(), seq.key_options(), spec)):
+                rep.status = "already in store"
+                if on_progress:
+                    on_progress(seq.name, len(seq), len(seq))
+            else:
+                todo.append(k)
+        if not todo:
+            return reports
+        tasks = [(k, a, min(a + _chunk_size(sequences[k]), len(sequences[k]))) for k in todo
+                 for a in range(0, len(sequences[k]), _chunk_size(sequences[k]))]
+        n_workers = min(workers, len(tasks))
+        pool, fn = _make_executor(executor, sequences, spec, strict, n_workers)
+        with pool:
+            # inline: compute each chunk when it is consumed; pools: keep both workers busy
+            stream = _ordered(pool, fn, tasks, window=4 * n_workers if n_workers > 1 else 1)
+            for k in todo:
+                seq = sequences[k]
+                write_sequence(writer, seq, _chunks_of(stream, k, seq, on_progress), reports[k], limits)
+                for w in reports[k].warnings[:20]:
+                    log.warning(w)
+    return reports
+
+
+def _chunk_size(seq: Sequence) -> int:
+    # A stream that decodes sequentially (pcap) is one task: restarting it per chunk is quadratic.
+    return max(len(seq), 1) if getattr(seq, "sequential", False) else CHUNK_FRAMES
+
+
+def _chunks_of(stream: Iterator, k: int, seq: Sequence, on_progress) -> Iterator[_Chunk]:
+    n_chunks = -(-len(seq) // _chunk_size(seq))
+    for _ in range(n_chunks):
+        (kk, _, stop), chunk = next(stream)
+        assert kk == k, "chunks arrive in submission order"
+        if on_progress:
+            on_progress(seq.name, stop, len(seq))
+        yield chunk
+
+
+def _make_executor(kind: str, sequences: list[Sequence], spec: ImageSpec, strict: bool,
+                   workers: int) -> tuple[Executor, Callable[[int, int, int], _Chunk]]:
+    """The pool and the task function (sequence index, start, stop) -> chunk."""
+    if kind not in ("process", "thread"):
+        raise ValueError(f"executor must be 'process' or 'thread', not {kind!r}")
+    local = functools.partial(_indexed_chunk, sequences, spec, strict)
+    if workers <= 1:
+        return _InlineExecutor(), local
+    if kind == "thread":
+        return ThreadPoolExecutor(max_workers=workers, thread_name_prefix="lidarodom-build"), local
+    # spawn, not fork: the parent may hold torch/numba threads, which fork does not copy safely.
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+                               initializer=_init_worker, initargs=(sequences, spec, strict))
+    return pool, _worker_chunk
+
+
+def _indexed_chunk(sequences: list[Sequence], spec: ImageSpec, strict: bool, k: int, start: int, stop: int) -> _Chunk:
+    return _chunk_images(sequences[k], start, stop, spec, strict)

@@ -1,0 +1,91 @@
+"""Baselines on the same transitions as the network: KISS-ICP, constant velocity, zero motion.
+
+Each returns per-transition mean speed [m/s] and yaw rate [rad/s] for a
+sequence of N scans (N-1 transitions), comparable one to one with the
+labels and the network's predictions.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+
+from lidarodom.image import ImageSpec, field_of_view_mask
+from lidarodom.labels import check_times, motion_from_poses
+from lidarodom.optional import require
+
+__all__ = ["BaselineResult", "kiss_icp_motion", "constant_velocity", "zero_motion", "list_baselines"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class BaselineResult:
+    name: str
+    speed: np.ndarray  # (N-1,) m/s
+    yaw_rate: np.ndarray  # (N-1,) rad/s
+    ms_per_frame: float
+
+
+def list_baselines() -> list[str]:
+    return ["kiss-icp", "kiss-icp-fov", "constant", "zero"]
+
+
+def zero_motion(n_transitions: int) -> BaselineResult:
+    """The floor of floors: the vehicle never moves."""
+    z = np.zeros(n_transitions)
+    return BaselineResult("zero", z, z.copy(), 0.0)
+
+
+def constant_velocity(true_speed: np.ndarray, true_yaw_rate: np.ndarray) -> BaselineResult:
+    """Predict each transition with the previous transition's ground truth (the first with zero).
+
+    A floor a model must beat: it has perfect knowledge one step late.
+    """
+    v, w = np.asarray(true_speed, float), np.asarray(true_yaw_rate, float)
+    return BaselineResult("constant", np.concatenate([[0.0], v[:-1]]), np.concatenate([[0.0], w[:-1]]), 0.0)
+
+
+def _kiss_pipeline(max_range: float, min_range: float):
+    purpose = "the KISS-ICP baseline needs kiss-icp"
+    KISSConfig = require("kiss_icp.config", extra="baseline", purpose=purpose).KISSConfig
+    KissICP = require("kiss_icp.kiss_icp", extra="baseline", purpose=purpose).KissICP
+    config = KISSConfig()
+    config.data.max_range, config.data.min_range = float(max_range), float(min_range)
+    config.data.deskew = False  # scans carry no per-point times here
+    config.mapping.voxel_size = float(max_range / 100.0)  # KISS-ICP's own default rule
+    config.registration.max_num_threads = 1
+    return KissICP(config)
+
+
+def kiss_icp_motion(
+    scans: Iterable[np.ndarray], times: np.ndarray, *, fov: ImageSpec | None = None,
+    max_range: float = 100.0, min_range: float = 1.0,
+) -> BaselineResult:
+    """Run KISS-ICP over a sequence of scans and convert its poses into per-transition motion.
+
+    ``fov``: when given, each scan is cut to the field of view of that
+    ImageSpec (the paper's two lateral sectors and 8 rows) before
+    registration, so ICP sees what the network sees.
+    """
+    t = check_times(times)
+    icp = _kiss_pipeline(max_range, min_range)
+    poses, elapsed = [], 0.0
+    for k, scan in enumerate(scans):
+        pts = np.asarray(scan)[:, :3].astype(np.float64)
+        pts = pts[np.all(np.isfinite(pts), axis=1)]
+        if fov is not None:
+            pts = pts[field_of_view_mask(pts, spec=fov)]
+        start = time.perf_counter()
+        icp.register_frame(np.ascontiguousarray(pts), np.zeros(len(pts)))
+        elapsed += time.perf_counter() - start
+        poses.append(icp.last_pose.copy())
+    if len(poses) != len(t):
+        raise ValueError(f"got {len(poses)} scans but {len(t)} times")
+    speed, yaw_rate = motion_from_poses(np.stack(poses), t)
+    name = "kiss-icp-fov" if fov is not None else "kiss-icp"
+    return BaselineResult(name, speed, yaw_rate, 1e3 * elapsed / max(len(poses), 1))

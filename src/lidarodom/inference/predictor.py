@@ -1,0 +1,241 @@
+"""The one predictor: speed and yaw rate from scans (streaming) or from stored pairs (offline).
+
+    predictor = Predictor.from_checkpoint("RUN/best.pt", backend="onnx-int8")
+    for points, stamp in scans:
+        est = predictor.update(points, stamp)  # None for the first scan
+        if est: print(est.speed, est.yaw_rate)  # m/s, rad/s
+
+    offline = Predictor.from_checkpoint("RUN/best.pt", device="cuda", mirror=True)
+    pred = offline.predict_dataset(PairDataset(store, roles=["test"]))  # (N, 2) m/s, rad/s
+
+Streaming: the predictor keeps the previous scan's data image; a new scan is imaged
+once and paired with it (channel 0 = t, channel 1 = t-1).  A pair whose scans are
+further apart than ``max_gap_s`` (lost scans, a sensor restart) or out of order is
+not a transition the network was trained on: the predictor starts over instead
+(``update`` returns None and ``resets`` counts it).
+
+Offline: ``predict_batch`` on pairs, ``predict_dataset`` on a
+:class:`~lidarodom.data.dataset.PairDataset` (the trainer's validation, the evaluation).
+``mirror=True`` averages each prediction with the un-mirrored prediction of the
+mirrored pair (speed kept, yaw rate negated), which cancels any left/right bias of
+the network; it applies to every path and doubles the network's cost.
+
+Backends (:mod:`lidarodom.inference.backends`): ``torch`` (the reference, on any torch
+``device``), ``onnx`` (ONNX Runtime fp32, equal within 1e-4 relative) and
+``onnx-int8`` (static int8 quantisation, the fast path; see :mod:`lidarodom.export`).
+ONNX Runtime runs on ``threads`` CPU threads (1 by default: the latency of one scan
+on one core is what a vehicle computer budgets); for ``torch``, ``threads`` sets
+torch's process-wide thread count, and None (the default) leaves it alone.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+import torch
+from torch import nn
+
+from lidarodom.image import ImageSpec, make_image
+from lidarodom.inference.backends import BACKENDS, Runner, make_runner, model_device
+
+if TYPE_CHECKING:
+    from lidarodom.models.checkpoint import Checkpoint
+    from lidarodom.data.dataset import PairDataset
+
+__all__ = ["BACKENDS", "DEFAULT_MAX_GAP_S", "Estimate", "Predictor"]
+
+# 1.5 revolutions at 10 Hz: jitter passes, a lost scan (a 0.2 s pair, twice the trained motion) resets
+DEFAULT_MAX_GAP_S = 0.15
+_MIRRORED = np.array([1.0, -1.0])  # the mirrored world turns the other way: yaw rate negated (in SI)
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """The motion over the transition ending at ``stamp`` (SI units)."""
+
+    speed: float  # m/s, mean over (t-1, t]
+    yaw_rate: float  # rad/s, positive counter-clockwise (left turn)
+    stamp: float  # s, the scan's timestamp (end of its sweep)
+    latency_s: float  # data image + network, measured around update()
+    dt: float  # s, time since the previous scan
+
+    @property
+    def speed_kmh(self) -> float:
+        return self.speed * 3.6
+
+    @property
+    def yaw_rate_dps(self) -> float:
+        return float(np.degrees(self.yaw_rate))
+
+
+def _vector2(values) -> np.ndarray:
+    if isinstance(values, torch.Tensor):
+        values = values.detach().cpu().numpy()
+    return np.asarray(values, np.float64).reshape(2)
+
+
+class Predictor:
+    """A network, the ImageSpec it reads, its target normalisation, and the previous image."""
+
+    def __init__(self, model: nn.Module | None = None, *, spec: ImageSpec, target_mean, target_std,
+                 backend: str = "torch", device: str | torch.device | None = None, mirror: bool = False,
+                 threads: int | None = None, max_gap_s: float = DEFAULT_MAX_GAP_S,
+                 calibration_pairs: np.ndarray | None = None, runner: Runner | None = None) -> None:
+        """Either ``model`` (run with ``backend``, exported on the fly for the ONNX ones) or a ready ``runner``.
+
+        ``device``: where the torch backend runs; the model must already be there
+        (None: wherever its parameters are).  The ONNX backends run on the CPU.
+        ``calibration_pairs`` (N, 2, H, W) set the int8 activation ranges; without them
+        synthetic street scans are used (see :func:`lidarodom.export.synthetic_pairs`).
+        """
+        if backend not in BACKENDS:
+            raise ValueError(f"unknown backend {backend!r}; known: {', '.join(BACKENDS)}")
+        self.spec, self.backend, self.max_gap_s, self.mirror = spec, backend, float(max_gap_s), bool(mirror)
+        self.device = torch.device(device) if device is not None else model_device(model)
+        self.mean, self.std = _vector2(target_mean), _vector2(target_std)
+        if runner is None:
+            if model is None:
+                raise ValueError("Predictor needs a model or a runner")
+            runner = make_runner(model, backend, spec, self.mean, self.std, device=self.device, threads=threads,
+                                 calibration_pairs=calibration_pairs)
+        self._run = runner
+        self._previous: np.ndarray | None = None
+        self._previous_stamp: float | None = None
+        self.resets = 0  # starts over after a gap or a step back in time
+        self.scans = 0
+
+    # -- construction -----------------------------------------------------------------------
+    @classmethod
+    def from_checkpoint(cls, path: Checkpoint | str | os.PathLike, *, backend: str = "torch",
+                        threads: int | None = None, max_gap_s: float = DEFAULT_MAX_GAP_S,
+                        calibration_pairs: np.ndarray | None = None, device: str | torch.device = "cpu",
+                        mirror: bool = False) -> Predictor:
+        """A predictor for a training checkpoint (a loaded one, or a ``.pt`` loaded with ``weights_only=True``)."""
+        from lidarodom.models.checkpoint import Checkpoint, build_model, load_checkpoint
+
+        ckpt = path if isinstance(path, Checkpoint) else load_checkpoint(path)
+        return cls(build_model(ckpt, device=device), spec=ckpt.image_spec, target_mean=ckpt.target_mean,
+                   target_std=ckpt.target_std, backend=backend, device=device, mirror=mirror, threads=threads,
+                   max_gap_s=max_gap_s, calibration_pairs=calibration_pairs)
+
+    @classmethod
+    def from_onnx(cls, path: str | os.PathLike | bytes, *, threads: int | None = None,
+                  max_gap_s: float = DEFAULT_MAX_GAP_S, mirror: bool = False) -> Predictor:
+        """A predictor for a graph written by ``lidarodom export`` (fp32 or int8; spec in its metadata)."""
+        from lidarodom.export import onnx_session, read_onnx_info, run_onnx
+
+        info = read_onnx_info(path)
+        session = onnx_session(path, threads=threads or 1)
+        backend = "onnx-int8" if info.get("precision") == "int8" else "onnx"
+        return cls(spec=info.spec, target_mean=info["target_mean"], target_std=info["target_std"],
+                   backend=backend, mirror=mirror, max_gap_s=max_gap_s, runner=lambda x: run_onnx(session, x))
+
+    @classmethod
+    def load(cls, path: str | os.PathLike, *, backend: str = "torch", threads: int | None = None,
+             max_gap_s: float = DEFAULT_MAX_GAP_S, mirror: bool = False) -> Predictor:
+        """``from_onnx`` for ``.onnx`` files (``backend`` is then the file's), else ``from_checkpoint``."""
+        if Path(path).suffix.lower() == ".onnx":
+            return cls.from_onnx(path, threads=threads, max_gap_s=max_gap_s, mirror=mirror)
+        return cls.from_checkpoint(path, backend=backend, threads=threads, max_gap_s=max_gap_s, mirror=mirror)
+
+    # -- streaming --------------------------------------------------------------------------
+    def warm_up(self, runs: int = 3) -> None:
+        """Run the data image and the network a few times on dummy data (state unchanged).
+
+        The first calls compile the image kernel (numba) and let ONNX Runtime plan its
+        memory; without this the first live scan waits hundreds of milliseconds.
+        """
+        ring = np.linspace(0.0, 2.0 * np.pi, 720, endpoint=False)
+        dummy = np.stack([10.0 * np.cos(ring), 10.0 * np.sin(ring), np.full_like(ring, -0.2)], axis=1)
+        image = make_image(dummy.astype(np.float32), spec=self.spec)
+        pair = np.stack([image, image])[None]
+        for _ in range(max(1, runs)):
+            self._run(pair)
+
+    @property
+    def last_image(self) -> np.ndarray | None:
+        """The data image of the latest scan (channel 1 of the next pair), None after a reset."""
+        return self._previous
+
+    def reset(self) -> None:
+        """Forget the previous scan: the next update starts a new sequence."""
+        self._previous, self._previous_stamp = None, None
+
+    def update(self, points: np.ndarray, stamp: float) -> Estimate | None:
+        """Image ``points`` (N, >=3, sensor frame) taken at ``stamp`` [s]; the estimate since the previous scan.
+
+        None for the first scan, and after a gap longer than ``max_gap_s`` or a stamp
+        that is not after the previous one (the pair would not be a 0.1 s transition).
+        """
+        start = time.perf_counter()
+        image = make_image(points, spec=self.spec)
+        return self._advance(image, float(stamp), start)
+
+    def update_image(self, image: np.ndarray, stamp: float) -> Estimate | None:
+        """:meth:`update` for a scan already imaged with this predictor's spec."""
+        if tuple(image.shape) != self.spec.shape:
+            raise ValueError(f"image {image.shape} does not match the spec {self.spec.name!r} {self.spec.shape}")
+        return self._advance(np.asarray(image, np.float32), float(stamp), time.perf_counter())
+
+    def _advance(self, image: np.ndarray, stamp: float, start: float) -> Estimate | None:
+        self.scans += 1
+        previous, previous_stamp = self._previous, self._previous_stamp
+        self._previous, self._previous_stamp = image, stamp
+        if previous is None:
+            return None
+        dt = stamp - previous_stamp
+        if not (0.0 < dt <= self.max_gap_s):
+            self.resets += 1
+            return None
+        pair = np.stack([image, previous])[None]  # (1, 2, H, W), channel 0 = t
+        speed, yaw_rate = self._predict_si(pair)[0]
+        return Estimate(float(speed), float(yaw_rate), stamp, time.perf_counter() - start, dt)
+
+    # -- offline ----------------------------------------------------------------------------
+    def predict_batch(self, pairs: np.ndarray | torch.Tensor, *, batch_size: int = 256) -> np.ndarray:
+        """Pairs (B, 2, H, W) or (2, H, W) -> (B, 2) float64: speed m/s, yaw rate rad/s."""
+        x = pairs.detach().cpu().numpy() if isinstance(pairs, torch.Tensor) else pairs
+        x = np.asarray(x, np.float32)
+        x = x[None] if x.ndim == 3 else x
+        if x.ndim != 4 or tuple(x.shape[1:]) != (2, *self.spec.shape):
+            raise ValueError(f"pairs {x.shape} do not match the model's spec {self.spec.name!r}: "
+                             f"expected (B, 2, {self.spec.shape[0]}, {self.spec.shape[1]})")
+        out = np.empty((len(x), 2))
+        for a in range(0, len(x), batch_size):
+            out[a:a + batch_size] = self._predict_si(np.ascontiguousarray(x[a:a + batch_size]))
+        return out
+
+    def predict_dataset(self, dataset: PairDataset, *, batch_size: int = 512) -> np.ndarray:
+        """Predictions (len(dataset), 2) in SI, in the dataset's sample order; its spec must be the model's."""
+        from lidarodom.data.dataset import check_spec
+
+        check_spec(self.spec, dataset.spec)
+        out = np.empty((len(dataset), 2))
+        for a in range(0, len(dataset), batch_size):
+            x, _ = dataset.get_batch(np.arange(a, min(a + batch_size, len(dataset))))
+            out[a:a + len(x)] = self.predict_batch(x, batch_size=batch_size)
+        return out
+
+    def predict_scans(self, scans, stamps) -> list[Estimate | None]:
+        """:meth:`update` over a sequence of scans from a fresh state (the offline twin of ``live``)."""
+        self.reset()
+        return [self.update(points, stamp) for points, stamp in zip(scans, stamps)]
+
+    def _predict_si(self, x: np.ndarray) -> np.ndarray:
+        """Contiguous float32 pairs -> (B, 2) float64 in SI, mirror-averaged when asked for, speed >= 0."""
+        out = self._to_si(self._run(x))
+        if self.mirror:
+            mirrored = self._to_si(self._run(np.ascontiguousarray(x[..., ::-1])))
+            out = 0.5 * (out + mirrored * _MIRRORED)
+        # Speed is the odometer's magnitude: never below zero.  The regression can overshoot
+        # into negative values at a standstill; the nearest physical value is 0.
+        out[:, 0] = np.maximum(out[:, 0], 0.0)
+        return out
+
+    def _to_si(self, standardised: np.ndarray) -> np.ndarray:
+        return np.asarray(standardised, np.float64) * self.std + self.mean

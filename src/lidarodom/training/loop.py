@@ -1,0 +1,401 @@
+"""Training: a store and a config in, a run folder out (docs/training.md).
+
+RUN/config.json     the resolved TrainConfig
+RUN/metrics.jsonl   one JSON line per epoch (losses, validation RMS in km/h and deg/s, lr, samples/s)
+RUN/last.pt         the state after the latest epoch (resumable); RUN/best.pt the best validation epoch
+
+The run is deterministic given its seed and thread count: batch order, augmentation
+and dropout are seeded per epoch (and rank), so a run killed after epoch k and
+resumed from ``last.pt`` continues exactly as an uninterrupted one.  Under
+torchrun each rank trains on a disjoint shard of every epoch and rank 0 alone
+validates and writes files.  Run as ``torchrun --nproc_per_node N -m lidarodom.training.loop
+STORE --out RUN`` (the arguments of ``lidarodom train``).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.distributed as dist
+import torch.nn as nn
+import torch.nn.functional as F
+
+from lidarodom.models.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
+from lidarodom.data.dataset import PairDataset, check_spec
+from lidarodom.inference.predictor import Predictor
+from lidarodom.io_utils import atomic_path
+from lidarodom.evaluate.metrics import motion_metrics, to_report_units
+from lidarodom.models import create_model
+from lidarodom.training.runtime import Runtime, resolve_runtime, shutdown_runtime
+from lidarodom.data.store import Store, open_store
+from lidarodom.training.config import OptimConfig, TrainConfig
+from lidarodom.training.augment import augment_batch
+from lidarodom.training.split import epoch_batches, make_datasets, pair_periods, target_normalisation
+
+__all__ = ["TrainError", "TrainResult", "TrainState", "train", "make_optimizer", "lr_at", "make_datasets",
+           "target_normalisation", "epoch_batches"]
+
+log = logging.getLogger(__name__)
+ProgressFn = Callable[[dict], None]
+
+
+class TrainError(RuntimeError):
+    """A run cannot start or continue (empty data, an existing run without --resume, ...)."""
+
+
+@dataclass
+class TrainState:
+    """Counters that a resumed run must continue from (saved as the checkpoint's schedule state)."""
+
+    epoch: int = 0  # epochs completed
+    step: int = 0  # optimiser steps completed
+    total_steps: int = 0  # the schedule's length
+    best_score: float = math.inf
+    best_epoch: int = 0
+    elapsed_s: float = 0.0  # training + validation time over all invocations
+
+
+@dataclass
+class TrainResult:
+    run_dir: Path
+    epochs: int
+    steps: int
+    best_epoch: int
+    best: dict = field(default_factory=dict)  # the metrics row of the best epoch
+    last: dict = field(default_factory=dict)
+    elapsed_s: float = 0.0
+    stopped: str = "completed"  # completed | time budget | stop_after_epochs
+
+
+# ----------------------------------------------------------------------------- optimisation
+def make_optimizer(model: nn.Module, cfg: OptimConfig) -> torch.optim.Optimizer:
+    """The optimiser; weight decay applies to weight matrices and kernels only, never biases or norms."""
+    decay = [p for p in model.parameters() if p.ndim > 1]
+    no_decay = [p for p in model.parameters() if p.ndim <= 1]
+    groups = [{"params": decay, "weight_decay": cfg.weight_decay}, {"params": no_decay, "weight_decay": 0.0}]
+    if cfg.optimizer == "adam":  # the paper's Adam: L2 penalty in the gradient
+        return torch.optim.Adam(groups, lr=cfg.lr)
+    if cfg.optimizer == "adamw":
+        return torch.optim.AdamW(groups, lr=cfg.lr)
+    return torch.optim.SGD(groups, lr=cfg.lr, momentum=0.9, nesterov=True)
+
+
+def lr_at(progress: float, cfg: OptimConfig) -> float:
+    """Learning rate at ``progress`` in [0, 1] of the run: constant, one-cycle or cosine."""
+    p = min(max(progress, 0.0), 1.0)
+    final = cfg.lr * cfg.final_lr_fraction
+    if cfg.schedule == "constant":
+        return cfg.lr
+    if cfg.schedule == "onecycle" and p < cfg.warmup_fraction:
+        start = cfg.lr / 25.0  # torch's OneCycleLR div_factor
+        return start + (cfg.lr - start) * 0.5 * (1 - math.cos(math.pi * p / cfg.warmup_fraction))
+    warm = cfg.warmup_fraction if cfg.schedule == "onecycle" else 0.0
+    q = (p - warm) / (1.0 - warm)
+    return final + (cfg.lr - final) * 0.5 * (1 + math.cos(math.pi * q))
+
+
+def _loss(out: torch.Tensor, y: torch.Tensor, kind: str) -> torch.Tensor:
+    return F.mse_loss(out, y) if kind == "mse" else F.huber_loss(out, y, delta=1.0)
+
+
+# ----------------------------------------------------------------------------- run folder
+def _prepare_run_dir(run_dir: Path, resume: bool) -> bool:
+    """True when there is a run to resume; a finished or started run is never overwritten silently."""
+    has_state = (run_dir / "last.pt").is_file()
+    if resume:
+        return has_state
+    if has_state or (run_dir / "metrics.jsonl").is_file():
+        raise TrainError(f"{run_dir} already holds a run; pass resume=True (--resume) or choose another folder")
+    return False
+
+
+def _write_json(path: Path, obj) -> None:
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(obj, indent=1) + "\n")
+
+
+class MetricsLog:
+    """RUN/metrics.jsonl; on resume, lines of epochs after the checkpoint are dropped."""
+
+    def __init__(self, path: Path, keep_through_epoch: int, *, tensorboard: bool = False) -> None:
+        self.path = path
+        rows = []
+        if path.is_file():
+            rows = [json.loads(s) for s in path.read_text().splitlines() if s.strip()]
+        kept = [r for r in rows if r.get("epoch", 0) <= keep_through_epoch]
+        with atomic_path(path) as tmp:
+            tmp.write_text("".join(json.dumps(r) + "\n" for r in kept))
+        self.tb = _tensorboard_writer(path.parent) if tensorboard else None
+
+    def append(self, row: dict) -> None:
+        with open(self.path, "a") as fh:
+            fh.write(json.dumps(row) + "\n")
+        if self.tb is not None:
+            for k, v in row.items():
+                if isinstance(v, (int, float)) and k not in ("epoch", "step"):
+                    self.tb.add_scalar(k, v, row["epoch"])
+            self.tb.flush()
+
+
+def _tensorboard_writer(run_dir: Path):
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:  # optional: tensorboard is not a dependency
+        log.warning("tensorboard is not installed; logging to metrics.jsonl only")
+        return None
+    return SummaryWriter(str(run_dir / "tensorboard"))
+
+
+# ----------------------------------------------------------------------------- checkpoints
+def _rng_state(rt: Runtime) -> dict:
+    state = {"torch": torch.get_rng_state()}
+    if rt.device.type == "cuda":
+        state["cuda"] = torch.cuda.get_rng_state(rt.device)
+    return state
+
+
+def _checkpoint(core: nn.Module, opt, state: TrainState, cfg: TrainConfig, store: Store, norm, kwargs,
+                rt: Runtime, metrics: dict) -> Checkpoint:
+    return Checkpoint(model_name=cfg.model.name, model_kwargs=kwargs, spec=store.spec.model_dump(mode="json"),
+                      target_mean=norm[0], target_std=norm[1], model_state=core.state_dict(), epoch=state.epoch,
+                      step=state.step, optimizer_state=opt.state_dict(), schedule_state=asdict(state),
+                      rng_state=_rng_state(rt), metrics=metrics, config=cfg.model_dump(mode="json"))
+
+
+def _restore(ckpt: Checkpoint, core: nn.Module, opt, rt: Runtime) -> TrainState:
+    core.load_state_dict(ckpt.model_state)
+    opt.load_state_dict(ckpt.optimizer_state)
+    if ckpt.rng_state:
+        torch.set_rng_state(ckpt.rng_state["torch"])
+        if "cuda" in ckpt.rng_state and rt.device.type == "cuda":
+            torch.cuda.set_rng_state(ckpt.rng_state["cuda"], rt.device)
+    return TrainState(**ckpt.schedule_state)
+
+
+# ----------------------------------------------------------------------------- epochs
+@dataclass
+class _Loop:
+    """What every step needs; built once per invocation by :func:`train`."""
+
+    cfg: TrainConfig
+    rt: Runtime
+    model: nn.Module  # DDP-wrapped under torchrun
+    core: nn.Module  # the bare network (checkpoints, validation)
+    opt: torch.optim.Optimizer
+    scaler: torch.amp.GradScaler
+    train_ds: PairDataset
+    val_ds: PairDataset
+    mean: torch.Tensor
+    std: torch.Tensor
+    progress: ProgressFn | None
+    started: float = field(default_factory=time.perf_counter)  # this invocation's start, for the time budget
+    elapsed_before: float = 0.0  # run time of earlier invocations (resume)
+    periods: np.ndarray | None = None  # (len(train_ds),) time step of each training sample [s]
+
+
+def _train_step(loop: _Loop, x: torch.Tensor, y: torch.Tensor, lr: float) -> torch.Tensor:
+    rt, opt = loop.rt, loop.opt
+    x = x.to(rt.device, non_blocking=True)  # (B, 2, H, W)
+    if rt.channels_last:
+        x = x.contiguous(memory_format=torch.channels_last)
+    y = (y.to(rt.device) - loop.mean) / loop.std  # (B, 2) standardised
+    for group in opt.param_groups:
+        group["lr"] = lr
+    with rt.autocast():
+        out = loop.model(x)
+    loss = _loss(out.float(), y, loop.cfg.optim.loss)
+    opt.zero_grad(set_to_none=True)
+    loop.scaler.scale(loss).backward()
+    if loop.cfg.optim.grad_clip:
+        loop.scaler.unscale_(opt)
+        nn.utils.clip_grad_norm_(loop.core.parameters(), loop.cfg.optim.grad_clip)
+    loop.scaler.step(opt)
+    loop.scaler.update()
+    return loss.detach()
+
+
+def _run_epoch(loop: _Loop, state: TrainState, epoch: int) -> dict:
+    """One pass over this rank's shard; returns the mean loss and throughput."""
+    cfg, rt = loop.cfg, loop.rt
+    batches = epoch_batches(len(loop.train_ds), cfg.data.batch_size, seed=cfg.run.seed, epoch=epoch,
+                            rank=rt.rank, world_size=rt.world_size)
+    torch.manual_seed(cfg.run.seed * 1_000_003 + epoch * 1009 + rt.rank)  # dropout of this epoch
+    aug = np.random.default_rng([cfg.run.seed, epoch, rt.rank, 7])
+    loop.model.train()
+    loss_sum, n_seen, t0 = torch.zeros((), device=rt.device), 0, time.perf_counter()
+    for i, idx in enumerate(batches):
+        progress = _progress(loop, state)
+        if progress >= 1.0:
+            break
+        x, y = loop.train_ds.get_batch(idx)  # (B, 2, H, W), (B, 2) SI
+        augment_batch(x, y, loop.periods[idx], cfg.data, aug, loop.train_ds.spec)
+        loss = _train_step(loop, x, y, lr_at(progress, cfg.optim))
+        loss_sum += loss * len(idx)
+        n_seen += len(idx)
+        state.step += 1
+        if loop.progress and rt.is_main and (i % 5 == 4 or i == len(batches) - 1):
+            rate = n_seen * rt.world_size / (time.perf_counter() - t0)
+            loop.progress({"event": "step", "epoch": epoch + 1, "step": state.step, "total_steps": state.total_steps,
+                           "progress": progress, "loss": float(loss), "lr": lr_at(progress, cfg.optim),
+                           "samples_per_s": rate})
+    seconds = time.perf_counter() - t0
+    return {"train_loss": float(loss_sum) / max(n_seen, 1), "samples_per_s": n_seen * rt.world_size / seconds,
+            "epoch_time_s": seconds}
+
+
+def _progress(loop: _Loop, state: TrainState, *, sync: bool = True) -> float:
+    """Fraction of the run done: steps of the schedule, or elapsed time of a time budget if that is further.
+
+    With a budget the schedule runs on the clock, so a machine that slows down (a
+    shared CPU) still gets a complete one-cycle; rank 0's clock is broadcast so all
+    ranks use one learning rate and stop together.
+    """
+    p = state.step / state.total_steps
+    budget = loop.cfg.optim.time_budget_s
+    if budget:
+        elapsed = loop.elapsed_before + time.perf_counter() - loop.started
+        clock = torch.tensor([elapsed / budget], dtype=torch.float64)
+        if loop.rt.distributed and sync:
+            dist.broadcast(clock, src=0)
+        p = max(p, float(clock))
+    return p
+
+
+def _validate(loop: _Loop) -> dict:
+    """Validation metrics (rank 0): RMS etc. in report units plus the standardised MSE score."""
+    std = loop.std.cpu().numpy()
+    predictor = Predictor(loop.core, spec=loop.val_ds.spec, target_mean=loop.mean, target_std=loop.std,
+                          device=loop.rt.device, mirror=loop.cfg.run.eval_mirror)
+    pred = predictor.predict_dataset(loop.val_ds, batch_size=loop.cfg.data.eval_batch_size)
+    truth = loop.val_ds.labels.astype(np.float64)
+    rep = to_report_units(motion_metrics(pred, truth))
+    score = float(np.mean(((pred - truth) / std) ** 2)) if len(truth) else math.nan
+    return {"val_loss": score, "val_rms_speed_kmh": rep["speed_kmh"]["rms"],
+            "val_rms_yaw_degs": rep["yaw_rate_degs"]["rms"], "val_mae_speed_kmh": rep["speed_kmh"]["mae"],
+            "val_mae_yaw_degs": rep["yaw_rate_degs"]["mae"]}
+
+
+# ----------------------------------------------------------------------------- the run
+def train(store: Store | str | os.PathLike, run_dir: str | os.PathLike, config: TrainConfig | None = None, *,
+          resume: bool = False, progress: ProgressFn | None = None) -> TrainResult:
+    """Train on ``store`` into ``run_dir``; ``resume=True`` continues from ``run_dir/last.pt``.
+
+    ``progress(event)`` receives dicts with ``event`` = ``start``, ``step`` (with
+    ``progress`` in [0, 1]) and ``epoch`` (rank 0 only).  Under torchrun (``WORLD_SIZE > 1``) this joins the
+    process group and every rank must call it.
+    """
+    store = store if isinstance(store, Store) else open_store(store)
+    run_dir = Path(run_dir)
+    config = config or TrainConfig()
+    rt = resolve_runtime(config.run)
+    try:
+        return _train(store, run_dir, config, rt, resume, progress)
+    finally:
+        shutdown_runtime(rt)
+
+
+def _resolve_config(run_dir: Path, config: TrainConfig, resuming: bool) -> TrainConfig:
+    """On resume the saved config rules, except where and how long this invocation runs."""
+    if not resuming:
+        return config
+    saved = TrainConfig(**json.loads((run_dir / "config.json").read_text()))
+    run = saved.run.model_copy(update={k: getattr(config.run, k) for k in ("device", "threads", "stop_after_epochs")})
+    return saved.model_copy(update={"run": run})
+
+
+def _build(store: Store, cfg: TrainConfig, rt: Runtime) -> tuple[nn.Module, dict]:
+    kwargs = {**cfg.model.kwargs, "input_shape": [2, *store.spec.shape]}
+    torch.manual_seed(cfg.run.seed)  # identical initial weights on every rank
+    core = create_model(cfg.model.name, **kwargs).to(rt.device)
+    if rt.channels_last:
+        core = core.to(memory_format=torch.channels_last)
+    return core, kwargs
+
+
+def _train(store: Store, run_dir: Path, config: TrainConfig, rt: Runtime, resume: bool,
+           progress: ProgressFn | None) -> TrainResult:
+    resuming = _prepare_run_dir(run_dir, resume)
+    rt.barrier()  # every rank checked the folder before rank 0 writes to it
+    cfg = _resolve_config(run_dir, config, resuming)
+    train_ds, val_ds = make_datasets(store, cfg.data)
+    if len(train_ds) < 2 * rt.world_size or len(val_ds) == 0:
+        raise TrainError(f"{store.root}: {len(train_ds)} training and {len(val_ds)} validation samples; "
+                         f"need at least {2 * rt.world_size} and 1 (roles {cfg.data.train_roles})")
+    core, kwargs = _build(store, cfg, rt)
+    opt = make_optimizer(core, cfg.optim)
+    ckpt = load_checkpoint(run_dir / "last.pt", map_location=rt.device) if resuming else None
+    if ckpt:
+        check_spec(ckpt.image_spec, store)  # resuming on a store of another spec would misread its images
+    norm = (ckpt.target_mean, ckpt.target_std) if ckpt else target_normalisation(train_ds, cfg.optim.standardise_targets)
+    state = _restore(ckpt, core, opt, rt) if ckpt else TrainState()
+    if not ckpt:
+        state.total_steps = cfg.optim.epochs * len(epoch_batches(len(train_ds), cfg.data.batch_size, seed=0, epoch=0,
+                                                                 rank=0, world_size=rt.world_size))
+    model = nn.parallel.DistributedDataParallel(core) if rt.distributed else core
+    loop = _Loop(cfg, rt, model, core, opt, torch.amp.GradScaler(rt.device.type, enabled=rt.amp_dtype == torch.float16),
+                 train_ds, val_ds, torch.tensor(norm[0], device=rt.device), torch.tensor(norm[1], device=rt.device),
+                 progress, elapsed_before=state.elapsed_s, periods=pair_periods(train_ds))
+    mlog = None
+    if rt.is_main:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        _write_json(run_dir / "config.json", cfg.model_dump(mode="json"))
+        mlog = MetricsLog(run_dir / "metrics.jsonl", state.epoch, tensorboard=cfg.run.tensorboard)
+        if progress:
+            progress({"event": "start", "epochs": cfg.optim.epochs, "start_epoch": state.epoch, "step": state.step,
+                      "total_steps": state.total_steps, "train_samples": len(train_ds), "val_samples": len(val_ds),
+                      "model": cfg.model.name, "parameters": sum(p.numel() for p in core.parameters()),
+                      "device": str(rt.device), "precision": rt.precision, "world_size": rt.world_size})
+    stopped, rows = _epochs(loop, state, store, norm, kwargs, run_dir, mlog)
+    best = next((r for r in rows if r["epoch"] == state.best_epoch), {})
+    if not best and (run_dir / "best.pt").is_file():
+        best = load_checkpoint(run_dir / "best.pt").metrics
+    return TrainResult(run_dir, state.epoch, state.step, state.best_epoch, best, rows[-1] if rows else {},
+                       state.elapsed_s, stopped)
+
+
+def _epochs(loop: _Loop, state: TrainState, store: Store, norm, kwargs, run_dir: Path, mlog) -> tuple[str, list]:
+    """The epoch loop: train, validate and save on rank 0, stop on schedule, budget or stop_after_epochs."""
+    cfg, rt, rows, first_epoch = loop.cfg, loop.rt, [], state.epoch
+    for epoch in range(first_epoch, cfg.optim.epochs):
+        if _progress(loop, state) >= 1.0:
+            return ("time budget" if state.step < state.total_steps else "completed"), rows
+        t0 = time.perf_counter()
+        row = {"epoch": epoch + 1, **_run_epoch(loop, state, epoch)}
+        state.epoch = epoch + 1
+        if rt.is_main:
+            row |= _validate(loop)
+            state.elapsed_s += time.perf_counter() - t0
+            row |= {"step": state.step, "lr": lr_at(_progress(loop, state, sync=False), cfg.optim),
+                    "elapsed_s": state.elapsed_s, "best": row["val_loss"] < state.best_score}
+            if row["best"]:
+                state.best_score, state.best_epoch = row["val_loss"], state.epoch
+            ckpt = _checkpoint(loop.core, loop.opt, state, cfg, store, norm, kwargs, rt, row)
+            save_checkpoint(ckpt, run_dir / "last.pt")
+            if row["best"]:
+                save_checkpoint(ckpt, run_dir / "best.pt")
+            mlog.append(row)
+            rows.append(row)
+            if loop.progress:
+                loop.progress({"event": "epoch", **row})
+        rt.barrier()
+        done_here = epoch + 1 - first_epoch
+        if cfg.run.stop_after_epochs and done_here >= cfg.run.stop_after_epochs and state.epoch < cfg.optim.epochs:
+            return "stop_after_epochs", rows
+    return "completed", rows
+
+
+if __name__ == "__main__":  # torchrun --nproc_per_node N -m lidarodom.training.loop STORE --out RUN ...
+    import sys
+
+    from lidarodom.cli import app
+
+    app(["train", *sys.argv[1:]])

@@ -1,0 +1,205 @@
+"""lidarodom.inference.predictor.Predictor: streaming update, gaps and resets, batch API, checkpoint and ONNX loading."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+import torch
+
+from lidarodom.export import synthetic_scan
+from lidarodom.image import PAPER_SPEC, make_image, make_pair
+from lidarodom.inference.predictor import Estimate, Predictor
+from lidarodom.models import create_model
+
+MEAN, STD = [8.0, 0.01], [4.0, 0.2]
+
+
+@pytest.fixture(scope="module")
+def model():
+    torch.manual_seed(0)
+    return create_model("paper").eval()
+
+
+@pytest.fixture(scope="module")
+def scans():
+    return [synthetic_scan(np.random.default_rng(7), shift_m=0.8 * k) for k in range(5)]
+
+
+def test_first_scan_gives_none_then_one_estimate_per_scan(model, scans):
+    p = Predictor(model, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD)
+    assert p.update(scans[0], 10.0) is None
+    est = [p.update(s, 10.0 + 0.1 * k) for k, s in enumerate(scans[1:], 1)]
+    assert all(isinstance(e, Estimate) for e in est)
+    assert [e.stamp for e in est] == pytest.approx([10.1, 10.2, 10.3, 10.4])
+    assert all(e.dt == pytest.approx(0.1) and e.latency_s > 0 for e in est)
+    assert est[0].speed_kmh == pytest.approx(est[0].speed * 3.6)
+    assert est[0].yaw_rate_dps == pytest.approx(np.degrees(est[0].yaw_rate))
+
+
+def test_update_equals_the_batch_api_on_the_same_pairs(model, scans):
+    p = Predictor(model, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD)
+    stream = [e for e in p.predict_scans(scans, [0.1 * k for k in range(5)]) if e is not None]
+    images = [make_image(s, spec=PAPER_SPEC) for s in scans]
+    pairs = np.stack([make_pair(images[k], images[k - 1]) for k in range(1, 5)])
+    batch = p.predict_batch(pairs)
+    np.testing.assert_allclose([[e.speed, e.yaw_rate] for e in stream], batch, rtol=1e-6, atol=1e-9)
+    with torch.inference_mode():
+        raw = model(torch.from_numpy(pairs)).numpy()
+    np.testing.assert_allclose(batch, raw * np.array(STD) + np.array(MEAN), rtol=1e-5, atol=1e-7)
+
+
+def test_each_scan_is_imaged_once(model, scans, monkeypatch):
+    from lidarodom.inference import predictor as infer
+
+    calls = []
+    real = infer.make_image
+    monkeypatch.setattr(infer, "make_image", lambda pts, spec: calls.append(1) or real(pts, spec=spec))
+    p = Predictor(model, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD)
+    p.predict_scans(scans, [0.1 * k for k in range(5)])
+    assert len(calls) == len(scans)
+
+
+@pytest.mark.parametrize("stamps", [[0.0, 0.1, 0.4, 0.5], [0.0, 0.1, 0.05, 0.15], [0.0, 0.1, 0.1, 0.2]])
+def test_a_gap_or_a_step_back_starts_over(model, scans, stamps):
+    p = Predictor(model, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD)
+    out = [p.update(s, t) for s, t in zip(scans, stamps)]
+    assert out[0] is None and out[1] is not None and out[2] is None and out[3] is not None
+    assert p.resets == 1
+
+
+def test_bad_inputs_raise_clearly(model):
+    with pytest.raises(ValueError, match="backend"):
+        Predictor(model, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD, backend="tensorrt")
+    p = Predictor(model, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD)
+    with pytest.raises(ValueError, match="pairs"):
+        p.predict_batch(np.zeros((1, 2, 16, 300), np.float32))
+    with pytest.raises(ValueError):
+        p.update(np.zeros((10, 2)), 0.0)
+
+
+def test_from_checkpoint_rebuilds_model_spec_and_normalisation(model, scans, tmp_path):
+    ckpt_mod = pytest.importorskip("lidarodom.models.checkpoint")
+    ckpt = ckpt_mod.Checkpoint(model_name="paper", model_kwargs={}, spec=PAPER_SPEC.model_dump(mode="json"),
+                               target_mean=MEAN, target_std=STD, model_state=model.state_dict())
+    path = ckpt_mod.save_checkpoint(ckpt, tmp_path / "model.pt")
+    direct = Predictor(model, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD)
+    loaded = Predictor.from_checkpoint(path)
+    assert loaded.spec == PAPER_SPEC
+    a = [e for e in direct.predict_scans(scans, [0.1 * k for k in range(5)]) if e]
+    b = [e for e in loaded.predict_scans(scans, [0.1 * k for k in range(5)]) if e]
+    assert [(e.speed, e.yaw_rate) for e in a] == [(e.speed, e.yaw_rate) for e in b]
+
+
+def test_onnx_backend_and_file_match_torch(model, scans, tmp_path):
+    pytest.importorskip("onnxruntime", reason="needs the 'onnx' extra")
+    from lidarodom.export import export_onnx
+
+    stamps = [0.1 * k for k in range(5)]
+    ref = np.array([[e.speed, e.yaw_rate] for e in
+                    Predictor(model, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD).predict_scans(scans, stamps)
+                    if e])
+    on_the_fly = Predictor(model, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD, backend="onnx")
+    export_onnx(model, tmp_path / "m.onnx", spec=PAPER_SPEC, target_mean=MEAN, target_std=STD)
+    from_file = Predictor.load(tmp_path / "m.onnx")
+    assert from_file.backend == "onnx" and from_file.spec == PAPER_SPEC
+    for p in (on_the_fly, from_file):
+        got = np.array([[e.speed, e.yaw_rate] for e in p.predict_scans(scans, stamps) if e])
+        np.testing.assert_allclose(got, ref, rtol=1e-4, atol=1e-6)
+
+
+def test_warm_up_leaves_the_stream_state_alone(model, scans):
+    p = Predictor(model, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD)
+    assert p.update(scans[0], 0.0) is None
+    p.warm_up()
+    est = p.update(scans[1], 0.1)
+    assert est is not None and p.scans == 2
+
+
+# -- the offline API of the same class (it replaced lidarodom.inference.Predictor) ---------------
+def test_mirror_averaging_is_symmetric_on_batches_and_streams(model, scans):
+    images = [make_image(s, spec=PAPER_SPEC) for s in scans]
+    pairs = np.stack([make_pair(images[k], images[k - 1]) for k in range(1, 5)])
+    plain = Predictor(model, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD)
+    mirrored = Predictor(model, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD, mirror=True)
+    a, b = mirrored.predict_batch(pairs), mirrored.predict_batch(pairs[..., ::-1])
+    np.testing.assert_allclose(a[:, 0], b[:, 0], rtol=1e-6)
+    np.testing.assert_allclose(a[:, 1], -b[:, 1], rtol=1e-5, atol=1e-9)
+    expected = 0.5 * (plain.predict_batch(pairs) + plain.predict_batch(pairs[..., ::-1]) * [1.0, -1.0])
+    np.testing.assert_allclose(a, expected, rtol=1e-6, atol=1e-9)
+    assert not np.allclose(a, plain.predict_batch(pairs), rtol=1e-3), "an untrained net is not symmetric"
+    stream = [e for e in mirrored.predict_scans(scans, [0.1 * k for k in range(5)]) if e]
+    np.testing.assert_allclose([[e.speed, e.yaw_rate] for e in stream], a, rtol=1e-6, atol=1e-9)
+
+
+def test_a_model_in_training_mode_predicts_in_eval_mode_and_is_put_back():
+    torch.manual_seed(1)
+    net = create_model("odonet", width=8, fc=16, dropout=0.5)  # dropout and batch norm: mode matters
+    net.train()
+    x = torch.rand(4, 2, 8, 300)
+    p = Predictor(net, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD)
+    first, second = p.predict_batch(x), p.predict_batch(x)
+    assert net.training, "the trainer's module goes on training"
+    np.testing.assert_array_equal(first, second)  # no dropout at inference
+    with torch.inference_mode():
+        raw = net.eval()(x).numpy()
+    np.testing.assert_allclose(first, raw * np.array(STD) + np.array(MEAN), rtol=1e-5, atol=1e-7)
+
+
+def test_predict_dataset_follows_the_dataset_and_checks_its_spec(tmp_path):
+    from _synthetic_store import make_synthetic_store
+    from lidarodom.models.checkpoint import Checkpoint, save_checkpoint
+    from lidarodom.data.dataset import PairDataset, SpecMismatchError
+    from lidarodom.image import get_spec
+
+    torch.manual_seed(2)
+    kwargs = {"width": 8, "fc": 16}
+    net = create_model("odonet", **kwargs).eval()
+    path = save_checkpoint(Checkpoint(model_name="odonet", model_kwargs=kwargs, spec=PAPER_SPEC.model_dump(mode="json"),
+                                      target_mean=MEAN, target_std=STD, model_state=net.state_dict()),
+                           tmp_path / "m.pt")
+    dataset = PairDataset(make_synthetic_store(tmp_path / "store", n_train=30, n_test=10))
+    p = Predictor.from_checkpoint(path, mirror=True)
+    got = p.predict_dataset(dataset, batch_size=7)  # several batches, a short last one
+    x, _ = dataset.get_batch(np.arange(len(dataset)))
+    assert got.shape == (len(dataset), 2)
+    np.testing.assert_allclose(got, p.predict_batch(x), rtol=1e-6, atol=1e-9)
+    other = PairDataset(make_synthetic_store(tmp_path / "s16", spec=get_spec("vlp16_rows"), n_train=20, n_test=10))
+    with pytest.raises(SpecMismatchError, match="n_rows"):
+        p.predict_dataset(other)
+
+
+def test_devices_and_the_public_import(model):
+    import lidarodom
+
+    assert lidarodom.Predictor is Predictor
+    assert Predictor(model, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD).device == torch.device("cpu")
+    with pytest.raises(ValueError, match="CPU"):
+        Predictor(model, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD, backend="onnx", device="meta")
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_the_torch_backend_on_cuda_matches_the_cpu(model, scans):
+    images = [make_image(s, spec=PAPER_SPEC) for s in scans]
+    pairs = np.stack([make_pair(images[k], images[k - 1]) for k in range(1, 5)])
+    cpu = Predictor(model, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD, mirror=True).predict_batch(pairs)
+    gpu_model = copy.deepcopy(model).cuda()
+    gpu = Predictor(gpu_model, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD, mirror=True)
+    assert gpu.device.type == "cuda"
+    np.testing.assert_allclose(gpu.predict_batch(torch.from_numpy(pairs)), cpu, rtol=1e-3, atol=1e-5)
+    stream = [e for e in gpu.predict_scans(scans, [0.1 * k for k in range(5)]) if e]
+    np.testing.assert_allclose([[e.speed, e.yaw_rate] for e in stream], cpu, rtol=1e-3, atol=1e-5)
+
+
+def test_speed_is_never_negative(model, scans):
+    # A mean far below zero makes the raw regression negative; the odometer's speed is not.
+    p = Predictor(model, spec=PAPER_SPEC, target_mean=[-50.0, 0.01], target_std=STD)
+    pairs = np.stack([make_pair(make_image(scans[k + 1]), make_image(scans[k])) for k in range(4)])
+    out = p.predict_batch(pairs)
+    assert np.all(out[:, 0] == 0.0)
+    unclamped = Predictor(model, spec=PAPER_SPEC, target_mean=[50.0, 0.01], target_std=STD).predict_batch(pairs)
+    np.testing.assert_allclose(out[:, 1], unclamped[:, 1])  # the yaw rate is left alone
+    assert np.all(unclamped[:, 0] > 0)
+    mirrored = Predictor(model, spec=PAPER_SPEC, target_mean=[-50.0, 0.01], target_std=STD, mirror=True)
+    assert np.all(mirrored.predict_batch(pairs)[:, 0] == 0.0)  # clamped after the mirror average

@@ -1,0 +1,86 @@
+"""Checkpoints: weights-only loading, atomic writes, and a checkpoint alone rebuilding the predictor."""
+
+from __future__ import annotations
+
+import pickle
+
+import numpy as np
+import pytest
+import torch
+
+from _synthetic_store import make_synthetic_store
+from lidarodom.models.checkpoint import Checkpoint, CheckpointError, build_model, load_checkpoint, save_checkpoint
+from lidarodom.data.dataset import PairDataset, SpecMismatchError
+from lidarodom.image import ImageSpec, get_spec
+from lidarodom.inference.predictor import Predictor
+from lidarodom.models import create_model
+
+KWARGS = {"width": 8, "fc": 16, "input_shape": [2, 8, 300]}
+
+
+def _checkpoint(spec: ImageSpec = ImageSpec()) -> Checkpoint:
+    torch.manual_seed(0)
+    model = create_model("odonet", **KWARGS)
+    return Checkpoint("odonet", KWARGS, spec.model_dump(mode="json"), [5.0, 0.01], [2.0, 0.2], model.state_dict(),
+                      epoch=3, step=30, rng_state={"torch": torch.get_rng_state()},
+                      metrics={"val_rms_speed_kmh": 1.5})
+
+
+def test_round_trip_rebuilds_the_same_network(tmp_path):
+    ckpt = _checkpoint()
+    path = save_checkpoint(ckpt, tmp_path / "a.pt")
+    assert not list(tmp_path.glob(".a.pt*")), "the temporary file is renamed away"
+    loaded = load_checkpoint(path)
+    assert loaded.model_name == "odonet" and loaded.epoch == 3 and loaded.metrics["val_rms_speed_kmh"] == 1.5
+    assert loaded.image_spec == ImageSpec()
+    x = torch.rand(4, 2, 8, 300)
+    a = build_model(ckpt)(x)
+    b = build_model(loaded)(x)
+    assert torch.equal(a, b)
+
+
+def test_load_uses_weights_only(tmp_path):
+    class Evil:
+        def __reduce__(self):
+            return (print, ("pwned",))
+
+    path = tmp_path / "evil.pt"
+    torch.save({"format": "lidarodom-checkpoint", "version": 1, "x": Evil()}, path)
+    with pytest.raises(CheckpointError, match="not a loadable checkpoint"):
+        load_checkpoint(path)
+    (tmp_path / "pickle.pt").write_bytes(pickle.dumps({"a": 1}))
+    with pytest.raises(CheckpointError):
+        load_checkpoint(tmp_path / "pickle.pt")
+    with pytest.raises(CheckpointError, match="no such"):
+        load_checkpoint(tmp_path / "missing.pt")
+
+
+def test_other_versions_and_files_are_refused(tmp_path):
+    torch.save({"format": "something-else"}, tmp_path / "x.pt")
+    with pytest.raises(CheckpointError, match="not a lidarodom checkpoint"):
+        load_checkpoint(tmp_path / "x.pt")
+    torch.save({"format": "lidarodom-checkpoint", "version": 99}, tmp_path / "v.pt")
+    with pytest.raises(CheckpointError, match="version 99"):
+        load_checkpoint(tmp_path / "v.pt")
+
+
+def test_predictor_from_checkpoint_denormalises_and_mirrors(tmp_path):
+    path = save_checkpoint(_checkpoint(), tmp_path / "a.pt")
+    pred = Predictor.from_checkpoint(path)
+    x = torch.rand(3, 2, 8, 300)
+    with torch.no_grad():
+        raw = build_model(load_checkpoint(path))(x).numpy()
+    out = pred.predict_batch(x)
+    assert np.allclose(out, raw * [2.0, 0.2] + [5.0, 0.01], atol=1e-5)
+    mirrored = Predictor.from_checkpoint(path, mirror=True)
+    a, b = mirrored.predict_batch(x), mirrored.predict_batch(x.flip(-1))
+    assert np.allclose(a[:, 0], b[:, 0], atol=1e-5) and np.allclose(a[:, 1], -b[:, 1], atol=1e-5)
+    with pytest.raises(ValueError, match="do not match"):
+        pred.predict_batch(torch.rand(1, 2, 16, 300))
+
+
+def test_spec_mismatch_is_an_error(tmp_path):
+    store = make_synthetic_store(tmp_path / "store16", spec=get_spec("vlp16_rows"), n_train=20, n_test=10)
+    path = save_checkpoint(_checkpoint(), tmp_path / "a.pt")
+    with pytest.raises(SpecMismatchError, match="n_rows"):
+        Predictor.from_checkpoint(path).predict_dataset(PairDataset(store))
