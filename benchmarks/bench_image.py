@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from lidarodom.image._reference import make_image_reference
 from lidarodom.image import make_image
+from lidarodom.image._reference import make_image_reference
 from lidarodom.sensors import VLP16
 from lidarodom.sources.kitti import read_kitti_bin
 

@@ -145,8 +145,9 @@ def measure_image(scans: list[np.ndarray], spec, rounds: int, *, priority: int |
     return out
 
 
-def measure_latency(blocks: dict[str, tuple], scans: list[np.ndarray], rounds: int, *,
-                    period_s: float = 0.0) -> dict[str, Timings]:
+def measure_latency(
+    blocks: dict[str, tuple], scans: list[np.ndarray], rounds: int, *, period_s: float = 0.0
+) -> dict[str, Timings]:
     """Latency of update() per block (name -> (predictor, real-time priority or None)): ``Estimate.latency_s``
     (data image + network), CPU time, preemption.
 
@@ -217,12 +218,111 @@ def accuracy(model, spec, mean, std, store: Path | None, role: str, n_calibratio
     common = {"spec": spec, "target_mean": mean, "target_std": std}
     fp32_si = Predictor(model, backend="onnx", **common).predict_batch(pairs)
     int8_si = Predictor(model, backend="onnx-int8", calibration_pairs=calibration, **common).predict_batch(pairs)
-    report = {"source": source, "diff": compare_outputs(fp32_si, int8_si, label_scale=np.asarray(std)),
-              "spread": (fp32_si.std(axis=0)).tolist()}
+    report = {
+        "source": source,
+        "diff": compare_outputs(fp32_si, int8_si, label_scale=np.asarray(std)),
+        "spread": (fp32_si.std(axis=0)).tolist(),
+    }
     if labels is not None:
         report["rms_fp32"] = np.sqrt(((fp32_si - labels) ** 2).mean(axis=0)).tolist()
         report["rms_int8"] = np.sqrt(((int8_si - labels) ** 2).mean(axis=0)).tolist()
     return report
+
+
+def live_sustained(seconds: float, onnx_path: Path, priority: int | None = None) -> dict:
+    """Replay ``seconds`` of a 10 Hz VLP-16 drive at rate 1.0 into a `lidarodom live` process; its counters.
+
+    With ``priority`` the live process runs under ``chrt -f PRIORITY`` (SCHED_FIFO), as on the vehicle.
+    """
+    sys.path.insert(0, str(ROOT / "tests" / "live"))
+    from vlp16_packets import drive_packets
+
+    from lidarodom.live import replay_datagrams
+
+    datagrams = drive_packets(seconds * 10 + 0.2, speed=10.0)
+    with tempfile.TemporaryDirectory(prefix="lidarodom-live-") as tmp:
+        tmp = Path(tmp)
+        port = 23000 + os.getpid() % 1000
+        chrt = [] if priority is None else ["chrt", "-f", str(priority)]
+        live = subprocess.Popen(
+            [
+                *chrt,
+                sys.executable,
+                "-m",
+                "lidarodom",
+                "live",
+                str(onnx_path),
+                "--host",
+                "127.0.0.1",
+                "--port",
+                str(port),
+                "--out",
+                str(tmp / "est.jsonl"),
+                "--summary",
+                str(tmp / "summary.json"),
+                "--status-every",
+                "0",
+            ],
+            stderr=subprocess.PIPE,
+            stdout=subprocess.DEVNULL,
+            text=True,
+        )
+        while "listening on" not in (line := live.stderr.readline()) and line:
+            pass
+        stats = replay_datagrams(datagrams, port=port, rate=1.0)
+        time.sleep(0.5)
+        live.send_signal(signal.SIGINT)
+        live.wait(timeout=10)
+        live.stderr.close()
+        summary = json.loads((tmp / "summary.json").read_text())
+        lines = [json.loads(x) for x in (tmp / "est.jsonl").read_text().splitlines()]
+    lat = np.array([r["latency_ms"] for r in lines]) if lines else np.zeros(1)
+    return {
+        "priority": priority,
+        "seconds": stats.elapsed_s,
+        "sent": stats.sent,
+        "late_sends": stats.late,
+        "scans": summary["scans"]["scans"],
+        "estimates": len(lines),
+        "rate_hz": summary["scans"]["scans"] / stats.elapsed_s,
+        "dropped": summary["packets"]["dropped"],
+        "lost": summary["packets"]["lost"],
+        "incomplete": summary["scans"]["incomplete_scans"],
+        "received": summary["packets"]["received"],
+        "latency_p50_ms": float(np.percentile(lat, 50)),
+        "latency_p99_ms": float(np.percentile(lat, 99)),
+    }
+
+
+def _row(name: str, t: Timings, ref: float) -> str:
+    wall, cpu = np.asarray(t.wall) * 1e3, np.asarray(t.cpu) * 1e3
+    p50, p99 = np.percentile(wall, 50), np.percentile(wall, 99)
+    return (
+        f"| {name} | {p50:.2f} | {p99:.2f} | {np.mean(wall):.2f} | {np.percentile(cpu, 50):.2f} | "
+        f"{np.percentile(cpu, 99):.2f} | {np.mean(t.preempted):.0%} | {ref * 1e3 / p50:.2f}x |"
+    )
+
+
+def print_latency(lat: dict[str, Timings], image_only: Timings, kiss: Timings | None, header: str) -> None:
+    ref = float(np.percentile(lat["torch"].wall, 50))
+    print(header)
+    print(
+        "| backend | p50 [ms] | p99 [ms] | mean [ms] | CPU p50 [ms] | CPU p99 [ms] | scans preempted | "
+        "speed-up vs PyTorch p50 |\n|---|---:|---:|---:|---:|---:|---:|---:|"
+    )
+    names = {
+        "torch": "PyTorch fp32 (reference)",
+        "onnx": "ONNX Runtime fp32",
+        "onnx-int8": "ONNX Runtime int8 (fast path)",
+        INT8_NORMAL: "int8 at normal priority (SCHED_OTHER), same run",
+    }
+    for name, timings in lat.items():
+        print(_row(names[name], timings, ref))
+    print(_row("(data image alone, warm cache)", image_only, ref))
+    if kiss is not None:
+        print(_row("KISS-ICP, per frame (same scans, full 360°)", kiss, ref))
+    else:
+        print("| KISS-ICP | not installed (extra `baseline`) | | | | | | |")
 
 
 def print_accuracy(acc: dict) -> None:
@@ -231,26 +331,34 @@ def print_accuracy(acc: dict) -> None:
     print("| | speed | yaw rate |\n|---|---:|---:|")
     print(f"| RMS int8 - fp32 | {d['rms'][0] * 3.6:.4f} km/h | {np.degrees(d['rms'][1]):.4f} deg/s |")
     print(f"| ... relative to the label std | {d['rel_rms'][0]:.3%} | {d['rel_rms'][1]:.3%} |")
-    print(f"| spread (std) of the fp32 outputs | {acc['spread'][0] * 3.6:.4f} km/h | "
-          f"{np.degrees(acc['spread'][1]):.4f} deg/s |")
+    print(
+        f"| spread (std) of the fp32 outputs | {acc['spread'][0] * 3.6:.4f} km/h | "
+        f"{np.degrees(acc['spread'][1]):.4f} deg/s |"
+    )
     if "rms_fp32" in acc:
         f, q = acc["rms_fp32"], acc["rms_int8"]
         print(f"| RMS error vs labels, fp32 | {f[0] * 3.6:.3f} km/h | {np.degrees(f[1]):.3f} deg/s |")
         print(f"| RMS error vs labels, int8 | {q[0] * 3.6:.3f} km/h | {np.degrees(q[1]):.3f} deg/s |")
         print(f"| int8 / fp32 error | {q[0] / f[0]:.4f} | {q[1] / f[1]:.4f} |")
     else:
-        print("\nWithout labels (no --store) this only shows the size of the difference; with random weights "
-              "the outputs hardly vary, so pass a trained --checkpoint and a --store for a meaningful check.")
+        print(
+            "\nWithout labels (no --store) this only shows the size of the difference; with random weights "
+            "the outputs hardly vary, so pass a trained --checkpoint and a --store for a meaningful check."
+        )
 
 
 def print_live(live: dict) -> None:
     policy = "normal priority" if live["priority"] is None else f"under chrt -f {live['priority']}"
     print(f"\n## `lidarodom live` (int8, {policy}), replay at rate 1.0 for {live['seconds']:.1f} s\n")
-    print("| scans/s | scans | estimates | packets sent / received | dropped | lost | incomplete scans | "
-          "latency p50 [ms] | p99 [ms] |\n|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
-    print(f"| {live['rate_hz']:.2f} | {live['scans']} | {live['estimates']} | {live['sent']} / {live['received']} | "
-          f"{live['dropped']} | {live['lost']} | {live['incomplete']} | {live['latency_p50_ms']:.2f} | "
-          f"{live['latency_p99_ms']:.2f} |")
+    print(
+        "| scans/s | scans | estimates | packets sent / received | dropped | lost | incomplete scans | "
+        "latency p50 [ms] | p99 [ms] |\n|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
+    )
+    print(
+        f"| {live['rate_hz']:.2f} | {live['scans']} | {live['estimates']} | {live['sent']} / {live['received']} | "
+        f"{live['dropped']} | {live['lost']} | {live['incomplete']} | {live['latency_p50_ms']:.2f} | "
+        f"{live['latency_p99_ms']:.2f} |"
+    )
 
 
 def parse_args() -> argparse.Namespace:
@@ -262,10 +370,18 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--rounds", type=int, default=10)
     parser.add_argument("--core", type=int, help="CPU to pin to (default: the last allowed one)")
     parser.add_argument("--live-seconds", type=float, default=0.0, help="also measure `live` at rate 1.0")
-    parser.add_argument("--realtime", type=int, metavar="PRIORITY",
-                        help="time each block under SCHED_FIFO at this priority (1-99; needs root or CAP_SYS_NICE)")
-    parser.add_argument("--period-ms", type=float, default=0.0,
-                        help="one scan per period, sleeping in between, as from a sensor (default 0: back to back)")
+    parser.add_argument(
+        "--realtime",
+        type=int,
+        metavar="PRIORITY",
+        help="time each block under SCHED_FIFO at this priority (1-99; needs root or CAP_SYS_NICE)",
+    )
+    parser.add_argument(
+        "--period-ms",
+        type=float,
+        default=0.0,
+        help="one scan per period, sleeping in between, as from a sensor (default 0: back to back)",
+    )
     return parser.parse_args()
 
 
@@ -283,9 +399,13 @@ def main() -> None:
 
     core = pin_to_one_core(args.core)
     model, spec, mean, std, label = load_model(args.checkpoint)
-    calibration = (store_calibration_pairs(args.store, spec) if args.store else synthetic_pairs(spec, 32, seed=1))
-    predictors = {b: Predictor(model, spec=spec, target_mean=mean, target_std=std, backend=b, threads=1,
-                               calibration_pairs=calibration) for b in BACKENDS}
+    calibration = store_calibration_pairs(args.store, spec) if args.store else synthetic_pairs(spec, 32, seed=1)
+    predictors = {
+        b: Predictor(
+            model, spec=spec, target_mean=mean, target_std=std, backend=b, threads=1, calibration_pairs=calibration
+        )
+        for b in BACKENDS
+    }
     scans, scans_label = make_scans(args.scans)
     blocks = {b: (predictors[b], args.realtime) for b in BACKENDS}
     if args.realtime is not None:
@@ -295,11 +415,15 @@ def main() -> None:
     kiss = measure_kiss_icp(scans, max(1, args.rounds // 5), priority=args.realtime)
     policy = "SCHED_OTHER" if args.realtime is None else f"SCHED_FIFO {args.realtime} while timing"
     pacing = "back to back" if args.period_ms <= 0 else f"one scan per {args.period_ms:g} ms"
-    print_latency(lat, image_only, kiss,
-                  f"## Per-scan latency, one core (CPU {core}, torch {torch.__version__}, {len(lat['torch'].wall)} "
-                  f"scans per backend, in alternating blocks, {pacing}; {policy}; load average "
-                  f"{os.getloadavg()[0]:.1f})\n\nModel: {label}; scans: {scans_label}, "
-                  f"{np.mean([len(s) for s in scans]):,.0f} points on average; latency = data image + network.\n")
+    print_latency(
+        lat,
+        image_only,
+        kiss,
+        f"## Per-scan latency, one core (CPU {core}, torch {torch.__version__}, {len(lat['torch'].wall)} "
+        f"scans per backend, in alternating blocks, {pacing}; {policy}; load average "
+        f"{os.getloadavg()[0]:.1f})\n\nModel: {label}; scans: {scans_label}, "
+        f"{np.mean([len(s) for s in scans]):,.0f} points on average; latency = data image + network.\n",
+    )
     print_accuracy(accuracy(model, spec, mean, std, args.store, args.role, 64))
     if args.live_seconds > 0:
         with tempfile.TemporaryDirectory() as tmp:

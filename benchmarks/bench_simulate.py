@@ -33,8 +33,9 @@ def _rays_of(sim: Simulation, frame: int):
     el = sensor.elevations_rad()[None, :]
     T = drive.T_world_lidar[frame]
     yaw = np.arctan2(T[1, 0], T[0, 0])
-    d = np.stack([np.cos(el) * np.cos(az + yaw), np.cos(el) * np.sin(az + yaw),
-                  np.broadcast_to(np.sin(el), az.shape)], axis=-1).reshape(-1, 3)
+    d = np.stack(
+        [np.cos(el) * np.cos(az + yaw), np.cos(el) * np.sin(az + yaw), np.broadcast_to(np.sin(el), az.shape)], axis=-1
+    ).reshape(-1, 3)
     o = np.broadcast_to(T[:3, 3], d.shape)
     return np.ascontiguousarray(o, np.float32), np.ascontiguousarray(d, np.float32)
 
@@ -60,9 +61,18 @@ def bench(sensor_name: str, n_frames: int, with_trimesh: bool) -> dict:
     for o, d in rays:
         sim._static.cast(o, d, max_range)
     cast = (time.perf_counter() - t0) / n_frames
-    row = {"sensor": sim.sensor.name, "frames": n_frames, "rays": len(rays[0][0]),
-           "points": n_points // n_frames, "fps": 1.0 / e2e, "e2e_ms": 1e3 * e2e, "cast_ms": 1e3 * cast,
-           "setup_s": setup, "triangles": sim.world.n_triangles, "trimesh_ms": None}
+    row = {
+        "sensor": sim.sensor.name,
+        "frames": n_frames,
+        "rays": len(rays[0][0]),
+        "points": n_points // n_frames,
+        "fps": 1.0 / e2e,
+        "e2e_ms": 1e3 * e2e,
+        "cast_ms": 1e3 * cast,
+        "setup_s": setup,
+        "triangles": sim.world.n_triangles,
+        "trimesh_ms": None,
+    }
     if with_trimesh:
         import trimesh
 
@@ -83,15 +93,21 @@ def main() -> None:
     parser.add_argument("--no-trimesh", action="store_true", help="skip the trimesh reference")
     args = parser.parse_args()
     rows = [bench("vlp16", args.frames, not args.no_trimesh), bench("hdl64e", max(args.frames // 5, 5), False)]
-    print(f"Simulator benchmark ({platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
-          f"town of {rows[0]['triangles']:,} triangles)\n")
-    print("| sensor | frames | rays/scan | points/scan | end to end frames/s | ms/frame | Embree cast ms/frame "
-          "| end to end / cast | plain trimesh ms/scan |")
+    print(
+        f"Simulator benchmark ({platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
+        f"town of {rows[0]['triangles']:,} triangles)\n"
+    )
+    print(
+        "| sensor | frames | rays/scan | points/scan | end to end frames/s | ms/frame | Embree cast ms/frame "
+        "| end to end / cast | plain trimesh ms/scan |"
+    )
     print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         tm = f"{r['trimesh_ms']:.0f}" if r["trimesh_ms"] else "-"
-        print(f"| {r['sensor']} | {r['frames']} | {r['rays']:,} | {r['points']:,} | {r['fps']:.1f} | "
-              f"{r['e2e_ms']:.1f} | {r['cast_ms']:.1f} | {r['e2e_ms'] / r['cast_ms']:.2f} | {tm} |")
+        print(
+            f"| {r['sensor']} | {r['frames']} | {r['rays']:,} | {r['points']:,} | {r['fps']:.1f} | "
+            f"{r['e2e_ms']:.1f} | {r['cast_ms']:.1f} | {r['e2e_ms'] / r['cast_ms']:.2f} | {tm} |"
+        )
     print(f"\nSetup (town + drive planning + traffic): {rows[0]['setup_s']:.1f} s.")
 
 

@@ -67,20 +67,27 @@ def bench_build(n_frames: int, workdir: Path) -> list[tuple[str, float, str]]:
     for b in bins[:100]:
         make_image(read_kitti_bin(b))
     image_fps = 100 / (time.perf_counter() - t)
-    rows = [("read .bin only (reference, 1 core)", read_fps, "frames/s"),
-            ("read .bin + make_image (reference, 1 core)", image_fps, "frames/s")]
+    rows = [
+        ("read .bin only (reference, 1 core)", read_fps, "frames/s"),
+        ("read .bin + make_image (reference, 1 core)", image_fps, "frames/s"),
+    ]
     for workers, executor in ((1, "inline"), (2, "process"), (2, "thread")):
         out = workdir / f"store_{executor}"
         t = time.perf_counter()
         build_store(open_source(data), out, workers=workers, executor="thread" if workers == 1 else executor)
-        rows.append((f"`build_store`, {workers} {executor} worker(s), {len(bins)} frames, start-up included",
-                     len(bins) / (time.perf_counter() - t), "frames/s"))
+        rows.append(
+            (
+                f"`build_store`, {workers} {executor} worker(s), {len(bins)} frames, start-up included",
+                len(bins) / (time.perf_counter() - t),
+                "frames/s",
+            )
+        )
     return rows
 
 
 def _random_store(root: Path, n_frames: int, dtype: str) -> None:
-    from lidarodom.image import ImageSpec
     from lidarodom.data.store import StoreWriter
+    from lidarodom.image import ImageSpec
 
     rng = np.random.default_rng(0)
     per_seq = 5000
@@ -134,12 +141,16 @@ def bench_read(n_frames: int, workdir: Path, batch: int = 256) -> list[tuple[str
         f = np.unique(batches[next(it) % 64] % (n_frames - 1) + 1)
         images[f].astype(np.float32), images[f - 1].astype(np.float32)
 
-    rows = [("numpy fancy indexing of an in-memory float16 array (reference)", _rate(numpy_batch, batch), "samples/s"),
-            (f"`PairDataset.get_batch`, memory-mapped store, batch {batch}, mirror on", _rate(store_batch, batch),
-             "samples/s"),
-            ("`PairDataset[i]`, one sample at a time", _rate(lambda: ds[int(next(it) % len(ds))], 1), "samples/s"),
-            ("HDF5 (h5py, chunks of 64 frames), same batches (format candidate)", _rate(hdf5_batch, batch),
-             "samples/s")]
+    rows = [
+        ("numpy fancy indexing of an in-memory float16 array (reference)", _rate(numpy_batch, batch), "samples/s"),
+        (
+            f"`PairDataset.get_batch`, memory-mapped store, batch {batch}, mirror on",
+            _rate(store_batch, batch),
+            "samples/s",
+        ),
+        ("`PairDataset[i]`, one sample at a time", _rate(lambda: ds[int(next(it) % len(ds))], 1), "samples/s"),
+        ("HDF5 (h5py, chunks of 64 frames), same batches (format candidate)", _rate(hdf5_batch, batch), "samples/s"),
+    ]
     fh.close()
     return rows
 

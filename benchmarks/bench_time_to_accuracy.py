@@ -23,8 +23,8 @@ import sys
 import tempfile
 from pathlib import Path
 
-from lidarodom.training.loop import train
 from lidarodom.training.config import load_config
+from lidarodom.training.loop import train
 
 
 def _demo_store(workdir: Path) -> Path:
@@ -76,8 +76,10 @@ def main() -> None:
         print(f"| {name} | {len(curve)} | {top['val_rms_speed_kmh']:.2f}, {top['val_rms_yaw_degs']:.2f} | {shown} |")
     print(f"\ntarget = the paper recipe's best: {target[0]:.2f} km/h and {target[1]:.2f} deg/s")
     if t_ours:
-        print(f"ratio: {t_paper / t_ours:.1f}x (paper's first time at its best / ours), "
-              f"{paper[-1]['elapsed_s'] / t_ours:.1f}x (paper's whole budget / ours)")
+        print(
+            f"ratio: {t_paper / t_ours:.1f}x (paper's first time at its best / ours), "
+            f"{paper[-1]['elapsed_s'] / t_ours:.1f}x (paper's whole budget / ours)"
+        )
 
 
 if __name__ == "__main__":

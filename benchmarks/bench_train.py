@@ -22,8 +22,8 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from lidarodom.models import create_model
-from lidarodom.training.runtime import cpu_supports_bf16
 from lidarodom.training.config import load_config
+from lidarodom.training.runtime import cpu_supports_bf16
 
 # name, model, batch size, LRN implementation, autocast dtype, channels_last
 CONFIGS = [
@@ -99,8 +99,10 @@ def main() -> None:
             steps = max(3, args.samples // batch)
             best[name] = max(best[name], samples_per_s(model, batch, amp, cl, steps, device))
     plain = best[configs[0][0]]
-    print(f"\nTraining throughput, {platform.processor() or platform.machine()}, {torch.get_num_threads()} threads, "
-          f"torch {torch.__version__}, device {device}, best of {args.repeats}\n")
+    print(
+        f"\nTraining throughput, {platform.processor() or platform.machine()}, {torch.get_num_threads()} threads, "
+        f"torch {torch.__version__}, device {device}, best of {args.repeats}\n"
+    )
     print("| configuration | samples/s | vs plain |")
     print("|---|---:|---:|")
     for name in best:

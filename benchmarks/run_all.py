@@ -22,8 +22,10 @@ HERE = Path(__file__).resolve().parent
 def main(argv: list[str]) -> int:
     wanted = argv[1:]
     scripts = sorted(p for p in HERE.glob("bench_*.py") if not wanted or any(w in p.stem for w in wanted))
-    print(f"date: {datetime.date.today().isoformat()}; machine: {platform.machine()}, {os.cpu_count()} cores, "
-          f"python {platform.python_version()}")
+    print(
+        f"date: {datetime.date.today().isoformat()}; machine: {platform.machine()}, {os.cpu_count()} cores, "
+        f"python {platform.python_version()}"
+    )
     failures = 0
     for script in scripts:
         print(f"\n## {script.stem}\n\ncommand: python benchmarks/{script.name}\n", flush=True)

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from lidarodom.image import ImageSpec
 from lidarodom.data.store import StoreWriter
+from lidarodom.image import ImageSpec
 
 A_COLS_PER_M, B_COLS_PER_RAD = 0.1, 2.0  # shift per frame = dt * (a v +- b w) in columns
 
@@ -21,7 +21,7 @@ A_COLS_PER_M, B_COLS_PER_RAD = 0.1, 2.0  # shift per frame = dt * (a v +- b w) i
 def _smooth(rng: np.random.Generator, n: int, scale: float, width: int) -> np.ndarray:
     kernel = np.hanning(width)
     kernel /= kernel.sum()
-    return np.convolve(rng.normal(0, scale, n + width), kernel, mode="same")[width // 2: width // 2 + n]
+    return np.convolve(rng.normal(0, scale, n + width), kernel, mode="same")[width // 2 : width // 2 + n]
 
 
 def synthetic_drive(n_frames: int, spec: ImageSpec, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -35,27 +35,37 @@ def synthetic_drive(n_frames: int, spec: ImageSpec, seed: int) -> tuple[np.ndarr
     labels[0] = np.nan
     rows, images, start = spec.n_rows, np.zeros((n_frames, spec.n_rows, spec.n_cols), np.float32), 0
     for side, n in zip((1.0, -1.0), spec.sector_columns):
-        shift = dt * (side * A_COLS_PER_M * 10 * np.nan_to_num(labels[:, 0]) + B_COLS_PER_RAD * 10 * np.nan_to_num(labels[:, 1]))
+        shift = dt * (
+            side * A_COLS_PER_M * 10 * np.nan_to_num(labels[:, 0]) + B_COLS_PER_RAD * 10 * np.nan_to_num(labels[:, 1])
+        )
         pos = np.cumsum(shift)
         length = int(np.abs(pos).max()) + n + 64
         world = [0.5 + 0.5 * np.tanh(_smooth(rng, length, 3.0, 9)) for _ in range(rows)]
         cols = np.arange(n)[None, :] + pos[:, None] + 32 + (np.abs(pos).max() if side < 0 else 0)
         for r in range(rows):
-            images[:, r, start:start + n] = np.interp(cols, np.arange(length), world[r])
+            images[:, r, start : start + n] = np.interp(cols, np.arange(length), world[r])
         start += n
     return np.clip(images, 0, 1), times, labels
 
 
-def make_synthetic_store(root: Path, *, spec: ImageSpec = ImageSpec(), n_train: int = 160, n_test: int = 60,
-                         seed: int = 0, n_train_sequences: int = 1) -> Path:
+def make_synthetic_store(
+    root: Path,
+    *,
+    spec: ImageSpec = ImageSpec(),
+    n_train: int = 160,
+    n_test: int = 60,
+    seed: int = 0,
+    n_train_sequences: int = 1,
+) -> Path:
     """A store with ``n_train_sequences`` 'train' sequences and one 'test' sequence (areas A then B)."""
     with StoreWriter(root, spec=spec) as writer:
         plan = [(f"train{k}", "train", n_train) for k in range(n_train_sequences)] + [("test", "test", n_test)]
         for k, (name, role, n) in enumerate(plan):
             images, times, labels = synthetic_drive(n, spec, seed + k)
             areas = np.where(np.arange(n) < n // 2, "A", "B") if role == "test" else np.full(n, "A")
-            seq = writer.sequence(f"k{seed}{k:04d}", {"name": name, "role": role, "path": str(root / name),
-                                                       "format": "synthetic"})
+            seq = writer.sequence(
+                f"k{seed}{k:04d}", {"name": name, "role": role, "path": str(root / name), "format": "synthetic"}
+            )
             seq.append(images, times, np.arange(n), areas)
             seq.commit(labels, label_source="synthetic")
     return root

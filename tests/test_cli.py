@@ -6,10 +6,9 @@ import numpy as np
 from typer.testing import CliRunner
 
 import lidarodom
+from _shared import polar_points
 from lidarodom.cli import app
 from lidarodom.sources.kitti import write_kitti_bin
-
-from _shared import polar_points
 
 runner = CliRunner()
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -61,7 +60,9 @@ def test_image_command_writes_a_png_and_the_array(tmp_path):
 def test_image_command_with_previous_scan_and_other_spec(tmp_path):
     scan_path, _ = _scan_file(tmp_path)
     out = tmp_path / "pair.png"
-    result = runner.invoke(app, ["image", str(scan_path), "--previous", str(scan_path), "--spec", "vlp16_rows", "--out", str(out)])
+    result = runner.invoke(
+        app, ["image", str(scan_path), "--previous", str(scan_path), "--spec", "vlp16_rows", "--out", str(out)]
+    )
     assert result.exit_code == 0, result.output
     assert "16×300" in result.output and out.read_bytes()[:8] == PNG_SIGNATURE
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from _shared import polar_points
 from lidarodom.geometry import (
     invert_transforms,
     kitti_line_to_transform,
@@ -15,8 +16,6 @@ from lidarodom.geometry import (
 )
 from lidarodom.image import PAPER_SPEC, make_image
 from lidarodom.sensors import HDL64E, VLP16, SensorModel, get_sensor, list_sensors
-
-from _shared import polar_points
 
 
 def test_inverse_and_relative_transforms():

@@ -7,10 +7,9 @@ import csv
 import numpy as np
 import pytest
 
+from _shared import KITTI_MINI_SEQUENCES
 from lidarodom.geometry import invert_transforms, kitti_line_to_transform, transform_from_xy_yaw
 from lidarodom.labels import check_times, mean_over_intervals, mirror_labels, motion_from_poses
-
-from _shared import KITTI_MINI_SEQUENCES
 
 
 def test_straight_line_at_constant_speed():
@@ -79,8 +78,12 @@ def test_mean_of_a_sampled_sine_matches_its_integral():
     v = np.stack([np.sin(3 * t), np.cos(3 * t)], axis=1)
     edges = np.arange(0.0, 2.0 + 1e-9, 0.1)
     a, b = edges[:-1], edges[1:]
-    exact = np.stack([(np.cos(3 * a) - np.cos(3 * b)) / (3 * (b - a)), (np.sin(3 * b) - np.sin(3 * a)) / (3 * (b - a))], 1)
-    np.testing.assert_allclose(mean_over_intervals(t, v, edges), exact, atol=8e-5)  # trapezoid error <= h^2 max|f"|/12 = 7.5e-5
+    exact = np.stack(
+        [(np.cos(3 * a) - np.cos(3 * b)) / (3 * (b - a)), (np.sin(3 * b) - np.sin(3 * a)) / (3 * (b - a))], 1
+    )
+    np.testing.assert_allclose(
+        mean_over_intervals(t, v, edges), exact, atol=8e-5
+    )  # trapezoid error <= h^2 max|f"|/12 = 7.5e-5
 
 
 def test_intervals_outside_the_samples_are_an_error_not_an_extrapolation():

@@ -20,19 +20,27 @@ except PackageNotFoundError:  # running from a source tree without installation
 
 _EXPORTS = {
     # the data image
-    "ImageSpec": "lidarodom.image", "PAPER_SPEC": "lidarodom.image", "make_image": "lidarodom.image",
-    "make_pair": "lidarodom.image", "mirror_image": "lidarodom.image",
+    "ImageSpec": "lidarodom.image",
+    "PAPER_SPEC": "lidarodom.image",
+    "make_image": "lidarodom.image",
+    "make_pair": "lidarodom.image",
+    "mirror_image": "lidarodom.image",
     # labels
-    "motion_from_poses": "lidarodom.labels", "mirror_labels": "lidarodom.labels",
+    "motion_from_poses": "lidarodom.labels",
+    "mirror_labels": "lidarodom.labels",
     # recordings and the store
-    "open_source": "lidarodom.sources", "guess_format": "lidarodom.sources",
-    "build_store": "lidarodom.data.build", "open_store": "lidarodom.data.store",
+    "open_source": "lidarodom.sources",
+    "guess_format": "lidarodom.sources",
+    "build_store": "lidarodom.data.build",
+    "open_store": "lidarodom.data.store",
     "PairDataset": "lidarodom.data.dataset",
     # training
-    "TrainConfig": "lidarodom.training.config", "load_config": "lidarodom.training.config",
+    "TrainConfig": "lidarodom.training.config",
+    "load_config": "lidarodom.training.config",
     "train": "lidarodom.training.loop",
     # models and inference
-    "create_model": "lidarodom.models", "load_checkpoint": "lidarodom.models.checkpoint",
+    "create_model": "lidarodom.models",
+    "load_checkpoint": "lidarodom.models.checkpoint",
     "Predictor": "lidarodom.inference.predictor",
     # evaluation
     "evaluate": "lidarodom.evaluate.run",

@@ -30,13 +30,13 @@ from pathlib import Path
 import numpy as np
 
 from lidarodom.data.dataset import PairDataset
+from lidarodom.data.store import open_store
 from lidarodom.evaluate import EvaluationResult, evaluate
+from lidarodom.evaluate.metrics import PAPER_TEST_RMS, PAPER_TRAIN_RMS, motion_metrics, to_report_units
 from lidarodom.inference.predictor import Predictor
 from lidarodom.io_utils import atomic_path, save_figure
-from lidarodom.evaluate.metrics import PAPER_TEST_RMS, PAPER_TRAIN_RMS, motion_metrics, to_report_units
-from lidarodom.data.store import open_store
-from lidarodom.training.loop import train
 from lidarodom.training.config import TrainConfig, load_config
+from lidarodom.training.loop import train
 
 __all__ = ["DEMO_BASELINES", "DemoResult", "evaluate_test_drive", "plot_test_drive", "run_demo"]
 
@@ -58,8 +58,10 @@ class DemoResult:
 
     @property
     def beats_paper(self) -> bool:
-        return (self.test["speed_kmh"]["rms"] < PAPER_TEST_RMS["speed_kmh"]
-                and self.test["yaw_rate_degs"]["rms"] < PAPER_TEST_RMS["yaw_rate_degs"])
+        return (
+            self.test["speed_kmh"]["rms"] < PAPER_TEST_RMS["speed_kmh"]
+            and self.test["yaw_rate_degs"]["rms"] < PAPER_TEST_RMS["yaw_rate_degs"]
+        )
 
 
 def _simulate(sim_dir: Path, preset: str, seed: int, progress: ProgressFn | None) -> None:
@@ -100,12 +102,18 @@ def _build(sim_dir: Path, store_dir: Path, progress: ProgressFn | None) -> None:
     build_store(sequences, store_dir, workers=2, on_progress=on_progress)
 
 
-def evaluate_test_drive(checkpoint: str | os.PathLike, store_dir: str | os.PathLike, report_dir: str | os.PathLike,
-                        *, progress: ProgressFn | None = None) -> EvaluationResult:
+def evaluate_test_drive(
+    checkpoint: str | os.PathLike,
+    store_dir: str | os.PathLike,
+    report_dir: str | os.PathLike,
+    *,
+    progress: ProgressFn | None = None,
+) -> EvaluationResult:
     """``lidarodom evaluate`` of ``checkpoint`` on the store's test drive, with mirror averaging as in training."""
     on_step = (lambda step: progress({"stage": "evaluate", "step": step})) if progress else None
-    return evaluate(checkpoint, store_dir, report_dir, baselines=list(DEMO_BASELINES), roles=["test"],
-                    mirror=True, on_step=on_step)
+    return evaluate(
+        checkpoint, store_dir, report_dir, baselines=list(DEMO_BASELINES), roles=["test"], mirror=True, on_step=on_step
+    )
 
 
 def _test_metrics(evaluation: EvaluationResult) -> tuple[dict, dict]:
@@ -129,40 +137,61 @@ def plot_test_drive(evaluation: EvaluationResult, *, quantity: str):
     """Prediction vs truth over the test drive like the paper's Figure 6 (speed) or 7 (yaw rate)."""
     from lidarodom.evaluate.plots import plot_time_series
 
-    col, scale, unit, name = ((0, 3.6, "km/h", "speed") if quantity == "speed"
-                              else (1, 180 / np.pi, "deg/s", "yaw rate"))
+    col, scale, unit, name = (0, 3.6, "km/h", "speed") if quantity == "speed" else (1, 180 / np.pi, "deg/s", "yaw rate")
     key = "speed_kmh" if quantity == "speed" else "yaw_rate_degs"
     table, pred = evaluation.table, evaluation.predictions["network"]
     unseen = table["area"] == "B"
-    return plot_time_series(table["t"] - table["t"][0], table["truth"][:, col] * scale, pred[:, col] * scale,
-                            quantity=name, unit=unit, unseen=unseen if unseen.any() else None,
-                            title=f"test drive (paper: {PAPER_TEST_RMS[key]} {unit}) — ")
+    return plot_time_series(
+        table["t"] - table["t"][0],
+        table["truth"][:, col] * scale,
+        pred[:, col] * scale,
+        quantity=name,
+        unit=unit,
+        unseen=unseen if unseen.any() else None,
+        title=f"test drive (paper: {PAPER_TEST_RMS[key]} {unit}) — ",
+    )
 
 
 def _report(result: DemoResult, cfg: TrainConfig, train_info: dict) -> str:
     t, a = result.test, result.by_area
-    lines = ["# lidarodom demo", "",
-             f"Model `{cfg.model.name}`, recipe `{cfg.recipe}`, {train_info['epochs']} epochs in "
-             f"{result.timings_s['train']:.0f} s; total {result.timings_s['total']:.0f} s.", "",
-             "| | speed RMS [km/h] | yaw rate RMS [deg/s] |", "|---|---:|---:|",
-             f"| this demo, whole test drive | {t['speed_kmh']['rms']:.2f} | {t['yaw_rate_degs']['rms']:.2f} |"]
+    lines = [
+        "# lidarodom demo",
+        "",
+        f"Model `{cfg.model.name}`, recipe `{cfg.recipe}`, {train_info['epochs']} epochs in "
+        f"{result.timings_s['train']:.0f} s; total {result.timings_s['total']:.0f} s.",
+        "",
+        "| | speed RMS [km/h] | yaw rate RMS [deg/s] |",
+        "|---|---:|---:|",
+        f"| this demo, whole test drive | {t['speed_kmh']['rms']:.2f} | {t['yaw_rate_degs']['rms']:.2f} |",
+    ]
     for area, m in a.items():
-        lines.append(f"| this demo, test drive in area {area} | {m['speed_kmh']['rms']:.2f} | "
-                     f"{m['yaw_rate_degs']['rms']:.2f} |")
-    lines += [f"| paper, test drive (real data) | {PAPER_TEST_RMS['speed_kmh']} | {PAPER_TEST_RMS['yaw_rate_degs']} |",
-              f"| this demo, training drive | {result.train_rms['speed_kmh']:.2f} | "
-              f"{result.train_rms['yaw_rate_degs']:.2f} |",
-              f"| paper, training drive | {PAPER_TRAIN_RMS['speed_kmh']} | {PAPER_TRAIN_RMS['yaw_rate_degs']} |", "",
-              "Area B was never driven in training. Figures: `speed.png`, `yaw_rate.png`; numbers: "
-              "`metrics.json`. The full evaluation (per speed band, drift, baselines, every figure) is in "
-              "`evaluation/report.html`. The paper's figures are on real data, ours on the simulator's "
-              "`demo` preset, so the comparison is indicative only.", ""]
+        lines.append(
+            f"| this demo, test drive in area {area} | {m['speed_kmh']['rms']:.2f} | {m['yaw_rate_degs']['rms']:.2f} |"
+        )
+    lines += [
+        f"| paper, test drive (real data) | {PAPER_TEST_RMS['speed_kmh']} | {PAPER_TEST_RMS['yaw_rate_degs']} |",
+        f"| this demo, training drive | {result.train_rms['speed_kmh']:.2f} | "
+        f"{result.train_rms['yaw_rate_degs']:.2f} |",
+        f"| paper, training drive | {PAPER_TRAIN_RMS['speed_kmh']} | {PAPER_TRAIN_RMS['yaw_rate_degs']} |",
+        "",
+        "Area B was never driven in training. Figures: `speed.png`, `yaw_rate.png`; numbers: "
+        "`metrics.json`. The full evaluation (per speed band, drift, baselines, every figure) is in "
+        "`evaluation/report.html`. The paper's figures are on real data, ours on the simulator's "
+        "`demo` preset, so the comparison is indicative only.",
+        "",
+    ]
     return "\n".join(lines)
 
 
-def run_demo(out_dir: str | os.PathLike = "demo_out", *, budget_s: float = 540.0, seed: int = 0,
-             preset: str = "demo", config: TrainConfig | None = None,
-             progress: ProgressFn | None = None) -> DemoResult:
+def run_demo(
+    out_dir: str | os.PathLike = "demo_out",
+    *,
+    budget_s: float = 540.0,
+    seed: int = 0,
+    preset: str = "demo",
+    config: TrainConfig | None = None,
+    progress: ProgressFn | None = None,
+) -> DemoResult:
     """Simulate, build, train (in what is left of ``budget_s``), evaluate, plot and report."""
     t0 = time.perf_counter()
     out = Path(out_dir)
@@ -175,11 +204,14 @@ def run_demo(out_dir: str | os.PathLike = "demo_out", *, budget_s: float = 540.0
     store = open_store(out / "store")
     cfg = config or load_config("default")
     train_budget = max(budget_s - (time.perf_counter() - t0) - EVAL_RESERVE_S, 10.0)
-    cfg = cfg.with_overrides(**{"optim.time_budget_s": min(cfg.optim.time_budget_s or train_budget, train_budget),
-                                "run.seed": seed})
+    cfg = cfg.with_overrides(
+        **{"optim.time_budget_s": min(cfg.optim.time_budget_s or train_budget, train_budget), "run.seed": seed}
+    )
     shutil.rmtree(out / "run", ignore_errors=True)  # the demo always trains afresh
     t_train = time.perf_counter()
-    trained = train(store, out / "run", cfg, progress=(lambda e: progress({"stage": "train", **e})) if progress else None)
+    trained = train(
+        store, out / "run", cfg, progress=(lambda e: progress({"stage": "train", **e})) if progress else None
+    )
     timings["train"] = time.perf_counter() - t_train
     if progress:
         progress({"stage": "evaluate"})
@@ -188,20 +220,37 @@ def run_demo(out_dir: str | os.PathLike = "demo_out", *, budget_s: float = 540.0
     evaluation = evaluate_test_drive(ckpt, out / "store", out / "evaluation", progress=progress)
     test, by_area = _test_metrics(evaluation)
     result = DemoResult(out, test, by_area, _training_rms(ckpt, store), timings)
-    result.files = {"speed_plot": save_figure(plot_test_drive(evaluation, quantity="speed"), out / "speed.png"),
-                    "yaw_rate_plot": save_figure(plot_test_drive(evaluation, quantity="yaw_rate"),
-                                                 out / "yaw_rate.png"),
-                    "report": out / "report.md", "metrics": out / "metrics.json", "run": out / "run",
-                    "evaluation": evaluation.out_dir}
+    result.files = {
+        "speed_plot": save_figure(plot_test_drive(evaluation, quantity="speed"), out / "speed.png"),
+        "yaw_rate_plot": save_figure(plot_test_drive(evaluation, quantity="yaw_rate"), out / "yaw_rate.png"),
+        "report": out / "report.md",
+        "metrics": out / "metrics.json",
+        "run": out / "run",
+        "evaluation": evaluation.out_dir,
+    }
     timings["evaluate"] = time.perf_counter() - t_eval
     timings["total"] = time.perf_counter() - t0
     _write(out / "report.md", _report(result, cfg, {"epochs": trained.epochs}))
-    _write(out / "metrics.json", json.dumps({"test": result.test, "by_area": result.by_area,
-                                             "train_rms": result.train_rms, "paper_test_rms": PAPER_TEST_RMS,
-                                             "paper_train_rms": PAPER_TRAIN_RMS, "beats_paper": result.beats_paper,
-                                             "timings_s": timings, "epochs": trained.epochs,
-                                             "stopped": trained.stopped, "preset": preset, "seed": seed,
-                                             "config": cfg.model_dump(mode="json")}, indent=1))
+    _write(
+        out / "metrics.json",
+        json.dumps(
+            {
+                "test": result.test,
+                "by_area": result.by_area,
+                "train_rms": result.train_rms,
+                "paper_test_rms": PAPER_TEST_RMS,
+                "paper_train_rms": PAPER_TRAIN_RMS,
+                "beats_paper": result.beats_paper,
+                "timings_s": timings,
+                "epochs": trained.epochs,
+                "stopped": trained.stopped,
+                "preset": preset,
+                "seed": seed,
+                "config": cfg.model_dump(mode="json"),
+            },
+            indent=1,
+        ),
+    )
     return result
 
 

@@ -95,7 +95,9 @@ def mean_over_intervals(t_samples: np.ndarray, values: np.ndarray, t_edges: np.n
     if v.shape[0] != t.shape[0]:
         raise ValueError(f"values: expected {t.shape[0]} samples along axis 0, got shape {v.shape}")
     if not np.all(np.isfinite(v)):
-        raise ValueError(f"values: non-finite sample at index {int(np.flatnonzero(~np.isfinite(v).reshape(len(v), -1).all(1))[0])}")
+        raise ValueError(
+            f"values: non-finite sample at index {int(np.flatnonzero(~np.isfinite(v).reshape(len(v), -1).all(1))[0])}"
+        )
     if e[0] < t[0] or e[-1] > t[-1]:
         raise ValueError(
             f"t_edges span [{e[0]:.6f}, {e[-1]:.6f}] s leaves the sampled span [{t[0]:.6f}, {t[-1]:.6f}] s"

@@ -93,10 +93,7 @@ HDL32E = SensorModel(
 HDL64E = SensorModel(
     name="hdl64e",
     beam_elevations_deg=tuple(
-        float(e)
-        for e in np.round(
-            np.concatenate([2.0 - np.arange(32) / 3.0, -8.83 - 0.5 * np.arange(32)]), 3
-        )
+        float(e) for e in np.round(np.concatenate([2.0 - np.arange(32) / 3.0, -8.83 - 0.5 * np.arange(32)]), 3)
     ),
     azimuth_resolution_deg=0.1728,
     rotation_hz=10.0,

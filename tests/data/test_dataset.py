@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from _synthetic import write_kitti_sequence, write_manifest
 
+from _synthetic import write_kitti_sequence, write_manifest
 from lidarodom.data.build import build_store
 from lidarodom.data.dataset import PairDataset, SpecMismatchError, check_spec, split_by_time
+from lidarodom.data.store import decode_images, open_store
 from lidarodom.image import ImageSpec, get_spec, make_pair, mirror_image
 from lidarodom.sources import open_source
-from lidarodom.data.store import decode_images, open_store
 
 
 @pytest.fixture(scope="module")
@@ -19,8 +19,10 @@ def store(tmp_path_factory):
     root = tmp_path_factory.mktemp("ds")
     write_kitti_sequence(root / "src", "00", n=8, yaw_rate=0.2)
     write_kitti_sequence(root / "src", "01", n=10, yaw_rate=-0.3, missing=(5,))
-    write_manifest(root / "src", {"00": {"role": "train", "areas": ["A"] * 8},
-                                  "01": {"role": "test", "areas": ["A"] * 5 + ["B"] * 5}})
+    write_manifest(
+        root / "src",
+        {"00": {"role": "train", "areas": ["A"] * 8}, "01": {"role": "test", "areas": ["A"] * 5 + ["B"] * 5}},
+    )
     build_store(open_source(root / "src"), root / "s", workers=1)
     return open_store(root / "s")
 

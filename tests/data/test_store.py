@@ -6,15 +6,15 @@ import json
 
 import numpy as np
 import pytest
-from _synthetic import synthetic_scan, write_kitti_sequence
 from typer.testing import CliRunner
 
+from _synthetic import synthetic_scan, write_kitti_sequence
+from lidarodom.cli import app
 from lidarodom.data import build as build_module
 from lidarodom.data.build import build_store
-from lidarodom.cli import app
+from lidarodom.data.store import StoreError, StoreWriter, open_store
 from lidarodom.image import ImageSpec, get_spec, make_image
 from lidarodom.sources import open_source
-from lidarodom.data.store import StoreError, StoreWriter, open_store
 
 
 @pytest.fixture()
@@ -33,7 +33,7 @@ def test_round_trip_images_times_frames_labels_provenance(two_sequences, tmp_pat
     assert isinstance(s.images, np.memmap)
     expected = make_image(synthetic_scan(1000 + 3), spec=store.spec)
     # float16 keeps 11 significant bits: error <= 2**-12 on values in [0, 1]
-    assert np.abs(s.images[3].astype(np.float32) - expected).max() <= 2.0 ** -12
+    assert np.abs(s.images[3].astype(np.float32) - expected).max() <= 2.0**-12
     np.testing.assert_allclose(s.times, np.arange(5) * 0.1, atol=1e-6)
     assert list(s.frames) == [0, 1, 2, 3, 4] and np.isnan(s.labels[0]).all()
     assert s.labels[1, 1] == pytest.approx(-0.1, rel=1e-6)
@@ -98,9 +98,8 @@ def test_other_version_and_other_spec_are_errors(two_sequences, tmp_path):
 
 
 def test_one_writer_at_a_time(tmp_path):
-    with StoreWriter(tmp_path / "s", spec=ImageSpec()):
-        with pytest.raises(StoreError, match="another build"):
-            StoreWriter(tmp_path / "s", spec=ImageSpec())
+    with StoreWriter(tmp_path / "s", spec=ImageSpec()), pytest.raises(StoreError, match="another build"):
+        StoreWriter(tmp_path / "s", spec=ImageSpec())
 
 
 @pytest.mark.parametrize("dtype, tol", [("float32", 0.0), ("uint8", 0.5 / 255 + 1e-7)])

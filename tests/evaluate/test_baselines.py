@@ -7,11 +7,10 @@ import csv
 import numpy as np
 import pytest
 
+from _shared import polar_points
 from lidarodom.evaluate.baselines import constant_velocity, kiss_icp_motion, zero_motion
 from lidarodom.image import PAPER_SPEC, field_of_view_mask, make_image
 from lidarodom.sources.kitti import read_kitti_bin
-
-from _shared import polar_points
 
 
 def _kitti_sequence(root, seq: str):
@@ -23,7 +22,9 @@ def _kitti_sequence(root, seq: str):
 def _kitti_truth(root, seq: str):
     with (root / "derived_motion_gt.csv").open() as f:
         rows = [r for r in csv.DictReader(f) if r["sequence"] == seq]
-    return np.array([float(r["speed_kmh_kittigt"]) for r in rows]), np.array([float(r["yawrate_degs_kittigt"]) for r in rows])
+    return np.array([float(r["speed_kmh_kittigt"]) for r in rows]), np.array(
+        [float(r["yawrate_degs_kittigt"]) for r in rows]
+    )
 
 
 @pytest.mark.parametrize("seq", ["02", "05"])

@@ -9,10 +9,10 @@ import pytest
 import torch
 
 from lidarodom.data.build import build_store
-from lidarodom.models.checkpoint import Checkpoint, save_checkpoint
 from lidarodom.evaluate import evaluate
 from lidarodom.image import PAPER_SPEC
 from lidarodom.models import create_model
+from lidarodom.models.checkpoint import Checkpoint, save_checkpoint
 from lidarodom.sources import open_source
 
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -22,8 +22,14 @@ def _random_checkpoint(path, *, mean=(8.0, 0.0), std=(3.0, 0.2)):
     torch.manual_seed(0)
     kwargs = {"width": 8, "fc": 32}
     model = create_model("odonet", **kwargs)
-    ckpt = Checkpoint(model_name="odonet", model_kwargs=kwargs, spec=PAPER_SPEC.model_dump(mode="json"),
-                      target_mean=list(mean), target_std=list(std), model_state=model.state_dict())
+    ckpt = Checkpoint(
+        model_name="odonet",
+        model_kwargs=kwargs,
+        spec=PAPER_SPEC.model_dump(mode="json"),
+        target_mean=list(mean),
+        target_std=list(std),
+        model_state=model.state_dict(),
+    )
     return save_checkpoint(ckpt, path)
 
 
@@ -51,13 +57,23 @@ def test_report_is_complete_and_consistent(sim_store, tmp_path):
             assert model[group], group
         assert set(model["overall"]["speed_kmh"]) >= {"rms", "mae", "bias", "p95", "max"}
     rows = (out / "predictions.csv").read_text().splitlines()
-    assert rows[0].startswith("sequence,frame,t,area,speed_kmh_true,speed_kmh_pred,yaw_rate_degs_true,yaw_rate_degs_pred")
+    assert rows[0].startswith(
+        "sequence,frame,t,area,speed_kmh_true,speed_kmh_pred,yaw_rate_degs_true,yaw_rate_degs_pred"
+    )
     assert len(rows) - 1 == metrics["n_transitions"]
     zero = np.genfromtxt(out / "predictions_zero.csv", delimiter=",", names=True, dtype=None, encoding=None)
     truth = zero["speed_kmh_true"]
-    assert metrics["models"]["zero"]["overall"]["speed_kmh"]["rms"] == pytest.approx(np.sqrt(np.mean(truth**2)), rel=1e-3)
+    assert metrics["models"]["zero"]["overall"]["speed_kmh"]["rms"] == pytest.approx(
+        np.sqrt(np.mean(truth**2)), rel=1e-3
+    )
     pngs = sorted(out.glob("*.png"))
-    assert {p.name for p in pngs} >= {"speed_01.png", "yaw_rate_01.png", "trajectory_01.png", "error_histograms.png", "scatter.png"}
+    assert {p.name for p in pngs} >= {
+        "speed_01.png",
+        "yaw_rate_01.png",
+        "trajectory_01.png",
+        "error_histograms.png",
+        "scatter.png",
+    }
     assert all(p.read_bytes()[:8] == PNG for p in pngs)
     html = (out / "report.html").read_text()
     assert html.count("data:image/png;base64,") == len(pngs) and "Per area" in html
@@ -84,8 +100,14 @@ def test_evaluate_rejects_a_store_of_another_spec(sim_store, tmp_path):
     model = create_model("odonet", **kwargs)
     from lidarodom.image import get_spec
 
-    ckpt = Checkpoint(model_name="odonet", model_kwargs=kwargs, spec=get_spec("vlp16_rows").model_dump(mode="json"),
-                      target_mean=[8.0, 0.0], target_std=[3.0, 0.2], model_state=model.state_dict())
+    ckpt = Checkpoint(
+        model_name="odonet",
+        model_kwargs=kwargs,
+        spec=get_spec("vlp16_rows").model_dump(mode="json"),
+        target_mean=[8.0, 0.0],
+        target_std=[3.0, 0.2],
+        model_state=model.state_dict(),
+    )
     path = save_checkpoint(ckpt, tmp_path / "wide.pt")
     with pytest.raises(SpecMismatchError, match="vlp16_rows"):
         evaluate(path, sim_store, tmp_path / "r")

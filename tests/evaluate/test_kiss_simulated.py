@@ -23,8 +23,9 @@ def straight_drive():
 
     # No stops, almost never a turn, one target speed: with seed 3 the route is
     # straight from 18.2 s to 34.5 s; 50 frames from 18.5 s lie inside that stretch.
-    style = DriveStyle(turn_weight=0.05, stop_probability=0.0, traffic_stops_per_km=0.0,
-                       street_speed_kmh=(SPEED_KMH, SPEED_KMH))
+    style = DriveStyle(
+        turn_weight=0.05, stop_probability=0.0, traffic_stops_per_km=0.0, street_speed_kmh=(SPEED_KMH, SPEED_KMH)
+    )
     drive = DriveConfig(sequence="00", n_frames=50, areas="A", skip_s=18.5, style=style)
     sim = Simulation(SimConfig(seed=3, sensor="vlp16", drives=[drive]))
     return sim, [frame.points for frame in sim.iter_frames(0)]

@@ -41,4 +41,4 @@ def test_report_units():
     assert rep["speed_kmh"]["rms"] == pytest.approx(3.6)
     assert rep["yaw_rate_degs"]["rms"] == pytest.approx(0.1 * RADS_TO_DEGS)
     assert rep["speed_kmh"]["n"] == 2
-    assert MPS_TO_KMH * 10 == pytest.approx(36.0)
+    assert pytest.approx(36.0) == MPS_TO_KMH * 10

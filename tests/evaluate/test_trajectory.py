@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from lidarodom.evaluate.trajectory import dead_reckon, endpoint_error, path_lengths, segment_drift
 from lidarodom.geometry import transform_from_xy_yaw
 from lidarodom.labels import motion_from_poses
-from lidarodom.evaluate.trajectory import dead_reckon, endpoint_error, path_lengths, segment_drift
 
 
 def test_constant_speed_and_yaw_rate_trace_a_circle_of_radius_v_over_w():

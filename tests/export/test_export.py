@@ -60,16 +60,15 @@ def test_export_ready_copy_keeps_outputs_and_leaves_the_model_alone(paper, pairs
 def test_onnx_runtime_equals_pytorch_within_1e4_relative(name, pairs, tmp_path):
     torch.manual_seed(2)
     model = create_model(name).eval()
-    graph = export_onnx(model, tmp_path / "m.onnx", spec=PAPER_SPEC, target_mean=MEAN, target_std=STD,
-                        model_name=name)
+    graph = export_onnx(model, tmp_path / "m.onnx", spec=PAPER_SPEC, target_mean=MEAN, target_std=STD, model_name=name)
     assert (tmp_path / "m.onnx").read_bytes() == graph
     with torch.inference_mode():
         ref = model(torch.from_numpy(pairs)).numpy()
     session = onnx_session(graph)
     for batch in (pairs[:1], pairs[:5], pairs):  # the batch axis is dynamic
         got = run_onnx(session, batch)
-        scale = np.abs(ref[:len(batch)]).max()
-        assert np.abs(got - ref[:len(batch)]).max() <= 1e-4 * scale
+        scale = np.abs(ref[: len(batch)]).max()
+        assert np.abs(got - ref[: len(batch)]).max() <= 1e-4 * scale
 
 
 def test_the_graph_carries_spec_and_normalisation(paper, tmp_path):
@@ -111,17 +110,35 @@ def test_export_command_writes_both_graphs(paper, tmp_path):
 
     from lidarodom.cli import app
 
-    ckpt = ckpt_mod.Checkpoint(model_name="paper", model_kwargs={}, spec=PAPER_SPEC.model_dump(mode="json"),
-                               target_mean=MEAN, target_std=STD, model_state=paper.state_dict())
+    ckpt = ckpt_mod.Checkpoint(
+        model_name="paper",
+        model_kwargs={},
+        spec=PAPER_SPEC.model_dump(mode="json"),
+        target_mean=MEAN,
+        target_std=STD,
+        model_state=paper.state_dict(),
+    )
     ckpt_mod.save_checkpoint(ckpt, tmp_path / "m.pt")
-    result = CliRunner().invoke(app, ["export", str(tmp_path / "m.pt"), "--onnx", str(tmp_path / "m.onnx"),
-                                      "--int8", str(tmp_path / "m.int8.onnx"), "--n-calibration", "8"],
-                                terminal_width=200)
+    result = CliRunner().invoke(
+        app,
+        [
+            "export",
+            str(tmp_path / "m.pt"),
+            "--onnx",
+            str(tmp_path / "m.onnx"),
+            "--int8",
+            str(tmp_path / "m.int8.onnx"),
+            "--n-calibration",
+            "8",
+        ],
+        terminal_width=200,
+    )
     assert result.exit_code == 0, result.output
     assert "ONNX vs PyTorch" in result.output and "int8 vs fp32" in result.output
     assert read_onnx_info(tmp_path / "m.int8.onnx")["precision"] == "int8"
-    missing = CliRunner().invoke(app, ["export", str(tmp_path / "none.pt"), "--onnx", str(tmp_path / "x.onnx")],
-                                 terminal_width=400)
+    missing = CliRunner().invoke(
+        app, ["export", str(tmp_path / "none.pt"), "--onnx", str(tmp_path / "x.onnx")], terminal_width=400
+    )
     assert missing.exit_code != 0 and "no such checkpoint" in " ".join(missing.output.split())
 
 

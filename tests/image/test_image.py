@@ -9,11 +9,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from lidarodom.image._reference import make_image_reference
-from lidarodom.image import PAPER_SPEC, ImageSpec, get_spec, list_specs, make_image, make_pair, mirror_image
-from lidarodom.sources.kitti import read_kitti_bin
-
 from _shared import KITTI_MINI_SEQUENCES, polar_points
+from lidarodom.image import PAPER_SPEC, ImageSpec, get_spec, list_specs, make_image, make_pair, mirror_image
+from lidarodom.image._reference import make_image_reference
+from lidarodom.sources.kitti import read_kitti_bin
 
 
 def v_of(r: float) -> float:
@@ -74,7 +73,9 @@ def test_sectors_are_interpolated_separately():
     assert np.all(row[150:] == pytest.approx(v_of(50.0), abs=1e-6))
 
 
-@pytest.mark.parametrize(("r", "expected"), [(1.0, 0.0), (100.0, 1.0), (10.0, 0.5), (math.sqrt(10.0), 0.25), (250.0, 1.0)])
+@pytest.mark.parametrize(
+    ("r", "expected"), [(1.0, 0.0), (100.0, 1.0), (10.0, 0.5), (math.sqrt(10.0), 0.25), (250.0, 1.0)]
+)
 def test_log_normalisation(r, expected):
     assert make_image(polar_points(90.5, 0.5, r))[1, 75] == pytest.approx(expected, abs=1e-6)
 
@@ -93,7 +94,9 @@ def test_points_outside_the_rows_are_ignored(el):
     assert np.all(make_image(polar_points(90.5, el, 5.0)) == 1.0)
 
 
-@pytest.mark.parametrize("scan", [np.zeros((0, 3)), np.zeros((0, 4), np.float32), np.full((5, 3), np.nan), polar_points(0.0, 0.0, 5.0)])
+@pytest.mark.parametrize(
+    "scan", [np.zeros((0, 3)), np.zeros((0, 4), np.float32), np.full((5, 3), np.nan), polar_points(0.0, 0.0, 5.0)]
+)
 def test_scan_without_valid_points_gives_the_all_r_max_image(scan):
     img = make_image(scan)
     assert img.shape == (8, 300) and img.dtype == np.float32 and np.all(img == 1.0)
@@ -107,7 +110,12 @@ def test_non_finite_points_are_dropped_not_propagated():
 
 @pytest.mark.parametrize(
     ("bad", "message"),
-    [(np.zeros((4, 2)), "shape"), (np.zeros(12), "shape"), (np.zeros((4, 3), np.int32), "dtype"), ([[1.0, 2.0, 3.0]], "numpy array")],
+    [
+        (np.zeros((4, 2)), "shape"),
+        (np.zeros(12), "shape"),
+        (np.zeros((4, 3), np.int32), "dtype"),
+        ([[1.0, 2.0, 3.0]], "numpy array"),
+    ],
 )
 def test_wrong_shape_or_dtype_raises_a_clear_error(bad, message):
     with pytest.raises(ValueError, match=message):
@@ -161,7 +169,11 @@ def _off_edges(values: np.ndarray, step: float, offset: float = 0.0, tol: float 
 
 
 @settings(max_examples=60, deadline=None)
-@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 600), spec_name=st.sampled_from(["paper", "vlp16_rows", "full360", "half_degree"]))
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n=st.integers(1, 600),
+    spec_name=st.sampled_from(["paper", "vlp16_rows", "full360", "half_degree"]),
+)
 def test_mirror_of_image_equals_image_of_mirrored_scan(seed, n, spec_name):
     spec = get_spec(spec_name)
     rng = np.random.default_rng(seed)
@@ -183,7 +195,13 @@ def test_named_specs_have_their_shapes():
 
 @pytest.mark.parametrize(
     "kwargs",
-    [dict(r_min=10.0, r_max=5.0), dict(sectors_deg=((10.0, 20.5),)), dict(sectors_deg=((100.0, 50.0),)), dict(n_rows=60), dict(colour="red")],
+    [
+        dict(r_min=10.0, r_max=5.0),
+        dict(sectors_deg=((10.0, 20.5),)),
+        dict(sectors_deg=((100.0, 50.0),)),
+        dict(n_rows=60),
+        dict(colour="red"),
+    ],
 )
 def test_invalid_specs_are_rejected(kwargs):
     with pytest.raises(ValueError):
@@ -193,4 +211,6 @@ def test_invalid_specs_are_rejected(kwargs):
 def test_spec_round_trips_through_json():
     spec = get_spec("half_degree")
     assert ImageSpec.model_validate_json(spec.model_dump_json()) == spec
-    np.testing.assert_allclose(PAPER_SPEC.denormalise(PAPER_SPEC.normalise(np.array([1.0, 7.0, 100.0]))), [1.0, 7.0, 100.0])
+    np.testing.assert_allclose(
+        PAPER_SPEC.denormalise(PAPER_SPEC.normalise(np.array([1.0, 7.0, 100.0]))), [1.0, 7.0, 100.0]
+    )

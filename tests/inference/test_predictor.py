@@ -1,4 +1,4 @@
-"""lidarodom.inference.predictor.Predictor: streaming update, gaps and resets, batch API, checkpoint and ONNX loading."""
+"""Predictor: streaming update, gaps and resets, batch API, checkpoint and ONNX loading."""
 
 from __future__ import annotations
 
@@ -81,8 +81,14 @@ def test_bad_inputs_raise_clearly(model):
 
 def test_from_checkpoint_rebuilds_model_spec_and_normalisation(model, scans, tmp_path):
     ckpt_mod = pytest.importorskip("lidarodom.models.checkpoint")
-    ckpt = ckpt_mod.Checkpoint(model_name="paper", model_kwargs={}, spec=PAPER_SPEC.model_dump(mode="json"),
-                               target_mean=MEAN, target_std=STD, model_state=model.state_dict())
+    ckpt = ckpt_mod.Checkpoint(
+        model_name="paper",
+        model_kwargs={},
+        spec=PAPER_SPEC.model_dump(mode="json"),
+        target_mean=MEAN,
+        target_std=STD,
+        model_state=model.state_dict(),
+    )
     path = ckpt_mod.save_checkpoint(ckpt, tmp_path / "model.pt")
     direct = Predictor(model, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD)
     loaded = Predictor.from_checkpoint(path)
@@ -97,9 +103,13 @@ def test_onnx_backend_and_file_match_torch(model, scans, tmp_path):
     from lidarodom.export import export_onnx
 
     stamps = [0.1 * k for k in range(5)]
-    ref = np.array([[e.speed, e.yaw_rate] for e in
-                    Predictor(model, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD).predict_scans(scans, stamps)
-                    if e])
+    ref = np.array(
+        [
+            [e.speed, e.yaw_rate]
+            for e in Predictor(model, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD).predict_scans(scans, stamps)
+            if e
+        ]
+    )
     on_the_fly = Predictor(model, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD, backend="onnx")
     export_onnx(model, tmp_path / "m.onnx", spec=PAPER_SPEC, target_mean=MEAN, target_std=STD)
     from_file = Predictor.load(tmp_path / "m.onnx")
@@ -149,16 +159,24 @@ def test_a_model_in_training_mode_predicts_in_eval_mode_and_is_put_back():
 
 def test_predict_dataset_follows_the_dataset_and_checks_its_spec(tmp_path):
     from _synthetic_store import make_synthetic_store
-    from lidarodom.models.checkpoint import Checkpoint, save_checkpoint
     from lidarodom.data.dataset import PairDataset, SpecMismatchError
     from lidarodom.image import get_spec
+    from lidarodom.models.checkpoint import Checkpoint, save_checkpoint
 
     torch.manual_seed(2)
     kwargs = {"width": 8, "fc": 16}
     net = create_model("odonet", **kwargs).eval()
-    path = save_checkpoint(Checkpoint(model_name="odonet", model_kwargs=kwargs, spec=PAPER_SPEC.model_dump(mode="json"),
-                                      target_mean=MEAN, target_std=STD, model_state=net.state_dict()),
-                           tmp_path / "m.pt")
+    path = save_checkpoint(
+        Checkpoint(
+            model_name="odonet",
+            model_kwargs=kwargs,
+            spec=PAPER_SPEC.model_dump(mode="json"),
+            target_mean=MEAN,
+            target_std=STD,
+            model_state=net.state_dict(),
+        ),
+        tmp_path / "m.pt",
+    )
     dataset = PairDataset(make_synthetic_store(tmp_path / "store", n_train=30, n_test=10))
     p = Predictor.from_checkpoint(path, mirror=True)
     got = p.predict_dataset(dataset, batch_size=7)  # several batches, a short last one

@@ -36,6 +36,7 @@ def onnx_model(tmp_path_factory) -> Path:
 
     torch.manual_seed(0)
     path = tmp_path_factory.mktemp("model") / "paper.onnx"
-    export_onnx(create_model("paper"), path, spec=PAPER_SPEC, target_mean=TARGET_MEAN, target_std=TARGET_STD,
-                model_name="paper")
+    export_onnx(
+        create_model("paper"), path, spec=PAPER_SPEC, target_mean=TARGET_MEAN, target_std=TARGET_STD, model_name="paper"
+    )
     return path

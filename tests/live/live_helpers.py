@@ -24,8 +24,9 @@ def make_predictor(backend: str = "torch"):
     from lidarodom.models import create_model
 
     torch.manual_seed(0)
-    return Predictor(create_model("paper"), spec=PAPER_SPEC, target_mean=TARGET_MEAN, target_std=TARGET_STD,
-                     backend=backend)
+    return Predictor(
+        create_model("paper"), spec=PAPER_SPEC, target_mean=TARGET_MEAN, target_std=TARGET_STD, backend=backend
+    )
 
 
 def feed_all(pipeline, datagrams):
@@ -49,9 +50,27 @@ def start_live(model, port: int, out_dir, *extra: str):
     """A `lidarodom live` process listening on 127.0.0.1:``port`` (returns once it says so), writing to ``out_dir``."""
     env = {**os.environ, "COLUMNS": "200"}
     proc = subprocess.Popen(
-        [sys.executable, "-m", "lidarodom", "live", str(model), "--host", "127.0.0.1", "--port", str(port),
-         "--out", str(out_dir / "est.jsonl"), "--summary", str(out_dir / "summary.json"), *extra],
-        stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, env=env)
+        [
+            sys.executable,
+            "-m",
+            "lidarodom",
+            "live",
+            str(model),
+            "--host",
+            "127.0.0.1",
+            "--port",
+            str(port),
+            "--out",
+            str(out_dir / "est.jsonl"),
+            "--summary",
+            str(out_dir / "summary.json"),
+            *extra,
+        ],
+        stderr=subprocess.PIPE,
+        stdout=subprocess.DEVNULL,
+        text=True,
+        env=env,
+    )
     deadline = time.monotonic() + 120
     line = ""
     while time.monotonic() < deadline:  # model loading takes a few seconds on a busy machine
@@ -76,8 +95,9 @@ def stop_process(proc, sig: int) -> tuple[int, float]:
     return rc, time.monotonic() - t0
 
 
-def replay_into_live(model, pcap, out_dir, *live_args: str, rate: float = 2.0, in_process: bool = False,
-                     expect_lines: int | None = None) -> tuple[list[dict], dict]:
+def replay_into_live(
+    model, pcap, out_dir, *live_args: str, rate: float = 2.0, in_process: bool = False, expect_lines: int | None = None
+) -> tuple[list[dict], dict]:
     """Start `live`, replay ``pcap`` into it at ``rate`` times real time, stop it: (JSON lines, summary).
 
     The replay runs as `lidarodom replay`, or with ``in_process`` through
@@ -91,8 +111,13 @@ def replay_into_live(model, pcap, out_dir, *live_args: str, rate: float = 2.0, i
 
         replay_datagrams(load_datagrams(pcap), port=port, rate=rate)
     else:
-        replay = subprocess.run([sys.executable, "-m", "lidarodom", "replay", str(pcap), "--port", str(port),
-                                 "--rate", str(rate)], capture_output=True, text=True, timeout=120, check=False)
+        replay = subprocess.run(
+            [sys.executable, "-m", "lidarodom", "replay", str(pcap), "--port", str(port), "--rate", str(rate)],
+            capture_output=True,
+            text=True,
+            timeout=120,
+            check=False,
+        )
         assert replay.returncode == 0, replay.stderr
     _wait_for_lines(out_dir / "est.jsonl", expect_lines)
     assert stop_process(live, signal.SIGINT)[0] == 0

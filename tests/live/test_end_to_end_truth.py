@@ -40,18 +40,27 @@ def trained_drive(tmp_path_factory):
     """(checkpoint, pcap, sequence folder) of a network trained on one simulated drive."""
     from lidarodom.data.build import build_store
     from lidarodom.sources import open_source
-    from lidarodom.training.loop import train
     from lidarodom.training.config import TrainConfig
+    from lidarodom.training.loop import train
 
     root = tmp_path_factory.mktemp("e2e_truth")
     preset = sim.make_preset("tiny", seed=3)
     drive = preset.drives[0].model_copy(update={"n_frames": N_FRAMES})  # the training drive only
-    sim.write_kitti_dataset(sim.Simulation(preset.model_copy(update={"drives": [drive]})), root / "drive",
-                            pcap=True)
+    sim.write_kitti_dataset(sim.Simulation(preset.model_copy(update={"drives": [drive]})), root / "drive", pcap=True)
     build_store(open_source(root / "drive"), root / "store", workers=1)
-    config = TrainConfig().with_overrides(**{
-        "model.kwargs": SMALL_NET, "data.batch_size": 16, "optim.epochs": 20, "optim.lr": 3e-3,
-        "data.val_fraction": 0.1, "run.threads": 1, "run.seed": 0, "run.device": "cpu", "run.eval_mirror": False})
+    config = TrainConfig().with_overrides(
+        **{
+            "model.kwargs": SMALL_NET,
+            "data.batch_size": 16,
+            "optim.epochs": 20,
+            "optim.lr": 3e-3,
+            "data.val_fraction": 0.1,
+            "run.threads": 1,
+            "run.seed": 0,
+            "run.device": "cpu",
+            "run.eval_mirror": False,
+        }
+    )
     train(root / "store", root / "run", config)
     seq = root / "drive" / "dataset" / "sequences" / drive.sequence
     return root / "run" / "best.pt", seq / "velodyne.pcap", seq
@@ -72,8 +81,16 @@ def test_live_estimates_of_a_replayed_drive_match_the_ground_truth(trained_drive
     from lidarodom.sim.pcap import DECODER_CUT_ANGLE_DEG
 
     checkpoint, pcap, seq = trained_drive
-    lines, summary = replay_into_live(checkpoint, pcap, tmp_path, "--cut-angle", str(DECODER_CUT_ANGLE_DEG),
-                                      rate=3.0, in_process=True, expect_lines=N_FRAMES - 2)
+    lines, summary = replay_into_live(
+        checkpoint,
+        pcap,
+        tmp_path,
+        "--cut-angle",
+        str(DECODER_CUT_ANGLE_DEG),
+        rate=3.0,
+        in_process=True,
+        expect_lines=N_FRAMES - 2,
+    )
     assert summary["packets"]["dropped"] == summary["packets"]["lost"] == 0
     times, truth = _truth(seq)
     # live drops the first revolution (partial after the start) and pairs from the next: frames 2..N-1

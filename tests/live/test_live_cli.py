@@ -28,8 +28,9 @@ def test_live_exits_cleanly_within_a_second_on_a_signal(onnx_model, tmp_path, si
 
 def _offline(onnx_model, scans) -> np.ndarray:
     """The offline Predictor over decoded scans: (sensor time mod 1 h, km/h, deg/s) per estimate."""
-    estimates = Predictor.from_onnx(onnx_model).predict_scans([s.points[:, :3] for s in scans],
-                                                              [s.stamp.device for s in scans])
+    estimates = Predictor.from_onnx(onnx_model).predict_scans(
+        [s.points[:, :3] for s in scans], [s.stamp.device for s in scans]
+    )
     return np.array([[e.stamp % 3600, e.speed_kmh, e.yaw_rate_dps] for e in estimates if e is not None])
 
 
@@ -71,5 +72,4 @@ def test_simulated_drive_pcap_into_live_equals_the_offline_predictor(onnx_model,
     np.testing.assert_allclose(_as_array(lines), want, atol=1e-5)
     # the packets' clock (microseconds past the hour) is the simulated scan time; live takes the
     # hour from the host clock, the replay runs now
-    np.testing.assert_allclose([r["sensor_time"] % 3600 for r in lines], [f.time_s for f in frames[2:]],
-                               atol=2e-3)
+    np.testing.assert_allclose([r["sensor_time"] % 3600 for r in lines], [f.time_s for f in frames[2:]], atol=2e-3)

@@ -88,8 +88,9 @@ def test_run_live_over_loopback_with_a_burst_faster_than_real_time(drive, predic
     pipeline = LivePipeline(predictor)
     estimates, stop = [], threading.Event()
     with UdpReceiver("127.0.0.1", 0) as rx:
-        worker = threading.Thread(target=run_live, args=(pipeline, rx),
-                                  kwargs={"emit": estimates.append, "should_stop": stop.is_set})
+        worker = threading.Thread(
+            target=run_live, args=(pipeline, rx), kwargs={"emit": estimates.append, "should_stop": stop.is_set}
+        )
         worker.start()
         replay_datagrams(drive, port=rx.port, rate=4.0)  # 4x real time
         deadline = time.monotonic() + 10

@@ -52,14 +52,17 @@ def test_the_hour_mark_is_a_small_step_forward():
     assert gate.counters.restarts == 0 and gate.counters.lost == 0
 
 
-@pytest.mark.parametrize("mutate, reason", [
-    (lambda p: p[:-1], "size"),
-    (lambda p: p[:100] + b"\x00\x00" + p[102:], "block_flag"),
-    (lambda p: p[:2] + struct.pack("<H", 40000) + p[4:], "azimuth"),
-    (lambda p: p[:1200] + struct.pack("<I", 3_600_000_001) + p[1204:], "timestamp"),
-    (lambda p: p[:1204] + b"\x37\x21", "factory_bytes"),  # an HDL-32E packet on a VLP-16 port
-    (lambda p: p[:1204] + b"\x10\x22", "factory_bytes"),
-])
+@pytest.mark.parametrize(
+    "mutate, reason",
+    [
+        (lambda p: p[:-1], "size"),
+        (lambda p: p[:100] + b"\x00\x00" + p[102:], "block_flag"),
+        (lambda p: p[:2] + struct.pack("<H", 40000) + p[4:], "azimuth"),
+        (lambda p: p[:1200] + struct.pack("<I", 3_600_000_001) + p[1204:], "timestamp"),
+        (lambda p: p[:1204] + b"\x37\x21", "factory_bytes"),  # an HDL-32E packet on a VLP-16 port
+        (lambda p: p[:1204] + b"\x10\x22", "factory_bytes"),
+    ],
+)
 def test_garbage_reasons(mutate, reason):
     gate = PacketGate()
     assert gate.check(mutate(_packet(1_000_000))) == Verdict.GARBAGE

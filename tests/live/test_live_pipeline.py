@@ -67,8 +67,18 @@ def test_garbage_is_counted_by_reason_and_changes_nothing(pipeline, drive, clean
     bad_azimuth = good[:2] + struct.pack("<H", 36000) + good[4:]
     bad_factory = good[:-1] + b"\x99"
     bad_stamp = good[:1200] + struct.pack("<I", 3_600_000_000) + good[1204:]
-    junk = [b"", b"x", rng.bytes(1206), rng.bytes(512), good[:600], good + b"\x00", bad_flag, bad_azimuth,
-            bad_factory, bad_stamp]
+    junk = [
+        b"",
+        b"x",
+        rng.bytes(1206),
+        rng.bytes(512),
+        good[:600],
+        good + b"\x00",
+        bad_flag,
+        bad_azimuth,
+        bad_factory,
+        bad_stamp,
+    ]
     faulty = []
     for i, d in enumerate(drive):
         faulty.append(d)

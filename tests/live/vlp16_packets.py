@@ -49,8 +49,9 @@ def encode_packet(az_first_deg: float, az_step_deg: float, ranges: np.ndarray, s
     return bytes(out)
 
 
-def drive_packets(n_revolutions: float, *, speed: float = 10.0, rpm: float = 600.0, t0_s: float = 100.0,
-                  az0_deg: float = 123.4) -> list[tuple[float, bytes]]:
+def drive_packets(
+    n_revolutions: float, *, speed: float = 10.0, rpm: float = 600.0, t0_s: float = 100.0, az0_deg: float = 123.4
+) -> list[tuple[float, bytes]]:
     """(send time [s], payload) for a drive at constant ``speed`` along the street, in order."""
     deg_per_firing = rpm * 6.0 * FIRING_US * 1e-6
     n_packets = round(n_revolutions * 360.0 / (24 * deg_per_firing))
@@ -70,8 +71,19 @@ def write_pcap(path, datagrams, *, port: int = 2368) -> None:
         fh.write(struct.pack("<IHHiIII", 0xA1B2C3D4, 2, 4, 0, 0, 65535, 1))
         for stamp, payload in datagrams:
             udp = struct.pack("!HHHH", port, port, 8 + len(payload), 0) + payload
-            ip = struct.pack("!BBHHHBBH4s4s", 0x45, 0, 20 + len(udp), 0, 0x4000, 64, 17, 0,
-                             bytes([192, 168, 1, 201]), bytes([255, 255, 255, 255]))
+            ip = struct.pack(
+                "!BBHHHBBH4s4s",
+                0x45,
+                0,
+                20 + len(udp),
+                0,
+                0x4000,
+                64,
+                17,
+                0,
+                bytes([192, 168, 1, 201]),
+                bytes([255, 255, 255, 255]),
+            )
             frame = b"\xff" * 6 + b"\x60\x76\x88\x00\x00\x01" + b"\x08\x00" + ip + udp
             us = round(stamp * 1e6)
             fh.write(struct.pack("<IIII", us // 1_000_000, us % 1_000_000, len(frame), len(frame)) + frame)

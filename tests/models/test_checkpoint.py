@@ -9,11 +9,11 @@ import pytest
 import torch
 
 from _synthetic_store import make_synthetic_store
-from lidarodom.models.checkpoint import Checkpoint, CheckpointError, build_model, load_checkpoint, save_checkpoint
 from lidarodom.data.dataset import PairDataset, SpecMismatchError
 from lidarodom.image import ImageSpec, get_spec
 from lidarodom.inference.predictor import Predictor
 from lidarodom.models import create_model
+from lidarodom.models.checkpoint import Checkpoint, CheckpointError, build_model, load_checkpoint, save_checkpoint
 
 KWARGS = {"width": 8, "fc": 16, "input_shape": [2, 8, 300]}
 
@@ -21,9 +21,18 @@ KWARGS = {"width": 8, "fc": 16, "input_shape": [2, 8, 300]}
 def _checkpoint(spec: ImageSpec = ImageSpec()) -> Checkpoint:
     torch.manual_seed(0)
     model = create_model("odonet", **KWARGS)
-    return Checkpoint("odonet", KWARGS, spec.model_dump(mode="json"), [5.0, 0.01], [2.0, 0.2], model.state_dict(),
-                      epoch=3, step=30, rng_state={"torch": torch.get_rng_state()},
-                      metrics={"val_rms_speed_kmh": 1.5})
+    return Checkpoint(
+        "odonet",
+        KWARGS,
+        spec.model_dump(mode="json"),
+        [5.0, 0.01],
+        [2.0, 0.2],
+        model.state_dict(),
+        epoch=3,
+        step=30,
+        rng_state={"torch": torch.get_rng_state()},
+        metrics={"val_rms_speed_kmh": 1.5},
+    )
 
 
 def test_round_trip_rebuilds_the_same_network(tmp_path):

@@ -39,7 +39,11 @@ def test_paper_layers_are_the_specs():
     model = create_model("paper")
     convs = [m for m in model.modules() if isinstance(m, torch.nn.Conv2d)]
     assert [(c.in_channels, c.out_channels, c.kernel_size) for c in convs] == [
-        (2, 32, (3, 15)), (32, 32, (3, 15)), (32, 64, (2, 5)), (64, 64, (2, 5))]
+        (2, 32, (3, 15)),
+        (32, 32, (3, 15)),
+        (32, 64, (2, 5)),
+        (64, 64, (2, 5)),
+    ]
     assert all(c.stride == (1, 1) for c in convs)
     assert sum(isinstance(m, LocalResponseNorm) for m in model.modules()) == 4
     dropout = [m for m in model.modules() if isinstance(m, torch.nn.Dropout)]

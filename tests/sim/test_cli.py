@@ -26,7 +26,8 @@ def test_bad_arguments_fail_clearly(tmp_path):
     runner = CliRunner()
     result = runner.invoke(app, ["simulate", "--preset", "huge", "--out", str(tmp_path / "x")])
     assert result.exit_code != 0 and "unknown preset" in result.output
-    result = runner.invoke(app, ["simulate", "--preset", "tiny", "--sensor", "hdl64", "--pcap",
-                                 "--out", str(tmp_path / "y")])
+    result = runner.invoke(
+        app, ["simulate", "--preset", "tiny", "--sensor", "hdl64", "--pcap", "--out", str(tmp_path / "y")]
+    )
     assert result.exit_code != 0 and "VLP-16" in result.output
     assert not (tmp_path / "y" / "manifest.json").exists()

@@ -24,8 +24,13 @@ def stop_and_go():
 
 def _in_ego_lane_ahead(points: np.ndarray) -> np.ndarray:
     """Returns from 0.3-1.4 m above the road, within 1 m of the sensor's x axis, 2-30 m ahead."""
-    return ((points[:, 0] > 2.0) & (points[:, 0] < 30.0) & (np.abs(points[:, 1]) < 1.0)
-            & (points[:, 2] > -1.5) & (points[:, 2] < -0.4))
+    return (
+        (points[:, 0] > 2.0)
+        & (points[:, 0] < 30.0)
+        & (np.abs(points[:, 1]) < 1.0)
+        & (points[:, 2] > -1.5)
+        & (points[:, 2] < -0.4)
+    )
 
 
 def _relative(drive, frame: int, xy: np.ndarray) -> np.ndarray:
@@ -58,7 +63,7 @@ def test_the_lead_car_moves_off_just_before_the_ego_and_draws_away(stop_and_go):
     drive = sim.drives[0]
     traffic = drive.traffic
     t0, t1 = stops[0]
-    (s_stand, t_go, _, _), = [lead for lead in traffic._leads if lead[2] <= t0 <= lead[3]]
+    ((s_stand, t_go, _, _),) = [lead for lead in traffic._leads if lead[2] <= t0 <= lead[3]]
     for t in (t0 + 1.0, t1 - 1.5, t1):  # on the straight where the ego stops
         k = int(np.searchsorted(drive.frame_times, t))
         (lead,) = traffic._lead_cars(float(drive.frame_times[k]))
@@ -85,4 +90,6 @@ def test_the_lead_car_comes_into_range_and_leaves_it_without_jumping(stop_and_go
         assert dist.min() >= 7.0 - 0.05
         if np.isfinite(t_first) and t_first > drive.trajectory.t[0]:
             assert dist[0] >= radius - 1.0  # it came into the drawn range from outside
-        assert dist[-1] >= radius - 8.0 or traffic._lead_s(s_stand, t_go, np.array([t_last]))[0] >= drive.trajectory.length
+        assert (
+            dist[-1] >= radius - 8.0 or traffic._lead_s(s_stand, t_go, np.array([t_last]))[0] >= drive.trajectory.length
+        )

@@ -44,8 +44,9 @@ def test_a_wall_ahead_appears_at_its_range():
 def test_a_wall_on_the_left_appears_in_the_data_image():
     # Wall face at y = +10 m (left), long enough to fill the left 150-degree sector's middle.
     caster = _scene(((0.0, 10.25, 2.0), (200.0, 0.5, 12.0), "facade"))
-    sw = sweep(VLP16, EXACT.model_copy(update={"random_phase": True}), _standing(), [caster], 0.1,
-               np.random.default_rng(1))
+    sw = sweep(
+        VLP16, EXACT.model_copy(update={"random_phase": True}), _standing(), [caster], 0.1, np.random.default_rng(1)
+    )
     image = make_image(sw.points())
     # Row 1 is the +1 degree beam; column 75 covers azimuth 90..91 degrees, the nearest point is ~straight left.
     r_expected = 10.0 / np.cos(np.radians(1.0))
@@ -65,8 +66,9 @@ def test_motion_distortion_follows_the_firing_time():
 
     t_end = 1.0
     distorted = sweep(VLP16, EXACT, moving, [caster], t_end, np.random.default_rng(0))
-    straight = sweep(VLP16, EXACT.model_copy(update={"motion_distortion": False}), moving, [caster],
-                     t_end, np.random.default_rng(0))
+    straight = sweep(
+        VLP16, EXACT.model_copy(update={"motion_distortion": False}), moving, [caster], t_end, np.random.default_rng(0)
+    )
     # The column facing forward fires half a revolution after the cut at the back.
     col = int(np.argmin(np.abs(distorted.azimuth_rad[:, 0])))
     t_fire = distorted.column_times[col]
@@ -79,12 +81,16 @@ def test_motion_distortion_follows_the_firing_time():
 
 def test_each_revolution_starts_at_its_own_azimuth():
     caster = _scene(((20.5, 0.0, 2.0), (1.0, 40.0, 8.0), "facade"))
-    firsts = {sweep(VLP16, LidarConfig(), _standing(), [caster], 0.1 * k, np.random.default_rng(k)).first_azimuth_deg
-              for k in range(1, 11)}
+    firsts = {
+        sweep(VLP16, LidarConfig(), _standing(), [caster], 0.1 * k, np.random.default_rng(k)).first_azimuth_deg
+        for k in range(1, 11)
+    }
     assert len(firsts) > 3
     assert all(179.8 < a <= 180.0 for a in firsts)
-    fixed = {sweep(VLP16, EXACT, _standing(), [caster], 0.1 * k, np.random.default_rng(k)).first_azimuth_deg
-             for k in range(1, 4)}
+    fixed = {
+        sweep(VLP16, EXACT, _standing(), [caster], 0.1 * k, np.random.default_rng(k)).first_azimuth_deg
+        for k in range(1, 4)
+    }
     assert len(fixed) == 1
 
 
@@ -92,8 +98,7 @@ def test_dark_and_grazing_surfaces_return_less_and_counts_vary():
     cfg = LidarConfig()
     bright = _scene(((0.0, 50.25, 2.0), (200.0, 0.5, 40.0), "facade"))
     dark = _scene(((0.0, 50.25, 2.0), (200.0, 0.5, 40.0), "car_dark"))
-    n_bright = [len(sweep(VLP16, cfg, _standing(), [bright], 0.1, np.random.default_rng(k)).points())
-                for k in range(3)]
+    n_bright = [len(sweep(VLP16, cfg, _standing(), [bright], 0.1, np.random.default_rng(k)).points()) for k in range(3)]
     n_dark = len(sweep(VLP16, cfg, _standing(), [dark], 0.1, np.random.default_rng(0)).points())
     assert n_dark < 0.8 * min(n_bright)
     assert len(set(n_bright)) == 3  # the point count varies from revolution to revolution

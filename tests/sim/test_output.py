@@ -53,7 +53,7 @@ def test_scans_are_float32_points_in_range(tiny_out):
     r = np.linalg.norm(pts[:, :3], axis=1)
     assert 15_000 < len(pts) < 28_800  # some rays go into the sky or are lost
     assert r.min() >= 0.5 and r.max() <= 100.0
-    assert 0.0 <= pts[:, 3].min() and pts[:, 3].max() <= 1.0
+    assert pts[:, 3].min() >= 0.0 and pts[:, 3].max() <= 1.0
     assert np.percentile(pts[:, 2], 5) == pytest.approx(-1.8, abs=0.1)  # the road under a 1.8 m roof sensor
 
 
@@ -66,8 +66,10 @@ def test_same_seed_same_files_other_seed_other_files(tiny_out, tmp_path):
     for rel in files:
         assert (out / rel).read_bytes() == (again / rel).read_bytes(), rel
     other = Simulation(make_preset("tiny", seed=4))
-    assert not np.array_equal(next(other.iter_frames()).points, read_kitti_bin(
-        out / "dataset" / "sequences" / "00" / "velodyne" / "000000.bin"))
+    assert not np.array_equal(
+        next(other.iter_frames()).points,
+        read_kitti_bin(out / "dataset" / "sequences" / "00" / "velodyne" / "000000.bin"),
+    )
 
 
 @pytest.mark.parametrize("seq", ["00", "01"])

@@ -28,11 +28,11 @@ def test_packet_layout():
     assert payloads.shape == (2, PAYLOAD_BYTES)
     p = payloads[0].tobytes()
     for b in range(12):
-        block = p[100 * b: 100 * (b + 1)]
+        block = p[100 * b : 100 * (b + 1)]
         assert block[:2] == b"\xff\xee"
         assert struct.unpack("<H", block[2:4])[0] == round(az[2 * b] * 100) % 36000
         for k in range(32):
-            dist, r8 = struct.unpack("<HB", block[4 + 3 * k: 7 + 3 * k])
+            dist, r8 = struct.unpack("<HB", block[4 + 3 * k : 7 + 3 * k])
             firing, ch = 2 * b + k // 16, k % 16
             assert dist == round(ranges[firing, ch] / 0.002)
             assert r8 == refl[firing, ch]
@@ -53,10 +53,10 @@ def test_pcap_file_structure(tiny_sim, tmp_path):
     incl = struct.unpack("<I", rec[8:12])[0]
     assert incl == 14 + 20 + 8 + PAYLOAD_BYTES
     assert len(data) == 24 + n * (16 + incl)
-    frame = rec[16:16 + incl]
+    frame = rec[16 : 16 + incl]
     assert frame[12:14] == b"\x08\x00" and frame[23] == 17  # IPv4, UDP
     assert struct.unpack("!HH", frame[34:38]) == (2368, 2368)
-    stamps = [struct.unpack("<II", rec[k * (16 + incl): k * (16 + incl) + 8]) for k in range(n)]
+    stamps = [struct.unpack("<II", rec[k * (16 + incl) : k * (16 + incl) + 8]) for k in range(n)]
     t = np.array([s + u * 1e-6 for s, u in stamps])
     assert np.all(np.diff(t) > 0) and np.median(np.diff(t)) == pytest.approx(0.1 / 75, rel=0.02)
 

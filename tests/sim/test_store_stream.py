@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from lidarodom.data.build import build_store
 from lidarodom.cli import app
+from lidarodom.data.build import build_store
+from lidarodom.data.store import open_store
 from lidarodom.image import get_spec
 from lidarodom.sim.to_store import open_sim, stream_to_store
 from lidarodom.sources import open_source
 from lidarodom.sources.base import SourceError
-from lidarodom.data.store import open_store
 
 SPEC = get_spec("paper")
 
@@ -99,8 +99,9 @@ def test_cli_streams_into_a_store(tmp_path):
 
 def test_cli_refuses_contradictory_outputs(tmp_path):
     runner = CliRunner()
-    both = runner.invoke(app, ["simulate", "--preset", "tiny", "--out", str(tmp_path / "o"),
-                               "--store", str(tmp_path / "s")])
+    both = runner.invoke(
+        app, ["simulate", "--preset", "tiny", "--out", str(tmp_path / "o"), "--store", str(tmp_path / "s")]
+    )
     assert both.exit_code != 0 and "exactly one" in both.output
     pcap = runner.invoke(app, ["simulate", "--preset", "tiny", "--store", str(tmp_path / "s"), "--pcap"])
     assert pcap.exit_code != 0 and "--out" in pcap.output

@@ -80,14 +80,17 @@ def test_casting_moving_objects_only_in_their_azimuth_windows_loses_nothing(tiny
         t = float(drive.frame_times[k])
         dynamic = drive.traffic.caster_at(t - 0.05, drive.T_world_lidar[k, :2, 3])
         assert dynamic.n_triangles > 0
-        windowed = sweep(tiny_sim.sensor, tiny_sim.config.lidar, pose_at, [tiny_sim._static, dynamic], t,
-                         np.random.default_rng(k))
+        windowed = sweep(
+            tiny_sim.sensor, tiny_sim.config.lidar, pose_at, [tiny_sim._static, dynamic], t, np.random.default_rng(k)
+        )
         dynamic.azimuth_windows = None
-        full = sweep(tiny_sim.sensor, tiny_sim.config.lidar, pose_at, [tiny_sim._static, dynamic], t,
-                     np.random.default_rng(k))
+        full = sweep(
+            tiny_sim.sensor, tiny_sim.config.lidar, pose_at, [tiny_sim._static, dynamic], t, np.random.default_rng(k)
+        )
         np.testing.assert_array_equal(windowed.ranges_m, full.ranges_m)
-        static_only = sweep(tiny_sim.sensor, tiny_sim.config.lidar, pose_at, [tiny_sim._static], t,
-                            np.random.default_rng(k))
+        static_only = sweep(
+            tiny_sim.sensor, tiny_sim.config.lidar, pose_at, [tiny_sim._static], t, np.random.default_rng(k)
+        )
         hits_on_moving.append(int(np.sum(static_only.ranges_m != full.ranges_m)))
     assert max(hits_on_moving) > 10  # the check above did involve moving objects
 

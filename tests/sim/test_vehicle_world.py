@@ -88,10 +88,14 @@ def test_areas_a_and_b_are_disjoint_and_different(town):
 
 
 def test_training_stays_in_a_and_the_test_drive_goes_from_a_to_b():
-    config = SimConfig(seed=2, town=_tiny_town(), drives=[
-        DriveConfig(sequence="00", role="train", n_frames=1500, areas="A"),
-        DriveConfig(sequence="01", role="test", n_frames=900, areas="AB", fraction_in_a=0.5),
-    ])
+    config = SimConfig(
+        seed=2,
+        town=_tiny_town(),
+        drives=[
+            DriveConfig(sequence="00", role="train", n_frames=1500, areas="A"),
+            DriveConfig(sequence="01", role="test", n_frames=900, areas="AB", fraction_in_a=0.5),
+        ],
+    )
     sim = Simulation(config)
     assert set(sim.drives[0].frame_areas) == {"A"}
     areas = "".join(sim.drives[1].frame_areas)
@@ -104,8 +108,9 @@ def test_training_stays_in_a_and_the_test_drive_goes_from_a_to_b():
 def test_the_a_to_b_drive_takes_its_share_of_a_and_never_turns_on_the_spot(seed):
     # The demo's test drive once joined its walk in A to the link road by a U-turn
     # on the spot (radius ~1 m at 2 km/h), which no car can drive.
-    config = SimConfig(seed=seed, drives=[
-        DriveConfig(sequence="01", role="test", n_frames=600, areas="AB", fraction_in_a=0.4)])
+    config = SimConfig(
+        seed=seed, drives=[DriveConfig(sequence="01", role="test", n_frames=600, areas="AB", fraction_in_a=0.4)]
+    )
     drive = Simulation(config).drives[0]
     areas = "".join(drive.frame_areas)
     assert abs(areas.count("A") / len(areas) - 0.4) < 0.02

@@ -6,12 +6,12 @@ import csv
 
 import numpy as np
 import pytest
-from _synthetic import expected_pose_labels, write_kitti_sequence, write_manifest
 
+from _synthetic import expected_pose_labels, write_kitti_sequence, write_manifest
 from lidarodom.data.build import build_store
+from lidarodom.data.store import open_store, valid_pairs
 from lidarodom.sources import SourceError, open_source
 from lidarodom.sources.kitti import open_kitti, read_kitti_bin, write_kitti_bin
-from lidarodom.data.store import open_store, valid_pairs
 
 
 def test_kitti_mini_gives_63_pairs_matching_derived_gt(kitti_mini, tmp_path):
@@ -57,8 +57,9 @@ def test_imu_csv_is_the_default_and_poses_an_option(tmp_path):
 def test_manifest_roles_and_areas_reach_the_store(tmp_path):
     write_kitti_sequence(tmp_path, "00", n=4)
     write_kitti_sequence(tmp_path, "01", n=4)
-    write_manifest(tmp_path, {"00": {"role": "train", "areas": ["A"] * 4},
-                              "01": {"role": "test", "areas": ["A", "A", "B", "B"]}})
+    write_manifest(
+        tmp_path, {"00": {"role": "train", "areas": ["A"] * 4}, "01": {"role": "test", "areas": ["A", "A", "B", "B"]}}
+    )
     build_store(open_source(tmp_path), tmp_path / "s", workers=1)
     store = open_store(tmp_path / "s")
     assert [s.role for s in store.sequences] == ["train", "test"]

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 
 from _synthetic import known_vlp16_scan
-
 from lidarodom.data.build import build_store
 from lidarodom.sources import SourceError, open_source
 
 pytest.importorskip("velodyne_decoder")
 sim_pcap = pytest.importorskip("lidarodom.sim.pcap")
+
 
 def write_capture(path, n_sequences: int):
     ranges, az, t, pts = known_vlp16_scan(n_sequences)
@@ -78,10 +78,10 @@ def _write_raw_pcap(path, records):
 def _position_packet(t_utc: float, speed_knots: float, course_deg: float) -> bytes:
     import datetime as dt
 
-    d = dt.datetime.fromtimestamp(t_utc, dt.timezone.utc)
-    nmea = (f"$GPRMC,{d:%H%M%S}.00,A,4916.45,N,00833.03,E,{speed_knots:.3f},{course_deg:.3f},{d:%d%m%y},,,A*00\r\n")
+    d = dt.datetime.fromtimestamp(t_utc, dt.UTC)
+    nmea = f"$GPRMC,{d:%H%M%S}.00,A,4916.45,N,00833.03,E,{speed_knots:.3f},{course_deg:.3f},{d:%d%m%y},,,A*00\r\n"
     payload = bytearray(512)
-    payload[206:206 + len(nmea)] = nmea.encode()
+    payload[206 : 206 + len(nmea)] = nmea.encode()
     return bytes(payload)
 
 
@@ -109,7 +109,7 @@ def test_gprmc_sentences():
     t, v, c = parse_gprmc("$GPRMC,123519.50,A,4807.038,N,01131.000,E,022.4,084.4,230394,003.1,W*6A")
     import datetime as dt
 
-    expected = dt.datetime(1994, 3, 23, 12, 35, 19, 500000, tzinfo=dt.timezone.utc).timestamp()
+    expected = dt.datetime(1994, 3, 23, 12, 35, 19, 500000, tzinfo=dt.UTC).timestamp()
     assert t == pytest.approx(expected) and v == pytest.approx(22.4 * 1852 / 3600) and c == 84.4
     assert parse_gprmc("$GPRMC,123519,V,,,,,,,230394,,*00") is None  # no fix
     assert parse_gprmc("$GPGGA,123519,4807.038,N") is None

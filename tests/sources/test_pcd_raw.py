@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _synthetic import synthetic_scan, write_kitti_sequence
 
+from _synthetic import synthetic_scan, write_kitti_sequence
 from lidarodom.data.build import build_store
+from lidarodom.data.store import open_store
 from lidarodom.sources import SourceError, guess_format, open_source
 from lidarodom.sources.kitti import write_kitti_bin
-from lidarodom.data.store import open_store
 
 
 def _write_gt(path, t_end, speed=5.0, yaw_rate=-0.2, header="t,speed_kmh,yaw_rate[deg/s]"):

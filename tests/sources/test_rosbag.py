@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _synthetic import synthetic_scan
 
+from _synthetic import synthetic_scan
 from lidarodom.data.build import build_store
 from lidarodom.sources import SourceError, guess_format, open_source
 
 rosbags = pytest.importorskip("rosbags")
-from rosbags.typesys import Stores, get_typestore  # noqa: E402
+from rosbags.typesys import Stores, get_typestore  # noqa: E402 - only once rosbags is known to be installed
 
 N_SCANS, DT, SPEED, YAW = 5, 0.1, 7.5, 0.4
 T0 = 1_700_000_000
@@ -24,17 +24,26 @@ def _stamp(ts, t):
 def _header(ts, t, frame="velodyne"):
     Header = ts.types["std_msgs/msg/Header"]
     has_seq = any(name == "seq" for name, _ in ts.fielddefs["std_msgs/msg/Header"][1])  # ROS1 only
-    return Header(seq=0, stamp=_stamp(ts, t), frame_id=frame) if has_seq else Header(stamp=_stamp(ts, t),
-                                                                                        frame_id=frame)
+    return (
+        Header(seq=0, stamp=_stamp(ts, t), frame_id=frame) if has_seq else Header(stamp=_stamp(ts, t), frame_id=frame)
+    )
 
 
 def _cloud(ts, t, pts):
     PF = ts.types["sensor_msgs/msg/PointField"]
     fields = [PF(name=n, offset=4 * k, datatype=7, count=1) for k, n in enumerate(("x", "y", "z", "intensity"))]
     data = np.ascontiguousarray(pts, dtype="<f4").view(np.uint8).reshape(-1)
-    return ts.types["sensor_msgs/msg/PointCloud2"](header=_header(ts, t), height=1, width=len(pts), fields=fields,
-                                                   is_bigendian=False, point_step=16, row_step=16 * len(pts),
-                                                   data=data, is_dense=True)
+    return ts.types["sensor_msgs/msg/PointCloud2"](
+        header=_header(ts, t),
+        height=1,
+        width=len(pts),
+        fields=fields,
+        is_bigendian=False,
+        point_step=16,
+        row_step=16 * len(pts),
+        data=data,
+        is_dense=True,
+    )
 
 
 def _twist(ts, t):
@@ -59,8 +68,11 @@ def write_bag(path, kind: str):
         from rosbags.rosbag2 import StoragePlugin, Writer
 
         plugin = StoragePlugin.MCAP if kind == "mcap" else StoragePlugin.SQLITE3
-        ts, writer, ser = get_typestore(Stores.ROS2_HUMBLE), Writer(path, version=9, storage_plugin=plugin), \
-            "serialize_cdr"
+        ts, writer, ser = (
+            get_typestore(Stores.ROS2_HUMBLE),
+            Writer(path, version=9, storage_plugin=plugin),
+            "serialize_cdr",
+        )
     conns = {}
     with writer:
         for topic, msgtype, t, msg in sorted(_messages(ts), key=lambda m: m[2]):
@@ -108,8 +120,10 @@ def test_corrupted_bag_is_an_error_naming_the_file(tmp_path):
         open_source(garbage)
 
 
-VELODYNE_MSGS = {"velodyne_msgs/msg/VelodynePacket": "time stamp\nuint8[1206] data\n",
-                 "velodyne_msgs/msg/VelodyneScan": "std_msgs/Header header\nvelodyne_msgs/VelodynePacket[] packets\n"}
+VELODYNE_MSGS = {
+    "velodyne_msgs/msg/VelodynePacket": "time stamp\nuint8[1206] data\n",
+    "velodyne_msgs/msg/VelodyneScan": "std_msgs/Header header\nvelodyne_msgs/VelodynePacket[] packets\n",
+}
 
 
 def test_velodyne_scan_packets_decode_like_the_pcap(tmp_path):
@@ -117,6 +131,7 @@ def test_velodyne_scan_packets_decode_like_the_pcap(tmp_path):
     sim_pcap = pytest.importorskip("lidarodom.sim.pcap")
     from rosbags.rosbag1 import Writer
     from rosbags.typesys import get_types_from_msg
+
     from _synthetic import known_vlp16_scan
 
     ts = get_typestore(Stores.ROS1_NOETIC)
@@ -132,8 +147,11 @@ def test_velodyne_scan_packets_decode_like_the_pcap(tmp_path):
         for r in range(2):
             pk = [Packet(stamp=_stamp(ts, first[k]), data=payloads[k]) for k in range(r * per_rev, (r + 1) * per_rev)]
             t_end = first[(r + 1) * per_rev - 1]
-            writer.write(scans, int((T0 + t_end) * 1e9), ts.serialize_ros1(Scan(header=_header(ts, t_end),
-                                                                                packets=pk), Scan.__msgtype__))
+            writer.write(
+                scans,
+                int((T0 + t_end) * 1e9),
+                ts.serialize_ros1(Scan(header=_header(ts, t_end), packets=pk), Scan.__msgtype__),
+            )
         for k in range(12):
             tk = k * 0.02
             raw = ts.serialize_ros1(_twist(ts, tk), "geometry_msgs/msg/TwistStamped")

@@ -14,21 +14,22 @@ import pytest
 import torch
 
 from _synthetic_store import make_synthetic_store
-from lidarodom.models.checkpoint import load_checkpoint
 from lidarodom.data.dataset import SpecMismatchError
+from lidarodom.data.store import open_store
 from lidarodom.image import get_spec
 from lidarodom.inference.predictor import Predictor
-from lidarodom.data.store import open_store
+from lidarodom.models.checkpoint import load_checkpoint
+from lidarodom.training.config import OptimConfig, TrainConfig, load_config
 from lidarodom.training.loop import TrainError, lr_at, train
 from lidarodom.training.split import epoch_batches
-from lidarodom.training.config import OptimConfig, TrainConfig, load_config
 
 SMALL = {"width": 8, "fc": 32, "dropout": 0.1}
 
 
 def _config(**over) -> TrainConfig:
-    cfg = TrainConfig().with_overrides(**{"model.kwargs": SMALL, "data.batch_size": 32, "optim.epochs": 2,
-                                          "optim.lr": 3e-3, "run.threads": 1})
+    cfg = TrainConfig().with_overrides(
+        **{"model.kwargs": SMALL, "data.batch_size": 32, "optim.epochs": 2, "optim.lr": 3e-3, "run.threads": 1}
+    )
     return cfg.with_overrides(**over)
 
 
@@ -91,8 +92,9 @@ def test_training_reduces_the_loss_and_writes_the_run(store, tmp_path):
 
 def test_paper_model_trains_a_few_steps(tmp_path):
     small = make_synthetic_store(tmp_path / "small", n_train=50, n_test=10)
-    cfg = load_config("paper").with_overrides(**{"optim.epochs": 1, "optim.lr": 1e-4, "run.threads": 1,
-                                                 "data.batch_size": 32})
+    cfg = load_config("paper").with_overrides(
+        **{"optim.epochs": 1, "optim.lr": 1e-4, "run.threads": 1, "data.batch_size": 32}
+    )
     result = train(small, tmp_path / "paper", cfg)
     assert result.steps == 3 and np.isfinite(result.last["val_loss"])
 
@@ -133,9 +135,28 @@ def test_ddp_two_processes_gloo(store, tmp_path):
     cfg = _config(**{"optim.epochs": 2, "run.threads": None})
     (tmp_path / "cfg.json").write_text(cfg.model_dump_json())
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    cmd = [sys.executable, "-m", "torch.distributed.run", "--nnodes", "1", "--nproc_per_node", "2",
-           "--master_addr", "127.0.0.1", "--master_port", str(_free_port()), "-m", "lidarodom.training.loop",
-           str(store.root), "--out", str(tmp_path / "ddp"), "--config", str(tmp_path / "cfg.json"), "--device", "cpu"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--nnodes",
+        "1",
+        "--nproc_per_node",
+        "2",
+        "--master_addr",
+        "127.0.0.1",
+        "--master_port",
+        str(_free_port()),
+        "-m",
+        "lidarodom.training.loop",
+        str(store.root),
+        "--out",
+        str(tmp_path / "ddp"),
+        "--config",
+        str(tmp_path / "cfg.json"),
+        "--device",
+        "cpu",
+    ]
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr[-3000:]
     rows = [json.loads(s) for s in (tmp_path / "ddp" / "metrics.jsonl").read_text().splitlines()]
@@ -153,13 +174,23 @@ def test_rotation_augmentation_shifts_the_image_at_t_and_the_yaw_rate():
     ramp = torch.arange(300, dtype=torch.float32).repeat(2, 8, 1)  # (2, 8, 300): value = column
     x = ramp[None].repeat(64, 1, 1, 1)
     y = torch.zeros(64, 2)
-    add_rotation(x, y, np.full(64, 0.1), max_columns=3, prob=0.5, rng=np.random.default_rng(1),
-                 sectors=(150, 150), column_width_deg=1.0)
+    add_rotation(
+        x,
+        y,
+        np.full(64, 0.1),
+        max_columns=3,
+        prob=0.5,
+        rng=np.random.default_rng(1),
+        sectors=(150, 150),
+        column_width_deg=1.0,
+    )
     k = np.rint(y[:, 1].numpy() * 0.1 / np.radians(1.0)).astype(int)
     assert set(k) <= {-3, -2, -1, 0, 1, 2, 3} and (k == 0).any() and (k != 0).any()
     for b in range(64):
         assert torch.equal(x[b, 1], ramp[1]), "the image at t-1 is untouched"
-        expected = np.concatenate([np.clip(np.arange(150) + k[b], 0, 149), 150 + np.clip(np.arange(150) + k[b], 0, 149)])
+        expected = np.concatenate(
+            [np.clip(np.arange(150) + k[b], 0, 149), 150 + np.clip(np.arange(150) + k[b], 0, 149)]
+        )
         assert np.array_equal(x[b, 0, 0].numpy(), expected), "x_t[c] <- x_t[c + k] inside each sector"
 
 
@@ -182,13 +213,13 @@ def test_standstill_and_reversal_augmentations():
 
 def test_world_scale_equals_the_image_of_the_scaled_scan():
     from _shared import polar_points
-
     from lidarodom.image import PAPER_SPEC, make_image
     from lidarodom.training.augment import scale_world
 
     rng = np.random.default_rng(4)
-    scans = [polar_points(rng.uniform(0, 360, 3000), rng.uniform(-12, 4, 3000), rng.uniform(2, 50, 3000))
-             for _ in range(2)]
+    scans = [
+        polar_points(rng.uniform(0, 360, 3000), rng.uniform(-12, 4, 3000), rng.uniform(2, 50, 3000)) for _ in range(2)
+    ]
     x = torch.from_numpy(np.stack([make_image(s) for s in scans]))[None].repeat(8, 1, 1, 1)  # (8, 2, 8, 300)
     x[:, :, 0, :10] = 1.0  # pixels without a return must stay without one
     y = torch.tensor([[10.0, 0.2]]).repeat(8, 1)
@@ -228,9 +259,17 @@ def test_open_land_clears_the_same_block_of_both_scans_to_ground():
 
 
 def test_training_with_every_augmentation(store, tmp_path):
-    cfg = _config(**{"optim.epochs": 1, "data.rotation_columns": 3, "data.stop_prob": 0.1,
-                     "data.reverse_prob": 0.2, "data.column_shift": 2, "data.scale_prob": 0.5,
-                     "data.open_land_prob": 0.3})
+    cfg = _config(
+        **{
+            "optim.epochs": 1,
+            "data.rotation_columns": 3,
+            "data.stop_prob": 0.1,
+            "data.reverse_prob": 0.2,
+            "data.column_shift": 2,
+            "data.scale_prob": 0.5,
+            "data.open_land_prob": 0.3,
+        }
+    )
     assert np.isfinite(train(store, tmp_path / "aug", cfg).last["val_loss"])
 
 

@@ -5,20 +5,27 @@ Each command lives in its own module and registers itself on :data:`app`.
 
 from __future__ import annotations
 
+import importlib
+
 from lidarodom.cli.app import app
 
-# Importing the command modules registers their commands (order = --help order):
+# Importing a command module registers its command; this order is the --help order:
 # the whole job first, then the pipeline's steps, then the real-time tools.
-from lidarodom.cli import demo_cmd  # noqa: E402,F401
-from lidarodom.cli import simulate_cmd  # noqa: E402,F401
-from lidarodom.cli import build_cmd  # noqa: E402,F401
-from lidarodom.cli import info_cmd  # noqa: E402,F401
-from lidarodom.cli import train_cmd  # noqa: E402,F401
-from lidarodom.cli import evaluate_cmd  # noqa: E402,F401
-from lidarodom.cli import image_cmd  # noqa: E402,F401
-from lidarodom.cli import export_cmd  # noqa: E402,F401
-from lidarodom.cli import live_cmd  # noqa: E402,F401
-from lidarodom.cli import replay_cmd  # noqa: E402,F401
+COMMAND_MODULES = (
+    "demo_cmd",
+    "simulate_cmd",
+    "build_cmd",
+    "info_cmd",
+    "train_cmd",
+    "evaluate_cmd",
+    "image_cmd",
+    "export_cmd",
+    "live_cmd",
+    "replay_cmd",
+)
+for _name in COMMAND_MODULES:
+    importlib.import_module(f"lidarodom.cli.{_name}")
+
 
 def main() -> None:
     app()

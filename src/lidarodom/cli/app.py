@@ -35,7 +35,7 @@ def _root(
     """Vehicle speed and yaw rate from 3D LiDAR with a convolutional network."""
 
 
-def fail(message: str, code: int = 1) -> "typer.Exit":
+def fail(message: str, code: int = 1) -> typer.Exit:
     """Print a clear error on stderr and return the Exit to raise (non-zero)."""
     # Escape: messages quote paths and install hints such as "lidarodom[onnx]".
     err_console.print(f"[bold red]error:[/] {escape(message)}")

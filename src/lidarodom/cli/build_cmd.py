@@ -17,22 +17,25 @@ FORMAT_CHOICES = ("auto", "kitti", "kitti-raw", "pcap", "rosbag", "pcd")
 @app.command("build")
 def build_command(
     sources: list[Path] = typer.Argument(
-        ..., help="Recordings: KITTI folders, KITTI raw drives, .pcap, bags, PCD folders."),
+        ..., help="Recordings: KITTI folders, KITTI raw drives, .pcap, bags, PCD folders."
+    ),
     out: Path = typer.Option(..., "--out", "-o", help="The store folder (created, or appended to)."),
     format: str = typer.Option("auto", "--format", "-f", help="auto | kitti | kitti-raw | pcap | rosbag | pcd."),
     spec: str = typer.Option("paper", help="Image spec name (see `lidarodom image --help`)."),
     labels: str = typer.Option(
-        "auto", help="KITTI layout: auto (imu.csv if present, else poses) | imu | imu-true | poses."),
+        "auto", help="KITTI layout: auto (imu.csv if present, else poses) | imu | imu-true | poses."
+    ),
     gt: Path = typer.Option(None, help="pcap / PCD: CSV of t, speed, yaw_rate (units in the header)."),
     scan_topic: str = typer.Option(None, help="rosbag: PointCloud2 or VelodyneScan topic (auto when unique)."),
     gt_topic: str = typer.Option(None, help="rosbag: Odometry or TwistStamped topic (auto when unique)."),
     yaw_topic: str = typer.Option(None, help="rosbag: Imu topic for the yaw rate (optional)."),
     model: str = typer.Option(None, help="pcap / VelodyneScan: sensor model, e.g. VLP16, HDL32E."),
-    gt_time_offset: float = typer.Option(
-        None, help="pcap: seconds added to the --gt times (into the capture clock)."),
+    gt_time_offset: float = typer.Option(None, help="pcap: seconds added to the --gt times (into the capture clock)."),
     image_dtype: str = typer.Option("float16", help="Stored image dtype: float16 | float32 | uint8."),
     workers: int = typer.Option(2, min=1, max=2, help="Processes (or threads) computing images (at most 2)."),
-    executor: str = typer.Option("thread", help="thread (default: no start-up cost; the kernels release the GIL) | process (spawned pool)."),
+    executor: str = typer.Option(
+        "thread", help="thread (default: no start-up cost; the kernels release the GIL) | process (spawned pool)."
+    ),
     strict: bool = typer.Option(False, help="Stop at the first unreadable scan instead of skipping it."),
 ) -> None:
     """Build (or extend) a dataset store of data images and labels from recordings.
@@ -49,9 +52,12 @@ def build_command(
 
     if format not in FORMAT_CHOICES:
         raise fail(f"--format must be one of {', '.join(FORMAT_CHOICES)}, not {format!r}")
-    options = {"kitti": {"labels": labels}, "pcd": {"gt": gt},
-               "pcap": {"gt": gt, "model": model, "gt_time_offset_s": gt_time_offset},
-               "rosbag": {"scan_topic": scan_topic, "gt_topic": gt_topic, "yaw_topic": yaw_topic, "model": model}}
+    options = {
+        "kitti": {"labels": labels},
+        "pcd": {"gt": gt},
+        "pcap": {"gt": gt, "model": model, "gt_time_offset_s": gt_time_offset},
+        "rosbag": {"scan_topic": scan_topic, "gt_topic": gt_topic, "yaw_topic": yaw_topic, "model": model},
+    }
     logging.basicConfig(level=logging.ERROR)  # warnings are summarised after the table
     try:
         image_spec = get_spec(spec)
@@ -64,8 +70,16 @@ def build_command(
                     bars[name] = progress.add_task(name, total=total)
                 progress.update(bars[name], completed=done)
 
-            reports = build_store(sequences, out, spec=image_spec, image_dtype=image_dtype, workers=workers,
-                                  executor=executor, strict=strict, on_progress=on_progress)
+            reports = build_store(
+                sequences,
+                out,
+                spec=image_spec,
+                image_dtype=image_dtype,
+                workers=workers,
+                executor=executor,
+                strict=strict,
+                on_progress=on_progress,
+            )
     except (ValueError, OSError, ImportError) as exc:
         raise fail(str(exc)) from None
     console.print(_summary(reports))
@@ -91,8 +105,14 @@ def _print_warnings(warnings: list[str], limit: int = 10) -> None:
 
 
 def _progress() -> Progress:
-    return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                    console=err_console, transient=True)
+    return Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=err_console,
+        transient=True,
+    )
 
 
 def _summary(reports) -> Table:
@@ -102,7 +122,15 @@ def _summary(reports) -> Table:
         table.add_column(col, justify="right" if col in ("frames", "stored", "pairs", "no GT", "bad pts") else "left")
     for r in reports:
         why = ", ".join(f"{n} {reason}" for reason, n in sorted(r.skipped.items())) or "-"
-        table.add_row(r.name, r.status, str(r.frames), str(r.stored) if r.status == "built" else "-",
-                      str(r.pairs) if r.status == "built" else "-", why, str(r.no_label),
-                      str(r.nonfinite_points), r.label_source or "-")
+        table.add_row(
+            r.name,
+            r.status,
+            str(r.frames),
+            str(r.stored) if r.status == "built" else "-",
+            str(r.pairs) if r.status == "built" else "-",
+            why,
+            str(r.no_label),
+            str(r.nonfinite_points),
+            r.label_source or "-",
+        )
     return table

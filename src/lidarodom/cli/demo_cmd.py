@@ -10,19 +10,30 @@ from rich.table import Table
 
 from lidarodom.cli.app import app, console, fail
 
-_STAGES = {"simulate": "simulate the drives", "build": "build the store", "train": "train (default recipe)",
-           "evaluate": "evaluate on the test drive"}
+_STAGES = {
+    "simulate": "simulate the drives",
+    "build": "build the store",
+    "train": "train (default recipe)",
+    "evaluate": "evaluate on the test drive",
+}
 
 
 class DemoProgress:
     """One progress bar per stage, fed by :func:`lidarodom.demo.run_demo`'s events."""
 
     def __init__(self) -> None:
-        self.bar = Progress(TextColumn("{task.description:<28}"), BarColumn(), TextColumn("{task.fields[info]}"),
-                            TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(), console=console)
+        self.bar = Progress(
+            TextColumn("{task.description:<28}"),
+            BarColumn(),
+            TextColumn("{task.fields[info]}"),
+            TimeElapsedColumn(),
+            TextColumn("ETA"),
+            TimeRemainingColumn(),
+            console=console,
+        )
         self.tasks: dict[str, int] = {}
 
-    def __enter__(self) -> "DemoProgress":
+    def __enter__(self) -> DemoProgress:
         self.bar.start()
         return self
 
@@ -37,15 +48,22 @@ class DemoProgress:
     def __call__(self, event: dict) -> None:
         stage = event["stage"]
         if stage in ("simulate", "build"):
-            self.bar.update(self._task(stage, event["total"]), completed=event["done"],
-                            info=f"{event['done']:,}/{event['total']:,} frames")
+            self.bar.update(
+                self._task(stage, event["total"]),
+                completed=event["done"],
+                info=f"{event['done']:,}/{event['total']:,} frames",
+            )
         elif stage == "train" and event.get("event") == "step":
-            self.bar.update(self._task(stage, 1.0), completed=event["progress"],
-                            info=f"epoch {event['epoch']}, {event['samples_per_s']:.0f} samples/s, "
-                                 f"loss {event['loss']:.3f}")
+            self.bar.update(
+                self._task(stage, 1.0),
+                completed=event["progress"],
+                info=f"epoch {event['epoch']}, {event['samples_per_s']:.0f} samples/s, loss {event['loss']:.3f}",
+            )
         elif stage == "train" and event.get("event") == "epoch":
-            self.bar.console.print(f"  epoch {event['epoch']}: validation RMS {event['val_rms_speed_kmh']:.2f} km/h, "
-                                   f"{event['val_rms_yaw_degs']:.2f} deg/s")
+            self.bar.console.print(
+                f"  epoch {event['epoch']}: validation RMS {event['val_rms_speed_kmh']:.2f} km/h, "
+                f"{event['val_rms_yaw_degs']:.2f} deg/s"
+            )
         elif stage == "evaluate":
             if "train" in self.tasks:
                 self.bar.update(self.tasks["train"], completed=1.0)
@@ -63,15 +81,22 @@ def _table(result) -> Table:
         return f"[green]{value:.2f}[/]" if value < paper else f"[red]{value:.2f}[/]"
 
     t = result.test
-    table.add_row("[bold]demo, test drive", ok(t["speed_kmh"]["rms"], PAPER_TEST_RMS["speed_kmh"]),
-                  ok(t["yaw_rate_degs"]["rms"], PAPER_TEST_RMS["yaw_rate_degs"]))
+    table.add_row(
+        "[bold]demo, test drive",
+        ok(t["speed_kmh"]["rms"], PAPER_TEST_RMS["speed_kmh"]),
+        ok(t["yaw_rate_degs"]["rms"], PAPER_TEST_RMS["yaw_rate_degs"]),
+    )
     for area, m in result.by_area.items():
         table.add_row(f"  of which area {area}", f"{m['speed_kmh']['rms']:.2f}", f"{m['yaw_rate_degs']['rms']:.2f}")
-    table.add_row("[bold]paper, test drive", f"{PAPER_TEST_RMS['speed_kmh']:.2f}", f"{PAPER_TEST_RMS['yaw_rate_degs']:.2f}")
-    table.add_row("demo, training drive", f"{result.train_rms['speed_kmh']:.2f}",
-                  f"{result.train_rms['yaw_rate_degs']:.2f}")
-    table.add_row("paper, training drive", f"{PAPER_TRAIN_RMS['speed_kmh']:.2f}",
-                  f"{PAPER_TRAIN_RMS['yaw_rate_degs']:.2f}")
+    table.add_row(
+        "[bold]paper, test drive", f"{PAPER_TEST_RMS['speed_kmh']:.2f}", f"{PAPER_TEST_RMS['yaw_rate_degs']:.2f}"
+    )
+    table.add_row(
+        "demo, training drive", f"{result.train_rms['speed_kmh']:.2f}", f"{result.train_rms['yaw_rate_degs']:.2f}"
+    )
+    table.add_row(
+        "paper, training drive", f"{PAPER_TRAIN_RMS['speed_kmh']:.2f}", f"{PAPER_TRAIN_RMS['yaw_rate_degs']:.2f}"
+    )
     return table
 
 
@@ -101,10 +126,15 @@ def demo_command(
     except (ValueError, RuntimeError, OSError) as exc:
         raise fail(str(exc)) from None
     console.print(_table(result))
-    verdict = "[green]beats both of the paper's test figures[/]" if result.beats_paper else \
-        "[yellow]does not beat both of the paper's test figures[/]"
-    console.print(f"{verdict}; {result.timings_s['total']:.0f} s in all "
-                  f"(simulate {result.timings_s['simulate']:.0f} s, build {result.timings_s['build']:.0f} s, "
-                  f"train {result.timings_s['train']:.0f} s)")
+    verdict = (
+        "[green]beats both of the paper's test figures[/]"
+        if result.beats_paper
+        else "[yellow]does not beat both of the paper's test figures[/]"
+    )
+    console.print(
+        f"{verdict}; {result.timings_s['total']:.0f} s in all "
+        f"(simulate {result.timings_s['simulate']:.0f} s, build {result.timings_s['build']:.0f} s, "
+        f"train {result.timings_s['train']:.0f} s)"
+    )
     for name, path in result.files.items():
         console.print(f"  {name:<14} {path}")

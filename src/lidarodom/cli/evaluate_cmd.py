@@ -15,8 +15,12 @@ def evaluate_command(
     checkpoint: Path = typer.Argument(..., help="A trained checkpoint (RUN/best.pt)."),
     data: Path = typer.Argument(..., help="A store, or any readable recording (converted with the checkpoint's spec)."),
     out: Path = typer.Option(Path("report"), "--out", "-o", help="Report folder to write."),
-    baseline: str = typer.Option("constant,zero", help="Comma-separated: kiss-icp, kiss-icp-fov, constant, zero ('' for none)."),
-    role: str = typer.Option(None, help="Only sequences with this role (default: 'test' when the store has any, else all)."),
+    baseline: str = typer.Option(
+        "constant,zero", help="Comma-separated: kiss-icp, kiss-icp-fov, constant, zero ('' for none)."
+    ),
+    role: str = typer.Option(
+        None, help="Only sequences with this role (default: 'test' when the store has any, else all)."
+    ),
     mirror: bool = typer.Option(False, help="Test-time mirror averaging."),
     format: str = typer.Option("auto", "--format", help="Format of DATA when it is a recording."),
 ) -> None:
@@ -26,15 +30,23 @@ def evaluate_command(
 
         lidarodom evaluate runs/demo/best.pt demo_out/store --out report --baseline kiss-icp,kiss-icp-fov,constant,zero
     """
-    from lidarodom.models.checkpoint import CheckpointError
     from lidarodom.evaluate import evaluate
     from lidarodom.evaluate.report import headline_rows
+    from lidarodom.models.checkpoint import CheckpointError
 
     names = [b.strip() for b in baseline.split(",") if b.strip()]
     try:
         with console.status("evaluating ...") as status:
-            result = evaluate(checkpoint, data, out, baselines=names, roles=[role] if role else None, mirror=mirror,
-                              fmt=format, on_step=lambda msg: status.update(f"evaluating: {msg} ..."))
+            result = evaluate(
+                checkpoint,
+                data,
+                out,
+                baselines=names,
+                roles=[role] if role else None,
+                mirror=mirror,
+                fmt=format,
+                on_step=lambda msg: status.update(f"evaluating: {msg} ..."),
+            )
     except (CheckpointError, ValueError, FileNotFoundError, ImportError) as exc:
         raise fail(str(exc)) from None
     table = Table(title=f"{result.metrics['n_transitions']} transitions of {', '.join(result.metrics['sequences'])}")

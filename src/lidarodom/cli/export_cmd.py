@@ -15,8 +15,9 @@ def export_command(
     checkpoint: Path = typer.Argument(..., help="A training checkpoint (.pt)."),
     onnx: Path = typer.Option(..., "--onnx", help="The fp32 ONNX graph to write."),
     int8: Path = typer.Option(None, "--int8", help="Also write the int8-quantised graph (the fast path)."),
-    calibration: Path = typer.Option(None, help="A dataset store whose pairs calibrate int8 "
-                                               "(default: synthetic street scans)."),
+    calibration: Path = typer.Option(
+        None, help="A dataset store whose pairs calibrate int8 (default: synthetic street scans)."
+    ),
     n_calibration: int = typer.Option(64, help="Pairs used to calibrate int8."),
 ) -> None:
     """Export a checkpoint to ONNX; check that ONNX Runtime reproduces PyTorch (within 1e-4 relative).
@@ -31,7 +32,6 @@ def export_command(
     import numpy as np
 
     try:
-        from lidarodom.models.checkpoint import CheckpointError, build_model, load_checkpoint
         from lidarodom.export import (
             compare_outputs,
             export_onnx,
@@ -41,13 +41,24 @@ def export_command(
             store_calibration_pairs,
             synthetic_pairs,
         )
+        from lidarodom.models.checkpoint import CheckpointError, build_model, load_checkpoint
 
         ckpt = load_checkpoint(checkpoint)
         model, spec = build_model(ckpt), ckpt.image_spec
-        graph = export_onnx(model, onnx, spec=spec, target_mean=ckpt.target_mean, target_std=ckpt.target_std,
-                            model_name=ckpt.model_name, model_kwargs=ckpt.model_kwargs)
-        pairs = (store_calibration_pairs(calibration, spec, n_calibration) if calibration
-                 else synthetic_pairs(spec, n_calibration))
+        graph = export_onnx(
+            model,
+            onnx,
+            spec=spec,
+            target_mean=ckpt.target_mean,
+            target_std=ckpt.target_std,
+            model_name=ckpt.model_name,
+            model_kwargs=ckpt.model_kwargs,
+        )
+        pairs = (
+            store_calibration_pairs(calibration, spec, n_calibration)
+            if calibration
+            else synthetic_pairs(spec, n_calibration)
+        )
     except (ImportError, ValueError, FileNotFoundError, CheckpointError) as exc:
         raise fail(escape(str(exc))) from None  # rich would eat "[onnx]"
     import torch
@@ -55,16 +66,20 @@ def export_command(
     with torch.inference_mode():
         reference = model(torch.from_numpy(pairs)).numpy()
     std, mean = np.asarray(ckpt.target_std), np.asarray(ckpt.target_mean)
-    fp32 = compare_outputs(reference * std + mean, run_onnx(onnx_session(graph), pairs) * std + mean,
-                           label_scale=std)
-    console.print(f"[green]wrote[/] {onnx}  ·  {ckpt.model_name} for spec {spec.name!r}  ·  ONNX vs PyTorch: "
-                  f"max relative difference {fp32['max_rel']:.1e}")
+    fp32 = compare_outputs(reference * std + mean, run_onnx(onnx_session(graph), pairs) * std + mean, label_scale=std)
+    console.print(
+        f"[green]wrote[/] {onnx}  ·  {ckpt.model_name} for spec {spec.name!r}  ·  ONNX vs PyTorch: "
+        f"max relative difference {fp32['max_rel']:.1e}"
+    )
     if fp32["max_rel"] > 1e-4:
         raise fail(f"ONNX Runtime differs from PyTorch by {fp32['max_rel']:.1e} (> 1e-4 relative)")
     if int8:
         quantised = quantize_int8(graph, pairs, int8)
-        q = compare_outputs(reference * std + mean, run_onnx(onnx_session(quantised), pairs) * std + mean,
-                            label_scale=std)
-        console.print(f"[green]wrote[/] {int8}  ·  int8 vs fp32 on {len(pairs)} calibration pairs: RMS "
-                      f"{q['rms'][0] * 3.6:.3f} km/h ({q['rel_rms'][0]:.2%} of the label std), "
-                      f"{np.degrees(q['rms'][1]):.3f} deg/s ({q['rel_rms'][1]:.2%})")
+        q = compare_outputs(
+            reference * std + mean, run_onnx(onnx_session(quantised), pairs) * std + mean, label_scale=std
+        )
+        console.print(
+            f"[green]wrote[/] {int8}  ·  int8 vs fp32 on {len(pairs)} calibration pairs: RMS "
+            f"{q['rms'][0] * 3.6:.3f} km/h ({q['rel_rms'][0]:.2%} of the label std), "
+            f"{np.degrees(q['rms'][1]):.3f} deg/s ({q['rel_rms'][1]:.2%})"
+        )

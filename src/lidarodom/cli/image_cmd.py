@@ -25,8 +25,8 @@ def image_command(
         lidarodom image ../shared/data/real/kitti_odom_mini/dataset/sequences/05/velodyne/000001.bin --out image.png
     """
     from lidarodom.image import get_spec, make_image
-    from lidarodom.io_utils import atomic_path, save_figure
     from lidarodom.image.plot import plot_data_image
+    from lidarodom.io_utils import atomic_path, save_figure
     from lidarodom.sources.scan_file import read_scan
 
     try:

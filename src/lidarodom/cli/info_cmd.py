@@ -32,20 +32,41 @@ def info_command(
     if as_json:
         console.print_json(json.dumps(info))
         return
-    table = Table(title=f"{info['path']}  (store v{info['version']}, {info['image_dtype']} images, "
-                        f"spec {info['spec'].get('name')})")
+    table = Table(
+        title=f"{info['path']}  (store v{info['version']}, {info['image_dtype']} images, "
+        f"spec {info['spec'].get('name')})"
+    )
     for col in ("sequence", "role", "frames", "pairs", "duration s", "distance m", "labels", "areas"):
         table.add_column(col, justify="right" if col in ("frames", "pairs", "duration s", "distance m") else "left")
     for s in info["sequences"]:
         areas = ", ".join(f"{a}:{n}" for a, n in s["areas"].items()) or "-"
-        table.add_row(s["name"], s["role"] or "-", str(s["frames"]), str(s["pairs"]), f"{s['duration_s']:.1f}",
-                      f"{s['distance_m']:.1f}", s["label_source"] or "-", areas)
-    table.add_row("total", "", str(info["frames"]), str(info["pairs"]), f"{info['duration_s']:.1f}",
-                  f"{info['distance_m']:.1f}", "", "", style="bold")
+        table.add_row(
+            s["name"],
+            s["role"] or "-",
+            str(s["frames"]),
+            str(s["pairs"]),
+            f"{s['duration_s']:.1f}",
+            f"{s['distance_m']:.1f}",
+            s["label_source"] or "-",
+            areas,
+        )
+    table.add_row(
+        "total",
+        "",
+        str(info["frames"]),
+        str(info["pairs"]),
+        f"{info['duration_s']:.1f}",
+        f"{info['distance_m']:.1f}",
+        "",
+        "",
+        style="bold",
+    )
     console.print(table)
     ranges = info["label_ranges"]
     if ranges:
         v, w = ranges["speed_mps"], ranges["yaw_rate_rads"]
-        console.print(f"speed {v[0] * 3.6:.2f} … {v[1] * 3.6:.2f} km/h · yaw rate "
-                      f"{math.degrees(w[0]):.2f} … {math.degrees(w[1]):.2f} deg/s · "
-                      f"{info['size_bytes'] / 1e6:.1f} MB on disk")
+        console.print(
+            f"speed {v[0] * 3.6:.2f} … {v[1] * 3.6:.2f} km/h · yaw rate "
+            f"{math.degrees(w[0]):.2f} … {math.degrees(w[1]):.2f} deg/s · "
+            f"{info['size_bytes'] / 1e6:.1f} MB on disk"
+        )

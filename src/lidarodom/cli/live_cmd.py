@@ -29,11 +29,13 @@ class _StatusLine:
         rate = (scans - self._last_scans) / max(now - self._last_time, 1e-9)
         self._last_time, self._last_scans = now, scans
         p = status["packets"]
-        err_console.print(f"{rate:5.1f} scans/s · {status['scans']['estimates']} estimates · packets "
-                          f"{p['received']:,} received, {p['dropped'] + self.receiver.overflow} dropped "
-                          f"(garbage {p['garbage']}, duplicate {p['duplicate']}, reordered {p['reordered']}, "
-                          f"overflow {self.receiver.overflow}), {p['lost']} lost, {p['restarts']} restarts",
-                          highlight=False)
+        err_console.print(
+            f"{rate:5.1f} scans/s · {status['scans']['estimates']} estimates · packets "
+            f"{p['received']:,} received, {p['dropped'] + self.receiver.overflow} dropped "
+            f"(garbage {p['garbage']}, duplicate {p['duplicate']}, reordered {p['reordered']}, "
+            f"overflow {self.receiver.overflow}), {p['lost']} lost, {p['restarts']} restarts",
+            highlight=False,
+        )
 
 
 def _summary(pipeline, receiver) -> dict:
@@ -51,13 +53,19 @@ def live_command(
     sensor: str = typer.Option("vlp16", help="Sensor: vlp16, puck-hires, hdl32e, vlp32c."),
     out: Path = typer.Option(None, "--out", "-o", help="Write the JSON lines here (default: stdout)."),
     backend: str = typer.Option("onnx-int8", help="For a .pt checkpoint: torch, onnx or onnx-int8."),
-    cut_angle: float = typer.Option(None, help="Velodyne azimuth [deg] where revolutions are cut (default: where "
-                                               "the stream starts); 178 for the simulator's pcaps."),
+    cut_angle: float = typer.Option(
+        None,
+        help="Velodyne azimuth [deg] where revolutions are cut (default: where "
+        "the stream starts); 178 for the simulator's pcaps.",
+    ),
     duration: float = typer.Option(0.0, help="Stop after this many seconds (0 = until Ctrl-C/SIGTERM)."),
     status_every: float = typer.Option(1.0, help="Seconds between status lines on stderr (0 = none)."),
     summary: Path = typer.Option(None, help="Write the final counters (what was dropped and why) as JSON."),
-    realtime_priority: int = typer.Option(0, help="Run under SCHED_FIFO at this priority (1-99; 0 = normal): "
-                                          "the latency tail on a busy machine is other processes taking the core."),
+    realtime_priority: int = typer.Option(
+        0,
+        help="Run under SCHED_FIFO at this priority (1-99; 0 = normal): "
+        "the latency tail on a busy machine is other processes taking the core.",
+    ),
 ) -> None:
     """Receive Velodyne packets, assemble revolutions, and print one estimate per scan as a JSON line.
 
@@ -91,13 +99,19 @@ def live_command(
         sink.write(json.dumps(estimate_record(item)) + "\n")
         sink.flush()  # one line per scan, visible to a consumer at once
 
-    err_console.print(f"listening on {receiver.address[0]}:{receiver.port} ({sensor}, {predictor.backend})",
-                      highlight=False)
+    err_console.print(
+        f"listening on {receiver.address[0]}:{receiver.port} ({sensor}, {predictor.backend})", highlight=False
+    )
     freeze_gc()  # everything loaded now lives for the whole run: a full collection here took 284 ms
     try:
-        run_live(pipeline, receiver, emit=emit, should_stop=lambda: stop.is_set() or time.monotonic() > deadline,
-                 on_tick=_StatusLine(pipeline, receiver) if status_every > 0 else None,
-                 tick_s=status_every or 1.0)
+        run_live(
+            pipeline,
+            receiver,
+            emit=emit,
+            should_stop=lambda: stop.is_set() or time.monotonic() > deadline,
+            on_tick=_StatusLine(pipeline, receiver) if status_every > 0 else None,
+            tick_s=status_every or 1.0,
+        )
     finally:
         receiver.close()
         if out:

@@ -19,8 +19,9 @@ def replay_command(
     host: str = typer.Option("127.0.0.1", help="Destination address (loopback by default)."),
     rate: float = typer.Option(1.0, help="Speed-up of the recorded timing; 0 = as fast as possible."),
     loop: bool = typer.Option(False, "--loop", help="Start over at the end until interrupted."),
-    source_port: int = typer.Option(2368, help="Replay the recorded datagrams to this port (Velodyne data: 2368); "
-                                                "-1 = every UDP datagram."),
+    source_port: int = typer.Option(
+        2368, help="Replay the recorded datagrams to this port (Velodyne data: 2368); -1 = every UDP datagram."
+    ),
 ) -> None:
     """Replay a recorded (or simulated) drive into `lidarodom live` on this machine.
 
@@ -42,11 +43,15 @@ def replay_command(
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     span = datagrams[-1][0] - datagrams[0][0]
-    console.print(f"replaying {len(datagrams):,} packets ({span:.1f} s recorded) to {host}:{port} at rate {rate:g}"
-                  f"{' in a loop' if loop else ''}")
+    console.print(
+        f"replaying {len(datagrams):,} packets ({span:.1f} s recorded) to {host}:{port} at rate {rate:g}"
+        f"{' in a loop' if loop else ''}"
+    )
     try:
         stats = replay_datagrams(datagrams, host=host, port=port, rate=rate, loop=loop, should_stop=stop.is_set)
     except (ValueError, OSError) as exc:
         raise fail(escape(str(exc))) from None  # rich would eat "[onnx]"
-    console.print(f"sent {stats.sent:,} packets in {stats.elapsed_s:.2f} s ({stats.loops} pass(es)), "
-                  f"{stats.late} more than 10 ms late")
+    console.print(
+        f"sent {stats.sent:,} packets in {stats.elapsed_s:.2f} s ({stats.loops} pass(es)), "
+        f"{stats.late} more than 10 ms late"
+    )

@@ -22,8 +22,11 @@ from lidarodom.cli.app import app, console, fail
 @app.command()
 def simulate(
     out: Path = typer.Option(None, "--out", "-o", help="Output folder (KITTI Odometry layout inside)."),
-    store: Path = typer.Option(None, "--store", help="Stream the frames straight into this dataset store instead "
-                               "(no scans on disk; created or appended to)."),
+    store: Path = typer.Option(
+        None,
+        "--store",
+        help="Stream the frames straight into this dataset store instead (no scans on disk; created or appended to).",
+    ),
     preset: str = typer.Option("demo", "--preset", "-p", help="tiny | demo | paper"),
     seed: int = typer.Option(0, "--seed", help="Random seed: same seed, same files."),
     sensor: str = typer.Option("vlp16", "--sensor", help="vlp16 | hdl64 (HDL-64E as on the KITTI car)"),
@@ -32,8 +35,9 @@ def simulate(
     no_distortion: bool = typer.Option(False, "--no-distortion", help="Fire the whole sweep from one pose."),
     spec: str = typer.Option("paper", "--spec", help="--store: image spec name (see `lidarodom image --help`)."),
     image_dtype: str = typer.Option("float16", "--image-dtype", help="--store: float16 | float32 | uint8."),
-    labels: str = typer.Option("imu", "--labels", help="--store: imu (measured, as `lidarodom build` takes "
-                               "imu.csv) | imu-true."),
+    labels: str = typer.Option(
+        "imu", "--labels", help="--store: imu (measured, as `lidarodom build` takes imu.csv) | imu-true."
+    ),
 ) -> None:
     """Simulate urban drives with a roof LiDAR and exact ground truth.
 
@@ -60,7 +64,7 @@ def simulate(
     try:
         config = make_preset(preset, seed=seed, sensor=sensor)
     except ValueError as exc:
-        raise fail(str(exc))
+        raise fail(str(exc)) from None
     if no_distortion:
         config.lidar.motion_distortion = False
     if pcap and config.sensor not in ("vlp16", "vlp-16"):
@@ -70,7 +74,7 @@ def simulate(
     try:
         sim = Simulation(config)
     except (ValueError, RuntimeError) as exc:
-        raise fail(f"could not set up the simulation: {exc}")
+        raise fail(f"could not set up the simulation: {exc}") from None
     if store is not None:
         where = _stream_with_progress(sim, store, spec, image_dtype, labels)
     else:
@@ -84,28 +88,35 @@ def simulate(
 
         write_preview(sim, where / "preview.png")
         console.print(f"preview: {where / 'preview.png'}")
-    console.print(f"[green]done[/]: {store or out}  ({sim.n_frames} frames in {elapsed:.1f} s, "
-                  f"{sim.n_frames / elapsed:.0f} frames/s)")
+    console.print(
+        f"[green]done[/]: {store or out}  ({sim.n_frames} frames in {elapsed:.1f} s, "
+        f"{sim.n_frames / elapsed:.0f} frames/s)"
+    )
 
 
 def _progress_bar() -> Progress:
-    columns = (TextColumn("[bold]simulating"), BarColumn(), MofNCompleteColumn(),
-               TextColumn("{task.fields[fps]:.0f} frames/s"), TimeRemainingColumn())
+    columns = (
+        TextColumn("[bold]simulating"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[fps]:.0f} frames/s"),
+        TimeRemainingColumn(),
+    )
     return Progress(*columns, console=console, transient=False)
 
 
 def _stream_with_progress(sim, store: Path, spec_name: str, image_dtype: str, labels: str) -> Path:
     """Stream into the store with a progress bar; returns the side-file folder."""
+    from lidarodom.data.store import IMAGE_DTYPES
     from lidarodom.image import get_spec
     from lidarodom.sim.to_store import stream_to_store
-    from lidarodom.data.store import IMAGE_DTYPES
 
     if image_dtype not in IMAGE_DTYPES:
         raise fail(f"--image-dtype must be one of {', '.join(IMAGE_DTYPES)}, not {image_dtype!r}")
     try:
         image_spec = get_spec(spec_name)
     except ValueError as exc:
-        raise fail(str(exc))
+        raise fail(str(exc)) from None
     _check_store_disk(sim, store, image_spec, image_dtype)
     offset = {d.config.sequence: sum(e.config.n_frames for e in sim.drives[:k]) for k, d in enumerate(sim.drives)}
     with _progress_bar() as progress:
@@ -117,14 +128,21 @@ def _stream_with_progress(sim, store: Path, spec_name: str, image_dtype: str, la
             progress.update(task, completed=completed, fps=completed / max(time.perf_counter() - t0, 1e-9))
 
         try:
-            folder, reports = stream_to_store(sim, store, spec=image_spec, image_dtype=image_dtype, labels=labels,
-                                              on_progress=on_progress)
+            folder, reports = stream_to_store(
+                sim, store, spec=image_spec, image_dtype=image_dtype, labels=labels, on_progress=on_progress
+            )
         except (OSError, ValueError) as exc:
-            raise fail(f"could not stream into {store}: {exc}")
+            raise fail(f"could not stream into {store}: {exc}") from None
     for r in reports:
         skipped = ", ".join(f"{n} {why}" for why, n in sorted(r.skipped.items())) or "none skipped"
-        console.print(f"sequence {r.name}: {r.status}" + (f", {r.stored} frames, {r.pairs} pairs, labels "
-                                                          f"{r.label_source}, {skipped}" if r.status == "built" else ""))
+        console.print(
+            f"sequence {r.name}: {r.status}"
+            + (
+                f", {r.stored} frames, {r.pairs} pairs, labels {r.label_source}, {skipped}"
+                if r.status == "built"
+                else ""
+            )
+        )
     console.print(f"store {store}; side files (times, poses, imu.csv, manifest; no scans) in {folder}")
     return folder
 
@@ -157,8 +175,10 @@ def _check_disk(sim, out: Path, pcap: bool) -> None:
     free = shutil.disk_usage(_existing_parent(out)).free
     console.print(f"about {need / 1e9:.1f} GB of scans will be written ({free / 1e9:.0f} GB free)")
     if need > free:
-        raise fail(f"{out}: needs about {need / 1e9:.1f} GB but only {free / 1e9:.1f} GB are free; "
-                   "stream long drives into the dataset store instead (--store STORE)")
+        raise fail(
+            f"{out}: needs about {need / 1e9:.1f} GB but only {free / 1e9:.1f} GB are free; "
+            "stream long drives into the dataset store instead (--store STORE)"
+        )
 
 
 def _write_with_progress(sim, out: Path, pcap: bool) -> None:
@@ -174,7 +194,7 @@ def _write_with_progress(sim, out: Path, pcap: bool) -> None:
         try:
             write_kitti_dataset(sim, out, pcap=pcap, on_frame=on_frame)
         except (OSError, ValueError) as exc:
-            raise fail(f"could not write {out}: {exc}")
+            raise fail(f"could not write {out}: {exc}") from None
 
 
 def _print_summary(sim, summaries: list[dict], elapsed: float) -> None:
@@ -183,12 +203,20 @@ def _print_summary(sim, summaries: list[dict], elapsed: float) -> None:
         table.add_column(col)
     for drive, s in zip(sim.drives, summaries):
         areas = ", ".join(f"{a}: {n}" for a, n in s["frames_per_area"].items())
-        table.add_row(drive.config.sequence, drive.config.role, str(s["n_frames"]), areas,
-                      f"{s['distance_km']:.2f}", f"{s['duration_s'] / 60:.1f}",
-                      "{:.0f} .. {:.0f}".format(*s["speed_kmh_range"]),
-                      "{:+.0f} .. {:+.0f}".format(*s["yaw_rate_degs_range"]))
+        table.add_row(
+            drive.config.sequence,
+            drive.config.role,
+            str(s["n_frames"]),
+            areas,
+            f"{s['distance_km']:.2f}",
+            f"{s['duration_s'] / 60:.1f}",
+            "{:.0f} .. {:.0f}".format(*s["speed_kmh_range"]),
+            "{:+.0f} .. {:+.0f}".format(*s["yaw_rate_degs_range"]),
+        )
     console.print(table)
     km = sum(s["distance_km"] for s in summaries)
     minutes = sum(s["duration_s"] for s in summaries) / 60
-    console.print(f"total {km:.2f} km, {minutes:.1f} min of driving; {int(np.sum([s['n_frames'] for s in summaries]))} "
-                  f"frames simulated in {elapsed:.1f} s")
+    console.print(
+        f"total {km:.2f} km, {minutes:.1f} min of driving; {int(np.sum([s['n_frames'] for s in summaries]))} "
+        f"frames simulated in {elapsed:.1f} s"
+    )

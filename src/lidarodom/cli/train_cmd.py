@@ -16,13 +16,19 @@ class TrainProgress:
     """A rich progress bar fed by :func:`lidarodom.training.loop.train`'s progress events."""
 
     def __init__(self) -> None:
-        self.bar = Progress(TextColumn("[bold]epoch {task.fields[epoch]}"), BarColumn(),
-                            TextColumn("{task.percentage:>3.0f}%  step {task.fields[step]}"),
-                            TextColumn("{task.fields[rate]:>6.0f} samples/s  loss {task.fields[loss]:.4f}"),
-                            TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(), console=console)
+        self.bar = Progress(
+            TextColumn("[bold]epoch {task.fields[epoch]}"),
+            BarColumn(),
+            TextColumn("{task.percentage:>3.0f}%  step {task.fields[step]}"),
+            TextColumn("{task.fields[rate]:>6.0f} samples/s  loss {task.fields[loss]:.4f}"),
+            TimeElapsedColumn(),
+            TextColumn("ETA"),
+            TimeRemainingColumn(),
+            console=console,
+        )
         self.task = None
 
-    def __enter__(self) -> "TrainProgress":
+    def __enter__(self) -> TrainProgress:
         self.bar.start()
         return self
 
@@ -32,20 +38,37 @@ class TrainProgress:
     def __call__(self, event: dict) -> None:
         kind = event["event"]
         if kind == "start":
-            console.print(f"[bold]{event['model']}[/] ({event['parameters']:,} parameters) on {event['device']} "
-                          f"({event['precision']}, {event['world_size']} process(es)): "
-                          f"{event['train_samples']:,} training / {event['val_samples']:,} validation samples")
+            console.print(
+                f"[bold]{event['model']}[/] ({event['parameters']:,} parameters) on {event['device']} "
+                f"({event['precision']}, {event['world_size']} process(es)): "
+                f"{event['train_samples']:,} training / {event['val_samples']:,} validation samples"
+            )
             done = event["step"] / max(event["total_steps"], 1)
-            self.task = self.bar.add_task("train", total=1.0, completed=done, step=event["step"],
-                                          epoch=event["start_epoch"] + 1, rate=0.0, loss=float("nan"))
+            self.task = self.bar.add_task(
+                "train",
+                total=1.0,
+                completed=done,
+                step=event["step"],
+                epoch=event["start_epoch"] + 1,
+                rate=0.0,
+                loss=float("nan"),
+            )
         elif kind == "step":  # the bar shows the run's progress: steps, or the clock of a time budget
-            self.bar.update(self.task, completed=event["progress"], step=event["step"], epoch=event["epoch"],
-                            rate=event["samples_per_s"], loss=event["loss"])
+            self.bar.update(
+                self.task,
+                completed=event["progress"],
+                step=event["step"],
+                epoch=event["epoch"],
+                rate=event["samples_per_s"],
+                loss=event["loss"],
+            )
         elif kind == "epoch":
             mark = " [green]best[/]" if event["best"] else ""
-            self.bar.console.print(f"epoch {event['epoch']:>3}: loss {event['train_loss']:.4f}  val RMS "
-                                   f"{event['val_rms_speed_kmh']:.2f} km/h, {event['val_rms_yaw_degs']:.2f} deg/s  "
-                                   f"{event['samples_per_s']:.0f} samples/s{mark}")
+            self.bar.console.print(
+                f"epoch {event['epoch']:>3}: loss {event['train_loss']:.4f}  val RMS "
+                f"{event['val_rms_speed_kmh']:.2f} km/h, {event['val_rms_yaw_degs']:.2f} deg/s  "
+                f"{event['samples_per_s']:.0f} samples/s{mark}"
+            )
 
 
 def _summary(result) -> Table:
@@ -82,10 +105,10 @@ def train_command(
 
         torchrun --nproc_per_node 2 -m lidarodom.training.loop store --out runs/ddp
     """
-    from lidarodom.models import ModelError
     from lidarodom.data.store import StoreError
-    from lidarodom.training.loop import TrainError, train
+    from lidarodom.models import ModelError
     from lidarodom.training.config import load_config
+    from lidarodom.training.loop import TrainError, train
 
     if device not in ("auto", "cpu", "cuda"):
         raise fail(f"--device must be auto, cpu or cuda, not {device!r}")
@@ -93,9 +116,16 @@ def train_command(
         cfg = load_config(config)
         if model and model != cfg.model.name:
             cfg = cfg.with_overrides(**{"model.name": model, "model.kwargs": {}})
-        cfg = cfg.with_overrides(**{"optim.epochs": epochs, "data.batch_size": batch_size, "run.device": device,
-                                    "optim.time_budget_s": time_budget, "run.seed": seed,
-                                    "run.stop_after_epochs": stop_after_epochs})
+        cfg = cfg.with_overrides(
+            **{
+                "optim.epochs": epochs,
+                "data.batch_size": batch_size,
+                "run.device": device,
+                "optim.time_budget_s": time_budget,
+                "run.seed": seed,
+                "run.stop_after_epochs": stop_after_epochs,
+            }
+        )
     except (OSError, ValueError) as exc:
         raise fail(f"config: {exc}") from None
     is_main = int(os.environ.get("RANK", "0")) == 0

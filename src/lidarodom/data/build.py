@@ -24,11 +24,18 @@ from pathlib import Path
 
 import numpy as np
 
-from lidarodom.image import ImageSpec, make_image
-from lidarodom.sources.base import (LabelLimits, Sequence, SourceError, TransitionLabels, check_labels,
-                                    check_times, clean_points)
-from lidarodom.sources.streams import GroundTruthStream
 from lidarodom.data.store import StoreWriter, sequence_key, valid_pairs
+from lidarodom.image import ImageSpec, make_image
+from lidarodom.sources.base import (
+    LabelLimits,
+    Sequence,
+    SourceError,
+    TransitionLabels,
+    check_labels,
+    check_times,
+    clean_points,
+)
+from lidarodom.sources.streams import GroundTruthStream
 
 __all__ = ["SequenceReport", "build_store", "build_from_frames", "write_sequence"]
 
@@ -129,8 +136,14 @@ def _ordered(executor: Executor, fn: Callable, tasks: Iterable[tuple], window: i
         yield t, fut.result()
 
 
-def write_sequence(writer: StoreWriter, seq: Sequence, chunks: Iterable[_Chunk], report: SequenceReport,
-                   limits: LabelLimits = LabelLimits(), max_gap_factor: float = 1.5) -> None:
+def write_sequence(
+    writer: StoreWriter,
+    seq: Sequence,
+    chunks: Iterable[_Chunk],
+    report: SequenceReport,
+    limits: LabelLimits = LabelLimits(),
+    max_gap_factor: float = 1.5,
+) -> None:
     """Append the chunks of ``seq`` to the store, label its transitions and publish it."""
     tags = seq.tags()
     out = writer.sequence(sequence_key(tags, seq.key_options(), writer.spec), tags)
@@ -144,16 +157,31 @@ def write_sequence(writer: StoreWriter, seq: Sequence, chunks: Iterable[_Chunk],
             report.nonfinite_points += chunk.nonfinite
             report.warnings.extend(chunk.warnings)
         kept = np.concatenate(kept_all) if kept_all else np.zeros(0, np.int64)
-        _label_and_commit(out, report, seq.times[kept], seq.frame_numbers[kept],
-                          lambda: seq.labels(kept), str(seq.path), limits, max_gap_factor)
+        _label_and_commit(
+            out,
+            report,
+            seq.times[kept],
+            seq.frame_numbers[kept],
+            lambda: seq.labels(kept),
+            str(seq.path),
+            limits,
+            max_gap_factor,
+        )
     except BaseException:
         out.abort()
         raise
 
 
-def _label_and_commit(out, report: SequenceReport, times: np.ndarray, frames: np.ndarray,
-                      make_labels: Callable[[], TransitionLabels], where: str, limits: LabelLimits,
-                      max_gap_factor: float) -> None:
+def _label_and_commit(
+    out,
+    report: SequenceReport,
+    times: np.ndarray,
+    frames: np.ndarray,
+    make_labels: Callable[[], TransitionLabels],
+    where: str,
+    limits: LabelLimits,
+    max_gap_factor: float,
+) -> None:
     labels = np.full((len(times), 2), np.nan)
     label_source = ""
     if len(times) >= 2:
@@ -162,8 +190,13 @@ def _label_and_commit(out, report: SequenceReport, times: np.ndarray, frames: np
     report.stored, report.label_source = len(times), label_source
     report.no_label = int(np.count_nonzero(~np.isfinite(labels[1:]).all(axis=1)))
     report.pairs = int(len(valid_pairs(times, labels, max_gap_factor=max_gap_factor)))
-    summary = {"frames": report.frames, "skipped": dict(report.skipped),
-               "nonfinite_points": report.nonfinite_points, "no_label": report.no_label, "pairs": report.pairs}
+    summary = {
+        "frames": report.frames,
+        "skipped": dict(report.skipped),
+        "nonfinite_points": report.nonfinite_points,
+        "no_label": report.no_label,
+        "pairs": report.pairs,
+    }
     out.commit(labels, label_source=label_source, summary=summary)
 
 
@@ -180,9 +213,19 @@ def _unpack_frame(item) -> tuple[np.ndarray, float, int, str]:
 
 
 def build_from_frames(
-    out: str | Path, frames: Iterable, *, name: str, path: str, gt: GroundTruthStream, role: str = "",
-    format: str = "stream", spec: ImageSpec = ImageSpec(), image_dtype: str = "float16",
-    options: dict | None = None, limits: LabelLimits = LabelLimits(), max_gap_factor: float = 1.5,
+    out: str | Path,
+    frames: Iterable,
+    *,
+    name: str,
+    path: str,
+    gt: GroundTruthStream,
+    role: str = "",
+    format: str = "stream",
+    spec: ImageSpec = ImageSpec(),
+    image_dtype: str = "float16",
+    options: dict | None = None,
+    limits: LabelLimits = LabelLimits(),
+    max_gap_factor: float = 1.5,
 ) -> SequenceReport:
     """Stream one sequence's frames straight into the store (e.g. ``lidarodom.sim``'s ``iter_frames``).
 
@@ -213,8 +256,16 @@ def build_from_frames(
                 times.append(t)
                 numbers.append(number)
             t_arr = check_times(np.array(times), where=f"{path} (streamed times)", frames=np.array(numbers))
-            _label_and_commit(seq_out, report, t_arr, np.array(numbers), lambda: gt.labels_for(t_arr),
-                              str(path), limits, max_gap_factor)
+            _label_and_commit(
+                seq_out,
+                report,
+                t_arr,
+                np.array(numbers),
+                lambda: gt.labels_for(t_arr),
+                str(path),
+                limits,
+                max_gap_factor,
+            )
         except BaseException:
             seq_out.abort()
             raise
@@ -222,8 +273,15 @@ def build_from_frames(
 
 
 def build_store(
-    sequences: list[Sequence], out: str | Path, *, spec: ImageSpec = ImageSpec(), image_dtype: str = "float16",
-    workers: int = 2, executor: str = "thread", strict: bool = False, limits: LabelLimits = LabelLimits(),
+    sequences: list[Sequence],
+    out: str | Path,
+    *,
+    spec: ImageSpec = ImageSpec(),
+    image_dtype: str = "float16",
+    workers: int = 2,
+    executor: str = "thread",
+    strict: bool = False,
+    limits: LabelLimits = LabelLimits(),
     on_progress: Callable[[str, int, int], None] | None = None,
 ) -> list[SequenceReport]:
     """Add ``sequences`` to the store at ``out`` (created if needed); returns one report each.
@@ -232,7 +290,8 @@ def build_store(
     reported as ``already in store`` and not rebuilt.  ``on_progress(name, done, total)``
     is called as frames are processed.  ``executor``: ``thread`` (the default:
     ``workers`` threads, no start-up, the image kernels release the GIL; measured faster
-    than processes in every run, BENCHMARKS.md) or ``process`` (a pool of spawned processes); ``workers=1`` runs in this thread.
+    than processes in every run, BENCHMARKS.md) or ``process`` (a pool of spawned processes);
+    ``workers=1`` runs in this thread.
     """
     reports: list[SequenceReport] = []
     with StoreWriter(out, spec=spec, image_dtype=image_dtype) as writer:
@@ -249,8 +308,11 @@ def build_store(
                 todo.append(k)
         if not todo:
             return reports
-        tasks = [(k, a, min(a + _chunk_size(sequences[k]), len(sequences[k]))) for k in todo
-                 for a in range(0, len(sequences[k]), _chunk_size(sequences[k]))]
+        tasks = [
+            (k, a, min(a + _chunk_size(sequences[k]), len(sequences[k])))
+            for k in todo
+            for a in range(0, len(sequences[k]), _chunk_size(sequences[k]))
+        ]
         n_workers = min(workers, len(tasks))
         pool, fn = _make_executor(executor, sequences, spec, strict, n_workers)
         with pool:
@@ -279,8 +341,9 @@ def _chunks_of(stream: Iterator, k: int, seq: Sequence, on_progress) -> Iterator
         yield chunk
 
 
-def _make_executor(kind: str, sequences: list[Sequence], spec: ImageSpec, strict: bool,
-                   workers: int) -> tuple[Executor, Callable[[int, int, int], _Chunk]]:
+def _make_executor(
+    kind: str, sequences: list[Sequence], spec: ImageSpec, strict: bool, workers: int
+) -> tuple[Executor, Callable[[int, int, int], _Chunk]]:
     """The pool and the task function (sequence index, start, stop) -> chunk."""
     if kind not in ("process", "thread"):
         raise ValueError(f"executor must be 'process' or 'thread', not {kind!r}")
@@ -290,8 +353,12 @@ def _make_executor(kind: str, sequences: list[Sequence], spec: ImageSpec, strict
     if kind == "thread":
         return ThreadPoolExecutor(max_workers=workers, thread_name_prefix="lidarodom-build"), local
     # spawn, not fork: the parent may hold torch/numba threads, which fork does not copy safely.
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
-                               initializer=_init_worker, initargs=(sequences, spec, strict))
+    pool = ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=mp.get_context("spawn"),
+        initializer=_init_worker,
+        initargs=(sequences, spec, strict),
+    )
     return pool, _worker_chunk
 
 

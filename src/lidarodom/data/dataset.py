@@ -19,8 +19,8 @@ from collections.abc import Iterable, Iterator
 import numpy as np
 import torch
 
-from lidarodom.image import ImageSpec
 from lidarodom.data.store import Store, StoreError, decode_images, open_store, valid_pairs
+from lidarodom.image import ImageSpec
 
 __all__ = ["PairDataset", "SpecMismatchError", "check_spec", "split_by_time"]
 
@@ -37,8 +37,10 @@ def check_spec(expected: ImageSpec, store: Store | ImageSpec, *, what: str = "mo
     a, b = expected.model_dump(), actual.model_dump()
     diff = ", ".join(f"{k}: {what} {a[k]!r} vs store {b.get(k)!r}" for k in a if a[k] != b.get(k))
     where = f" ({store.root})" if isinstance(store, Store) else ""
-    raise SpecMismatchError(f"the {what}'s ImageSpec {expected.name!r} differs from the store's "
-                            f"{actual.name!r}{where}: {diff}. Rebuild the store with the {what}'s spec.")
+    raise SpecMismatchError(
+        f"the {what}'s ImageSpec {expected.name!r} differs from the store's "
+        f"{actual.name!r}{where}: {diff}. Rebuild the store with the {what}'s spec."
+    )
 
 
 class PairDataset(torch.utils.data.Dataset):
@@ -50,17 +52,28 @@ class PairDataset(torch.utils.data.Dataset):
     a pair must lie inside, so adjacent ranges never share a scan.
     """
 
-    def __init__(self, store: Store | str | os.PathLike, *, sequences: Iterable[str] | None = None,
-                 roles: Iterable[str] | None = None, areas: Iterable[str] | None = None,
-                 time_range: tuple[float, float] | None = None, time_fraction: tuple[float, float] | None = None,
-                 mirror: bool = False, max_gap_factor: float = 1.5, spec: ImageSpec | None = None) -> None:
+    def __init__(
+        self,
+        store: Store | str | os.PathLike,
+        *,
+        sequences: Iterable[str] | None = None,
+        roles: Iterable[str] | None = None,
+        areas: Iterable[str] | None = None,
+        time_range: tuple[float, float] | None = None,
+        time_fraction: tuple[float, float] | None = None,
+        mirror: bool = False,
+        max_gap_factor: float = 1.5,
+        spec: ImageSpec | None = None,
+    ) -> None:
         self.store = store if isinstance(store, Store) else open_store(store)
         if spec is not None:
             check_spec(spec, self.store)
         self.spec, self.mirror = self.store.spec, bool(mirror)
         if self.mirror and not self.spec.is_mirror_symmetric:
-            raise ValueError(f"{self.store.root}: ImageSpec {self.spec.name!r} is not mirror-symmetric "
-                             f"(sectors {self.spec.sectors_deg}); a column flip is not the mirror, use mirror=False")
+            raise ValueError(
+                f"{self.store.root}: ImageSpec {self.spec.name!r} is not mirror-symmetric "
+                f"(sectors {self.spec.sectors_deg}); a column flip is not the mirror, use mirror=False"
+            )
         chosen = self._choose_sequences(sequences, roles)
         seq_idx, frame_idx = [], []
         for k, s in chosen:
@@ -162,13 +175,14 @@ class PairDataset(torch.utils.data.Dataset):
         x, y = self.get_batch(indices)
         return list(zip(x, y))
 
-    def iter_batches(self, batch_size: int, *, shuffle: bool = True, seed: int = 0,
-                     drop_last: bool = False) -> Iterator[tuple[torch.Tensor, torch.Tensor]]:
+    def iter_batches(
+        self, batch_size: int, *, shuffle: bool = True, seed: int = 0, drop_last: bool = False
+    ) -> Iterator[tuple[torch.Tensor, torch.Tensor]]:
         """One epoch of batches, reshuffled deterministically by ``seed``."""
         order = np.random.default_rng(seed).permutation(len(self)) if shuffle else np.arange(len(self))
         stop = len(order) - (len(order) % batch_size if drop_last else 0)
         for a in range(0, stop, batch_size):
-            yield self.get_batch(np.sort(order[a:a + batch_size]) if shuffle else order[a:a + batch_size])
+            yield self.get_batch(np.sort(order[a : a + batch_size]) if shuffle else order[a : a + batch_size])
 
 
 def _time_mask(times: np.ndarray, f: np.ndarray, time_range, time_fraction) -> np.ndarray:
@@ -189,5 +203,7 @@ def split_by_time(store: Store | str | os.PathLike, fraction: float = 0.8, **kwa
     if not 0.0 < fraction < 1.0:
         raise ValueError(f"fraction must lie in (0, 1), got {fraction}")
     store = store if isinstance(store, Store) else open_store(store)
-    return (PairDataset(store, time_fraction=(0.0, fraction), **kwargs),
-            PairDataset(store, time_fraction=(fraction, 1.0), **{**kwargs, "mirror": False}))
+    return (
+        PairDataset(store, time_fraction=(0.0, fraction), **kwargs),
+        PairDataset(store, time_fraction=(fraction, 1.0), **{**kwargs, "mirror": False}),
+    )

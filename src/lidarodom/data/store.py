@@ -33,8 +33,17 @@ import numpy as np
 from lidarodom.image import ImageSpec
 
 __all__ = [
-    "STORE_FORMAT", "STORE_VERSION", "IMAGE_DTYPES", "StoreError", "Store", "StoredSequence",
-    "StoreWriter", "SequenceWriter", "open_store", "valid_pairs", "sequence_key",
+    "STORE_FORMAT",
+    "STORE_VERSION",
+    "IMAGE_DTYPES",
+    "StoreError",
+    "Store",
+    "StoredSequence",
+    "StoreWriter",
+    "SequenceWriter",
+    "open_store",
+    "valid_pairs",
+    "sequence_key",
 ]
 
 log = logging.getLogger(__name__)
@@ -83,8 +92,16 @@ def valid_pairs(times: np.ndarray, labels: np.ndarray, *, max_gap_factor: float 
 
 def sequence_key(tags: dict, options: dict, spec: ImageSpec) -> str:
     """Idempotency key: same source, options and spec -> same key (the sequence is not rebuilt)."""
-    blob = json.dumps({"path": str(Path(tags["path"]).resolve()), "format": tags["format"], "name": tags["name"],
-                       "options": options, "spec": spec.model_dump(mode="json")}, sort_keys=True)
+    blob = json.dumps(
+        {
+            "path": str(Path(tags["path"]).resolve()),
+            "format": tags["format"],
+            "name": tags["name"],
+            "options": options,
+            "spec": spec.model_dump(mode="json"),
+        },
+        sort_keys=True,
+    )
     return hashlib.sha1(blob.encode()).hexdigest()[:12]
 
 
@@ -160,8 +177,10 @@ class Store:
         if self.index.get("format") != STORE_FORMAT:
             raise StoreError(f"{index}: format {self.index.get('format')!r}, expected {STORE_FORMAT!r}")
         if self.index.get("version") != STORE_VERSION:
-            raise StoreError(f"{index}: store version {self.index.get('version')}, this lidarodom reads "
-                             f"version {STORE_VERSION}; rebuild the store with `lidarodom build`")
+            raise StoreError(
+                f"{index}: store version {self.index.get('version')}, this lidarodom reads "
+                f"version {STORE_VERSION}; rebuild the store with `lidarodom build`"
+            )
         self.spec = ImageSpec(**self.index["spec"])
         self.image_dtype = self.index["image_dtype"]
         self.sequences = [StoredSequence(self.root, e) for e in self.index["sequences"]]
@@ -176,8 +195,9 @@ class Store:
     def sequence(self, name: str) -> StoredSequence:
         found = [s for s in self.sequences if s.name == name or s.key == name]
         if len(found) != 1:
-            raise StoreError(f"{self.root}: {len(found)} sequences named {name!r}; "
-                             f"have {[s.name for s in self.sequences]}")
+            raise StoreError(
+                f"{self.root}: {len(found)} sequences named {name!r}; have {[s.name for s in self.sequences]}"
+            )
         return found[0]
 
     def info(self, *, max_gap_factor: float = 1.5) -> dict:
@@ -187,22 +207,42 @@ class Store:
             pairs = valid_pairs(s.times, s.labels, max_gap_factor=max_gap_factor)
             lab = s.labels[pairs]
             dt = s.times[pairs] - s.times[pairs - 1]
-            per_seq.append({"name": s.name, "role": s.role, "frames": s.n_frames, "pairs": int(len(pairs)),
-                            "duration_s": float(s.times[-1] - s.times[0]) if s.n_frames else 0.0,
-                            "distance_m": float(np.sum(lab[:, 0] * dt)), "label_source": s.entry.get("label_source"),
-                            "areas": _counts(s.areas), "source": s.entry.get("path"), "format": s.entry.get("format")})
+            per_seq.append(
+                {
+                    "name": s.name,
+                    "role": s.role,
+                    "frames": s.n_frames,
+                    "pairs": int(len(pairs)),
+                    "duration_s": float(s.times[-1] - s.times[0]) if s.n_frames else 0.0,
+                    "distance_m": float(np.sum(lab[:, 0] * dt)),
+                    "label_source": s.entry.get("label_source"),
+                    "areas": _counts(s.areas),
+                    "source": s.entry.get("path"),
+                    "format": s.entry.get("format"),
+                }
+            )
             all_labels.append(lab)
         lab = np.concatenate(all_labels) if all_labels else np.zeros((0, 2))
         ranges = {}
         if len(lab):
-            ranges = {"speed_mps": [float(lab[:, 0].min()), float(lab[:, 0].max())],
-                      "yaw_rate_rads": [float(lab[:, 1].min()), float(lab[:, 1].max())]}
-        return {"path": str(self.root), "format": STORE_FORMAT, "version": STORE_VERSION,
-                "image_dtype": self.image_dtype, "spec": self.index["spec"],
-                "frames": self.n_frames, "pairs": sum(p["pairs"] for p in per_seq),
-                "sequences": per_seq, "duration_s": sum(p["duration_s"] for p in per_seq),
-                "distance_m": sum(p["distance_m"] for p in per_seq), "label_ranges": ranges,
-                "size_bytes": sum(f.stat().st_size for f in self.root.rglob("*") if f.is_file())}
+            ranges = {
+                "speed_mps": [float(lab[:, 0].min()), float(lab[:, 0].max())],
+                "yaw_rate_rads": [float(lab[:, 1].min()), float(lab[:, 1].max())],
+            }
+        return {
+            "path": str(self.root),
+            "format": STORE_FORMAT,
+            "version": STORE_VERSION,
+            "image_dtype": self.image_dtype,
+            "spec": self.index["spec"],
+            "frames": self.n_frames,
+            "pairs": sum(p["pairs"] for p in per_seq),
+            "sequences": per_seq,
+            "duration_s": sum(p["duration_s"] for p in per_seq),
+            "distance_m": sum(p["distance_m"] for p in per_seq),
+            "label_ranges": ranges,
+            "size_bytes": sum(f.stat().st_size for f in self.root.rglob("*") if f.is_file()),
+        }
 
 
 def _counts(values: np.ndarray) -> dict[str, int]:
@@ -222,14 +262,14 @@ class SequenceWriter:
     straight to disk; the ``.npy`` header is rewritten with the final count at the end.
     """
 
-    def __init__(self, store: "StoreWriter", key: str, tags: dict) -> None:
+    def __init__(self, store: StoreWriter, key: str, tags: dict) -> None:
         self.store, self.key, self.tags = store, key, dict(tags)
         self.dirname = f"seq-{_safe(tags['name'])}-{key}"
         self.tmp = store.root / f".tmp-{self.dirname}-{os.getpid()}"
         shutil.rmtree(self.tmp, ignore_errors=True)
         self.tmp.mkdir(parents=True)
         self.shape = store.spec.shape
-        self._fh = open(self.tmp / "images.npy", "wb")
+        self._fh = open(self.tmp / "images.npy", "wb")  # noqa: SIM115 - appended to chunk by chunk, closed in close()
         self._write_header(0)
         self.times: list[float] = []
         self.frames: list[int] = []
@@ -237,8 +277,11 @@ class SequenceWriter:
 
     def _write_header(self, n: int) -> None:
         self._fh.seek(0)
-        header = {"descr": np.dtype(self.store.image_dtype).descr[0][1], "fortran_order": False,
-                  "shape": (n, *self.shape)}
+        header = {
+            "descr": np.dtype(self.store.image_dtype).descr[0][1],
+            "fortran_order": False,
+            "shape": (n, *self.shape),
+        }
         np.lib.format.write_array_header_1_0(self._fh, header)
         if self._fh.tell() != _HEADER_BYTES:  # pragma: no cover - guarded by the npy padding rule
             raise StoreError(f"{self.tmp}: unexpected npy header size {self._fh.tell()}")
@@ -269,11 +312,21 @@ class SequenceWriter:
         self._fh.flush()
         os.fsync(self._fh.fileno())
         self._fh.close()
-        for name, arr in (("times", np.array(self.times)), ("frames", np.array(self.frames, dtype=np.int64)),
-                          ("labels", labels), ("areas", np.array(self.areas, dtype=str))):
+        for name, arr in (
+            ("times", np.array(self.times)),
+            ("frames", np.array(self.frames, dtype=np.int64)),
+            ("labels", labels),
+            ("areas", np.array(self.areas, dtype=str)),
+        ):
             np.save(self.tmp / f"{name}.npy", arr)
-        entry = {"dir": self.dirname, "key": self.key, "n_frames": n, "label_source": label_source,
-                 **self.tags, "summary": summary or {}}
+        entry = {
+            "dir": self.dirname,
+            "key": self.key,
+            "n_frames": n,
+            "label_source": label_source,
+            **self.tags,
+            "summary": summary or {},
+        }
         (self.tmp / "meta.json").write_text(json.dumps(entry, indent=1))
         target = self.store.root / self.dirname
         shutil.rmtree(target, ignore_errors=True)  # an orphan from a killed build: never listed
@@ -301,7 +354,7 @@ class StoreWriter:
         if self.root.exists() and not self.root.is_dir():
             raise StoreError(f"{self.root}: exists and is not a folder")
         self.root.mkdir(parents=True, exist_ok=True)
-        self._lock = open(self.root / ".lock", "w")
+        self._lock = open(self.root / ".lock", "w")  # noqa: SIM115 - held (flock) for the writer's lifetime
         try:
             fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -310,8 +363,13 @@ class StoreWriter:
         for stale in self.root.glob(".tmp-*"):  # left by a killed build; we hold the lock
             shutil.rmtree(stale, ignore_errors=True)
         self.spec, self.image_dtype = spec, image_dtype
-        self.index = {"format": STORE_FORMAT, "version": STORE_VERSION, "spec": spec.model_dump(mode="json"),
-                      "image_dtype": image_dtype, "sequences": []}
+        self.index = {
+            "format": STORE_FORMAT,
+            "version": STORE_VERSION,
+            "spec": spec.model_dump(mode="json"),
+            "image_dtype": image_dtype,
+            "sequences": [],
+        }
         try:
             if (self.root / "store.json").is_file():
                 self._check_existing(Store(self.root))
@@ -321,8 +379,10 @@ class StoreWriter:
 
     def _check_existing(self, existing: Store) -> None:
         if existing.spec != self.spec:
-            raise StoreError(f"{self.root}: the store was built with ImageSpec {existing.spec.name!r} "
-                             f"({existing.index['spec']}), not {self.spec.name!r}; use another --out")
+            raise StoreError(
+                f"{self.root}: the store was built with ImageSpec {existing.spec.name!r} "
+                f"({existing.index['spec']}), not {self.spec.name!r}; use another --out"
+            )
         if existing.image_dtype != self.image_dtype:
             raise StoreError(f"{self.root}: the store holds {existing.image_dtype} images, not {self.image_dtype}")
         self.index = existing.index
@@ -333,11 +393,17 @@ class StoreWriter:
     def sequence(self, key: str, tags: dict) -> SequenceWriter:
         if self.has(key):
             raise StoreError(f"{self.root}: sequence {tags['name']} (key {key}) is already in the store")
-        same = [e for e in self.index["sequences"] if (e["name"], e["format"]) == (tags["name"], tags["format"])
-                and Path(e["path"]).resolve() == Path(tags["path"]).resolve()]
+        same = [
+            e
+            for e in self.index["sequences"]
+            if (e["name"], e["format"]) == (tags["name"], tags["format"])
+            and Path(e["path"]).resolve() == Path(tags["path"]).resolve()
+        ]
         if same:  # the same recording with other options (labels, topics): its frames would count twice
-            raise StoreError(f"{self.root}: {tags['path']} (sequence {tags['name']}) is already stored with other "
-                             f"options (label source {same[0].get('label_source')!r}); build into another --out")
+            raise StoreError(
+                f"{self.root}: {tags['path']} (sequence {tags['name']}) is already stored with other "
+                f"options (label source {same[0].get('label_source')!r}); build into another --out"
+            )
         return SequenceWriter(self, key, tags)
 
     def _add(self, entry: dict) -> None:
@@ -355,7 +421,7 @@ class StoreWriter:
             fcntl.flock(self._lock, fcntl.LOCK_UN)
             self._lock.close()
 
-    def __enter__(self) -> "StoreWriter":
+    def __enter__(self) -> StoreWriter:
         return self
 
     def __exit__(self, *exc) -> None:

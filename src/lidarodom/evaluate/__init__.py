@@ -3,7 +3,8 @@
 from lidarodom._lazy import lazy_exports
 
 _EXPORTS = {
-    "EvaluationResult": "lidarodom.evaluate.run", "evaluate": "lidarodom.evaluate.run",
+    "EvaluationResult": "lidarodom.evaluate.run",
+    "evaluate": "lidarodom.evaluate.run",
     "open_or_build_store": "lidarodom.evaluate.run",
 }
 __all__ = sorted(_EXPORTS)

@@ -11,10 +11,10 @@ from collections.abc import Callable
 
 import numpy as np
 
+from lidarodom.data.store import Store
 from lidarodom.evaluate.baselines import constant_velocity, kiss_icp_motion, zero_motion
 from lidarodom.image import ImageSpec
 from lidarodom.sources import open_source
-from lidarodom.data.store import Store
 
 __all__ = ["run_baselines"]
 
@@ -62,8 +62,9 @@ def _constant_for_table(table: dict) -> np.ndarray:
     return out
 
 
-def run_baselines(store: Store, table: dict, names: list[str], *, spec: ImageSpec,
-                  on_step: Callable[[str], None] | None = None) -> dict[str, tuple[np.ndarray, float]]:
+def run_baselines(
+    store: Store, table: dict, names: list[str], *, spec: ImageSpec, on_step: Callable[[str], None] | None = None
+) -> dict[str, tuple[np.ndarray, float]]:
     """``{name: ((N, 2) SI predictions, ms per frame)}`` for each requested baseline."""
     results = {}
     for name in names:

@@ -63,8 +63,12 @@ def _kiss_pipeline(max_range: float, min_range: float):
 
 
 def kiss_icp_motion(
-    scans: Iterable[np.ndarray], times: np.ndarray, *, fov: ImageSpec | None = None,
-    max_range: float = 100.0, min_range: float = 1.0,
+    scans: Iterable[np.ndarray],
+    times: np.ndarray,
+    *,
+    fov: ImageSpec | None = None,
+    max_range: float = 100.0,
+    min_range: float = 1.0,
 ) -> BaselineResult:
     """Run KISS-ICP over a sequence of scans and convert its poses into per-transition motion.
 
@@ -75,7 +79,7 @@ def kiss_icp_motion(
     t = check_times(times)
     icp = _kiss_pipeline(max_range, min_range)
     poses, elapsed = [], 0.0
-    for k, scan in enumerate(scans):
+    for _k, scan in enumerate(scans):
         pts = np.asarray(scan)[:, :3].astype(np.float64)
         pts = pts[np.all(np.isfinite(pts), axis=1)]
         if fov is not None:

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
+from lidarodom.evaluate.metrics import MPS_TO_KMH, RADS_TO_DEGS
 from lidarodom.evaluate.plots import plot_error_histograms, plot_scatter, plot_time_series, plot_trajectories
 from lidarodom.io_utils import save_figure
-from lidarodom.evaluate.metrics import MPS_TO_KMH, RADS_TO_DEGS
 
 __all__ = ["write_all"]
 
@@ -29,11 +29,17 @@ def _sequence_figures(out: Path, name: str, table: dict, rows: np.ndarray, preds
     t = table["t"][rows] - table["t"][rows][0]
     unseen = table["area"][rows] == "B"
     written = []
-    for column, quantity, unit, scale, figure in ((0, "speed", "km/h", MPS_TO_KMH, "Figure 6"),
-                                                  (1, "yaw rate", "deg/s", RADS_TO_DEGS, "Figure 7")):
+    for column, quantity, unit, scale, figure in (
+        (0, "speed", "km/h", MPS_TO_KMH, "Figure 6"),
+        (1, "yaw rate", "deg/s", RADS_TO_DEGS, "Figure 7"),
+    ):
         fig = plot_time_series(
-            t, table["truth"][rows, column] * scale, preds["network"][rows, column] * scale,
-            quantity=quantity, unit=unit, unseen=unseen if unseen.any() else None,
+            t,
+            table["truth"][rows, column] * scale,
+            preds["network"][rows, column] * scale,
+            quantity=quantity,
+            unit=unit,
+            unseen=unseen if unseen.any() else None,
             baselines={k: preds[k][rows, column] * scale for k in _OVERLAID if k in preds},
             title=f"{name} — ",
         )
@@ -56,19 +62,27 @@ def write_all(out: Path, table: dict, preds: dict[str, np.ndarray], tracks: dict
     written = []
     sequences = list(dict.fromkeys(table["sequence"].tolist()))
     if len(sequences) > MAX_SEQUENCE_FIGURES:
-        log.warning("per-sequence figures only for the first %d of %d sequences; left out: %s",
-                    MAX_SEQUENCE_FIGURES, len(sequences), ", ".join(sequences[MAX_SEQUENCE_FIGURES:]))
+        log.warning(
+            "per-sequence figures only for the first %d of %d sequences; left out: %s",
+            MAX_SEQUENCE_FIGURES,
+            len(sequences),
+            ", ".join(sequences[MAX_SEQUENCE_FIGURES:]),
+        )
     for name in sequences[:MAX_SEQUENCE_FIGURES]:
         rows = np.flatnonzero(table["sequence"] == name)
         written += _sequence_figures(out, name, table, rows, preds)
         written.append(_trajectory_figure(out, name, tracks[name]))
     err = preds["network"] - table["truth"]
     units = {"speed": "km/h", "yaw rate": "deg/s"}
-    save_figure(plot_error_histograms({"speed": err[:, 0] * MPS_TO_KMH, "yaw rate": err[:, 1] * RADS_TO_DEGS}, units),
-                out / "error_histograms.png")
+    save_figure(
+        plot_error_histograms({"speed": err[:, 0] * MPS_TO_KMH, "yaw rate": err[:, 1] * RADS_TO_DEGS}, units),
+        out / "error_histograms.png",
+    )
     written.append(("error histograms of the network", "error_histograms.png"))
-    pairs = {"speed": (table["truth"][:, 0] * MPS_TO_KMH, preds["network"][:, 0] * MPS_TO_KMH),
-             "yaw rate": (table["truth"][:, 1] * RADS_TO_DEGS, preds["network"][:, 1] * RADS_TO_DEGS)}
+    pairs = {
+        "speed": (table["truth"][:, 0] * MPS_TO_KMH, preds["network"][:, 0] * MPS_TO_KMH),
+        "yaw rate": (table["truth"][:, 1] * RADS_TO_DEGS, preds["network"][:, 1] * RADS_TO_DEGS),
+    }
     save_figure(plot_scatter(pairs, units), out / "scatter.png")
     written.append(("truth against prediction", "scatter.png"))
     return written

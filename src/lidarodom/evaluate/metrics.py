@@ -10,8 +10,15 @@ import math
 
 import numpy as np
 
-__all__ = ["MPS_TO_KMH", "RADS_TO_DEGS", "error_stats", "motion_metrics", "to_report_units",
-           "PAPER_TEST_RMS", "PAPER_TRAIN_RMS"]
+__all__ = [
+    "MPS_TO_KMH",
+    "RADS_TO_DEGS",
+    "error_stats",
+    "motion_metrics",
+    "to_report_units",
+    "PAPER_TEST_RMS",
+    "PAPER_TRAIN_RMS",
+]
 
 MPS_TO_KMH = 3.6
 RADS_TO_DEGS = 180.0 / math.pi
@@ -31,8 +38,14 @@ def error_stats(pred: np.ndarray, truth: np.ndarray) -> dict[str, float]:
         return {k: math.nan for k in _STATS} | {"n": 0}
     err = pred - truth
     abs_err = np.abs(err)
-    return {"rms": float(np.sqrt(np.mean(err ** 2))), "mae": float(abs_err.mean()), "bias": float(err.mean()),
-            "p95": float(np.percentile(abs_err, 95)), "max": float(abs_err.max()), "n": int(err.size)}
+    return {
+        "rms": float(np.sqrt(np.mean(err**2))),
+        "mae": float(abs_err.mean()),
+        "bias": float(err.mean()),
+        "p95": float(np.percentile(abs_err, 95)),
+        "max": float(abs_err.max()),
+        "n": int(err.size),
+    }
 
 
 def motion_metrics(pred: np.ndarray, truth: np.ndarray) -> dict[str, dict[str, float]]:

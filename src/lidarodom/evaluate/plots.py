@@ -10,9 +10,9 @@ import matplotlib
 
 matplotlib.use("Agg")
 
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.figure import Figure
 
 __all__ = ["plot_time_series", "plot_error_histograms", "plot_scatter", "plot_trajectories", "shade_spans"]
 
@@ -30,8 +30,15 @@ def shade_spans(ax, t: np.ndarray, mask: np.ndarray, *, label: str = "unseen are
 
 
 def plot_time_series(
-    t: np.ndarray, true: np.ndarray, pred: np.ndarray, *, quantity: str, unit: str,
-    unseen: np.ndarray | None = None, baselines: dict[str, np.ndarray] | None = None, title: str = "",
+    t: np.ndarray,
+    true: np.ndarray,
+    pred: np.ndarray,
+    *,
+    quantity: str,
+    unit: str,
+    unseen: np.ndarray | None = None,
+    baselines: dict[str, np.ndarray] | None = None,
+    title: str = "",
 ) -> Figure:
     """Estimate against truth over time, like the paper's Figure 6 (speed) and 7 (yaw rate)."""
     fig, ax = plt.subplots(figsize=(11, 3.6), layout="constrained")

@@ -16,7 +16,9 @@ def headline_rows(metrics: dict) -> list[list[str]]:
     rows = []
     for name, m in metrics["models"].items():
         o = m["overall"]
-        rows.append([name, f"{o['speed_kmh']['rms']:.2f}", f"{o['yaw_rate_degs']['rms']:.2f}", f"{m['ms_per_frame']:.2f}"])
+        rows.append(
+            [name, f"{o['speed_kmh']['rms']:.2f}", f"{o['yaw_rate_degs']['rms']:.2f}", f"{m['ms_per_frame']:.2f}"]
+        )
     paper = metrics["paper_test_rms"]
     rows.append(["paper (its own test drive)", f"{paper['speed_kmh']:.2f}", f"{paper['yaw_rate_degs']:.2f}", "–"])
     return rows
@@ -27,9 +29,23 @@ def _group_rows(metrics: dict, group: str) -> list[list[str]]:
     for model, m in metrics["models"].items():
         for key, stats in m[group].items():
             s, w = stats["speed_kmh"], stats["yaw_rate_degs"]
-            rows.append([model, key, str(s["n"]), f"{s['rms']:.2f}", f"{s['mae']:.2f}", f"{s['bias']:+.2f}",
-                         f"{s['p95']:.2f}", f"{s['max']:.2f}", f"{w['rms']:.2f}", f"{w['mae']:.2f}",
-                         f"{w['bias']:+.2f}", f"{w['p95']:.2f}", f"{w['max']:.2f}"])
+            rows.append(
+                [
+                    model,
+                    key,
+                    str(s["n"]),
+                    f"{s['rms']:.2f}",
+                    f"{s['mae']:.2f}",
+                    f"{s['bias']:+.2f}",
+                    f"{s['p95']:.2f}",
+                    f"{s['max']:.2f}",
+                    f"{w['rms']:.2f}",
+                    f"{w['mae']:.2f}",
+                    f"{w['bias']:+.2f}",
+                    f"{w['p95']:.2f}",
+                    f"{w['max']:.2f}",
+                ]
+            )
     return rows
 
 
@@ -37,29 +53,56 @@ def _drift_rows(metrics: dict) -> list[list[str]]:
     rows = []
     for seq, models in metrics["trajectory"].items():
         for model, d in models.items():
-            rows.append([seq, model, f"{d['distance_m']:.0f}", f"{d['endpoint_error_m']:.1f}",
-                         f"{d['endpoint_error_pct']:.1f}", f"{d['drift']['translation_pct']:.2f}",
-                         f"{d['drift']['rotation_deg_per_100m']:.2f}"])
+            rows.append(
+                [
+                    seq,
+                    model,
+                    f"{d['distance_m']:.0f}",
+                    f"{d['endpoint_error_m']:.1f}",
+                    f"{d['endpoint_error_pct']:.1f}",
+                    f"{d['drift']['translation_pct']:.2f}",
+                    f"{d['drift']['rotation_deg_per_100m']:.2f}",
+                ]
+            )
     return rows
 
 
-_GROUP_HEADER = ["model", "group", "n", "speed RMS", "MAE", "bias", "p95", "max",
-                 "yaw RMS", "MAE", "bias", "p95", "max"]
+_GROUP_HEADER = [
+    "model",
+    "group",
+    "n",
+    "speed RMS",
+    "MAE",
+    "bias",
+    "p95",
+    "max",
+    "yaw RMS",
+    "MAE",
+    "bias",
+    "p95",
+    "max",
+]
 _SECTIONS = (
     ("Headline (km/h, deg/s)", ["model", "speed RMS km/h", "yaw-rate RMS deg/s", "ms/frame"], headline_rows),
     ("Per sequence (speed km/h, yaw rate deg/s)", _GROUP_HEADER, lambda m: _group_rows(m, "per_sequence")),
     ("Per area (B = never seen in training)", _GROUP_HEADER, lambda m: _group_rows(m, "per_area")),
     ("Per true-speed band", _GROUP_HEADER, lambda m: _group_rows(m, "per_speed_band")),
-    ("Dead-reckoned trajectory (drift over 100–800 m segments, KITTI-style)",
-     ["sequence", "model", "distance m", "end-point error m", "end-point %", "translation %", "rotation deg/100 m"],
-     _drift_rows),
+    (
+        "Dead-reckoned trajectory (drift over 100–800 m segments, KITTI-style)",
+        ["sequence", "model", "distance m", "end-point error m", "end-point %", "translation %", "rotation deg/100 m"],
+        _drift_rows,
+    ),
 )
 
 
 def _markdown(metrics: dict, plots: list[tuple[str, str]]) -> str:
-    lines = [f"# Evaluation of {metrics['model']} ({metrics['checkpoint']})", "",
-             f"Data: `{metrics['data']}` — {metrics['n_transitions']} transitions in "
-             f"{len(metrics['sequences'])} sequence(s); image spec `{metrics['spec']}`.", ""]
+    lines = [
+        f"# Evaluation of {metrics['model']} ({metrics['checkpoint']})",
+        "",
+        f"Data: `{metrics['data']}` — {metrics['n_transitions']} transitions in "
+        f"{len(metrics['sequences'])} sequence(s); image spec `{metrics['spec']}`.",
+        "",
+    ]
     for title, header, rows_of in _SECTIONS:
         lines += [f"## {title}", "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
         lines += ["| " + " | ".join(r) + " |" for r in rows_of(metrics)] + [""]
@@ -68,21 +111,29 @@ def _markdown(metrics: dict, plots: list[tuple[str, str]]) -> str:
 
 
 def _html(metrics: dict, plots: list[tuple[str, str]], out: Path) -> str:
-    parts = [f"<h1>Evaluation of {html.escape(metrics['model'])}</h1>",
-             f"<p>Checkpoint <code>{html.escape(metrics['checkpoint'])}</code>; data <code>{html.escape(metrics['data'])}"
-             f"</code>: {metrics['n_transitions']} transitions; spec <code>{html.escape(metrics['spec'])}</code>.</p>"]
+    parts = [
+        f"<h1>Evaluation of {html.escape(metrics['model'])}</h1>",
+        f"<p>Checkpoint <code>{html.escape(metrics['checkpoint'])}</code>; data <code>{html.escape(metrics['data'])}"
+        f"</code>: {metrics['n_transitions']} transitions; spec <code>{html.escape(metrics['spec'])}</code>.</p>",
+    ]
     for title, header, rows_of in _SECTIONS:
         head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
         body = "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>" for r in rows_of(metrics))
         parts.append(f"<h2>{html.escape(title)}</h2><table><tr>{head}</tr>{body}</table>")
     for caption, file in plots:  # embedded, so the page reads offline and alone
         data = base64.b64encode((out / file).read_bytes()).decode()
-        parts.append(f"<figure><img src='data:image/png;base64,{data}' alt='{html.escape(caption)}'>"
-                     f"<figcaption>{html.escape(caption)}</figcaption></figure>")
-    style = ("body{font-family:sans-serif;max-width:1200px;margin:auto}table{border-collapse:collapse;font-size:12px}"
-             "td,th{border:1px solid #ccc;padding:2px 6px;text-align:right}img{max-width:100%}")
-    return f"<!doctype html><html><head><meta charset='utf-8'><title>lidarodom evaluation</title>" \
-           f"<style>{style}</style></head><body>{''.join(parts)}</body></html>"
+        parts.append(
+            f"<figure><img src='data:image/png;base64,{data}' alt='{html.escape(caption)}'>"
+            f"<figcaption>{html.escape(caption)}</figcaption></figure>"
+        )
+    style = (
+        "body{font-family:sans-serif;max-width:1200px;margin:auto}table{border-collapse:collapse;font-size:12px}"
+        "td,th{border:1px solid #ccc;padding:2px 6px;text-align:right}img{max-width:100%}"
+    )
+    return (
+        f"<!doctype html><html><head><meta charset='utf-8'><title>lidarodom evaluation</title>"
+        f"<style>{style}</style></head><body>{''.join(parts)}</body></html>"
+    )
 
 
 def write_reports(out: Path, metrics: dict, plots: list[tuple[str, str]]) -> None:

@@ -21,17 +21,17 @@ from pathlib import Path
 
 import numpy as np
 
-from lidarodom.models.checkpoint import load_checkpoint
 from lidarodom.data.dataset import PairDataset, check_spec
+from lidarodom.data.store import Store, open_store
 from lidarodom.evaluate import figures
 from lidarodom.evaluate.baseline_runs import run_baselines
+from lidarodom.evaluate.metrics import PAPER_TEST_RMS
 from lidarodom.evaluate.report import write_reports
 from lidarodom.evaluate.table import breakdown, write_predictions_csv
+from lidarodom.evaluate.trajectory import dead_reckon, endpoint_error, segment_drift
 from lidarodom.inference.predictor import Predictor
 from lidarodom.io_utils import atomic_path
-from lidarodom.evaluate.metrics import PAPER_TEST_RMS
-from lidarodom.data.store import Store, open_store
-from lidarodom.evaluate.trajectory import dead_reckon, endpoint_error, segment_drift
+from lidarodom.models.checkpoint import load_checkpoint
 
 __all__ = ["EvaluationResult", "evaluate", "open_or_build_store"]
 
@@ -77,8 +77,14 @@ def _choose_dataset(store: Store, roles: list[str] | None, spec) -> PairDataset:
 
 def _table(dataset: PairDataset) -> dict[str, np.ndarray]:
     info = dataset.pair_info()
-    return {"sequence": info["sequence"], "frame": info["frame_to"], "t": info["t_to"],
-            "t_from": info["t_from"], "area": info["area"].astype(str), "truth": dataset.labels.astype(np.float64)}
+    return {
+        "sequence": info["sequence"],
+        "frame": info["frame_to"],
+        "t": info["t_to"],
+        "t_from": info["t_from"],
+        "area": info["area"].astype(str),
+        "truth": dataset.labels.astype(np.float64),
+    }
 
 
 def _predict(predictor: Predictor, dataset: PairDataset) -> tuple[np.ndarray, float]:
@@ -105,9 +111,15 @@ def _trajectory_metrics(table: dict, predictions: dict[str, np.ndarray]) -> tupl
 
 
 def evaluate(
-    checkpoint: str | os.PathLike, data: str | os.PathLike, out_dir: str | os.PathLike, *,
-    baselines: list[str] = ("constant", "zero"), roles: list[str] | None = None, mirror: bool = False,
-    fmt: str = "auto", on_step: Callable[[str], None] | None = None,
+    checkpoint: str | os.PathLike,
+    data: str | os.PathLike,
+    out_dir: str | os.PathLike,
+    *,
+    baselines: list[str] = ("constant", "zero"),
+    roles: list[str] | None = None,
+    mirror: bool = False,
+    fmt: str = "auto",
+    on_step: Callable[[str], None] | None = None,
 ) -> EvaluationResult:
     """Evaluate ``checkpoint`` on ``data`` (a store or a recording); write the report folder."""
     out = Path(out_dir)
@@ -146,7 +158,10 @@ def _metrics(ckpt, checkpoint, data, table: dict, runs: dict) -> dict:
         "speed_rms_kmh": headline["speed_kmh"]["rms"],
         "yaw_rate_rms_degs": headline["yaw_rate_degs"]["rms"],
         "paper_test_rms": {"speed_kmh": PAPER_TEST_RMS["speed_kmh"], "yaw_rate_degs": PAPER_TEST_RMS["yaw_rate_degs"]},
-        "checkpoint": str(checkpoint), "model": ckpt.model_name, "spec": ckpt.image_spec.name, "data": str(data),
+        "checkpoint": str(checkpoint),
+        "model": ckpt.model_name,
+        "spec": ckpt.image_spec.name,
+        "data": str(data),
         "n_transitions": int(len(table["truth"])),
         "sequences": sorted(set(table["sequence"].tolist())),
         "models": per_model,

@@ -12,8 +12,8 @@ import os
 
 import numpy as np
 
-from lidarodom.io_utils import atomic_path
 from lidarodom.evaluate.metrics import MPS_TO_KMH, RADS_TO_DEGS, motion_metrics, to_report_units
+from lidarodom.io_utils import atomic_path
 
 __all__ = ["SPEED_BANDS_KMH", "breakdown", "write_predictions_csv"]
 
@@ -54,14 +54,29 @@ def breakdown(table: dict[str, np.ndarray], pred: np.ndarray) -> dict:
 
 def write_predictions_csv(path: str | os.PathLike, table: dict[str, np.ndarray], pred: np.ndarray) -> None:
     """One row per transition: sequence, frame (at t), t, area, truth and prediction in km/h and deg/s."""
-    columns = ["sequence", "frame", "t", "area", "speed_kmh_true", "speed_kmh_pred",
-               "yaw_rate_degs_true", "yaw_rate_degs_pred"]
+    columns = [
+        "sequence",
+        "frame",
+        "t",
+        "area",
+        "speed_kmh_true",
+        "speed_kmh_pred",
+        "yaw_rate_degs_true",
+        "yaw_rate_degs_pred",
+    ]
     with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(columns)
         for i in range(len(pred)):
-            writer.writerow([
-                table["sequence"][i], int(table["frame"][i]), f"{table['t'][i]:.6f}", table["area"][i],
-                f"{table['truth'][i, 0] * MPS_TO_KMH:.4f}", f"{pred[i, 0] * MPS_TO_KMH:.4f}",
-                f"{table['truth'][i, 1] * RADS_TO_DEGS:.4f}", f"{pred[i, 1] * RADS_TO_DEGS:.4f}",
-            ])
+            writer.writerow(
+                [
+                    table["sequence"][i],
+                    int(table["frame"][i]),
+                    f"{table['t'][i]:.6f}",
+                    table["area"][i],
+                    f"{table['truth'][i, 0] * MPS_TO_KMH:.4f}",
+                    f"{pred[i, 0] * MPS_TO_KMH:.4f}",
+                    f"{table['truth'][i, 1] * RADS_TO_DEGS:.4f}",
+                    f"{pred[i, 1] * RADS_TO_DEGS:.4f}",
+                ]
+            )

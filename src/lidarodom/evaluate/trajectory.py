@@ -84,16 +84,23 @@ def segment_drift(
         err = invert_transforms(rel_est) @ rel_gt
         t_err = np.linalg.norm(err[:, :2, 3], axis=1) / length
         r_err = np.abs(yaw_of(err)) / length
-        rows.append({"length_m": float(length), "n": int(len(s)),
-                     "translation_pct": float(100 * t_err.mean()),
-                     "rotation_deg_per_100m": float(np.degrees(r_err.mean()) * 100)})
+        rows.append(
+            {
+                "length_m": float(length),
+                "n": int(len(s)),
+                "translation_pct": float(100 * t_err.mean()),
+                "rotation_deg_per_100m": float(np.degrees(r_err.mean()) * 100),
+            }
+        )
         t_all.append(t_err)
         r_all.append(r_err)
     if not rows:
         return {"segments": [], "translation_pct": float("nan"), "rotation_deg_per_100m": float("nan")}
-    return {"segments": rows,
-            "translation_pct": float(100 * np.concatenate(t_all).mean()),
-            "rotation_deg_per_100m": float(np.degrees(np.concatenate(r_all).mean()) * 100)}
+    return {
+        "segments": rows,
+        "translation_pct": float(100 * np.concatenate(t_all).mean()),
+        "rotation_deg_per_100m": float(np.degrees(np.concatenate(r_all).mean()) * 100),
+    }
 
 
 def endpoint_error(true_xy_yaw: np.ndarray, est_xy_yaw: np.ndarray) -> dict:
@@ -102,6 +109,9 @@ def endpoint_error(true_xy_yaw: np.ndarray, est_xy_yaw: np.ndarray) -> dict:
     err = float(np.hypot(*(est[-1, :2] - gt[-1, :2])))
     travelled = float(path_lengths(gt)[-1])
     heading = float(np.degrees(np.angle(np.exp(1j * (est[-1, 2] - gt[-1, 2])))))
-    return {"endpoint_error_m": err, "distance_m": travelled,
-            "endpoint_error_pct": 100 * err / travelled if travelled > 0 else float("nan"),
-            "heading_error_deg": heading}
+    return {
+        "endpoint_error_m": err,
+        "distance_m": travelled,
+        "endpoint_error_pct": 100 * err / travelled if travelled > 0 else float("nan"),
+        "heading_error_deg": heading,
+    }

@@ -24,7 +24,22 @@ from lidarodom.export.quantise import DEFAULT_FP32_GROUPS, FP32_GROUPS, fp32_nod
 from lidarodom.export.session import compare_outputs, onnx_session, run_onnx
 
 __all__ = [
-    "DEFAULT_FP32_GROUPS", "FP32_GROUPS", "ONNX_INPUT", "ONNX_OUTPUT", "ExportableLRN", "OnnxModelInfo",
-    "compare_outputs", "export_onnx", "export_ready", "fp32_node_names", "onnx_session", "quantize_int8",
-    "read_onnx_info", "require_onnx", "run_onnx", "store_calibration_pairs", "synthetic_pairs", "synthetic_scan",
+    "DEFAULT_FP32_GROUPS",
+    "FP32_GROUPS",
+    "ONNX_INPUT",
+    "ONNX_OUTPUT",
+    "ExportableLRN",
+    "OnnxModelInfo",
+    "compare_outputs",
+    "export_onnx",
+    "export_ready",
+    "fp32_node_names",
+    "onnx_session",
+    "quantize_int8",
+    "read_onnx_info",
+    "require_onnx",
+    "run_onnx",
+    "store_calibration_pairs",
+    "synthetic_pairs",
+    "synthetic_scan",
 ]

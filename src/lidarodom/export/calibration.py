@@ -11,8 +11,9 @@ from lidarodom.image import ImageSpec, make_image, make_pair
 __all__ = ["store_calibration_pairs", "synthetic_pairs", "synthetic_scan"]
 
 
-def synthetic_scan(rng: np.random.Generator, *, shift_m: float = 0.0, yaw_rad: float = 0.0,
-                   n_azimuth: int = 1800) -> np.ndarray:
+def synthetic_scan(
+    rng: np.random.Generator, *, shift_m: float = 0.0, yaw_rad: float = 0.0, n_azimuth: int = 1800
+) -> np.ndarray:
     """A VLP-16-like scan (N, 3) of a street: ground, building walls left and right with recesses, parked cars.
 
     Only for calibration and tests when no recorded scans are at hand: the ranges and
@@ -72,4 +73,3 @@ def store_calibration_pairs(store: str | os.PathLike, spec: ImageSpec, n: int = 
     indices = np.unique(np.linspace(0, len(dataset) - 1, min(n, len(dataset))).astype(int))
     x, _ = dataset.get_batch(indices)
     return np.asarray(x, np.float32)
-

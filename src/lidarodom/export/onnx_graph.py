@@ -33,8 +33,17 @@ from lidarodom.image import ImageSpec
 from lidarodom.io_utils import atomic_write_bytes
 from lidarodom.optional import require
 
-__all__ = ["ONNX_INPUT", "ONNX_OUTPUT", "ExportableLRN", "OnnxModelInfo", "export_onnx", "export_ready",
-           "read_onnx_info", "require_onnx", "set_info"]
+__all__ = [
+    "ONNX_INPUT",
+    "ONNX_OUTPUT",
+    "ExportableLRN",
+    "OnnxModelInfo",
+    "export_onnx",
+    "export_ready",
+    "read_onnx_info",
+    "require_onnx",
+    "set_info",
+]
 
 ONNX_INPUT = "pair"  # (B, 2, H, W) float32, channel 0 = t
 ONNX_OUTPUT = "motion"  # (B, 2) standardised (speed, yaw rate)
@@ -109,8 +118,16 @@ class OnnxModelInfo(dict):
         return ImageSpec(**self["spec"])
 
 
-def export_onnx(model: nn.Module, path: str | os.PathLike | None, *, spec: ImageSpec, target_mean, target_std,
-                model_name: str = "", model_kwargs: dict | None = None) -> bytes:
+def export_onnx(
+    model: nn.Module,
+    path: str | os.PathLike | None,
+    *,
+    spec: ImageSpec,
+    target_mean,
+    target_std,
+    model_name: str = "",
+    model_kwargs: dict | None = None,
+) -> bytes:
     """Export ``model`` to ONNX (dynamic batch); write it to ``path`` if given; return the bytes."""
     require_onnx()
     import onnx
@@ -122,15 +139,28 @@ def export_onnx(model: nn.Module, path: str | os.PathLike | None, *, spec: Image
         # The TorchScript exporter is deprecated in favour of torch.export, which needs
         # onnxscript; it is still the one that works without extra packages.
         warnings.simplefilter("ignore")
-        torch.onnx.export(net, (example,), buffer, input_names=[ONNX_INPUT], output_names=[ONNX_OUTPUT],
-                          dynamic_axes={ONNX_INPUT: {0: "batch"}, ONNX_OUTPUT: {0: "batch"}},
-                          opset_version=OPSET, dynamo=False, do_constant_folding=True)
+        torch.onnx.export(
+            net,
+            (example,),
+            buffer,
+            input_names=[ONNX_INPUT],
+            output_names=[ONNX_OUTPUT],
+            dynamic_axes={ONNX_INPUT: {0: "batch"}, ONNX_OUTPUT: {0: "batch"}},
+            opset_version=OPSET,
+            dynamo=False,
+            do_constant_folding=True,
+        )
     proto = onnx.load_from_string(buffer.getvalue())
     fold_even_pads(proto, net)
     onnx.checker.check_model(proto)
-    info = {"spec": spec.model_dump(mode="json"), "target_mean": [float(v) for v in target_mean],
-            "target_std": [float(v) for v in target_std], "model": model_name,
-            "model_kwargs": model_kwargs or {}, "precision": "fp32"}
+    info = {
+        "spec": spec.model_dump(mode="json"),
+        "target_mean": [float(v) for v in target_mean],
+        "target_std": [float(v) for v in target_std],
+        "model": model_name,
+        "model_kwargs": model_kwargs or {},
+        "precision": "fp32",
+    }
     set_info(proto, info)
     data = proto.SerializeToString()
     if path is not None:
@@ -153,10 +183,9 @@ def read_onnx_info(model: str | os.PathLike | bytes) -> OnnxModelInfo:
         raise FileNotFoundError(f"{model}: no such ONNX file")
     try:
         proto = onnx.load_from_string(model) if isinstance(model, bytes) else onnx.load(str(model))
-    except Exception as exc:  # noqa: BLE001 - protobuf raises its own DecodeError
+    except Exception as exc:
         raise ValueError(f"{'graph' if isinstance(model, bytes) else model}: not an ONNX graph ({exc})") from None
     for entry in proto.metadata_props:
         if entry.key == _META_KEY:
             return OnnxModelInfo(json.loads(entry.value))
     raise ValueError("this ONNX graph was not exported by lidarodom (no spec / normalisation metadata)")
-

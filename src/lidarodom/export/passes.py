@@ -19,9 +19,12 @@ __all__ = ["fold_even_pads", "prune_dead_nodes"]
 
 
 def _scope_prefix(module_path: str) -> str:
-    """The node-name prefix the TorchScript exporter gives a module: features.3.0 -> /features/features.3/features.3.0/."""
+    """The node-name prefix the TorchScript exporter gives a module.
+
+    features.3.0 -> /features/features.3/features.3.0/
+    """
     parts = module_path.split(".")
-    return "/" + "/".join(".".join(parts[:i + 1]) for i in range(len(parts))) + "/"
+    return "/" + "/".join(".".join(parts[: i + 1]) for i in range(len(parts))) + "/"
 
 
 def _explicit_pads(model: nn.Module) -> dict[str, tuple[int, int, int, int]]:
@@ -47,10 +50,16 @@ def fold_even_pads(proto: Any, model: nn.Module) -> int:
             continue
         prefix = next((p for p in pads if node.name.startswith(p)), None)
         readers = consumers.get(node.output[0], [])
-        if prefix is None or len(readers) != 1 or readers[0].op_type != "Conv" or not readers[0].name.startswith(prefix):
+        if (
+            prefix is None
+            or len(readers) != 1
+            or readers[0].op_type != "Conv"
+            or not readers[0].name.startswith(prefix)
+        ):
             continue
-        if any(a.name == "mode" and a.s not in (b"", b"constant") for a in node.attribute) or \
-                (len(node.input) > 2 and node.input[2]):
+        if any(a.name == "mode" and a.s not in (b"", b"constant") for a in node.attribute) or (
+            len(node.input) > 2 and node.input[2]
+        ):
             continue  # only zero padding folds
         left, right, top, bottom = pads[prefix]
         conv = readers[0]
@@ -86,4 +95,3 @@ def prune_dead_nodes(proto: Any) -> None:
     used = {name for node in graph.node for name in node.input}
     for init in [t for t in graph.initializer if t.name not in used]:
         graph.initializer.remove(init)
-

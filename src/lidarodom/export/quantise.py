@@ -30,8 +30,13 @@ FP32_GROUPS = ("first_conv", "lrn", "lrn_tail", "last_fc", "fc")
 DEFAULT_FP32_GROUPS = ("lrn_tail", "last_fc")
 
 
-def quantize_int8(fp32_model: bytes, calibration_pairs: np.ndarray, path: str | os.PathLike | None = None, *,
-                  keep_fp32: tuple[str, ...] = DEFAULT_FP32_GROUPS) -> bytes:
+def quantize_int8(
+    fp32_model: bytes,
+    calibration_pairs: np.ndarray,
+    path: str | os.PathLike | None = None,
+    *,
+    keep_fp32: tuple[str, ...] = DEFAULT_FP32_GROUPS,
+) -> bytes:
     """Static int8 QDQ quantisation (per-channel weights) of an exported graph.
 
     ``calibration_pairs`` (N, 2, H, W) float32: realistic network inputs (data images of
@@ -57,7 +62,7 @@ def quantize_int8(fp32_model: bytes, calibration_pairs: np.ndarray, path: str | 
 
     class _Reader(CalibrationDataReader):
         def __init__(self) -> None:
-            self._it = iter(pairs[i:i + 1] for i in range(len(pairs)))
+            self._it = iter(pairs[i : i + 1] for i in range(len(pairs)))
 
         def get_next(self):
             batch = next(self._it, None)
@@ -71,9 +76,16 @@ def quantize_int8(fp32_model: bytes, calibration_pairs: np.ndarray, path: str | 
             warnings.simplefilter("ignore")
             quant_pre_process(str(src), str(pre), skip_symbolic_shape=True)
             excluded = fp32_node_names(onnx.load(str(pre)), keep_fp32)
-            quantize_static(str(pre), str(out), _Reader(), quant_format=QuantFormat.QDQ, per_channel=True,
-                            activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
-                            nodes_to_exclude=excluded)
+            quantize_static(
+                str(pre),
+                str(out),
+                _Reader(),
+                quant_format=QuantFormat.QDQ,
+                per_channel=True,
+                activation_type=QuantType.QUInt8,
+                weight_type=QuantType.QInt8,
+                nodes_to_exclude=excluded,
+            )
         proto = onnx.load(str(out))
     info["precision"] = "int8"
     info["fp32_groups"] = list(keep_fp32)
@@ -125,10 +137,11 @@ def _lrn_tail_nodes(proto: Any) -> list[str]:
     """The square roots, their product and the division of each LRN (``x / (sqrt(u) * sqrt(sqrt(u)))``)."""
     producers = {out: node for node in proto.graph.node for out in node.output}
     sqrt = [n for n in proto.graph.node if n.op_type == "Sqrt"]
-    products = [n for n in proto.graph.node if n.op_type == "Mul"
-                and all(producers.get(i) is not None and producers[i].op_type == "Sqrt" for i in n.input)]
+    products = [
+        n
+        for n in proto.graph.node
+        if n.op_type == "Mul" and all(producers.get(i) is not None and producers[i].op_type == "Sqrt" for i in n.input)
+    ]
     product_outputs = {n.output[0] for n in products}
     divisions = [n for n in proto.graph.node if n.op_type == "Div" and n.input[1] in product_outputs]
     return [n.name for n in sqrt + products + divisions]
-
-

@@ -43,10 +43,11 @@ def compare_outputs(reference: np.ndarray, candidate: np.ndarray, *, label_scale
     if ref.shape != cand.shape:
         raise ValueError(f"shapes differ: {ref.shape} vs {cand.shape}")
     diff = cand - ref
-    rms = np.sqrt((diff ** 2).mean(axis=0))
+    rms = np.sqrt((diff**2).mean(axis=0))
     scale = np.asarray(label_scale, float)
-    return {"rms": rms.tolist(), "rel_rms": (rms / scale).tolist(),
-            "max_abs": np.abs(diff).max(axis=0).tolist(),
-            "max_rel": float(np.abs(diff).max() / max(np.abs(ref).max(), 1e-12))}
-
-
+    return {
+        "rms": rms.tolist(),
+        "rel_rms": (rms / scale).tolist(),
+        "max_abs": np.abs(diff).max(axis=0).tolist(),
+        "max_rel": float(np.abs(diff).max() / max(np.abs(ref).max(), 1e-12)),
+    }

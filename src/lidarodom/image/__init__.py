@@ -19,5 +19,15 @@ from lidarodom.image.core import (
     mirror_image,
 )
 
-__all__ = ["PAPER_SPEC", "SPECS", "ImageSpec", "check_points", "field_of_view_mask", "get_spec", "list_specs",
-           "make_image", "make_pair", "mirror_image"]
+__all__ = [
+    "PAPER_SPEC",
+    "SPECS",
+    "ImageSpec",
+    "check_points",
+    "field_of_view_mask",
+    "get_spec",
+    "list_specs",
+    "make_image",
+    "make_pair",
+    "mirror_image",
+]

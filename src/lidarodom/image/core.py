@@ -50,7 +50,7 @@ class ImageSpec(BaseModel):
     )
 
     @model_validator(mode="after")
-    def _check(self) -> "ImageSpec":
+    def _check(self) -> ImageSpec:
         if not self.r_max > self.r_min:
             raise ValueError(f"r_max ({self.r_max}) must exceed r_min ({self.r_min})")
         bottom = self.elevation_top_deg - self.n_rows * self.row_height_deg
@@ -66,7 +66,9 @@ class ImageSpec(BaseModel):
                 )
             cols = (stop - start) / self.column_width_deg
             if abs(cols - round(cols)) > 1e-9:
-                raise ValueError(f"sector ({start}, {stop}) is not a whole number of {self.column_width_deg}-degree columns")
+                raise ValueError(
+                    f"sector ({start}, {stop}) is not a whole number of {self.column_width_deg}-degree columns"
+                )
             previous_stop = stop
         return self
 
@@ -94,8 +96,7 @@ class ImageSpec(BaseModel):
     def column_centres_deg(self) -> np.ndarray:
         """Azimuth at the centre of every column, in image order."""
         parts = [
-            a + (np.arange(n) + 0.5) * self.column_width_deg
-            for (a, _), n in zip(self.sectors_deg, self.sector_columns)
+            a + (np.arange(n) + 0.5) * self.column_width_deg for (a, _), n in zip(self.sectors_deg, self.sector_columns)
         ]
         return np.concatenate(parts)
 
@@ -173,8 +174,17 @@ def make_image(points: np.ndarray, *, spec: ImageSpec = PAPER_SPEC) -> np.ndarra
         stops = np.array([b for _, b in spec.sectors_deg], dtype=np.float64)
         offsets = np.concatenate([[0], np.cumsum(spec.sector_columns)]).astype(np.int64)
         bin_and_fill(
-            rs, elevation, azimuth, ranges, spec.r_max, spec.elevation_top_deg,
-            spec.row_height_deg, spec.column_width_deg, starts, stops, offsets,
+            rs,
+            elevation,
+            azimuth,
+            ranges,
+            spec.r_max,
+            spec.elevation_top_deg,
+            spec.row_height_deg,
+            spec.column_width_deg,
+            starts,
+            stops,
+            offsets,
         )
     else:
         ranges[:] = spec.r_max

@@ -10,11 +10,11 @@ import matplotlib
 
 matplotlib.use("Agg")  # headless: figures go to files, never to a screen
 
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.figure import Figure
 
-from lidarodom.image import PAPER_SPEC, ImageSpec  # noqa: E402
+from lidarodom.image import PAPER_SPEC, ImageSpec
 
 __all__ = ["plot_data_image"]
 
@@ -35,7 +35,7 @@ def _azimuth_ticks(spec: ImageSpec, every_deg: float = 30.0) -> tuple[list[float
 def _draw_one(ax, image: np.ndarray, spec: ImageSpec, title: str, cmap: str):
     im = ax.imshow(image, cmap=cmap, vmin=0.0, vmax=1.0, aspect="auto", interpolation="nearest")
     offset = 0
-    for (start, stop), n in zip(spec.sectors_deg[:-1], spec.sector_columns[:-1]):
+    for n in spec.sector_columns[:-1]:
         offset += n
         ax.axvline(offset - 0.5, color="white", lw=1.5)  # sector boundary
     positions, labels = _azimuth_ticks(spec)

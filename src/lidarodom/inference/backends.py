@@ -32,8 +32,17 @@ def model_device(model: nn.Module | None) -> torch.device:
     return torch.device("cpu")
 
 
-def make_runner(model: nn.Module, backend: str, spec: ImageSpec, mean: np.ndarray, std: np.ndarray, *,
-                device: torch.device, threads: int | None, calibration_pairs: np.ndarray | None) -> Runner:
+def make_runner(
+    model: nn.Module,
+    backend: str,
+    spec: ImageSpec,
+    mean: np.ndarray,
+    std: np.ndarray,
+    *,
+    device: torch.device,
+    threads: int | None,
+    calibration_pairs: np.ndarray | None,
+) -> Runner:
     """The runner of ``model`` for ``backend`` (see the module docstring)."""
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; known: {', '.join(BACKENDS)}")

@@ -44,8 +44,8 @@ from lidarodom.image import ImageSpec, make_image
 from lidarodom.inference.backends import BACKENDS, Runner, make_runner, model_device
 
 if TYPE_CHECKING:
-    from lidarodom.models.checkpoint import Checkpoint
     from lidarodom.data.dataset import PairDataset
+    from lidarodom.models.checkpoint import Checkpoint
 
 __all__ = ["BACKENDS", "DEFAULT_MAX_GAP_S", "Estimate", "Predictor"]
 
@@ -82,10 +82,21 @@ def _vector2(values) -> np.ndarray:
 class Predictor:
     """A network, the ImageSpec it reads, its target normalisation, and the previous image."""
 
-    def __init__(self, model: nn.Module | None = None, *, spec: ImageSpec, target_mean, target_std,
-                 backend: str = "torch", device: str | torch.device | None = None, mirror: bool = False,
-                 threads: int | None = None, max_gap_s: float = DEFAULT_MAX_GAP_S,
-                 calibration_pairs: np.ndarray | None = None, runner: Runner | None = None) -> None:
+    def __init__(
+        self,
+        model: nn.Module | None = None,
+        *,
+        spec: ImageSpec,
+        target_mean,
+        target_std,
+        backend: str = "torch",
+        device: str | torch.device | None = None,
+        mirror: bool = False,
+        threads: int | None = None,
+        max_gap_s: float = DEFAULT_MAX_GAP_S,
+        calibration_pairs: np.ndarray | None = None,
+        runner: Runner | None = None,
+    ) -> None:
         """Either ``model`` (run with ``backend``, exported on the fly for the ONNX ones) or a ready ``runner``.
 
         ``device``: where the torch backend runs; the model must already be there
@@ -101,8 +112,16 @@ class Predictor:
         if runner is None:
             if model is None:
                 raise ValueError("Predictor needs a model or a runner")
-            runner = make_runner(model, backend, spec, self.mean, self.std, device=self.device, threads=threads,
-                                 calibration_pairs=calibration_pairs)
+            runner = make_runner(
+                model,
+                backend,
+                spec,
+                self.mean,
+                self.std,
+                device=self.device,
+                threads=threads,
+                calibration_pairs=calibration_pairs,
+            )
         self._run = runner
         self._previous: np.ndarray | None = None
         self._previous_stamp: float | None = None
@@ -111,33 +130,69 @@ class Predictor:
 
     # -- construction -----------------------------------------------------------------------
     @classmethod
-    def from_checkpoint(cls, path: Checkpoint | str | os.PathLike, *, backend: str = "torch",
-                        threads: int | None = None, max_gap_s: float = DEFAULT_MAX_GAP_S,
-                        calibration_pairs: np.ndarray | None = None, device: str | torch.device = "cpu",
-                        mirror: bool = False) -> Predictor:
+    def from_checkpoint(
+        cls,
+        path: Checkpoint | str | os.PathLike,
+        *,
+        backend: str = "torch",
+        threads: int | None = None,
+        max_gap_s: float = DEFAULT_MAX_GAP_S,
+        calibration_pairs: np.ndarray | None = None,
+        device: str | torch.device = "cpu",
+        mirror: bool = False,
+    ) -> Predictor:
         """A predictor for a training checkpoint (a loaded one, or a ``.pt`` loaded with ``weights_only=True``)."""
         from lidarodom.models.checkpoint import Checkpoint, build_model, load_checkpoint
 
         ckpt = path if isinstance(path, Checkpoint) else load_checkpoint(path)
-        return cls(build_model(ckpt, device=device), spec=ckpt.image_spec, target_mean=ckpt.target_mean,
-                   target_std=ckpt.target_std, backend=backend, device=device, mirror=mirror, threads=threads,
-                   max_gap_s=max_gap_s, calibration_pairs=calibration_pairs)
+        return cls(
+            build_model(ckpt, device=device),
+            spec=ckpt.image_spec,
+            target_mean=ckpt.target_mean,
+            target_std=ckpt.target_std,
+            backend=backend,
+            device=device,
+            mirror=mirror,
+            threads=threads,
+            max_gap_s=max_gap_s,
+            calibration_pairs=calibration_pairs,
+        )
 
     @classmethod
-    def from_onnx(cls, path: str | os.PathLike | bytes, *, threads: int | None = None,
-                  max_gap_s: float = DEFAULT_MAX_GAP_S, mirror: bool = False) -> Predictor:
+    def from_onnx(
+        cls,
+        path: str | os.PathLike | bytes,
+        *,
+        threads: int | None = None,
+        max_gap_s: float = DEFAULT_MAX_GAP_S,
+        mirror: bool = False,
+    ) -> Predictor:
         """A predictor for a graph written by ``lidarodom export`` (fp32 or int8; spec in its metadata)."""
         from lidarodom.export import onnx_session, read_onnx_info, run_onnx
 
         info = read_onnx_info(path)
         session = onnx_session(path, threads=threads or 1)
         backend = "onnx-int8" if info.get("precision") == "int8" else "onnx"
-        return cls(spec=info.spec, target_mean=info["target_mean"], target_std=info["target_std"],
-                   backend=backend, mirror=mirror, max_gap_s=max_gap_s, runner=lambda x: run_onnx(session, x))
+        return cls(
+            spec=info.spec,
+            target_mean=info["target_mean"],
+            target_std=info["target_std"],
+            backend=backend,
+            mirror=mirror,
+            max_gap_s=max_gap_s,
+            runner=lambda x: run_onnx(session, x),
+        )
 
     @classmethod
-    def load(cls, path: str | os.PathLike, *, backend: str = "torch", threads: int | None = None,
-             max_gap_s: float = DEFAULT_MAX_GAP_S, mirror: bool = False) -> Predictor:
+    def load(
+        cls,
+        path: str | os.PathLike,
+        *,
+        backend: str = "torch",
+        threads: int | None = None,
+        max_gap_s: float = DEFAULT_MAX_GAP_S,
+        mirror: bool = False,
+    ) -> Predictor:
         """``from_onnx`` for ``.onnx`` files (``backend`` is then the file's), else ``from_checkpoint``."""
         if Path(path).suffix.lower() == ".onnx":
             return cls.from_onnx(path, threads=threads, max_gap_s=max_gap_s, mirror=mirror)
@@ -203,11 +258,13 @@ class Predictor:
         x = np.asarray(x, np.float32)
         x = x[None] if x.ndim == 3 else x
         if x.ndim != 4 or tuple(x.shape[1:]) != (2, *self.spec.shape):
-            raise ValueError(f"pairs {x.shape} do not match the model's spec {self.spec.name!r}: "
-                             f"expected (B, 2, {self.spec.shape[0]}, {self.spec.shape[1]})")
+            raise ValueError(
+                f"pairs {x.shape} do not match the model's spec {self.spec.name!r}: "
+                f"expected (B, 2, {self.spec.shape[0]}, {self.spec.shape[1]})"
+            )
         out = np.empty((len(x), 2))
         for a in range(0, len(x), batch_size):
-            out[a:a + batch_size] = self._predict_si(np.ascontiguousarray(x[a:a + batch_size]))
+            out[a : a + batch_size] = self._predict_si(np.ascontiguousarray(x[a : a + batch_size]))
         return out
 
     def predict_dataset(self, dataset: PairDataset, *, batch_size: int = 512) -> np.ndarray:
@@ -218,7 +275,7 @@ class Predictor:
         out = np.empty((len(dataset), 2))
         for a in range(0, len(dataset), batch_size):
             x, _ = dataset.get_batch(np.arange(a, min(a + batch_size, len(dataset))))
-            out[a:a + len(x)] = self.predict_batch(x, batch_size=batch_size)
+            out[a : a + len(x)] = self.predict_batch(x, batch_size=batch_size)
         return out
 
     def predict_scans(self, scans, stamps) -> list[Estimate | None]:

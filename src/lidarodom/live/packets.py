@@ -86,7 +86,7 @@ def _garbage_reason(payload: bytes, models: tuple[int, ...]) -> str | None:
         return "size"
     for b in range(BLOCKS):
         offset = b * BLOCK_BYTES
-        if payload[offset:offset + 2] != BLOCK_FLAG:
+        if payload[offset : offset + 2] != BLOCK_FLAG:
             return "block_flag"
         if payload[offset + 2] | (payload[offset + 3] << 8) >= 36000:
             return "azimuth"

@@ -61,16 +61,28 @@ class LiveEstimate:
 def estimate_record(item: LiveEstimate) -> dict:
     """One JSON line: sensor time [s], speed [km/h], yaw rate [deg/s], latency [ms]."""
     est = item.estimate
-    return {"sensor_time": round(item.sensor_time, 6), "speed_kmh": round(est.speed_kmh, 6),
-            "yaw_rate_dps": round(est.yaw_rate_dps, 6), "latency_ms": round(item.latency_s * 1e3, 3),
-            "dt": round(est.dt, 6), "points": item.points}
+    return {
+        "sensor_time": round(item.sensor_time, 6),
+        "speed_kmh": round(est.speed_kmh, 6),
+        "yaw_rate_dps": round(est.yaw_rate_dps, 6),
+        "latency_ms": round(item.latency_s * 1e3, 3),
+        "dt": round(est.dt, 6),
+        "points": item.points,
+    }
 
 
 class LivePipeline:
     """Datagrams in, :class:`LiveEstimate` out (one per complete revolution after the first)."""
 
-    def __init__(self, predictor: Predictor, *, sensor: str = "vlp16", max_lost_fraction: float = 0.1,
-                 restart_after_s: float = 1.0, cut_angle_deg: float | None = None) -> None:
+    def __init__(
+        self,
+        predictor: Predictor,
+        *,
+        sensor: str = "vlp16",
+        max_lost_fraction: float = 0.1,
+        restart_after_s: float = 1.0,
+        cut_angle_deg: float | None = None,
+    ) -> None:
         """``cut_angle_deg``: the Velodyne azimuth where revolutions are cut (None: where the stream
         started); the simulator's pcaps need ``lidarodom.sim.pcap.DECODER_CUT_ANGLE_DEG`` (178)."""
         self._vd = require_decoder()
@@ -111,7 +123,7 @@ class LivePipeline:
             self.predictor.reset()
         try:
             result = self._decoder.decode(arrival, payload)
-        except Exception as exc:  # noqa: BLE001 - a corrupt packet the gate let through must not stop the stream
+        except Exception as exc:
             self.scan_counters.errors += 1
             log.warning("decoder error: %s", exc)
             self._new_decoder()
@@ -142,7 +154,7 @@ class LivePipeline:
             return None
         try:
             estimate = self.predictor.update(np.ascontiguousarray(points[:, :3]), float(stamps.device))
-        except Exception as exc:  # noqa: BLE001 - never let one bad scan end the run
+        except Exception as exc:
             counters.errors += 1
             log.warning("predictor error: %s", exc)
             self.predictor.reset()
@@ -160,9 +172,17 @@ class LivePipeline:
         return out
 
 
-def run_live(pipeline: LivePipeline, receiver, *, emit: Callable[[LiveEstimate], None],
-             should_stop: Callable[[], bool], poll_s: float = 0.1,
-             on_tick: Callable[[], None] | None = None, tick_s: float = 1.0, max_batch: int = 256) -> None:
+def run_live(
+    pipeline: LivePipeline,
+    receiver,
+    *,
+    emit: Callable[[LiveEstimate], None],
+    should_stop: Callable[[], bool],
+    poll_s: float = 0.1,
+    on_tick: Callable[[], None] | None = None,
+    tick_s: float = 1.0,
+    max_batch: int = 256,
+) -> None:
     """Feed ``receiver``'s datagrams to ``pipeline`` until ``should_stop()``; ``emit`` each estimate.
 
     Waits at most ``poll_s`` for a datagram and handles at most ``max_batch`` (~3 scans) per

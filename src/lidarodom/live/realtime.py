@@ -64,8 +64,10 @@ def set_realtime_priority(priority: int) -> None:
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
     except PermissionError:
-        raise PermissionError(f"not allowed to use real-time priority {priority} (SCHED_FIFO): run as root, "
-                              "with CAP_SYS_NICE, or raise the rtprio limit (ulimit -r)") from None
+        raise PermissionError(
+            f"not allowed to use real-time priority {priority} (SCHED_FIFO): run as root, "
+            "with CAP_SYS_NICE, or raise the rtprio limit (ulimit -r)"
+        ) from None
 
 
 def normal_priority() -> None:

@@ -30,8 +30,9 @@ _RCVBUF_BYTES = 8 << 20
 class UdpReceiver:
     """Receives datagrams on ``host:port`` in a daemon thread; :meth:`drain` hands them over."""
 
-    def __init__(self, host: str = "0.0.0.0", port: int = DEFAULT_PORT, *, queue_size: int = 20_000,
-                 poll_s: float = 0.05) -> None:
+    def __init__(
+        self, host: str = "0.0.0.0", port: int = DEFAULT_PORT, *, queue_size: int = 20_000, poll_s: float = 0.05
+    ) -> None:
         self.poll_s = float(poll_s)
         self._queue: queue.Queue[tuple[bytes, float]] = queue.Queue(maxsize=queue_size)
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -103,7 +104,7 @@ class UdpReceiver:
         self._thread.join(timeout)
         self._sock.close()
 
-    def __enter__(self) -> UdpReceiver:  # noqa: PYI034
+    def __enter__(self) -> UdpReceiver:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -18,8 +18,12 @@ from pathlib import Path
 
 __all__ = ["PcapError", "ReplayStats", "load_datagrams", "read_pcap_udp", "replay_datagrams"]
 
-_MAGIC = {b"\xd4\xc3\xb2\xa1": ("<", 1e-6), b"\xa1\xb2\xc3\xd4": (">", 1e-6),
-          b"\x4d\x3c\xb2\xa1": ("<", 1e-9), b"\xa1\xb2\x3c\x4d": (">", 1e-9)}
+_MAGIC = {
+    b"\xd4\xc3\xb2\xa1": ("<", 1e-6),
+    b"\xa1\xb2\xc3\xd4": (">", 1e-6),
+    b"\x4d\x3c\xb2\xa1": ("<", 1e-9),
+    b"\xa1\xb2\x3c\x4d": (">", 1e-9),
+}
 _LINK_ETHERNET, _LINK_NULL, _LINK_RAW, _LINK_SLL, _LINK_IPV4 = 1, 0, 101, 113, 228
 
 
@@ -32,7 +36,7 @@ def _ip_offset(linktype: int, frame: bytes) -> int | None:
     if linktype == _LINK_ETHERNET:
         offset, ethertype = 14, frame[12:14]
         while ethertype in (b"\x81\x00", b"\x88\xa8") and len(frame) >= offset + 4:  # VLAN tags
-            ethertype, offset = frame[offset + 2:offset + 4], offset + 4
+            ethertype, offset = frame[offset + 2 : offset + 4], offset + 4
         return offset if ethertype == b"\x08\x00" else None
     if linktype == _LINK_SLL:
         return 16 if frame[14:16] == b"\x08\x00" else None
@@ -53,7 +57,7 @@ def _udp_payload(linktype: int, frame: bytes, port: int | None) -> bytes | None:
     dst, length = struct.unpack_from("!2xHH", frame, udp)
     if port is not None and dst != port:
         return None
-    return frame[udp + 8:udp + length]
+    return frame[udp + 8 : udp + length]
 
 
 def read_pcap_udp(path: str | os.PathLike, *, port: int | None = 2368) -> Iterator[tuple[float, bytes]]:
@@ -90,9 +94,15 @@ class ReplayStats:
     elapsed_s: float = 0.0
 
 
-def replay_datagrams(datagrams: list[tuple[float, bytes]], *, host: str = "127.0.0.1", port: int = 2368,
-                     rate: float = 1.0, loop: bool = False,
-                     should_stop: Callable[[], bool] = lambda: False) -> ReplayStats:
+def replay_datagrams(
+    datagrams: list[tuple[float, bytes]],
+    *,
+    host: str = "127.0.0.1",
+    port: int = 2368,
+    rate: float = 1.0,
+    loop: bool = False,
+    should_stop: Callable[[], bool] = lambda: False,
+) -> ReplayStats:
     """Send ``datagrams`` (time, payload) to ``host:port`` at their recorded timing divided by ``rate``.
 
     ``rate`` 0 sends as fast as possible (a burst).  With ``loop`` it starts over

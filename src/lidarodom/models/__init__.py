@@ -15,8 +15,16 @@ from lidarodom.models.layers import LocalResponseNorm
 from lidarodom.models.odonet import OdoNet
 from lidarodom.models.paper import PaperNet
 
-__all__ = ["create_model", "list_models", "register_model", "model_summary", "PaperNet", "OdoNet",
-           "LocalResponseNorm", "ModelError"]
+__all__ = [
+    "create_model",
+    "list_models",
+    "register_model",
+    "model_summary",
+    "PaperNet",
+    "OdoNet",
+    "LocalResponseNorm",
+    "ModelError",
+]
 
 
 class ModelError(ValueError):
@@ -49,9 +57,11 @@ def create_model(name: str, **kwargs) -> nn.Module:
 
 def model_summary(model: nn.Module) -> dict:
     """Parameter count and class name, for logs and reports."""
-    return {"class": type(model).__name__,
-            "parameters": sum(p.numel() for p in model.parameters()),
-            "trainable": sum(p.numel() for p in model.parameters() if p.requires_grad)}
+    return {
+        "class": type(model).__name__,
+        "parameters": sum(p.numel() for p in model.parameters()),
+        "trainable": sum(p.numel() for p in model.parameters() if p.requires_grad),
+    }
 
 
 register_model("paper", PaperNet)

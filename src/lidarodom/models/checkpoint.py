@@ -23,8 +23,15 @@ from lidarodom.image import ImageSpec
 from lidarodom.io_utils import atomic_path
 from lidarodom.models import create_model
 
-__all__ = ["CHECKPOINT_FORMAT", "CHECKPOINT_VERSION", "Checkpoint", "CheckpointError", "save_checkpoint",
-           "load_checkpoint", "build_model"]
+__all__ = [
+    "CHECKPOINT_FORMAT",
+    "CHECKPOINT_VERSION",
+    "Checkpoint",
+    "CheckpointError",
+    "save_checkpoint",
+    "load_checkpoint",
+    "build_model",
+]
 
 CHECKPOINT_FORMAT = "lidarodom-checkpoint"
 CHECKPOINT_VERSION = 1
@@ -76,8 +83,9 @@ def load_checkpoint(path: str | os.PathLike, *, map_location: str | torch.device
     if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
         raise CheckpointError(f"{path}: not a lidarodom checkpoint")
     if payload.get("version") != CHECKPOINT_VERSION:
-        raise CheckpointError(f"{path}: checkpoint version {payload.get('version')}, "
-                              f"this lidarodom reads version {CHECKPOINT_VERSION}")
+        raise CheckpointError(
+            f"{path}: checkpoint version {payload.get('version')}, this lidarodom reads version {CHECKPOINT_VERSION}"
+        )
     fields = {k: v for k, v in payload.items() if k not in ("format", "version")}
     try:
         return Checkpoint(**fields)

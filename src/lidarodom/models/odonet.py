@@ -37,8 +37,15 @@ def _pool_kernel(rows: int, cols: int) -> tuple[int, int]:
 class OdoNet(nn.Module):
     """BatchNorm CNN for (speed, yaw rate); ``input_shape`` = (2, rows, cols) of the ImageSpec."""
 
-    def __init__(self, input_shape: tuple[int, int, int] = (2, 8, 300), width: int = 32, fc: int = 512,
-                 dropout: float = 0.3, diff_channel: bool = True, extra_pool: bool = True) -> None:
+    def __init__(
+        self,
+        input_shape: tuple[int, int, int] = (2, 8, 300),
+        width: int = 32,
+        fc: int = 512,
+        dropout: float = 0.3,
+        diff_channel: bool = True,
+        extra_pool: bool = True,
+    ) -> None:
         super().__init__()
         channels, rows, cols = (int(v) for v in input_shape)
         self.input_shape, self.diff_channel = (channels, rows, cols), bool(diff_channel)
@@ -52,8 +59,14 @@ class OdoNet(nn.Module):
             rows, cols = self._pool(layers, rows, cols)
         self.features = nn.Sequential(*layers)
         flat = 2 * width * rows * cols  # 64 * 1 * 37 = 2,368 for (8, 300) with extra_pool
-        self.head = nn.Sequential(nn.Flatten(), nn.Dropout(dropout / 2), nn.Linear(flat, fc), nn.ReLU(inplace=True),
-                                  nn.Dropout(dropout), nn.Linear(fc, 2))
+        self.head = nn.Sequential(
+            nn.Flatten(),
+            nn.Dropout(dropout / 2),
+            nn.Linear(flat, fc),
+            nn.ReLU(inplace=True),
+            nn.Dropout(dropout),
+            nn.Linear(fc, 2),
+        )
 
     @staticmethod
     def _pool(layers: list[nn.Module], rows: int, cols: int) -> tuple[int, int]:

@@ -31,8 +31,15 @@ def _conv_block(c_in: int, c_out: int, kernel: tuple[int, int], lrn: dict) -> nn
 class PaperNet(nn.Module):
     """The paper's CNN; ``input_shape`` = (channels, rows, cols), rows and cols divisible by 4."""
 
-    def __init__(self, input_shape: tuple[int, int, int] = (2, 8, 300), dropout: float = 0.1,
-                 lrn_size: int = 5, lrn_alpha: float = 1e-4, lrn_beta: float = 0.75, lrn_k: float = 2.0) -> None:
+    def __init__(
+        self,
+        input_shape: tuple[int, int, int] = (2, 8, 300),
+        dropout: float = 0.1,
+        lrn_size: int = 5,
+        lrn_alpha: float = 1e-4,
+        lrn_beta: float = 0.75,
+        lrn_k: float = 2.0,
+    ) -> None:
         super().__init__()
         channels, rows, cols = (int(v) for v in input_shape)
         if rows % 4 or cols % 4:
@@ -48,8 +55,9 @@ class PaperNet(nn.Module):
             nn.MaxPool2d(2, 2),
         )
         flat = 64 * (rows // 4) * (cols // 4)  # 9,600 for (8, 300)
-        self.head = nn.Sequential(nn.Flatten(), nn.Linear(flat, 512), nn.ReLU(inplace=True),
-                                  nn.Dropout(dropout), nn.Linear(512, 2))
+        self.head = nn.Sequential(
+            nn.Flatten(), nn.Linear(flat, 512), nn.ReLU(inplace=True), nn.Dropout(dropout), nn.Linear(512, 2)
+        )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.head(self.features(x))  # (B, C, H, W) -> (B, 2)

@@ -45,8 +45,7 @@ class InstrumentStreams:
         return np.c_[self.t, self.speed, self.yaw_rate, self.speed_true, self.yaw_rate_true]
 
 
-def measure(trajectory: Trajectory, t_end: float, cfg: InstrumentConfig,
-            rng: np.random.Generator) -> InstrumentStreams:
+def measure(trajectory: Trajectory, t_end: float, cfg: InstrumentConfig, rng: np.random.Generator) -> InstrumentStreams:
     """Sample both instruments from t = 0 to ``t_end`` (inclusive) at ``cfg.rate_hz``."""
     n = int(np.floor(t_end * cfg.rate_hz + 1e-6)) + 1
     t = np.arange(n) / cfg.rate_hz

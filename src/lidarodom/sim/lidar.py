@@ -36,9 +36,9 @@ VLP16_LASER_DT_S = 2.304e-6
 VLP16_SEQUENCE_DT_S = 55.296e-6
 # VLP-16 manual, vertical correction per laser (firing order): the lasers sit
 # a few millimetres above or below the optical centre.
-VLP16_VERTICAL_OFFSETS_M = np.array(
-    [11.2, -0.7, 9.7, -2.2, 8.1, -3.7, 6.6, -5.1, 5.1, -6.6, 3.7, -8.1, 2.2, -9.7, 0.7, -11.2]
-) * 1e-3
+VLP16_VERTICAL_OFFSETS_M = (
+    np.array([11.2, -0.7, 9.7, -2.2, 8.1, -3.7, 6.6, -5.1, 5.1, -6.6, 3.7, -8.1, 2.2, -9.7, 0.7, -11.2]) * 1e-3
+)
 
 
 class LidarConfig(BaseModel):
@@ -75,8 +75,13 @@ class LidarSweep:
 
     def points(self) -> np.ndarray:
         """float32 (N, 4): x, y, z (sensor frame at firing time), intensity; returns only."""
-        return _points_kernel(self.ranges_m, self.reflectivity, self.azimuth_rad,
-                              np.asarray(self.elevation_rad, np.float64), np.asarray(self.vertical_offset_m, np.float64))
+        return _points_kernel(
+            self.ranges_m,
+            self.reflectivity,
+            self.azimuth_rad,
+            np.asarray(self.elevation_rad, np.float64),
+            np.asarray(self.vertical_offset_m, np.float64),
+        )
 
     def point_times(self) -> np.ndarray:
         """Firing time of every returned point (same order as :meth:`points`)."""
@@ -112,8 +117,9 @@ def column_layout(sensor: SensorModel, cfg: LidarConfig, t_end: float, rng: np.r
     return azimuth, times
 
 
-def sweep(sensor: SensorModel, cfg: LidarConfig, pose_at, casters: list[RayCaster],
-          t_end: float, rng: np.random.Generator) -> LidarSweep:
+def sweep(
+    sensor: SensorModel, cfg: LidarConfig, pose_at, casters: list[RayCaster], t_end: float, rng: np.random.Generator
+) -> LidarSweep:
     """Simulate the revolution that ends at ``t_end``.
 
     ``pose_at(times) -> (x, y, yaw)`` gives the sensor's planar pose (world
@@ -138,8 +144,9 @@ def sweep(sensor: SensorModel, cfg: LidarConfig, pose_at, casters: list[RayCaste
     origins[:, 2] = np.broadcast_to(sensor.mount_height_m + dz[None, :], az.shape).ravel()
     hits = cast_nearest(casters, origins, dirs, sensor.max_range_m, ray_azimuth=world_az.ravel())
     ranges, refl = _returns(sensor, cfg, hits, rng)
-    return LidarSweep(ranges.reshape(az.shape), refl.reshape(az.shape), np.ascontiguousarray(az), el, dz,
-                      col_t, float(t_end))
+    return LidarSweep(
+        ranges.reshape(az.shape), refl.reshape(az.shape), np.ascontiguousarray(az), el, dz, col_t, float(t_end)
+    )
 
 
 def _returns(sensor: SensorModel, cfg: LidarConfig, hits, rng):
@@ -149,15 +156,24 @@ def _returns(sensor: SensorModel, cfg: LidarConfig, hits, rng):
     noise = rng.standard_normal(n, dtype=np.float32)
     sigma = sensor.range_noise_std_m if cfg.range_noise_std_m is None else cfg.range_noise_std_m
     return _returns_kernel(
-        hits.range_m, hits.albedo, hits.cos_incidence, hits.retro, draws, noise, float(sigma),
-        float(cfg.detection_range_m), float(cfg.dropout_probability), float(cfg.reflectivity_noise),
-        float(sensor.range_resolution_m), float(sensor.min_range_m), float(sensor.max_range_m),
+        hits.range_m,
+        hits.albedo,
+        hits.cos_incidence,
+        hits.retro,
+        draws,
+        noise,
+        float(sigma),
+        float(cfg.detection_range_m),
+        float(cfg.dropout_probability),
+        float(cfg.reflectivity_noise),
+        float(sensor.range_resolution_m),
+        float(sensor.min_range_m),
+        float(sensor.max_range_m),
     )
 
 
 @numba.njit(cache=True)
-def _returns_kernel(r, albedo, cos_inc, retro, draws, noise, sigma, det_range, dropout, refl_noise,
-                    res, r_min, r_max):
+def _returns_kernel(r, albedo, cos_inc, retro, draws, noise, sigma, det_range, dropout, refl_noise, res, r_min, r_max):
     """One pass over the rays (see the module docstring for the model)."""
     n = r.shape[0]
     ranges = np.zeros(n, np.float32)

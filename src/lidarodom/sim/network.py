@@ -33,14 +33,25 @@ class AreaConfig(BaseModel):
     n_roundabouts: int = Field(2, ge=0)
     n_open_cells: int = Field(2, ge=0, description="squares (A) or parking lots (B)")
     style: str = Field("urban", pattern="^(urban|suburban)$")
-    open_outer_share: float = Field(0.0, ge=0, le=1, description="share of the outer street sides that face "
-                                    "open land (the town's edge) instead of more town")
+    open_outer_share: float = Field(
+        0.0,
+        ge=0,
+        le=1,
+        description="share of the outer street sides that face open land (the town's edge) instead of more town",
+    )
 
 
 def _default_area_b() -> AreaConfig:
     return AreaConfig(
-        n_x=5, n_y=4, spacing_m=(100.0, 150.0), jitter_m=8.0, one_way=False,
-        half_width_m=6.5, n_roundabouts=3, n_open_cells=2, style="suburban",
+        n_x=5,
+        n_y=4,
+        spacing_m=(100.0, 150.0),
+        jitter_m=8.0,
+        one_way=False,
+        half_width_m=6.5,
+        n_roundabouts=3,
+        n_open_cells=2,
+        style="suburban",
     )
 
 
@@ -184,8 +195,9 @@ def _add_grid(cfg: AreaConfig, area: str, x0: float, rng, parts: dict) -> np.nda
 
 def build_network(cfg: TownConfig, rng: np.random.Generator) -> StreetNetwork:
     """Lay out areas A and B side by side (A west, B east) and join them by a link road."""
-    parts: dict = {k: [] for k in ("xy", "area", "kind", "edges", "two_way", "forward",
-                                   "half_width", "edge_area", "cells")}
+    parts: dict = {
+        k: [] for k in ("xy", "area", "kind", "edges", "two_way", "forward", "half_width", "edge_area", "cells")
+    }
     ids_a = _add_grid(cfg.area_a, "A", 0.0, rng, parts)
     x_east_a = max(parts["xy"][int(n)][0] for n in ids_a[-1])
     ids_b = _add_grid(cfg.area_b, "B", x_east_a + cfg.link_length_m, rng, parts)
@@ -209,11 +221,18 @@ def build_network(cfg: TownConfig, rng: np.random.Generator) -> StreetNetwork:
         parts["half_width"].append(cfg.area_b.half_width_m)
         parts["edge_area"].append("L")
     net = StreetNetwork(
-        xy=np.array(parts["xy"], float), node_area=parts["area"], node_kind=parts["kind"],
-        edges=parts["edges"], edge_two_way=parts["two_way"], edge_forward=parts["forward"],
-        edge_half_width=parts["half_width"], edge_area=parts["edge_area"], cells=parts["cells"],
+        xy=np.array(parts["xy"], float),
+        node_area=parts["area"],
+        node_kind=parts["kind"],
+        edges=parts["edges"],
+        edge_two_way=parts["two_way"],
+        edge_forward=parts["forward"],
+        edge_half_width=parts["half_width"],
+        edge_area=parts["edge_area"],
+        cells=parts["cells"],
         # The link road is never driven in training, so it counts as unseen (B).
-        x_split=float(p0[0] + cfg.area_a.half_width_m + 10.0), link_nodes=chain,
+        x_split=float(p0[0] + cfg.area_a.half_width_m + 10.0),
+        link_nodes=chain,
     )
     _check_strongly_connected(net)
     return net

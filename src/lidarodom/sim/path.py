@@ -94,8 +94,9 @@ def _roundabout(node_xy, u_in, off_in, u_out, off_out) -> tuple[np.ndarray, np.n
     q1 = node_xy + (f_in - node_xy) * rc / (rc + rf)
     q2 = node_xy + (f_out - node_xy) * rc / (rc + rf)
     p2 = f_out - right_out * rf
-    pts = np.vstack([_arc(f_in, p1, q1, ccw=False), _arc(node_xy, q1, q2, ccw=True)[1:],
-                     _arc(f_out, q2, p2, ccw=False)[1:]])
+    pts = np.vstack(
+        [_arc(f_in, p1, q1, ccw=False), _arc(node_xy, q1, q2, ccw=True)[1:], _arc(f_out, q2, p2, ccw=False)[1:]]
+    )
     return p1, pts, p2
 
 
@@ -155,8 +156,9 @@ def _fitting_radius(radius: float, u_in, u_out, length_in: float, length_out: fl
     return min(radius, 0.4 * min(length_in, length_out) / np.tan(turn / 2))
 
 
-def build_path(net: StreetNetwork, route: list[int], rng: np.random.Generator,
-               ds: float = 0.25, smooth_m: float = 1.2) -> PathGeometry:
+def build_path(
+    net: StreetNetwork, route: list[int], rng: np.random.Generator, ds: float = 0.25, smooth_m: float = 1.2
+) -> PathGeometry:
     """Geometry of driving ``route`` (a node list, consecutive nodes joined by streets)."""
     if len(route) < 2:
         raise ValueError("a route needs at least two nodes")
@@ -178,8 +180,13 @@ def build_path(net: StreetNetwork, route: list[int], rng: np.random.Generator,
                 entry, pts, exit_ = _roundabout(b_xy, u, ends[k], w, starts[k + 1])
             else:
                 cross = u[0] * w[1] - u[1] * w[0]
-                radius = _fitting_radius(_corner_radius(net, node, cross > 0, rng), u, w, length,
-                                         float(np.linalg.norm(net.xy[route[k + 2]] - b_xy)))
+                radius = _fitting_radius(
+                    _corner_radius(net, node, cross > 0, rng),
+                    u,
+                    w,
+                    length,
+                    float(np.linalg.norm(net.xy[route[k + 2]] - b_xy)),
+                )
                 entry, pts, exit_ = _corner(b_xy, u, ends[k], w, starts[k + 1], radius)
             s_end = float((entry - a_xy) @ u)
         else:
@@ -210,6 +217,7 @@ def _finish(raw: np.ndarray, ds: float, smooth_m: float, stop_idx, node_idx) -> 
     s = np.r_[0.0, np.cumsum(np.hypot(np.diff(x), np.diff(y)))]
     yaw = np.unwrap(np.arctan2(np.gradient(y), np.gradient(x)))
     kappa = np.gradient(yaw, s)
+
     # Smoothing moves points along the path by far less than a sample, so the raw
     # arc length maps to the smoothed one through the sample index.
     def to_s(idx):

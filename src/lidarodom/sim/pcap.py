@@ -51,8 +51,13 @@ _PACKET = np.dtype([("blocks", _BLOCK, (12,)), ("stamp", "<u4"), ("mode", "u1"),
 assert _PACKET.itemsize == PAYLOAD_BYTES
 
 
-def encode_vlp16_packets(ranges_m: np.ndarray, reflectivity: np.ndarray, azimuth_deg: np.ndarray,
-                         times_s: np.ndarray, distance_unit_m: float = 0.002) -> tuple[np.ndarray, np.ndarray]:
+def encode_vlp16_packets(
+    ranges_m: np.ndarray,
+    reflectivity: np.ndarray,
+    azimuth_deg: np.ndarray,
+    times_s: np.ndarray,
+    distance_unit_m: float = 0.002,
+) -> tuple[np.ndarray, np.ndarray]:
     """Pack firing columns into VLP-16 payloads.
 
     ``ranges_m`` and ``reflectivity`` are (n_firings, 16) in channel (firing)
@@ -82,10 +87,11 @@ def encode_vlp16_packets(ranges_m: np.ndarray, reflectivity: np.ndarray, azimuth
 
 
 def _udp_header_template() -> bytes:
-    eth = bytes.fromhex("ffffffffffff" "607688000001") + b"\x08\x00"
+    eth = bytes.fromhex("ffffffffffff607688000001") + b"\x08\x00"
     total = 20 + 8 + PAYLOAD_BYTES
-    ip = struct.pack("!BBHHHBBH4s4s", 0x45, 0, total, 0, 0x4000, 64, 17, 0,
-                     bytes([192, 168, 1, 201]), bytes([255, 255, 255, 255]))
+    ip = struct.pack(
+        "!BBHHHBBH4s4s", 0x45, 0, total, 0, 0x4000, 64, 17, 0, bytes([192, 168, 1, 201]), bytes([255, 255, 255, 255])
+    )
     csum = _ip_checksum(ip)
     ip = ip[:10] + struct.pack("!H", csum) + ip[12:]
     udp = struct.pack("!HHHH", VLP16_PORT, VLP16_PORT, 8 + PAYLOAD_BYTES, 0)
@@ -110,7 +116,7 @@ class Vlp16PcapWriter:
     def __init__(self, path: str | os.PathLike) -> None:
         self.path = Path(path)
         self._tmp = self.path.with_name(self.path.name + ".tmp")
-        self._fh = open(self._tmp, "wb")
+        self._fh = open(self._tmp, "wb")  # noqa: SIM115 - written packet by packet, closed in close()
         self._fh.write(struct.pack("<IHHiIII", 0xA1B2C3D4, 2, 4, 0, 0, 65535, 1))
         self.n_packets = 0
 
@@ -118,8 +124,17 @@ class Vlp16PcapWriter:
         # The packet leaves once its 24 firings are done.
         sent = PCAP_EPOCH_S + np.asarray(first_times_s, float) + FIRINGS_PER_PACKET * VLP16_SEQUENCE_DT_S
         us = np.round(sent * 1e6).astype(np.int64)
-        rec = np.zeros(len(payloads), [("sec", "<u4"), ("usec", "<u4"), ("incl", "<u4"), ("orig", "<u4"),
-                                        ("hdr", "u1", (len(_HEADERS),)), ("data", "u1", (PAYLOAD_BYTES,))])
+        rec = np.zeros(
+            len(payloads),
+            [
+                ("sec", "<u4"),
+                ("usec", "<u4"),
+                ("incl", "<u4"),
+                ("orig", "<u4"),
+                ("hdr", "u1", (len(_HEADERS),)),
+                ("data", "u1", (PAYLOAD_BYTES,)),
+            ],
+        )
         rec["sec"], rec["usec"] = us // 1_000_000, us % 1_000_000
         rec["incl"] = rec["orig"] = _FRAME_BYTES
         rec["hdr"] = np.frombuffer(_HEADERS, np.uint8)

@@ -16,8 +16,9 @@ def _draw_map(ax, sim: Simulation) -> None:
     from matplotlib.collections import LineCollection, PolyCollection
 
     net = sim.world.network
-    ax.add_collection(PolyCollection([f for f in sim.world.footprints], facecolors="0.75", edgecolors="0.6",
-                                     linewidths=0.3))
+    ax.add_collection(
+        PolyCollection([f for f in sim.world.footprints], facecolors="0.75", edgecolors="0.6", linewidths=0.3)
+    )
     segs = [net.xy[[a, b]] for a, b in net.edges]
     widths = [2 * hw * 0.35 for hw in net.edge_half_width]
     ax.add_collection(LineCollection(segs, colors="0.88", linewidths=widths, zorder=0))
@@ -26,8 +27,13 @@ def _draw_map(ax, sim: Simulation) -> None:
     colors = {"train": "tab:blue", "test": "tab:orange"}
     for drive in sim.drives:
         st = drive.trajectory.sample(drive.frame_times)
-        ax.plot(st["x"], st["y"], color=colors[drive.config.role], lw=1.2,
-                label=f"seq {drive.config.sequence} ({drive.config.role}, {drive.distance_m / 1000:.1f} km)")
+        ax.plot(
+            st["x"],
+            st["y"],
+            color=colors[drive.config.role],
+            lw=1.2,
+            label=f"seq {drive.config.sequence} ({drive.config.role}, {drive.distance_m / 1000:.1f} km)",
+        )
         ax.plot(st["x"][0], st["y"][0], "o", color=colors[drive.config.role], ms=5)
     ax.axvline(net.x_split, color="k", ls=":", lw=0.8)
     for area, x in (("area A (train)", net.xy[:, 0].min()), ("area B (unseen)", net.x_split + 60)):
@@ -48,8 +54,11 @@ def _draw_scan(ax, frame) -> None:
     ax.set_xlim(-40, 40)
     ax.set_ylim(-40, 40)
     ax.set_aspect("equal")
-    ax.set_title(f"scan {frame.sequence}/{frame.index:06d} (area {frame.area}), {len(pts)} points; "
-                 f"{frame.speed * 3.6:.0f} km/h, {np.degrees(frame.yaw_rate):+.0f} deg/s", fontsize=8)
+    ax.set_title(
+        f"scan {frame.sequence}/{frame.index:06d} (area {frame.area}), {len(pts)} points; "
+        f"{frame.speed * 3.6:.0f} km/h, {np.degrees(frame.yaw_rate):+.0f} deg/s",
+        fontsize=8,
+    )
     ax.set_xlabel("x forward [m]")
     ax.set_ylabel("y left [m]")
     return sc

@@ -38,8 +38,9 @@ class Hits:
 class RayCaster:
     """An Embree scene over one triangle soup with a material per triangle."""
 
-    def __init__(self, vertices: np.ndarray, faces: np.ndarray, materials: np.ndarray,
-                 azimuth_windows: np.ndarray | None = None) -> None:
+    def __init__(
+        self, vertices: np.ndarray, faces: np.ndarray, materials: np.ndarray, azimuth_windows: np.ndarray | None = None
+    ) -> None:
         """``azimuth_windows`` (K, 2): (centre, half width) [rad] of the world-frame ray azimuths
         that can hit this scene at all; rays outside them are not cast (small moving scenes)."""
         from embreex import mesh_construction, rtcore_scene
@@ -95,8 +96,13 @@ def _in_windows(azimuth: np.ndarray, windows: np.ndarray) -> np.ndarray:
     return table[bins]
 
 
-def cast_nearest(casters: list[RayCaster], origins: np.ndarray, directions: np.ndarray,
-                 max_range: float, ray_azimuth: np.ndarray | None = None) -> Hits:
+def cast_nearest(
+    casters: list[RayCaster],
+    origins: np.ndarray,
+    directions: np.ndarray,
+    max_range: float,
+    ray_azimuth: np.ndarray | None = None,
+) -> Hits:
     """Nearest hit over several scenes (the static town and the moving objects).
 
     ``ray_azimuth`` (world frame, rad) lets scenes with azimuth windows skip rays.

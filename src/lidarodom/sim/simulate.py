@@ -106,8 +106,9 @@ def _route_for(net: StreetNetwork, cfg: DriveConfig, length_m: float, length_a_m
     """Node list for a drive: a walk in A, in B, or ``length_a_m`` in A then along the link into B."""
     turn = cfg.style.turn_weight
     if cfg.areas in ("A", "B"):
-        return random_walk(net, int(rng.choice(net.nodes_in(cfg.areas))), length_m, rng,
-                           areas=(cfg.areas,), turn_weight=turn)
+        return random_walk(
+            net, int(rng.choice(net.nodes_in(cfg.areas))), length_m, rng, areas=(cfg.areas,), turn_weight=turn
+        )
     link = net.link_nodes
     b_rng = np.random.default_rng(rng.integers(2**63))  # the B part does not depend on the A part's length
     a_part = _walk_to_link(net, length_a_m, rng, turn)
@@ -135,8 +136,11 @@ def _walk_to_link(net: StreetNetwork, length_a_m: float, rng, turn: float) -> li
         if not options:
             break
         u_out = net.xy[after] - net.xy[here]
-        straight = [(net.xy[here] - net.xy[m]) @ u_out / (np.linalg.norm(net.xy[here] - net.xy[m])
-                                                          * np.linalg.norm(u_out)) > 0.8 for m in options]
+        straight = [
+            (net.xy[here] - net.xy[m]) @ u_out / (np.linalg.norm(net.xy[here] - net.xy[m]) * np.linalg.norm(u_out))
+            > 0.8
+            for m in options
+        ]
         weights = np.where(straight, 1.0, turn)
         m = int(options[int(rng.choice(len(options), p=weights / weights.sum()))])
         dist += float(np.linalg.norm(net.xy[here] - net.xy[m]))
@@ -145,7 +149,9 @@ def _walk_to_link(net: StreetNetwork, length_a_m: float, rng, turn: float) -> li
     return route[::-1]
 
 
-def _plan_route(world: World, cfg: DriveConfig, sim: SimConfig, index: int, record_s: float) -> tuple[Trajectory, float]:
+def _plan_route(
+    world: World, cfg: DriveConfig, sim: SimConfig, index: int, record_s: float
+) -> tuple[Trajectory, float]:
     """A trajectory long enough to record ``record_s`` seconds, and the time recording starts.
 
     For an AB drive the A part is lengthened until the car reaches B no
@@ -155,7 +161,7 @@ def _plan_route(world: World, cfg: DriveConfig, sim: SimConfig, index: int, reco
     net = world.network
     length = (cfg.skip_s + record_s) * 7.0 + 200.0
     length_a = cfg.fraction_in_a * record_s * 6.0
-    for attempt in range(12):
+    for _attempt in range(12):
         rng = _rng(sim.seed, _ROUTE, index)
         traj = plan_trajectory(net, _route_for(net, cfg, length, length_a, rng), cfg.style, rng)
         start = cfg.skip_s
@@ -170,9 +176,11 @@ def _plan_route(world: World, cfg: DriveConfig, sim: SimConfig, index: int, reco
         if traj.duration >= start + record_s:
             return traj, float(start)
         length *= 1.6
-    raise RuntimeError(f"could not plan a drive of {record_s:.0f} s for sequence {cfg.sequence} "
-                       f"(areas {cfg.areas}): the route stayed too short"
-                       + (" to reach B after its share of A" if cfg.areas == "AB" else ""))
+    raise RuntimeError(
+        f"could not plan a drive of {record_s:.0f} s for sequence {cfg.sequence} "
+        f"(areas {cfg.areas}): the route stayed too short"
+        + (" to reach B after its share of A" if cfg.areas == "AB" else "")
+    )
 
 
 def plan_drive(world: World, cfg: DriveConfig, sim: SimConfig, index: int, sensor: SensorModel) -> Drive:
@@ -226,10 +234,16 @@ class Simulation:
         sw = sweep(self.sensor, self.config.lidar, pose_at, [self._static, dynamic], t_end, rng)
         st = traj.sample(np.array([t_end]))
         return SimFrame(
-            sequence=drive.config.sequence, index=frame, role=drive.config.role,
-            area=str(drive.frame_areas[frame]), time_s=t_end, points=sw.points(),
-            T_world_lidar=drive.T_world_lidar[frame], speed=float(st["speed"][0]),
-            yaw_rate=float(st["yaw_rate"][0]), sweep=sw,
+            sequence=drive.config.sequence,
+            index=frame,
+            role=drive.config.role,
+            area=str(drive.frame_areas[frame]),
+            time_s=t_end,
+            points=sw.points(),
+            T_world_lidar=drive.T_world_lidar[frame],
+            speed=float(st["speed"][0]),
+            yaw_rate=float(st["yaw_rate"][0]),
+            sweep=sw,
         )
 
     def iter_frames(self, drive_index: int | None = None) -> Iterator[SimFrame]:

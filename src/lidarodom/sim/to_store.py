@@ -63,8 +63,9 @@ class SimSequence(Sequence):
             raise SourceError(f"{self.path}: {len(self.areas)} area tags for {len(self.times)} frames")
         self.label_mode = "imu" if labels == "auto" else labels
         suffix = "_true" if self.label_mode == "imu-true" else ""
-        self.stream = read_gt_csv(self.path / "imu.csv", source=self.label_mode,
-                                  columns=("speed" + suffix, "yaw_rate" + suffix))
+        self.stream = read_gt_csv(
+            self.path / "imu.csv", source=self.label_mode, columns=("speed" + suffix, "yaw_rate" + suffix)
+        )
 
     def read_points(self, i: int) -> np.ndarray:
         return self._sim.render(self._index, int(self.frame_numbers[i])).points
@@ -124,7 +125,8 @@ def open_sim(path: str | os.PathLike, *, labels: str = "auto", sequences: list[s
             raise SourceError(
                 f"{manifest_path}: sequence {name}: re-simulating does not reproduce the stored drive (the "
                 "simulator changed since it was streamed), so its raw scans cannot be recovered; simulate it "
-                "again in KITTI layout (lidarodom simulate --out) for baselines that need raw scans")
+                "again in KITTI layout (lidarodom simulate --out) for baselines that need raw scans"
+            )
         out.append(SimSequence(sim, i, root / "dataset" / "sequences" / name, manifest, labels=labels))
     if not out:
         raise SourceError(f"{root}: none of the sequences {sorted(wanted)} is in the simulation")
@@ -153,13 +155,22 @@ def _write_side_files(sim, folder: Path) -> dict:
         now = {d.config.sequence: drive_fingerprint(sim, i) for i, d in enumerate(sim.drives)}
         if stored == now:
             return manifest
-        raise ValueError(f"{folder}: holds a streamed simulation of the same configuration by another "
-                         "simulator version (fingerprints differ); stream into another store")
+        raise ValueError(
+            f"{folder}: holds a streamed simulation of the same configuration by another "
+            "simulator version (fingerprints differ); stream into another store"
+        )
     return write_kitti_dataset(sim, folder, scans=False)
 
 
-def stream_to_store(sim, store: str | os.PathLike, *, spec: ImageSpec = ImageSpec(), image_dtype: str = "float16",
-                    labels: str = "imu", on_progress: Callable[[str, int, int], None] | None = None):
+def stream_to_store(
+    sim,
+    store: str | os.PathLike,
+    *,
+    spec: ImageSpec = ImageSpec(),
+    image_dtype: str = "float16",
+    labels: str = "imu",
+    on_progress: Callable[[str, int, int], None] | None = None,
+):
     """Render every drive of ``sim`` straight into the store at ``store``; returns (side folder, reports).
 
     Appendable and idempotent like ``lidarodom build``: drives already streamed with
@@ -172,11 +183,14 @@ def stream_to_store(sim, store: str | os.PathLike, *, spec: ImageSpec = ImageSpe
     StoreWriter(store, spec=spec, image_dtype=image_dtype).close()  # spec/dtype mismatch: fail before writing
     folder = side_files_folder(store, sim)
     manifest = _write_side_files(sim, folder)
-    sequences = [SimSequence(sim, i, folder / "dataset" / "sequences" / d.config.sequence, manifest, labels=labels)
-                 for i, d in enumerate(sim.drives)]
+    sequences = [
+        SimSequence(sim, i, folder / "dataset" / "sequences" / d.config.sequence, manifest, labels=labels)
+        for i, d in enumerate(sim.drives)
+    ]
     # One worker: rendering is the cost (~20 ms a frame against <1 ms for the image) and
     # the simulation is not known to be thread-safe; strict: a failed render is an error.
-    reports = build_store(sequences, store, spec=spec, image_dtype=image_dtype, workers=1, strict=True,
-                          on_progress=on_progress)
+    reports = build_store(
+        sequences, store, spec=spec, image_dtype=image_dtype, workers=1, strict=True, on_progress=on_progress
+    )
     log.info("streamed %d frames into %s", sim.n_frames, store)
     return folder, reports

@@ -38,11 +38,13 @@ class TrafficConfig(BaseModel):
     draw_radius_m: float = Field(100.0, gt=0)
     min_distance_m: float = Field(4.0, ge=0, description="cars closer than this to the sensor are not drawn")
     pedestrian_min_distance_m: float = Field(
-        2.5, ge=0, description="pedestrians closer than this to the sensor (inside the ego car's body) are not drawn")
+        2.5, ge=0, description="pedestrians closer than this to the sensor (inside the ego car's body) are not drawn"
+    )
 
 
-_OTHER_DRIVERS = DriveStyle(stop_probability=0.25, traffic_stops_per_km=0.0, turn_weight=1.0,
-                            street_speed_kmh=(25.0, 50.0), start_dwell_s=0.0)
+_OTHER_DRIVERS = DriveStyle(
+    stop_probability=0.25, traffic_stops_per_km=0.0, turn_weight=1.0, street_speed_kmh=(25.0, 50.0), start_dwell_s=0.0
+)
 _PULL_OUT_ACCEL = 1.5  # m/s^2
 _PULL_OUT_SPEED = 8.0  # m/s
 _PULL_OUT_M = 12.0  # length of the manoeuvre from the kerb into the lane
@@ -57,8 +59,9 @@ _LEAD_WATCH_S = 120.0  # how long after the stop the lead car may stay in range
 class Traffic:
     """All moving objects of one drive (time 0 = start of the drive)."""
 
-    def __init__(self, world: World, cfg: TrafficConfig, ego: Trajectory, duration_s: float,
-                 rng: np.random.Generator) -> None:
+    def __init__(
+        self, world: World, cfg: TrafficConfig, ego: Trajectory, duration_s: float, rng: np.random.Generator
+    ) -> None:
         self.cfg = cfg
         self.ego = ego
         net = world.network
@@ -67,8 +70,14 @@ class Traffic:
             nodes = net.nodes_in(area)
             for _ in range(count):
                 head_start = float(rng.uniform(20.0, 80.0))  # already under way at time 0
-                route = random_walk(net, int(rng.choice(nodes)), (duration_s + head_start) * 9.0 + 100.0, rng,
-                                    areas=(area,), turn_weight=1.0)
+                route = random_walk(
+                    net,
+                    int(rng.choice(nodes)),
+                    (duration_s + head_start) * 9.0 + 100.0,
+                    rng,
+                    areas=(area,),
+                    turn_weight=1.0,
+                )
                 traj = plan_trajectory(net, route, _OTHER_DRIVERS, rng)
                 traj.t = traj.t - head_start
                 self.cars.append((traj, rng.uniform(3.8, 4.8), rng.uniform(1.7, 1.9), bool(rng.random() < 0.5)))
@@ -98,7 +107,8 @@ class Traffic:
         self._times = np.asarray(times, float)
         states = [traj.sample(self._times) for traj, *_ in self.cars]
         self._car_states = np.array([[st["x"], st["y"], st["yaw"]] for st in states]).reshape(
-            len(self.cars), 3, len(self._times))
+            len(self.cars), 3, len(self._times)
+        )
 
     def _car_poses(self, t: float) -> np.ndarray:
         """(n_cars, 3) x, y, yaw at time t (from :meth:`prepare` when t is one of its times)."""
@@ -108,15 +118,17 @@ class Traffic:
             if k < len(times) and times[k] == t:
                 return self._car_states[:, :, k]
         tt = np.array([t])
-        return np.array([[st["x"][0], st["y"][0], st["yaw"][0]]
-                         for st in (traj.sample(tt) for traj, *_ in self.cars)]).reshape(-1, 3)
+        return np.array(
+            [[st["x"][0], st["y"][0], st["yaw"][0]] for st in (traj.sample(tt) for traj, *_ in self.cars)]
+        ).reshape(-1, 3)
 
     def _leaving_cars(self, t: float) -> np.ndarray:
         """(n, 3) x, y, yaw of the parked cars that pull out (parked until their time comes)."""
         tau = np.maximum(t - self._t_leave, 0.0)
         t_acc = _PULL_OUT_SPEED / _PULL_OUT_ACCEL
-        d = np.where(tau < t_acc, 0.5 * _PULL_OUT_ACCEL * tau**2,
-                     0.5 * _PULL_OUT_SPEED * t_acc + _PULL_OUT_SPEED * (tau - t_acc))
+        d = np.where(
+            tau < t_acc, 0.5 * _PULL_OUT_ACCEL * tau**2, 0.5 * _PULL_OUT_SPEED * t_acc + _PULL_OUT_SPEED * (tau - t_acc)
+        )
         f = np.clip(d / _PULL_OUT_M, 0.0, 1.0)
         shift = self._spots[:, 3]
         lateral = shift * (1 - np.cos(np.pi * f)) / 2
@@ -170,7 +182,7 @@ class Traffic:
     def boxes_at(self, t: float, sensor_xy: np.ndarray):
         """Boxes (centres, sizes, yaws, material ids) of everything near the sensor at time t."""
         centers, sizes, yaws, mats = [], [], [], []
-        r2_max, r2_min = self.cfg.draw_radius_m ** 2, self.cfg.min_distance_m ** 2
+        r2_max, r2_min = self.cfg.draw_radius_m**2, self.cfg.min_distance_m**2
 
         def car(x, y, yaw, length, width, dark):
             d2 = (x - sensor_xy[0]) ** 2 + (y - sensor_xy[1]) ** 2
@@ -198,14 +210,16 @@ class Traffic:
         # Pedestrians do not step aside either: one the ego drives through would enclose a
         # sensor below 1.78 m (the HDL-64E's 1.73 m) and blank the whole scan.  Only those
         # inside the car's body (half its length plus their own size) are hidden.
-        near = (ped_d2 > self.cfg.pedestrian_min_distance_m ** 2) & (ped_d2 < r2_max)
+        near = (ped_d2 > self.cfg.pedestrian_min_distance_m**2) & (ped_d2 < r2_max)
         n = int(near.sum())
         centers = np.array(centers).reshape(-1, 3)
         ped_centers = np.c_[xy[near], np.full(n, 0.9)]
-        return (np.vstack([centers, ped_centers]),
-                np.vstack([np.array(sizes).reshape(-1, 3), np.tile((0.45, 0.6, 1.75), (n, 1))]),
-                np.r_[np.array(yaws, float), self._ped_yaw[near]],
-                np.r_[np.array(mats, int), np.full(n, MATERIAL_ID["person"])])
+        return (
+            np.vstack([centers, ped_centers]),
+            np.vstack([np.array(sizes).reshape(-1, 3), np.tile((0.45, 0.6, 1.75), (n, 1))]),
+            np.r_[np.array(yaws, float), self._ped_yaw[near]],
+            np.r_[np.array(mats, int), np.full(n, MATERIAL_ID["person"])],
+        )
 
     def caster_at(self, t: float, sensor_xy: np.ndarray) -> RayCaster:
         """A small Embree scene of everything that moves, posed at time t."""

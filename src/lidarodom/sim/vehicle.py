@@ -87,19 +87,34 @@ class Trajectory:
 
         v = v0 * (1 - f) + v1 * f
         kappa = along(self.kappa)
-        return {"x": along(self.x), "y": along(self.y), "yaw": along(self.yaw), "speed": v,
-                "yaw_rate": v * kappa, "s": along(self.s)}
+        return {
+            "x": along(self.x),
+            "y": along(self.y),
+            "yaw": along(self.yaw),
+            "speed": v,
+            "yaw_rate": v * kappa,
+            "s": along(self.s),
+        }
 
     def state_at_s(self, s: np.ndarray) -> dict[str, np.ndarray]:
         """Position and heading at arc lengths ``s`` (for cars that follow this path)."""
         s = np.clip(np.asarray(s, float), 0.0, self.length)
-        return {"x": np.interp(s, self.s, self.x), "y": np.interp(s, self.s, self.y),
-                "yaw": np.interp(s, self.s, self.yaw)}
+        return {
+            "x": np.interp(s, self.s, self.x),
+            "y": np.interp(s, self.s, self.y),
+            "yaw": np.interp(s, self.s, self.yaw),
+        }
 
 
-def random_walk(net: StreetNetwork, start: int, length_m: float, rng: np.random.Generator,
-                areas: tuple[str, ...] = ("A", "B", "L"), turn_weight: float = 2.5,
-                previous: int = -1) -> list[int]:
+def random_walk(
+    net: StreetNetwork,
+    start: int,
+    length_m: float,
+    rng: np.random.Generator,
+    areas: tuple[str, ...] = ("A", "B", "L"),
+    turn_weight: float = 2.5,
+    previous: int = -1,
+) -> list[int]:
     """Nodes of a random drive of about ``length_m`` metres, staying in ``areas``."""
     route, dist = [start], 0.0
     prev = previous
@@ -163,7 +178,7 @@ def _choose_stops(path: PathGeometry, style: DriveStyle, rng):
     n_traffic = rng.poisson(style.traffic_stops_per_km * path.s[-1] / 1000.0)
     for s in rng.uniform(30.0, max(path.s[-1] - 30.0, 31.0), n_traffic):
         i = int(s / ds)
-        if np.max(np.abs(path.kappa[max(i - 80, 0): i + 80])) < 0.01:  # on a straight only
+        if np.max(np.abs(path.kappa[max(i - 80, 0) : i + 80])) < 0.01:  # on a straight only
             idx.append(i)
             dwell.append(rng.uniform(*style.traffic_dwell_s))
             traffic.append(True)
@@ -173,8 +188,7 @@ def _choose_stops(path: PathGeometry, style: DriveStyle, rng):
     return idx, np.array(dwell)[order][first], np.array(traffic)[order][first]
 
 
-def plan_trajectory(net: StreetNetwork, route: list[int], style: DriveStyle,
-                    rng: np.random.Generator) -> Trajectory:
+def plan_trajectory(net: StreetNetwork, route: list[int], style: DriveStyle, rng: np.random.Generator) -> Trajectory:
     """Path geometry + speed profile + timing for driving ``route``."""
     path = build_path(net, route, rng)
     v_lim = _speed_limits(path, style, rng)
@@ -195,11 +209,17 @@ def plan_trajectory(net: StreetNetwork, route: list[int], style: DriveStyle,
     t_rep = np.repeat(t_before, reps)
     second = np.cumsum(reps) - 1
     t_rep[second[stop_idx]] = (t + t_shift)[stop_idx]
-    traffic = [(float(path.s[i]), float(t_before[i]), float((t + t_shift)[i]))
-               for i, flag in zip(stop_idx, is_traffic) if flag]
+    traffic = [
+        (float(path.s[i]), float(t_before[i]), float((t + t_shift)[i])) for i, flag in zip(stop_idx, is_traffic) if flag
+    ]
     log.debug("planned %.0f m in %.0f s", path.s[-1], t_rep[-1])
     return Trajectory(
-        t=t_rep, s=np.repeat(path.s, reps), x=np.repeat(path.x, reps), y=np.repeat(path.y, reps),
-        yaw=np.repeat(path.yaw, reps), v=np.repeat(v, reps), kappa=np.repeat(path.kappa, reps),
+        t=t_rep,
+        s=np.repeat(path.s, reps),
+        x=np.repeat(path.x, reps),
+        y=np.repeat(path.y, reps),
+        yaw=np.repeat(path.yaw, reps),
+        v=np.repeat(v, reps),
+        kappa=np.repeat(path.kappa, reps),
         traffic_stops=traffic,
     )

@@ -123,8 +123,12 @@ def _fits(world: World, f: _Frame2D, s0, s1, off0, off1) -> bool:
     if not hasattr(world, "_segments"):
         a = net.xy[[e[0] for e in net.edges]]
         b = net.xy[[e[1] for e in net.edges]]
-        world._segments = (a, b - a, np.array(net.edge_half_width) + SIDEWALK_M - 0.05,
-                           net.xy[[n for n, k in enumerate(net.node_kind) if k == "roundabout"]])
+        world._segments = (
+            a,
+            b - a,
+            np.array(net.edge_half_width) + SIDEWALK_M - 0.05,
+            net.xy[[n for n, k in enumerate(net.node_kind) if k == "roundabout"]],
+        )
     a, ab, clearance, rb = world._segments
     ss = np.array([s0, (s0 + s1) / 2, s1])
     oo = np.array([off0, (off0 + off1) / 2, off1])
@@ -158,8 +162,18 @@ def _urban_facades(mb, world, f, s0, s1, front, side, rng) -> None:
                 mat = "facade" if recess == 0.0 else "glass"
                 _box_along(mb, None, f, x, x + w, base + side * recess, base + side * 1.0, 0.0, 3.2, mat)
             else:
-                _box_along(mb, None, f, x + w / 2 - 0.8, x + w / 2 + 0.8, base + side * 0.95,
-                           base + side * 1.0, 0.0, 2.2, "door")
+                _box_along(
+                    mb,
+                    None,
+                    f,
+                    x + w / 2 - 0.8,
+                    x + w / 2 + 0.8,
+                    base + side * 0.95,
+                    base + side * 1.0,
+                    0.0,
+                    2.2,
+                    "door",
+                )
             _box_along(mb, None, f, x, x + w, base, base + side * 1.0, 3.2, height, "facade")
             x += w
         s += width
@@ -174,8 +188,7 @@ def _suburban_lots(mb, world, f, s0, s1, front, side, rng) -> None:
         near, far = front + side * setback, front + side * (setback + 25)
         for margin in (10.0, 18.0, 28.0):  # as long as it stays clear of the cross streets
             if s1 - s0 - 2 * margin > 20.0 and _fits(world, f, s0 + margin, s1 - margin, near, far):
-                _box_along(mb, world, f, s0 + margin, s1 - margin, near, far, 0.0, rng.uniform(7.0, 10.0),
-                           "concrete")
+                _box_along(mb, world, f, s0 + margin, s1 - margin, near, far, 0.0, rng.uniform(7.0, 10.0), "concrete")
                 break
         return
     s = s0
@@ -185,17 +198,47 @@ def _suburban_lots(mb, world, f, s0, s1, front, side, rng) -> None:
         if not _fits(world, f, s + 1.5, s + width - 1.5, front + side * setback, front + side * (setback + depth)):
             s += 3.0
             continue
-        _box_along(mb, world, f, s + 1.5, s + width - 1.5, front + side * setback,
-                   front + side * (setback + depth), 0.0, rng.uniform(5.0, 8.0), "facade")
+        _box_along(
+            mb,
+            world,
+            f,
+            s + 1.5,
+            s + width - 1.5,
+            front + side * setback,
+            front + side * (setback + depth),
+            0.0,
+            rng.uniform(5.0, 8.0),
+            "facade",
+        )
         if rng.random() < 0.6:  # fence with a gate gap
             gate = rng.uniform(s + 1.0, s + width - 3.0)
             for a, b in ((s, gate), (gate + 2.5, s + width)):
                 if b - a > 0.3:
-                    _box_along(mb, None, f, a, b, front + side * 0.1, front + side * 0.15, KERB_HEIGHT_M,
-                               rng.uniform(0.9, 1.6), "metal")
+                    _box_along(
+                        mb,
+                        None,
+                        f,
+                        a,
+                        b,
+                        front + side * 0.1,
+                        front + side * 0.15,
+                        KERB_HEIGHT_M,
+                        rng.uniform(0.9, 1.6),
+                        "metal",
+                    )
         elif rng.random() < 0.5:
-            _box_along(mb, None, f, s, s + width, front + side * 0.2, front + side * 1.0, KERB_HEIGHT_M,
-                       rng.uniform(1.2, 1.9), "foliage")
+            _box_along(
+                mb,
+                None,
+                f,
+                s,
+                s + width,
+                front + side * 0.2,
+                front + side * 1.0,
+                KERB_HEIGHT_M,
+                rng.uniform(1.2, 1.9),
+                "foliage",
+            )
         if rng.random() < 0.4:
             _tree(mb, f.xy(s + width / 2, front + side * rng.uniform(2.0, 3.5)), rng)
         s += width + rng.uniform(0.0, 3.0)
@@ -264,8 +307,10 @@ def _street_side(mb, world, net, e, side, cell_kind, rng) -> None:
     if rng.random() < 0.08 and m1 - m0 > 20:
         _bus_stop(mb, f, (m0 + m1) / 2, side * (hw + 1.8), side)
     front = side * (hw + SIDEWALK_M)
-    b0, b1 = (24.0 if net.node_kind[a] == "roundabout" else hw), length - (
-        24.0 if net.node_kind[b] == "roundabout" else hw)
+    b0, b1 = (
+        (24.0 if net.node_kind[a] == "roundabout" else hw),
+        length - (24.0 if net.node_kind[b] == "roundabout" else hw),
+    )
     if cell_kind == "open":
         return
     if urban:
@@ -308,8 +353,7 @@ def _inset_polygon(pts: np.ndarray, offsets: np.ndarray) -> np.ndarray:
 def _cell_slab(mb, net: StreetNetwork, corners: list[int], kind: str, area: str) -> None:
     """Raised kerb/sidewalk slab over a block, with corners cut back at roundabouts."""
     pts = net.xy[corners]
-    hw = np.array([net.edge_half_width[net.edge_between_any(corners[i], corners[(i + 1) % 4])]
-                   for i in range(4)])
+    hw = np.array([net.edge_half_width[net.edge_between_any(corners[i], corners[(i + 1) % 4])] for i in range(4)])
     poly = _inset_polygon(pts, hw)
     out = []
     for i, node in enumerate(corners):
@@ -337,7 +381,7 @@ def _open_cell_furniture(mb, net, corners, area, rng) -> None:
     if area == "A":
         mb.add(cylinder_mesh(c, 3.0, 0.0, 0.7, sides=12), "concrete")
         f = _Frame2D(c, np.array([1.0, 0.0]))
-        for k in range(4):
+        for _k in range(4):
             _bench(mb, f, rng.uniform(-20, 20), rng.uniform(-20, 20))
             _tree(mb, c + rng.uniform(-25, 25, 2), rng)
     else:

@@ -80,8 +80,10 @@ def drive_summary(drive: Drive) -> dict:
         "duration_s": round(float(drive.frame_times[-1] - drive.frame_times[0] + 0.1), 3),
         "distance_km": round(drive.distance_m / 1000.0, 4),
         "speed_kmh_range": [round(float(st["speed"].min() * 3.6), 2), round(float(st["speed"].max() * 3.6), 2)],
-        "yaw_rate_degs_range": [round(float(np.degrees(st["yaw_rate"].min())), 2),
-                                round(float(np.degrees(st["yaw_rate"].max())), 2)],
+        "yaw_rate_degs_range": [
+            round(float(np.degrees(st["yaw_rate"].min())), 2),
+            round(float(np.degrees(st["yaw_rate"].max())), 2),
+        ],
         "frames_per_area": {str(a): int(c) for a, c in zip(areas, counts)},
     }
 
@@ -124,8 +126,9 @@ def _write_sequence_files(seq_dir: Path, pose_file: Path, drive: Drive) -> None:
     _write_text(seq_dir / "imu.csv", "".join(lines))
 
 
-def _write_drive(sim: Simulation, index: int, out: Path, pcap: bool, scans: bool,
-                 on_frame: Callable[[SimFrame], None] | None) -> dict:
+def _write_drive(
+    sim: Simulation, index: int, out: Path, pcap: bool, scans: bool, on_frame: Callable[[SimFrame], None] | None
+) -> dict:
     """Render and write one drive (one sequence); returns its manifest entry."""
     drive = sim.drives[index]
     seq = drive.config.sequence
@@ -134,14 +137,19 @@ def _write_drive(sim: Simulation, index: int, out: Path, pcap: bool, scans: bool
     if scans:
         _write_scans(sim, index, seq_dir, pcap, on_frame)
     _write_sequence_files(seq_dir, out / "dataset" / "poses" / f"{seq}.txt", drive)
-    return {"sequence": seq, "role": drive.config.role, **drive_summary(drive),
-            "area_segments": _area_segments(drive.frame_areas),
-            "frame_areas": "".join(drive.frame_areas.tolist()),
-            "fingerprint": drive_fingerprint(sim, index)}
+    return {
+        "sequence": seq,
+        "role": drive.config.role,
+        **drive_summary(drive),
+        "area_segments": _area_segments(drive.frame_areas),
+        "frame_areas": "".join(drive.frame_areas.tolist()),
+        "fingerprint": drive_fingerprint(sim, index),
+    }
 
 
-def _write_scans(sim: Simulation, index: int, seq_dir: Path, pcap: bool,
-                 on_frame: Callable[[SimFrame], None] | None) -> None:
+def _write_scans(
+    sim: Simulation, index: int, seq_dir: Path, pcap: bool, on_frame: Callable[[SimFrame], None] | None
+) -> None:
     (seq_dir / "velodyne").mkdir(parents=True, exist_ok=True)
     pcap_writer = None
     if pcap:
@@ -164,8 +172,14 @@ def _write_scans(sim: Simulation, index: int, seq_dir: Path, pcap: bool,
             stale.unlink()
 
 
-def write_kitti_dataset(sim: Simulation, out: str | os.PathLike, *, pcap: bool = False, scans: bool = True,
-                        on_frame: Callable[[SimFrame], None] | None = None) -> dict:
+def write_kitti_dataset(
+    sim: Simulation,
+    out: str | os.PathLike,
+    *,
+    pcap: bool = False,
+    scans: bool = True,
+    on_frame: Callable[[SimFrame], None] | None = None,
+) -> dict:
     """Simulate every frame and write the dataset under ``out``; returns the manifest.
 
     ``on_frame(frame)`` is called after each frame is written (progress bars).
@@ -183,9 +197,13 @@ def write_kitti_dataset(sim: Simulation, out: str | os.PathLike, *, pcap: bool =
     (out / "dataset" / "poses").mkdir(parents=True, exist_ok=True)
     sequences = [_write_drive(sim, i, out, pcap, scans, on_frame) for i in range(len(sim.drives))]
     manifest = {
-        "format": "kitti_odometry", "generator": "lidarodom.sim", "seed": sim.config.seed,
-        "preset": sim.config.preset, "sensor": sim.sensor.name,
-        "scan_time": "end of sweep", "sweep_period_s": 1.0 / sim.sensor.rotation_hz,
+        "format": "kitti_odometry",
+        "generator": "lidarodom.sim",
+        "seed": sim.config.seed,
+        "preset": sim.config.preset,
+        "sensor": sim.sensor.name,
+        "scan_time": "end of sweep",
+        "sweep_period_s": 1.0 / sim.sensor.rotation_hz,
         "motion_distortion": sim.config.lidar.motion_distortion,
         "scans": "velodyne/*.bin" if scans else "none (streamed into a dataset store)",
         "imu_columns": ["t", "speed", "yaw_rate", "speed_true", "yaw_rate_true"],

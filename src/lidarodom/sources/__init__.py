@@ -13,8 +13,16 @@ from pathlib import Path
 
 from lidarodom.sources.base import Frame, LabelLimits, Sequence, SourceError, TransitionLabels
 
-__all__ = ["FORMATS", "guess_format", "open_source", "Frame", "Sequence", "SourceError", "TransitionLabels",
-           "LabelLimits"]
+__all__ = [
+    "FORMATS",
+    "guess_format",
+    "open_source",
+    "Frame",
+    "Sequence",
+    "SourceError",
+    "TransitionLabels",
+    "LabelLimits",
+]
 
 # format -> (module, opener function, options it takes)
 FORMATS: dict[str, tuple[str, str, tuple[str, ...]]] = {
@@ -33,8 +41,14 @@ def guess_format(path: str | os.PathLike) -> str:
     if not p.exists():
         raise SourceError(f"{p}: no such file or folder")
     if p.is_file():
-        by_suffix = {".pcap": "pcap", ".pcapng": "pcap", ".bag": "rosbag", ".db3": "rosbag", ".mcap": "rosbag",
-                     ".pcd": "pcd"}
+        by_suffix = {
+            ".pcap": "pcap",
+            ".pcapng": "pcap",
+            ".bag": "rosbag",
+            ".db3": "rosbag",
+            ".mcap": "rosbag",
+            ".pcd": "pcd",
+        }
         if p.suffix.lower() in by_suffix:
             return by_suffix[p.suffix.lower()]
         raise SourceError(f"{p}: unknown recording type {p.suffix!r}; pass --format")
@@ -42,13 +56,18 @@ def guess_format(path: str | os.PathLike) -> str:
         return "rosbag"
     if (p / "velodyne_points").is_dir() or any((d / "velodyne_points").is_dir() for d in _subdirs(p)):
         return "kitti-raw"
-    if ((p / "velodyne").is_dir() or (p / "sequences").is_dir() or (p / "dataset" / "sequences").is_dir()
-            or any((d / "velodyne").is_dir() for d in _subdirs(p))):
+    if (
+        (p / "velodyne").is_dir()
+        or (p / "sequences").is_dir()
+        or (p / "dataset" / "sequences").is_dir()
+        or any((d / "velodyne").is_dir() for d in _subdirs(p))
+    ):
         return "kitti"
     if any(p.glob("*.pcd")) or any(any(d.glob("*.pcd")) for d in _subdirs(p)):
         return "pcd"
-    raise SourceError(f"{p}: cannot tell the format (no velodyne/, velodyne_points/, *.pcd, metadata.yaml); "
-                      "pass --format")
+    raise SourceError(
+        f"{p}: cannot tell the format (no velodyne/, velodyne_points/, *.pcd, metadata.yaml); pass --format"
+    )
 
 
 def _subdirs(p: Path) -> list[Path]:
@@ -64,6 +83,7 @@ def open_source(path: str | os.PathLike, format: str = "auto", **opts) -> list[S
     given = {k: v for k, v in opts.items() if v is not None}
     unknown = set(given) - set(allowed)
     if unknown:
-        raise SourceError(f"{path}: option(s) {sorted(unknown)} do not apply to format {fmt!r} "
-                          f"(it takes {list(allowed)})")
+        raise SourceError(
+            f"{path}: option(s) {sorted(unknown)} do not apply to format {fmt!r} (it takes {list(allowed)})"
+        )
     return getattr(importlib.import_module(module), opener)(path, **given)

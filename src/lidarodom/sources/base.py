@@ -184,8 +184,13 @@ class Sequence(ABC):
 
     def tags(self) -> dict:
         """Provenance stored with the sequence (small, JSON-serialisable)."""
-        return {"name": self.name, "path": str(self.path), "format": self.format, "role": self.role,
-                "time_reference": self.time_reference}
+        return {
+            "name": self.name,
+            "path": str(self.path),
+            "format": self.format,
+            "role": self.role,
+            "time_reference": self.time_reference,
+        }
 
     @abstractmethod
     def read_points(self, i: int) -> np.ndarray:

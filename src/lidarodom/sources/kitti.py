@@ -118,8 +118,14 @@ class KittiOdometrySequence(Sequence):
 
     format = "kitti"
 
-    def __init__(self, seq_dir: str | os.PathLike, *, labels: str = "auto", poses: str | os.PathLike | None = None,
-                 manifest: dict | None = None) -> None:
+    def __init__(
+        self,
+        seq_dir: str | os.PathLike,
+        *,
+        labels: str = "auto",
+        poses: str | os.PathLike | None = None,
+        manifest: dict | None = None,
+    ) -> None:
         super().__init__()
         self.path = Path(seq_dir)
         self.name = self.path.name
@@ -186,8 +192,10 @@ class KittiOdometrySequence(Sequence):
         areas = _manifest_areas(entry)
         if areas is not None:
             if len(areas) <= int(self.frame_numbers.max()):
-                raise SourceError(f"manifest.json: sequence {self.name}: {len(areas)} area tags for "
-                                  f"frames up to {int(self.frame_numbers.max())}")
+                raise SourceError(
+                    f"manifest.json: sequence {self.name}: {len(areas)} area tags for "
+                    f"frames up to {int(self.frame_numbers.max())}"
+                )
             self.areas = areas[self.frame_numbers]
 
     def frame_path(self, i: int) -> str:
@@ -222,8 +230,11 @@ class KittiOdometrySequence(Sequence):
 def _manifest_entry(manifest: dict, name: str) -> dict:
     """The simulator's entry for sequence ``name`` (a list of {"sequence": ..}, or a dict by name)."""
     seqs = manifest.get("sequences", [])
-    items = seqs.items() if isinstance(seqs, dict) else (
-        (e.get("sequence", e.get("name", e.get("id"))), e) for e in seqs if isinstance(e, dict))
+    items = (
+        seqs.items()
+        if isinstance(seqs, dict)
+        else ((e.get("sequence", e.get("name", e.get("id"))), e) for e in seqs if isinstance(e, dict))
+    )
     for key, value in items:
         key = str(key)
         if key == name or (key.isdigit() and name.isdigit() and int(key) == int(name)):
@@ -243,7 +254,7 @@ def _manifest_areas(entry: dict) -> np.ndarray | None:
     if segments:
         out = np.full(max(int(s["last"]) for s in segments) + 1, "", dtype=object)
         for seg in segments:
-            out[int(seg["first"]): int(seg["last"]) + 1] = str(seg["area"])
+            out[int(seg["first"]) : int(seg["last"]) + 1] = str(seg["area"])
         return out.astype(str)
     return None
 
@@ -270,8 +281,13 @@ def _find_manifest(seq_dir: Path) -> dict:
     return {}
 
 
-def open_kitti(path: str | os.PathLike, *, labels: str = "auto", sequences: list[str] | None = None,
-               poses: str | os.PathLike | None = None) -> list[KittiOdometrySequence]:
+def open_kitti(
+    path: str | os.PathLike,
+    *,
+    labels: str = "auto",
+    sequences: list[str] | None = None,
+    poses: str | os.PathLike | None = None,
+) -> list[KittiOdometrySequence]:
     """All sequences under a KITTI odometry root (or one sequence folder) that hold scans."""
     root = Path(path)
     dirs = _sequence_dirs(root)

@@ -85,8 +85,11 @@ class KittiRawDrive(Sequence):
         if time not in _TIME_FILES:
             raise SourceError(f"{self.path}: time must be one of {sorted(_TIME_FILES)}, not {time!r}")
         self.time_mode = time
-        self.time_reference = {"sync": "scanner facing forward (KITTI sync)", "start": "start of sweep",
-                               "end": "end of sweep"}[time]
+        self.time_reference = {
+            "sync": "scanner facing forward (KITTI sync)",
+            "start": "start of sweep",
+            "end": "end of sweep",
+        }[time]
         velo = self.path / "velodyne_points"
         self.bins = sorted((velo / "data").glob("*.bin"))
         if not self.bins:
@@ -101,8 +104,10 @@ class KittiRawDrive(Sequence):
         if not have.all():
             self.skipped["no timestamp"] = int(np.count_nonzero(~have))
         self.bins = [b for b, h in zip(self.bins, have) if h]
-        self.frame_numbers, self.times = numbers[have], check_times(times[have], where=str(times_path),
-                                                                    frames=numbers[have])
+        self.frame_numbers, self.times = (
+            numbers[have],
+            check_times(times[have], where=str(times_path), frames=numbers[have]),
+        )
         self.stream = _read_oxts(self.path)
 
     def frame_path(self, i: int) -> str:

@@ -36,7 +36,7 @@ def parse_gprmc(sentence: str) -> tuple[float, float, float] | None:
         hms, date = fields[1], fields[9]
         yy = int(date[4:6])
         year = (1900 if yy >= 80 else 2000) + yy  # two-digit years: GPS began in 1980
-        day = dt.datetime(year, int(date[2:4]), int(date[0:2]), int(hms[0:2]), int(hms[2:4]), tzinfo=dt.timezone.utc)
+        day = dt.datetime(year, int(date[2:4]), int(date[0:2]), int(hms[0:2]), int(hms[2:4]), tzinfo=dt.UTC)
         t = day.timestamp() + float(hms[4:])
         speed = float(fields[7] or "nan") * KNOT_MPS
         course = float(fields[8] or "nan")
@@ -48,8 +48,14 @@ def parse_gprmc(sentence: str) -> tuple[float, float, float] | None:
 class GprmcGroundTruth:
     """Speed and course-rate streams from a list of fixes; labels like a GroundTruthStream."""
 
-    def __init__(self, fixes: list[tuple[float, float, float]], *, where: Path,
-                 min_course_speed_mps: float = 1.0, max_gap_s: float = 2.5) -> None:
+    def __init__(
+        self,
+        fixes: list[tuple[float, float, float]],
+        *,
+        where: Path,
+        min_course_speed_mps: float = 1.0,
+        max_gap_s: float = 2.5,
+    ) -> None:
         t, speed, course = (np.array(c, dtype=np.float64) for c in zip(*fixes)) if fixes else ([],) * 3
         t, first = np.unique(np.asarray(t), return_index=True)  # position packets repeat each fix
         if len(t) < 2:

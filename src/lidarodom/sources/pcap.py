@@ -48,8 +48,10 @@ def _config(vd, path: Path, model: str | None):
         try:  # only the HDL-64E says what it is inside the capture
             config.model, config.calibration = vd.hdl64e.detect_hdl64e(str(path))
         except Exception:
-            raise SourceError(f"{path}: cannot tell the sensor model from the capture; pass model= "
-                              "(VLP16, VLP32C, HDL32E, HDL64E_S2, ...)") from None
+            raise SourceError(
+                f"{path}: cannot tell the sensor model from the capture; pass model= "
+                "(VLP16, VLP32C, HDL32E, HDL64E_S2, ...)"
+            ) from None
         return config
     try:
         config.model = getattr(vd.Model, model.upper().replace("-", "_"))
@@ -58,8 +60,12 @@ def _config(vd, path: Path, model: str | None):
     return config
 
 
-_PCAP_MAGIC = {b"\xd4\xc3\xb2\xa1": ("<", 1e-6), b"\xa1\xb2\xc3\xd4": (">", 1e-6),
-               b"\x4d\x3c\xb2\xa1": ("<", 1e-9), b"\xa1\xb2\x3c\x4d": (">", 1e-9)}
+_PCAP_MAGIC = {
+    b"\xd4\xc3\xb2\xa1": ("<", 1e-6),
+    b"\xa1\xb2\xc3\xd4": (">", 1e-6),
+    b"\x4d\x3c\xb2\xa1": ("<", 1e-9),
+    b"\xa1\xb2\x3c\x4d": (">", 1e-9),
+}
 
 
 def iter_udp_payloads(path: Path) -> Iterator[tuple[int, float, bytes]]:
@@ -96,7 +102,7 @@ def _udp_payload(frame: bytes) -> bytes | None:
     if ethertype != b"\x08\x00" or len(frame) < offset + 28 or frame[offset + 9] != 17:
         return None
     ihl = (frame[offset] & 0x0F) * 4
-    return frame[offset + ihl + 8:]
+    return frame[offset + ihl + 8 :]
 
 
 def _iter_revolutions(path: Path, config, fixes: list | None = None) -> Iterator[tuple]:
@@ -108,7 +114,7 @@ def _iter_revolutions(path: Path, config, fixes: list | None = None) -> Iterator
     decoder = vd.StreamDecoder(config)
     k = -1
     try:
-        for k, host_stamp, data in iter_udp_payloads(path):
+        for _k, host_stamp, data in iter_udp_payloads(path):
             if len(data) != vd.PACKET_SIZE:
                 if fixes is not None:
                     _collect_gprmc(data, fixes)
@@ -130,7 +136,7 @@ def _collect_gprmc(payload: bytes, fixes: list) -> None:
         at = payload.find(tag)
         if at >= 0:
             end = payload.find(b"\n", at)
-            fix = parse_gprmc(payload[at: end if end > 0 else len(payload)].decode("ascii", "replace"))
+            fix = parse_gprmc(payload[at : end if end > 0 else len(payload)].decode("ascii", "replace"))
             if fix is not None:
                 fixes.append(fix)
             return
@@ -142,8 +148,15 @@ class PcapSequence(Sequence):
     format = "pcap"
     sequential = True
 
-    def __init__(self, path: str | os.PathLike, *, gt: str | os.PathLike | None = None, model: str | None = None,
-                 clock: str = "host", gt_time_offset_s: float = 0.0) -> None:
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        *,
+        gt: str | os.PathLike | None = None,
+        model: str | None = None,
+        clock: str = "host",
+        gt_time_offset_s: float = 0.0,
+    ) -> None:
         super().__init__()
         vd = require_extra("velodyne_decoder", "pcap")
         self.path = Path(path)
@@ -197,8 +210,7 @@ class PcapSequence(Sequence):
 
     def key_options(self) -> dict:
         gt = "gprmc" if str(self.gt_path) == "gprmc" else str(self.gt_path.resolve())
-        return {"model": self.model, "clock": self.clock, "gt": gt,
-                "gt_time_offset_s": self.gt_time_offset_s}
+        return {"model": self.model, "clock": self.clock, "gt": gt, "gt_time_offset_s": self.gt_time_offset_s}
 
     def tags(self) -> dict:
         return {**super().tags(), "label_source_file": str(self.gt_path)}

@@ -75,8 +75,9 @@ class PcdFolder(Sequence):
 
     format = "pcd"
 
-    def __init__(self, folder: str | os.PathLike, *, times: str | os.PathLike | None = None,
-                 gt: str | os.PathLike | None = None) -> None:
+    def __init__(
+        self, folder: str | os.PathLike, *, times: str | os.PathLike | None = None, gt: str | os.PathLike | None = None
+    ) -> None:
         super().__init__()
         self.path = Path(folder)
         self.name = self.path.name
@@ -84,12 +85,14 @@ class PcdFolder(Sequence):
         if not self.files:
             raise SourceError(f"{self.path}: no .pcd files")
         stems = [f.stem for f in self.files]
-        self.frame_numbers = np.array([int(s) for s in stems] if all(s.isdigit() for s in stems)
-                                      else range(len(stems)), dtype=np.int64)
+        self.frame_numbers = np.array(
+            [int(s) for s in stems] if all(s.isdigit() for s in stems) else range(len(stems)), dtype=np.int64
+        )
         t = _read_times(self.path, self.files, Path(times) if times else None)
         self.times = check_times(t, where=f"{self.path} (times)", frames=self.frame_numbers)
-        gt_path = Path(gt) if gt else next((self.path / n for n in ("gt.csv", "imu.csv")
-                                            if (self.path / n).is_file()), None)
+        gt_path = (
+            Path(gt) if gt else next((self.path / n for n in ("gt.csv", "imu.csv") if (self.path / n).is_file()), None)
+        )
         if gt_path is None:
             raise SourceError(f"{self.path}: no ground truth: put gt.csv (t, speed, yaw_rate) here or pass gt=PATH")
         self.gt_path = gt_path

@@ -43,9 +43,14 @@ def pointcloud2_to_points(msg) -> np.ndarray:
         raise SourceError(f"PointCloud2 lacks field(s) {sorted(missing)} (has {sorted(fields)})")
     names = ["x", "y", "z"] + [n for n in ("intensity",) if n in fields]
     order = ">" if msg.is_bigendian else "<"
-    dtype = np.dtype({"names": names, "offsets": [fields[n].offset for n in names],
-                      "formats": [order + _PF_DTYPES[fields[n].datatype] for n in names],
-                      "itemsize": msg.point_step})
+    dtype = np.dtype(
+        {
+            "names": names,
+            "offsets": [fields[n].offset for n in names],
+            "formats": [order + _PF_DTYPES[fields[n].datatype] for n in names],
+            "itemsize": msg.point_step,
+        }
+    )
     data = np.asarray(msg.data, dtype=np.uint8)
     rows = data[: msg.height * msg.row_step].reshape(msg.height, msg.row_step)[:, : msg.width * msg.point_step]
     cloud = np.ascontiguousarray(rows).view(dtype).reshape(-1)
@@ -101,8 +106,15 @@ class RosbagSequence(Sequence):
 
     format = "rosbag"
 
-    def __init__(self, path: str | os.PathLike, *, scan_topic: str | None = None, gt_topic: str | None = None,
-                 yaw_topic: str | None = None, model: str | None = None) -> None:
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        *,
+        scan_topic: str | None = None,
+        gt_topic: str | None = None,
+        yaw_topic: str | None = None,
+        model: str | None = None,
+    ) -> None:
         super().__init__()
         self.path = Path(path)
         self.model = model
@@ -115,8 +127,10 @@ class RosbagSequence(Sequence):
             self.gt_topic = _pick(reader, self.path, gt_topic, GT_TYPES, "gt")
             self.yaw_topic = _pick(reader, self.path, yaw_topic, (IMU_TYPE,), "yaw") if yaw_topic else None
             if self.gt_topic is None:
-                raise SourceError(f"{self.path}: no Odometry or TwistStamped topic for the speed; "
-                                  f"topics: {sorted({c.topic for c in reader.connections})}")
+                raise SourceError(
+                    f"{self.path}: no Odometry or TwistStamped topic for the speed; "
+                    f"topics: {sorted({c.topic for c in reader.connections})}"
+                )
             self._index_scans(reader)
             self.speed_stream = self._read_gt(reader, self.gt_topic)
             self.yaw_stream = self._read_gt(reader, self.yaw_topic) if self.yaw_topic else self.speed_stream
@@ -133,8 +147,10 @@ class RosbagSequence(Sequence):
                 log_ns.append(ns)
                 stamps.append(_stamp(raw))
         except Exception as exc:
-            raise SourceError(f"{self.path}: topic {self.scan_topic}: message {len(log_ns)}: unreadable "
-                              f"({type(exc).__name__}: {exc}); the bag is corrupt") from None
+            raise SourceError(
+                f"{self.path}: topic {self.scan_topic}: message {len(log_ns)}: unreadable "
+                f"({type(exc).__name__}: {exc}); the bag is corrupt"
+            ) from None
         if not stamps:
             raise SourceError(f"{self.path}: topic {self.scan_topic} has no messages")
         self.log_ns = np.array(log_ns, dtype=np.int64)
@@ -197,8 +213,10 @@ class RosbagSequence(Sequence):
         # The packets are handed over explicitly: decode_message expects rospy's classes.
         vd = require_extra("velodyne_decoder", "pcap")
         if self.model is None:
-            raise SourceError(f"{self.path}: topic {self.scan_topic} holds VelodyneScan packets; pass model= "
-                              f"(one of {list(vd.Model.__members__)})")
+            raise SourceError(
+                f"{self.path}: topic {self.scan_topic} holds VelodyneScan packets; pass model= "
+                f"(one of {list(vd.Model.__members__)})"
+            )
         config = vd.Config()
         try:
             config.model = getattr(vd.Model, self.model.upper().replace("-", "_"))

@@ -59,7 +59,7 @@ class GroundTruthStream:
         # consecutive covered intervals separately.
         idx = np.flatnonzero(ok)
         for run in np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1) if idx.size else []:
-            run_edges = edges[run[0]: run[-1] + 2]
+            run_edges = edges[run[0] : run[-1] + 2]
             speed[run] = mean_over_intervals(self.t, self.speed, run_edges)
             yaw[run] = mean_over_intervals(self.t, self.yaw_rate, run_edges)
         return TransitionLabels(speed, yaw, self.source)
@@ -98,7 +98,7 @@ def _parse_column(name: str, quantities: dict[str, str]) -> tuple[str, float] | 
             return "t", 1.0
         if base != column and not base.startswith(column + "_"):
             continue
-        suffix = bracket or base[len(column) + 1:]
+        suffix = bracket or base[len(column) + 1 :]
         factors = _UNIT_FACTORS[quantity]
         if suffix in factors:
             return quantity, factors[suffix]
@@ -107,8 +107,9 @@ def _parse_column(name: str, quantities: dict[str, str]) -> tuple[str, float] | 
     return None
 
 
-def read_gt_csv(path: str | Path, *, source: str = "csv", max_gap_s: float = 0.25,
-                columns: tuple[str, str] = ("speed", "yaw_rate")) -> GroundTruthStream:
+def read_gt_csv(
+    path: str | Path, *, source: str = "csv", max_gap_s: float = 0.25, columns: tuple[str, str] = ("speed", "yaw_rate")
+) -> GroundTruthStream:
     """Read a CSV of time, speed and yaw rate (units from the header) into SI.
 
     ``columns`` names the speed and yaw-rate columns (without unit suffix).

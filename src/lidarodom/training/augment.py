@@ -12,12 +12,21 @@ from lidarodom.image import ImageSpec, make_image
 from lidarodom.sensors import get_sensor
 from lidarodom.training.config import DataConfig
 
-__all__ = ["add_open_land", "add_rotation", "add_stops", "augment_batch", "open_ground_row_values",
-           "reverse_time", "scale_world", "shift_columns"]
+__all__ = [
+    "add_open_land",
+    "add_rotation",
+    "add_stops",
+    "augment_batch",
+    "open_ground_row_values",
+    "reverse_time",
+    "scale_world",
+    "shift_columns",
+]
 
 
-def augment_batch(x: torch.Tensor, y: torch.Tensor, periods: np.ndarray, cfg: DataConfig,
-                  rng: np.random.Generator, spec: ImageSpec) -> None:
+def augment_batch(
+    x: torch.Tensor, y: torch.Tensor, periods: np.ndarray, cfg: DataConfig, rng: np.random.Generator, spec: ImageSpec
+) -> None:
     """All configured augmentations of a training batch, in place: x (B, 2, H, W), y (B, 2) SI.
 
     Order matters: reversal and standstills first, so that the extra yaw of
@@ -32,11 +41,24 @@ def augment_batch(x: torch.Tensor, y: torch.Tensor, periods: np.ndarray, cfg: Da
     if cfg.scale_prob:
         scale_world(x, y, prob=cfg.scale_prob, scale_range=cfg.scale_range, rng=rng, spec=spec)
     if cfg.open_land_prob:
-        add_open_land(x, prob=cfg.open_land_prob, share=cfg.open_land_share, rng=rng,
-                      ground=open_ground_row_values(spec, sensor=cfg.open_land_sensor))
+        add_open_land(
+            x,
+            prob=cfg.open_land_prob,
+            share=cfg.open_land_share,
+            rng=rng,
+            ground=open_ground_row_values(spec, sensor=cfg.open_land_sensor),
+        )
     if cfg.rotation_columns:
-        add_rotation(x, y, periods, max_columns=cfg.rotation_columns, prob=cfg.rotation_prob, rng=rng,
-                     sectors=spec.sector_columns, column_width_deg=spec.column_width_deg)
+        add_rotation(
+            x,
+            y,
+            periods,
+            max_columns=cfg.rotation_columns,
+            prob=cfg.rotation_prob,
+            rng=rng,
+            sectors=spec.sector_columns,
+            column_width_deg=spec.column_width_deg,
+        )
     if cfg.column_shift:
         x[:] = shift_columns(x, cfg.column_shift, rng, spec.sector_columns)
 
@@ -52,13 +74,22 @@ def shift_columns(x: torch.Tensor, max_shift: int, rng: np.random.Generator, sec
         return x
     parts, start = [], 0
     for n in sectors:
-        parts.append(torch.roll(x[..., start:start + n], shifts=k, dims=-1))
+        parts.append(torch.roll(x[..., start : start + n], shifts=k, dims=-1))
         start += n
     return torch.cat(parts, dim=-1)
 
 
-def add_rotation(x: torch.Tensor, y: torch.Tensor, dt: np.ndarray, *, max_columns: int, prob: float,
-                 rng: np.random.Generator, sectors: tuple[int, ...], column_width_deg: float) -> None:
+def add_rotation(
+    x: torch.Tensor,
+    y: torch.Tensor,
+    dt: np.ndarray,
+    *,
+    max_columns: int,
+    prob: float,
+    rng: np.random.Generator,
+    sectors: tuple[int, ...],
+    column_width_deg: float,
+) -> None:
     """Synthesise extra yaw: shift the image at t of some pairs by k whole columns (in place).
 
     A left turn by an extra angle d_psi between the scans moves every static point's
@@ -79,7 +110,7 @@ def add_rotation(x: torch.Tensor, y: torch.Tensor, dt: np.ndarray, *, max_column
     for n in sectors:
         src = np.clip(np.arange(n)[None, :] + k[:, None], 0, n - 1)  # (B, n) source column of each column
         index = torch.from_numpy(src + start)[:, None, :].expand(-1, x.shape[2], -1)  # (B, H, n)
-        x[:, 0, :, start:start + n] = torch.gather(x[:, 0], 2, index)
+        x[:, 0, :, start : start + n] = torch.gather(x[:, 0], 2, index)
         start += n
     y[:, 1] += torch.from_numpy(k * math.radians(column_width_deg) / dt).float()
 
@@ -103,8 +134,15 @@ def add_stops(x: torch.Tensor, y: torch.Tensor, *, prob: float, noise: float, rn
     y[idx] = 0.0
 
 
-def scale_world(x: torch.Tensor, y: torch.Tensor, *, prob: float, scale_range: tuple[float, float],
-                rng: np.random.Generator, spec: ImageSpec) -> None:
+def scale_world(
+    x: torch.Tensor,
+    y: torch.Tensor,
+    *,
+    prob: float,
+    scale_range: tuple[float, float],
+    rng: np.random.Generator,
+    spec: ImageSpec,
+) -> None:
     """Put some pairs in a world scaled by s: every range times s, the speed times s (in place).
 
     A street s times wider, driven s times faster, gives the same pictures at s times
@@ -155,13 +193,16 @@ def open_ground_row_values(spec: ImageSpec, *, sensor: str) -> np.ndarray:
     elevation = elevation[elevation < 0][:, None]  # (B, 1): beams that hit the ground
     ranges = np.minimum(model.mount_height_m / np.sin(-elevation), spec.r_max)  # (B, 1)
     horizontal = ranges * np.cos(elevation)
-    points = np.stack(np.broadcast_arrays(horizontal * np.cos(azimuth), horizontal * np.sin(azimuth),
-                                          -ranges * np.sin(-elevation)), axis=-1).reshape(-1, 3)  # (B*A, 3)
+    points = np.stack(
+        np.broadcast_arrays(horizontal * np.cos(azimuth), horizontal * np.sin(azimuth), -ranges * np.sin(-elevation)),
+        axis=-1,
+    ).reshape(-1, 3)  # (B*A, 3)
     return np.median(make_image(points, spec=spec), axis=1).astype(np.float32)
 
 
-def add_open_land(x: torch.Tensor, *, prob: float, share: tuple[float, float], rng: np.random.Generator,
-                  ground: np.ndarray) -> None:
+def add_open_land(
+    x: torch.Tensor, *, prob: float, share: tuple[float, float], rng: np.random.Generator, ground: np.ndarray
+) -> None:
     """Clear a block of columns of some pairs to empty flat ground, in both scans alike (in place).
 
     Flat open ground looks the same from anywhere, so a cleared block carries no
@@ -179,4 +220,4 @@ def add_open_land(x: torch.Tensor, *, prob: float, share: tuple[float, float], r
     starts = rng.integers(0, width - n_cols + 1)
     column = torch.from_numpy(ground)[:, None]  # (H, 1), broadcast over the block's columns
     for i, c0, n in zip(chosen, starts, n_cols):
-        x[i, :, :, c0:c0 + n] = column
+        x[i, :, :, c0 : c0 + n] = column

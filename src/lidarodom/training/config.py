@@ -15,8 +15,17 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-__all__ = ["DataConfig", "ModelConfig", "OptimConfig", "RunConfig", "TrainConfig", "load_config",
-           "RECIPES_DIR", "list_recipes", "recipe_path"]
+__all__ = [
+    "DataConfig",
+    "ModelConfig",
+    "OptimConfig",
+    "RunConfig",
+    "TrainConfig",
+    "load_config",
+    "RECIPES_DIR",
+    "list_recipes",
+    "recipe_path",
+]
 
 RECIPES_DIR = Path(__file__).resolve().parent / "recipes"
 _STRICT = ConfigDict(extra="forbid")
@@ -28,13 +37,15 @@ class DataConfig(BaseModel):
     model_config = _STRICT
     train_roles: list[str] | None = Field(["train"], description="sequence roles used for training; None = all")
     val_split: Literal["time", "sequence"] = Field(
-        "time", description="time: the last val_fraction of each training sequence; sequence: val_sequences")
+        "time", description="time: the last val_fraction of each training sequence; sequence: val_sequences"
+    )
     val_fraction: float = Field(0.15, gt=0.0, lt=1.0)
     val_sequences: list[str] = Field([], description="names of the validation sequences (val_split='sequence')")
     mirror: bool = Field(True, description="add the mirrored pair of every training pair (paper section III)")
     column_shift: int = Field(0, ge=0, description="random roll of each sector by up to this many columns")
     rotation_columns: int = Field(
-        0, ge=0, description="synthesise extra yaw by shifting the image at t by up to this many columns (0 = off)")
+        0, ge=0, description="synthesise extra yaw by shifting the image at t by up to this many columns (0 = off)"
+    )
     rotation_prob: float = Field(0.5, ge=0, le=1, description="share of training pairs given extra yaw")
     stop_prob: float = Field(0.0, ge=0, le=1, description="share of training pairs turned into a standstill")
     stop_noise: float = Field(0.002, ge=0, description="noise added to the copied image of a standstill")
@@ -68,7 +79,8 @@ class OptimConfig(BaseModel):
     final_lr_fraction: float = Field(1e-3, gt=0, description="lr at the end, as a fraction of the peak")
     epochs: int = Field(10, gt=0)
     time_budget_s: float | None = Field(
-        None, gt=0, description="stop after this much training time; the schedule then runs on elapsed time")
+        None, gt=0, description="stop after this much training time; the schedule then runs on elapsed time"
+    )
     loss: Literal["mse", "huber"] = "mse"
     standardise_targets: bool = Field(True, description="train on (y - mean) / std of the training labels")
     grad_clip: float = Field(5.0, ge=0, description="max gradient norm; 0 = no clipping")
@@ -81,13 +93,15 @@ class RunConfig(BaseModel):
     seed: int = 0
     device: Literal["auto", "cpu", "cuda"] = "auto"
     precision: Literal["auto", "fp32", "bf16", "fp16"] = Field(
-        "auto", description="auto: fp16 AMP on CUDA, bf16 autocast on CPUs with AVX-512 BF16, else fp32")
+        "auto", description="auto: fp16 AMP on CUDA, bf16 autocast on CPUs with AVX-512 BF16, else fp32"
+    )
     channels_last: Literal["auto", "on", "off"] = Field("auto", description="auto: on CUDA, and on CPU with bf16")
     threads: int | None = Field(None, gt=0, description="torch intra-op threads; None = cores / local processes")
     eval_mirror: bool = Field(True, description="validate with test-time mirror averaging")
     tensorboard: bool = Field(False, description="also log to RUN/tensorboard (skipped if not installed)")
     stop_after_epochs: int | None = Field(
-        None, gt=0, description="end this invocation after so many epochs (the run stays resumable)")
+        None, gt=0, description="end this invocation after so many epochs (the run stays resumable)"
+    )
 
 
 class TrainConfig(BaseModel):
@@ -101,12 +115,12 @@ class TrainConfig(BaseModel):
     run: RunConfig = RunConfig()
 
     @model_validator(mode="after")
-    def _check(self) -> "TrainConfig":
+    def _check(self) -> TrainConfig:
         if self.data.val_split == "sequence" and not self.data.val_sequences:
             raise ValueError("data.val_split = 'sequence' needs data.val_sequences")
         return self
 
-    def with_overrides(self, **dotted: Any) -> "TrainConfig":
+    def with_overrides(self, **dotted: Any) -> TrainConfig:
         """A copy with ``{"optim.epochs": 3, "model.name": "paper"}``-style overrides (None = keep)."""
         tree = self.model_dump()
         for key, value in dotted.items():

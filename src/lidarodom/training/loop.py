@@ -29,20 +29,29 @@ import torch.distributed as dist
 import torch.nn as nn
 import torch.nn.functional as F
 
-from lidarodom.models.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from lidarodom.data.dataset import PairDataset, check_spec
+from lidarodom.data.store import Store, open_store
+from lidarodom.evaluate.metrics import motion_metrics, to_report_units
 from lidarodom.inference.predictor import Predictor
 from lidarodom.io_utils import atomic_path
-from lidarodom.evaluate.metrics import motion_metrics, to_report_units
 from lidarodom.models import create_model
-from lidarodom.training.runtime import Runtime, resolve_runtime, shutdown_runtime
-from lidarodom.data.store import Store, open_store
-from lidarodom.training.config import OptimConfig, TrainConfig
+from lidarodom.models.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from lidarodom.training.augment import augment_batch
+from lidarodom.training.config import OptimConfig, TrainConfig
+from lidarodom.training.runtime import Runtime, resolve_runtime, shutdown_runtime
 from lidarodom.training.split import epoch_batches, make_datasets, pair_periods, target_normalisation
 
-__all__ = ["TrainError", "TrainResult", "TrainState", "train", "make_optimizer", "lr_at", "make_datasets",
-           "target_normalisation", "epoch_batches"]
+__all__ = [
+    "TrainError",
+    "TrainResult",
+    "TrainState",
+    "train",
+    "make_optimizer",
+    "lr_at",
+    "make_datasets",
+    "target_normalisation",
+    "epoch_batches",
+]
 
 log = logging.getLogger(__name__)
 ProgressFn = Callable[[dict], None]
@@ -163,12 +172,24 @@ def _rng_state(rt: Runtime) -> dict:
     return state
 
 
-def _checkpoint(core: nn.Module, opt, state: TrainState, cfg: TrainConfig, store: Store, norm, kwargs,
-                rt: Runtime, metrics: dict) -> Checkpoint:
-    return Checkpoint(model_name=cfg.model.name, model_kwargs=kwargs, spec=store.spec.model_dump(mode="json"),
-                      target_mean=norm[0], target_std=norm[1], model_state=core.state_dict(), epoch=state.epoch,
-                      step=state.step, optimizer_state=opt.state_dict(), schedule_state=asdict(state),
-                      rng_state=_rng_state(rt), metrics=metrics, config=cfg.model_dump(mode="json"))
+def _checkpoint(
+    core: nn.Module, opt, state: TrainState, cfg: TrainConfig, store: Store, norm, kwargs, rt: Runtime, metrics: dict
+) -> Checkpoint:
+    return Checkpoint(
+        model_name=cfg.model.name,
+        model_kwargs=kwargs,
+        spec=store.spec.model_dump(mode="json"),
+        target_mean=norm[0],
+        target_std=norm[1],
+        model_state=core.state_dict(),
+        epoch=state.epoch,
+        step=state.step,
+        optimizer_state=opt.state_dict(),
+        schedule_state=asdict(state),
+        rng_state=_rng_state(rt),
+        metrics=metrics,
+        config=cfg.model_dump(mode="json"),
+    )
 
 
 def _restore(ckpt: Checkpoint, core: nn.Module, opt, rt: Runtime) -> TrainState:
@@ -226,8 +247,9 @@ def _train_step(loop: _Loop, x: torch.Tensor, y: torch.Tensor, lr: float) -> tor
 def _run_epoch(loop: _Loop, state: TrainState, epoch: int) -> dict:
     """One pass over this rank's shard; returns the mean loss and throughput."""
     cfg, rt = loop.cfg, loop.rt
-    batches = epoch_batches(len(loop.train_ds), cfg.data.batch_size, seed=cfg.run.seed, epoch=epoch,
-                            rank=rt.rank, world_size=rt.world_size)
+    batches = epoch_batches(
+        len(loop.train_ds), cfg.data.batch_size, seed=cfg.run.seed, epoch=epoch, rank=rt.rank, world_size=rt.world_size
+    )
     torch.manual_seed(cfg.run.seed * 1_000_003 + epoch * 1009 + rt.rank)  # dropout of this epoch
     aug = np.random.default_rng([cfg.run.seed, epoch, rt.rank, 7])
     loop.model.train()
@@ -244,12 +266,24 @@ def _run_epoch(loop: _Loop, state: TrainState, epoch: int) -> dict:
         state.step += 1
         if loop.progress and rt.is_main and (i % 5 == 4 or i == len(batches) - 1):
             rate = n_seen * rt.world_size / (time.perf_counter() - t0)
-            loop.progress({"event": "step", "epoch": epoch + 1, "step": state.step, "total_steps": state.total_steps,
-                           "progress": progress, "loss": float(loss), "lr": lr_at(progress, cfg.optim),
-                           "samples_per_s": rate})
+            loop.progress(
+                {
+                    "event": "step",
+                    "epoch": epoch + 1,
+                    "step": state.step,
+                    "total_steps": state.total_steps,
+                    "progress": progress,
+                    "loss": float(loss),
+                    "lr": lr_at(progress, cfg.optim),
+                    "samples_per_s": rate,
+                }
+            )
     seconds = time.perf_counter() - t0
-    return {"train_loss": float(loss_sum) / max(n_seen, 1), "samples_per_s": n_seen * rt.world_size / seconds,
-            "epoch_time_s": seconds}
+    return {
+        "train_loss": float(loss_sum) / max(n_seen, 1),
+        "samples_per_s": n_seen * rt.world_size / seconds,
+        "epoch_time_s": seconds,
+    }
 
 
 def _progress(loop: _Loop, state: TrainState, *, sync: bool = True) -> float:
@@ -273,20 +307,36 @@ def _progress(loop: _Loop, state: TrainState, *, sync: bool = True) -> float:
 def _validate(loop: _Loop) -> dict:
     """Validation metrics (rank 0): RMS etc. in report units plus the standardised MSE score."""
     std = loop.std.cpu().numpy()
-    predictor = Predictor(loop.core, spec=loop.val_ds.spec, target_mean=loop.mean, target_std=loop.std,
-                          device=loop.rt.device, mirror=loop.cfg.run.eval_mirror)
+    predictor = Predictor(
+        loop.core,
+        spec=loop.val_ds.spec,
+        target_mean=loop.mean,
+        target_std=loop.std,
+        device=loop.rt.device,
+        mirror=loop.cfg.run.eval_mirror,
+    )
     pred = predictor.predict_dataset(loop.val_ds, batch_size=loop.cfg.data.eval_batch_size)
     truth = loop.val_ds.labels.astype(np.float64)
     rep = to_report_units(motion_metrics(pred, truth))
     score = float(np.mean(((pred - truth) / std) ** 2)) if len(truth) else math.nan
-    return {"val_loss": score, "val_rms_speed_kmh": rep["speed_kmh"]["rms"],
-            "val_rms_yaw_degs": rep["yaw_rate_degs"]["rms"], "val_mae_speed_kmh": rep["speed_kmh"]["mae"],
-            "val_mae_yaw_degs": rep["yaw_rate_degs"]["mae"]}
+    return {
+        "val_loss": score,
+        "val_rms_speed_kmh": rep["speed_kmh"]["rms"],
+        "val_rms_yaw_degs": rep["yaw_rate_degs"]["rms"],
+        "val_mae_speed_kmh": rep["speed_kmh"]["mae"],
+        "val_mae_yaw_degs": rep["yaw_rate_degs"]["mae"],
+    }
 
 
 # ----------------------------------------------------------------------------- the run
-def train(store: Store | str | os.PathLike, run_dir: str | os.PathLike, config: TrainConfig | None = None, *,
-          resume: bool = False, progress: ProgressFn | None = None) -> TrainResult:
+def train(
+    store: Store | str | os.PathLike,
+    run_dir: str | os.PathLike,
+    config: TrainConfig | None = None,
+    *,
+    resume: bool = False,
+    progress: ProgressFn | None = None,
+) -> TrainResult:
     """Train on ``store`` into ``run_dir``; ``resume=True`` continues from ``run_dir/last.pt``.
 
     ``progress(event)`` receives dicts with ``event`` = ``start``, ``step`` (with
@@ -321,45 +371,76 @@ def _build(store: Store, cfg: TrainConfig, rt: Runtime) -> tuple[nn.Module, dict
     return core, kwargs
 
 
-def _train(store: Store, run_dir: Path, config: TrainConfig, rt: Runtime, resume: bool,
-           progress: ProgressFn | None) -> TrainResult:
+def _train(
+    store: Store, run_dir: Path, config: TrainConfig, rt: Runtime, resume: bool, progress: ProgressFn | None
+) -> TrainResult:
     resuming = _prepare_run_dir(run_dir, resume)
     rt.barrier()  # every rank checked the folder before rank 0 writes to it
     cfg = _resolve_config(run_dir, config, resuming)
     train_ds, val_ds = make_datasets(store, cfg.data)
     if len(train_ds) < 2 * rt.world_size or len(val_ds) == 0:
-        raise TrainError(f"{store.root}: {len(train_ds)} training and {len(val_ds)} validation samples; "
-                         f"need at least {2 * rt.world_size} and 1 (roles {cfg.data.train_roles})")
+        raise TrainError(
+            f"{store.root}: {len(train_ds)} training and {len(val_ds)} validation samples; "
+            f"need at least {2 * rt.world_size} and 1 (roles {cfg.data.train_roles})"
+        )
     core, kwargs = _build(store, cfg, rt)
     opt = make_optimizer(core, cfg.optim)
     ckpt = load_checkpoint(run_dir / "last.pt", map_location=rt.device) if resuming else None
     if ckpt:
         check_spec(ckpt.image_spec, store)  # resuming on a store of another spec would misread its images
-    norm = (ckpt.target_mean, ckpt.target_std) if ckpt else target_normalisation(train_ds, cfg.optim.standardise_targets)
+    norm = (
+        (ckpt.target_mean, ckpt.target_std) if ckpt else target_normalisation(train_ds, cfg.optim.standardise_targets)
+    )
     state = _restore(ckpt, core, opt, rt) if ckpt else TrainState()
     if not ckpt:
-        state.total_steps = cfg.optim.epochs * len(epoch_batches(len(train_ds), cfg.data.batch_size, seed=0, epoch=0,
-                                                                 rank=0, world_size=rt.world_size))
+        state.total_steps = cfg.optim.epochs * len(
+            epoch_batches(len(train_ds), cfg.data.batch_size, seed=0, epoch=0, rank=0, world_size=rt.world_size)
+        )
     model = nn.parallel.DistributedDataParallel(core) if rt.distributed else core
-    loop = _Loop(cfg, rt, model, core, opt, torch.amp.GradScaler(rt.device.type, enabled=rt.amp_dtype == torch.float16),
-                 train_ds, val_ds, torch.tensor(norm[0], device=rt.device), torch.tensor(norm[1], device=rt.device),
-                 progress, elapsed_before=state.elapsed_s, periods=pair_periods(train_ds))
+    loop = _Loop(
+        cfg,
+        rt,
+        model,
+        core,
+        opt,
+        torch.amp.GradScaler(rt.device.type, enabled=rt.amp_dtype == torch.float16),
+        train_ds,
+        val_ds,
+        torch.tensor(norm[0], device=rt.device),
+        torch.tensor(norm[1], device=rt.device),
+        progress,
+        elapsed_before=state.elapsed_s,
+        periods=pair_periods(train_ds),
+    )
     mlog = None
     if rt.is_main:
         run_dir.mkdir(parents=True, exist_ok=True)
         _write_json(run_dir / "config.json", cfg.model_dump(mode="json"))
         mlog = MetricsLog(run_dir / "metrics.jsonl", state.epoch, tensorboard=cfg.run.tensorboard)
         if progress:
-            progress({"event": "start", "epochs": cfg.optim.epochs, "start_epoch": state.epoch, "step": state.step,
-                      "total_steps": state.total_steps, "train_samples": len(train_ds), "val_samples": len(val_ds),
-                      "model": cfg.model.name, "parameters": sum(p.numel() for p in core.parameters()),
-                      "device": str(rt.device), "precision": rt.precision, "world_size": rt.world_size})
+            progress(
+                {
+                    "event": "start",
+                    "epochs": cfg.optim.epochs,
+                    "start_epoch": state.epoch,
+                    "step": state.step,
+                    "total_steps": state.total_steps,
+                    "train_samples": len(train_ds),
+                    "val_samples": len(val_ds),
+                    "model": cfg.model.name,
+                    "parameters": sum(p.numel() for p in core.parameters()),
+                    "device": str(rt.device),
+                    "precision": rt.precision,
+                    "world_size": rt.world_size,
+                }
+            )
     stopped, rows = _epochs(loop, state, store, norm, kwargs, run_dir, mlog)
     best = next((r for r in rows if r["epoch"] == state.best_epoch), {})
     if not best and (run_dir / "best.pt").is_file():
         best = load_checkpoint(run_dir / "best.pt").metrics
-    return TrainResult(run_dir, state.epoch, state.step, state.best_epoch, best, rows[-1] if rows else {},
-                       state.elapsed_s, stopped)
+    return TrainResult(
+        run_dir, state.epoch, state.step, state.best_epoch, best, rows[-1] if rows else {}, state.elapsed_s, stopped
+    )
 
 
 def _epochs(loop: _Loop, state: TrainState, store: Store, norm, kwargs, run_dir: Path, mlog) -> tuple[str, list]:
@@ -374,8 +455,12 @@ def _epochs(loop: _Loop, state: TrainState, store: Store, norm, kwargs, run_dir:
         if rt.is_main:
             row |= _validate(loop)
             state.elapsed_s += time.perf_counter() - t0
-            row |= {"step": state.step, "lr": lr_at(_progress(loop, state, sync=False), cfg.optim),
-                    "elapsed_s": state.elapsed_s, "best": row["val_loss"] < state.best_score}
+            row |= {
+                "step": state.step,
+                "lr": lr_at(_progress(loop, state, sync=False), cfg.optim),
+                "elapsed_s": state.elapsed_s,
+                "best": row["val_loss"] < state.best_score,
+            }
             if row["best"]:
                 state.best_score, state.best_epoch = row["val_loss"], state.epoch
             ckpt = _checkpoint(loop.core, loop.opt, state, cfg, store, norm, kwargs, rt, row)

@@ -98,8 +98,9 @@ def _join_process_group(device: torch.device) -> tuple[int, int, int, bool]:
     if dist.is_initialized():
         return dist.get_rank(), dist.get_world_size(), local, False
     backend = "nccl" if device.type == "cuda" else "gloo"
-    dist.init_process_group(backend=backend, init_method="env://", rank=rank, world_size=world,
-                            timeout=datetime.timedelta(minutes=10))
+    dist.init_process_group(
+        backend=backend, init_method="env://", rank=rank, world_size=world, timeout=datetime.timedelta(minutes=10)
+    )
     return rank, world, local, True
 
 

@@ -27,8 +27,10 @@ def make_datasets(store: Store, cfg: DataConfig) -> tuple[PairDataset, PairDatas
     if missing:
         raise DataSplitError(f"validation sequences {sorted(missing)} are not in the store")
     train_names = [n for n in names if n not in cfg.val_sequences]
-    return (PairDataset(store, sequences=train_names, mirror=cfg.mirror),
-            PairDataset(store, sequences=cfg.val_sequences))
+    return (
+        PairDataset(store, sequences=train_names, mirror=cfg.mirror),
+        PairDataset(store, sequences=cfg.val_sequences),
+    )
 
 
 def target_normalisation(train: PairDataset, standardise: bool) -> tuple[list[float], list[float]]:
@@ -40,8 +42,9 @@ def target_normalisation(train: PairDataset, standardise: bool) -> tuple[list[fl
     return labels.mean(axis=0).tolist(), std.tolist()
 
 
-def epoch_batches(n: int, batch_size: int, *, seed: int, epoch: int, rank: int = 0,
-                  world_size: int = 1) -> list[np.ndarray]:
+def epoch_batches(
+    n: int, batch_size: int, *, seed: int, epoch: int, rank: int = 0, world_size: int = 1
+) -> list[np.ndarray]:
     """This rank's batches of one epoch: a seeded permutation, sharded like DistributedSampler.
 
     Every rank gets ``n // world_size`` samples, so all ranks take the same number of
@@ -50,9 +53,8 @@ def epoch_batches(n: int, batch_size: int, *, seed: int, epoch: int, rank: int =
     order = np.random.default_rng([seed, epoch]).permutation(n)
     per_rank = n // world_size
     mine = order[rank::world_size][:per_rank]
-    batches = [np.sort(mine[a:a + batch_size]) for a in range(0, per_rank, batch_size)]
+    batches = [np.sort(mine[a : a + batch_size]) for a in range(0, per_rank, batch_size)]
     return [b for b in batches if len(b) >= 2]
-
 
 
 def pair_periods(dataset: PairDataset) -> np.ndarray:
