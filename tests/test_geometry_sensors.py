@@ -15,7 +15,7 @@ from lidarodom.geometry import (
     yaw_of,
 )
 from lidarodom.image import PAPER_SPEC, make_image
-from lidarodom.sensors import HDL64E, VLP16, SensorModel, get_sensor, list_sensors
+from lidarodom.sensors import HDL64E, VLP16, SensorModel, get_sensor, list_sensors, packet_sensors
 
 
 def test_inverse_and_relative_transforms():
@@ -42,13 +42,19 @@ def test_kitti_line_to_transform():
 
 
 def test_sensor_models_match_their_data_sheets():
-    assert list_sensors() == ["hdl32e", "hdl64e", "vlp16"]
+    assert list_sensors() == ["hdl32e", "hdl64e", "puck-hires", "vlp16", "vlp32c"]
     assert VLP16.n_beams == 16 and sorted(VLP16.beam_elevations_deg) == list(range(-15, 16, 2))
     assert VLP16.points_per_revolution == 28_800 and VLP16.sweep_period_s == pytest.approx(0.1)
     assert get_sensor("hdl32e").n_beams == 32
     assert HDL64E.n_beams == 64 and max(HDL64E.beam_elevations_deg) == 2.0
     assert min(HDL64E.beam_elevations_deg) == pytest.approx(-24.33)
     assert get_sensor("kitti") is HDL64E and get_sensor("HDL64") is HDL64E
+    vlp32c = get_sensor("vlp32c")
+    assert vlp32c.n_beams == 32 and (min(vlp32c.beam_elevations_deg), max(vlp32c.beam_elevations_deg)) == (-25, 15)
+    assert sorted(get_sensor("puck-hires").beam_elevations_deg)[::15] == [-10.0, 10.0]
+    # one table: the live packet formats are those of the Velodyne models, none for the HDL-64E (not decoded live)
+    assert sorted(packet_sensors()) == ["hdl32e", "puck-hires", "vlp16", "vlp32c"]
+    assert VLP16.packets.factory_bytes == (0x22,) and VLP16.packets.firings_per_packet == 24
     with pytest.raises(ValueError, match="unknown sensor"):
         get_sensor("ouster")
     with pytest.raises(ValueError):

@@ -37,6 +37,7 @@ from lidarodom.inference.predictor import Predictor
 from lidarodom.io_utils import atomic_path, save_figure
 from lidarodom.training.config import TrainConfig, load_config
 from lidarodom.training.loop import train
+from lidarodom.units import MPS_TO_KMH, RADS_TO_DEGS
 
 __all__ = ["DEMO_BASELINES", "DemoResult", "evaluate_test_drive", "plot_test_drive", "run_demo"]
 
@@ -137,7 +138,9 @@ def plot_test_drive(evaluation: EvaluationResult, *, quantity: str):
     """Prediction vs truth over the test drive like the paper's Figure 6 (speed) or 7 (yaw rate)."""
     from lidarodom.evaluate.plots import plot_time_series
 
-    col, scale, unit, name = (0, 3.6, "km/h", "speed") if quantity == "speed" else (1, 180 / np.pi, "deg/s", "yaw rate")
+    col, scale, unit, name = (
+        (0, MPS_TO_KMH, "km/h", "speed") if quantity == "speed" else (1, RADS_TO_DEGS, "deg/s", "yaw rate")
+    )
     key = "speed_kmh" if quantity == "speed" else "yaw_rate_degs"
     table, pred = evaluation.table, evaluation.predictions["network"]
     unseen = table["area"] == "B"

@@ -8,17 +8,28 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-__all__ = ["atomic_path", "atomic_write_bytes", "atomic_write_text", "save_figure"]
+__all__ = ["AtomicFile", "atomic_path", "atomic_write_bytes", "atomic_write_text", "save_figure"]
+
+
+def _temp_beside(target: Path, suffix: str | None) -> Path:
+    """A new, empty temporary file next to ``target`` (same file system, so the rename is atomic)."""
+    if target.is_dir():
+        raise IsADirectoryError(f"{target}: is a folder; give a file name")
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=suffix or target.suffix)
+    os.close(fd)
+    return Path(tmp)
 
 
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike, *, suffix: str | None = None) -> Iterator[Path]:
-    """Yield a temporary path beside ``path``; rename it onto ``path`` only if the block succeeds."""
+    """Yield a temporary path beside ``path``; rename it onto ``path`` only if the block succeeds.
+
+    For writers that take a path (``np.save``, ``torch.save``, ``savefig``); :class:`AtomicFile`
+    for a file written bit by bit.
+    """
     target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=suffix or target.suffix)
-    os.close(fd)
-    tmp_path = Path(tmp)
+    tmp_path = _temp_beside(target, suffix)
     try:
         yield tmp_path
         os.replace(tmp_path, target)
@@ -27,19 +38,56 @@ def atomic_path(path: str | os.PathLike, *, suffix: str | None = None) -> Iterat
             tmp_path.unlink()
 
 
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
+class AtomicFile:
+    """A binary file written under a temporary name and renamed onto ``path`` by :meth:`commit`.
+
+    Until then ``path`` is untouched; :meth:`discard` (or leaving a ``with`` block by an
+    exception) deletes the temporary file, so nothing half-written survives a failure.
+    """
+
+    def __init__(self, path: str | os.PathLike, *, fsync: bool = False) -> None:
+        self.path = Path(path)
+        self.fsync = fsync
+        self._tmp = _temp_beside(self.path, None)
+        self.file = open(self._tmp, "wb")  # noqa: SIM115 - closed by commit() or discard()
+
+    def write(self, data: bytes) -> int:
+        return self.file.write(data)
+
+    def commit(self) -> Path:
+        if not self.file.closed:
+            self.file.flush()
+            if self.fsync:
+                os.fsync(self.file.fileno())
+            self.file.close()
+            os.replace(self._tmp, self.path)
+        return self.path
+
+    def discard(self) -> None:
+        if not self.file.closed:
+            self.file.close()
+        self._tmp.unlink(missing_ok=True)
+
+    def __enter__(self) -> AtomicFile:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.commit()
+        else:
+            self.discard()
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes, *, fsync: bool = False) -> Path:
     """Write ``data`` to ``path`` through a temporary file and a rename; return the path."""
-    target = Path(path)
-    if target.is_dir():
-        raise IsADirectoryError(f"{target}: is a folder; give a file name")
-    with atomic_path(target) as tmp:
-        tmp.write_bytes(data)
-    return target
+    with AtomicFile(path, fsync=fsync) as fh:
+        fh.write(data)
+    return fh.path
 
 
-def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
+def atomic_write_text(path: str | os.PathLike, text: str, *, fsync: bool = False) -> Path:
     """Write ``text`` (UTF-8) to ``path`` through a temporary file and a rename; return the path."""
-    return atomic_write_bytes(path, text.encode("utf-8"))
+    return atomic_write_bytes(path, text.encode("utf-8"), fsync=fsync)
 
 
 def save_figure(fig, path: str | os.PathLike, *, dpi: int = 150) -> Path:

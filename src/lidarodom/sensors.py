@@ -12,7 +12,30 @@ from __future__ import annotations
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-__all__ = ["SensorModel", "SENSORS", "get_sensor", "list_sensors", "VLP16", "HDL32E", "HDL64E"]
+__all__ = [
+    "SENSORS",
+    "HDL32E",
+    "HDL64E",
+    "PUCK_HIRES",
+    "VLP16",
+    "VLP32C",
+    "SensorModel",
+    "VelodynePackets",
+    "get_sensor",
+    "list_sensors",
+    "packet_sensors",
+]
+
+
+class VelodynePackets(BaseModel):
+    """How a Velodyne sensor's 1206-byte data packets identify and time it (user manuals, section 9)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    factory_bytes: tuple[int, ...] = Field(description="values of the packet's byte 1205 (the model)")
+    firing_us: float = Field(gt=0, description="duration of one firing sequence")
+    firings_per_packet: int = Field(gt=0)
+    decoder_model: str = Field(description="the velodyne_decoder.Model member that decodes it")
 
 
 class SensorModel(BaseModel):
@@ -29,6 +52,7 @@ class SensorModel(BaseModel):
     range_noise_std_m: float = Field(ge=0, description="1-sigma range noise")
     mount_height_m: float = Field(description="typical height of the sensor above the road")
     range_resolution_m: float = Field(gt=0, description="distance quantum of the packet format")
+    packets: VelodynePackets | None = Field(None, description="its live packet format, if lidarodom decodes it")
 
     @field_validator("beam_elevations_deg")
     @classmethod
@@ -69,6 +93,7 @@ VLP16 = SensorModel(
     range_noise_std_m=0.03,
     mount_height_m=1.8,
     range_resolution_m=0.002,
+    packets=VelodynePackets(factory_bytes=(0x22,), firing_us=55.296, firings_per_packet=24, decoder_model="VLP16"),
 )
 
 # HDL-32E manual: 32 lasers from -30.67 to +10.67 deg (1.33 deg apart),
@@ -83,6 +108,7 @@ HDL32E = SensorModel(
     range_noise_std_m=0.02,
     mount_height_m=1.8,
     range_resolution_m=0.002,
+    packets=VelodynePackets(factory_bytes=(0x21,), firing_us=46.080, firings_per_packet=12, decoder_model="HDL32E"),
 )
 
 # HDL-64E (S2, as on the KITTI car at 1.73 m): upper block of 32 lasers from
@@ -104,12 +130,104 @@ HDL64E = SensorModel(
     range_resolution_m=0.002,
 )
 
-SENSORS: dict[str, SensorModel] = {"vlp16": VLP16, "hdl32e": HDL32E, "hdl64e": HDL64E}
-_ALIASES = {"hdl64": "hdl64e", "kitti": "hdl64e", "hdl32": "hdl32e", "vlp-16": "vlp16"}
+# VLP-32C user manual, table 9-2: 32 lasers from -25 to +15 deg, dense around the horizon;
+# 0.2 deg at 10 Hz, 200 m, +-3 cm.  Listed in firing order.
+VLP32C = SensorModel(
+    name="vlp32c",
+    beam_elevations_deg=(
+        -25.0,
+        -1.0,
+        -1.667,
+        -15.639,
+        -11.31,
+        0.0,
+        -0.667,
+        -8.843,
+        -7.254,
+        0.333,
+        -0.333,
+        -6.148,
+        -5.333,
+        1.333,
+        0.667,
+        -4.0,
+        -4.667,
+        1.667,
+        1.0,
+        -3.667,
+        -3.333,
+        3.333,
+        2.333,
+        -2.667,
+        -3.0,
+        7.0,
+        4.667,
+        -2.333,
+        -2.0,
+        15.0,
+        10.333,
+        -1.333,
+    ),
+    azimuth_resolution_deg=0.2,
+    rotation_hz=10.0,
+    min_range_m=1.0,
+    max_range_m=200.0,
+    range_noise_std_m=0.03,
+    mount_height_m=1.8,
+    range_resolution_m=0.004,
+    packets=VelodynePackets(factory_bytes=(0x28,), firing_us=55.296, firings_per_packet=12, decoder_model="VLP32C"),
+)
+
+# Puck Hi-Res user manual: the VLP-16's packets with 16 lasers from -10 to +10 deg (1.33 deg apart).
+PUCK_HIRES = SensorModel(
+    name="puck-hires",
+    beam_elevations_deg=(
+        -10.0,
+        0.67,
+        -8.67,
+        2.0,
+        -7.33,
+        3.33,
+        -6.0,
+        4.67,
+        -4.67,
+        6.0,
+        -3.33,
+        7.33,
+        -2.0,
+        8.67,
+        -0.67,
+        10.0,
+    ),
+    azimuth_resolution_deg=0.2,
+    rotation_hz=10.0,
+    min_range_m=0.5,
+    max_range_m=100.0,
+    range_noise_std_m=0.03,
+    mount_height_m=1.8,
+    range_resolution_m=0.002,
+    packets=VelodynePackets(factory_bytes=(0x24,), firing_us=55.296, firings_per_packet=24, decoder_model="PuckHiRes"),
+)
+
+# The one sensor table: the simulator, the image checks and live packet decoding read it.
+SENSORS: dict[str, SensorModel] = {s.name: s for s in (VLP16, PUCK_HIRES, VLP32C, HDL32E, HDL64E)}
+_ALIASES = {
+    "hdl64": "hdl64e",
+    "kitti": "hdl64e",
+    "hdl32": "hdl32e",
+    "vlp-16": "vlp16",
+    "vlp-32c": "vlp32c",
+    "puck-lite": "vlp16",
+}
 
 
 def list_sensors() -> list[str]:
     return sorted(SENSORS)
+
+
+def packet_sensors() -> dict[str, SensorModel]:
+    """The sensors whose live Velodyne packets lidarodom decodes, by name."""
+    return {name: s for name, s in SENSORS.items() if s.packets is not None}
 
 
 def get_sensor(name: str) -> SensorModel:

@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from lidarodom.evaluate.metrics import MPS_TO_KMH, RADS_TO_DEGS, error_stats, motion_metrics, to_report_units
+from lidarodom.evaluate.metrics import error_stats, motion_metrics, to_report_units
+from lidarodom.units import MPS_TO_KMH, RADS_TO_DEGS
 
 
 def test_error_stats_known_answer():

@@ -8,6 +8,7 @@ import typer
 from rich.markup import escape
 
 from lidarodom.cli.app import app, console, fail
+from lidarodom.units import to_kmh
 
 
 @app.command("export")
@@ -80,6 +81,6 @@ def export_command(
         )
         console.print(
             f"[green]wrote[/] {int8}  ·  int8 vs fp32 on {len(pairs)} calibration pairs: RMS "
-            f"{q['rms'][0] * 3.6:.3f} km/h ({q['rel_rms'][0]:.2%} of the label std), "
+            f"{to_kmh(q['rms'][0]):.3f} km/h ({q['rel_rms'][0]:.2%} of the label std), "
             f"{np.degrees(q['rms'][1]):.3f} deg/s ({q['rel_rms'][1]:.2%})"
         )

@@ -10,6 +10,7 @@ import typer
 from rich.table import Table
 
 from lidarodom.cli.app import app, console, fail
+from lidarodom.units import to_kmh
 
 
 @app.command("info")
@@ -66,7 +67,7 @@ def info_command(
     if ranges:
         v, w = ranges["speed_mps"], ranges["yaw_rate_rads"]
         console.print(
-            f"speed {v[0] * 3.6:.2f} … {v[1] * 3.6:.2f} km/h · yaw rate "
+            f"speed {to_kmh(v[0]):.2f} … {to_kmh(v[1]):.2f} km/h · yaw rate "
             f"{math.degrees(w[0]):.2f} … {math.degrees(w[1]):.2f} deg/s · "
             f"{info['size_bytes'] / 1e6:.1f} MB on disk"
         )

@@ -20,7 +20,8 @@ import numpy as np
 import torch
 
 from lidarodom.data.store import Store, StoreError, decode_images, open_store, valid_pairs
-from lidarodom.image import ImageSpec
+from lidarodom.image import ImageSpec, mirror_image
+from lidarodom.labels import mirror_labels
 
 __all__ = ["PairDataset", "SpecMismatchError", "check_spec", "split_by_time"]
 
@@ -160,8 +161,8 @@ class PairDataset(torch.utils.data.Dataset):
         y = self._labels[base]
         mirrored = idx >= self.n_pairs
         if mirrored.any():
-            x[mirrored] = x[mirrored][..., ::-1]
-            y[mirrored, 1] *= -1
+            x[mirrored] = mirror_image(x[mirrored])
+            y[mirrored] = mirror_labels(y[mirrored])
         return torch.from_numpy(x), torch.from_numpy(y)
 
     def __getitem__(self, i: int) -> tuple[torch.Tensor, torch.Tensor]:

@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from lidarodom.image import ImageSpec
+from lidarodom.io_utils import atomic_write_text
 
 __all__ = [
     "STORE_FORMAT",
@@ -409,12 +410,7 @@ class StoreWriter:
     def _add(self, entry: dict) -> None:
         self.index["sequences"].append({k: v for k, v in entry.items() if k != "summary"})
         self.index["updated"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
-        tmp = self.root / ".store.json.tmp"
-        with open(tmp, "w") as fh:
-            json.dump(self.index, fh, indent=1)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, self.root / "store.json")
+        atomic_write_text(self.root / "store.json", json.dumps(self.index, indent=1), fsync=True)
 
     def close(self) -> None:
         if not self._lock.closed:

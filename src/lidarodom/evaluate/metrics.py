@@ -10,6 +10,8 @@ import math
 
 import numpy as np
 
+from lidarodom.units import MPS_TO_KMH, RADS_TO_DEGS
+
 __all__ = [
     "MPS_TO_KMH",
     "RADS_TO_DEGS",
@@ -20,8 +22,6 @@ __all__ = [
     "PAPER_TRAIN_RMS",
 ]
 
-MPS_TO_KMH = 3.6
-RADS_TO_DEGS = 180.0 / math.pi
 #: The paper's results (section IV), in report units.
 PAPER_TEST_RMS = {"speed_kmh": 3.61, "yaw_rate_degs": 2.8}
 PAPER_TRAIN_RMS = {"speed_kmh": 0.92, "yaw_rate_degs": 0.94}

@@ -12,8 +12,9 @@ import os
 
 import numpy as np
 
-from lidarodom.evaluate.metrics import MPS_TO_KMH, RADS_TO_DEGS, motion_metrics, to_report_units
+from lidarodom.evaluate.metrics import motion_metrics, to_report_units
 from lidarodom.io_utils import atomic_path
+from lidarodom.units import MPS_TO_KMH, RADS_TO_DEGS
 
 __all__ = ["SPEED_BANDS_KMH", "breakdown", "write_predictions_csv"]
 

@@ -6,10 +6,6 @@ Functions return matplotlib figures and never write files; callers save them
 
 from __future__ import annotations
 
-import matplotlib
-
-matplotlib.use("Agg")  # headless: figures go to files, never to a screen
-
 import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.figure import Figure

@@ -40,8 +40,10 @@ import numpy as np
 import torch
 from torch import nn
 
-from lidarodom.image import ImageSpec, make_image
+from lidarodom.image import ImageSpec, make_image, mirror_image
 from lidarodom.inference.backends import BACKENDS, Runner, make_runner, model_device
+from lidarodom.labels import mirror_labels
+from lidarodom.units import to_kmh
 
 if TYPE_CHECKING:
     from lidarodom.data.dataset import PairDataset
@@ -51,7 +53,6 @@ __all__ = ["BACKENDS", "DEFAULT_MAX_GAP_S", "Estimate", "Predictor"]
 
 # 1.5 revolutions at 10 Hz: jitter passes, a lost scan (a 0.2 s pair, twice the trained motion) resets
 DEFAULT_MAX_GAP_S = 0.15
-_MIRRORED = np.array([1.0, -1.0])  # the mirrored world turns the other way: yaw rate negated (in SI)
 
 
 @dataclass(frozen=True)
@@ -66,7 +67,7 @@ class Estimate:
 
     @property
     def speed_kmh(self) -> float:
-        return self.speed * 3.6
+        return to_kmh(self.speed)
 
     @property
     def yaw_rate_dps(self) -> float:
@@ -287,8 +288,8 @@ class Predictor:
         """Contiguous float32 pairs -> (B, 2) float64 in SI, mirror-averaged when asked for, speed >= 0."""
         out = self._to_si(self._run(x))
         if self.mirror:
-            mirrored = self._to_si(self._run(np.ascontiguousarray(x[..., ::-1])))
-            out = 0.5 * (out + mirrored * _MIRRORED)
+            mirrored = self._to_si(self._run(mirror_image(x)))
+            out = 0.5 * (out + mirror_labels(mirrored))
         # Speed is the odometer's magnitude: never below zero.  The regression can overshoot
         # into negative values at a standstill; the nearest physical value is 0.
         out[:, 0] = np.maximum(out[:, 0], 0.0)

@@ -12,7 +12,6 @@ Decoding needs the ``pcap`` extra (velodyne-decoder).  See ``docs/realtime.md``.
 
 from lidarodom.live.packets import (
     PACKET_BYTES,
-    SENSOR_MODELS,
     PacketCounters,
     PacketGate,
     Verdict,
@@ -36,7 +35,6 @@ from lidarodom.live.replay import (
 __all__ = [
     "DEFAULT_PORT",
     "PACKET_BYTES",
-    "SENSOR_MODELS",
     "LiveEstimate",
     "LivePipeline",
     "PacketCounters",

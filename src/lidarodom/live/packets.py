@@ -26,20 +26,15 @@ import struct
 from collections import deque
 from dataclasses import asdict, dataclass, field
 
-__all__ = ["PACKET_BYTES", "SENSOR_MODELS", "PacketCounters", "PacketGate", "Verdict", "packet_stamp_us"]
+from lidarodom.sensors import packet_sensors
+
+__all__ = ["PACKET_BYTES", "PacketCounters", "PacketGate", "Verdict", "packet_stamp_us"]
 
 PACKET_BYTES = 1206
 BLOCKS = 12
 BLOCK_BYTES = 100
 BLOCK_FLAG = b"\xff\xee"
 HOUR_US = 3_600_000_000
-# factory byte 2 (manual 9.3.1.6): the sensor model; name -> (byte values, firing sequence [us], firings/packet)
-SENSOR_MODELS: dict[str, tuple[tuple[int, ...], float, int]] = {
-    "vlp16": ((0x22,), 55.296, 24),  # VLP-16 and Puck LITE
-    "puck-hires": ((0x24,), 55.296, 24),
-    "hdl32e": ((0x21,), 46.080, 12),
-    "vlp32c": ((0x28,), 55.296, 12),
-}
 RETURN_MODES = {0x37: 1, 0x38: 1, 0x39: 2}  # strongest, last, dual (dual sends each firing twice)
 _STAMP = struct.Struct("<I")
 
@@ -101,11 +96,12 @@ class PacketGate:
     """Validates datagrams and keeps them in timestamp order (see the module docstring)."""
 
     def __init__(self, sensor: str = "vlp16", *, restart_after_s: float = 1.0, history: int = 64) -> None:
-        try:
-            self.models, firing_us, firings = SENSOR_MODELS[sensor]
-        except KeyError:
-            raise ValueError(f"unknown sensor {sensor!r}; known: {', '.join(SENSOR_MODELS)}") from None
-        self.single_return_period_us = firing_us * firings
+        known = packet_sensors()
+        if sensor not in known:
+            raise ValueError(f"unknown sensor {sensor!r}; known: {', '.join(known)}")
+        packets = known[sensor].packets
+        self.models = packets.factory_bytes  # factory byte 2 (manual 9.3.1.6): the sensor model
+        self.single_return_period_us = packets.firing_us * packets.firings_per_packet
         self.restart_after_us = restart_after_s * 1e6
         self.counters = PacketCounters()
         self._recent: deque[tuple[int, bytes]] = deque(maxlen=history)

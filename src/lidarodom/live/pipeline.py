@@ -24,12 +24,11 @@ import numpy as np
 from lidarodom.inference.predictor import Estimate, Predictor
 from lidarodom.live.packets import PacketCounters, PacketGate, Verdict
 from lidarodom.optional import require
+from lidarodom.sensors import get_sensor, packet_sensors
 
 __all__ = ["LiveEstimate", "LivePipeline", "ScanCounters", "estimate_record", "require_decoder", "run_live"]
 
 log = logging.getLogger(__name__)
-
-_DECODER_MODELS = {"vlp16": "VLP16", "puck-hires": "PuckHiRes", "hdl32e": "HDL32E", "vlp32c": "VLP32C"}
 
 
 def require_decoder():
@@ -86,8 +85,8 @@ class LivePipeline:
         """``cut_angle_deg``: the Velodyne azimuth where revolutions are cut (None: where the stream
         started); the simulator's pcaps need ``lidarodom.sim.pcap.DECODER_CUT_ANGLE_DEG`` (178)."""
         self._vd = require_decoder()
-        if sensor not in _DECODER_MODELS:
-            raise ValueError(f"unknown sensor {sensor!r}; known: {', '.join(_DECODER_MODELS)}")
+        if sensor not in packet_sensors():
+            raise ValueError(f"unknown sensor {sensor!r}; known: {', '.join(packet_sensors())}")
         self.predictor, self.sensor = predictor, sensor
         self.max_lost_fraction = float(max_lost_fraction)
         self.cut_angle_deg = None if cut_angle_deg is None else float(cut_angle_deg) % 360.0
@@ -102,7 +101,7 @@ class LivePipeline:
         return self.gate.counters
 
     def _new_decoder(self) -> None:
-        config = self._vd.Config(model=getattr(self._vd.Model, _DECODER_MODELS[self.sensor]))
+        config = self._vd.Config(model=getattr(self._vd.Model, get_sensor(self.sensor).packets.decoder_model))
         if self.cut_angle_deg is not None:
             config.cut_angle = self.cut_angle_deg
         self._decoder = self._vd.StreamDecoder(config)

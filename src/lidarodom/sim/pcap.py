@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lidarodom.io_utils import AtomicFile
 from lidarodom.sim.lidar import VLP16_SEQUENCE_DT_S, LidarSweep
 
 __all__ = [
@@ -115,8 +116,8 @@ class Vlp16PcapWriter:
 
     def __init__(self, path: str | os.PathLike) -> None:
         self.path = Path(path)
-        self._tmp = self.path.with_name(self.path.name + ".tmp")
-        self._fh = open(self._tmp, "wb")  # noqa: SIM115 - written packet by packet, closed in close()
+        self._out = AtomicFile(self.path)  # renamed onto path by close()
+        self._fh = self._out.file
         self._fh.write(struct.pack("<IHHiIII", 0xA1B2C3D4, 2, 4, 0, 0, 65535, 1))
         self.n_packets = 0
 
@@ -149,9 +150,11 @@ class Vlp16PcapWriter:
         self.write_packets(payloads, first)
 
     def close(self) -> None:
-        if not self._fh.closed:
-            self._fh.close()
-            os.replace(self._tmp, self.path)
+        self._out.commit()
+
+    def discard(self) -> None:
+        """Give up: the temporary file goes, ``path`` is left as it was."""
+        self._out.discard()
 
 
 def write_vlp16_pcap(path: str | os.PathLike, sweeps: Iterable[LidarSweep]) -> int:

@@ -7,7 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
+from lidarodom.io_utils import save_figure
 from lidarodom.sim.simulate import Simulation
+from lidarodom.units import to_kmh
 
 __all__ = ["write_preview"]
 
@@ -56,7 +58,7 @@ def _draw_scan(ax, frame) -> None:
     ax.set_aspect("equal")
     ax.set_title(
         f"scan {frame.sequence}/{frame.index:06d} (area {frame.area}), {len(pts)} points; "
-        f"{frame.speed * 3.6:.0f} km/h, {np.degrees(frame.yaw_rate):+.0f} deg/s",
+        f"{to_kmh(frame.speed):.0f} km/h, {np.degrees(frame.yaw_rate):+.0f} deg/s",
         fontsize=8,
     )
     ax.set_xlabel("x forward [m]")
@@ -66,9 +68,6 @@ def _draw_scan(ax, frame) -> None:
 
 def write_preview(sim: Simulation, path: str | os.PathLike, frame_index: int | None = None) -> Path:
     """Map of the town with the routes + bird's-eye view of one scan of the first drive."""
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     path = Path(path)
@@ -84,8 +83,4 @@ def write_preview(sim: Simulation, path: str | os.PathLike, frame_index: int | N
     sc = _draw_scan(ax_scan, frame)
     fig.colorbar(sc, ax=ax_scan, label="z [m] (sensor frame)", shrink=0.8)
     fig.tight_layout()
-    tmp = path.with_name(path.name + ".tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    os.replace(tmp, path)
-    return path
+    return save_figure(fig, path, dpi=110)

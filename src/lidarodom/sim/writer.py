@@ -31,8 +31,10 @@ from pathlib import Path
 import numpy as np
 
 from lidarodom.geometry import invert_transforms, kitti_line_to_transform
+from lidarodom.io_utils import atomic_write_text
 from lidarodom.sim.simulate import Drive, SimFrame, Simulation
 from lidarodom.sources.kitti import write_kitti_bin
+from lidarodom.units import to_kmh
 
 __all__ = ["KITTI_P_04_10", "KITTI_TR_04_10", "drive_fingerprint", "drive_summary", "write_kitti_dataset"]
 
@@ -53,9 +55,7 @@ KITTI_P_04_10 = {
 
 
 def _write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    atomic_write_text(path, text)
 
 
 def tr_matrix() -> np.ndarray:
@@ -79,7 +79,7 @@ def drive_summary(drive: Drive) -> dict:
         "n_frames": int(drive.config.n_frames),
         "duration_s": round(float(drive.frame_times[-1] - drive.frame_times[0] + 0.1), 3),
         "distance_km": round(drive.distance_m / 1000.0, 4),
-        "speed_kmh_range": [round(float(st["speed"].min() * 3.6), 2), round(float(st["speed"].max() * 3.6), 2)],
+        "speed_kmh_range": [round(float(to_kmh(st["speed"].min())), 2), round(float(to_kmh(st["speed"].max())), 2)],
         "yaw_rate_degs_range": [
             round(float(np.degrees(st["yaw_rate"].min())), 2),
             round(float(np.degrees(st["yaw_rate"].max())), 2),

@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lidarodom.io_utils import atomic_write_bytes
 from lidarodom.sources.base import Sequence, SourceError, TransitionLabels, check_times
 from lidarodom.sources.streams import read_gt_csv
 
@@ -65,9 +66,7 @@ def write_kitti_bin(path: str | os.PathLike, points: np.ndarray) -> None:
     if pts.ndim != 2 or pts.shape[1] != 4:
         raise ValueError(f"{path}: expected points of shape (N, 4), got {pts.shape}")
     path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    pts.tofile(tmp)
-    os.replace(tmp, path)
+    atomic_write_bytes(path, pts.tobytes())
 
 
 def read_kitti_calib(path: str | os.PathLike) -> dict[str, np.ndarray]:

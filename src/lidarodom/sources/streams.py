@@ -26,12 +26,21 @@ from pathlib import Path
 import numpy as np
 
 from lidarodom.sources.base import SourceError, TransitionLabels, check_times
+from lidarodom.units import MPS_TO_KMH
 
 __all__ = ["GroundTruthStream", "read_gt_csv"]
 
 _TIME_NAMES = {"t", "time", "timestamp", "stamp"}
 _UNIT_FACTORS = {
-    "speed": {"": 1.0, "mps": 1.0, "ms": 1.0, "m/s": 1.0, "kmh": 1 / 3.6, "km/h": 1 / 3.6, "kph": 1 / 3.6},
+    "speed": {
+        "": 1.0,
+        "mps": 1.0,
+        "ms": 1.0,
+        "m/s": 1.0,
+        "kmh": 1 / MPS_TO_KMH,
+        "km/h": 1 / MPS_TO_KMH,
+        "kph": 1 / MPS_TO_KMH,
+    },
     "yaw_rate": {"": 1.0, "rads": 1.0, "rad/s": 1.0, "degs": np.pi / 180, "deg/s": np.pi / 180},
     "t": {"": 1.0, "s": 1.0},
 }
