@@ -184,7 +184,7 @@ def measure_kiss_icp(scans: list[np.ndarray], rounds: int, *, priority: int | No
         return None
     out = Timings()
     for _ in range(rounds):
-        config = KISSConfig()  # as lidarodom.evaluate.baselines.kiss_icp_motion configures it
+        config = KISSConfig()  # as lidarodom.evaluation.baselines.kiss_icp_motion configures it
         config.data.max_range, config.data.min_range, config.data.deskew = 100.0, 1.0, False
         config.mapping.voxel_size = 1.0  # KISS-ICP's rule: max_range / 100
         config.registration.max_num_threads = 1

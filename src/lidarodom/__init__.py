@@ -43,7 +43,7 @@ _EXPORTS = {
     "load_checkpoint": "lidarodom.models.checkpoint",
     "Predictor": "lidarodom.inference.predictor",
     # evaluation
-    "evaluate": "lidarodom.evaluate.run",
+    "evaluate": "lidarodom.evaluation.run",
 }
 __all__ = ["__version__", *sorted(_EXPORTS)]
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

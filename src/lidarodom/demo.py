@@ -12,7 +12,7 @@ cores) and writes, under ``out_dir``::
     yaw_rate.png    the same for the yaw rate (paper Figure 7)
     report.md       a short report; metrics.json the numbers (km/h, deg/s)
 
-The test figures are those of :func:`lidarodom.evaluate.evaluate`, so the demo and
+The test figures are those of :func:`lidarodom.evaluation.evaluate`, so the demo and
 ``lidarodom evaluate`` report the same numbers for the same checkpoint.
 """
 
@@ -31,8 +31,8 @@ import numpy as np
 
 from lidarodom.data.dataset import PairDataset
 from lidarodom.data.store import open_store
-from lidarodom.evaluate import EvaluationResult, evaluate
-from lidarodom.evaluate.metrics import PAPER_TEST_RMS, PAPER_TRAIN_RMS, motion_metrics, to_report_units
+from lidarodom.evaluation import EvaluationResult, evaluate
+from lidarodom.evaluation.metrics import PAPER_TEST_RMS, PAPER_TRAIN_RMS, motion_metrics, to_report_units
 from lidarodom.inference.predictor import Predictor
 from lidarodom.io_utils import atomic_path, save_figure
 from lidarodom.training.config import TrainConfig, load_config
@@ -136,7 +136,7 @@ def _training_rms(checkpoint: Path, store, max_pairs: int = 1500) -> dict:
 
 def plot_test_drive(evaluation: EvaluationResult, *, quantity: str):
     """Prediction vs truth over the test drive like the paper's Figure 6 (speed) or 7 (yaw rate)."""
-    from lidarodom.evaluate.plots import plot_time_series
+    from lidarodom.evaluation.plots import plot_time_series
 
     col, scale, unit, name = (
         (0, MPS_TO_KMH, "km/h", "speed") if quantity == "speed" else (1, RADS_TO_DEGS, "deg/s", "yaw rate")

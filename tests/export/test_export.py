@@ -41,7 +41,7 @@ def paper():
 
 @pytest.mark.parametrize("beta", [0.75, 0.5])
 def test_exportable_lrn_equals_the_training_lrn(beta):
-    x = torch.rand(2, 32, 4, 9) * 30
+    x = torch.rand(2, 32, 4, 9, generator=torch.Generator().manual_seed(0)) * 30
     ref = LocalResponseNorm(size=5, alpha=1e-2, beta=beta, k=2.0)(x)
     np.testing.assert_allclose(ExportableLRN(5, 1e-2, beta, 2.0, 32)(x), ref, rtol=2e-6)
     np.testing.assert_allclose(ref, torch.nn.LocalResponseNorm(5, 1e-2, beta, 2.0)(x), rtol=2e-6)

@@ -59,6 +59,10 @@ def trained_drive(tmp_path_factory):
             "run.seed": 0,
             "run.device": "cpu",
             "run.eval_mirror": False,
+            # the plain loop: the default recipe's augmentations need more than this tiny budget
+            "data.rotation_columns": 0,
+            "data.stop_prob": 0.0,
+            "data.scale_prob": 0.0,
         }
     )
     train(root / "store", root / "run", config)

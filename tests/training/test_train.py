@@ -28,7 +28,17 @@ SMALL = {"width": 8, "fc": 32, "dropout": 0.1}
 
 def _config(**over) -> TrainConfig:
     cfg = TrainConfig().with_overrides(
-        **{"model.kwargs": SMALL, "data.batch_size": 32, "optim.epochs": 2, "optim.lr": 3e-3, "run.threads": 1}
+        **{
+            "model.kwargs": SMALL,
+            "data.batch_size": 32,
+            "optim.epochs": 2,
+            "optim.lr": 3e-3,
+            "run.threads": 1,
+            "run.precision": "fp32",
+            "data.rotation_columns": 0,
+            "data.stop_prob": 0.0,
+            "data.scale_prob": 0.0,
+        }
     )
     return cfg.with_overrides(**over)
 
@@ -148,7 +158,8 @@ def test_ddp_two_processes_gloo(store, tmp_path):
         "--master_port",
         str(_free_port()),
         "-m",
-        "lidarodom.training.loop",
+        "lidarodom",
+        "train",
         str(store.root),
         "--out",
         str(tmp_path / "ddp"),

@@ -71,7 +71,7 @@ class DemoProgress:
 
 
 def _table(result) -> Table:
-    from lidarodom.evaluate.metrics import PAPER_TEST_RMS, PAPER_TRAIN_RMS
+    from lidarodom.evaluation.metrics import PAPER_TEST_RMS, PAPER_TRAIN_RMS
 
     table = Table(title="RMS error: this demo (simulated) beside the paper (real data)")
     for col in ("", "speed [km/h]", "yaw rate [deg/s]"):

@@ -30,8 +30,8 @@ def evaluate_command(
 
         lidarodom evaluate runs/demo/best.pt demo_out/store --out report --baseline kiss-icp,kiss-icp-fov,constant,zero
     """
-    from lidarodom.evaluate import evaluate
-    from lidarodom.evaluate.report import headline_rows
+    from lidarodom.evaluation import evaluate
+    from lidarodom.evaluation.report import headline_rows
     from lidarodom.models.checkpoint import CheckpointError
 
     names = [b.strip() for b in baseline.split(",") if b.strip()]

@@ -86,12 +86,13 @@ def train_command(
     store: Path = typer.Argument(..., help="A store made by `lidarodom build`."),
     out: Path = typer.Option(..., "--out", "-o", help="Run folder: config.json, metrics.jsonl, best.pt, last.pt."),
     config: str = typer.Option("default", "--config", "-c", help="Recipe name (default, paper) or a .toml/.json file."),
-    model: str = typer.Option(None, help="Model name (paper, odonet); overrides the recipe."),
-    epochs: int = typer.Option(None, help="Number of epochs; overrides the recipe."),
-    batch_size: int = typer.Option(None, help="Batch size per process; overrides the recipe."),
+    overrides: list[str] = typer.Option(
+        [], "--set", "-s", help="Override any recipe field, KEY=VALUE (TOML value); repeatable: --set optim.lr=1e-3"
+    ),
+    model: str = typer.Option(None, help="Model name (paper, odonet); short for --set model.name=NAME."),
+    epochs: int = typer.Option(None, help="Number of epochs; short for --set optim.epochs=N."),
     time_budget: float = typer.Option(None, help="Stop after this many seconds of training (schedule fits it)."),
     device: str = typer.Option("auto", help="auto, cpu or cuda."),
-    seed: int = typer.Option(None, help="Random seed; overrides the recipe."),
     resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from its last.pt."),
     stop_after_epochs: int = typer.Option(None, hidden=True, help="End after so many epochs (resumable)."),
 ) -> None:
@@ -101,31 +102,28 @@ def train_command(
 
         lidarodom train store --out runs/default --epochs 8
 
+        lidarodom train store --out runs/small --set model.kwargs.width=8 --set optim.lr=1e-3 --set run.seed=1
+
         lidarodom train store --out runs/paper --config paper --epochs 20
 
-        torchrun --nproc_per_node 2 -m lidarodom.training.loop store --out runs/ddp
+        torchrun --nproc_per_node 2 -m lidarodom train store --out runs/ddp
     """
     from lidarodom.data.store import StoreError
     from lidarodom.models import ModelError
-    from lidarodom.training.config import load_config
+    from lidarodom.training.config import load_config, parse_overrides
     from lidarodom.training.loop import TrainError, train
 
     if device not in ("auto", "cpu", "cuda"):
         raise fail(f"--device must be auto, cpu or cuda, not {device!r}")
     try:
-        cfg = load_config(config)
-        if model and model != cfg.model.name:
-            cfg = cfg.with_overrides(**{"model.name": model, "model.kwargs": {}})
-        cfg = cfg.with_overrides(
-            **{
-                "optim.epochs": epochs,
-                "data.batch_size": batch_size,
-                "run.device": device,
-                "optim.time_budget_s": time_budget,
-                "run.seed": seed,
-                "run.stop_after_epochs": stop_after_epochs,
-            }
-        )
+        shortcuts = {
+            "model.name": model,
+            "optim.epochs": epochs,
+            "run.device": device,
+            "optim.time_budget_s": time_budget,
+            "run.stop_after_epochs": stop_after_epochs,
+        }
+        cfg = load_config(config).with_overrides(**{**shortcuts, **parse_overrides(overrides)})
     except (OSError, ValueError) as exc:
         raise fail(f"config: {exc}") from None
     is_main = int(os.environ.get("RANK", "0")) == 0

@@ -22,6 +22,7 @@ __all__ = [
     "RunConfig",
     "TrainConfig",
     "load_config",
+    "parse_overrides",
     "RECIPES_DIR",
     "list_recipes",
     "recipe_path",
@@ -44,13 +45,13 @@ class DataConfig(BaseModel):
     mirror: bool = Field(True, description="add the mirrored pair of every training pair (paper section III)")
     column_shift: int = Field(0, ge=0, description="random roll of each sector by up to this many columns")
     rotation_columns: int = Field(
-        0, ge=0, description="synthesise extra yaw by shifting the image at t by up to this many columns (0 = off)"
+        3, ge=0, description="synthesise extra yaw by shifting the image at t by up to this many columns (0 = off)"
     )
     rotation_prob: float = Field(0.5, ge=0, le=1, description="share of training pairs given extra yaw")
-    stop_prob: float = Field(0.0, ge=0, le=1, description="share of training pairs turned into a standstill")
+    stop_prob: float = Field(0.1, ge=0, le=1, description="share of training pairs turned into a standstill")
     stop_noise: float = Field(0.002, ge=0, description="noise added to the copied image of a standstill")
     reverse_prob: float = Field(0.0, ge=0, le=1, description="share of training pairs played backwards")
-    scale_prob: float = Field(0.0, ge=0, le=1, description="share of training pairs in a world scaled by s")
+    scale_prob: float = Field(0.7, ge=0, le=1, description="share of training pairs in a world scaled by s")
     scale_range: tuple[float, float] = Field((0.7, 1.4), description="s is log-uniform in this range")
     open_land_prob: float = Field(0.0, ge=0, le=1, description="share of training pairs with a block of open land")
     open_land_share: tuple[float, float] = Field((0.1, 0.5), description="the block's share of the columns")
@@ -64,7 +65,10 @@ class ModelConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid", protected_namespaces=())
     name: str = "odonet"
-    kwargs: dict[str, Any] = Field({}, description="constructor arguments; input_shape comes from the store's spec")
+    kwargs: dict[str, Any] = Field(
+        {"width": 16, "fc": 512, "dropout": 0.3, "diff_channel": True, "extra_pool": True},
+        description="constructor arguments; input_shape comes from the store's spec",
+    )
 
 
 class OptimConfig(BaseModel):
@@ -77,7 +81,7 @@ class OptimConfig(BaseModel):
     schedule: Literal["constant", "onecycle", "cosine"] = "onecycle"
     warmup_fraction: float = Field(0.25, ge=0, lt=1, description="one-cycle: share of training spent warming up")
     final_lr_fraction: float = Field(1e-3, gt=0, description="lr at the end, as a fraction of the peak")
-    epochs: int = Field(10, gt=0)
+    epochs: int = Field(60, gt=0)
     time_budget_s: float | None = Field(
         None, gt=0, description="stop after this much training time; the schedule then runs on elapsed time"
     )
@@ -121,16 +125,45 @@ class TrainConfig(BaseModel):
         return self
 
     def with_overrides(self, **dotted: Any) -> TrainConfig:
-        """A copy with ``{"optim.epochs": 3, "model.name": "paper"}``-style overrides (None = keep)."""
+        """A copy with ``{"optim.epochs": 3, "model.kwargs.width": 8}``-style overrides (None = keep).
+
+        Changing ``model.name`` alone drops the old model's ``kwargs`` (another network's
+        constructor arguments would not fit), unless ``model.kwargs`` is given too.
+        """
         tree = self.model_dump()
+        dotted = {k: v for k, v in dotted.items() if v is not None}
+        if dotted.get("model.name", tree["model"]["name"]) != tree["model"]["name"]:
+            tree["model"]["kwargs"] = {}
         for key, value in dotted.items():
-            if value is None:
-                continue
-            section, _, field = key.partition(".")
-            if section not in tree or not field:
+            *parents, leaf = key.split(".")
+            node = tree
+            for part in parents:
+                if not isinstance(node.get(part), dict):
+                    raise ValueError(f"unknown config key {key!r}")
+                node = node[part]
+            if not parents or (leaf not in node and parents != ["model", "kwargs"]):
                 raise ValueError(f"unknown config key {key!r}")
-            tree[section][field] = value
+            node[leaf] = value
         return TrainConfig(**tree)
+
+
+def parse_overrides(assignments: list[str] | tuple[str, ...]) -> dict[str, Any]:
+    """``["optim.lr=1e-3", "model.name=paper", "data.scale_range=[0.8, 1.2]"]`` -> dotted overrides.
+
+    Values are read as TOML (numbers, booleans, ``[lists]``, quoted strings); anything
+    that is not valid TOML is taken as a plain string.
+    """
+    out: dict[str, Any] = {}
+    for item in assignments:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ValueError(f"--set {item!r}: expected KEY=VALUE, e.g. optim.lr=1e-3")
+        try:
+            out[key] = tomllib.loads(f"v = {text.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            out[key] = text.strip()
+    return out
 
 
 def list_recipes() -> list[str]:

@@ -8,8 +8,7 @@ The run is deterministic given its seed and thread count: batch order, augmentat
 and dropout are seeded per epoch (and rank), so a run killed after epoch k and
 resumed from ``last.pt`` continues exactly as an uninterrupted one.  Under
 torchrun each rank trains on a disjoint shard of every epoch and rank 0 alone
-validates and writes files.  Run as ``torchrun --nproc_per_node N -m lidarodom.training.loop
-STORE --out RUN`` (the arguments of ``lidarodom train``).
+validates and writes files.  Run as ``torchrun --nproc_per_node N -m lidarodom train STORE --out RUN``.
 """
 
 from __future__ import annotations
@@ -31,7 +30,7 @@ import torch.nn.functional as F
 
 from lidarodom.data.dataset import PairDataset, check_spec
 from lidarodom.data.store import Store, open_store
-from lidarodom.evaluate.metrics import motion_metrics, to_report_units
+from lidarodom.evaluation.metrics import motion_metrics, to_report_units
 from lidarodom.inference.predictor import Predictor
 from lidarodom.io_utils import atomic_path
 from lidarodom.models import create_model
@@ -476,11 +475,3 @@ def _epochs(loop: _Loop, state: TrainState, store: Store, norm, kwargs, run_dir:
         if cfg.run.stop_after_epochs and done_here >= cfg.run.stop_after_epochs and state.epoch < cfg.optim.epochs:
             return "stop_after_epochs", rows
     return "completed", rows
-
-
-if __name__ == "__main__":  # torchrun --nproc_per_node N -m lidarodom.training.loop STORE --out RUN ...
-    import sys
-
-    from lidarodom.cli import app
-
-    app(["train", *sys.argv[1:]])

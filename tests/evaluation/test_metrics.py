@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from lidarodom.evaluate.metrics import error_stats, motion_metrics, to_report_units
+from lidarodom.evaluation.metrics import error_stats, motion_metrics, to_report_units
 from lidarodom.units import MPS_TO_KMH, RADS_TO_DEGS
 
 

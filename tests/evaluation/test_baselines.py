@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from _shared import polar_points
-from lidarodom.evaluate.baselines import constant_velocity, kiss_icp_motion, zero_motion
+from lidarodom.evaluation.baselines import constant_velocity, kiss_icp_motion, zero_motion
 from lidarodom.image import PAPER_SPEC, field_of_view_mask, make_image
 from lidarodom.sources.kitti import read_kitti_bin
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from lidarodom.evaluate.trajectory import dead_reckon, endpoint_error, path_lengths, segment_drift
+from lidarodom.evaluation.trajectory import dead_reckon, endpoint_error, path_lengths, segment_drift
 from lidarodom.geometry import transform_from_xy_yaw
 from lidarodom.labels import motion_from_poses
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lidarodom.evaluate.plots import plot_error_histograms, plot_scatter, plot_time_series, plot_trajectories
+from lidarodom.evaluation.plots import plot_error_histograms, plot_scatter, plot_time_series, plot_trajectories
 from lidarodom.io_utils import save_figure
 from lidarodom.units import MPS_TO_KMH, RADS_TO_DEGS
 

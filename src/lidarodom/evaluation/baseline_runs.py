@@ -12,7 +12,7 @@ from collections.abc import Callable
 import numpy as np
 
 from lidarodom.data.store import Store
-from lidarodom.evaluate.baselines import constant_velocity, kiss_icp_motion, zero_motion
+from lidarodom.evaluation.baselines import constant_velocity, kiss_icp_motion, zero_motion
 from lidarodom.image import ImageSpec
 from lidarodom.sources import open_source
 

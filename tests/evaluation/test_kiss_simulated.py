@@ -50,7 +50,7 @@ def test_the_simulated_window_is_a_straight_drive_at_constant_speed(straight_dri
 
 def test_kiss_icp_on_a_simulated_straight_drive_recovers_the_speed_within_1_kmh(straight_drive):
     pytest.importorskip("kiss_icp", reason="kiss-icp not installed (pip install 'lidarodom[baseline]')")
-    from lidarodom.evaluate.baselines import kiss_icp_motion
+    from lidarodom.evaluation.baselines import kiss_icp_motion
 
     sim, scans = straight_drive
     drive = sim.drives[0]

@@ -12,7 +12,7 @@ import os
 
 import numpy as np
 
-from lidarodom.evaluate.metrics import motion_metrics, to_report_units
+from lidarodom.evaluation.metrics import motion_metrics, to_report_units
 from lidarodom.io_utils import atomic_path
 from lidarodom.units import MPS_TO_KMH, RADS_TO_DEGS
 

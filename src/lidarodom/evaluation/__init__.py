@@ -3,9 +3,9 @@
 from lidarodom._lazy import lazy_exports
 
 _EXPORTS = {
-    "EvaluationResult": "lidarodom.evaluate.run",
-    "evaluate": "lidarodom.evaluate.run",
-    "open_or_build_store": "lidarodom.evaluate.run",
+    "EvaluationResult": "lidarodom.evaluation.run",
+    "evaluate": "lidarodom.evaluation.run",
+    "open_or_build_store": "lidarodom.evaluation.run",
 }
 __all__ = sorted(_EXPORTS)
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from lidarodom.data.build import build_store
-from lidarodom.evaluate import evaluate
+from lidarodom.evaluation import evaluate
 from lidarodom.image import PAPER_SPEC
 from lidarodom.models import create_model
 from lidarodom.models.checkpoint import Checkpoint, save_checkpoint

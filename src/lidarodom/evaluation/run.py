@@ -23,12 +23,12 @@ import numpy as np
 
 from lidarodom.data.dataset import PairDataset, check_spec
 from lidarodom.data.store import Store, open_store
-from lidarodom.evaluate import figures
-from lidarodom.evaluate.baseline_runs import run_baselines
-from lidarodom.evaluate.metrics import PAPER_TEST_RMS
-from lidarodom.evaluate.report import write_reports
-from lidarodom.evaluate.table import breakdown, write_predictions_csv
-from lidarodom.evaluate.trajectory import dead_reckon, endpoint_error, segment_drift
+from lidarodom.evaluation import figures
+from lidarodom.evaluation.baseline_runs import run_baselines
+from lidarodom.evaluation.metrics import PAPER_TEST_RMS
+from lidarodom.evaluation.report import write_reports
+from lidarodom.evaluation.table import breakdown, write_predictions_csv
+from lidarodom.evaluation.trajectory import dead_reckon, endpoint_error, segment_drift
 from lidarodom.inference.predictor import Predictor
 from lidarodom.io_utils import atomic_path
 from lidarodom.models.checkpoint import load_checkpoint

@@ -1,0 +1,56 @@
+"""Training configuration: one source of truth for the defaults, generic overrides."""
+
+from __future__ import annotations
+
+import pytest
+
+from lidarodom.training.config import TrainConfig, list_recipes, load_config, parse_overrides
+
+
+def test_the_python_defaults_are_the_default_recipe():
+    assert load_config("default") == TrainConfig()
+    assert {"default", "paper"} <= set(list_recipes())
+
+
+def test_recipes_ship_inside_the_package():
+    from lidarodom.training import config
+
+    assert config.RECIPES_DIR.parent == __import__("pathlib").Path(config.__file__).parent
+
+
+def test_set_parses_toml_values_and_reaches_any_field():
+    overrides = parse_overrides(
+        [
+            "optim.lr=1e-3",
+            "data.scale_range=[0.8, 1.2]",
+            "run.precision=fp32",
+            "model.kwargs.width=8",
+            "data.mirror=false",
+        ]
+    )
+    assert overrides == {
+        "optim.lr": 1e-3,
+        "data.scale_range": [0.8, 1.2],
+        "run.precision": "fp32",
+        "model.kwargs.width": 8,
+        "data.mirror": False,
+    }
+    cfg = TrainConfig().with_overrides(**overrides)
+    assert cfg.optim.lr == 1e-3 and cfg.data.scale_range == (0.8, 1.2) and not cfg.data.mirror
+    assert cfg.model.kwargs["width"] == 8 and cfg.model.kwargs["fc"] == 512  # the other kwargs kept
+
+
+def test_a_new_model_name_drops_the_old_models_kwargs():
+    cfg = TrainConfig().with_overrides(**{"model.name": "paper"})
+    assert cfg.model.name == "paper" and cfg.model.kwargs == {}
+
+
+@pytest.mark.parametrize("bad", ["optim.lrr=1", "nosection=1", "optim=3", "data.mirror.x=1"])
+def test_unknown_keys_are_refused(bad):
+    with pytest.raises(ValueError, match="unknown config key|extra|validation"):
+        TrainConfig().with_overrides(**parse_overrides([bad]))
+
+
+def test_set_without_a_value_is_refused():
+    with pytest.raises(ValueError, match="KEY=VALUE"):
+        parse_overrides(["optim.lr"])
