@@ -12,6 +12,7 @@ $(STAMP): pyproject.toml
 	# The CPU wheel of this exact version is already on these machines; any
 	# other torch spec would download a multi-GB CUDA build.
 	$(PY) -m pip install --quiet torch==2.13.0
+	$(PY) -m pip install --quiet "setuptools>=68" wheel
 	$(PY) -m pip install --quiet -e ".[dev,sim,baseline,pcap,ros,pcd,onnx]"
 	touch $(STAMP)
 
@@ -22,7 +23,9 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check src tests benchmarks
 	$(VENV)/bin/ruff format --check src tests benchmarks
 
+# Lint, the built wheel installed in a fresh venv outside the checkout (.ci/wheel_smoke.sh), the suite.
 test: lint
+	bash .ci/wheel_smoke.sh $(PY)
 	$(PY) -m pytest -q
 
 bench: $(STAMP)

@@ -1,4 +1,4 @@
-"""Labels from poses and from sampled streams (SPEC.md, 'Network input and labels')."""
+"""Labels from poses and from sampled streams (docs/conventions.md, 'Labels')."""
 
 from __future__ import annotations
 

@@ -143,7 +143,7 @@ def plot_test_drive(evaluation: EvaluationResult, *, quantity: str):
     )
     key = "speed_kmh" if quantity == "speed" else "yaw_rate_degs"
     table, pred = evaluation.table, evaluation.predictions["network"]
-    unseen = table["area"] == "B"
+    unseen = table["unseen"]
     return plot_time_series(
         table["t"] - table["t"][0],
         table["truth"][:, col] * scale,

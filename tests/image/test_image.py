@@ -1,4 +1,4 @@
-"""Known answers and properties of the data image (SPEC.md, 'The data image')."""
+"""Known answers and properties of the data image (docs/conventions.md, 'The data image')."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The model registry, the paper's network (SPEC.md) and our OdoNet."""
+"""The model registry, the paper's network (docs/conventions.md) and our OdoNet."""
 
 from __future__ import annotations
 

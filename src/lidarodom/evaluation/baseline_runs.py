@@ -7,7 +7,7 @@ again from the source recorded in each stored sequence's provenance.
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 import numpy as np
 
@@ -21,8 +21,9 @@ __all__ = ["run_baselines"]
 log = logging.getLogger(__name__)
 
 
-def _scans_of(store: Store, name: str) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
-    """Raw scans, times and frame numbers of stored sequence ``name``, re-read from its source."""
+def _scans_of(store: Store, name: str) -> tuple[Iterator[np.ndarray], np.ndarray, np.ndarray]:
+    """Raw scans (streamed: one in memory at a time), times and frame numbers of stored sequence
+    ``name``, re-read from its source."""
     stored = store.sequence(name)
     path, fmt = stored.entry.get("path"), stored.entry.get("format")
     if not path or not fmt:
@@ -33,7 +34,10 @@ def _scans_of(store: Store, name: str) -> tuple[list[np.ndarray], np.ndarray, np
     source = matches[0]
     index_of = {int(f): i for i, f in enumerate(source.frame_numbers)}
     frames = np.asarray(stored.frames)
-    scans = [source.read_points(index_of[int(f)]) for f in frames]
+    missing = [int(f) for f in frames if int(f) not in index_of]
+    if missing:
+        raise ValueError(f"{path}: sequence {stored.name!r} lacks frames {missing[:5]} of the store; rebuild it")
+    scans = (source.read_points(index_of[int(f)]) for f in frames)
     return scans, np.asarray(stored.times), frames
 
 

@@ -27,7 +27,7 @@ def _safe(name: str) -> str:
 
 def _sequence_figures(out: Path, name: str, table: dict, rows: np.ndarray, preds: dict) -> list[tuple[str, str]]:
     t = table["t"][rows] - table["t"][rows][0]
-    unseen = table["area"][rows] == "B"
+    unseen = table["unseen"][rows]
     written = []
     for column, quantity, unit, scale, figure in (
         (0, "speed", "km/h", MPS_TO_KMH, "Figure 6"),

@@ -15,7 +15,7 @@ __all__ = ["plot_time_series", "plot_error_histograms", "plot_scatter", "plot_tr
 _BASELINE_STYLE = {"kiss-icp": ":", "kiss-icp-fov": "-.", "constant": "--", "zero": (0, (1, 3))}
 
 
-def shade_spans(ax, t: np.ndarray, mask: np.ndarray, *, label: str = "unseen area (B)") -> None:
+def shade_spans(ax, t: np.ndarray, mask: np.ndarray, *, label: str = "area never seen in training") -> None:
     """Shade the time spans where ``mask`` is true (e.g. frames in the area never seen in training)."""
     mask = np.asarray(mask, dtype=bool)
     if not mask.any():

@@ -24,6 +24,14 @@ def headline_rows(metrics: dict) -> list[list[str]]:
     return rows
 
 
+def _area_rows(metrics: dict) -> list[list[str]]:
+    unseen = set(metrics.get("unseen_areas", []))
+    rows = _group_rows(metrics, "per_area")
+    for row in rows:
+        row[1] = f"{row[1]} (unseen)" if row[1] in unseen else row[1]
+    return rows
+
+
 def _group_rows(metrics: dict, group: str) -> list[list[str]]:
     rows = []
     for model, m in metrics["models"].items():
@@ -85,7 +93,7 @@ _GROUP_HEADER = [
 _SECTIONS = (
     ("Headline (km/h, deg/s)", ["model", "speed RMS km/h", "yaw-rate RMS deg/s", "ms/frame"], headline_rows),
     ("Per sequence (speed km/h, yaw rate deg/s)", _GROUP_HEADER, lambda m: _group_rows(m, "per_sequence")),
-    ("Per area (B = never seen in training)", _GROUP_HEADER, lambda m: _group_rows(m, "per_area")),
+    ("Per area (unseen: no training sequence of the store visits it)", _GROUP_HEADER, _area_rows),
     ("Per true-speed band", _GROUP_HEADER, lambda m: _group_rows(m, "per_speed_band")),
     (
         "Dead-reckoned trajectory (drift over 100–800 m segments, KITTI-style)",

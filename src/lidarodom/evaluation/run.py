@@ -75,14 +75,23 @@ def _choose_dataset(store: Store, roles: list[str] | None, spec) -> PairDataset:
     return PairDataset(store, roles=roles, mirror=False, spec=spec)
 
 
-def _table(dataset: PairDataset) -> dict[str, np.ndarray]:
+def training_areas(store: Store) -> set[str]:
+    """The area tags of the store's training sequences (role ``train``): the places a model saw."""
+    return {str(a) for s in store.sequences if s.role == "train" for a in np.unique(s.areas) if str(a)}
+
+
+def _table(dataset: PairDataset, seen_areas: set[str]) -> dict[str, np.ndarray]:
     info = dataset.pair_info()
+    area = info["area"].astype(str)
     return {
         "sequence": info["sequence"],
         "frame": info["frame_to"],
         "t": info["t_to"],
         "t_from": info["t_from"],
-        "area": info["area"].astype(str),
+        "area": area,
+        # frames in a tagged area that no training sequence of this store visits (none when
+        # the store has no training sequences: then nothing is known to be unseen)
+        "unseen": (area != "") & ~np.isin(area, sorted(seen_areas)) if seen_areas else np.zeros(len(area), bool),
         "truth": dataset.labels.astype(np.float64),
     }
 
@@ -132,13 +141,14 @@ def evaluate(
     dataset = _choose_dataset(store, roles, ckpt.image_spec)
     if len(dataset) == 0:
         raise ValueError(f"{data}: no transition with ground truth to evaluate on")
-    table = _table(dataset)
+    table = _table(dataset, training_areas(store))
     step("network")
     pred, ms_network = _predict(predictor, dataset)
     runs = {"network": (pred, ms_network)}
     runs.update(run_baselines(store, table, list(baselines), spec=ckpt.image_spec, on_step=step))
     step("metrics and plots")
     metrics = _metrics(ckpt, checkpoint, data, table, runs)
+    metrics["unseen_areas"] = sorted(set(table["area"][table["unseen"]].tolist()))
     metrics["trajectory"], tracks = _trajectory_metrics(table, {k: v[0] for k, v in runs.items()})
     for name, (p, _) in runs.items():
         write_predictions_csv(out / ("predictions.csv" if name == "network" else f"predictions_{name}.csv"), table, p)

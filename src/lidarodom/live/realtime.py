@@ -1,18 +1,17 @@
 """Process settings for a steady per-scan latency: a frozen garbage collector, real-time priority, one core.
 
-Measured on the 2-core development machine (``benchmarks/bench_latency.py``, docs/realtime.md):
+Why each helps (the measurements are in docs/realtime.md and BENCHMARKS.md,
+``benchmarks/bench_latency.py``):
 
 * The tail of the per-scan latency is other processes' time slices: the network's
-  own CPU time varies little (int8: p50 ~2.3 ms, p99 ~3.0 ms) while 30-70 % of the
-  scans of a pinned process on a loaded core are preempted at least once.
-  ``SCHED_FIFO`` (:func:`set_realtime_priority`) removes that: int8 p50 1.99 ms,
-  p99 2.45 ms, against p50 2.48 ms, p99 10.5 ms for the same run's blocks at normal priority.
+  own CPU time varies little, while on a loaded core many scans of a pinned process
+  are preempted at least once.  ``SCHED_FIFO`` (:func:`set_realtime_priority`)
+  removes that.
 * Python's cyclic garbage collector: with torch, ONNX Runtime and the decoder loaded
-  a process tracks ~280,000 objects; a full collection then took 284 ms here and
-  even the first young collection after the warm-up took 4 ms, landing on whichever
-  scan was running.  :func:`freeze_gc` after the warm-up moves everything allocated
-  so far out of the collector's reach (``gc.freeze``): collections in the steady
-  state then only see the few objects of the last scans (20 us).
+  a process tracks a few hundred thousand objects, and a collection lands on
+  whichever scan is running.  :func:`freeze_gc` after the warm-up moves everything
+  allocated so far out of the collector's reach (``gc.freeze``): collections in the
+  steady state then only see the few objects of the last scans.
 
 None of this changes a number the pipeline computes.
 """

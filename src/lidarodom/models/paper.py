@@ -1,4 +1,4 @@
-"""The paper's network, exactly as SPEC.md fixes it (paper section II, Figure 1).
+"""The paper's network, exactly as the paper's section II and docs/training.md fix it (paper section II, Figure 1).
 
 Input (B, 2, 8, 300): channel 0 the image at t, channel 1 at t-1.
 
