@@ -90,6 +90,9 @@ def train_command(
         [], "--set", "-s", help="Override any recipe field, KEY=VALUE (TOML value); repeatable: --set optim.lr=1e-3"
     ),
     model: str = typer.Option(None, help="Model name (paper, odonet); short for --set model.name=NAME."),
+    init: str = typer.Option(
+        None, "--init", help="Fine-tune from a checkpoint ('default' = the bundled model); --set model.init=..."
+    ),
     epochs: int = typer.Option(None, help="Number of epochs; short for --set optim.epochs=N."),
     time_budget: float = typer.Option(None, help="Stop after this many seconds of training (schedule fits it)."),
     device: str = typer.Option("auto", help="auto, cpu or cuda."),
@@ -106,6 +109,8 @@ def train_command(
 
         lidarodom train store --out runs/paper --config paper --epochs 20
 
+        lidarodom train kitti.store --out runs/finetuned --init default --epochs 5
+
         torchrun --nproc_per_node 2 -m lidarodom train store --out runs/ddp
     """
     from lidarodom.data.store import StoreError
@@ -118,6 +123,7 @@ def train_command(
     try:
         shortcuts = {
             "model.name": model,
+            "model.init": init,
             "optim.epochs": epochs,
             "run.device": device,
             "optim.time_budget_s": time_budget,

@@ -95,3 +95,21 @@ def plot_trajectories(true_xy: np.ndarray, estimates: dict[str, np.ndarray], *, 
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     return fig
+
+
+def plot_estimates(run) -> Figure:
+    """Speed and yaw rate over time of each sequence of a :class:`~lidarodom.inference.recording.PredictionRun`."""
+    names = list(dict.fromkeys(row[0] for row in run.rows))
+    fig, (ax_v, ax_w) = plt.subplots(2, 1, figsize=(11, 5.5), sharex=True, layout="constrained")
+    for name in names:
+        s = run.series(name)
+        t = s[:, 0] - s[0, 0]
+        ax_v.plot(t, s[:, 1], lw=1.0, label=f"sequence {name}")
+        ax_w.plot(t, s[:, 2], lw=1.0)
+    ax_v.set_ylabel("speed (km/h)")
+    ax_w.set_ylabel("yaw rate (deg/s)")
+    ax_w.set_xlabel("time since the sequence's first estimate (s)")
+    if len(names) <= 10:
+        ax_v.legend(fontsize=8, ncols=min(len(names), 5))
+    ax_v.set_title("estimates per scan", loc="left", fontsize=10)
+    return fig

@@ -17,6 +17,7 @@ from lidarodom.image.core import (
     make_image,
     make_pair,
     mirror_image,
+    row_point_counts,
 )
 
 __all__ = [
@@ -30,4 +31,5 @@ __all__ = [
     "make_image",
     "make_pair",
     "mirror_image",
+    "row_point_counts",
 ]

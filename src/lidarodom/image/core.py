@@ -29,6 +29,7 @@ __all__ = [
     "mirror_image",
     "check_points",
     "field_of_view_mask",
+    "row_point_counts",
 ]
 
 
@@ -237,6 +238,24 @@ def field_of_view_mask(points: np.ndarray, *, spec: ImageSpec = PAPER_SPEC) -> n
         for start, stop in spec.sectors_deg:
             in_sector |= (a >= start) & (a < stop)
     return keep & in_sector
+
+
+def row_point_counts(points: np.ndarray, *, spec: ImageSpec = PAPER_SPEC) -> np.ndarray:
+    """Points (int64, (n_rows,)) of a scan inside each row's elevation band, over both sectors.
+
+    A row that stays at 0 over many scans is outside the sensor's elevation band: its
+    pixels would all be "no return", which the network never saw in training.
+    """
+    pts = check_points(points)
+    xyz = pts[:, :3].astype(np.float64)
+    r = np.linalg.norm(xyz, axis=1)
+    keep = np.isfinite(r) & (r >= spec.r_min)
+    xyz = xyz[keep]
+    xyz = xyz[field_of_view_mask(xyz, spec=spec)]
+    elev = np.degrees(np.arctan2(xyz[:, 2], np.hypot(xyz[:, 0], xyz[:, 1])))
+    rows = np.floor((spec.elevation_top_deg - elev) / spec.row_height_deg).astype(np.int64)
+    rows = rows[(rows >= 0) & (rows < spec.n_rows)]
+    return np.bincount(rows, minlength=spec.n_rows)
 
 
 def make_pair(image_t: np.ndarray, image_t_minus_1: np.ndarray) -> np.ndarray:

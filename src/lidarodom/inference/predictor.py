@@ -195,7 +195,7 @@ class Predictor:
         mirror: bool = False,
     ) -> Predictor:
         """``from_onnx`` for ``.onnx`` files (``backend`` is then the file's), else ``from_checkpoint``."""
-        if Path(path).suffix.lower() == ".onnx":
+        if str(path) != "default" and Path(path).suffix.lower() == ".onnx":
             return cls.from_onnx(path, threads=threads, max_gap_s=max_gap_s, mirror=mirror)
         return cls.from_checkpoint(path, backend=backend, threads=threads, max_gap_s=max_gap_s, mirror=mirror)
 

@@ -22,6 +22,7 @@ import torch.nn as nn
 from lidarodom.image import ImageSpec
 from lidarodom.io_utils import atomic_path
 from lidarodom.models import create_model
+from lidarodom.models.bundled import resolve_model_path
 
 __all__ = [
     "CHECKPOINT_FORMAT",
@@ -73,7 +74,11 @@ def save_checkpoint(ckpt: Checkpoint, path: str | os.PathLike) -> Path:
 
 
 def load_checkpoint(path: str | os.PathLike, *, map_location: str | torch.device = "cpu") -> Checkpoint:
-    """Read a checkpoint with ``weights_only=True`` (no arbitrary code runs)."""
+    """Read a checkpoint with ``weights_only=True`` (no arbitrary code runs); ``default`` = the bundled one."""
+    try:
+        path = resolve_model_path(path)
+    except FileNotFoundError as exc:
+        raise CheckpointError(str(exc)) from None
     try:
         payload = torch.load(path, map_location=map_location, weights_only=True)
     except FileNotFoundError:

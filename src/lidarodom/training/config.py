@@ -69,6 +69,11 @@ class ModelConfig(BaseModel):
         {"width": 16, "fc": 512, "dropout": 0.3, "diff_channel": True, "extra_pool": True},
         description="constructor arguments; input_shape comes from the store's spec",
     )
+    init: str | None = Field(
+        None,
+        description="fine-tune: start from this checkpoint ('default' = the bundled model); its network, "
+        "arguments and target normalisation replace name and kwargs",
+    )
 
 
 class OptimConfig(BaseModel):

@@ -361,6 +361,21 @@ def _resolve_config(run_dir: Path, config: TrainConfig, resuming: bool) -> Train
     return saved.model_copy(update={"run": run})
 
 
+def _init_checkpoint(cfg: TrainConfig, store: Store) -> Checkpoint | None:
+    """The checkpoint a fine-tuning run starts from (``model.init``), checked against the store's spec."""
+    if not cfg.model.init:
+        return None
+    init = load_checkpoint(cfg.model.init)
+    check_spec(init.image_spec, store, what=f"model.init {cfg.model.init}")
+    return init
+
+
+def _model_of(ckpt: Checkpoint) -> dict:
+    """The ModelConfig fields of a checkpoint's network (``input_shape`` comes from the store)."""
+    kwargs = {k: v for k, v in ckpt.model_kwargs.items() if k != "input_shape"}
+    return {"name": ckpt.model_name, "kwargs": kwargs}
+
+
 def _build(store: Store, cfg: TrainConfig, rt: Runtime) -> tuple[nn.Module, dict]:
     kwargs = {**cfg.model.kwargs, "input_shape": [2, *store.spec.shape]}
     torch.manual_seed(cfg.run.seed)  # identical initial weights on every rank
@@ -382,13 +397,21 @@ def _train(
             f"{store.root}: {len(train_ds)} training and {len(val_ds)} validation samples; "
             f"need at least {2 * rt.world_size} and 1 (roles {cfg.data.train_roles})"
         )
+    init = _init_checkpoint(cfg, store) if not resuming else None
+    if init:
+        cfg = cfg.model_copy(update={"model": cfg.model.model_copy(update=_model_of(init))})
     core, kwargs = _build(store, cfg, rt)
+    if init:
+        core.load_state_dict(init.model_state)
     opt = make_optimizer(core, cfg.optim)
     ckpt = load_checkpoint(run_dir / "last.pt", map_location=rt.device) if resuming else None
     if ckpt:
         check_spec(ckpt.image_spec, store)  # resuming on a store of another spec would misread its images
+    start = ckpt or init  # a fine-tuned network keeps the output scale it was trained with
     norm = (
-        (ckpt.target_mean, ckpt.target_std) if ckpt else target_normalisation(train_ds, cfg.optim.standardise_targets)
+        (start.target_mean, start.target_std)
+        if start
+        else target_normalisation(train_ds, cfg.optim.standardise_targets)
     )
     state = _restore(ckpt, core, opt, rt) if ckpt else TrainState()
     if not ckpt:

@@ -1,0 +1,168 @@
+"""A model over a whole recording (any source, or a store): one estimate per scan, as on the vehicle.
+
+What ``lidarodom predict`` runs.  Each sequence streams through a :class:`Predictor`
+frame by frame; a frame that cannot be read is skipped, counted and named, and the
+scan after it gets no estimate (the pair would span two periods): nothing is filled in.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import logging
+import os
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from lidarodom.image import ImageSpec, row_point_counts
+from lidarodom.inference.predictor import Predictor
+from lidarodom.io_utils import atomic_write_text
+from lidarodom.units import to_degs, to_kmh
+
+__all__ = ["CSV_COLUMNS", "ElevationBandError", "PredictionRun", "check_elevation_band", "predict_recording"]
+
+log = logging.getLogger(__name__)
+
+CSV_COLUMNS = ("sequence", "frame", "t", "speed_kmh", "yaw_rate_degs")
+ROW_CHECK_SCANS = 50  # 5 s at 10 Hz: a row empty for that long is outside the sensor's band, not sky
+
+
+class ElevationBandError(ValueError):
+    """The recording's sensor does not cover rows of the model's data image."""
+
+
+@dataclass
+class PredictionRun:
+    """The estimates of a recording, and what could not be estimated."""
+
+    rows: list[tuple[str, int, float, float, float]] = field(default_factory=list)  # CSV_COLUMNS, report units
+    frames: int = 0
+    skipped: list[str] = field(default_factory=list)  # "where: why" of each unreadable frame
+    without_estimate: int = 0  # first scans of sequences and scans after a gap or a skipped frame
+
+    def to_csv(self) -> str:
+        buffer = io.StringIO()
+        writer = csv.writer(buffer, lineterminator="\n")
+        writer.writerow(CSV_COLUMNS)
+        for seq, frame, t, v, w in self.rows:
+            writer.writerow([seq, frame, f"{t:.6f}", f"{v:.4f}", f"{w:.4f}"])
+        return buffer.getvalue()
+
+    def write_csv(self, path: str | os.PathLike) -> Path:
+        return atomic_write_text(path, self.to_csv())
+
+    def series(self, sequence: str) -> np.ndarray:
+        """(n, 3) t, km/h, deg/s of one sequence."""
+        return np.array([(t, v, w) for s, _, t, v, w in self.rows if s == sequence], float).reshape(-1, 3)
+
+
+def check_elevation_band(counts: np.ndarray, spec: ImageSpec, *, where: str, scans: int) -> None:
+    """Raise :class:`ElevationBandError` naming the rows of ``spec`` no point fell into over ``scans`` scans."""
+    empty = np.flatnonzero(np.asarray(counts) == 0)
+    if empty.size == 0 or scans == 0:
+        return
+    top = spec.elevation_top_deg
+    bands = ", ".join(
+        f"row {r} ({top - r * spec.row_height_deg:+.0f}..{top - (r + 1) * spec.row_height_deg:+.0f} deg)" for r in empty
+    )
+    raise ElevationBandError(
+        f"{where}: no point in {bands} over the first {scans} scans: the sensor's elevation band does not "
+        f"cover the model's rows (spec {spec.name!r}); use a model built for this sensor, or --no-row-check "
+        "if the rows are only empty for now (open sky)"
+    )
+
+
+def _estimate_frames(predictor: Predictor, run: PredictionRun, name: str, frames: Iterable, check_rows: bool) -> None:
+    """Stream one sequence's (frame number, time, points-or-error) through the predictor."""
+    predictor.reset()
+    counts, checked = np.zeros(predictor.spec.n_rows, np.int64), 0
+    for frame, stamp, points, error in frames:
+        run.frames += 1
+        if error is not None:
+            run.skipped.append(f"{name}, frame {frame}: {error}")
+            log.warning("skipped %s, frame %s: %s", name, frame, error)
+            run.without_estimate += 1
+            predictor.reset()  # the next scan must not pair with the one before the hole
+            continue
+        if check_rows and checked < ROW_CHECK_SCANS and points is not None:
+            counts += row_point_counts(points, spec=predictor.spec)
+            checked += 1
+            if checked == ROW_CHECK_SCANS:
+                check_elevation_band(counts, predictor.spec, where=name, scans=checked)
+        estimate = predictor.update(points, stamp) if points is not None else None
+        if estimate is None:
+            run.without_estimate += 1
+            continue
+        run.rows.append((name, int(frame), float(stamp), to_kmh(estimate.speed), to_degs(estimate.yaw_rate)))
+    if check_rows and 0 < checked < ROW_CHECK_SCANS:
+        check_elevation_band(counts, predictor.spec, where=name, scans=checked)
+
+
+def _source_frames(sequence) -> Iterable[tuple[int, float, np.ndarray | None, str | None]]:
+    from lidarodom.sources import SourceError
+
+    for i in range(len(sequence)):
+        frame, stamp = int(sequence.frame_numbers[i]), float(sequence.times[i])
+        try:
+            points = sequence.read_points(i)
+        except (SourceError, OSError, ValueError) as exc:
+            yield frame, stamp, None, str(exc)
+            continue
+        yield frame, stamp, points, None
+
+
+def predict_recording(
+    recording: str | os.PathLike,
+    predictor: Predictor,
+    *,
+    fmt: str = "auto",
+    check_rows: bool = True,
+    on_sequence: Callable[[str, int], None] | None = None,
+    on_frame: Callable[[], None] | None = None,
+) -> PredictionRun:
+    """Estimates for every scan of ``recording`` (a store, or anything ``open_source`` reads)."""
+    path = Path(recording)
+    run = PredictionRun()
+    if (path / "store.json").is_file():
+        _predict_store(path, predictor, run, on_sequence, on_frame)
+        return run
+    from lidarodom.sources import open_source
+
+    for sequence in open_source(path, fmt):
+        if on_sequence:
+            on_sequence(sequence.name, len(sequence))
+        frames = _source_frames(sequence)
+        _estimate_frames(predictor, run, sequence.name, _ticking(frames, on_frame), check_rows)
+    return run
+
+
+def _predict_store(path: Path, predictor: Predictor, run: PredictionRun, on_sequence, on_frame) -> None:
+    """A store holds images, not scans: they go straight to the network (same spec required)."""
+    from lidarodom.data.dataset import check_spec
+    from lidarodom.data.store import decode_images, open_store
+
+    store = open_store(path)
+    check_spec(predictor.spec, store)
+    for seq in store.sequences:
+        if on_sequence:
+            on_sequence(seq.name, len(seq.times))
+        predictor.reset()
+        for image, stamp, frame in zip(seq.images, seq.times, seq.frames):
+            run.frames += 1
+            estimate = predictor.update_image(decode_images(np.asarray(image)), float(stamp))
+            if on_frame:
+                on_frame()
+            if estimate is None:
+                run.without_estimate += 1
+                continue
+            run.rows.append((seq.name, int(frame), float(stamp), to_kmh(estimate.speed), to_degs(estimate.yaw_rate)))
+
+
+def _ticking(frames: Iterable, on_frame: Callable[[], None] | None) -> Iterable:
+    for item in frames:
+        yield item
+        if on_frame:
+            on_frame()

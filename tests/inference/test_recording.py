@@ -1,0 +1,102 @@
+"""`predict` over a recording: one estimate per readable scan, unreadable frames skipped and named, rows checked."""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+import torch
+
+from _synthetic import write_kitti_sequence
+from lidarodom.cli import app
+from lidarodom.image import PAPER_SPEC, ImageSpec, row_point_counts
+from lidarodom.inference import Predictor
+from lidarodom.inference.recording import CSV_COLUMNS, ElevationBandError, check_elevation_band, predict_recording
+from lidarodom.models import create_model
+from lidarodom.models.checkpoint import Checkpoint, save_checkpoint
+
+MEAN, STD = [8.0, 0.0], [4.0, 0.2]
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory):
+    torch.manual_seed(0)
+    kwargs = {"width": 8, "fc": 16, "input_shape": [2, 8, 300]}
+    model = create_model("odonet", **kwargs).eval()
+    path = tmp_path_factory.mktemp("ckpt") / "model.pt"
+    save_checkpoint(
+        Checkpoint("odonet", kwargs, PAPER_SPEC.model_dump(mode="json"), MEAN, STD, model.state_dict()), path
+    )
+    return path
+
+
+@pytest.fixture
+def recording(tmp_path):
+    write_kitti_sequence(tmp_path, "00", n=8)
+    return tmp_path
+
+
+def test_one_estimate_per_scan_after_the_first(recording, checkpoint):
+    run = predict_recording(recording, Predictor.load(checkpoint), check_rows=False)
+    assert run.frames == 8 and len(run.rows) == 7 and run.without_estimate == 1 and not run.skipped
+    assert [r[1] for r in run.rows] == list(range(1, 8))  # the frame at t of each transition
+    seq, frame, t, v, w = run.rows[0]
+    assert seq == "00" and np.isfinite([t, v, w]).all()
+
+
+def test_an_unreadable_frame_is_skipped_named_and_never_filled(recording, checkpoint):
+    (recording / "dataset" / "sequences" / "00" / "velodyne" / "000003.bin").write_bytes(b"\x00" * 7)  # truncated
+    run = predict_recording(recording, Predictor.load(checkpoint), check_rows=False)
+    assert len(run.skipped) == 1 and "frame 3" in run.skipped[0] and "000003.bin" in run.skipped[0]
+    frames = [r[1] for r in run.rows]
+    assert 3 not in frames and 4 not in frames  # 4's predecessor is missing: no estimate, nothing filled
+    assert frames == [1, 2, 5, 6, 7]
+
+
+def test_rows_outside_the_sensor_band_are_refused_naming_them():
+    spec = ImageSpec()
+    az = np.radians(np.arange(0, 360, 0.5))
+    beams = np.radians([-9.0, -7.0, -5.0, -3.0])  # a sensor looking only downwards: rows 0-2 and 7 never lit
+    d = np.stack(
+        [
+            np.cos(beams[:, None]) * np.cos(az),
+            np.cos(beams[:, None]) * np.sin(az),
+            np.sin(beams[:, None]) * np.ones_like(az),
+        ],
+        -1,
+    ).reshape(-1, 3)
+    counts = row_point_counts(d * 10.0, spec=spec)
+    assert (counts[[0, 1, 2, 7]] == 0).all() and (counts[[3, 4, 5, 6]] > 0).all()
+    with pytest.raises(ElevationBandError, match=r"row 0 \(\+4\.\.\+2 deg\).*row 7"):
+        check_elevation_band(counts, spec, where="rec", scans=10)
+    check_elevation_band(np.ones(8), spec, where="rec", scans=10)  # a full band passes
+
+
+def test_predict_cli_writes_the_csv_and_a_plot(recording, checkpoint, tmp_path):
+    from typer.testing import CliRunner
+
+    out, plot = tmp_path / "est.csv", tmp_path / "est.png"
+    args = [
+        "predict",
+        str(recording),
+        "--model",
+        str(checkpoint),
+        "--out",
+        str(out),
+        "--plot",
+        str(plot),
+        "--no-row-check",
+    ]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    with out.open() as fh:
+        rows = list(csv.reader(fh))
+    assert tuple(rows[0]) == CSV_COLUMNS and len(rows) == 8 and plot.stat().st_size > 1000
+
+
+def test_predict_cli_names_a_missing_model(recording, tmp_path):
+    from typer.testing import CliRunner
+
+    result = CliRunner().invoke(app, ["predict", str(recording), "--model", str(tmp_path / "nope.pt")])
+    assert result.exit_code == 1 and "--model" in result.output and "nope.pt" in result.output
