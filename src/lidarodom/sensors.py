@@ -23,6 +23,7 @@ __all__ = [
     "VelodynePackets",
     "get_sensor",
     "list_sensors",
+    "sensor_of_model",
     "packet_sensors",
 ]
 
@@ -237,3 +238,20 @@ def get_sensor(name: str) -> SensorModel:
         return SENSORS[key]
     except KeyError:
         raise ValueError(f"unknown sensor {name!r}; known: {', '.join(list_sensors())}") from None
+
+
+def sensor_of_model(model: str | None) -> str:
+    """The table name of a Velodyne model as the decoder or a user spells it (``VLP16``, ``HDL64E_S2``).
+
+    '' when unknown.
+    """
+    if not model:
+        return ""
+    key = str(model).lower().replace("_", "-")
+    for name, sensor in SENSORS.items():
+        decoder = sensor.packets.decoder_model.lower() if sensor.packets else ""
+        if key in (name, decoder) or key.replace("-", "") in (name.replace("-", ""), decoder):
+            return name
+    if key.startswith("hdl-64") or key.startswith("hdl64"):
+        return "hdl64e"
+    return _ALIASES.get(key, "")

@@ -48,7 +48,7 @@ def test_corrupted_capture_is_an_error_naming_the_file(tmp_path):
     with pytest.raises(SourceError, match="junk.pcap"):
         open_source(tmp_path / "junk.pcap", gt=tmp_path / "gt.csv", model="VLP16")
     write_capture(tmp_path / "drive.pcap", 1824)
-    with pytest.raises(SourceError, match="pass gt=CSV"):
+    with pytest.raises(SourceError, match="pass --gt CSV"):
         open_source(tmp_path / "drive.pcap", model="VLP16")
     with pytest.raises(SourceError, match="unknown Velodyne model"):
         open_source(tmp_path / "drive.pcap", model="VLP99")

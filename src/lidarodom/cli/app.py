@@ -38,5 +38,5 @@ def _root(
 def fail(message: str, code: int = 1) -> typer.Exit:
     """Print a clear error on stderr and return the Exit to raise (non-zero)."""
     # Escape: messages quote paths and install hints such as "lidarodom[onnx]".
-    err_console.print(f"[bold red]error:[/] {escape(message)}")
+    err_console.print(f"[bold red]error:[/] {escape(message)}", soft_wrap=True)  # one line: greppable
     return typer.Exit(code)

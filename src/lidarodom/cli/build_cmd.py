@@ -10,8 +10,9 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from lidarodom.cli.app import app, console, err_console, fail
+from lidarodom.sources import FORMATS
 
-FORMAT_CHOICES = ("auto", "kitti", "kitti-raw", "pcap", "rosbag", "pcd")
+FORMAT_CHOICES = ("auto", *FORMATS)  # derived: the registry is the one list of formats
 
 
 @app.command("build")
@@ -20,7 +21,7 @@ def build_command(
         ..., help="Recordings: KITTI folders, KITTI raw drives, .pcap, bags, PCD folders."
     ),
     out: Path = typer.Option(..., "--out", "-o", help="The store folder (created, or appended to)."),
-    format: str = typer.Option("auto", "--format", "-f", help="auto | kitti | kitti-raw | pcap | rosbag | pcd."),
+    format: str = typer.Option("auto", "--format", "-f", help=f"{' | '.join(FORMAT_CHOICES)}."),
     spec: str = typer.Option("paper", help="Image spec name (see `lidarodom image --help`)."),
     labels: str = typer.Option(
         "auto", help="KITTI layout: auto (imu.csv if present, else poses) | imu | imu-true | poses."
@@ -37,11 +38,19 @@ def build_command(
         "thread", help="thread (default: no start-up cost; the kernels release the GIL) | process (spawned pool)."
     ),
     strict: bool = typer.Option(False, help="Stop at the first unreadable scan instead of skipping it."),
+    sensor: str = typer.Option(
+        None, help="The sensor that recorded the sources (vlp16, hdl64e, ...), where the format does not say."
+    ),
+    force: bool = typer.Option(
+        False, "--force", help="Rebuild sequences already in the store; write into a folder that is not a store."
+    ),
+    mix_sensors: bool = typer.Option(False, "--mix-sensors", help="Allow sequences of different sensors in one store."),
 ) -> None:
     """Build (or extend) a dataset store of data images and labels from recordings.
 
-    Appendable and idempotent: sequences already in the store are not rebuilt. A
-    killed build leaves no half-written sequence (see docs/store.md).
+    Appendable and idempotent: sequences already in the store are not rebuilt (unless
+    their files changed, or --force). A killed build leaves no half-written sequence,
+    a failed one no empty folder; a folder that is not a store is refused (see docs/store.md).
 
     Example:
 
@@ -54,6 +63,7 @@ def build_command(
         raise fail(f"--format must be one of {', '.join(FORMAT_CHOICES)}, not {format!r}")
     options = {
         "kitti": {"labels": labels},
+        "sim": {"labels": labels},
         "pcd": {"gt": gt},
         "pcap": {"gt": gt, "model": model, "gt_time_offset_s": gt_time_offset},
         "rosbag": {"scan_topic": scan_topic, "gt_topic": gt_topic, "yaw_topic": yaw_topic, "model": model},
@@ -62,6 +72,15 @@ def build_command(
     try:
         image_spec = get_spec(spec)
         sequences = _open_all(sources, format, options)
+        if sensor:
+            from lidarodom.sensors import get_sensor
+
+            try:
+                name = get_sensor(sensor).name
+            except ValueError as exc:
+                raise fail(f"--sensor: {exc}") from None
+            for seq in sequences:
+                seq.sensor = name
         with _progress() as progress:
             bars: dict[str, int] = {}
 
@@ -79,6 +98,8 @@ def build_command(
                 executor=executor,
                 strict=strict,
                 on_progress=on_progress,
+                force=force,
+                mix_sensors=mix_sensors,
             )
     except (ValueError, OSError, ImportError) as exc:
         raise fail(str(exc)) from None
@@ -126,8 +147,8 @@ def _summary(reports) -> Table:
             r.name,
             r.status,
             str(r.frames),
-            str(r.stored) if r.status == "built" else "-",
-            str(r.pairs) if r.status == "built" else "-",
+            str(r.stored) if r.status != "already in store" else "-",
+            str(r.pairs) if r.status != "already in store" else "-",
             why,
             str(r.no_label),
             str(r.nonfinite_points),

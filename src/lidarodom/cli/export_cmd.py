@@ -32,6 +32,9 @@ def export_command(
     """
     import numpy as np
 
+    for flag, path in (("--onnx", onnx), ("--int8", int8)):
+        if path is not None and path.is_dir():
+            raise fail(f"{flag} {path}: is a folder; give a file name, e.g. {flag} {path / 'model.onnx'}")
     try:
         from lidarodom.export import (
             compare_outputs,
@@ -60,7 +63,7 @@ def export_command(
             if calibration
             else synthetic_pairs(spec, n_calibration)
         )
-    except (ImportError, ValueError, FileNotFoundError, CheckpointError) as exc:
+    except (ImportError, ValueError, OSError, CheckpointError) as exc:
         raise fail(escape(str(exc))) from None  # rich would eat "[onnx]"
     import torch
 

@@ -29,6 +29,9 @@ def image_command(
     from lidarodom.io_utils import atomic_path, save_figure
     from lidarodom.sources.scan_file import read_scan
 
+    for flag, path in (("--out", out), ("--npy", npy)):
+        if path is not None and path.is_dir():
+            raise fail(f"{flag} {path}: is a folder; give a file name, e.g. {flag} {path / 'image.png'}")
     try:
         image_spec = get_spec(spec)
         points = read_scan(scan)
@@ -37,10 +40,13 @@ def image_command(
     except (ValueError, FileNotFoundError, ImportError) as exc:
         raise fail(str(exc)) from None
     fig = plot_data_image(image, spec=image_spec, title=f"{scan.name} (t)", previous=prev_image)
-    save_figure(fig, out)
-    if npy:
-        with atomic_path(npy) as tmp:
-            np.save(tmp, image)
+    try:
+        save_figure(fig, out)
+        if npy:
+            with atomic_path(npy, suffix=".npy") as tmp:
+                np.save(tmp, image)
+    except (OSError, ValueError) as exc:
+        raise fail(f"could not write {out}: {exc}") from None
     filled = float((image < 1.0).mean())
     console.print(
         f"[green]wrote[/] {out}  ·  {points.shape[0]:,} points → image {image.shape[0]}×{image.shape[1]} "

@@ -37,13 +37,14 @@ def info_command(
         title=f"{info['path']}  (store v{info['version']}, {info['image_dtype']} images, "
         f"spec {info['spec'].get('name')})"
     )
-    for col in ("sequence", "role", "frames", "pairs", "duration s", "distance m", "labels", "areas"):
+    for col in ("sequence", "role", "sensor", "frames", "pairs", "duration s", "distance m", "labels", "areas"):
         table.add_column(col, justify="right" if col in ("frames", "pairs", "duration s", "distance m") else "left")
     for s in info["sequences"]:
         areas = ", ".join(f"{a}:{n}" for a, n in s["areas"].items()) or "-"
         table.add_row(
             s["name"],
             s["role"] or "-",
+            s.get("sensor") or "-",
             str(s["frames"]),
             str(s["pairs"]),
             f"{s['duration_s']:.1f}",
@@ -53,6 +54,7 @@ def info_command(
         )
     table.add_row(
         "total",
+        "",
         "",
         str(info["frames"]),
         str(info["pairs"]),

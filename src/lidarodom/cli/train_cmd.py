@@ -43,6 +43,7 @@ class TrainProgress:
                 f"({event['precision']}, {event['world_size']} process(es)): "
                 f"{event['train_samples']:,} training / {event['val_samples']:,} validation samples"
             )
+            console.print(f"split {event['split']} ({event['test_pairs']:,} test pairs); recorded in split.json")
             done = event["step"] / max(event["total_steps"], 1)
             self.task = self.bar.add_task(
                 "train",
@@ -92,7 +93,13 @@ def train_command(
     time_budget: float = typer.Option(None, help="Stop after this many seconds of training (schedule fits it)."),
     device: str = typer.Option("auto", help="auto, cpu or cuda."),
     seed: int = typer.Option(None, help="Random seed; overrides the recipe."),
+    split: str = typer.Option(
+        None,
+        help="Train/validation/test split: auto (roles if the store has them, else time), time (each sequence "
+        "by time: 70/15/15 %), or seq:TRAIN/VAL/TEST (test optional), e.g. seq:01,02/05/07; overrides the recipe.",
+    ),
     resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from its last.pt."),
+    force: bool = typer.Option(False, "--force", help="Start a new run in --out even if it holds other files."),
     stop_after_epochs: int = typer.Option(None, hidden=True, help="End after so many epochs (resumable)."),
 ) -> None:
     """Train a network on a store; prints progress and a summary of the validation RMS.
@@ -124,19 +131,31 @@ def train_command(
                 "optim.time_budget_s": time_budget,
                 "run.seed": seed,
                 "run.stop_after_epochs": stop_after_epochs,
+                "data.split": split,
             }
         )
     except (OSError, ValueError) as exc:
-        raise fail(f"config: {exc}") from None
+        raise fail(f"config: {_short(exc)}") from None
     is_main = int(os.environ.get("RANK", "0")) == 0
     try:
         if is_main:
             with TrainProgress() as progress:
-                result = train(store, out, cfg, resume=resume, progress=progress)
+                result = train(store, out, cfg, resume=resume, progress=progress, force=force)
         else:
-            result = train(store, out, cfg, resume=resume)
-    except (TrainError, StoreError, ModelError, ValueError, RuntimeError) as exc:
+            result = train(store, out, cfg, resume=resume, force=force)
+    except (TrainError, StoreError, ModelError, ValueError, RuntimeError, OSError) as exc:
         raise fail(str(exc)) from None
     if is_main:
         console.print(_summary(result))
         console.print(f"checkpoints: {out / 'best.pt'}, {out / 'last.pt'}; log: {out / 'metrics.jsonl'}")
+
+
+def _short(exc: Exception) -> str:
+    """A pydantic error as 'field: reason' lines, not its dump; others as they are."""
+    errors = getattr(exc, "errors", None)
+    if callable(errors):
+        try:
+            return "; ".join(f"{'.'.join(str(p) for p in e['loc']) or 'value'}: {e['msg']}" for e in errors()[:3])
+        except Exception:
+            pass
+    return str(exc)

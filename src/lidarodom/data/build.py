@@ -32,6 +32,7 @@ from lidarodom.sources.base import (
     SourceError,
     TransitionLabels,
     check_labels,
+    check_scan_period,
     check_times,
     clean_points,
 )
@@ -49,7 +50,7 @@ class SequenceReport:
 
     name: str
     source: str
-    status: str = "built"  # built | already in store
+    status: str = "built"  # built | rebuilt | already in store
     frames: int = 0  # listed in the source
     stored: int = 0
     pairs: int = 0
@@ -143,10 +144,11 @@ def write_sequence(
     report: SequenceReport,
     limits: LabelLimits = LabelLimits(),
     max_gap_factor: float = 1.5,
+    replace: bool = False,
 ) -> None:
-    """Append the chunks of ``seq`` to the store, label its transitions and publish it."""
-    tags = seq.tags()
-    out = writer.sequence(sequence_key(tags, seq.key_options(), writer.spec), tags)
+    """Append the chunks of ``seq`` to the store, label its transitions and publish it (``replace``: rebuild)."""
+    tags = {**seq.tags(), "fingerprint": seq.fingerprint()}
+    out = writer.sequence(sequence_key(tags, seq.key_options(), writer.spec), tags, replace=replace)
     try:
         kept_all = []
         for chunk in chunks:
@@ -166,6 +168,7 @@ def write_sequence(
             str(seq.path),
             limits,
             max_gap_factor,
+            label_file=str(seq.tags().get("label_source_file") or seq.path),
         )
     except BaseException:
         out.abort()
@@ -181,6 +184,8 @@ def _label_and_commit(
     where: str,
     limits: LabelLimits,
     max_gap_factor: float,
+    *,
+    label_file: str = "",
 ) -> None:
     labels = np.full((len(times), 2), np.nan)
     label_source = ""
@@ -189,6 +194,19 @@ def _label_and_commit(
         labels[1:, 0], labels[1:, 1], label_source = lab.speed, lab.yaw_rate, lab.source
     report.stored, report.label_source = len(times), label_source
     report.no_label = int(np.count_nonzero(~np.isfinite(labels[1:]).all(axis=1)))
+    n_transitions = max(len(times) - 1, 0)
+    gt = label_file or where
+    if n_transitions and report.no_label == n_transitions:
+        raise SourceError(
+            f"{where}: none of the {n_transitions} transitions (scans at t = {float(times[0]):.3f} .. "
+            f"{float(times[-1]):.3f} s) is covered by the ground truth ({label_source or 'labels'}, {gt}). "
+            "Do its times use the scans' clock? (pcap: --gt-time-offset; poses: one line per frame)"
+        )
+    if report.no_label:
+        report.warnings.append(
+            f"{where}: {report.no_label} of {n_transitions} transitions have no ground truth ({gt}); "
+            "they are not pairs (counted in 'no GT')"
+        )
     report.pairs = int(len(valid_pairs(times, labels, max_gap_factor=max_gap_factor)))
     summary = {
         "frames": report.frames,
@@ -226,6 +244,8 @@ def build_from_frames(
     options: dict | None = None,
     limits: LabelLimits = LabelLimits(),
     max_gap_factor: float = 1.5,
+    sensor: str = "",
+    force: bool = False,
 ) -> SequenceReport:
     """Stream one sequence's frames straight into the store (e.g. ``lidarodom.sim``'s ``iter_frames``).
 
@@ -235,8 +255,15 @@ def build_from_frames(
     time; ``(path, format, name, options, spec)`` is the idempotency key.
     """
     report = SequenceReport(name, str(path))
-    tags = {"name": name, "path": str(path), "format": format, "role": role, "time_reference": "end of sweep"}
-    with StoreWriter(out, spec=spec, image_dtype=image_dtype) as writer:
+    tags = {
+        "name": name,
+        "path": str(path),
+        "format": format,
+        "role": role,
+        "time_reference": "end of sweep",
+        "sensor": sensor,
+    }
+    with StoreWriter(out, spec=spec, image_dtype=image_dtype, force=force) as writer:
         key = sequence_key(tags, options or {}, spec)
         if writer.has(key):
             report.status = "already in store"
@@ -256,6 +283,7 @@ def build_from_frames(
                 times.append(t)
                 numbers.append(number)
             t_arr = check_times(np.array(times), where=f"{path} (streamed times)", frames=np.array(numbers))
+            check_scan_period(t_arr, where=f"{path} (streamed times)", frames=np.array(numbers), sensor=sensor)
             _label_and_commit(
                 seq_out,
                 report,
@@ -283,6 +311,8 @@ def build_store(
     strict: bool = False,
     limits: LabelLimits = LabelLimits(),
     on_progress: Callable[[str, int, int], None] | None = None,
+    force: bool = False,
+    mix_sensors: bool = False,
 ) -> list[SequenceReport]:
     """Add ``sequences`` to the store at ``out`` (created if needed); returns one report each.
 
@@ -292,19 +322,40 @@ def build_store(
     ``workers`` threads, no start-up, the image kernels release the GIL; measured faster
     than processes in every run, BENCHMARKS.md) or ``process`` (a pool of spawned processes);
     ``workers=1`` runs in this thread.
+
+    A stored sequence whose source files changed since (sizes, modification times) is
+    rebuilt (status ``rebuilt``); ``force=True`` rebuilds every one, and also lets the store
+    go into a folder that is not one (``--force``).  The scan period is checked (times in
+    seconds) and sensors are not mixed in one store unless ``mix_sensors``.
     """
     reports: list[SequenceReport] = []
-    with StoreWriter(out, spec=spec, image_dtype=image_dtype) as writer:
-        todo = []
+    for seq in sequences:
+        check_scan_period(seq.times, where=_times_where(seq), frames=seq.frame_numbers, sensor=seq.sensor)
+    with StoreWriter(out, spec=spec, image_dtype=image_dtype, force=force, mix_sensors=mix_sensors) as writer:
+        writer.check_sensors([seq.sensor for seq in sequences])
+        todo, replace = [], {}
         for k, seq in enumerate(sequences):
             rep = SequenceReport(seq.name, str(seq.path), frames=len(seq) + sum(seq.skipped.values()))
             rep.skipped.update(seq.skipped)
+            rep.warnings.extend(getattr(seq, "warnings", []))
             reports.append(rep)
-            if writer.has(sequence_key(seq.tags(), seq.key_options(), spec)):
+            entry = writer.entry(sequence_key(seq.tags(), seq.key_options(), spec))
+            stale = entry is not None and entry.get("fingerprint") not in (None, seq.fingerprint())
+            if entry is not None and not (force or stale):
                 rep.status = "already in store"
+                if entry.get("skipped"):
+                    n = sum(entry["skipped"].values())
+                    rep.warnings.append(
+                        f"{seq.path}: already in the store, built with {n} frame(s) skipped; pass --force to rebuild it"
+                    )
                 if on_progress:
                     on_progress(seq.name, len(seq), len(seq))
             else:
+                if entry is not None:
+                    rep.status = "rebuilt"
+                    replace[k] = True
+                    if stale and not force:
+                        rep.warnings.append(f"{seq.path}: changed since it was stored; rebuilt")
                 todo.append(k)
         if not todo:
             return reports
@@ -320,10 +371,17 @@ def build_store(
             stream = _ordered(pool, fn, tasks, window=4 * n_workers if n_workers > 1 else 1)
             for k in todo:
                 seq = sequences[k]
-                write_sequence(writer, seq, _chunks_of(stream, k, seq, on_progress), reports[k], limits)
+                write_sequence(
+                    writer, seq, _chunks_of(stream, k, seq, on_progress), reports[k], limits, replace=k in replace
+                )
                 for w in reports[k].warnings[:20]:
                     log.warning(w)
     return reports
+
+
+def _times_where(seq: Sequence) -> str:
+    times_file = getattr(seq, "times_file", None)
+    return str(times_file) if times_file else f"{seq.path} (timestamps)"
 
 
 def _chunk_size(seq: Sequence) -> int:

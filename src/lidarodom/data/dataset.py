@@ -50,7 +50,9 @@ class PairDataset(torch.utils.data.Dataset):
     Parameters select pairs by ``sequences`` (names or keys), ``roles`` (e.g. ``["train"]``),
     ``areas`` (tag of the frame at t), ``time_range`` ((t0, t1) seconds on each sequence's
     clock) or ``time_fraction`` ((a, b) of each sequence's duration, 0..1); both frames of
-    a pair must lie inside, so adjacent ranges never share a scan.
+    a pair must lie inside, so adjacent ranges never share a scan; ``frame_ranges``
+    ({sequence: (first, last)} source frame numbers of the frame at t, inclusive) keeps
+    only those sequences and pairs (the recorded train/val/test split).
     """
 
     def __init__(
@@ -65,6 +67,7 @@ class PairDataset(torch.utils.data.Dataset):
         mirror: bool = False,
         max_gap_factor: float = 1.5,
         spec: ImageSpec | None = None,
+        frame_ranges: dict[str, tuple[int, int]] | None = None,
     ) -> None:
         self.store = store if isinstance(store, Store) else open_store(store)
         if spec is not None:
@@ -75,11 +78,16 @@ class PairDataset(torch.utils.data.Dataset):
                 f"{self.store.root}: ImageSpec {self.spec.name!r} is not mirror-symmetric "
                 f"(sectors {self.spec.sectors_deg}); a column flip is not the mirror, use mirror=False"
             )
+        if frame_ranges is not None:
+            sequences = list(frame_ranges) if sequences is None else sequences
         chosen = self._choose_sequences(sequences, roles)
         seq_idx, frame_idx = [], []
         for k, s in chosen:
             f = valid_pairs(s.times, s.labels, max_gap_factor=max_gap_factor)
             f = f[_time_mask(s.times, f, time_range, time_fraction)]
+            if frame_ranges is not None:
+                lo, hi = frame_ranges.get(s.name, frame_ranges.get(s.key, (0, -1)))
+                f = f[(s.frames[f] >= lo) & (s.frames[f] <= hi)]
             if areas is not None:
                 f = f[np.isin(s.areas[f], list(areas))]
             seq_idx.append(np.full(len(f), k, np.int64))

@@ -18,6 +18,7 @@ sequence that looks complete.  Arrays are memory-mapped on reading.
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import hashlib
 import json
@@ -81,14 +82,29 @@ def valid_pairs(times: np.ndarray, labels: np.ndarray, *, max_gap_factor: float 
     """Indices i >= 1 of frames whose transition (i-1, i] is a training pair.
 
     A pair needs a finite label and ``t[i] - t[i-1] <= max_gap_factor`` x the
-    sequence's nominal period (the median step), so a dropped scan is a gap, not a pair.
+    sequence's nominal period, so a dropped scan is a gap, not a pair.  The nominal
+    period is :func:`nominal_period`, robust to gaps even in a short sequence.
     """
     if len(times) < 2:
         return np.zeros(0, dtype=np.int64)
     dt = np.diff(times)
-    nominal = float(np.median(dt))
+    nominal = nominal_period(dt)
     ok = (dt <= max_gap_factor * nominal) & np.isfinite(labels[1:]).all(axis=1)
     return np.flatnonzero(ok) + 1
+
+
+def nominal_period(dt: np.ndarray) -> float:
+    """The scan period of time steps ``dt``: the median of the steps near the lower quartile.
+
+    The plain median is fooled by gaps when they are many (a short sequence: [0.1, 0.2]
+    has median 0.15, so the 2-period gap passed as a pair); steps above 1.5 x the lower
+    quartile are left out first.
+    """
+    dt = np.asarray(dt, dtype=np.float64)
+    if dt.size == 0:
+        return float("nan")
+    q = float(np.quantile(dt, 0.25))
+    return float(np.median(dt[dt <= 1.5 * q]))
 
 
 def sequence_key(tags: dict, options: dict, spec: ImageSpec) -> str:
@@ -131,6 +147,16 @@ class StoredSequence:
         return int(self.entry["n_frames"])
 
     @property
+    def sensor(self) -> str:
+        """The sensor that recorded it (``lidarodom.sensors`` name), '' when the source does not say."""
+        return str(self.entry.get("sensor", "") or "")
+
+    def check(self) -> None:
+        """Open every array (images memory-mapped): StoreError naming the file when one is missing or cut off."""
+        for name in ("images", "times", "frames", "labels", "areas"):
+            self._array(name)
+
+    @property
     def folder(self) -> Path:
         return self.root / self.entry["dir"]
 
@@ -140,7 +166,7 @@ class StoredSequence:
             try:
                 arr = np.load(path, mmap_mode="r" if name == "images" else None, allow_pickle=False)
             except (OSError, ValueError) as exc:
-                raise StoreError(f"{path}: unreadable ({exc})") from None
+                raise StoreError(f"{path}: unreadable ({npy_reason(exc)}); rebuild the store") from None
             if len(arr) != self.n_frames:
                 raise StoreError(f"{path}: {len(arr)} rows, store.json says {self.n_frames} frames")
             self._cache[name] = arr
@@ -175,6 +201,10 @@ class Store:
             self.index = json.loads(index.read_text())
         except json.JSONDecodeError as exc:
             raise StoreError(f"{index}: corrupt ({exc})") from None
+        if not isinstance(self.index, dict):
+            raise StoreError(
+                f"{index}: corrupt (a JSON {type(self.index).__name__}, expected an object); rebuild the store"
+            )
         if self.index.get("format") != STORE_FORMAT:
             raise StoreError(f"{index}: format {self.index.get('format')!r}, expected {STORE_FORMAT!r}")
         if self.index.get("version") != STORE_VERSION:
@@ -182,9 +212,7 @@ class Store:
                 f"{index}: store version {self.index.get('version')}, this lidarodom reads "
                 f"version {STORE_VERSION}; rebuild the store with `lidarodom build`"
             )
-        self.spec = ImageSpec(**self.index["spec"])
-        self.image_dtype = self.index["image_dtype"]
-        self.sequences = [StoredSequence(self.root, e) for e in self.index["sequences"]]
+        self.spec, self.image_dtype, self.sequences = _read_index(index, self.index, self.root)
 
     def __repr__(self) -> str:
         return f"Store({str(self.root)!r}, {len(self.sequences)} sequences, {self.n_frames} frames)"
@@ -201,8 +229,19 @@ class Store:
             )
         return found[0]
 
+    @property
+    def sensors(self) -> list[str]:
+        """The known sensors of its sequences (sorted; empty when no source said)."""
+        return sorted({s.sensor for s in self.sequences if s.sensor})
+
+    def check(self) -> None:
+        """Open every array of every sequence; StoreError naming the first file missing or cut off."""
+        for s in self.sequences:
+            s.check()
+
     def info(self, *, max_gap_factor: float = 1.5) -> dict:
-        """Frames, pairs, sequences, duration, distance, label ranges, spec (SI units)."""
+        """Frames, pairs, sequences, duration, distance, label ranges, spec (SI units); checks every file."""
+        self.check()
         per_seq, all_labels = [], []
         for s in self.sequences:
             pairs = valid_pairs(s.times, s.labels, max_gap_factor=max_gap_factor)
@@ -212,6 +251,7 @@ class Store:
                 {
                     "name": s.name,
                     "role": s.role,
+                    "sensor": s.sensor,
                     "frames": s.n_frames,
                     "pairs": int(len(pairs)),
                     "duration_s": float(s.times[-1] - s.times[0]) if s.n_frames else 0.0,
@@ -246,6 +286,54 @@ class Store:
         }
 
 
+def _read_index(index: Path, tree: dict, root: Path) -> tuple[ImageSpec, str, list[StoredSequence]]:
+    """The spec, image dtype and sequences of store.json, or a StoreError naming the field."""
+    from pydantic import ValidationError
+
+    fix = "; rebuild the store with `lidarodom build`"
+    for key, kind in (("spec", dict), ("image_dtype", str), ("sequences", list)):
+        if key not in tree:
+            raise StoreError(f"{index}: no {key!r} field{fix}")
+        if not isinstance(tree[key], kind):
+            raise StoreError(f"{index}: {key!r} is a JSON {type(tree[key]).__name__}, expected a {kind.__name__}{fix}")
+    try:
+        spec = ImageSpec(**tree["spec"])
+    except (ValidationError, TypeError) as exc:
+        raise StoreError(f"{index}: 'spec' is not an image spec ({_short(exc)}){fix}") from None
+    if tree["image_dtype"] not in IMAGE_DTYPES:
+        raise StoreError(f"{index}: 'image_dtype' {tree['image_dtype']!r} is not one of {', '.join(IMAGE_DTYPES)}")
+    sequences = []
+    for k, e in enumerate(tree["sequences"]):
+        need = ("dir", "key", "name", "n_frames")
+        if not isinstance(e, dict) or any(f not in e for f in need):
+            raise StoreError(f"{index}: sequences[{k}] lacks one of the fields {', '.join(need)}{fix}")
+        if not isinstance(e["n_frames"], int) or e["n_frames"] < 0:
+            raise StoreError(f"{index}: sequences[{k}] ({e['name']}): n_frames {e['n_frames']!r} is not a count")
+        sequences.append(StoredSequence(root, e))
+    return spec, tree["image_dtype"], sequences
+
+
+def _short(exc: Exception) -> str:
+    """A one-line summary of an exception (a pydantic error: field and reason, not the whole dump)."""
+    errors = getattr(exc, "errors", None)
+    if callable(errors):
+        try:
+            return "; ".join(f"{'.'.join(str(p) for p in e['loc']) or 'value'}: {e['msg']}" for e in errors()[:3])
+        except Exception:
+            pass
+    return (str(exc).strip().splitlines() or [type(exc).__name__])[0][:200]
+
+
+def npy_reason(exc: Exception) -> str:
+    """Why an ``.npy`` did not load, without numpy's advice to allow pickles."""
+    text = str(exc)
+    if "allow_pickle" in text or "Object arrays" in text:
+        return "it holds Python objects, not a plain numeric array"
+    if "mmap length" in text or "cannot reshape" in text or "EOF" in text:
+        return "the file is cut off"
+    return (text.splitlines() or [type(exc).__name__])[0][:160]
+
+
 def _counts(values: np.ndarray) -> dict[str, int]:
     tags, counts = np.unique(np.asarray(values), return_counts=True)
     return {str(t): int(c) for t, c in zip(tags, counts) if str(t)}
@@ -263,9 +351,12 @@ class SequenceWriter:
     straight to disk; the ``.npy`` header is rewritten with the final count at the end.
     """
 
-    def __init__(self, store: StoreWriter, key: str, tags: dict) -> None:
+    def __init__(self, store: StoreWriter, key: str, tags: dict, *, replaces: dict | None = None) -> None:
         self.store, self.key, self.tags = store, key, dict(tags)
+        self.replaces = replaces  # the entry this rebuild replaces (published only when complete)
         self.dirname = f"seq-{_safe(tags['name'])}-{key}"
+        if replaces is not None:
+            self.dirname += f"-r{time.time_ns() % 10**12:012d}"
         self.tmp = store.root / f".tmp-{self.dirname}-{os.getpid()}"
         shutil.rmtree(self.tmp, ignore_errors=True)
         self.tmp.mkdir(parents=True)
@@ -325,14 +416,19 @@ class SequenceWriter:
             "key": self.key,
             "n_frames": n,
             "label_source": label_source,
+            "spec": self.store.spec.name,
             **self.tags,
+            "skipped": dict((summary or {}).get("skipped", {})),
             "summary": summary or {},
         }
-        (self.tmp / "meta.json").write_text(json.dumps(entry, indent=1))
+        # inside the temporary folder, which is published by one rename below
+        atomic_write_text(self.tmp / "meta.json", json.dumps(entry, indent=1))
         target = self.store.root / self.dirname
         shutil.rmtree(target, ignore_errors=True)  # an orphan from a killed build: never listed
         os.replace(self.tmp, target)
-        self.store._add(entry)
+        self.store._add(entry, replaces=self.replaces)
+        if self.replaces is not None and self.replaces["dir"] != self.dirname:
+            shutil.rmtree(self.store.root / self.replaces["dir"], ignore_errors=True)  # no longer listed
         return entry
 
     def abort(self) -> None:
@@ -345,24 +441,55 @@ def _safe(name: str) -> str:
     return "".join(c if c.isalnum() or c in "-_." else "_" for c in name)[:40]
 
 
-class StoreWriter:
-    """Open (or create) a store for appending; one writer at a time (a lock file)."""
+LOCK_MARKER = "lidarodom-store lock\n"
+_OWN_ENTRIES = (".lock", "simulations")  # besides store.json, seq-*/ and .tmp-seq-*/
 
-    def __init__(self, root: str | os.PathLike, *, spec: ImageSpec, image_dtype: str = "float16") -> None:
+
+class StoreWriter:
+    """Open (or create) a store for appending; one writer at a time (a lock file).
+
+    It writes only into a folder it recognises as a store: a new or empty folder, a
+    store (``store.json``), or what a killed build leaves (``.lock``, ``.tmp-seq-*``,
+    ``simulations/``).  Any other folder is refused unless ``force=True`` (``--force``),
+    and even then nothing that is not the store's own is deleted.  A writer that
+    created the folder and published no sequence removes it again on :meth:`close`.
+    """
+
+    def __init__(
+        self,
+        root: str | os.PathLike,
+        *,
+        spec: ImageSpec,
+        image_dtype: str = "float16",
+        force: bool = False,
+        mix_sensors: bool = False,
+    ) -> None:
         if image_dtype not in IMAGE_DTYPES:
             raise StoreError(f"image dtype must be one of {IMAGE_DTYPES}, not {image_dtype!r}")
         self.root = Path(root)
+        self.mix_sensors = mix_sensors
         if self.root.exists() and not self.root.is_dir():
-            raise StoreError(f"{self.root}: exists and is not a folder")
+            raise StoreError(f"{self.root}: exists and is not a folder; choose another --out")
+        if not force:
+            _check_own_folder(self.root)
+        self._created = not self.root.exists()
         self.root.mkdir(parents=True, exist_ok=True)
-        self._lock = open(self.root / ".lock", "w")  # noqa: SIM115 - held (flock) for the writer's lifetime
+        lock_path = self.root / ".lock"
+        self._made_lock = not lock_path.exists()
+        self._lock = open(lock_path, "a+")  # noqa: SIM115 - held (flock) for the writer's lifetime; never truncated
         try:
             fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             self._lock.close()
             raise StoreError(f"{self.root}: another build is writing this store") from None
-        for stale in self.root.glob(".tmp-*"):  # left by a killed build; we hold the lock
-            shutil.rmtree(stale, ignore_errors=True)
+        self._lock.seek(0)
+        if self._lock.read() != LOCK_MARKER:
+            self._lock.truncate(0)
+            self._lock.write(LOCK_MARKER)
+            self._lock.flush()
+        for stale in self.root.glob(".tmp-seq-*"):  # left by a killed build; we hold the lock
+            if stale.is_dir():
+                shutil.rmtree(stale, ignore_errors=True)
         self.spec, self.image_dtype = spec, image_dtype
         self.index = {
             "format": STORE_FORMAT,
@@ -391,34 +518,81 @@ class StoreWriter:
     def has(self, key: str) -> bool:
         return any(e["key"] == key for e in self.index["sequences"])
 
-    def sequence(self, key: str, tags: dict) -> SequenceWriter:
-        if self.has(key):
+    def entry(self, key: str) -> dict | None:
+        return next((e for e in self.index["sequences"] if e["key"] == key), None)
+
+    def check_sensors(self, sensors) -> None:
+        """Refuse to mix sensors in one store (their scans differ; a model trained on both is neither's)."""
+        known = {str(s) for s in sensors if s} | {e.get("sensor") for e in self.index["sequences"] if e.get("sensor")}
+        if len(known) > 1 and not self.mix_sensors:
+            held = sorted({e.get("sensor") for e in self.index["sequences"] if e.get("sensor")})
+            raise StoreError(
+                f"{self.root}: would mix sensors {', '.join(sorted(known))}"
+                + (f" (the store holds {', '.join(held)})" if held else "")
+                + "; build each sensor into its own --out, or pass --mix-sensors"
+            )
+
+    def sequence(self, key: str, tags: dict, *, replace: bool = False) -> SequenceWriter:
+        old = self.entry(key)
+        if old is not None and not replace:
             raise StoreError(f"{self.root}: sequence {tags['name']} (key {key}) is already in the store")
         same = [
             e
             for e in self.index["sequences"]
-            if (e["name"], e["format"]) == (tags["name"], tags["format"])
-            and Path(e["path"]).resolve() == Path(tags["path"]).resolve()
+            if e["key"] != key
+            and (e.get("name"), e.get("format")) == (tags["name"], tags["format"])
+            and Path(e.get("path", "")).resolve() == Path(tags["path"]).resolve()
         ]
         if same:  # the same recording with other options (labels, topics): its frames would count twice
             raise StoreError(
                 f"{self.root}: {tags['path']} (sequence {tags['name']}) is already stored with other "
                 f"options (label source {same[0].get('label_source')!r}); build into another --out"
             )
-        return SequenceWriter(self, key, tags)
+        self.check_sensors([tags.get("sensor")])
+        return SequenceWriter(self, key, tags, replaces=old)
 
-    def _add(self, entry: dict) -> None:
-        self.index["sequences"].append({k: v for k, v in entry.items() if k != "summary"})
+    def _add(self, entry: dict, *, replaces: dict | None = None) -> None:
+        row = {k: v for k, v in entry.items() if k != "summary"}
+        seqs = self.index["sequences"]
+        at = next((i for i, e in enumerate(seqs) if replaces is not None and e["key"] == replaces["key"]), None)
+        if at is None:
+            seqs.append(row)
+        else:
+            seqs[at] = row
         self.index["updated"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
         atomic_write_text(self.root / "store.json", json.dumps(self.index, indent=1), fsync=True)
 
     def close(self) -> None:
-        if not self._lock.closed:
-            fcntl.flock(self._lock, fcntl.LOCK_UN)
-            self._lock.close()
+        if self._lock.closed:
+            return
+        if not (self.root / "store.json").exists():  # nothing published: leave nothing behind
+            if self._made_lock:
+                (self.root / ".lock").unlink(missing_ok=True)
+            if self._created:
+                with contextlib.suppress(OSError):
+                    self.root.rmdir()  # only when empty
+        fcntl.flock(self._lock, fcntl.LOCK_UN)
+        self._lock.close()
 
     def __enter__(self) -> StoreWriter:
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _check_own_folder(root: Path) -> None:
+    """StoreError unless ``root`` is absent, empty, a store or what a killed build of one leaves."""
+    if not root.is_dir() or (root / "store.json").is_file():
+        return  # a new folder, or a store (checked when opened)
+    names = sorted(p.name for p in root.iterdir())
+    foreign = [n for n in names if n not in _OWN_ENTRIES and not n.startswith(".tmp-seq-")]
+    lock = root / ".lock"
+    if lock.is_file() and lock.read_text(errors="replace") not in ("", LOCK_MARKER):
+        foreign.insert(0, ".lock")
+    if foreign:
+        shown = ", ".join(foreign[:4]) + (f" and {len(foreign) - 4} more" if len(foreign) > 4 else "")
+        raise StoreError(
+            f"{root}: exists and is not a lidarodom store (it holds {shown}); choose a new --out, "
+            "or pass --force to add a store to this folder"
+        )

@@ -1,89 +1,34 @@
 """Replay a pcap's Velodyne datagrams over UDP at their recorded timing (times ``rate``).
 
-The reader handles classic libpcap files (microsecond or nanosecond, either byte
-order) with Ethernet (optionally VLAN-tagged), Linux cooked (SLL), raw IPv4 or
-BSD loopback framing, and keeps IPv4/UDP datagrams to one destination port.
-Fragmented datagrams and pcapng are not supported (say so, not silently skipped).
+The pcap is read by :mod:`lidarodom.sources.pcap_file`, the reader ``lidarodom build``
+uses too: classic libpcap (microsecond or nanosecond, either byte order) with Ethernet
+(optionally VLAN-tagged), Linux cooked (SLL), raw IPv4 or BSD loopback framing,
+IPv4/UDP datagrams to one destination port.  Fragmented datagrams are skipped; pcapng,
+unknown link types and a capture cut off mid-record are errors.
 """
 
 from __future__ import annotations
 
 import os
 import socket
-import struct
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+from lidarodom.sources.pcap_file import PcapError, iter_udp_datagrams
+
 __all__ = ["PcapError", "ReplayStats", "load_datagrams", "read_pcap_udp", "replay_datagrams"]
-
-_MAGIC = {
-    b"\xd4\xc3\xb2\xa1": ("<", 1e-6),
-    b"\xa1\xb2\xc3\xd4": (">", 1e-6),
-    b"\x4d\x3c\xb2\xa1": ("<", 1e-9),
-    b"\xa1\xb2\x3c\x4d": (">", 1e-9),
-}
-_LINK_ETHERNET, _LINK_NULL, _LINK_RAW, _LINK_SLL, _LINK_IPV4 = 1, 0, 101, 113, 228
-
-
-class PcapError(ValueError):
-    """Not a readable classic pcap file."""
-
-
-def _ip_offset(linktype: int, frame: bytes) -> int | None:
-    """Where the IPv4 header starts in a frame, or None when the frame is not IPv4."""
-    if linktype == _LINK_ETHERNET:
-        offset, ethertype = 14, frame[12:14]
-        while ethertype in (b"\x81\x00", b"\x88\xa8") and len(frame) >= offset + 4:  # VLAN tags
-            ethertype, offset = frame[offset + 2 : offset + 4], offset + 4
-        return offset if ethertype == b"\x08\x00" else None
-    if linktype == _LINK_SLL:
-        return 16 if frame[14:16] == b"\x08\x00" else None
-    if linktype in (_LINK_RAW, _LINK_IPV4):
-        return 0
-    if linktype == _LINK_NULL:
-        return 4 if frame[:4] in (b"\x02\x00\x00\x00", b"\x00\x00\x00\x02") else None
-    raise PcapError(f"unsupported pcap link type {linktype}")
-
-
-def _udp_payload(linktype: int, frame: bytes, port: int | None) -> bytes | None:
-    ip = _ip_offset(linktype, frame)
-    if ip is None or len(frame) < ip + 28 or frame[ip] >> 4 != 4 or frame[ip + 9] != 17:
-        return None
-    if struct.unpack_from("!H", frame, ip + 6)[0] & 0x3FFF:  # more-fragments flag or an offset
-        return None
-    udp = ip + (frame[ip] & 0x0F) * 4
-    dst, length = struct.unpack_from("!2xHH", frame, udp)
-    if port is not None and dst != port:
-        return None
-    return frame[udp + 8 : udp + length]
 
 
 def read_pcap_udp(path: str | os.PathLike, *, port: int | None = 2368) -> Iterator[tuple[float, bytes]]:
-    """(capture time [s], UDP payload) of every datagram to ``port`` (None: any port), in file order."""
-    with open(path, "rb") as fh:
-        header = fh.read(24)
-        if len(header) < 24:
-            raise PcapError(f"{path}: too short for a pcap file")
-        if header[:4] == b"\x0a\x0d\x0d\x0a":
-            raise PcapError(f"{path}: pcapng is not supported; convert it: editcap -F pcap IN OUT")
-        if header[:4] not in _MAGIC:
-            raise PcapError(f"{path}: not a pcap file (magic {header[:4].hex()})")
-        order, tick = _MAGIC[header[:4]]
-        linktype = struct.unpack(order + "I", header[20:24])[0] & 0x0FFFFFFF
-        record = struct.Struct(order + "IIII")
-        while True:
-            head = fh.read(16)
-            if len(head) < 16:
-                return
-            sec, frac, incl, _ = record.unpack(head)
-            frame = fh.read(incl)
-            if len(frame) < incl:
-                return  # a truncated last record (capture cut off)
-            payload = _udp_payload(linktype, frame, port)
-            if payload is not None:
-                yield sec + frac * tick, payload
+    """(capture time [s], UDP payload) of every datagram to ``port`` (None: any port), in file order.
+
+    The shared reader (:mod:`lidarodom.sources.pcap_file`): a capture cut off mid-record is a
+    :class:`PcapError`, as it is for ``lidarodom build``.
+    """
+    for _k, stamp, payload in iter_udp_datagrams(path, port=port):
+        yield stamp, payload
 
 
 @dataclass

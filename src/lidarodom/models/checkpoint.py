@@ -12,6 +12,7 @@ kill during a save leaves the previous checkpoint intact.
 from __future__ import annotations
 
 import os
+import pickle
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -58,6 +59,8 @@ class Checkpoint:
     rng_state: dict | None = None
     metrics: dict[str, Any] = field(default_factory=dict)
     config: dict[str, Any] = field(default_factory=dict)
+    sensors: list[str] = field(default_factory=list)  # the training store's sensors ([] = not recorded)
+    split: dict[str, Any] = field(default_factory=dict)  # the train/val/test split (lidarodom.training.split)
 
     @property
     def image_spec(self) -> ImageSpec:
@@ -74,12 +77,22 @@ def save_checkpoint(ckpt: Checkpoint, path: str | os.PathLike) -> Path:
 
 def load_checkpoint(path: str | os.PathLike, *, map_location: str | torch.device = "cpu") -> Checkpoint:
     """Read a checkpoint with ``weights_only=True`` (no arbitrary code runs)."""
+    if Path(path).is_dir():
+        raise CheckpointError(f"{path}: is a folder; give the checkpoint file (e.g. RUN/best.pt)")
     try:
         payload = torch.load(path, map_location=map_location, weights_only=True)
     except FileNotFoundError:
         raise CheckpointError(f"{path}: no such checkpoint") from None
-    except Exception as exc:  # corrupt file, or a pickle that is not plain data
-        raise CheckpointError(f"{path}: not a loadable checkpoint ({type(exc).__name__}: {exc})") from None
+    except pickle.UnpicklingError as exc:
+        # torch's message advises weights_only=False, i.e. running the file's code: never pass that on
+        if "unsupported global" not in str(exc).lower():
+            raise CheckpointError(f"{path}: not a checkpoint (corrupt, or not a PyTorch file)") from None
+        raise CheckpointError(
+            f"{path}: holds Python objects beyond plain data, which lidarodom does not load (that would "
+            "run code from the file); use a checkpoint written by `lidarodom train`"
+        ) from None
+    except Exception as exc:  # corrupt file: say so, without torch's advice
+        raise CheckpointError(f"{path}: not a readable checkpoint ({_first_line(exc)})") from None
     if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
         raise CheckpointError(f"{path}: not a lidarodom checkpoint")
     if payload.get("version") != CHECKPOINT_VERSION:
@@ -91,6 +104,12 @@ def load_checkpoint(path: str | os.PathLike, *, map_location: str | torch.device
         return Checkpoint(**fields)
     except TypeError as exc:
         raise CheckpointError(f"{path}: unexpected checkpoint content ({exc})") from None
+
+
+def _first_line(exc: Exception) -> str:
+    """The exception's first line, without any advice to load unsafely."""
+    lines = [ln for ln in str(exc).splitlines() if ln.strip() and "weights_only" not in ln and "unsafe" not in ln]
+    return f"{type(exc).__name__}: {lines[0][:160]}" if lines else type(exc).__name__
 
 
 def build_model(ckpt: Checkpoint, *, device: str | torch.device = "cpu") -> nn.Module:

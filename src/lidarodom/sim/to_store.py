@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from lidarodom.image import ImageSpec
-from lidarodom.sources.base import Sequence, SourceError, TransitionLabels, check_times
+from lidarodom.sources.base import Sequence, SourceError, TransitionLabels, check_times, read_number_column
 from lidarodom.sources.streams import read_gt_csv
 
 __all__ = ["SimSequence", "open_sim", "side_files_folder", "stream_to_store"]
@@ -54,10 +54,12 @@ class SimSequence(Sequence):
         self.path = Path(seq_dir)
         self.name = sim.drives[index].config.sequence
         times_path = self.path / "times.txt"
-        self.times = check_times(np.loadtxt(times_path, dtype=np.float64, ndmin=1), where=str(times_path))
+        self.times = check_times(read_number_column(times_path), where=str(times_path))
+        self.times_file = times_path
         self.frame_numbers = np.arange(len(self.times), dtype=np.int64)
         entry = _manifest_entry(manifest, self.name, where=self.path)
         self.role = str(entry.get("role", ""))
+        self.sensor = sim.sensor.name
         self.areas = np.array(list(entry["frame_areas"]))
         if len(self.areas) != len(self.times):
             raise SourceError(f"{self.path}: {len(self.areas)} area tags for {len(self.times)} frames")

@@ -30,7 +30,9 @@ __all__ = [
     "SourceError",
     "check_times",
     "check_labels",
+    "check_scan_period",
     "clean_points",
+    "read_number_column",
     "require_extra",
 ]
 
@@ -91,20 +93,79 @@ def check_times(times: np.ndarray, *, where: str, frames: np.ndarray | None = No
     rather than a skip.
     """
     t = np.asarray(times, dtype=np.float64)
+    if t.ndim != 1:
+        raise SourceError(f"{where}: expected one timestamp per frame, got an array of shape {t.shape}")
     frames = np.arange(len(t)) if frames is None else np.asarray(frames)
     bad = np.flatnonzero(~np.isfinite(t))
     if bad.size:
-        raise SourceError(f"{where}: frame {int(frames[bad[0]])}: timestamp is not finite ({t[bad[0]]})")
+        raise SourceError(f"{where}: frame {int(frames[bad[0]])}: timestamp is not finite ({float(t[bad[0]])})")
     step = np.diff(t)
     bad = np.flatnonzero(step <= 0)
     if bad.size:
         k = int(bad[0])
         kind = "duplicate" if step[k] == 0 else "non-monotonic"
         raise SourceError(
-            f"{where}: frame {int(frames[k + 1])}: {kind} timestamp {t[k + 1]!r} s "
-            f"after {t[k]!r} s at frame {int(frames[k])}"
+            f"{where}: frame {int(frames[k + 1])}: {kind} timestamp {float(t[k + 1])!r} s "
+            f"after {float(t[k])!r} s at frame {int(frames[k])}"
         )
     return t
+
+
+def read_number_column(path: str | Path, *, what: str = "timestamp") -> np.ndarray:
+    """One number per line (blank lines ignored) -> float64; SourceError naming the file and the line.
+
+    Unlike ``np.loadtxt`` it says which line holds what, refuses two columns (instead of
+    a misleading "duplicate timestamp" later), and an empty file is an error, not a warning.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(errors="replace")
+    except OSError as exc:
+        raise SourceError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    values = []
+    for lineno, line in enumerate(text.splitlines(), 1):
+        fields = line.replace(",", " ").split()
+        if not fields:
+            continue
+        if len(fields) != 1:
+            raise SourceError(f"{path}: line {lineno}: {len(fields)} columns, expected one {what} per line")
+        try:
+            values.append(float(fields[0]))
+        except ValueError:
+            shown = fields[0] if len(fields[0]) <= 20 else fields[0][:20] + "..."
+            raise SourceError(f"{path}: line {lineno}: {shown!r} is not a number (one {what} per line)") from None
+    if not values:
+        raise SourceError(f"{path}: empty, expected one {what} per line")
+    return np.array(values, dtype=np.float64)
+
+
+# Velodyne spinning LiDARs turn at 5-20 Hz (configurable); a median scan period outside
+# [0.5 x 1/20, 2 x 1/5] s means the clock is not in seconds.
+ROTATION_HZ_RANGE = (5.0, 20.0)
+
+
+def check_scan_period(times: np.ndarray, *, where: str, frames: np.ndarray | None = None, sensor: str = "") -> None:
+    """SourceError when the scan period is implausible for a spinning LiDAR (times in ms or us, not s)."""
+    t = np.asarray(times, dtype=np.float64)
+    if len(t) < 2:
+        return
+    steps = np.diff(np.arange(len(t)) if frames is None else np.asarray(frames, dtype=np.float64))
+    steps = np.where(steps > 0, steps, 1)
+    period = float(np.median(np.diff(t) / steps))
+    lo, hi = 0.5 / ROTATION_HZ_RANGE[1], 2.0 / ROTATION_HZ_RANGE[0]
+    if lo <= period <= hi:
+        return
+    who = f"a {sensor}" if sensor else "a spinning LiDAR"
+    guess = ""
+    if 1e3 * lo <= period <= 1e3 * hi:
+        guess = " The times look like milliseconds."
+    elif 1e6 * lo <= period <= 1e6 * hi:
+        guess = " The times look like microseconds."
+    raise SourceError(
+        f"{where}: median scan period {period:.6g} s, but {who} turns at {ROTATION_HZ_RANGE[0]:g}-"
+        f"{ROTATION_HZ_RANGE[1]:g} Hz ({1 / ROTATION_HZ_RANGE[1]:g}-{1 / ROTATION_HZ_RANGE[0]:g} s a scan).{guess} "
+        "Timestamps must be seconds: convert the times file."
+    )
 
 
 def check_labels(
@@ -160,9 +221,11 @@ class Sequence(ABC):
     role: str = ""
     areas: np.ndarray | None = None
     time_reference: str = "end of sweep"
+    sensor: str = ""  # a lidarodom.sensors name; '' when the source does not say
 
     def __init__(self) -> None:
         self.skipped: dict[str, int] = {}
+        self.warnings: list[str] = []  # found while listing (e.g. ground truth shorter than the scans)
 
     def __len__(self) -> int:
         return len(self.times)
@@ -190,7 +253,30 @@ class Sequence(ABC):
             "format": self.format,
             "role": self.role,
             "time_reference": self.time_reference,
+            "sensor": self.sensor,
         }
+
+    def fingerprint_files(self) -> list[Path]:
+        """The files whose change means the stored sequence is stale (sizes and times are compared)."""
+        root = Path(self.path)
+        files = sorted(f for f in root.rglob("*") if f.is_file()) if root.is_dir() else [root]
+        extra = self.tags().get("label_source_file")
+        if extra and Path(extra).is_file() and Path(extra) not in files:
+            files.append(Path(extra))
+        return files
+
+    def fingerprint(self) -> str:
+        """A digest of the names, sizes and modification times of :meth:`fingerprint_files`."""
+        import hashlib
+
+        h = hashlib.sha1()
+        for f in self.fingerprint_files():
+            try:
+                st = f.stat()
+            except OSError:
+                continue
+            h.update(f"{f}|{st.st_size}|{st.st_mtime_ns}\n".encode())
+        return h.hexdigest()[:16]
 
     @abstractmethod
     def read_points(self, i: int) -> np.ndarray:

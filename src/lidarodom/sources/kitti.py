@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from lidarodom.io_utils import atomic_write_bytes
-from lidarodom.sources.base import Sequence, SourceError, TransitionLabels, check_times
+from lidarodom.sources.base import Sequence, SourceError, TransitionLabels, check_times, read_number_column
 from lidarodom.sources.streams import read_gt_csv
 
 __all__ = ["read_kitti_bin", "write_kitti_bin", "read_kitti_calib", "KittiOdometrySequence", "open_kitti"]
@@ -88,12 +88,20 @@ def read_kitti_calib(path: str | os.PathLike) -> dict[str, np.ndarray]:
 def _read_poses(path: Path) -> np.ndarray:
     from lidarodom.geometry import kitti_line_to_transform
 
-    try:
-        values = np.loadtxt(path, dtype=np.float64, ndmin=2)
-    except ValueError as exc:
-        raise SourceError(f"{path}: unreadable pose file ({exc})") from None
-    if values.shape[1] != 12:
-        raise SourceError(f"{path}: expected 12 numbers per line (3x4 [R|t]), got {values.shape[1]}")
+    rows = []
+    for lineno, line in enumerate(path.read_text(errors="replace").splitlines(), 1):
+        fields = line.split()
+        if not fields:
+            continue
+        if len(fields) != 12:
+            raise SourceError(f"{path}: line {lineno}: {len(fields)} numbers, expected 12 per line (3x4 [R|t])")
+        try:
+            rows.append([float(v) for v in fields])
+        except ValueError:
+            raise SourceError(f"{path}: line {lineno}: not numbers (expected 12 per line, 3x4 [R|t])") from None
+    if not rows:
+        raise SourceError(f"{path}: empty pose file (one 3x4 [R|t] line per frame)")
+    values = np.array(rows, dtype=np.float64)
     bad = np.flatnonzero(~np.isfinite(values).all(axis=1))
     if bad.size:
         raise SourceError(f"{path}: line {int(bad[0]) + 1} (frame {int(bad[0])}): non-finite pose")
@@ -157,10 +165,8 @@ class KittiOdometrySequence(Sequence):
         times_path = self.path / "times.txt"
         if not times_path.is_file():
             raise SourceError(f"{times_path}: missing (one timestamp per frame)")
-        try:
-            all_times = np.loadtxt(times_path, dtype=np.float64, ndmin=1)
-        except ValueError as exc:
-            raise SourceError(f"{times_path}: unreadable ({exc})") from None
+        self.times_file = times_path
+        all_times = read_number_column(times_path)
         beyond = self.frame_numbers[self.frame_numbers >= len(all_times)]
         if beyond.size:
             raise SourceError(f"{times_path}: has {len(all_times)} lines, no timestamp for frame {int(beyond[0])}")
@@ -184,11 +190,22 @@ class KittiOdometrySequence(Sequence):
         self.Tr = kitti_line_to_transform(calib["Tr"])
         self.poses = _read_poses(pose_path)
         self.pose_path = pose_path
+        last = int(self.frame_numbers.max())
+        if len(self.poses) <= last:
+            uncovered = int(np.count_nonzero(self.frame_numbers >= len(self.poses)))
+            self.warnings.append(
+                f"{pose_path}: {len(self.poses)} poses (frames 0..{len(self.poses) - 1}) but scans up to frame "
+                f"{last}: {uncovered} scan(s) have no pose, so their transitions get no label"
+            )
 
     def _apply_manifest(self, manifest: dict) -> None:
+        self.sensor = _manifest_sensor(manifest)
         entry = _manifest_entry(manifest, self.name)
-        self.role = str(entry.get("role", "") or "")
-        areas = _manifest_areas(entry)
+        role = entry.get("role", "") or ""
+        if not isinstance(role, str):
+            raise SourceError(f"manifest.json: sequence {self.name}: 'role' must be a string, not {role!r}")
+        self.role = role
+        areas = _manifest_areas(entry, self.name)
         if areas is not None:
             if len(areas) <= int(self.frame_numbers.max()):
                 raise SourceError(
@@ -226,9 +243,22 @@ class KittiOdometrySequence(Sequence):
         return tags
 
 
+def _manifest_sensor(manifest: dict) -> str:
+    """The manifest's sensor (the simulator writes one), else the KITTI car's HDL-64E."""
+    from lidarodom.sensors import get_sensor
+
+    name = manifest.get("sensor") or "hdl64e"
+    try:
+        return get_sensor(str(name)).name
+    except ValueError as exc:
+        raise SourceError(f"manifest.json: 'sensor': {exc}") from None
+
+
 def _manifest_entry(manifest: dict, name: str) -> dict:
     """The simulator's entry for sequence ``name`` (a list of {"sequence": ..}, or a dict by name)."""
     seqs = manifest.get("sequences", [])
+    if not isinstance(seqs, (list, dict)):
+        raise SourceError(f"manifest.json: 'sequences' must be a list or an object, not {type(seqs).__name__}")
     items = (
         seqs.items()
         if isinstance(seqs, dict)
@@ -241,19 +271,30 @@ def _manifest_entry(manifest: dict, name: str) -> dict:
     return {}
 
 
-def _manifest_areas(entry: dict) -> np.ndarray | None:
+def _manifest_areas(entry: dict, name: str = "?") -> np.ndarray | None:
     """Per-frame area tags: ``frame_areas`` (one character per frame, or a list), ``areas``,
-    or ``area_segments`` ([{"area", "first", "last"}])."""
+    or ``area_segments`` ([{"area", "first", "last"}]); SourceError naming the field when malformed."""
+    where = f"manifest.json: sequence {name}"
     areas = entry.get("frame_areas", entry.get("areas"))
     if isinstance(areas, str):
         return np.array(list(areas))
     if areas is not None:
+        if not isinstance(areas, list):
+            raise SourceError(f"{where}: 'frame_areas' must be a string or a list, not {type(areas).__name__}")
         return np.asarray([str(a) for a in areas])
     segments = entry.get("area_segments")
     if segments:
-        out = np.full(max(int(s["last"]) for s in segments) + 1, "", dtype=object)
-        for seg in segments:
-            out[int(seg["first"]) : int(seg["last"]) + 1] = str(seg["area"])
+        try:
+            bounds = [(int(seg["first"]), int(seg["last"]), str(seg["area"])) for seg in segments]
+        except (TypeError, KeyError, ValueError):
+            raise SourceError(
+                f'{where}: \'area_segments\' must be a list of {{"area", "first", "last"}} objects'
+            ) from None
+        if any(a < 0 or b < a for a, b, _ in bounds):
+            raise SourceError(f"{where}: 'area_segments' need 0 <= first <= last")
+        out = np.full(max(b for _, b, _ in bounds) + 1, "", dtype=object)
+        for a, b, area in bounds:
+            out[a : b + 1] = area
         return out.astype(str)
     return None
 
@@ -269,14 +310,21 @@ def _sequence_dirs(root: Path) -> list[Path]:
     raise SourceError(f"{root}: no KITTI odometry sequences (expected [dataset/]sequences/NN/velodyne/*.bin)")
 
 
+def _find_manifest_path(seq_dir: Path) -> Path | None:
+    return next((p / "manifest.json" for p in list(seq_dir.parents)[:4] if (p / "manifest.json").is_file()), None)
+
+
 def _find_manifest(seq_dir: Path) -> dict:
     for parent in list(seq_dir.parents)[:4]:
         path = parent / "manifest.json"
         if path.is_file():
             try:
-                return json.loads(path.read_text())
-            except json.JSONDecodeError as exc:
+                manifest = json.loads(path.read_text())
+            except (json.JSONDecodeError, UnicodeDecodeError) as exc:
                 raise SourceError(f"{path}: not valid JSON ({exc})") from None
+            if not isinstance(manifest, dict):
+                raise SourceError(f"{path}: a JSON {type(manifest).__name__}, expected an object with 'sequences'")
+            return manifest
     return {}
 
 
@@ -296,4 +344,9 @@ def open_kitti(
         if not dirs:
             raise SourceError(f"{root}: none of the sequences {sorted(wanted)} has scans")
     manifest = _find_manifest(dirs[0])
-    return [KittiOdometrySequence(d, labels=labels, poses=poses, manifest=manifest) for d in dirs]
+    try:
+        return [KittiOdometrySequence(d, labels=labels, poses=poses, manifest=manifest) for d in dirs]
+    except SourceError as exc:
+        if str(exc).startswith("manifest.json:"):  # name the file that was read
+            raise SourceError(f"{_find_manifest_path(dirs[0])}{str(exc)[len('manifest.json') :]}") from None
+        raise

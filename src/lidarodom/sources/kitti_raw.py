@@ -76,6 +76,7 @@ def _read_oxts(drive: Path) -> GroundTruthStream:
 class KittiRawDrive(Sequence):
     """One KITTI raw drive folder."""
 
+    sensor = "hdl64e"  # the KITTI car's Velodyne
     format = "kitti-raw"
 
     def __init__(self, drive: str | os.PathLike, *, time: str = "sync") -> None:

@@ -24,17 +24,17 @@ stream, anything else restarts it; the build reads a pcap in one ordered pass
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import logging
 import os
-import struct
 from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 
+from lidarodom.sensors import sensor_of_model
 from lidarodom.sources.base import Sequence, SourceError, TransitionLabels, check_times, require_extra
 from lidarodom.sources.nmea import GprmcGroundTruth, parse_gprmc
+from lidarodom.sources.pcap_file import check_pcap_header, iter_udp_datagrams
 from lidarodom.sources.streams import read_gt_csv
 
 __all__ = ["PcapSequence", "open_pcap"]
@@ -49,60 +49,17 @@ def _config(vd, path: Path, model: str | None):
             config.model, config.calibration = vd.hdl64e.detect_hdl64e(str(path))
         except Exception:
             raise SourceError(
-                f"{path}: cannot tell the sensor model from the capture; pass model= "
-                "(VLP16, VLP32C, HDL32E, HDL64E_S2, ...)"
+                f"{path}: cannot tell the sensor model from the capture (only an HDL-64E says what it is); "
+                "pass --model (VLP16, VLP32C, HDL32E, HDL64E_S2, ...)"
             ) from None
         return config
     try:
         config.model = getattr(vd.Model, model.upper().replace("-", "_"))
     except AttributeError:
-        raise SourceError(f"unknown Velodyne model {model!r}; known: {list(vd.Model.__members__)}") from None
+        raise SourceError(
+            f"--model: unknown Velodyne model {model!r}; known: {', '.join(vd.Model.__members__)}"
+        ) from None
     return config
-
-
-_PCAP_MAGIC = {
-    b"\xd4\xc3\xb2\xa1": ("<", 1e-6),
-    b"\xa1\xb2\xc3\xd4": (">", 1e-6),
-    b"\x4d\x3c\xb2\xa1": ("<", 1e-9),
-    b"\xa1\xb2\x3c\x4d": (">", 1e-9),
-}
-
-
-def iter_udp_payloads(path: Path) -> Iterator[tuple[int, float, bytes]]:
-    """(record index, capture time [s], UDP payload) of a classic libpcap file of Ethernet frames.
-
-    Unlike dpkt, which stops quietly at a cut-off record, a truncated file is an error.
-    """
-    with open(path, "rb") as fh:
-        head = fh.read(24)
-        if len(head) < 24 or head[:4] not in _PCAP_MAGIC:
-            raise SourceError(f"{path}: not a libpcap capture (bad magic {head[:4].hex()}; pcapng is not read)")
-        order, tick = _PCAP_MAGIC[head[:4]]
-        record = struct.Struct(order + "IIII")
-        for k in itertools.count():
-            rec = fh.read(16)
-            if not rec:
-                return
-            if len(rec) < 16:
-                raise SourceError(f"{path}: record {k}: truncated header; the capture is cut off")
-            sec, frac, incl, _ = record.unpack(rec)
-            frame = fh.read(incl)
-            if len(frame) < incl:
-                raise SourceError(f"{path}: record {k}: {len(frame)} of {incl} bytes; the capture is cut off")
-            payload = _udp_payload(frame)
-            if payload is not None:
-                yield k, sec + frac * tick, payload
-
-
-def _udp_payload(frame: bytes) -> bytes | None:
-    """The UDP payload of an Ethernet (optionally VLAN-tagged) IPv4 frame, else None."""
-    offset, ethertype = 14, frame[12:14]
-    if ethertype == b"\x81\x00":
-        offset, ethertype = 18, frame[16:18]
-    if ethertype != b"\x08\x00" or len(frame) < offset + 28 or frame[offset + 9] != 17:
-        return None
-    ihl = (frame[offset] & 0x0F) * 4
-    return frame[offset + ihl + 8 :]
 
 
 def _iter_revolutions(path: Path, config, fixes: list | None = None) -> Iterator[tuple]:
@@ -114,7 +71,7 @@ def _iter_revolutions(path: Path, config, fixes: list | None = None) -> Iterator
     decoder = vd.StreamDecoder(config)
     k = -1
     try:
-        for _k, host_stamp, data in iter_udp_payloads(path):
+        for k, host_stamp, data in iter_udp_datagrams(path):  # noqa: B007 - k names the record on errors
             if len(data) != vd.PACKET_SIZE:
                 if fixes is not None:
                     _collect_gprmc(data, fixes)
@@ -166,7 +123,9 @@ class PcapSequence(Sequence):
         if clock not in ("host", "device"):
             raise SourceError(f"{self.path}: clock must be host or device, not {clock!r}")
         self.model, self.clock = model, clock
+        check_pcap_header(self.path)  # "not a pcap" before "cannot tell the sensor model"
         self._config = _config(vd, self.path, model)
+        self.sensor = sensor_of_model(model or str(self._config.model).rsplit(".", 1)[-1])
         fixes: list = []
         stamps = [getattr(stamp, clock) for stamp, _ in _iter_revolutions(self.path, self._config, fixes)]
         if not stamps:
@@ -174,7 +133,9 @@ class PcapSequence(Sequence):
         self.frame_numbers = np.arange(len(stamps), dtype=np.int64)
         self.times = check_times(np.array(stamps), where=f"{self.path} (scan stamps)")
         if gt is None:
-            raise SourceError(f"{self.path}: pass gt=CSV (t, speed, yaw_rate) or gt=gprmc for the ground truth")
+            raise SourceError(
+                f"{self.path}: no ground truth; pass --gt CSV (t, speed, yaw_rate) or --gt gprmc (the GNSS fixes)"
+            )
         self.gt_path = Path(gt)
         self.gt_time_offset_s = float(gt_time_offset_s)
         if str(gt) == "gprmc":

@@ -21,7 +21,14 @@ from pathlib import Path
 
 import numpy as np
 
-from lidarodom.sources.base import Sequence, SourceError, TransitionLabels, check_times, require_extra
+from lidarodom.sources.base import (
+    Sequence,
+    SourceError,
+    TransitionLabels,
+    check_times,
+    read_number_column,
+    require_extra,
+)
 from lidarodom.sources.streams import read_gt_csv
 
 __all__ = ["read_pcd", "write_pcd", "PcdFolder", "open_pcd"]
@@ -33,13 +40,26 @@ def read_pcd(path: str | os.PathLike) -> np.ndarray:
     path = Path(path)
     try:
         cloud = pypcd4.PointCloud.from_path(path)
-    except Exception as exc:  # pypcd4 raises a variety of types on corrupt files
-        raise SourceError(f"{path}: unreadable PCD file ({type(exc).__name__}: {exc})") from None
+    except Exception as exc:  # pypcd4 raises a variety of types on corrupt files (pydantic's among them)
+        raise SourceError(f"{path}: unreadable PCD file ({_short_reason(exc)})") from None
     fields = list(cloud.fields)
     if not {"x", "y", "z"} <= set(fields):
         raise SourceError(f"{path}: PCD fields {fields} lack x, y, z")
     wanted = ["x", "y", "z"] + [f for f in ("intensity",) if f in fields]
     return np.asarray(cloud.numpy(wanted), dtype=np.float32)
+
+
+def _short_reason(exc: Exception) -> str:
+    """One line: a pydantic error as 'field: reason' (not its multi-line dump), else the first line."""
+    errors = getattr(exc, "errors", None)
+    if callable(errors):
+        try:
+            parts = [f"{'.'.join(str(p) for p in e['loc']) or 'header'}: {e['msg']}" for e in errors()[:2]]
+            return "bad header field " + "; ".join(parts)
+        except Exception:
+            pass
+    first = (str(exc).strip().splitlines() or [""])[0][:160]
+    return f"{type(exc).__name__}: {first}" if first else type(exc).__name__
 
 
 def write_pcd(path: str | os.PathLike, points: np.ndarray) -> None:
@@ -55,7 +75,7 @@ def _read_times(folder: Path, files: list[Path], times: Path | None) -> np.ndarr
     if path is None:
         raise SourceError(f"{folder}: no times.csv (file,t) or times.txt beside the PCD files")
     if path.suffix == ".txt":
-        t = np.loadtxt(path, dtype=np.float64, ndmin=1)
+        t = read_number_column(path)
         if len(t) != len(files):
             raise SourceError(f"{path}: {len(t)} times for {len(files)} PCD files")
         return t
@@ -63,7 +83,12 @@ def _read_times(folder: Path, files: list[Path], times: Path | None) -> np.ndarr
         rows = list(csv.DictReader(fh))
     if not rows or not {"file", "t"} <= set(rows[0]):
         raise SourceError(f"{path}: expected columns file,t")
-    by_name = {Path(r["file"]).name: float(r["t"]) for r in rows}
+    by_name = {}
+    for k, r in enumerate(rows, 2):
+        try:
+            by_name[Path(r["file"] or "").name] = float(r["t"])
+        except (TypeError, ValueError):
+            raise SourceError(f"{path}: line {k}: time {r.get('t')!r} is not a number") from None
     missing = [f.name for f in files if f.name not in by_name]
     if missing:
         raise SourceError(f"{path}: no time for {missing[0]} ({len(missing)} PCD files without a time)")

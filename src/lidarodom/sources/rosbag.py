@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lidarodom.sensors import sensor_of_model
 from lidarodom.sources.base import Sequence, SourceError, TransitionLabels, check_times, require_extra
 from lidarodom.sources.streams import GroundTruthStream
 
@@ -118,6 +119,7 @@ class RosbagSequence(Sequence):
         super().__init__()
         self.path = Path(path)
         self.model = model
+        self.sensor = sensor_of_model(model)
         reader = _open_reader(self.path)
         try:
             self.scan_topic = _pick(reader, self.path, scan_topic, SCAN_TYPES, "scan")

@@ -7,26 +7,63 @@ from pathlib import Path
 
 import numpy as np
 
+from lidarodom.data.store import npy_reason
+from lidarodom.sources.base import SourceError
 from lidarodom.sources.kitti import read_kitti_bin
 
-__all__ = ["read_scan"]
+__all__ = ["PLAUSIBLE_RANGE_M", "check_scan_points", "read_scan"]
+
+
+# A point farther than this is not a measurement (spinning LiDARs reach 100-300 m): a file
+# whose points mostly lie beyond it, or are not finite, is not a scan (random bytes are).
+PLAUSIBLE_RANGE_M = 1000.0
 
 
 def read_scan(path: str | os.PathLike) -> np.ndarray:
-    """One scan -> float (N, >=3). KITTI ``.bin`` (float32 x, y, z, reflectance) or ``.npy`` (N, >=3)."""
+    """One scan -> float (N, >=3). KITTI ``.bin`` (float32 x, y, z, reflectance) or ``.npy`` (N, >=3).
+
+    A file with no points, or whose points are mostly non-finite or beyond
+    :data:`PLAUSIBLE_RANGE_M` (garbage), is a SourceError naming it.
+    """
     path = Path(path)
+    if path.is_dir():
+        raise SourceError(f"{path}: is a folder; give one scan file")
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such scan file")
     suffix = path.suffix.lower()
     if suffix == ".bin":
-        return read_kitti_bin(path)
-    if suffix == ".npy":
-        points = np.load(path, allow_pickle=False)
-        if points.ndim != 2 or points.shape[1] < 3:
-            raise ValueError(f"{path}: expected an array (N, >=3) of x, y, z, got shape {points.shape}")
-        return points.astype(np.float64) if points.dtype not in (np.float32, np.float64) else points
-    if suffix == ".pcd":
+        points = read_kitti_bin(path)
+    elif suffix == ".npy":
+        try:
+            points = np.load(path, allow_pickle=False)
+        except (OSError, ValueError) as exc:
+            raise SourceError(f"{path}: not a readable .npy array ({npy_reason(exc)})") from None
+        if points.ndim != 2 or points.shape[1] < 3 or points.dtype.kind not in "fiu":
+            raise SourceError(
+                f"{path}: expected a numeric array (N, >=3) of x, y, z, got {points.dtype} {points.shape}"
+            )
+        points = points.astype(np.float64) if points.dtype not in (np.float32, np.float64) else points
+    elif suffix == ".pcd":
         from lidarodom.sources import pcd  # optional dependency (pypcd4)
 
-        return pcd.read_pcd(path)
-    raise ValueError(f"{path}: unknown scan format {suffix!r}; expected .bin (KITTI), .npy or .pcd")
+        points = pcd.read_pcd(path)
+    else:
+        raise SourceError(f"{path}: unknown scan format {suffix!r}; expected .bin (KITTI), .npy or .pcd")
+    check_scan_points(points, where=str(path))
+    return points
+
+
+def check_scan_points(points: np.ndarray, *, where: str) -> None:
+    """SourceError when ``points`` hold nothing a LiDAR could have measured."""
+    if len(points) == 0:
+        raise SourceError(f"{where}: no points (an empty scan file)")
+    xyz = np.asarray(points[:, :3], dtype=np.float64)
+    with np.errstate(invalid="ignore", over="ignore"):
+        r = np.sqrt((xyz * xyz).sum(axis=1))
+    plausible = np.isfinite(r) & (r <= PLAUSIBLE_RANGE_M)
+    share = float(plausible.mean())
+    if share < 0.5:
+        raise SourceError(
+            f"{where}: does not look like a LiDAR scan: {1 - share:.0%} of its {len(points):,} points are "
+            f"non-finite or farther than {PLAUSIBLE_RANGE_M:g} m (a corrupt file, or not x, y, z in metres)"
+        )

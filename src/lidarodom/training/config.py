@@ -22,6 +22,7 @@ __all__ = [
     "RunConfig",
     "TrainConfig",
     "load_config",
+    "parse_split",
     "RECIPES_DIR",
     "list_recipes",
     "recipe_path",
@@ -31,10 +32,39 @@ RECIPES_DIR = Path(__file__).resolve().parent / "recipes"
 _STRICT = ConfigDict(extra="forbid")
 
 
+SPLIT_HELP = (
+    "auto: by the store's roles when it has any (simulated drives), else 'time'; "
+    "time: each sequence's transitions in time order, the first 1 - val_fraction - test_fraction train, "
+    "then val_fraction validate and the last test_fraction test; "
+    "seq:TRAIN/VAL[/TEST]: comma-separated sequence names, e.g. seq:01,02/05/07"
+)
+
+
+def parse_split(value: str) -> tuple[str, tuple[list[str], list[str], list[str]] | None]:
+    """'auto' | 'time' | 'seq:A,B/C/D' -> (kind, (train, val, test) names or None); ValueError naming the flag."""
+    if value in ("auto", "time", "roles"):
+        return value, None
+    if value.startswith("seq:"):
+        parts = value[4:].split("/")
+        if len(parts) not in (2, 3):
+            raise ValueError(f"--split {value!r}: expected seq:TRAIN/VAL[/TEST], e.g. seq:01,02/05/07")
+        names = [[n.strip() for n in p.split(",") if n.strip()] for p in parts] + ([[]] if len(parts) == 2 else [])
+        if not names[0] or not names[1]:
+            raise ValueError(f"--split {value!r}: needs at least one training and one validation sequence")
+        seen = [n for p in names for n in p]
+        dup = sorted({n for n in seen if seen.count(n) > 1})
+        if dup:
+            raise ValueError(f"--split {value!r}: sequence(s) {', '.join(dup)} in more than one part")
+        return "seq", (names[0], names[1], names[2])
+    raise ValueError(f"--split {value!r}: expected auto, time or seq:TRAIN/VAL[/TEST] (e.g. seq:01,02/05/07)")
+
+
 class DataConfig(BaseModel):
     """Which pairs train, which validate, and the augmentations."""
 
     model_config = _STRICT
+    split: str = Field("auto", description=SPLIT_HELP)
+    test_fraction: float = Field(0.15, ge=0.0, lt=1.0, description="split 'time': share of each sequence tested")
     train_roles: list[str] | None = Field(["train"], description="sequence roles used for training; None = all")
     val_split: Literal["time", "sequence"] = Field(
         "time", description="time: the last val_fraction of each training sequence; sequence: val_sequences"
@@ -118,6 +148,9 @@ class TrainConfig(BaseModel):
     def _check(self) -> TrainConfig:
         if self.data.val_split == "sequence" and not self.data.val_sequences:
             raise ValueError("data.val_split = 'sequence' needs data.val_sequences")
+        parse_split(self.data.split)
+        if self.data.val_fraction + self.data.test_fraction >= 0.9:
+            raise ValueError("data.val_fraction + data.test_fraction must leave at least 10% to train")
         return self
 
     def with_overrides(self, **dotted: Any) -> TrainConfig:

@@ -39,7 +39,14 @@ from lidarodom.models.checkpoint import Checkpoint, load_checkpoint, save_checkp
 from lidarodom.training.augment import augment_batch
 from lidarodom.training.config import OptimConfig, TrainConfig
 from lidarodom.training.runtime import Runtime, resolve_runtime, shutdown_runtime
-from lidarodom.training.split import epoch_batches, make_datasets, pair_periods, target_normalisation
+from lidarodom.training.split import (
+    epoch_batches,
+    make_datasets,
+    make_split,
+    pair_periods,
+    split_datasets,
+    target_normalisation,
+)
 
 __all__ = [
     "TrainError",
@@ -117,13 +124,42 @@ def _loss(out: torch.Tensor, y: torch.Tensor, kind: str) -> torch.Tensor:
 
 
 # ----------------------------------------------------------------------------- run folder
-def _prepare_run_dir(run_dir: Path, resume: bool) -> bool:
-    """True when there is a run to resume; a finished or started run is never overwritten silently."""
+RUN_FILES = ("config.json", "metrics.jsonl", "last.pt", "best.pt", "split.json", "tensorboard")
+
+
+def _prepare_run_dir(run_dir: Path, resume: bool, force: bool = False) -> bool:
+    """True when there is a run to resume; a finished or started run is never overwritten silently.
+
+    ``--out`` must be a new or empty folder, or a run (its files only); ``--resume`` needs
+    ``last.pt``; ``force`` (``--force``) starts a new run in any folder.
+    """
+    if run_dir.exists() and not run_dir.is_dir():
+        raise TrainError(f"--out {run_dir}: is a file, not a folder; choose a new run folder")
+    if not run_dir.is_dir():
+        return False
+    names = sorted(p.name for p in run_dir.iterdir())
     has_state = (run_dir / "last.pt").is_file()
+    run_files = [n for n in names if n in RUN_FILES]
+    foreign = [n for n in names if n not in RUN_FILES and not n.startswith(".")]
+    if force:
+        return has_state and resume
+    if foreign:
+        raise TrainError(
+            f"--out {run_dir}: not a run folder (it holds {', '.join(foreign[:4])}); choose a new folder, "
+            "or pass --force to write the run into it"
+        )
     if resume:
+        if not has_state and run_files:
+            raise TrainError(
+                f"--resume: {run_dir} has no last.pt to resume from (it holds {', '.join(run_files)}); "
+                "nothing was changed. Choose another --out for a new run, or pass --force to overwrite it"
+            )
         return has_state
-    if has_state or (run_dir / "metrics.jsonl").is_file():
-        raise TrainError(f"{run_dir} already holds a run; pass resume=True (--resume) or choose another folder")
+    if run_files:
+        raise TrainError(
+            f"--out {run_dir}: already holds a run ({', '.join(run_files)}); pass --resume to continue it, "
+            "or choose another folder"
+        )
     return False
 
 
@@ -173,7 +209,16 @@ def _rng_state(rt: Runtime) -> dict:
 
 
 def _checkpoint(
-    core: nn.Module, opt, state: TrainState, cfg: TrainConfig, store: Store, norm, kwargs, rt: Runtime, metrics: dict
+    core: nn.Module,
+    opt,
+    state: TrainState,
+    cfg: TrainConfig,
+    store: Store,
+    norm,
+    kwargs,
+    rt: Runtime,
+    metrics: dict,
+    split: dict | None = None,
 ) -> Checkpoint:
     return Checkpoint(
         model_name=cfg.model.name,
@@ -189,6 +234,8 @@ def _checkpoint(
         rng_state=_rng_state(rt),
         metrics=metrics,
         config=cfg.model_dump(mode="json"),
+        sensors=store.sensors,
+        split=split,
     )
 
 
@@ -221,6 +268,7 @@ class _Loop:
     started: float = field(default_factory=time.perf_counter)  # this invocation's start, for the time budget
     elapsed_before: float = 0.0  # run time of earlier invocations (resume)
     periods: np.ndarray | None = None  # (len(train_ds),) time step of each training sample [s]
+    split: dict = field(default_factory=dict)  # the train/val/test split record (split.json)
 
 
 def _train_step(loop: _Loop, x: torch.Tensor, y: torch.Tensor, lr: float) -> torch.Tensor:
@@ -272,7 +320,7 @@ def _run_epoch(loop: _Loop, state: TrainState, epoch: int) -> dict:
                     "epoch": epoch + 1,
                     "step": state.step,
                     "total_steps": state.total_steps,
-                    "progress": progress,
+                    "progress": min(_progress(loop, state, sync=False), 1.0),  # after this step: ends at 100 %
                     "loss": float(loss),
                     "lr": lr_at(progress, cfg.optim),
                     "samples_per_s": rate,
@@ -336,8 +384,11 @@ def train(
     *,
     resume: bool = False,
     progress: ProgressFn | None = None,
+    force: bool = False,
 ) -> TrainResult:
     """Train on ``store`` into ``run_dir``; ``resume=True`` continues from ``run_dir/last.pt``.
+
+    ``force=True`` writes into a folder that is not (only) a run folder, replacing a run there.
 
     ``progress(event)`` receives dicts with ``event`` = ``start``, ``step`` (with
     ``progress`` in [0, 1]) and ``epoch`` (rank 0 only).  Under torchrun (``WORLD_SIZE > 1``) this joins the
@@ -348,9 +399,19 @@ def train(
     config = config or TrainConfig()
     rt = resolve_runtime(config.run)
     try:
-        return _train(store, run_dir, config, rt, resume, progress)
+        return _train(store, run_dir, config, rt, resume, progress, force)
     finally:
         shutdown_runtime(rt)
+
+
+def _saved_split(run_dir: Path) -> dict | None:
+    path = run_dir / "split.json"
+    if not path.is_file():
+        return None
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise TrainError(f"{path}: unreadable ({exc}); the run cannot be resumed exactly") from None
 
 
 def _resolve_config(run_dir: Path, config: TrainConfig, resuming: bool) -> TrainConfig:
@@ -372,22 +433,40 @@ def _build(store: Store, cfg: TrainConfig, rt: Runtime) -> tuple[nn.Module, dict
 
 
 def _train(
-    store: Store, run_dir: Path, config: TrainConfig, rt: Runtime, resume: bool, progress: ProgressFn | None
+    store: Store,
+    run_dir: Path,
+    config: TrainConfig,
+    rt: Runtime,
+    resume: bool,
+    progress: ProgressFn | None,
+    force: bool = False,
 ) -> TrainResult:
-    resuming = _prepare_run_dir(run_dir, resume)
+    resuming = _prepare_run_dir(run_dir, resume, force)
     rt.barrier()  # every rank checked the folder before rank 0 writes to it
     cfg = _resolve_config(run_dir, config, resuming)
-    train_ds, val_ds = make_datasets(store, cfg.data)
+    split = _saved_split(run_dir) if resuming else None
+    split = split or make_split(store, cfg.data)
+    train_ds, val_ds, test_ds = split_datasets(store, cfg.data, split)
     if len(train_ds) < 2 * rt.world_size or len(val_ds) == 0:
+        hint = (
+            f"roles {cfg.data.train_roles} train; pass --split time (per sequence) or --split seq:TRAIN/VAL/TEST"
+            if split["kind"] == "roles"
+            else "the store needs more transitions with ground truth (see `lidarodom info`), or another --split"
+        )
         raise TrainError(
-            f"{store.root}: {len(train_ds)} training and {len(val_ds)} validation samples; "
-            f"need at least {2 * rt.world_size} and 1 (roles {cfg.data.train_roles})"
+            f"{store.root}: split {split['description']} gives {len(train_ds)} training and {len(val_ds)} "
+            f"validation samples; need at least {2 * rt.world_size} and 1 ({hint})"
         )
     core, kwargs = _build(store, cfg, rt)
     opt = make_optimizer(core, cfg.optim)
     ckpt = load_checkpoint(run_dir / "last.pt", map_location=rt.device) if resuming else None
     if ckpt:
         check_spec(ckpt.image_spec, store)  # resuming on a store of another spec would misread its images
+        if ckpt.sensors and store.sensors and set(ckpt.sensors) != set(store.sensors):
+            raise TrainError(
+                f"--resume: the run trained on {', '.join(ckpt.sensors)} data, {store.root} holds "
+                f"{', '.join(store.sensors)}; resume on the run's store"
+            )
     norm = (
         (ckpt.target_mean, ckpt.target_std) if ckpt else target_normalisation(train_ds, cfg.optim.standardise_targets)
     )
@@ -416,6 +495,7 @@ def _train(
     if rt.is_main:
         run_dir.mkdir(parents=True, exist_ok=True)
         _write_json(run_dir / "config.json", cfg.model_dump(mode="json"))
+        _write_json(run_dir / "split.json", split)
         mlog = MetricsLog(run_dir / "metrics.jsonl", state.epoch, tensorboard=cfg.run.tensorboard)
         if progress:
             progress(
@@ -427,6 +507,8 @@ def _train(
                     "total_steps": state.total_steps,
                     "train_samples": len(train_ds),
                     "val_samples": len(val_ds),
+                    "test_pairs": len(test_ds),
+                    "split": split["description"],
                     "model": cfg.model.name,
                     "parameters": sum(p.numel() for p in core.parameters()),
                     "device": str(rt.device),
@@ -434,6 +516,7 @@ def _train(
                     "world_size": rt.world_size,
                 }
             )
+    loop.split = split
     stopped, rows = _epochs(loop, state, store, norm, kwargs, run_dir, mlog)
     best = next((r for r in rows if r["epoch"] == state.best_epoch), {})
     if not best and (run_dir / "best.pt").is_file():
@@ -463,7 +546,7 @@ def _epochs(loop: _Loop, state: TrainState, store: Store, norm, kwargs, run_dir:
             }
             if row["best"]:
                 state.best_score, state.best_epoch = row["val_loss"], state.epoch
-            ckpt = _checkpoint(loop.core, loop.opt, state, cfg, store, norm, kwargs, rt, row)
+            ckpt = _checkpoint(loop.core, loop.opt, state, cfg, store, norm, kwargs, rt, row, loop.split)
             save_checkpoint(ckpt, run_dir / "last.pt")
             if row["best"]:
                 save_checkpoint(ckpt, run_dir / "best.pt")

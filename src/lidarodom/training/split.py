@@ -5,18 +5,108 @@ from __future__ import annotations
 import numpy as np
 
 from lidarodom.data.dataset import PairDataset
-from lidarodom.data.store import Store
-from lidarodom.training.config import DataConfig
+from lidarodom.data.store import Store, valid_pairs
+from lidarodom.training.config import DataConfig, parse_split
 
-__all__ = ["DataSplitError", "epoch_batches", "make_datasets", "pair_periods", "target_normalisation"]
+__all__ = [
+    "DataSplitError",
+    "epoch_batches",
+    "make_datasets",
+    "make_split",
+    "pair_periods",
+    "split_datasets",
+    "target_normalisation",
+]
+
+PARTS = ("train", "val", "test")
 
 
 class DataSplitError(ValueError):
     """The configured split names sequences the store does not hold."""
 
 
+def make_split(store: Store, cfg: DataConfig) -> dict:
+    """The train/validation/test split of ``store`` as a JSON-able record (saved in the run and checkpoint).
+
+    ``kind`` is ``roles`` (the store's roles, as for simulated drives), ``time`` or ``seq``;
+    ``parts`` maps train/val/test to {sequence name: [first, last]} frame numbers of the
+    frame at t (inclusive), absent for ``roles``; ``keys`` names each sequence's store key.
+    """
+    kind, names = parse_split(cfg.split)
+    if kind == "auto":
+        kind = "roles" if any(s.role for s in store.sequences) else "time"
+    record: dict = {"kind": kind, "spec": cfg.split, "keys": {s.name: s.key for s in store.sequences}}
+    if kind == "roles":
+        record["train_roles"] = cfg.train_roles
+        record["val_split"] = cfg.val_split
+        record["description"] = (
+            f"by role: roles {cfg.train_roles} train, validation = "
+            + (f"the last {cfg.val_fraction:.0%} of each" if cfg.val_split == "time" else f"{cfg.val_sequences}")
+            + "; test = role 'test'"
+        )
+        return record
+    parts: dict[str, dict[str, list[int]]] = {p: {} for p in PARTS}
+    if kind == "seq":
+        known = {s.name for s in store.sequences}
+        missing = sorted({n for group in names for n in group} - known)
+        if missing:
+            raise DataSplitError(
+                f"--split: sequence(s) {', '.join(missing)} not in {store.root}; it has {sorted(known)}"
+            )
+        for part, group in zip(PARTS, names):
+            for name in group:
+                s = store.sequence(name)
+                parts[part][name] = [int(s.frames.min()), int(s.frames.max())] if s.n_frames else [0, -1]
+        record["description"] = "by sequence: " + "; ".join(f"{p} {', '.join(g) or '-'}" for p, g in zip(PARTS, names))
+    else:
+        for s in store.sequences:
+            frames = s.frames[valid_pairs(s.times, s.labels)]
+            cuts = _time_cuts(len(frames), cfg.val_fraction, cfg.test_fraction)
+            for part, (a, b) in zip(PARTS, cuts):
+                if b > a:
+                    parts[part][s.name] = [int(frames[a]), int(frames[b - 1])]
+        train_share = 1 - cfg.val_fraction - cfg.test_fraction
+        record["description"] = (
+            f"by time, per sequence: the first {train_share:.0%} of each sequence's transitions train, "
+            f"the next {cfg.val_fraction:.0%} validate, the last {cfg.test_fraction:.0%} test"
+        )
+    record["parts"] = parts
+    return record
+
+
+def _time_cuts(n: int, val: float, test: float) -> list[tuple[int, int]]:
+    """[start, stop) of train, val, test among n time-ordered pairs; val and test get one pair when n >= 3."""
+    n_test = int(round(test * n))
+    n_val = int(round(val * n))
+    if n >= 3:
+        n_test = max(n_test, 1) if test > 0 else 0
+        n_val = max(n_val, 1)
+    n_train = max(n - n_val - n_test, 0)
+    return [(0, n_train), (n_train, n_train + n_val), (n_train + n_val, n)]
+
+
+def split_datasets(store: Store, cfg: DataConfig, record: dict) -> tuple[PairDataset, PairDataset, PairDataset]:
+    """(train, val, test) datasets of a split record (:func:`make_split`); train mirrored per ``cfg``."""
+    if record["kind"] == "roles":
+        train, val = _role_datasets(store, cfg)
+        test = PairDataset(store, roles=["test"])
+    else:
+        ranges = {p: {n: tuple(r) for n, r in record["parts"][p].items()} for p in PARTS}
+        train = PairDataset(store, frame_ranges=ranges["train"], mirror=cfg.mirror)
+        val = PairDataset(store, frame_ranges=ranges["val"])
+        test = PairDataset(store, frame_ranges=ranges["test"])
+    record["pairs"] = {"train": train.n_pairs, "val": val.n_pairs, "test": test.n_pairs}
+    return train, val, test
+
+
 def make_datasets(store: Store, cfg: DataConfig) -> tuple[PairDataset, PairDataset]:
-    """(training pairs, validation pairs) of the sequences with a training role."""
+    """(training pairs, validation pairs) of the configured split (see :func:`make_split`)."""
+    train, val, _ = split_datasets(store, cfg, make_split(store, cfg))
+    return train, val
+
+
+def _role_datasets(store: Store, cfg: DataConfig) -> tuple[PairDataset, PairDataset]:
+    """(training pairs, validation pairs) of the sequences with a training role (the simulator's drives)."""
     if cfg.val_split == "time":
         cut = 1.0 - cfg.val_fraction
         train = PairDataset(store, roles=cfg.train_roles, time_fraction=(0.0, cut), mirror=cfg.mirror)
