@@ -57,7 +57,7 @@ def test_load_uses_weights_only(tmp_path):
     torch.save({"format": "lidarodom-checkpoint", "version": 1, "x": Evil()}, path)
     with pytest.raises(CheckpointError, match="does not load") as err:
         load_checkpoint(path)
-    assert "weights_only" not in str(err.value)
+    assert "weights_only=False" not in str(err.value) and "unsafe" not in str(err.value)
     (tmp_path / "pickle.pt").write_bytes(pickle.dumps({"a": 1}))
     with pytest.raises(CheckpointError):
         load_checkpoint(tmp_path / "pickle.pt")
