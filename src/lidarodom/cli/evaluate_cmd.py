@@ -7,7 +7,7 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
-from lidarodom.cli.app import app, console, fail
+from lidarodom.cli.app import app, console, err_console, fail
 
 
 @app.command("evaluate")
@@ -23,6 +23,10 @@ def evaluate_command(
     ),
     mirror: bool = typer.Option(False, help="Test-time mirror averaging."),
     format: str = typer.Option("auto", "--format", help="Format of DATA when it is a recording."),
+    force: bool = typer.Option(False, "--force", help="Write the report into --out even if it is not a report folder."),
+    any_sensor: bool = typer.Option(
+        False, "--any-sensor", help="Evaluate a model on another sensor's data (refused otherwise; recorded)."
+    ),
 ) -> None:
     """Evaluate like the paper (RMS in km/h and deg/s, Figures 6 and 7) and beyond (breakdowns, drift, baselines).
 
@@ -46,9 +50,14 @@ def evaluate_command(
                 mirror=mirror,
                 fmt=format,
                 on_step=lambda msg: status.update(f"evaluating: {msg} ..."),
+                force=force,
+                any_sensor=any_sensor,
             )
-    except (CheckpointError, ValueError, FileNotFoundError, ImportError) as exc:
+    except (CheckpointError, ValueError, OSError, ImportError) as exc:
         raise fail(str(exc)) from None
+    for w in result.metrics.get("warnings", []):
+        err_console.print(f"[yellow]warning:[/] {w}", soft_wrap=True)
+    console.print(f"evaluated on {result.metrics['evaluated_on']}")
     table = Table(title=f"{result.metrics['n_transitions']} transitions of {', '.join(result.metrics['sequences'])}")
     for column in ("model", "speed RMS km/h", "yaw-rate RMS deg/s", "ms/frame"):
         table.add_column(column, justify="right" if column != "model" else "left")

@@ -48,7 +48,7 @@ def _summary(pipeline, receiver) -> dict:
 @app.command("live")
 def live_command(
     model: Path = typer.Argument(..., help="A checkpoint (.pt) or a graph from `lidarodom export` (.onnx)."),
-    port: int = typer.Option(2368, help="UDP port of the Velodyne data packets."),
+    port: int = typer.Option(2368, min=0, max=65535, help="UDP port of the Velodyne data packets (0: any free)."),
     host: str = typer.Option("0.0.0.0", help="Address to listen on (the sensor's network interface)."),
     sensor: str = typer.Option("vlp16", help="Sensor: vlp16, puck-hires, hdl32e, vlp32c."),
     out: Path = typer.Option(None, "--out", "-o", help="Write the JSON lines here (default: stdout)."),
@@ -118,7 +118,9 @@ def live_command(
             sink.close()
     final = _summary(pipeline, receiver)
     if summary:
-        summary.write_text(json.dumps(final, indent=2))
+        from lidarodom.io_utils import atomic_write_text
+
+        atomic_write_text(summary, json.dumps(final, indent=2))
     err_console.print(f"stopped: {json.dumps(final)}", highlight=False)
     _exit_now_if_standalone()
 

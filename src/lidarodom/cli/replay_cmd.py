@@ -15,12 +15,15 @@ from lidarodom.cli.app import app, console, fail
 @app.command("replay")
 def replay_command(
     pcap: Path = typer.Argument(..., help="A classic libpcap file with Velodyne UDP packets."),
-    port: int = typer.Option(2368, help="Destination UDP port."),
+    port: int = typer.Option(2368, min=1, max=65535, help="Destination UDP port."),
     host: str = typer.Option("127.0.0.1", help="Destination address (loopback by default)."),
     rate: float = typer.Option(1.0, help="Speed-up of the recorded timing; 0 = as fast as possible."),
     loop: bool = typer.Option(False, "--loop", help="Start over at the end until interrupted."),
     source_port: int = typer.Option(
-        2368, help="Replay the recorded datagrams to this port (Velodyne data: 2368); -1 = every UDP datagram."
+        2368,
+        min=-1,
+        max=65535,
+        help="Replay the recorded datagrams to this port (Velodyne data: 2368); -1 = every UDP datagram.",
     ),
 ) -> None:
     """Replay a recorded (or simulated) drive into `lidarodom live` on this machine.
@@ -37,7 +40,7 @@ def replay_command(
         datagrams = load_datagrams(pcap, port=None if source_port < 0 else source_port)
         if not datagrams:
             raise PcapError(f"{pcap}: no UDP datagrams to port {source_port} (see --source-port)")
-    except (PcapError, FileNotFoundError) as exc:
+    except (PcapError, OSError) as exc:
         raise fail(escape(str(exc))) from None  # rich would eat "[onnx]"
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):

@@ -38,6 +38,7 @@ def simulate(
     labels: str = typer.Option(
         "imu", "--labels", help="--store: imu (measured, as `lidarodom build` takes imu.csv) | imu-true."
     ),
+    force: bool = typer.Option(False, "--force", help="--out: write into a folder that is not a simulation."),
 ) -> None:
     """Simulate urban drives with a roof LiDAR and exact ground truth.
 
@@ -69,6 +70,13 @@ def simulate(
         config.lidar.motion_distortion = False
     if pcap and config.sensor not in ("vlp16", "vlp-16"):
         raise fail("--pcap writes VLP-16 packets; use --sensor vlp16")
+    if out is not None:  # before the (slow) planning: a real dataset is never overwritten
+        from lidarodom.sim.writer import check_sim_folder
+
+        try:
+            check_sim_folder(out, force=force)
+        except ValueError as exc:
+            raise fail(str(exc)) from None
     console.print(f"planning the town and the drives (preset [bold]{preset}[/], seed {seed}, {sensor}) ...")
     started = time.perf_counter()
     try:
@@ -79,7 +87,7 @@ def simulate(
         where = _stream_with_progress(sim, store, spec, image_dtype, labels)
     else:
         _check_disk(sim, out, pcap)
-        _write_with_progress(sim, out, pcap)
+        _write_with_progress(sim, out, pcap, force)
         where = out
     elapsed = time.perf_counter() - started
     _print_summary(sim, [drive_summary(d) for d in sim.drives], elapsed)
@@ -181,7 +189,7 @@ def _check_disk(sim, out: Path, pcap: bool) -> None:
         )
 
 
-def _write_with_progress(sim, out: Path, pcap: bool) -> None:
+def _write_with_progress(sim, out: Path, pcap: bool, force: bool = False) -> None:
     from lidarodom.sim import write_kitti_dataset
 
     with _progress_bar() as progress:
@@ -192,7 +200,7 @@ def _write_with_progress(sim, out: Path, pcap: bool) -> None:
             progress.update(task, advance=1, fps=(progress.tasks[0].completed + 1) / (time.perf_counter() - t0))
 
         try:
-            write_kitti_dataset(sim, out, pcap=pcap, on_frame=on_frame)
+            write_kitti_dataset(sim, out, pcap=pcap, on_frame=on_frame, force=force)
         except (OSError, ValueError) as exc:
             raise fail(f"could not write {out}: {exc}") from None
 

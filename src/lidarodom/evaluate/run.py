@@ -33,7 +33,7 @@ from lidarodom.inference.predictor import Predictor
 from lidarodom.io_utils import atomic_path
 from lidarodom.models.checkpoint import load_checkpoint
 
-__all__ = ["EvaluationResult", "evaluate", "open_or_build_store"]
+__all__ = ["EvaluateError", "EvaluationResult", "check_report_folder", "evaluate", "open_or_build_store"]
 
 log = logging.getLogger(__name__)
 
@@ -54,25 +54,82 @@ class EvaluationResult:
         return self.metrics["yaw_rate_rms_degs"]
 
 
+REPORT_FILES = ("metrics.json", "report.md", "report.html", "store")  # what marks a report folder as ours
+
+
+class EvaluateError(ValueError):
+    """An evaluation cannot run as asked; the message names the file or flag."""
+
+
 def open_or_build_store(data: str | os.PathLike, spec, out_dir: Path, *, fmt: str = "auto") -> Store:
-    """A store as it is, or any readable recording converted on the fly with ``spec`` into OUT/store."""
+    """A store as it is, or any readable recording converted on the fly with ``spec`` into OUT/store.
+
+    OUT/store is built afresh for each evaluation (into a temporary folder, then renamed),
+    so a report never counts the transitions of a recording evaluated before.
+    """
     data = Path(data)
     if (data / "store.json").is_file():
         store = open_store(data)
         check_spec(spec, store)
         return store
+    import shutil
+    import tempfile
+
     from lidarodom.data.build import build_store
     from lidarodom.sources import open_source
 
-    build_store(open_source(data, fmt), out_dir / "store", spec=spec)
+    sequences = open_source(data, fmt)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=out_dir, prefix=".store-"))
+    try:
+        build_store(sequences, tmp / "store", spec=spec)
+        shutil.rmtree(out_dir / "store", ignore_errors=True)  # the previous evaluation's: ours
+        os.replace(tmp / "store", out_dir / "store")
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
     return open_store(out_dir / "store")
 
 
-def _choose_dataset(store: Store, roles: list[str] | None, spec) -> PairDataset:
-    """The test sequences when the store marks any, else every sequence."""
+def check_report_folder(out: Path, *, force: bool = False) -> None:
+    """EvaluateError unless ``out`` is new, empty or a report folder (``force``: any folder)."""
+    if out.exists() and not out.is_dir():
+        raise EvaluateError(f"--out {out}: is a file, not a folder; choose a report folder")
+    if force or not out.is_dir():
+        return
+    names = [p.name for p in out.iterdir() if not p.name.startswith(".")]
+    if names and not any(n in REPORT_FILES for n in names):
+        raise EvaluateError(
+            f"--out {out}: not a report folder (it holds {', '.join(sorted(names)[:4])}); choose a new folder, "
+            "or pass --force to write the report into it"
+        )
+
+
+def check_sensors(ckpt, store: Store, *, any_sensor: bool = False) -> list[str]:
+    """EvaluateError when the model's sensors and the data's differ (``any_sensor``: a warning instead)."""
+    trained, data = set(ckpt.sensors), set(store.sensors)
+    if not trained or not data or data <= trained:
+        return []
+    msg = (
+        f"the model was trained on {', '.join(sorted(trained))} scans, the data ({store.root}) holds "
+        f"{', '.join(sorted(data))}: another beam layout, so its estimates are not comparable"
+    )
+    if not any_sensor:
+        raise EvaluateError(f"{msg}; evaluate on data of the model's sensor, or pass --any-sensor to do it anyway")
+    return [msg]
+
+
+def _choose_dataset(store: Store, roles: list[str] | None, spec, split: dict | None = None) -> tuple[PairDataset, str]:
+    """The test sequences when the store marks any, else the run's recorded test part, else every sequence."""
+    if roles is None and not any(s.role == "test" for s in store.sequences) and split and split.get("parts"):
+        keys = split.get("keys", {})
+        test = {n: tuple(r) for n, r in split["parts"].get("test", {}).items()}
+        held = {s.name: s.key for s in store.sequences}
+        if test and all(held.get(n) == keys.get(n) for n in test):  # the very store the run was split on
+            return PairDataset(store, frame_ranges=test, mirror=False, spec=spec), "the run's test split"
     if roles is None:
         roles = ["test"] if any(s.role == "test" for s in store.sequences) else None
-    return PairDataset(store, roles=roles, mirror=False, spec=spec)
+    what = f"roles {roles}" if roles else "every sequence"
+    return PairDataset(store, roles=roles, mirror=False, spec=spec), what
 
 
 def _table(dataset: PairDataset) -> dict[str, np.ndarray]:
@@ -120,18 +177,39 @@ def evaluate(
     mirror: bool = False,
     fmt: str = "auto",
     on_step: Callable[[str], None] | None = None,
+    force: bool = False,
+    any_sensor: bool = False,
 ) -> EvaluationResult:
-    """Evaluate ``checkpoint`` on ``data`` (a store or a recording); write the report folder."""
+    """Evaluate ``checkpoint`` on ``data`` (a store or a recording); write the report folder.
+
+    ``out_dir`` must be new, empty or a report folder (``force``: any); a failed evaluation
+    removes the folder it created.  A model of another sensor than the data's is refused
+    unless ``any_sensor`` (then the report records the mismatch).
+    """
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    check_report_folder(out, force=force)
+    created = not out.exists()
+    try:
+        return _evaluate(checkpoint, data, out, baselines, roles, mirror, fmt, on_step, any_sensor)
+    except BaseException:
+        if created:
+            import shutil
+
+            shutil.rmtree(out, ignore_errors=True)  # everything in it is this evaluation's
+        raise
+
+
+def _evaluate(checkpoint, data, out: Path, baselines, roles, mirror, fmt, on_step, any_sensor) -> EvaluationResult:
     step = on_step or (lambda _msg: None)
     ckpt = load_checkpoint(checkpoint)
     predictor = Predictor.from_checkpoint(ckpt, mirror=mirror)
     step("reading data")
     store = open_or_build_store(data, ckpt.image_spec, out, fmt=fmt)
-    dataset = _choose_dataset(store, roles, ckpt.image_spec)
+    warnings = check_sensors(ckpt, store, any_sensor=any_sensor)
+    dataset, chosen = _choose_dataset(store, roles, ckpt.image_spec, ckpt.split)
     if len(dataset) == 0:
-        raise ValueError(f"{data}: no transition with ground truth to evaluate on")
+        raise EvaluateError(f"{data}: no transition with ground truth to evaluate on ({chosen}; see --role)")
+    out.mkdir(parents=True, exist_ok=True)
     table = _table(dataset)
     step("network")
     pred, ms_network = _predict(predictor, dataset)
@@ -139,6 +217,9 @@ def evaluate(
     runs.update(run_baselines(store, table, list(baselines), spec=ckpt.image_spec, on_step=step))
     step("metrics and plots")
     metrics = _metrics(ckpt, checkpoint, data, table, runs)
+    metrics["evaluated_on"] = chosen
+    metrics["sensors"] = {"model": list(ckpt.sensors), "data": store.sensors}
+    metrics["warnings"] = warnings
     metrics["trajectory"], tracks = _trajectory_metrics(table, {k: v[0] for k, v in runs.items()})
     for name, (p, _) in runs.items():
         write_predictions_csv(out / ("predictions.csv" if name == "network" else f"predictions_{name}.csv"), table, p)

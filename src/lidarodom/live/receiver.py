@@ -11,6 +11,7 @@ descheduled.
 
 from __future__ import annotations
 
+import errno
 import logging
 import queue
 import select
@@ -35,14 +36,25 @@ class UdpReceiver:
     ) -> None:
         self.poll_s = float(poll_s)
         self._queue: queue.Queue[tuple[bytes, float]] = queue.Queue(maxsize=queue_size)
+        if not 0 <= int(port) <= 65535:
+            raise ValueError(f"--port {port}: a UDP port is 0-65535 (Velodyne data: 2368)")
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
-            self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            # No SO_REUSEADDR: for UDP it would let a second receiver bind the same port and
+            # silently take the packets; a port in use is an error that names it.
             self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, _RCVBUF_BYTES)
             self._sock.bind((host, port))
-        except OSError:
+        except OSError as exc:
             self._sock.close()
-            raise
+            if exc.errno == errno.EADDRINUSE:
+                raise OSError(
+                    exc.errno,
+                    f"UDP port {port} on {host} is already in use (another `lidarodom live`?); "
+                    "stop it or pick another --port",
+                ) from None
+            raise OSError(
+                exc.errno, f"cannot listen on {host}:{port} ({exc.strerror}); check --host and --port"
+            ) from None
         self._sock.setblocking(False)
         self.address = self._sock.getsockname()  # (host, port): port 0 picks a free one
         self.received = 0

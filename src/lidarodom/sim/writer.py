@@ -172,6 +172,31 @@ def _write_scans(
             stale.unlink()
 
 
+SIM_MARKER = ".lidarodom-sim"  # written first: a killed simulation's folder is still recognised
+
+
+def check_sim_folder(out: Path, *, force: bool = False) -> None:
+    """ValueError unless ``out`` is new, empty or a simulator output (``force``: any folder)."""
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out}: is a file, not a folder")
+    if force or not out.is_dir() or (out / SIM_MARKER).is_file():
+        return
+    names = sorted(p.name for p in out.iterdir())
+    if not names:
+        return
+    manifest = out / "manifest.json"
+    if manifest.is_file():
+        try:
+            if json.loads(manifest.read_text()).get("generator") == "lidarodom.sim":
+                return
+        except (ValueError, AttributeError, OSError):
+            pass
+    raise ValueError(
+        f"--out {out}: exists and is not a lidarodom simulation (it holds {', '.join(names[:4])}); "
+        "its files would be overwritten. Choose a new --out, or pass --force"
+    )
+
+
 def write_kitti_dataset(
     sim: Simulation,
     out: str | os.PathLike,
@@ -179,14 +204,20 @@ def write_kitti_dataset(
     pcap: bool = False,
     scans: bool = True,
     on_frame: Callable[[SimFrame], None] | None = None,
+    force: bool = False,
 ) -> dict:
     """Simulate every frame and write the dataset under ``out``; returns the manifest.
 
     ``on_frame(frame)`` is called after each frame is written (progress bars).
     ``scans=False`` writes times, calib, poses, imu.csv and the manifest only (no
     rendering): the side files of a drive streamed into the dataset store.
+    ``out`` must be new, empty or an earlier simulation (``force``: any folder), so a
+    real dataset is never overwritten.
     """
     out = Path(out)
+    check_sim_folder(out, force=force)
+    out.mkdir(parents=True, exist_ok=True)
+    _write_text(out / SIM_MARKER, "written by lidarodom simulate\n")
     manifest_path = out / "manifest.json"
     if manifest_path.exists():
         manifest_path.unlink()  # a re-run must not look complete until it is
