@@ -120,7 +120,7 @@ def _open_all(sources: list[Path], format: str, options: dict[str, dict]) -> lis
 
 def _print_warnings(warnings: list[str], limit: int = 10) -> None:
     for w in warnings[:limit]:
-        err_console.print(f"[yellow]warning:[/] {w}")
+        err_console.print(f"[yellow]warning:[/] {w}", soft_wrap=True)
     if len(warnings) > limit:
         err_console.print(f"[yellow]... {len(warnings) - limit} more warnings[/]")
 

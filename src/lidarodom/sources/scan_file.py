@@ -57,8 +57,8 @@ def check_scan_points(points: np.ndarray, *, where: str) -> None:
     """SourceError when ``points`` hold nothing a LiDAR could have measured."""
     if len(points) == 0:
         raise SourceError(f"{where}: no points (an empty scan file)")
-    xyz = np.asarray(points[:, :3], dtype=np.float64)
-    with np.errstate(invalid="ignore", over="ignore"):
+    with np.errstate(invalid="ignore", over="ignore"):  # NaN and huge values are what is counted here
+        xyz = np.asarray(points[:, :3], dtype=np.float64)
         r = np.sqrt((xyz * xyz).sum(axis=1))
     plausible = np.isfinite(r) & (r <= PLAUSIBLE_RANGE_M)
     share = float(plausible.mean())
