@@ -356,6 +356,10 @@ def nothing_left(name: str):
     return check
 
 
+def implausible_labels(tmp, _):
+    return ["build", str(_kitti(tmp, n=4, speed=500.0)), "--out", str(tmp / "st")]  # fails while writing
+
+
 def failed_evaluation(tmp, _):
     return ["evaluate", str(_checkpoint(tmp / "m.pt")), str(tmp / "nothing-here"), "--out", str(tmp / "R")]
 
@@ -435,7 +439,9 @@ CASES = {
         pcd_bad_header, 0, ("001.pcd", "unreadable PCD file"), absent=("validation error", "errors.pydantic.dev")
     ),
     "29 empty times.txt": Case(times_file(""), 1, ("times.txt", "empty"), absent=("UserWarning", "loadtxt")),
-    "30a failed build leaves no folder": Case(times_file("0.0\n0.1\na\n"), 1, ("times.txt",), check=nothing_left("st")),
+    "30a failed build leaves no folder": Case(
+        implausible_labels, 1, ("speed", "Wrong units"), check=nothing_left("st")
+    ),
     "30b failed evaluation leaves no folder": Case(failed_evaluation, 1, ("nothing-here",), check=nothing_left("R")),
     "31 progress reaches 100% after --resume": Case(resumed_progress, 0, ("100%",)),
 }
