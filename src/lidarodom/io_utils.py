@@ -8,7 +8,7 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-__all__ = ["AtomicFile", "atomic_path", "atomic_write_bytes", "atomic_write_text", "save_figure"]
+__all__ = ["AtomicFile", "atomic_path", "atomic_write_bytes", "atomic_write_text", "npy_reason", "save_figure"]
 
 
 def _temp_beside(target: Path, suffix: str | None) -> Path:
@@ -99,3 +99,13 @@ def save_figure(fig, path: str | os.PathLike, *, dpi: int = 150) -> Path:
         fig.savefig(tmp, dpi=dpi, format=target.suffix.lstrip(".") or "png")
     plt.close(fig)
     return target
+
+
+def npy_reason(exc: Exception) -> str:
+    """Why an ``.npy`` did not load, without numpy's advice to allow pickles."""
+    text = str(exc)
+    if "allow_pickle" in text or "Object arrays" in text:
+        return "it holds Python objects, not a plain numeric array"
+    if "mmap length" in text or "cannot reshape" in text or "EOF" in text:
+        return "the file is cut off"
+    return (text.splitlines() or [type(exc).__name__])[0][:160]

@@ -117,4 +117,4 @@ def test_kiss_icp_gets_the_raw_scans_of_a_streamed_store(both_stores, tiny_out):
     kitti_dir, _ = tiny_out
     np.testing.assert_array_equal(times, streamed.sequence("00").times)
     written = np.fromfile(kitti_dir / "dataset" / "sequences" / "00" / "velodyne" / f"{frames[-1]:06d}.bin", "<f4")
-    np.testing.assert_array_equal(scans[-1], written.reshape(-1, 4))
+    np.testing.assert_array_equal(list(scans)[-1], written.reshape(-1, 4))  # streamed, one scan at a time
