@@ -14,11 +14,18 @@ pytest.importorskip("lidarodom.sim", reason="the simulator (lidarodom.sim) is no
 def test_demo_pipeline_on_the_tiny_preset(tmp_path):
     from lidarodom.demo import _simulate, run_demo
 
-    cfg = load_config("default").with_overrides(
-        **{"model.kwargs": {"width": 8, "fc": 32}, "optim.epochs": 2, "data.batch_size": 32, "run.threads": 1}
+    cfg = load_config("demo").with_overrides(
+        **{
+            "model.kwargs": {"width": 8, "fc": 32},
+            "optim.epochs": 2,
+            "data.batch_size": 32,
+            "run.threads": 1,
+            "run.precision": "fp32",
+        }
     )
     events = []
-    result = run_demo(tmp_path / "demo", preset="tiny", budget_s=120, config=cfg, progress=events.append)
+    result = run_demo(tmp_path / "demo", preset="tiny", config=cfg, progress=events.append)  # sized by work
+    assert json.loads((tmp_path / "demo" / "run" / "config.json").read_text())["optim"]["time_budget_s"] is None
     assert {e["stage"] for e in events} >= {"simulate", "build", "train", "evaluate"}
     for name in ("speed_plot", "yaw_rate_plot", "report", "metrics"):
         assert result.files[name].is_file() and result.files[name].stat().st_size > 0

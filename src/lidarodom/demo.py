@@ -1,7 +1,7 @@
-"""The demo: simulate the ``demo`` drives, build the store, train the default recipe, evaluate.
+"""The demo: simulate the ``demo`` drives, build the store, train the ``demo`` recipe, evaluate.
 
-``run_demo(out_dir)`` does the whole job within a time budget (10 minutes on two CPU
-cores) and writes, under ``out_dir``::
+``run_demo(out_dir)`` does the whole job with a fixed amount of work (the recipe's
+epochs, seeds), so it gives the same figures on any machine, and writes, under ``out_dir``::
 
     sim/            the simulated KITTI-layout drives (reused when already complete)
     store/          the dataset store
@@ -189,13 +189,18 @@ def _report(result: DemoResult, cfg: TrainConfig, train_info: dict) -> str:
 def run_demo(
     out_dir: str | os.PathLike = "demo_out",
     *,
-    budget_s: float = 540.0,
+    budget_s: float | None = None,
     seed: int = 0,
     preset: str = "demo",
     config: TrainConfig | None = None,
     progress: ProgressFn | None = None,
 ) -> DemoResult:
-    """Simulate, build, train (in what is left of ``budget_s``), evaluate, plot and report."""
+    """Simulate, build, train, evaluate, plot and report.
+
+    The training is sized by work, the ``demo`` recipe's epochs (and its ``model.init``),
+    so the figures are the same on any machine; ``budget_s`` instead fits the training
+    into what is left of that many seconds (faster machines then train more).
+    """
     t0 = time.perf_counter()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -205,11 +210,10 @@ def run_demo(
     _build(out / "sim", out / "store", progress)
     timings["build"] = time.perf_counter() - t0 - timings["simulate"]
     store = open_store(out / "store")
-    cfg = config or load_config("default")
-    train_budget = max(budget_s - (time.perf_counter() - t0) - EVAL_RESERVE_S, 10.0)
-    cfg = cfg.with_overrides(
-        **{"optim.time_budget_s": min(cfg.optim.time_budget_s or train_budget, train_budget), "run.seed": seed}
-    )
+    cfg = (config or load_config("demo")).with_overrides(**{"run.seed": seed})
+    if budget_s is not None:
+        train_budget = max(budget_s - (time.perf_counter() - t0) - EVAL_RESERVE_S, 10.0)
+        cfg = cfg.with_overrides(**{"optim.time_budget_s": min(cfg.optim.time_budget_s or train_budget, train_budget)})
     shutil.rmtree(out / "run", ignore_errors=True)  # the demo always trains afresh
     t_train = time.perf_counter()
     trained = train(

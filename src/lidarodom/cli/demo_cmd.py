@@ -103,7 +103,9 @@ def _table(result) -> Table:
 @app.command("demo")
 def demo_command(
     out: Path = typer.Option(Path("demo_out"), "--out", "-o", help="Folder for the drives, store, run, plots, report."),
-    budget: float = typer.Option(540.0, help="Total time budget in seconds (training gets what is left)."),
+    budget: float = typer.Option(
+        None, help="Fit the training into this many seconds in all (default: the demo recipe's fixed epochs)."
+    ),
     seed: int = typer.Option(0, help="Seed of the simulation and the training."),
     preset: str = typer.Option("demo", help="Simulator preset: demo (default) or tiny (a quick check)."),
 ) -> None:
