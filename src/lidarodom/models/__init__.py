@@ -11,6 +11,7 @@ from collections.abc import Callable
 
 import torch.nn as nn
 
+from lidarodom.models.corrnet import CorrNet
 from lidarodom.models.layers import LocalResponseNorm
 from lidarodom.models.odonet import OdoNet
 from lidarodom.models.paper import PaperNet
@@ -22,6 +23,7 @@ __all__ = [
     "model_summary",
     "PaperNet",
     "OdoNet",
+    "CorrNet",
     "LocalResponseNorm",
     "ModelError",
 ]
@@ -66,3 +68,4 @@ def model_summary(model: nn.Module) -> dict:
 
 register_model("paper", PaperNet)
 register_model("odonet", OdoNet)
+register_model("corrnet", CorrNet)

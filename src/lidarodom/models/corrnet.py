@@ -1,0 +1,153 @@
+"""CorrNet: a network built for motion, not places (docs/training.md, "Generalisation").
+
+The pair is split into its two lateral sectors, each seen front to rear (the right
+sector is flipped), so that mirroring the world (SPEC.md: a flip of the columns, yaw
+negated) only swaps the two sector views.  Per sector view:
+
+* **Encoder.** The images at t and t-1 go through the same small encoder (two 3x7
+  convolutions, BatchNorm, ReLU) at full resolution.
+* **Correlation.** At every pixel, the channel mean of the product of the features at t
+  with those at t-1 shifted by d columns, d = -max_shift..max_shift (zero padded at the
+  sector's ends): 2 max_shift + 1 channels that say how far the scene moved, whatever it
+  looks like.
+* **Range.** The log-range image at t is appended (``range_channel``): a column shift
+  is an angle, and the same angle is a longer distance further away.  With ``flow``,
+  three more channels: the soft-argmax shift of the correlation, that shift times the
+  range in metres (a distance: what a shift means for the speed) and sin(azimuth) of
+  each column.
+* **Trunk.** Four 3x5 convolutions (width, width, 2 width, 2 width channels) with
+  BatchNorm, ReLU and two 2x2 max-pools.
+* **Sector pooling.** Per sector view the mean and the max of each channel over rows
+  and columns: no weight is tied to a position in the image, so a place seen in
+  training is no shortcut.
+* **Head.** FC (2 sectors x 2 x 2 width -> fc) -> ReLU -> dropout -> FC (fc -> 2).  With
+  ``symmetric`` the head sees (left, right) and (right, left) and returns the mean of
+  the speeds and half the difference of the yaw rates, so that
+  ``model(mirror(x)) == (speed, -yaw rate)`` exactly (up to float rounding), and
+  test-time mirror averaging changes nothing.
+
+Sectors are the two halves of the columns (``input_shape[2]`` must be even): the
+``paper``, ``vlp16_rows``, ``half_degree`` and ``full360`` specs all are left half / right
+half.  Everything exports to ONNX opset 17 (Slice, Mul, ReduceMean, Concat, Conv, ...).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from lidarodom.models.layers import conv_same
+
+__all__ = ["CorrNet"]
+
+
+def _bn_block(c_in: int, c_out: int, kernel: tuple[int, int]) -> nn.Sequential:
+    return nn.Sequential(conv_same(c_in, c_out, kernel, bias=False), nn.BatchNorm2d(c_out), nn.ReLU(inplace=True))
+
+
+def _pool_kernel(rows: int, cols: int) -> tuple[int, int]:
+    return (2 if rows >= 2 else 1, 2 if cols >= 2 else 1)
+
+
+class CorrNet(nn.Module):
+    """Correlation over column shifts + sector pooling; ``input_shape`` = (2, rows, cols) of the ImageSpec."""
+
+    def __init__(
+        self,
+        input_shape: tuple[int, int, int] = (2, 8, 300),
+        enc_width: int = 16,
+        max_shift: int = 12,
+        width: int = 32,
+        fc: int = 128,
+        dropout: float = 0.1,
+        range_channel: bool = True,
+        flow: bool = False,
+        symmetric: bool = True,
+        pool: str = "meanmax",
+        sector_deg: tuple[float, float] = (15.0, 165.0),
+        r_min: float = 1.0,
+        r_max: float = 100.0,
+    ) -> None:
+        super().__init__()
+        channels, rows, cols = (int(v) for v in input_shape)
+        if channels != 2 or cols % 2:
+            raise ValueError(f"CorrNet needs input (2, rows, an even number of columns), got {tuple(input_shape)}")
+        if pool not in ("meanmax", "mean", "max"):
+            raise ValueError(f"pool must be meanmax, mean or max, got {pool!r}")
+        self.input_shape = (channels, rows, cols)
+        self.max_shift, self.range_channel, self.flow = int(max_shift), bool(range_channel), bool(flow)
+        self.symmetric, self.pool = bool(symmetric), pool
+        self.log_span, self.r_min = math.log(r_max / r_min), float(r_min)
+        half = cols // 2
+        self.encoder = nn.Sequential(_bn_block(1, enc_width, (3, 7)), _bn_block(enc_width, enc_width, (3, 7)))
+        self.register_buffer("shifts", torch.arange(-self.max_shift, self.max_shift + 1, dtype=torch.float32))
+        # sin(azimuth) of each column of a sector view, front to rear
+        az = torch.linspace(sector_deg[0], sector_deg[1], half + 1)
+        centres = torch.deg2rad(0.5 * (az[:-1] + az[1:]))
+        self.register_buffer("sin_azimuth", torch.sin(centres).reshape(1, 1, 1, half))
+        self.sharpness = nn.Parameter(torch.tensor(10.0)) if self.flow else None
+        c_in = 2 * self.max_shift + 1 + (1 if self.range_channel else 0) + (3 if self.flow else 0)
+        layers: list[nn.Module] = [_bn_block(c_in, width, (3, 5)), _bn_block(width, width, (3, 5))]
+        rows, half = self._pool(layers, rows, half)
+        layers += [_bn_block(width, 2 * width, (3, 5)), _bn_block(2 * width, 2 * width, (3, 5))]
+        self._pool(layers, rows, half)
+        self.trunk = nn.Sequential(*layers)
+        stats = 2 if pool == "meanmax" else 1
+        self.head = nn.Sequential(
+            nn.Linear(2 * stats * 2 * width, fc), nn.ReLU(inplace=True), nn.Dropout(dropout), nn.Linear(fc, 2)
+        )
+
+    @staticmethod
+    def _pool(layers: list[nn.Module], rows: int, cols: int) -> tuple[int, int]:
+        kernel = _pool_kernel(rows, cols)
+        layers.append(nn.MaxPool2d(kernel, kernel))
+        return rows // kernel[0], cols // kernel[1]
+
+    def sector_views(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, 2, H, W) -> (2B, 2, H, W/2): the left sectors, then the right ones flipped (front to rear)."""
+        half = x.shape[-1] // 2
+        return torch.cat([x[..., :half], torch.flip(x[..., half:], dims=[-1])], dim=0)
+
+    def correlation(self, ft: torch.Tensor, fp: torch.Tensor) -> torch.Tensor:
+        """(N, C, H, W) features at t and t-1 -> (N, 2D+1, H, W): channel mean of ft(w) * fp(w - d)."""
+        d, width = self.max_shift, ft.shape[-1]
+        padded = F.pad(fp, (d, d))
+        return torch.cat(
+            [(ft * padded[..., d - s : d - s + width]).mean(dim=1, keepdim=True) for s in range(-d, d + 1)], dim=1
+        )
+
+    def features(self, views: torch.Tensor) -> torch.Tensor:
+        """(N, 2, H, Ws) sector views -> (N, K) pooled trunk features."""
+        n = views.shape[0]
+        encoded = self.encoder(views.reshape(2 * n, 1, *views.shape[2:]))  # (2N, C, H, Ws)
+        ft, fp = encoded.reshape(n, 2, *encoded.shape[1:]).unbind(1)  # sample-major: (t, t-1) of each view
+        corr = self.correlation(ft, fp)  # (N, 2D+1, H, Ws)
+        parts = [corr]
+        image_t = views[:, :1]
+        if self.range_channel:
+            parts.append(image_t)
+        if self.flow:
+            weights = torch.softmax(corr * self.sharpness, dim=1)
+            shift = (weights * self.shifts.reshape(1, -1, 1, 1)).sum(dim=1, keepdim=True)  # columns
+            metres = torch.exp(image_t * self.log_span) * self.r_min
+            parts += [shift / self.max_shift, shift * metres / 10.0, self.sin_azimuth.expand_as(image_t)]
+        z = self.trunk(torch.cat(parts, dim=1))  # (N, 2 width, h, w)
+        if self.pool == "mean":
+            return z.mean(dim=(2, 3))
+        if self.pool == "max":
+            return z.amax(dim=(2, 3))
+        return torch.cat([z.mean(dim=(2, 3)), z.amax(dim=(2, 3))], dim=1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        batch = x.shape[0]
+        pooled = self.features(self.sector_views(x))  # (2B, K)
+        left, right = pooled[:batch], pooled[batch:]
+        out = self.head(torch.cat([left, right], dim=1))  # (B, 2)
+        if not self.symmetric:
+            return out
+        swapped = self.head(torch.cat([right, left], dim=1))
+        sign = torch.tensor([1.0, -1.0], dtype=out.dtype, device=out.device)
+        return 0.5 * (out + swapped * sign)
