@@ -36,18 +36,23 @@ if not KITTI.is_dir():
     KITTI = Path("/work/shared/data/real/kitti_odom_mini")
 
 # name -> (recipe, dotted overrides of that recipe); the levers measured in docs/training.md
+BASE = {  # the feasibility note's design (docs/training.md), every argument spelt out
+    **{"enc_width": 16, "max_shift": 12, "width": 32, "fc": 128, "dropout": 0.1, "range_channel": True},
+    **{"flow": False, "symmetric": True, "pool": "meanmax", "early_pool": False},
+}
+FAST = {**BASE, "enc_width": 8, "early_pool": True}
+NO_AUGMENTATION = {"data.rotation_columns": 0, "data.stop_prob": 0.0, "data.scale_prob": 0.0}  # mirror only
 VARIANTS: dict[str, tuple[str, dict]] = {
     "odonet": ("default", {}),
-    "corrnet": ("corrnet", {}),
-    "corrnet-mirror-only": (
-        "corrnet",
-        {"data.rotation_columns": 0, "data.stop_prob": 0.0, "data.scale_prob": 0.0},
-    ),
-    "corrnet-flow": ("corrnet", {"model.kwargs": {"flow": True}}),
-    "corrnet-asym": ("corrnet", {"model.kwargs": {"symmetric": False}}),
-    "corrnet-narrow": ("corrnet", {"model.kwargs": {"width": 16}}),
-    "corrnet-mean": ("corrnet", {"model.kwargs": {"pool": "mean"}}),
-    "corrnet-shift8": ("corrnet", {"model.kwargs": {"max_shift": 8}}),
+    "corrnet": ("corrnet", {}),  # the recipe as it is
+    "corrnet-base": ("corrnet", {"model.kwargs": BASE}),  # the feasibility note's design
+    "corrnet-fast": ("corrnet", {"model.kwargs": FAST}),
+    "corrnet-fast-flow": ("corrnet", {"model.kwargs": {**FAST, "flow": True}}),
+    "corrnet-fast-mirror-only": ("corrnet", {"model.kwargs": FAST, **NO_AUGMENTATION}),
+    "corrnet-fast-asym": ("corrnet", {"model.kwargs": {**FAST, "symmetric": False}}),
+    "corrnet-fast-mean": ("corrnet", {"model.kwargs": {**FAST, "pool": "mean"}}),
+    "corrnet-fast-wide": ("corrnet", {"model.kwargs": {**FAST, "width": 48}}),
+    "odonet-mirror-only": ("default", NO_AUGMENTATION),
 }
 BASELINES = {"kiss-icp-fov": "KISS-ICP, paper field of view", "constant": "constant velocity"}
 
@@ -66,7 +71,7 @@ def _config(variant: str, samples: int, seed: int, threads: int, store):
     recipe, overrides = VARIANTS[variant]
     cfg = load_config(recipe)
     overrides = dict(overrides)
-    if "model.kwargs" in overrides:
+    if "model.kwargs" in overrides:  # on top of the recipe's; the variants above spell theirs out in full
         overrides["model.kwargs"] = {**cfg.model.kwargs, **overrides["model.kwargs"]}
     cfg = cfg.with_overrides(**overrides)
     n_train = len(make_datasets(store, cfg.data)[0])
@@ -158,7 +163,7 @@ def main() -> None:
             cfg, n_samples = _config(name, samples, args.seed, args.threads, store)
             run = out / "runs" / name
             if (run / "best.pt").is_file() and (run / "metrics.jsonl").is_file():
-                print(f"reusing {run}", file=sys.stderr)
+                print(f"reusing {run} (delete it to train afresh)", file=sys.stderr)
             else:
                 train(store, run, cfg)
             rows = [json.loads(s) for s in (run / "metrics.jsonl").read_text().splitlines() if s.strip()]

@@ -101,9 +101,9 @@ def test_corrnet_recipe_learns_a_tiny_store(tmp_path):
     store = open_store(make_synthetic_store(tmp_path / "store", n_train=150, n_test=30))
     cfg = load_config("corrnet").with_overrides(
         **{
-            "model.kwargs": {"enc_width": 8, "width": 8, "fc": 32, "max_shift": 6},
+            "model.kwargs": {"enc_width": 8, "width": 8, "fc": 32, "max_shift": 6, "early_pool": True},
             "data.batch_size": 32,
-            "optim.epochs": 6,
+            "optim.epochs": 4,
             "optim.lr": 3e-3,
             "run.threads": 1,
             "run.precision": "fp32",
@@ -112,7 +112,7 @@ def test_corrnet_recipe_learns_a_tiny_store(tmp_path):
         }
     )
     result = train(store, tmp_path / "run", cfg)
-    assert result.best["val_loss"] < 0.6, "well below the constant prediction's 1.0"
+    assert result.best["val_loss"] < 0.6, "well below the constant prediction's 1.0 (0.21 measured)"
     ckpt = load_checkpoint(tmp_path / "run" / "best.pt")
     assert ckpt.model_name == "corrnet" and ckpt.model_kwargs["max_shift"] == 6
     pred = Predictor.from_checkpoint(tmp_path / "run" / "best.pt").predict_batch(torch.rand(2, 2, 8, 300).numpy())

@@ -16,7 +16,8 @@ negated) only swaps the two sector views.  Per sector view:
   range in metres (a distance: what a shift means for the speed) and sin(azimuth) of
   each column.
 * **Trunk.** Four 3x5 convolutions (width, width, 2 width, 2 width channels) with
-  BatchNorm, ReLU and two 2x2 max-pools.
+  BatchNorm, ReLU and two 2x2 max-pools (after the second and the fourth; with
+  ``early_pool`` after the first and the third, which costs ~40 % fewer operations).
 * **Sector pooling.** Per sector view the mean and the max of each channel over rows
   and columns: no weight is tied to a position in the image, so a place seen in
   training is no shortcut.
@@ -67,6 +68,7 @@ class CorrNet(nn.Module):
         flow: bool = False,
         symmetric: bool = True,
         pool: str = "meanmax",
+        early_pool: bool = False,
         sector_deg: tuple[float, float] = (15.0, 165.0),
         r_min: float = 1.0,
         r_max: float = 100.0,
@@ -90,10 +92,18 @@ class CorrNet(nn.Module):
         self.register_buffer("sin_azimuth", torch.sin(centres).reshape(1, 1, 1, half))
         self.sharpness = nn.Parameter(torch.tensor(10.0)) if self.flow else None
         c_in = 2 * self.max_shift + 1 + (1 if self.range_channel else 0) + (3 if self.flow else 0)
-        layers: list[nn.Module] = [_bn_block(c_in, width, (3, 5)), _bn_block(width, width, (3, 5))]
-        rows, half = self._pool(layers, rows, half)
-        layers += [_bn_block(width, 2 * width, (3, 5)), _bn_block(2 * width, 2 * width, (3, 5))]
-        self._pool(layers, rows, half)
+        layers: list[nn.Module] = [_bn_block(c_in, width, (3, 5))]
+        if early_pool:  # only the first trunk convolution at full resolution: ~40 % fewer operations
+            rows, half = self._pool(layers, rows, half)
+        layers += [_bn_block(width, width, (3, 5))]
+        if not early_pool:
+            rows, half = self._pool(layers, rows, half)
+        layers += [_bn_block(width, 2 * width, (3, 5))]
+        if early_pool:
+            rows, half = self._pool(layers, rows, half)
+        layers += [_bn_block(2 * width, 2 * width, (3, 5))]
+        if not early_pool:
+            self._pool(layers, rows, half)
         self.trunk = nn.Sequential(*layers)
         stats = 2 if pool == "meanmax" else 1
         self.head = nn.Sequential(
@@ -112,7 +122,11 @@ class CorrNet(nn.Module):
         return torch.cat([x[..., :half], torch.flip(x[..., half:], dims=[-1])], dim=0)
 
     def correlation(self, ft: torch.Tensor, fp: torch.Tensor) -> torch.Tensor:
-        """(N, C, H, W) features at t and t-1 -> (N, 2D+1, H, W): channel mean of ft(w) * fp(w - d)."""
+        """(N, C, H, W) features at t and t-1 -> (N, 2D+1, H, W): channel mean of ft(w) * fp(w - d).
+
+        One slice, product and mean per shift (a one-hot depthwise convolution making all shifted
+        copies at once was measured 1.5-2x slower, in torch and in ONNX Runtime).
+        """
         d, width = self.max_shift, ft.shape[-1]
         padded = F.pad(fp, (d, d))
         return torch.cat(
