@@ -46,6 +46,9 @@ VARIANTS: dict[str, tuple[str, dict]] = {
     "odonet": ("default", {}),
     "corrnet": ("corrnet", {}),  # the recipe as it is
     "corrnet-base": ("corrnet", {"model.kwargs": BASE}),  # the feasibility note's design
+    "corrnet-flow": ("corrnet", {"model.kwargs": {**BASE, "flow": True}}),
+    "corrnet-early-pool": ("corrnet", {"model.kwargs": {**BASE, "early_pool": True}}),
+    "corrnet-mirror-only": ("corrnet", {"model.kwargs": BASE, **NO_AUGMENTATION}),
     "corrnet-fast": ("corrnet", {"model.kwargs": FAST}),
     "corrnet-fast-flow": ("corrnet", {"model.kwargs": {**FAST, "flow": True}}),
     "corrnet-fast-mirror-only": ("corrnet", {"model.kwargs": FAST, **NO_AUGMENTATION}),

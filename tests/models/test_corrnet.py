@@ -117,3 +117,21 @@ def test_corrnet_recipe_learns_a_tiny_store(tmp_path):
     assert ckpt.model_name == "corrnet" and ckpt.model_kwargs["max_shift"] == 6
     pred = Predictor.from_checkpoint(tmp_path / "run" / "best.pt").predict_batch(torch.rand(2, 2, 8, 300).numpy())
     assert pred.shape == (2, 2) and np.isfinite(pred).all()
+
+
+def test_int8_keeps_the_correlation_in_fp32():
+    pytest.importorskip("onnxruntime", reason="the export tests need the 'onnx' extra")
+    import onnx
+
+    from lidarodom.export import DEFAULT_FP32_GROUPS, export_onnx, fp32_node_names
+
+    assert "correlation" in DEFAULT_FP32_GROUPS
+    graph = export_onnx(_model(max_shift=4), None, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD)
+    proto = onnx.load_from_string(graph)
+    ops = {n.name: n.op_type for n in proto.graph.node}
+    kept = [ops[n] for n in fp32_node_names(proto, ("correlation",))]
+    assert sorted(set(kept)) == ["Mul", "ReduceMean", "Slice"] and kept.count("ReduceMean") == 9  # shifts -4..4
+    paper = onnx.load_from_string(
+        export_onnx(create_model("paper").eval(), None, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD)
+    )
+    assert fp32_node_names(paper, ("correlation",)) == []

@@ -24,10 +24,12 @@ from lidarodom.io_utils import atomic_write_bytes
 
 __all__ = ["DEFAULT_FP32_GROUPS", "FP32_GROUPS", "fp32_node_names", "quantize_int8"]
 
-FP32_GROUPS = ("first_conv", "lrn", "lrn_tail", "last_fc", "fc")
+FP32_GROUPS = ("first_conv", "lrn", "lrn_tail", "last_fc", "fc", "correlation")
 # docs/realtime.md: the LRN's roots and division in fp32 are faster than int8 with
 # Quantize/Dequantize pairs between them; first_conv / lrn / fc in fp32 cost time, bought nothing
-DEFAULT_FP32_GROUPS = ("lrn_tail", "last_fc")
+# corrnet's correlation (a Slice, a Mul and a ReduceMean per column shift) in fp32: int8 would put a
+# Quantize / Dequantize pair around each of its ~75 small nodes (docs/training.md); other models have none
+DEFAULT_FP32_GROUPS = ("lrn_tail", "last_fc", "correlation")
 
 
 def quantize_int8(
@@ -44,7 +46,8 @@ def quantize_int8(
     ``keep_fp32``: the groups of nodes left in fp32, any of :data:`FP32_GROUPS`:
     ``first_conv`` (it reads the image, whose log-range steps int8 would coarsen),
     ``lrn`` (all the LRN arithmetic), ``lrn_tail`` (its square roots, product and division), ``last_fc``
-    (512 x 2: free in fp32), ``fc`` (every fully connected layer).
+    (512 x 2: free in fp32), ``fc`` (every fully connected layer), ``correlation`` (each ReduceMean, the
+    Mul it reduces and that Mul's Slice inputs: corrnet's correlation over column shifts).
     """
     require_onnx()
     import onnx
@@ -126,10 +129,25 @@ def fp32_node_names(proto: Any, groups: tuple[str, ...]) -> list[str]:
         keep += [n.name for n in proto.graph.node if n.op_type in ("Mul", "Div", "Sqrt", "Pow", "Add")]
     if "lrn_tail" in groups and "lrn" not in groups:
         keep += _lrn_tail_nodes(proto)
+    if "correlation" in groups:
+        keep += _correlation_nodes(proto)
     if "fc" in groups:
         keep += [n.name for n in gemms]
     elif "last_fc" in groups and gemms:
         keep.append(gemms[-1].name)
+    return keep
+
+
+def _correlation_nodes(proto: Any) -> list[str]:
+    """Each ReduceMean fed by a Mul, that Mul, and the Slice nodes feeding it (corrnet's correlation)."""
+    producers = {out: node for node in proto.graph.node for out in node.output}
+    keep = []
+    for node in proto.graph.node:
+        mul = producers.get(node.input[0]) if node.op_type == "ReduceMean" and node.input else None
+        if mul is None or mul.op_type != "Mul":
+            continue
+        keep += [node.name, mul.name]
+        keep += [producers[i].name for i in mul.input if i in producers and producers[i].op_type == "Slice"]
     return keep
 
 

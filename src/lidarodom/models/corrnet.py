@@ -118,7 +118,7 @@ class CorrNet(nn.Module):
 
     def sector_views(self, x: torch.Tensor) -> torch.Tensor:
         """(B, 2, H, W) -> (2B, 2, H, W/2): the left sectors, then the right ones flipped (front to rear)."""
-        half = x.shape[-1] // 2
+        half = self.input_shape[2] // 2  # a Python int: static slices in the ONNX graph
         return torch.cat([x[..., :half], torch.flip(x[..., half:], dims=[-1])], dim=0)
 
     def correlation(self, ft: torch.Tensor, fp: torch.Tensor) -> torch.Tensor:
@@ -127,7 +127,7 @@ class CorrNet(nn.Module):
         One slice, product and mean per shift (a one-hot depthwise convolution making all shifted
         copies at once was measured 1.5-2x slower, in torch and in ONNX Runtime).
         """
-        d, width = self.max_shift, ft.shape[-1]
+        d, width = self.max_shift, int(ft.shape[-1])  # static under ONNX tracing
         padded = F.pad(fp, (d, d))
         return torch.cat(
             [(ft * padded[..., d - s : d - s + width]).mean(dim=1, keepdim=True) for s in range(-d, d + 1)], dim=1
@@ -135,9 +135,10 @@ class CorrNet(nn.Module):
 
     def features(self, views: torch.Tensor) -> torch.Tensor:
         """(N, 2, H, Ws) sector views -> (N, K) pooled trunk features."""
-        n = views.shape[0]
-        encoded = self.encoder(views.reshape(2 * n, 1, *views.shape[2:]))  # (2N, C, H, Ws)
-        ft, fp = encoded.reshape(n, 2, *encoded.shape[1:]).unbind(1)  # sample-major: (t, t-1) of each view
+        rows, half = self.input_shape[1], self.input_shape[2] // 2
+        encoded = self.encoder(views.reshape(-1, 1, rows, half))  # (2N, C, H, Ws)
+        pairs = encoded.reshape(-1, 2, encoded.shape[1], rows, half)  # sample-major: (t, t-1) of each view
+        ft, fp = pairs[:, 0], pairs[:, 1]
         corr = self.correlation(ft, fp)  # (N, 2D+1, H, Ws)
         parts = [corr]
         image_t = views[:, :1]
@@ -156,9 +157,8 @@ class CorrNet(nn.Module):
         return torch.cat([z.mean(dim=(2, 3)), z.amax(dim=(2, 3))], dim=1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        batch = x.shape[0]
         pooled = self.features(self.sector_views(x))  # (2B, K)
-        left, right = pooled[:batch], pooled[batch:]
+        left, right = pooled.reshape(2, -1, pooled.shape[1]).unbind(0)
         out = self.head(torch.cat([left, right], dim=1))  # (B, 2)
         if not self.symmetric:
             return out
