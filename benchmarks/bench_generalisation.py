@@ -226,6 +226,8 @@ def _latency(results: dict, out: Path, store_dir: Path) -> None:
         lat = measure_latency(blocks, scans, rounds=10)
         for name, t in lat.items():
             results[name]["int8_p50_ms"] = 1e3 * float(np.median(t.wall))
+            results[name]["int8_cpu_p50_ms"] = 1e3 * float(np.median(t.cpu))  # this thread's: neighbours excluded
+            results[name]["int8_preempted"] = float(np.mean(t.preempted))
             acc = accuracy(*models[name], store_dir, "test", 64)
             results[name]["int8_rms"] = [acc["rms_int8"][0] * 3.6, float(np.degrees(acc["rms_int8"][1]))]
             results[name]["fp32_rms"] = [acc["rms_fp32"][0] * 3.6, float(np.degrees(acc["rms_fp32"][1]))]
@@ -259,14 +261,19 @@ def _print(results: dict, baselines: dict, samples: int, args, have_kitti: bool)
         )
     if any("int8_p50_ms" in r for r in results.values()):
         ref_ms = results.get("odonet", next(iter(results.values()))).get("int8_p50_ms")
-        print("\nint8 ONNX Runtime, one core, one scan at a time (data image + network, no mirror averaging), and the")
-        print("test drive's RMS through the Predictor without mirror averaging, int8 and fp32:\n")
-        print(f"| model | int8 p50 ms (vs {ref_name}) | test drive int8 | test drive fp32 |")
-        print("|---|---:|---|---|")
+        ref_cpu = results.get("odonet", next(iter(results.values()))).get("int8_cpu_p50_ms")
+        print("\nint8 ONNX Runtime, one core, one scan at a time (data image + network, no mirror averaging): p50 wall")
+        print("and p50 CPU time of the thread (wall minus CPU is the neighbours' load), the share of scans preempted;")
+        print("and the test drive's RMS through the Predictor without mirror averaging, int8 and fp32:\n")
+        print(f"| model | int8 p50 wall ms | int8 p50 CPU ms (vs {ref_name}) | preempted | test drive int8 | fp32 |")
+        print("|---|---:|---:|---:|---|---|")
         for name, r in results.items():
             if "int8_p50_ms" in r:
-                ratio = f" ({r['int8_p50_ms'] / ref_ms:.2f}×)" if ref_ms else ""
-                print(f"| `{name}` | {r['int8_p50_ms']:.2f}{ratio} | {_fmt(r['int8_rms'])} | {_fmt(r['fp32_rms'])} |")
+                ratio = f" ({r['int8_cpu_p50_ms'] / ref_cpu:.2f}×)" if ref_cpu else ""
+                print(
+                    f"| `{name}` | {r['int8_p50_ms']:.2f} | {r['int8_cpu_p50_ms']:.2f}{ratio} | "
+                    f"{100 * r['int8_preempted']:.0f} % | {_fmt(r['int8_rms'])} | {_fmt(r['fp32_rms'])} |"
+                )
     if not have_kitti:
         return
     print("\nkitti_odom_mini zero-shot, per sequence (9 transitions each), RMS speed km/h / yaw rate deg/s:\n")
