@@ -260,7 +260,6 @@ def _print(results: dict, baselines: dict, samples: int, args, have_kitti: bool)
             f"{_fmt(area.get('B'))} | {_fmt(kitti['overall']) if kitti else '–'} |"
         )
     if any("int8_p50_ms" in r for r in results.values()):
-        ref_ms = results.get("odonet", next(iter(results.values()))).get("int8_p50_ms")
         ref_cpu = results.get("odonet", next(iter(results.values()))).get("int8_cpu_p50_ms")
         print("\nint8 ONNX Runtime, one core, one scan at a time (data image + network, no mirror averaging): p50 wall")
         print("and p50 CPU time of the thread (wall minus CPU is the neighbours' load), the share of scans preempted;")
