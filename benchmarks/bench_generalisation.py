@@ -108,7 +108,7 @@ def _summary(metrics: dict, name: str) -> dict:
 
 def _evaluate(ckpt: Path, data: Path, out: Path, baselines: list[str], roles: list[str] | None) -> dict:
     """{method: summary} for the network and each baseline that could run."""
-    from lidarodom.evaluate import evaluate
+    from lidarodom.evaluation import evaluate
 
     try:
         result = evaluate(ckpt, data, out, baselines=baselines, roles=roles, mirror=True)
