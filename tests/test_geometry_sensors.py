@@ -42,7 +42,7 @@ def test_kitti_line_to_transform():
 
 
 def test_sensor_models_match_their_data_sheets():
-    assert list_sensors() == ["hdl32e", "hdl64e", "puck-hires", "vlp16", "vlp32c"]
+    assert list_sensors() == ["hdl32e", "hdl64e", "os1-128", "os1-64", "puck-hires", "vlp16", "vlp32c"]
     assert VLP16.n_beams == 16 and sorted(VLP16.beam_elevations_deg) == list(range(-15, 16, 2))
     assert VLP16.points_per_revolution == 28_800 and VLP16.sweep_period_s == pytest.approx(0.1)
     assert get_sensor("hdl32e").n_beams == 32

@@ -16,6 +16,8 @@ __all__ = [
     "SENSORS",
     "HDL32E",
     "HDL64E",
+    "OS1_64",
+    "OS1_128",
     "PUCK_HIRES",
     "VLP16",
     "VLP32C",
@@ -209,8 +211,32 @@ PUCK_HIRES = SensorModel(
     packets=VelodynePackets(factory_bytes=(0x24,), firing_us=55.296, firings_per_packet=24, decoder_model="PuckHiRes"),
 )
 
+
+def _ouster_os1(n_beams: int) -> SensorModel:
+    """Ouster OS1 (gen 2) data sheet: 45 deg vertical FOV (+22.5..-22.5, uniform), 1024 columns at 10 Hz
+    (2048 is the other mode), 120 m, +-3 cm typical precision, ranges in mm.  Not decoded live.
+
+    Its beams are listed top to bottom (Ouster's channel order); the simulator fires every
+    column's beams at once (the real sensor staggers them by a few degrees in azimuth).
+    """
+    return SensorModel(
+        name=f"os1-{n_beams}",
+        beam_elevations_deg=tuple(float(e) for e in np.round(np.linspace(22.5, -22.5, n_beams), 4)),
+        azimuth_resolution_deg=360.0 / 1024,
+        rotation_hz=10.0,
+        min_range_m=0.3,
+        max_range_m=120.0,
+        range_noise_std_m=0.03,
+        mount_height_m=1.8,
+        range_resolution_m=0.001,
+    )
+
+
+OS1_64 = _ouster_os1(64)
+OS1_128 = _ouster_os1(128)
+
 # The one sensor table: the simulator, the image checks and live packet decoding read it.
-SENSORS: dict[str, SensorModel] = {s.name: s for s in (VLP16, PUCK_HIRES, VLP32C, HDL32E, HDL64E)}
+SENSORS: dict[str, SensorModel] = {s.name: s for s in (VLP16, PUCK_HIRES, VLP32C, HDL32E, HDL64E, OS1_64, OS1_128)}
 _ALIASES = {
     "hdl64": "hdl64e",
     "kitti": "hdl64e",
@@ -218,6 +244,8 @@ _ALIASES = {
     "vlp-16": "vlp16",
     "vlp-32c": "vlp32c",
     "puck-lite": "vlp16",
+    "os1-64-1024": "os1-64",
+    "os1-128-1024": "os1-128",
 }
 
 
@@ -231,7 +259,7 @@ def packet_sensors() -> dict[str, SensorModel]:
 
 
 def get_sensor(name: str) -> SensorModel:
-    """Look a sensor up by name (``vlp16``, ``hdl32e``, ``hdl64e``; ``hdl64``/``kitti`` too)."""
+    """Look a sensor up by name (``vlp16``, ``hdl32e``, ``hdl64e``, ``os1-64``; ``hdl64``/``kitti`` too)."""
     key = _ALIASES.get(name.lower(), name.lower())
     try:
         return SENSORS[key]

@@ -170,8 +170,8 @@ def _check_disk(sim, out: Path, pcap: bool) -> None:
     """Refuse to start a run that cannot fit (the paper preset's raw scans take ~17 GB)."""
     import shutil
 
-    rays = sim.sensor.points_per_revolution
-    need = sim.n_frames * rays * 16 * (1.6 if pcap else 1.0)  # float32 x4 per return (+ packets)
+    rays = sum(d.config.n_frames * d.sensor.points_per_revolution for d in sim.drives)
+    need = rays * 16 * (1.6 if pcap else 1.0)  # float32 x4 per return (+ packets)
     free = shutil.disk_usage(_existing_parent(out)).free
     console.print(f"about {need / 1e9:.1f} GB of scans will be written ({free / 1e9:.0f} GB free)")
     if need > free:

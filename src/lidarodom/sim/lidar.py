@@ -10,12 +10,19 @@ firing time and the point is expressed in the sensor frame of that instant,
 as a real driver delivers raw points; with it off, the whole scan is fired
 from the pose at the scan time (the end of the sweep).
 
+The sensor may be mounted tilted (:class:`SensorMount`: height, pitch and roll
+on the vehicle) and the vehicle may pitch on a grade; rays are then cast from the
+full 3D pose of the sensor at each firing time and the points are still given in
+the sensor's own (tilted) frame, as a real driver delivers them.
+
 Returns are lost beyond range, into the sky, more often at grazing incidence
 and on dark surfaces (a detection probability that falls with
 albedo x cos(incidence) / range^2), and at random (dropouts).  Ranges get
 Gaussian noise and are quantised like the packet format.  Reflectivity is a
 byte as in Velodyne packets (0-100 diffuse, 101-255 retro-reflective);
-intensity = byte / 255.
+intensity = byte / 255.  Faults of a particular unit or installation: dead
+lasers (no returns at all) and blocked azimuth sectors (a roof rack, another
+sensor) in the sensor frame.
 """
 
 from __future__ import annotations
@@ -29,7 +36,15 @@ from pydantic import BaseModel, ConfigDict, Field
 from lidarodom.sensors import SensorModel
 from lidarodom.sim.raycast import RayCaster, cast_nearest
 
-__all__ = ["LidarConfig", "LidarSweep", "laser_azimuth_offsets", "laser_vertical_offsets", "sweep"]
+__all__ = [
+    "LidarConfig",
+    "LidarSweep",
+    "SensorMount",
+    "laser_azimuth_offsets",
+    "laser_vertical_offsets",
+    "mount_rotation",
+    "sweep",
+]
 
 # VLP-16 manual: one laser fires every 2.304 us, a firing sequence every 55.296 us.
 VLP16_LASER_DT_S = 2.304e-6
@@ -55,6 +70,41 @@ class LidarConfig(BaseModel):
     )
     range_noise_std_m: float | None = Field(None, ge=0, description="None: the sensor's data-sheet value")
     reflectivity_noise: float = Field(2.0, ge=0, description="1-sigma, in reflectivity units")
+    dead_lasers: list[int] = Field(
+        default_factory=list, description="indices (firing order, as in the sensor table) of lasers that never return"
+    )
+    blocked_sectors_deg: list[tuple[float, float]] = Field(
+        default_factory=list,
+        description="(start, width) of sensor-frame azimuth sectors [deg, counter-clockwise from x] with no returns",
+    )
+
+
+class SensorMount(BaseModel):
+    """Where the sensor sits on the vehicle: height above the road and tilt.
+
+    The sensor frame is the vehicle frame (x forward, y left, z up, origin on the road
+    below the sensor) raised by ``height_m`` and turned by ``Ry(pitch) @ Rx(roll)``:
+    positive pitch tips the sensor's x axis down towards the road ahead (right-handed
+    about y), positive roll lifts its left side (right-handed about x).
+    """
+
+    model_config = ConfigDict(extra="forbid")
+
+    height_m: float | None = Field(None, gt=0, description="None: the sensor's typical height (sensor table)")
+    pitch_deg: float = Field(0.0, ge=-10, le=10)
+    roll_deg: float = Field(0.0, ge=-10, le=10)
+
+    @property
+    def tilted(self) -> bool:
+        return self.pitch_deg != 0.0 or self.roll_deg != 0.0
+
+
+def mount_rotation(mount: SensorMount) -> np.ndarray:
+    """R_vehicle_sensor (3, 3) of a mount: Ry(pitch) @ Rx(roll)."""
+    p, r = np.radians(mount.pitch_deg), np.radians(mount.roll_deg)
+    ry = np.array([[np.cos(p), 0.0, np.sin(p)], [0.0, 1.0, 0.0], [-np.sin(p), 0.0, np.cos(p)]])
+    rx = np.array([[1.0, 0.0, 0.0], [0.0, np.cos(r), -np.sin(r)], [0.0, np.sin(r), np.cos(r)]])
+    return ry @ rx
 
 
 @dataclass
@@ -118,18 +168,42 @@ def column_layout(sensor: SensorModel, cfg: LidarConfig, t_end: float, rng: np.r
 
 
 def sweep(
-    sensor: SensorModel, cfg: LidarConfig, pose_at, casters: list[RayCaster], t_end: float, rng: np.random.Generator
+    sensor: SensorModel,
+    cfg: LidarConfig,
+    pose_at,
+    casters: list[RayCaster],
+    t_end: float,
+    rng: np.random.Generator,
+    mount: SensorMount | None = None,
 ) -> LidarSweep:
     """Simulate the revolution that ends at ``t_end``.
 
-    ``pose_at(times) -> (x, y, yaw)`` gives the sensor's planar pose (world
-    frame, arrays) at the given times; the sensor sits ``mount_height_m`` above
-    the road.
+    ``pose_at(times)`` gives the vehicle's pose (world frame, arrays) at the given
+    times: ``(x, y, yaw)`` on flat ground, or ``(x, y, yaw, z, pitch)`` with the road
+    height under the vehicle and its pitch (right-handed about its y axis).  The
+    sensor sits ``mount.height_m`` (default: the sensor's ``mount_height_m``) above
+    the road, tilted by the mount.
     """
     col_az, col_t = column_layout(sensor, cfg, t_end, rng)
     az = col_az[:, None] - laser_azimuth_offsets(sensor)[None, :]
     el = sensor.elevations_rad()
-    x, y, yaw = pose_at(col_t if cfg.motion_distortion else np.full(1, t_end))
+    pose = pose_at(col_t if cfg.motion_distortion else np.full(1, t_end))
+    height = sensor.mount_height_m if mount is None or mount.height_m is None else mount.height_m
+    dz = laser_vertical_offsets(sensor)
+    if len(pose) == 3 and (mount is None or not mount.tilted):
+        origins, dirs, world_az = _flat_rays(pose, az, el, dz, height)
+    else:
+        origins, dirs, world_az = _rays_3d(pose, az, el, dz, height, mount or SensorMount())
+    hits = cast_nearest(casters, origins, dirs, sensor.max_range_m, ray_azimuth=world_az.ravel())
+    ranges, refl = _returns(sensor, cfg, hits, rng)
+    ranges = ranges.reshape(az.shape)
+    _apply_faults(cfg, ranges, az)
+    return LidarSweep(ranges, refl.reshape(az.shape), np.ascontiguousarray(az), el, dz, col_t, float(t_end))
+
+
+def _flat_rays(pose, az, el, dz, height):
+    """Rays of a level sensor on flat ground (the original model, bit for bit)."""
+    x, y, yaw = pose
     ce, se = np.cos(el)[None, :], np.sin(el)[None, :]
     world_az = az + np.asarray(yaw)[:, None]
     n_rays = az.size
@@ -140,13 +214,43 @@ def sweep(
     origins = np.empty((n_rays, 3), np.float32)
     origins[:, 0] = np.broadcast_to(np.asarray(x)[:, None], az.shape).ravel()
     origins[:, 1] = np.broadcast_to(np.asarray(y)[:, None], az.shape).ravel()
-    dz = laser_vertical_offsets(sensor)
-    origins[:, 2] = np.broadcast_to(sensor.mount_height_m + dz[None, :], az.shape).ravel()
-    hits = cast_nearest(casters, origins, dirs, sensor.max_range_m, ray_azimuth=world_az.ravel())
-    ranges, refl = _returns(sensor, cfg, hits, rng)
-    return LidarSweep(
-        ranges.reshape(az.shape), refl.reshape(az.shape), np.ascontiguousarray(az), el, dz, col_t, float(t_end)
+    origins[:, 2] = np.broadcast_to(height + dz[None, :], az.shape).ravel()
+    return origins, dirs, world_az
+
+
+def _rays_3d(pose, az, el, dz, height, mount: SensorMount):
+    """Rays from the full pose: vehicle yaw and pitch on the road, then the tilted mount."""
+    x, y, yaw = (np.asarray(a, float) for a in pose[:3])
+    z, pitch = (np.asarray(a, float) for a in pose[3:]) if len(pose) == 5 else (np.zeros_like(x), np.zeros_like(x))
+    n = az.shape[0]
+    x, y, yaw, z, pitch = (np.broadcast_to(a, (n,)) for a in (x, y, yaw, z, pitch))
+    cy, sy, cp, sp = np.cos(yaw), np.sin(yaw), np.cos(pitch), np.sin(pitch)
+    # R_world_vehicle = Rz(yaw) @ Ry(pitch), one per column.
+    r_wv = np.empty((n, 3, 3))
+    r_wv[:, 0] = np.c_[cy * cp, -sy, cy * sp]
+    r_wv[:, 1] = np.c_[sy * cp, cy, sy * sp]
+    r_wv[:, 2] = np.c_[-sp, np.zeros(n), cp]
+    r_ws = r_wv @ mount_rotation(mount)
+    ce, se = np.cos(el)[None, :], np.sin(el)[None, :]
+    local = np.stack([ce * np.cos(az), ce * np.sin(az), np.broadcast_to(se, az.shape)], axis=-1)  # (n, beams, 3)
+    dirs = np.einsum("cij,cbj->cbi", r_ws, local)
+    centre = np.c_[x, y, z] + r_wv[:, :, 2] * height  # the sensor's origin
+    origins = centre[:, None, :] + r_ws[:, None, :, 2] * dz[None, :, None]
+    world_az = np.arctan2(dirs[..., 1], dirs[..., 0])
+    return (
+        np.ascontiguousarray(origins.reshape(-1, 3), np.float32),
+        np.ascontiguousarray(dirs.reshape(-1, 3), np.float32),
+        world_az,
     )
+
+
+def _apply_faults(cfg: LidarConfig, ranges: np.ndarray, az: np.ndarray) -> None:
+    """Dead lasers and blocked sectors return nothing (in place)."""
+    if cfg.dead_lasers:
+        ranges[:, [b for b in cfg.dead_lasers if b < ranges.shape[1]]] = 0.0
+    for start, width in cfg.blocked_sectors_deg:
+        rel = np.mod(np.degrees(az) - start, 360.0)
+        ranges[rel < width] = 0.0
 
 
 def _returns(sensor: SensorModel, cfg: LidarConfig, hits, rng):

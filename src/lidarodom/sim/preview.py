@@ -26,8 +26,10 @@ def _draw_map(ax, sim: Simulation) -> None:
     ax.add_collection(LineCollection(segs, colors="0.88", linewidths=widths, zorder=0))
     rb = [n for n, k in enumerate(net.node_kind) if k == "roundabout"]
     ax.scatter(net.xy[rb, 0], net.xy[rb, 1], s=40, facecolors="none", edgecolors="green", label="roundabout")
-    colors = {"train": "tab:blue", "test": "tab:orange"}
+    colors = {"train": "tab:blue", "val": "tab:green", "test": "tab:orange"}
     for drive in sim.drives:
+        if drive.scene != "town":
+            continue  # a road of its own: not on the town's map
         st = drive.trajectory.sample(drive.frame_times)
         ax.plot(
             st["x"],
@@ -79,7 +81,10 @@ def write_preview(sim: Simulation, path: str | os.PathLike, frame_index: int | N
     k = frame_index
     frame = sim.render(0, k)
     fig, (ax_map, ax_scan) = plt.subplots(1, 2, figsize=(16, 7), gridspec_kw={"width_ratios": [1.6, 1]})
-    _draw_map(ax_map, sim)
+    if sim.world is not None:
+        _draw_map(ax_map, sim)
+    else:
+        ax_map.set_axis_off()
     sc = _draw_scan(ax_scan, frame)
     fig.colorbar(sc, ax=ax_scan, label="z [m] (sensor frame)", shrink=0.8)
     fig.tight_layout()

@@ -6,6 +6,11 @@ straight into the dataset store; :mod:`lidarodom.sim.writer` writes the same
 frames in the KITTI Odometry layout.  Every random draw comes from a
 generator seeded by (seed, purpose, drive, frame), so the same configuration
 gives the same frames in any order of consumption.
+
+A drive runs in the simulation's town (``DriveConfig.road = None``) or on a
+road of its own (:mod:`lidarodom.sim.roads`: highway, rural road, avenue, fields,
+suburb, car park); it may carry its own sensor, mount (height, pitch, roll) and
+sensor faults (``DriveConfig.sensor``, ``mount``, ``lidar``).
 """
 
 from __future__ import annotations
@@ -21,9 +26,10 @@ from pydantic import BaseModel, ConfigDict, Field
 from lidarodom.geometry import transform_from_xy_yaw
 from lidarodom.sensors import SensorModel, get_sensor
 from lidarodom.sim.instruments import InstrumentConfig, InstrumentStreams, measure
-from lidarodom.sim.lidar import LidarConfig, LidarSweep, sweep
+from lidarodom.sim.lidar import LidarConfig, LidarSweep, SensorMount, mount_rotation, sweep
 from lidarodom.sim.network import StreetNetwork, TownConfig
 from lidarodom.sim.raycast import RayCaster
+from lidarodom.sim.roads import RoadConfig, RoadTraffic, RoadWorld, build_road, default_length
 from lidarodom.sim.traffic import Traffic, TrafficConfig
 from lidarodom.sim.vehicle import DriveStyle, Trajectory, plan_trajectory, random_walk
 from lidarodom.sim.world import World, build_world
@@ -32,7 +38,7 @@ __all__ = ["Drive", "DriveConfig", "SimConfig", "SimFrame", "Simulation", "iter_
 
 log = logging.getLogger(__name__)
 
-_WORLD, _ROUTE, _TRAFFIC, _LIDAR, _INSTR = range(5)  # purposes of the random streams
+_WORLD, _ROUTE, _TRAFFIC, _LIDAR, _INSTR, _ROAD = range(6)  # purposes of the random streams
 
 
 class DriveConfig(BaseModel):
@@ -41,12 +47,16 @@ class DriveConfig(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     sequence: str = Field("00", pattern=r"^\d{2}$")
-    role: Literal["train", "test"] = "train"
+    role: Literal["train", "val", "test"] = "train"
     n_frames: int = Field(100, ge=2)
     areas: Literal["A", "B", "AB"] = Field("A", description="AB: first in A, then across to B")
     fraction_in_a: float = Field(0.55, gt=0, lt=1, description="for AB: share of the time in A")
     skip_s: float = Field(0.0, ge=0, description="start recording at least this long after the car set off")
     style: DriveStyle = Field(default_factory=DriveStyle)
+    road: RoadConfig | None = Field(None, description="None: drive in the town; else on a road of this kind")
+    sensor: str | None = Field(None, description="None: the simulation's sensor")
+    mount: SensorMount | None = Field(None, description="None: level, at the sensor's typical height")
+    lidar: LidarConfig | None = Field(None, description="None: the simulation's lidar settings (noise, faults)")
 
 
 class SimConfig(BaseModel):
@@ -56,7 +66,7 @@ class SimConfig(BaseModel):
 
     seed: int = Field(0, ge=0)
     preset: str = "custom"
-    sensor: str = "vlp16"
+    sensor: str = Field("vlp16", description="the drives' sensor; 'mixed' when every drive names its own")
     town: TownConfig = Field(default_factory=TownConfig)
     drives: list[DriveConfig] = Field(default_factory=lambda: [DriveConfig()])
     lidar: LidarConfig = Field(default_factory=LidarConfig)
@@ -91,6 +101,16 @@ class Drive:
     T_world_lidar: np.ndarray  # (n_frames, 4, 4)
     instruments: InstrumentStreams
     traffic: Traffic
+    sensor: SensorModel
+    mount: SensorMount
+    lidar: LidarConfig
+    world: World | RoadWorld
+    caster: RayCaster | None = field(default=None, repr=False)
+
+    @property
+    def scene(self) -> str:
+        """``town`` or the kind of its road (``highway``, ``rural``, ...)."""
+        return self.world.config.kind if isinstance(self.world, RoadWorld) else "town"
 
     @property
     def distance_m(self) -> float:
@@ -183,20 +203,66 @@ def _plan_route(
     )
 
 
-def plan_drive(world: World, cfg: DriveConfig, sim: SimConfig, index: int, sensor: SensorModel) -> Drive:
+def _plan_on_road(cfg: DriveConfig, sim: SimConfig, index: int, record_s: float) -> tuple[RoadWorld, Trajectory]:
+    """A road of the drive's kind long enough for ``record_s`` seconds after ``skip_s``."""
+    seconds = cfg.skip_s + record_s + cfg.style.start_dwell_s + 10.0
+    length = cfg.road.length_m or default_length(cfg.road.kind, seconds, cfg.style.street_speed_kmh[1] / 3.6)
+    for attempt in range(6):
+        world = build_road(cfg.road, length, _rng(sim.seed, _ROAD, index, attempt))
+        traj = world.plan(cfg.style, _rng(sim.seed, _ROUTE, index, attempt))
+        if traj.duration >= cfg.skip_s + record_s:
+            return world, traj
+        length *= 1.5
+    raise RuntimeError(
+        f"could not plan a drive of {record_s:.0f} s on a {cfg.road.kind} road (sequence {cfg.sequence})"
+    )
+
+
+def sensor_poses(state: dict, height: float, mount: SensorMount | None) -> np.ndarray:
+    """T_world_lidar (n, 4, 4) from vehicle states (x, y, yaw and, on a grade, z and pitch) and the mount."""
+    if "z" not in state and (mount is None or not mount.tilted):
+        return transform_from_xy_yaw(state["x"], state["y"], state["yaw"], height)
+    n = len(state["x"])
+    z = state.get("z", np.zeros(n))
+    pitch = state.get("pitch", np.zeros(n))
+    cy, sy, cp, sp = np.cos(state["yaw"]), np.sin(state["yaw"]), np.cos(pitch), np.sin(pitch)
+    T = np.zeros((n, 4, 4))
+    T[:, 0, :3] = np.c_[cy * cp, -sy, cy * sp]
+    T[:, 1, :3] = np.c_[sy * cp, cy, sy * sp]
+    T[:, 2, :3] = np.c_[-sp, np.zeros(n), cp]
+    T[:, :3, 3] = np.c_[state["x"], state["y"], z] + T[:, :3, 2] * height
+    T[:, 3, 3] = 1.0
+    if mount is not None and mount.tilted:
+        T[:, :3, :3] = T[:, :3, :3] @ mount_rotation(mount)
+    return T
+
+
+def plan_drive(world: World | None, cfg: DriveConfig, sim: SimConfig, index: int, sensor: SensorModel) -> Drive:
     """Route, trajectory, frame times, instruments and traffic of one drive."""
     period = 1.0 / sensor.rotation_hz
     duration = cfg.n_frames * period
-    traj, start = _plan_route(world, cfg, sim, index, duration + period)
+    if cfg.road is None:
+        traj, start = _plan_route(world, cfg, sim, index, duration + period)
+    else:
+        world, traj = _plan_on_road(cfg, sim, index, duration + period)
+        start = cfg.skip_s
     traj.t = traj.t - start  # recording time 0 = start s into the drive
     traj.traffic_stops = [(s, t0 - start, t1 - start) for s, t0, t1 in traj.traffic_stops]
     times = period * np.arange(1, cfg.n_frames + 1)
     st = traj.sample(times)
-    poses = transform_from_xy_yaw(st["x"], st["y"], st["yaw"], sensor.mount_height_m)
+    mount = cfg.mount or SensorMount()
+    height = sensor.mount_height_m if mount.height_m is None else mount.height_m
+    poses = sensor_poses(st, height, mount)
     instruments = measure(traj, float(times[-1]), sim.instruments, _rng(sim.seed, _INSTR, index))
-    traffic = Traffic(world, sim.traffic, traj, float(times[-1]) + 1.0, _rng(sim.seed, _TRAFFIC, index))
+    if cfg.road is None:
+        traffic = Traffic(world, sim.traffic, traj, float(times[-1]) + 1.0, _rng(sim.seed, _TRAFFIC, index))
+        areas = world.network.area_of_xy(st["x"])
+    else:
+        traffic = RoadTraffic(world, traj, float(times[-1]) + 1.0, _rng(sim.seed, _TRAFFIC, index))
+        areas = world.area_of_xy(st["x"])
     traffic.prepare(times - period / 2)
-    return Drive(cfg, traj, times, world.network.area_of_xy(st["x"]), poses, instruments, traffic)
+    lidar = cfg.lidar or sim.lidar
+    return Drive(cfg, traj, times, areas, poses, instruments, traffic, sensor, mount, lidar, world)
 
 
 class Simulation:
@@ -204,14 +270,36 @@ class Simulation:
 
     def __init__(self, config: SimConfig) -> None:
         self.config = config
-        self.sensor = get_sensor(config.sensor)
         sequences = [d.sequence for d in config.drives]
         if len(set(sequences)) != len(sequences):
             raise ValueError(f"sequence ids must be unique, got {sequences}")
-        self.world = build_world(config.town, int(np.random.SeedSequence([config.seed, _WORLD]).generate_state(1)[0]))
-        self._static = RayCaster(self.world.vertices, self.world.faces, self.world.materials)
-        self.drives = [plan_drive(self.world, d, config, i, self.sensor) for i, d in enumerate(config.drives)]
-        log.info("town of %d triangles, %d drives", self.world.n_triangles, len(self.drives))
+        if config.sensor == "mixed":
+            if any(d.sensor is None for d in config.drives):
+                raise ValueError("sensor 'mixed' needs every drive to name its own sensor")
+            self.sensor = None
+        else:
+            self.sensor = get_sensor(config.sensor)
+        self.world, self._static = None, None
+        if any(d.road is None for d in config.drives):  # the town, built once for all its drives
+            seed = int(np.random.SeedSequence([config.seed, _WORLD]).generate_state(1)[0])
+            self.world = build_world(config.town, seed)
+            self._static = RayCaster(self.world.vertices, self.world.faces, self.world.materials)
+        self.drives = []
+        for i, d in enumerate(config.drives):
+            sensor = get_sensor(d.sensor) if d.sensor is not None else self.sensor
+            drive = plan_drive(self.world, d, config, i, sensor)
+            drive.caster = (
+                self._static
+                if d.road is None
+                else RayCaster(drive.world.vertices, drive.world.faces, drive.world.materials)
+            )
+            self.drives.append(drive)
+        log.info("%d drives (town: %s triangles)", len(self.drives), self.world.n_triangles if self.world else "none")
+
+    @property
+    def sensors(self) -> list[str]:
+        """The sensor of every drive, in order."""
+        return [d.sensor.name for d in self.drives]
 
     @property
     def n_frames(self) -> int:
@@ -225,13 +313,16 @@ class Simulation:
 
         def pose_at(times):
             st = traj.sample(times)
+            if "z" in st:
+                return st["x"], st["y"], st["yaw"], st["z"], st["pitch"]
             return st["x"], st["y"], st["yaw"]
 
-        period = 1.0 / self.sensor.rotation_hz
+        period = 1.0 / drive.sensor.rotation_hz
         xy = drive.T_world_lidar[frame, :2, 3]
         dynamic = drive.traffic.caster_at(t_end - period / 2, xy)
         rng = _rng(self.config.seed, _LIDAR, drive_index, frame)
-        sw = sweep(self.sensor, self.config.lidar, pose_at, [self._static, dynamic], t_end, rng)
+        mount = drive.mount if (drive.mount.tilted or drive.mount.height_m is not None) else None
+        sw = sweep(drive.sensor, drive.lidar, pose_at, [drive.caster, dynamic], t_end, rng, mount=mount)
         st = traj.sample(np.array([t_end]))
         return SimFrame(
             sequence=drive.config.sequence,

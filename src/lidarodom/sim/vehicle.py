@@ -5,8 +5,15 @@ turns weighted up to make drives curve-rich).  The speed profile along the
 path respects a per-street target speed (up to 50 km/h), a lateral
 acceleration limit and a yaw-rate limit in bends, stops at some stop lines
 and behind traffic, and accelerates/brakes within limits (forward/backward
-passes on v^2).  The result is a :class:`Trajectory` that can be sampled at any
-time: position, heading, speed and yaw rate (= speed x curvature).
+passes on v^2).  With ``DriveStyle.jerk_window_s`` the profile is then made
+jerk-limited: the speed is averaged over that window in time (a box filter of
+v(t), so the acceleration is continuous and |jerk| <= (max_accel + max_brake) /
+window), standstills are lengthened by the window so they keep their dwell, and
+bends whose limit the smoothing overshoots are slowed and the profile redone.  A
+linear filter of v(t) is a filter of s(t): positions move by centimetres, never
+accumulate, and a standstill stays exactly where it was.  The result is a
+:class:`Trajectory` that can be sampled at any time: position, heading, speed and
+yaw rate (= speed x curvature); on a road with grade also height and pitch.
 """
 
 from __future__ import annotations
@@ -21,7 +28,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from lidarodom.sim.network import StreetNetwork
 from lidarodom.sim.path import PathGeometry, build_path
 
-__all__ = ["DriveStyle", "Trajectory", "plan_trajectory", "random_walk"]
+__all__ = ["DriveStyle", "Trajectory", "plan_trajectory", "profile_path", "random_walk"]
 
 log = logging.getLogger(__name__)
 
@@ -42,6 +49,9 @@ class DriveStyle(BaseModel):
     traffic_dwell_s: tuple[float, float] = (2.0, 8.0)
     turn_weight: float = Field(2.5, gt=0, description="weight of a turn vs. 1 for straight on")
     start_dwell_s: float = Field(1.0, ge=0)
+    jerk_window_s: float = Field(
+        0.0, ge=0, description="0: acceleration steps; > 0: v(t) averaged over this window (jerk-limited)"
+    )
 
 
 @dataclass
@@ -56,6 +66,8 @@ class Trajectory:
     v: np.ndarray
     kappa: np.ndarray
     traffic_stops: list[tuple[float, float, float]] = field(default_factory=list)  # (s, t0, t1)
+    z: np.ndarray | None = None  # road height under the vehicle (None: flat ground at 0)
+    pitch: np.ndarray | None = None  # vehicle pitch, right-handed about its y axis (uphill < 0)
 
     @property
     def duration(self) -> float:
@@ -87,7 +99,7 @@ class Trajectory:
 
         v = v0 * (1 - f) + v1 * f
         kappa = along(self.kappa)
-        return {
+        out = {
             "x": along(self.x),
             "y": along(self.y),
             "yaw": along(self.yaw),
@@ -95,6 +107,10 @@ class Trajectory:
             "yaw_rate": v * kappa,
             "s": along(self.s),
         }
+        if self.z is not None:
+            out["z"] = along(self.z)
+            out["pitch"] = along(self.pitch)
+        return out
 
     def state_at_s(self, s: np.ndarray) -> dict[str, np.ndarray]:
         """Position and heading at arc lengths ``s`` (for cars that follow this path)."""
@@ -190,9 +206,25 @@ def _choose_stops(path: PathGeometry, style: DriveStyle, rng):
 
 def plan_trajectory(net: StreetNetwork, route: list[int], style: DriveStyle, rng: np.random.Generator) -> Trajectory:
     """Path geometry + speed profile + timing for driving ``route``."""
-    path = build_path(net, route, rng)
+    return profile_path(build_path(net, route, rng), style, rng)
+
+
+def profile_path(
+    path: PathGeometry,
+    style: DriveStyle,
+    rng: np.random.Generator,
+    z: np.ndarray | None = None,
+    pitch: np.ndarray | None = None,
+) -> Trajectory:
+    """Speed profile and timing along ``path`` (its ``s``: the distance driven, 3D on a grade).
+
+    ``path.kappa`` is the yaw angle per metre about the vehicle's up axis; ``z`` and
+    ``pitch`` (per path sample) give a road with grade.
+    """
     v_lim = _speed_limits(path, style, rng)
     stop_idx, dwell, is_traffic = _choose_stops(path, style, rng)
+    if style.jerk_window_s > 0:
+        return _jerk_limited(path, style, v_lim, stop_idx, dwell, is_traffic, z, pitch)
     v_lim[stop_idx] = 0.0
     ds = np.diff(path.s)
     v = _limit_accel(v_lim, ds, style.max_accel, style.max_brake)
@@ -222,4 +254,73 @@ def plan_trajectory(net: StreetNetwork, route: list[int], style: DriveStyle, rng
         v=np.repeat(v, reps),
         kappa=np.repeat(path.kappa, reps),
         traffic_stops=traffic,
+        z=None if z is None else np.repeat(z, reps),
+        pitch=None if pitch is None else np.repeat(pitch, reps),
+    )
+
+
+_JERK_DT = 0.02  # time grid of a jerk-limited profile [s]
+
+
+def _timed(path: PathGeometry, v_lim: np.ndarray, stop_idx, dwell, style: DriveStyle):
+    """(t, v) samples of the acceleration-limited profile, standstills as repeated samples."""
+    lim = v_lim.copy()
+    lim[stop_idx] = 0.0
+    v = _limit_accel(lim, np.diff(path.s), style.max_accel, style.max_brake)
+    dt = 2.0 * np.diff(path.s) / np.maximum(v[:-1] + v[1:], 1e-9)
+    t = np.r_[0.0, np.cumsum(dt)]
+    shift = np.zeros(len(v))
+    shift[stop_idx] = dwell
+    t_after = t + np.cumsum(shift)
+    t_before = t_after - shift
+    order = np.argsort(np.r_[np.arange(len(v)), stop_idx + 0.5], kind="stable")
+    return np.r_[t_before, t_after[stop_idx]][order], np.r_[v, np.zeros(len(stop_idx))][order]
+
+
+def _jerk_limited(path, style: DriveStyle, v_lim, stop_idx, dwell, is_traffic, z, pitch) -> Trajectory:
+    """A jerk-limited profile on a uniform time grid (see the module docstring)."""
+    window = style.jerk_window_s
+    n_box = max(int(round(window / _JERK_DT)) | 1, 3)
+    kernel = np.full(n_box, 1.0 / n_box)
+    dwell = np.asarray(dwell, float) + window  # the average eats half a window at either end of a stop
+    work = v_lim.copy()
+    for _attempt in range(6):
+        t_s, v_s = _timed(path, work, stop_idx, dwell, style)
+        t = np.arange(0.0, t_s[-1] + _JERK_DT / 2, _JERK_DT)
+        v = np.interp(t, t_s, v_s)
+        half = n_box // 2
+        v = np.convolve(np.pad(v, half, mode="edge"), kernel, "valid")
+        s = np.r_[0.0, np.cumsum(0.5 * (v[:-1] + v[1:]) * _JERK_DT)]
+        s = np.minimum(s, path.s[-1])
+        limit = np.interp(s, path.s, v_lim)
+        over = v > limit * 1.01 + 0.05
+        if not over.any():
+            break
+        idx = np.clip(np.searchsorted(path.s, s[over]), 0, len(path.s) - 1)
+        ratio = np.maximum(limit[over] / np.maximum(v[over], 1e-6), 0.5)
+        for i, r in zip(idx, ratio):  # slow the bend a little before and after, too
+            lo, hi = max(i - 8, 0), i + 9
+            work[lo:hi] = np.minimum(work[lo:hi], r * work[i])
+    traffic = []
+    standing = v < 1e-9
+    for i, flag in zip(stop_idx, is_traffic):
+        if flag:
+            here = standing & (np.abs(s - path.s[i]) < 0.5)
+            if here.any():
+                traffic.append((float(s[here][0]), float(t[here][0]), float(t[here][-1])))
+
+    def at(a):
+        return np.interp(s, path.s, a)
+
+    return Trajectory(
+        t=t,
+        s=s,
+        x=at(path.x),
+        y=at(path.y),
+        yaw=at(path.yaw),
+        v=v,
+        kappa=at(path.kappa),
+        traffic_stops=traffic,
+        z=None if z is None else at(z),
+        pitch=None if pitch is None else at(pitch),
     )

@@ -102,7 +102,7 @@ def drive_fingerprint(sim: Simulation, index: int) -> str:
     drive = sim.drives[index]
     h = hashlib.sha1(SIM_VERSION.encode())
     h.update(np.round(drive.T_world_lidar, 6).tobytes())
-    h.update(np.round(sim.world.vertices, 4).astype(np.float64).tobytes())
+    h.update(np.round(drive.world.vertices, 4).astype(np.float64).tobytes())
     h.update(np.round(sim.render(index, 0).points.astype(np.float64), 4).tobytes())
     return h.hexdigest()[:16]
 
@@ -140,6 +140,13 @@ def _write_drive(
     return {
         "sequence": seq,
         "role": drive.config.role,
+        "scene": drive.scene,
+        "sensor": drive.sensor.name,
+        "mount": {
+            "height_m": drive.sensor.mount_height_m if drive.mount.height_m is None else drive.mount.height_m,
+            "pitch_deg": drive.mount.pitch_deg,
+            "roll_deg": drive.mount.roll_deg,
+        },
         **drive_summary(drive),
         "area_segments": _area_segments(drive.frame_areas),
         "frame_areas": "".join(drive.frame_areas.tolist()),
@@ -192,8 +199,8 @@ def write_kitti_dataset(
         manifest_path.unlink()  # a re-run must not look complete until it is
     if pcap and not scans:
         raise ValueError("pcap=True needs the scans (scans=True)")
-    if pcap and sim.sensor.n_beams != 16:
-        raise ValueError(f"--pcap needs the VLP-16 (16 beams), not {sim.sensor.name}")
+    if pcap and any(d.sensor.n_beams != 16 for d in sim.drives):
+        raise ValueError(f"--pcap needs the VLP-16 (16 beams), not {', '.join(sorted(set(sim.sensors)))}")
     (out / "dataset" / "poses").mkdir(parents=True, exist_ok=True)
     sequences = [_write_drive(sim, i, out, pcap, scans, on_frame) for i in range(len(sim.drives))]
     manifest = {
@@ -201,13 +208,13 @@ def write_kitti_dataset(
         "generator": "lidarodom.sim",
         "seed": sim.config.seed,
         "preset": sim.config.preset,
-        "sensor": sim.sensor.name,
+        "sensor": sim.sensor.name if sim.sensor is not None else "mixed",
         "scan_time": "end of sweep",
-        "sweep_period_s": 1.0 / sim.sensor.rotation_hz,
+        "sweep_period_s": 1.0 / sim.drives[0].sensor.rotation_hz,
         "motion_distortion": sim.config.lidar.motion_distortion,
         "scans": "velodyne/*.bin" if scans else "none (streamed into a dataset store)",
         "imu_columns": ["t", "speed", "yaw_rate", "speed_true", "yaw_rate_true"],
-        "town_triangles": int(sim.world.n_triangles),
+        "town_triangles": int(sim.world.n_triangles) if sim.world is not None else 0,
         "sequences": sequences,
         "config": sim.config.model_dump(mode="json"),
     }
