@@ -27,9 +27,14 @@ def simulate(
         "--store",
         help="Stream the frames straight into this dataset store instead (no scans on disk; created or appended to).",
     ),
-    preset: str = typer.Option("demo", "--preset", "-p", help="tiny | demo | paper"),
+    preset: str = typer.Option("demo", "--preset", "-p", help="tiny | demo | paper | wide"),
     seed: int = typer.Option(0, "--seed", help="Random seed: same seed, same files."),
-    sensor: str = typer.Option("vlp16", "--sensor", help="vlp16 | hdl64 (HDL-64E as on the KITTI car)"),
+    sensor: str = typer.Option(
+        None,
+        "--sensor",
+        help="Every drive's sensor: vlp16 (default) | puck-hires | vlp32c | hdl32e | hdl64e (as on the KITTI car) | "
+        "os1-64 | os1-128.  Preset wide: default one per drive (test drives: os1-128).",
+    ),
     pcap: bool = typer.Option(False, "--pcap", help="Also write velodyne.pcap per sequence (VLP-16 only)."),
     preview: bool = typer.Option(False, "--preview", help="Also write preview.png (map + one scan)."),
     no_distortion: bool = typer.Option(False, "--no-distortion", help="Fire the whole sweep from one pose."),
@@ -46,13 +51,20 @@ def simulate(
     the same drives go straight into the dataset store, as `lidarodom build` of the
     --out folder would store them, with the side files (no scans) under
     STORE/simulations/.  Sequence 00 is the training drive (area A), 01 the test
-    drive (A, then the unseen area B).
+    drive (A, then the unseen area B).  Preset wide: drives 00-07 train, 08-09
+    validate (role val), 10-11 test, over the town, highway, rural roads, fields, a
+    car park, a suburb and a tree-lined avenue, each with its own sensor and mount.
 
-    Examples (tiny: about 100 frames, a few seconds; paper: 40,756 frames, ~200 MB):
+    Examples (tiny: about 100 frames, a few seconds; paper: 40,756 frames, ~200 MB;
+    wide: 5,700 frames, a few minutes):
 
         lidarodom simulate --preset tiny --out sim_tiny --seed 1 --preview
 
         lidarodom simulate --preset paper --store paper.store
+
+        lidarodom simulate --preset wide --store wide.store
+
+        lidarodom simulate --preset wide --sensor hdl64e --store wide_hdl64.store
     """
     from lidarodom.sim import Simulation, make_preset
     from lidarodom.sim.writer import drive_summary
@@ -69,7 +81,9 @@ def simulate(
         config.lidar.motion_distortion = False
     if pcap and config.sensor not in ("vlp16", "vlp-16"):
         raise fail("--pcap writes VLP-16 packets; use --sensor vlp16")
-    console.print(f"planning the town and the drives (preset [bold]{preset}[/], seed {seed}, {sensor}) ...")
+    console.print(
+        f"planning the town and the drives (preset [bold]{preset}[/], seed {seed}, {sensor or config.sensor}) ..."
+    )
     started = time.perf_counter()
     try:
         sim = Simulation(config)
@@ -199,13 +213,15 @@ def _write_with_progress(sim, out: Path, pcap: bool) -> None:
 
 def _print_summary(sim, summaries: list[dict], elapsed: float) -> None:
     table = Table(title="simulated drives")
-    for col in ("seq", "role", "frames", "areas", "km", "min", "speed km/h", "yaw rate deg/s"):
+    for col in ("seq", "role", "scene", "sensor", "frames", "areas", "km", "min", "speed km/h", "yaw rate deg/s"):
         table.add_column(col)
     for drive, s in zip(sim.drives, summaries):
         areas = ", ".join(f"{a}: {n}" for a, n in s["frames_per_area"].items())
         table.add_row(
             drive.config.sequence,
             drive.config.role,
+            drive.scene,
+            drive.sensor.name,
             str(s["n_frames"]),
             areas,
             f"{s['distance_km']:.2f}",

@@ -9,18 +9,31 @@
 - ``paper``: the paper's protocol: a 1 h (36,000 frames, about 25 km)
   training drive in A and a 4,756-frame test drive on a different route,
   first in A, then in the never-seen area B.
+- ``wide``: a training distribution for generalisation (issue 11): twelve drives
+  of 40-60 s over the town and six kinds of road (highway to 130 km/h with lane
+  changes and guard rails, rural roads with grades and up to 6 m/s^2 in bends,
+  open fields, a car park of tight U-turns, a suburb), each with its own sensor
+  from the table, mount (1.4-2.2 m, pitch and roll +-3 deg), range noise, dropouts,
+  dead lasers and blocked sectors; jerk-limited speed profiles.  Eight drives train,
+  two validate (role ``val``), and two test in scenes (a tree-lined avenue, the
+  town's area B) and with a sensor (Ouster OS1-128) that no training drive has.
 """
 
 from __future__ import annotations
 
+import numpy as np
+
+from lidarodom.sensors import get_sensor
+from lidarodom.sim.lidar import LidarConfig, SensorMount
 from lidarodom.sim.network import AreaConfig, TownConfig
+from lidarodom.sim.roads import RoadConfig
 from lidarodom.sim.simulate import DriveConfig, SimConfig
 from lidarodom.sim.traffic import TrafficConfig
 from lidarodom.sim.vehicle import DriveStyle
 
 __all__ = ["PRESETS", "make_preset"]
 
-PRESETS = ("tiny", "demo", "paper")
+PRESETS = ("tiny", "demo", "paper", "wide")
 
 # Training drives favour turns: the learned model fails where it has few
 # training pairs above 20 deg/s, and corners are where those come from.
@@ -52,8 +65,134 @@ def _tiny_town() -> TownConfig:
     )
 
 
-def make_preset(name: str, *, seed: int = 0, sensor: str = "vlp16") -> SimConfig:
-    """The :class:`SimConfig` of a named preset."""
+# The wide preset: sensors of the training and validation drives, and the one held out for testing.
+WIDE_TRAIN_SENSORS = ("vlp16", "puck-hires", "vlp32c", "hdl32e", "hdl64e", "os1-64")
+WIDE_TEST_SENSOR = "os1-128"
+_SPORTY = 6.5  # m/s^2: the style's limit; each corner draws 75-100 % of it, so peaks reach about 6
+_WIDE_DRIVES = (
+    # sequence, role, frames, scene (town area or road kind), style, max grade
+    ("00", "train", 500, "A", "sporty", 0.0),
+    ("01", "train", 450, "A", "calm", 0.0),
+    ("02", "train", 600, "highway", "highway", 0.04),
+    ("03", "train", 500, "rural", "sporty_road", 0.07),
+    ("04", "train", 400, "fields", "road", 0.02),
+    ("05", "train", 400, "carpark", "carpark", 0.0),
+    ("06", "train", 450, "suburb", "suburb", 0.05),
+    ("07", "train", 400, "rural", "road", 0.05),
+    ("08", "val", 400, "A", "sporty", 0.0),
+    ("09", "val", 400, "highway", "highway", 0.03),
+    ("10", "test", 600, "avenue", "road", 0.05),
+    ("11", "test", 600, "B", "calm", 0.0),
+)
+
+
+def _wide_style(kind: str) -> DriveStyle:
+    jerk = {"jerk_window_s": 1.5}
+    if kind == "sporty":  # town corners at up to ~6 m/s^2, turns weighted up
+        return _CURVY.model_copy(
+            update={"max_lateral_accel": _SPORTY, "max_yaw_rate_degs": 50.0, "max_accel": 2.8, "max_brake": 3.5, **jerk}
+        )
+    if kind == "calm":  # stops at lines, tight corners at walking pace
+        return DriveStyle(turn_weight=3.0, stop_probability=0.35, max_lateral_accel=2.0, max_yaw_rate_degs=25.0, **jerk)
+    common = {"traffic_stops_per_km": 0.0, "start_dwell_s": 2.0, **jerk}
+    if kind == "highway":  # from standing on the shoulder up to 130 km/h
+        return DriveStyle(street_speed_kmh=(105.0, 132.0), max_accel=2.6, max_brake=3.0, stop_probability=0.0, **common)
+    if kind == "sporty_road":
+        return DriveStyle(
+            street_speed_kmh=(70.0, 100.0),
+            max_lateral_accel=_SPORTY,
+            max_yaw_rate_degs=40.0,
+            max_accel=2.8,
+            max_brake=3.5,
+            stop_probability=0.0,
+            **common,
+        )
+    if kind == "road":
+        return DriveStyle(street_speed_kmh=(55.0, 95.0), max_lateral_accel=3.0, stop_probability=0.0, **common)
+    if kind == "suburb":
+        return DriveStyle(street_speed_kmh=(30.0, 50.0), stop_probability=0.3, stop_dwell_s=(1.5, 6.0), **common)
+    if kind == "carpark":  # aisles at 10-20 km/h, U-turns of 8 m radius, a stop now and then
+        return DriveStyle(
+            street_speed_kmh=(10.0, 20.0),
+            max_lateral_accel=1.5,
+            max_accel=1.5,
+            max_brake=2.0,
+            stop_probability=0.3,
+            stop_dwell_s=(1.5, 5.0),
+            **common,
+        )
+    raise ValueError(kind)
+
+
+def _wide_sensor_setup(seed: int, index: int, sensor: str) -> tuple[SensorMount, LidarConfig]:
+    """A drive's mount and sensor faults, drawn from (seed, purpose, drive)."""
+    model = get_sensor(sensor)
+    mount_rng = np.random.default_rng([seed, 1001, index])
+    mount = SensorMount(
+        height_m=round(float(mount_rng.uniform(1.4, 2.2)), 3),
+        pitch_deg=round(float(mount_rng.uniform(-3.0, 3.0)), 3),
+        roll_deg=round(float(mount_rng.uniform(-3.0, 3.0)), 3),
+    )
+    rng = np.random.default_rng([seed, 1002, index])
+    noise = round(float(model.range_noise_std_m * rng.uniform(0.7, 2.0)), 4)
+    dropout = round(float(rng.uniform(0.005, 0.03)), 4)
+    dead = sorted(int(b) for b in rng.choice(model.n_beams, size=int(rng.integers(1, 3)), replace=False))
+    dead = dead if rng.random() < 0.35 else []
+    sectors = [
+        (round(float(rng.uniform(0.0, 360.0)), 2), round(float(rng.uniform(4.0, 25.0)), 2))
+        for _ in range(int(rng.integers(1, 3)))
+    ]
+    sectors = sectors if rng.random() < 0.3 else []
+    lidar = LidarConfig(
+        range_noise_std_m=noise, dropout_probability=dropout, dead_lasers=dead, blocked_sectors_deg=sectors
+    )
+    return mount, lidar
+
+
+def _wide(seed: int, sensor: str | None) -> SimConfig:
+    drives = []
+    # The training drives take the training sensors in a seeded order (every one of them
+    # trains at least once); the validation drives draw theirs; the test drives get the held-out one.
+    order = np.random.default_rng([seed, 1000]).permutation(len(WIDE_TRAIN_SENSORS))
+    n_train = 0
+    for i, (seq, role, n_frames, scene, style, grade) in enumerate(_WIDE_DRIVES):
+        if sensor is not None:
+            name = sensor
+        elif role == "test":
+            name = WIDE_TEST_SENSOR
+        elif role == "train":
+            name = WIDE_TRAIN_SENSORS[order[n_train % len(order)]]
+            n_train += 1
+        else:
+            name = WIDE_TRAIN_SENSORS[int(np.random.default_rng([seed, 1000, i]).integers(len(WIDE_TRAIN_SENSORS)))]
+        mount, lidar = _wide_sensor_setup(seed, i, name)
+        road = None if scene in ("A", "B") else RoadConfig(kind=scene, max_grade=grade)
+        drives.append(
+            DriveConfig(
+                sequence=seq,
+                role=role,
+                n_frames=n_frames,
+                areas=scene if scene in ("A", "B") else "A",
+                skip_s=0.0 if scene == "highway" else 5.0,
+                style=_wide_style(style),
+                road=road,
+                sensor=name,
+                mount=mount,
+                lidar=lidar,
+            )
+        )
+    return SimConfig(seed=seed, preset="wide", sensor=sensor or "mixed", drives=drives)
+
+
+def make_preset(name: str, *, seed: int = 0, sensor: str | None = None) -> SimConfig:
+    """The :class:`SimConfig` of a named preset.
+
+    ``sensor``: the sensor of every drive (default: the VLP-16; in ``wide`` a sensor
+    drawn per drive, and the Ouster OS1-128 for the test drives).
+    """
+    if name == "wide":
+        return _wide(seed, sensor)
+    sensor = sensor or "vlp16"
     if name == "tiny":
         return SimConfig(
             seed=seed,

@@ -277,14 +277,29 @@ def _timed(path: PathGeometry, v_lim: np.ndarray, stop_idx, dwell, style: DriveS
     return np.r_[t_before, t_after[stop_idx]][order], np.r_[v, np.zeros(len(stop_idx))][order]
 
 
+@numba.njit(cache=True)
+def _spread_minima(v: np.ndarray, reach: np.ndarray) -> np.ndarray:
+    """out[i] = min of v[j] over the j with |i - j| <= reach[j]: each limit holds ``reach`` samples early and late."""
+    out = v.copy()
+    n = len(v)
+    for j in range(n):
+        for i in range(max(j - reach[j], 0), min(j + reach[j] + 1, n)):
+            if v[j] < out[i]:
+                out[i] = v[j]
+    return out
+
+
 def _jerk_limited(path, style: DriveStyle, v_lim, stop_idx, dwell, is_traffic, z, pitch) -> Trajectory:
     """A jerk-limited profile on a uniform time grid (see the module docstring)."""
     window = style.jerk_window_s
     n_box = max(int(round(window / _JERK_DT)) | 1, 3)
     kernel = np.full(n_box, 1.0 / n_box)
     dwell = np.asarray(dwell, float) + window  # the average eats half a window at either end of a stop
-    work = v_lim.copy()
-    for _attempt in range(6):
+    # A bend's limit holds for half a window before and after it (as far as the car goes at that
+    # speed), so that averaging over the window does not lift the speed at its apex.
+    ds = max(float(path.s[1] - path.s[0]), 1e-3)
+    work = _spread_minima(v_lim, np.ceil(v_lim * window / 2 / ds).astype(np.int64))
+    for _attempt in range(4):
         t_s, v_s = _timed(path, work, stop_idx, dwell, style)
         t = np.arange(0.0, t_s[-1] + _JERK_DT / 2, _JERK_DT)
         v = np.interp(t, t_s, v_s)
