@@ -166,7 +166,9 @@ def _wide(seed: int, sensor: str | None) -> SimConfig:
         else:
             name = WIDE_TRAIN_SENSORS[int(np.random.default_rng([seed, 1000, i]).integers(len(WIDE_TRAIN_SENSORS)))]
         mount, lidar = _wide_sensor_setup(seed, i, name)
-        road = None if scene in ("A", "B") else RoadConfig(kind=scene, max_grade=grade)
+        road = None
+        if scene not in ("A", "B"):
+            road = RoadConfig(kind=scene, max_grade=grade, parked_share=0.75 if scene == "carpark" else 0.3)
         drives.append(
             DriveConfig(
                 sequence=seq,
