@@ -31,3 +31,35 @@ def test_bad_arguments_fail_clearly(tmp_path):
     )
     assert result.exit_code != 0 and "VLP-16" in result.output
     assert not (tmp_path / "y" / "manifest.json").exists()
+
+
+def test_simulate_wide_with_and_without_a_sensor(tmp_path, monkeypatch):
+    import lidarodom.sim as sim_package
+
+    real = sim_package.make_preset
+
+    def short(name, **kwargs):  # three of the wide preset's road drives, 5 frames each (no town: seconds)
+        cfg = real(name, **kwargs)
+        keep = ("04", "05", "10")
+        cfg.drives = [d.model_copy(update={"n_frames": 5}) for d in cfg.drives if d.sequence in keep]
+        return cfg
+
+    monkeypatch.setattr(sim_package, "make_preset", short)
+    runner = CliRunner()
+    help_text = runner.invoke(app, ["simulate", "--help"]).output
+    assert "--preset wide --store wide.store" in help_text
+    for sensor in (None, "os1-64"):
+        out = tmp_path / f"wide-{sensor}"
+        args = ["simulate", "--preset", "wide", "--out", str(out)] + (["--sensor", sensor] if sensor else [])
+        result = runner.invoke(app, args)
+        assert result.exit_code == 0, result.output
+        manifest = json.loads((out / "manifest.json").read_text())
+        seqs = manifest["sequences"]
+        assert [s["role"] for s in seqs] == ["train", "train", "test"]
+        assert [s["scene"] for s in seqs] == ["fields", "carpark", "avenue"]
+        assert all(1.4 <= s["mount"]["height_m"] <= 2.2 for s in seqs)
+        if sensor is None:
+            assert manifest["sensor"] == "mixed" and seqs[-1]["sensor"] == "os1-128"
+        else:
+            assert manifest["sensor"] == sensor and {s["sensor"] for s in seqs} == {sensor}
+        assert {s["frame_areas"] for s in seqs} == {"FFFFF", "PPPPP", "TTTTT"}

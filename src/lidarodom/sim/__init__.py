@@ -13,9 +13,10 @@ See ``docs/simulator.md``.
 """
 
 from lidarodom.sim.instruments import InstrumentConfig, InstrumentStreams
-from lidarodom.sim.lidar import LidarConfig, LidarSweep
+from lidarodom.sim.lidar import LidarConfig, LidarSweep, SensorMount
 from lidarodom.sim.network import AreaConfig, TownConfig
 from lidarodom.sim.presets import PRESETS, make_preset
+from lidarodom.sim.roads import RoadConfig
 from lidarodom.sim.simulate import (
     Drive,
     DriveConfig,
@@ -38,6 +39,8 @@ __all__ = [
     "InstrumentStreams",
     "LidarConfig",
     "LidarSweep",
+    "RoadConfig",
+    "SensorMount",
     "SimConfig",
     "SimFrame",
     "Simulation",

@@ -80,8 +80,8 @@ class SimFrame:
 
     sequence: str
     index: int
-    role: str  # "train" | "test"
-    area: str  # "A" | "B"
+    role: str  # "train" | "val" | "test"
+    area: str  # "A" | "B" in the town; a road's letter (H, R, T, F, S, P: see roads.AREA_LETTER)
     time_s: float  # scan time = end of the sweep, from the start of the drive
     points: np.ndarray  # float32 (N, 4): x, y, z in the sensor frame, intensity in [0, 1]
     T_world_lidar: np.ndarray  # (4, 4) sensor pose at the scan time
