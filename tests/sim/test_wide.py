@@ -109,7 +109,8 @@ def test_the_envelope_from_the_ground_truth(wide_sim):
 
 
 def test_on_a_grade_the_speed_is_the_3d_speed_and_the_car_pitches():
-    cfg = _small_wide(0, keep=("03",), frames=150)  # rural road, grades up to 7 %
+    cfg = _small_wide(0, keep=("03",), frames=200)  # the sporty rural road, here with grades up to 10 %
+    cfg.drives[0].road.max_grade = 0.10
     sim = Simulation(cfg)
     d = sim.drives[0]
     T = d.T_world_lidar

@@ -127,6 +127,11 @@ class RoadWorld:
     def length(self) -> float:
         return float(self.s[-1])
 
+    @property
+    def margin(self) -> float:
+        """Road before the ego's start and after its end (none in the car park)."""
+        return 0.0 if self.config.kind == "carpark" else ROAD_MARGIN_M
+
     def at(self, s, offset=0.0):
         """(x, y, z, yaw) of the point ``offset`` left of the centreline at arc length ``s``."""
         s = np.asarray(s, float)
@@ -141,7 +146,9 @@ class RoadWorld:
     def plan(self, style: DriveStyle, rng: np.random.Generator) -> Trajectory:
         """The ego's trajectory along its lane (3D arc length, pitch on grades)."""
         step = self.kind.sample_m / 2
-        s_c = np.arange(0.0, self.length, step)
+        # The ego starts and ends a margin inside the road, so the road goes on behind it and
+        # the moving cars, which exist only on the road, come and go out of its sight.
+        s_c = np.arange(self.margin, self.length - self.margin, step)
         x, y, _, _ = self.at(s_c, np.interp(s_c, self.s, self.ego_offset))
         raw = np.c_[x, y]
         s_raw = np.r_[0.0, np.cumsum(np.hypot(*np.diff(raw, axis=0).T))]
@@ -241,6 +248,7 @@ def _profile_z(s: np.ndarray, max_grade: float, rng: np.random.Generator) -> np.
     return np.r_[0.0, np.cumsum(0.5 * (grade[:-1] + grade[1:]) * ds)]
 
 
+ROAD_MARGIN_M = 150.0  # road before the ego's start and after its end: beyond the sensor's 100-120 m
 _BIN = 135.0  # metres: the terrain reaches 130 m beside the road
 
 
@@ -590,7 +598,7 @@ def _carpark(sc: _Scene, rng, n_aisles: int, aisle_m: float, spacing: float) -> 
 
 def default_length(kind: str, seconds: float, max_speed: float) -> float:
     """A road long enough to drive ``seconds`` at up to ``max_speed`` m/s (with margin)."""
-    return 300.0 + 1.15 * seconds * max_speed if kind != "carpark" else 120.0 + seconds * 4.5
+    return 2 * ROAD_MARGIN_M + 300.0 + 1.15 * seconds * max_speed if kind != "carpark" else 120.0 + seconds * 4.5
 
 
 def build_road(cfg: RoadConfig, length: float, rng: np.random.Generator) -> RoadWorld:
