@@ -605,7 +605,7 @@ def build_road(cfg: RoadConfig, length: float, rng: np.random.Generator) -> Road
     """The road of ``cfg`` (``length`` metres of centreline), its terrain and scenery."""
     kind = _KINDS[cfg.kind]
     if cfg.kind == "carpark":
-        aisle_m, spacing = float(rng.uniform(60.0, 90.0)), 16.0
+        aisle_m, spacing = float(rng.uniform(35.0, 55.0)), 16.0
         n_aisles = max(2, int(np.ceil(length / (aisle_m + np.pi * spacing / 2))))
         s, x, y, yaw = _serpentine(n_aisles, aisle_m, spacing, 0.5)
         turns = np.array([k * (aisle_m + np.pi * spacing / 2) for k in range(n_aisles)])
