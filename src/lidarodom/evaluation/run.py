@@ -105,7 +105,12 @@ def check_report_folder(out: Path, *, force: bool = False) -> None:
 
 
 def check_sensors(ckpt, store: Store, *, any_sensor: bool = False) -> list[str]:
-    """EvaluateError when the model's sensors and the data's differ (``any_sensor``: a warning instead)."""
+    """EvaluateError when a single-sensor model meets another sensor's data (``any_sensor``: a warning).
+
+    A model trained on several sensors (a sensor-randomised store, such as the simulator's
+    ``wide`` preset, or the bundled model) is meant for sensors it has not seen: for it the
+    mismatch is a warning in the report, not an error.
+    """
     trained, data = set(ckpt.sensors), set(store.sensors)
     if not trained or not data or data <= trained:
         return []
@@ -113,6 +118,11 @@ def check_sensors(ckpt, store: Store, *, any_sensor: bool = False) -> list[str]:
         f"the model was trained on {', '.join(sorted(trained))} scans, the data ({store.root}) holds "
         f"{', '.join(sorted(data))}: another beam layout, so its estimates are not comparable"
     )
+    if len(trained) > 1:
+        return [
+            f"the model was trained on {len(trained)} sensors ({', '.join(sorted(trained))}), not on "
+            f"{', '.join(sorted(data - trained))}: a sensor it never saw"
+        ]
     if not any_sensor:
         raise EvaluateError(f"{msg}; evaluate on data of the model's sensor, or pass --any-sensor to do it anyway")
     return [msg]

@@ -59,7 +59,7 @@ class SimSequence(Sequence):
         self.frame_numbers = np.arange(len(self.times), dtype=np.int64)
         entry = _manifest_entry(manifest, self.name, where=self.path)
         self.role = str(entry.get("role", ""))
-        self.sensor = sim.sensor.name
+        self.sensor = sim.drives[index].sensor.name  # each drive may carry its own sensor (preset wide)
         self.areas = np.array(list(entry["frame_areas"]))
         if len(self.areas) != len(self.times):
             raise SourceError(f"{self.path}: {len(self.areas)} area tags for {len(self.times)} frames")
@@ -191,8 +191,18 @@ def stream_to_store(
     ]
     # One worker: rendering is the cost (~20 ms a frame against <1 ms for the image) and
     # the simulation is not known to be thread-safe; strict: a failed render is an error.
+    # A simulation whose drives carry several sensors (preset wide) is a sensor-randomised
+    # training set by design: its store holds them all.
+    mixed = len({d.sensor.name for d in sim.drives}) > 1
     reports = build_store(
-        sequences, store, spec=spec, image_dtype=image_dtype, workers=1, strict=True, on_progress=on_progress
+        sequences,
+        store,
+        spec=spec,
+        image_dtype=image_dtype,
+        workers=1,
+        strict=True,
+        on_progress=on_progress,
+        mix_sensors=mixed,
     )
     log.info("streamed %d frames into %s", sim.n_frames, store)
     return folder, reports
