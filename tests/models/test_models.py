@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from lidarodom.image import get_spec
-from lidarodom.models import LocalResponseNorm, ModelError, create_model, list_models, model_summary
+from lidarodom.models import LocalResponseNorm, ModelError, create_model, layers, list_models, model_summary
 from lidarodom.models.layers import SameConv2d
 
 
@@ -72,6 +72,44 @@ def test_same_conv_matches_torch_same_padding(kernel):
         expected = ref(x)
     assert conv(x).shape == x.shape[:1] + (4,) + x.shape[2:]
     assert torch.allclose(conv(x), expected, atol=1e-6)
+
+
+@pytest.mark.parametrize("kernel", [(3, 15), (2, 17), (1, 9)])
+@pytest.mark.parametrize("channels_last", [False, True])
+@pytest.mark.parametrize("bias", [False, True])
+def test_sliced_weight_gradient_equals_onednn(kernel, channels_last, bias, monkeypatch):
+    """The wide-kernel path (fp32 training on CPU) gives oneDNN's output and gradients up to float rounding."""
+    torch.manual_seed(0)
+    conv = SameConv2d(3, 4, kernel, bias=bias)
+    x = torch.rand(3, 3, 8, 40)
+    if channels_last:
+        conv, x = conv.to(memory_format=torch.channels_last), x.contiguous(memory_format=torch.channels_last)
+    results = []
+    for sliced in (False, True):
+        monkeypatch.setattr(layers, "SLICED_WEIGHT_GRAD", sliced)
+        conv.zero_grad()
+        xx = x.clone().requires_grad_()
+        out = conv(xx)
+        out.backward(torch.linspace(-1, 1, out.numel()).view_as(out))
+        results.append([out, xx.grad, conv.weight.grad] + ([conv.bias.grad] if bias else []))
+    for a, b in zip(*results):
+        assert torch.allclose(a, b, rtol=1e-5, atol=1e-5)
+    grad_w = results[1][2]
+    assert grad_w.is_contiguous(memory_format=torch.channels_last if channels_last else torch.contiguous_format)
+
+
+def test_sliced_weight_gradient_only_where_it_applies(monkeypatch):
+    calls = []
+    monkeypatch.setattr(layers, "wide_kernel_conv2d", lambda *a: calls.append(a) or torch.nn.functional.conv2d(*a))
+    conv, x = SameConv2d(2, 4, (3, 15)), torch.rand(1, 2, 8, 30)
+    conv(x)  # training, grad enabled, fp32 CPU
+    assert len(calls) == 1
+    with torch.no_grad():
+        conv(x)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        conv(x)
+    SameConv2d(2, 4, (2, 5))(x)  # narrow kernels: oneDNN's own weight gradient is fast
+    assert len(calls) == 1
 
 
 @pytest.mark.parametrize("spec_name", ["paper", "vlp16_rows", "full360", "half_degree"])

@@ -6,7 +6,15 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-__all__ = ["LocalResponseNorm", "SameConv2d", "conv_same"]
+__all__ = ["LocalResponseNorm", "SameConv2d", "conv_same", "wide_kernel_conv2d"]
+
+# oneDNN's direct (jit) fp32 weight-gradient kernels take kernels up to 13 (AVX2) or 14
+# (AVX-512) columns wide; a 15-column kernel falls back to im2col + GEMM, 5-8x slower, and
+# was 70 % of an fp32 training step (docs/training.md).  Wider kernels get their weight
+# gradient in column slices of at most this width (benchmarks/bench_train.py sets
+# SLICED_WEIGHT_GRAD = False to time oneDNN's own kernel).
+_WEIGHT_GRAD_COLUMNS = 8
+SLICED_WEIGHT_GRAD = True
 
 
 class LocalResponseNorm(nn.Module):
@@ -58,7 +66,72 @@ class SameConv2d(nn.Conv2d):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if any(self.extra_pad):
             x = F.pad(x, self.extra_pad)
+        if SLICED_WEIGHT_GRAD and self.kernel_size[1] > _WEIGHT_GRAD_COLUMNS and _wants_sliced(x, self.weight):
+            return wide_kernel_conv2d(x, self.weight, self.bias, self.padding)
         return super().forward(x)
+
+
+def _wants_sliced(x: torch.Tensor, weight: torch.Tensor) -> bool:
+    """fp32 training on CPU (where oneDNN picks the slow kernel); never while tracing or exporting."""
+    return (
+        weight.requires_grad
+        and torch.is_grad_enabled()
+        and x.device.type == "cpu"
+        and x.dtype == torch.float32
+        and not torch.is_autocast_enabled("cpu")
+        and not torch.jit.is_tracing()
+        and not torch.jit.is_scripting()
+        and not torch.compiler.is_compiling()
+    )
+
+
+class _WideKernelConv(torch.autograd.Function):
+    """A stride-1, undilated conv2d whose weight gradient is computed in column slices of the kernel.
+
+    Forward and input gradient are oneDNN's own; the weight gradient of kernel columns
+    [k0, k1) is the weight gradient of a (k1 - k0)-column convolution of the width-padded
+    input shifted by k0, so the sum is the same (up to float summation order).
+    """
+
+    @staticmethod
+    def forward(ctx, x, weight, bias, padding):
+        ctx.save_for_backward(x, weight)
+        ctx.padding, ctx.has_bias = padding, bias is not None
+        return F.conv2d(x, weight, bias, padding=padding)
+
+    @staticmethod
+    def backward(ctx, grad):
+        x, weight = ctx.saved_tensors
+        (ph, pw), needs = ctx.padding, ctx.needs_input_grad
+        grad_x = grad_w = grad_b = None
+        if needs[0]:
+            grad_x = torch.ops.aten.convolution_backward(
+                grad, x, weight, None, (1, 1), (ph, pw), (1, 1), False, (0, 0), 1, (True, False, False)
+            )[0]
+        if ctx.has_bias and needs[2]:  # apart: oneDNN would compute the weight gradient along with it
+            grad_b = grad.sum((0, 2, 3))
+        if needs[1]:
+            cl = weight.is_contiguous(memory_format=torch.channels_last)
+            fmt = torch.channels_last if cl else torch.contiguous_format
+            xp = F.pad(x, (pw, pw))  # (B, C, H, W + 2 pw): the width padding made explicit
+            out_w, kw, parts = grad.shape[-1], weight.shape[-1], []
+            for k0 in range(0, kw, _WEIGHT_GRAD_COLUMNS):
+                k1 = min(k0 + _WEIGHT_GRAD_COLUMNS, kw)
+                xs = xp[..., k0 : k0 + out_w + k1 - k0 - 1].contiguous(memory_format=fmt)  # (B, C, H, W + k1-k0-1)
+                ws = weight[..., k0:k1].contiguous(memory_format=fmt)  # only its shape and layout are used
+                part = torch.ops.aten.convolution_backward(
+                    grad, xs, ws, None, (1, 1), (ph, 0), (1, 1), False, (0, 0), 1, (False, True, False)
+                )[1]
+                parts.append(part)
+            grad_w = torch.cat(parts, dim=-1).contiguous(memory_format=fmt)
+        return grad_x, grad_w, grad_b, None
+
+
+def wide_kernel_conv2d(
+    x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None, padding: tuple[int, int]
+) -> torch.Tensor:
+    """``F.conv2d(x, weight, bias, padding=padding)`` (stride 1) with the fast weight gradient of wide kernels."""
+    return _WideKernelConv.apply(x, weight, bias, tuple(padding))
 
 
 def _even_pad(k: int) -> tuple[int, int]:

@@ -93,9 +93,11 @@ class RunConfig(BaseModel):
     seed: int = 0
     device: Literal["auto", "cpu", "cuda"] = "auto"
     precision: Literal["auto", "fp32", "bf16", "fp16"] = Field(
-        "auto", description="auto: fp16 AMP on CUDA, bf16 autocast on CPUs with AVX-512 BF16, else fp32"
+        "auto",
+        description="auto: fp16 AMP on CUDA, bf16 autocast on CPUs with AVX-512 BF16 or AMX "
+        "(unless LIDARODOM_DISABLE_BF16 is set), else fp32",
     )
-    channels_last: Literal["auto", "on", "off"] = Field("auto", description="auto: on CUDA, and on CPU with bf16")
+    channels_last: Literal["auto", "on", "off"] = Field("auto", description="auto: on (CUDA and CPU, any precision)")
     threads: int | None = Field(None, gt=0, description="torch intra-op threads; None = cores / local processes")
     eval_mirror: bool = Field(True, description="validate with test-time mirror averaging")
     tensorboard: bool = Field(False, description="also log to RUN/tensorboard (skipped if not installed)")

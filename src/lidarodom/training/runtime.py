@@ -61,9 +61,22 @@ class Runtime:
             dist.barrier()
 
 
-@lru_cache(maxsize=1)
+DISABLE_BF16_ENV = "LIDARODOM_DISABLE_BF16"
+
+
 def cpu_supports_bf16() -> bool:
-    """True on x86 CPUs with native bf16 matrix instructions (AVX-512 BF16 or AMX), where oneDNN is fast."""
+    """True on x86 CPUs with native bf16 matrix instructions (AVX-512 BF16 or AMX), where oneDNN is fast.
+
+    ``LIDARODOM_DISABLE_BF16=1`` (any value but empty or ``0``) makes it False: a CPU
+    without bf16, for tests and benchmarks of the fp32 path on any machine.
+    """
+    if os.environ.get(DISABLE_BF16_ENV, "").strip() not in ("", "0"):
+        return False
+    return _cpu_flags_have_bf16()
+
+
+@lru_cache(maxsize=1)
+def _cpu_flags_have_bf16() -> bool:
     try:
         with open("/proc/cpuinfo") as fh:
             flags = fh.read()
@@ -117,9 +130,8 @@ def resolve_runtime(cfg: RunConfig) -> Runtime:
     if device.type == "cpu":
         torch.set_num_threads(threads)
     amp = _amp_dtype(cfg.precision, device)
-    # channels-last pays on CUDA and, with bf16, on oneDNN CPUs (benchmarks/bench_train.py: 1.18x on top of bf16)
-    auto_cl = device.type == "cuda" or amp == torch.bfloat16
-    channels_last = cfg.channels_last == "on" or (cfg.channels_last == "auto" and auto_cl)
+    # channels-last pays on CUDA and on oneDNN CPUs, in bf16 and in fp32 (benchmarks/bench_train.py)
+    channels_last = cfg.channels_last in ("on", "auto")
     rt = Runtime(device, amp, channels_last, rank, world, local, owns)
     log.info("runtime: %s, %s, channels_last=%s, rank %d/%d", device, rt.precision, channels_last, rank, world)
     return rt
