@@ -22,8 +22,14 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check src tests benchmarks
 	$(VENV)/bin/ruff format --check src tests benchmarks
 
+# The tests that train or run a network run a second time as on a CPU without bf16
+# (issue 12): precision "auto" then resolves to fp32, so both paths are tested wherever CI runs.
+BF16_OFF_TESTS := tests/training tests/models tests/inference tests/export tests/test_demo.py \
+	tests/live/test_end_to_end_truth.py
+
 test: lint
 	$(PY) -m pytest -q
+	LIDARODOM_DISABLE_BF16=1 $(PY) -m pytest -q $(BF16_OFF_TESTS)
 
 bench: $(STAMP)
 	$(PY) benchmarks/run_all.py

@@ -15,7 +15,13 @@ def test_demo_pipeline_on_the_tiny_preset(tmp_path):
     from lidarodom.demo import _simulate, run_demo
 
     cfg = load_config("default").with_overrides(
-        **{"model.kwargs": {"width": 8, "fc": 32}, "optim.epochs": 2, "data.batch_size": 32, "run.threads": 1}
+        **{
+            "model.kwargs": {"width": 8, "fc": 32},
+            "optim.epochs": 2,
+            "data.batch_size": 32,
+            "run.threads": 1,
+            "run.precision": "fp32",  # numerics that do not depend on the CPU's bf16
+        }
     )
     events = []
     result = run_demo(tmp_path / "demo", preset="tiny", budget_s=120, config=cfg, progress=events.append)

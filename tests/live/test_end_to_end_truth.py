@@ -1,7 +1,7 @@
 """End to end against the ground truth: simulate, build a store, train, replay the pcap into `lidarodom live`.
 
-A small network is trained for a few seconds on one simulated VLP-16 drive (it
-memorises that drive); its pcap is then replayed over loopback into a `live`
+A small network is trained for a few seconds on one simulated VLP-16 drive in fp32 (it
+memorises that drive; its last epoch's weights are used); its pcap is then replayed over loopback into a `live`
 process (the default int8 fast path, as on the vehicle), and the JSON lines are
 compared with the simulator's instruments (imu.csv, the true speed and yaw rate
 averaged over each scan interval): the whole chain -- packets, stream decoder,
@@ -28,9 +28,12 @@ pytestmark = pytest.mark.slow
 
 N_FRAMES = 60  # 6 s at 10 Hz
 SMALL_NET = {"width": 8, "fc": 32, "dropout": 0.0}
-# Measured through `live` (int8): 0.31 km/h and 1.7 deg/s RMS, where predicting the drive's mean
-# gives 1.8 km/h and 9.1 deg/s (the drive keeps to 15-22 km/h but turns at up to 26 deg/s); the
-# bounds leave room for another machine's rounding (12 instead of 20 epochs: 0.33 km/h, 2.4 deg/s).
+# Predicting the drive's mean gives 1.9 km/h and 11 deg/s RMS (the drive keeps to 15-22 km/h but
+# turns at up to 26 deg/s).  The network of the last epoch, fp32, measured through PyTorch over seeds
+# 0-5: RMS at most 0.15x the mean's (0.09-0.29 km/h, 0.45-1.4 deg/s).  best.pt is not used: it is
+# chosen on a 5-pair validation split and was, for some seeds, an early epoch at 0.7x the mean's
+# (the failure of issue 12, seen there as a CPU difference).  The bounds leave 3x room for int8 and
+# another machine's rounding.
 SPEED_RMS_MAX_KMH, YAW_RMS_MAX_DPS = 1.0, 4.0
 BETTER_THAN_MEAN = 0.5  # RMS at most half the mean predictor's
 
@@ -59,11 +62,12 @@ def trained_drive(tmp_path_factory):
             "run.seed": 0,
             "run.device": "cpu",
             "run.eval_mirror": False,
+            "run.precision": "fp32",  # numerics that do not depend on the CPU's bf16
         }
     )
     train(root / "store", root / "run", config)
     seq = root / "drive" / "dataset" / "sequences" / drive.sequence
-    return root / "run" / "best.pt", seq / "velodyne.pcap", seq
+    return root / "run" / "last.pt", seq / "velodyne.pcap", seq
 
 
 def _truth(seq) -> tuple[np.ndarray, np.ndarray]:

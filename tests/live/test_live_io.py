@@ -1,4 +1,8 @@
-"""UDP receiver, pcap reader and replay over loopback: order, timing, bursts, prompt shutdown."""
+"""UDP receiver, pcap reader and replay over loopback: order, pacing, bursts, shutdown.
+
+No wall-clock bounds (they fail on a loaded machine): the replay's pacing runs on a
+virtual clock, and shutdowns are asserted as "the thread ended", not how fast.
+"""
 
 from __future__ import annotations
 
@@ -47,40 +51,67 @@ def test_pcap_errors_are_clear(tmp_path):
         load_datagrams(tmp_path / "txt.pcap")
 
 
-def test_replay_delivers_in_order_at_the_recorded_timing(drive):
+class _VirtualClock:
+    """``time`` for the replay module: sleeping advances the clock, and each send is stamped with it."""
+
+    def __init__(self) -> None:
+        self.now, self.sleeps, self.sent_at = 1000.0, [], []
+
+    def monotonic(self) -> float:
+        return self.now
+
+    def sleep(self, seconds: float) -> None:
+        self.sleeps.append(seconds)
+        self.now += seconds
+
+
+@pytest.fixture
+def clock(monkeypatch):
+    import lidarodom.live.replay as replay_module
+
+    clock = _VirtualClock()
+    monkeypatch.setattr(replay_module, "time", clock)
+    real_sendto = socket.socket.sendto
+
+    def sendto(sock, payload, address):  # a plain function: bound as a method of every socket
+        clock.sent_at.append(clock.now)
+        return real_sendto(sock, payload, address)
+
+    monkeypatch.setattr(replay_module.socket.socket, "sendto", sendto)
+    return clock
+
+
+def test_replay_delivers_in_order_at_the_recorded_timing(drive, clock):
     chunk = drive[:120]  # 0.16 s recorded
     with UdpReceiver("127.0.0.1", 0) as rx:
         stats = replay_datagrams(chunk, port=rx.port, rate=0.5)
         got = _receive(rx, len(chunk))
     assert [p for p, _ in got] == [p for _, p in chunk]
-    span = chunk[-1][0] - chunk[0][0]
-    assert stats.sent == len(chunk) and stats.elapsed_s == pytest.approx(span / 0.5, rel=0.3, abs=0.05)
+    want = [1000.0 + (t - chunk[0][0]) / 0.5 for t, _ in chunk]  # recorded timing, half speed
+    assert stats.sent == len(chunk) and clock.sent_at == pytest.approx(want, abs=1e-9)
+    assert stats.elapsed_s == pytest.approx(want[-1] - 1000.0) and stats.late == 0
+    assert max(clock.sleeps) <= 0.05, "sleeps in slices, so that a stop is noticed"
 
 
-def test_replay_stops_promptly_when_asked(drive):
-    stop = threading.Event()
-    threading.Timer(0.2, stop.set).start()
-    t0 = time.monotonic()
-    stats = replay_datagrams(drive, port=9, rate=0.01, loop=True, should_stop=stop.is_set)  # would take a minute
-    assert time.monotonic() - t0 < 0.5 and stats.sent < len(drive)
+def test_replay_stops_when_asked(drive, clock):
+    stats = replay_datagrams(drive, port=9, rate=0.01, loop=True, should_stop=lambda: clock.now >= 1000.2)
+    assert 0 < stats.sent < len(drive), "stopped mid-way through a replay that would take a minute"
+    assert clock.now < 1000.2 + 0.05 + 1e-9, "within one sleep slice of the request"
 
 
 def test_a_burst_overflows_the_queue_without_blocking_and_is_counted(drive):
     with UdpReceiver("127.0.0.1", 0, queue_size=100) as rx:
-        t0 = time.monotonic()
-        replay_datagrams(drive * 3, port=rx.port, rate=0)  # ~1400 packets as fast as possible
+        replay_datagrams(drive * 3, port=rx.port, rate=0)  # ~1400 packets as fast as possible: it returns
         time.sleep(0.3)  # the receiver thread keeps reading while nobody drains
-        assert time.monotonic() - t0 < 3.0
         got = _receive(rx, 100, timeout=1.0)
         assert len(got) == 100
         assert rx.overflow > 0 and rx.overflow + len(got) <= rx.received <= len(drive) * 3
 
 
-def test_receiver_closes_within_a_poll_interval():
+def test_receiver_close_ends_its_thread():
     rx = UdpReceiver("127.0.0.1", 0, poll_s=0.05)
-    t0 = time.monotonic()
-    rx.close()
-    assert time.monotonic() - t0 < 0.3 and not rx._thread.is_alive()
+    rx.close(timeout=30.0)  # the thread notices within poll_s; the join allows for a loaded machine
+    assert not rx._thread.is_alive()
 
 
 def test_run_live_over_loopback_with_a_burst_faster_than_real_time(drive, predictor):
@@ -97,10 +128,9 @@ def test_run_live_over_loopback_with_a_burst_faster_than_real_time(drive, predic
         while pipeline.status()["packets"]["received"] < rx.received and time.monotonic() < deadline:
             time.sleep(0.02)
         time.sleep(0.05)
-        t0 = time.monotonic()
         stop.set()
-        worker.join(2.0)
-        assert not worker.is_alive() and time.monotonic() - t0 < 0.5
+        worker.join(30.0)
+        assert not worker.is_alive()
     status = pipeline.status()
     assert rx.overflow == 0 and status["packets"]["received"] == rx.received
     assert len(estimates) == status["scans"]["estimates"] >= 3

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import time
 
 from typer.testing import CliRunner
 
@@ -12,10 +11,8 @@ from lidarodom.cli import app
 
 def test_simulate_tiny_with_preview(tmp_path):
     out = tmp_path / "sim"
-    started = time.perf_counter()
     result = CliRunner().invoke(app, ["simulate", "--preset", "tiny", "--out", str(out), "--seed", "2", "--preview"])
     assert result.exit_code == 0, result.output
-    assert time.perf_counter() - started < 30.0  # a few seconds on 2 shared cores; generous for a busy machine
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["seed"] == 2 and len(manifest["sequences"]) == 2
     assert (out / "preview.png").stat().st_size > 10_000

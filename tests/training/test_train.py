@@ -24,11 +24,14 @@ from lidarodom.training.loop import TrainError, lr_at, train
 from lidarodom.training.split import epoch_batches
 
 SMALL = {"width": 8, "fc": 32, "dropout": 0.1}
+# Every training test pins fp32: with precision "auto" its numerics, and whether it passes,
+# would depend on whether the CPU has bf16 (issue 12).
+FP32 = {"run.precision": "fp32", "run.threads": 1}
 
 
 def _config(**over) -> TrainConfig:
     cfg = TrainConfig().with_overrides(
-        **{"model.kwargs": SMALL, "data.batch_size": 32, "optim.epochs": 2, "optim.lr": 3e-3, "run.threads": 1}
+        **{"model.kwargs": SMALL, "data.batch_size": 32, "optim.epochs": 2, "optim.lr": 3e-3, **FP32}
     )
     return cfg.with_overrides(**over)
 
@@ -92,9 +95,7 @@ def test_training_reduces_the_loss_and_writes_the_run(store, tmp_path):
 
 def test_paper_model_trains_a_few_steps(tmp_path):
     small = make_synthetic_store(tmp_path / "small", n_train=50, n_test=10)
-    cfg = load_config("paper").with_overrides(
-        **{"optim.epochs": 1, "optim.lr": 1e-4, "run.threads": 1, "data.batch_size": 32}
-    )
+    cfg = load_config("paper").with_overrides(**{"optim.epochs": 1, "optim.lr": 1e-4, "data.batch_size": 32, **FP32})
     result = train(small, tmp_path / "paper", cfg)
     assert result.steps == 3 and np.isfinite(result.last["val_loss"])
 
@@ -120,9 +121,33 @@ def test_resume_on_a_store_of_another_spec_fails(store, tmp_path):
 
 
 def test_time_budget_fits_the_schedule(store, tmp_path):
-    result = train(store, tmp_path / "budget", _config(**{"optim.epochs": 50, "optim.time_budget_s": 3.0}))
+    cfg = _config(**{"optim.epochs": 50, "optim.time_budget_s": 3.0})
+    result = train(store, tmp_path / "budget", cfg)
     assert result.stopped == "time budget" and result.epochs < 50
-    assert result.elapsed_s < 8.0
+    # the schedule ran on the clock: however fast the machine, the run ended annealed (the last
+    # epoch's lr is the final one, or within a checkpoint write of it), not mid-way as 50 epochs would
+    assert result.last["lr"] < 0.05 * cfg.optim.lr
+
+
+def test_auto_precision_follows_the_cpu(store, tmp_path, monkeypatch):
+    """precision "auto": bf16 where the CPU has it (unless LIDARODOM_DISABLE_BF16 is set), else fp32.
+
+    `make test` runs the suite a second time with LIDARODOM_DISABLE_BF16=1, so on a bf16 CPU
+    this test trains through both paths; it asserts nothing that depends on which one ran.
+    """
+    from lidarodom.training.runtime import cpu_supports_bf16, resolve_runtime
+
+    events = []
+    cfg = _config(**{"optim.epochs": 1, "run.precision": "auto"})
+    result = train(store, tmp_path / "auto", cfg, progress=events.append)
+    start = next(e for e in events if e["event"] == "start")
+    assert start["precision"] == ("bf16" if cpu_supports_bf16() else "fp32")
+    assert np.isfinite(result.last["val_loss"])
+    monkeypatch.setenv("LIDARODOM_DISABLE_BF16", "1")
+    assert not cpu_supports_bf16()
+    assert resolve_runtime(cfg.run).precision == "fp32" and resolve_runtime(cfg.run).channels_last
+    monkeypatch.setenv("LIDARODOM_DISABLE_BF16", "0")
+    assert resolve_runtime(cfg.run.model_copy(update={"precision": "bf16"})).precision == "bf16"
 
 
 def _free_port() -> int:
