@@ -20,7 +20,7 @@ def test_demo_pipeline_on_the_tiny_preset(tmp_path):
             "optim.epochs": 2,
             "data.batch_size": 32,
             "run.threads": 1,
-            "run.precision": "fp32",
+            "run.precision": "fp32",  # numerics that do not depend on the CPU's bf16
         }
     )
     events = []
