@@ -57,6 +57,7 @@ def export_command(
             target_std=ckpt.target_std,
             model_name=ckpt.model_name,
             model_kwargs=ckpt.model_kwargs,
+            metrics=ckpt.metrics,
         )
         pairs = (
             store_calibration_pairs(calibration, spec, n_calibration)

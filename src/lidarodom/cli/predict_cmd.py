@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import typer
+from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from lidarodom.cli.app import app, console, fail
@@ -19,12 +20,32 @@ def predict_command(
     plot: Path = typer.Option(None, "--plot", help="Also draw speed and yaw rate over time (PNG)."),
     mirror: bool = typer.Option(False, help="Average each estimate with that of the mirrored pair."),
     row_check: bool = typer.Option(True, help="Refuse a sensor whose elevation band misses the model's rows."),
+    scan_topic: str = typer.Option(None, help="ROS bag: the PointCloud2 or VelodyneScan topic (auto when unique)."),
+    gt_topic: str = typer.Option(None, help="ROS bag: the Odometry or TwistStamped topic (auto when unique)."),
+    mcap: Path = typer.Option(
+        None, "--mcap", help="Also write ROS 2 TwistWithCovarianceStamped + Odometry messages to this MCAP file."
+    ),
+    mcap_with_input: bool = typer.Option(
+        False, "--mcap-with-input", help="ROS bag input: the MCAP holds the input bag's messages too."
+    ),
+    frame_id: str = typer.Option("base_link", help="MCAP: frame of the twist (the vehicle's)."),
+    odom_frame: str = typer.Option("odom", help="MCAP: frame of the dead-reckoned Odometry pose."),
+    twist_topic: str = typer.Option("/lidarodom/twist", help="MCAP: topic of the TwistWithCovarianceStamped."),
+    odom_topic: str = typer.Option("/lidarodom/odometry", help="MCAP: topic of the Odometry."),
+    sigma_speed_kmh: float = typer.Option(
+        None, help="MCAP: sigma of the speed [km/h] (default: the checkpoint's validation RMS)."
+    ),
+    sigma_yaw_degs: float = typer.Option(
+        None, help="MCAP: sigma of the yaw rate [deg/s] (default: the checkpoint's validation RMS)."
+    ),
 ) -> None:
     """Estimate speed and yaw rate for every scan of a recording with the bundled model (or --model).
 
     Example:
 
         lidarodom predict ../shared/data/real/kitti_odom_mini --out estimates.csv --plot estimates.png
+
+        lidarodom predict drive.bag --mcap estimates.mcap --mcap-with-input --frame-id base_link
     """
     from lidarodom.inference import Predictor
     from lidarodom.inference.recording import predict_recording
@@ -32,10 +53,12 @@ def predict_command(
 
     if out.is_dir():
         raise fail(f"--out {out}: is a folder; give a CSV file name")
+    mcap_opts = _mcap_options(mcap, mcap_with_input, recording, format, frame_id, odom_frame, twist_topic, odom_topic)
     try:
         predictor = Predictor.load(model, mirror=mirror)
     except (CheckpointError, FileNotFoundError, ValueError, ImportError) as exc:
         raise fail(f"--model {model}: {exc}") from None
+    sigma = _sigma(predictor, sigma_speed_kmh, sigma_yaw_degs) if mcap else None
     columns = (TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
     try:
         with Progress(*columns, console=console) as progress:
@@ -48,6 +71,7 @@ def predict_command(
                 recording,
                 predictor,
                 fmt=format,
+                source_options={"scan_topic": scan_topic, "gt_topic": gt_topic},
                 check_rows=row_check,
                 on_sequence=on_sequence,
                 on_frame=lambda: progress.advance(task),
@@ -57,6 +81,21 @@ def predict_command(
     if not run.rows:
         raise fail(f"{recording}: no estimate ({run.frames} frames read, {len(run.skipped)} unreadable)")
     run.write_csv(out)
+    if mcap is not None:
+        try:
+            writer = run.write_mcap(mcap, sigma=sigma, input_bag=recording if mcap_with_input else None, **mcap_opts)
+        except (ValueError, OSError, ImportError) as exc:
+            raise fail(f"--mcap {mcap}: {escape(str(exc))}; nothing written") from None
+        copied = f" and {writer.copied:,} input messages" if mcap_with_input else ""
+        console.print(
+            f"{writer.written:,} twist + odometry messages{copied} -> [bold]{mcap}[/] (sigma: "
+            f"{', '.join(sorted(writer.sigma_sources)) or 'none'})"
+        )
+        if writer.flagged:
+            console.print(
+                f"[yellow]{len(writer.flagged)} estimate(s) not written to the MCAP[/] "
+                f"(no finite sigma), e.g. {escape(writer.flagged[0])}"
+            )
     if plot is not None:
         from lidarodom.evaluation.plots import plot_estimates
         from lidarodom.io_utils import save_figure
@@ -68,3 +107,51 @@ def predict_command(
     )
     if run.skipped:
         console.print(f"[yellow]{len(run.skipped)} unreadable frame(s) skipped[/], e.g. {run.skipped[0]}")
+
+
+def _mcap_options(mcap, with_input, recording, fmt, frame_id, odom_frame, twist_topic, odom_topic) -> dict:
+    """Topics and frames checked before the (long) prediction; --mcap-with-input needs a bag."""
+    from lidarodom.inference.ros_output import check_frame_id, check_topic
+
+    if mcap is None:
+        if with_input:
+            raise fail("--mcap-with-input needs --mcap FILE")
+        return {}
+    if mcap.is_dir():
+        raise fail(f"--mcap {mcap}: is a folder; give an .mcap file name")
+    if with_input:
+        from lidarodom.sources import SourceError, guess_format
+
+        try:
+            kind = guess_format(recording) if fmt == "auto" else fmt
+        except SourceError as exc:
+            raise fail(str(exc)) from None
+        if kind != "rosbag":
+            raise fail(f"--mcap-with-input: {recording} is a {kind} recording, not a ROS bag; drop the flag")
+    try:
+        check_frame_id(frame_id, option="--frame-id")
+        check_frame_id(odom_frame, option="--odom-frame")
+        check_topic(twist_topic, option="--twist-topic")
+        check_topic(odom_topic, option="--odom-topic")
+    except ValueError as exc:
+        raise fail(str(exc)) from None
+    return {"frame_id": frame_id, "odom_frame": odom_frame, "twist_topic": twist_topic, "odom_topic": odom_topic}
+
+
+def _sigma(predictor, speed_kmh: float | None, yaw_degs: float | None):
+    """The model's sigma (its validation RMS), or the one given on the command line."""
+    from lidarodom.inference.uncertainty import ModelSigma, usable_sigma
+    from lidarodom.units import MPS_TO_KMH, RADS_TO_DEGS
+
+    if (speed_kmh is None) != (yaw_degs is None):
+        raise fail("--sigma-speed-kmh and --sigma-yaw-degs go together; give both or neither")
+    if speed_kmh is not None:
+        if not usable_sigma(speed_kmh, yaw_degs):
+            raise fail(f"--sigma-speed-kmh {speed_kmh}, --sigma-yaw-degs {yaw_degs}: must be finite and positive")
+        return ModelSigma(speed_kmh / MPS_TO_KMH, yaw_degs / RADS_TO_DEGS, "user")
+    if predictor.model_sigma is None:
+        raise fail(
+            "--mcap: the model records no validation RMS to take sigma from (a checkpoint from "
+            "`lidarodom train` does); give --sigma-speed-kmh and --sigma-yaw-degs"
+        )
+    return predictor.model_sigma

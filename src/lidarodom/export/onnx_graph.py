@@ -127,8 +127,13 @@ def export_onnx(
     target_std,
     model_name: str = "",
     model_kwargs: dict | None = None,
+    metrics: dict | None = None,
 ) -> bytes:
-    """Export ``model`` to ONNX (dynamic batch); write it to ``path`` if given; return the bytes."""
+    """Export ``model`` to ONNX (dynamic batch); write it to ``path`` if given; return the bytes.
+
+    ``metrics``: the checkpoint's; its validation RMS travels in the metadata (the sigma a
+    covariance is built from, :mod:`lidarodom.inference.uncertainty`).
+    """
     require_onnx()
     import onnx
 
@@ -161,6 +166,9 @@ def export_onnx(
         "model_kwargs": model_kwargs or {},
         "precision": "fp32",
     }
+    kept = {k: float(v) for k, v in (metrics or {}).items() if k in ("val_rms_speed_kmh", "val_rms_yaw_degs")}
+    if kept:
+        info["metrics"] = kept
     set_info(proto, info)
     data = proto.SerializeToString()
     if path is not None:

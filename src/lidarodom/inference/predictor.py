@@ -42,6 +42,7 @@ from torch import nn
 
 from lidarodom.image import ImageSpec, make_image, mirror_image
 from lidarodom.inference.backends import BACKENDS, Runner, make_runner, model_device
+from lidarodom.inference.uncertainty import ModelSigma, sigma_from_metrics
 from lidarodom.labels import mirror_labels
 from lidarodom.units import to_kmh
 
@@ -64,6 +65,10 @@ class Estimate:
     stamp: float  # s, the scan's timestamp (end of its sweep)
     latency_s: float  # data image + network, measured around update()
     dt: float  # s, time since the previous scan
+    # A model's own standard deviation of this estimate (m/s, rad/s); None: the model has no sigma
+    # head, and a writer takes the model's constant instead (Predictor.model_sigma).
+    speed_sigma: float | None = None
+    yaw_rate_sigma: float | None = None
 
     @property
     def speed_kmh(self) -> float:
@@ -97,6 +102,7 @@ class Predictor:
         max_gap_s: float = DEFAULT_MAX_GAP_S,
         calibration_pairs: np.ndarray | None = None,
         runner: Runner | None = None,
+        model_sigma: ModelSigma | None = None,
     ) -> None:
         """Either ``model`` (run with ``backend``, exported on the fly for the ONNX ones) or a ready ``runner``.
 
@@ -104,6 +110,8 @@ class Predictor:
         (None: wherever its parameters are).  The ONNX backends run on the CPU.
         ``calibration_pairs`` (N, 2, H, W) set the int8 activation ranges; without them
         synthetic street scans are used (see :func:`lidarodom.export.synthetic_pairs`).
+        ``model_sigma``: the model's constant sigma (its validation RMS), for the covariance of
+        estimates that carry none (:mod:`lidarodom.inference.uncertainty`).
         """
         if backend not in BACKENDS:
             raise ValueError(f"unknown backend {backend!r}; known: {', '.join(BACKENDS)}")
@@ -124,6 +132,7 @@ class Predictor:
                 calibration_pairs=calibration_pairs,
             )
         self._run = runner
+        self.model_sigma = model_sigma
         self._previous: np.ndarray | None = None
         self._previous_stamp: float | None = None
         self.resets = 0  # starts over after a gap or a step back in time
@@ -157,6 +166,7 @@ class Predictor:
             threads=threads,
             max_gap_s=max_gap_s,
             calibration_pairs=calibration_pairs,
+            model_sigma=sigma_from_metrics(ckpt.metrics),
         )
 
     @classmethod
@@ -182,6 +192,7 @@ class Predictor:
             mirror=mirror,
             max_gap_s=max_gap_s,
             runner=lambda x: run_onnx(session, x),
+            model_sigma=sigma_from_metrics(info.get("metrics")),
         )
 
     @classmethod

@@ -18,7 +18,9 @@ from pathlib import Path
 import numpy as np
 
 from lidarodom.image import ImageSpec, row_point_counts
-from lidarodom.inference.predictor import Predictor
+from lidarodom.inference.predictor import Estimate, Predictor
+from lidarodom.inference.ros_output import McapEstimateWriter
+from lidarodom.inference.uncertainty import ModelSigma
 from lidarodom.io_utils import atomic_write_text
 from lidarodom.units import to_degs, to_kmh
 
@@ -42,6 +44,7 @@ class PredictionRun:
     frames: int = 0
     skipped: list[str] = field(default_factory=list)  # "where: why" of each unreadable frame
     without_estimate: int = 0  # first scans of sequences and scans after a gap or a skipped frame
+    estimates: list[Estimate] = field(default_factory=list)  # SI, one per row (dt, sigma for the MCAP)
 
     def to_csv(self) -> str:
         buffer = io.StringIO()
@@ -53,6 +56,28 @@ class PredictionRun:
 
     def write_csv(self, path: str | os.PathLike) -> Path:
         return atomic_write_text(path, self.to_csv())
+
+    def add(self, name: str, frame: int, estimate: Estimate) -> None:
+        self.rows.append((name, int(frame), float(estimate.stamp), to_kmh(estimate.speed), to_degs(estimate.yaw_rate)))
+        self.estimates.append(estimate)
+
+    def write_mcap(
+        self, path: str | os.PathLike, *, sigma: ModelSigma | None, input_bag: str | os.PathLike | None = None, **opts
+    ) -> McapEstimateWriter:
+        """The estimates as ROS 2 messages (:mod:`lidarodom.inference.ros_output`); ``opts``: topics and frames.
+
+        One drive keeps the plain topics; several go under one namespace each
+        (``/sequence_<name>/...``).  ``input_bag``: also copy that bag's messages.
+        The file appears only complete (temporary name, then a rename).
+        """
+        names = list(dict.fromkeys(r[0] for r in self.rows))
+        writer = McapEstimateWriter(path, sigma=sigma, **opts)
+        with writer:
+            if input_bag is not None:
+                writer.copy_bag(input_bag, bag_paths=_bag_paths(Path(input_bag)))
+            for (name, frame, *_), estimate in zip(self.rows, self.estimates):
+                writer.add(estimate, sequence=name if len(names) > 1 else None, where=f"{name}, frame {frame}")
+        return writer
 
     def series(self, sequence: str) -> np.ndarray:
         """(n, 3) t, km/h, deg/s of one sequence."""
@@ -96,7 +121,7 @@ def _estimate_frames(predictor: Predictor, run: PredictionRun, name: str, frames
         if estimate is None:
             run.without_estimate += 1
             continue
-        run.rows.append((name, int(frame), float(stamp), to_kmh(estimate.speed), to_degs(estimate.yaw_rate)))
+        run.add(name, frame, estimate)
     if check_rows and 0 < checked < ROW_CHECK_SCANS:
         check_elevation_band(counts, predictor.spec, where=name, scans=checked)
 
@@ -119,11 +144,15 @@ def predict_recording(
     predictor: Predictor,
     *,
     fmt: str = "auto",
+    source_options: dict | None = None,
     check_rows: bool = True,
     on_sequence: Callable[[str, int], None] | None = None,
     on_frame: Callable[[], None] | None = None,
 ) -> PredictionRun:
-    """Estimates for every scan of ``recording`` (a store, or anything ``open_source`` reads)."""
+    """Estimates for every scan of ``recording`` (a store, or anything ``open_source`` reads).
+
+    ``source_options``: the format's options (e.g. ``scan_topic`` for a bag; None values are defaults).
+    """
     path = Path(recording)
     run = PredictionRun()
     if (path / "store.json").is_file():
@@ -131,7 +160,7 @@ def predict_recording(
         return run
     from lidarodom.sources import open_source
 
-    for sequence in open_source(path, fmt):
+    for sequence in open_source(path, fmt, **(source_options or {})):
         if on_sequence:
             on_sequence(sequence.name, len(sequence))
         frames = _source_frames(sequence)
@@ -158,7 +187,14 @@ def _predict_store(path: Path, predictor: Predictor, run: PredictionRun, on_sequ
             if estimate is None:
                 run.without_estimate += 1
                 continue
-            run.rows.append((seq.name, int(frame), float(stamp), to_kmh(estimate.speed), to_degs(estimate.yaw_rate)))
+            run.add(seq.name, frame, estimate)
+
+
+def _bag_paths(path: Path) -> list[Path]:
+    """What rosbags opens for the bag at ``path``: the ROS 2 bag folder of a .db3/.mcap inside one."""
+    if path.suffix in (".db3", ".mcap") and (path.parent / "metadata.yaml").is_file():
+        return [path.parent]
+    return [path]
 
 
 def _ticking(frames: Iterable, on_frame: Callable[[], None] | None) -> Iterable:

@@ -1,0 +1,358 @@
+"""Estimates as ROS 2 messages in an MCAP file: what a fusion filter (robot_localization, an EKF) reads.
+
+Per estimate, two messages stamped with the scan time (``header.stamp``; the MCAP log
+time is the same instant):
+
+* ``geometry_msgs/msg/TwistWithCovarianceStamped`` on ``twist_topic`` (frame ``frame_id``,
+  e.g. ``base_link``): ``linear.x`` = speed [m/s], ``angular.z`` = yaw rate [rad/s], the
+  6x6 covariance from sigma (:mod:`lidarodom.inference.uncertainty`);
+* ``nav_msgs/msg/Odometry`` on ``odom_topic``: the dead-reckoned pose in ``odom_frame``
+  (the exact arcs of :func:`lidarodom.evaluation.trajectory.dead_reckon`, from the origin at
+  the first estimate), its first-order covariance (independent errors assumed: a lower
+  bound), and the same twist with ``child_frame_id`` = ``frame_id``.
+
+An estimate whose sigma (or value) is not finite and positive is never written: it is
+flagged, counted (:attr:`McapEstimateWriter.flagged`) and logged.  The file is written
+under a temporary name beside the target and renamed by :meth:`McapEstimateWriter.close`;
+a failure (or :meth:`discard`) removes it, so no complete-looking file is left behind.
+A metadata record ``lidarodom`` says where sigma came from (``sigma_source``), the frames,
+and how many estimates were written and flagged.
+
+Serialisation and the message definitions come from ``rosbags`` (its ROS 2 Humble type
+store), the container from ``mcap``: both in the ``ros`` extra.  With :meth:`copy_bag`
+the input ROS bag's own messages go into the same file (ROS 1 messages converted to CDR).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from lidarodom.inference.uncertainty import (
+    ModelSigma,
+    estimate_sigma,
+    pose_covariance,
+    propagate_pose,
+    twist_covariance,
+    usable_sigma,
+)
+from lidarodom.io_utils import AtomicFile
+from lidarodom.optional import require
+
+__all__ = [
+    "DEFAULT_FRAME_ID",
+    "DEFAULT_ODOM_FRAME",
+    "DEFAULT_ODOM_TOPIC",
+    "DEFAULT_TWIST_TOPIC",
+    "McapEstimateWriter",
+    "check_frame_id",
+    "check_topic",
+    "sequence_topic",
+]
+
+log = logging.getLogger(__name__)
+
+DEFAULT_TWIST_TOPIC = "/lidarodom/twist"
+DEFAULT_ODOM_TOPIC = "/lidarodom/odometry"
+DEFAULT_FRAME_ID = "base_link"
+DEFAULT_ODOM_FRAME = "odom"
+TWIST_TYPE = "geometry_msgs/msg/TwistWithCovarianceStamped"
+ODOM_TYPE = "nav_msgs/msg/Odometry"
+_TOKEN = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+_FRAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_./-]*")
+
+
+def check_topic(topic: str, *, option: str = "topic") -> str:
+    """``topic`` if it is a fully qualified ROS 2 topic name (``/a/b``), else ValueError naming ``option``."""
+    tokens = topic.split("/")[1:] if topic.startswith("/") else []
+    if not tokens or not all(_TOKEN.fullmatch(t) for t in tokens):
+        raise ValueError(
+            f"{option} {topic!r}: not a ROS 2 topic name; use '/name/other' (letters, digits and '_', "
+            "each part starting with a letter or '_')"
+        )
+    return topic
+
+
+def check_frame_id(frame: str, *, option: str = "frame_id") -> str:
+    """``frame`` if it is a usable tf2 frame id (no spaces, no leading '/'), else ValueError naming ``option``."""
+    if not _FRAME.fullmatch(frame or ""):
+        raise ValueError(
+            f"{option} {frame!r}: not a tf2 frame id; use letters, digits, '_', '.', '-' or '/' without spaces "
+            "and not starting with '/' (e.g. base_link)"
+        )
+    return frame
+
+
+def sequence_topic(topic: str, sequence: str) -> str:
+    """``topic`` under a namespace for ``sequence`` (``/sequence_00/lidarodom/twist``): one drive per namespace."""
+    token = re.sub(r"[^A-Za-z0-9_]", "_", sequence)
+    return f"/sequence_{token}{topic}"
+
+
+def _ns(stamp: float) -> int:
+    return int(round(stamp * 1e9))
+
+
+@dataclass
+class _Track:
+    """One drive's channels and dead-reckoned pose."""
+
+    twist_channel: int
+    odom_channel: int
+    state: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    cov: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
+    sequence: int = 0
+
+
+class McapEstimateWriter:
+    """Writes estimates (and optionally an input bag) to ``path``; see the module docstring."""
+
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        *,
+        sigma: ModelSigma | None,
+        frame_id: str = DEFAULT_FRAME_ID,
+        odom_frame: str = DEFAULT_ODOM_FRAME,
+        twist_topic: str = DEFAULT_TWIST_TOPIC,
+        odom_topic: str = DEFAULT_ODOM_TOPIC,
+        metadata: dict[str, str] | None = None,
+    ) -> None:
+        self.frame_id = check_frame_id(frame_id, option="--frame-id")
+        self.odom_frame = check_frame_id(odom_frame, option="--odom-frame")
+        self.twist_topic = check_topic(twist_topic, option="--twist-topic")
+        self.odom_topic = check_topic(odom_topic, option="--odom-topic")
+        if self.twist_topic == self.odom_topic:
+            raise ValueError(f"--twist-topic and --odom-topic are both {twist_topic!r}; give them different names")
+        self.sigma = sigma
+        self.metadata = dict(metadata or {})
+        mcap_writer = require("mcap.writer", extra="ros", purpose="writing MCAP needs the 'ros' extra (mcap)")
+        require("rosbags.typesys", extra="ros", purpose="writing ROS 2 messages needs the 'ros' extra (rosbags)")
+        from rosbags.typesys import Stores, get_typestore
+
+        self._ts = get_typestore(Stores.ROS2_HUMBLE)
+        self.path = Path(path)
+        self._file = AtomicFile(self.path)
+        try:
+            self._writer = mcap_writer.Writer(self._file.file, compression=_compression(mcap_writer))
+            self._writer.start(profile="ros2", library="lidarodom")
+        except BaseException:
+            self._file.discard()
+            raise
+        self._schemas: dict[str, int] = {}
+        self._topics: set[str] = set()
+        self._tracks: dict[str, _Track] = {}
+        self.written = 0
+        self.flagged: list[str] = []  # "where: why" of each estimate not written
+        self.copied = 0  # messages of the input bag
+        self.sigma_sources: set[str] = set()
+        self._closed = False
+
+    # -- channels ---------------------------------------------------------------------------
+    def _schema(self, msgtype: str, typestore=None) -> int:
+        if msgtype not in self._schemas:
+            text, _ = (typestore or self._ts).generate_msgdef(msgtype, ros_version=2)
+            self._schemas[msgtype] = self._writer.register_schema(msgtype, "ros2msg", text.encode())
+        return self._schemas[msgtype]
+
+    def _channel(self, topic: str, msgtype: str, typestore=None) -> int:
+        if topic in self._topics:
+            raise ValueError(f"topic {topic!r} is written twice (an input topic of the same name?); rename ours")
+        self._topics.add(topic)
+        return self._writer.register_channel(topic, "cdr", self._schema(msgtype, typestore))
+
+    def _track(self, sequence: str | None) -> _Track:
+        key = sequence or ""
+        if key not in self._tracks:
+            twist, odom = self.twist_topic, self.odom_topic
+            if sequence is not None:
+                twist, odom = sequence_topic(twist, sequence), sequence_topic(odom, sequence)
+            self._tracks[key] = _Track(self._channel(twist, TWIST_TYPE), self._channel(odom, ODOM_TYPE))
+        return self._tracks[key]
+
+    # -- estimates --------------------------------------------------------------------------
+    def add(self, estimate, *, sequence: str | None = None, where: str | None = None) -> bool:
+        """Write one :class:`~lidarodom.inference.predictor.Estimate`; False when it was flagged instead.
+
+        ``sequence`` (None: the plain topics) puts the drive under its own namespace
+        (:func:`sequence_topic`), with its own dead-reckoned pose from the origin.
+        """
+        where = where or f"t={estimate.stamp:.6f}"
+        try:
+            return self._add(estimate, sequence, where)
+        except BaseException:
+            self.discard()
+            raise
+
+    def _add(self, estimate, sequence: str | None, where: str) -> bool:
+        sigma = estimate_sigma(estimate, self.sigma)
+        if sigma is None:
+            raise ValueError(
+                "no sigma for the covariance: the model carries no validation RMS (checkpoint metrics "
+                "val_rms_speed_kmh, val_rms_yaw_degs) and no sigma of its own; give it explicitly"
+            )
+        s_v, s_w, source = sigma
+        v, w, dt = float(estimate.speed), float(estimate.yaw_rate), float(estimate.dt)
+        if not usable_sigma(s_v, s_w) or not all(math.isfinite(a) for a in (v, w, dt)):
+            reason = f"sigma ({s_v!r} m/s, {s_w!r} rad/s)" if not usable_sigma(s_v, s_w) else "a non-finite value"
+            self.flagged.append(f"{where}: {reason}; not written")
+            log.warning("estimate at %s not written to %s: %s", where, self.path, reason)
+            return False
+        stamp_ns = _ns(float(estimate.stamp))
+        if stamp_ns < 0:
+            raise ValueError(f"{where}: the scan time {estimate.stamp} s is negative; MCAP log times start at 0")
+        track = self._track(sequence)
+        self.sigma_sources.add(source)
+        track.state, track.cov = propagate_pose(track.state, track.cov, v, w, dt, s_v**2, s_w**2)
+        header = self._header(stamp_ns, self.frame_id)
+        twist = self._twist(v, w, twist_covariance(s_v, s_w))
+        ts = self._ts.types
+        msg = ts[TWIST_TYPE](header=header, twist=twist)
+        self._writer.add_message(
+            track.twist_channel, stamp_ns, self._ts.serialize_cdr(msg, TWIST_TYPE), stamp_ns, track.sequence
+        )
+        x, y, yaw = track.state
+        pose = ts["geometry_msgs/msg/PoseWithCovariance"](
+            pose=ts["geometry_msgs/msg/Pose"](
+                position=ts["geometry_msgs/msg/Point"](x=float(x), y=float(y), z=0.0),
+                orientation=ts["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2)),
+            ),
+            covariance=pose_covariance(track.cov),
+        )
+        odom = ts[ODOM_TYPE](
+            header=self._header(stamp_ns, self.odom_frame), child_frame_id=self.frame_id, pose=pose, twist=twist
+        )
+        self._writer.add_message(
+            track.odom_channel, stamp_ns, self._ts.serialize_cdr(odom, ODOM_TYPE), stamp_ns, track.sequence
+        )
+        track.sequence += 1
+        self.written += 1
+        return True
+
+    def _header(self, stamp_ns: int, frame: str):
+        ts = self._ts.types
+        stamp = ts["builtin_interfaces/msg/Time"](sec=stamp_ns // 1_000_000_000, nanosec=stamp_ns % 1_000_000_000)
+        return ts["std_msgs/msg/Header"](stamp=stamp, frame_id=frame)
+
+    def _twist(self, v: float, w: float, covariance: np.ndarray):
+        ts = self._ts.types
+        vec = ts["geometry_msgs/msg/Vector3"]
+        twist = ts["geometry_msgs/msg/Twist"](linear=vec(x=v, y=0.0, z=0.0), angular=vec(x=0.0, y=0.0, z=w))
+        return ts["geometry_msgs/msg/TwistWithCovariance"](twist=twist, covariance=covariance)
+
+    # -- the input bag ----------------------------------------------------------------------
+    def copy_bag(self, path: str | os.PathLike, *, bag_paths: list[Path] | None = None) -> int:
+        """Copy every message of the ROS bag at ``path`` (ROS 1 or 2) into this file; the number copied."""
+        try:
+            return self._copy_bag(Path(path), bag_paths)
+        except BaseException:
+            self.discard()
+            raise
+
+    def _copy_bag(self, path: Path, bag_paths: list[Path] | None) -> int:
+        from rosbags.highlevel import AnyReader
+
+        paths = bag_paths or [path]
+        try:
+            reader = AnyReader(paths, default_typestore=self._ts)
+            reader.open()
+        except Exception as exc:
+            raise ValueError(f"{path}: cannot open as a ROS bag ({type(exc).__name__}: {exc})") from None
+        try:
+            target, converters = _ros2_typestore(reader), {}
+            channels = {}
+            for conn in reader.connections:
+                channels[conn.id] = self._channel(conn.topic, conn.msgtype, target)
+                converters[conn.id] = _converter(reader, target, conn.msgtype)
+            for conn, log_ns, raw in reader.messages():
+                data = bytes(converters[conn.id](raw))
+                self._writer.add_message(channels[conn.id], int(log_ns), data, int(log_ns))
+                self.copied += 1
+        finally:
+            reader.close()
+        return self.copied
+
+    # -- the end ----------------------------------------------------------------------------
+    def close(self) -> Path:
+        """Write the metadata and the index, and rename the file into place."""
+        if self._closed:
+            return self.path
+        try:
+            meta = {
+                "frame_id": self.frame_id,
+                "odom_frame": self.odom_frame,
+                "twist_topic": self.twist_topic,
+                "odom_topic": self.odom_topic,
+                "written": str(self.written),
+                "flagged": str(len(self.flagged)),
+                "copied_input_messages": str(self.copied),
+                **(self.sigma.as_metadata() if self.sigma else {}),
+                **self.metadata,
+            }
+            if self.sigma_sources:
+                meta["sigma_source"] = ",".join(sorted(self.sigma_sources))
+            self._writer.add_metadata("lidarodom", meta)
+            self._writer.finish()
+            self._closed = True
+            return self._file.commit()
+        except BaseException:
+            self.discard()
+            raise
+
+    def discard(self) -> None:
+        """Drop everything written so far (the target path is untouched)."""
+        self._closed = True
+        self._file.discard()
+
+    def __enter__(self) -> McapEstimateWriter:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.discard()
+
+
+def _ros2_typestore(reader):
+    """The bag's types, with ROS 2's Header (no ``seq``) when the bag is ROS 1 (as ``rosbags-convert`` does)."""
+    if reader.is2:
+        return reader.typestore
+    from rosbags.typesys import Stores, get_typestore
+
+    header = get_typestore(Stores.ROS2_HUMBLE).fielddefs["std_msgs/msg/Header"]
+    store = get_typestore(Stores.EMPTY)
+    store.register({**reader.typestore.fielddefs, "std_msgs/msg/Header": header})
+    return store
+
+
+def _converter(reader, target, msgtype: str):
+    """raw message of the bag -> CDR bytes of ``target``'s definition (rosbags' own converter)."""
+    import contextlib
+    import io
+
+    from rosbags.convert.converter import generate_message_converter
+
+    said = io.StringIO()
+    with contextlib.redirect_stdout(said):  # it echoes a migration; the library logs instead
+        convert = generate_message_converter(
+            reader.typestore, target, msgtype, msgtype, {}, src_is2=reader.is2, dst_is2=True
+        )
+    if said.getvalue().strip():
+        log.info("%s", said.getvalue().strip())
+    return convert
+
+
+def _compression(mcap_writer):
+    """zstd when zstandard is installed (mcap's default), else none."""
+    try:
+        import zstandard  # noqa: F401 - only whether it imports
+    except ImportError:
+        return mcap_writer.CompressionType.NONE
+    return mcap_writer.CompressionType.ZSTD
