@@ -5,6 +5,8 @@ Everything lands in one folder::
     REPORT/predictions.csv            the network, one row per transition
     REPORT/predictions_<baseline>.csv each baseline on the same transitions
     REPORT/metrics.json               headline RMS + per sequence / area / speed band, drift, timings
+    REPORT/trajectories/SEQ/MODEL.tum   dead-reckoned poses of the network, each baseline and the
+    REPORT/trajectories/SEQ/MODEL.kitti ground truth ("truth"), for evo (docs/evaluation.md)
     REPORT/*.png                      Figures 6 and 7, histograms, scatter, trajectories
     REPORT/report.md, report.html     one page with the tables and the plots
 """
@@ -28,9 +30,9 @@ from lidarodom.evaluation.baseline_runs import run_baselines
 from lidarodom.evaluation.metrics import PAPER_TEST_RMS
 from lidarodom.evaluation.report import write_reports
 from lidarodom.evaluation.table import breakdown, write_predictions_csv
-from lidarodom.evaluation.trajectory import dead_reckon, endpoint_error, segment_drift
+from lidarodom.evaluation.trajectory import dead_reckon, endpoint_error, kitti_text, segment_drift, tum_text
 from lidarodom.inference.predictor import Predictor
-from lidarodom.io_utils import atomic_path
+from lidarodom.io_utils import atomic_path, atomic_write_text
 from lidarodom.models.checkpoint import load_checkpoint
 
 __all__ = ["EvaluateError", "EvaluationResult", "check_report_folder", "evaluate", "open_or_build_store"]
@@ -159,21 +161,35 @@ def _predict(predictor: Predictor, dataset: PairDataset) -> tuple[np.ndarray, fl
     return pred, 1e3 * (time.perf_counter() - start) / max(len(dataset), 1)
 
 
-def _trajectory_metrics(table: dict, predictions: dict[str, np.ndarray]) -> tuple[dict, dict]:
-    """Drift and end-point error of every model per sequence; also the trajectories for the plots."""
-    metrics, tracks = {}, {}
+def _trajectory_metrics(table: dict, predictions: dict[str, np.ndarray]) -> tuple[dict, dict, dict]:
+    """Drift and end-point error of every model per sequence; the trajectories and their pose times."""
+    metrics, tracks, times = {}, {}, {}
     for name in dict.fromkeys(table["sequence"].tolist()):
         rows = np.flatnonzero(table["sequence"] == name)
         dt = table["t"][rows] - table["t_from"][rows]
         truth = dead_reckon(table["truth"][rows, 0], table["truth"][rows, 1], dt)
         tracks[name] = {"truth": truth}
+        times[name] = np.concatenate([table["t_from"][rows[:1]], table["t"][rows]])
         metrics[name] = {}
         for model, pred in predictions.items():
             p = np.nan_to_num(pred[rows])
             est = dead_reckon(p[:, 0], p[:, 1], dt)
             tracks[name][model] = est
             metrics[name][model] = {**endpoint_error(truth, est), "drift": segment_drift(truth, est)}
-    return metrics, tracks
+    return metrics, tracks, times
+
+
+def write_trajectories(out: Path, tracks: dict, times: dict) -> list[Path]:
+    """OUT/trajectories/SEQ/MODEL.tum and .kitti for every sequence and model (``truth`` included)."""
+    import re
+
+    written = []
+    for seq, models in tracks.items():
+        folder = out / "trajectories" / (re.sub(r"[^A-Za-z0-9_.-]", "_", str(seq)) or "sequence")
+        for model, poses in models.items():
+            written.append(atomic_write_text(folder / f"{model}.tum", tum_text(times[seq], poses)))
+            written.append(atomic_write_text(folder / f"{model}.kitti", kitti_text(poses)))
+    return written
 
 
 def evaluate(
@@ -230,7 +246,8 @@ def _evaluate(checkpoint, data, out: Path, baselines, roles, mirror, fmt, on_ste
     metrics["evaluated_on"] = chosen
     metrics["sensors"] = {"model": list(ckpt.sensors), "data": store.sensors}
     metrics["warnings"] = warnings
-    metrics["trajectory"], tracks = _trajectory_metrics(table, {k: v[0] for k, v in runs.items()})
+    metrics["trajectory"], tracks, times = _trajectory_metrics(table, {k: v[0] for k, v in runs.items()})
+    write_trajectories(out, tracks, times)
     for name, (p, _) in runs.items():
         write_predictions_csv(out / ("predictions.csv" if name == "network" else f"predictions_{name}.csv"), table, p)
     plots = figures.write_all(out, table, {k: v[0] for k, v in runs.items()}, tracks)

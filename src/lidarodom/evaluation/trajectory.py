@@ -15,7 +15,15 @@ import numpy as np
 
 from lidarodom.geometry import invert_transforms, transform_from_xy_yaw, yaw_of
 
-__all__ = ["dead_reckon", "path_lengths", "segment_drift", "endpoint_error", "DEFAULT_SEGMENTS_M"]
+__all__ = [
+    "DEFAULT_SEGMENTS_M",
+    "dead_reckon",
+    "endpoint_error",
+    "kitti_text",
+    "path_lengths",
+    "segment_drift",
+    "tum_text",
+]
 
 DEFAULT_SEGMENTS_M = (100.0, 200.0, 300.0, 400.0, 500.0, 600.0, 700.0, 800.0)
 _STRAIGHT_EPS = 1e-9  # rad/s below which an interval is integrated as a straight line
@@ -115,3 +123,35 @@ def endpoint_error(true_xy_yaw: np.ndarray, est_xy_yaw: np.ndarray) -> dict:
         "endpoint_error_pct": 100 * err / travelled if travelled > 0 else float("nan"),
         "heading_error_deg": heading,
     }
+
+
+def _check_poses(xy_yaw: np.ndarray) -> np.ndarray:
+    p = np.asarray(xy_yaw, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise ValueError(f"expected planar poses (N, 3) = (x, y, yaw), got shape {p.shape}")
+    return p
+
+
+def tum_text(times: np.ndarray, xy_yaw: np.ndarray) -> str:
+    """A trajectory in the TUM RGB-D format: ``t x y z qx qy qz qw`` per pose (what ``evo_ape tum`` reads).
+
+    Positions in metres, z = 0, the orientation a rotation about z by yaw; the frame is the
+    vehicle's at the first pose (x forward, y left, z up).
+    """
+    p, t = _check_poses(xy_yaw), np.asarray(times, dtype=np.float64).reshape(-1)
+    if len(t) != len(p):
+        raise ValueError(f"{len(t)} times for {len(p)} poses")
+    lines = [
+        f"{stamp:.9f} {x:.9f} {y:.9f} 0 0 0 {np.sin(yaw / 2):.12f} {np.cos(yaw / 2):.12f}"
+        for stamp, (x, y, yaw) in zip(t, p)
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def kitti_text(xy_yaw: np.ndarray) -> str:
+    """A trajectory in the KITTI odometry format: the 3x4 pose matrix, row-major, per line (no times).
+
+    The same poses as :func:`tum_text`, in the vehicle frame (not KITTI's camera frame).
+    """
+    T = transform_from_xy_yaw(*_check_poses(xy_yaw).T)
+    return "\n".join(" ".join(f"{v:.9e}" for v in pose[:3, :4].reshape(12)) for pose in T) + "\n"
