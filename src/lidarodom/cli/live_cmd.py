@@ -14,6 +14,7 @@ import typer
 from rich.markup import escape
 
 from lidarodom.cli.app import app, err_console, fail
+from lidarodom.cli.ros_options import mcap_options, model_sigma
 
 
 class _StatusLine:
@@ -36,6 +37,68 @@ class _StatusLine:
             f"overflow {self.receiver.overflow}), {p['lost']} lost, {p['restarts']} restarts",
             highlight=False,
         )
+
+
+class _Outputs:
+    """The optional outputs of a live run: the MCAP recording and the Foxglove view.
+
+    A failed MCAP write stops the recording (its temporary file is removed: no complete-looking
+    file) but not the run; the error is reported at the end with a non-zero exit.  A view that
+    cannot publish a scan logs it and goes on.
+    """
+
+    def __init__(self, mcap, mcap_opts, sigma, view, view_host, view_port, predictor, pipeline) -> None:
+        self.mcap, self.predictor, self.pipeline = mcap, predictor, pipeline
+        self.writer = self.view = None
+        self.error: str | None = None
+        self.view_errors = 0
+        if mcap is not None:
+            from lidarodom.inference.ros_output import McapEstimateWriter
+
+            self.writer = McapEstimateWriter(mcap, sigma=sigma, metadata={"source": "lidarodom live"}, **mcap_opts)
+        if view:
+            from lidarodom.live.view import LiveView
+
+            try:
+                self.view = LiveView(view_host, view_port, sigma=sigma)
+            except BaseException:
+                self.close(failed=True)
+                raise
+
+    def emit(self, item) -> None:
+        if self.writer is not None:
+            try:
+                self.writer.add(item.estimate)
+            except (OSError, ValueError) as exc:  # the writer has removed its temporary file
+                self.error = f"--mcap {self.mcap}: recording failed ({exc}); no file written"
+                err_console.print(f"[red]{escape(self.error)}[/]; the run goes on", highlight=False)
+                self.writer = None
+        if self.view is not None:
+            try:
+                self.view.publish(item, self.pipeline.last_points, self.predictor.last_image)
+            except Exception as exc:
+                self.view_errors += 1
+                if self.view_errors == 1:
+                    err_console.print(f"[yellow]live view: {escape(str(exc))}[/]", highlight=False)
+
+    def close(self, *, failed: bool = False) -> dict:
+        """Finish the recording (or drop it) and stop the view; what goes into the summary."""
+        out: dict = {}
+        if self.writer is not None:
+            writer, self.writer = self.writer, None
+            if failed:
+                writer.discard()
+            else:
+                try:
+                    writer.close()
+                    out["mcap"] = {"path": str(self.mcap), "written": writer.written, "flagged": len(writer.flagged)}
+                except (OSError, ValueError) as exc:
+                    self.error = f"--mcap {self.mcap}: recording failed ({exc}); no file written"
+        if self.view is not None:
+            view, self.view = self.view, None
+            out["view"] = {"published": view.published, "errors": self.view_errors}
+            view.close()
+        return out
 
 
 def _summary(pipeline, receiver) -> dict:
@@ -66,6 +129,18 @@ def live_command(
         help="Run under SCHED_FIFO at this priority (1-99; 0 = normal): "
         "the latency tail on a busy machine is other processes taking the core.",
     ),
+    mcap: Path = typer.Option(
+        None, "--mcap", help="Record ROS 2 TwistWithCovarianceStamped + Odometry to this MCAP as it runs."
+    ),
+    frame_id: str = typer.Option("base_link", help="MCAP: frame of the twist (the vehicle's)."),
+    odom_frame: str = typer.Option("odom", help="MCAP: frame of the dead-reckoned Odometry pose."),
+    twist_topic: str = typer.Option("/lidarodom/twist", help="MCAP: topic of the TwistWithCovarianceStamped."),
+    odom_topic: str = typer.Option("/lidarodom/odometry", help="MCAP: topic of the Odometry."),
+    sigma_speed_kmh: float = typer.Option(None, help="Sigma of the speed [km/h] (default: the validation RMS)."),
+    sigma_yaw_degs: float = typer.Option(None, help="Sigma of the yaw rate [deg/s] (default: the validation RMS)."),
+    view: bool = typer.Option(False, "--view", help="Serve a Foxglove WebSocket: points, data image, estimates."),
+    view_host: str = typer.Option("127.0.0.1", help="--view: address to serve on (0.0.0.0: every interface)."),
+    view_port: int = typer.Option(8765, min=0, max=65535, help="--view: WebSocket port (Foxglove's default 8765)."),
 ) -> None:
     """Receive Velodyne packets, assemble revolutions, and print one estimate per scan as a JSON line.
 
@@ -76,19 +151,26 @@ def live_command(
     Example:
 
         lidarodom live paper.int8.onnx --port 2368 --out estimates.jsonl
+
+        lidarodom live run/best.pt --mcap drive.mcap --view   # then Foxglove: ws://127.0.0.1:8765
     """
     from lidarodom.inference.predictor import Predictor
     from lidarodom.live import LivePipeline, UdpReceiver, estimate_record, run_live
     from lidarodom.live.realtime import freeze_gc, set_realtime_priority
 
+    mcap_opts = mcap_options(mcap, frame_id, odom_frame, twist_topic, odom_topic)
     try:
         if realtime_priority:  # before the receiver starts its thread: threads inherit the policy
             set_realtime_priority(realtime_priority)
         predictor = Predictor.load(model, backend=backend)
         pipeline = LivePipeline(predictor, sensor=sensor, cut_angle_deg=cut_angle)
+        sigma = model_sigma(predictor, sigma_speed_kmh, sigma_yaw_degs, required=mcap is not None)
+        outputs = _Outputs(mcap, mcap_opts, sigma, view, view_host, view_port, predictor, pipeline)
         receiver = UdpReceiver(host, port)
     except (ImportError, ValueError, FileNotFoundError, OSError) as exc:
-        raise fail(escape(str(exc))) from None  # rich would eat "[onnx]"
+        if "outputs" in locals():
+            outputs.close(failed=True)
+        raise fail(str(exc)) from None
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
@@ -98,7 +180,10 @@ def live_command(
     def emit(item) -> None:
         sink.write(json.dumps(estimate_record(item)) + "\n")
         sink.flush()  # one line per scan, visible to a consumer at once
+        outputs.emit(item)
 
+    if outputs.view is not None:
+        err_console.print(f"live view: Foxglove -> Open connection -> {outputs.view.url}", highlight=False)
     err_console.print(
         f"listening on {receiver.address[0]}:{receiver.port} ({sensor}, {predictor.backend})", highlight=False
     )
@@ -116,12 +201,16 @@ def live_command(
         receiver.close()
         if out:
             sink.close()
+        recorded = outputs.close()
     final = _summary(pipeline, receiver)
+    final.update(recorded)
     if summary:
         from lidarodom.io_utils import atomic_write_text
 
         atomic_write_text(summary, json.dumps(final, indent=2))
     err_console.print(f"stopped: {json.dumps(final)}", highlight=False)
+    if outputs.error:
+        raise fail(outputs.error)
     _exit_now_if_standalone()
 
 

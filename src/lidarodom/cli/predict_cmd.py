@@ -9,6 +9,7 @@ from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from lidarodom.cli.app import app, console, fail
+from lidarodom.cli.ros_options import mcap_options, model_sigma
 
 
 @app.command("predict")
@@ -53,12 +54,14 @@ def predict_command(
 
     if out.is_dir():
         raise fail(f"--out {out}: is a folder; give a CSV file name")
-    mcap_opts = _mcap_options(mcap, mcap_with_input, recording, format, frame_id, odom_frame, twist_topic, odom_topic)
+    mcap_opts = mcap_options(mcap, frame_id, odom_frame, twist_topic, odom_topic)
+    if mcap_with_input:
+        _check_bag_input(mcap, recording, format)
     try:
         predictor = Predictor.load(model, mirror=mirror)
     except (CheckpointError, FileNotFoundError, ValueError, ImportError) as exc:
         raise fail(f"--model {model}: {exc}") from None
-    sigma = _sigma(predictor, sigma_speed_kmh, sigma_yaw_degs) if mcap else None
+    sigma = model_sigma(predictor, sigma_speed_kmh, sigma_yaw_degs) if mcap else None
     columns = (TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
     try:
         with Progress(*columns, console=console) as progress:
@@ -85,7 +88,7 @@ def predict_command(
         try:
             writer = run.write_mcap(mcap, sigma=sigma, input_bag=recording if mcap_with_input else None, **mcap_opts)
         except (ValueError, OSError, ImportError) as exc:
-            raise fail(f"--mcap {mcap}: {escape(str(exc))}; nothing written") from None
+            raise fail(f"--mcap {mcap}: {exc}; nothing written") from None
         copied = f" and {writer.copied:,} input messages" if mcap_with_input else ""
         console.print(
             f"{writer.written:,} twist + odometry messages{copied} -> [bold]{mcap}[/] (sigma: "
@@ -109,49 +112,15 @@ def predict_command(
         console.print(f"[yellow]{len(run.skipped)} unreadable frame(s) skipped[/], e.g. {run.skipped[0]}")
 
 
-def _mcap_options(mcap, with_input, recording, fmt, frame_id, odom_frame, twist_topic, odom_topic) -> dict:
-    """Topics and frames checked before the (long) prediction; --mcap-with-input needs a bag."""
-    from lidarodom.inference.ros_output import check_frame_id, check_topic
+def _check_bag_input(mcap: Path | None, recording: Path, fmt: str) -> None:
+    """--mcap-with-input needs --mcap and a ROS bag."""
+    from lidarodom.sources import SourceError, guess_format
 
     if mcap is None:
-        if with_input:
-            raise fail("--mcap-with-input needs --mcap FILE")
-        return {}
-    if mcap.is_dir():
-        raise fail(f"--mcap {mcap}: is a folder; give an .mcap file name")
-    if with_input:
-        from lidarodom.sources import SourceError, guess_format
-
-        try:
-            kind = guess_format(recording) if fmt == "auto" else fmt
-        except SourceError as exc:
-            raise fail(str(exc)) from None
-        if kind != "rosbag":
-            raise fail(f"--mcap-with-input: {recording} is a {kind} recording, not a ROS bag; drop the flag")
+        raise fail("--mcap-with-input needs --mcap FILE")
     try:
-        check_frame_id(frame_id, option="--frame-id")
-        check_frame_id(odom_frame, option="--odom-frame")
-        check_topic(twist_topic, option="--twist-topic")
-        check_topic(odom_topic, option="--odom-topic")
-    except ValueError as exc:
+        kind = guess_format(recording) if fmt == "auto" else fmt
+    except SourceError as exc:
         raise fail(str(exc)) from None
-    return {"frame_id": frame_id, "odom_frame": odom_frame, "twist_topic": twist_topic, "odom_topic": odom_topic}
-
-
-def _sigma(predictor, speed_kmh: float | None, yaw_degs: float | None):
-    """The model's sigma (its validation RMS), or the one given on the command line."""
-    from lidarodom.inference.uncertainty import ModelSigma, usable_sigma
-    from lidarodom.units import MPS_TO_KMH, RADS_TO_DEGS
-
-    if (speed_kmh is None) != (yaw_degs is None):
-        raise fail("--sigma-speed-kmh and --sigma-yaw-degs go together; give both or neither")
-    if speed_kmh is not None:
-        if not usable_sigma(speed_kmh, yaw_degs):
-            raise fail(f"--sigma-speed-kmh {speed_kmh}, --sigma-yaw-degs {yaw_degs}: must be finite and positive")
-        return ModelSigma(speed_kmh / MPS_TO_KMH, yaw_degs / RADS_TO_DEGS, "user")
-    if predictor.model_sigma is None:
-        raise fail(
-            "--mcap: the model records no validation RMS to take sigma from (a checkpoint from "
-            "`lidarodom train` does); give --sigma-speed-kmh and --sigma-yaw-degs"
-        )
-    return predictor.model_sigma
+    if kind != "rosbag":
+        raise fail(f"--mcap-with-input: {recording} is a {kind} recording, not a ROS bag; drop the flag")

@@ -92,6 +92,7 @@ class LivePipeline:
         self.cut_angle_deg = None if cut_angle_deg is None else float(cut_angle_deg) % 360.0
         self.gate = PacketGate(sensor, restart_after_s=restart_after_s)
         self.scan_counters = ScanCounters()
+        self.last_points: np.ndarray | None = None  # the latest scan given to the predictor (for a live view)
         self._new_decoder()
         self.predictor.reset()
         self.predictor.warm_up()  # the first scan must not pay for compilation
@@ -152,7 +153,8 @@ class LivePipeline:
             self.predictor.reset()
             return None
         try:
-            estimate = self.predictor.update(np.ascontiguousarray(points[:, :3]), float(stamps.device))
+            self.last_points = np.ascontiguousarray(points[:, :3])
+            estimate = self.predictor.update(self.last_points, float(stamps.device))
         except Exception as exc:
             counters.errors += 1
             log.warning("predictor error: %s", exc)

@@ -1,0 +1,51 @@
+"""What `predict --mcap` and `live --mcap` share: the ROS frames and topics, checked up front, and sigma."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from lidarodom.cli.app import fail
+
+
+def mcap_options(
+    mcap: Path | None, frame_id: str, odom_frame: str, twist_topic: str, odom_topic: str
+) -> dict[str, str]:
+    """The writer's options, checked before any work starts (a clear error, nothing written); {} without --mcap."""
+    from lidarodom.inference.ros_output import check_frame_id, check_topic
+
+    if mcap is None:
+        return {}
+    if mcap.is_dir():
+        raise fail(f"--mcap {mcap}: is a folder; give an .mcap file name")
+    try:
+        check_frame_id(frame_id, option="--frame-id")
+        check_frame_id(odom_frame, option="--odom-frame")
+        check_topic(twist_topic, option="--twist-topic")
+        check_topic(odom_topic, option="--odom-topic")
+    except ValueError as exc:
+        raise fail(str(exc)) from None
+    if twist_topic == odom_topic:
+        raise fail(f"--twist-topic and --odom-topic are both {twist_topic!r}; give them different names")
+    return {"frame_id": frame_id, "odom_frame": odom_frame, "twist_topic": twist_topic, "odom_topic": odom_topic}
+
+
+def model_sigma(predictor, speed_kmh: float | None, yaw_degs: float | None, *, required: bool = True):
+    """The model's sigma (its validation RMS), or the one given on the command line.
+
+    ``required``: fail when there is none (an MCAP needs a covariance); else None.
+    """
+    from lidarodom.inference.uncertainty import ModelSigma, usable_sigma
+    from lidarodom.units import MPS_TO_KMH, RADS_TO_DEGS
+
+    if (speed_kmh is None) != (yaw_degs is None):
+        raise fail("--sigma-speed-kmh and --sigma-yaw-degs go together; give both or neither")
+    if speed_kmh is not None:
+        if not usable_sigma(speed_kmh, yaw_degs):
+            raise fail(f"--sigma-speed-kmh {speed_kmh}, --sigma-yaw-degs {yaw_degs}: must be finite and positive")
+        return ModelSigma(speed_kmh / MPS_TO_KMH, yaw_degs / RADS_TO_DEGS, "user")
+    if predictor.model_sigma is None and required:
+        raise fail(
+            "--mcap: the model records no validation RMS to take sigma from (a checkpoint from "
+            "`lidarodom train` does); give --sigma-speed-kmh and --sigma-yaw-degs"
+        )
+    return predictor.model_sigma

@@ -1,0 +1,162 @@
+"""A live view of ``lidarodom live`` in Foxglove: a Foxglove WebSocket server (foxglove-sdk, the ``view`` extra).
+
+Channels, each message stamped with the scan's sensor time:
+
+* ``/lidarodom/points`` (``foxglove.PointCloud``): the scan that completed the estimate, x y z
+  float32 in the sensor frame (``frame_id``);
+* ``/lidarodom/image`` (``foxglove.RawImage``, mono8): the scan's data image, each of its rows
+  drawn ``image_row_scale`` pixels high (8 rows are too thin to see);
+* ``/lidarodom/estimate`` (JSON): ``speed_kmh`` and ``yaw_rate_degs`` with their sigma and
+  the 1-sigma band (``*_lower``, ``*_upper``) for a Plot panel; ``sigma_source`` says where
+  sigma came from (:mod:`lidarodom.inference.uncertainty`), null fields when there is none.
+
+Nothing is encoded while no client is subscribed to a channel, so the view costs the
+pipeline nothing until someone looks.  Open it in Foxglove: *Open connection* ->
+*Foxglove WebSocket* -> ``ws://HOST:PORT`` (docs/realtime.md).
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from lidarodom.inference.uncertainty import ModelSigma, estimate_sigma, usable_sigma
+from lidarodom.optional import require
+from lidarodom.units import MPS_TO_KMH, RADS_TO_DEGS
+
+__all__ = ["DEFAULT_VIEW_PORT", "ESTIMATE_SCHEMA", "LiveView"]
+
+log = logging.getLogger(__name__)
+
+DEFAULT_VIEW_PORT = 8765  # Foxglove's default
+_NUMBER = {"type": ["number", "null"]}
+ESTIMATE_SCHEMA = {
+    "type": "object",
+    "properties": {
+        "sensor_time": {"type": "number"},
+        **{
+            f"{name}{suffix}": _NUMBER
+            for name in ("speed_kmh", "yaw_rate_degs")
+            for suffix in ("", "_sigma", "_lower", "_upper")
+        },
+        "sigma_source": {"type": ["string", "null"]},
+        "latency_ms": {"type": "number"},
+        "points": {"type": "integer"},
+    },
+}
+
+
+def _ns(stamp: float) -> int:
+    return max(int(round(stamp * 1e9)), 0)
+
+
+class LiveView:
+    """A Foxglove WebSocket server on ``host:port`` (0: any free port, see :attr:`port`) and its channels."""
+
+    def __init__(
+        self,
+        host: str = "127.0.0.1",
+        port: int = DEFAULT_VIEW_PORT,
+        *,
+        sigma: ModelSigma | None = None,
+        frame_id: str = "velodyne",
+        image_row_scale: int = 8,
+    ) -> None:
+        fg = require("foxglove", extra="view", purpose="live --view needs the 'view' extra (foxglove-sdk)")
+        from foxglove.channels import PointCloudChannel, RawImageChannel
+
+        self._fg = fg
+        self.sigma, self.frame_id, self.row_scale = sigma, frame_id, max(int(image_row_scale), 1)
+        self._context = fg.Context()  # our own: two views in one process never share channels
+        try:
+            self._server = fg.start_server(name="lidarodom live", host=host, port=int(port), context=self._context)
+        except Exception as exc:  # the SDK raises its own error type for a port in use
+            raise OSError(f"cannot serve the live view on {host}:{port} ({exc}); pick another --view-port") from None
+        self.host = host
+        self._points = PointCloudChannel("/lidarodom/points", context=self._context)
+        self._image = RawImageChannel("/lidarodom/image", context=self._context)
+        self._estimate = fg.Channel("/lidarodom/estimate", schema=ESTIMATE_SCHEMA, context=self._context)
+        self.published = 0
+
+    @property
+    def port(self) -> int:
+        return int(self._server.port)
+
+    @property
+    def url(self) -> str:
+        return f"ws://{self.host}:{self.port}"
+
+    def publish(self, item, points: np.ndarray | None = None, image: np.ndarray | None = None) -> None:
+        """One :class:`~lidarodom.live.LiveEstimate`, its scan's points (N, >=3) and data image (H, W) in [0, 1]."""
+        stamp = float(item.sensor_time)
+        t_ns = _ns(stamp)
+        if self._estimate.has_sinks():
+            self._estimate.log(self.estimate_record(item), log_time=t_ns)
+        if points is not None and self._points.has_sinks():
+            self._points.log(self._cloud(points, t_ns), log_time=t_ns)
+        if image is not None and self._image.has_sinks():
+            self._image.log(self._raw_image(image, t_ns), log_time=t_ns)
+        self.published += 1
+
+    def estimate_record(self, item) -> dict:
+        """The JSON of ``/lidarodom/estimate`` for one live estimate (report units)."""
+        est = item.estimate
+        v, w = est.speed * MPS_TO_KMH, est.yaw_rate * RADS_TO_DEGS
+        record = {"sensor_time": float(item.sensor_time), "speed_kmh": v, "yaw_rate_degs": w}
+        sigma = estimate_sigma(est, self.sigma)
+        if sigma is not None and usable_sigma(sigma[0], sigma[1]):
+            s_v, s_w = sigma[0] * MPS_TO_KMH, sigma[1] * RADS_TO_DEGS
+            record |= {
+                "speed_kmh_sigma": s_v,
+                "speed_kmh_lower": v - s_v,
+                "speed_kmh_upper": v + s_v,
+                "yaw_rate_degs_sigma": s_w,
+                "yaw_rate_degs_lower": w - s_w,
+                "yaw_rate_degs_upper": w + s_w,
+                "sigma_source": sigma[2],
+            }
+        else:  # no usable sigma: the band is left out, never drawn from a NaN
+            record |= {f"{n}{s}": None for n in ("speed_kmh", "yaw_rate_degs") for s in ("_sigma", "_lower", "_upper")}
+            record["sigma_source"] = None
+        record |= {"latency_ms": float(item.latency_s) * 1e3, "points": int(item.points)}
+        return record
+
+    def _timestamp(self, t_ns: int):
+        return self._fg.messages.Timestamp(t_ns // 1_000_000_000, t_ns % 1_000_000_000)
+
+    def _cloud(self, points: np.ndarray, t_ns: int):
+        m = self._fg.messages
+        xyz = np.ascontiguousarray(np.asarray(points)[:, :3], dtype="<f4")
+        f32 = m.PackedElementFieldNumericType.Float32
+        return m.PointCloud(
+            timestamp=self._timestamp(t_ns),
+            frame_id=self.frame_id,
+            pose=m.Pose(position=m.Vector3(x=0.0, y=0.0, z=0.0), orientation=m.Quaternion(x=0, y=0, z=0, w=1)),
+            point_stride=12,
+            fields=[m.PackedElementField(name=n, offset=4 * k, type=f32) for k, n in enumerate("xyz")],
+            data=xyz.tobytes(),
+        )
+
+    def _raw_image(self, image: np.ndarray, t_ns: int):
+        pixels = np.repeat(np.clip(np.nan_to_num(np.asarray(image, np.float32)), 0, 1) * 255, self.row_scale, axis=0)
+        pixels = np.ascontiguousarray(pixels.round().astype(np.uint8))
+        height, width = pixels.shape
+        return self._fg.messages.RawImage(
+            timestamp=self._timestamp(t_ns),
+            frame_id="data_image",
+            width=width,
+            height=height,
+            encoding="mono8",
+            step=width,
+            data=pixels.tobytes(),
+        )
+
+    def close(self) -> None:
+        self._server.stop()
+
+    def __enter__(self) -> LiveView:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
