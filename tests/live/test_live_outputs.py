@@ -1,7 +1,8 @@
 """`live --view` (a Foxglove WebSocket) and `live --mcap` (ROS 2 messages recorded as it runs), with replayed packets.
 
-The WebSocket client speaks the Foxglove WebSocket protocol (foxglove.sdk.v1; foxglove.websocket.v1 for older servers): it waits
-for the server's channel advertisements, subscribes, and collects the binary message frames
+The WebSocket client speaks the Foxglove WebSocket protocol (subprotocol foxglove.sdk.v1, or
+foxglove.websocket.v1 for older servers): it waits for the server's channel advertisements,
+subscribes, and collects the binary message frames
 (opcode 1, subscription id, log time, payload).  Every wait is bounded; nothing asserts on
 wall-clock time.
 """
