@@ -5,9 +5,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import typer
+from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from lidarodom.cli.app import app, console, fail
+from lidarodom.cli.ros_options import mcap_options, model_sigma
 
 
 @app.command("predict")
@@ -19,12 +21,32 @@ def predict_command(
     plot: Path = typer.Option(None, "--plot", help="Also draw speed and yaw rate over time (PNG)."),
     mirror: bool = typer.Option(False, help="Average each estimate with that of the mirrored pair."),
     row_check: bool = typer.Option(True, help="Refuse a sensor whose elevation band misses the model's rows."),
+    scan_topic: str = typer.Option(None, help="ROS bag: the PointCloud2 or VelodyneScan topic (auto when unique)."),
+    gt_topic: str = typer.Option(None, help="ROS bag: the Odometry or TwistStamped topic (auto when unique)."),
+    mcap: Path = typer.Option(
+        None, "--mcap", help="Also write ROS 2 TwistWithCovarianceStamped + Odometry messages to this MCAP file."
+    ),
+    mcap_with_input: bool = typer.Option(
+        False, "--mcap-with-input", help="ROS bag input: the MCAP holds the input bag's messages too."
+    ),
+    frame_id: str = typer.Option("base_link", help="MCAP: frame of the twist (the vehicle's)."),
+    odom_frame: str = typer.Option("odom", help="MCAP: frame of the dead-reckoned Odometry pose."),
+    twist_topic: str = typer.Option("/lidarodom/twist", help="MCAP: topic of the TwistWithCovarianceStamped."),
+    odom_topic: str = typer.Option("/lidarodom/odometry", help="MCAP: topic of the Odometry."),
+    sigma_speed_kmh: float = typer.Option(
+        None, help="MCAP: sigma of the speed [km/h] (default: the checkpoint's validation RMS)."
+    ),
+    sigma_yaw_degs: float = typer.Option(
+        None, help="MCAP: sigma of the yaw rate [deg/s] (default: the checkpoint's validation RMS)."
+    ),
 ) -> None:
     """Estimate speed and yaw rate for every scan of a recording with the bundled model (or --model).
 
     Example:
 
         lidarodom predict ../shared/data/real/kitti_odom_mini --out estimates.csv --plot estimates.png
+
+        lidarodom predict drive.bag --mcap estimates.mcap --mcap-with-input --frame-id base_link
     """
     from lidarodom.inference import Predictor
     from lidarodom.inference.recording import predict_recording
@@ -32,10 +54,14 @@ def predict_command(
 
     if out.is_dir():
         raise fail(f"--out {out}: is a folder; give a CSV file name")
+    mcap_opts = mcap_options(mcap, frame_id, odom_frame, twist_topic, odom_topic)
+    if mcap_with_input:
+        _check_bag_input(mcap, recording, format)
     try:
         predictor = Predictor.load(model, mirror=mirror)
     except (CheckpointError, FileNotFoundError, ValueError, ImportError) as exc:
         raise fail(f"--model {model}: {exc}") from None
+    sigma = model_sigma(predictor, sigma_speed_kmh, sigma_yaw_degs) if mcap else None
     columns = (TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
     try:
         with Progress(*columns, console=console) as progress:
@@ -48,6 +74,7 @@ def predict_command(
                 recording,
                 predictor,
                 fmt=format,
+                source_options={"scan_topic": scan_topic, "gt_topic": gt_topic},
                 check_rows=row_check,
                 on_sequence=on_sequence,
                 on_frame=lambda: progress.advance(task),
@@ -57,6 +84,21 @@ def predict_command(
     if not run.rows:
         raise fail(f"{recording}: no estimate ({run.frames} frames read, {len(run.skipped)} unreadable)")
     run.write_csv(out)
+    if mcap is not None:
+        try:
+            writer = run.write_mcap(mcap, sigma=sigma, input_bag=recording if mcap_with_input else None, **mcap_opts)
+        except (ValueError, OSError, ImportError) as exc:
+            raise fail(f"--mcap {mcap}: {exc}; nothing written") from None
+        copied = f" and {writer.copied:,} input messages" if mcap_with_input else ""
+        console.print(
+            f"{writer.written:,} twist + odometry messages{copied} -> [bold]{mcap}[/] (sigma: "
+            f"{', '.join(sorted(writer.sigma_sources)) or 'none'})"
+        )
+        if writer.flagged:
+            console.print(
+                f"[yellow]{len(writer.flagged)} estimate(s) not written to the MCAP[/] "
+                f"(no finite sigma), e.g. {escape(writer.flagged[0])}"
+            )
     if plot is not None:
         from lidarodom.evaluation.plots import plot_estimates
         from lidarodom.io_utils import save_figure
@@ -68,3 +110,17 @@ def predict_command(
     )
     if run.skipped:
         console.print(f"[yellow]{len(run.skipped)} unreadable frame(s) skipped[/], e.g. {run.skipped[0]}")
+
+
+def _check_bag_input(mcap: Path | None, recording: Path, fmt: str) -> None:
+    """--mcap-with-input needs --mcap and a ROS bag."""
+    from lidarodom.sources import SourceError, guess_format
+
+    if mcap is None:
+        raise fail("--mcap-with-input needs --mcap FILE")
+    try:
+        kind = guess_format(recording) if fmt == "auto" else fmt
+    except SourceError as exc:
+        raise fail(str(exc)) from None
+    if kind != "rosbag":
+        raise fail(f"--mcap-with-input: {recording} is a {kind} recording, not a ROS bag; drop the flag")
