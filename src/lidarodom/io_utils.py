@@ -8,7 +8,15 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-__all__ = ["AtomicFile", "atomic_path", "atomic_write_bytes", "atomic_write_text", "npy_reason", "save_figure"]
+__all__ = [
+    "AtomicFile",
+    "atomic_path",
+    "atomic_write_bytes",
+    "atomic_write_text",
+    "npy_reason",
+    "one_line",
+    "save_figure",
+]
 
 
 def _temp_beside(target: Path, suffix: str | None) -> Path:
@@ -109,3 +117,14 @@ def npy_reason(exc: Exception) -> str:
     if "mmap length" in text or "cannot reshape" in text or "EOF" in text:
         return "the file is cut off"
     return (text.splitlines() or [type(exc).__name__])[0][:160]
+
+
+def one_line(exc: Exception) -> str:
+    """A one-line summary of an exception (a pydantic error: field and reason, not the whole dump)."""
+    errors = getattr(exc, "errors", None)
+    if callable(errors):
+        try:
+            return "; ".join(f"{'.'.join(str(p) for p in e['loc']) or 'value'}: {e['msg']}" for e in errors()[:3])
+        except Exception:  # not a pydantic error after all
+            pass
+    return (str(exc).strip().splitlines() or [type(exc).__name__])[0][:200]

@@ -10,6 +10,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, Ti
 from rich.table import Table
 
 from lidarodom.cli.app import app, console, fail
+from lidarodom.io_utils import one_line
 
 
 class TrainProgress:
@@ -139,7 +140,7 @@ def train_command(
         }
         cfg = load_config(config).with_overrides(**{**shortcuts, **parse_overrides(overrides)})
     except (OSError, ValueError) as exc:
-        raise fail(f"config: {_short(exc)}") from None
+        raise fail(f"config: {one_line(exc)}") from None
     is_main = int(os.environ.get("RANK", "0")) == 0
     try:
         if is_main:
@@ -152,14 +153,3 @@ def train_command(
     if is_main:
         console.print(_summary(result))
         console.print(f"checkpoints: {out / 'best.pt'}, {out / 'last.pt'}; log: {out / 'metrics.jsonl'}")
-
-
-def _short(exc: Exception) -> str:
-    """A pydantic error as 'field: reason' lines, not its dump; others as they are."""
-    errors = getattr(exc, "errors", None)
-    if callable(errors):
-        try:
-            return "; ".join(f"{'.'.join(str(p) for p in e['loc']) or 'value'}: {e['msg']}" for e in errors()[:3])
-        except Exception:
-            pass
-    return str(exc)

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from lidarodom.image import ImageSpec
-from lidarodom.io_utils import atomic_write_text, npy_reason
+from lidarodom.io_utils import atomic_write_text, npy_reason, one_line
 
 __all__ = [
     "STORE_FORMAT",
@@ -299,7 +299,7 @@ def _read_index(index: Path, tree: dict, root: Path) -> tuple[ImageSpec, str, li
     try:
         spec = ImageSpec(**tree["spec"])
     except (ValidationError, TypeError) as exc:
-        raise StoreError(f"{index}: 'spec' is not an image spec ({_short(exc)}){fix}") from None
+        raise StoreError(f"{index}: 'spec' is not an image spec ({one_line(exc)}){fix}") from None
     if tree["image_dtype"] not in IMAGE_DTYPES:
         raise StoreError(f"{index}: 'image_dtype' {tree['image_dtype']!r} is not one of {', '.join(IMAGE_DTYPES)}")
     sequences = []
@@ -311,17 +311,6 @@ def _read_index(index: Path, tree: dict, root: Path) -> tuple[ImageSpec, str, li
             raise StoreError(f"{index}: sequences[{k}] ({e['name']}): n_frames {e['n_frames']!r} is not a count")
         sequences.append(StoredSequence(root, e))
     return spec, tree["image_dtype"], sequences
-
-
-def _short(exc: Exception) -> str:
-    """A one-line summary of an exception (a pydantic error: field and reason, not the whole dump)."""
-    errors = getattr(exc, "errors", None)
-    if callable(errors):
-        try:
-            return "; ".join(f"{'.'.join(str(p) for p in e['loc']) or 'value'}: {e['msg']}" for e in errors()[:3])
-        except Exception:
-            pass
-    return (str(exc).strip().splitlines() or [type(exc).__name__])[0][:200]
 
 
 def _counts(values: np.ndarray) -> dict[str, int]:

@@ -12,10 +12,18 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-__all__ = ["BUNDLED_DIR", "DEFAULT_MODEL", "bundled_model_path", "resolve_model_path"]
+__all__ = [
+    "BUNDLED_DIR",
+    "DEFAULT_MODEL",
+    "MAX_BUNDLED_BYTES",
+    "bundled_model_path",
+    "package_checkpoint",
+    "resolve_model_path",
+]
 
 BUNDLED_DIR = Path(__file__).resolve().parent / "bundled"
 DEFAULT_MODEL = "default"
+MAX_BUNDLED_BYTES = 10 * 1024 * 1024  # the wheel carries it: 10 MB at most
 
 
 def bundled_model_path(name: str = DEFAULT_MODEL) -> Path:
@@ -33,3 +41,22 @@ def bundled_model_path(name: str = DEFAULT_MODEL) -> Path:
 def resolve_model_path(path: str | os.PathLike) -> Path:
     """``default`` -> the bundled checkpoint; any other value is a path, returned as given."""
     return bundled_model_path() if str(path) == DEFAULT_MODEL else Path(path)
+
+
+def package_checkpoint(source: str | os.PathLike, dest: str | os.PathLike) -> Path:
+    """A slim copy of a training checkpoint for shipping: weights, spec, normalisation, provenance.
+
+    The optimiser, schedule and random states (needed only to resume a run) are dropped.
+    """
+    from lidarodom.models.checkpoint import load_checkpoint, save_checkpoint
+
+    ckpt = load_checkpoint(source)
+    slim = type(ckpt)(
+        **{**ckpt.__dict__, "optimizer_state": None, "schedule_state": None, "rng_state": None},
+    )
+    path = save_checkpoint(slim, dest)
+    size = path.stat().st_size
+    if size > MAX_BUNDLED_BYTES:
+        path.unlink()
+        raise ValueError(f"{source}: {size} bytes slim, over the {MAX_BUNDLED_BYTES}-byte bundle limit")
+    return path
