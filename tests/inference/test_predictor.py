@@ -221,3 +221,93 @@ def test_speed_is_never_negative(model, scans):
     assert np.all(unclamped[:, 0] > 0)
     mirrored = Predictor(model, spec=PAPER_SPEC, target_mean=[-50.0, 0.01], target_std=STD, mirror=True)
     assert np.all(mirrored.predict_batch(pairs)[:, 0] == 0.0)  # clamped after the mirror average
+
+
+def _small_checkpoint(path, seed: int):
+    from lidarodom.models.checkpoint import Checkpoint, save_checkpoint
+
+    torch.manual_seed(seed)
+    kwargs = {"width": 8, "fc": 16, "input_shape": [2, *PAPER_SPEC.shape]}
+    net = create_model("odonet", **kwargs).eval()
+    ckpt = Checkpoint(
+        model_name="odonet",
+        model_kwargs=kwargs,
+        spec=PAPER_SPEC.model_dump(mode="json"),
+        target_mean=MEAN,
+        target_std=STD,
+        model_state=net.state_dict(),
+    )
+    return save_checkpoint(ckpt, path)
+
+
+def _estimates(predictor, scans) -> np.ndarray:
+    return np.array([[e.speed, e.yaw_rate] for e in predictor.predict_scans(scans, [0.1 * k for k in range(5)]) if e])
+
+
+def test_the_exported_graph_is_cached_beside_the_checkpoint(scans, tmp_path, monkeypatch):
+    pytest.importorskip("onnxruntime", reason="needs the 'onnx' extra")
+    import lidarodom
+    import lidarodom.inference.backends as backends
+
+    path = _small_checkpoint(tmp_path / "best.pt", seed=0)
+    first = Predictor.load(path, backend="onnx-int8", cache=True)
+    cached = first.cached_graph
+    assert not first.cache_hit and first.backend == "onnx-int8"
+    assert cached.parent == tmp_path and cached.name.startswith("best.pt.onnx-int8-")
+    before = cached.stat()
+    with monkeypatch.context() as m:  # a second start: the graph comes from the cache, nothing is exported
+        m.setattr(backends, "export_graph", lambda *a, **k: pytest.fail("exported again"))
+        second = Predictor.load(path, backend="onnx-int8", cache=True)
+    assert second.cache_hit and second.cached_graph == cached and second.backend == "onnx-int8"
+    after = cached.stat()
+    assert (after.st_ino, after.st_mtime_ns, after.st_size) == (before.st_ino, before.st_mtime_ns, before.st_size)
+    np.testing.assert_array_equal(_estimates(second, scans), _estimates(first, scans))
+    uncached = Predictor.from_checkpoint(path, backend="onnx-int8")  # the graph exported in memory, as before
+    np.testing.assert_allclose(_estimates(uncached, scans), _estimates(first, scans), rtol=1e-6, atol=1e-9)
+    assert uncached.cached_graph is None
+
+    # a changed checkpoint: another key, exported anew, and the stale graph is removed
+    _small_checkpoint(path, seed=1)
+    third = Predictor.load(path, backend="onnx-int8", cache=True)
+    assert not third.cache_hit and third.cached_graph != cached and not cached.exists()
+    # so do other export settings: the fp32 backend, another lidarodom version
+    fp32 = Predictor.load(path, backend="onnx", cache=True)
+    assert fp32.backend == "onnx" and not fp32.cache_hit and fp32.cached_graph.name.startswith("best.pt.onnx-")
+    monkeypatch.setattr(lidarodom, "__version__", "99.0")
+    upgraded = Predictor.load(path, backend="onnx-int8", cache=True)
+    assert not upgraded.cache_hit and upgraded.cached_graph != third.cached_graph
+    assert sorted(p.name for p in tmp_path.glob("best.pt.*.onnx")) == sorted(
+        [fp32.cached_graph.name, upgraded.cached_graph.name]
+    )
+    assert not list(tmp_path.glob(".*")), "no temporary files left"
+
+
+def test_an_unwritable_cache_only_costs_the_export(scans, tmp_path, monkeypatch):
+    pytest.importorskip("onnxruntime", reason="needs the 'onnx' extra")
+    import lidarodom.io_utils
+
+    def refuse(*args, **kwargs):
+        raise PermissionError("read-only")
+
+    monkeypatch.setattr(lidarodom.io_utils, "atomic_write_bytes", refuse)
+    path = _small_checkpoint(tmp_path / "best.pt", seed=0)
+    predictor = Predictor.load(path, backend="onnx-int8", cache=True)
+    assert predictor.cached_graph is None and not predictor.cache_hit and len(_estimates(predictor, scans)) == 4
+    assert not list(tmp_path.glob("best.pt.*"))
+
+
+def test_a_cached_start_does_not_import_torch(tmp_path):
+    """What makes `lidarodom live best.pt` start in ~2 s: torch's import alone is ~2 s on 2 cores."""
+    pytest.importorskip("onnxruntime", reason="needs the 'onnx' extra")
+    import subprocess
+    import sys
+
+    path = _small_checkpoint(tmp_path / "best.pt", seed=0)
+    Predictor.load(path, backend="onnx-int8", cache=True)
+    code = (
+        "import sys; from lidarodom.inference.predictor import Predictor; from lidarodom.live import LivePipeline; "
+        f"p = Predictor.load({str(path)!r}, backend='onnx-int8', cache=True); LivePipeline(p); "
+        "print(p.cache_hit, 'torch' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["True", "False"]

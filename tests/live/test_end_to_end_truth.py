@@ -96,6 +96,7 @@ def test_live_estimates_of_a_replayed_drive_match_the_ground_truth(trained_drive
         expect_lines=N_FRAMES - 2,
     )
     assert summary["packets"]["dropped"] == summary["packets"]["lost"] == 0
+    assert len(list(checkpoint.parent.glob("last.pt.onnx-int8-*.onnx"))) == 1, "live cached the int8 graph"
     times, truth = _truth(seq)
     # live drops the first revolution (partial after the start) and pairs from the next: frames 2..N-1
     assert len(lines) == N_FRAMES - 2

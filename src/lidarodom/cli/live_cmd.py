@@ -61,6 +61,11 @@ def live_command(
     duration: float = typer.Option(0.0, help="Stop after this many seconds (0 = until Ctrl-C/SIGTERM)."),
     status_every: float = typer.Option(1.0, help="Seconds between status lines on stderr (0 = none)."),
     summary: Path = typer.Option(None, help="Write the final counters (what was dropped and why) as JSON."),
+    cache: bool = typer.Option(
+        True,
+        help="For a .pt checkpoint and an ONNX backend: keep the exported graph beside the checkpoint "
+        "(best.pt.onnx-int8-<hash>.onnx) and reuse it while the checkpoint is unchanged.",
+    ),
     realtime_priority: int = typer.Option(
         0,
         help="Run under SCHED_FIFO at this priority (1-99; 0 = normal): "
@@ -84,7 +89,7 @@ def live_command(
     try:
         if realtime_priority:  # before the receiver starts its thread: threads inherit the policy
             set_realtime_priority(realtime_priority)
-        predictor = Predictor.load(model, backend=backend)
+        predictor = Predictor.load(model, backend=backend, cache=cache)
         pipeline = LivePipeline(predictor, sensor=sensor, cut_angle_deg=cut_angle)
         receiver = UdpReceiver(host, port)
     except (ImportError, ValueError, FileNotFoundError, OSError) as exc:
@@ -99,8 +104,11 @@ def live_command(
         sink.write(json.dumps(estimate_record(item)) + "\n")
         sink.flush()  # one line per scan, visible to a consumer at once
 
+    graph = ""
+    if predictor.cached_graph is not None:
+        graph = f", {'cached' if predictor.cache_hit else 'exported to'} {predictor.cached_graph.name}"
     err_console.print(
-        f"listening on {receiver.address[0]}:{receiver.port} ({sensor}, {predictor.backend})", highlight=False
+        f"listening on {receiver.address[0]}:{receiver.port} ({sensor}, {predictor.backend}{graph})", highlight=False
     )
     freeze_gc()  # everything loaded now lives for the whole run: a full collection here took 284 ms
     try:

@@ -1,45 +1,38 @@
 """Export a trained network: ONNX graph, int8 quantisation, runtime sessions, calibration inputs.
 
-- :mod:`.onnx_graph`: the ONNX graph and its lidarodom metadata (spec, target normalisation);
+- :mod:`.onnx_graph`: the ONNX graph (needs torch);
+- :mod:`.metadata`: its lidarodom metadata (spec, target normalisation), readable without torch;
 - :mod:`.passes`: graph rewrites that keep the numbers;
 - :mod:`.quantise`: static int8 QDQ quantisation;
 - :mod:`.calibration`: the pairs that calibrate it;
 - :mod:`.session`: ONNX Runtime sessions and output comparison.
 
-Needs the ``onnx`` extra (``pip install 'lidarodom[onnx]'``); importing this package does not.
+Needs the ``onnx`` extra (``pip install 'lidarodom[onnx]'``); importing this package does not, and
+its names are imported on first use (running a graph never imports torch).
 """
 
-from lidarodom.export.calibration import store_calibration_pairs, synthetic_pairs, synthetic_scan
-from lidarodom.export.onnx_graph import (
-    ONNX_INPUT,
-    ONNX_OUTPUT,
-    ExportableLRN,
-    OnnxModelInfo,
-    export_onnx,
-    export_ready,
-    read_onnx_info,
-    require_onnx,
-)
-from lidarodom.export.quantise import DEFAULT_FP32_GROUPS, FP32_GROUPS, fp32_node_names, quantize_int8
-from lidarodom.export.session import compare_outputs, onnx_session, run_onnx
+from lidarodom._lazy import lazy_exports
 
-__all__ = [
-    "DEFAULT_FP32_GROUPS",
-    "FP32_GROUPS",
-    "ONNX_INPUT",
-    "ONNX_OUTPUT",
-    "ExportableLRN",
-    "OnnxModelInfo",
-    "compare_outputs",
-    "export_onnx",
-    "export_ready",
-    "fp32_node_names",
-    "onnx_session",
-    "quantize_int8",
-    "read_onnx_info",
-    "require_onnx",
-    "run_onnx",
-    "store_calibration_pairs",
-    "synthetic_pairs",
-    "synthetic_scan",
-]
+_EXPORTS = {
+    "store_calibration_pairs": "lidarodom.export.calibration",
+    "synthetic_pairs": "lidarodom.export.calibration",
+    "synthetic_scan": "lidarodom.export.calibration",
+    "ONNX_INPUT": "lidarodom.export.metadata",
+    "ONNX_OUTPUT": "lidarodom.export.metadata",
+    "OnnxModelInfo": "lidarodom.export.metadata",
+    "read_onnx_info": "lidarodom.export.metadata",
+    "require_onnx": "lidarodom.export.metadata",
+    "session_info": "lidarodom.export.metadata",
+    "ExportableLRN": "lidarodom.export.onnx_graph",
+    "export_onnx": "lidarodom.export.onnx_graph",
+    "export_ready": "lidarodom.export.onnx_graph",
+    "DEFAULT_FP32_GROUPS": "lidarodom.export.quantise",
+    "FP32_GROUPS": "lidarodom.export.quantise",
+    "fp32_node_names": "lidarodom.export.quantise",
+    "quantize_int8": "lidarodom.export.quantise",
+    "compare_outputs": "lidarodom.export.session",
+    "onnx_session": "lidarodom.export.session",
+    "run_onnx": "lidarodom.export.session",
+}
+__all__ = sorted(_EXPORTS)
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

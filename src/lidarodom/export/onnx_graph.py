@@ -21,17 +21,23 @@ import io
 import json
 import os
 import warnings
-from pathlib import Path
 from typing import Any
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
+from lidarodom.export.metadata import (
+    META_KEY,
+    ONNX_INPUT,
+    ONNX_OUTPUT,
+    OnnxModelInfo,
+    read_onnx_info,
+    require_onnx,
+)
 from lidarodom.export.passes import fold_even_pads
 from lidarodom.image import ImageSpec
 from lidarodom.io_utils import atomic_write_bytes
-from lidarodom.optional import require
 
 __all__ = [
     "ONNX_INPUT",
@@ -45,16 +51,7 @@ __all__ = [
     "set_info",
 ]
 
-ONNX_INPUT = "pair"  # (B, 2, H, W) float32, channel 0 = t
-ONNX_OUTPUT = "motion"  # (B, 2) standardised (speed, yaw rate)
 OPSET = 17
-_META_KEY = "lidarodom"
-
-
-def require_onnx() -> None:
-    """Raise an ImportError with the install hint when onnx / onnxruntime are missing."""
-    require("onnx", extra="onnx")
-    require("onnxruntime", extra="onnx")
 
 
 class ExportableLRN(nn.Module):
@@ -110,14 +107,6 @@ def export_ready(model: nn.Module) -> nn.Module:
     return model
 
 
-class OnnxModelInfo(dict):
-    """The metadata an exported graph carries: spec, target_mean, target_std, model, precision."""
-
-    @property
-    def spec(self) -> ImageSpec:
-        return ImageSpec(**self["spec"])
-
-
 def export_onnx(
     model: nn.Module,
     path: str | os.PathLike | None,
@@ -171,21 +160,4 @@ def export_onnx(
 def set_info(proto: Any, info: dict) -> None:
     del proto.metadata_props[:]
     entry = proto.metadata_props.add()
-    entry.key, entry.value = _META_KEY, json.dumps(info)
-
-
-def read_onnx_info(model: str | os.PathLike | bytes) -> OnnxModelInfo:
-    """The lidarodom metadata of an exported graph (file path or bytes)."""
-    require_onnx()
-    import onnx
-
-    if not isinstance(model, bytes) and not Path(model).is_file():
-        raise FileNotFoundError(f"{model}: no such ONNX file")
-    try:
-        proto = onnx.load_from_string(model) if isinstance(model, bytes) else onnx.load(str(model))
-    except Exception as exc:
-        raise ValueError(f"{'graph' if isinstance(model, bytes) else model}: not an ONNX graph ({exc})") from None
-    for entry in proto.metadata_props:
-        if entry.key == _META_KEY:
-            return OnnxModelInfo(json.loads(entry.value))
-    raise ValueError("this ONNX graph was not exported by lidarodom (no spec / normalisation metadata)")
+    entry.key, entry.value = META_KEY, json.dumps(info)

@@ -3,17 +3,19 @@
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import numpy as np
 
-from lidarodom.export.onnx_graph import ONNX_INPUT, ONNX_OUTPUT, require_onnx
+from lidarodom.export.metadata import ONNX_INPUT, ONNX_OUTPUT
+from lidarodom.optional import require
 
 __all__ = ["compare_outputs", "onnx_session", "run_onnx"]
 
 
 def onnx_session(model: str | os.PathLike | bytes, *, threads: int = 1):
     """An ONNX Runtime CPU session; ``threads`` intra-op threads (1 for predictable latency)."""
-    require_onnx()
+    require("onnxruntime", extra="onnx")  # running a graph needs ONNX Runtime alone, not onnx
     import onnxruntime as ort
 
     options = ort.SessionOptions()
@@ -22,8 +24,13 @@ def onnx_session(model: str | os.PathLike | bytes, *, threads: int = 1):
     options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
     options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     options.log_severity_level = 3  # warnings about unused initializers are noise here
+    if not isinstance(model, bytes) and not Path(model).is_file():
+        raise FileNotFoundError(f"{model}: no such ONNX file")
     source = model if isinstance(model, bytes) else str(model)
-    return ort.InferenceSession(source, options, providers=["CPUExecutionProvider"])
+    try:
+        return ort.InferenceSession(source, options, providers=["CPUExecutionProvider"])
+    except Exception as exc:  # ONNX Runtime's own error types: a file that is no (valid) ONNX graph
+        raise ValueError(f"{'graph' if isinstance(model, bytes) else model}: not an ONNX graph ({exc})") from None
 
 
 def run_onnx(session, pairs: np.ndarray) -> np.ndarray:

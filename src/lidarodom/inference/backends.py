@@ -9,14 +9,17 @@ device; the ONNX backends export it on the fly and run it in ONNX Runtime on CPU
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
-from torch import nn
 
 from lidarodom.image import ImageSpec
 
-__all__ = ["BACKENDS", "Runner", "make_runner", "model_device", "torch_runner"]
+if TYPE_CHECKING:  # torch is imported where a model runs: an exported graph needs none of it
+    import torch
+    from torch import nn
+
+__all__ = ["BACKENDS", "Runner", "export_graph", "make_runner", "model_device", "torch_runner"]
 
 BACKENDS = ("torch", "onnx", "onnx-int8")
 CALIBRATION_PAIRS = 32  # synthetic pairs for the int8 activation ranges when none are given
@@ -26,6 +29,8 @@ Runner = Callable[[np.ndarray], np.ndarray]  # (B, 2, H, W) float32 -> (B, 2) st
 
 def model_device(model: nn.Module | None) -> torch.device:
     """Where ``model``'s parameters live (CPU for a model without parameters or no model)."""
+    import torch
+
     if model is not None:
         for parameter in model.parameters():
             return parameter.device
@@ -50,15 +55,35 @@ def make_runner(
         return torch_runner(model, device, threads)
     if device.type != "cpu":
         raise ValueError(f"backend {backend!r} runs on the CPU (ONNX Runtime); device {device} needs backend 'torch'")
-    from lidarodom.export import export_onnx, onnx_session, quantize_int8, run_onnx, synthetic_pairs
+    from lidarodom.export import onnx_session, run_onnx
 
-    graph = export_onnx(model, None, spec=spec, target_mean=mean, target_std=std)
+    graph = export_graph(model, backend, spec, mean, std, calibration_pairs=calibration_pairs)
+    session = onnx_session(graph, threads=threads or 1)
+    return lambda x: run_onnx(session, x)
+
+
+def export_graph(
+    model: nn.Module,
+    backend: str,
+    spec: ImageSpec,
+    mean: np.ndarray,
+    std: np.ndarray,
+    *,
+    calibration_pairs: np.ndarray | None = None,
+    model_name: str = "",
+    model_kwargs: dict | None = None,
+) -> bytes:
+    """The ONNX graph of ``model`` for ``backend`` ``onnx`` (fp32) or ``onnx-int8`` (quantised), as bytes."""
+    from lidarodom.export import export_onnx, quantize_int8, synthetic_pairs
+
+    graph = export_onnx(
+        model, None, spec=spec, target_mean=mean, target_std=std, model_name=model_name, model_kwargs=model_kwargs
+    )
     if backend == "onnx-int8":
         if calibration_pairs is None:
             calibration_pairs = synthetic_pairs(spec, CALIBRATION_PAIRS)
         graph = quantize_int8(graph, calibration_pairs)
-    session = onnx_session(graph, threads=threads or 1)
-    return lambda x: run_onnx(session, x)
+    return graph
 
 
 def torch_runner(model: nn.Module, device: torch.device, threads: int | None) -> Runner:
@@ -67,6 +92,8 @@ def torch_runner(model: nn.Module, device: torch.device, threads: int | None) ->
     Putting it back matters for the trainer, which validates the very module it
     trains; a model built for inference is in eval mode and pays nothing.
     """
+    import torch
+
     if threads and torch.get_num_threads() != threads:
         torch.set_num_threads(threads)  # process-wide in torch: only when asked for
 

@@ -31,21 +31,23 @@ torch's process-wide thread count, and None (the default) leaves it alone.
 from __future__ import annotations
 
 import os
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
-from torch import nn
 
 from lidarodom.image import ImageSpec, make_image, mirror_image
 from lidarodom.inference.backends import BACKENDS, Runner, make_runner, model_device
 from lidarodom.labels import mirror_labels
 from lidarodom.units import to_kmh
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # torch is imported where a model runs: an exported graph (live's start) needs none of it
+    import torch
+    from torch import nn
+
     from lidarodom.data.dataset import PairDataset
     from lidarodom.models.checkpoint import Checkpoint
 
@@ -74,8 +76,13 @@ class Estimate:
         return float(np.degrees(self.yaw_rate))
 
 
+def _is_tensor(value) -> bool:
+    torch = sys.modules.get("torch")  # without torch imported, nothing is a tensor
+    return torch is not None and isinstance(value, torch.Tensor)
+
+
 def _vector2(values) -> np.ndarray:
-    if isinstance(values, torch.Tensor):
+    if _is_tensor(values):
         values = values.detach().cpu().numpy()
     return np.asarray(values, np.float64).reshape(2)
 
@@ -108,7 +115,12 @@ class Predictor:
         if backend not in BACKENDS:
             raise ValueError(f"unknown backend {backend!r}; known: {', '.join(BACKENDS)}")
         self.spec, self.backend, self.max_gap_s, self.mirror = spec, backend, float(max_gap_s), bool(mirror)
-        self.device = torch.device(device) if device is not None else model_device(model)
+        if device is not None or model is not None:
+            import torch
+
+            self.device = torch.device(device) if device is not None else model_device(model)
+        else:
+            self.device = "cpu"  # a ready runner (an ONNX graph): no torch needed
         self.mean, self.std = _vector2(target_mean), _vector2(target_std)
         if runner is None:
             if model is None:
@@ -124,6 +136,8 @@ class Predictor:
                 calibration_pairs=calibration_pairs,
             )
         self._run = runner
+        self.cached_graph: Path | None = None  # the graph file a cached start loaded (from_checkpoint(cache=True))
+        self.cache_hit = False
         self._previous: np.ndarray | None = None
         self._previous_stamp: float | None = None
         self.resets = 0  # starts over after a gap or a step back in time
@@ -141,8 +155,19 @@ class Predictor:
         calibration_pairs: np.ndarray | None = None,
         device: str | torch.device = "cpu",
         mirror: bool = False,
+        cache: bool = False,
     ) -> Predictor:
-        """A predictor for a training checkpoint (a loaded one, or a ``.pt`` loaded with ``weights_only=True``)."""
+        """A predictor for a training checkpoint (a loaded one, or a ``.pt`` loaded with ``weights_only=True``).
+
+        ``cache=True`` with an ONNX backend and a checkpoint file: the exported graph is
+        kept beside the checkpoint and reused while the checkpoint and the export settings
+        stay the same (:mod:`lidarodom.inference.graph_cache`); ``cached_graph`` then
+        names the file and ``cache_hit`` says whether this start found it.
+        """
+        on_cpu = str(device).split(":")[0] == "cpu"
+        cacheable = isinstance(path, (str, os.PathLike)) and calibration_pairs is None and on_cpu
+        if cache and backend in ("onnx", "onnx-int8") and cacheable:  # before torch is imported: ~2 s
+            return cls._from_cached_graph(Path(path), backend, threads=threads, max_gap_s=max_gap_s, mirror=mirror)
         from lidarodom.models.checkpoint import Checkpoint, build_model, load_checkpoint
 
         ckpt = path if isinstance(path, Checkpoint) else load_checkpoint(path)
@@ -160,6 +185,26 @@ class Predictor:
         )
 
     @classmethod
+    def _from_cached_graph(cls, path: Path, backend: str, **kwargs) -> Predictor:
+        from lidarodom.inference.graph_cache import cached_graph
+
+        def export() -> bytes:  # only on a cache miss: torch is imported here, not for a cached graph
+            from lidarodom.inference.backends import export_graph
+            from lidarodom.models.checkpoint import build_model, load_checkpoint
+
+            ckpt = load_checkpoint(path)
+            mean, std = _vector2(ckpt.target_mean), _vector2(ckpt.target_std)
+            model = build_model(ckpt)
+            return export_graph(
+                model, backend, ckpt.image_spec, mean, std, model_name=ckpt.model_name, model_kwargs=ckpt.model_kwargs
+            )
+
+        graph, hit = cached_graph(path, backend, export)
+        predictor = cls.from_onnx(graph, **kwargs)
+        predictor.cached_graph, predictor.cache_hit = (graph if isinstance(graph, Path) else None), hit
+        return predictor
+
+    @classmethod
     def from_onnx(
         cls,
         path: str | os.PathLike | bytes,
@@ -169,10 +214,10 @@ class Predictor:
         mirror: bool = False,
     ) -> Predictor:
         """A predictor for a graph written by ``lidarodom export`` (fp32 or int8; spec in its metadata)."""
-        from lidarodom.export import onnx_session, read_onnx_info, run_onnx
+        from lidarodom.export import onnx_session, run_onnx, session_info
 
-        info = read_onnx_info(path)
         session = onnx_session(path, threads=threads or 1)
+        info = session_info(session)
         backend = "onnx-int8" if info.get("precision") == "int8" else "onnx"
         return cls(
             spec=info.spec,
@@ -193,11 +238,14 @@ class Predictor:
         threads: int | None = None,
         max_gap_s: float = DEFAULT_MAX_GAP_S,
         mirror: bool = False,
+        cache: bool = False,
     ) -> Predictor:
         """``from_onnx`` for ``.onnx`` files (``backend`` is then the file's), else ``from_checkpoint``."""
         if Path(path).suffix.lower() == ".onnx":
             return cls.from_onnx(path, threads=threads, max_gap_s=max_gap_s, mirror=mirror)
-        return cls.from_checkpoint(path, backend=backend, threads=threads, max_gap_s=max_gap_s, mirror=mirror)
+        return cls.from_checkpoint(
+            path, backend=backend, threads=threads, max_gap_s=max_gap_s, mirror=mirror, cache=cache
+        )
 
     # -- streaming --------------------------------------------------------------------------
     def warm_up(self, runs: int = 3) -> None:
@@ -255,7 +303,7 @@ class Predictor:
     # -- offline ----------------------------------------------------------------------------
     def predict_batch(self, pairs: np.ndarray | torch.Tensor, *, batch_size: int = 256) -> np.ndarray:
         """Pairs (B, 2, H, W) or (2, H, W) -> (B, 2) float64: speed m/s, yaw rate rad/s."""
-        x = pairs.detach().cpu().numpy() if isinstance(pairs, torch.Tensor) else pairs
+        x = pairs.detach().cpu().numpy() if _is_tensor(pairs) else pairs
         x = np.asarray(x, np.float32)
         x = x[None] if x.ndim == 3 else x
         if x.ndim != 4 or tuple(x.shape[1:]) != (2, *self.spec.shape):

@@ -1,0 +1,88 @@
+"""The exported ONNX graph of a checkpoint, cached beside it: ``lidarodom live best.pt`` starts in seconds.
+
+Exporting and quantising a checkpoint takes 5-10 s on a 2-core CPU, on every start.
+:func:`cached_graph` writes the graph once, beside the checkpoint, as
+``best.pt.onnx-int8-<key>.onnx`` (or ``-onnx-`` for fp32), where ``<key>`` hashes
+the checkpoint's bytes together with everything that shapes the graph: the backend,
+the calibration (``CALIBRATION_PAIRS`` synthetic pairs), this format's version and the
+versions of lidarodom, torch and ONNX Runtime.  A changed checkpoint or an upgrade
+gives another key, so a stale graph is never used; older graphs of the same checkpoint
+file are removed when a new one is written.  The write is atomic
+(:func:`lidarodom.io_utils.atomic_write_bytes`), so a start that is killed midway
+leaves no half-written graph.  A folder that cannot be written to only costs the
+cache: the graph is then exported in memory, as before.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+from collections.abc import Callable
+from pathlib import Path
+
+from lidarodom.inference.backends import CALIBRATION_PAIRS
+
+__all__ = ["CACHE_FORMAT", "cache_key", "cached_graph", "cached_graph_path"]
+
+log = logging.getLogger(__name__)
+CACHE_FORMAT = 1  # bump when the export or the quantisation changes what the graph holds
+_ONNX_BACKENDS = ("onnx", "onnx-int8")
+
+
+def _settings(backend: str) -> dict:
+    from importlib.metadata import version
+
+    from lidarodom import __version__
+
+    return {
+        "format": CACHE_FORMAT,
+        "backend": backend,
+        "calibration": f"synthetic:{CALIBRATION_PAIRS}" if backend == "onnx-int8" else None,
+        "lidarodom": __version__,
+        "torch": version("torch"),  # from the package metadata: a cached start never imports torch
+        "onnxruntime": version("onnxruntime"),
+    }
+
+
+def cache_key(checkpoint: str | os.PathLike, backend: str) -> str:
+    """Hex digest of the checkpoint's bytes and the export settings (16 characters)."""
+    digest = hashlib.sha256(json.dumps(_settings(backend), sort_keys=True).encode())
+    with open(checkpoint, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()[:16]
+
+
+def cached_graph_path(checkpoint: str | os.PathLike, backend: str, key: str | None = None) -> Path:
+    """Where the graph of ``checkpoint`` for ``backend`` is cached (it may not exist yet)."""
+    if backend not in _ONNX_BACKENDS:
+        raise ValueError(f"only the ONNX backends {_ONNX_BACKENDS} have a cached graph, not {backend!r}")
+    checkpoint = Path(checkpoint)
+    key = key or cache_key(checkpoint, backend)
+    return checkpoint.with_name(f"{checkpoint.name}.{backend}-{key}.onnx")
+
+
+def cached_graph(checkpoint: str | os.PathLike, backend: str, export: Callable[[], bytes]) -> tuple[Path | bytes, bool]:
+    """(the graph, True) from the cache, or (``export()``'s graph, False) after writing it to the cache.
+
+    The graph comes back as the cache file's path, or as bytes when the folder is
+    not writable.
+    """
+    from lidarodom.io_utils import atomic_write_bytes
+
+    path = cached_graph_path(checkpoint, backend)
+    if path.is_file():
+        log.info("using the cached graph %s", path)
+        return path, True
+    graph = export()
+    try:
+        atomic_write_bytes(path, graph)
+    except OSError as exc:
+        log.warning("cannot cache the exported graph beside %s (%s); exporting on every start", checkpoint, exc)
+        return graph, False
+    for stale in path.parent.glob(f"{Path(checkpoint).name}.{backend}-*.onnx"):
+        if stale != path:
+            stale.unlink(missing_ok=True)
+    return path, False
