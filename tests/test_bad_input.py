@@ -279,6 +279,29 @@ def image_out_dir(tmp, _):
     return ["image", str(scan), "--out", str(tmp / "d")]
 
 
+def _mine(tmp: Path) -> Path:
+    (tmp / "f").write_text("mine")
+    return tmp / "f"
+
+
+def image_over_a_file(tmp, _):
+    scan = tmp / "s.bin"
+    write_kitti_bin(scan, np.tile(np.float32([[10, 0, 0, 1], [0, 10, 0, 1]]), (50, 1)))
+    return ["image", str(scan), "--out", str(_mine(tmp))]
+
+
+def export_over_a_file(tmp, _):
+    return ["export", str(_checkpoint(tmp / "m.pt")), "--onnx", str(_mine(tmp))]
+
+
+def predict_over_a_file(tmp, _):
+    return ["predict", str(_kitti(tmp)), "--model", str(_checkpoint(tmp / "m.pt")), "--out", str(_mine(tmp))]
+
+
+def live_over_a_file(tmp, _):
+    return ["live", str(_checkpoint(tmp / "m.pt")), "--port", "0", "--out", str(_mine(tmp))]
+
+
 def store_json(content: str):
     def setup(tmp, _):
         (tmp / "st").mkdir()
@@ -410,6 +433,10 @@ CASES = {
     "16b evaluate --out a file": Case(evaluate_out_file, 1, ("--out", "is a file"), check=file_kept),
     "17 export --onnx a folder": Case(export_onnx_dir, 1, ("--onnx", "is a folder"), check=dir_left_empty),
     "18 image --out a folder": Case(image_out_dir, 1, ("--out", "is a folder")),
+    "18b image --out over a user's file": Case(image_over_a_file, 1, ("--out", "exists", "--force"), check=file_kept),
+    "18c export --onnx over a user's file": Case(export_over_a_file, 1, ("--onnx", "exists"), check=file_kept),
+    "18d predict --out over a user's file": Case(predict_over_a_file, 1, ("--out", "exists"), check=file_kept),
+    "18e live --out over a user's file": Case(live_over_a_file, 1, ("--out", "exists"), check=file_kept),
     "19a store.json without spec": Case(store_json('{"format": "lidarodom-store", "version": 1}'), 1, ("no 'spec'",)),
     "19b store.json is a list": Case(store_json("[]"), 1, ("store.json", "JSON list")),
     "20a manifest sequences not a list": Case(bad_manifest('{"sequences": 5}'), 1, ("manifest.json", "'sequences'")),

@@ -35,6 +35,20 @@ def _root(
     """Vehicle speed and yaw rate from 3D LiDAR with a convolutional network."""
 
 
+def check_new_file(path, flag: str, *, force: bool) -> None:
+    """Refuse to write onto a folder, or over an existing file unless ``--force`` (a file lidarodom did not write
+    must never be lost to a repeated command)."""
+    if path is None:
+        return
+    if path.is_dir():
+        raise fail(f"{flag} {path}: is a folder; give a file name")
+    if path.exists() and not force:
+        raise fail(f"{flag} {path}: exists; pass --force to overwrite it, or choose another name")
+
+
+FORCE_HELP = "Overwrite output files that exist."
+
+
 def fail(message: str, code: int = 1) -> typer.Exit:
     """Print a clear error on stderr and return the Exit to raise (non-zero)."""
     # Escape: messages quote paths and install hints such as "lidarodom[onnx]".

@@ -7,7 +7,7 @@ from pathlib import Path
 import typer
 from rich.markup import escape
 
-from lidarodom.cli.app import app, console, fail
+from lidarodom.cli.app import FORCE_HELP, app, check_new_file, console, fail
 from lidarodom.units import to_kmh
 
 
@@ -20,6 +20,7 @@ def export_command(
         None, help="A dataset store whose pairs calibrate int8 (default: synthetic street scans)."
     ),
     n_calibration: int = typer.Option(64, help="Pairs used to calibrate int8."),
+    force: bool = typer.Option(False, "--force", help=FORCE_HELP),
 ) -> None:
     """Export a checkpoint to ONNX; check that ONNX Runtime reproduces PyTorch (within 1e-4 relative).
 
@@ -35,6 +36,7 @@ def export_command(
     for flag, path in (("--onnx", onnx), ("--int8", int8)):
         if path is not None and path.is_dir():
             raise fail(f"{flag} {path}: is a folder; give a file name, e.g. {flag} {path / 'model.onnx'}")
+        check_new_file(path, flag, force=force)
     try:
         from lidarodom.export import (
             compare_outputs,

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import typer
 
-from lidarodom.cli.app import app, console, fail
+from lidarodom.cli.app import FORCE_HELP, app, check_new_file, console, fail
 
 
 @app.command("image")
@@ -17,6 +17,7 @@ def image_command(
     spec: str = typer.Option("paper", help="Image spec: paper, vlp16_rows, full360, half_degree."),
     previous: Path = typer.Option(None, help="The scan at t-1, drawn below (the network's second channel)."),
     npy: Path = typer.Option(None, help="Also save the image array (float32) as .npy."),
+    force: bool = typer.Option(False, "--force", help=FORCE_HELP),
 ) -> None:
     """Render a scan's data image like the paper's Figure 4 (both sectors, rows, columns, colour bar).
 
@@ -24,6 +25,8 @@ def image_command(
 
         lidarodom image ../shared/data/real/kitti_odom_mini/dataset/sequences/05/velodyne/000001.bin --out image.png
     """
+    check_new_file(out, "--out", force=force)
+    check_new_file(npy, "--npy", force=force)
     from lidarodom.image import get_spec, make_image
     from lidarodom.image.plot import plot_data_image
     from lidarodom.io_utils import atomic_path, save_figure

@@ -13,7 +13,7 @@ from pathlib import Path
 import typer
 from rich.markup import escape
 
-from lidarodom.cli.app import app, err_console, fail
+from lidarodom.cli.app import FORCE_HELP, app, check_new_file, err_console, fail
 from lidarodom.cli.ros_options import mcap_options, model_sigma
 
 
@@ -146,6 +146,7 @@ def live_command(
     view: bool = typer.Option(False, "--view", help="Serve a Foxglove WebSocket: points, data image, estimates."),
     view_host: str = typer.Option("127.0.0.1", help="--view: address to serve on (0.0.0.0: every interface)."),
     view_port: int = typer.Option(8765, min=0, max=65535, help="--view: WebSocket port (Foxglove's default 8765)."),
+    force: bool = typer.Option(False, "--force", help=FORCE_HELP),
 ) -> None:
     """Receive Velodyne packets, assemble revolutions, and print one estimate per scan as a JSON line.
 
@@ -163,6 +164,8 @@ def live_command(
     from lidarodom.live import LivePipeline, UdpReceiver, estimate_record, run_live
     from lidarodom.live.realtime import freeze_gc, set_realtime_priority
 
+    for flag, path in (("--out", out), ("--summary", summary), ("--mcap", mcap)):
+        check_new_file(path, flag, force=force)
     mcap_opts = mcap_options(mcap, frame_id, odom_frame, twist_topic, odom_topic)
     try:
         if realtime_priority:  # before the receiver starts its thread: threads inherit the policy

@@ -8,7 +8,7 @@ import typer
 from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from lidarodom.cli.app import app, console, fail
+from lidarodom.cli.app import FORCE_HELP, app, check_new_file, console, fail
 from lidarodom.cli.ros_options import mcap_options, model_sigma
 
 
@@ -39,6 +39,7 @@ def predict_command(
     sigma_yaw_degs: float = typer.Option(
         None, help="MCAP: sigma of the yaw rate [deg/s] (default: the checkpoint's validation RMS)."
     ),
+    force: bool = typer.Option(False, "--force", help=FORCE_HELP),
 ) -> None:
     """Estimate speed and yaw rate for every scan of a recording with the bundled model (or --model).
 
@@ -52,8 +53,8 @@ def predict_command(
     from lidarodom.inference.recording import predict_recording
     from lidarodom.models.checkpoint import CheckpointError
 
-    if out.is_dir():
-        raise fail(f"--out {out}: is a folder; give a CSV file name")
+    for flag, path in (("--out", out), ("--plot", plot), ("--mcap", mcap)):
+        check_new_file(path, flag, force=force)
     mcap_opts = mcap_options(mcap, frame_id, odom_frame, twist_topic, odom_topic)
     if mcap_with_input:
         _check_bag_input(mcap, recording, format)
