@@ -110,6 +110,11 @@ def _evaluate(ckpt: Path, data: Path, out: Path, baselines: list[str], roles: li
     """{method: summary} for the network and each baseline that could run."""
     from lidarodom.evaluate import evaluate
 
+    done = out / "metrics.json"
+    if done.is_file() and done.stat().st_mtime > ckpt.stat().st_mtime:  # an evaluation of this very checkpoint
+        metrics = json.loads(done.read_text())
+        if set(baselines) <= set(metrics["models"]):
+            return {name: _summary(metrics, name) for name in ["network", *baselines]}
     try:
         result = evaluate(ckpt, data, out, baselines=baselines, roles=roles, mirror=True)
     except ValueError as exc:  # KISS-ICP without raw scans (a store made by `simulate --store`)
