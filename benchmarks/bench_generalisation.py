@@ -200,10 +200,44 @@ def main() -> None:
                     baselines["kitti"] = kitti
             results[name] = entry
             print(f"{name}: done ({n_samples} samples, {rate:.0f} samples/s)", file=sys.stderr, flush=True)
+        _throughput(results, out)
         if not args.no_latency:
             _latency(results, out, store_dir)
         _print(results, baselines, samples, args, have_kitti)
         (out / "results.json").write_text(json.dumps({"models": results, "baselines": baselines}, indent=1))
+
+
+def _throughput(results: dict, out: Path, rounds: int = 4) -> None:
+    """Training samples/s of each model on the same batch, models interleaved step by step (fp32, one thread).
+
+    The runs themselves train one after the other, each under whatever load the machine had
+    then; interleaving the steps puts every model under the same load.
+    """
+    import time
+
+    import torch
+
+    from lidarodom.models import create_model
+    from lidarodom.models.checkpoint import load_checkpoint
+
+    models = {}
+    for name in results:
+        ckpt = load_checkpoint(out / "runs" / name / "best.pt")
+        model = create_model(ckpt.model_name, **ckpt.model_kwargs).train()
+        models[name] = (model, torch.optim.AdamW(model.parameters(), lr=1e-4))
+        shape = ckpt.model_kwargs["input_shape"]
+    x, rates = torch.rand(128, *shape), {name: [] for name in models}
+    for r in range(rounds + 1):
+        for name, (model, opt) in models.items():
+            start = time.perf_counter()
+            loss = model(x).pow(2).mean()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            if r:  # round 0 warms up
+                rates[name].append(len(x) / (time.perf_counter() - start))
+    for name, values in rates.items():
+        results[name]["interleaved_samples_per_s"] = max(values)
 
 
 def _latency(results: dict, out: Path, store_dir: Path) -> None:
@@ -241,17 +275,21 @@ def _latency(results: dict, out: Path, store_dir: Path) -> None:
 
 
 def _print(results: dict, baselines: dict, samples: int, args, have_kitti: bool) -> None:
-    ref = results.get("odonet", next(iter(results.values())))["samples_per_s"]
     ref_name = "odonet" if "odonet" in results else next(iter(results))
+    ref, ref_step = results[ref_name]["samples_per_s"], results[ref_name]["interleaved_samples_per_s"]
     print(f"Each model: ~{samples:,} training samples (whole epochs), seed {args.seed}, fp32; RMS speed km/h / ")
     print("yaw rate deg/s, test-time mirror averaging. Test drive = the demo's held-out drive (A, then unseen B).\n")
-    print("| method | samples | samples/s (vs " + ref_name + ") | test drive | area A | area B (unseen) | KITTI mini |")
-    print("|---|---:|---:|---|---|---|---|")
+    print("samples/s: over the whole run (each run under the load of its own time), and the best of 4 training steps")
+    print("with every model's steps interleaved (the same load for all: the fairer ratio).\n")
+    head = f"| method | samples | samples/s run (vs {ref_name}) | interleaved (vs {ref_name}) | test drive | area A "
+    print(head + "| area B (unseen) | KITTI mini |")
+    print("|---|---:|---:|---:|---|---|---|---|")
     for name, r in results.items():
         area = r["sim"]["per_area"]
         kitti = _fmt(r["kitti"]["overall"]) if "kitti" in r else "–"
         print(
             f"| `{name}` | {r['samples']:,} | {r['samples_per_s']:.0f} ({r['samples_per_s'] / ref:.2f}×) | "
+            f"{r['interleaved_samples_per_s']:.0f} ({r['interleaved_samples_per_s'] / ref_step:.2f}×) | "
             f"{_fmt(r['sim']['overall'])} | {_fmt(area.get('A'))} | {_fmt(area.get('B'))} | {kitti} |"
         )
     for key, label in BASELINES.items():
@@ -261,7 +299,7 @@ def _print(results: dict, baselines: dict, samples: int, args, have_kitti: bool)
             continue
         area = sim["per_area"] if sim else {}
         print(
-            f"| {label} | – | – | {_fmt(sim['overall']) if sim else '–'} | {_fmt(area.get('A'))} | "
+            f"| {label} | – | – | – | {_fmt(sim['overall']) if sim else '–'} | {_fmt(area.get('A'))} | "
             f"{_fmt(area.get('B'))} | {_fmt(kitti['overall']) if kitti else '–'} |"
         )
     if any("int8_p50_ms" in r for r in results.values()):
