@@ -1,7 +1,7 @@
 """Benchmark: does the learned estimator carry over to data it never saw? Models at the same number of samples.
 
     python benchmarks/bench_generalisation.py                    # odonet vs corrnet, 20,000 samples each
-    python benchmarks/bench_generalisation.py --quick            # smoke run: 1,500 samples, no KISS-ICP on the drive
+    python benchmarks/bench_generalisation.py --quick            # smoke run: one epoch each, no KISS-ICP on the drive
     python benchmarks/bench_generalisation.py --store STORE --models odonet,corrnet,corrnet-flow --samples 40000
 
 Every model trains on the ``demo`` store's training drive (area A) for the same number
@@ -138,14 +138,14 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1, help="torch threads for training")
     ap.add_argument("--no-kiss", action="store_true", help="skip KISS-ICP (it re-reads every test scan)")
     ap.add_argument("--no-latency", action="store_true", help="skip the int8 latency and accuracy per model")
-    ap.add_argument("--quick", action="store_true", help="smoke run: 1,500 samples, no KISS-ICP on the drive")
+    ap.add_argument("--quick", action="store_true", help="smoke run: one epoch per model, no KISS-ICP on the drive")
     ap.add_argument("--out", type=Path, help="keep the runs and results.json here (default: a temporary folder)")
     args = ap.parse_args()
     models = [m.strip() for m in args.models.split(",") if m.strip()]
     unknown = set(models) - set(VARIANTS)
     if unknown:
         ap.error(f"unknown models {sorted(unknown)}; known: {', '.join(VARIANTS)}")
-    samples = 1_500 if args.quick else args.samples
+    samples = 1 if args.quick else args.samples  # rounded up to one whole epoch
 
     import torch
 
@@ -277,8 +277,9 @@ def _latency(results: dict, out: Path, store_dir: Path) -> None:
 def _print(results: dict, baselines: dict, samples: int, args, have_kitti: bool) -> None:
     ref_name = "odonet" if "odonet" in results else next(iter(results))
     ref, ref_step = results[ref_name]["samples_per_s"], results[ref_name]["interleaved_samples_per_s"]
-    print(f"Each model: ~{samples:,} training samples (whole epochs), seed {args.seed}, fp32; RMS speed km/h / ")
-    print("yaw rate deg/s, test-time mirror averaging. Test drive = the demo's held-out drive (A, then unseen B).\n")
+    print(f"Each model: the whole epochs nearest to {samples:,} samples (at least one), seed {args.seed}, fp32;")
+    print("RMS speed km/h / yaw rate deg/s, test-time mirror averaging. Test drive = the demo's held-out drive")
+    print("(A, then the unseen B).\n")
     print("samples/s: over the whole run (each run under the load of its own time), and the best of 4 training steps")
     print("with every model's steps interleaved (the same load for all: the fairer ratio).\n")
     head = f"| method | samples | samples/s run (vs {ref_name}) | interleaved (vs {ref_name}) | test drive | area A "
