@@ -1,7 +1,7 @@
 """Benchmark: does the learned estimator carry over to data it never saw? Models at the same number of samples.
 
     python benchmarks/bench_generalisation.py                    # odonet vs corrnet, 20,000 samples each
-    python benchmarks/bench_generalisation.py --quick            # smoke run: 1,500 samples, no KISS-ICP on the drive
+    python benchmarks/bench_generalisation.py --quick            # smoke run: one epoch each, no KISS-ICP on the drive
     python benchmarks/bench_generalisation.py --store STORE --models odonet,corrnet,corrnet-flow --samples 40000
 
 Every model trains on the ``demo`` store's training drive (area A) for the same number
@@ -110,6 +110,11 @@ def _evaluate(ckpt: Path, data: Path, out: Path, baselines: list[str], roles: li
     """{method: summary} for the network and each baseline that could run."""
     from lidarodom.evaluation import evaluate
 
+    done = out / "metrics.json"
+    if done.is_file() and done.stat().st_mtime > ckpt.stat().st_mtime:  # an evaluation of this very checkpoint
+        metrics = json.loads(done.read_text())
+        if set(baselines) <= set(metrics["models"]):
+            return {name: _summary(metrics, name) for name in ["network", *baselines]}
     try:
         result = evaluate(ckpt, data, out, baselines=baselines, roles=roles, mirror=True)
     except ValueError as exc:  # KISS-ICP without raw scans (a store made by `simulate --store`)
@@ -133,14 +138,14 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1, help="torch threads for training")
     ap.add_argument("--no-kiss", action="store_true", help="skip KISS-ICP (it re-reads every test scan)")
     ap.add_argument("--no-latency", action="store_true", help="skip the int8 latency and accuracy per model")
-    ap.add_argument("--quick", action="store_true", help="smoke run: 1,500 samples, no KISS-ICP on the drive")
+    ap.add_argument("--quick", action="store_true", help="smoke run: one epoch per model, no KISS-ICP on the drive")
     ap.add_argument("--out", type=Path, help="keep the runs and results.json here (default: a temporary folder)")
     args = ap.parse_args()
     models = [m.strip() for m in args.models.split(",") if m.strip()]
     unknown = set(models) - set(VARIANTS)
     if unknown:
         ap.error(f"unknown models {sorted(unknown)}; known: {', '.join(VARIANTS)}")
-    samples = 1_500 if args.quick else args.samples
+    samples = 1 if args.quick else args.samples  # rounded up to one whole epoch
 
     import torch
 
@@ -195,10 +200,44 @@ def main() -> None:
                     baselines["kitti"] = kitti
             results[name] = entry
             print(f"{name}: done ({n_samples} samples, {rate:.0f} samples/s)", file=sys.stderr, flush=True)
+        _throughput(results, out)
         if not args.no_latency:
             _latency(results, out, store_dir)
         _print(results, baselines, samples, args, have_kitti)
         (out / "results.json").write_text(json.dumps({"models": results, "baselines": baselines}, indent=1))
+
+
+def _throughput(results: dict, out: Path, rounds: int = 4) -> None:
+    """Training samples/s of each model on the same batch, models interleaved step by step (fp32, one thread).
+
+    The runs themselves train one after the other, each under whatever load the machine had
+    then; interleaving the steps puts every model under the same load.
+    """
+    import time
+
+    import torch
+
+    from lidarodom.models import create_model
+    from lidarodom.models.checkpoint import load_checkpoint
+
+    models = {}
+    for name in results:
+        ckpt = load_checkpoint(out / "runs" / name / "best.pt")
+        model = create_model(ckpt.model_name, **ckpt.model_kwargs).train()
+        models[name] = (model, torch.optim.AdamW(model.parameters(), lr=1e-4))
+        shape = ckpt.model_kwargs["input_shape"]
+    x, rates = torch.rand(128, *shape), {name: [] for name in models}
+    for r in range(rounds + 1):
+        for name, (model, opt) in models.items():
+            start = time.perf_counter()
+            loss = model(x).pow(2).mean()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            if r:  # round 0 warms up
+                rates[name].append(len(x) / (time.perf_counter() - start))
+    for name, values in rates.items():
+        results[name]["interleaved_samples_per_s"] = max(values)
 
 
 def _latency(results: dict, out: Path, store_dir: Path) -> None:
@@ -236,17 +275,22 @@ def _latency(results: dict, out: Path, store_dir: Path) -> None:
 
 
 def _print(results: dict, baselines: dict, samples: int, args, have_kitti: bool) -> None:
-    ref = results.get("odonet", next(iter(results.values())))["samples_per_s"]
     ref_name = "odonet" if "odonet" in results else next(iter(results))
-    print(f"Each model: ~{samples:,} training samples (whole epochs), seed {args.seed}, fp32; RMS speed km/h / ")
-    print("yaw rate deg/s, test-time mirror averaging. Test drive = the demo's held-out drive (A, then unseen B).\n")
-    print("| method | samples | samples/s (vs " + ref_name + ") | test drive | area A | area B (unseen) | KITTI mini |")
-    print("|---|---:|---:|---|---|---|---|")
+    ref, ref_step = results[ref_name]["samples_per_s"], results[ref_name]["interleaved_samples_per_s"]
+    print(f"Each model: the whole epochs nearest to {samples:,} samples (at least one), seed {args.seed}, fp32;")
+    print("RMS speed km/h / yaw rate deg/s, test-time mirror averaging. Test drive = the demo's held-out drive")
+    print("(A, then the unseen B).\n")
+    print("samples/s: over the whole run (each run under the load of its own time), and the best of 4 training steps")
+    print("with every model's steps interleaved (the same load for all: the fairer ratio).\n")
+    head = f"| method | samples | samples/s run (vs {ref_name}) | interleaved (vs {ref_name}) | test drive | area A "
+    print(head + "| area B (unseen) | KITTI mini |")
+    print("|---|---:|---:|---:|---|---|---|---|")
     for name, r in results.items():
         area = r["sim"]["per_area"]
         kitti = _fmt(r["kitti"]["overall"]) if "kitti" in r else "–"
         print(
             f"| `{name}` | {r['samples']:,} | {r['samples_per_s']:.0f} ({r['samples_per_s'] / ref:.2f}×) | "
+            f"{r['interleaved_samples_per_s']:.0f} ({r['interleaved_samples_per_s'] / ref_step:.2f}×) | "
             f"{_fmt(r['sim']['overall'])} | {_fmt(area.get('A'))} | {_fmt(area.get('B'))} | {kitti} |"
         )
     for key, label in BASELINES.items():
@@ -256,7 +300,7 @@ def _print(results: dict, baselines: dict, samples: int, args, have_kitti: bool)
             continue
         area = sim["per_area"] if sim else {}
         print(
-            f"| {label} | – | – | {_fmt(sim['overall']) if sim else '–'} | {_fmt(area.get('A'))} | "
+            f"| {label} | – | – | – | {_fmt(sim['overall']) if sim else '–'} | {_fmt(area.get('A'))} | "
             f"{_fmt(area.get('B'))} | {_fmt(kitti['overall']) if kitti else '–'} |"
         )
     if any("int8_p50_ms" in r for r in results.values()):

@@ -49,7 +49,7 @@ def test_parameter_count_and_bad_arguments():
 
 def _mirror_error(model: torch.nn.Module, x: torch.Tensor) -> float:
     with torch.inference_mode():
-        out, mirrored = model(x), model(x.flip(-1))  # SPEC.md: mirror = flip the columns of both channels
+        out, mirrored = model(x), model(x.flip(-1))  # docs/conventions.md: mirror = flip both channels
     expected = out * torch.tensor([1.0, -1.0])
     return float((mirrored - expected).abs().max() / out.abs().max())
 

@@ -1,7 +1,7 @@
 """CorrNet: a network built for motion, not places (docs/training.md, "Generalisation").
 
 The pair is split into its two lateral sectors, each seen front to rear (the right
-sector is flipped), so that mirroring the world (SPEC.md: a flip of the columns, yaw
+sector is flipped), so that mirroring the world (docs/conventions.md: a flip of the columns, yaw
 negated) only swaps the two sector views.  Per sector view:
 
 * **Encoder.** The images at t and t-1 go through the same small encoder (two 3x7
