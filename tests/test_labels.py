@@ -98,8 +98,10 @@ def test_mirror_labels_negates_yaw_rate_only():
 
 
 def test_check_times_names_the_bad_index():
-    with pytest.raises(ValueError, match="duplicate timestamp at index 2"):
+    with pytest.raises(ValueError, match="frame 2: duplicate timestamp"):
         check_times(np.array([0.0, 0.1, 0.1]))
+    with pytest.raises(ValueError, match=r"times.txt: frame 7: non-monotonic"):
+        check_times(np.array([0.0, 0.2, 0.1]), where="times.txt", frames=np.array([5, 6, 7]))
 
 
 def _read_kitti_calib_tr(path) -> np.ndarray:

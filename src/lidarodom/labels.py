@@ -21,19 +21,34 @@ from lidarodom.geometry import as_transforms, invert_transforms, relative_transf
 __all__ = ["motion_from_poses", "mean_over_intervals", "mirror_labels", "check_times"]
 
 
-def check_times(times: np.ndarray, *, name: str = "times") -> np.ndarray:
-    """Return ``times`` as float64 (N,), raising ValueError unless finite and strictly increasing."""
+def check_times(
+    times: np.ndarray,
+    *,
+    where: str = "times",
+    frames: np.ndarray | None = None,
+    error: type[ValueError] = ValueError,
+) -> np.ndarray:
+    """Return ``times`` as float64 (N,), raising ``error`` unless finite and strictly increasing.
+
+    The message names ``where`` and the frame (``frames[i]``, else the index): an
+    out-of-order timestamp makes every label around it wrong, so it is an error, not a skip.
+    """
     t = np.asarray(times, dtype=np.float64)
     if t.ndim != 1:
-        raise ValueError(f"{name}: expected a 1-D array of seconds, got shape {t.shape}")
-    if not np.all(np.isfinite(t)):
-        bad = int(np.flatnonzero(~np.isfinite(t))[0])
-        raise ValueError(f"{name}: non-finite value at index {bad}")
-    steps = np.diff(t)
-    if np.any(steps <= 0):
-        bad = int(np.flatnonzero(steps <= 0)[0])
-        kind = "duplicate" if steps[bad] == 0 else "decreasing"
-        raise ValueError(f"{name}: {kind} timestamp at index {bad + 1} ({t[bad + 1]!r} after {t[bad]!r})")
+        raise error(f"{where}: expected one timestamp per frame, got an array of shape {t.shape}")
+    frames = np.arange(len(t)) if frames is None else np.asarray(frames)
+    bad = np.flatnonzero(~np.isfinite(t))
+    if bad.size:
+        raise error(f"{where}: frame {int(frames[bad[0]])}: timestamp is not finite ({float(t[bad[0]])})")
+    step = np.diff(t)
+    bad = np.flatnonzero(step <= 0)
+    if bad.size:
+        k = int(bad[0])
+        kind = "duplicate" if step[k] == 0 else "non-monotonic"
+        raise error(
+            f"{where}: frame {int(frames[k + 1])}: {kind} timestamp {float(t[k + 1])!r} s "
+            f"after {float(t[k])!r} s at frame {int(frames[k])}"
+        )
     return t
 
 
@@ -87,9 +102,9 @@ def mean_over_intervals(t_samples: np.ndarray, values: np.ndarray, t_edges: np.n
     each interval [a, b].  Edges outside the sampled span raise ValueError
     rather than extrapolate: a label must never be silently invented.
     """
-    t = check_times(t_samples, name="t_samples")
+    t = check_times(t_samples, where="t_samples")
     v = np.asarray(values, dtype=np.float64)
-    e = check_times(t_edges, name="t_edges")
+    e = check_times(t_edges, where="t_edges")
     if t.shape[0] < 2:
         raise ValueError("t_samples: at least two samples are needed to interpolate")
     if v.shape[0] != t.shape[0]:

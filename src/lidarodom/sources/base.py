@@ -12,6 +12,7 @@ Everything here is SI: metres, seconds, m/s, rad/s.
 
 from __future__ import annotations
 
+import functools
 import logging
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
@@ -20,6 +21,7 @@ from pathlib import Path
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from lidarodom.labels import check_times as _check_times
 from lidarodom.optional import require
 
 __all__ = [
@@ -86,29 +88,8 @@ def require_extra(module: str, extra: str):
     return require(module, extra=extra, purpose=f"this source needs the optional package '{module}'")
 
 
-def check_times(times: np.ndarray, *, where: str, frames: np.ndarray | None = None) -> np.ndarray:
-    """Return float64 times, raising when they are non-finite, duplicate or going backwards.
-
-    An out-of-order timestamp makes every label around it wrong, so it is an error
-    rather than a skip.
-    """
-    t = np.asarray(times, dtype=np.float64)
-    if t.ndim != 1:
-        raise SourceError(f"{where}: expected one timestamp per frame, got an array of shape {t.shape}")
-    frames = np.arange(len(t)) if frames is None else np.asarray(frames)
-    bad = np.flatnonzero(~np.isfinite(t))
-    if bad.size:
-        raise SourceError(f"{where}: frame {int(frames[bad[0]])}: timestamp is not finite ({float(t[bad[0]])})")
-    step = np.diff(t)
-    bad = np.flatnonzero(step <= 0)
-    if bad.size:
-        k = int(bad[0])
-        kind = "duplicate" if step[k] == 0 else "non-monotonic"
-        raise SourceError(
-            f"{where}: frame {int(frames[k + 1])}: {kind} timestamp {float(t[k + 1])!r} s "
-            f"after {float(t[k])!r} s at frame {int(frames[k])}"
-        )
-    return t
+#: :func:`lidarodom.labels.check_times` raising :class:`SourceError` (the one implementation)
+check_times = functools.partial(_check_times, error=SourceError)
 
 
 def read_number_column(path: str | Path, *, what: str = "timestamp") -> np.ndarray:
