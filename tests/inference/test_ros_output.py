@@ -23,7 +23,7 @@ pytest.importorskip("rosbags", reason="needs the 'ros' extra")
 pytest.importorskip("mcap", reason="needs the 'ros' extra (mcap)")
 mcap_ros2_reader = pytest.importorskip("mcap_ros2.reader", reason="needs the 'ros' extra (mcap-ros2-support)")
 
-from lidarodom.inference.ros_output import McapEstimateWriter, check_frame_id, check_topic  # noqa: E402
+from lidarodom.inference.ros_output import McapEstimateWriter, check_frame_id, check_topic  # noqa: E402 - after the skips
 
 VAL_RMS = {"val_rms_speed_kmh": 3.6, "val_rms_yaw_degs": 2.0}  # 1 m/s, 0.0349 rad/s
 SIGMA_V, SIGMA_W = 1.0, math.radians(2.0)
