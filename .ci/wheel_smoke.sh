@@ -33,4 +33,6 @@ lo="$work/venv/bin/lidarodom"
 "$lo" train store --out run --epochs 1 --set run.precision=fp32 > /dev/null
 "$lo" evaluate run/best.pt store --out report --baseline constant > /dev/null
 test -s report/metrics.json
-echo "wheel smoke: simulate, build, train, evaluate from the installed wheel: ok"
+"$lo" predict sim --out estimates.csv > /dev/null  # the bundled model, shipped inside the wheel
+test "$(head -1 estimates.csv)" = "sequence,frame,t,speed_kmh,yaw_rate_degs"
+echo "wheel smoke: simulate, build, train, evaluate, predict (bundled model) from the installed wheel: ok"

@@ -1,0 +1,67 @@
+"""The model shipped in the package: it loads by the word 'default' everywhere, is small, and carries its spec."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from lidarodom.image import PAPER_SPEC
+from lidarodom.models.bundled import (
+    MAX_BUNDLED_BYTES,
+    bundled_model_path,
+    package_checkpoint,
+    resolve_model_path,
+)
+from lidarodom.models.checkpoint import Checkpoint, CheckpointError, load_checkpoint, save_checkpoint
+
+
+def test_the_bundled_model_ships_small_with_its_spec_and_provenance():
+    path = bundled_model_path()
+    assert path.stat().st_size <= MAX_BUNDLED_BYTES
+    ckpt = load_checkpoint("default")
+    assert ckpt.image_spec == PAPER_SPEC
+    assert ckpt.optimizer_state is None  # slim: nothing that only resuming needs
+    assert ckpt.sensors, "the sensors it was trained on are recorded (and checked by evaluate)"
+    assert ckpt.config.get("recipe"), "the recipe it was trained with"
+    assert (path.parent / "README.md").is_file(), "the command that produced it"
+
+
+def test_the_word_default_loads_everywhere():
+    from lidarodom import Predictor
+
+    predictor = Predictor.from_checkpoint("default")
+    assert predictor.spec == PAPER_SPEC and predictor.model_sigma is not None
+    assert Predictor.load("default").spec == PAPER_SPEC  # the CLI's path (live, predict)
+    rng = np.random.default_rng(0)
+    pairs = rng.uniform(0.2, 0.9, (3, 2, *PAPER_SPEC.shape)).astype(np.float32)
+    out = predictor.predict_batch(pairs)
+    assert out.shape == (3, 2) and np.isfinite(out).all() and (out[:, 0] >= 0).all()
+
+
+def test_any_other_value_is_a_path(tmp_path):
+    assert resolve_model_path(tmp_path / "x.pt") == tmp_path / "x.pt"
+    assert resolve_model_path("./default").name == "default"  # a file named default stays reachable
+    with pytest.raises(CheckpointError, match="no such checkpoint"):
+        load_checkpoint(tmp_path / "missing.pt")
+
+
+def test_packaging_drops_the_training_state(tmp_path):
+    from lidarodom.models import create_model
+
+    model = create_model("odonet", width=8, fc=16)
+    opt = torch.optim.Adam(model.parameters())
+    full = Checkpoint(
+        "odonet",
+        {"width": 8, "fc": 16},
+        PAPER_SPEC.model_dump(mode="json"),
+        [1.0, 0.0],
+        [1.0, 1.0],
+        model.state_dict(),
+        optimizer_state=opt.state_dict(),
+        rng_state={"torch": torch.get_rng_state()},
+    )
+    save_checkpoint(full, tmp_path / "full.pt")
+    slim = load_checkpoint(package_checkpoint(tmp_path / "full.pt", tmp_path / "slim.pt"))
+    assert slim.optimizer_state is None and slim.rng_state is None and slim.model_name == "odonet"
+    assert all(torch.equal(slim.model_state[k], v) for k, v in model.state_dict().items())
