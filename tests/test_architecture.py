@@ -49,7 +49,9 @@ def _imports(path: Path) -> list[str]:
 
 
 def _allowed(layer: str, target: str) -> bool:
-    parts = target.split(".")[1:]  # lidarodom.evaluation.metrics -> evaluate, metrics
+    parts = target.split(".")[1:]  # lidarodom.evaluation.metrics -> evaluation, metrics
+    if parts == ["__version__"]:  # the package's version (importlib.metadata): no layer
+        return True
     allowed = ALLOWED[layer]
     if allowed is None or parts[0] == layer:
         return True

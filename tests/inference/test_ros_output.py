@@ -185,7 +185,15 @@ def test_bad_mcap_options_are_clear_errors_and_write_nothing(recording, checkpoi
     assert result.exit_code == 0
     mcap.unlink()
     result = _predict(
-        str(recording), "--model", str(checkpoint), "--out", str(tmp_path / "e.csv"), "--mcap", str(mcap), *args
+        str(recording),
+        "--model",
+        str(checkpoint),
+        "--out",
+        str(tmp_path / "e.csv"),
+        "--mcap",
+        str(mcap),
+        "--force",
+        *args,
     )
     assert result.exit_code == 1 and message in " ".join(result.output.split()), result.output
     assert not mcap.exists()
