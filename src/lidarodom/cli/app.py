@@ -35,13 +35,14 @@ def _root(
     """Vehicle speed and yaw rate from 3D LiDAR with a convolutional network."""
 
 
-def check_new_file(path, flag: str, *, force: bool) -> None:
+def check_new_file(path, flag: str, *, force: bool, example: str = "") -> None:
     """Refuse to write onto a folder, or over an existing file unless ``--force`` (a file lidarodom did not write
-    must never be lost to a repeated command)."""
+    must never be lost to a repeated command).  ``example``: a file name for the folder case's hint."""
     if path is None:
         return
     if path.is_dir():
-        raise fail(f"{flag} {path}: is a folder; give a file name")
+        hint = f", e.g. {flag} {path / example}" if example else ""
+        raise fail(f"{flag} {path}: is a folder; give a file name{hint}")
     if path.exists() and not force:
         raise fail(f"{flag} {path}: exists; pass --force to overwrite it, or choose another name")
 

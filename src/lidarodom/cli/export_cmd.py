@@ -34,9 +34,7 @@ def export_command(
     import numpy as np
 
     for flag, path in (("--onnx", onnx), ("--int8", int8)):
-        if path is not None and path.is_dir():
-            raise fail(f"{flag} {path}: is a folder; give a file name, e.g. {flag} {path / 'model.onnx'}")
-        check_new_file(path, flag, force=force)
+        check_new_file(path, flag, force=force, example="model.onnx")
     try:
         from lidarodom.export import (
             compare_outputs,

@@ -25,16 +25,13 @@ def image_command(
 
         lidarodom image ../shared/data/real/kitti_odom_mini/dataset/sequences/05/velodyne/000001.bin --out image.png
     """
-    check_new_file(out, "--out", force=force)
-    check_new_file(npy, "--npy", force=force)
+    check_new_file(out, "--out", force=force, example="image.png")
+    check_new_file(npy, "--npy", force=force, example="image.npy")
     from lidarodom.image import get_spec, make_image
     from lidarodom.image.plot import plot_data_image
     from lidarodom.io_utils import atomic_path, save_figure
     from lidarodom.sources.scan_file import read_scan
 
-    for flag, path in (("--out", out), ("--npy", npy)):
-        if path is not None and path.is_dir():
-            raise fail(f"{flag} {path}: is a folder; give a file name, e.g. {flag} {path / 'image.png'}")
     try:
         image_spec = get_spec(spec)
         points = read_scan(scan)

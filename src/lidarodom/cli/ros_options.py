@@ -15,8 +15,6 @@ def mcap_options(
 
     if mcap is None:
         return {}
-    if mcap.is_dir():
-        raise fail(f"--mcap {mcap}: is a folder; give an .mcap file name")
     try:
         check_frame_id(frame_id, option="--frame-id")
         check_frame_id(odom_frame, option="--odom-frame")
