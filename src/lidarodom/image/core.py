@@ -221,11 +221,8 @@ def _candidates(points: np.ndarray, spec: ImageSpec) -> tuple[int, tuple[np.ndar
     return n, buffers
 
 
-def field_of_view_mask(points: np.ndarray, *, spec: ImageSpec = PAPER_SPEC) -> np.ndarray:
-    """Boolean (N,): the points that the data image of ``spec`` uses (rows, sectors, r_min).
-
-    For giving a classical method (ICP) exactly the field of view the network sees.
-    """
+def _fov_rows(points: np.ndarray, spec: ImageSpec) -> tuple[np.ndarray, np.ndarray]:
+    """(row (N,) float, mask (N,) bool of the points the data image of ``spec`` uses)."""
     check_points(points)
     p = points[:, :3].astype(np.float64)
     with np.errstate(invalid="ignore"):
@@ -237,7 +234,15 @@ def field_of_view_mask(points: np.ndarray, *, spec: ImageSpec = PAPER_SPEC) -> n
         in_sector = np.zeros(len(p), dtype=bool)
         for start, stop in spec.sectors_deg:
             in_sector |= (a >= start) & (a < stop)
-    return keep & in_sector
+    return row, keep & in_sector
+
+
+def field_of_view_mask(points: np.ndarray, *, spec: ImageSpec = PAPER_SPEC) -> np.ndarray:
+    """Boolean (N,): the points that the data image of ``spec`` uses (rows, sectors, r_min).
+
+    For giving a classical method (ICP) exactly the field of view the network sees.
+    """
+    return _fov_rows(points, spec)[1]
 
 
 def row_point_counts(points: np.ndarray, *, spec: ImageSpec = PAPER_SPEC) -> np.ndarray:
@@ -246,16 +251,8 @@ def row_point_counts(points: np.ndarray, *, spec: ImageSpec = PAPER_SPEC) -> np.
     A row that stays at 0 over many scans is outside the sensor's elevation band: its
     pixels would all be "no return", which the network never saw in training.
     """
-    pts = check_points(points)
-    xyz = pts[:, :3].astype(np.float64)
-    r = np.linalg.norm(xyz, axis=1)
-    keep = np.isfinite(r) & (r >= spec.r_min)
-    xyz = xyz[keep]
-    xyz = xyz[field_of_view_mask(xyz, spec=spec)]
-    elev = np.degrees(np.arctan2(xyz[:, 2], np.hypot(xyz[:, 0], xyz[:, 1])))
-    rows = np.floor((spec.elevation_top_deg - elev) / spec.row_height_deg).astype(np.int64)
-    rows = rows[(rows >= 0) & (rows < spec.n_rows)]
-    return np.bincount(rows, minlength=spec.n_rows)
+    row, used = _fov_rows(points, spec)
+    return np.bincount(row[used].astype(np.int64), minlength=spec.n_rows)
 
 
 def make_pair(image_t: np.ndarray, image_t_minus_1: np.ndarray) -> np.ndarray:
