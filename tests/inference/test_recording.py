@@ -100,3 +100,17 @@ def test_predict_cli_names_a_missing_model(recording, tmp_path):
 
     result = CliRunner().invoke(app, ["predict", str(recording), "--model", str(tmp_path / "nope.pt")])
     assert result.exit_code == 1 and "--model" in result.output and "nope.pt" in result.output
+
+
+def test_a_store_is_read_as_images_and_another_spec_is_refused_naming_both(checkpoint, tmp_path):
+    from _synthetic_store import make_synthetic_store
+    from lidarodom.data.dataset import SpecMismatchError
+
+    store = make_synthetic_store(tmp_path / "st", n_train=12, n_test=6)
+    run = predict_recording(store, Predictor.load(checkpoint))
+    assert len(run.rows) == (12 - 1) + (6 - 1) and run.without_estimate == 2  # each sequence's first frame
+    other = make_synthetic_store(
+        tmp_path / "s16", spec=ImageSpec(name="vlp16_rows", elevation_top_deg=16.0, n_rows=16), n_train=6, n_test=4
+    )
+    with pytest.raises(SpecMismatchError, match="'paper'.*'vlp16_rows'"):
+        predict_recording(other, Predictor.load(checkpoint))
