@@ -1,8 +1,7 @@
 """Training: a store and a config in, a run folder out (docs/training.md).
 
-RUN/config.json     the resolved TrainConfig
-RUN/metrics.jsonl   one JSON line per epoch (losses, validation RMS in km/h and deg/s, lr, samples/s)
-RUN/last.pt         the state after the latest epoch (resumable); RUN/best.pt the best validation epoch
+The run folder (config.json, metrics.jsonl, split.json, last.pt, best.pt) is written by
+:mod:`lidarodom.training.run_folder`.
 
 The run is deterministic given its seed and thread count: batch order, augmentation
 and dropout are seeded per epoch (and rank), so a run killed after epoch k and
@@ -13,13 +12,12 @@ validates and writes files.  Run as ``torchrun --nproc_per_node N -m lidarodom t
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import os
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -32,11 +30,21 @@ from lidarodom.data.dataset import PairDataset, check_spec
 from lidarodom.data.store import Store, open_store
 from lidarodom.evaluation.metrics import motion_metrics, to_report_units
 from lidarodom.inference.predictor import Predictor
-from lidarodom.io_utils import atomic_path
 from lidarodom.models import create_model
 from lidarodom.models.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from lidarodom.training.augment import augment_batch
 from lidarodom.training.config import OptimConfig, TrainConfig
+from lidarodom.training.run_folder import (
+    MetricsLog,
+    TrainError,
+    TrainState,
+    make_checkpoint,
+    prepare_run_dir,
+    resolve_config,
+    restore_checkpoint,
+    saved_split,
+    write_json,
+)
 from lidarodom.training.runtime import Runtime, resolve_runtime, shutdown_runtime
 from lidarodom.training.split import (
     epoch_batches,
@@ -61,22 +69,6 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 ProgressFn = Callable[[dict], None]
-
-
-class TrainError(RuntimeError):
-    """A run cannot start or continue (empty data, an existing run without --resume, ...)."""
-
-
-@dataclass
-class TrainState:
-    """Counters that a resumed run must continue from (saved as the checkpoint's schedule state)."""
-
-    epoch: int = 0  # epochs completed
-    step: int = 0  # optimiser steps completed
-    total_steps: int = 0  # the schedule's length
-    best_score: float = math.inf
-    best_epoch: int = 0
-    elapsed_s: float = 0.0  # training + validation time over all invocations
 
 
 @dataclass
@@ -120,132 +112,6 @@ def lr_at(progress: float, cfg: OptimConfig) -> float:
 
 def _loss(out: torch.Tensor, y: torch.Tensor, kind: str) -> torch.Tensor:
     return F.mse_loss(out, y) if kind == "mse" else F.huber_loss(out, y, delta=1.0)
-
-
-# ----------------------------------------------------------------------------- run folder
-RUN_FILES = ("config.json", "metrics.jsonl", "last.pt", "best.pt", "split.json", "tensorboard")
-
-
-def _prepare_run_dir(run_dir: Path, resume: bool, force: bool = False) -> bool:
-    """True when there is a run to resume; a finished or started run is never overwritten silently.
-
-    ``--out`` must be a new or empty folder, or a run (its files only); ``--resume`` needs
-    ``last.pt``; ``force`` (``--force``) starts a new run in any folder.
-    """
-    if run_dir.exists() and not run_dir.is_dir():
-        raise TrainError(f"--out {run_dir}: is a file, not a folder; choose a new run folder")
-    if not run_dir.is_dir():
-        return False
-    names = sorted(p.name for p in run_dir.iterdir())
-    has_state = (run_dir / "last.pt").is_file()
-    run_files = [n for n in names if n in RUN_FILES]
-    foreign = [n for n in names if n not in RUN_FILES and not n.startswith(".")]
-    if force:
-        return has_state and resume
-    if foreign:
-        raise TrainError(
-            f"--out {run_dir}: not a run folder (it holds {', '.join(foreign[:4])}); choose a new folder, "
-            "or pass --force to write the run into it"
-        )
-    if resume:
-        if not has_state and run_files:
-            raise TrainError(
-                f"--resume: {run_dir} has no last.pt to resume from (it holds {', '.join(run_files)}); "
-                "nothing was changed. Choose another --out for a new run, or pass --force to overwrite it"
-            )
-        return has_state
-    if run_files:
-        raise TrainError(
-            f"--out {run_dir}: already holds a run ({', '.join(run_files)}); pass --resume to continue it, "
-            "or choose another folder"
-        )
-    return False
-
-
-def _write_json(path: Path, obj) -> None:
-    with atomic_path(path) as tmp:
-        tmp.write_text(json.dumps(obj, indent=1) + "\n")
-
-
-class MetricsLog:
-    """RUN/metrics.jsonl; on resume, lines of epochs after the checkpoint are dropped."""
-
-    def __init__(self, path: Path, keep_through_epoch: int, *, tensorboard: bool = False) -> None:
-        self.path = path
-        rows = []
-        if path.is_file():
-            rows = [json.loads(s) for s in path.read_text().splitlines() if s.strip()]
-        kept = [r for r in rows if r.get("epoch", 0) <= keep_through_epoch]
-        with atomic_path(path) as tmp:
-            tmp.write_text("".join(json.dumps(r) + "\n" for r in kept))
-        self.tb = _tensorboard_writer(path.parent) if tensorboard else None
-
-    def append(self, row: dict) -> None:
-        with open(self.path, "a") as fh:
-            fh.write(json.dumps(row) + "\n")
-        if self.tb is not None:
-            for k, v in row.items():
-                if isinstance(v, (int, float)) and k not in ("epoch", "step"):
-                    self.tb.add_scalar(k, v, row["epoch"])
-            self.tb.flush()
-
-
-def _tensorboard_writer(run_dir: Path):
-    try:
-        from torch.utils.tensorboard import SummaryWriter
-    except ImportError:  # optional: tensorboard is not a dependency
-        log.warning("tensorboard is not installed; logging to metrics.jsonl only")
-        return None
-    return SummaryWriter(str(run_dir / "tensorboard"))
-
-
-# ----------------------------------------------------------------------------- checkpoints
-def _rng_state(rt: Runtime) -> dict:
-    state = {"torch": torch.get_rng_state()}
-    if rt.device.type == "cuda":
-        state["cuda"] = torch.cuda.get_rng_state(rt.device)
-    return state
-
-
-def _checkpoint(
-    core: nn.Module,
-    opt,
-    state: TrainState,
-    cfg: TrainConfig,
-    store: Store,
-    norm,
-    kwargs,
-    rt: Runtime,
-    metrics: dict,
-    split: dict | None = None,
-) -> Checkpoint:
-    return Checkpoint(
-        model_name=cfg.model.name,
-        model_kwargs=kwargs,
-        spec=store.spec.model_dump(mode="json"),
-        target_mean=norm[0],
-        target_std=norm[1],
-        model_state=core.state_dict(),
-        epoch=state.epoch,
-        step=state.step,
-        optimizer_state=opt.state_dict(),
-        schedule_state=asdict(state),
-        rng_state=_rng_state(rt),
-        metrics=metrics,
-        config=cfg.model_dump(mode="json"),
-        sensors=store.sensors,
-        split=split,
-    )
-
-
-def _restore(ckpt: Checkpoint, core: nn.Module, opt, rt: Runtime) -> TrainState:
-    core.load_state_dict(ckpt.model_state)
-    opt.load_state_dict(ckpt.optimizer_state)
-    if ckpt.rng_state:
-        torch.set_rng_state(ckpt.rng_state["torch"])
-        if "cuda" in ckpt.rng_state and rt.device.type == "cuda":
-            torch.cuda.set_rng_state(ckpt.rng_state["cuda"], rt.device)
-    return TrainState(**ckpt.schedule_state)
 
 
 # ----------------------------------------------------------------------------- epochs
@@ -403,25 +269,6 @@ def train(
         shutdown_runtime(rt)
 
 
-def _saved_split(run_dir: Path) -> dict | None:
-    path = run_dir / "split.json"
-    if not path.is_file():
-        return None
-    try:
-        return json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise TrainError(f"{path}: unreadable ({exc}); the run cannot be resumed exactly") from None
-
-
-def _resolve_config(run_dir: Path, config: TrainConfig, resuming: bool) -> TrainConfig:
-    """On resume the saved config rules, except where and how long this invocation runs."""
-    if not resuming:
-        return config
-    saved = TrainConfig(**json.loads((run_dir / "config.json").read_text()))
-    run = saved.run.model_copy(update={k: getattr(config.run, k) for k in ("device", "threads", "stop_after_epochs")})
-    return saved.model_copy(update={"run": run})
-
-
 def _init_checkpoint(cfg: TrainConfig, store: Store) -> Checkpoint | None:
     """The checkpoint a fine-tuning run starts from (``model.init``), checked against the store's spec."""
     if not cfg.model.init:
@@ -455,10 +302,10 @@ def _train(
     progress: ProgressFn | None,
     force: bool = False,
 ) -> TrainResult:
-    resuming = _prepare_run_dir(run_dir, resume, force)
+    resuming = prepare_run_dir(run_dir, resume, force)
     rt.barrier()  # every rank checked the folder before rank 0 writes to it
-    cfg = _resolve_config(run_dir, config, resuming)
-    split = _saved_split(run_dir) if resuming else None
+    cfg = resolve_config(run_dir, config, resuming)
+    split = saved_split(run_dir) if resuming else None
     split = split or make_split(store, cfg.data)
     train_ds, val_ds, test_ds = split_datasets(store, cfg.data, split)
     if len(train_ds) < 2 * rt.world_size or len(val_ds) == 0:
@@ -492,7 +339,7 @@ def _train(
         if start
         else target_normalisation(train_ds, cfg.optim.standardise_targets)
     )
-    state = _restore(ckpt, core, opt, rt) if ckpt else TrainState()
+    state = restore_checkpoint(ckpt, core, opt, rt) if ckpt else TrainState()
     if not ckpt:
         state.total_steps = cfg.optim.epochs * len(
             epoch_batches(len(train_ds), cfg.data.batch_size, seed=0, epoch=0, rank=0, world_size=rt.world_size)
@@ -516,8 +363,8 @@ def _train(
     mlog = None
     if rt.is_main:
         run_dir.mkdir(parents=True, exist_ok=True)
-        _write_json(run_dir / "config.json", cfg.model_dump(mode="json"))
-        _write_json(run_dir / "split.json", split)
+        write_json(run_dir / "config.json", cfg.model_dump(mode="json"))
+        write_json(run_dir / "split.json", split)
         mlog = MetricsLog(run_dir / "metrics.jsonl", state.epoch, tensorboard=cfg.run.tensorboard)
         if progress:
             progress(
@@ -568,7 +415,7 @@ def _epochs(loop: _Loop, state: TrainState, store: Store, norm, kwargs, run_dir:
             }
             if row["best"]:
                 state.best_score, state.best_epoch = row["val_loss"], state.epoch
-            ckpt = _checkpoint(loop.core, loop.opt, state, cfg, store, norm, kwargs, rt, row, loop.split)
+            ckpt = make_checkpoint(loop.core, loop.opt, state, cfg, store, norm, kwargs, rt, row, loop.split)
             save_checkpoint(ckpt, run_dir / "last.pt")
             if row["best"]:
                 save_checkpoint(ckpt, run_dir / "best.pt")
