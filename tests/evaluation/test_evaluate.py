@@ -18,9 +18,9 @@ from lidarodom.sources import open_source
 PNG = b"\x89PNG\r\n\x1a\n"
 
 
-def _random_checkpoint(path, *, mean=(8.0, 0.0), std=(3.0, 0.2)):
+def _random_checkpoint(path, *, mean=(8.0, 0.0), std=(3.0, 0.2), sigma=False):
     torch.manual_seed(0)
-    kwargs = {"width": 8, "fc": 32}
+    kwargs = {"width": 8, "fc": 32, "sigma": sigma}
     model = create_model("odonet", **kwargs)
     ckpt = Checkpoint(
         model_name="odonet",
@@ -78,6 +78,26 @@ def test_report_is_complete_and_consistent(sim_store, tmp_path):
     html = (out / "report.html").read_text()
     assert html.count("data:image/png;base64,") == len(pngs) and "Per area" in html
     assert "speed RMS" in (out / "report.md").read_text()
+
+
+def test_a_sigma_head_is_reported_calibrated_plotted_and_written(sim_store, tmp_path):
+    ckpt = _random_checkpoint(tmp_path / "model.pt", sigma=True)
+    out = evaluate(ckpt, sim_store, tmp_path / "report", baselines=["zero"]).out_dir
+    metrics = json.loads((out / "metrics.json").read_text())
+    overall = metrics["calibration"]["overall"]
+    for key in ("speed_kmh", "yaw_rate_degs"):
+        stats = overall[key]
+        assert 0.0 <= stats["within_1sigma"] <= stats["within_2sigma"] <= 1.0 and np.isfinite(stats["nll"])
+        assert stats["n"] == metrics["n_transitions"] and len(stats["reliability"]) == 20
+    assert set(metrics["calibration"]["per_sequence"]) == set(metrics["sequences"])
+    rows = np.genfromtxt(out / "predictions.csv", delimiter=",", names=True, dtype=None, encoding=None)
+    assert (rows["speed_sigma_kmh"] > 0).all() and (rows["yaw_rate_sigma_degs"] > 0).all()
+    assert overall["speed_kmh"]["mean_sigma"] == pytest.approx(rows["speed_sigma_kmh"].mean(), rel=1e-3)
+    assert (out / "reliability.png").read_bytes()[:8] == PNG
+    assert "Calibration of the network's sigma" in (out / "report.md").read_text()
+    plain = evaluate(_random_checkpoint(tmp_path / "plain.pt"), sim_store, tmp_path / "plain", baselines=[])
+    assert "calibration" not in plain.metrics and not (plain.out_dir / "reliability.png").exists()
+    assert "speed_sigma_kmh" not in (plain.out_dir / "predictions.csv").read_text().splitlines()[0]
 
 
 def test_evaluate_on_real_kitti_with_kiss_icp(kitti_mini, tmp_path):

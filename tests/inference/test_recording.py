@@ -41,8 +41,51 @@ def test_one_estimate_per_scan_after_the_first(recording, checkpoint):
     run = predict_recording(recording, Predictor.load(checkpoint), check_rows=False)
     assert run.frames == 8 and len(run.rows) == 7 and run.without_estimate == 1 and not run.skipped
     assert [r[1] for r in run.rows] == list(range(1, 8))  # the frame at t of each transition
-    seq, frame, t, v, w = run.rows[0]
+    seq, frame, t, v, w, v_sigma, w_sigma = run.rows[0]
     assert seq == "00" and np.isfinite([t, v, w]).all()
+    assert np.isnan([v_sigma, w_sigma]).all() and run.sigma_source is None  # no head, no validation RMS: none
+
+
+@pytest.fixture(scope="module")
+def sigma_checkpoint(tmp_path_factory):
+    torch.manual_seed(0)
+    kwargs = {"width": 8, "fc": 16, "sigma": True, "input_shape": [2, 8, 300]}
+    model = create_model("odonet", **kwargs).eval()
+    ckpt = Checkpoint("odonet", kwargs, PAPER_SPEC.model_dump(mode="json"), MEAN, STD, model.state_dict())
+    ckpt.metrics = {"val_rms_speed_kmh": 3.0, "val_rms_yaw_degs": 2.0}
+    return save_checkpoint(ckpt, tmp_path_factory.mktemp("sigma") / "model.pt")
+
+
+def test_rows_carry_the_models_sigma_and_the_csv_writes_it(recording, sigma_checkpoint):
+    predictor = Predictor.load(sigma_checkpoint)
+    run = predict_recording(recording, predictor, check_rows=False)
+    assert run.sigma_source == "model" and run.invalid_sigma == 0
+    rows = list(csv.DictReader(run.to_csv().splitlines()))
+    for row, estimate in zip(rows, run.estimates):
+        assert float(row["speed_sigma_kmh"]) == pytest.approx(estimate.speed_sigma * 3.6, abs=1e-4)
+        assert float(row["yaw_rate_sigma_degs"]) == pytest.approx(np.degrees(estimate.yaw_rate_sigma), abs=1e-4)
+
+
+def test_without_a_head_the_csv_sigma_is_the_validation_rms(recording, checkpoint):
+    from lidarodom.inference.uncertainty import ModelSigma
+
+    fallback = ModelSigma(3.0 / 3.6, np.radians(2.0), "validation_rms")
+    run = predict_recording(recording, Predictor.load(checkpoint), check_rows=False, fallback_sigma=fallback)
+    rows = list(csv.DictReader(run.to_csv().splitlines()))
+    assert run.sigma_source == "validation_rms"
+    assert {row["speed_sigma_kmh"] for row in rows} == {"3.0000"} and {r["yaw_rate_sigma_degs"] for r in rows} == {
+        "2.0000"
+    }
+
+
+def test_a_non_finite_sigma_is_flagged_counted_and_never_written(recording, sigma_checkpoint, monkeypatch):
+    predictor = Predictor.load(sigma_checkpoint)
+    real = predictor._run
+    monkeypatch.setattr(predictor, "_run", lambda x: real(x) * np.array([1, 1, np.nan, 1], np.float32))
+    run = predict_recording(recording, predictor, check_rows=False)
+    assert run.invalid_sigma == len(run.rows) == 7
+    rows = list(csv.DictReader(run.to_csv().splitlines()))
+    assert all(row["speed_sigma_kmh"] == row["yaw_rate_sigma_degs"] == "" for row in rows)
 
 
 def test_an_unreadable_frame_is_skipped_named_and_never_filled(recording, checkpoint):

@@ -49,6 +49,24 @@ def test_json_record_has_the_cli_units(pipeline, drive):
     assert set(rec) >= {"sensor_time", "speed_kmh", "yaw_rate_dps", "latency_ms"}
     assert rec["speed_kmh"] == pytest.approx(item.estimate.speed * 3.6, abs=1e-6)
     assert rec["yaw_rate_dps"] == pytest.approx(np.degrees(item.estimate.yaw_rate), abs=1e-6)
+    assert rec["speed_sigma_kmh"] is rec["yaw_rate_sigma_degs"] is rec["sigma_source"] is None  # none known
+
+
+def test_json_record_carries_a_sigma(pipeline, drive):
+    from dataclasses import replace
+
+    from lidarodom.inference.uncertainty import ModelSigma
+
+    item = feed_all(pipeline, drive)[0]
+    fallback = ModelSigma(1.0, 0.1, "validation_rms")
+    rec = estimate_record(item, fallback)
+    assert rec["speed_sigma_kmh"] == pytest.approx(3.6) and rec["sigma_source"] == "validation_rms"
+    own = replace(item, estimate=replace(item.estimate, speed_sigma=0.5, yaw_rate_sigma=0.02))
+    rec = estimate_record(own, fallback)  # the model's own sigma wins over the fallback
+    assert rec["speed_sigma_kmh"] == pytest.approx(1.8) and rec["yaw_rate_sigma_degs"] == pytest.approx(
+        np.degrees(0.02), abs=1e-6
+    )
+    assert rec["sigma_source"] == "model"
 
 
 def test_duplicates_are_dropped_and_change_nothing(pipeline, drive, clean):

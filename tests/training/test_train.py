@@ -103,6 +103,22 @@ def test_training_reduces_the_loss_and_writes_the_run(store, tmp_path):
         train(store, tmp_path / "run", _config())
 
 
+def test_a_sigma_head_trains_and_its_scale_is_fitted_on_validation(store, tmp_path):
+    cfg = _config(**{"model.kwargs": {**SMALL, "sigma": True}, "optim.epochs": 3})
+    result = train(store, tmp_path / "run", cfg)
+    best = result.best
+    assert best["val_loss"] < 0.9, "the estimates still learn"
+    for name in ("speed", "yaw"):
+        assert 0.05 < best[f"val_sigma_scale_{name}"] < 20
+        # after the fitted scale, the validation coverage is that of a spread of the right size
+        assert 0.3 < best[f"val_within_1sigma_{name}"] < best[f"val_within_2sigma_{name}"] <= 1.0
+    ckpt = load_checkpoint(tmp_path / "run" / "best.pt")
+    predictor = Predictor.from_checkpoint(ckpt)
+    assert tuple(predictor.sigma_scale) == (best["val_sigma_scale_speed"], best["val_sigma_scale_yaw"])
+    _, sigma = predictor.predict_batch(torch.rand(3, 2, 8, 300), return_sigma=True)
+    assert sigma.shape == (3, 2) and (sigma > 0).all()
+
+
 def test_paper_model_trains_a_few_steps(tmp_path):
     small = make_synthetic_store(tmp_path / "small", n_train=50, n_test=10)
     cfg = load_config("paper").with_overrides(**{"optim.epochs": 1, "optim.lr": 1e-4, "data.batch_size": 32, **FP32})

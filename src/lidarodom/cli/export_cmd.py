@@ -71,18 +71,23 @@ def export_command(
     with torch.inference_mode():
         reference = model(torch.from_numpy(pairs)).numpy()
     std, mean = np.asarray(ckpt.target_std), np.asarray(ckpt.target_mean)
-    fp32 = compare_outputs(reference * std + mean, run_onnx(onnx_session(graph), pairs) * std + mean, label_scale=std)
+
+    def si(outputs: np.ndarray) -> np.ndarray:  # (B, 2) estimates, or (B, 4) with the log sigmas: compare them all
+        estimates = outputs[:, :2] * std + mean
+        return np.concatenate([estimates, outputs[:, 2:] * std], axis=1) if outputs.shape[1] == 4 else estimates
+
+    scale = np.concatenate([std, std]) if reference.shape[1] == 4 else std
+    fp32 = compare_outputs(si(reference), si(run_onnx(onnx_session(graph), pairs)), label_scale=scale)
     console.print(
         f"[green]wrote[/] {onnx}  ·  {ckpt.model_name} for spec {spec.name!r}  ·  ONNX vs PyTorch: "
         f"max relative difference {fp32['max_rel']:.1e}"
+        + ("  ·  with its sigma head" if reference.shape[1] == 4 else "")
     )
     if fp32["max_rel"] > 1e-4:
         raise fail(f"ONNX Runtime differs from PyTorch by {fp32['max_rel']:.1e} (> 1e-4 relative)")
     if int8:
         quantised = quantize_int8(graph, pairs, int8)
-        q = compare_outputs(
-            reference * std + mean, run_onnx(onnx_session(quantised), pairs) * std + mean, label_scale=std
-        )
+        q = compare_outputs(si(reference), si(run_onnx(onnx_session(quantised), pairs)), label_scale=scale)
         console.print(
             f"[green]wrote[/] {int8}  ·  int8 vs fp32 on {len(pairs)} calibration pairs: RMS "
             f"{to_kmh(q['rms'][0]):.3f} km/h ({q['rel_rms'][0]:.2%} of the label std), "

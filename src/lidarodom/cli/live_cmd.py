@@ -150,9 +150,10 @@ def live_command(
 ) -> None:
     """Receive Velodyne packets, assemble revolutions, and print one estimate per scan as a JSON line.
 
-    Each line: sensor_time [s], speed_kmh, yaw_rate_dps (positive = left turn), latency_ms (from the
-    packet that completed the scan to the estimate), dt [s] and points.  Ctrl-C or SIGTERM stops it
-    within 0.2 s and prints the counters of dropped, duplicate, reordered and lost packets.
+    Each line: sensor_time [s], speed_kmh, yaw_rate_dps (positive = left turn), speed_sigma_kmh and
+    yaw_rate_sigma_degs (the model's own with a sigma head, else its validation RMS; sigma_source
+    says which), latency_ms (from the packet that completed the scan to the estimate), dt [s], points.
+    Ctrl-C or SIGTERM stops it within 0.2 s and prints the counters of dropped, duplicate, reordered and lost packets.
 
     Example:
 
@@ -186,7 +187,7 @@ def live_command(
     sink = open(out, "w", encoding="utf-8") if out else sys.stdout  # noqa: SIM115 - closed in the finally below
 
     def emit(item) -> None:
-        sink.write(json.dumps(estimate_record(item)) + "\n")
+        sink.write(json.dumps(estimate_record(item, sigma)) + "\n")
         sink.flush()  # one line per scan, visible to a consumer at once
         outputs.emit(item)
 

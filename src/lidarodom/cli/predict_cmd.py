@@ -34,10 +34,12 @@ def predict_command(
     twist_topic: str = typer.Option("/lidarodom/twist", help="MCAP: topic of the TwistWithCovarianceStamped."),
     odom_topic: str = typer.Option("/lidarodom/odometry", help="MCAP: topic of the Odometry."),
     sigma_speed_kmh: float = typer.Option(
-        None, help="MCAP: sigma of the speed [km/h] (default: the checkpoint's validation RMS)."
+        None,
+        help="sigma of the speed [km/h] of estimates without their own (no sigma head); default: the validation RMS.",
     ),
     sigma_yaw_degs: float = typer.Option(
-        None, help="MCAP: sigma of the yaw rate [deg/s] (default: the checkpoint's validation RMS)."
+        None,
+        help="sigma of the yaw rate [deg/s] of estimates without their own; default: the validation RMS.",
     ),
     force: bool = typer.Option(False, "--force", help=FORCE_HELP),
 ) -> None:
@@ -62,7 +64,7 @@ def predict_command(
         predictor = Predictor.load(model, mirror=mirror)
     except (CheckpointError, FileNotFoundError, ValueError, ImportError) as exc:
         raise fail(f"--model {model}: {exc}") from None
-    sigma = model_sigma(predictor, sigma_speed_kmh, sigma_yaw_degs) if mcap else None
+    sigma = model_sigma(predictor, sigma_speed_kmh, sigma_yaw_degs, required=mcap is not None)
     columns = (TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
     try:
         with Progress(*columns, console=console) as progress:
@@ -79,6 +81,7 @@ def predict_command(
                 check_rows=row_check,
                 on_sequence=on_sequence,
                 on_frame=lambda: progress.advance(task),
+                fallback_sigma=sigma,
             )
     except (ValueError, FileNotFoundError, OSError, ImportError) as exc:
         raise fail(str(exc)) from None

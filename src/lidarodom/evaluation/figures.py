@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lidarodom.evaluation.calibration import plot_reliability
 from lidarodom.evaluation.plots import plot_error_histograms, plot_scatter, plot_time_series, plot_trajectories
 from lidarodom.io_utils import save_figure
 from lidarodom.units import MPS_TO_KMH, RADS_TO_DEGS
@@ -25,7 +26,9 @@ def _safe(name: str) -> str:
     return "".join(c if c.isalnum() or c in "-_" else "_" for c in name)
 
 
-def _sequence_figures(out: Path, name: str, table: dict, rows: np.ndarray, preds: dict) -> list[tuple[str, str]]:
+def _sequence_figures(
+    out: Path, name: str, table: dict, rows: np.ndarray, preds: dict, sigma: np.ndarray | None
+) -> list[tuple[str, str]]:
     t = table["t"][rows] - table["t"][rows][0]
     unseen = table["unseen"][rows]
     written = []
@@ -42,6 +45,7 @@ def _sequence_figures(out: Path, name: str, table: dict, rows: np.ndarray, preds
             unseen=unseen if unseen.any() else None,
             baselines={k: preds[k][rows, column] * scale for k in _OVERLAID if k in preds},
             title=f"{name} — ",
+            sigma=None if sigma is None else sigma[rows, column] * scale,
         )
         file = f"{quantity.replace(' ', '_')}_{_safe(name)}.png"
         save_figure(fig, out / file)
@@ -57,8 +61,19 @@ def _trajectory_figure(out: Path, name: str, track: dict) -> tuple[str, str]:
     return (f"trajectory from speed and yaw rate, sequence {name}", file)
 
 
-def write_all(out: Path, table: dict, preds: dict[str, np.ndarray], tracks: dict) -> list[tuple[str, str]]:
-    """All figures; returns (caption, file name) pairs in report order."""
+def write_all(
+    out: Path,
+    table: dict,
+    preds: dict[str, np.ndarray],
+    tracks: dict,
+    *,
+    sigma: np.ndarray | None = None,
+    metrics: dict | None = None,
+) -> list[tuple[str, str]]:
+    """All figures; returns (caption, file name) pairs in report order.
+
+    ``sigma`` (N, 2, SI): the network's, drawn as a 1-sigma band; ``metrics["calibration"]``: the reliability plot.
+    """
     written = []
     sequences = list(dict.fromkeys(table["sequence"].tolist()))
     if len(sequences) > MAX_SEQUENCE_FIGURES:
@@ -70,7 +85,7 @@ def write_all(out: Path, table: dict, preds: dict[str, np.ndarray], tracks: dict
         )
     for name in sequences[:MAX_SEQUENCE_FIGURES]:
         rows = np.flatnonzero(table["sequence"] == name)
-        written += _sequence_figures(out, name, table, rows, preds)
+        written += _sequence_figures(out, name, table, rows, preds, sigma)
         written.append(_trajectory_figure(out, name, tracks[name]))
     err = preds["network"] - table["truth"]
     units = {"speed": "km/h", "yaw rate": "deg/s"}
@@ -85,4 +100,7 @@ def write_all(out: Path, table: dict, preds: dict[str, np.ndarray], tracks: dict
     }
     save_figure(plot_scatter(pairs, units), out / "scatter.png")
     written.append(("truth against prediction", "scatter.png"))
+    if metrics and metrics.get("calibration"):
+        save_figure(plot_reliability(metrics["calibration"]), out / "reliability.png")
+        written.append(("reliability of the network's sigma: observed against expected coverage", "reliability.png"))
     return written

@@ -7,15 +7,19 @@ metrics dict to km/h and deg/s for reports and the CLI, the units of the paper.
 from __future__ import annotations
 
 import math
+from statistics import NormalDist
 
 import numpy as np
 
 from lidarodom.units import MPS_TO_KMH, RADS_TO_DEGS
 
 __all__ = [
+    "CALIBRATION_LEVELS",
     "MPS_TO_KMH",
     "RADS_TO_DEGS",
+    "calibration_stats",
     "error_stats",
+    "motion_calibration",
     "motion_metrics",
     "to_report_units",
     "PAPER_TEST_RMS",
@@ -62,3 +66,47 @@ def to_report_units(metrics: dict[str, dict[str, float]]) -> dict[str, dict[str,
     for key, scale, name in (("speed", MPS_TO_KMH, "speed_kmh"), ("yaw_rate", RADS_TO_DEGS, "yaw_rate_degs")):
         out[name] = {k: (v if k == "n" else v * scale) for k, v in metrics[key].items()}
     return out
+
+
+#: the central-interval probabilities of a reliability plot (expected vs observed coverage)
+CALIBRATION_LEVELS = tuple(round(0.05 * k, 2) for k in range(1, 20)) + (0.99,)
+_HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
+_STANDARD_NORMAL = NormalDist()
+
+
+def calibration_stats(pred: np.ndarray, sigma: np.ndarray, truth: np.ndarray) -> dict:
+    """How well Gaussian sigmas describe the errors of one output (all (N,), the same units).
+
+    ``within_1sigma`` / ``within_2sigma``: the share of |error| <= 1 and 2 sigma (ideal
+    0.683 and 0.954); ``nll``: the mean Gaussian negative log-likelihood (natural log, in the
+    units given); ``sigma_error_corr``: the Pearson correlation of sigma with |error| (does
+    the sigma rise where the error does?); ``reliability``: the observed coverage of each
+    central interval of :data:`CALIBRATION_LEVELS`.  Rows with a non-finite or non-positive
+    sigma are left out and counted (``n_invalid``).
+    """
+    pred, sigma, truth = (np.asarray(a, np.float64).ravel() for a in (pred, sigma, truth))
+    if not (pred.shape == sigma.shape == truth.shape):
+        raise ValueError(f"prediction {pred.shape}, sigma {sigma.shape} and truth {truth.shape} differ in length")
+    ok = np.isfinite(sigma) & (sigma > 0) & np.isfinite(pred) & np.isfinite(truth)
+    err, sig = np.abs(pred[ok] - truth[ok]), sigma[ok]
+    out = {"n": int(ok.sum()), "n_invalid": int((~ok).sum())}
+    if err.size == 0:
+        return out | {k: math.nan for k in ("within_1sigma", "within_2sigma", "nll", "sigma_error_corr")}
+    z = err / sig
+    corr = float(np.corrcoef(sig, err)[0, 1]) if err.size > 2 and sig.std() > 0 and err.std() > 0 else math.nan
+    return out | {
+        "within_1sigma": float(np.mean(z <= 1.0)),
+        "within_2sigma": float(np.mean(z <= 2.0)),
+        "nll": float(np.mean(np.log(sig) + 0.5 * z**2) + _HALF_LOG_2PI),
+        "sigma_error_corr": corr,
+        "mean_sigma": float(sig.mean()),
+        "reliability": [float(np.mean(z <= _STANDARD_NORMAL.inv_cdf(0.5 + level / 2))) for level in CALIBRATION_LEVELS],
+    }
+
+
+def motion_calibration(pred: np.ndarray, sigma: np.ndarray, truth: np.ndarray) -> dict[str, dict]:
+    """:func:`calibration_stats` of speed (m/s) and yaw rate (rad/s) for (N, 2) arrays."""
+    pred, sigma, truth = np.asarray(pred), np.asarray(sigma), np.asarray(truth)
+    if pred.ndim != 2 or pred.shape[1] != 2 or not (pred.shape == sigma.shape == truth.shape):
+        raise ValueError(f"expected three (N, 2) arrays, got {pred.shape}, {sigma.shape} and {truth.shape}")
+    return {k: calibration_stats(pred[:, i], sigma[:, i], truth[:, i]) for i, k in enumerate(("speed", "yaw_rate"))}

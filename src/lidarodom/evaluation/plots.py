@@ -35,13 +35,16 @@ def plot_time_series(
     unseen: np.ndarray | None = None,
     baselines: dict[str, np.ndarray] | None = None,
     title: str = "",
+    sigma: np.ndarray | None = None,
 ) -> Figure:
-    """Estimate against truth over time, like the paper's Figure 6 (speed) and 7 (yaw rate)."""
+    """Estimate against truth over time, like the paper's Figures 6 (speed) and 7 (yaw rate); ``sigma``: a band."""
     fig, ax = plt.subplots(figsize=(11, 3.6), layout="constrained")
     if unseen is not None:
         shade_spans(ax, t, unseen)
     ax.plot(t, true, color="black", lw=1.4, label="ground truth")
     ax.plot(t, pred, color="tab:red", lw=1.0, label="network")
+    if sigma is not None:
+        ax.fill_between(t, pred - sigma, pred + sigma, color="tab:red", alpha=0.2, lw=0, label="network ±1σ")
     for name, values in (baselines or {}).items():
         ax.plot(t, values, lw=0.9, ls=_BASELINE_STYLE.get(name, "--"), label=name, alpha=0.8)
     rms = float(np.sqrt(np.mean((np.asarray(pred) - np.asarray(true)) ** 2)))

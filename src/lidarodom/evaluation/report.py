@@ -6,6 +6,7 @@ import base64
 import html
 from pathlib import Path
 
+from lidarodom.evaluation.calibration import CALIBRATION_HEADER, calibration_rows
 from lidarodom.io_utils import atomic_path
 
 __all__ = ["write_reports", "headline_rows"]
@@ -100,6 +101,11 @@ _SECTIONS = (
         ["sequence", "model", "distance m", "end-point error m", "end-point %", "translation %", "rotation deg/100 m"],
         _drift_rows,
     ),
+    (
+        "Calibration of the network's sigma (ideal: 0.68 within 1σ, 0.95 within 2σ)",
+        CALIBRATION_HEADER,
+        calibration_rows,
+    ),
 )
 
 
@@ -112,6 +118,8 @@ def _markdown(metrics: dict, plots: list[tuple[str, str]]) -> str:
         "",
     ]
     for title, header, rows_of in _SECTIONS:
+        if not rows_of(metrics):
+            continue
         lines += [f"## {title}", "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
         lines += ["| " + " | ".join(r) + " |" for r in rows_of(metrics)] + [""]
     lines += ["## Figures", ""] + [f"![{caption}]({file})\n\n*{caption}*\n" for caption, file in plots]
@@ -125,6 +133,8 @@ def _html(metrics: dict, plots: list[tuple[str, str]], out: Path) -> str:
         f"</code>: {metrics['n_transitions']} transitions; spec <code>{html.escape(metrics['spec'])}</code>.</p>",
     ]
     for title, header, rows_of in _SECTIONS:
+        if not rows_of(metrics):
+            continue
         head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
         body = "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>" for r in rows_of(metrics))
         parts.append(f"<h2>{html.escape(title)}</h2><table><tr>{head}</tr>{body}</table>")

@@ -27,6 +27,7 @@ from lidarodom.data.dataset import PairDataset, check_spec
 from lidarodom.data.store import Store, open_store
 from lidarodom.evaluation import figures
 from lidarodom.evaluation.baseline_runs import run_baselines
+from lidarodom.evaluation.calibration import calibration_metrics
 from lidarodom.evaluation.metrics import PAPER_TEST_RMS
 from lidarodom.evaluation.report import write_reports
 from lidarodom.evaluation.table import breakdown, write_predictions_csv
@@ -165,10 +166,11 @@ def _table(dataset: PairDataset, seen_areas: set[str]) -> dict[str, np.ndarray]:
     }
 
 
-def _predict(predictor: Predictor, dataset: PairDataset) -> tuple[np.ndarray, float]:
+def _predict(predictor: Predictor, dataset: PairDataset) -> tuple[np.ndarray, np.ndarray | None, float]:
+    """Estimates (N, 2), their sigmas (N, 2) or None without a sigma head (SI), and ms per frame."""
     start = time.perf_counter()
-    pred = predictor.predict_dataset(dataset)
-    return pred, 1e3 * (time.perf_counter() - start) / max(len(dataset), 1)
+    pred, sigma = predictor.predict_dataset(dataset, return_sigma=True)
+    return pred, sigma, 1e3 * (time.perf_counter() - start) / max(len(dataset), 1)
 
 
 def _trajectory_metrics(table: dict, predictions: dict[str, np.ndarray]) -> tuple[dict, dict, dict]:
@@ -247,7 +249,7 @@ def _evaluate(checkpoint, data, out: Path, baselines, roles, mirror, fmt, on_ste
     out.mkdir(parents=True, exist_ok=True)
     table = _table(dataset, training_areas(store))
     step("network")
-    pred, ms_network = _predict(predictor, dataset)
+    pred, sigma, ms_network = _predict(predictor, dataset)
     runs = {"network": (pred, ms_network)}
     runs.update(run_baselines(store, table, list(baselines), spec=ckpt.image_spec, on_step=step))
     step("metrics and plots")
@@ -256,11 +258,14 @@ def _evaluate(checkpoint, data, out: Path, baselines, roles, mirror, fmt, on_ste
     metrics["evaluated_on"] = chosen
     metrics["sensors"] = {"model": list(ckpt.sensors), "data": store.sensors}
     metrics["warnings"] = warnings
+    if sigma is not None:
+        metrics["calibration"] = calibration_metrics(table, pred, sigma)
     metrics["trajectory"], tracks, times = _trajectory_metrics(table, {k: v[0] for k, v in runs.items()})
     write_trajectories(out, tracks, times)
     for name, (p, _) in runs.items():
-        write_predictions_csv(out / ("predictions.csv" if name == "network" else f"predictions_{name}.csv"), table, p)
-    plots = figures.write_all(out, table, {k: v[0] for k, v in runs.items()}, tracks)
+        csv_path = out / ("predictions.csv" if name == "network" else f"predictions_{name}.csv")
+        write_predictions_csv(csv_path, table, p, sigma=sigma if name == "network" else None)
+    plots = figures.write_all(out, table, {k: v[0] for k, v in runs.items()}, tracks, sigma=sigma, metrics=metrics)
     with atomic_path(out / "metrics.json") as tmp:
         tmp.write_text(json.dumps(metrics, indent=2))
     write_reports(out, metrics, plots)

@@ -53,31 +53,24 @@ def breakdown(table: dict[str, np.ndarray], pred: np.ndarray) -> dict:
     return out
 
 
-def write_predictions_csv(path: str | os.PathLike, table: dict[str, np.ndarray], pred: np.ndarray) -> None:
-    """One row per transition: sequence, frame (at t), t, area, truth and prediction in km/h and deg/s."""
-    columns = [
-        "sequence",
-        "frame",
-        "t",
-        "area",
-        "speed_kmh_true",
-        "speed_kmh_pred",
-        "yaw_rate_degs_true",
-        "yaw_rate_degs_pred",
-    ]
+def write_predictions_csv(
+    path: str | os.PathLike, table: dict[str, np.ndarray], pred: np.ndarray, *, sigma: np.ndarray | None = None
+) -> None:
+    """One row per transition: sequence, frame (at t), t, area, truth and prediction in km/h and deg/s.
+
+    With ``sigma`` (N, 2) in SI (a sigma head's), two more columns: ``speed_sigma_kmh``, ``yaw_rate_sigma_degs``.
+    """
+    columns = ["sequence", "frame", "t", "area", "speed_kmh_true", "speed_kmh_pred"]
+    columns += ["yaw_rate_degs_true", "yaw_rate_degs_pred"]
+    if sigma is not None:
+        columns += ["speed_sigma_kmh", "yaw_rate_sigma_degs"]
     with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(columns)
         for i in range(len(pred)):
-            writer.writerow(
-                [
-                    table["sequence"][i],
-                    int(table["frame"][i]),
-                    f"{table['t'][i]:.6f}",
-                    table["area"][i],
-                    f"{table['truth'][i, 0] * MPS_TO_KMH:.4f}",
-                    f"{pred[i, 0] * MPS_TO_KMH:.4f}",
-                    f"{table['truth'][i, 1] * RADS_TO_DEGS:.4f}",
-                    f"{pred[i, 1] * RADS_TO_DEGS:.4f}",
-                ]
-            )
+            row = [table["sequence"][i], int(table["frame"][i]), f"{table['t'][i]:.6f}", table["area"][i]]
+            row += [f"{table['truth'][i, 0] * MPS_TO_KMH:.4f}", f"{pred[i, 0] * MPS_TO_KMH:.4f}"]
+            row += [f"{table['truth'][i, 1] * RADS_TO_DEGS:.4f}", f"{pred[i, 1] * RADS_TO_DEGS:.4f}"]
+            if sigma is not None:
+                row += [f"{sigma[i, 0] * MPS_TO_KMH:.4f}", f"{sigma[i, 1] * RADS_TO_DEGS:.4f}"]
+            writer.writerow(row)

@@ -107,6 +107,11 @@ def export_ready(model: nn.Module) -> nn.Module:
     return model
 
 
+# what of a checkpoint's metrics a graph carries: the validation RMS (the sigma of a model without a
+# sigma head) and the validation-fitted factors on a sigma head's sigmas (inference.uncertainty)
+EXPORTED_METRICS = ("val_rms_speed_kmh", "val_rms_yaw_degs", "val_sigma_scale_speed", "val_sigma_scale_yaw")
+
+
 def export_onnx(
     model: nn.Module,
     path: str | os.PathLike | None,
@@ -120,7 +125,7 @@ def export_onnx(
 ) -> bytes:
     """Export ``model`` to ONNX (dynamic batch); write it to ``path`` if given; return the bytes.
 
-    ``metrics``: the checkpoint's; its validation RMS travels in the metadata (the sigma a
+    ``metrics``: the checkpoint's; its validation RMS and sigma factors travel in the metadata (the sigma a
     covariance is built from, :mod:`lidarodom.inference.uncertainty`).
     """
     require_onnx()
@@ -155,7 +160,7 @@ def export_onnx(
         "model_kwargs": model_kwargs or {},
         "precision": "fp32",
     }
-    kept = {k: float(v) for k, v in (metrics or {}).items() if k in ("val_rms_speed_kmh", "val_rms_yaw_degs")}
+    kept = {k: float(v) for k, v in (metrics or {}).items() if k in EXPORTED_METRICS}
     if kept:
         info["metrics"] = kept
     set_info(proto, info)

@@ -20,6 +20,12 @@ Offline: ``predict_batch`` on pairs, ``predict_dataset`` on a
 mirrored pair (speed kept, yaw rate negated), which cancels any left/right bias of
 the network; it applies to every path and doubles the network's cost.
 
+Uncertainty: a network with a sigma head (``sigma=True``) gives each estimate its own
+standard deviation (``Estimate.speed_sigma`` / ``yaw_rate_sigma``; ``predict_batch(...,
+return_sigma=True)``), scaled by the checkpoint's ``sigma_scale`` (fitted on the validation
+drive by the trainer, :func:`lidarodom.inference.uncertainty.fit_sigma_scale`).  Without a
+head, estimates carry none and writers fall back to ``model_sigma`` (the validation RMS).
+
 Backends (:mod:`lidarodom.inference.backends`): ``torch`` (the reference, on any torch
 ``device``), ``onnx`` (ONNX Runtime fp32, equal within 1e-4 relative) and
 ``onnx-int8`` (static int8 quantisation, the fast path; see :mod:`lidarodom.export`).
@@ -41,7 +47,7 @@ import numpy as np
 
 from lidarodom.image import ImageSpec, make_image, mirror_image
 from lidarodom.inference.backends import BACKENDS, Runner, make_runner, model_device
-from lidarodom.inference.uncertainty import ModelSigma, sigma_from_metrics
+from lidarodom.inference.uncertainty import ModelSigma, sigma_from_metrics, sigma_scale_from_metrics, sigma_to_si
 from lidarodom.labels import mirror_labels
 from lidarodom.units import to_kmh
 
@@ -110,6 +116,7 @@ class Predictor:
         calibration_pairs: np.ndarray | None = None,
         runner: Runner | None = None,
         model_sigma: ModelSigma | None = None,
+        sigma_scale=(1.0, 1.0),
     ) -> None:
         """Either ``model`` (run with ``backend``, exported on the fly for the ONNX ones) or a ready ``runner``.
 
@@ -119,6 +126,7 @@ class Predictor:
         synthetic street scans are used (see :func:`lidarodom.export.synthetic_pairs`).
         ``model_sigma``: the model's constant sigma (its validation RMS), for the covariance of
         estimates that carry none (:mod:`lidarodom.inference.uncertainty`).
+        ``sigma_scale``: (speed, yaw rate) factors on a sigma head's standard deviations.
         """
         if backend not in BACKENDS:
             raise ValueError(f"unknown backend {backend!r}; known: {', '.join(BACKENDS)}")
@@ -145,6 +153,8 @@ class Predictor:
             )
         self._run = runner
         self.model_sigma = model_sigma
+        self.sigma_scale = _vector2(sigma_scale)
+        self.has_sigma: bool | None = None  # whether the network gives a sigma; known after its first run
         self.cached_graph: Path | None = None  # the graph file a cached start loaded (from_checkpoint(cache=True))
         self.cache_hit = False
         self._previous: np.ndarray | None = None
@@ -196,6 +206,7 @@ class Predictor:
             max_gap_s=max_gap_s,
             calibration_pairs=calibration_pairs,
             model_sigma=sigma_from_metrics(ckpt.metrics),
+            sigma_scale=sigma_scale_from_metrics(ckpt.metrics),
         )
 
     @classmethod
@@ -249,6 +260,7 @@ class Predictor:
             max_gap_s=max_gap_s,
             runner=lambda x: run_onnx(session, x),
             model_sigma=sigma_from_metrics(info.get("metrics")),
+            sigma_scale=sigma_scale_from_metrics(info.get("metrics")),
         )
 
     @classmethod
@@ -319,12 +331,25 @@ class Predictor:
             self.resets += 1
             return None
         pair = np.stack([image, previous])[None]  # (1, 2, H, W), channel 0 = t
-        speed, yaw_rate = self._predict_si(pair)[0]
-        return Estimate(float(speed), float(yaw_rate), stamp, time.perf_counter() - start, dt)
+        out, sigma = self._predict_si(pair)
+        (speed, yaw_rate), (speed_sigma, yaw_sigma) = out[0], (sigma[0] if sigma is not None else (None, None))
+        return Estimate(
+            float(speed),
+            float(yaw_rate),
+            stamp,
+            time.perf_counter() - start,
+            dt,
+            None if speed_sigma is None else float(speed_sigma),
+            None if yaw_sigma is None else float(yaw_sigma),
+        )
 
     # -- offline ----------------------------------------------------------------------------
-    def predict_batch(self, pairs: np.ndarray | torch.Tensor, *, batch_size: int = 256) -> np.ndarray:
-        """Pairs (B, 2, H, W) or (2, H, W) -> (B, 2) float64: speed m/s, yaw rate rad/s."""
+    def predict_batch(self, pairs: np.ndarray | torch.Tensor, *, batch_size: int = 256, return_sigma: bool = False):
+        """Pairs (B, 2, H, W) or (2, H, W) -> (B, 2) float64: speed m/s, yaw rate rad/s.
+
+        ``return_sigma=True``: a tuple (estimates, sigmas), sigmas (B, 2) in m/s and rad/s,
+        or None when the network has no sigma head.
+        """
         x = pairs.detach().cpu().numpy() if _is_tensor(pairs) else pairs
         x = np.asarray(x, np.float32)
         x = x[None] if x.ndim == 3 else x
@@ -333,37 +358,52 @@ class Predictor:
                 f"pairs {x.shape} do not match the model's spec {self.spec.name!r}: "
                 f"expected (B, 2, {self.spec.shape[0]}, {self.spec.shape[1]})"
             )
-        out = np.empty((len(x), 2))
-        for a in range(0, len(x), batch_size):
-            out[a : a + batch_size] = self._predict_si(np.ascontiguousarray(x[a : a + batch_size]))
-        return out
+        parts = [self._predict_si(np.ascontiguousarray(x[a : a + batch_size])) for a in range(0, len(x), batch_size)]
+        out = np.concatenate([p[0] for p in parts]) if parts else np.empty((0, 2))
+        if not return_sigma:
+            return out
+        has_sigma = bool(parts) and parts[0][1] is not None
+        return out, (np.concatenate([p[1] for p in parts]) if has_sigma else None)
 
-    def predict_dataset(self, dataset: PairDataset, *, batch_size: int = 512) -> np.ndarray:
-        """Predictions (len(dataset), 2) in SI, in the dataset's sample order; its spec must be the model's."""
+    def predict_dataset(self, dataset: PairDataset, *, batch_size: int = 512, return_sigma: bool = False):
+        """Predictions (len(dataset), 2) in SI, in the dataset's sample order; its spec must be the model's.
+
+        ``return_sigma``: as for :meth:`predict_batch`.
+        """
         from lidarodom.data.dataset import check_spec
 
         check_spec(self.spec, dataset.spec)
-        out = np.empty((len(dataset), 2))
+        out, sigma = np.empty((len(dataset), 2)), None
         for a in range(0, len(dataset), batch_size):
             x, _ = dataset.get_batch(np.arange(a, min(a + batch_size, len(dataset))))
-            out[a : a + len(x)] = self.predict_batch(x, batch_size=batch_size)
-        return out
+            pred, pred_sigma = self.predict_batch(x, batch_size=batch_size, return_sigma=True)
+            out[a : a + len(x)] = pred
+            if pred_sigma is not None:
+                sigma = np.empty((len(dataset), 2)) if sigma is None else sigma
+                sigma[a : a + len(x)] = pred_sigma
+        return (out, sigma) if return_sigma else out
 
     def predict_scans(self, scans, stamps) -> list[Estimate | None]:
         """:meth:`update` over a sequence of scans from a fresh state (the offline twin of ``live``)."""
         self.reset()
         return [self.update(points, stamp) for points, stamp in zip(scans, stamps)]
 
-    def _predict_si(self, x: np.ndarray) -> np.ndarray:
-        """Contiguous float32 pairs -> (B, 2) float64 in SI, mirror-averaged when asked for, speed >= 0."""
-        out = self._to_si(self._run(x))
+    def _predict_si(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """Contiguous float32 pairs -> (B, 2) float64 in SI, mirror-averaged when asked for, speed >= 0,
+        and their (B, 2) sigmas in SI (None without a sigma head)."""
+        out, sigma = self._to_si(self._run(x))
         if self.mirror:
-            mirrored = self._to_si(self._run(mirror_image(x)))
+            mirrored, mirrored_sigma = self._to_si(self._run(mirror_image(x)))
             out = 0.5 * (out + mirror_labels(mirrored))
+            if sigma is not None:  # the two errors are nearly the same error: the mean sigma, not a smaller one
+                sigma = 0.5 * (sigma + mirrored_sigma)
         # Speed is the odometer's magnitude: never below zero.  The regression can overshoot
         # into negative values at a standstill; the nearest physical value is 0.
         out[:, 0] = np.maximum(out[:, 0], 0.0)
-        return out
+        return out, sigma
 
-    def _to_si(self, standardised: np.ndarray) -> np.ndarray:
-        return np.asarray(standardised, np.float64) * self.std + self.mean
+    def _to_si(self, outputs: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        outputs = np.asarray(outputs, np.float64)  # (B, 2), or (B, 4) with a sigma head
+        self.has_sigma = outputs.shape[1] == 4
+        sigma = sigma_to_si(outputs[:, 2:4], self.std, self.sigma_scale) if self.has_sigma else None
+        return outputs[:, :2] * self.std + self.mean, sigma

@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import io
 import logging
+import math
 import os
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
@@ -20,7 +21,7 @@ import numpy as np
 from lidarodom.image import ImageSpec, row_point_counts
 from lidarodom.inference.predictor import Estimate, Predictor
 from lidarodom.inference.ros_output import McapEstimateWriter
-from lidarodom.inference.uncertainty import ModelSigma
+from lidarodom.inference.uncertainty import ModelSigma, estimate_sigma, usable_sigma
 from lidarodom.io_utils import atomic_write_text
 from lidarodom.units import to_degs, to_kmh
 
@@ -28,7 +29,7 @@ __all__ = ["CSV_COLUMNS", "ElevationBandError", "PredictionRun", "check_elevatio
 
 log = logging.getLogger(__name__)
 
-CSV_COLUMNS = ("sequence", "frame", "t", "speed_kmh", "yaw_rate_degs")
+CSV_COLUMNS = ("sequence", "frame", "t", "speed_kmh", "yaw_rate_degs", "speed_sigma_kmh", "yaw_rate_sigma_degs")
 ROW_CHECK_SCANS = 50  # 5 s at 10 Hz: a row empty for that long is outside the sensor's band, not sky
 
 
@@ -40,25 +41,38 @@ class ElevationBandError(ValueError):
 class PredictionRun:
     """The estimates of a recording, and what could not be estimated."""
 
-    rows: list[tuple[str, int, float, float, float]] = field(default_factory=list)  # CSV_COLUMNS, report units
+    rows: list[tuple[str, int, float, float, float, float, float]] = field(default_factory=list)  # CSV_COLUMNS
     frames: int = 0
     skipped: list[str] = field(default_factory=list)  # "where: why" of each unreadable frame
     without_estimate: int = 0  # first scans of sequences and scans after a gap or a skipped frame
     estimates: list[Estimate] = field(default_factory=list)  # SI, one per row (dt, sigma for the MCAP)
+    # sigma of estimates without their own (a model without a sigma head): the validation RMS
+    fallback_sigma: ModelSigma | None = None
+    sigma_source: str | None = None  # model | validation_rms | user: where the CSV's sigmas come from
+    invalid_sigma: int = 0  # estimates whose sigma was not finite and positive: written without one
 
     def to_csv(self) -> str:
         buffer = io.StringIO()
         writer = csv.writer(buffer, lineterminator="\n")
         writer.writerow(CSV_COLUMNS)
-        for seq, frame, t, v, w in self.rows:
-            writer.writerow([seq, frame, f"{t:.6f}", f"{v:.4f}", f"{w:.4f}"])
+        for seq, frame, t, v, w, v_sigma, w_sigma in self.rows:
+            sigmas = [f"{v_sigma:.4f}", f"{w_sigma:.4f}"] if math.isfinite(v_sigma) else ["", ""]
+            writer.writerow([seq, frame, f"{t:.6f}", f"{v:.4f}", f"{w:.4f}", *sigmas])
         return buffer.getvalue()
 
     def write_csv(self, path: str | os.PathLike) -> Path:
         return atomic_write_text(path, self.to_csv())
 
     def add(self, name: str, frame: int, estimate: Estimate) -> None:
-        self.rows.append((name, int(frame), float(estimate.stamp), to_kmh(estimate.speed), to_degs(estimate.yaw_rate)))
+        sigma = estimate_sigma(estimate, self.fallback_sigma)
+        v_sigma = w_sigma = math.nan
+        if sigma is not None and usable_sigma(sigma[0], sigma[1]):
+            v_sigma, w_sigma, self.sigma_source = to_kmh(sigma[0]), to_degs(sigma[1]), sigma[2]
+        elif sigma is not None:  # flagged: an estimate without a usable sigma is written without one
+            self.invalid_sigma += 1
+            log.warning("%s, frame %s: sigma %r is not finite and positive; written without one", name, frame, sigma)
+        row = (name, int(frame), float(estimate.stamp), to_kmh(estimate.speed), to_degs(estimate.yaw_rate))
+        self.rows.append((*row, v_sigma, w_sigma))
         self.estimates.append(estimate)
 
     def write_mcap(
@@ -81,7 +95,7 @@ class PredictionRun:
 
     def series(self, sequence: str) -> np.ndarray:
         """(n, 3) t, km/h, deg/s of one sequence."""
-        return np.array([(t, v, w) for s, _, t, v, w in self.rows if s == sequence], float).reshape(-1, 3)
+        return np.array([(t, v, w) for s, _, t, v, w, *_ in self.rows if s == sequence], float).reshape(-1, 3)
 
 
 def check_elevation_band(counts: np.ndarray, spec: ImageSpec, *, where: str, scans: int) -> None:
@@ -148,13 +162,17 @@ def predict_recording(
     check_rows: bool = True,
     on_sequence: Callable[[str, int], None] | None = None,
     on_frame: Callable[[], None] | None = None,
+    fallback_sigma: ModelSigma | None = None,
 ) -> PredictionRun:
     """Estimates for every scan of ``recording`` (a store, or anything ``open_source`` reads).
+
+    Each row's sigma is the estimate's own (a sigma head's), else ``fallback_sigma``, else
+    the predictor's ``model_sigma`` (the validation RMS), else none (empty CSV cells).
 
     ``source_options``: the format's options (e.g. ``scan_topic`` for a bag; None values are defaults).
     """
     path = Path(recording)
-    run = PredictionRun()
+    run = PredictionRun(fallback_sigma=fallback_sigma or predictor.model_sigma)
     if (path / "store.json").is_file():
         _predict_store(path, predictor, run, on_sequence, on_frame)
         return run

@@ -1,13 +1,18 @@
 """The sigma of an estimate, and the ROS covariances built from it (SI units throughout).
 
-Today the networks predict a point estimate only.  Until a model carries a learned
-per-estimate sigma (:attr:`Estimate.speed_sigma` / :attr:`Estimate.yaw_rate_sigma`, None
-today), the sigma of every estimate is one constant per model: the checkpoint's
-validation RMS (``Checkpoint.metrics["val_rms_speed_kmh"]`` and ``["val_rms_yaw_degs"]``,
-stored by the training loop in report units, converted here to m/s and rad/s).  That is
-an honest average spread of the errors on held-out data, not a per-scan calibration: it
-says nothing about a scan that is harder than usual.  Whatever is written records where
-its sigma came from (``sigma_source``: ``model`` | ``validation_rms`` | ``user``).
+A network built with a sigma head (``sigma=True``; :mod:`lidarodom.training.losses`)
+predicts, with each estimate, the log of its standard deviation in standardised units.
+:func:`sigma_to_si` turns that into m/s and rad/s, times the checkpoint's ``sigma_scale``:
+one factor per output that the trainer fits on the validation drive
+(:func:`fit_sigma_scale`, the maximum-likelihood scale), because a head trained on the
+training drive learns the spread of errors it has seen, which are smaller than those on
+data it never saw.  The estimate then carries its own sigma (``sigma_source`` ``model``).
+
+A network without the head gets one constant per model: the checkpoint's validation RMS
+(``Checkpoint.metrics["val_rms_speed_kmh"]`` and ``["val_rms_yaw_degs"]``, stored by the
+training loop in report units, converted here to m/s and rad/s).  That is an honest
+average spread of the errors on held-out data, not a per-scan calibration
+(``sigma_source`` ``validation_rms``; ``user`` when given on the command line).
 
 The 6x6 twist covariance (row-major, axes x y z roll pitch yaw of the vehicle frame)
 holds var(speed) at [0, 0], var(yaw rate) at [5, 5] and :data:`UNOBSERVED_VARIANCE` on
@@ -25,16 +30,66 @@ import numpy as np
 from lidarodom.units import MPS_TO_KMH, RADS_TO_DEGS
 
 __all__ = [
+    "LOG_SIGMA_RANGE",
+    "SIGMA_SCALE_KEYS",
     "UNOBSERVED_VARIANCE",
     "ModelSigma",
     "estimate_sigma",
+    "fit_sigma_scale",
     "pose_covariance",
     "sigma_from_metrics",
+    "sigma_scale_from_metrics",
+    "sigma_to_si",
     "twist_covariance",
 ]
 
 #: variance [(m/s)^2 or (rad/s)^2] on the axes the network does not observe (y, z, roll, pitch rates)
 UNOBSERVED_VARIANCE = 1e6
+#: the checkpoint metrics that hold the validation-fitted factors on a sigma head's sigmas
+SIGMA_SCALE_KEYS = ("val_sigma_scale_speed", "val_sigma_scale_yaw")
+#: where a predicted log sigma (standardised) is clipped, in training and inference: 1e-3 to 1e3 target stds
+LOG_SIGMA_RANGE = (-7.0, 7.0)
+
+
+def sigma_to_si(log_sigma: np.ndarray, target_std, scale=(1.0, 1.0)) -> np.ndarray:
+    """(B, 2) standardised log sigmas -> (B, 2) sigmas in m/s and rad/s (times the per-output ``scale``)."""
+    log_sigma = np.asarray(log_sigma, np.float64)
+    if log_sigma.ndim != 2 or log_sigma.shape[1] != 2:
+        raise ValueError(f"log sigmas must be (B, 2), got {log_sigma.shape}")
+    sigma = (
+        np.exp(np.clip(log_sigma, *LOG_SIGMA_RANGE))
+        * np.asarray(target_std, np.float64).reshape(1, 2)
+        * np.asarray(scale).reshape(1, 2)
+    )
+    sigma[~np.isfinite(log_sigma)] = np.nan  # a non-finite output stays flagged: writers count and skip it
+    return sigma
+
+
+def fit_sigma_scale(errors: np.ndarray, sigma: np.ndarray) -> np.ndarray:
+    """(2,) factors s with ``s * sigma`` the maximum-likelihood Gaussian scale of ``errors`` (both (N, 2)).
+
+    s_k = sqrt(mean((e_k / sigma_k)^2)): the factor that minimises the validation NLL.
+    Rows with a non-finite error or sigma are left out; without any, the factor is 1.
+    """
+    errors, sigma = np.asarray(errors, np.float64), np.asarray(sigma, np.float64)
+    if errors.shape != sigma.shape or errors.ndim != 2 or errors.shape[1] != 2:
+        raise ValueError(f"errors {errors.shape} and sigmas {sigma.shape} must both be (N, 2)")
+    scale = np.ones(2)
+    for k in range(2):
+        ok = np.isfinite(errors[:, k]) & np.isfinite(sigma[:, k]) & (sigma[:, k] > 0)
+        if ok.any():
+            scale[k] = float(np.sqrt(np.mean((errors[ok, k] / sigma[ok, k]) ** 2)))
+    return np.where(scale > 0, scale, 1.0)
+
+
+def sigma_scale_from_metrics(metrics: dict | None) -> tuple[float, float]:
+    """The validation-fitted sigma factors of a checkpoint's metrics; (1, 1) when it has none."""
+    metrics = metrics or {}
+    try:
+        scale = tuple(float(metrics[k]) for k in SIGMA_SCALE_KEYS)
+    except (KeyError, TypeError, ValueError):
+        return (1.0, 1.0)
+    return scale if all(math.isfinite(v) and v > 0 for v in scale) else (1.0, 1.0)
 
 
 @dataclass(frozen=True)

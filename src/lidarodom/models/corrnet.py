@@ -26,6 +26,8 @@ negated) only swaps the two sector views.  Per sector view:
   the speeds and half the difference of the yaw rates, so that
   ``model(mirror(x)) == (speed, -yaw rate)`` exactly (up to float rounding), and
   test-time mirror averaging changes nothing.
+* **Sigma** (``sigma=True``): the head returns two more outputs, the log standard deviation
+  of speed and of yaw rate (mirror-invariant: averaged, not differenced).
 
 Sectors are the two halves of the columns (``input_shape[2]`` must be even): the
 ``paper``, ``vlp16_rows``, ``half_degree`` and ``full360`` specs all are left half / right
@@ -40,7 +42,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from lidarodom.models.layers import conv_same
+from lidarodom.models.layers import conv_same, n_outputs
 
 __all__ = ["CorrNet"]
 
@@ -72,6 +74,7 @@ class CorrNet(nn.Module):
         sector_deg: tuple[float, float] = (15.0, 165.0),
         r_min: float = 1.0,
         r_max: float = 100.0,
+        sigma: bool = False,
     ) -> None:
         super().__init__()
         channels, rows, cols = (int(v) for v in input_shape)
@@ -107,7 +110,10 @@ class CorrNet(nn.Module):
         self.trunk = nn.Sequential(*layers)
         stats = 2 if pool == "meanmax" else 1
         self.head = nn.Sequential(
-            nn.Linear(2 * stats * 2 * width, fc), nn.ReLU(inplace=True), nn.Dropout(dropout), nn.Linear(fc, 2)
+            nn.Linear(2 * stats * 2 * width, fc),
+            nn.ReLU(inplace=True),
+            nn.Dropout(dropout),
+            nn.Linear(fc, n_outputs(sigma)),
         )
 
     @staticmethod
@@ -159,9 +165,10 @@ class CorrNet(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         pooled = self.features(self.sector_views(x))  # (2B, K)
         left, right = pooled.reshape(2, -1, pooled.shape[1]).unbind(0)
-        out = self.head(torch.cat([left, right], dim=1))  # (B, 2)
+        out = self.head(torch.cat([left, right], dim=1))  # (B, 2), or (B, 4) with sigma
         if not self.symmetric:
             return out
         swapped = self.head(torch.cat([right, left], dim=1))
-        sign = torch.tensor([1.0, -1.0], dtype=out.dtype, device=out.device)
+        # a mirror negates the yaw rate; speed and both sigmas stay
+        sign = torch.tensor([1.0, -1.0, 1.0, 1.0][: out.shape[1]], dtype=out.dtype, device=out.device)
         return 0.5 * (out + swapped * sign)

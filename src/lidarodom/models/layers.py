@@ -6,7 +6,18 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-__all__ = ["LocalResponseNorm", "SameConv2d", "conv_same", "wide_kernel_conv2d"]
+__all__ = ["LocalResponseNorm", "SameConv2d", "conv_same", "n_outputs", "wide_kernel_conv2d"]
+
+# The outputs of every network, standardised (docs/conventions.md, "Outputs"): columns 0-1 are
+# speed and yaw rate; a network built with ``sigma=True`` adds columns 2-3, the log of the
+# standard deviation of each, in the same standardised units
+# (clipped to lidarodom.inference.uncertainty.LOG_SIGMA_RANGE).
+
+
+def n_outputs(sigma: bool) -> int:
+    """2 (speed, yaw rate), or 4 with a sigma head (their log standard deviations follow)."""
+    return 4 if sigma else 2
+
 
 # oneDNN's direct (jit) fp32 weight-gradient kernels take kernels up to 13 (AVX2) or 14
 # (AVX-512) columns wide; a 15-column kernel falls back to im2col + GEMM, 5-8x slower, and

@@ -11,6 +11,8 @@ better on the simulated drives:
   spares the first layer from learning to subtract.
 * ``extra_pool``: a third 2x2 max-pool (over columns only when there are too few
   rows) shrinks the FC input 2-4x: fewer parameters to over-fit a single drive.
+* ``sigma``: two more outputs, the log standard deviation of each estimate (heteroscedastic,
+  trained with a Gaussian negative log-likelihood; docs/training.md, "Uncertainty").
 * Input shape comes from the ImageSpec: (2, 16, 300) for ``vlp16_rows`` or
   (2, 8, 360) for ``full360`` work unchanged.
 """
@@ -20,7 +22,7 @@ from __future__ import annotations
 import torch
 import torch.nn as nn
 
-from lidarodom.models.layers import conv_same
+from lidarodom.models.layers import conv_same, n_outputs
 
 __all__ = ["OdoNet"]
 
@@ -45,6 +47,7 @@ class OdoNet(nn.Module):
         dropout: float = 0.3,
         diff_channel: bool = True,
         extra_pool: bool = True,
+        sigma: bool = False,
     ) -> None:
         super().__init__()
         channels, rows, cols = (int(v) for v in input_shape)
@@ -65,7 +68,7 @@ class OdoNet(nn.Module):
             nn.Linear(flat, fc),
             nn.ReLU(inplace=True),
             nn.Dropout(dropout),
-            nn.Linear(fc, 2),
+            nn.Linear(fc, n_outputs(sigma)),
         )
 
     @staticmethod
@@ -77,4 +80,4 @@ class OdoNet(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if self.diff_channel:
             x = torch.cat([x, x[:, :1] - x[:, 1:2]], dim=1)  # (B, 2, H, W) -> (B, 3, H, W)
-        return self.head(self.features(x))  # (B, 2)
+        return self.head(self.features(x))  # (B, 2), or (B, 4) with sigma

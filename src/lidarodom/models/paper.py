@@ -12,6 +12,8 @@ Input (B, 2, 8, 300): channel 0 the image at t, channel 1 at t-1.
 
 5,027,330 parameters for the paper's input.  The LRN constants are AlexNet's
 (size 5, alpha 1e-4, beta 0.75, k 2); the paper does not give them (docs/training.md).
+``sigma=True`` (not the paper's) widens the last layer to 4 outputs: the log standard
+deviations of speed and yaw rate follow the estimates.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from __future__ import annotations
 import torch
 import torch.nn as nn
 
-from lidarodom.models.layers import LocalResponseNorm, conv_same
+from lidarodom.models.layers import LocalResponseNorm, conv_same, n_outputs
 
 __all__ = ["PaperNet"]
 
@@ -39,6 +41,7 @@ class PaperNet(nn.Module):
         lrn_alpha: float = 1e-4,
         lrn_beta: float = 0.75,
         lrn_k: float = 2.0,
+        sigma: bool = False,
     ) -> None:
         super().__init__()
         channels, rows, cols = (int(v) for v in input_shape)
@@ -56,7 +59,11 @@ class PaperNet(nn.Module):
         )
         flat = 64 * (rows // 4) * (cols // 4)  # 9,600 for (8, 300)
         self.head = nn.Sequential(
-            nn.Flatten(), nn.Linear(flat, 512), nn.ReLU(inplace=True), nn.Dropout(dropout), nn.Linear(512, 2)
+            nn.Flatten(),
+            nn.Linear(flat, 512),
+            nn.ReLU(inplace=True),
+            nn.Dropout(dropout),
+            nn.Linear(512, n_outputs(sigma)),
         )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:

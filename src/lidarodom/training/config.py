@@ -96,7 +96,7 @@ class ModelConfig(BaseModel):
     model_config = ConfigDict(extra="forbid", protected_namespaces=())
     name: str = "odonet"
     kwargs: dict[str, Any] = Field(
-        {"width": 16, "fc": 512, "dropout": 0.3, "diff_channel": True, "extra_pool": True},
+        {"width": 16, "fc": 512, "dropout": 0.3, "diff_channel": True, "extra_pool": True, "sigma": True},
         description="constructor arguments; input_shape comes from the store's spec",
     )
     init: str | None = Field(
@@ -121,6 +121,9 @@ class OptimConfig(BaseModel):
         None, gt=0, description="stop after this much training time; the schedule then runs on elapsed time"
     )
     loss: Literal["mse", "huber"] = "mse"
+    sigma_weight: float = Field(
+        1.0, ge=0, description="weight of the Gaussian NLL of a sigma head (model.kwargs.sigma) in the loss"
+    )
     standardise_targets: bool = Field(True, description="train on (y - mean) / std of the training labels")
     grad_clip: float = Field(5.0, ge=0, description="max gradient norm; 0 = no clipping")
 

@@ -24,16 +24,17 @@ import numpy as np
 import torch
 import torch.distributed as dist
 import torch.nn as nn
-import torch.nn.functional as F
 
 from lidarodom.data.dataset import PairDataset, check_spec
 from lidarodom.data.store import Store, open_store
-from lidarodom.evaluation.metrics import motion_metrics, to_report_units
+from lidarodom.evaluation.metrics import motion_calibration, motion_metrics, to_report_units
 from lidarodom.inference.predictor import Predictor
+from lidarodom.inference.uncertainty import SIGMA_SCALE_KEYS, fit_sigma_scale
 from lidarodom.models import create_model
 from lidarodom.models.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from lidarodom.training.augment import augment_batch
 from lidarodom.training.config import OptimConfig, TrainConfig
+from lidarodom.training.losses import motion_loss
 from lidarodom.training.run_folder import (
     MetricsLog,
     TrainError,
@@ -110,10 +111,6 @@ def lr_at(progress: float, cfg: OptimConfig) -> float:
     return final + (cfg.lr - final) * 0.5 * (1 + math.cos(math.pi * q))
 
 
-def _loss(out: torch.Tensor, y: torch.Tensor, kind: str) -> torch.Tensor:
-    return F.mse_loss(out, y) if kind == "mse" else F.huber_loss(out, y, delta=1.0)
-
-
 # ----------------------------------------------------------------------------- epochs
 @dataclass
 class _Loop:
@@ -146,7 +143,7 @@ def _train_step(loop: _Loop, x: torch.Tensor, y: torch.Tensor, lr: float) -> tor
         group["lr"] = lr
     with rt.autocast():
         out = loop.model(x)
-    loss = _loss(out.float(), y, loop.cfg.optim.loss)
+    loss = motion_loss(out.float(), y, loop.cfg.optim.loss, sigma_weight=loop.cfg.optim.sigma_weight)
     opt.zero_grad(set_to_none=True)
     loop.scaler.scale(loss).backward()
     if loop.cfg.optim.grad_clip:
@@ -218,7 +215,12 @@ def _progress(loop: _Loop, state: TrainState, *, sync: bool = True) -> float:
 
 
 def _validate(loop: _Loop) -> dict:
-    """Validation metrics (rank 0): RMS etc. in report units plus the standardised MSE score."""
+    """Validation metrics (rank 0): RMS etc. in report units plus the standardised MSE score.
+
+    A network with a sigma head also gets its sigma factors fitted here (the scale that
+    makes its sigmas the maximum-likelihood ones on this validation drive: they travel with
+    the checkpoint) and its calibration after that scale.
+    """
     std = loop.std.cpu().numpy()
     predictor = Predictor(
         loop.core,
@@ -228,17 +230,29 @@ def _validate(loop: _Loop) -> dict:
         device=loop.rt.device,
         mirror=loop.cfg.run.eval_mirror,
     )
-    pred = predictor.predict_dataset(loop.val_ds, batch_size=loop.cfg.data.eval_batch_size)
+    pred, sigma = predictor.predict_dataset(loop.val_ds, batch_size=loop.cfg.data.eval_batch_size, return_sigma=True)
     truth = loop.val_ds.labels.astype(np.float64)
     rep = to_report_units(motion_metrics(pred, truth))
     score = float(np.mean(((pred - truth) / std) ** 2)) if len(truth) else math.nan
-    return {
+    row = {
         "val_loss": score,
         "val_rms_speed_kmh": rep["speed_kmh"]["rms"],
         "val_rms_yaw_degs": rep["yaw_rate_degs"]["rms"],
         "val_mae_speed_kmh": rep["speed_kmh"]["mae"],
         "val_mae_yaw_degs": rep["yaw_rate_degs"]["mae"],
     }
+    return row | (_sigma_row(pred, sigma, truth) if sigma is not None and len(truth) else {})
+
+
+def _sigma_row(pred: np.ndarray, sigma: np.ndarray, truth: np.ndarray) -> dict:
+    """The validation-fitted sigma factors, and the calibration they give (the coverage shares)."""
+    scale = fit_sigma_scale(pred - truth, sigma)
+    calibration = motion_calibration(pred, sigma * scale, truth)
+    row = dict(zip(SIGMA_SCALE_KEYS, map(float, scale)))
+    for key, name in (("speed", "speed"), ("yaw_rate", "yaw")):
+        row[f"val_within_1sigma_{name}"] = calibration[key]["within_1sigma"]
+        row[f"val_within_2sigma_{name}"] = calibration[key]["within_2sigma"]
+    return row
 
 
 # ----------------------------------------------------------------------------- the run
