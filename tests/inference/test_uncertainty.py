@@ -31,17 +31,33 @@ def test_sigma_to_si_clips_the_log_and_flags_what_is_not_finite():
         sigma_to_si(np.zeros((3, 4)), [1.0, 1.0])
 
 
-def test_the_fitted_scale_makes_the_sigmas_the_maximum_likelihood_ones():
+@pytest.mark.parametrize("method", ["coverage", "nll"])
+def test_the_fitted_scale_recovers_a_mis_scaled_gaussian_head(method):
     rng = np.random.default_rng(0)
     sigma = rng.uniform(0.5, 2.0, size=(50000, 2))
     errors = rng.normal(size=sigma.shape) * sigma * np.array([3.0, 0.5])  # the head is 3x over- / 2x under-confident
-    np.testing.assert_allclose(fit_sigma_scale(errors, sigma), [3.0, 0.5], rtol=0.02)
+    np.testing.assert_allclose(fit_sigma_scale(errors, sigma, method=method), [3.0, 0.5], rtol=0.02)
+
+
+def test_with_heavy_tails_the_coverage_scale_keeps_the_1sigma_band_at_68_percent():
+    rng = np.random.default_rng(1)
+    sigma = rng.uniform(0.5, 2.0, size=(50000, 2))
+    errors = rng.standard_t(3, size=sigma.shape) * sigma  # Student t, 3 degrees of freedom
+    within_1sigma = {}
+    for method in ("coverage", "nll"):
+        scale = fit_sigma_scale(errors, sigma, method=method)
+        within_1sigma[method] = np.mean(np.abs(errors) <= sigma * scale, axis=0)
+    assert np.all(np.abs(within_1sigma["coverage"] - 0.683) < 0.03)
+    assert np.all(within_1sigma["nll"] > 0.8)  # the likelihood's scale: tails widen the band for everyone
+    with pytest.raises(ValueError, match="coverage or nll"):
+        fit_sigma_scale(errors, sigma, method="median")
 
 
 def test_the_fitted_scale_ignores_broken_rows_and_defaults_to_one():
     errors = np.array([[1.0, np.nan], [2.0, 1.0]])
     sigma = np.array([[1.0, 1.0], [np.nan, 0.0]])
-    np.testing.assert_allclose(fit_sigma_scale(errors, sigma), [1.0, 1.0])
+    np.testing.assert_allclose(fit_sigma_scale(errors, sigma, method="nll"), [1.0, 1.0])  # row 0 only; none
+    assert fit_sigma_scale(errors, sigma)[1] == 1.0
     with pytest.raises(ValueError, match="both be"):
         fit_sigma_scale(np.zeros((3, 2)), np.zeros((2, 2)))
 

@@ -11,6 +11,7 @@ from statistics import NormalDist
 
 import numpy as np
 
+from lidarodom.inference.uncertainty import CALIBRATION_LEVELS
 from lidarodom.units import MPS_TO_KMH, RADS_TO_DEGS
 
 __all__ = [
@@ -68,8 +69,6 @@ def to_report_units(metrics: dict[str, dict[str, float]]) -> dict[str, dict[str,
     return out
 
 
-#: the central-interval probabilities of a reliability plot (expected vs observed coverage)
-CALIBRATION_LEVELS = tuple(round(0.05 * k, 2) for k in range(1, 20)) + (0.99,)
 _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
 _STANDARD_NORMAL = NormalDist()
 

@@ -3,9 +3,9 @@
 A network built with a sigma head (``sigma=True``; :mod:`lidarodom.training.losses`)
 predicts, with each estimate, the log of its standard deviation in standardised units.
 :func:`sigma_to_si` turns that into m/s and rad/s, times the checkpoint's ``sigma_scale``:
-one factor per output that the trainer fits on the validation drive
-(:func:`fit_sigma_scale`, the maximum-likelihood scale), because a head trained on the
-training drive learns the spread of errors it has seen, which are smaller than those on
+one factor per output that the trainer fits on the validation drive (:func:`fit_sigma_scale`:
+the scale whose intervals hold the share of errors they promise), because a head trained on
+the training drive learns the spread of errors it has seen, which are smaller than those on
 data it never saw.  The estimate then carries its own sigma (``sigma_source`` ``model``).
 
 A network without the head gets one constant per model: the checkpoint's validation RMS
@@ -24,12 +24,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from statistics import NormalDist
 
 import numpy as np
 
 from lidarodom.units import MPS_TO_KMH, RADS_TO_DEGS
 
 __all__ = [
+    "CALIBRATION_LEVELS",
     "LOG_SIGMA_RANGE",
     "SIGMA_SCALE_KEYS",
     "UNOBSERVED_VARIANCE",
@@ -45,6 +47,9 @@ __all__ = [
 
 #: variance [(m/s)^2 or (rad/s)^2] on the axes the network does not observe (y, z, roll, pitch rates)
 UNOBSERVED_VARIANCE = 1e6
+#: the central-interval probabilities of a reliability plot (expected vs observed coverage)
+CALIBRATION_LEVELS = tuple(round(0.05 * k, 2) for k in range(1, 20)) + (0.99,)
+_STANDARD_NORMAL = NormalDist()
 #: the checkpoint metrics that hold the validation-fitted factors on a sigma head's sigmas
 SIGMA_SCALE_KEYS = ("val_sigma_scale_speed", "val_sigma_scale_yaw")
 #: where a predicted log sigma (standardised) is clipped, in training and inference: 1e-3 to 1e3 target stds
@@ -65,21 +70,38 @@ def sigma_to_si(log_sigma: np.ndarray, target_std, scale=(1.0, 1.0)) -> np.ndarr
     return sigma
 
 
-def fit_sigma_scale(errors: np.ndarray, sigma: np.ndarray) -> np.ndarray:
-    """(2,) factors s with ``s * sigma`` the maximum-likelihood Gaussian scale of ``errors`` (both (N, 2)).
+def fit_sigma_scale(errors: np.ndarray, sigma: np.ndarray, *, method: str = "coverage") -> np.ndarray:
+    """(2,) factors s, one per output, so that ``s * sigma`` describes ``errors`` (both (N, 2)).
 
-    s_k = sqrt(mean((e_k / sigma_k)^2)): the factor that minimises the validation NLL.
-    Rows with a non-finite error or sigma are left out; without any, the factor is 1.
+    ``coverage`` (the default): the s whose central Gaussian intervals hold the share of
+    errors they promise, least squares over :data:`CALIBRATION_LEVELS` (a one-parameter
+    form of Kuleshov et al.'s recalibration).  ``nll``: s = sqrt(mean((e / sigma)^2)), the
+    maximum-likelihood factor, which heavy tails pull up until the 1-sigma band holds far
+    more than 68 % of the errors.  Rows with a non-finite error or sigma are left out;
+    without any, the factor is 1.
     """
     errors, sigma = np.asarray(errors, np.float64), np.asarray(sigma, np.float64)
     if errors.shape != sigma.shape or errors.ndim != 2 or errors.shape[1] != 2:
         raise ValueError(f"errors {errors.shape} and sigmas {sigma.shape} must both be (N, 2)")
+    if method not in ("coverage", "nll"):
+        raise ValueError(f"method must be coverage or nll, got {method!r}")
     scale = np.ones(2)
     for k in range(2):
         ok = np.isfinite(errors[:, k]) & np.isfinite(sigma[:, k]) & (sigma[:, k] > 0)
         if ok.any():
-            scale[k] = float(np.sqrt(np.mean((errors[ok, k] / sigma[ok, k]) ** 2)))
+            z = np.abs(errors[ok, k]) / sigma[ok, k]
+            scale[k] = float(np.sqrt(np.mean(z**2))) if method == "nll" else _coverage_scale(z)
     return np.where(scale > 0, scale, 1.0)
+
+
+def _coverage_scale(z: np.ndarray) -> float:
+    """The factor s (log grid, 0.5 % steps) whose intervals s * q_p hold closest to p of the |z| (least squares)."""
+    quantiles = np.array([_STANDARD_NORMAL.inv_cdf(0.5 + p / 2) for p in CALIBRATION_LEVELS])  # (L,)
+    grid = np.exp(np.arange(math.log(1e-3), math.log(1e3), 0.005))  # (S,)
+    z_sorted = np.sort(z)
+    inside = np.searchsorted(z_sorted, grid[:, None] * quantiles[None, :], side="right") / z.size  # (S, L)
+    misfit = ((inside - np.asarray(CALIBRATION_LEVELS)[None, :]) ** 2).sum(axis=1)
+    return float(grid[int(np.argmin(misfit))])
 
 
 def sigma_scale_from_metrics(metrics: dict | None) -> tuple[float, float]:

@@ -241,12 +241,14 @@ def _validate(loop: _Loop) -> dict:
         "val_mae_speed_kmh": rep["speed_kmh"]["mae"],
         "val_mae_yaw_degs": rep["yaw_rate_degs"]["mae"],
     }
-    return row | (_sigma_row(pred, sigma, truth) if sigma is not None and len(truth) else {})
+    if sigma is None or not len(truth):
+        return row
+    return row | _sigma_row(pred, sigma, truth, loop.cfg.optim.sigma_calibration)
 
 
-def _sigma_row(pred: np.ndarray, sigma: np.ndarray, truth: np.ndarray) -> dict:
+def _sigma_row(pred: np.ndarray, sigma: np.ndarray, truth: np.ndarray, method: str) -> dict:
     """The validation-fitted sigma factors, and the calibration they give (the coverage shares)."""
-    scale = fit_sigma_scale(pred - truth, sigma)
+    scale = fit_sigma_scale(pred - truth, sigma, method=method)
     calibration = motion_calibration(pred, sigma * scale, truth)
     row = dict(zip(SIGMA_SCALE_KEYS, map(float, scale)))
     for key, name in (("speed", "speed"), ("yaw_rate", "yaw")):
