@@ -149,3 +149,14 @@ def test_the_kitti_reader_reads_the_simulation(tiny_out):
         a, b = seq_p.labels(kept), seq_i.labels(kept)
         assert np.max(np.abs(a.speed - b.speed)) < 0.02
         assert np.max(np.abs(a.yaw_rate - b.yaw_rate)) < np.radians(0.2)
+
+
+def test_a_scan_written_in_place_replaces_a_longer_one(tmp_path):
+    from lidarodom.sources.kitti import write_kitti_bin
+
+    path = tmp_path / "000000.bin"
+    write_kitti_bin(path, np.ones((50, 4), np.float32), atomic=False)
+    short = np.arange(12, dtype=np.float32).reshape(3, 4)
+    write_kitti_bin(path, short, atomic=False)
+    np.testing.assert_array_equal(read_kitti_bin(path), short)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["000000.bin"]  # no temporary file beside it

@@ -43,6 +43,11 @@ def simulate(
     labels: str = typer.Option(
         "imu", "--labels", help="--store: imu (measured, as `lidarodom build` takes imu.csv) | imu-true."
     ),
+    all_rays: bool = typer.Option(
+        False,
+        "--all-rays",
+        help="--store: cast every ray, not only those the data image can use (same images, about 1.6x slower).",
+    ),
     force: bool = typer.Option(False, "--force", help="--out: write into a folder that is not a simulation."),
 ) -> None:
     """Simulate urban drives with a roof LiDAR and exact ground truth.
@@ -51,10 +56,12 @@ def simulate(
     imu.csv}, OUT/dataset/poses/NN.txt and, last, OUT/manifest.json.  With --store:
     the same drives go straight into the dataset store, as `lidarodom build` of the
     --out folder would store them, with the side files (no scans) under
-    STORE/simulations/.  Sequence 00 is the training drive (area A), 01 the test
-    drive (A, then the unseen area B).  Preset wide: drives 00-07 train, 08-09
-    validate (role val), 10-11 test, over the town, highway, rural roads, fields, a
-    car park, a suburb and a tree-lined avenue, each with its own sensor and mount.
+    STORE/simulations/; only the rays the data image can use are cast (the images are
+    those of whole scans, bit for bit; --all-rays casts them all).  Sequence 00 is the
+    training drive (area A), 01 the test drive (A, then the unseen area B).  Preset
+    wide: drives 00-07 train, 08-09 validate (role val), 10-11 test, over the town,
+    highway, rural roads, fields, a car park, a suburb and a tree-lined avenue, each
+    with its own sensor and mount.
 
     Examples (tiny: about 100 frames, a few seconds; paper: 40,756 frames, ~200 MB;
     wide: 5,700 frames, a few minutes):
@@ -98,7 +105,7 @@ def simulate(
     except (ValueError, RuntimeError) as exc:
         raise fail(f"could not set up the simulation: {exc}") from None
     if store is not None:
-        where = _stream_with_progress(sim, store, spec, image_dtype, labels)
+        where = _stream_with_progress(sim, store, spec, image_dtype, labels, "all" if all_rays else "image")
     else:
         _check_disk(sim, out, pcap)
         _write_with_progress(sim, out, pcap, force)
@@ -127,7 +134,7 @@ def _progress_bar() -> Progress:
     return Progress(*columns, console=console, transient=False)
 
 
-def _stream_with_progress(sim, store: Path, spec_name: str, image_dtype: str, labels: str) -> Path:
+def _stream_with_progress(sim, store: Path, spec_name: str, image_dtype: str, labels: str, rays: str) -> Path:
     """Stream into the store with a progress bar; returns the side-file folder."""
     from lidarodom.data.store import IMAGE_DTYPES
     from lidarodom.image import get_spec
@@ -151,7 +158,7 @@ def _stream_with_progress(sim, store: Path, spec_name: str, image_dtype: str, la
 
         try:
             folder, reports = stream_to_store(
-                sim, store, spec=image_spec, image_dtype=image_dtype, labels=labels, on_progress=on_progress
+                sim, store, spec=image_spec, image_dtype=image_dtype, labels=labels, rays=rays, on_progress=on_progress
             )
         except (OSError, ValueError) as exc:
             raise fail(f"could not stream into {store}: {exc}") from None

@@ -34,16 +34,19 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from lidarodom.sensors import SensorModel
-from lidarodom.sim.raycast import RayCaster, cast_nearest
+from lidarodom.sim.meshes import MATERIAL_ALBEDO, MATERIAL_RETRO
+from lidarodom.sim.raycast import Hits, RayCaster, cast_nearest
 
 __all__ = [
     "LidarConfig",
     "LidarSweep",
     "SensorMount",
+    "SweepRays",
     "laser_azimuth_offsets",
     "laser_vertical_offsets",
     "mount_rotation",
     "sweep",
+    "sweep_rays",
 ]
 
 # VLP-16 manual: one laser fires every 2.304 us, a firing sequence every 55.296 us.
@@ -167,23 +170,21 @@ def column_layout(sensor: SensorModel, cfg: LidarConfig, t_end: float, rng: np.r
     return azimuth, times
 
 
-def sweep(
-    sensor: SensorModel,
-    cfg: LidarConfig,
-    pose_at,
-    casters: list[RayCaster],
-    t_end: float,
-    rng: np.random.Generator,
-    mount: SensorMount | None = None,
-) -> LidarSweep:
-    """Simulate the revolution that ends at ``t_end``.
+@dataclass
+class SweepRays:
+    """The rays of one revolution: (n_cols * n_beams) world-frame rays, column-major (firing order)."""
 
-    ``pose_at(times)`` gives the vehicle's pose (world frame, arrays) at the given
-    times: ``(x, y, yaw)`` on flat ground, or ``(x, y, yaw, z, pitch)`` with the road
-    height under the vehicle and its pitch (right-handed about its y axis).  The
-    sensor sits ``mount.height_m`` (default: the sensor's ``mount_height_m``) above
-    the road, tilted by the mount.
-    """
+    azimuth_rad: np.ndarray  # float64 (n_cols, n_beams), sensor frame
+    elevation_rad: np.ndarray  # float64 (n_beams,)
+    vertical_offset_m: np.ndarray  # float64 (n_beams,)
+    column_times: np.ndarray  # float64 (n_cols,)
+    origins: np.ndarray  # float32 (n_rays, 3)
+    directions: np.ndarray  # float32 (n_rays, 3), unit
+    world_azimuth: np.ndarray  # float64 (n_rays,)
+
+
+def sweep_rays(sensor, cfg: LidarConfig, pose_at, t_end: float, rng, mount: SensorMount | None = None) -> SweepRays:
+    """The rays :func:`sweep` casts for the revolution ending at ``t_end`` (draws its phase from ``rng``)."""
     col_az, col_t = column_layout(sensor, cfg, t_end, rng)
     az = col_az[:, None] - laser_azimuth_offsets(sensor)[None, :]
     el = sensor.elevations_rad()
@@ -194,28 +195,68 @@ def sweep(
         origins, dirs, world_az = _flat_rays(pose, az, el, dz, height)
     else:
         origins, dirs, world_az = _rays_3d(pose, az, el, dz, height, mount or SensorMount())
-    hits = cast_nearest(casters, origins, dirs, sensor.max_range_m, ray_azimuth=world_az.ravel())
+    return SweepRays(az, el, dz, col_t, origins, dirs, world_az.ravel())
+
+
+def sweep(
+    sensor: SensorModel,
+    cfg: LidarConfig,
+    pose_at,
+    casters: list[RayCaster],
+    t_end: float,
+    rng: np.random.Generator,
+    mount: SensorMount | None = None,
+    cast_mask=None,
+) -> LidarSweep:
+    """Simulate the revolution that ends at ``t_end``.
+
+    ``pose_at(times)`` gives the vehicle's pose (world frame, arrays) at the given
+    times: ``(x, y, yaw)`` on flat ground, or ``(x, y, yaw, z, pitch)`` with the road
+    height under the vehicle and its pitch (right-handed about its y axis).  The
+    sensor sits ``mount.height_m`` (default: the sensor's ``mount_height_m``) above
+    the road, tilted by the mount.
+
+    ``cast_mask(azimuth_rad, elevation_rad, vertical_offset_m)`` -> bool (n_cols, n_beams),
+    if given, picks the rays that are cast; the others return nothing.  Every random
+    draw is made for all rays, so a cast ray's return is the one the full sweep gives
+    (:mod:`lidarodom.sim.image_rays`: the rays a data image can use).
+    """
+    rays = sweep_rays(sensor, cfg, pose_at, t_end, rng, mount)
+    az = rays.azimuth_rad
+    if cast_mask is None:
+        hits = cast_nearest(casters, rays.origins, rays.directions, sensor.max_range_m, ray_azimuth=rays.world_azimuth)
+    else:
+        idx = np.flatnonzero(cast_mask(az, rays.elevation_rad, rays.vertical_offset_m))
+        part = cast_nearest(
+            casters, rays.origins[idx], rays.directions[idx], sensor.max_range_m, ray_azimuth=rays.world_azimuth[idx]
+        )
+        hits = Hits(np.full(az.size, np.inf, np.float32), np.full(az.size, -1, np.int16), np.zeros(az.size, np.float32))
+        hits.range_m[idx], hits.material[idx], hits.cos_incidence[idx] = part.range_m, part.material, part.cos_incidence
     ranges, refl = _returns(sensor, cfg, hits, rng)
     ranges = ranges.reshape(az.shape)
     _apply_faults(cfg, ranges, az)
-    return LidarSweep(ranges, refl.reshape(az.shape), np.ascontiguousarray(az), el, dz, col_t, float(t_end))
+    el, dz = rays.elevation_rad, rays.vertical_offset_m
+    return LidarSweep(ranges, refl.reshape(az.shape), np.ascontiguousarray(az), el, dz, rays.column_times, float(t_end))
 
 
 def _flat_rays(pose, az, el, dz, height):
-    """Rays of a level sensor on flat ground (the original model, bit for bit)."""
+    """Rays of a level sensor on flat ground (the original model, bit for bit).
+
+    Written straight into (n_cols, n_beams, 3) float32 arrays: float64 products cast
+    to float32 on store, as the ravelled copies they replaced.
+    """
     x, y, yaw = pose
     ce, se = np.cos(el)[None, :], np.sin(el)[None, :]
     world_az = az + np.asarray(yaw)[:, None]
-    n_rays = az.size
-    dirs = np.empty((n_rays, 3), np.float32)
-    dirs[:, 0] = (ce * np.cos(world_az)).ravel()
-    dirs[:, 1] = (ce * np.sin(world_az)).ravel()
-    dirs[:, 2] = np.broadcast_to(se, az.shape).ravel()
-    origins = np.empty((n_rays, 3), np.float32)
-    origins[:, 0] = np.broadcast_to(np.asarray(x)[:, None], az.shape).ravel()
-    origins[:, 1] = np.broadcast_to(np.asarray(y)[:, None], az.shape).ravel()
-    origins[:, 2] = np.broadcast_to(height + dz[None, :], az.shape).ravel()
-    return origins, dirs, world_az
+    dirs = np.empty((*az.shape, 3), np.float32)
+    np.multiply(ce, np.cos(world_az), out=dirs[..., 0])
+    np.multiply(ce, np.sin(world_az), out=dirs[..., 1])
+    dirs[..., 2] = se
+    origins = np.empty((*az.shape, 3), np.float32)
+    origins[..., 0] = np.asarray(x)[:, None]
+    origins[..., 1] = np.asarray(y)[:, None]
+    origins[..., 2] = height + dz[None, :]
+    return origins.reshape(-1, 3), dirs.reshape(-1, 3), world_az
 
 
 def _rays_3d(pose, az, el, dz, height, mount: SensorMount):
@@ -261,9 +302,10 @@ def _returns(sensor: SensorModel, cfg: LidarConfig, hits, rng):
     sigma = sensor.range_noise_std_m if cfg.range_noise_std_m is None else cfg.range_noise_std_m
     return _returns_kernel(
         hits.range_m,
-        hits.albedo,
+        hits.material,
         hits.cos_incidence,
-        hits.retro,
+        MATERIAL_ALBEDO,
+        MATERIAL_RETRO,
         draws,
         noise,
         float(sigma),
@@ -277,15 +319,20 @@ def _returns(sensor: SensorModel, cfg: LidarConfig, hits, rng):
 
 
 @numba.njit(cache=True)
-def _returns_kernel(r, albedo, cos_inc, retro, draws, noise, sigma, det_range, dropout, refl_noise, res, r_min, r_max):
-    """One pass over the rays (see the module docstring for the model)."""
+def _returns_kernel(
+    r, material, cos_inc, albedo_of, retro_of, draws, noise, sigma, det_range, dropout, refl_noise, res, r_min, r_max
+):
+    """One pass over the rays (see the module docstring for the model); a ray's albedo and
+    retro-reflection are those of its material (``material`` >= 0 wherever ``r`` is finite)."""
     n = r.shape[0]
     ranges = np.zeros(n, np.float32)
     refl = np.zeros(n, np.uint8)
     for i in range(n):
         if not np.isfinite(r[i]):
             continue  # into the sky or beyond range
-        signal = 1.0 if retro[i] else albedo[i] * cos_inc[i]
+        retro = retro_of[material[i]]
+        albedo = albedo_of[material[i]]
+        signal = 1.0 if retro else albedo * cos_inc[i]
         q = signal / (0.1 * (r[i] / det_range) ** 2)
         if draws[0, i] >= (1.0 - np.exp(-q * q)) * (1.0 - dropout):
             continue
@@ -293,11 +340,11 @@ def _returns_kernel(r, albedo, cos_inc, retro, draws, noise, sigma, det_range, d
         if noisy < r_min or noisy > r_max:
             continue
         ranges[i] = noisy
-        if retro[i]:
+        if retro:
             refl[i] = np.uint8(np.round(180.0 + 75.0 * draws[2, i]))
         else:
             # Uniform noise of the same spread as the configured 1-sigma (cheaper than a second normal).
-            v = 100.0 * albedo[i] * (0.6 + 0.4 * cos_inc[i]) + refl_noise * 3.4641 * (draws[1, i] - 0.5)
+            v = 100.0 * albedo * (0.6 + 0.4 * cos_inc[i]) + refl_noise * 3.4641 * (draws[1, i] - 0.5)
             refl[i] = np.uint8(np.round(min(max(v, 1.0), 100.0)))
     return ranges, refl
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from lidarodom.sim.meshes import MATERIAL_ALBEDO, MATERIAL_RETRO
@@ -65,21 +66,35 @@ class RayCaster:
         o = np.ascontiguousarray(origins, np.float32)
         d = np.ascontiguousarray(directions, np.float32)
         res = self._scene.run(o, d, dists=np.full(n, max_range, np.float32), output=1)
-        prim = res["primID"]
-        hit = prim >= 0
-        rng = np.where(hit, res["tfar"], np.inf).astype(np.float32)
-        ng = res["Ng"]
-        norm = np.sqrt(np.einsum("ij,ij->i", ng, ng))
-        cos = np.abs(np.einsum("ij,ij->i", ng, d)) / np.maximum(norm, 1e-12)
-        mat = np.where(hit, self._materials[np.maximum(prim, 0)], -1).astype(np.int16)
-        return Hits(rng, mat, np.where(hit, cos, 0.0).astype(np.float32))
+        return Hits(*_hits_kernel(res["primID"], res["tfar"], res["Ng"], d, self._materials))
+
+
+@numba.njit(cache=True)
+def _hits_kernel(prim, tfar, ng, d, materials):
+    """Range (inf on a miss), material (-1) and |cos incidence| (0) of Embree's output, in float32
+    as the numpy expressions it replaced (``sqrt(Ng.Ng)``, ``|Ng.d| / max(norm, 1e-12)``)."""
+    n = prim.shape[0]
+    rng = np.full(n, np.inf, np.float32)
+    mat = np.full(n, -1, np.int16)
+    cos = np.zeros(n, np.float32)
+    tiny = np.float32(1e-12)
+    for i in range(n):
+        p = prim[i]
+        if p < 0:
+            continue
+        rng[i] = tfar[i]
+        mat[i] = materials[p]
+        norm = np.sqrt(ng[i, 0] * ng[i, 0] + ng[i, 1] * ng[i, 1] + ng[i, 2] * ng[i, 2])
+        dot = ng[i, 0] * d[i, 0] + ng[i, 1] * d[i, 1] + ng[i, 2] * d[i, 2]
+        cos[i] = np.abs(dot) / max(norm, tiny)
+    return rng, mat, cos
 
 
 _WINDOW_BINS = 3600  # 0.1-degree azimuth bins for the window lookup
 
 
-def _in_windows(azimuth: np.ndarray, windows: np.ndarray) -> np.ndarray:
-    """Rays whose azimuth lies in any (centre, half width) window, via a 0.1-degree lookup table."""
+def _window_table(windows: np.ndarray) -> np.ndarray:
+    """Boolean (3600,): the 0.1-degree azimuth bins that any (centre, half width) window touches."""
     scale = _WINDOW_BINS / (2 * np.pi)
     lo = np.floor((windows[:, 0] - windows[:, 1]) * scale).astype(np.int64) - 1
     hi = np.ceil((windows[:, 0] + windows[:, 1]) * scale).astype(np.int64) + 1
@@ -92,8 +107,22 @@ def _in_windows(azimuth: np.ndarray, windows: np.ndarray) -> np.ndarray:
     table = (covered[:_WINDOW_BINS] + covered[_WINDOW_BINS:]) > 0
     if np.any(full):
         table[:] = True
-    bins = (np.mod(azimuth, 2 * np.pi) * scale).astype(np.int64) % _WINDOW_BINS
-    return table[bins]
+    return table
+
+
+@numba.njit(cache=True)
+def _rays_in_table(azimuth, table):
+    """Indices of the rays whose azimuth bin is set in ``table`` (one pass, no temporaries)."""
+    n_bins = table.shape[0]
+    scale = n_bins / (2 * np.pi)
+    out = np.empty(azimuth.shape[0], np.int64)
+    k = 0
+    for i in range(azimuth.shape[0]):
+        b = np.int64(np.mod(azimuth[i], 2 * np.pi) * scale) % n_bins
+        if table[b]:
+            out[k] = i
+            k += 1
+    return out[:k]
 
 
 def cast_nearest(
@@ -113,7 +142,7 @@ def cast_nearest(
             continue
         idx = None
         if caster.azimuth_windows is not None and ray_azimuth is not None:
-            idx = np.flatnonzero(_in_windows(ray_azimuth, caster.azimuth_windows))
+            idx = _rays_in_table(np.ascontiguousarray(ray_azimuth, np.float64), _window_table(caster.azimuth_windows))
             if idx.size == 0:
                 continue
             other = caster.cast(origins[idx], directions[idx], max_range)

@@ -26,7 +26,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from lidarodom.geometry import transform_from_xy_yaw
 from lidarodom.sensors import SensorModel, get_sensor
 from lidarodom.sim.instruments import InstrumentConfig, InstrumentStreams, measure
-from lidarodom.sim.lidar import LidarConfig, LidarSweep, SensorMount, mount_rotation, sweep
+from lidarodom.sim.lidar import LidarConfig, LidarSweep, SensorMount, SweepRays, mount_rotation, sweep, sweep_rays
 from lidarodom.sim.network import StreetNetwork, TownConfig
 from lidarodom.sim.raycast import RayCaster
 from lidarodom.sim.roads import RoadConfig, RoadTraffic, RoadWorld, build_road, default_length
@@ -305,10 +305,9 @@ class Simulation:
     def n_frames(self) -> int:
         return sum(d.config.n_frames for d in self.drives)
 
-    def render(self, drive_index: int, frame: int) -> SimFrame:
-        """Simulate scan ``frame`` of drive ``drive_index``."""
+    def _sweep_inputs(self, drive_index: int, frame: int):
+        """(pose_at, scan time, the frame's lidar random stream, mount) of one scan."""
         drive = self.drives[drive_index]
-        t_end = float(drive.frame_times[frame])
         traj = drive.trajectory
 
         def pose_at(times):
@@ -317,12 +316,29 @@ class Simulation:
                 return st["x"], st["y"], st["yaw"], st["z"], st["pitch"]
             return st["x"], st["y"], st["yaw"]
 
-        period = 1.0 / drive.sensor.rotation_hz
-        xy = drive.T_world_lidar[frame, :2, 3]
-        dynamic = drive.traffic.caster_at(t_end - period / 2, xy)
         rng = _rng(self.config.seed, _LIDAR, drive_index, frame)
         mount = drive.mount if (drive.mount.tilted or drive.mount.height_m is not None) else None
-        sw = sweep(drive.sensor, drive.lidar, pose_at, [drive.caster, dynamic], t_end, rng, mount=mount)
+        return pose_at, float(drive.frame_times[frame]), rng, mount
+
+    def rays(self, drive_index: int, frame: int) -> SweepRays:
+        """The rays :meth:`render` casts for this scan (for timing the bare ray cast)."""
+        drive = self.drives[drive_index]
+        pose_at, t_end, rng, mount = self._sweep_inputs(drive_index, frame)
+        return sweep_rays(drive.sensor, drive.lidar, pose_at, t_end, rng, mount)
+
+    def render(self, drive_index: int, frame: int, *, cast_mask=None) -> SimFrame:
+        """Simulate scan ``frame`` of drive ``drive_index``.
+
+        ``cast_mask`` (e.g. :class:`lidarodom.sim.image_rays.ImageRays`): cast only the rays it
+        picks; the scan then holds only their returns (see :func:`lidarodom.sim.lidar.sweep`).
+        """
+        drive = self.drives[drive_index]
+        pose_at, t_end, rng, mount = self._sweep_inputs(drive_index, frame)
+        period = 1.0 / drive.sensor.rotation_hz
+        dynamic = drive.traffic.caster_at(t_end - period / 2, drive.T_world_lidar[frame, :2, 3])
+        casters = [drive.caster, dynamic]
+        sw = sweep(drive.sensor, drive.lidar, pose_at, casters, t_end, rng, mount=mount, cast_mask=cast_mask)
+        traj = drive.trajectory
         st = traj.sample(np.array([t_end]))
         return SimFrame(
             sequence=drive.config.sequence,

@@ -14,6 +14,9 @@ areas from the manifest) and renders its scans on demand.  So a streamed store
 equals the store built from the same simulation written in KITTI layout (images,
 times, frame numbers, labels, label source, areas, roles, names); only the
 sequences' ``format`` (``sim``) and ``path`` (the side-file folder) differ.
+:func:`stream_to_store` casts only the rays the data image can use
+(:mod:`lidarodom.sim.image_rays`; ``rays="all"`` casts every ray): the images are the
+same bit for bit, the frames' other points are never made.
 
 Whoever needs the scans again (KISS-ICP) gets them from :func:`open_sim`, which
 re-simulates the drive from the manifest's configuration and refuses when that
@@ -39,6 +42,7 @@ __all__ = ["SimSequence", "open_sim", "side_files_folder", "stream_to_store"]
 
 log = logging.getLogger(__name__)
 LABEL_CHOICES = ("auto", "imu", "imu-true")
+RAYS_CHOICES = ("image", "all")
 
 
 class SimSequence(Sequence):
@@ -46,8 +50,13 @@ class SimSequence(Sequence):
 
     format = "sim"
 
-    def __init__(self, sim, index: int, seq_dir: str | os.PathLike, manifest: dict, *, labels: str = "imu") -> None:
+    def __init__(
+        self, sim, index: int, seq_dir: str | os.PathLike, manifest: dict, *, labels: str = "imu", cast_mask=None
+    ) -> None:
+        """``cast_mask``: render only the rays it picks (:class:`~lidarodom.sim.image_rays.ImageRays`
+        when only the data image is kept); None: whole scans."""
         super().__init__()
+        self._cast_mask = cast_mask
         if labels not in LABEL_CHOICES:
             raise SourceError(f"{seq_dir}: labels must be one of {', '.join(LABEL_CHOICES)}, not {labels!r}")
         self._sim, self._index = sim, index
@@ -70,7 +79,7 @@ class SimSequence(Sequence):
         )
 
     def read_points(self, i: int) -> np.ndarray:
-        return self._sim.render(self._index, int(self.frame_numbers[i])).points
+        return self._sim.render(self._index, int(self.frame_numbers[i]), cast_mask=self._cast_mask).points
 
     def labels(self, kept: np.ndarray) -> TransitionLabels:
         return self.stream.labels_for(self.times[np.asarray(kept, dtype=np.int64)])
@@ -171,9 +180,14 @@ def stream_to_store(
     spec: ImageSpec = ImageSpec(),
     image_dtype: str = "float16",
     labels: str = "imu",
+    rays: str = "image",
     on_progress: Callable[[str, int, int], None] | None = None,
 ):
     """Render every drive of ``sim`` straight into the store at ``store``; returns (side folder, reports).
+
+    ``rays="image"`` (the default) casts only the rays the data image of ``spec`` can use
+    (:mod:`lidarodom.sim.image_rays`: 42 % of a VLP-16 scan for the paper's image); the
+    images are bit for bit those of whole scans.  ``rays="all"`` casts every ray.
 
     Appendable and idempotent like ``lidarodom build``: drives already streamed with
     the same configuration, labels and spec are reported as ``already in store``.
@@ -181,12 +195,18 @@ def stream_to_store(
     """
     from lidarodom.data.build import build_store
     from lidarodom.data.store import StoreWriter
+    from lidarodom.sim.image_rays import ImageRays
 
+    if rays not in RAYS_CHOICES:
+        raise ValueError(f"rays must be one of {', '.join(RAYS_CHOICES)}, not {rays!r}")
+    cast_mask = ImageRays(spec) if rays == "image" else None
     StoreWriter(store, spec=spec, image_dtype=image_dtype).close()  # spec/dtype mismatch: fail before writing
     folder = side_files_folder(store, sim)
     manifest = _write_side_files(sim, folder)
     sequences = [
-        SimSequence(sim, i, folder / "dataset" / "sequences" / d.config.sequence, manifest, labels=labels)
+        SimSequence(
+            sim, i, folder / "dataset" / "sequences" / d.config.sequence, manifest, labels=labels, cast_mask=cast_mask
+        )
         for i, d in enumerate(sim.drives)
     ]
     # One worker: rendering is the cost (~20 ms a frame against <1 ms for the image) and

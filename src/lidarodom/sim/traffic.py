@@ -101,6 +101,9 @@ class Traffic:
         self._ped_len = np.maximum(np.linalg.norm(self._ped_p1 - self._ped_p0, axis=1), 1e-3)
         self._ped_yaw = np.arctan2(*(self._ped_p1 - self._ped_p0).T[::-1])
         self._leads = [self._plan_lead(*stop) for stop in ego.traffic_stops] if cfg.lead_cars else []
+        self._car_length = np.array([c[1] for c in self.cars], float)
+        self._car_width = np.array([c[2] for c in self.cars], float)
+        self._car_dark = np.array([c[3] for c in self.cars], bool)
 
     def prepare(self, times: np.ndarray) -> None:
         """Pose every car at these times in one go (the mid-sweep times of the drive's frames)."""
@@ -181,28 +184,28 @@ class Traffic:
 
     def boxes_at(self, t: float, sensor_xy: np.ndarray):
         """Boxes (centres, sizes, yaws, material ids) of everything near the sensor at time t."""
-        centers, sizes, yaws, mats = [], [], [], []
-        r2_max, r2_min = self.cfg.draw_radius_m**2, self.cfg.min_distance_m**2
+        moving = self._car_poses(t)
+        leaving = self._leaving_cars(t)
+        leads = np.array(self._lead_cars(t), float).reshape(-1, 3)
+        n_l = len(leaving)
+        poses = np.concatenate([moving, leaving, leads])
+        length = np.r_[self._car_length, np.full(n_l, 4.4), np.full(len(leads), 4.5)]
+        width = np.r_[self._car_width, np.full(n_l + len(leads), 1.8)]
+        dark = np.r_[self._car_dark, np.ones(n_l, bool), np.zeros(len(leads), bool)]
+        d2 = (poses[:, 0] - sensor_xy[0]) ** 2 + (poses[:, 1] - sensor_xy[1]) ** 2
+        near = (self.cfg.min_distance_m**2 < d2) & (d2 < self.cfg.draw_radius_m**2)
+        centers, sizes, yaws, mats = _car_boxes(poses[near], length[near], width[near], dark[near])
+        ped_centers, ped_yaws = self._pedestrians_near(t, sensor_xy)
+        n = len(ped_centers)
+        return (
+            np.vstack([centers, ped_centers]),
+            np.vstack([sizes, np.tile((0.45, 0.6, 1.75), (n, 1))]),
+            np.r_[yaws, ped_yaws],
+            np.r_[mats, np.full(n, MATERIAL_ID["person"])],
+        )
 
-        def car(x, y, yaw, length, width, dark):
-            d2 = (x - sensor_xy[0]) ** 2 + (y - sensor_xy[1]) ** 2
-            if not r2_min < d2 < r2_max:
-                return
-            back = -0.15 * length
-            centers.extend([(x, y, 0.6), (x + np.cos(yaw) * back, y + np.sin(yaw) * back, 1.25)])
-            sizes.extend([(length, width, 0.8), (0.55 * length, width - 0.1, 0.5)])
-            yaws.extend([yaw, yaw])
-            mats.extend([MATERIAL_ID["car_dark" if dark else "car_light"], MATERIAL_ID["car_glass"]])
-
-        poses = self._car_poses(t)
-        d2 = np.sum((poses[:, :2] - sensor_xy) ** 2, axis=1)
-        for k in np.flatnonzero((d2 > r2_min) & (d2 < r2_max)):
-            _, length, width, dark = self.cars[k]
-            car(poses[k, 0], poses[k, 1], poses[k, 2], length, width, dark)
-        for x, y, yaw in self._leaving_cars(t):
-            car(x, y, yaw, 4.4, 1.8, True)
-        for lead in self._lead_cars(t):
-            car(*lead, 4.5, 1.8, False)
+    def _pedestrians_near(self, t: float, sensor_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Centres (n, 3) and headings (n,) of the pedestrians drawn at time t."""
         u = (self._ped_phase + self._ped_speed * t / self._ped_len) % 2.0
         u = np.where(u < 1.0, u, 2.0 - u)  # up and down the path
         xy = self._ped_p0 + (self._ped_p1 - self._ped_p0) * u[:, None]
@@ -210,16 +213,8 @@ class Traffic:
         # Pedestrians do not step aside either: one the ego drives through would enclose a
         # sensor below 1.78 m (the HDL-64E's 1.73 m) and blank the whole scan.  Only those
         # inside the car's body (half its length plus their own size) are hidden.
-        near = (ped_d2 > self.cfg.pedestrian_min_distance_m**2) & (ped_d2 < r2_max)
-        n = int(near.sum())
-        centers = np.array(centers).reshape(-1, 3)
-        ped_centers = np.c_[xy[near], np.full(n, 0.9)]
-        return (
-            np.vstack([centers, ped_centers]),
-            np.vstack([np.array(sizes).reshape(-1, 3), np.tile((0.45, 0.6, 1.75), (n, 1))]),
-            np.r_[np.array(yaws, float), self._ped_yaw[near]],
-            np.r_[np.array(mats, int), np.full(n, MATERIAL_ID["person"])],
-        )
+        near = (ped_d2 > self.cfg.pedestrian_min_distance_m**2) & (ped_d2 < self.cfg.draw_radius_m**2)
+        return np.c_[xy[near], np.full(int(near.sum()), 0.9)], self._ped_yaw[near]
 
     def caster_at(self, t: float, sensor_xy: np.ndarray) -> RayCaster:
         """A small Embree scene of everything that moves, posed at time t."""
@@ -233,3 +228,20 @@ class Traffic:
         half = np.where(radius < dist, np.arcsin(np.minimum(radius / dist, 1.0)), np.pi) + np.radians(1.0)
         windows = np.c_[np.arctan2(rel[:, 1], rel[:, 0]), half]
         return RayCaster(v, f, np.repeat(mats.astype(np.int16), 12), azimuth_windows=windows)
+
+
+def _car_boxes(poses: np.ndarray, length: np.ndarray, width: np.ndarray, dark: np.ndarray):
+    """Body and cabin boxes of cars (x, y, yaw), interleaved car by car (as :func:`world.add_car`)."""
+    x, y, yaw = poses[:, 0], poses[:, 1], poses[:, 2]
+    back = -0.15 * length
+    body = np.c_[x, y, np.full(len(x), 0.6)]
+    cabin = np.c_[x + np.cos(yaw) * back, y + np.sin(yaw) * back, np.full(len(x), 1.25)]
+    body_size = np.c_[length, width, np.full(len(x), 0.8)]
+    cabin_size = np.c_[0.55 * length, width - 0.1, np.full(len(x), 0.5)]
+    paint = np.where(dark, MATERIAL_ID["car_dark"], MATERIAL_ID["car_light"])
+    return (
+        np.stack([body, cabin], axis=1).reshape(-1, 3),
+        np.stack([body_size, cabin_size], axis=1).reshape(-1, 3),
+        np.repeat(yaw, 2),
+        np.stack([paint, np.full(len(x), MATERIAL_ID["car_glass"])], axis=1).reshape(-1).astype(int),
+    )

@@ -165,7 +165,9 @@ def _write_scans(
         pcap_writer = Vlp16PcapWriter(seq_dir / "velodyne.pcap")
     try:
         for frame in sim.iter_frames(index):
-            write_kitti_bin(seq_dir / "velodyne" / f"{frame.index:06d}.bin", frame.points)
+            # In place, not through a temporary file: the folder counts as complete only
+            # once manifest.json is written (removed at the start of a run, written last).
+            write_kitti_bin(seq_dir / "velodyne" / f"{frame.index:06d}.bin", frame.points, atomic=False)
             if pcap_writer is not None:
                 pcap_writer.write_sweep(frame.sweep)
             if on_frame is not None:

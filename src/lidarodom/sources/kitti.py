@@ -60,13 +60,20 @@ def read_kitti_bin(path: str | os.PathLike) -> np.ndarray:
     return np.fromfile(path, dtype="<f4").reshape(-1, 4)
 
 
-def write_kitti_bin(path: str | os.PathLike, points: np.ndarray) -> None:
-    """Write float32 (N, 4) points as a KITTI ``.bin`` (atomically: temp file, then rename)."""
+def write_kitti_bin(path: str | os.PathLike, points: np.ndarray, *, atomic: bool = True) -> None:
+    """Write float32 (N, 4) points as a KITTI ``.bin`` (atomically: temp file, then rename).
+
+    ``atomic=False`` writes in place (about half the cost): for a writer whose folder
+    only counts as complete once a later marker is written (the simulator's manifest).
+    """
     pts = np.ascontiguousarray(points, dtype="<f4")
     if pts.ndim != 2 or pts.shape[1] != 4:
         raise ValueError(f"{path}: expected points of shape (N, 4), got {pts.shape}")
     path = Path(path)
-    atomic_write_bytes(path, pts.tobytes())
+    if atomic:
+        atomic_write_bytes(path, pts.tobytes())
+    else:
+        pts.tofile(path)
 
 
 def read_kitti_calib(path: str | os.PathLike) -> dict[str, np.ndarray]:
