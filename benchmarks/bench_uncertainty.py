@@ -4,13 +4,14 @@
     python benchmarks/bench_uncertainty.py --store DEMO.store --recipe demo --epochs 50 --eval-mirror
 
 Each recipe trains twice on the store's training role, the same samples (``--epochs``),
-seed, fp32 and thread count: with its sigma head (``model.kwargs.sigma = true``) and
-without.  Both ``best.pt`` (chosen on the validation split) are evaluated on the store's
-test role and zero-shot on ``kitti_odom_mini`` (``--kitti``, skipped when absent; built
-with the model's ImageSpec).  Printed, in markdown: the RMS of each, the change the head
-brings (the issue's bound: no more than 5 % worse), and the head's calibration: the share
-of errors within 1 and 2 sigma (ideal 0.68 and 0.95), the Gaussian NLL, the correlation of
-sigma with |error|, the mean sigma.  KITTI is a test set: never tune on it.
+seed, precision (fp32 unless ``--precision auto``) and thread count: with its sigma head
+(``model.kwargs.sigma = true``) and without.  Both ``best.pt`` (chosen on the validation
+split) are evaluated on the store's test role and zero-shot on ``kitti_odom_mini``
+(``--kitti``, skipped when absent; built with the model's ImageSpec).  Printed, in
+markdown: the RMS of each, the change the head brings (the issue's bound: no more than
+5 % worse), and the head's calibration: the share of errors within 1 and 2 sigma (ideal
+0.68 and 0.95), the Gaussian NLL, the correlation of sigma with |error|, the mean sigma.
+KITTI is a test set: never tune on it.
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ def _config(recipe: str, sigma: bool, args):
             "model.kwargs": {**cfg.model.kwargs, "sigma": sigma},
             "optim.epochs": args.epochs,
             "run.seed": args.seed,
-            "run.precision": "fp32",
+            "run.precision": args.precision,
             "run.threads": args.threads,
         }
     )
@@ -98,6 +99,7 @@ def main() -> None:
     ap.add_argument("--epochs", type=int, default=3)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--precision", default="fp32", choices=["fp32", "auto"], help="auto: bf16 where the CPU has it")
     ap.add_argument("--eval-mirror", action="store_true", help="evaluate with test-time mirror averaging")
     ap.add_argument("--out", type=Path, help="keep runs, reports and results.json here (default: a temporary folder)")
     args = ap.parse_args()
@@ -109,7 +111,8 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     print(
         f"date: {datetime.date.today().isoformat()}; machine: {platform.machine()}, {os.cpu_count()} cores; "
-        f"torch {torch.__version__}, fp32, {args.threads} thread(s); {args.epochs} epochs, seed {args.seed}\n"
+        f"torch {torch.__version__}, {args.precision}, {args.threads} thread(s); "
+        f"{args.epochs} epochs, seed {args.seed}\n"
     )
     store = open_store(args.store)
     sets = {"test drive": (args.store, ["test"])}

@@ -6,6 +6,7 @@ import json
 
 import pytest
 
+from lidarodom.data.store import open_store
 from lidarodom.training.config import load_config
 
 pytest.importorskip("lidarodom.sim", reason="the simulator (lidarodom.sim) is not installed")
@@ -26,7 +27,7 @@ def test_demo_pipeline_on_the_tiny_preset(tmp_path):
     events = []
     result = run_demo(tmp_path / "demo", preset="tiny", config=cfg, progress=events.append)  # sized by work
     assert json.loads((tmp_path / "demo" / "run" / "config.json").read_text())["optim"]["time_budget_s"] is None
-    assert {e["stage"] for e in events} >= {"simulate", "build", "train", "evaluate"}
+    assert {e["stage"] for e in events} >= {"simulate", "train", "evaluate"}
     for name in ("speed_plot", "yaw_rate_plot", "report", "metrics"):
         assert result.files[name].is_file() and result.files[name].stat().st_size > 0
     metrics = json.loads(result.files["metrics"].read_text())
@@ -43,7 +44,9 @@ def test_demo_pipeline_on_the_tiny_preset(tmp_path):
     assert metrics["test"] == network["overall"] and result.test["speed_kmh"]["rms"] == evaluated["speed_rms_kmh"]
     assert result.by_area == {a: m for a, m in network["per_area"].items() if a != "unknown"}
     assert len((evaluation / "predictions.csv").read_text().splitlines()) == 1 + 39
-    manifest = tmp_path / "demo" / "sim" / "manifest.json"
-    before = manifest.stat().st_mtime_ns
-    _simulate(tmp_path / "demo" / "sim", "tiny", 0, None)  # a re-run reuses a complete simulation
-    assert manifest.stat().st_mtime_ns == before
+    store = tmp_path / "demo" / "store"
+    before = (store / "store.json").stat().st_mtime_ns
+    _simulate(store, "tiny", 0, None)  # a re-run reuses a complete simulation of the same preset and seed
+    assert (store / "store.json").stat().st_mtime_ns == before
+    _simulate(store, "tiny", 1, None)  # another seed: simulated afresh, never appended to the old drives
+    assert json.loads((store / "demo.json").read_text())["seed"] == 1 and len(open_store(store).sequences) == 2

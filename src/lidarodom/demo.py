@@ -1,10 +1,11 @@
-"""The demo: simulate the ``demo`` drives, build the store, train the ``demo`` recipe, evaluate.
+"""The demo: simulate the ``demo`` drives into a store, train the ``demo`` recipe, evaluate.
 
 ``run_demo(out_dir)`` does the whole job with a fixed amount of work (the recipe's
 epochs, seeds), so it gives the same figures on any machine, and writes, under ``out_dir``::
 
-    sim/            the simulated KITTI-layout drives (reused when already complete)
-    store/          the dataset store
+    store/          the dataset store, rendered straight from the simulator (``lidarodom simulate
+                    --store``: only the rays the data image uses, no scans on disk; reused when
+                    complete for the same preset and seed)
     run/            the training run (config.json, metrics.jsonl, best.pt, last.pt)
     evaluation/     ``lidarodom evaluate`` of best.pt on the test drive (mirror averaging, the constant
                     and zero baselines): predictions*.csv, metrics.json, figures, report.md/.html
@@ -46,6 +47,7 @@ ProgressFn = Callable[[dict], None]
 EVAL_RESERVE_S = 30.0  # kept back from training for evaluation, plots and the report
 # the cheap floors only: KISS-ICP would re-read and register every test scan (~17 ms each) inside the budget
 DEMO_BASELINES = ("constant", "zero")
+DEMO_MARKER = "demo.json"  # in the store: the preset and seed it was simulated with, written once complete
 
 
 @dataclass
@@ -65,42 +67,29 @@ class DemoResult:
         )
 
 
-def _simulate(sim_dir: Path, preset: str, seed: int, progress: ProgressFn | None) -> None:
-    """The preset's drives in KITTI layout; a complete earlier simulation of the same preset is reused."""
-    from lidarodom.sim import Simulation, make_preset, write_kitti_dataset
+def _simulate(store_dir: Path, preset: str, seed: int, progress: ProgressFn | None) -> None:
+    """The preset's drives rendered straight into the store (only the rays the data image uses).
 
-    manifest = sim_dir / "manifest.json"
-    if manifest.is_file():
-        old = json.loads(manifest.read_text())
-        if old.get("preset") == preset and old.get("seed") == seed:
-            log.info("reusing the simulation in %s", sim_dir)
-            return
-    shutil.rmtree(sim_dir, ignore_errors=True)
+    A complete earlier demo store of the same preset and seed is reused; any other is replaced.
+    """
+    from lidarodom.sim import Simulation, make_preset
+    from lidarodom.sim.to_store import stream_to_store
+
+    marker = store_dir / DEMO_MARKER
+    if marker.is_file() and json.loads(marker.read_text()) == {"preset": preset, "seed": seed}:
+        log.info("reusing the demo store %s", store_dir)
+        return
+    shutil.rmtree(store_dir, ignore_errors=True)
     sim = Simulation(make_preset(preset, seed=seed))
-    total, done = sim.n_frames, [0]
-
-    def on_frame(_frame) -> None:
-        done[0] += 1
-        if progress and (done[0] % 25 == 0 or done[0] == total):
-            progress({"stage": "simulate", "done": done[0], "total": total})
-
-    write_kitti_dataset(sim, sim_dir, on_frame=on_frame)
-
-
-def _build(sim_dir: Path, store_dir: Path, progress: ProgressFn | None) -> None:
-    from lidarodom.data.build import build_store
-    from lidarodom.sources.kitti import open_kitti
-
-    sequences = open_kitti(sim_dir)
-    total = sum(len(s) for s in sequences)
-    done: dict[str, int] = {}
+    total, done = sim.n_frames, {}
 
     def on_progress(name: str, k: int, _n: int) -> None:
         done[name] = k
         if progress:
-            progress({"stage": "build", "done": sum(done.values()), "total": total})
+            progress({"stage": "simulate", "done": sum(done.values()), "total": total})
 
-    build_store(sequences, store_dir, workers=2, on_progress=on_progress)
+    stream_to_store(sim, store_dir, on_progress=on_progress)
+    _write(marker, json.dumps({"preset": preset, "seed": seed}))  # last: the store is complete
 
 
 def evaluate_test_drive(
@@ -195,7 +184,7 @@ def run_demo(
     config: TrainConfig | None = None,
     progress: ProgressFn | None = None,
 ) -> DemoResult:
-    """Simulate, build, train, evaluate, plot and report.
+    """Simulate into the store, train, evaluate, plot and report.
 
     The training is sized by work, the ``demo`` recipe's epochs (and its ``model.init``),
     so the figures are the same on any machine; ``budget_s`` instead fits the training
@@ -205,10 +194,8 @@ def run_demo(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     timings: dict[str, float] = {}
-    _simulate(out / "sim", preset, seed, progress)
-    timings["simulate"] = time.perf_counter() - t0
-    _build(out / "sim", out / "store", progress)
-    timings["build"] = time.perf_counter() - t0 - timings["simulate"]
+    _simulate(out / "store", preset, seed, progress)
+    timings["simulate"] = time.perf_counter() - t0  # straight into the store: no build stage
     store = open_store(out / "store")
     cfg = (config or load_config("demo")).with_overrides(**{"run.seed": seed})
     if budget_s is not None:

@@ -11,9 +11,8 @@ from rich.table import Table
 from lidarodom.cli.app import app, console, fail
 
 _STAGES = {
-    "simulate": "simulate the drives",
-    "build": "build the store",
-    "train": "train (default recipe)",
+    "simulate": "simulate the drives into the store",
+    "train": "train (demo recipe)",
     "evaluate": "evaluate on the test drive",
 }
 
@@ -47,7 +46,7 @@ class DemoProgress:
 
     def __call__(self, event: dict) -> None:
         stage = event["stage"]
-        if stage in ("simulate", "build"):
+        if stage == "simulate":
             self.bar.update(
                 self._task(stage, event["total"]),
                 completed=event["done"],
@@ -109,7 +108,7 @@ def demo_command(
     seed: int = typer.Option(0, help="Seed of the simulation and the training."),
     preset: str = typer.Option("demo", help="Simulator preset: demo (default) or tiny (a quick check)."),
 ) -> None:
-    """Simulate the demo drives, build the store, train the default recipe, evaluate on the unseen test drive.
+    """Simulate the demo drives into a store, train the demo recipe, evaluate on the unseen test drive.
 
     Prints the test RMS of speed (km/h) and yaw rate (deg/s) beside the paper's 3.61 km/h
     and 2.8 deg/s, and writes prediction-vs-truth plots (area B shaded) and a report.
@@ -135,7 +134,7 @@ def demo_command(
     )
     console.print(
         f"{verdict}; {result.timings_s['total']:.0f} s in all "
-        f"(simulate {result.timings_s['simulate']:.0f} s, build {result.timings_s['build']:.0f} s, "
+        f"(simulate into the store {result.timings_s['simulate']:.0f} s, "
         f"train {result.timings_s['train']:.0f} s)"
     )
     for name, path in result.files.items():
