@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from lidarodom.image import PAPER_SPEC
+from lidarodom.inference import Predictor
 from lidarodom.models.bundled import (
     MAX_BUNDLED_BYTES,
     bundled_model_path,
@@ -28,15 +29,22 @@ def test_the_bundled_model_ships_small_with_its_spec_and_provenance():
 
 
 def test_the_word_default_loads_everywhere():
-    from lidarodom import Predictor
+    from lidarodom import Predictor as PublicPredictor
 
-    predictor = Predictor.from_checkpoint("default")
+    predictor = PublicPredictor.from_checkpoint("default")
     assert predictor.spec == PAPER_SPEC and predictor.model_sigma is not None
     assert Predictor.load("default").spec == PAPER_SPEC  # the CLI's path (live, predict)
     rng = np.random.default_rng(0)
     pairs = rng.uniform(0.2, 0.9, (3, 2, *PAPER_SPEC.shape)).astype(np.float32)
     out = predictor.predict_batch(pairs)
     assert out.shape == (3, 2) and np.isfinite(out).all() and (out[:, 0] >= 0).all()
+
+
+def test_the_bundled_model_gives_a_sigma_with_every_estimate():
+    predictor = Predictor.from_checkpoint("default")
+    assert tuple(predictor.sigma_scale) != (1.0, 1.0), "its sigma factors, fitted on validation"
+    out, sigma = predictor.predict_batch(np.random.default_rng(0).random((3, 2, 8, 300), np.float32), return_sigma=True)
+    assert sigma.shape == (3, 2) and np.isfinite(sigma).all() and (sigma > 0).all()
 
 
 def test_any_other_value_is_a_path(tmp_path):

@@ -64,4 +64,12 @@ def evaluate_command(
     for row in headline_rows(result.metrics):
         table.add_row(*row)
     console.print(table)
+    calibration = result.metrics.get("calibration")
+    if calibration:  # a sigma head: how well its sigmas held (ideal 0.68 and 0.95)
+        for key, label in (("speed_kmh", "speed"), ("yaw_rate_degs", "yaw rate")):
+            c = calibration["overall"][key]
+            console.print(
+                f"sigma of the {label}: {c['within_1sigma']:.0%} of errors within 1σ, {c['within_2sigma']:.0%} "
+                f"within 2σ (ideal 68 %, 95 %); corr(σ, |error|) {c['sigma_error_corr']:+.2f}"
+            )
     console.print(f"report: [bold]{out / 'report.html'}[/] (also report.md, metrics.json, predictions*.csv, *.png)")
