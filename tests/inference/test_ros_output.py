@@ -142,6 +142,32 @@ def test_predict_mcap_reads_back_with_both_libraries_and_equals_the_csv(recordin
     assert float(meta["lidarodom"]["speed_sigma_mps"]) == pytest.approx(SIGMA_V)
 
 
+def test_a_sigma_head_gives_each_message_its_own_covariance_equal_to_the_csv(recording, tmp_path):
+    torch.manual_seed(0)
+    kwargs = {"width": 8, "fc": 16, "sigma": True, "input_shape": [2, 8, 300]}
+    model = create_model("odonet", **kwargs).eval()
+    ckpt = Checkpoint("odonet", kwargs, PAPER_SPEC.model_dump(mode="json"), [8.0, 0.0], [4.0, 0.2], model.state_dict())
+    ckpt.metrics = dict(VAL_RMS)
+    path = save_checkpoint(ckpt, tmp_path / "sigma.pt")
+    out, mcap = tmp_path / "est.csv", tmp_path / "est.mcap"
+    result = _predict(str(recording), "--model", str(path), "--out", str(out), "--mcap", str(mcap))
+    assert result.exit_code == 0, result.output
+    rows = _csv(out)
+    twists = _read_mcap_ros2(mcap)["/lidarodom/twist"]
+    assert len(twists) == len(rows) == 7
+    speed_var = [np.reshape(m.ros_msg.twist.covariance, (6, 6))[0, 0] for m in twists]
+    for row, m, var in zip(rows, twists, speed_var):
+        cov = np.reshape(m.ros_msg.twist.covariance, (6, 6))
+        assert math.sqrt(var) * 3.6 == pytest.approx(float(row["speed_sigma_kmh"]), abs=1e-4)
+        assert math.degrees(math.sqrt(cov[5, 5])) == pytest.approx(float(row["yaw_rate_sigma_degs"]), abs=1e-4)
+    assert len(set(np.round(speed_var, 12))) > 1, "a sigma per estimate, not one per model"
+    from mcap.reader import make_reader
+
+    with open(mcap, "rb") as fh:
+        meta = {m.name: m.metadata for m in make_reader(fh).iter_metadata()}
+    assert meta["lidarodom"]["sigma_source"] == "model"
+
+
 def test_frames_and_topics_are_configurable_and_the_user_sigma_is_recorded(recording, checkpoint, tmp_path):
     mcap = tmp_path / "est.mcap"
     result = _predict(
