@@ -11,6 +11,8 @@ better on the simulated drives:
   spares the first layer from learning to subtract.
 * ``extra_pool``: a third 2x2 max-pool (over columns only when there are too few
   rows) shrinks the FC input 2-4x: fewer parameters to over-fit a single drive.
+* ``early_pool``: the first 2x2 max-pool right after the first convolution instead of the
+  second, so the second 3x15 convolution (most of the operations) runs at half resolution.
 * ``sigma``: two more outputs, the log standard deviation of each estimate (heteroscedastic,
   trained with a Gaussian negative log-likelihood; docs/training.md, "Uncertainty").
 * Input shape comes from the ImageSpec: (2, 16, 300) for ``vlp16_rows`` or
@@ -48,13 +50,18 @@ class OdoNet(nn.Module):
         diff_channel: bool = True,
         extra_pool: bool = True,
         sigma: bool = False,
+        early_pool: bool = False,
     ) -> None:
         super().__init__()
         channels, rows, cols = (int(v) for v in input_shape)
         self.input_shape, self.diff_channel = (channels, rows, cols), bool(diff_channel)
         c_in = channels + (1 if diff_channel else 0)
-        layers: list[nn.Module] = [_bn_block(c_in, width, (3, 15)), _bn_block(width, width, (3, 15))]
-        rows, cols = self._pool(layers, rows, cols)
+        layers: list[nn.Module] = [_bn_block(c_in, width, (3, 15))]
+        if early_pool:  # the second wide convolution at half resolution: ~1/4 of its operations
+            rows, cols = self._pool(layers, rows, cols)
+        layers += [_bn_block(width, width, (3, 15))]
+        if not early_pool:
+            rows, cols = self._pool(layers, rows, cols)
         layers += [_bn_block(width, 2 * width, (2, 5)), _bn_block(2 * width, 2 * width, (2, 5))]
         rows, cols = self._pool(layers, rows, cols)
         if extra_pool:
