@@ -123,9 +123,13 @@ def test_models_take_their_input_shape_from_the_spec(spec_name):
 
 def test_odonet_options_and_channels_last():
     x = torch.rand(4, 2, 8, 300)
-    for kwargs in ({"diff_channel": False, "extra_pool": False}, {"width": 16, "fc": 64}):
+    for kwargs in ({"diff_channel": False, "extra_pool": False}, {"width": 16, "fc": 64}, {"early_pool": True}):
         model = create_model("odonet", **kwargs).eval()
         out = model(x)
         cl = model.to(memory_format=torch.channels_last)(x.contiguous(memory_format=torch.channels_last))
         assert torch.allclose(out, cl, atol=1e-4)
     assert model_summary(create_model("odonet"))["parameters"] < 5_027_330
+    # early_pool moves the first pool before the second convolution: the same layers, a smaller map there
+    early = create_model("odonet", early_pool=True)
+    assert model_summary(early)["parameters"] == model_summary(create_model("odonet"))["parameters"]
+    assert early.features[:2](torch.cat([x, x[:, :1] - x[:, 1:2]], dim=1)).shape[2:] == (4, 150)
