@@ -14,7 +14,16 @@ import typer
 from rich.markup import escape
 
 from lidarodom.cli.app import FORCE_HELP, app, check_new_file, err_console, fail
-from lidarodom.cli.ros_options import mcap_options, model_sigma
+from lidarodom.cli.ros_options import (
+    FRAME_ID_OPTION,
+    ODOM_FRAME_OPTION,
+    ODOM_TOPIC_OPTION,
+    SIGMA_SPEED_OPTION,
+    SIGMA_YAW_OPTION,
+    TWIST_TOPIC_OPTION,
+    mcap_options,
+    model_sigma,
+)
 
 
 class _StatusLine:
@@ -137,12 +146,12 @@ def live_command(
     mcap: Path = typer.Option(
         None, "--mcap", help="Record ROS 2 TwistWithCovarianceStamped + Odometry to this MCAP as it runs."
     ),
-    frame_id: str = typer.Option("base_link", help="MCAP: frame of the twist (the vehicle's)."),
-    odom_frame: str = typer.Option("odom", help="MCAP: frame of the dead-reckoned Odometry pose."),
-    twist_topic: str = typer.Option("/lidarodom/twist", help="MCAP: topic of the TwistWithCovarianceStamped."),
-    odom_topic: str = typer.Option("/lidarodom/odometry", help="MCAP: topic of the Odometry."),
-    sigma_speed_kmh: float = typer.Option(None, help="Sigma of the speed [km/h] (default: the validation RMS)."),
-    sigma_yaw_degs: float = typer.Option(None, help="Sigma of the yaw rate [deg/s] (default: the validation RMS)."),
+    frame_id: str = FRAME_ID_OPTION,
+    odom_frame: str = ODOM_FRAME_OPTION,
+    twist_topic: str = TWIST_TOPIC_OPTION,
+    odom_topic: str = ODOM_TOPIC_OPTION,
+    sigma_speed_kmh: float = SIGMA_SPEED_OPTION,
+    sigma_yaw_degs: float = SIGMA_YAW_OPTION,
     view: bool = typer.Option(False, "--view", help="Serve a Foxglove WebSocket: points, data image, estimates."),
     view_host: str = typer.Option("127.0.0.1", help="--view: address to serve on (0.0.0.0: every interface)."),
     view_port: int = typer.Option(8765, min=0, max=65535, help="--view: WebSocket port (Foxglove's default 8765)."),

@@ -9,7 +9,16 @@ from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from lidarodom.cli.app import FORCE_HELP, app, check_new_file, console, fail
-from lidarodom.cli.ros_options import mcap_options, model_sigma
+from lidarodom.cli.ros_options import (
+    FRAME_ID_OPTION,
+    ODOM_FRAME_OPTION,
+    ODOM_TOPIC_OPTION,
+    SIGMA_SPEED_OPTION,
+    SIGMA_YAW_OPTION,
+    TWIST_TOPIC_OPTION,
+    mcap_options,
+    model_sigma,
+)
 
 
 @app.command("predict")
@@ -29,18 +38,12 @@ def predict_command(
     mcap_with_input: bool = typer.Option(
         False, "--mcap-with-input", help="ROS bag input: the MCAP holds the input bag's messages too."
     ),
-    frame_id: str = typer.Option("base_link", help="MCAP: frame of the twist (the vehicle's)."),
-    odom_frame: str = typer.Option("odom", help="MCAP: frame of the dead-reckoned Odometry pose."),
-    twist_topic: str = typer.Option("/lidarodom/twist", help="MCAP: topic of the TwistWithCovarianceStamped."),
-    odom_topic: str = typer.Option("/lidarodom/odometry", help="MCAP: topic of the Odometry."),
-    sigma_speed_kmh: float = typer.Option(
-        None,
-        help="sigma of the speed [km/h] of estimates without their own (no sigma head); default: the validation RMS.",
-    ),
-    sigma_yaw_degs: float = typer.Option(
-        None,
-        help="sigma of the yaw rate [deg/s] of estimates without their own; default: the validation RMS.",
-    ),
+    frame_id: str = FRAME_ID_OPTION,
+    odom_frame: str = ODOM_FRAME_OPTION,
+    twist_topic: str = TWIST_TOPIC_OPTION,
+    odom_topic: str = ODOM_TOPIC_OPTION,
+    sigma_speed_kmh: float = SIGMA_SPEED_OPTION,
+    sigma_yaw_degs: float = SIGMA_YAW_OPTION,
     force: bool = typer.Option(False, "--force", help=FORCE_HELP),
 ) -> None:
     """Estimate speed and yaw rate for every scan of a recording with the bundled model (or --model).

@@ -4,7 +4,21 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import typer
+
 from lidarodom.cli.app import fail
+
+# The options both commands take, defined once (typer reads a parameter's default Option object)
+FRAME_ID_OPTION = typer.Option("base_link", help="MCAP: frame of the twist (the vehicle's).")
+ODOM_FRAME_OPTION = typer.Option("odom", help="MCAP: frame of the dead-reckoned Odometry pose.")
+TWIST_TOPIC_OPTION = typer.Option("/lidarodom/twist", help="MCAP: topic of the TwistWithCovarianceStamped.")
+ODOM_TOPIC_OPTION = typer.Option("/lidarodom/odometry", help="MCAP: topic of the Odometry.")
+SIGMA_SPEED_OPTION = typer.Option(
+    None, help="Sigma of the speed, km/h, of estimates without their own (no sigma head); default: the validation RMS."
+)
+SIGMA_YAW_OPTION = typer.Option(
+    None, help="Sigma of the yaw rate, deg/s, of estimates without their own; default: the validation RMS."
+)
 
 
 def mcap_options(
