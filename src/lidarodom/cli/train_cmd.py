@@ -117,7 +117,7 @@ def train_command(
 
         lidarodom train store --out runs/paper --config paper --epochs 20
 
-        lidarodom train kitti.store --out runs/finetuned --init default --epochs 5
+        lidarodom train kitti.store --out runs/finetuned --init default --config finetune
 
         torchrun --nproc_per_node 2 -m lidarodom train store --out runs/ddp
     """
