@@ -12,7 +12,7 @@ from lidarodom.cli.app import app, console, fail
 
 _STAGES = {
     "simulate": "simulate the drives into the store",
-    "train": "train (demo recipe)",
+    "train": "train",
     "evaluate": "evaluate on the test drive",
 }
 
@@ -107,8 +107,13 @@ def demo_command(
     ),
     seed: int = typer.Option(0, help="Seed of the simulation and the training."),
     preset: str = typer.Option("demo", help="Simulator preset: demo (default) or tiny (a quick check)."),
+    config: str = typer.Option(
+        "demo",
+        "--config",
+        help="Training recipe: demo (fine-tune the bundled model, one epoch) or demo-scratch (odonet, 50 epochs).",
+    ),
 ) -> None:
-    """Simulate the demo drives into a store, train the demo recipe, evaluate on the unseen test drive.
+    """Simulate the demo drives into a store, train (fine-tune the bundled model), evaluate on the unseen test drive.
 
     Prints the test RMS of speed (km/h) and yaw rate (deg/s) beside the paper's 3.61 km/h
     and 2.8 deg/s, and writes prediction-vs-truth plots (area B shaded) and a report.
@@ -116,12 +121,16 @@ def demo_command(
     Example:
 
         lidarodom demo --out demo_out
+
+        lidarodom demo --out demo_scratch --config demo-scratch   # a network from nothing, 50 epochs
     """
     from lidarodom.demo import run_demo
+    from lidarodom.training.config import load_config
 
     try:
         with DemoProgress() as progress:
-            result = run_demo(out, budget_s=budget, seed=seed, preset=preset, progress=progress)
+            recipe = load_config(config)
+            result = run_demo(out, budget_s=budget, seed=seed, preset=preset, config=recipe, progress=progress)
     except ImportError as exc:
         raise fail(f"the simulator is not available ({exc})") from None
     except (ValueError, RuntimeError, OSError) as exc:
