@@ -332,16 +332,9 @@ class Predictor:
             return None
         pair = np.stack([image, previous])[None]  # (1, 2, H, W), channel 0 = t
         out, sigma = self._predict_si(pair)
-        (speed, yaw_rate), (speed_sigma, yaw_sigma) = out[0], (sigma[0] if sigma is not None else (None, None))
-        return Estimate(
-            float(speed),
-            float(yaw_rate),
-            stamp,
-            time.perf_counter() - start,
-            dt,
-            None if speed_sigma is None else float(speed_sigma),
-            None if yaw_sigma is None else float(yaw_sigma),
-        )
+        speed_sigma, yaw_sigma = (float(v) for v in sigma[0]) if sigma is not None else (None, None)
+        latency = time.perf_counter() - start
+        return Estimate(float(out[0, 0]), float(out[0, 1]), stamp, latency, dt, speed_sigma, yaw_sigma)
 
     # -- offline ----------------------------------------------------------------------------
     def predict_batch(self, pairs: np.ndarray | torch.Tensor, *, batch_size: int = 256, return_sigma: bool = False):
