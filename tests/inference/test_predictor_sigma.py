@@ -56,7 +56,7 @@ def test_sigmas_are_the_heads_in_si_times_the_scale(model, pairs):
     raw = _raw(model, pairs)
     np.testing.assert_allclose(est, np.maximum(raw[:, :2] * STD + MEAN, [0, -np.inf]), rtol=1e-5, atol=1e-7)
     np.testing.assert_allclose(sigma, np.exp(raw[:, 2:]) * STD * [2.0, 0.5], rtol=1e-5)
-    assert p.has_sigma and np.array_equal(p.predict_batch(pairs), est)  # the plain call: estimates only
+    assert np.array_equal(p.predict_batch(pairs), est)  # the plain call: estimates only
 
 
 def test_streaming_estimates_carry_their_sigma(model):
@@ -79,7 +79,7 @@ def test_a_model_without_the_head_gives_no_sigma(pairs):
     torch.manual_seed(0)
     p = Predictor(create_model("odonet", width=8, fc=16).eval(), spec=PAPER_SPEC, target_mean=MEAN, target_std=STD)
     est, sigma = p.predict_batch(pairs, return_sigma=True)
-    assert sigma is None and est.shape == (16, 2) and p.has_sigma is False
+    assert sigma is None and est.shape == (16, 2)
 
 
 def test_the_checkpoint_scale_reaches_torch_onnx_and_int8(model, pairs, tmp_path):

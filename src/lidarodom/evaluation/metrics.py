@@ -7,11 +7,10 @@ metrics dict to km/h and deg/s for reports and the CLI, the units of the paper.
 from __future__ import annotations
 
 import math
-from statistics import NormalDist
 
 import numpy as np
 
-from lidarodom.inference.uncertainty import CALIBRATION_LEVELS
+from lidarodom.inference.uncertainty import CALIBRATION_LEVELS, CALIBRATION_QUANTILES
 from lidarodom.units import MPS_TO_KMH, RADS_TO_DEGS
 
 __all__ = [
@@ -70,7 +69,6 @@ def to_report_units(metrics: dict[str, dict[str, float]]) -> dict[str, dict[str,
 
 
 _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
-_STANDARD_NORMAL = NormalDist()
 
 
 def calibration_stats(pred: np.ndarray, sigma: np.ndarray, truth: np.ndarray) -> dict:
@@ -99,7 +97,7 @@ def calibration_stats(pred: np.ndarray, sigma: np.ndarray, truth: np.ndarray) ->
         "nll": float(np.mean(np.log(sig) + 0.5 * z**2) + _HALF_LOG_2PI),
         "sigma_error_corr": corr,
         "mean_sigma": float(sig.mean()),
-        "reliability": [float(np.mean(z <= _STANDARD_NORMAL.inv_cdf(0.5 + level / 2))) for level in CALIBRATION_LEVELS],
+        "reliability": [float(np.mean(z <= q)) for q in CALIBRATION_QUANTILES],
     }
 
 

@@ -154,7 +154,6 @@ class Predictor:
         self._run = runner
         self.model_sigma = model_sigma
         self.sigma_scale = _vector2(sigma_scale)
-        self.has_sigma: bool | None = None  # whether the network gives a sigma; known after its first run
         self.cached_graph: Path | None = None  # the graph file a cached start loaded (from_checkpoint(cache=True))
         self.cache_hit = False
         self._previous: np.ndarray | None = None
@@ -397,6 +396,5 @@ class Predictor:
 
     def _to_si(self, outputs: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         outputs = np.asarray(outputs, np.float64)  # (B, 2), or (B, 4) with a sigma head
-        self.has_sigma = outputs.shape[1] == 4
-        sigma = sigma_to_si(outputs[:, 2:4], self.std, self.sigma_scale) if self.has_sigma else None
+        sigma = sigma_to_si(outputs[:, 2:4], self.std, self.sigma_scale) if outputs.shape[1] == 4 else None
         return outputs[:, :2] * self.std + self.mean, sigma

@@ -32,6 +32,7 @@ from lidarodom.units import MPS_TO_KMH, RADS_TO_DEGS
 
 __all__ = [
     "CALIBRATION_LEVELS",
+    "CALIBRATION_QUANTILES",
     "LOG_SIGMA_RANGE",
     "SIGMA_SCALE_KEYS",
     "UNOBSERVED_VARIANCE",
@@ -49,7 +50,8 @@ __all__ = [
 UNOBSERVED_VARIANCE = 1e6
 #: the central-interval probabilities of a reliability plot (expected vs observed coverage)
 CALIBRATION_LEVELS = tuple(round(0.05 * k, 2) for k in range(1, 20)) + (0.99,)
-_STANDARD_NORMAL = NormalDist()
+#: the half-width of each of those central intervals, in standard deviations (1.0 is ~68 %)
+CALIBRATION_QUANTILES = tuple(NormalDist().inv_cdf(0.5 + p / 2) for p in CALIBRATION_LEVELS)
 #: the checkpoint metrics that hold the validation-fitted factors on a sigma head's sigmas
 SIGMA_SCALE_KEYS = ("val_sigma_scale_speed", "val_sigma_scale_yaw")
 #: where a predicted log sigma (standardised) is clipped, in training and inference: 1e-3 to 1e3 target stds
@@ -96,7 +98,7 @@ def fit_sigma_scale(errors: np.ndarray, sigma: np.ndarray, *, method: str = "cov
 
 def _coverage_scale(z: np.ndarray) -> float:
     """The factor s (log grid, 0.5 % steps) whose intervals s * q_p hold closest to p of the |z| (least squares)."""
-    quantiles = np.array([_STANDARD_NORMAL.inv_cdf(0.5 + p / 2) for p in CALIBRATION_LEVELS])  # (L,)
+    quantiles = np.asarray(CALIBRATION_QUANTILES)  # (L,)
     grid = np.exp(np.arange(math.log(1e-3), math.log(1e3), 0.005))  # (S,)
     z_sorted = np.sort(z)
     inside = np.searchsorted(z_sorted, grid[:, None] * quantiles[None, :], side="right") / z.size  # (S, L)
