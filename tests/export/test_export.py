@@ -142,6 +142,26 @@ def test_export_command_writes_both_graphs(paper, tmp_path):
     assert missing.exit_code != 0 and "no such checkpoint" in " ".join(missing.output.split())
 
 
+def test_export_command_keeps_a_sigma_head_and_reports_it(tmp_path):
+    from typer.testing import CliRunner
+
+    from lidarodom.cli import app
+    from lidarodom.models.checkpoint import Checkpoint, save_checkpoint
+
+    torch.manual_seed(0)
+    kwargs = {"width": 8, "fc": 16, "sigma": True}
+    model = create_model("odonet", **kwargs).eval()
+    save_checkpoint(
+        Checkpoint("odonet", kwargs, PAPER_SPEC.model_dump(mode="json"), MEAN, STD, model.state_dict()),
+        tmp_path / "m.pt",
+    )
+    args = ["export", str(tmp_path / "m.pt"), "--onnx", str(tmp_path / "m.onnx"), "--int8", str(tmp_path / "q.onnx")]
+    result = CliRunner().invoke(app, [*args, "--n-calibration", "8"], terminal_width=200)
+    assert result.exit_code == 0, result.output
+    assert result.output.count("sigma within") == 2  # fp32 and int8 against PyTorch
+    assert run_onnx(onnx_session(tmp_path / "q.onnx"), synthetic_pairs(PAPER_SPEC, 2)).shape == (2, 4)
+
+
 def test_fp32_groups_select_the_intended_nodes(paper):
     import onnx
 

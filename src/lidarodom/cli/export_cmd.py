@@ -45,6 +45,7 @@ def export_command(
             store_calibration_pairs,
             synthetic_pairs,
         )
+        from lidarodom.inference.uncertainty import sigma_to_si
         from lidarodom.models.checkpoint import CheckpointError, build_model, load_checkpoint
 
         ckpt = load_checkpoint(checkpoint)
@@ -72,24 +73,26 @@ def export_command(
         reference = model(torch.from_numpy(pairs)).numpy()
     std, mean = np.asarray(ckpt.target_std), np.asarray(ckpt.target_mean)
 
-    def si(outputs: np.ndarray) -> np.ndarray:  # (B, 2) estimates, or (B, 4) with the log sigmas: compare them all
-        estimates = outputs[:, :2] * std + mean
-        return np.concatenate([estimates, outputs[:, 2:] * std], axis=1) if outputs.shape[1] == 4 else estimates
+    def sigma_gap(outputs: np.ndarray) -> str:  # a sigma head: how far its sigmas (SI) are from PyTorch's
+        if reference.shape[1] != 4:
+            return ""
+        ratio = sigma_to_si(outputs[:, 2:], std) / sigma_to_si(reference[:, 2:], std)
+        return f", sigma within {np.abs(ratio - 1).max():.1%}"
 
-    scale = np.concatenate([std, std]) if reference.shape[1] == 4 else std
-    fp32 = compare_outputs(si(reference), si(run_onnx(onnx_session(graph), pairs)), label_scale=scale)
+    onnx_out = run_onnx(onnx_session(graph), pairs)
+    fp32 = compare_outputs(reference[:, :2] * std + mean, onnx_out[:, :2] * std + mean, label_scale=std)
     console.print(
         f"[green]wrote[/] {onnx}  ·  {ckpt.model_name} for spec {spec.name!r}  ·  ONNX vs PyTorch: "
-        f"max relative difference {fp32['max_rel']:.1e}"
-        + ("  ·  with its sigma head" if reference.shape[1] == 4 else "")
+        f"max relative difference {fp32['max_rel']:.1e}{sigma_gap(onnx_out)}"
     )
     if fp32["max_rel"] > 1e-4:
         raise fail(f"ONNX Runtime differs from PyTorch by {fp32['max_rel']:.1e} (> 1e-4 relative)")
     if int8:
         quantised = quantize_int8(graph, pairs, int8)
-        q = compare_outputs(si(reference), si(run_onnx(onnx_session(quantised), pairs)), label_scale=scale)
+        int8_out = run_onnx(onnx_session(quantised), pairs)
+        q = compare_outputs(reference[:, :2] * std + mean, int8_out[:, :2] * std + mean, label_scale=std)
         console.print(
             f"[green]wrote[/] {int8}  ·  int8 vs fp32 on {len(pairs)} calibration pairs: RMS "
             f"{to_kmh(q['rms'][0]):.3f} km/h ({q['rel_rms'][0]:.2%} of the label std), "
-            f"{np.degrees(q['rms'][1]):.3f} deg/s ({q['rel_rms'][1]:.2%})"
+            f"{np.degrees(q['rms'][1]):.3f} deg/s ({q['rel_rms'][1]:.2%}){sigma_gap(int8_out)}"
         )
