@@ -21,7 +21,7 @@ import numpy as np
 from lidarodom.image import ImageSpec, row_point_counts
 from lidarodom.inference.predictor import Estimate, Predictor
 from lidarodom.inference.ros_output import McapEstimateWriter
-from lidarodom.inference.uncertainty import ModelSigma, estimate_sigma, usable_sigma
+from lidarodom.inference.uncertainty import ModelSigma, estimate_sigma, report_sigma
 from lidarodom.io_utils import atomic_write_text
 from lidarodom.units import to_degs, to_kmh
 
@@ -64,13 +64,13 @@ class PredictionRun:
         return atomic_write_text(path, self.to_csv())
 
     def add(self, name: str, frame: int, estimate: Estimate) -> None:
-        sigma = estimate_sigma(estimate, self.fallback_sigma)
+        sigma = report_sigma(estimate, self.fallback_sigma)
         v_sigma = w_sigma = math.nan
-        if sigma is not None and usable_sigma(sigma[0], sigma[1]):
-            v_sigma, w_sigma, self.sigma_source = to_kmh(sigma[0]), to_degs(sigma[1]), sigma[2]
-        elif sigma is not None:  # flagged: an estimate without a usable sigma is written without one
+        if sigma is not None:
+            v_sigma, w_sigma, self.sigma_source = sigma
+        elif (unusable := estimate_sigma(estimate, self.fallback_sigma)) is not None:  # flagged, written without
             self.invalid_sigma += 1
-            log.warning("%s, frame %s: sigma %r is not finite and positive; written without one", name, frame, sigma)
+            log.warning("%s, frame %s: sigma %r is not finite and positive; written without one", name, frame, unusable)
         row = (name, int(frame), float(estimate.stamp), to_kmh(estimate.speed), to_degs(estimate.yaw_rate))
         self.rows.append((*row, v_sigma, w_sigma))
         self.estimates.append(estimate)

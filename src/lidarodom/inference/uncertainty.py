@@ -40,6 +40,7 @@ __all__ = [
     "estimate_sigma",
     "fit_sigma_scale",
     "pose_covariance",
+    "report_sigma",
     "sigma_from_metrics",
     "sigma_scale_from_metrics",
     "sigma_to_si",
@@ -166,6 +167,15 @@ def estimate_sigma(estimate, fallback: ModelSigma | None) -> tuple[float, float,
 def usable_sigma(*sigmas: float) -> bool:
     """Finite and positive: a variance a filter can invert."""
     return all(math.isfinite(s) and s > 0 for s in sigmas)
+
+
+def report_sigma(estimate, fallback: ModelSigma | None) -> tuple[float, float, str] | None:
+    """(speed sigma km/h, yaw-rate sigma deg/s, source) of one estimate, as :func:`estimate_sigma` picks it;
+    None when there is none or it is not finite and positive (a writer then writes none)."""
+    sigma = estimate_sigma(estimate, fallback)
+    if sigma is None or not usable_sigma(sigma[0], sigma[1]):
+        return None
+    return sigma[0] * MPS_TO_KMH, sigma[1] * RADS_TO_DEGS, sigma[2]
 
 
 def twist_covariance(speed_sigma: float, yaw_rate_sigma: float) -> np.ndarray:

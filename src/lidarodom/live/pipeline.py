@@ -22,11 +22,10 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from lidarodom.inference.predictor import Estimate, Predictor
-from lidarodom.inference.uncertainty import ModelSigma, estimate_sigma, usable_sigma
+from lidarodom.inference.uncertainty import ModelSigma, report_sigma
 from lidarodom.live.packets import PacketCounters, PacketGate, Verdict
 from lidarodom.optional import require
 from lidarodom.sensors import get_sensor, packet_sensors
-from lidarodom.units import to_degs, to_kmh
 
 __all__ = ["LiveEstimate", "LivePipeline", "ScanCounters", "estimate_record", "require_decoder", "run_live"]
 
@@ -66,15 +65,14 @@ def estimate_record(item: LiveEstimate, fallback_sigma: ModelSigma | None = None
     RMS); null when there is none or it is not finite and positive (``sigma_source`` says which).
     """
     est = item.estimate
-    sigma = estimate_sigma(est, fallback_sigma)
-    usable = sigma is not None and usable_sigma(sigma[0], sigma[1])
+    sigma = report_sigma(est, fallback_sigma)
     return {
         "sensor_time": round(item.sensor_time, 6),
         "speed_kmh": round(est.speed_kmh, 6),
         "yaw_rate_dps": round(est.yaw_rate_dps, 6),
-        "speed_sigma_kmh": round(to_kmh(sigma[0]), 6) if usable else None,
-        "yaw_rate_sigma_degs": round(to_degs(sigma[1]), 6) if usable else None,
-        "sigma_source": sigma[2] if usable else None,
+        "speed_sigma_kmh": round(sigma[0], 6) if sigma else None,
+        "yaw_rate_sigma_degs": round(sigma[1], 6) if sigma else None,
+        "sigma_source": sigma[2] if sigma else None,
         "latency_ms": round(item.latency_s * 1e3, 3),
         "dt": round(est.dt, 6),
         "points": item.points,

@@ -21,7 +21,7 @@ import logging
 
 import numpy as np
 
-from lidarodom.inference.uncertainty import ModelSigma, estimate_sigma, usable_sigma
+from lidarodom.inference.uncertainty import ModelSigma, report_sigma
 from lidarodom.optional import require
 from lidarodom.units import MPS_TO_KMH, RADS_TO_DEGS
 
@@ -104,9 +104,9 @@ class LiveView:
         est = item.estimate
         v, w = est.speed * MPS_TO_KMH, est.yaw_rate * RADS_TO_DEGS
         record = {"sensor_time": float(item.sensor_time), "speed_kmh": v, "yaw_rate_degs": w}
-        sigma = estimate_sigma(est, self.sigma)
-        if sigma is not None and usable_sigma(sigma[0], sigma[1]):
-            s_v, s_w = sigma[0] * MPS_TO_KMH, sigma[1] * RADS_TO_DEGS
+        sigma = report_sigma(est, self.sigma)
+        if sigma is not None:
+            s_v, s_w, source = sigma
             record |= {
                 "speed_kmh_sigma": s_v,
                 "speed_kmh_lower": v - s_v,
@@ -114,7 +114,7 @@ class LiveView:
                 "yaw_rate_degs_sigma": s_w,
                 "yaw_rate_degs_lower": w - s_w,
                 "yaw_rate_degs_upper": w + s_w,
-                "sigma_source": sigma[2],
+                "sigma_source": source,
             }
         else:  # no usable sigma: the band is left out, never drawn from a NaN
             record |= {f"{n}{s}": None for n in ("speed_kmh", "yaw_rate_degs") for s in ("_sigma", "_lower", "_upper")}
