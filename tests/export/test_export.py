@@ -176,3 +176,19 @@ def test_fp32_groups_select_the_intended_nodes(paper):
     assert [ops[n] for n in fp32_node_names(proto, ("first_conv", "last_fc"))] == ["Conv", "Gemm"]
     with pytest.raises(ValueError, match="unknown fp32 groups"):
         fp32_node_names(proto, ("everything",))
+
+
+def test_last_fc_keeps_every_output_layer_in_fp32():
+    import onnx
+
+    from lidarodom.export import fp32_node_names
+
+    torch.manual_seed(0)
+    model = create_model("odonet", input_shape=[2, 8, 300], width=8, fc=16, sigma=True).eval()
+    proto = onnx.load_from_string(export_onnx(model, None, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD))
+    inits = {t.name: tuple(t.dims) for t in proto.graph.initializer}
+    kept = {n.name for n in proto.graph.node if n.name in fp32_node_names(proto, ("last_fc",))}
+    gemms = [n for n in proto.graph.node if n.op_type in ("Gemm", "MatMul")]
+    assert len(gemms) == 4  # FC, the estimates; the sigma head's two
+    outputs = {n.name for n in gemms if min(inits[n.input[1]]) == 2}
+    assert kept == outputs and len(outputs) == 2  # the estimates' layer and the sigma head's last

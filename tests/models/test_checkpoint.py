@@ -48,6 +48,21 @@ def test_round_trip_rebuilds_the_same_network(tmp_path):
     assert torch.equal(a, b)
 
 
+@pytest.mark.parametrize("sigma_features", ["detached", "shared"])
+def test_both_kinds_of_sigma_head_load_back(tmp_path, sigma_features):
+    # a sigma checkpoint from before the separate head carries no sigma_features: it is the shared one
+    torch.manual_seed(0)
+    model = create_model("odonet", **KWARGS, sigma=True, sigma_features=sigma_features)
+    saved_kwargs = {**KWARGS, "sigma": True}  # as the trainer saved them: the default left out
+    spec = ImageSpec().model_dump(mode="json")
+    ckpt = Checkpoint("odonet", saved_kwargs, spec, [5.0, 0.0], [2.0, 0.2], model.state_dict())
+    loaded = load_checkpoint(save_checkpoint(ckpt, tmp_path / "s.pt"))
+    assert loaded.model_kwargs.get("sigma_features", "detached") == sigma_features
+    x = torch.rand(3, 2, 8, 300)
+    out = build_model(loaded)(x)
+    assert out.shape == (3, 4) and torch.equal(out, model.eval()(x))
+
+
 def test_load_uses_weights_only(tmp_path):
     class Evil:
         def __reduce__(self):

@@ -119,6 +119,27 @@ def test_a_sigma_head_trains_and_its_scale_is_fitted_on_validation(store, tmp_pa
     assert sigma.shape == (3, 2) and (sigma > 0).all()
 
 
+@pytest.mark.parametrize(
+    ("name", "kwargs"),
+    [("odonet", SMALL), ("corrnet", {"enc_width": 4, "max_shift": 3, "width": 8, "fc": 16, "early_pool": True})],
+)
+def test_the_sigma_head_leaves_the_estimates_as_without_it(store, tmp_path, name, kwargs):
+    # the issue-14 promise "no loss in RMS against the same model without the head": by construction,
+    # the same seed gives the very same estimates (dropout, augmentation and gradient clipping on)
+    pairs = torch.rand(6, 2, 8, 300, generator=torch.Generator().manual_seed(0))
+    estimates, weights = {}, {}
+    for sigma in (False, True):
+        cfg = _config(**{"model.name": name, "model.kwargs": {**kwargs, "sigma": sigma}, "optim.grad_clip": 1.0})
+        result = train(store, tmp_path / f"sigma_{sigma}", cfg)
+        assert result.best["val_loss"] < 1.0
+        ckpt = load_checkpoint(tmp_path / f"sigma_{sigma}" / "last.pt")
+        weights[sigma] = {k: v for k, v in ckpt.model_state.items() if not k.startswith("sigma_head.")}
+        estimates[sigma] = Predictor.from_checkpoint(ckpt).predict_batch(pairs)
+    assert weights[True].keys() == weights[False].keys()
+    assert all(torch.equal(weights[True][k], weights[False][k]) for k in weights[False])
+    np.testing.assert_array_equal(estimates[True], estimates[False])
+
+
 def test_paper_model_trains_a_few_steps(tmp_path):
     small = make_synthetic_store(tmp_path / "small", n_train=50, n_test=10)
     cfg = load_config("paper").with_overrides(**{"optim.epochs": 1, "optim.lr": 1e-4, "data.batch_size": 32, **FP32})

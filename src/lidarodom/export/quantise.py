@@ -46,7 +46,8 @@ def quantize_int8(
     ``keep_fp32``: the groups of nodes left in fp32, any of :data:`FP32_GROUPS`:
     ``first_conv`` (it reads the image, whose log-range steps int8 would coarsen),
     ``lrn`` (all the LRN arithmetic), ``lrn_tail`` (its square roots, product and division), ``last_fc``
-    (512 x 2: free in fp32), ``fc`` (every fully connected layer), ``correlation`` (each ReduceMean, the
+    (the output layers, 512 x 2 and a sigma head's: free in fp32),
+    ``fc`` (every fully connected layer), ``correlation`` (each ReduceMean, the
     Mul it reduces and that Mul's Slice inputs: corrnet's correlation over column shifts).
     """
     require_onnx()
@@ -134,8 +135,15 @@ def fp32_node_names(proto: Any, groups: tuple[str, ...]) -> list[str]:
     if "fc" in groups:
         keep += [n.name for n in gemms]
     elif "last_fc" in groups and gemms:
-        keep.append(gemms[-1].name)
+        keep += _output_layer_nodes(gemms, inits)
     return keep
+
+
+def _output_layer_nodes(gemms: list, inits: dict) -> list[str]:
+    """The fully connected layers that give the outputs: a weight with at most 4 rows or columns
+    (the estimates' layer, and a sigma head's), else the graph's last one."""
+    outputs = [n.name for n in gemms if n.input[1] in inits and min(inits[n.input[1]].dims) <= 4]
+    return outputs or [gemms[-1].name]
 
 
 def _correlation_nodes(proto: Any) -> list[str]:

@@ -105,10 +105,20 @@ def load_checkpoint(path: str | os.PathLike, *, map_location: str | torch.device
             f"{path}: checkpoint version {payload.get('version')}, this lidarodom reads version {CHECKPOINT_VERSION}"
         )
     fields = {k: v for k, v in payload.items() if k not in ("format", "version")}
+    fields["model_kwargs"] = _with_sigma_features(fields.get("model_kwargs"), fields.get("model_state"))
     try:
         return Checkpoint(**fields)
     except TypeError as exc:
         raise CheckpointError(f"{path}: unexpected checkpoint content ({exc})") from None
+
+
+def _with_sigma_features(kwargs: Any, state: Any) -> Any:
+    """A sigma head saved before the separate SigmaHead existed is the shared one (models/layers.py)."""
+    if not (isinstance(kwargs, dict) and kwargs.get("sigma") and "sigma_features" not in kwargs):
+        return kwargs
+    if isinstance(state, dict) and any(str(k).startswith("sigma_head.") for k in state):
+        return kwargs
+    return {**kwargs, "sigma_features": "shared"}
 
 
 def _first_line(exc: Exception) -> str:

@@ -26,8 +26,9 @@ negated) only swaps the two sector views.  Per sector view:
   the speeds and half the difference of the yaw rates, so that
   ``model(mirror(x)) == (speed, -yaw rate)`` exactly (up to float rounding), and
   test-time mirror averaging changes nothing.
-* **Sigma** (``sigma=True``): the head returns two more outputs, the log standard deviation
-  of speed and of yaw rate (mirror-invariant: averaged, not differenced).
+* **Sigma** (``sigma=True``): two more outputs, the log standard deviation of speed and of
+  yaw rate, from a separate head on the head's detached hidden layer (``sigma_features``,
+  models/layers.py; mirror-invariant: averaged over both orders, not differenced).
 
 Sectors are the two halves of the columns (``input_shape[2]`` must be even): the
 ``paper``, ``vlp16_rows``, ``half_degree`` and ``full360`` specs all are left half / right
@@ -42,7 +43,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from lidarodom.models.layers import conv_same, n_outputs
+from lidarodom.models.layers import conv_same, make_sigma_head, n_outputs, run_head, with_sigma
 
 __all__ = ["CorrNet"]
 
@@ -75,6 +76,7 @@ class CorrNet(nn.Module):
         r_min: float = 1.0,
         r_max: float = 100.0,
         sigma: bool = False,
+        sigma_features: str = "detached",
     ) -> None:
         super().__init__()
         channels, rows, cols = (int(v) for v in input_shape)
@@ -113,8 +115,9 @@ class CorrNet(nn.Module):
             nn.Linear(2 * stats * 2 * width, fc),
             nn.ReLU(inplace=True),
             nn.Dropout(dropout),
-            nn.Linear(fc, n_outputs(sigma)),
+            nn.Linear(fc, n_outputs(sigma, sigma_features)),
         )
+        self.sigma_head = make_sigma_head(sigma, sigma_features, fc)  # last: the layers above initialise as without it
 
     @staticmethod
     def _pool(layers: list[nn.Module], rows: int, cols: int) -> tuple[int, int]:
@@ -165,10 +168,14 @@ class CorrNet(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         pooled = self.features(self.sector_views(x))  # (2B, K)
         left, right = pooled.reshape(2, -1, pooled.shape[1]).unbind(0)
-        out = self.head(torch.cat([left, right], dim=1))  # (B, 2), or (B, 4) with sigma
+        out, hidden = run_head(self.head, torch.cat([left, right], dim=1))  # (B, 2), or (B, 4) shared sigma
         if not self.symmetric:
-            return out
-        swapped = self.head(torch.cat([right, left], dim=1))
+            return with_sigma(out, hidden, self.sigma_head)
+        swapped, hidden_swapped = run_head(self.head, torch.cat([right, left], dim=1))
         # a mirror negates the yaw rate; speed and both sigmas stay
         sign = torch.tensor([1.0, -1.0, 1.0, 1.0][: out.shape[1]], dtype=out.dtype, device=out.device)
-        return 0.5 * (out + swapped * sign)
+        out = 0.5 * (out + swapped * sign)
+        if self.sigma_head is None:
+            return out
+        log_sigma = 0.5 * (self.sigma_head(hidden) + self.sigma_head(hidden_swapped))  # (B, 2) mirror-invariant
+        return torch.cat([out, log_sigma], dim=1)

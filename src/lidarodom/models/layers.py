@@ -6,17 +6,67 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-__all__ = ["LocalResponseNorm", "SameConv2d", "conv_same", "n_outputs", "wide_kernel_conv2d"]
+__all__ = [
+    "SIGMA_FEATURES",
+    "LocalResponseNorm",
+    "SameConv2d",
+    "SigmaHead",
+    "conv_same",
+    "make_sigma_head",
+    "n_outputs",
+    "run_head",
+    "wide_kernel_conv2d",
+    "with_sigma",
+]
 
 # The outputs of every network, standardised (docs/conventions.md, "Outputs"): columns 0-1 are
 # speed and yaw rate; a network built with ``sigma=True`` adds columns 2-3, the log of the
 # standard deviation of each, in the same standardised units
 # (clipped to lidarodom.inference.uncertainty.LOG_SIGMA_RANGE).
+#
+# Where the log sigmas come from (``sigma_features``):
+# * "detached" (the default): a separate SigmaHead reads the estimate head's last hidden layer
+#   through a stop-gradient, so nothing of the sigma head reaches the estimates: a network trained
+#   with it gives the very estimates of the same network trained without it (same seed; the
+#   trainer clips the two heads' gradients apart).  It is built last, so the weights before it are
+#   initialised as without it.
+# * "shared" (checkpoints from before the SigmaHead; lidarodom.models.checkpoint reads them so):
+#   the estimate head's last layer has 4 outputs, and the shared trunk learns from both.
+SIGMA_FEATURES = ("detached", "shared")
 
 
-def n_outputs(sigma: bool) -> int:
-    """2 (speed, yaw rate), or 4 with a sigma head (their log standard deviations follow)."""
-    return 4 if sigma else 2
+def n_outputs(sigma: bool, sigma_features: str = "detached") -> int:
+    """Outputs of the estimate head's last layer: 4 for a "shared" sigma head, else 2."""
+    return 4 if sigma and sigma_features == "shared" else 2
+
+
+class SigmaHead(nn.Module):
+    """The log standard deviations of (speed, yaw rate) from the estimate head's hidden features, detached."""
+
+    def __init__(self, features: int, hidden: int = 64) -> None:
+        super().__init__()
+        self.net = nn.Sequential(nn.Linear(features, hidden), nn.ReLU(inplace=True), nn.Linear(hidden, 2))
+
+    def forward(self, features: torch.Tensor) -> torch.Tensor:
+        return self.net(features.detach())  # (B, F) -> (B, 2)
+
+
+def make_sigma_head(sigma: bool, sigma_features: str, features: int) -> SigmaHead | None:
+    """The SigmaHead of a network with a "detached" sigma head, else None (checks ``sigma_features``)."""
+    if sigma_features not in SIGMA_FEATURES:
+        raise ValueError(f"sigma_features must be one of {', '.join(SIGMA_FEATURES)}, got {sigma_features!r}")
+    return SigmaHead(features) if sigma and sigma_features == "detached" else None
+
+
+def run_head(head: nn.Sequential, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(head(z), hidden)``: a head ending in (dropout, linear), and the hidden layer that feeds them."""
+    hidden = head[:-2](z)  # (B, F): the last hidden layer, before its dropout
+    return head[-2:](hidden), hidden
+
+
+def with_sigma(out: torch.Tensor, hidden: torch.Tensor, sigma_head: SigmaHead | None) -> torch.Tensor:
+    """(B, 2) estimates, or (B, 4) with the sigma head's log sigmas appended."""
+    return out if sigma_head is None else torch.cat([out, sigma_head(hidden)], dim=1)
 
 
 # oneDNN's direct (jit) fp32 weight-gradient kernels take kernels up to 13 (AVX2) or 14

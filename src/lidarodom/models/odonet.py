@@ -14,7 +14,8 @@ better on the simulated drives:
 * ``early_pool``: the first 2x2 max-pool right after the first convolution instead of the
   second, so the second 3x15 convolution (most of the operations) runs at half resolution.
 * ``sigma``: two more outputs, the log standard deviation of each estimate (heteroscedastic,
-  trained with a Gaussian negative log-likelihood; docs/training.md, "Uncertainty").
+  trained with a Gaussian negative log-likelihood; docs/training.md, "Uncertainty"), from a
+  separate head on the FC layer's detached features (``sigma_features``, models/layers.py).
 * Input shape comes from the ImageSpec: (2, 16, 300) for ``vlp16_rows`` or
   (2, 8, 360) for ``full360`` work unchanged.
 """
@@ -24,7 +25,7 @@ from __future__ import annotations
 import torch
 import torch.nn as nn
 
-from lidarodom.models.layers import conv_same, n_outputs
+from lidarodom.models.layers import conv_same, make_sigma_head, n_outputs, run_head, with_sigma
 
 __all__ = ["OdoNet"]
 
@@ -51,6 +52,7 @@ class OdoNet(nn.Module):
         extra_pool: bool = True,
         sigma: bool = False,
         early_pool: bool = False,
+        sigma_features: str = "detached",
     ) -> None:
         super().__init__()
         channels, rows, cols = (int(v) for v in input_shape)
@@ -75,8 +77,9 @@ class OdoNet(nn.Module):
             nn.Linear(flat, fc),
             nn.ReLU(inplace=True),
             nn.Dropout(dropout),
-            nn.Linear(fc, n_outputs(sigma)),
+            nn.Linear(fc, n_outputs(sigma, sigma_features)),
         )
+        self.sigma_head = make_sigma_head(sigma, sigma_features, fc)  # last: the layers above initialise as without it
 
     @staticmethod
     def _pool(layers: list[nn.Module], rows: int, cols: int) -> tuple[int, int]:
@@ -87,4 +90,5 @@ class OdoNet(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if self.diff_channel:
             x = torch.cat([x, x[:, :1] - x[:, 1:2]], dim=1)  # (B, 2, H, W) -> (B, 3, H, W)
-        return self.head(self.features(x))  # (B, 2), or (B, 4) with sigma
+        out, hidden = run_head(self.head, self.features(x))  # (B, 2), or (B, 4) with a shared sigma head
+        return with_sigma(out, hidden, self.sigma_head)

@@ -12,8 +12,8 @@ Input (B, 2, 8, 300): channel 0 the image at t, channel 1 at t-1.
 
 5,027,330 parameters for the paper's input.  The LRN constants are AlexNet's
 (size 5, alpha 1e-4, beta 0.75, k 2); the paper does not give them (docs/training.md).
-``sigma=True`` (not the paper's) widens the last layer to 4 outputs: the log standard
-deviations of speed and yaw rate follow the estimates.
+``sigma=True`` (not the paper's) adds two outputs, the log standard deviations of speed and
+yaw rate, from a separate head on the FC layer's detached features (models/layers.py).
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from __future__ import annotations
 import torch
 import torch.nn as nn
 
-from lidarodom.models.layers import LocalResponseNorm, conv_same, n_outputs
+from lidarodom.models.layers import LocalResponseNorm, conv_same, make_sigma_head, n_outputs, run_head, with_sigma
 
 __all__ = ["PaperNet"]
 
@@ -42,6 +42,7 @@ class PaperNet(nn.Module):
         lrn_beta: float = 0.75,
         lrn_k: float = 2.0,
         sigma: bool = False,
+        sigma_features: str = "detached",
     ) -> None:
         super().__init__()
         channels, rows, cols = (int(v) for v in input_shape)
@@ -63,8 +64,10 @@ class PaperNet(nn.Module):
             nn.Linear(flat, 512),
             nn.ReLU(inplace=True),
             nn.Dropout(dropout),
-            nn.Linear(512, n_outputs(sigma)),
+            nn.Linear(512, n_outputs(sigma, sigma_features)),
         )
+        self.sigma_head = make_sigma_head(sigma, sigma_features, 512)  # last: the layers above initialise as without it
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.head(self.features(x))  # (B, C, H, W) -> (B, 2)
+        out, hidden = run_head(self.head, self.features(x))  # (B, C, H, W) -> (B, 2)
+        return with_sigma(out, hidden, self.sigma_head)

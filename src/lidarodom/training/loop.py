@@ -62,6 +62,7 @@ __all__ = [
     "TrainState",
     "train",
     "make_optimizer",
+    "clip_groups",
     "lr_at",
     "make_datasets",
     "target_normalisation",
@@ -95,6 +96,19 @@ def make_optimizer(model: nn.Module, cfg: OptimConfig) -> torch.optim.Optimizer:
     if cfg.optimizer == "adamw":
         return torch.optim.AdamW(groups, lr=cfg.lr)
     return torch.optim.SGD(groups, lr=cfg.lr, momentum=0.9, nesterov=True)
+
+
+def clip_groups(model: nn.Module) -> list[list[nn.Parameter]]:
+    """The parameters whose gradients are clipped together: a detached sigma head's apart from the rest.
+
+    One norm over both would let the sigma head's gradients shrink the estimates' steps, and the
+    estimates would no longer be those of the same network trained without the head.
+    """
+    head = getattr(model, "sigma_head", None)
+    if head is None:
+        return [list(model.parameters())]
+    own = {id(p) for p in head.parameters()}
+    return [[p for p in model.parameters() if id(p) not in own], list(head.parameters())]
 
 
 def lr_at(progress: float, cfg: OptimConfig) -> float:
@@ -148,7 +162,8 @@ def _train_step(loop: _Loop, x: torch.Tensor, y: torch.Tensor, lr: float) -> tor
     loop.scaler.scale(loss).backward()
     if loop.cfg.optim.grad_clip:
         loop.scaler.unscale_(opt)
-        nn.utils.clip_grad_norm_(loop.core.parameters(), loop.cfg.optim.grad_clip)
+        for params in clip_groups(loop.core):
+            nn.utils.clip_grad_norm_(params, loop.cfg.optim.grad_clip)
     loop.scaler.step(opt)
     loop.scaler.update()
     return loss.detach()
