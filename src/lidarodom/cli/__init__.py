@@ -18,6 +18,7 @@ COMMAND_MODULES = (
     "info_cmd",
     "train_cmd",
     "evaluate_cmd",
+    "calibrate_cmd",
     "predict_cmd",
     "image_cmd",
     "export_cmd",

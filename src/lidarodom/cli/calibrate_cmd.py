@@ -1,0 +1,64 @@
+"""``lidarodom calibrate``: refit a sigma head's factors on held-out data of the user's own domain."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+from rich.table import Table
+
+from lidarodom.cli.app import FORCE_HELP, app, check_new_file, console, fail
+
+
+@app.command("calibrate")
+def calibrate_command(
+    checkpoint: Path = typer.Argument(..., help="A checkpoint with a sigma head (RUN/best.pt, or default)."),
+    data: Path = typer.Argument(..., help="Held-out data with ground truth: a store, or any readable recording."),
+    out: Path = typer.Option(..., "--out", "-o", help="The recalibrated checkpoint to write."),
+    role: str = typer.Option(None, help="Only sequences with this role (default: every sequence)."),
+    method: str = typer.Option("coverage", help="coverage (intervals hold what they promise) or nll."),
+    mirror: bool = typer.Option(False, help="Test-time mirror averaging, as you will predict."),
+    any_sensor: bool = typer.Option(False, "--any-sensor", help="Allow data of a sensor the model never saw."),
+    force: bool = typer.Option(False, "--force", help=FORCE_HELP),
+) -> None:
+    """Refit the sigma factors of a model on held-out data, so that its sigmas hold on your domain.
+
+    The network and its estimates stay as they are; only the two factors on its standard
+    deviations change, fitted on DATA (which must not be data the model trained on), and
+    the new checkpoint records what they were fitted on.
+
+    Example:
+
+        lidarodom calibrate default my_drives.store --out calibrated.pt --any-sensor
+    """
+    from lidarodom.inference.recalibrate import recalibrate_sigma
+    from lidarodom.models.checkpoint import CheckpointError
+
+    check_new_file(out, "--out", force=force, example="calibrated.pt")
+    try:
+        with console.status("predicting ..."):
+            result = recalibrate_sigma(
+                checkpoint,
+                data,
+                out,
+                roles=[role] if role else None,
+                method=method,
+                mirror=mirror,
+                any_sensor=any_sensor,
+            )
+    except (CheckpointError, ValueError, OSError, ImportError) as exc:
+        raise fail(str(exc)) from None
+    table = Table(title=f"sigma factors fitted on {result.pairs} transitions of {data}")
+    for column in ("", "factor", "within 1σ", "within 2σ"):
+        table.add_column(column, justify="left" if not column else "right")
+    for i, (key, label) in enumerate((("speed", "speed"), ("yaw_rate", "yaw rate"))):
+        for when, scale, cal in (
+            ("before", result.scale_before, result.before),
+            ("after", result.scale_after, result.after),
+        ):
+            c = cal[key]
+            table.add_row(
+                f"{label}, {when}", f"{scale[i]:.3f}", f"{c['within_1sigma']:.0%}", f"{c['within_2sigma']:.0%}"
+            )
+    console.print(table)
+    console.print(f"written: [bold]{result.path}[/] (ideal: 68 % within 1σ, 95 % within 2σ)")

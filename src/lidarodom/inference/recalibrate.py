@@ -1,0 +1,112 @@
+"""Refit a sigma head's factors on held-out data with ground truth: ``lidarodom calibrate``.
+
+The trainer fits the factors on its validation split (docs/training.md, "Uncertainty"),
+which is the training drive's own town and sensor.  On another domain (a real sensor, a
+place unlike the training's) the errors are larger and the sigmas promise too much; a
+filter fusing them would trust the network more than it should.  Given a few hundred
+held-out transitions of that domain with ground truth, this refits the two factors there
+(the network and its estimates stay as they are) and writes a new checkpoint, whose
+metrics record what the factors were fitted on.  The data must be held out: transitions
+the model trained on would shrink the sigmas.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from lidarodom.evaluation.metrics import motion_calibration
+from lidarodom.inference.predictor import Predictor
+from lidarodom.inference.uncertainty import SIGMA_SCALE_KEYS, fit_sigma_scale, sigma_scale_from_metrics
+from lidarodom.models.checkpoint import load_checkpoint, save_checkpoint
+
+__all__ = ["RecalibrateError", "RecalibrationResult", "recalibrate_sigma"]
+
+
+class RecalibrateError(ValueError):
+    """The factors cannot be refitted as asked; the message names the file, sequence or flag."""
+
+
+@dataclass
+class RecalibrationResult:
+    path: Path  # the checkpoint written
+    pairs: int  # transitions the factors were fitted on
+    scale_before: tuple[float, float]  # (speed, yaw rate)
+    scale_after: tuple[float, float]
+    before: dict  # motion_calibration of the data with the old factors
+    after: dict  # and with the new ones
+
+
+def recalibrate_sigma(
+    checkpoint: str | os.PathLike,
+    data: str | os.PathLike,
+    out: str | os.PathLike,
+    *,
+    roles: list[str] | None = None,
+    method: str = "coverage",
+    mirror: bool = False,
+    any_sensor: bool = False,
+) -> RecalibrationResult:
+    """Fit ``checkpoint``'s sigma factors on ``data`` (a store or a recording; ``roles``: only those) into ``out``."""
+    from lidarodom.data.dataset import PairDataset
+    from lidarodom.evaluation.run import check_sensors, open_or_build_store
+
+    ckpt = load_checkpoint(checkpoint)
+    predictor = Predictor.from_checkpoint(ckpt, mirror=mirror)
+    with tempfile.TemporaryDirectory(prefix="lidarodom-calibrate-") as tmp:
+        store = open_or_build_store(data, ckpt.image_spec, Path(tmp))
+        check_sensors(ckpt, store, any_sensor=any_sensor)
+        _refuse_training_data(ckpt.split, store, roles)
+        dataset = PairDataset(store, roles=roles, mirror=False, spec=ckpt.image_spec)
+        if len(dataset) < 2:
+            raise RecalibrateError(
+                f"{data}: {len(dataset)} transitions with ground truth"
+                f"{f' in roles {roles}' if roles else ''}; the factors need held-out data (a few hundred pairs)"
+            )
+        pred, sigma = predictor.predict_dataset(dataset, return_sigma=True)
+        truth = dataset.labels.astype(np.float64)
+    if sigma is None:
+        raise RecalibrateError(f"{checkpoint}: the model has no sigma head (model.kwargs.sigma); nothing to calibrate")
+    before = np.asarray(sigma_scale_from_metrics(ckpt.metrics))
+    raw = sigma / before  # (N, 2) the head's own sigmas in SI
+    after = fit_sigma_scale(pred - truth, raw, method=method)
+    record = {
+        "data": str(data),
+        "roles": roles,
+        "pairs": len(truth),
+        "method": method,
+        "mirror": mirror,
+        "scale_before": before.tolist(),
+        "scale_after": after.tolist(),
+    }
+    metrics = {**ckpt.metrics, **dict(zip(SIGMA_SCALE_KEYS, map(float, after))), "sigma_recalibration": record}
+    path = save_checkpoint(dataclasses.replace(ckpt, metrics=metrics), out)
+    return RecalibrationResult(
+        path,
+        len(truth),
+        tuple(before.tolist()),
+        tuple(after.tolist()),
+        motion_calibration(pred, raw * before, truth),
+        motion_calibration(pred, raw * after, truth),
+    )
+
+
+def _refuse_training_data(split: dict, store, roles: list[str] | None) -> None:
+    """RecalibrateError when a chosen sequence is one the model trained on (the same sequence key)."""
+    split = split or {}
+    keys, train_roles = split.get("keys", {}), set(split.get("train_roles", []))
+    trained_names = set(split.get("parts", {}).get("train", {}))
+    for seq in store.sequences:
+        if roles and seq.role not in roles:
+            continue
+        trained = seq.name in trained_names or (split.get("kind") == "roles" and seq.role in train_roles)
+        if keys.get(seq.name) == seq.key and trained:
+            raise RecalibrateError(
+                f"{store.root}: sequence {seq.name} is one the model trained on; fitting the sigmas on it would "
+                "make them too small. Give held-out data, or --role to choose the held-out sequences"
+            )

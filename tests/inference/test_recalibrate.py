@@ -1,0 +1,106 @@
+"""`lidarodom calibrate`: the sigma factors refitted on held-out data; estimates untouched; training data refused."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from _synthetic_store import make_synthetic_store
+from lidarodom.cli import app
+from lidarodom.data.dataset import PairDataset
+from lidarodom.data.store import open_store
+from lidarodom.image import ImageSpec
+from lidarodom.inference.predictor import Predictor
+from lidarodom.inference.recalibrate import RecalibrateError, recalibrate_sigma
+from lidarodom.inference.uncertainty import SIGMA_SCALE_KEYS, fit_sigma_scale
+from lidarodom.models import create_model
+from lidarodom.models.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
+from lidarodom.training.config import TrainConfig
+from lidarodom.training.loop import train
+
+KWARGS = {"width": 8, "fc": 16, "input_shape": [2, 8, 300]}
+SMALL = {"width": 8, "fc": 32, "dropout": 0.1}
+
+
+@pytest.fixture(scope="module")
+def store(tmp_path_factory):
+    return open_store(make_synthetic_store(tmp_path_factory.mktemp("cal") / "store", n_train=60, n_test=120))
+
+
+@pytest.fixture(scope="module")
+def trained(store, tmp_path_factory):
+    """A small network with a sigma head trained on the store's training role (fp32, one thread)."""
+    cfg = TrainConfig().with_overrides(
+        **{
+            "model.kwargs": {**SMALL, "sigma": True},
+            "data.batch_size": 32,
+            "optim.epochs": 3,
+            "optim.lr": 3e-3,
+            "run.precision": "fp32",
+            "run.threads": 1,
+            "data.rotation_columns": 0,  # the plain loop: augmentations need more than this tiny budget
+            "data.stop_prob": 0.0,
+            "data.scale_prob": 0.0,
+        }
+    )
+    run = tmp_path_factory.mktemp("cal_run") / "run"
+    train(store, run, cfg)
+    return run / "best.pt"
+
+
+def _checkpoint(tmp_path, *, sigma: bool = True):
+    """An untrained network."""
+    torch.manual_seed(0)
+    model = create_model("odonet", **KWARGS, sigma=sigma)
+    ckpt = Checkpoint(
+        "odonet",
+        {**KWARGS, "sigma": sigma},
+        ImageSpec().model_dump(mode="json"),
+        [7.0, 0.0],
+        [3.0, 0.2],
+        model.state_dict(),
+        metrics={"val_rms_speed_kmh": 1.0},
+    )
+    return save_checkpoint(ckpt, tmp_path / "model.pt")
+
+
+def test_the_factors_are_refitted_on_the_data_and_the_estimates_stay(store, trained, tmp_path):
+    result = recalibrate_sigma(trained, store.root, tmp_path / "cal.pt", roles=["test"])
+    before = np.asarray([load_checkpoint(trained).metrics[k] for k in SIGMA_SCALE_KEYS])
+    assert result.pairs == 119 and result.scale_before == tuple(before)
+    dataset = PairDataset(store, roles=["test"])
+    est_old, sig_old = Predictor.from_checkpoint(trained).predict_dataset(dataset, return_sigma=True)
+    # the factors fit_sigma_scale gives for these errors and the head's own sigmas (its known answers: test_uncertainty)
+    expected = fit_sigma_scale(est_old - dataset.labels, sig_old / before)
+    np.testing.assert_allclose(result.scale_after, expected, rtol=1e-12)
+    saved = load_checkpoint(result.path)
+    assert saved.metrics["sigma_recalibration"]["pairs"] == 119
+    assert saved.metrics["sigma_recalibration"]["scale_before"] == before.tolist()
+    assert tuple(saved.metrics[k] for k in SIGMA_SCALE_KEYS) == result.scale_after
+    est_new, sig_new = Predictor.from_checkpoint(saved).predict_dataset(dataset, return_sigma=True)
+    np.testing.assert_array_equal(est_new, est_old)
+    np.testing.assert_allclose(sig_new, sig_old * expected / before, rtol=1e-9)
+
+
+def test_training_data_and_models_without_a_head_are_refused(store, trained, tmp_path):
+    with pytest.raises(RecalibrateError, match="sequence .* is one the model trained on"):
+        recalibrate_sigma(trained, store.root, tmp_path / "a.pt")
+    with pytest.raises(RecalibrateError, match="no sigma head"):
+        recalibrate_sigma(_checkpoint(tmp_path, sigma=False), store.root, tmp_path / "b.pt", roles=["test"])
+    assert not (tmp_path / "a.pt").exists() and not (tmp_path / "b.pt").exists()
+
+
+def test_the_cli_writes_the_checkpoint_and_fails_clearly(store, trained, tmp_path):
+    path = trained
+    runner = CliRunner()
+    ok = runner.invoke(
+        app, ["calibrate", str(path), str(store.root), "--out", str(tmp_path / "c.pt"), "--role", "test"]
+    )
+    assert ok.exit_code == 0, ok.output
+    assert "within 1σ" in ok.output and (tmp_path / "c.pt").is_file()
+    again = runner.invoke(app, ["calibrate", str(path), str(store.root), "--out", str(tmp_path / "c.pt")])
+    assert again.exit_code == 1 and "exists" in again.output
+    bad = runner.invoke(app, ["calibrate", str(path), str(store.root), "--out", str(tmp_path / "d.pt")])
+    assert bad.exit_code == 1 and "trained on" in bad.output and not (tmp_path / "d.pt").exists()
