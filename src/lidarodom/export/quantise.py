@@ -147,7 +147,7 @@ def _output_layer_nodes(gemms: list, inits: dict) -> list[str]:
 
 
 def _correlation_nodes(proto: Any) -> list[str]:
-    """Each ReduceMean fed by a Mul, that Mul, and the Slice nodes feeding it (corrnet's correlation)."""
+    """corrnet's correlation: each ReduceMean fed by a Mul, that Mul, its Slice inputs, and the means' Concat."""
     producers = {out: node for node in proto.graph.node for out in node.output}
     keep = []
     for node in proto.graph.node:
@@ -156,6 +156,10 @@ def _correlation_nodes(proto: Any) -> list[str]:
             continue
         keep += [node.name, mul.name]
         keep += [producers[i].name for i in mul.input if i in producers and producers[i].op_type == "Slice"]
+    # the Concat of the shifts' means (and the range image): quantised, it would put a Quantize /
+    # Dequantize pair on each of its inputs
+    means = {n.output[0] for n in proto.graph.node if n.name in keep and n.op_type == "ReduceMean"}
+    keep += [n.name for n in proto.graph.node if n.op_type == "Concat" and len(means.intersection(n.input)) > 1]
     return keep
 
 
