@@ -1,12 +1,13 @@
 """Benchmark: what a sigma head costs in accuracy, and how well its sigmas are calibrated on data it never saw.
 
     python benchmarks/bench_uncertainty.py --store DEMO.store                 # corrnet (the bundled recipe), 3 epochs
-    python benchmarks/bench_uncertainty.py --store DEMO.store --recipe demo --epochs 50 --eval-mirror
+    python benchmarks/bench_uncertainty.py --store DEMO.store --recipe demo-scratch --epochs 50 --eval-mirror
 
 Each recipe trains twice on the store's training role, the same samples (``--epochs``),
 seed, precision (fp32 unless ``--precision auto``) and thread count: with its sigma head
-(``model.kwargs.sigma = true``) and without.  Both ``best.pt`` (chosen on the validation
-split) are evaluated on the store's test role and zero-shot on ``kitti_odom_mini``
+(``model.kwargs.sigma = true``) and without.  With the detached head (models/layers.py) the two
+give the same estimates; the bench prints the largest difference between them.  Both ``best.pt``
+(chosen on the validation split) are evaluated on the store's test role and zero-shot on ``kitti_odom_mini``
 (``--kitti``, skipped when absent; built with the model's ImageSpec).  Printed, in
 markdown: the RMS of each, the change the head brings (the issue's bound: no more than
 5 % worse), and the head's calibration: the share of errors within 1 and 2 sigma (ideal
@@ -68,6 +69,21 @@ def _run(recipe: str, sigma: bool, store, sets: dict, out: Path, args) -> dict:
     return result
 
 
+def _estimate_gap(out: Path, recipe: str, store) -> float:
+    """The largest difference [km/h or deg/s] between the two runs' estimates on the store's test role."""
+    import numpy as np
+
+    from lidarodom.data.dataset import PairDataset
+    from lidarodom.inference.predictor import Predictor
+
+    dataset = PairDataset(store, roles=["test"])
+    est = [
+        Predictor.from_checkpoint(out / "runs" / f"{recipe}-{k}" / "best.pt").predict_dataset(dataset)
+        for k in ("sigma", "plain")
+    ]
+    return float((np.abs(est[0] - est[1]) * [3.6, np.degrees(1.0)]).max())
+
+
 def _print(results: dict, sets: dict) -> None:
     print(
         "| recipe | data | RMS with sigma head | without | change speed / yaw | within 1σ | within 2σ | NLL "
@@ -123,7 +139,13 @@ def main() -> None:
         results = {}
         for recipe in [r.strip() for r in args.recipe.split(",") if r.strip()]:
             results[recipe] = {key: _run(recipe, key == "sigma", store, sets, out, args) for key in ("sigma", "plain")}
+            results[recipe]["estimate_gap"] = _estimate_gap(out, recipe, store)
         _print(results, sets)
+        for recipe, pair in results.items():  # a detached sigma head: 0 (the same estimates, bit for bit)
+            print(
+                f"\n`{recipe}`: the largest difference between the two runs' test-drive estimates: "
+                f"{pair['estimate_gap']:.3g}"
+            )
         (out / "results.json").write_text(json.dumps(results, indent=1))
 
 
