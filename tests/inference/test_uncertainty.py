@@ -31,7 +31,7 @@ def test_sigma_to_si_clips_the_log_and_flags_what_is_not_finite():
         sigma_to_si(np.zeros((3, 4)), [1.0, 1.0])
 
 
-@pytest.mark.parametrize("method", ["coverage", "nll"])
+@pytest.mark.parametrize("method", ["coverage", "two_sigma", "nll"])
 def test_the_fitted_scale_recovers_a_mis_scaled_gaussian_head(method):
     rng = np.random.default_rng(0)
     sigma = rng.uniform(0.5, 2.0, size=(50000, 2))
@@ -43,13 +43,17 @@ def test_with_heavy_tails_the_coverage_scale_keeps_the_1sigma_band_at_68_percent
     rng = np.random.default_rng(1)
     sigma = rng.uniform(0.5, 2.0, size=(50000, 2))
     errors = rng.standard_t(3, size=sigma.shape) * sigma  # Student t, 3 degrees of freedom
-    within_1sigma = {}
-    for method in ("coverage", "nll"):
+    within_1sigma, within_2sigma = {}, {}
+    for method in ("coverage", "two_sigma", "nll"):
         scale = fit_sigma_scale(errors, sigma, method=method)
         within_1sigma[method] = np.mean(np.abs(errors) <= sigma * scale, axis=0)
+        within_2sigma[method] = np.mean(np.abs(errors) <= 2 * sigma * scale, axis=0)
     assert np.all(np.abs(within_1sigma["coverage"] - 0.683) < 0.03)
+    assert np.all(within_2sigma["coverage"] < 0.94)  # the tails: short of 95 % at 2 sigma
+    np.testing.assert_allclose(within_2sigma["two_sigma"], 0.9545, atol=1e-3)  # exactly the 2-sigma share
+    assert np.all(within_1sigma["two_sigma"] > 0.72)  # and more than 68 % within 1 sigma: the cautious side
     assert np.all(within_1sigma["nll"] > 0.8)  # the likelihood's scale: tails widen the band for everyone
-    with pytest.raises(ValueError, match="coverage or nll"):
+    with pytest.raises(ValueError, match="coverage, two_sigma, nll"):
         fit_sigma_scale(errors, sigma, method="median")
 
 

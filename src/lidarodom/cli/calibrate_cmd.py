@@ -16,7 +16,9 @@ def calibrate_command(
     data: Path = typer.Argument(..., help="Held-out data with ground truth: a store, or any readable recording."),
     out: Path = typer.Option(..., "--out", "-o", help="The recalibrated checkpoint to write."),
     role: str = typer.Option(None, help="Only sequences with this role (default: every sequence)."),
-    method: str = typer.Option("coverage", help="coverage (intervals hold what they promise) or nll."),
+    method: str = typer.Option(
+        "coverage", help="coverage (the intervals hold what they promise), two_sigma (the 2σ band exactly) or nll."
+    ),
     mirror: bool = typer.Option(False, help="Test-time mirror averaging, as you will predict."),
     any_sensor: bool = typer.Option(False, "--any-sensor", help="Allow data of a sensor the model never saw."),
     force: bool = typer.Option(False, "--force", help=FORCE_HELP),

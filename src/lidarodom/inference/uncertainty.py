@@ -34,6 +34,7 @@ __all__ = [
     "CALIBRATION_LEVELS",
     "CALIBRATION_QUANTILES",
     "LOG_SIGMA_RANGE",
+    "SIGMA_CALIBRATION_METHODS",
     "SIGMA_SCALE_KEYS",
     "UNOBSERVED_VARIANCE",
     "ModelSigma",
@@ -55,6 +56,9 @@ CALIBRATION_LEVELS = tuple(round(0.05 * k, 2) for k in range(1, 20)) + (0.99,)
 CALIBRATION_QUANTILES = tuple(NormalDist().inv_cdf(0.5 + p / 2) for p in CALIBRATION_LEVELS)
 #: the checkpoint metrics that hold the validation-fitted factors on a sigma head's sigmas
 SIGMA_SCALE_KEYS = ("val_sigma_scale_speed", "val_sigma_scale_yaw")
+#: how fit_sigma_scale may fit the factors (``optim.sigma_calibration``, ``lidarodom calibrate --method``)
+SIGMA_CALIBRATION_METHODS = ("coverage", "two_sigma", "nll")
+_TWO_SIGMA_SHARE = 2 * NormalDist().cdf(2.0) - 1  # 0.9545
 #: where a predicted log sigma (standardised) is clipped, in training and inference: 1e-3 to 1e3 target stds
 LOG_SIGMA_RANGE = (-7.0, 7.0)
 
@@ -78,23 +82,34 @@ def fit_sigma_scale(errors: np.ndarray, sigma: np.ndarray, *, method: str = "cov
 
     ``coverage`` (the default): the s whose central Gaussian intervals hold the share of
     errors they promise, least squares over :data:`CALIBRATION_LEVELS` (a one-parameter
-    form of Kuleshov et al.'s recalibration).  ``nll``: s = sqrt(mean((e / sigma)^2)), the
-    maximum-likelihood factor, which heavy tails pull up until the 1-sigma band holds far
-    more than 68 % of the errors.  Rows with a non-finite error or sigma are left out;
-    without any, the factor is 1.
+    form of Kuleshov et al.'s recalibration).  ``two_sigma``: the s that puts exactly the
+    Gaussian share (95.45 %) of the errors within 2 sigma (split-conformal calibration at
+    that level); with heavy tails the 1-sigma band then holds more than 68 %, the cautious
+    side for a filter.  ``nll``: s = sqrt(mean((e / sigma)^2)), the maximum-likelihood
+    factor, which heavy tails pull up until the 1-sigma band holds far more than 68 % of the
+    errors.  Rows with a non-finite error or sigma are left out; without any, the factor is 1.
     """
     errors, sigma = np.asarray(errors, np.float64), np.asarray(sigma, np.float64)
     if errors.shape != sigma.shape or errors.ndim != 2 or errors.shape[1] != 2:
         raise ValueError(f"errors {errors.shape} and sigmas {sigma.shape} must both be (N, 2)")
-    if method not in ("coverage", "nll"):
-        raise ValueError(f"method must be coverage or nll, got {method!r}")
+    if method not in SIGMA_CALIBRATION_METHODS:
+        raise ValueError(f"method must be one of {', '.join(SIGMA_CALIBRATION_METHODS)}, got {method!r}")
     scale = np.ones(2)
     for k in range(2):
         ok = np.isfinite(errors[:, k]) & np.isfinite(sigma[:, k]) & (sigma[:, k] > 0)
         if ok.any():
             z = np.abs(errors[ok, k]) / sigma[ok, k]
-            scale[k] = float(np.sqrt(np.mean(z**2))) if method == "nll" else _coverage_scale(z)
+            scale[k] = _SCALE_FITS[method](z)
     return np.where(scale > 0, scale, 1.0)
+
+
+def _two_sigma_scale(z: np.ndarray) -> float:
+    """The factor s with the Gaussian 2-sigma share of the |z| within s * 2 (the empirical quantile)."""
+    return float(np.quantile(z, _TWO_SIGMA_SHARE) / 2.0)
+
+
+def _nll_scale(z: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(z**2)))
 
 
 def _coverage_scale(z: np.ndarray) -> float:
@@ -105,6 +120,9 @@ def _coverage_scale(z: np.ndarray) -> float:
     inside = np.searchsorted(z_sorted, grid[:, None] * quantiles[None, :], side="right") / z.size  # (S, L)
     misfit = ((inside - np.asarray(CALIBRATION_LEVELS)[None, :]) ** 2).sum(axis=1)
     return float(grid[int(np.argmin(misfit))])
+
+
+_SCALE_FITS = {"coverage": _coverage_scale, "two_sigma": _two_sigma_scale, "nll": _nll_scale}
 
 
 def sigma_scale_from_metrics(metrics: dict | None) -> tuple[float, float]:

@@ -124,9 +124,10 @@ class OptimConfig(BaseModel):
     sigma_weight: float = Field(
         1.0, ge=0, description="weight of the Gaussian NLL of a sigma head (model.kwargs.sigma) in the loss"
     )
-    sigma_calibration: Literal["coverage", "nll"] = Field(
+    sigma_calibration: Literal["coverage", "two_sigma", "nll"] = Field(
         "coverage",
-        description="how the sigma head's factor is fitted on validation: the intervals' coverage, or the likelihood",
+        description="how the sigma head's factor is fitted on validation: the intervals' coverage, the 2-sigma "
+        "share alone, or the likelihood (inference.uncertainty.fit_sigma_scale)",
     )
     standardise_targets: bool = Field(True, description="train on (y - mean) / std of the training labels")
     grad_clip: float = Field(5.0, ge=0, description="max gradient norm; 0 = no clipping")
