@@ -47,6 +47,16 @@ def test_the_bundled_model_gives_a_sigma_with_every_estimate():
     assert sigma.shape == (3, 2) and np.isfinite(sigma).all() and (sigma > 0).all()
 
 
+def test_the_bundled_sigmas_come_from_a_detached_head_calibrated_off_the_training_town():
+    ckpt = load_checkpoint("default")
+    assert any(k.startswith("sigma_head.") for k in ckpt.model_state), "estimates as without the head"
+    record = ckpt.metrics["sigma_recalibration"]  # `lidarodom calibrate`: fitted on held-out simulated drives
+    assert record["pairs"] > 1000 and record["method"] == "two_sigma"
+    assert tuple(ckpt.metrics[k] for k in ("val_sigma_scale_speed", "val_sigma_scale_yaw")) == tuple(
+        record["scale_after"]
+    )
+
+
 def test_any_other_value_is_a_path(tmp_path):
     assert resolve_model_path(tmp_path / "x.pt") == tmp_path / "x.pt"
     assert resolve_model_path("./default").name == "default"  # a file named default stays reachable

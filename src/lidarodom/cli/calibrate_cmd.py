@@ -33,7 +33,7 @@ def calibrate_command(
 
         lidarodom calibrate default my_drives.store --out calibrated.pt --any-sensor
     """
-    from lidarodom.inference.recalibrate import recalibrate_sigma
+    from lidarodom.evaluation.recalibrate import recalibrate_sigma
     from lidarodom.models.checkpoint import CheckpointError
 
     check_new_file(out, "--out", force=force, example="calibrated.pt")

@@ -11,9 +11,9 @@ from _synthetic_store import make_synthetic_store
 from lidarodom.cli import app
 from lidarodom.data.dataset import PairDataset
 from lidarodom.data.store import open_store
+from lidarodom.evaluation.recalibrate import RecalibrateError, recalibrate_sigma
 from lidarodom.image import ImageSpec
 from lidarodom.inference.predictor import Predictor
-from lidarodom.inference.recalibrate import RecalibrateError, recalibrate_sigma
 from lidarodom.inference.uncertainty import SIGMA_SCALE_KEYS, fit_sigma_scale
 from lidarodom.models import create_model
 from lidarodom.models.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
