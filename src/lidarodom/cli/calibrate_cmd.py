@@ -17,7 +17,7 @@ def calibrate_command(
     out: Path = typer.Option(..., "--out", "-o", help="The recalibrated checkpoint to write."),
     role: str = typer.Option(None, help="Only sequences with this role (default: every sequence)."),
     method: str = typer.Option(
-        "coverage", help="coverage (the intervals hold what they promise), two_sigma (the 2σ band exactly) or nll."
+        "two_sigma", help="two_sigma (the 2σ band holds 95 %), coverage (least squares over all bands) or nll."
     ),
     mirror: bool = typer.Option(False, help="Test-time mirror averaging, as you will predict."),
     any_sensor: bool = typer.Option(False, "--any-sensor", help="Allow data of a sensor the model never saw."),

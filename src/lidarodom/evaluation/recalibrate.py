@@ -48,7 +48,7 @@ def recalibrate_sigma(
     out: str | os.PathLike,
     *,
     roles: list[str] | None = None,
-    method: str = "coverage",
+    method: str = "two_sigma",
     mirror: bool = False,
     any_sensor: bool = False,
 ) -> RecalibrationResult:

@@ -77,17 +77,18 @@ def sigma_to_si(log_sigma: np.ndarray, target_std, scale=(1.0, 1.0)) -> np.ndarr
     return sigma
 
 
-def fit_sigma_scale(errors: np.ndarray, sigma: np.ndarray, *, method: str = "coverage") -> np.ndarray:
+def fit_sigma_scale(errors: np.ndarray, sigma: np.ndarray, *, method: str = "two_sigma") -> np.ndarray:
     """(2,) factors s, one per output, so that ``s * sigma`` describes ``errors`` (both (N, 2)).
 
-    ``coverage`` (the default): the s whose central Gaussian intervals hold the share of
-    errors they promise, least squares over :data:`CALIBRATION_LEVELS` (a one-parameter
-    form of Kuleshov et al.'s recalibration).  ``two_sigma``: the s that puts exactly the
-    Gaussian share (95.45 %) of the errors within 2 sigma (split-conformal calibration at
-    that level); with heavy tails the 1-sigma band then holds more than 68 %, the cautious
-    side for a filter.  ``nll``: s = sqrt(mean((e / sigma)^2)), the maximum-likelihood
-    factor, which heavy tails pull up until the 1-sigma band holds far more than 68 % of the
-    errors.  Rows with a non-finite error or sigma are left out; without any, the factor is 1.
+    ``two_sigma`` (the default): the s that puts exactly the Gaussian share (95.45 %) of the
+    errors within 2 sigma (split-conformal calibration at that level); with heavy tails the
+    1-sigma band then holds more than 68 %, the cautious side for a filter.  ``coverage``:
+    the s whose central Gaussian intervals hold the share of errors they promise, least
+    squares over :data:`CALIBRATION_LEVELS` (a one-parameter form of Kuleshov et al.'s
+    recalibration), which heavy tails leave short at 2 sigma.  ``nll``: s = sqrt(mean((e /
+    sigma)^2)), the maximum-likelihood factor, which heavy tails pull up until the 1-sigma
+    band holds far more than 68 % of the errors.  Rows with a non-finite error or sigma are
+    left out; without any, the factor is 1.
     """
     errors, sigma = np.asarray(errors, np.float64), np.asarray(sigma, np.float64)
     if errors.shape != sigma.shape or errors.ndim != 2 or errors.shape[1] != 2:

@@ -125,7 +125,7 @@ class OptimConfig(BaseModel):
         1.0, ge=0, description="weight of the Gaussian NLL of a sigma head (model.kwargs.sigma) in the loss"
     )
     sigma_calibration: Literal["coverage", "two_sigma", "nll"] = Field(
-        "coverage",
+        "two_sigma",
         description="how the sigma head's factor is fitted on validation: the intervals' coverage, the 2-sigma "
         "share alone, or the likelihood (inference.uncertainty.fit_sigma_scale)",
     )
