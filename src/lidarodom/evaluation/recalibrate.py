@@ -20,7 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
+from lidarodom.data.dataset import PairDataset
 from lidarodom.evaluation.metrics import motion_calibration
+from lidarodom.evaluation.run import check_sensors, open_or_build_store
 from lidarodom.inference.predictor import Predictor
 from lidarodom.inference.uncertainty import SIGMA_SCALE_KEYS, fit_sigma_scale, sigma_scale_from_metrics
 from lidarodom.models.checkpoint import load_checkpoint, save_checkpoint
@@ -53,10 +55,9 @@ def recalibrate_sigma(
     any_sensor: bool = False,
 ) -> RecalibrationResult:
     """Fit ``checkpoint``'s sigma factors on ``data`` (a store or a recording; ``roles``: only those) into ``out``."""
-    from lidarodom.data.dataset import PairDataset
-    from lidarodom.evaluation.run import check_sensors, open_or_build_store
-
     ckpt = load_checkpoint(checkpoint)
+    if not ckpt.model_kwargs.get("sigma"):
+        raise RecalibrateError(f"{checkpoint}: the model has no sigma head (model.kwargs.sigma); nothing to calibrate")
     predictor = Predictor.from_checkpoint(ckpt, mirror=mirror)
     with tempfile.TemporaryDirectory(prefix="lidarodom-calibrate-") as tmp:
         store = open_or_build_store(data, ckpt.image_spec, Path(tmp))
@@ -70,8 +71,6 @@ def recalibrate_sigma(
             )
         pred, sigma = predictor.predict_dataset(dataset, return_sigma=True)
         truth = dataset.labels.astype(np.float64)
-    if sigma is None:
-        raise RecalibrateError(f"{checkpoint}: the model has no sigma head (model.kwargs.sigma); nothing to calibrate")
     before = np.asarray(sigma_scale_from_metrics(ckpt.metrics))
     raw = sigma / before  # (N, 2) the head's own sigmas in SI
     after = fit_sigma_scale(pred - truth, raw, method=method)
