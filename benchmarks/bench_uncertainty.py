@@ -75,13 +75,14 @@ def _estimate_gap(out: Path, recipe: str, store) -> float:
 
     from lidarodom.data.dataset import PairDataset
     from lidarodom.inference.predictor import Predictor
+    from lidarodom.units import MPS_TO_KMH, RADS_TO_DEGS
 
     dataset = PairDataset(store, roles=["test"])
     est = [
         Predictor.from_checkpoint(out / "runs" / f"{recipe}-{k}" / "best.pt").predict_dataset(dataset)
         for k in ("sigma", "plain")
     ]
-    return float((np.abs(est[0] - est[1]) * [3.6, np.degrees(1.0)]).max())
+    return float((np.abs(est[0] - est[1]) * [MPS_TO_KMH, RADS_TO_DEGS]).max())
 
 
 def _print(results: dict, sets: dict) -> None:

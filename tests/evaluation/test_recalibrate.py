@@ -89,7 +89,9 @@ def test_training_data_and_models_without_a_head_are_refused(store, trained, tmp
         recalibrate_sigma(trained, store.root, tmp_path / "a.pt")
     with pytest.raises(RecalibrateError, match="no sigma head"):
         recalibrate_sigma(_checkpoint(tmp_path, sigma=False), store.root, tmp_path / "b.pt", roles=["test"])
-    assert not (tmp_path / "a.pt").exists() and not (tmp_path / "b.pt").exists()
+    with pytest.raises(RecalibrateError, match="--method 'median'"):
+        recalibrate_sigma(trained, store.root, tmp_path / "c.pt", roles=["test"], method="median")
+    assert not any((tmp_path / n).exists() for n in ("a.pt", "b.pt", "c.pt"))
 
 
 def test_the_cli_writes_the_checkpoint_and_fails_clearly(store, trained, tmp_path):

@@ -24,7 +24,12 @@ from lidarodom.data.dataset import PairDataset
 from lidarodom.evaluation.metrics import motion_calibration
 from lidarodom.evaluation.run import check_sensors, open_or_build_store
 from lidarodom.inference.predictor import Predictor
-from lidarodom.inference.uncertainty import SIGMA_SCALE_KEYS, fit_sigma_scale, sigma_scale_from_metrics
+from lidarodom.inference.uncertainty import (
+    SIGMA_CALIBRATION_METHODS,
+    SIGMA_SCALE_KEYS,
+    fit_sigma_scale,
+    sigma_scale_from_metrics,
+)
 from lidarodom.models.checkpoint import load_checkpoint, save_checkpoint
 
 __all__ = ["RecalibrateError", "RecalibrationResult", "recalibrate_sigma"]
@@ -55,6 +60,8 @@ def recalibrate_sigma(
     any_sensor: bool = False,
 ) -> RecalibrationResult:
     """Fit ``checkpoint``'s sigma factors on ``data`` (a store or a recording; ``roles``: only those) into ``out``."""
+    if method not in SIGMA_CALIBRATION_METHODS:  # before any work: predicting can take minutes
+        raise RecalibrateError(f"--method {method!r}: choose one of {', '.join(SIGMA_CALIBRATION_METHODS)}")
     ckpt = load_checkpoint(checkpoint)
     if not ckpt.model_kwargs.get("sigma"):
         raise RecalibrateError(f"{checkpoint}: the model has no sigma head (model.kwargs.sigma); nothing to calibrate")

@@ -60,8 +60,14 @@ def make_sigma_head(sigma: bool, sigma_features: str, features: int) -> SigmaHea
 
 def run_head(head: nn.Sequential, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """``(head(z), hidden)``: a head ending in (dropout, linear), and the hidden layer that feeds them."""
-    hidden = head[:-2](z)  # (B, F): the last hidden layer, before its dropout
-    return head[-2:](hidden), hidden
+    # the layers one by one: slicing a Sequential builds two new modules on every call (~30 us)
+    layers = list(head)
+    for layer in layers[:-2]:
+        z = layer(z)
+    hidden = z  # (B, F): the last hidden layer, before its dropout
+    for layer in layers[-2:]:
+        z = layer(z)
+    return z, hidden
 
 
 def with_sigma(out: torch.Tensor, hidden: torch.Tensor, sigma_head: SigmaHead | None) -> torch.Tensor:

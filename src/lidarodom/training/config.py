@@ -15,6 +15,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from lidarodom.inference.uncertainty import SIGMA_CALIBRATION_METHODS
+
 __all__ = [
     "DataConfig",
     "ModelConfig",
@@ -124,7 +126,7 @@ class OptimConfig(BaseModel):
     sigma_weight: float = Field(
         1.0, ge=0, description="weight of the Gaussian NLL of a sigma head (model.kwargs.sigma) in the loss"
     )
-    sigma_calibration: Literal["coverage", "two_sigma", "nll"] = Field(
+    sigma_calibration: Literal[SIGMA_CALIBRATION_METHODS] = Field(
         "two_sigma",
         description="how the sigma head's factor is fitted on validation: the intervals' coverage, the 2-sigma "
         "share alone, or the likelihood (inference.uncertainty.fit_sigma_scale)",
