@@ -10,6 +10,7 @@ from typer.testing import CliRunner
 from _synthetic_store import make_synthetic_store
 from lidarodom.cli import app
 from lidarodom.data.dataset import PairDataset
+from lidarodom.data.merge import merge_stores
 from lidarodom.data.store import open_store
 from lidarodom.evaluation.recalibrate import RecalibrateError, recalibrate_sigma
 from lidarodom.image import ImageSpec
@@ -92,6 +93,16 @@ def test_training_data_and_models_without_a_head_are_refused(store, trained, tmp
     with pytest.raises(RecalibrateError, match="--method 'median'"):
         recalibrate_sigma(trained, store.root, tmp_path / "c.pt", roles=["test"], method="median")
     assert not any((tmp_path / n).exists() for n in ("a.pt", "b.pt", "c.pt"))
+
+
+def test_a_training_drive_is_known_by_its_key_not_its_name(store, trained, tmp_path):
+    """In a merged store two drives can share a name: only the one the model trained on is refused."""
+    other = make_synthetic_store(tmp_path / "other.store", n_train=60, n_test=20, seed=7)  # same names, new drives
+    recalibrate_sigma(trained, other, tmp_path / "ok.pt")  # its 'train0' is not the model's
+    merge_stores([other, store.root], tmp_path / "merged.store")
+    with pytest.raises(RecalibrateError, match="sequence train0 is one the model trained on"):
+        recalibrate_sigma(trained, tmp_path / "merged.store", tmp_path / "no.pt", roles=["train"])
+    assert not (tmp_path / "no.pt").exists()
 
 
 def test_the_cli_writes_the_checkpoint_and_fails_clearly(store, trained, tmp_path):

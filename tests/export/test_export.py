@@ -192,3 +192,31 @@ def test_last_fc_keeps_every_output_layer_in_fp32():
     assert len(gemms) == 4  # FC, the estimates; the sigma head's two
     outputs = {n.name for n in gemms if min(inits[n.input[1]]) == 2}
     assert kept == outputs and len(outputs) == 2  # the estimates' layer and the sigma head's last
+
+
+def _dequantize_nodes_at_run_time(int8: bytes, tmp_path) -> int:
+    """DequantizeLinear nodes in the graph ONNX Runtime runs (after its QDQ rewrites)."""
+    import onnx
+    import onnxruntime as ort
+
+    options = ort.SessionOptions()
+    options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_EXTENDED
+    options.optimized_model_filepath = str(tmp_path / "optimised.onnx")
+    ort.InferenceSession(int8, options, providers=["CPUExecutionProvider"])
+    return sum(n.op_type == "DequantizeLinear" for n in onnx.load(tmp_path / "optimised.onnx").graph.node)
+
+
+def test_corrnet_int8_dequantises_the_correlation_features_once(tmp_path, monkeypatch):
+    """Not once per column shift: ONNX Runtime gives each consumer of a quantised tensor its own copy."""
+    from lidarodom.export import quantise
+
+    torch.manual_seed(0)
+    shifts = 2 * 6 + 1
+    model = create_model(
+        "corrnet", input_shape=[2, 8, 300], enc_width=8, width=8, fc=16, max_shift=6, early_pool=True
+    ).eval()
+    graph = export_onnx(model, None, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD, model_name="corrnet")
+    calibration = synthetic_pairs(PAPER_SPEC, 8, seed=0)
+    assert _dequantize_nodes_at_run_time(quantize_int8(graph, calibration), tmp_path) < shifts
+    monkeypatch.setattr(quantise, "_correlation_feeds", lambda keep, producers: [])  # as before: many copies
+    assert _dequantize_nodes_at_run_time(quantize_int8(graph, calibration), tmp_path) > 2 * shifts

@@ -15,6 +15,7 @@ COMMAND_MODULES = (
     "demo_cmd",
     "simulate_cmd",
     "build_cmd",
+    "merge_cmd",
     "info_cmd",
     "train_cmd",
     "evaluate_cmd",

@@ -105,14 +105,21 @@ def recalibrate_sigma(
 def _refuse_training_data(split: dict, store, roles: list[str] | None) -> None:
     """RecalibrateError when a chosen sequence is one the model trained on (the same sequence key)."""
     split = split or {}
-    keys, train_roles = split.get("keys", {}), set(split.get("train_roles", []))
-    trained_names = set(split.get("parts", {}).get("train", {}))
     for seq in store.sequences:
         if roles and seq.role not in roles:
             continue
-        trained = seq.name in trained_names or (split.get("kind") == "roles" and seq.role in train_roles)
-        if keys.get(seq.name) == seq.key and trained:
+        if _trained_on(split, seq):
             raise RecalibrateError(
                 f"{store.root}: sequence {seq.name} is one the model trained on; fitting the sigmas on it would "
                 "make them too small. Give held-out data, or --role to choose the held-out sequences"
             )
+
+
+def _trained_on(split: dict, seq) -> bool:
+    """Whether the split record says ``seq`` trained: by key (``train_keys``), else by name and key (older runs)."""
+    if "train_keys" in split:
+        return seq.key in split["train_keys"]
+    keys, train_roles = split.get("keys", {}), set(split.get("train_roles") or [])
+    trained_names = set(split.get("parts", {}).get("train", {}))
+    trained = seq.name in trained_names or (split.get("kind") == "roles" and seq.role in train_roles)
+    return keys.get(seq.name) == seq.key and trained

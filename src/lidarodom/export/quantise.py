@@ -48,7 +48,8 @@ def quantize_int8(
     ``lrn`` (all the LRN arithmetic), ``lrn_tail`` (its square roots, product and division), ``last_fc``
     (the output layers, 512 x 2 and a sigma head's: free in fp32),
     ``fc`` (every fully connected layer), ``correlation`` (each ReduceMean, the
-    Mul it reduces and that Mul's Slice inputs: corrnet's correlation over column shifts).
+    Mul it reduces, that Mul's Slice inputs and the Gathers and Pad that feed them: corrnet's
+    correlation over column shifts).
     """
     require_onnx()
     import onnx
@@ -160,7 +161,29 @@ def _correlation_nodes(proto: Any) -> list[str]:
     # Dequantize pair on each of its inputs
     means = {n.output[0] for n in proto.graph.node if n.name in keep and n.op_type == "ReduceMean"}
     keep += [n.name for n in proto.graph.node if n.op_type == "Concat" and len(means.intersection(n.input)) > 1]
-    return keep
+    return keep + _correlation_feeds(keep, producers)
+
+
+def _correlation_feeds(keep: list[str], producers: dict) -> list[str]:
+    """The Gathers (features at t, at t-1) and the Pad that feed the correlation's Muls and Slices.
+
+    Quantised, each would end in a Quantize / Dequantize pair that ONNX Runtime copies once per
+    consumer: 25 dequantisations of the features at t (one per shift) and one per Slice, a fifth
+    of the network's time. In fp32 the features are dequantised once, before the Gathers.
+    """
+    nodes = {node.name: node for node in producers.values()}
+    feeds: list[str] = []
+    for name in keep:
+        node = nodes.get(name)
+        if node is None or node.op_type not in ("Mul", "Slice"):
+            continue
+        for tensor in node.input:
+            feed = producers.get(tensor)
+            if feed is None or feed.op_type not in ("Gather", "Pad"):
+                continue
+            feeds.append(feed.name)
+            feeds += [producers[i].name for i in feed.input if i in producers and producers[i].op_type == "Gather"]
+    return sorted(set(feeds) - set(keep))
 
 
 def _lrn_tail_nodes(proto: Any) -> list[str]:

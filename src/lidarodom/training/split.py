@@ -30,7 +30,8 @@ def make_split(store: Store, cfg: DataConfig) -> dict:
 
     ``kind`` is ``roles`` (the store's roles, as for simulated drives), ``time`` or ``seq``;
     ``parts`` maps train/val/test to {sequence name: [first, last]} frame numbers of the
-    frame at t (inclusive), absent for ``roles``; ``keys`` names each sequence's store key.
+    frame at t (inclusive), absent for ``roles``; ``keys`` names each sequence's store key, and
+    ``train_keys`` lists the keys of the sequences that train (names can repeat in a merged store).
     """
     kind, names = parse_split(cfg.split)
     if kind == "auto":
@@ -39,6 +40,9 @@ def make_split(store: Store, cfg: DataConfig) -> dict:
     if kind == "roles":
         record["train_roles"] = cfg.train_roles
         record["val_split"] = cfg.val_split
+        record["train_keys"] = sorted(
+            s.key for s in store.sequences if cfg.train_roles is None or s.role in cfg.train_roles
+        )
         record["description"] = (
             f"by role: roles {cfg.train_roles} train, validation = "
             + (f"the last {cfg.val_fraction:.0%} of each" if cfg.val_split == "time" else f"{cfg.val_sequences}")
@@ -59,18 +63,21 @@ def make_split(store: Store, cfg: DataConfig) -> dict:
                 parts[part][name] = [int(s.frames.min()), int(s.frames.max())] if s.n_frames else [0, -1]
         record["description"] = "by sequence: " + "; ".join(f"{p} {', '.join(g) or '-'}" for p, g in zip(PARTS, names))
     else:
+        names_seen = [s.name for s in store.sequences]
         for s in store.sequences:
             frames = s.frames[valid_pairs(s.times, s.labels)]
             cuts = _time_cuts(len(frames), cfg.val_fraction, cfg.test_fraction)
+            ident = s.name if names_seen.count(s.name) == 1 else s.key  # a merged store can repeat names
             for part, (a, b) in zip(PARTS, cuts):
                 if b > a:
-                    parts[part][s.name] = [int(frames[a]), int(frames[b - 1])]
+                    parts[part][ident] = [int(frames[a]), int(frames[b - 1])]
         train_share = 1 - cfg.val_fraction - cfg.test_fraction
         record["description"] = (
             f"by time, per sequence: the first {train_share:.0%} of each sequence's transitions train, "
             f"the next {cfg.val_fraction:.0%} validate, the last {cfg.test_fraction:.0%} test"
         )
     record["parts"] = parts
+    record["train_keys"] = sorted(s.key for s in store.sequences if {s.name, s.key} & set(parts["train"]))
     return record
 
 

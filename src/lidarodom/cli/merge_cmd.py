@@ -1,0 +1,46 @@
+"""``lidarodom merge``: copy the sequences of several stores into one (one training set out of many)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+from rich.table import Table
+
+from lidarodom.cli.app import app, console, fail
+
+
+@app.command("merge")
+def merge_command(
+    stores: list[Path] = typer.Argument(
+        ..., help="Stores to copy, in order (made by `lidarodom build` or `simulate`)."
+    ),
+    out: Path = typer.Option(..., "--out", "-o", help="The store to copy into (created, or appended to)."),
+    mix_sensors: bool = typer.Option(False, "--mix-sensors", help="Allow sequences of different sensors in one store."),
+    force: bool = typer.Option(False, "--force", help="Write into a folder that is not a store."),
+) -> None:
+    """Copy every sequence of STORES into one store, so that one training run reads them all.
+
+    Sequences keep their images, labels, roles and provenance; those already in --out
+    are left as they are, so a repeated merge copies nothing twice.  All stores need the
+    same image spec and image dtype.
+
+    Example (the town's hour and the wide preset's roads in one training set):
+
+        lidarodom merge paper.store wide.store --out town_and_roads.store --mix-sensors
+    """
+    from lidarodom.data.merge import merge_stores
+    from lidarodom.data.store import StoreError
+
+    try:
+        rows = merge_stores(stores, out, mix_sensors=mix_sensors, force=force)
+    except (StoreError, OSError) as exc:
+        raise fail(str(exc)) from None
+    table = Table(title=f"merged into {out}")
+    for column in ("from", "sequence", "role", "frames", "status"):
+        table.add_column(column, justify="right" if column == "frames" else "left")
+    for r in rows:
+        table.add_row(r.source, r.name, r.role or "-", f"{r.n_frames:,}", r.status)
+    console.print(table)
+    copied = sum(r.status == "copied" for r in rows)
+    console.print(f"{copied} sequence(s) copied, {len(rows) - copied} already in {out}")
