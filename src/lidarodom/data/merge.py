@@ -103,5 +103,5 @@ def _copy_sequence(store: Store, entry: dict, writer: StoreWriter) -> None:
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    writer._add({**entry, "copied_from": str(store.root)})
+    writer.add_copied({**entry, "copied_from": str(store.root)})
     log.info("copied %s (%s) from %s", entry["name"], entry["key"], store.root)

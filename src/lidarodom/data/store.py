@@ -530,6 +530,12 @@ class StoreWriter:
         self.check_sensors([tags.get("sensor")])
         return SequenceWriter(self, key, tags, replaces=old)
 
+    def add_copied(self, entry: dict) -> None:
+        """List a sequence folder already renamed into place (a copy from another store: data/merge.py)."""
+        if not (self.root / entry["dir"]).is_dir():
+            raise StoreError(f"{self.root}: no folder {entry['dir']} to list")
+        self._add(entry)
+
     def _add(self, entry: dict, *, replaces: dict | None = None) -> None:
         row = {k: v for k, v in entry.items() if k != "summary"}
         seqs = self.index["sequences"]
