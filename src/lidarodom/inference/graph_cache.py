@@ -27,7 +27,9 @@ from lidarodom.inference.backends import CALIBRATION_PAIRS
 __all__ = ["CACHE_FORMAT", "cache_key", "cached_graph", "cached_graph_path"]
 
 log = logging.getLogger(__name__)
-CACHE_FORMAT = 1  # bump when the export or the quantisation changes what the graph holds
+# Bump when the export or the quantisation changes what the graph holds
+# (2: corrnet's correlation features are dequantised once, export/quantise.py).
+CACHE_FORMAT = 2
 _ONNX_BACKENDS = ("onnx", "onnx-int8")
 
 
