@@ -112,3 +112,17 @@ def test_the_cli_merges_and_fails_clearly(two_stores, tmp_path):
     result = runner.invoke(app, ["merge", str(tmp_path / "nothing"), "--out", str(tmp_path / "c.store")])
     assert result.exit_code != 0
     assert "nothing" in result.output
+
+
+def test_reports_name_a_repeated_sequence_by_name_and_key(two_stores, tmp_path):
+    from lidarodom.data.dataset import PairDataset
+
+    a, b = two_stores
+    merge_stores([a, b], tmp_path / "ab.store")
+    merged = open_store(tmp_path / "ab.store")
+    labels = [merged.label(s) for s in merged.sequences]
+    assert labels == [f"{s.name}@{s.key}" for s in merged.sequences] and len(set(labels)) == 4
+    assert merged.sequence(labels[2]).key == merged.sequences[2].key
+    assert open_store(a).label(open_store(a).sequences[0]) == "train0"  # unique names stay as they are
+    info = PairDataset(merged, roles=["test"]).pair_info()
+    assert set(info["sequence"]) == {labels[1], labels[3]}

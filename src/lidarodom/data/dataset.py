@@ -134,9 +134,10 @@ class PairDataset(torch.utils.data.Dataset):
         return np.concatenate([self._labels, self._labels * np.float32([1, -1])])
 
     def pair_info(self) -> dict[str, np.ndarray]:
-        """Per un-mirrored pair: sequence name, frame numbers and times of t-1 and t, area at t."""
+        """Per un-mirrored pair: sequence label (``Store.label``), frame numbers and times of t-1 and t, area at t."""
         seqs = self.store.sequences
-        out = {"sequence": np.array([seqs[k].name for k in self._seq], dtype=str)}
+        labels = [self.store.label(s) for s in seqs]  # unique even in a merged store
+        out = {"sequence": np.array([labels[k] for k in self._seq], dtype=str)}
         for key in ("frame_from", "frame_to", "t_from", "t_to", "area"):
             out[key] = []
         for k, f in zip(self._seq, self._frame):

@@ -222,12 +222,18 @@ class Store:
         return sum(s.n_frames for s in self.sequences)
 
     def sequence(self, name: str) -> StoredSequence:
-        found = [s for s in self.sequences if s.name == name or s.key == name]
+        """The sequence of this name, key or :meth:`label`."""
+        found = [s for s in self.sequences if name in (s.name, s.key, self.label(s))]
         if len(found) != 1:
             raise StoreError(
-                f"{self.root}: {len(found)} sequences named {name!r}; have {[s.name for s in self.sequences]}"
+                f"{self.root}: {len(found)} sequences named {name!r}; have {[self.label(s) for s in self.sequences]}"
             )
         return found[0]
+
+    def label(self, seq: StoredSequence) -> str:
+        """How reports name a sequence: its name, or ``name@key`` where names repeat (a merged store)."""
+        repeated = sum(s.name == seq.name for s in self.sequences) > 1
+        return f"{seq.name}@{seq.key}" if repeated else seq.name
 
     @property
     def sensors(self) -> list[str]:

@@ -194,8 +194,9 @@ def _predict_store(path: Path, predictor: Predictor, run: PredictionRun, on_sequ
     store = open_store(path)
     check_spec(predictor.spec, store)
     for seq in store.sequences:
+        label = store.label(seq)  # unique even in a merged store
         if on_sequence:
-            on_sequence(seq.name, len(seq.times))
+            on_sequence(label, len(seq.times))
         predictor.reset()
         for image, stamp, frame in zip(seq.images, seq.times, seq.frames):
             run.frames += 1
@@ -205,7 +206,7 @@ def _predict_store(path: Path, predictor: Predictor, run: PredictionRun, on_sequ
             if estimate is None:
                 run.without_estimate += 1
                 continue
-            run.add(seq.name, frame, estimate)
+            run.add(label, frame, estimate)
 
 
 def _bag_paths(path: Path) -> list[Path]:
