@@ -126,3 +126,16 @@ def test_reports_name_a_repeated_sequence_by_name_and_key(two_stores, tmp_path):
     assert open_store(a).label(open_store(a).sequences[0]) == "train0"  # unique names stay as they are
     info = PairDataset(merged, roles=["test"]).pair_info()
     assert set(info["sequence"]) == {labels[1], labels[3]}
+
+
+def test_a_split_by_sequence_picks_a_repeated_name_by_its_label(two_stores, tmp_path):
+    a, b = two_stores
+    merge_stores([a, b], tmp_path / "ab.store")
+    merged = open_store(tmp_path / "ab.store")
+    first, _, second, test_b = merged.sequences
+    with pytest.raises(StoreError, match="2 sequences named 'train0'"):
+        make_split(merged, DataConfig(split="seq:train0/test"))
+    split = make_split(merged, DataConfig(split=f"seq:{merged.label(first)}/{merged.label(second)}"))
+    assert split["train_keys"] == [first.key]
+    train, val, _ = split_datasets(merged, DataConfig(split=split["spec"], mirror=False), split)
+    assert (train.n_pairs, val.n_pairs) == (first.n_frames - 1, second.n_frames - 1)

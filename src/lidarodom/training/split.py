@@ -51,23 +51,24 @@ def make_split(store: Store, cfg: DataConfig) -> dict:
         return record
     parts: dict[str, dict[str, list[int]]] = {p: {} for p in PARTS}
     if kind == "seq":
-        known = {s.name for s in store.sequences}
+        known = {s.name for s in store.sequences} | {store.label(s) for s in store.sequences}
         missing = sorted({n for group in names for n in group} - known)
         if missing:
             raise DataSplitError(
-                f"--split: sequence(s) {', '.join(missing)} not in {store.root}; it has {sorted(known)}"
+                f"--split: sequence(s) {', '.join(missing)} not in {store.root}; "
+                f"it has {sorted(store.label(s) for s in store.sequences)}"
             )
         for part, group in zip(PARTS, names):
             for name in group:
-                s = store.sequence(name)
-                parts[part][name] = [int(s.frames.min()), int(s.frames.max())] if s.n_frames else [0, -1]
+                s = store.sequence(name)  # a repeated name is ambiguous: NAME@KEY picks one
+                ident = s.name if store.label(s) == s.name else s.key
+                parts[part][ident] = [int(s.frames.min()), int(s.frames.max())] if s.n_frames else [0, -1]
         record["description"] = "by sequence: " + "; ".join(f"{p} {', '.join(g) or '-'}" for p, g in zip(PARTS, names))
     else:
-        names_seen = [s.name for s in store.sequences]
         for s in store.sequences:
             frames = s.frames[valid_pairs(s.times, s.labels)]
             cuts = _time_cuts(len(frames), cfg.val_fraction, cfg.test_fraction)
-            ident = s.name if names_seen.count(s.name) == 1 else s.key  # a merged store can repeat names
+            ident = s.name if store.label(s) == s.name else s.key  # a merged store can repeat names
             for part, (a, b) in zip(PARTS, cuts):
                 if b > a:
                     parts[part][ident] = [int(frames[a]), int(frames[b - 1])]
