@@ -52,7 +52,13 @@ def package_checkpoint(source: str | os.PathLike, dest: str | os.PathLike) -> Pa
 
     ckpt = load_checkpoint(source)
     slim = type(ckpt)(
-        **{**ckpt.__dict__, "optimizer_state": None, "schedule_state": None, "rng_state": None},
+        **{
+            **ckpt.__dict__,
+            "config": _pinned_init(ckpt.config),
+            "optimizer_state": None,
+            "schedule_state": None,
+            "rng_state": None,
+        },
     )
     path = save_checkpoint(slim, dest)
     size = path.stat().st_size
@@ -60,3 +66,15 @@ def package_checkpoint(source: str | os.PathLike, dest: str | os.PathLike) -> Pa
         path.unlink()
         raise ValueError(f"{source}: {size} bytes slim, over the {MAX_BUNDLED_BYTES}-byte bundle limit")
     return path
+
+
+def _pinned_init(config: dict) -> dict:
+    """A run fine-tuned from ``default`` names the bundled file it started from by its sha256:
+    once packaged in its place, ``default`` would name the model itself."""
+    import hashlib
+
+    model = dict(config.get("model") or {})
+    if model.get("init") != DEFAULT_MODEL:
+        return config
+    digest = hashlib.sha256(bundled_model_path().read_bytes()).hexdigest()
+    return {**config, "model": {**model, "init": f"{DEFAULT_MODEL}@sha256:{digest}"}}
