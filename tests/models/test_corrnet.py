@@ -130,8 +130,10 @@ def test_int8_keeps_the_correlation_in_fp32():
     proto = onnx.load_from_string(graph)
     ops = {n.name: n.op_type for n in proto.graph.node}
     kept = [ops[n] for n in fp32_node_names(proto, ("correlation",))]
-    assert sorted(set(kept)) == ["Concat", "Mul", "ReduceMean", "Slice"] and kept.count("ReduceMean") == 9  # -4..4
+    assert sorted(set(kept)) == ["Concat", "Gather", "Mul", "Pad", "ReduceMean", "Slice"]
+    assert kept.count("ReduceMean") == 9  # -4..4
     assert kept.count("Concat") == 1  # the means' (a quantised one would quantise each of its inputs)
+    assert (kept.count("Gather"), kept.count("Pad")) == (2, 1)  # the features at t and t-1, the padding
     paper = onnx.load_from_string(
         export_onnx(create_model("paper").eval(), None, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD)
     )
