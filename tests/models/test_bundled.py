@@ -64,11 +64,8 @@ def test_any_other_value_is_a_path(tmp_path):
         load_checkpoint(tmp_path / "missing.pt")
 
 
-def test_packaging_drops_the_training_state(tmp_path):
-    from lidarodom.models import create_model
-
-    model = create_model("odonet", width=8, fc=16)
-    opt = torch.optim.Adam(model.parameters())
+def _packaged(tmp_path, model, **fields) -> Checkpoint:
+    """A small odonet checkpoint with ``fields``, saved and packaged; the packaged copy, loaded."""
     full = Checkpoint(
         "odonet",
         {"width": 8, "fc": 16},
@@ -76,11 +73,18 @@ def test_packaging_drops_the_training_state(tmp_path):
         [1.0, 0.0],
         [1.0, 1.0],
         model.state_dict(),
-        optimizer_state=opt.state_dict(),
-        rng_state={"torch": torch.get_rng_state()},
+        **fields,
     )
     save_checkpoint(full, tmp_path / "full.pt")
-    slim = load_checkpoint(package_checkpoint(tmp_path / "full.pt", tmp_path / "slim.pt"))
+    return load_checkpoint(package_checkpoint(tmp_path / "full.pt", tmp_path / "slim.pt"))
+
+
+def test_packaging_drops_the_training_state(tmp_path):
+    from lidarodom.models import create_model
+
+    model = create_model("odonet", width=8, fc=16)
+    opt = torch.optim.Adam(model.parameters())
+    slim = _packaged(tmp_path, model, optimizer_state=opt.state_dict(), rng_state={"torch": torch.get_rng_state()})
     assert slim.optimizer_state is None and slim.rng_state is None and slim.model_name == "odonet"
     assert all(torch.equal(slim.model_state[k], v) for k, v in model.state_dict().items())
 
@@ -90,19 +94,8 @@ def test_a_model_fine_tuned_from_default_names_the_file_it_started_from(tmp_path
 
     from lidarodom.models import create_model
 
-    model = create_model("odonet", width=8, fc=16)
     config = {"model": {"name": "odonet", "init": "default"}, "optim": {"epochs": 1}}
-    full = Checkpoint(
-        "odonet",
-        {"width": 8, "fc": 16},
-        PAPER_SPEC.model_dump(mode="json"),
-        [1.0, 0.0],
-        [1.0, 1.0],
-        model.state_dict(),
-        config=config,
-    )
-    save_checkpoint(full, tmp_path / "full.pt")
-    slim = load_checkpoint(package_checkpoint(tmp_path / "full.pt", tmp_path / "slim.pt"))
+    slim = _packaged(tmp_path, create_model("odonet", width=8, fc=16), config=config)
     digest = hashlib.sha256(bundled_model_path().read_bytes()).hexdigest()
     assert slim.config["model"]["init"] == f"default@sha256:{digest}"
     assert slim.config["optim"] == {"epochs": 1}
