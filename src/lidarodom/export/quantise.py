@@ -168,8 +168,9 @@ def _correlation_feeds(keep: list[str], producers: dict) -> list[str]:
     """The Gathers (features at t, at t-1) and the Pad that feed the correlation's Muls and Slices.
 
     Quantised, each would end in a Quantize / Dequantize pair that ONNX Runtime copies once per
-    consumer: 25 dequantisations of the features at t (one per shift) and one per Slice, a fifth
-    of the network's time. In fp32 the features are dequantised once, before the Gathers.
+    consumer: a dequantisation of the features at t per shift, and one per Slice, which cost a
+    large share of the network's time (BENCHMARKS.md, "The bundled model"). In fp32 the
+    features are dequantised once, before the Gathers.
     """
     nodes = {node.name: node for node in producers.values()}
     feeds: list[str] = []

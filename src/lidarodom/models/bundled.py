@@ -69,8 +69,9 @@ def package_checkpoint(source: str | os.PathLike, dest: str | os.PathLike) -> Pa
 
 
 def _pinned_init(config: dict) -> dict:
-    """A run fine-tuned from ``default`` names the bundled file it started from by its sha256:
-    once packaged in its place, ``default`` would name the model itself."""
+    """A run fine-tuned from ``default`` names the bundled file by its sha256 (the file installed
+    when packaging, which must be the one it started from): once packaged in its place,
+    ``default`` would name the model itself."""
     import hashlib
 
     model = dict(config.get("model") or {})
