@@ -54,8 +54,10 @@ def test_repeated_names_split_and_train_apart(two_stores, tmp_path):
     assert test.n_pairs == sum(s.n_frames - 1 for s in merged.sequences if s.role == "test")
     # by time: each sequence gets its own cut, even where two share a name
     by_time = make_split(merged, DataConfig(split="time"))
-    assert set(by_time["parts"]["train"]) == {s.key for s in merged.sequences}
+    assert set(by_time["parts"]["train"]) == {f"{s.name}@{s.key}" for s in merged.sequences}
     assert set(by_time["train_keys"]) == {s.key for s in merged.sequences}
+    first, second = (by_time["parts"]["train"][merged.label(s)] for s in merged.sequences[::2])
+    assert first != second  # 40 and 30 frames: each cut is its own sequence's
     train, val, test = split_datasets(merged, DataConfig(split="time", mirror=False), by_time)
     n_pairs = sum(s.n_frames - 1 for s in merged.sequences)
     assert train.n_pairs + val.n_pairs + test.n_pairs == n_pairs

@@ -86,7 +86,8 @@ class PairDataset(torch.utils.data.Dataset):
             f = valid_pairs(s.times, s.labels, max_gap_factor=max_gap_factor)
             f = f[_time_mask(s.times, f, time_range, time_fraction)]
             if frame_ranges is not None:
-                lo, hi = frame_ranges.get(s.name, frame_ranges.get(s.key, (0, -1)))
+                ident = self.store.label(s)  # the name, or NAME@KEY where names repeat
+                lo, hi = frame_ranges.get(ident, frame_ranges.get(s.key, frame_ranges.get(s.name, (0, -1))))
                 f = f[(s.frames[f] >= lo) & (s.frames[f] <= hi)]
             if areas is not None:
                 f = f[np.isin(s.areas[f], list(areas))]
@@ -105,10 +106,10 @@ class PairDataset(torch.utils.data.Dataset):
         chosen = list(enumerate(self.store.sequences))
         if sequences is not None:
             wanted = {str(n) for n in sequences}
-            known = {s.name for s in self.store.sequences} | {s.key for s in self.store.sequences}
+            known = {n for s in self.store.sequences for n in (s.name, s.key, self.store.label(s))}
             if wanted - known:
                 raise StoreError(f"{self.store.root}: no sequence {sorted(wanted - known)}; have {sorted(known)}")
-            chosen = [(k, s) for k, s in chosen if s.name in wanted or s.key in wanted]
+            chosen = [(k, s) for k, s in chosen if wanted & {s.name, s.key, self.store.label(s)}]
         if roles is not None:
             roles = set(roles)
             chosen = [(k, s) for k, s in chosen if s.role in roles]

@@ -213,6 +213,9 @@ class Store:
                 f"version {STORE_VERSION}; rebuild the store with `lidarodom build`"
             )
         self.spec, self.image_dtype, self.sequences = _read_index(index, self.index, self.root)
+        names = [s.name for s in self.sequences]
+        # how reports name a sequence: its name, or NAME@KEY where names repeat (a merged store)
+        self._labels = {s.key: f"{s.name}@{s.key}" if names.count(s.name) > 1 else s.name for s in self.sequences}
 
     def __repr__(self) -> str:
         return f"Store({str(self.root)!r}, {len(self.sequences)} sequences, {self.n_frames} frames)"
@@ -231,9 +234,8 @@ class Store:
         return found[0]
 
     def label(self, seq: StoredSequence) -> str:
-        """How reports name a sequence: its name, or ``name@key`` where names repeat (a merged store)."""
-        repeated = sum(s.name == seq.name for s in self.sequences) > 1
-        return f"{seq.name}@{seq.key}" if repeated else seq.name
+        """How reports and split records name a sequence: its name, or ``NAME@KEY`` where names repeat."""
+        return self._labels[seq.key]
 
     @property
     def sensors(self) -> list[str]:

@@ -136,9 +136,8 @@ def _choose_dataset(store: Store, roles: list[str] | None, spec, split: dict | N
     if roles is None and not any(s.role == "test" for s in store.sequences) and split and split.get("parts"):
         keys = split.get("keys", {})
         test = {n: tuple(r) for n, r in split["parts"].get("test", {}).items()}
-        held = {s.name: s.key for s in store.sequences} | {s.key: s.key for s in store.sequences}
-        # the very store the run was split on (a part names a sequence by name, or by key where names repeat)
-        if test and all(n in held and held[n] == keys.get(n, n) for n in test):
+        held = {store.label(s): s.key for s in store.sequences}
+        if test and all(held.get(n) == keys.get(n) for n in test):  # the very store the run was split on
             return PairDataset(store, frame_ranges=test, mirror=False, spec=spec), "the run's test split"
     if roles is None:
         roles = ["test"] if any(s.role == "test" for s in store.sequences) else None

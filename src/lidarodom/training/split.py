@@ -29,14 +29,15 @@ def make_split(store: Store, cfg: DataConfig) -> dict:
     """The train/validation/test split of ``store`` as a JSON-able record (saved in the run and checkpoint).
 
     ``kind`` is ``roles`` (the store's roles, as for simulated drives), ``time`` or ``seq``;
-    ``parts`` maps train/val/test to {sequence name: [first, last]} frame numbers of the
-    frame at t (inclusive), absent for ``roles``; ``keys`` names each sequence's store key, and
+    ``parts`` maps train/val/test to {sequence label: [first, last]} frame numbers of the
+    frame at t (inclusive), absent for ``roles``; ``keys`` maps each label to the store key
+    (a label is the name, or NAME@KEY where names repeat: ``Store.label``), and
     ``train_keys`` lists the keys of the sequences that train (names can repeat in a merged store).
     """
     kind, names = parse_split(cfg.split)
     if kind == "auto":
         kind = "roles" if any(s.role for s in store.sequences) else "time"
-    record: dict = {"kind": kind, "spec": cfg.split, "keys": {s.name: s.key for s in store.sequences}}
+    record: dict = {"kind": kind, "spec": cfg.split, "keys": {store.label(s): s.key for s in store.sequences}}
     if kind == "roles":
         record["train_roles"] = cfg.train_roles
         record["val_split"] = cfg.val_split
@@ -61,24 +62,22 @@ def make_split(store: Store, cfg: DataConfig) -> dict:
         for part, group in zip(PARTS, names):
             for name in group:
                 s = store.sequence(name)  # a repeated name is ambiguous: NAME@KEY picks one
-                ident = s.name if store.label(s) == s.name else s.key
-                parts[part][ident] = [int(s.frames.min()), int(s.frames.max())] if s.n_frames else [0, -1]
+                parts[part][store.label(s)] = [int(s.frames.min()), int(s.frames.max())] if s.n_frames else [0, -1]
         record["description"] = "by sequence: " + "; ".join(f"{p} {', '.join(g) or '-'}" for p, g in zip(PARTS, names))
     else:
         for s in store.sequences:
             frames = s.frames[valid_pairs(s.times, s.labels)]
             cuts = _time_cuts(len(frames), cfg.val_fraction, cfg.test_fraction)
-            ident = s.name if store.label(s) == s.name else s.key  # a merged store can repeat names
             for part, (a, b) in zip(PARTS, cuts):
                 if b > a:
-                    parts[part][ident] = [int(frames[a]), int(frames[b - 1])]
+                    parts[part][store.label(s)] = [int(frames[a]), int(frames[b - 1])]
         train_share = 1 - cfg.val_fraction - cfg.test_fraction
         record["description"] = (
             f"by time, per sequence: the first {train_share:.0%} of each sequence's transitions train, "
             f"the next {cfg.val_fraction:.0%} validate, the last {cfg.test_fraction:.0%} test"
         )
     record["parts"] = parts
-    record["train_keys"] = sorted(s.key for s in store.sequences if {s.name, s.key} & set(parts["train"]))
+    record["train_keys"] = sorted(s.key for s in store.sequences if store.label(s) in parts["train"])
     return record
 
 
