@@ -95,8 +95,15 @@ def test_a_sigma_head_is_reported_calibrated_plotted_and_written(sim_store, tmp_
     assert overall["speed_kmh"]["mean_sigma"] == pytest.approx(rows["speed_sigma_kmh"].mean(), rel=1e-3)
     assert (out / "reliability.png").read_bytes()[:8] == PNG
     assert "Calibration of the network's sigma" in (out / "report.md").read_text()
+    assert set(metrics["models"]) == {"network", "filtered", "zero"}  # with sigmas comes the causal filter
+    filtered = np.genfromtxt(out / "predictions_filtered.csv", delimiter=",", names=True, dtype=None, encoding=None)
+    assert len(filtered) == len(rows) and not np.allclose(filtered["speed_kmh_pred"], rows["speed_kmh_pred"])
+    assert filtered["speed_kmh_pred"][0] == pytest.approx(rows["speed_kmh_pred"][0])  # the start is the estimate
+    unfiltered = evaluate(ckpt, sim_store, tmp_path / "unfiltered", baselines=[], filtered=False)
+    assert set(unfiltered.metrics["models"]) == {"network"}
     plain = evaluate(_random_checkpoint(tmp_path / "plain.pt"), sim_store, tmp_path / "plain", baselines=[])
     assert "calibration" not in plain.metrics and not (plain.out_dir / "reliability.png").exists()
+    assert set(plain.metrics["models"]) == {"network"}  # no sigma, nothing to weigh the estimates by
     assert "speed_sigma_kmh" not in (plain.out_dir / "predictions.csv").read_text().splitlines()[0]
 
 

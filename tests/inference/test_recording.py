@@ -157,3 +157,28 @@ def test_a_store_is_read_as_images_and_another_spec_is_refused_naming_both(check
     )
     with pytest.raises(SpecMismatchError, match="'paper'.*'vlp16_rows'"):
         predict_recording(other, Predictor.load(checkpoint))
+
+
+def test_predict_cli_filter_adds_the_causal_columns_and_needs_a_sigma(
+    recording, checkpoint, sigma_checkpoint, tmp_path
+):
+    from typer.testing import CliRunner
+
+    from lidarodom.inference.recording import FILTERED_COLUMNS
+
+    out = tmp_path / "est.csv"
+    base = ["predict", str(recording), "--out", str(out), "--no-row-check", "--filter"]
+    result = CliRunner().invoke(app, [*base, "--model", str(sigma_checkpoint)])
+    assert result.exit_code == 0, result.output
+    with out.open() as fh:
+        header, *rows = list(csv.reader(fh))
+    assert tuple(header) == CSV_COLUMNS + FILTERED_COLUMNS and len(rows) == 7
+    values = np.array([[float(x) for x in r[3:]] for r in rows])  # estimate, sigma, filtered: km/h, deg/s
+    assert values[0, 4:] == pytest.approx(values[0, :2], abs=1e-4)  # a start takes the estimate as it is
+    assert np.isfinite(values[:, 4:]).all()
+    refused = CliRunner().invoke(app, [*base, "--force", "--model", str(checkpoint)])
+    assert refused.exit_code != 0 and "--filter" in refused.output
+    given = CliRunner().invoke(
+        app, [*base, "--force", "--model", str(checkpoint), "--sigma-speed-kmh", "2", "--sigma-yaw-degs", "1"]
+    )
+    assert given.exit_code == 0, given.output

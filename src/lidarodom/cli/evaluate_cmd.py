@@ -27,6 +27,9 @@ def evaluate_command(
     any_sensor: bool = typer.Option(
         False, "--any-sensor", help="Evaluate a model on another sensor's data (refused otherwise; recorded)."
     ),
+    filtered: bool = typer.Option(
+        True, "--filter/--no-filter", help="Also report the estimates through the causal filter (sigma head)."
+    ),
 ) -> None:
     """Evaluate like the paper (RMS in km/h and deg/s, Figures 6 and 7) and beyond (breakdowns, drift, baselines).
 
@@ -52,6 +55,7 @@ def evaluate_command(
                 on_step=lambda msg: status.update(f"evaluating: {msg} ..."),
                 force=force,
                 any_sensor=any_sensor,
+                filtered=filtered,
             )
     except (CheckpointError, ValueError, OSError, ImportError) as exc:
         raise fail(str(exc)) from None

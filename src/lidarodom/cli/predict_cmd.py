@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import typer
@@ -29,6 +30,9 @@ def predict_command(
     format: str = typer.Option("auto", "--format", help="Format of RECORDING (see `lidarodom build --help`)."),
     plot: Path = typer.Option(None, "--plot", help="Also draw speed and yaw rate over time (PNG)."),
     mirror: bool = typer.Option(False, help="Average each estimate with that of the mirrored pair."),
+    filtered: bool = typer.Option(
+        False, "--filter", help="Add speed_kmh_filtered, yaw_rate_degs_filtered: through the causal filter."
+    ),
     row_check: bool = typer.Option(True, help="Refuse a sensor whose elevation band misses the model's rows."),
     scan_topic: str = typer.Option(None, help="ROS bag: the PointCloud2 or VelodyneScan topic (auto when unique)."),
     gt_topic: str = typer.Option(None, help="ROS bag: the Odometry or TwistStamped topic (auto when unique)."),
@@ -51,6 +55,8 @@ def predict_command(
     Example:
 
         lidarodom predict ../shared/data/real/kitti_odom_mini --out estimates.csv --plot estimates.png
+
+        lidarodom predict drive.pcap --out estimates.csv --filter
 
         lidarodom predict drive.bag --mcap estimates.mcap --mcap-with-input --frame-id base_link
     """
@@ -90,6 +96,10 @@ def predict_command(
         raise fail(str(exc)) from None
     if not run.rows:
         raise fail(f"{recording}: no estimate ({run.frames} frames read, {len(run.skipped)} unreadable)")
+    if filtered:
+        if not any(math.isfinite(r[5]) for r in run.rows):
+            raise fail("--filter: the model gives no sigma and records none; give --sigma-speed-kmh, --sigma-yaw-degs")
+        run.apply_filter()
     run.write_csv(out)
     if mcap is not None:
         try:

@@ -19,7 +19,8 @@ log = logging.getLogger(__name__)
 # Per-sequence plots beyond this would drown the report; 8 keeps all 7 sequences of
 # kitti_odom_mini (the 7th, 10, has the network's worst yaw rate: it must not vanish).
 MAX_SEQUENCE_FIGURES = 8
-_OVERLAID = ("kiss-icp", "kiss-icp-fov")  # floors (zero, constant) would only clutter the time plots
+# floors (zero, constant) would only clutter the time plots
+_OVERLAID = ("filtered", "kiss-icp", "kiss-icp-fov")
 
 
 def _safe(name: str) -> str:

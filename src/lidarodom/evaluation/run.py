@@ -3,6 +3,7 @@
 Everything lands in one folder::
 
     REPORT/predictions.csv            the network, one row per transition
+    REPORT/predictions_filtered.csv   the network through the causal filter (a model with a sigma head)
     REPORT/predictions_<baseline>.csv each baseline on the same transitions
     REPORT/metrics.json               headline RMS + per sequence / area / speed band, drift, timings
     REPORT/trajectories/SEQ/MODEL.tum   dead-reckoned poses of the network, each baseline and the
@@ -32,6 +33,7 @@ from lidarodom.evaluation.metrics import PAPER_TEST_RMS
 from lidarodom.evaluation.report import write_reports
 from lidarodom.evaluation.table import breakdown, write_predictions_csv
 from lidarodom.evaluation.trajectory import dead_reckon, endpoint_error, kitti_text, segment_drift, tum_text
+from lidarodom.inference.motion_filter import filter_estimates
 from lidarodom.inference.predictor import Predictor
 from lidarodom.io_utils import atomic_path, atomic_write_text
 from lidarodom.models.checkpoint import load_checkpoint
@@ -173,6 +175,16 @@ def _predict(predictor: Predictor, dataset: PairDataset) -> tuple[np.ndarray, np
     return pred, sigma, 1e3 * (time.perf_counter() - start) / max(len(dataset), 1)
 
 
+def _filtered(table: dict, pred: np.ndarray, sigma: np.ndarray, ms_network: float) -> tuple[np.ndarray, float]:
+    """The network's estimates through the causal filter, one drive at a time, and ms per frame of both."""
+    start = time.perf_counter()
+    out = np.empty_like(pred)
+    for name in dict.fromkeys(table["sequence"].tolist()):
+        rows = np.flatnonzero(table["sequence"] == name)
+        out[rows] = filter_estimates(table["t"][rows], pred[rows], sigma[rows])
+    return out, ms_network + 1e3 * (time.perf_counter() - start) / max(len(pred), 1)
+
+
 def _trajectory_metrics(table: dict, predictions: dict[str, np.ndarray]) -> tuple[dict, dict, dict]:
     """Drift and end-point error of every model per sequence; the trajectories and their pose times."""
     metrics, tracks, times = {}, {}, {}
@@ -216,18 +228,21 @@ def evaluate(
     on_step: Callable[[str], None] | None = None,
     force: bool = False,
     any_sensor: bool = False,
+    filtered: bool = True,
 ) -> EvaluationResult:
     """Evaluate ``checkpoint`` on ``data`` (a store or a recording); write the report folder.
 
     ``out_dir`` must be new, empty or a report folder (``force``: any); a failed evaluation
     removes the folder it created.  A model of another sensor than the data's is refused
-    unless ``any_sensor`` (then the report records the mismatch).
+    unless ``any_sensor`` (then the report records the mismatch).  ``filtered``: also report
+    the network's estimates through the causal filter (:mod:`lidarodom.inference.motion_filter`)
+    as the model ``filtered``, when the network gives sigmas.
     """
     out = Path(out_dir)
     check_report_folder(out, force=force)
     created = not out.exists()
     try:
-        return _evaluate(checkpoint, data, out, baselines, roles, mirror, fmt, on_step, any_sensor)
+        return _evaluate(checkpoint, data, out, baselines, roles, mirror, fmt, on_step, any_sensor, filtered)
     except BaseException:
         if created:
             import shutil
@@ -236,7 +251,9 @@ def evaluate(
         raise
 
 
-def _evaluate(checkpoint, data, out: Path, baselines, roles, mirror, fmt, on_step, any_sensor) -> EvaluationResult:
+def _evaluate(
+    checkpoint, data, out: Path, baselines, roles, mirror, fmt, on_step, any_sensor, filtered
+) -> EvaluationResult:
     step = on_step or (lambda _msg: None)
     ckpt = load_checkpoint(checkpoint)
     predictor = Predictor.from_checkpoint(ckpt, mirror=mirror)
@@ -251,6 +268,8 @@ def _evaluate(checkpoint, data, out: Path, baselines, roles, mirror, fmt, on_ste
     step("network")
     pred, sigma, ms_network = _predict(predictor, dataset)
     runs = {"network": (pred, ms_network)}
+    if filtered and sigma is not None:
+        runs["filtered"] = _filtered(table, pred, sigma, ms_network)
     runs.update(run_baselines(store, table, list(baselines), spec=ckpt.image_spec, on_step=step))
     step("metrics and plots")
     metrics = _metrics(ckpt, checkpoint, data, table, runs)

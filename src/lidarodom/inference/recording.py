@@ -19,17 +19,26 @@ from pathlib import Path
 import numpy as np
 
 from lidarodom.image import ImageSpec, row_point_counts
+from lidarodom.inference.motion_filter import FilterConfig, filter_estimates
 from lidarodom.inference.predictor import Estimate, Predictor
 from lidarodom.inference.ros_output import McapEstimateWriter
 from lidarodom.inference.uncertainty import ModelSigma, estimate_sigma, report_sigma
 from lidarodom.io_utils import atomic_write_text
-from lidarodom.units import to_degs, to_kmh
+from lidarodom.units import SI_TO_REPORT, to_degs, to_kmh
 
-__all__ = ["CSV_COLUMNS", "ElevationBandError", "PredictionRun", "check_elevation_band", "predict_recording"]
+__all__ = [
+    "CSV_COLUMNS",
+    "FILTERED_COLUMNS",
+    "ElevationBandError",
+    "PredictionRun",
+    "check_elevation_band",
+    "predict_recording",
+]
 
 log = logging.getLogger(__name__)
 
 CSV_COLUMNS = ("sequence", "frame", "t", "speed_kmh", "yaw_rate_degs", "speed_sigma_kmh", "yaw_rate_sigma_degs")
+FILTERED_COLUMNS = ("speed_kmh_filtered", "yaw_rate_degs_filtered")  # after CSV_COLUMNS, with a filter
 ROW_CHECK_SCANS = 50  # 5 s at 10 Hz: a row empty for that long is outside the sensor's band, not sky
 
 
@@ -50,14 +59,32 @@ class PredictionRun:
     fallback_sigma: ModelSigma | None = None
     sigma_source: str | None = None  # model | validation_rms | user: where the CSV's sigmas come from
     invalid_sigma: int = 0  # estimates whose sigma was not finite and positive: written without one
+    filtered: np.ndarray | None = None  # (rows, 2) km/h, deg/s through the causal filter (apply_filter)
+
+    def apply_filter(self, config: FilterConfig | None = None) -> None:
+        """Fill :attr:`filtered`: each sequence's rows through the causal filter, with the rows' sigmas.
+
+        Causal, so each filtered value is what a vehicle would have had at that scan.  A row
+        without a sigma is not used (the filter predicts through it).
+        """
+        table = np.array([r[2:] for r in self.rows], np.float64).reshape(-1, 5)  # t, v, w, sigma v, sigma w
+        names = np.array([r[0] for r in self.rows], dtype=object)
+        scale = np.array(SI_TO_REPORT)
+        self.filtered = np.full((len(self.rows), 2), np.nan)
+        for name in dict.fromkeys(names.tolist()):
+            rows = np.flatnonzero(names == name)
+            part = table[rows]
+            si = filter_estimates(part[:, 0], part[:, 1:3] / scale, part[:, 3:5] / scale, config=config)
+            self.filtered[rows] = si * scale
 
     def to_csv(self) -> str:
         buffer = io.StringIO()
         writer = csv.writer(buffer, lineterminator="\n")
-        writer.writerow(CSV_COLUMNS)
-        for seq, frame, t, v, w, v_sigma, w_sigma in self.rows:
+        writer.writerow(CSV_COLUMNS + (FILTERED_COLUMNS if self.filtered is not None else ()))
+        for i, (seq, frame, t, v, w, v_sigma, w_sigma) in enumerate(self.rows):
             sigmas = [f"{v_sigma:.4f}", f"{w_sigma:.4f}"] if math.isfinite(v_sigma) else ["", ""]
-            writer.writerow([seq, frame, f"{t:.6f}", f"{v:.4f}", f"{w:.4f}", *sigmas])
+            extra = [] if self.filtered is None else [f"{x:.4f}" if math.isfinite(x) else "" for x in self.filtered[i]]
+            writer.writerow([seq, frame, f"{t:.6f}", f"{v:.4f}", f"{w:.4f}", *sigmas, *extra])
         return buffer.getvalue()
 
     def write_csv(self, path: str | os.PathLike) -> Path:
