@@ -69,6 +69,22 @@ def test_json_record_carries_a_sigma(pipeline, drive):
     assert rec["sigma_source"] == "model"
 
 
+def test_json_record_with_a_filter_carries_the_causal_estimates_in_order(pipeline, drive):
+    from lidarodom.inference.motion_filter import MotionFilter, filter_estimates
+    from lidarodom.inference.uncertainty import ModelSigma
+
+    items = feed_all(pipeline, drive)
+    fallback = ModelSigma(1.0, 0.1, "validation_rms")
+    motion_filter = MotionFilter()
+    records = [estimate_record(item, fallback, motion_filter) for item in items]
+    t = np.array([item.sensor_time for item in items])
+    raw = np.array([(item.estimate.speed, item.estimate.yaw_rate) for item in items])
+    offline = filter_estimates(t, raw, np.tile([1.0, 0.1], (len(items), 1)))  # what predict --filter computes
+    live = np.array([(r["speed_kmh_filtered"], r["yaw_rate_dps_filtered"]) for r in records])
+    np.testing.assert_allclose(live, offline * [3.6, np.degrees(1.0)], atol=1e-5)
+    assert "speed_kmh_filtered" not in estimate_record(items[0], fallback)  # without a filter: the plain line
+
+
 def test_duplicates_are_dropped_and_change_nothing(pipeline, drive, clean):
     faulty = []
     for i, d in enumerate(drive):

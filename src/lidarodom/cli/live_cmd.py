@@ -152,6 +152,9 @@ def live_command(
     odom_topic: str = ODOM_TOPIC_OPTION,
     sigma_speed_kmh: float = SIGMA_SPEED_OPTION,
     sigma_yaw_degs: float = SIGMA_YAW_OPTION,
+    filtered: bool = typer.Option(
+        False, "--filter", help="Add speed_kmh_filtered, yaw_rate_dps_filtered: through the causal filter."
+    ),
     view: bool = typer.Option(False, "--view", help="Serve a Foxglove WebSocket: points, data image, estimates."),
     view_host: str = typer.Option("127.0.0.1", help="--view: address to serve on (0.0.0.0: every interface)."),
     view_port: int = typer.Option(8765, min=0, max=65535, help="--view: WebSocket port (Foxglove's default 8765)."),
@@ -161,7 +164,8 @@ def live_command(
 
     Each line: sensor_time [s], speed_kmh, yaw_rate_dps (positive = left turn), speed_sigma_kmh and
     yaw_rate_sigma_degs (the model's own with a sigma head, else its validation RMS; sigma_source
-    says which), latency_ms (from the packet that completed the scan to the estimate), dt [s], points.
+    says which), latency_ms (from the packet that completed the scan to the estimate), dt [s], points;
+    with --filter also speed_kmh_filtered and yaw_rate_dps_filtered (the causal Kalman filter).
     Ctrl-C or SIGTERM stops it within 0.2 s and prints the counters of dropped, duplicate, reordered and lost packets.
 
     Example:
@@ -170,6 +174,7 @@ def live_command(
 
         lidarodom live run/best.pt --mcap drive.mcap --view   # then Foxglove: ws://127.0.0.1:8765
     """
+    from lidarodom.inference.motion_filter import MotionFilter
     from lidarodom.inference.predictor import Predictor
     from lidarodom.live import LivePipeline, UdpReceiver, estimate_record, run_live
     from lidarodom.live.realtime import freeze_gc, set_realtime_priority
@@ -195,8 +200,10 @@ def live_command(
     deadline = time.monotonic() + duration if duration > 0 else float("inf")
     sink = open(out, "w", encoding="utf-8") if out else sys.stdout  # noqa: SIM115 - closed in the finally below
 
+    motion_filter = MotionFilter() if filtered else None
+
     def emit(item) -> None:
-        sink.write(json.dumps(estimate_record(item, sigma)) + "\n")
+        sink.write(json.dumps(estimate_record(item, sigma, motion_filter)) + "\n")
         sink.flush()  # one line per scan, visible to a consumer at once
         outputs.emit(item)
 

@@ -21,11 +21,13 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from lidarodom.inference.motion_filter import MotionFilter
 from lidarodom.inference.predictor import Estimate, Predictor
 from lidarodom.inference.uncertainty import ModelSigma, report_sigma
 from lidarodom.live.packets import PacketCounters, PacketGate, Verdict
 from lidarodom.optional import require
 from lidarodom.sensors import get_sensor, packet_sensors
+from lidarodom.units import SI_TO_REPORT
 
 __all__ = ["LiveEstimate", "LivePipeline", "ScanCounters", "estimate_record", "require_decoder", "run_live"]
 
@@ -58,15 +60,19 @@ class LiveEstimate:
     points: int
 
 
-def estimate_record(item: LiveEstimate, fallback_sigma: ModelSigma | None = None) -> dict:
+def estimate_record(
+    item: LiveEstimate, fallback_sigma: ModelSigma | None = None, motion_filter: MotionFilter | None = None
+) -> dict:
     """One JSON line: sensor time [s], speed [km/h], yaw rate [deg/s], their sigmas, latency [ms].
 
     The sigmas are the estimate's own (a sigma head's), else ``fallback_sigma`` (the validation
     RMS); null when there is none or it is not finite and positive (``sigma_source`` says which).
+    ``motion_filter``: also ``speed_kmh_filtered`` and ``yaw_rate_dps_filtered``, the estimate
+    through that causal filter (updated here, so one filter per stream, every estimate in order).
     """
     est = item.estimate
     sigma = report_sigma(est, fallback_sigma)
-    return {
+    record = {
         "sensor_time": round(item.sensor_time, 6),
         "speed_kmh": round(est.speed_kmh, 6),
         "yaw_rate_dps": round(est.yaw_rate_dps, 6),
@@ -77,6 +83,13 @@ def estimate_record(item: LiveEstimate, fallback_sigma: ModelSigma | None = None
         "dt": round(est.dt, 6),
         "points": item.points,
     }
+    if motion_filter is not None:
+        si_sigma = np.array(sigma[:2]) / SI_TO_REPORT if sigma else np.full(2, np.nan)
+        value, _ = motion_filter.update(item.sensor_time, (est.speed, est.yaw_rate), si_sigma)
+        value = value * SI_TO_REPORT
+        record["speed_kmh_filtered"] = round(float(value[0]), 6) if np.isfinite(value[0]) else None
+        record["yaw_rate_dps_filtered"] = round(float(value[1]), 6) if np.isfinite(value[1]) else None
+    return record
 
 
 class LivePipeline:
