@@ -96,6 +96,7 @@ def test_a_sigma_head_is_reported_calibrated_plotted_and_written(sim_store, tmp_
     assert (out / "reliability.png").read_bytes()[:8] == PNG
     assert "Calibration of the network's sigma" in (out / "report.md").read_text()
     assert set(metrics["models"]) == {"network", "filtered", "zero"}  # with sigmas comes the causal filter
+    assert "| filtered (the network + the causal filter) |" in (out / "report.md").read_text()
     filtered = np.genfromtxt(out / "predictions_filtered.csv", delimiter=",", names=True, dtype=None, encoding=None)
     assert len(filtered) == len(rows) and not np.allclose(filtered["speed_kmh_pred"], rows["speed_kmh_pred"])
     assert filtered["speed_kmh_pred"][0] == pytest.approx(rows["speed_kmh_pred"][0])  # the start is the estimate

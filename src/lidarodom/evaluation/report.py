@@ -12,13 +12,22 @@ from lidarodom.io_utils import atomic_path
 __all__ = ["write_reports", "headline_rows"]
 
 
+# what a headline row's model is, where its key alone would not say
+_HEADLINE_NAMES = {"filtered": "filtered (the network + the causal filter)"}
+
+
 def headline_rows(metrics: dict) -> list[list[str]]:
     """Rows of the headline table: model, speed RMS, yaw-rate RMS, ms/frame (paper last)."""
     rows = []
     for name, m in metrics["models"].items():
         o = m["overall"]
         rows.append(
-            [name, f"{o['speed_kmh']['rms']:.2f}", f"{o['yaw_rate_degs']['rms']:.2f}", f"{m['ms_per_frame']:.2f}"]
+            [
+                _HEADLINE_NAMES.get(name, name),
+                f"{o['speed_kmh']['rms']:.2f}",
+                f"{o['yaw_rate_degs']['rms']:.2f}",
+                f"{m['ms_per_frame']:.2f}",
+            ]
         )
     paper = metrics["paper_test_rms"]
     rows.append(["paper (its own test drive)", f"{paper['speed_kmh']:.2f}", f"{paper['yaw_rate_degs']:.2f}", "–"])
