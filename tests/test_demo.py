@@ -41,6 +41,7 @@ def test_demo_pipeline_on_the_tiny_preset(tmp_path):
     evaluated = json.loads((evaluation / "metrics.json").read_text())
     assert set(evaluated["models"]) == {"network", "filtered", "constant", "zero"}, "no KISS-ICP in the demo's budget"
     network = evaluated["models"]["network"]
+    assert result.filtered == evaluated["models"]["filtered"]["overall"]
     assert metrics["test"] == network["overall"] and result.test["speed_kmh"]["rms"] == evaluated["speed_rms_kmh"]
     assert result.by_area == {a: m for a, m in network["per_area"].items() if a != "unknown"}
     assert len((evaluation / "predictions.csv").read_text().splitlines()) == 1 + 39

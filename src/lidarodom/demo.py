@@ -58,6 +58,7 @@ class DemoResult:
     train_rms: dict  # RMS on the training drive (the paper's "learning RMS")
     timings_s: dict
     files: dict = field(default_factory=dict)
+    filtered: dict | None = None  # the test drive through the causal filter (a model with sigmas), as ``test``
 
     @property
     def beats_paper(self) -> bool:
@@ -214,6 +215,7 @@ def run_demo(
     evaluation = evaluate_test_drive(ckpt, out / "store", out / "evaluation", progress=progress)
     test, by_area = _test_metrics(evaluation)
     result = DemoResult(out, test, by_area, _training_rms(ckpt, store), timings)
+    result.filtered = evaluation.metrics["models"].get("filtered", {}).get("overall")
     result.files = {
         "speed_plot": save_figure(plot_test_drive(evaluation, quantity="speed"), out / "speed.png"),
         "yaw_rate_plot": save_figure(plot_test_drive(evaluation, quantity="yaw_rate"), out / "yaw_rate.png"),
