@@ -67,16 +67,6 @@ def _rms_of(filtered: np.ndarray, labels: np.ndarray) -> np.ndarray:
     return np.sqrt(np.nanmean((filtered - labels) ** 2, axis=0)) * SI_TO_REPORT
 
 
-def _filtered(pred, sigma, sequences, t, config) -> np.ndarray:
-    from lidarodom.inference.motion_filter import filter_estimates
-
-    out = np.empty_like(pred)
-    for name in dict.fromkeys(sequences.tolist()):
-        rows = np.flatnonzero(sequences == name)
-        out[rows] = filter_estimates(t[rows], pred[rows], sigma[rows], config=config)
-    return out
-
-
 def _update_us(n: int = 5000) -> float:
     from lidarodom.inference.motion_filter import MotionFilter
 
@@ -92,7 +82,7 @@ def main() -> int:
     parser.add_argument("--model", default="default")
     parser.add_argument("--store", default=None, help="held-out store (default: simulate demo seed 1)")
     args = parser.parse_args()
-    from lidarodom.inference.motion_filter import FilterConfig
+    from lidarodom.inference.motion_filter import FilterConfig, filter_drives
 
     with tempfile.TemporaryDirectory() as work:
         store = _store(args.store, Path(work))
@@ -106,7 +96,7 @@ def main() -> int:
     for k, (signal, unit) in enumerate((("speed", "km/h"), ("yaw_rate", "deg/s"))):
         for psd in GRID[signal]:
             config = defaults.model_copy(update={f"{signal}_psd": psd})
-            rms = _rms_of(_filtered(pred, sigma, sequences, t, config), labels)[k]
+            rms = _rms_of(filter_drives(sequences, t, pred, sigma, config=config), labels)[k]
             best[signal] = min(best.get(signal, (np.inf, None)), (rms, psd))
             mark = " (default)" if psd == getattr(defaults, f"{signal}_psd") else ""
             print(f"| {signal} | {psd:g}{mark} | {network[k]:.3f} {unit} | {rms:.3f} {unit} |")

@@ -73,3 +73,16 @@ def test_before_any_usable_estimate_there_is_none_and_bad_shapes_are_refused():
     assert value == pytest.approx([3.0, 0.1]) and sigma == pytest.approx([0.2, 0.01])
     with pytest.raises(ValueError, match=r"estimates \(N, 2\)"):
         filter_estimates(_drive(3), np.zeros((3, 3)), np.ones((3, 3)))
+
+
+def test_several_drives_are_filtered_each_on_its_own():
+    from lidarodom.inference.motion_filter import filter_drives
+
+    rng = np.random.default_rng(2)
+    t = np.r_[_drive(20), _drive(20)]  # two drives, each from t = 0: interleaved below
+    z, s = rng.normal(size=(40, 2)), np.full((40, 2), 0.3)
+    drives = np.array(["a"] * 20 + ["b"] * 20)
+    order = np.argsort(np.tile(np.arange(20), 2), kind="stable")  # a0 b0 a1 b1 ...
+    out = filter_drives(drives[order], t[order], z[order], s[order])
+    np.testing.assert_array_equal(out[drives[order] == "a"], filter_estimates(t[:20], z[:20], s[:20]))
+    np.testing.assert_array_equal(out[drives[order] == "b"], filter_estimates(t[20:], z[20:], s[20:]))

@@ -33,7 +33,7 @@ from lidarodom.evaluation.metrics import PAPER_TEST_RMS
 from lidarodom.evaluation.report import write_reports
 from lidarodom.evaluation.table import breakdown, write_predictions_csv
 from lidarodom.evaluation.trajectory import dead_reckon, endpoint_error, kitti_text, segment_drift, tum_text
-from lidarodom.inference.motion_filter import filter_estimates
+from lidarodom.inference.motion_filter import filter_drives
 from lidarodom.inference.predictor import Predictor
 from lidarodom.io_utils import atomic_path, atomic_write_text
 from lidarodom.models.checkpoint import load_checkpoint
@@ -178,10 +178,7 @@ def _predict(predictor: Predictor, dataset: PairDataset) -> tuple[np.ndarray, np
 def _filtered(table: dict, pred: np.ndarray, sigma: np.ndarray, ms_network: float) -> tuple[np.ndarray, float]:
     """The network's estimates through the causal filter, one drive at a time, and ms per frame of both."""
     start = time.perf_counter()
-    out = np.empty_like(pred)
-    for name in dict.fromkeys(table["sequence"].tolist()):
-        rows = np.flatnonzero(table["sequence"] == name)
-        out[rows] = filter_estimates(table["t"][rows], pred[rows], sigma[rows])
+    out = filter_drives(table["sequence"], table["t"], pred, sigma)
     return out, ms_network + 1e3 * (time.perf_counter() - start) / max(len(pred), 1)
 
 

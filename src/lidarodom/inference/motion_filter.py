@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-__all__ = ["FilterConfig", "MotionFilter", "filter_estimates"]
+__all__ = ["FilterConfig", "MotionFilter", "filter_drives", "filter_estimates"]
 
 
 class FilterConfig(BaseModel):
@@ -106,4 +106,18 @@ def filter_estimates(
     out = np.empty_like(estimates)
     for i in range(len(t)):
         out[i] = motion_filter.update(float(t[i]), estimates[i], sigmas[i])[0]
+    return out
+
+
+def filter_drives(
+    drives: np.ndarray, t: np.ndarray, estimates: np.ndarray, sigmas: np.ndarray, *, config: FilterConfig | None = None
+) -> np.ndarray:
+    """:func:`filter_estimates` of rows from several drives: each drive (its name in ``drives``, (N,))
+    filtered on its own, its rows in the order given."""
+    drives = np.asarray(drives)
+    estimates = np.asarray(estimates, np.float64)
+    out = np.empty_like(estimates)
+    for name in dict.fromkeys(drives.tolist()):
+        rows = np.flatnonzero(drives == name)
+        out[rows] = filter_estimates(np.asarray(t)[rows], estimates[rows], np.asarray(sigmas)[rows], config=config)
     return out

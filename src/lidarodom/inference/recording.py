@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from lidarodom.image import ImageSpec, row_point_counts
-from lidarodom.inference.motion_filter import FilterConfig, filter_estimates
+from lidarodom.inference.motion_filter import FilterConfig, filter_drives
 from lidarodom.inference.predictor import Estimate, Predictor
 from lidarodom.inference.ros_output import McapEstimateWriter
 from lidarodom.inference.uncertainty import ModelSigma, estimate_sigma, report_sigma
@@ -65,17 +65,15 @@ class PredictionRun:
         """Fill :attr:`filtered`: each sequence's rows through the causal filter, with the rows' sigmas.
 
         Causal, so each filtered value is what a vehicle would have had at that scan.  A row
-        without a sigma is not used (the filter predicts through it).
+        without a usable sigma is not used (the filter predicts through it).
         """
-        table = np.array([r[2:] for r in self.rows], np.float64).reshape(-1, 5)  # t, v, w, sigma v, sigma w
-        names = np.array([r[0] for r in self.rows], dtype=object)
-        scale = np.array(SI_TO_REPORT)
-        self.filtered = np.full((len(self.rows), 2), np.nan)
-        for name in dict.fromkeys(names.tolist()):
-            rows = np.flatnonzero(names == name)
-            part = table[rows]
-            si = filter_estimates(part[:, 0], part[:, 1:3] / scale, part[:, 3:5] / scale, config=config)
-            self.filtered[rows] = si * scale
+        t = np.array([e.stamp for e in self.estimates], np.float64)
+        estimates = np.array([(e.speed, e.yaw_rate) for e in self.estimates], np.float64).reshape(-1, 2)
+        sigmas = np.array(
+            [(estimate_sigma(e, self.fallback_sigma) or (math.nan, math.nan))[:2] for e in self.estimates], np.float64
+        ).reshape(-1, 2)
+        drives = np.array([r[0] for r in self.rows], dtype=object)
+        self.filtered = filter_drives(drives, t, estimates, sigmas, config=config) * SI_TO_REPORT
 
     def to_csv(self) -> str:
         buffer = io.StringIO()

@@ -23,7 +23,7 @@ import numpy as np
 
 from lidarodom.inference.motion_filter import MotionFilter
 from lidarodom.inference.predictor import Estimate, Predictor
-from lidarodom.inference.uncertainty import ModelSigma, report_sigma
+from lidarodom.inference.uncertainty import ModelSigma, estimate_sigma, report_sigma
 from lidarodom.live.packets import PacketCounters, PacketGate, Verdict
 from lidarodom.optional import require
 from lidarodom.sensors import get_sensor, packet_sensors
@@ -84,8 +84,8 @@ def estimate_record(
         "points": item.points,
     }
     if motion_filter is not None:
-        si_sigma = np.array(sigma[:2]) / SI_TO_REPORT if sigma else np.full(2, np.nan)
-        value, _ = motion_filter.update(item.sensor_time, (est.speed, est.yaw_rate), si_sigma)
+        si_sigma = estimate_sigma(est, fallback_sigma) or (np.nan, np.nan)  # unusable: predicted through
+        value, _ = motion_filter.update(item.sensor_time, (est.speed, est.yaw_rate), si_sigma[:2])
         value = value * SI_TO_REPORT
         record["speed_kmh_filtered"] = round(float(value[0]), 6) if np.isfinite(value[0]) else None
         record["yaw_rate_dps_filtered"] = round(float(value[1]), 6) if np.isfinite(value[1]) else None
