@@ -178,6 +178,9 @@ def test_predict_cli_filter_adds_the_causal_columns_and_needs_a_sigma(
     assert np.isfinite(values[:, 4:]).all()
     refused = CliRunner().invoke(app, [*base, "--force", "--model", str(checkpoint)])
     assert refused.exit_code != 0 and "--filter" in refused.output
+    plain = predict_recording(recording, Predictor.load(checkpoint), check_rows=False)  # no sigma anywhere
+    with pytest.raises(ValueError, match="none has one"):
+        plain.apply_filter()  # refused, never a column of NaN
     given = CliRunner().invoke(
         app, [*base, "--force", "--model", str(checkpoint), "--sigma-speed-kmh", "2", "--sigma-yaw-degs", "1"]
     )

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import typer
@@ -97,9 +96,10 @@ def predict_command(
     if not run.rows:
         raise fail(f"{recording}: no estimate ({run.frames} frames read, {len(run.skipped)} unreadable)")
     if filtered:
-        if not any(math.isfinite(r[5]) for r in run.rows):
-            raise fail("--filter: the model gives no sigma and records none; give --sigma-speed-kmh, --sigma-yaw-degs")
-        run.apply_filter()
+        try:
+            run.apply_filter()
+        except ValueError as exc:
+            raise fail(f"--filter: {exc}; give --sigma-speed-kmh and --sigma-yaw-degs") from None
     run.write_csv(out)
     if mcap is not None:
         try:

@@ -65,8 +65,14 @@ class PredictionRun:
         """Fill :attr:`filtered`: each sequence's rows through the causal filter, with the rows' sigmas.
 
         Causal, so each filtered value is what a vehicle would have had at that scan.  A row
-        without a usable sigma is not used (the filter predicts through it).
+        without a usable sigma is not used (the filter predicts through it); ValueError when
+        no row has one (nothing to weigh the estimates by).
         """
+        if self.sigma_source is None:
+            raise ValueError(
+                "the filter weighs each estimate by its sigma, and none has one: the model has no sigma "
+                "head and records no validation RMS"
+            )
         t = np.array([e.stamp for e in self.estimates], np.float64)
         estimates = np.array([(e.speed, e.yaw_rate) for e in self.estimates], np.float64).reshape(-1, 2)
         sigmas = np.array(
