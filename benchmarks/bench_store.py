@@ -86,7 +86,7 @@ def bench_build(n_frames: int, workdir: Path) -> list[tuple[str, float, str]]:
 
 
 def _random_store(root: Path, n_frames: int, dtype: str) -> None:
-    from lidarodom.data.store import StoreWriter
+    from lidarodom.data.store_writer import StoreWriter
     from lidarodom.image import ImageSpec
 
     rng = np.random.default_rng(0)

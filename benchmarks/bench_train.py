@@ -35,7 +35,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from lidarodom.data.store import StoreWriter
+from lidarodom.data.store_writer import StoreWriter
 from lidarodom.image import ImageSpec
 from lidarodom.models import create_model, layers
 from lidarodom.training.config import load_config

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lidarodom.data.store import StoreWriter
+from lidarodom.data.store_writer import StoreWriter
 from lidarodom.image import ImageSpec
 
 A_COLS_PER_M, B_COLS_PER_RAD = 0.1, 2.0  # shift per frame = dt * (a v +- b w) in columns

@@ -11,7 +11,8 @@ from typer.testing import CliRunner
 from _synthetic_store import make_synthetic_store
 from lidarodom.cli import app
 from lidarodom.data.merge import merge_stores
-from lidarodom.data.store import StoreError, StoreWriter, open_store
+from lidarodom.data.store import StoreError, open_store
+from lidarodom.data.store_writer import StoreWriter
 from lidarodom.image import ImageSpec
 from lidarodom.training.config import DataConfig
 from lidarodom.training.split import make_split, split_datasets

@@ -12,7 +12,8 @@ from _synthetic import synthetic_scan, write_kitti_sequence
 from lidarodom.cli import app
 from lidarodom.data import build as build_module
 from lidarodom.data.build import build_store
-from lidarodom.data.store import StoreError, StoreWriter, open_store
+from lidarodom.data.store import StoreError, open_store
+from lidarodom.data.store_writer import StoreWriter
 from lidarodom.image import ImageSpec, get_spec, make_image
 from lidarodom.sources import open_source
 

@@ -24,7 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from lidarodom.data.store import StoreWriter, sequence_key, valid_pairs
+from lidarodom.data.store import sequence_key, valid_pairs
+from lidarodom.data.store_writer import StoreWriter
 from lidarodom.image import ImageSpec, make_image
 from lidarodom.sources.base import (
     LabelLimits,

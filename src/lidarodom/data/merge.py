@@ -18,7 +18,8 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
-from lidarodom.data.store import Store, StoreError, StoreWriter, open_store
+from lidarodom.data.store import Store, StoreError, open_store
+from lidarodom.data.store_writer import StoreWriter
 from lidarodom.io_utils import atomic_write_text
 
 __all__ = ["CopiedSequence", "merge_stores"]

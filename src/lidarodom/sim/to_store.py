@@ -194,7 +194,7 @@ def stream_to_store(
     ``on_progress(sequence, done, total)`` is called every chunk of frames.
     """
     from lidarodom.data.build import build_store
-    from lidarodom.data.store import StoreWriter
+    from lidarodom.data.store_writer import StoreWriter
     from lidarodom.sim.image_rays import ImageRays
 
     if rays not in RAYS_CHOICES:
