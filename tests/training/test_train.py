@@ -20,7 +20,8 @@ from lidarodom.image import get_spec
 from lidarodom.inference.predictor import Predictor
 from lidarodom.models.checkpoint import load_checkpoint
 from lidarodom.training.config import OptimConfig, TrainConfig, load_config
-from lidarodom.training.loop import TrainError, lr_at, train
+from lidarodom.training.loop import TrainError, train
+from lidarodom.training.optim import lr_at
 from lidarodom.training.split import epoch_batches
 
 SMALL = {"width": 8, "fc": 32, "dropout": 0.1}

@@ -33,18 +33,19 @@ from lidarodom.inference.uncertainty import SIGMA_SCALE_KEYS, fit_sigma_scale
 from lidarodom.models import create_model
 from lidarodom.models.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from lidarodom.training.augment import augment_batch
-from lidarodom.training.config import OptimConfig, TrainConfig
+from lidarodom.training.config import TrainConfig
 from lidarodom.training.losses import motion_loss
+from lidarodom.training.optim import clip_groups, lr_at, make_optimizer
 from lidarodom.training.run_folder import (
-    MetricsLog,
     TrainError,
     TrainState,
     make_checkpoint,
+    open_run_folder,
     prepare_run_dir,
     resolve_config,
     restore_checkpoint,
+    resume_checkpoint,
     saved_split,
-    write_json,
 )
 from lidarodom.training.runtime import Runtime, resolve_runtime, shutdown_runtime
 from lidarodom.training.split import (
@@ -83,46 +84,6 @@ class TrainResult:
     last: dict = field(default_factory=dict)
     elapsed_s: float = 0.0
     stopped: str = "completed"  # completed | time budget | stop_after_epochs
-
-
-# ----------------------------------------------------------------------------- optimisation
-def make_optimizer(model: nn.Module, cfg: OptimConfig) -> torch.optim.Optimizer:
-    """The optimiser; weight decay applies to weight matrices and kernels only, never biases or norms."""
-    decay = [p for p in model.parameters() if p.ndim > 1]
-    no_decay = [p for p in model.parameters() if p.ndim <= 1]
-    groups = [{"params": decay, "weight_decay": cfg.weight_decay}, {"params": no_decay, "weight_decay": 0.0}]
-    if cfg.optimizer == "adam":  # the paper's Adam: L2 penalty in the gradient
-        return torch.optim.Adam(groups, lr=cfg.lr)
-    if cfg.optimizer == "adamw":
-        return torch.optim.AdamW(groups, lr=cfg.lr)
-    return torch.optim.SGD(groups, lr=cfg.lr, momentum=0.9, nesterov=True)
-
-
-def clip_groups(model: nn.Module) -> list[list[nn.Parameter]]:
-    """The parameters whose gradients are clipped together: a detached sigma head's apart from the rest.
-
-    One norm over both would let the sigma head's gradients shrink the estimates' steps, and the
-    estimates would no longer be those of the same network trained without the head.
-    """
-    head = getattr(model, "sigma_head", None)
-    if head is None:
-        return [list(model.parameters())]
-    own = {id(p) for p in head.parameters()}
-    return [[p for p in model.parameters() if id(p) not in own], list(head.parameters())]
-
-
-def lr_at(progress: float, cfg: OptimConfig) -> float:
-    """Learning rate at ``progress`` in [0, 1] of the run: constant, one-cycle or cosine."""
-    p = min(max(progress, 0.0), 1.0)
-    final = cfg.lr * cfg.final_lr_fraction
-    if cfg.schedule == "constant":
-        return cfg.lr
-    if cfg.schedule == "onecycle" and p < cfg.warmup_fraction:
-        start = cfg.lr / 25.0  # torch's OneCycleLR div_factor
-        return start + (cfg.lr - start) * 0.5 * (1 - math.cos(math.pi * p / cfg.warmup_fraction))
-    warm = cfg.warmup_fraction if cfg.schedule == "onecycle" else 0.0
-    q = (p - warm) / (1.0 - warm)
-    return final + (cfg.lr - final) * 0.5 * (1 + math.cos(math.pi * q))
 
 
 # ----------------------------------------------------------------------------- epochs
@@ -336,19 +297,8 @@ def _train(
     resuming = prepare_run_dir(run_dir, resume, force)
     rt.barrier()  # every rank checked the folder before rank 0 writes to it
     cfg = resolve_config(run_dir, config, resuming)
-    split = saved_split(run_dir) if resuming else None
-    split = split or make_split(store, cfg.data)
-    train_ds, val_ds, test_ds = split_datasets(store, cfg.data, split)
-    if len(train_ds) < 2 * rt.world_size or len(val_ds) == 0:
-        hint = (
-            f"roles {cfg.data.train_roles} train; pass --split time (per sequence) or --split seq:TRAIN/VAL/TEST"
-            if split["kind"] == "roles"
-            else "the store needs more transitions with ground truth (see `lidarodom info`), or another --split"
-        )
-        raise TrainError(
-            f"{store.root}: split {split['description']} gives {len(train_ds)} training and {len(val_ds)} "
-            f"validation samples; need at least {2 * rt.world_size} and 1 ({hint})"
-        )
+    split = (saved_split(run_dir) if resuming else None) or make_split(store, cfg.data)
+    train_ds, val_ds, test_ds = _checked_datasets(store, cfg, split, rt)
     init = _init_checkpoint(cfg, store) if not resuming else None
     if init:
         cfg = cfg.model_copy(update={"model": cfg.model.model_copy(update=_model_of(init))})
@@ -356,14 +306,7 @@ def _train(
     if init:
         core.load_state_dict(init.model_state)
     opt = make_optimizer(core, cfg.optim)
-    ckpt = load_checkpoint(run_dir / "last.pt", map_location=rt.device) if resuming else None
-    if ckpt:
-        check_spec(ckpt.image_spec, store)  # resuming on a store of another spec would misread its images
-        if ckpt.sensors and store.sensors and set(ckpt.sensors) != set(store.sensors):
-            raise TrainError(
-                f"--resume: the run trained on {', '.join(ckpt.sensors)} data, {store.root} holds "
-                f"{', '.join(store.sensors)}; resume on the run's store"
-            )
+    ckpt = resume_checkpoint(run_dir, store, rt) if resuming else None
     start = ckpt or init  # a fine-tuned network keeps the output scale it was trained with
     norm = (
         (start.target_mean, start.target_std)
@@ -391,32 +334,12 @@ def _train(
         elapsed_before=state.elapsed_s,
         periods=pair_periods(train_ds),
     )
+    loop.split = split
     mlog = None
     if rt.is_main:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        write_json(run_dir / "config.json", cfg.model_dump(mode="json"))
-        write_json(run_dir / "split.json", split)
-        mlog = MetricsLog(run_dir / "metrics.jsonl", state.epoch, tensorboard=cfg.run.tensorboard)
+        mlog = open_run_folder(run_dir, cfg, split, state)
         if progress:
-            progress(
-                {
-                    "event": "start",
-                    "epochs": cfg.optim.epochs,
-                    "start_epoch": state.epoch,
-                    "step": state.step,
-                    "total_steps": state.total_steps,
-                    "train_samples": len(train_ds),
-                    "val_samples": len(val_ds),
-                    "test_pairs": len(test_ds),
-                    "split": split["description"],
-                    "model": cfg.model.name,
-                    "parameters": sum(p.numel() for p in core.parameters()),
-                    "device": str(rt.device),
-                    "precision": rt.precision,
-                    "world_size": rt.world_size,
-                }
-            )
-    loop.split = split
+            progress(_start_event(loop, state, len(test_ds)))
     stopped, rows = _epochs(loop, state, store, norm, kwargs, run_dir, mlog)
     best = next((r for r in rows if r["epoch"] == state.best_epoch), {})
     if not best and (run_dir / "best.pt").is_file():
@@ -424,6 +347,42 @@ def _train(
     return TrainResult(
         run_dir, state.epoch, state.step, state.best_epoch, best, rows[-1] if rows else {}, state.elapsed_s, stopped
     )
+
+
+def _checked_datasets(store: Store, cfg: TrainConfig, split: dict, rt: Runtime):
+    """(train, val, test) datasets of ``split``; a TrainError when too few to train on, with a hint."""
+    train_ds, val_ds, test_ds = split_datasets(store, cfg.data, split)
+    if len(train_ds) < 2 * rt.world_size or len(val_ds) == 0:
+        hint = (
+            f"roles {cfg.data.train_roles} train; pass --split time (per sequence) or --split seq:TRAIN/VAL/TEST"
+            if split["kind"] == "roles"
+            else "the store needs more transitions with ground truth (see `lidarodom info`), or another --split"
+        )
+        raise TrainError(
+            f"{store.root}: split {split['description']} gives {len(train_ds)} training and {len(val_ds)} "
+            f"validation samples; need at least {2 * rt.world_size} and 1 ({hint})"
+        )
+    return train_ds, val_ds, test_ds
+
+
+def _start_event(loop: _Loop, state: TrainState, test_pairs: int) -> dict:
+    cfg, rt = loop.cfg, loop.rt
+    return {
+        "event": "start",
+        "epochs": cfg.optim.epochs,
+        "start_epoch": state.epoch,
+        "step": state.step,
+        "total_steps": state.total_steps,
+        "train_samples": len(loop.train_ds),
+        "val_samples": len(loop.val_ds),
+        "test_pairs": test_pairs,
+        "split": loop.split["description"],
+        "model": cfg.model.name,
+        "parameters": sum(p.numel() for p in loop.core.parameters()),
+        "device": str(rt.device),
+        "precision": rt.precision,
+        "world_size": rt.world_size,
+    }
 
 
 def _epochs(loop: _Loop, state: TrainState, store: Store, norm, kwargs, run_dir: Path, mlog) -> tuple[str, list]:

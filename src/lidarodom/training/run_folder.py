@@ -20,9 +20,10 @@ from pathlib import Path
 import torch
 import torch.nn as nn
 
+from lidarodom.data.dataset import check_spec
 from lidarodom.data.store import Store
 from lidarodom.io_utils import atomic_path
-from lidarodom.models.checkpoint import Checkpoint
+from lidarodom.models.checkpoint import Checkpoint, load_checkpoint
 from lidarodom.training.config import TrainConfig
 from lidarodom.training.runtime import Runtime
 
@@ -32,9 +33,11 @@ __all__ = [
     "TrainError",
     "TrainState",
     "make_checkpoint",
+    "open_run_folder",
     "prepare_run_dir",
     "resolve_config",
     "restore_checkpoint",
+    "resume_checkpoint",
     "saved_split",
     "write_json",
 ]
@@ -200,3 +203,23 @@ def resolve_config(run_dir: Path, config: TrainConfig, resuming: bool) -> TrainC
     saved = TrainConfig(**json.loads((run_dir / "config.json").read_text()))
     run = saved.run.model_copy(update={k: getattr(config.run, k) for k in ("device", "threads", "stop_after_epochs")})
     return saved.model_copy(update={"run": run})
+
+
+def open_run_folder(run_dir: Path, cfg: TrainConfig, split: dict, state: TrainState) -> MetricsLog:
+    """Rank 0: the resolved config and the split written, the metrics log opened at the run's epoch."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    write_json(run_dir / "config.json", cfg.model_dump(mode="json"))
+    write_json(run_dir / "split.json", split)
+    return MetricsLog(run_dir / "metrics.jsonl", state.epoch, tensorboard=cfg.run.tensorboard)
+
+
+def resume_checkpoint(run_dir: Path, store: Store, rt: Runtime) -> Checkpoint:
+    """``run_dir/last.pt``, refused when it was trained on another spec or other sensors than ``store``."""
+    ckpt = load_checkpoint(run_dir / "last.pt", map_location=rt.device)
+    check_spec(ckpt.image_spec, store)  # resuming on a store of another spec would misread its images
+    if ckpt.sensors and store.sensors and set(ckpt.sensors) != set(store.sensors):
+        raise TrainError(
+            f"--resume: the run trained on {', '.join(ckpt.sensors)} data, {store.root} holds "
+            f"{', '.join(store.sensors)}; resume on the run's store"
+        )
+    return ckpt
