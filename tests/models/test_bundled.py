@@ -57,6 +57,22 @@ def test_the_bundled_sigmas_come_from_a_detached_head_calibrated_off_the_trainin
     )
 
 
+def test_the_bundled_model_holds_issue_11s_targets_on_real_kitti_zero_shot(kitti_mini, tmp_path):
+    """What a user of `lidarodom predict` relies on: on real scans it never saw, from another sensor,
+    it stays within 3.0 km/h and 2.0 deg/s RMS and beats constant velocity (a check, never a choice:
+    nothing was chosen on these scans)."""
+    from lidarodom.evaluation import evaluate
+
+    result = evaluate("default", kitti_mini, tmp_path / "report", baselines=["constant"], any_sensor=True)
+    models = result.metrics["models"]
+    assert result.metrics["n_transitions"] == 63
+    for name in ("network", "filtered"):
+        rms = models[name]["overall"]
+        assert rms["speed_kmh"]["rms"] <= 3.0 and rms["yaw_rate_degs"]["rms"] <= 2.0, (name, rms)
+        for key in ("speed_kmh", "yaw_rate_degs"):
+            assert rms[key]["rms"] < models["constant"]["overall"][key]["rms"], (name, key)
+
+
 def test_any_other_value_is_a_path(tmp_path):
     assert resolve_model_path(tmp_path / "x.pt") == tmp_path / "x.pt"
     assert resolve_model_path("./default").name == "default"  # a file named default stays reachable
