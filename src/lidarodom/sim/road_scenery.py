@@ -380,6 +380,10 @@ def dress_road(
     centreline was laid out; other kinds take None.
     """
     kind_name = world.config.kind
+    if (kind_name == "carpark") != (carpark_layout is not None):
+        raise ValueError(
+            f"carpark_layout is a car park's, and a car park needs one: a {kind_name} road got {carpark_layout!r}"
+        )
     sc = _Scene(world, rng)
     _terrain(sc, rng)
     if kind_name == "carpark":
