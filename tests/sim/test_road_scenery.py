@@ -59,3 +59,9 @@ def test_the_same_seed_gives_the_same_scenery_and_another_seed_another():
     # Every triangle has a material, and the terrain and the road surface are always there.
     assert len(first[2]) == len(first[1])
     assert {MATERIAL_ID["grass"], MATERIAL_ID["asphalt"]} <= set(np.unique(first[2]).tolist())
+
+
+def test_a_car_park_layout_belongs_to_a_car_park_only():
+    world = build_road(RoadConfig(kind="rural"), 600.0, np.random.default_rng(0))
+    with pytest.raises(ValueError, match="car park"):
+        dress_road(world, np.random.default_rng(0), carpark_layout=(3, 40.0, 16.0))
