@@ -139,3 +139,29 @@ def test_evaluate_rejects_a_store_of_another_spec(sim_store, tmp_path):
     path = save_checkpoint(ckpt, tmp_path / "wide.pt")
     with pytest.raises(SpecMismatchError, match="vlp16_rows"):
         evaluate(path, sim_store, tmp_path / "r")
+
+
+def test_a_sensor_that_leaves_a_row_empty_is_refused_naming_the_row(tmp_path):
+    """A Puck Hi-Res (-10..+10 deg) never reaches the paper spec's last row (-10..-12 deg)."""
+    from _synthetic_store import synthetic_drive
+    from lidarodom.data.store_writer import StoreWriter
+    from lidarodom.inference.recording import ElevationBandError
+
+    images, times, labels = synthetic_drive(80, PAPER_SPEC, 0)
+    images[:, 7, :] = 1.0  # no return in row 7: every pixel at r_max
+    with StoreWriter(tmp_path / "s", spec=PAPER_SPEC) as writer:
+        seq = writer.sequence("k0", {"name": "puck", "role": "test", "path": "puck", "format": "synthetic"})
+        seq.append(images, times, np.arange(80), np.full(80, "A"))
+        seq.commit(labels, label_source="synthetic")
+    ckpt = _random_checkpoint(tmp_path / "model.pt")
+    with pytest.raises(ElevationBandError, match=r"sequence puck: no point in row 7 \(-10..-12 deg\)"):
+        evaluate(ckpt, tmp_path / "s", tmp_path / "report", baselines=[])
+    assert not (tmp_path / "report").exists()  # nothing half-written
+    result = evaluate(ckpt, tmp_path / "s", tmp_path / "report", baselines=[], row_check=False)
+    assert result.metrics["n_transitions"] == 79
+    from lidarodom.inference import Predictor
+    from lidarodom.inference.recording import predict_recording
+
+    with pytest.raises(ElevationBandError, match="sequence puck: no point in row 7"):  # predict on the store too
+        predict_recording(tmp_path / "s", Predictor.from_checkpoint(ckpt))
+    assert len(predict_recording(tmp_path / "s", Predictor.from_checkpoint(ckpt), check_rows=False).rows) == 79

@@ -30,6 +30,11 @@ def evaluate_command(
     filtered: bool = typer.Option(
         True, "--filter/--no-filter", help="Also report the estimates through the causal filter (sigma head)."
     ),
+    row_check: bool = typer.Option(
+        True,
+        "--row-check/--no-row-check",
+        help="Refuse data whose sensor leaves rows of the model's image empty over the first 50 scans.",
+    ),
 ) -> None:
     """Evaluate like the paper (RMS in km/h and deg/s, Figures 6 and 7) and beyond (breakdowns, drift, baselines).
 
@@ -56,6 +61,7 @@ def evaluate_command(
                 force=force,
                 any_sensor=any_sensor,
                 filtered=filtered,
+                row_check=row_check,
             )
     except (CheckpointError, ValueError, OSError, ImportError) as exc:
         raise fail(str(exc)) from None

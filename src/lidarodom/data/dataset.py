@@ -128,6 +128,11 @@ class PairDataset(torch.utils.data.Dataset):
         self._images = {k: self.store.sequences[k].images for k in state["_images"]}
 
     @property
+    def sequence_indices(self) -> list[int]:
+        """Indices into ``store.sequences`` of the sequences this dataset draws its pairs from."""
+        return sorted(self._images)
+
+    @property
     def labels(self) -> np.ndarray:
         """All labels (len, 2) float32, in sample order (mirrored half included): for target statistics."""
         if not self.mirror:

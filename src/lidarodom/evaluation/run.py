@@ -35,10 +35,18 @@ from lidarodom.evaluation.table import breakdown, write_predictions_csv
 from lidarodom.evaluation.trajectory import dead_reckon, endpoint_error, kitti_text, segment_drift, tum_text
 from lidarodom.inference.motion_filter import filter_drives
 from lidarodom.inference.predictor import Predictor
+from lidarodom.inference.recording import check_stored_rows
 from lidarodom.io_utils import atomic_path, atomic_write_text
 from lidarodom.models.checkpoint import load_checkpoint
 
-__all__ = ["EvaluateError", "EvaluationResult", "check_report_folder", "evaluate", "open_or_build_store"]
+__all__ = [
+    "EvaluateError",
+    "EvaluationResult",
+    "check_image_rows",
+    "check_report_folder",
+    "evaluate",
+    "open_or_build_store",
+]
 
 log = logging.getLogger(__name__)
 
@@ -107,6 +115,14 @@ def check_report_folder(out: Path, *, force: bool = False) -> None:
             f"--out {out}: not a report folder (it holds {', '.join(sorted(names)[:4])}); choose a new folder, "
             "or pass --force to write the report into it"
         )
+
+
+def check_image_rows(dataset: PairDataset) -> None:
+    """ElevationBandError naming the rows of the model's image that no return reached in the first
+    scans of an evaluated sequence: the sensor does not cover them, and the network never saw such
+    an image.  The rule and message of ``predict``'s row check."""
+    for k in dataset.sequence_indices:
+        check_stored_rows(dataset.store, dataset.store.sequences[k])
 
 
 def check_sensors(ckpt, store: Store, *, any_sensor: bool = False) -> list[str]:
@@ -226,6 +242,7 @@ def evaluate(
     force: bool = False,
     any_sensor: bool = False,
     filtered: bool = True,
+    row_check: bool = True,
 ) -> EvaluationResult:
     """Evaluate ``checkpoint`` on ``data`` (a store or a recording); write the report folder.
 
@@ -233,13 +250,14 @@ def evaluate(
     removes the folder it created.  A model of another sensor than the data's is refused
     unless ``any_sensor`` (then the report records the mismatch).  ``filtered``: also report
     the network's estimates through the causal filter (:mod:`lidarodom.inference.motion_filter`)
-    as the model ``filtered``, when the network gives sigmas.
+    as the model ``filtered``, when the network gives sigmas.  ``row_check``: refuse data whose
+    sensor leaves rows of the model's image empty (:func:`check_image_rows`), as ``predict`` does.
     """
     out = Path(out_dir)
     check_report_folder(out, force=force)
     created = not out.exists()
     try:
-        return _evaluate(checkpoint, data, out, baselines, roles, mirror, fmt, on_step, any_sensor, filtered)
+        return _evaluate(checkpoint, data, out, baselines, roles, mirror, fmt, on_step, any_sensor, filtered, row_check)
     except BaseException:
         if created:
             import shutil
@@ -249,7 +267,7 @@ def evaluate(
 
 
 def _evaluate(
-    checkpoint, data, out: Path, baselines, roles, mirror, fmt, on_step, any_sensor, filtered
+    checkpoint, data, out: Path, baselines, roles, mirror, fmt, on_step, any_sensor, filtered, row_check
 ) -> EvaluationResult:
     step = on_step or (lambda _msg: None)
     ckpt = load_checkpoint(checkpoint)
@@ -260,6 +278,8 @@ def _evaluate(
     dataset, chosen = _choose_dataset(store, roles, ckpt.image_spec, ckpt.split)
     if len(dataset) == 0:
         raise EvaluateError(f"{data}: no transition with ground truth to evaluate on ({chosen}; see --role)")
+    if row_check:
+        check_image_rows(dataset)
     out.mkdir(parents=True, exist_ok=True)
     table = _table(dataset, training_areas(store))
     step("network")

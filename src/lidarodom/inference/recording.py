@@ -30,6 +30,7 @@ __all__ = [
     "CSV_COLUMNS",
     "FILTERED_COLUMNS",
     "ElevationBandError",
+    "check_stored_rows",
     "PredictionRun",
     "check_elevation_band",
     "predict_recording",
@@ -145,6 +146,18 @@ def check_elevation_band(counts: np.ndarray, spec: ImageSpec, *, where: str, sca
     )
 
 
+def check_stored_rows(store, seq) -> None:
+    """:func:`check_elevation_band` on a stored sequence's first images: a row with no pixel below
+    r_max in any of them had no return (a Puck Hi-Res, for one, stops at -10 deg, above the
+    ``paper`` spec's last row)."""
+    from lidarodom.data.store import decode_images
+
+    first = decode_images(np.asarray(seq.images[:ROW_CHECK_SCANS]))  # (n, rows, cols) in [0, 1]
+    with_return = (first < 1.0).any(axis=2).sum(axis=0)  # (rows,) scans with a return in each row
+    where = f"{store.root}: sequence {store.label(seq)}"
+    check_elevation_band(with_return, store.spec, where=where, scans=len(first))
+
+
 def _estimate_frames(predictor: Predictor, run: PredictionRun, name: str, frames: Iterable, check_rows: bool) -> None:
     """Stream one sequence's (frame number, time, points-or-error) through the predictor."""
     predictor.reset()
@@ -205,7 +218,7 @@ def predict_recording(
     path = Path(recording)
     run = PredictionRun(fallback_sigma=fallback_sigma or predictor.model_sigma)
     if (path / "store.json").is_file():
-        _predict_store(path, predictor, run, on_sequence, on_frame)
+        _predict_store(path, predictor, run, on_sequence, on_frame, check_rows)
         return run
     from lidarodom.sources import open_source
 
@@ -217,7 +230,7 @@ def predict_recording(
     return run
 
 
-def _predict_store(path: Path, predictor: Predictor, run: PredictionRun, on_sequence, on_frame) -> None:
+def _predict_store(path: Path, predictor: Predictor, run: PredictionRun, on_sequence, on_frame, check_rows) -> None:
     """A store holds images, not scans: they go straight to the network (same spec required)."""
     from lidarodom.data.dataset import check_spec
     from lidarodom.data.store import decode_images, open_store
@@ -225,6 +238,8 @@ def _predict_store(path: Path, predictor: Predictor, run: PredictionRun, on_sequ
     store = open_store(path)
     check_spec(predictor.spec, store)
     for seq in store.sequences:
+        if check_rows:
+            check_stored_rows(store, seq)
         label = store.label(seq)  # unique even in a merged store
         if on_sequence:
             on_sequence(label, len(seq.times))
