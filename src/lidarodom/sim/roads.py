@@ -8,8 +8,8 @@ the road (embankments and cuttings), the road surface, and the scenery of its ki
 (:mod:`lidarodom.sim.road_scenery`).  The ego vehicle drives one lane of it (changing
 lanes on the highway) with the speed profile of :mod:`lidarodom.sim.vehicle`; on a
 grade it pitches, and its speed is the 3D speed along the road.  Moving cars use the
-other lanes (never the ego's, so nobody drives through the ego).  The car park is a serpentine of aisles
-between rows of parked cars, joined by tight U-turns.
+other lanes (never the ego's, so nobody drives through the ego).  The car park is a
+serpentine of aisles between rows of parked cars, joined by tight U-turns.
 
 Everything is seeded: the same seed and configuration give the same road.
 """
