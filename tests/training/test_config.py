@@ -54,3 +54,11 @@ def test_unknown_keys_are_refused(bad):
 def test_set_without_a_value_is_refused():
     with pytest.raises(ValueError, match="KEY=VALUE"):
         parse_overrides(["optim.lr"])
+
+
+def test_target_weights_are_two_positive_numbers():
+    cfg = TrainConfig().with_overrides(**parse_overrides(["optim.target_weights=[0.75, 1.25]"]))
+    assert cfg.optim.target_weights == (0.75, 1.25)
+    for bad in ("[1.0, 0.0]", "[1.0]", "[1.0, -2.0]"):
+        with pytest.raises(ValueError):
+            TrainConfig().with_overrides(**parse_overrides([f"optim.target_weights={bad}"]))

@@ -42,3 +42,20 @@ def test_the_sigma_head_does_not_pull_on_the_estimates():
     F.mse_loss(plain, y).backward()
     assert torch.allclose(estimate_grad, plain.grad)  # the estimates learn as without the head
     assert out.grad[:, 2:].abs().sum() > 0  # and the head learns
+
+
+def test_target_weights_weigh_the_point_loss_of_each_signal():
+    out, y = torch.tensor([[1.0, 2.0], [3.0, -1.0]]), torch.zeros(2, 2)
+    # squared errors: speed 1 and 9, yaw rate 4 and 1; weighted mean over the four elements
+    expected = (0.5 * (1 + 9) + 1.5 * (4 + 1)) / 4
+    assert float(motion_loss(out, y, "mse", target_weights=(0.5, 1.5))) == pytest.approx(expected)
+    assert torch.equal(motion_loss(out, y, "mse", target_weights=(1.0, 1.0)), F.mse_loss(out, y))
+
+
+def test_target_weights_leave_the_sigma_heads_nll_alone():
+    torch.manual_seed(2)
+    out, y = torch.randn(8, 4), torch.randn(8, 2)
+    nll = gaussian_nll(out[:, :2], out[:, 2:], y)
+    weighted = motion_loss(out, y, "huber", target_weights=(2.0, 0.5))
+    point = (F.huber_loss(out[:, :2], y, delta=1.0, reduction="none") * torch.tensor([2.0, 0.5])).mean()
+    assert torch.allclose(weighted, point + nll)

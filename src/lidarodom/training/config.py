@@ -13,7 +13,7 @@ import tomllib
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PositiveFloat, model_validator
 
 from lidarodom.inference.uncertainty import SIGMA_CALIBRATION_METHODS
 
@@ -130,6 +130,10 @@ class OptimConfig(BaseModel):
         "two_sigma",
         description="how the sigma head's factor is fitted on validation: the intervals' coverage, the 2-sigma "
         "share alone, or the likelihood (inference.uncertainty.fit_sigma_scale)",
+    )
+    target_weights: tuple[PositiveFloat, PositiveFloat] = Field(
+        (1.0, 1.0),
+        description="weights of speed and yaw rate in the point loss and the validation score (standardised units)",
     )
     standardise_targets: bool = Field(True, description="train on (y - mean) / std of the training labels")
     grad_clip: float = Field(5.0, ge=0, description="max gradient norm; 0 = no clipping")

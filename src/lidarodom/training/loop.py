@@ -118,7 +118,8 @@ def _train_step(loop: _Loop, x: torch.Tensor, y: torch.Tensor, lr: float) -> tor
         group["lr"] = lr
     with rt.autocast():
         out = loop.model(x)
-    loss = motion_loss(out.float(), y, loop.cfg.optim.loss, sigma_weight=loop.cfg.optim.sigma_weight)
+    optim = loop.cfg.optim
+    loss = motion_loss(out.float(), y, optim.loss, sigma_weight=optim.sigma_weight, target_weights=optim.target_weights)
     opt.zero_grad(set_to_none=True)
     loop.scaler.scale(loss).backward()
     if loop.cfg.optim.grad_clip:
@@ -209,7 +210,8 @@ def _validate(loop: _Loop) -> dict:
     pred, sigma = predictor.predict_dataset(loop.val_ds, batch_size=loop.cfg.data.eval_batch_size, return_sigma=True)
     truth = loop.val_ds.labels.astype(np.float64)
     rep = to_report_units(motion_metrics(pred, truth))
-    score = float(np.mean(((pred - truth) / std) ** 2)) if len(truth) else math.nan
+    weights = np.asarray(loop.cfg.optim.target_weights)  # the training loss's, so that best.pt is its best
+    score = float(np.mean(((pred - truth) / std) ** 2 * weights)) if len(truth) else math.nan
     row = {
         "val_loss": score,
         "val_rms_speed_kmh": rep["speed_kmh"]["rms"],

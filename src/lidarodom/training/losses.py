@@ -31,10 +31,28 @@ def gaussian_nll(mu: torch.Tensor, log_sigma: torch.Tensor, y: torch.Tensor) -> 
     return (log_sigma + 0.5 * z * z).mean()
 
 
-def motion_loss(out: torch.Tensor, y: torch.Tensor, kind: str, *, sigma_weight: float = 1.0) -> torch.Tensor:
-    """The loss of network outputs ``out`` (B, 2) or (B, 4) against standardised labels ``y`` (B, 2)."""
+def motion_loss(
+    out: torch.Tensor,
+    y: torch.Tensor,
+    kind: str,
+    *,
+    sigma_weight: float = 1.0,
+    target_weights: tuple[float, float] = (1.0, 1.0),
+) -> torch.Tensor:
+    """The loss of network outputs ``out`` (B, 2) or (B, 4) against standardised labels ``y`` (B, 2).
+
+    ``target_weights`` weigh the point loss of speed and of yaw rate (each per element, so
+    (1, 1) is the plain mean); the sigma head's NLL is not weighted.
+    """
     estimate = out[:, :2]
-    point = F.mse_loss(estimate, y) if kind == "mse" else F.huber_loss(estimate, y, delta=1.0)
+    reduction = "mean" if tuple(target_weights) == (1.0, 1.0) else "none"
+    point = (
+        F.mse_loss(estimate, y, reduction=reduction)
+        if kind == "mse"
+        else F.huber_loss(estimate, y, delta=1.0, reduction=reduction)
+    )
+    if reduction == "none":  # (B, 2) -> the weighted mean
+        point = (point * point.new_tensor(target_weights)).mean()
     if out.shape[1] == 2:
         return point
     return point + sigma_weight * gaussian_nll(estimate.detach(), out[:, 2:4], y)
