@@ -78,6 +78,11 @@ def test_report_is_complete_and_consistent(sim_store, tmp_path):
     html = (out / "report.html").read_text()
     assert html.count("data:image/png;base64,") == len(pngs) and "Per area" in html
     assert "speed RMS" in (out / "report.md").read_text()
+    # the previous ground truth as the estimate trails the truth by exactly one scan period
+    for signal in ("speed", "yaw_rate"):
+        assert metrics["lag"]["constant"][signal]["lag_s"] == pytest.approx(0.1, abs=1e-9)
+        assert metrics["lag"]["constant"][signal]["rms_at_lag"] < 1e-6
+    assert set(metrics["lag"]) == set(metrics["models"]) and "Lag behind the truth" in html
 
 
 def test_a_sigma_head_is_reported_calibrated_plotted_and_written(sim_store, tmp_path):

@@ -19,6 +19,7 @@ __all__ = [
     "RADS_TO_DEGS",
     "calibration_stats",
     "error_stats",
+    "estimate_lag",
     "motion_calibration",
     "motion_metrics",
     "to_report_units",
@@ -107,3 +108,64 @@ def motion_calibration(pred: np.ndarray, sigma: np.ndarray, truth: np.ndarray) -
     if pred.ndim != 2 or pred.shape[1] != 2 or not (pred.shape == sigma.shape == truth.shape):
         raise ValueError(f"expected three (N, 2) arrays, got {pred.shape}, {sigma.shape} and {truth.shape}")
     return {k: calibration_stats(pred[:, i], sigma[:, i], truth[:, i]) for i, k in enumerate(("speed", "yaw_rate"))}
+
+
+def _lag_rows(drives: np.ndarray, t: np.ndarray, max_lag_s: float) -> list[np.ndarray]:
+    """Per drive (of two rows or more), its rows in time order."""
+    groups = []
+    for name in dict.fromkeys(drives.tolist()):
+        rows = np.flatnonzero(drives == name)
+        rows = rows[np.argsort(t[rows], kind="stable")]
+        if len(rows) > 1:
+            groups.append(rows)
+    return groups
+
+
+def estimate_lag(
+    drives: np.ndarray,
+    t: np.ndarray,
+    pred: np.ndarray,
+    truth: np.ndarray,
+    *,
+    max_lag_s: float = 0.2,
+    step_s: float = 0.005,
+) -> dict[str, dict[str, float]]:
+    """How late the estimates are: per signal, the lag L that minimises RMS(pred(t) - truth(t - L)).
+
+    ``drives`` (N,) names each row's drive and ``t`` (N,) its time [s]; ``pred`` and ``truth``
+    are (N, 2) speed and yaw rate (SI).  truth(t - L) is interpolated linearly in time within
+    each drive, for L from -``max_lag_s`` to ``max_lag_s`` in steps of ``step_s``; only rows
+    whose t - ``max_lag_s`` and t + ``max_lag_s`` lie inside their drive (and whose estimate is
+    finite) are scored, the same rows at every lag.  A positive lag: the estimates trail the
+    truth (previous ground truth as the estimate has lag = the scan period).  Returns
+    ``{"speed": {"lag_s", "rms_at_lag", "rms", "n"}, "yaw_rate": {...}}``, ``rms`` at zero lag.
+    """
+    drives, t = np.asarray(drives), np.asarray(t, np.float64)
+    pred, truth = np.asarray(pred, np.float64), np.asarray(truth, np.float64)
+    if t.ndim != 1 or drives.shape != t.shape or pred.shape != (len(t), 2) or truth.shape != pred.shape:
+        raise ValueError(
+            f"need drives (N,), t (N,), pred and truth (N, 2); got {drives.shape}, {t.shape}, {pred.shape}, "
+            f"{truth.shape}"
+        )
+    if not (max_lag_s > 0 and 0 < step_s <= max_lag_s):
+        raise ValueError(f"need max_lag_s > 0 and 0 < step_s <= max_lag_s; got {max_lag_s} and {step_s}")
+    lags = np.arange(-round(max_lag_s / step_s), round(max_lag_s / step_s) + 1) * step_s  # (L,)
+    out = {}
+    for k, key in enumerate(("speed", "yaw_rate")):
+        sq_sum, n = np.zeros(len(lags)), 0
+        for rows in _lag_rows(drives, t, max_lag_s):
+            tt = t[rows]
+            keep = (tt - max_lag_s >= tt[0]) & (tt + max_lag_s <= tt[-1]) & np.isfinite(pred[rows, k])
+            if not keep.any():
+                continue
+            shifted = np.stack([np.interp(tt[keep] - lag, tt, truth[rows, k]) for lag in lags])  # (L, n)
+            sq_sum += np.sum((pred[rows[keep], k] - shifted) ** 2, axis=1)
+            n += int(keep.sum())
+        if n == 0:
+            out[key] = {"lag_s": math.nan, "rms_at_lag": math.nan, "rms": math.nan, "n": 0}
+            continue
+        rms = np.sqrt(sq_sum / n)
+        best = int(np.argmin(rms))
+        zero = int(np.argmin(np.abs(lags)))
+        out[key] = {"lag_s": float(lags[best]), "rms_at_lag": float(rms[best]), "rms": float(rms[zero]), "n": n}
+    return out

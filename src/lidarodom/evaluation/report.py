@@ -8,6 +8,7 @@ from pathlib import Path
 
 from lidarodom.evaluation.calibration import CALIBRATION_HEADER, calibration_rows
 from lidarodom.io_utils import atomic_path
+from lidarodom.units import MPS_TO_KMH, RADS_TO_DEGS
 
 __all__ = ["write_reports", "headline_rows"]
 
@@ -85,6 +86,24 @@ def _drift_rows(metrics: dict) -> list[list[str]]:
     return rows
 
 
+def _lag_rows(metrics: dict) -> list[list[str]]:
+    rows = []
+    for model, lag in metrics.get("lag", {}).items():
+        speed, yaw = lag["speed"], lag["yaw_rate"]
+        if not speed["n"]:
+            continue
+        rows.append(
+            [
+                model,
+                f"{1e3 * speed['lag_s']:+.0f}",
+                f"{speed['rms'] * MPS_TO_KMH:.2f} → {speed['rms_at_lag'] * MPS_TO_KMH:.2f}",
+                f"{1e3 * yaw['lag_s']:+.0f}",
+                f"{yaw['rms'] * RADS_TO_DEGS:.2f} → {yaw['rms_at_lag'] * RADS_TO_DEGS:.2f}",
+            ]
+        )
+    return rows
+
+
 _GROUP_HEADER = [
     "model",
     "group",
@@ -109,6 +128,11 @@ _SECTIONS = (
         "Dead-reckoned trajectory (drift over 100–800 m segments, KITTI-style)",
         ["sequence", "model", "distance m", "end-point error m", "end-point %", "translation %", "rotation deg/100 m"],
         _drift_rows,
+    ),
+    (
+        "Lag behind the truth (the time shift of the truth that fits each model best; positive: late)",
+        ["model", "speed lag ms", "speed RMS km/h, as is → at that lag", "yaw-rate lag ms", "yaw RMS deg/s → at lag"],
+        _lag_rows,
     ),
     (
         "Calibration of the network's sigma (ideal: 0.68 within 1σ, 0.95 within 2σ)",

@@ -29,7 +29,7 @@ from lidarodom.data.store import Store, open_store
 from lidarodom.evaluation import figures
 from lidarodom.evaluation.baseline_runs import run_baselines
 from lidarodom.evaluation.calibration import calibration_metrics
-from lidarodom.evaluation.metrics import PAPER_TEST_RMS
+from lidarodom.evaluation.metrics import PAPER_TEST_RMS, estimate_lag
 from lidarodom.evaluation.report import write_reports
 from lidarodom.evaluation.table import breakdown, write_predictions_csv
 from lidarodom.evaluation.trajectory import dead_reckon, endpoint_error, kitti_text, segment_drift, tum_text
@@ -296,6 +296,9 @@ def _evaluate(
     metrics["warnings"] = warnings
     if sigma is not None:
         metrics["calibration"] = calibration_metrics(table, pred, sigma)
+    metrics["lag"] = {
+        name: estimate_lag(table["sequence"], table["t"], p, table["truth"]) for name, (p, _) in runs.items()
+    }
     metrics["trajectory"], tracks, times = _trajectory_metrics(table, {k: v[0] for k, v in runs.items()})
     write_trajectories(out, tracks, times)
     for name, (p, _) in runs.items():
