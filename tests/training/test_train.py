@@ -104,6 +104,23 @@ def test_training_reduces_the_loss_and_writes_the_run(store, tmp_path):
         train(store, tmp_path / "run", _config())
 
 
+def test_target_weights_reach_the_loss_and_the_validation_score(store, tmp_path, monkeypatch):
+    from lidarodom.training import loop
+
+    seen, real_loss = [], loop.motion_loss
+    monkeypatch.setattr(loop, "motion_loss", lambda *a, **kw: seen.append(kw["target_weights"]) or real_loss(*a, **kw))
+    weights = (0.25, 1.75)
+    train(store, tmp_path / "run", _config(**{"optim.epochs": 1, "optim.target_weights": list(weights)}))
+    assert seen and set(seen) == {weights}
+    row = json.loads((tmp_path / "run" / "metrics.jsonl").read_text().splitlines()[-1])
+    std = load_checkpoint(tmp_path / "run" / "last.pt").target_std
+    standardised_ms = [
+        (row["val_rms_speed_kmh"] / 3.6 / std[0]) ** 2,
+        (row["val_rms_yaw_degs"] / np.degrees(1) / std[1]) ** 2,
+    ]
+    assert row["val_loss"] == pytest.approx(np.mean(np.multiply(weights, standardised_ms)), rel=1e-6)
+
+
 def test_a_sigma_head_trains_and_its_scale_is_fitted_on_validation(store, tmp_path):
     cfg = _config(**{"model.kwargs": {**SMALL, "sigma": True}, "optim.epochs": 3})
     result = train(store, tmp_path / "run", cfg)
