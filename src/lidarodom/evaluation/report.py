@@ -95,6 +95,7 @@ def _lag_rows(metrics: dict) -> list[list[str]]:
         rows.append(
             [
                 model,
+                str(speed["n"]),
                 f"{1e3 * speed['lag_s']:+.0f}",
                 f"{speed['rms'] * MPS_TO_KMH:.2f} → {speed['rms_at_lag'] * MPS_TO_KMH:.2f}",
                 f"{1e3 * yaw['lag_s']:+.0f}",
@@ -131,7 +132,14 @@ _SECTIONS = (
     ),
     (
         "Lag behind the truth (the time shift of the truth that fits each model best; positive: late)",
-        ["model", "speed lag ms", "speed RMS km/h, as is → at that lag", "yaw-rate lag ms", "yaw RMS deg/s → at lag"],
+        [
+            "model",
+            "rows",
+            "speed lag ms",
+            "speed RMS km/h, as is → at that lag",
+            "yaw-rate lag ms",
+            "yaw RMS deg/s → at lag",
+        ],
         _lag_rows,
     ),
     (
