@@ -110,7 +110,7 @@ def motion_calibration(pred: np.ndarray, sigma: np.ndarray, truth: np.ndarray) -
     return {k: calibration_stats(pred[:, i], sigma[:, i], truth[:, i]) for i, k in enumerate(("speed", "yaw_rate"))}
 
 
-def _lag_rows(drives: np.ndarray, t: np.ndarray, max_lag_s: float) -> list[np.ndarray]:
+def _drive_rows(drives: np.ndarray, t: np.ndarray) -> list[np.ndarray]:
     """Per drive (of two rows or more), its rows in time order."""
     groups = []
     for name in dict.fromkeys(drives.tolist()):
@@ -153,7 +153,7 @@ def estimate_lag(
     out = {}
     for k, key in enumerate(("speed", "yaw_rate")):
         sq_sum, n = np.zeros(len(lags)), 0
-        for rows in _lag_rows(drives, t, max_lag_s):
+        for rows in _drive_rows(drives, t):
             tt = t[rows]
             keep = (tt - max_lag_s >= tt[0]) & (tt + max_lag_s <= tt[-1]) & np.isfinite(pred[rows, k])
             if not keep.any():
