@@ -23,6 +23,7 @@ from lidarodom.training.config import OptimConfig, TrainConfig, load_config
 from lidarodom.training.loop import TrainError, train
 from lidarodom.training.optim import lr_at
 from lidarodom.training.split import epoch_batches
+from lidarodom.units import MPS_TO_KMH, RADS_TO_DEGS
 
 SMALL = {"width": 8, "fc": 32, "dropout": 0.1}
 # Every training test pins fp32: with precision "auto" its numerics, and whether it passes,
@@ -108,15 +109,20 @@ def test_target_weights_reach_the_loss_and_the_validation_score(store, tmp_path,
     from lidarodom.training import loop
 
     seen, real_loss = [], loop.motion_loss
-    monkeypatch.setattr(loop, "motion_loss", lambda *a, **kw: seen.append(kw["target_weights"]) or real_loss(*a, **kw))
+
+    def recording_loss(*args, **kwargs):
+        seen.append(kwargs["target_weights"])
+        return real_loss(*args, **kwargs)
+
+    monkeypatch.setattr(loop, "motion_loss", recording_loss)
     weights = (0.25, 1.75)
     train(store, tmp_path / "run", _config(**{"optim.epochs": 1, "optim.target_weights": list(weights)}))
     assert seen and set(seen) == {weights}
     row = json.loads((tmp_path / "run" / "metrics.jsonl").read_text().splitlines()[-1])
     std = load_checkpoint(tmp_path / "run" / "last.pt").target_std
     standardised_ms = [
-        (row["val_rms_speed_kmh"] / 3.6 / std[0]) ** 2,
-        (row["val_rms_yaw_degs"] / np.degrees(1) / std[1]) ** 2,
+        (row["val_rms_speed_kmh"] / MPS_TO_KMH / std[0]) ** 2,
+        (row["val_rms_yaw_degs"] / RADS_TO_DEGS / std[1]) ** 2,
     ]
     assert row["val_loss"] == pytest.approx(np.mean(np.multiply(weights, standardised_ms)), rel=1e-6)
 

@@ -45,6 +45,7 @@ def motion_loss(
     (1, 1) is the plain mean); the sigma head's NLL is not weighted.
     """
     estimate = out[:, :2]
+    # unweighted: the plain mean, bit for bit the loss of runs made before the weights existed
     reduction = "mean" if tuple(target_weights) == (1.0, 1.0) else "none"
     point = (
         F.mse_loss(estimate, y, reduction=reduction)
