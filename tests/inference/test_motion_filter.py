@@ -44,6 +44,17 @@ def test_noise_on_a_steady_drive_is_cut_and_a_ramp_is_followed_without_lag():
     assert np.abs(clean[50:] - truth[50:]).max() < 1e-3  # a constant rate of change is followed exactly
 
 
+def test_the_rates_are_the_state_s_rates_of_change_and_nan_before_a_start():
+    motion_filter = MotionFilter()
+    assert np.isnan(motion_filter.rates).all()
+    t = _drive(200)
+    for ti in t:  # speed ramps at 0.5 m/s^2, the yaw rate falls at 0.2 rad/s^2, no noise
+        motion_filter.update(float(ti), [8.0 + 0.5 * ti, 0.3 - 0.2 * ti], [0.5, 0.03])
+    np.testing.assert_allclose(motion_filter.rates, [0.5, -0.2], atol=1e-3)
+    motion_filter.reset()
+    assert np.isnan(motion_filter.rates).all()
+
+
 def test_an_estimate_depends_only_on_those_before_it():
     rng = np.random.default_rng(1)
     t, z, s = _drive(60), rng.normal(size=(60, 2)), np.full((60, 2), 0.3)

@@ -67,6 +67,11 @@ class MotionFilter:
                 self._correct(k, z[k], s[k] ** 2)
         return self._x[:, 0].copy(), np.sqrt(self._p[:, 0, 0])
 
+    @property
+    def rates(self) -> np.ndarray:
+        """The rates of change in the state (m/s^2 and rad/s^2), shape (2,); NaN before a start."""
+        return np.full(2, np.nan) if self._x is None else self._x[:, 1].copy()
+
     def _start(self, t: float, z: np.ndarray, s: np.ndarray) -> None:
         self._t = t
         self._x = np.stack([z, np.zeros(2)], axis=1)

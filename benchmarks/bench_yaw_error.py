@@ -1,0 +1,157 @@
+"""Where a model's yaw-rate error is, and what predicting the last half sweep would buy.
+
+    python benchmarks/bench_yaw_error.py                                # the bundled model, an unseen town
+    python benchmarks/bench_yaw_error.py --model RUN/best.pt --store unseen_town.store
+
+The model (``default``: the bundled one; it needs a sigma head for the filter rows)
+predicts every pair of ``--store``.  The store must be one no model was trained or tested
+on: without ``--store``, the ``demo`` preset with seed 1 is simulated (about a minute),
+the town the bundled model was chosen on, never a test drive.  Prints, in the order
+BENCHMARKS.md ("Where the yaw-rate error is") reports them:
+
+- the RMS and the selection score (speed RMS / 3.61 + yaw-rate RMS / 2.8, lower wins);
+- the yaw rate's error by band of |yaw rate|: pairs, RMS, share of the squared error;
+- how it correlates with the label's change from pair to pair, and how much of it is slow
+  (a centred 1.1 s mean of the error) rather than scan-to-scan noise;
+- the lag behind the truth (``metrics.estimate_lag``, as ``lidarodom evaluate`` reports it);
+- extrapolating each estimate forward by L scans along the difference of the last two;
+- the causal filter's value, and its value led by its own rate state by L seconds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import os
+import platform
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+BANDS_DEGS = ((0, 2), (2, 5), (5, 10), (10, 20), (20, 40), (40, np.inf))
+EXTRAPOLATION_SCANS = (0.0, 0.2, 0.3, 0.5)
+FILTER_LEADS_S = (0.0, 0.01, 0.02, 0.04)
+SCORE_DIVISORS = (3.61, 2.8)  # the paper's test RMS, km/h and deg/s: the selection score's units
+
+
+def _store(path: str | None, work: Path) -> Path:
+    if path:
+        return Path(path)
+    from lidarodom.sim import Simulation, make_preset
+    from lidarodom.sim.to_store import stream_to_store
+
+    out = work / "unseen_town.store"
+    stream_to_store(Simulation(make_preset("demo", seed=1)), out)
+    return out
+
+
+def _predict(model: str, store: Path):
+    import torch
+
+    from lidarodom.data.dataset import PairDataset
+    from lidarodom.inference.predictor import Predictor
+
+    torch.set_num_threads(1)
+    dataset = PairDataset(store, mirror=False)
+    pred, sigma = Predictor.load(model).predict_dataset(dataset, return_sigma=True)
+    info = dataset.pair_info()
+    return pred.astype(np.float64), sigma, dataset.labels.astype(np.float64), info["sequence"], info["t_to"]
+
+
+def _drive_rows(drives: np.ndarray, t: np.ndarray):
+    for name in dict.fromkeys(drives.tolist()):
+        rows = np.flatnonzero(drives == name)
+        yield rows[np.argsort(t[rows], kind="stable")]
+
+
+def _rms(x: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.nanmean(x**2, axis=0))
+
+
+def _bands(err_degs: np.ndarray, label_degs: np.ndarray) -> None:
+    total = np.sum(err_degs**2)
+    print("| abs(yaw rate) deg/s | pairs | yaw-rate RMS deg/s | share of the squared error |\n|---|---:|---:|---:|")
+    for lo, hi in BANDS_DEGS:
+        band = (np.abs(label_degs) >= lo) & (np.abs(label_degs) < hi)
+        if band.any():
+            share = np.sum(err_degs[band] ** 2) / total
+            print(f"| {lo}-{hi:g} | {band.sum():,} | {_rms(err_degs[band]):.2f} | {share:.2f} |")
+
+
+def _slow_and_change(err: np.ndarray, labels: np.ndarray, drives: np.ndarray, t: np.ndarray) -> None:
+    """The error's correlation with the label's change, and its slow part (a centred 11-scan mean)."""
+    change, slow, error = [], [], []
+    for rows in _drive_rows(drives, t):
+        change.append(np.gradient(labels[rows]) if len(rows) > 1 else np.zeros(len(rows)))
+        slow.append(np.convolve(err[rows], np.ones(11) / 11, mode="same"))
+        error.append(err[rows])
+    change, slow, error = np.concatenate(change), np.concatenate(slow), np.concatenate(error)
+    deg = np.degrees(1.0)
+    print(f"corr(error, label change per pair) {np.corrcoef(change, error)[0, 1]:+.2f}")
+    print(
+        f"yaw-rate RMS {_rms(error) * deg:.3f}: slow part (1.1 s mean) {_rms(slow) * deg:.3f}, "
+        f"scan-to-scan rest {_rms(error - slow) * deg:.3f} deg/s"
+    )
+
+
+def _extrapolated(pred: np.ndarray, drives: np.ndarray, t: np.ndarray, scans: float) -> np.ndarray:
+    out = pred.copy()
+    for rows in _drive_rows(drives, t):
+        p = pred[rows]
+        out[rows[1:]] = p[1:] + scans * (p[1:] - p[:-1])
+    return out
+
+
+def _filter_led(pred, sigma, drives, t, leads) -> dict[float, np.ndarray]:
+    from lidarodom.inference.motion_filter import MotionFilter
+
+    out = {lead: np.empty_like(pred) for lead in leads}
+    for rows in _drive_rows(drives, t):
+        motion_filter = MotionFilter()
+        for i in rows:
+            value, _ = motion_filter.update(float(t[i]), pred[i], sigma[i])
+            for lead, led in out.items():
+                led[i] = value + lead * motion_filter.rates
+    return out
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--model", default="default")
+    parser.add_argument("--store", default=None, help="held-out store (default: simulate demo seed 1)")
+    args = parser.parse_args()
+    from lidarodom.evaluation.metrics import estimate_lag
+    from lidarodom.units import SI_TO_REPORT
+
+    with tempfile.TemporaryDirectory() as work:
+        pred, sigma, labels, drives, t = _predict(args.model, _store(args.store, Path(work)))
+    print(f"date {datetime.date.today()}; {platform.processor() or platform.machine()}, {os.cpu_count()} cores")
+    print(f"model {args.model}; store {args.store or 'demo preset, seed 1'}: {len(pred):,} pairs\n")
+    rms = _rms(pred - labels) * SI_TO_REPORT
+    score = rms[0] / SCORE_DIVISORS[0] + rms[1] / SCORE_DIVISORS[1]
+    print(f"RMS {rms[0]:.3f} km/h, {rms[1]:.3f} deg/s; score {score:.4f}\n")
+    _bands(np.degrees(pred[:, 1] - labels[:, 1]), np.degrees(labels[:, 1]))
+    print()
+    _slow_and_change(pred[:, 1] - labels[:, 1], labels[:, 1], drives, t)
+    lag = estimate_lag(drives, t, pred, labels)
+    for key, unit in zip(("speed", "yaw_rate"), SI_TO_REPORT):
+        row = lag[key]
+        print(
+            f"{key} lag {row['lag_s'] * 1e3:+.0f} ms: RMS {row['rms'] * unit:.3f} -> {row['rms_at_lag'] * unit:.3f} "
+            f"at its lag ({row['n']:,} rows)"
+        )
+    print("\n| extrapolated by (scans) | speed RMS km/h | yaw-rate RMS deg/s |\n|---:|---:|---:|")
+    for scans in EXTRAPOLATION_SCANS:
+        e = _rms(_extrapolated(pred, drives, t, scans) - labels) * SI_TO_REPORT
+        print(f"| {scans:g} | {e[0]:.3f} | {e[1]:.3f} |")
+    print("\n| filter, led by (s) | speed RMS km/h | yaw-rate RMS deg/s |\n|---:|---:|---:|")
+    for lead, led in _filter_led(pred, sigma, drives, t, FILTER_LEADS_S).items():
+        e = _rms(led - labels) * SI_TO_REPORT
+        print(f"| {lead:g} | {e[0]:.3f} | {e[1]:.3f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
