@@ -73,6 +73,26 @@ def test_the_bundled_model_holds_issue_11s_targets_on_real_kitti_zero_shot(kitti
             assert rms[key]["rms"] < models["constant"]["overall"][key]["rms"], (name, key)
 
 
+@pytest.mark.slow
+def test_the_bundled_model_holds_issue_11s_target_on_the_demo_test_drive(tmp_path):
+    """The drive `lidarodom demo` tests on (seed 0): a new route through area A, where the `paper`
+    training drive went, then area B, where no training drive of this town went.  Zero-shot it
+    stays within 2.0 km/h and 1.2 deg/s RMS and ahead of constant velocity on the yaw rate.
+    About a minute, most of it the simulation."""
+    from lidarodom.evaluation import evaluate
+    from lidarodom.sim import Simulation, make_preset
+    from lidarodom.sim.to_store import stream_to_store
+
+    store = tmp_path / "demo.store"
+    stream_to_store(Simulation(make_preset("demo", seed=0)), store)
+    result = evaluate("default", store, tmp_path / "report", baselines=["constant"])
+    models = result.metrics["models"]
+    assert result.metrics["n_transitions"] == 1599  # the test drive only
+    rms = models["network"]["overall"]
+    assert rms["speed_kmh"]["rms"] <= 2.0 and rms["yaw_rate_degs"]["rms"] <= 1.2, rms
+    assert rms["yaw_rate_degs"]["rms"] < models["constant"]["overall"]["yaw_rate_degs"]["rms"]
+
+
 def test_any_other_value_is_a_path(tmp_path):
     assert resolve_model_path(tmp_path / "x.pt") == tmp_path / "x.pt"
     assert resolve_model_path("./default").name == "default"  # a file named default stays reachable
