@@ -30,34 +30,12 @@ from pathlib import Path
 
 import numpy as np
 
+from bench_filter import _predict, _store  # the same held-out store and batched prediction
+
 BANDS_DEGS = ((0, 2), (2, 5), (5, 10), (10, 20), (20, 40), (40, np.inf))
 EXTRAPOLATION_SCANS = (0.0, 0.2, 0.3, 0.5)
 FILTER_LEADS_S = (0.0, 0.01, 0.02, 0.04)
 SCORE_DIVISORS = (3.61, 2.8)  # the paper's test RMS, km/h and deg/s: the selection score's units
-
-
-def _store(path: str | None, work: Path) -> Path:
-    if path:
-        return Path(path)
-    from lidarodom.sim import Simulation, make_preset
-    from lidarodom.sim.to_store import stream_to_store
-
-    out = work / "unseen_town.store"
-    stream_to_store(Simulation(make_preset("demo", seed=1)), out)
-    return out
-
-
-def _predict(model: str, store: Path):
-    import torch
-
-    from lidarodom.data.dataset import PairDataset
-    from lidarodom.inference.predictor import Predictor
-
-    torch.set_num_threads(1)
-    dataset = PairDataset(store, mirror=False)
-    pred, sigma = Predictor.load(model).predict_dataset(dataset, return_sigma=True)
-    info = dataset.pair_info()
-    return pred.astype(np.float64), sigma, dataset.labels.astype(np.float64), info["sequence"], info["t_to"]
 
 
 def _drive_rows(drives: np.ndarray, t: np.ndarray):
@@ -126,7 +104,8 @@ def main() -> int:
     from lidarodom.units import SI_TO_REPORT
 
     with tempfile.TemporaryDirectory() as work:
-        pred, sigma, labels, drives, t = _predict(args.model, _store(args.store, Path(work)))
+        pred, sigma, labels, drives, t, _ = _predict(args.model, _store(args.store, Path(work)))
+    pred = pred.astype(np.float64)
     print(f"date {datetime.date.today()}; {platform.processor() or platform.machine()}, {os.cpu_count()} cores")
     print(f"model {args.model}; store {args.store or 'demo preset, seed 1'}: {len(pred):,} pairs\n")
     rms = _rms(pred - labels) * SI_TO_REPORT
