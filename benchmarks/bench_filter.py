@@ -77,18 +77,27 @@ def _update_us(n: int = 5000) -> float:
     return 1e6 * (time.perf_counter() - start) / n
 
 
-def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def held_out_run(description: str):
+    """Parse ``--model`` and ``--store``, predict every pair of the held-out store, print the header.
+
+    Returns (pred, sigma, labels, sequences, t, ms per pair of the network); shared with
+    bench_yaw_error.py.
+    """
+    parser = argparse.ArgumentParser(description=description)
     parser.add_argument("--model", default="default")
     parser.add_argument("--store", default=None, help="held-out store (default: simulate demo seed 1)")
     args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as work:
+        out = _predict(args.model, _store(args.store, Path(work)))
+    print(f"date {datetime.date.today()}; {platform.processor() or platform.machine()}, {os.cpu_count()} cores")
+    print(f"model {args.model}; store {args.store or 'demo preset, seed 1'}: {len(out[0]):,} pairs\n")
+    return out
+
+
+def main() -> int:
     from lidarodom.inference.motion_filter import FilterConfig, filter_drives
 
-    with tempfile.TemporaryDirectory() as work:
-        store = _store(args.store, Path(work))
-        pred, sigma, labels, sequences, t, ms_network = _predict(args.model, store)
-    print(f"date {datetime.date.today()}; {platform.processor() or platform.machine()}, {os.cpu_count()} cores")
-    print(f"model {args.model}; store {args.store or 'demo preset, seed 1'}: {len(pred):,} pairs\n")
+    pred, sigma, labels, sequences, t, ms_network = held_out_run(__doc__.splitlines()[0])
     network = _rms_of(pred, labels)
     defaults = FilterConfig()
     print("| signal | process noise (SI) | network RMS | filtered RMS |\n|---|---|---|---|")

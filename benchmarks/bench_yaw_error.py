@@ -20,17 +20,11 @@ BENCHMARKS.md ("Where the yaw-rate error is") reports them:
 
 from __future__ import annotations
 
-import argparse
-import datetime
-import os
-import platform
 import sys
-import tempfile
-from pathlib import Path
 
 import numpy as np
 
-from bench_filter import _predict, _store  # the same held-out store and batched prediction
+from bench_filter import held_out_run  # the same held-out store, prediction and header
 
 BANDS_DEGS = ((0, 2), (2, 5), (5, 10), (10, 20), (20, 40), (40, np.inf))
 EXTRAPOLATION_SCANS = (0.0, 0.2, 0.3, 0.5)
@@ -96,18 +90,11 @@ def _filter_led(pred, sigma, drives, t, leads) -> dict[float, np.ndarray]:
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--model", default="default")
-    parser.add_argument("--store", default=None, help="held-out store (default: simulate demo seed 1)")
-    args = parser.parse_args()
     from lidarodom.evaluation.metrics import estimate_lag
     from lidarodom.units import SI_TO_REPORT
 
-    with tempfile.TemporaryDirectory() as work:
-        pred, sigma, labels, drives, t, _ = _predict(args.model, _store(args.store, Path(work)))
+    pred, sigma, labels, drives, t, _ = held_out_run(__doc__.splitlines()[0])
     pred = pred.astype(np.float64)
-    print(f"date {datetime.date.today()}; {platform.processor() or platform.machine()}, {os.cpu_count()} cores")
-    print(f"model {args.model}; store {args.store or 'demo preset, seed 1'}: {len(pred):,} pairs\n")
     rms = _rms(pred - labels) * SI_TO_REPORT
     score = rms[0] / SCORE_DIVISORS[0] + rms[1] / SCORE_DIVISORS[1]
     print(f"RMS {rms[0]:.3f} km/h, {rms[1]:.3f} deg/s; score {score:.4f}\n")
