@@ -29,13 +29,12 @@ from bench_filter import held_out_run  # the same held-out store, prediction and
 BANDS_DEGS = ((0, 2), (2, 5), (5, 10), (10, 20), (20, 40), (40, np.inf))
 EXTRAPOLATION_SCANS = (0.0, 0.2, 0.3, 0.5)
 FILTER_LEADS_S = (0.0, 0.01, 0.02, 0.04)
-SCORE_DIVISORS = (3.61, 2.8)  # the paper's test RMS, km/h and deg/s: the selection score's units
 
 
-def _drive_rows(drives: np.ndarray, t: np.ndarray):
-    for name in dict.fromkeys(drives.tolist()):
-        rows = np.flatnonzero(drives == name)
-        yield rows[np.argsort(t[rows], kind="stable")]
+def _drive_rows(drives: np.ndarray, t: np.ndarray) -> list[np.ndarray]:
+    from lidarodom.evaluation.metrics import drive_rows
+
+    return drive_rows(drives, t, min_rows=1)  # every row: the filter and extrapolation fill them all
 
 
 def _rms(x: np.ndarray) -> np.ndarray:
@@ -90,13 +89,13 @@ def _filter_led(pred, sigma, drives, t, leads) -> dict[float, np.ndarray]:
 
 
 def main() -> int:
-    from lidarodom.evaluation.metrics import estimate_lag
+    from lidarodom.evaluation.metrics import PAPER_TEST_RMS, estimate_lag
     from lidarodom.units import SI_TO_REPORT
 
     pred, sigma, labels, drives, t, _ = held_out_run(__doc__.splitlines()[0])
     pred = pred.astype(np.float64)
     rms = _rms(pred - labels) * SI_TO_REPORT
-    score = rms[0] / SCORE_DIVISORS[0] + rms[1] / SCORE_DIVISORS[1]
+    score = rms[0] / PAPER_TEST_RMS["speed_kmh"] + rms[1] / PAPER_TEST_RMS["yaw_rate_degs"]  # the selection score
     print(f"RMS {rms[0]:.3f} km/h, {rms[1]:.3f} deg/s; score {score:.4f}\n")
     _bands(np.degrees(pred[:, 1] - labels[:, 1]), np.degrees(labels[:, 1]))
     print()

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from lidarodom.evaluation.metrics import error_stats, estimate_lag, motion_metrics, to_report_units
+from lidarodom.evaluation.metrics import drive_rows, error_stats, estimate_lag, motion_metrics, to_report_units
 from lidarodom.units import MPS_TO_KMH, RADS_TO_DEGS
 
 
@@ -81,3 +81,10 @@ def test_estimate_lag_checks_its_input():
         estimate_lag(np.zeros(10), t, truth, truth, max_lag_s=0.0)
     short = estimate_lag(np.zeros(3), t[:3], truth[:3], truth[:3])  # no row 0.2 s clear of both ends
     assert short["speed"]["n"] == 0 and math.isnan(short["speed"]["lag_s"])
+
+
+def test_drive_rows_groups_each_drive_in_time_order_and_drops_the_short_ones():
+    drives = np.array(["b", "a", "b", "c", "a", "b"])
+    t = np.array([2.0, 1.0, 0.5, 9.0, 0.0, 1.0])
+    assert [r.tolist() for r in drive_rows(drives, t)] == [[2, 5, 0], [4, 1]]  # "c" has one row
+    assert [r.tolist() for r in drive_rows(drives, t, min_rows=1)] == [[2, 5, 0], [4, 1], [3]]

@@ -24,6 +24,7 @@ __all__ = [
     "motion_metrics",
     "to_report_units",
     "PAPER_TEST_RMS",
+    "drive_rows",
     "PAPER_TRAIN_RMS",
 ]
 
@@ -110,13 +111,13 @@ def motion_calibration(pred: np.ndarray, sigma: np.ndarray, truth: np.ndarray) -
     return {k: calibration_stats(pred[:, i], sigma[:, i], truth[:, i]) for i, k in enumerate(("speed", "yaw_rate"))}
 
 
-def _drive_rows(drives: np.ndarray, t: np.ndarray) -> list[np.ndarray]:
-    """Per drive (of two rows or more), its rows in time order."""
+def drive_rows(drives: np.ndarray, t: np.ndarray, *, min_rows: int = 2) -> list[np.ndarray]:
+    """Per drive (named in ``drives`` (N,)) of at least ``min_rows`` rows, its row indices in time order."""
     groups = []
-    for name in dict.fromkeys(drives.tolist()):
-        rows = np.flatnonzero(drives == name)
-        rows = rows[np.argsort(t[rows], kind="stable")]
-        if len(rows) > 1:
+    for name in dict.fromkeys(np.asarray(drives).tolist()):
+        rows = np.flatnonzero(np.asarray(drives) == name)
+        rows = rows[np.argsort(np.asarray(t)[rows], kind="stable")]
+        if len(rows) >= min_rows:
             groups.append(rows)
     return groups
 
@@ -153,7 +154,7 @@ def estimate_lag(
     out = {}
     for k, key in enumerate(("speed", "yaw_rate")):
         sq_sum, n = np.zeros(len(lags)), 0
-        for rows in _drive_rows(drives, t):
+        for rows in drive_rows(drives, t):
             tt = t[rows]
             keep = (tt - max_lag_s >= tt[0]) & (tt + max_lag_s <= tt[-1]) & np.isfinite(pred[rows, k])
             if not keep.any():
