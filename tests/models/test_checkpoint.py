@@ -13,7 +13,14 @@ from lidarodom.data.dataset import PairDataset, SpecMismatchError
 from lidarodom.image import ImageSpec, get_spec
 from lidarodom.inference.predictor import Predictor
 from lidarodom.models import create_model
-from lidarodom.models.checkpoint import Checkpoint, CheckpointError, build_model, load_checkpoint, save_checkpoint
+from lidarodom.models.checkpoint import (
+    Checkpoint,
+    CheckpointError,
+    average_checkpoints,
+    build_model,
+    load_checkpoint,
+    save_checkpoint,
+)
 
 KWARGS = {"width": 8, "fc": 16, "input_shape": [2, 8, 300]}
 
@@ -109,3 +116,28 @@ def test_spec_mismatch_is_an_error(tmp_path):
     path = save_checkpoint(_checkpoint(), tmp_path / "a.pt")
     with pytest.raises(SpecMismatchError, match="n_rows"):
         Predictor.from_checkpoint(path).predict_dataset(PairDataset(store))
+
+
+def test_averaging_checkpoints_averages_the_weights_and_nothing_else(tmp_path):
+    a, b = _checkpoint(), _checkpoint()
+    b.model_state = {k: v + 2.0 if v.is_floating_point() else v for k, v in b.model_state.items()}
+    paths = [save_checkpoint(a, tmp_path / "a.pt"), save_checkpoint(b, tmp_path / "b.pt")]
+    soup = average_checkpoints(paths)
+    for key, tensor in a.model_state.items():
+        expected = tensor + 1.0 if tensor.is_floating_point() else tensor  # the mean of w and w + 2
+        torch.testing.assert_close(soup.model_state[key], expected)
+    assert soup.epoch == 0 and soup.optimizer_state is None  # a model, not a training to resume
+    assert soup.metrics["averaged_from"] == [str(p) for p in paths]
+    loaded = load_checkpoint(save_checkpoint(soup, tmp_path / "soup.pt"))
+    assert build_model(loaded)(torch.rand(2, 2, 8, 300)).shape[0] == 2
+
+
+def test_averaging_refuses_checkpoints_of_other_models_or_scales(tmp_path):
+    a = save_checkpoint(_checkpoint(), tmp_path / "a.pt")
+    with pytest.raises(ValueError, match="at least two"):
+        average_checkpoints([a])
+    other_scale = _checkpoint()
+    other_scale.target_std = [3.0, 0.2]
+    b = save_checkpoint(other_scale, tmp_path / "b.pt")
+    with pytest.raises(CheckpointError, match=r"b\.pt: its target_std"):
+        average_checkpoints([a, b])

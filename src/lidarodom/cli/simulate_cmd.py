@@ -27,7 +27,7 @@ def simulate(
         "--store",
         help="Stream the frames straight into this dataset store instead (no scans on disk; created or appended to).",
     ),
-    preset: str = typer.Option("demo", "--preset", "-p", help="tiny | demo | paper | wide"),
+    preset: str = typer.Option("demo", "--preset", "-p", help="tiny | demo | paper | wide | scenes"),
     seed: int = typer.Option(0, "--seed", help="Random seed: same seed, same files."),
     sensor: str = typer.Option(
         None,
@@ -61,7 +61,8 @@ def simulate(
     training drive (area A), 01 the test drive (A, then the unseen area B).  Preset
     wide: drives 00-07 train, 08-09 validate (role val), 10-11 test, over the town,
     highway, rural roads, fields, a car park, a suburb and a tree-lined avenue, each
-    with its own sensor and mount.
+    with its own sensor and mount.  Preset scenes: four training drives on kinds of road
+    a town has none of (a suburb, fields, a rural road, a car park) at town speeds.
 
     Examples (tiny: about 100 frames, a few seconds; paper: 40,756 frames, ~200 MB;
     wide: 5,700 frames, a few minutes):

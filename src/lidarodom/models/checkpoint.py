@@ -33,6 +33,7 @@ __all__ = [
     "save_checkpoint",
     "load_checkpoint",
     "build_model",
+    "average_checkpoints",
 ]
 
 CHECKPOINT_FORMAT = "lidarodom-checkpoint"
@@ -132,3 +133,43 @@ def build_model(ckpt: Checkpoint, *, device: str | torch.device = "cpu") -> nn.M
     model = create_model(ckpt.model_name, **ckpt.model_kwargs)
     model.load_state_dict(ckpt.model_state)
     return model.to(device).eval()
+
+
+def average_checkpoints(paths: list[str | os.PathLike]) -> Checkpoint:
+    """The uniform average of the weights of checkpoints of one model ("model soup").
+
+    The checkpoints must share the model, its constructor arguments, the ImageSpec and
+    the target normalisation (runs fine-tuned from one another do).  Floating-point
+    tensors are averaged; integer ones (batch-norm counters) come from the first.  The
+    result carries no training state: it is a model to evaluate, calibrate or package.
+    """
+    if len(paths) < 2:
+        raise ValueError("averaging needs at least two checkpoints")
+    ckpts = [load_checkpoint(p) for p in paths]
+    first = ckpts[0]
+    for path, ck in zip(paths[1:], ckpts[1:]):
+        for name in ("model_name", "model_kwargs", "spec", "target_mean", "target_std"):
+            if getattr(ck, name) != getattr(first, name):
+                raise CheckpointError(
+                    f"{path}: its {name} ({getattr(ck, name)}) differs from {paths[0]}'s ({getattr(first, name)}); "
+                    "only checkpoints of one model and target normalisation can be averaged"
+                )
+        if ck.model_state.keys() != first.model_state.keys():
+            raise CheckpointError(f"{path}: its weights are not those of {paths[0]}'s model")
+    state = {}
+    for key, tensor in first.model_state.items():
+        if tensor.is_floating_point():
+            state[key] = torch.stack([ck.model_state[key].to(torch.float64) for ck in ckpts]).mean(0).to(tensor.dtype)
+        else:
+            state[key] = tensor.clone()
+    return Checkpoint(
+        model_name=first.model_name,
+        model_kwargs=first.model_kwargs,
+        spec=first.spec,
+        target_mean=first.target_mean,
+        target_std=first.target_std,
+        model_state=state,
+        metrics={"averaged_from": [str(p) for p in paths]},
+        config=first.config,
+        sensors=sorted({s for ck in ckpts for s in ck.sensors}),
+    )

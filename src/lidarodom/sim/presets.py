@@ -17,6 +17,11 @@
   dead lasers and blocked sectors; jerk-limited speed profiles.  Eight drives train,
   two validate (role ``val``), and two test in scenes (a tree-lined avenue, the
   town's area B) and with a sensor (Ouster OS1-128) that no training drive has.
+- ``scenes``: the town's sensor and level mount at town speeds (10-60 km/h) on
+  the kinds of road a town has none of: a suburb, a road through open fields, a
+  rural road with grades, a car park.  Four training drives, 3,400 frames.  More
+  kinds of scene at the speeds the model covers, not faster roads (the tree-lined
+  avenue is left out: it is one of ``wide``'s test scenes).
 """
 
 from __future__ import annotations
@@ -33,7 +38,7 @@ from lidarodom.sim.vehicle import DriveStyle
 
 __all__ = ["PRESETS", "make_preset"]
 
-PRESETS = ("tiny", "demo", "paper", "wide")
+PRESETS = ("tiny", "demo", "paper", "wide", "scenes")
 
 # Training drives favour turns: the learned model fails where it has few
 # training pairs above 20 deg/s, and corners are where those come from.
@@ -186,6 +191,25 @@ def _wide(seed: int, sensor: str | None) -> SimConfig:
     return SimConfig(seed=seed, preset="wide", sensor=sensor or "mixed", drives=drives)
 
 
+# sequence, frames, road kind, speed range km/h, max grade
+_SCENE_DRIVES = (
+    ("00", 1100, "suburb", (25.0, 50.0), 0.04),
+    ("01", 800, "fields", (35.0, 60.0), 0.02),
+    ("02", 800, "rural", (35.0, 60.0), 0.05),
+    ("03", 700, "carpark", (10.0, 20.0), 0.0),
+)
+
+
+def _scenes(seed: int, sensor: str | None) -> SimConfig:
+    drives = []
+    for seq, n_frames, kind, speed, grade in _SCENE_DRIVES:
+        base = _wide_style("carpark" if kind == "carpark" else "suburb")
+        style = base.model_copy(update={"street_speed_kmh": speed})
+        road = RoadConfig(kind=kind, max_grade=grade, parked_share=0.75 if kind == "carpark" else 0.3)
+        drives.append(DriveConfig(sequence=seq, role="train", n_frames=n_frames, skip_s=5.0, style=style, road=road))
+    return SimConfig(seed=seed, preset="scenes", sensor=sensor or "vlp16", drives=drives)
+
+
 def make_preset(name: str, *, seed: int = 0, sensor: str | None = None) -> SimConfig:
     """The :class:`SimConfig` of a named preset.
 
@@ -194,6 +218,8 @@ def make_preset(name: str, *, seed: int = 0, sensor: str | None = None) -> SimCo
     """
     if name == "wide":
         return _wide(seed, sensor)
+    if name == "scenes":
+        return _scenes(seed, sensor)
     sensor = sensor or "vlp16"
     if name == "tiny":
         return SimConfig(
