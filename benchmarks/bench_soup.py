@@ -58,7 +58,7 @@ def main() -> int:
         print(f"date {datetime.date.today()}; {platform.processor() or platform.machine()}, {os.cpu_count()} cores")
         print(f"store {args.store or 'demo preset, seed 1'}: {len(dataset):,} pairs; fp32, one thread\n")
         print("| model | RMS km/h / deg/s | score |\n|---|---|---:|")
-        for name, path in [*((m, m) for m in args.models), (f"the average of all {len(args.models)}", soup_path)]:
+        for name, path in [*((m, m) for m in args.models), (f"their average ({len(args.models)} models)", soup_path)]:
             rms, score = _score(Predictor.from_checkpoint(path), dataset, labels)
             print(f"| {name} | {rms[0]:.3f} / {rms[1]:.3f} | {score:.4f} |", flush=True)
     return 0

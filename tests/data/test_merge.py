@@ -142,3 +142,20 @@ def test_a_split_by_sequence_picks_a_repeated_name_by_its_label(two_stores, tmp_
     assert split["train_keys"] == [first.key]
     train, val, _ = split_datasets(merged, DataConfig(split=split["spec"], mirror=False), split)
     assert (train.n_pairs, val.n_pairs) == (first.n_frames - 1, second.n_frames - 1)
+
+
+def test_only_the_named_sequences_are_copied_and_an_unknown_name_writes_nothing(two_stores, tmp_path):
+    a, b = two_stores
+    out = tmp_path / "tests_only.store"
+    rows = merge_stores([a, b], out, sequences={"test"})
+    assert [(r.name, r.status) for r in rows] == [("test", "copied")] * 2
+    assert [s.name for s in open_store(out).sequences] == ["test", "test"]
+    with pytest.raises(StoreError, match="sequence\\(s\\) nope"):
+        merge_stores([a, b], tmp_path / "none.store", sequences={"test", "nope"})
+    assert not (tmp_path / "none.store").exists()
+    result = CliRunner().invoke(
+        app, ["merge", str(a), str(b), "--out", str(tmp_path / "cli.store"), "--sequences", "train0"]
+    )
+    assert result.exit_code == 0, result.output
+    assert "2 sequence(s) copied" in result.output
+    assert [s.name for s in open_store(tmp_path / "cli.store").sequences] == ["train0", "train0"]

@@ -18,6 +18,9 @@ def merge_command(
     out: Path = typer.Option(..., "--out", "-o", help="The store to copy into (created, or appended to)."),
     mix_sensors: bool = typer.Option(False, "--mix-sensors", help="Allow sequences of different sensors in one store."),
     force: bool = typer.Option(False, "--force", help="Write into a folder that is not a store."),
+    sequences: str = typer.Option(
+        None, "--sequences", help="Copy only the sequences of these names, comma-separated (e.g. 00,03)."
+    ),
 ) -> None:
     """Copy every sequence of STORES into one store, so that one training run reads them all.
 
@@ -28,12 +31,17 @@ def merge_command(
     Example (the town's hour and the wide preset's roads in one training set):
 
         lidarodom merge paper.store wide.store --out town_and_roads.store --mix-sensors
+
+    Only the suburb and the car park (drives 00 and 03) of two `scenes` simulations:
+
+        lidarodom merge scenes1.store scenes2.store --out built_up.store --sequences 00,03
     """
     from lidarodom.data.merge import merge_stores
     from lidarodom.data.store import StoreError
 
     try:
-        rows = merge_stores(stores, out, mix_sensors=mix_sensors, force=force)
+        names = None if sequences is None else {n.strip() for n in sequences.split(",") if n.strip()}
+        rows = merge_stores(stores, out, mix_sensors=mix_sensors, force=force, sequences=names)
     except (StoreError, OSError) as exc:
         raise fail(str(exc)) from None
     table = Table(title=f"merged into {out}")

@@ -14,7 +14,7 @@ import json
 import logging
 import os
 import shutil
-from collections.abc import Iterable
+from collections.abc import Collection, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -45,8 +45,12 @@ def merge_stores(
     *,
     mix_sensors: bool = False,
     force: bool = False,
+    sequences: Collection[str] | None = None,
 ) -> list[CopiedSequence]:
     """Copy every sequence of ``sources`` into the store ``out`` (created, or appended to).
+
+    ``sequences``: copy only the sequences of these names (e.g. ``{"00", "03"}``: two of
+    each source's drives); a name that no source holds is an error.
 
     All sources need the target's ImageSpec and image dtype (the first source's, for a new
     target); sensors are not mixed unless ``mix_sensors``.  Sequence names may repeat across
@@ -59,6 +63,10 @@ def merge_stores(
     for s in stores:
         if s.root.resolve() == out.resolve():
             raise StoreError(f"{s.root}: a store cannot be merged into itself; choose another --out")
+    if sequences is not None:
+        missing = set(sequences) - {seq.name for s in stores for seq in s.sequences}
+        if missing:
+            raise StoreError(f"merge: no source store holds sequence(s) {', '.join(sorted(missing))}")
     first = stores[0]
     rows: list[CopiedSequence] = []
     with StoreWriter(out, spec=first.spec, image_dtype=first.image_dtype, force=force, mix_sensors=mix_sensors) as w:
@@ -66,6 +74,8 @@ def merge_stores(
             _check_compatible(store, w)
             w.check_sensors(store.sensors)
             for seq in store.sequences:
+                if sequences is not None and seq.name not in sequences:
+                    continue
                 status = "already in store" if w.has(seq.key) else "copied"
                 if status == "copied":
                     _copy_sequence(store, seq.entry, w)
