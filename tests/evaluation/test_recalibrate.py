@@ -85,6 +85,22 @@ def test_the_factors_are_refitted_on_the_data_and_the_estimates_stay(store, trai
     np.testing.assert_allclose(sig_new, sig_old * expected / before, rtol=1e-9)
 
 
+def test_a_weight_average_gets_its_held_out_rms_as_its_validation_rms(store, trained, tmp_path):
+    from lidarodom.models.checkpoint import average_checkpoints
+
+    soup = save_checkpoint(average_checkpoints([trained, trained]), tmp_path / "soup.pt")
+    assert Predictor.from_checkpoint(soup).model_sigma is None  # no validation figures of its own
+    result = recalibrate_sigma(soup, store.root, tmp_path / "soup_cal.pt", roles=["test"])
+    dataset = PairDataset(store, roles=["test"])
+    err = Predictor.from_checkpoint(trained).predict_dataset(dataset) - dataset.labels
+    rms_kmh = float(np.sqrt(np.mean(err[:, 0] ** 2))) * 3.6
+    saved = load_checkpoint(result.path)
+    assert saved.metrics["val_rms_speed_kmh"] == pytest.approx(rms_kmh, rel=1e-6)
+    assert Predictor.from_checkpoint(saved).model_sigma is not None
+    kept = load_checkpoint(recalibrate_sigma(trained, store.root, tmp_path / "cal.pt", roles=["test"]).path)
+    assert kept.metrics["val_rms_speed_kmh"] == load_checkpoint(trained).metrics["val_rms_speed_kmh"]  # its own stay
+
+
 def test_training_data_and_models_without_a_head_are_refused(store, trained, tmp_path):
     with pytest.raises(RecalibrateError, match="sequence .* is one the model trained on"):
         recalibrate_sigma(trained, store.root, tmp_path / "a.pt")

@@ -121,6 +121,8 @@ def test_spec_mismatch_is_an_error(tmp_path):
 def test_averaging_checkpoints_averages_the_weights_and_nothing_else(tmp_path):
     a, b = _checkpoint(), _checkpoint()
     b.model_state = {k: v + 2.0 if v.is_floating_point() else v for k, v in b.model_state.items()}
+    a.split, b.split = {"train_keys": ["k1", "k2"]}, {"train_keys": ["k2", "k3"]}
+    a.config = b.config = {"model": {"name": "odonet", "init": "parent.pt"}}
     paths = [save_checkpoint(a, tmp_path / "a.pt"), save_checkpoint(b, tmp_path / "b.pt")]
     soup = average_checkpoints(paths)
     for key, tensor in a.model_state.items():
@@ -128,6 +130,8 @@ def test_averaging_checkpoints_averages_the_weights_and_nothing_else(tmp_path):
         torch.testing.assert_close(soup.model_state[key], expected)
     assert soup.epoch == 0 and soup.optimizer_state is None  # a model, not a training to resume
     assert soup.metrics["averaged_from"] == [str(p) for p in paths]
+    assert soup.split["train_keys"] == ["k1", "k2", "k3"]  # calibrate refuses what any of them trained on
+    assert soup.config["model"] == {"name": "odonet", "init": None}  # no one run it started from
     loaded = load_checkpoint(save_checkpoint(soup, tmp_path / "soup.pt"))
     assert build_model(loaded)(torch.rand(2, 2, 8, 300)).shape[0] == 2
 

@@ -28,9 +28,11 @@ from lidarodom.inference.uncertainty import (
     SIGMA_CALIBRATION_METHODS,
     SIGMA_SCALE_KEYS,
     fit_sigma_scale,
+    sigma_from_metrics,
     sigma_scale_from_metrics,
 )
 from lidarodom.models.checkpoint import load_checkpoint, save_checkpoint
+from lidarodom.units import SI_TO_REPORT
 
 __all__ = ["RecalibrateError", "RecalibrationResult", "recalibrate_sigma"]
 
@@ -91,6 +93,9 @@ def recalibrate_sigma(
         "scale_after": after.tolist(),
     }
     metrics = {**ckpt.metrics, **dict(zip(SIGMA_SCALE_KEYS, map(float, after))), "sigma_recalibration": record}
+    if sigma_from_metrics(ckpt.metrics) is None:  # a weight average has no validation figures: these are its
+        rms = np.sqrt(np.mean((pred - truth) ** 2, axis=0)) * SI_TO_REPORT
+        metrics.update(val_rms_speed_kmh=float(rms[0]), val_rms_yaw_degs=float(rms[1]))
     path = save_checkpoint(dataclasses.replace(ckpt, metrics=metrics), out)
     return RecalibrationResult(
         path,

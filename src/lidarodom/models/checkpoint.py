@@ -162,6 +162,10 @@ def average_checkpoints(paths: list[str | os.PathLike]) -> Checkpoint:
             state[key] = torch.stack([ck.model_state[key].to(torch.float64) for ck in ckpts]).mean(0).to(tensor.dtype)
         else:
             state[key] = tensor.clone()
+    # Provenance: the sources by path (no single run it was initialised from), and every
+    # drive any of them trained on, so that `calibrate` refuses those as it would for each.
+    config = {**first.config, "model": {**first.config.get("model", {}), "init": None}} if first.config else {}
+    train_keys = sorted({k for ck in ckpts for k in ck.split.get("train_keys", [])})
     return Checkpoint(
         model_name=first.model_name,
         model_kwargs=first.model_kwargs,
@@ -170,6 +174,7 @@ def average_checkpoints(paths: list[str | os.PathLike]) -> Checkpoint:
         target_std=first.target_std,
         model_state=state,
         metrics={"averaged_from": [str(p) for p in paths]},
-        config=first.config,
+        config=config,
         sensors=sorted({s for ck in ckpts for s in ck.sensors}),
+        split={"kind": "averaged", "train_keys": train_keys} if train_keys else {},
     )
