@@ -93,7 +93,9 @@ def recalibrate_sigma(
         "scale_after": after.tolist(),
     }
     metrics = {**ckpt.metrics, **dict(zip(SIGMA_SCALE_KEYS, map(float, after))), "sigma_recalibration": record}
-    if sigma_from_metrics(ckpt.metrics) is None:  # a weight average has no validation figures: these are its
+    # A weight average has no validation RMS (the constant sigma writers fall back on): its RMS
+    # on this held-out data stands in for it.
+    if sigma_from_metrics(ckpt.metrics) is None:
         rms = np.sqrt(np.mean((pred - truth) ** 2, axis=0)) * SI_TO_REPORT
         metrics.update(val_rms_speed_kmh=float(rms[0]), val_rms_yaw_degs=float(rms[1]))
     path = save_checkpoint(dataclasses.replace(ckpt, metrics=metrics), out)
