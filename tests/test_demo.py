@@ -39,9 +39,12 @@ def test_demo_pipeline_on_the_tiny_preset(tmp_path):
     for name in ("predictions.csv", "predictions_constant.csv", "metrics.json", "report.html", "scatter.png"):
         assert (evaluation / name).is_file(), name
     evaluated = json.loads((evaluation / "metrics.json").read_text())
-    assert set(evaluated["models"]) == {"network", "filtered", "constant", "zero"}, "no KISS-ICP in the demo's budget"
+    assert set(evaluated["models"]) == {"network", "filtered", "smoothed", "constant", "zero"}, (
+        "no KISS-ICP in the demo"
+    )
     network = evaluated["models"]["network"]
     assert result.filtered == evaluated["models"]["filtered"]["overall"]
+    assert result.smoothed == evaluated["models"]["smoothed"]["overall"]
     assert metrics["test"] == network["overall"] and result.test["speed_kmh"]["rms"] == evaluated["speed_rms_kmh"]
     assert result.by_area == {a: m for a, m in network["per_area"].items() if a != "unknown"}
     assert len((evaluation / "predictions.csv").read_text().splitlines()) == 1 + 39

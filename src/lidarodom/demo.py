@@ -59,6 +59,7 @@ class DemoResult:
     timings_s: dict
     files: dict = field(default_factory=dict)
     filtered: dict | None = None  # the test drive through the causal filter (a model with sigmas), as ``test``
+    smoothed: dict | None = None  # the same through the offline smoother
 
     @property
     def beats_paper(self) -> bool:
@@ -216,6 +217,7 @@ def run_demo(
     test, by_area = _test_metrics(evaluation)
     result = DemoResult(out, test, by_area, _training_rms(ckpt, store), timings)
     result.filtered = evaluation.metrics["models"].get("filtered", {}).get("overall")
+    result.smoothed = evaluation.metrics["models"].get("smoothed", {}).get("overall")
     result.files = {
         "speed_plot": save_figure(plot_test_drive(evaluation, quantity="speed"), out / "speed.png"),
         "yaw_rate_plot": save_figure(plot_test_drive(evaluation, quantity="yaw_rate"), out / "yaw_rate.png"),

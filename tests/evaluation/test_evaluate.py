@@ -100,11 +100,17 @@ def test_a_sigma_head_is_reported_calibrated_plotted_and_written(sim_store, tmp_
     assert overall["speed_kmh"]["mean_sigma"] == pytest.approx(rows["speed_sigma_kmh"].mean(), rel=1e-3)
     assert (out / "reliability.png").read_bytes()[:8] == PNG
     assert "Calibration of the network's sigma" in (out / "report.md").read_text()
-    assert set(metrics["models"]) == {"network", "filtered", "zero"}  # with sigmas comes the causal filter
+    # with sigmas come the causal filter and the offline smoother
+    assert set(metrics["models"]) == {"network", "filtered", "smoothed", "zero"}
     assert "| filtered (the network + the causal filter) |" in (out / "report.md").read_text()
+    assert "| smoothed (the network + the offline smoother, uses later scans) |" in (out / "report.md").read_text()
     filtered = np.genfromtxt(out / "predictions_filtered.csv", delimiter=",", names=True, dtype=None, encoding=None)
     assert len(filtered) == len(rows) and not np.allclose(filtered["speed_kmh_pred"], rows["speed_kmh_pred"])
     assert filtered["speed_kmh_pred"][0] == pytest.approx(rows["speed_kmh_pred"][0])  # the start is the estimate
+    smoothed = np.genfromtxt(out / "predictions_smoothed.csv", delimiter=",", names=True, dtype=None, encoding=None)
+    assert len(smoothed) == len(rows) and np.isfinite(smoothed["yaw_rate_degs_pred"]).all()
+    assert not np.allclose(smoothed["speed_kmh_pred"][:-1], filtered["speed_kmh_pred"][:-1])  # later scans count
+    assert set(metrics["lag"]) == set(metrics["models"])
     unfiltered = evaluate(ckpt, sim_store, tmp_path / "unfiltered", baselines=[], filtered=False)
     assert set(unfiltered.metrics["models"]) == {"network"}
     plain = evaluate(_random_checkpoint(tmp_path / "plain.pt"), sim_store, tmp_path / "plain", baselines=[])

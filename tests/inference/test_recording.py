@@ -185,3 +185,26 @@ def test_predict_cli_filter_adds_the_causal_columns_and_needs_a_sigma(
         app, [*base, "--force", "--model", str(checkpoint), "--sigma-speed-kmh", "2", "--sigma-yaw-degs", "1"]
     )
     assert given.exit_code == 0, given.output
+
+
+def test_predict_cli_smooth_adds_the_offline_columns_after_the_filtered_ones(recording, sigma_checkpoint, tmp_path):
+    from typer.testing import CliRunner
+
+    from lidarodom.inference.recording import FILTERED_COLUMNS, SMOOTHED_COLUMNS
+
+    out = tmp_path / "est.csv"
+    base = ["predict", str(recording), "--out", str(out), "--no-row-check", "--model", str(sigma_checkpoint)]
+    result = CliRunner().invoke(app, [*base, "--filter", "--smooth"])
+    assert result.exit_code == 0, result.output
+    with out.open() as fh:
+        header, *rows = list(csv.reader(fh))
+    assert tuple(header) == CSV_COLUMNS + FILTERED_COLUMNS + SMOOTHED_COLUMNS and len(rows) == 7
+    values = np.array([[float(x) for x in r[3:]] for r in rows])  # estimate, sigma, filtered, smoothed
+    assert np.isfinite(values[:, 6:]).all()
+    assert not np.allclose(values[:-1, 6:], values[:-1, 4:6])  # earlier rows also hear the later scans
+    alone = CliRunner().invoke(app, [*base, "--smooth", "--force"])
+    assert alone.exit_code == 0, alone.output
+    with out.open() as fh:
+        header, *again = list(csv.reader(fh))
+    assert tuple(header) == CSV_COLUMNS + SMOOTHED_COLUMNS
+    assert [r[7:] for r in again] == [r[9:] for r in rows]  # the same smoothed values with or without the filter

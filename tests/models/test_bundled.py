@@ -66,7 +66,7 @@ def test_the_bundled_model_holds_issue_11s_targets_on_real_kitti_zero_shot(kitti
     result = evaluate("default", kitti_mini, tmp_path / "report", baselines=["constant"], any_sensor=True)
     models = result.metrics["models"]
     assert result.metrics["n_transitions"] == 63
-    for name in ("network", "filtered"):
+    for name in ("network", "filtered", "smoothed"):
         rms = models[name]["overall"]
         assert rms["speed_kmh"]["rms"] <= 3.0 and rms["yaw_rate_degs"]["rms"] <= 2.0, (name, rms)
         for key in ("speed_kmh", "yaw_rate_degs"):
@@ -91,6 +91,9 @@ def test_the_bundled_model_holds_issue_11s_target_on_the_demo_test_drive(tmp_pat
     rms = models["network"]["overall"]
     assert rms["speed_kmh"]["rms"] <= 2.0 and rms["yaw_rate_degs"]["rms"] <= 1.2, rms
     assert rms["yaw_rate_degs"]["rms"] < models["constant"]["overall"]["yaw_rate_degs"]["rms"]
+    smoothed = models["smoothed"]["overall"]  # offline, the scans on both sides and the lag taken back
+    for key in ("speed_kmh", "yaw_rate_degs"):
+        assert smoothed[key]["rms"] < models["filtered"]["overall"][key]["rms"] < rms[key]["rms"], key
 
 
 def test_any_other_value_is_a_path(tmp_path):

@@ -87,11 +87,10 @@ def _table(result) -> Table:
     )
     for area, m in result.by_area.items():
         table.add_row(f"  of which area {area}", f"{m['speed_kmh']['rms']:.2f}", f"{m['yaw_rate_degs']['rms']:.2f}")
-    if result.filtered:  # the same estimates through the causal filter (docs/evaluation.md)
-        f = result.filtered
-        table.add_row(
-            "  the same, causally filtered", f"{f['speed_kmh']['rms']:.2f}", f"{f['yaw_rate_degs']['rms']:.2f}"
-        )
+    # the same estimates through the causal filter and the offline smoother (docs/evaluation.md)
+    for label, f in (("causally filtered", result.filtered), ("smoothed offline", result.smoothed)):
+        if f:
+            table.add_row(f"  the same, {label}", f"{f['speed_kmh']['rms']:.2f}", f"{f['yaw_rate_degs']['rms']:.2f}")
     table.add_row(
         "[bold]paper, test drive", f"{PAPER_TEST_RMS['speed_kmh']:.2f}", f"{PAPER_TEST_RMS['yaw_rate_degs']:.2f}"
     )

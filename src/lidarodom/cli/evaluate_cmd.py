@@ -28,7 +28,9 @@ def evaluate_command(
         False, "--any-sensor", help="Evaluate a model on another sensor's data (refused otherwise; recorded)."
     ),
     filtered: bool = typer.Option(
-        True, "--filter/--no-filter", help="Also report the estimates through the causal filter (sigma head)."
+        True,
+        "--filter/--no-filter",
+        help="Also report the estimates through the causal filter and the offline smoother (sigma head).",
     ),
     row_check: bool = typer.Option(
         True,

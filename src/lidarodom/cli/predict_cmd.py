@@ -32,6 +32,11 @@ def predict_command(
     filtered: bool = typer.Option(
         False, "--filter", help="Add speed_kmh_filtered, yaw_rate_degs_filtered: through the causal filter."
     ),
+    smoothed: bool = typer.Option(
+        False,
+        "--smooth",
+        help="Add speed_kmh_smoothed, yaw_rate_degs_smoothed: through the offline smoother (uses later scans).",
+    ),
     row_check: bool = typer.Option(True, help="Refuse a sensor whose elevation band misses the model's rows."),
     scan_topic: str = typer.Option(None, help="ROS bag: the PointCloud2 or VelodyneScan topic (auto when unique)."),
     gt_topic: str = typer.Option(None, help="ROS bag: the Odometry or TwistStamped topic (auto when unique)."),
@@ -56,6 +61,8 @@ def predict_command(
         lidarodom predict ../shared/data/real/kitti_odom_mini --out estimates.csv --plot estimates.png
 
         lidarodom predict drive.pcap --out estimates.csv --filter
+
+        lidarodom predict drive.pcap --out estimates.csv --smooth     # offline: each scan also from the next ones
 
         lidarodom predict drive.bag --mcap estimates.mcap --mcap-with-input --frame-id base_link
     """
@@ -95,11 +102,12 @@ def predict_command(
         raise fail(str(exc)) from None
     if not run.rows:
         raise fail(f"{recording}: no estimate ({run.frames} frames read, {len(run.skipped)} unreadable)")
-    if filtered:
+    for flag, wanted, apply in (("--filter", filtered, run.apply_filter), ("--smooth", smoothed, run.apply_smoother)):
         try:
-            run.apply_filter()
+            if wanted:
+                apply()
         except ValueError as exc:
-            raise fail(f"--filter: {exc}; give --sigma-speed-kmh and --sigma-yaw-degs") from None
+            raise fail(f"{flag}: {exc}; give --sigma-speed-kmh and --sigma-yaw-degs") from None
     run.write_csv(out)
     if mcap is not None:
         try:

@@ -14,7 +14,10 @@ __all__ = ["write_reports", "headline_rows"]
 
 
 # what a headline row's model is, where its key alone would not say
-_HEADLINE_NAMES = {"filtered": "filtered (the network + the causal filter)"}
+_HEADLINE_NAMES = {
+    "filtered": "filtered (the network + the causal filter)",
+    "smoothed": "smoothed (the network + the offline smoother, uses later scans)",
+}
 
 
 def headline_rows(metrics: dict) -> list[list[str]]:

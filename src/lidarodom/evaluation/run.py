@@ -4,6 +4,7 @@ Everything lands in one folder::
 
     REPORT/predictions.csv            the network, one row per transition
     REPORT/predictions_filtered.csv   the network through the causal filter (a model with a sigma head)
+    REPORT/predictions_smoothed.csv   the network through the offline smoother (a model with a sigma head)
     REPORT/predictions_<baseline>.csv each baseline on the same transitions
     REPORT/metrics.json               headline RMS + per sequence / area / speed band, drift, timings
     REPORT/trajectories/SEQ/MODEL.tum   dead-reckoned poses of the network, each baseline and the
@@ -34,6 +35,7 @@ from lidarodom.evaluation.report import write_reports
 from lidarodom.evaluation.table import breakdown, write_predictions_csv
 from lidarodom.evaluation.trajectory import dead_reckon, endpoint_error, kitti_text, segment_drift, tum_text
 from lidarodom.inference.motion_filter import filter_drives
+from lidarodom.inference.motion_smoother import smooth_drives
 from lidarodom.inference.predictor import Predictor
 from lidarodom.inference.recording import check_stored_rows
 from lidarodom.io_utils import atomic_path, atomic_write_text
@@ -191,10 +193,13 @@ def _predict(predictor: Predictor, dataset: PairDataset) -> tuple[np.ndarray, np
     return pred, sigma, 1e3 * (time.perf_counter() - start) / max(len(dataset), 1)
 
 
-def _filtered(table: dict, pred: np.ndarray, sigma: np.ndarray, ms_network: float) -> tuple[np.ndarray, float]:
-    """The network's estimates through the causal filter, one drive at a time, and ms per frame of both."""
+def _filtered(
+    table: dict, pred: np.ndarray, sigma: np.ndarray, ms_network: float, *, smoother: bool = False
+) -> tuple[np.ndarray, float]:
+    """The network's estimates through the causal filter (``smoother``: the offline smoother), one drive
+    at a time, and ms per frame of both."""
     start = time.perf_counter()
-    out = filter_drives(table["sequence"], table["t"], pred, sigma)
+    out = (smooth_drives if smoother else filter_drives)(table["sequence"], table["t"], pred, sigma)
     return out, ms_network + 1e3 * (time.perf_counter() - start) / max(len(pred), 1)
 
 
@@ -250,8 +255,10 @@ def evaluate(
     removes the folder it created.  A model of another sensor than the data's is refused
     unless ``any_sensor`` (then the report records the mismatch).  ``filtered``: also report
     the network's estimates through the causal filter (:mod:`lidarodom.inference.motion_filter`)
-    as the model ``filtered``, when the network gives sigmas.  ``row_check``: refuse data whose
-    sensor leaves rows of the model's image empty (:func:`check_image_rows`), as ``predict`` does.
+    as the model ``filtered``, and through the offline smoother
+    (:mod:`lidarodom.inference.motion_smoother`) as ``smoothed``, when the network gives sigmas.
+    ``row_check``: refuse data whose sensor leaves rows of the model's image empty
+    (:func:`check_image_rows`), as ``predict`` does.
     """
     out = Path(out_dir)
     check_report_folder(out, force=force)
@@ -287,6 +294,7 @@ def _evaluate(
     runs = {"network": (pred, ms_network)}
     if filtered and sigma is not None:
         runs["filtered"] = _filtered(table, pred, sigma, ms_network)
+        runs["smoothed"] = _filtered(table, pred, sigma, ms_network, smoother=True)
     runs.update(run_baselines(store, table, list(baselines), spec=ckpt.image_spec, on_step=step))
     step("metrics and plots")
     metrics = _metrics(ckpt, checkpoint, data, table, runs)

@@ -20,6 +20,7 @@ import numpy as np
 
 from lidarodom.image import ImageSpec, row_point_counts
 from lidarodom.inference.motion_filter import FilterConfig, filter_drives
+from lidarodom.inference.motion_smoother import SmootherConfig, smooth_drives
 from lidarodom.inference.predictor import Estimate, Predictor
 from lidarodom.inference.ros_output import McapEstimateWriter
 from lidarodom.inference.uncertainty import ModelSigma, estimate_sigma, report_sigma
@@ -29,6 +30,7 @@ from lidarodom.units import SI_TO_REPORT, to_degs, to_kmh
 __all__ = [
     "CSV_COLUMNS",
     "FILTERED_COLUMNS",
+    "SMOOTHED_COLUMNS",
     "ElevationBandError",
     "check_stored_rows",
     "PredictionRun",
@@ -40,6 +42,7 @@ log = logging.getLogger(__name__)
 
 CSV_COLUMNS = ("sequence", "frame", "t", "speed_kmh", "yaw_rate_degs", "speed_sigma_kmh", "yaw_rate_sigma_degs")
 FILTERED_COLUMNS = ("speed_kmh_filtered", "yaw_rate_degs_filtered")  # after CSV_COLUMNS, with a filter
+SMOOTHED_COLUMNS = ("speed_kmh_smoothed", "yaw_rate_degs_smoothed")  # after those, with the smoother
 ROW_CHECK_SCANS = 50  # 5 s at 10 Hz: a row empty for that long is outside the sensor's band, not sky
 
 
@@ -61,6 +64,7 @@ class PredictionRun:
     sigma_source: str | None = None  # model | validation_rms | user: where the CSV's sigmas come from
     invalid_sigma: int = 0  # estimates whose sigma was not finite and positive: written without one
     filtered: np.ndarray | None = None  # (rows, 2) km/h, deg/s through the causal filter (apply_filter)
+    smoothed: np.ndarray | None = None  # (rows, 2) km/h, deg/s through the offline smoother (apply_smoother)
 
     def apply_filter(self, config: FilterConfig | None = None) -> None:
         """Fill :attr:`filtered`: each sequence's rows through the causal filter, with the rows' sigmas.
@@ -69,6 +73,18 @@ class PredictionRun:
         without a usable sigma is not used (the filter predicts through it); ValueError when
         no row has one (nothing to weigh the estimates by).
         """
+        self.filtered = filter_drives(*self._weighted_rows(), config=config) * SI_TO_REPORT
+
+    def apply_smoother(self, config: SmootherConfig | None = None) -> None:
+        """Fill :attr:`smoothed`: each sequence's rows through the offline smoother, with the rows' sigmas.
+
+        Not causal: each value also uses the scans after it (what an offline analysis can
+        have, not a vehicle).  Sigmas are used and refused as by :meth:`apply_filter`.
+        """
+        self.smoothed = smooth_drives(*self._weighted_rows(), config=config) * SI_TO_REPORT
+
+    def _weighted_rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Drives (rows,), stamps (rows,), estimates and sigmas (rows, 2) in SI; ValueError without sigmas."""
         if self.sigma_source is None:
             raise ValueError(
                 "the filter weighs each estimate by its sigma, and none has one: the model has no sigma "
@@ -80,15 +96,18 @@ class PredictionRun:
             [(estimate_sigma(e, self.fallback_sigma) or (math.nan, math.nan))[:2] for e in self.estimates], np.float64
         ).reshape(-1, 2)
         drives = np.array([r[0] for r in self.rows], dtype=object)
-        self.filtered = filter_drives(drives, t, estimates, sigmas, config=config) * SI_TO_REPORT
+        return drives, t, estimates, sigmas
 
     def to_csv(self) -> str:
         buffer = io.StringIO()
         writer = csv.writer(buffer, lineterminator="\n")
-        writer.writerow(CSV_COLUMNS + (FILTERED_COLUMNS if self.filtered is not None else ()))
+        added = [
+            (c, v) for c, v in ((FILTERED_COLUMNS, self.filtered), (SMOOTHED_COLUMNS, self.smoothed)) if v is not None
+        ]
+        writer.writerow(CSV_COLUMNS + tuple(name for columns, _ in added for name in columns))
         for i, (seq, frame, t, v, w, v_sigma, w_sigma) in enumerate(self.rows):
             sigmas = [f"{v_sigma:.4f}", f"{w_sigma:.4f}"] if math.isfinite(v_sigma) else ["", ""]
-            extra = [] if self.filtered is None else [f"{x:.4f}" if math.isfinite(x) else "" for x in self.filtered[i]]
+            extra = [f"{x:.4f}" if math.isfinite(x) else "" for _, values in added for x in values[i]]
             writer.writerow([seq, frame, f"{t:.6f}", f"{v:.4f}", f"{w:.4f}", *sigmas, *extra])
         return buffer.getvalue()
 

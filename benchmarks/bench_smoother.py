@@ -1,0 +1,66 @@
+"""The offline smoother (inference/motion_smoother.py): what it buys over the filter, how its defaults were chosen.
+
+    python benchmarks/bench_smoother.py                                  # the bundled model, an unseen town
+    python benchmarks/bench_smoother.py --model RUN/best.pt --store unseen_town.store
+
+As bench_filter.py: the model (``default``: the bundled one; it needs a sigma head)
+predicts every pair of ``--store``, a store no model was trained, selected or tested on
+(without ``--store``, the ``demo`` preset with seed 1 is simulated: the town the bundled
+model was chosen on).  Then, one signal at a time, the smoother runs for a grid of
+process noises and leads (the fraction of a scan period each value is read after its
+stamp).  Prints the RMS of the network, the causal filter and each smoother setting,
+the best setting (what ``SmootherConfig``'s defaults should be), and the smoother's time
+per row against the network's per pair, measured in the same run.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+
+from bench_filter import _rms_of, held_out_run
+
+PSD = {  # power spectral density of the white noise on the rate: SI, (m/s^2)^2/s and (rad/s^2)^2/s
+    "speed": (0.6, 1.2, 2.3, 5.0),
+    "yaw_rate": (0.2, 0.4, 0.75, 1.5, 3.0),
+}
+LEADS = (0.0, 0.2, 0.3, 0.4, 0.5)  # of a scan period
+
+
+def main() -> int:
+    from lidarodom.inference.motion_filter import filter_drives
+    from lidarodom.inference.motion_smoother import SmootherConfig, smooth_drives
+
+    pred, sigma, labels, sequences, t, ms_network = held_out_run(__doc__.splitlines()[0])
+    network, causal = _rms_of(pred, labels), _rms_of(filter_drives(sequences, t, pred, sigma), labels)
+    defaults = SmootherConfig()
+    print(f"network {network[0]:.3f} km/h, {network[1]:.3f} deg/s; causal filter {causal[0]:.3f}, {causal[1]:.3f}\n")
+    print("| signal | process noise (SI) | " + " | ".join(f"lead {lead:g}" for lead in LEADS) + " |")
+    print("|---|---|" + "---|" * len(LEADS))
+    best = {}
+    for k, signal in enumerate(("speed", "yaw_rate")):
+        for psd in PSD[signal]:
+            cells = []
+            for lead in LEADS:
+                config = defaults.model_copy(update={f"{signal}_psd": psd, "lead_periods": lead})
+                rms = _rms_of(smooth_drives(sequences, t, pred, sigma, config=config), labels)[k]
+                best[signal] = min(best.get(signal, (np.inf, None, None)), (rms, psd, lead))
+                cells.append(f"{rms:.3f}")
+            mark = " (default)" if psd == getattr(defaults, f"{signal}_psd") else ""
+            print(f"| {signal} | {psd:g}{mark} | " + " | ".join(cells) + " |")
+    print(f"\n(default lead {defaults.lead_periods:g}); best per signal (RMS, psd, lead): {best}")
+    start = time.perf_counter()
+    smoothed = _rms_of(smooth_drives(sequences, t, pred, sigma), labels)
+    row_us = 1e6 * (time.perf_counter() - start) / len(t)
+    print(f"defaults: {smoothed[0]:.3f} km/h, {smoothed[1]:.3f} deg/s")
+    print(
+        f"smoother {row_us:.1f} us per row against the network's {ms_network * 1e3:.0f} us per pair (batched, "
+        f"one thread): ratio {row_us / (ms_network * 1e3):.3f}"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

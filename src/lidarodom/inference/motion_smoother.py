@@ -1,0 +1,139 @@
+"""An offline smoother over the network's estimates: each scan's value from the scans before and after it.
+
+The causal filter (:mod:`lidarodom.inference.motion_filter`) only looks back, so it can
+neither average a scan's estimate with the next one nor undo the estimates' lag: two
+scans show the motion between the middles of their sweeps, half a sweep before the
+label's interval ends (docs/evaluation.md, "Lag").  Offline, with the whole drive at
+hand, a Rauch-Tung-Striebel smoother over the same constant-rate model does both: the
+forward pass is the causal filter, the backward pass carries later estimates back, and
+each value is then read ``lead_periods`` of a scan period after its stamp, where the
+smoothed rate of change makes that step well defined (extrapolating the causal filter's
+rate forward was measured to be worse at every lead: BENCHMARKS.md).
+
+Its defaults were fitted on the simulated town the bundled model was chosen on, never on
+a test drive (BENCHMARKS.md, "The offline smoother").  For recordings and live use the
+causal filter stays the one that describes what a vehicle has at each scan.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+__all__ = ["SmootherConfig", "smooth_drives", "smooth_estimates"]
+
+
+class SmootherConfig(BaseModel):
+    """Process noise of the two constant-rate models (SI), the estimates' lag, and when to restart."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    speed_psd: float = Field(2.3, gt=0, description="(m/s^2)^2/s: how fast the acceleration may wander")
+    yaw_rate_psd: float = Field(0.75, gt=0, description="(rad/s^2)^2/s: how fast the yaw acceleration may wander")
+    lead_periods: float = Field(
+        0.4,
+        ge=0,
+        le=1,
+        description="the estimates trail their labels by this fraction of the scan period (about half a sweep for "
+        "scans stamped at the sweep's end; 0 for scans stamped mid-sweep); each smoothed value is read that much later",
+    )
+    max_gap_s: float = Field(0.5, gt=0, description="a longer gap between estimates starts a new segment")
+    initial_rate_std: tuple[float, float] = Field(
+        (3.0, 1.0),
+        description="prior std of the acceleration (m/s^2) and yaw acceleration (rad/s^2) at a segment start",
+    )
+
+
+def _transition(dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """The constant-rate model over ``dt``: F (2, 2) and Q per unit PSD (2, 2), as in the causal filter."""
+    return np.array([[1.0, dt], [0.0, 1.0]]), np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]])
+
+
+def _forward(t, z, r, usable, psd, rate_var):
+    """Kalman filter over one segment; row 0 must be usable.  Filtered and predicted states and covariances:
+    x (n, 2 signals, 2), p (n, 2 signals, 2, 2)."""
+    n = len(t)
+    x, p = np.zeros((n, 2, 2)), np.zeros((n, 2, 2, 2))
+    x_pred, p_pred = np.zeros_like(x), np.zeros_like(p)
+    x_pred[0, :, 0], p_pred[0, :, 0, 0], p_pred[0, :, 1, 1] = z[0], r[0], rate_var
+    for i in range(n):
+        if i:
+            f, q = _transition(t[i] - t[i - 1])
+            x_pred[i] = x[i - 1] @ f.T
+            p_pred[i] = f @ p[i - 1] @ f.T + psd[:, None, None] * q
+        x[i], p[i] = x_pred[i], p_pred[i]
+        for k in np.flatnonzero(usable[i]) if i else ():  # row 0 is the start itself, as in the filter
+            gain = p[i, k, :, 0] / (p[i, k, 0, 0] + r[i, k])  # (2,)
+            x[i, k] = x[i, k] + gain * (z[i, k] - x[i, k, 0])
+            p[i, k] = p[i, k] - np.outer(gain, p[i, k, 0])
+    return x, p, x_pred, p_pred
+
+
+def _backward(t, x, p, x_pred, p_pred) -> np.ndarray:
+    """Rauch-Tung-Striebel pass: the smoothed states (n, 2 signals, 2)."""
+    smoothed = x.copy()
+    for i in range(len(t) - 2, -1, -1):
+        f, _ = _transition(t[i + 1] - t[i])
+        gain = p[i] @ f.T @ np.linalg.inv(p_pred[i + 1])  # (2 signals, 2, 2)
+        smoothed[i] = x[i] + np.einsum("kab,kb->ka", gain, smoothed[i + 1] - x_pred[i + 1])
+    return smoothed
+
+
+def _segments(t: np.ndarray, max_gap_s: float) -> list[np.ndarray]:
+    """Row indices of the runs of ``t`` without a gap over ``max_gap_s`` or a step back in time."""
+    gaps = np.diff(t)
+    breaks = np.flatnonzero(~((gaps > 0) & (gaps <= max_gap_s))) + 1
+    return np.split(np.arange(len(t)), breaks)
+
+
+def smooth_estimates(
+    t: np.ndarray, estimates: np.ndarray, sigmas: np.ndarray, *, config: SmootherConfig | None = None
+) -> np.ndarray:
+    """(N, 2) smoothed (speed, yaw rate) of one drive's estimates at times ``t`` (N,), in order.
+
+    ``estimates`` and ``sigmas``: (N, 2) SI, the network's.  Not causal: row i depends on
+    every row of its segment (a run without a gap over ``max_gap_s``).  A non-finite
+    estimate or sigma is not used (smoothed through); rows of a segment before its first
+    row with both signals usable are NaN.
+    """
+    config = config or SmootherConfig()
+    t = np.asarray(t, np.float64)
+    estimates, sigmas = np.asarray(estimates, np.float64), np.asarray(sigmas, np.float64)
+    if t.ndim != 1 or estimates.shape != (len(t), 2) or sigmas.shape != estimates.shape:
+        raise ValueError(
+            f"need t (N,), estimates (N, 2) and sigmas (N, 2); got {t.shape}, {estimates.shape}, {sigmas.shape}"
+        )
+    usable = np.isfinite(estimates) & np.isfinite(sigmas) & (sigmas > 0)
+    psd = np.array([config.speed_psd, config.yaw_rate_psd])
+    rate_var = np.square(np.asarray(config.initial_rate_std, np.float64))
+    out = np.full_like(estimates, np.nan)
+    for rows in _segments(t, config.max_gap_s):
+        both = np.flatnonzero(usable[rows].all(axis=1))
+        if both.size == 0:
+            continue
+        rows = rows[both[0] :]
+        seg_t = t[rows]
+        x, p, x_pred, p_pred = _forward(seg_t, estimates[rows], sigmas[rows] ** 2, usable[rows], psd, rate_var)
+        smoothed = _backward(seg_t, x, p, x_pred, p_pred)
+        lead = config.lead_periods * (float(np.median(np.diff(seg_t))) if len(rows) > 1 else 0.0)
+        out[rows] = smoothed[:, :, 0] + lead * smoothed[:, :, 1]
+    return out
+
+
+def smooth_drives(
+    drives: np.ndarray,
+    t: np.ndarray,
+    estimates: np.ndarray,
+    sigmas: np.ndarray,
+    *,
+    config: SmootherConfig | None = None,
+) -> np.ndarray:
+    """:func:`smooth_estimates` of rows from several drives: each drive (its name in ``drives``, (N,))
+    smoothed on its own, its rows in the order given."""
+    drives = np.asarray(drives)
+    estimates = np.asarray(estimates, np.float64)
+    out = np.empty_like(estimates)
+    for name in dict.fromkeys(drives.tolist()):
+        rows = np.flatnonzero(drives == name)
+        out[rows] = smooth_estimates(np.asarray(t)[rows], estimates[rows], np.asarray(sigmas)[rows], config=config)
+    return out
