@@ -9,7 +9,8 @@ predicts every pair of ``--store``, a store no model was trained, selected or te
 model was chosen on).  Then, one signal at a time, the smoother runs for a grid of
 process noises and leads (the fraction of a scan period each value is read after its
 stamp).  Prints the RMS of the network, the causal filter and each smoother setting,
-the best setting (what ``SmootherConfig``'s defaults should be), and the smoother's time
+the best setting (what ``SmootherConfig``'s defaults should be), the defaults with a fixed
+lag of 1-3 scans (what a smoother that waits that many scans has), and the smoother's time
 per row against the network's per pair, measured in the same run.
 """
 
@@ -27,6 +28,7 @@ PSD = {  # power spectral density of the white noise on the rate: SI, (m/s^2)^2/
     "yaw_rate": (0.2, 0.4, 0.75, 1.5, 3.0),
 }
 LEADS = (0.0, 0.2, 0.3, 0.4, 0.5)  # of a scan period
+FIXED_LAGS = (1, 2, 3)  # scans
 
 
 def main() -> int:
@@ -55,6 +57,10 @@ def main() -> int:
     smoothed = _rms_of(smooth_drives(sequences, t, pred, sigma), labels)
     row_us = 1e6 * (time.perf_counter() - start) / len(t)
     print(f"defaults: {smoothed[0]:.3f} km/h, {smoothed[1]:.3f} deg/s")
+    for lag in FIXED_LAGS:
+        config = defaults.model_copy(update={"max_lag_scans": lag})
+        rms = _rms_of(smooth_drives(sequences, t, pred, sigma, config=config), labels)
+        print(f"defaults, at most {lag} later scan(s): {rms[0]:.3f} km/h, {rms[1]:.3f} deg/s")
     print(
         f"smoother {row_us:.1f} us per row against the network's {ms_network * 1e3:.0f} us per pair (batched, "
         f"one thread): ratio {row_us / (ms_network * 1e3):.3f}"

@@ -106,3 +106,41 @@ def test_drives_are_smoothed_each_on_its_own_and_bad_input_is_refused():
         SmootherConfig(lead_periods=1.5)
     with pytest.raises(ValidationError):
         SmootherConfig(smoothing=True)
+
+
+def test_a_fixed_lag_uses_that_many_later_scans_and_a_long_one_is_the_whole_segment():
+    rng = np.random.default_rng(3)
+    t, z, s = _drive(50), rng.normal(size=(50, 2)), np.full((50, 2), 0.3)
+    one = SmootherConfig(max_lag_scans=1)
+    base = smooth_estimates(t, z, s, config=one)
+    changed = z.copy()
+    changed[30] += 5.0
+    out = smooth_estimates(t, changed, s, config=one)
+    np.testing.assert_array_equal(out[:29], base[:29])  # row 30 reaches back one scan, no further
+    assert not np.allclose(out[29], base[29])
+    np.testing.assert_allclose(
+        smooth_estimates(t, z, s, config=SmootherConfig(max_lag_scans=60)), smooth_estimates(t, z, s), atol=1e-12
+    )
+
+
+@pytest.mark.parametrize("lag", [1, 3])
+def test_the_streaming_smoother_gives_the_offline_fixed_lag_values_lag_scans_late(lag):
+    from lidarodom.inference.motion_smoother import FixedLagSmoother
+
+    rng = np.random.default_rng(4)
+    t = np.concatenate([_drive(40), 10.0 + _drive(40)])  # two segments
+    z, s = rng.normal(size=(80, 2)), np.full((80, 2), 0.3)
+    z[15] = np.nan  # smoothed through, in both forms
+    offline = smooth_estimates(t, z, s, config=SmootherConfig(max_lag_scans=lag))
+    smoother = FixedLagSmoother(lag)
+    out = [smoother.update(float(ti), zi, si) for ti, zi, si in zip(t, z, s)]
+    for i, item in enumerate(out):
+        first_of_segment = 0 if i < 40 else 40
+        if i - first_of_segment < lag:
+            assert item is None, i  # nothing yet: the segment has not run lag scans
+            continue
+        stamp, value = item
+        assert stamp == t[i - lag]
+        np.testing.assert_allclose(value, offline[i - lag], atol=1e-12)
+    with pytest.raises(ValueError, match="at least 1"):
+        FixedLagSmoother(0)

@@ -85,6 +85,24 @@ def test_json_record_with_a_filter_carries_the_causal_estimates_in_order(pipelin
     assert "speed_kmh_filtered" not in estimate_record(items[0], fallback)  # without a filter: the plain line
 
 
+def test_json_record_with_a_smoother_carries_the_scan_lag_back_smoothed(pipeline, drive):
+    from lidarodom.inference.motion_smoother import FixedLagSmoother, SmootherConfig, smooth_estimates
+    from lidarodom.inference.uncertainty import ModelSigma
+
+    items = feed_all(pipeline, drive)
+    fallback = ModelSigma(1.0, 0.1, "validation_rms")
+    smoother = FixedLagSmoother(1)
+    records = [estimate_record(item, fallback, smoother=smoother) for item in items]
+    assert records[0]["smoothed_sensor_time"] is None and records[0]["speed_kmh_smoothed"] is None
+    t = np.array([item.sensor_time for item in items])
+    raw = np.array([(item.estimate.speed, item.estimate.yaw_rate) for item in items])
+    offline = smooth_estimates(t, raw, np.tile([1.0, 0.1], (len(items), 1)), config=SmootherConfig(max_lag_scans=1))
+    assert [r["smoothed_sensor_time"] for r in records[1:]] == pytest.approx(t[:-1].tolist(), abs=1e-6)
+    live = np.array([(r["speed_kmh_smoothed"], r["yaw_rate_dps_smoothed"]) for r in records[1:]])
+    np.testing.assert_allclose(live, offline[:-1] * [3.6, np.degrees(1.0)], atol=1e-5)
+    assert "speed_kmh_smoothed" not in estimate_record(items[0], fallback)  # without a smoother: the plain line
+
+
 def test_duplicates_are_dropped_and_change_nothing(pipeline, drive, clean):
     faulty = []
     for i, d in enumerate(drive):

@@ -155,6 +155,13 @@ def live_command(
     filtered: bool = typer.Option(
         False, "--filter", help="Add speed_kmh_filtered, yaw_rate_dps_filtered: through the causal filter."
     ),
+    smooth_lag: int = typer.Option(
+        0,
+        "--smooth-lag",
+        min=0,
+        help="Add smoothed_sensor_time, speed_kmh_smoothed, yaw_rate_dps_smoothed: the scan this many back, "
+        "smoothed with the ones after it (0: off).",
+    ),
     view: bool = typer.Option(False, "--view", help="Serve a Foxglove WebSocket: points, data image, estimates."),
     view_host: str = typer.Option("127.0.0.1", help="--view: address to serve on (0.0.0.0: every interface)."),
     view_port: int = typer.Option(8765, min=0, max=65535, help="--view: WebSocket port (Foxglove's default 8765)."),
@@ -165,16 +172,21 @@ def live_command(
     Each line: sensor_time [s], speed_kmh, yaw_rate_dps (positive = left turn), speed_sigma_kmh and
     yaw_rate_sigma_degs (the model's own with a sigma head, else its validation RMS; sigma_source
     says which), latency_ms (from the packet that completed the scan to the estimate), dt [s], points;
-    with --filter also speed_kmh_filtered and yaw_rate_dps_filtered (the causal Kalman filter).
+    with --filter also speed_kmh_filtered and yaw_rate_dps_filtered (the causal Kalman filter); with
+    --smooth-lag K also smoothed_sensor_time, speed_kmh_smoothed and yaw_rate_dps_smoothed (the scan K
+    lines back, smoothed with the K after it: later, and more accurate).
     Ctrl-C or SIGTERM stops it within 0.2 s and prints the counters of dropped, duplicate, reordered and lost packets.
 
     Example:
 
         lidarodom live paper.int8.onnx --port 2368 --out estimates.jsonl
 
+        lidarodom live default --filter --smooth-lag 1 --out estimates.jsonl   # + causal and one-scan-late values
+
         lidarodom live run/best.pt --mcap drive.mcap --view   # then Foxglove: ws://127.0.0.1:8765
     """
     from lidarodom.inference.motion_filter import MotionFilter
+    from lidarodom.inference.motion_smoother import FixedLagSmoother
     from lidarodom.inference.predictor import Predictor
     from lidarodom.live import LivePipeline, UdpReceiver, estimate_record, run_live
     from lidarodom.live.realtime import freeze_gc, set_realtime_priority
@@ -201,9 +213,10 @@ def live_command(
     sink = open(out, "w", encoding="utf-8") if out else sys.stdout  # noqa: SIM115 - closed in the finally below
 
     motion_filter = MotionFilter() if filtered else None
+    smoother = FixedLagSmoother(smooth_lag) if smooth_lag else None
 
     def emit(item) -> None:
-        sink.write(json.dumps(estimate_record(item, sigma, motion_filter)) + "\n")
+        sink.write(json.dumps(estimate_record(item, sigma, motion_filter, smoother)) + "\n")
         sink.flush()  # one line per scan, visible to a consumer at once
         outputs.emit(item)
 

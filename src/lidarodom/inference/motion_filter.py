@@ -68,6 +68,12 @@ class MotionFilter:
         return self._x[:, 0].copy(), np.sqrt(self._p[:, 0, 0])
 
     @property
+    def state(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """Copies of the state (2 signals, [value, rate]) and its covariances (2 signals, 2, 2); None
+        before a start (what a smoother carries back)."""
+        return None if self._x is None else (self._x.copy(), self._p.copy())
+
+    @property
     def rates(self) -> np.ndarray:
         """The rates of change in the state (m/s^2 and rad/s^2), shape (2,); NaN before a start."""
         return np.full(2, np.nan) if self._x is None else self._x[:, 1].copy()

@@ -17,10 +17,14 @@ causal filter stays the one that describes what a vehicle has at each scan.
 
 from __future__ import annotations
 
+from collections import deque
+
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-__all__ = ["SmootherConfig", "smooth_drives", "smooth_estimates"]
+from lidarodom.inference.motion_filter import FilterConfig, MotionFilter
+
+__all__ = ["FixedLagSmoother", "SmootherConfig", "smooth_drives", "smooth_estimates"]
 
 
 class SmootherConfig(BaseModel):
@@ -38,6 +42,12 @@ class SmootherConfig(BaseModel):
         "scans stamped at the sweep's end; 0 for scans stamped mid-sweep); each smoothed value is read that much later",
     )
     max_gap_s: float = Field(0.5, gt=0, description="a longer gap between estimates starts a new segment")
+    max_lag_scans: int | None = Field(
+        None,
+        ge=1,
+        description="each value uses at most this many later scans (what a smoother that may wait that many scans "
+        "has: a fixed-lag smoother); None: the whole segment",
+    )
     initial_rate_std: tuple[float, float] = Field(
         (3.0, 1.0),
         description="prior std of the acceleration (m/s^2) and yaw acceleration (rad/s^2) at a segment start",
@@ -49,6 +59,12 @@ def _transition(dt: float) -> tuple[np.ndarray, np.ndarray]:
     return np.array([[1.0, dt], [0.0, 1.0]]), np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]])
 
 
+def _predict(x: np.ndarray, p: np.ndarray, dt: float, psd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """State (2 signals, 2) and covariances (2 signals, 2, 2) carried ``dt`` ahead."""
+    f, q = _transition(dt)
+    return x @ f.T, f @ p @ f.T + psd[:, None, None] * q
+
+
 def _forward(t, z, r, usable, psd, rate_var):
     """Kalman filter over one segment; row 0 must be usable.  Filtered and predicted states and covariances:
     x (n, 2 signals, 2), p (n, 2 signals, 2, 2)."""
@@ -58,9 +74,7 @@ def _forward(t, z, r, usable, psd, rate_var):
     x_pred[0, :, 0], p_pred[0, :, 0, 0], p_pred[0, :, 1, 1] = z[0], r[0], rate_var
     for i in range(n):
         if i:
-            f, q = _transition(t[i] - t[i - 1])
-            x_pred[i] = x[i - 1] @ f.T
-            p_pred[i] = f @ p[i - 1] @ f.T + psd[:, None, None] * q
+            x_pred[i], p_pred[i] = _predict(x[i - 1], p[i - 1], t[i] - t[i - 1], psd)
         x[i], p[i] = x_pred[i], p_pred[i]
         for k in np.flatnonzero(usable[i]) if i else ():  # row 0 is the start itself, as in the filter
             gain = p[i, k, :, 0] / (p[i, k, 0, 0] + r[i, k])  # (2,)
@@ -79,6 +93,18 @@ def _backward(t, x, p, x_pred, p_pred) -> np.ndarray:
     return smoothed
 
 
+def _backward_fixed_lag(t, x, p, x_pred, p_pred, lag: int | None) -> np.ndarray:
+    """:func:`_backward` over the whole segment (``lag`` None), or each row's state smoothed with only
+    the ``lag`` rows after it, as a fixed-lag smoother would have it ``lag`` scans later."""
+    if lag is None:
+        return _backward(t, x, p, x_pred, p_pred)
+    out = np.empty_like(x)
+    for i in range(len(t)):
+        window = slice(i, min(i + lag, len(t) - 1) + 1)
+        out[i] = _backward(t[window], x[window], p[window], x_pred[window], p_pred[window])[0]
+    return out
+
+
 def _segments(t: np.ndarray, max_gap_s: float) -> list[np.ndarray]:
     """Row indices of the runs of ``t`` without a gap over ``max_gap_s`` or a step back in time."""
     gaps = np.diff(t)
@@ -92,7 +118,8 @@ def smooth_estimates(
     """(N, 2) smoothed (speed, yaw rate) of one drive's estimates at times ``t`` (N,), in order.
 
     ``estimates`` and ``sigmas``: (N, 2) SI, the network's.  Not causal: row i depends on
-    every row of its segment (a run without a gap over ``max_gap_s``).  A non-finite
+    every row of its segment (a run without a gap over ``max_gap_s``), or with
+    ``config.max_lag_scans`` k on the rows up to i + k only.  A non-finite
     estimate or sigma is not used (smoothed through); rows of a segment before its first
     row with both signals usable are NaN.
     """
@@ -114,7 +141,7 @@ def smooth_estimates(
         rows = rows[both[0] :]
         seg_t = t[rows]
         x, p, x_pred, p_pred = _forward(seg_t, estimates[rows], sigmas[rows] ** 2, usable[rows], psd, rate_var)
-        smoothed = _backward(seg_t, x, p, x_pred, p_pred)
+        smoothed = _backward_fixed_lag(seg_t, x, p, x_pred, p_pred, config.max_lag_scans)
         lead = config.lead_periods * (float(np.median(np.diff(seg_t))) if len(rows) > 1 else 0.0)
         out[rows] = smoothed[:, :, 0] + lead * smoothed[:, :, 1]
     return out
@@ -137,3 +164,54 @@ def smooth_drives(
         rows = np.flatnonzero(drives == name)
         out[rows] = smooth_estimates(np.asarray(t)[rows], estimates[rows], np.asarray(sigmas)[rows], config=config)
     return out
+
+
+class FixedLagSmoother:
+    """Streaming form of :func:`smooth_estimates` with ``max_lag_scans`` = ``lag_scans``, for a live sensor.
+
+    :meth:`update` with each estimate in time order; from the ``lag_scans``-th on, it returns the
+    smoothed value of the estimate that many updates back, with that estimate's stamp: the
+    value arrives ``lag_scans`` scans late, each earlier scan weighed with the ones after it.
+    The forward pass is the causal filter with the smoother's process noise.
+    """
+
+    def __init__(self, lag_scans: int = 1, config: SmootherConfig | None = None) -> None:
+        self.config = (config or SmootherConfig()).model_copy(update={"max_lag_scans": lag_scans})
+        if lag_scans < 1:
+            raise ValueError(f"lag_scans must be at least 1, got {lag_scans}")
+        c = self.config
+        self._psd = np.array([c.speed_psd, c.yaw_rate_psd])
+        filter_config = FilterConfig(
+            speed_psd=c.speed_psd,
+            yaw_rate_psd=c.yaw_rate_psd,
+            max_gap_s=c.max_gap_s,
+            initial_rate_std=c.initial_rate_std,
+        )
+        self._filter = MotionFilter(filter_config)
+        self._window: deque[tuple[float, np.ndarray, np.ndarray]] = deque(maxlen=lag_scans + 1)  # filtered states
+
+    def reset(self) -> None:
+        self._filter.reset()
+        self._window.clear()
+
+    def update(self, t: float, estimate, sigma) -> tuple[float, np.ndarray] | None:
+        """(stamp, smoothed (speed, yaw rate) SI) of the estimate ``lag_scans`` updates back, or None
+        while there is none (the first updates, and after a gap or an unusable start)."""
+        if self._window and not 0 < t - self._window[-1][0] <= self.config.max_gap_s:
+            self._window.clear()  # the filter restarts here too: nothing is carried across
+        self._filter.update(t, estimate, sigma)
+        state = self._filter.state
+        if state is None:
+            self._window.clear()
+            return None
+        self._window.append((t, *state))
+        if len(self._window) < self._window.maxlen:
+            return None
+        t_w = np.array([w[0] for w in self._window])
+        x, p = np.stack([w[1] for w in self._window]), np.stack([w[2] for w in self._window])
+        x_pred, p_pred = np.empty_like(x), np.empty_like(p)
+        for j in range(1, len(t_w)):
+            x_pred[j], p_pred[j] = _predict(x[j - 1], p[j - 1], t_w[j] - t_w[j - 1], self._psd)
+        smoothed = _backward(t_w, x, p, x_pred, p_pred)[0]
+        lead = self.config.lead_periods * float(np.median(np.diff(t_w)))
+        return float(t_w[0]), smoothed[:, 0] + lead * smoothed[:, 1]

@@ -22,6 +22,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from lidarodom.inference.motion_filter import MotionFilter
+from lidarodom.inference.motion_smoother import FixedLagSmoother
 from lidarodom.inference.predictor import Estimate, Predictor
 from lidarodom.inference.uncertainty import ModelSigma, estimate_sigma, report_sigma
 from lidarodom.live.packets import PacketCounters, PacketGate, Verdict
@@ -61,7 +62,10 @@ class LiveEstimate:
 
 
 def estimate_record(
-    item: LiveEstimate, fallback_sigma: ModelSigma | None = None, motion_filter: MotionFilter | None = None
+    item: LiveEstimate,
+    fallback_sigma: ModelSigma | None = None,
+    motion_filter: MotionFilter | None = None,
+    smoother: FixedLagSmoother | None = None,
 ) -> dict:
     """One JSON line: sensor time [s], speed [km/h], yaw rate [deg/s], their sigmas, latency [ms].
 
@@ -69,6 +73,9 @@ def estimate_record(
     RMS); null when there is none or it is not finite and positive (``sigma_source`` says which).
     ``motion_filter``: also ``speed_kmh_filtered`` and ``yaw_rate_dps_filtered``, the estimate
     through that causal filter (updated here, so one filter per stream, every estimate in order).
+    ``smoother``: also ``smoothed_sensor_time``, ``speed_kmh_smoothed`` and ``yaw_rate_dps_smoothed``:
+    the estimate of that earlier scan (``smoother``'s lag back) through the fixed-lag smoother,
+    null until there is one; updated here as the filter is.
     """
     est = item.estimate
     sigma = report_sigma(est, fallback_sigma)
@@ -89,6 +96,14 @@ def estimate_record(
         value = value * SI_TO_REPORT
         record["speed_kmh_filtered"] = round(float(value[0]), 6) if np.isfinite(value[0]) else None
         record["yaw_rate_dps_filtered"] = round(float(value[1]), 6) if np.isfinite(value[1]) else None
+    if smoother is not None:
+        si_sigma = estimate_sigma(est, fallback_sigma) or (np.nan, np.nan)
+        back = smoother.update(item.sensor_time, (est.speed, est.yaw_rate), si_sigma[:2])
+        stamp, value = back if back is not None else (None, np.full(2, np.nan))
+        value = value * SI_TO_REPORT
+        record["smoothed_sensor_time"] = round(stamp, 6) if stamp is not None else None
+        record["speed_kmh_smoothed"] = round(float(value[0]), 6) if np.isfinite(value[0]) else None
+        record["yaw_rate_dps_smoothed"] = round(float(value[1]), 6) if np.isfinite(value[1]) else None
     return record
 
 
