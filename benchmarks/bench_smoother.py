@@ -2,6 +2,7 @@
 
     python benchmarks/bench_smoother.py                                  # the bundled model, an unseen town
     python benchmarks/bench_smoother.py --model RUN/best.pt --store unseen_town.store
+    python benchmarks/bench_smoother.py --reports REPORT [REPORT ...]     # test drives: report only
 
 As bench_filter.py: the model (``default``: the bundled one; it needs a sigma head)
 predicts every pair of ``--store``, a store no model was trained, selected or tested on
@@ -12,12 +13,19 @@ stamp).  Prints the RMS of the network, the causal filter and each smoother sett
 the best setting (what ``SmootherConfig``'s defaults should be), the defaults with a fixed
 lag of 1-3 scans (what a smoother that waits that many scans has), and the smoother's time
 per row against the network's per pair, measured in the same run.
+
+``--reports``: folders that ``lidarodom evaluate`` wrote for a model with a sigma head (its
+test drives); the smoother's defaults, with and without a fixed lag, over their
+``predictions.csv`` (sigmas as written there, to 4 decimals), beside the network and the
+causal filter.  Nothing is chosen there: that is what the default mode is for.
 """
 
 from __future__ import annotations
 
+import csv
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -31,7 +39,44 @@ LEADS = (0.0, 0.2, 0.3, 0.4, 0.5)  # of a scan period
 FIXED_LAGS = (1, 2, 3)  # scans
 
 
+def _report_rows(folder: Path) -> tuple[np.ndarray, ...]:
+    """sequence, t, estimates, sigmas, truth (SI) of an evaluate folder's predictions.csv."""
+    from lidarodom.units import SI_TO_REPORT
+
+    with (folder / "predictions.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+
+    def pair(a: str, b: str) -> np.ndarray:
+        return np.array([(float(r[a]), float(r[b])) for r in rows]) / SI_TO_REPORT
+
+    return (
+        np.array([r["sequence"] for r in rows]),
+        np.array([float(r["t"]) for r in rows]),
+        pair("speed_kmh_pred", "yaw_rate_degs_pred"),
+        pair("speed_sigma_kmh", "yaw_rate_sigma_degs"),
+        pair("speed_kmh_true", "yaw_rate_degs_true"),
+    )
+
+
+def test_drives(folders: list[str]) -> int:
+    from lidarodom.inference.motion_filter import filter_drives
+    from lidarodom.inference.motion_smoother import SmootherConfig, smooth_drives
+
+    lags = (None, *FIXED_LAGS)
+    print("| report | network | causal filter | " + " | ".join(f"smoothed, lag {k or 'all'}" for k in lags) + " |")
+    print("|---|---|---|" + "---|" * len(lags))
+    for folder in folders:
+        seq, t, pred, sigma, truth = _report_rows(Path(folder))
+        cells = [_rms_of(pred, truth), _rms_of(filter_drives(seq, t, pred, sigma), truth)]
+        for lag in lags:
+            cells.append(_rms_of(smooth_drives(seq, t, pred, sigma, config=SmootherConfig(max_lag_scans=lag)), truth))
+        print(f"| {folder} ({len(t):,} pairs) | " + " | ".join(f"{c[0]:.2f} / {c[1]:.2f}" for c in cells) + " |")
+    return 0
+
+
 def main() -> int:
+    if "--reports" in sys.argv:
+        return test_drives(sys.argv[sys.argv.index("--reports") + 1 :])
     from lidarodom.inference.motion_filter import filter_drives
     from lidarodom.inference.motion_smoother import SmootherConfig, smooth_drives
 
