@@ -10,7 +10,7 @@ from lidarodom.inference.motion_filter import FilterConfig, filter_estimates
 from lidarodom.inference.motion_smoother import SmootherConfig, smooth_drives, smooth_estimates
 
 DT = 0.1
-DIFFUSE = (1e4, 1e4)  # a rate prior too wide to pull: a noise-free ramp is then followed exactly
+DIFFUSE = (1e3, 1e3)  # a rate prior too wide to pull: a noise-free ramp is then followed exactly
 
 
 def _drive(n: int) -> np.ndarray:
@@ -118,8 +118,11 @@ def test_a_fixed_lag_uses_that_many_later_scans_and_a_long_one_is_the_whole_segm
     out = smooth_estimates(t, changed, s, config=one)
     np.testing.assert_array_equal(out[:29], base[:29])  # row 30 reaches back one scan, no further
     assert not np.allclose(out[29], base[29])
+    short = slice(0, 15)  # a lag longer than the segment: every later scan, the whole-segment values
     np.testing.assert_allclose(
-        smooth_estimates(t, z, s, config=SmootherConfig(max_lag_scans=60)), smooth_estimates(t, z, s), atol=1e-12
+        smooth_estimates(t[short], z[short], s[short], config=SmootherConfig(max_lag_scans=20)),
+        smooth_estimates(t[short], z[short], s[short]),
+        atol=1e-12,
     )
 
 
@@ -128,19 +131,29 @@ def test_the_streaming_smoother_gives_the_offline_fixed_lag_values_lag_scans_lat
     from lidarodom.inference.motion_smoother import FixedLagSmoother
 
     rng = np.random.default_rng(4)
-    t = np.concatenate([_drive(40), 10.0 + _drive(40)])  # two segments
-    z, s = rng.normal(size=(80, 2)), np.full((80, 2), 0.3)
+    t = _drive(120) + rng.uniform(-0.002, 0.002, 120)  # jittered stamps
+    t[40:] += 0.1  # a lost scan: one step of 0.2 s
+    t[60:] += 10.0  # a gap: a new segment
+    t[80] = t[79]  # a duplicate stamp: another
+    t[100:] -= 0.35  # time going back: another
+    z, s = rng.normal(size=(120, 2)), np.full((120, 2), 0.3)
     z[15] = np.nan  # smoothed through, in both forms
+    z[60, 1] = np.nan  # an unusable start: the segment starts one row later
     offline = smooth_estimates(t, z, s, config=SmootherConfig(max_lag_scans=lag))
     smoother = FixedLagSmoother(lag)
     out = [smoother.update(float(ti), zi, si) for ti, zi, si in zip(t, z, s)]
+    starts = {0, 61, 80, 100}
+    emitted = 0
     for i, item in enumerate(out):
-        first_of_segment = 0 if i < 40 else 40
-        if i - first_of_segment < lag:
+        first = max(k for k in starts if k <= i)
+        if i - first < lag or i == 60:
             assert item is None, i  # nothing yet: the segment has not run lag scans
             continue
         stamp, value = item
         assert stamp == t[i - lag]
         np.testing.assert_allclose(value, offline[i - lag], atol=1e-12)
-    with pytest.raises(ValueError, match="at least 1"):
-        FixedLagSmoother(0)
+        emitted += 1
+    assert emitted == 120 - 1 - 4 * lag
+    for bad in (0, 21, 2.5):
+        with pytest.raises(ValueError, match="whole number from 1 to 20"):
+            FixedLagSmoother(bad)

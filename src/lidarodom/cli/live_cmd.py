@@ -159,6 +159,7 @@ def live_command(
         0,
         "--smooth-lag",
         min=0,
+        max=20,
         help="Add smoothed_sensor_time, speed_kmh_smoothed, yaw_rate_dps_smoothed: the scan this many back, "
         "smoothed with the ones after it (0: off).",
     ),

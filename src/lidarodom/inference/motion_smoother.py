@@ -20,11 +20,16 @@ from __future__ import annotations
 from collections import deque
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from lidarodom.inference.motion_filter import FilterConfig, MotionFilter
 
 __all__ = ["FixedLagSmoother", "SmootherConfig", "smooth_drives", "smooth_estimates"]
+
+# The scan period of a row is the median of the (up to) this many latest steps of its segment up to
+# it: a lost scan or jitter does not move it, and the streaming form knows the same steps in time.
+PERIOD_WINDOW = 20
+MAX_LAG_SCANS = 20  # a fixed lag costs O(lag) per scan on the live path
 
 
 class SmootherConfig(BaseModel):
@@ -45,6 +50,7 @@ class SmootherConfig(BaseModel):
     max_lag_scans: int | None = Field(
         None,
         ge=1,
+        le=MAX_LAG_SCANS,
         description="each value uses at most this many later scans (what a smoother that may wait that many scans "
         "has: a fixed-lag smoother); None: the whole segment",
     )
@@ -52,6 +58,14 @@ class SmootherConfig(BaseModel):
         (3.0, 1.0),
         description="prior std of the acceleration (m/s^2) and yaw acceleration (rad/s^2) at a segment start",
     )
+
+    @field_validator("initial_rate_std")
+    @classmethod
+    def _moderate_prior(cls, value: tuple[float, float]) -> tuple[float, float]:
+        # a prior much wider than any vehicle's acceleration only loses precision (a singular covariance)
+        if not all(np.isfinite(v) and 0 < v <= 1e3 for v in value):
+            raise ValueError(f"initial_rate_std must be finite, > 0 and <= 1e3 (SI), got {value}")
+        return value
 
 
 def _transition(dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -88,7 +102,8 @@ def _backward(t, x, p, x_pred, p_pred) -> np.ndarray:
     smoothed = x.copy()
     for i in range(len(t) - 2, -1, -1):
         f, _ = _transition(t[i + 1] - t[i])
-        gain = p[i] @ f.T @ np.linalg.inv(p_pred[i + 1])  # (2 signals, 2, 2)
+        # the smoother gain P_f F^T P_pred^-1, as a solve: P_pred is symmetric
+        gain = np.linalg.solve(p_pred[i + 1], f @ p[i]).transpose(0, 2, 1)  # (2 signals, 2, 2)
         smoothed[i] = x[i] + np.einsum("kab,kb->ka", gain, smoothed[i + 1] - x_pred[i + 1])
     return smoothed
 
@@ -103,6 +118,17 @@ def _backward_fixed_lag(t, x, p, x_pred, p_pred, lag: int | None) -> np.ndarray:
         window = slice(i, min(i + lag, len(t) - 1) + 1)
         out[i] = _backward(t[window], x[window], p[window], x_pred[window], p_pred[window])[0]
     return out
+
+
+def _periods(t: np.ndarray) -> np.ndarray:
+    """Each row's scan period (s) in a segment: the median of the up to PERIOD_WINDOW steps into
+    rows 1..i (row 0: the step into row 1; 0 for a segment of one row)."""
+    steps = np.diff(t)
+    if steps.size == 0:
+        return np.zeros(len(t))
+    return np.array(
+        [np.median(steps[max(0, last - PERIOD_WINDOW) : last]) for last in np.maximum(np.arange(len(t)), 1)]
+    )
 
 
 def _segments(t: np.ndarray, max_gap_s: float) -> list[np.ndarray]:
@@ -142,7 +168,7 @@ def smooth_estimates(
         seg_t = t[rows]
         x, p, x_pred, p_pred = _forward(seg_t, estimates[rows], sigmas[rows] ** 2, usable[rows], psd, rate_var)
         smoothed = _backward_fixed_lag(seg_t, x, p, x_pred, p_pred, config.max_lag_scans)
-        lead = config.lead_periods * (float(np.median(np.diff(seg_t))) if len(rows) > 1 else 0.0)
+        lead = config.lead_periods * _periods(seg_t)[:, None]  # (n, 1) s
         out[rows] = smoothed[:, :, 0] + lead * smoothed[:, :, 1]
     return out
 
@@ -176,9 +202,9 @@ class FixedLagSmoother:
     """
 
     def __init__(self, lag_scans: int = 1, config: SmootherConfig | None = None) -> None:
+        if not isinstance(lag_scans, int) or not 1 <= lag_scans <= MAX_LAG_SCANS:
+            raise ValueError(f"lag_scans must be a whole number from 1 to {MAX_LAG_SCANS}, got {lag_scans!r}")
         self.config = (config or SmootherConfig()).model_copy(update={"max_lag_scans": lag_scans})
-        if lag_scans < 1:
-            raise ValueError(f"lag_scans must be at least 1, got {lag_scans}")
         c = self.config
         self._psd = np.array([c.speed_psd, c.yaw_rate_psd])
         filter_config = FilterConfig(
@@ -189,21 +215,28 @@ class FixedLagSmoother:
         )
         self._filter = MotionFilter(filter_config)
         self._window: deque[tuple[float, np.ndarray, np.ndarray]] = deque(maxlen=lag_scans + 1)  # filtered states
+        self._steps: deque[float] = deque(maxlen=PERIOD_WINDOW + lag_scans)  # the segment's latest time steps
 
     def reset(self) -> None:
         self._filter.reset()
+        self._new_segment()
+
+    def _new_segment(self) -> None:
         self._window.clear()
+        self._steps.clear()
 
     def update(self, t: float, estimate, sigma) -> tuple[float, np.ndarray] | None:
         """(stamp, smoothed (speed, yaw rate) SI) of the estimate ``lag_scans`` updates back, or None
         while there is none (the first updates, and after a gap or an unusable start)."""
         if self._window and not 0 < t - self._window[-1][0] <= self.config.max_gap_s:
-            self._window.clear()  # the filter restarts here too: nothing is carried across
+            self._new_segment()  # the filter restarts here too: nothing is carried across
         self._filter.update(t, estimate, sigma)
         state = self._filter.state
         if state is None:
-            self._window.clear()
+            self._new_segment()
             return None
+        if self._window:
+            self._steps.append(t - self._window[-1][0])
         self._window.append((t, *state))
         if len(self._window) < self._window.maxlen:
             return None
@@ -213,5 +246,7 @@ class FixedLagSmoother:
         for j in range(1, len(t_w)):
             x_pred[j], p_pred[j] = _predict(x[j - 1], p[j - 1], t_w[j] - t_w[j - 1], self._psd)
         smoothed = _backward(t_w, x, p, x_pred, p_pred)[0]
-        lead = self.config.lead_periods * float(np.median(np.diff(t_w)))
-        return float(t_w[0]), smoothed[:, 0] + lead * smoothed[:, 1]
+        steps = list(self._steps)
+        before = steps[: len(steps) - (len(t_w) - 1)]  # the steps into the rows up to the emitted one
+        period = float(np.median(before[-PERIOD_WINDOW:] if before else steps[:1]))  # as _periods
+        return float(t_w[0]), smoothed[:, 0] + self.config.lead_periods * period * smoothed[:, 1]

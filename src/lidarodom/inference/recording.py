@@ -87,8 +87,8 @@ class PredictionRun:
         """Drives (rows,), stamps (rows,), estimates and sigmas (rows, 2) in SI; ValueError without sigmas."""
         if self.sigma_source is None:
             raise ValueError(
-                "the filter weighs each estimate by its sigma, and none has one: the model has no sigma "
-                "head and records no validation RMS"
+                "the filter and the smoother weigh each estimate by its sigma, and none has one: the model "
+                "has no sigma head and records no validation RMS"
             )
         t = np.array([e.stamp for e in self.estimates], np.float64)
         estimates = np.array([(e.speed, e.yaw_rate) for e in self.estimates], np.float64).reshape(-1, 2)
