@@ -96,6 +96,25 @@ def test_the_bundled_model_holds_issue_11s_target_on_the_demo_test_drive(tmp_pat
         assert smoothed[key]["rms"] < min(models["filtered"]["overall"][key]["rms"], rms[key]["rms"]), key
 
 
+@pytest.mark.slow
+def test_the_bundled_model_holds_issue_11s_target_on_the_paper_test_drive_smoothed(tmp_path):
+    """The `paper` preset's test drive (seed 0, the drive of BENCHMARKS.md; simulated alone, the same
+    drive): zero-shot the network stays within 1.5 km/h, and its offline-smoothed estimates within
+    1.5 km/h and 1.0 deg/s RMS (the network alone misses that yaw rate: half a sweep of lag).
+    About two minutes, most of it the simulation."""
+    from lidarodom.evaluation import evaluate
+    from lidarodom.sim import Simulation, make_preset
+    from lidarodom.sim.to_store import stream_to_store
+
+    store = tmp_path / "paper_test.store"
+    stream_to_store(Simulation(make_preset("paper", seed=0)), store, drives=["01"])
+    models = evaluate("default", store, tmp_path / "report", baselines=[]).metrics["models"]
+    assert models["network"]["overall"]["speed_kmh"]["n"] == 4755
+    assert models["network"]["overall"]["speed_kmh"]["rms"] <= 1.5
+    smoothed = models["smoothed"]["overall"]
+    assert smoothed["speed_kmh"]["rms"] <= 1.5 and smoothed["yaw_rate_degs"]["rms"] <= 1.0, smoothed
+
+
 def test_any_other_value_is_a_path(tmp_path):
     assert resolve_model_path(tmp_path / "x.pt") == tmp_path / "x.pt"
     assert resolve_model_path("./default").name == "default"  # a file named default stays reachable

@@ -48,6 +48,19 @@ def test_streamed_store_equals_the_store_built_from_the_kitti_layout(both_stores
     assert info_a["pairs"] == info_b["pairs"] and info_a["label_ranges"] == info_b["label_ranges"]
 
 
+def test_one_drive_alone_is_the_same_drive_and_an_unknown_one_is_named(both_stores, tiny_sim, tmp_path):
+    _, streamed, _, _ = both_stores
+    stream_to_store(tiny_sim, tmp_path / "test_only", spec=SPEC, drives=["01"])
+    alone = open_store(tmp_path / "test_only")
+    assert [(s.name, s.role) for s in alone.sequences] == [("01", "test")]
+    whole = streamed.sequences[1]
+    np.testing.assert_array_equal(np.asarray(alone.sequences[0].images), np.asarray(whole.images))
+    np.testing.assert_array_equal(alone.sequences[0].times, whole.times)
+    with pytest.raises(ValueError, match="drives 07: not in this simulation"):
+        stream_to_store(tiny_sim, tmp_path / "none", spec=SPEC, drives=["01", "07"])
+    assert not (tmp_path / "none").exists()  # refused before anything is written
+
+
 def test_streamed_store_keeps_the_side_files_but_no_scans(both_stores):
     _, streamed, folder, _ = both_stores
     assert not list(streamed.root.rglob("*.bin"))

@@ -29,7 +29,7 @@ import hashlib
 import json
 import logging
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import numpy as np
@@ -173,6 +173,16 @@ def _write_side_files(sim, folder: Path) -> dict:
     return write_kitti_dataset(sim, folder, scans=False)
 
 
+def _wanted_drives(sim, drives: Iterable[str] | None) -> set[str]:
+    ids = [d.config.sequence for d in sim.drives]
+    if drives is None:
+        return set(ids)
+    wanted = {str(d) for d in drives}
+    if unknown := sorted(wanted - set(ids)):
+        raise ValueError(f"drives {', '.join(unknown)}: not in this simulation (it has {', '.join(ids)})")
+    return wanted
+
+
 def stream_to_store(
     sim,
     store: str | os.PathLike,
@@ -182,8 +192,13 @@ def stream_to_store(
     labels: str = "imu",
     rays: str = "image",
     on_progress: Callable[[str, int, int], None] | None = None,
+    drives: Iterable[str] | None = None,
 ):
     """Render every drive of ``sim`` straight into the store at ``store``; returns (side folder, reports).
+
+    ``drives``: only the drives with these sequence ids (each is the same drive as in the
+    whole simulation: drives are planned from their index, not from what else is rendered);
+    ValueError naming any id the simulation does not have.
 
     ``rays="image"`` (the default) casts only the rays the data image of ``spec`` can use
     (:mod:`lidarodom.sim.image_rays`: 42 % of a VLP-16 scan for the paper's image); the
@@ -199,6 +214,7 @@ def stream_to_store(
 
     if rays not in RAYS_CHOICES:
         raise ValueError(f"rays must be one of {', '.join(RAYS_CHOICES)}, not {rays!r}")
+    wanted = _wanted_drives(sim, drives)  # before anything is written
     cast_mask = ImageRays(spec) if rays == "image" else None
     StoreWriter(store, spec=spec, image_dtype=image_dtype).close()  # spec/dtype mismatch: fail before writing
     folder = side_files_folder(store, sim)
@@ -208,6 +224,7 @@ def stream_to_store(
             sim, i, folder / "dataset" / "sequences" / d.config.sequence, manifest, labels=labels, cast_mask=cast_mask
         )
         for i, d in enumerate(sim.drives)
+        if d.config.sequence in wanted
     ]
     # One worker: rendering is the cost (~20 ms a frame against <1 ms for the image) and
     # the simulation is not known to be thread-safe; strict: a failed render is an error.
@@ -224,5 +241,5 @@ def stream_to_store(
         on_progress=on_progress,
         mix_sensors=mixed,
     )
-    log.info("streamed %d frames into %s", sim.n_frames, store)
+    log.info("streamed %d frames into %s", sum(len(s) for s in sequences), store)
     return folder, reports
