@@ -20,6 +20,7 @@ COMMAND_MODULES = (
     "train_cmd",
     "evaluate_cmd",
     "calibrate_cmd",
+    "refit_head_cmd",
     "predict_cmd",
     "image_cmd",
     "export_cmd",

@@ -166,8 +166,19 @@ class CorrNet(nn.Module):
         return torch.cat([z.mean(dim=(2, 3)), z.amax(dim=(2, 3))], dim=1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.head_forward(*self.pooled_features(x))
+
+    def pooled_features(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(B, 2, H, W) pairs -> the (B, K) pooled trunk features of the left and of the right sector view."""
         pooled = self.features(self.sector_views(x))  # (2B, K)
         left, right = pooled.reshape(2, -1, pooled.shape[1]).unbind(0)
+        return left, right
+
+    def head_forward(self, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
+        """The head on pooled features (:meth:`pooled_features`): the network's outputs, as ``forward``.
+
+        Split out so that the head can be refitted on features computed once
+        (lidarodom.training.head_refit)."""
         out, hidden = run_head(self.head, torch.cat([left, right], dim=1))  # (B, 2), or (B, 4) shared sigma
         if not self.symmetric:
             return with_sigma(out, hidden, self.sigma_head)

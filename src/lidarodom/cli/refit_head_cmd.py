@@ -1,0 +1,58 @@
+"""``lidarodom refit-head``: refit a correlation network's head on the plain pairs of stores, the trunk frozen."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from lidarodom.cli.app import FORCE_HELP, app, check_new_file, console, fail
+
+
+@app.command("refit-head")
+def refit_head_command(
+    checkpoint: str = typer.Argument(..., help="A corrnet checkpoint (RUN/best.pt, or default)."),
+    stores: list[Path] = typer.Argument(..., help="Stores whose plain pairs refit the head (not your test data)."),
+    out: Path = typer.Option(..., "--out", "-o", help="The refitted checkpoint to write."),
+    epochs: int = typer.Option(40, min=1, help="Passes over the cached trunk features."),
+    lr: float = typer.Option(1e-3, help="AdamW learning rate."),
+    role: str = typer.Option(None, help="Only sequences with this role (default: every sequence)."),
+    seed: int = typer.Option(0, help="Shuffling and dropout seed."),
+    force: bool = typer.Option(False, "--force", help=FORCE_HELP),
+) -> None:
+    """Refit the head of a correlation network on frozen trunk features of plain (un-augmented) pairs.
+
+    The trunk runs once per pair; the head and its sigma head then train on the cached
+    features with the training's own loss (seconds an epoch).  The trunk's weights are
+    kept; the old head's sigma factors go with it, so calibrate the result on held-out
+    data next.
+
+    Example:
+
+        lidarodom refit-head default town66.store town67.store --out refitted.pt
+
+        lidarodom calibrate refitted.pt unseen_town.store --out calibrated.pt
+    """
+    from lidarodom.models.checkpoint import CheckpointError
+    from lidarodom.training.head_refit import HeadRefitConfig, refit_head
+
+    check_new_file(out, "--out", force=force, example="refitted.pt")
+    config = HeadRefitConfig(epochs=epochs, lr=lr, seed=seed, roles=[role] if role else None)
+    try:
+        with console.status("trunk features ...") as status:
+            result = refit_head(
+                checkpoint,
+                stores,
+                out,
+                config=config,
+                on_epoch=lambda epoch, loss: status.update(
+                    f"refitting the head: epoch {epoch}/{epochs}, loss {loss:.4f}"
+                ),
+            )
+    except (CheckpointError, ValueError, OSError, ImportError) as exc:
+        raise fail(str(exc)) from None
+    console.print(
+        f"head refitted on {result.pairs:,} pairs of {len(result.stores)} store(s), {result.epochs} epochs: "
+        f"loss {result.first_epoch_loss:.4f} -> {result.last_epoch_loss:.4f}"
+    )
+    console.print(f"written: [bold]{out}[/]; next: lidarodom calibrate {out} HELD_OUT --out calibrated.pt")

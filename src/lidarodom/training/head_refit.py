@@ -1,0 +1,174 @@
+"""Refit a correlation network's head on frozen trunk features: ``lidarodom refit-head``.
+
+Training shows the head augmented pairs (mirrored, column-rotated, time-scaled, stopped:
+``DataConfig``), mixed from several kinds of drive.  The trunk's pooled features of plain
+pairs hold more than that head reads from them: refitted on them alone, the head does
+better on drives it never saw (BENCHMARKS.md, "The head refitted on plain pairs").  The
+trunk stays as it is, so its features are computed once per pair and the head (the
+estimate head and the sigma head, with the training's own loss) trains on them in
+seconds per epoch: a full epoch of the network costs minutes.
+
+Only a network that splits into ``pooled_features`` and ``head_forward`` can be refitted
+(``corrnet``).  The result is a checkpoint of the same model with new head weights and no
+training state; its sigma factors are gone with the old head, so ``lidarodom calibrate``
+comes next (docs/training.md, "Refitting the head").
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Callable, Sequence
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import torch
+from pydantic import BaseModel, ConfigDict, Field
+
+from lidarodom.data.dataset import PairDataset
+from lidarodom.data.store import open_store
+from lidarodom.models.checkpoint import Checkpoint, build_model, load_checkpoint, save_checkpoint
+from lidarodom.training.losses import motion_loss
+
+__all__ = ["HeadRefitConfig", "HeadRefitResult", "pooled_features", "refit_head"]
+
+log = logging.getLogger(__name__)
+
+
+class HeadRefitConfig(BaseModel):
+    """How the head is refitted (AdamW on the training's loss, the trunk frozen)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    epochs: int = Field(40, ge=1, description="passes over the cached features")
+    lr: float = Field(1e-3, gt=0)
+    weight_decay: float = Field(1e-2, ge=0)
+    batch_size: int = Field(256, ge=1)
+    seed: int = 0
+    roles: list[str] | None = Field(None, description="store roles whose pairs refit the head; None: every sequence")
+
+
+class HeadRefitResult(BaseModel):
+    """What a refit did: written into the checkpoint's metrics as ``head_refit``."""
+
+    source: str
+    stores: list[str]
+    pairs: int
+    epochs: int
+    first_epoch_loss: float
+    last_epoch_loss: float
+    config: HeadRefitConfig
+
+
+def pooled_features(model: torch.nn.Module, dataset: PairDataset, *, batch_size: int = 256) -> torch.Tensor:
+    """(N, 2, K) pooled trunk features (left, right sector view) of every pair of ``dataset``, in eval mode."""
+    model.eval()
+    parts = []
+    with torch.no_grad():
+        for start in range(0, len(dataset), batch_size):
+            x, _ = dataset.get_batch(np.arange(start, min(start + batch_size, len(dataset))))
+            left, right = model.pooled_features(torch.as_tensor(x, dtype=torch.float32))
+            parts.append(torch.stack([left, right], dim=1))  # (B, 2, K)
+    return torch.cat(parts)
+
+
+def _training_data(model, ckpt: Checkpoint, stores: Sequence[str | os.PathLike], roles) -> tuple:
+    """Cached features (N, 2, K), standardised labels (N, 2) and the keys of the sequences used."""
+    features, labels, keys = [], [], []
+    for path in stores:
+        store = open_store(path)
+        dataset = PairDataset(store, roles=roles, mirror=False, spec=ckpt.image_spec)
+        if len(dataset) == 0:
+            raise ValueError(f"{path}: no pair to refit the head on (roles {roles or 'any'})")
+        log.info("%s: trunk features of %d pairs", path, len(dataset))
+        features.append(pooled_features(model, dataset))
+        labels.append(torch.as_tensor(np.asarray(dataset.labels, np.float64), dtype=torch.float32))
+        keys += [store.sequences[k].key for k in dataset.sequence_indices]
+    mean, std = torch.tensor(ckpt.target_mean), torch.tensor(ckpt.target_std)
+    return torch.cat(features), (torch.cat(labels) - mean) / std, keys
+
+
+def _fit(model, features, targets, cfg: HeadRefitConfig, loss_of, on_epoch) -> list[float]:
+    """AdamW over the head's parameters (the estimate head and the sigma head); the mean loss per epoch."""
+    params = list(model.head.parameters()) + (list(model.sigma_head.parameters()) if model.sigma_head else [])
+    optimiser = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+    generator = torch.Generator().manual_seed(cfg.seed)
+    model.eval()  # the trunk is not run; the head's dropout trains
+    model.head.train()
+    losses = []
+    for epoch in range(cfg.epochs):
+        order, total = torch.randperm(len(targets), generator=generator), 0.0
+        for start in range(0, len(order), cfg.batch_size):
+            batch = order[start : start + cfg.batch_size]
+            loss = loss_of(model.head_forward(features[batch, 0], features[batch, 1]), targets[batch])
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+            total += float(loss.detach()) * len(batch)
+        losses.append(total / len(order))
+        if on_epoch:
+            on_epoch(epoch + 1, losses[-1])
+    model.eval()
+    return losses
+
+
+def refit_head(
+    checkpoint: str | os.PathLike,
+    stores: Sequence[str | os.PathLike],
+    out: str | os.PathLike,
+    *,
+    config: HeadRefitConfig | None = None,
+    on_epoch: Callable[[int, float], None] | None = None,
+) -> HeadRefitResult:
+    """Refit the head of ``checkpoint`` (a path or ``default``) on the plain pairs of ``stores``; write ``out``.
+
+    The trunk's weights are kept bit for bit.  The pairs' drives join the checkpoint's
+    training keys, so ``calibrate`` refuses them as held-out data.  ``on_epoch(epoch,
+    loss)`` after each epoch.
+    """
+    from lidarodom.models.bundled import resolve_model_path
+
+    cfg = config or HeadRefitConfig()
+    torch.manual_seed(cfg.seed)
+    source = resolve_model_path(checkpoint)
+    ckpt = load_checkpoint(source)
+    model = build_model(ckpt)
+    if not (hasattr(model, "pooled_features") and hasattr(model, "head_forward")):
+        raise ValueError(f"{checkpoint}: a {ckpt.model_name} cannot be refitted head only; only corrnet splits so")
+    features, targets, keys = _training_data(model, ckpt, stores, cfg.roles)
+    optim = ckpt.config.get("optim", {})
+
+    def loss_of(outputs: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        return motion_loss(
+            outputs,
+            y,
+            optim.get("loss", "mse"),
+            sigma_weight=optim.get("sigma_weight", 1.0),
+            target_weights=tuple(optim.get("target_weights", (1.0, 1.0))),
+        )
+
+    losses = _fit(model, features, targets, cfg, loss_of, on_epoch)
+    result = HeadRefitResult(
+        source=str(checkpoint),
+        stores=[str(s) for s in stores],
+        pairs=len(targets),
+        epochs=cfg.epochs,
+        first_epoch_loss=losses[0],
+        last_epoch_loss=losses[-1],
+        config=cfg,
+    )
+    train_keys = sorted(set(ckpt.split.get("train_keys", [])) | set(keys))
+    refitted = replace(
+        ckpt,
+        model_state={k: v.detach().clone() for k, v in model.state_dict().items()},
+        optimizer_state=None,
+        schedule_state=None,
+        rng_state=None,
+        # the old head's validation figures and sigma factors do not describe the new one
+        metrics={"head_refit": result.model_dump(mode="json")},
+        config={**ckpt.config, "model": {**ckpt.config.get("model", {}), "init": None}} if ckpt.config else {},
+        split={**ckpt.split, "train_keys": train_keys},
+    )
+    save_checkpoint(refitted, Path(out))
+    return result
