@@ -59,7 +59,7 @@ def test_the_lead_reads_each_value_that_fraction_of_a_period_later_and_undoes_a_
     sigma = np.tile([0.5, 0.03], (n, 1))
     led = smooth_estimates(t, ramp, sigma, config=SmootherConfig(lead_periods=0.4, initial_rate_std=DIFFUSE))
     np.testing.assert_allclose(led, ramp + 0.4 * DT * np.array([0.5, -0.2]), atol=1e-6)
-    # estimates that trail a weaving yaw rate by 40 ms: the default lead takes most of that back
+    # estimates that trail a weaving yaw rate by 40 ms: a lead of 0.4 periods takes most of that back
     truth = 0.3 * np.sin(2.0 * t)
     late = np.stack([np.full(n, 8.0), 0.3 * np.sin(2.0 * (t - 0.04))], axis=1)
     none, lead = (smooth_estimates(t, late, sigma, config=SmootherConfig(lead_periods=p))[:, 1] for p in (0.0, 0.4))

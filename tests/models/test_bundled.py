@@ -97,11 +97,10 @@ def test_the_bundled_model_holds_issue_11s_target_on_the_demo_test_drive(tmp_pat
 
 
 @pytest.mark.slow
-def test_the_bundled_model_holds_issue_11s_target_on_the_paper_test_drive_smoothed(tmp_path):
+def test_the_bundled_model_holds_issue_11s_target_on_the_paper_test_drive(tmp_path):
     """The `paper` preset's test drive (seed 0, the drive of BENCHMARKS.md; simulated alone, the same
-    drive): zero-shot the network stays within 1.5 km/h, and its offline-smoothed estimates within
-    1.5 km/h and 1.0 deg/s RMS (the network alone misses that yaw rate: half a sweep of lag).
-    About two minutes, most of it the simulation."""
+    drive): zero-shot the network stays within 1.5 km/h and 1.0 deg/s RMS, and its offline-smoothed
+    estimates too.  About two minutes, most of it the simulation."""
     from lidarodom.evaluation import evaluate
     from lidarodom.sim import Simulation, make_preset
     from lidarodom.sim.to_store import stream_to_store
@@ -110,7 +109,8 @@ def test_the_bundled_model_holds_issue_11s_target_on_the_paper_test_drive_smooth
     stream_to_store(Simulation(make_preset("paper", seed=0)), store, drives=["01"])
     models = evaluate("default", store, tmp_path / "report", baselines=[]).metrics["models"]
     assert models["network"]["overall"]["speed_kmh"]["n"] == 4755
-    assert models["network"]["overall"]["speed_kmh"]["rms"] <= 1.5
+    network = models["network"]["overall"]
+    assert network["speed_kmh"]["rms"] <= 1.5 and network["yaw_rate_degs"]["rms"] <= 1.0, network
     smoothed = models["smoothed"]["overall"]
     assert smoothed["speed_kmh"]["rms"] <= 1.5 and smoothed["yaw_rate_degs"]["rms"] <= 1.0, smoothed
 

@@ -38,9 +38,9 @@ class SmootherConfig(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     speed_psd: float = Field(2.3, gt=0, description="(m/s^2)^2/s: how fast the acceleration may wander")
-    yaw_rate_psd: float = Field(0.75, gt=0, description="(rad/s^2)^2/s: how fast the yaw acceleration may wander")
+    yaw_rate_psd: float = Field(1.5, gt=0, description="(rad/s^2)^2/s: how fast the yaw acceleration may wander")
     lead_periods: float = Field(
-        0.4,
+        0.3,
         ge=0,
         le=1,
         description="the estimates trail their labels by this fraction of the scan period (about half a sweep for "

@@ -17,6 +17,7 @@ comes next (docs/training.md, "Refitting the head").
 from __future__ import annotations
 
 import logging
+import math
 import os
 from collections.abc import Callable, Sequence
 from dataclasses import replace
@@ -42,7 +43,7 @@ class HeadRefitConfig(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     epochs: int = Field(40, ge=1, description="passes over the cached features")
-    lr: float = Field(1e-3, gt=0)
+    lr: float = Field(1e-3, gt=0, description="the peak: it falls on a cosine to 0 over the epochs")
     weight_decay: float = Field(1e-2, ge=0)
     batch_size: int = Field(256, ge=1)
     seed: int = 0
@@ -90,9 +91,14 @@ def _training_data(model, ckpt: Checkpoint, stores: Sequence[str | os.PathLike],
 
 
 def _fit(model, features, targets, cfg: HeadRefitConfig, loss_of, on_epoch) -> list[float]:
-    """AdamW over the head's parameters (the estimate head and the sigma head); the mean loss per epoch."""
+    """AdamW over the head's parameters (the estimate head and the sigma head), the learning rate on a
+    cosine from ``cfg.lr`` to 0 over the run; the mean loss per epoch."""
     params = list(model.head.parameters()) + (list(model.sigma_head.parameters()) if model.sigma_head else [])
     optimiser = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+    # a constant rate leaves the head wherever its last steps took it (the unseen town's score moved
+    # by 10 % from one epoch to the next); decayed to 0 it settles (BENCHMARKS.md)
+    steps = cfg.epochs * math.ceil(len(targets) / cfg.batch_size)
+    schedule = torch.optim.lr_scheduler.LambdaLR(optimiser, lambda k: 0.5 * (1 + math.cos(math.pi * min(k / steps, 1))))
     generator = torch.Generator().manual_seed(cfg.seed)
     model.eval()  # the trunk is not run; the head's dropout trains
     model.head.train()
@@ -105,6 +111,7 @@ def _fit(model, features, targets, cfg: HeadRefitConfig, loss_of, on_epoch) -> l
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()
+            schedule.step()
             total += float(loss.detach()) * len(batch)
         losses.append(total / len(order))
         if on_epoch:
