@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-__all__ = ["FilterConfig", "MotionFilter", "filter_drives", "filter_estimates"]
+__all__ = ["FilterConfig", "MotionFilter", "filter_drives", "filter_estimates", "per_drive"]
 
 
 class FilterConfig(BaseModel):
@@ -125,10 +125,16 @@ def filter_drives(
 ) -> np.ndarray:
     """:func:`filter_estimates` of rows from several drives: each drive (its name in ``drives``, (N,))
     filtered on its own, its rows in the order given."""
+    return per_drive(filter_estimates, drives, t, estimates, sigmas, config=config)
+
+
+def per_drive(one_drive, drives: np.ndarray, t: np.ndarray, estimates: np.ndarray, sigmas: np.ndarray, *, config):
+    """``one_drive(t, estimates, sigmas, config=config)`` over each drive's rows (named in ``drives``,
+    (N,)) on its own, the rows of each in the order given; the (N, 2) results in the rows' places."""
     drives = np.asarray(drives)
     estimates = np.asarray(estimates, np.float64)
     out = np.empty_like(estimates)
     for name in dict.fromkeys(drives.tolist()):
         rows = np.flatnonzero(drives == name)
-        out[rows] = filter_estimates(np.asarray(t)[rows], estimates[rows], np.asarray(sigmas)[rows], config=config)
+        out[rows] = one_drive(np.asarray(t)[rows], estimates[rows], np.asarray(sigmas)[rows], config=config)
     return out

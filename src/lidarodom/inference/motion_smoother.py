@@ -22,7 +22,7 @@ from collections import deque
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from lidarodom.inference.motion_filter import FilterConfig, MotionFilter
+from lidarodom.inference.motion_filter import FilterConfig, MotionFilter, per_drive
 
 __all__ = ["FixedLagSmoother", "SmootherConfig", "smooth_drives", "smooth_estimates"]
 
@@ -183,13 +183,7 @@ def smooth_drives(
 ) -> np.ndarray:
     """:func:`smooth_estimates` of rows from several drives: each drive (its name in ``drives``, (N,))
     smoothed on its own, its rows in the order given."""
-    drives = np.asarray(drives)
-    estimates = np.asarray(estimates, np.float64)
-    out = np.empty_like(estimates)
-    for name in dict.fromkeys(drives.tolist()):
-        rows = np.flatnonzero(drives == name)
-        out[rows] = smooth_estimates(np.asarray(t)[rows], estimates[rows], np.asarray(sigmas)[rows], config=config)
-    return out
+    return per_drive(smooth_estimates, drives, t, estimates, sigmas, config=config)
 
 
 class FixedLagSmoother:
