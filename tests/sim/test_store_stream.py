@@ -49,8 +49,11 @@ def test_streamed_store_equals_the_store_built_from_the_kitti_layout(both_stores
 
 
 def test_one_drive_alone_is_the_same_drive_and_an_unknown_one_is_named(both_stores, tiny_sim, tmp_path):
+    from lidarodom.sim import Simulation
+
     _, streamed, _, _ = both_stores
-    stream_to_store(tiny_sim, tmp_path / "test_only", spec=SPEC, drives=["01"])
+    fresh = Simulation(tiny_sim.config)  # nothing rendered before: the drive alone, from its seed
+    stream_to_store(fresh, tmp_path / "test_only", spec=SPEC, drives=["01"])
     alone = open_store(tmp_path / "test_only")
     assert [(s.name, s.role) for s in alone.sequences] == [("01", "test")]
     whole = streamed.sequences[1]
@@ -59,6 +62,10 @@ def test_one_drive_alone_is_the_same_drive_and_an_unknown_one_is_named(both_stor
     with pytest.raises(ValueError, match="drives 07: not in this simulation"):
         stream_to_store(tiny_sim, tmp_path / "none", spec=SPEC, drives=["01", "07"])
     assert not (tmp_path / "none").exists()  # refused before anything is written
+    for bad in ("01", []):
+        with pytest.raises(ValueError, match="drives"):
+            stream_to_store(tiny_sim, tmp_path / "bad", spec=SPEC, drives=bad)
+    assert not (tmp_path / "bad").exists()
 
 
 def test_streamed_store_keeps_the_side_files_but_no_scans(both_stores):

@@ -124,7 +124,33 @@ def test_cli_refits_and_names_what_is_wrong(store, tmp_path):
     assert result.exit_code == 0, result.output
     assert "head refitted on" in result.output and load_checkpoint(out).metrics["head_refit"]["epochs"] == 2
     again = CliRunner().invoke(app, ["refit-head", str(source), str(store), "--out", str(out)])
-    assert again.exit_code != 0 and "--out" in again.output  # never over a file without --force
+    assert again.exit_code != 0 and "exists" in again.output  # never over a file without --force
     odonet = _checkpoint(tmp_path / "odonet.pt", "odonet", {"width": 8, "fc": 16, "sigma": True})
     refused = CliRunner().invoke(app, ["refit-head", str(odonet), str(store), "--out", str(tmp_path / "o.pt")])
     assert refused.exit_code != 0 and "corrnet" in refused.output
+
+
+def test_a_diverged_refit_and_a_head_without_sigmas_write_nothing(store, tmp_path):
+    source = _checkpoint(tmp_path / "model.pt")
+    with pytest.raises(ValueError, match="diverged"):
+        refit_head(
+            source, [store], tmp_path / "x.pt", config=HeadRefitConfig(epochs=5, lr=1e12, batch_size=8, roles=["train"])
+        )
+    plain = _checkpoint(tmp_path / "plain.pt", kwargs={**KWARGS, "sigma": False})
+    with pytest.raises(ValueError, match="needs a corrnet with a sigma head"):
+        refit_head(plain, [store], tmp_path / "y.pt")
+    assert not (tmp_path / "x.pt").exists() and not (tmp_path / "y.pt").exists()
+
+
+def test_the_refit_names_its_source_by_hash_and_adds_the_stores_sensors(store, tmp_path):
+    import hashlib
+
+    from dataclasses import replace
+
+    source = save_checkpoint(
+        replace(load_checkpoint(_checkpoint(tmp_path / "m.pt")), sensors=["vlp16"]), tmp_path / "v.pt"
+    )
+    refit_head(source, [store], tmp_path / "refit.pt", config=HeadRefitConfig(epochs=1))
+    after = load_checkpoint(tmp_path / "refit.pt")
+    assert after.metrics["head_refit"]["source_sha256"] == hashlib.sha256(source.read_bytes()).hexdigest()
+    assert "vlp16" in after.sensors  # the trunk's sensors stay (the synthetic store names none)

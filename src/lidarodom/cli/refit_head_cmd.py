@@ -37,8 +37,8 @@ def refit_head_command(
     from lidarodom.training.head_refit import HeadRefitConfig, refit_head
 
     check_new_file(out, "--out", force=force, example="refitted.pt")
-    config = HeadRefitConfig(epochs=epochs, lr=lr, seed=seed, roles=[role] if role else None)
     try:
+        config = HeadRefitConfig(epochs=epochs, lr=lr, seed=seed, roles=[role] if role else None)
         with console.status("trunk features ...") as status:
             result = refit_head(
                 checkpoint,

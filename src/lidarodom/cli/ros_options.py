@@ -58,6 +58,6 @@ def model_sigma(predictor, speed_kmh: float | None, yaw_degs: float | None, *, r
     if predictor.model_sigma is None and required:
         raise fail(
             "--mcap: the model records no validation RMS to take sigma from (a checkpoint from "
-            "`lidarodom train` does); give --sigma-speed-kmh and --sigma-yaw-degs"
+            "`lidarodom train` or `lidarodom calibrate` does); give --sigma-speed-kmh and --sigma-yaw-degs"
         )
     return predictor.model_sigma

@@ -123,9 +123,10 @@ def _refuse_training_data(split: dict, store, roles: list[str] | None) -> None:
 
 
 def _trained_on(split: dict, seq) -> bool:
-    """Whether the split record says ``seq`` trained: by key (``train_keys``), else by name and key (older runs)."""
-    if "train_keys" in split:
-        return seq.key in split["train_keys"]
+    """Whether the split record says ``seq`` trained: by key (``train_keys``), and by name and key (older
+    runs' records, which a head refit extends with ``train_keys``)."""
+    if seq.key in split.get("train_keys", ()):
+        return True
     keys, train_roles = split.get("keys", {}), set(split.get("train_roles") or [])
     trained_names = set(split.get("parts", {}).get("train", {}))
     trained = seq.name in trained_names or (split.get("kind") == "roles" and seq.role in train_roles)

@@ -177,7 +177,11 @@ def _wanted_drives(sim, drives: Iterable[str] | None) -> set[str]:
     ids = [d.config.sequence for d in sim.drives]
     if drives is None:
         return set(ids)
+    if isinstance(drives, str):
+        raise ValueError(f"drives {drives!r}: give a list of sequence ids, e.g. [{drives!r}]")
     wanted = {str(d) for d in drives}
+    if not wanted:
+        raise ValueError(f"drives: none named (the simulation has {', '.join(ids)})")
     if unknown := sorted(wanted - set(ids)):
         raise ValueError(f"drives {', '.join(unknown)}: not in this simulation (it has {', '.join(ids)})")
     return wanted
@@ -230,7 +234,7 @@ def stream_to_store(
     # the simulation is not known to be thread-safe; strict: a failed render is an error.
     # A simulation whose drives carry several sensors (preset wide) is a sensor-randomised
     # training set by design: its store holds them all.
-    mixed = len({d.sensor.name for d in sim.drives}) > 1
+    mixed = len({d.sensor.name for d in sim.drives if d.config.sequence in wanted}) > 1
     reports = build_store(
         sequences,
         store,

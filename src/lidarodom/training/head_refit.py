@@ -3,7 +3,7 @@
 Training shows the head augmented pairs (mirrored, column-rotated, time-scaled, stopped:
 ``DataConfig``), mixed from several kinds of drive.  The trunk's pooled features of plain
 pairs hold more than that head reads from them: refitted on them alone, the head does
-better on drives it never saw (BENCHMARKS.md, "The head refitted on plain pairs").  The
+better on drives it never saw (BENCHMARKS.md, "Now: stage 12").  The
 trunk stays as it is, so its features are computed once per pair and the head (the
 estimate head and the sigma head, with the training's own loss) trains on them in
 seconds per epoch: a full epoch of the network costs minutes.
@@ -16,6 +16,7 @@ comes next (docs/training.md, "Refitting the head").
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import math
 import os
@@ -54,6 +55,7 @@ class HeadRefitResult(BaseModel):
     """What a refit did: written into the checkpoint's metrics as ``head_refit``."""
 
     source: str
+    source_sha256: str  # the source file's, so that "default" stays traceable once it is replaced
     stores: list[str]
     pairs: int
     epochs: int
@@ -74,18 +76,28 @@ def pooled_features(model: torch.nn.Module, dataset: PairDataset, *, batch_size:
     return torch.cat(parts)
 
 
-def _training_data(model, ckpt: Checkpoint, stores: Sequence[str | os.PathLike], roles) -> tuple:
-    """Cached features (N, 2, K), standardised labels (N, 2) and the keys of the sequences used."""
-    features, labels, keys = [], [], []
+def _datasets(ckpt: Checkpoint, stores: Sequence[str | os.PathLike], roles) -> list[PairDataset]:
+    """Every store opened and checked (spec, pairs) before the trunk runs on any of them."""
+    datasets = []
     for path in stores:
-        store = open_store(path)
-        dataset = PairDataset(store, roles=roles, mirror=False, spec=ckpt.image_spec)
+        dataset = PairDataset(open_store(path), roles=roles, mirror=False, spec=ckpt.image_spec)
         if len(dataset) == 0:
             raise ValueError(f"{path}: no pair to refit the head on (roles {roles or 'any'})")
-        log.info("%s: trunk features of %d pairs", path, len(dataset))
+        used = sorted({dataset.store.sequences[k].role for k in dataset.sequence_indices})
+        if "test" in used:
+            log.warning("%s: refitting on sequences of role 'test' too; never evaluate on them", path)
+        datasets.append(dataset)
+    return datasets
+
+
+def _training_data(model, ckpt: Checkpoint, datasets: list[PairDataset]) -> tuple:
+    """Cached features (N, 2, K), standardised labels (N, 2) and the keys of the sequences used."""
+    features, labels, keys = [], [], []
+    for dataset in datasets:
+        log.info("%s: trunk features of %d pairs", dataset.store.root, len(dataset))
         features.append(pooled_features(model, dataset))
         labels.append(torch.as_tensor(np.asarray(dataset.labels, np.float64), dtype=torch.float32))
-        keys += [store.sequences[k].key for k in dataset.sequence_indices]
+        keys += [dataset.store.sequences[k].key for k in dataset.sequence_indices]
     mean, std = torch.tensor(ckpt.target_mean), torch.tensor(ckpt.target_std)
     return torch.cat(features), (torch.cat(labels) - mean) / std, keys
 
@@ -120,6 +132,21 @@ def _fit(model, features, targets, cfg: HeadRefitConfig, loss_of, on_epoch) -> l
     return losses
 
 
+def _loss(optim: dict) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
+    """The training's loss, with the checkpoint's recipe settings (kind, sigma weight, target weights)."""
+
+    def loss_of(outputs: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        return motion_loss(
+            outputs,
+            y,
+            optim.get("loss", "mse"),
+            sigma_weight=optim.get("sigma_weight", 1.0),
+            target_weights=tuple(optim.get("target_weights", (1.0, 1.0))),
+        )
+
+    return loss_of
+
+
 def refit_head(
     checkpoint: str | os.PathLike,
     stores: Sequence[str | os.PathLike],
@@ -137,27 +164,26 @@ def refit_head(
     from lidarodom.models.bundled import resolve_model_path
 
     cfg = config or HeadRefitConfig()
-    torch.manual_seed(cfg.seed)
     source = resolve_model_path(checkpoint)
     ckpt = load_checkpoint(source)
     model = build_model(ckpt)
     if not (hasattr(model, "pooled_features") and hasattr(model, "head_forward")):
         raise ValueError(f"{checkpoint}: a {ckpt.model_name} cannot be refitted head only; only corrnet splits so")
-    features, targets, keys = _training_data(model, ckpt, stores, cfg.roles)
-    optim = ckpt.config.get("optim", {})
+    if getattr(model, "sigma_head", None) is None:
+        # the refit drops the old head's validation figures; only `calibrate` (a sigma head) records new ones
+        raise ValueError(f"{checkpoint}: needs a corrnet with a sigma head (sigma=True, sigma_features 'detached')")
+    datasets = _datasets(ckpt, stores, cfg.roles)
+    with torch.random.fork_rng():  # the seed is the refit's own: the caller's random state is left as it was
+        torch.manual_seed(cfg.seed)
+        features, targets, keys = _training_data(model, ckpt, datasets)
+        optim = ckpt.config.get("optim", {})
+        losses = _fit(model, features, targets, cfg, _loss(optim), on_epoch)
+    if not (np.isfinite(losses[-1]) and all(torch.isfinite(p).all() for p in model.parameters())):
+        raise ValueError(f"the refit diverged (last epoch's loss {losses[-1]}); nothing written: lower --lr")
 
-    def loss_of(outputs: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-        return motion_loss(
-            outputs,
-            y,
-            optim.get("loss", "mse"),
-            sigma_weight=optim.get("sigma_weight", 1.0),
-            target_weights=tuple(optim.get("target_weights", (1.0, 1.0))),
-        )
-
-    losses = _fit(model, features, targets, cfg, loss_of, on_epoch)
     result = HeadRefitResult(
         source=str(checkpoint),
+        source_sha256=hashlib.sha256(source.read_bytes()).hexdigest(),
         stores=[str(s) for s in stores],
         pairs=len(targets),
         epochs=cfg.epochs,
@@ -176,6 +202,7 @@ def refit_head(
         metrics={"head_refit": result.model_dump(mode="json")},
         config={**ckpt.config, "model": {**ckpt.config.get("model", {}), "init": None}} if ckpt.config else {},
         split={**ckpt.split, "train_keys": train_keys},
+        sensors=sorted(set(ckpt.sensors) | {s for d in datasets for s in d.store.sensors}),
     )
     save_checkpoint(refitted, Path(out))
     return result
