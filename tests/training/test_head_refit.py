@@ -144,7 +144,6 @@ def test_a_diverged_refit_and_a_head_without_sigmas_write_nothing(store, tmp_pat
 
 def test_the_refit_names_its_source_by_hash_and_adds_the_stores_sensors(store, tmp_path):
     import hashlib
-
     from dataclasses import replace
 
     source = save_checkpoint(
