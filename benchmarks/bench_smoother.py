@@ -12,7 +12,8 @@ process noises and leads (the fraction of a scan period each value is read after
 stamp).  Prints the RMS of the network, the causal filter and each smoother setting,
 the best setting (what ``SmootherConfig``'s defaults should be), the defaults with a fixed
 lag of 1-3 scans (what a smoother that waits that many scans has), and the smoother's time
-per row against the network's per pair, measured in the same run.
+per row and the live fixed-lag smoother's per update against the network's per pair,
+measured in the same run.
 
 ``--reports``: folders that ``lidarodom evaluate`` wrote for a model with a sigma head (its
 test drives); the smoother's defaults, with and without a fixed lag, over their
@@ -37,6 +38,17 @@ PSD = {  # power spectral density of the white noise on the rate: SI, (m/s^2)^2/
 }
 LEADS = (0.0, 0.2, 0.3, 0.4, 0.5)  # of a scan period
 FIXED_LAGS = (1, 2, 3)  # scans
+
+
+def _fixed_lag_update_us(n: int = 5000) -> float:
+    """The live path's cost: one FixedLagSmoother(1) update per scan (the filter's step and one smoothing step)."""
+    from lidarodom.inference.motion_smoother import FixedLagSmoother
+
+    smoother, z, s = FixedLagSmoother(1), np.array([8.0, 0.1]), np.array([0.4, 0.02])
+    start = time.perf_counter()
+    for i in range(n):
+        smoother.update(0.1 * i, z, s)
+    return 1e6 * (time.perf_counter() - start) / n
 
 
 def _report_rows(folder: Path) -> tuple[np.ndarray, ...]:
@@ -106,6 +118,11 @@ def main() -> int:
         config = defaults.model_copy(update={"max_lag_scans": lag})
         rms = _rms_of(smooth_drives(sequences, t, pred, sigma, config=config), labels)
         print(f"defaults, at most {lag} later scan(s): {rms[0]:.3f} km/h, {rms[1]:.3f} deg/s")
+    lag_us = _fixed_lag_update_us()
+    print(
+        f"live, FixedLagSmoother(1).update: {lag_us:.1f} us against the network's {ms_network * 1e3:.0f} us per pair: "
+        f"ratio {lag_us / (ms_network * 1e3):.3f}"
+    )
     print(
         f"smoother {row_us:.1f} us per row against the network's {ms_network * 1e3:.0f} us per pair (batched, "
         f"one thread): ratio {row_us / (ms_network * 1e3):.3f}"

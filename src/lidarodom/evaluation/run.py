@@ -193,13 +193,11 @@ def _predict(predictor: Predictor, dataset: PairDataset) -> tuple[np.ndarray, np
     return pred, sigma, 1e3 * (time.perf_counter() - start) / max(len(dataset), 1)
 
 
-def _filtered(
-    table: dict, pred: np.ndarray, sigma: np.ndarray, ms_network: float, *, smoother: bool = False
-) -> tuple[np.ndarray, float]:
-    """The network's estimates through the causal filter (``smoother``: the offline smoother), one drive
-    at a time, and ms per frame of both."""
+def _through(over_drives, table: dict, pred: np.ndarray, sigma: np.ndarray, ms_network: float):
+    """The network's estimates through ``over_drives`` (the causal filter's or the smoother's
+    ``*_drives``), one drive at a time, and ms per frame of both."""
     start = time.perf_counter()
-    out = (smooth_drives if smoother else filter_drives)(table["sequence"], table["t"], pred, sigma)
+    out = over_drives(table["sequence"], table["t"], pred, sigma)
     return out, ms_network + 1e3 * (time.perf_counter() - start) / max(len(pred), 1)
 
 
@@ -293,8 +291,8 @@ def _evaluate(
     pred, sigma, ms_network = _predict(predictor, dataset)
     runs = {"network": (pred, ms_network)}
     if filtered and sigma is not None:
-        runs["filtered"] = _filtered(table, pred, sigma, ms_network)
-        runs["smoothed"] = _filtered(table, pred, sigma, ms_network, smoother=True)
+        runs["filtered"] = _through(filter_drives, table, pred, sigma, ms_network)
+        runs["smoothed"] = _through(smooth_drives, table, pred, sigma, ms_network)
     runs.update(run_baselines(store, table, list(baselines), spec=ckpt.image_spec, on_step=step))
     step("metrics and plots")
     metrics = _metrics(ckpt, checkpoint, data, table, runs)

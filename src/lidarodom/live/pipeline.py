@@ -90,21 +90,24 @@ def estimate_record(
         "dt": round(est.dt, 6),
         "points": item.points,
     }
+    si_sigma = (estimate_sigma(est, fallback_sigma) or (np.nan, np.nan))[:2]  # unusable: predicted through
     if motion_filter is not None:
-        si_sigma = estimate_sigma(est, fallback_sigma) or (np.nan, np.nan)  # unusable: predicted through
-        value, _ = motion_filter.update(item.sensor_time, (est.speed, est.yaw_rate), si_sigma[:2])
-        value = value * SI_TO_REPORT
-        record["speed_kmh_filtered"] = round(float(value[0]), 6) if np.isfinite(value[0]) else None
-        record["yaw_rate_dps_filtered"] = round(float(value[1]), 6) if np.isfinite(value[1]) else None
+        value, _ = motion_filter.update(item.sensor_time, (est.speed, est.yaw_rate), si_sigma)
+        record.update(_report_pair(value, "filtered"))
     if smoother is not None:
-        si_sigma = estimate_sigma(est, fallback_sigma) or (np.nan, np.nan)
-        back = smoother.update(item.sensor_time, (est.speed, est.yaw_rate), si_sigma[:2])
-        stamp, value = back if back is not None else (None, np.full(2, np.nan))
-        value = value * SI_TO_REPORT
-        record["smoothed_sensor_time"] = round(stamp, 6) if stamp is not None else None
-        record["speed_kmh_smoothed"] = round(float(value[0]), 6) if np.isfinite(value[0]) else None
-        record["yaw_rate_dps_smoothed"] = round(float(value[1]), 6) if np.isfinite(value[1]) else None
+        back = smoother.update(item.sensor_time, (est.speed, est.yaw_rate), si_sigma)
+        record["smoothed_sensor_time"] = round(back[0], 6) if back is not None else None
+        record.update(_report_pair(back[1] if back is not None else np.full(2, np.nan), "smoothed"))
     return record
+
+
+def _report_pair(value_si: np.ndarray, suffix: str) -> dict:
+    """``speed_kmh_<suffix>`` and ``yaw_rate_dps_<suffix>`` of a (speed, yaw rate) pair in SI; null if not finite."""
+    value = np.asarray(value_si, np.float64) * SI_TO_REPORT
+    return {
+        f"{name}_{suffix}": round(float(v), 6) if np.isfinite(v) else None
+        for name, v in zip(("speed_kmh", "yaw_rate_dps"), value)
+    }
 
 
 class LivePipeline:
