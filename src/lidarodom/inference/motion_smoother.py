@@ -79,22 +79,30 @@ def _predict(x: np.ndarray, p: np.ndarray, dt: float, psd: np.ndarray) -> tuple[
     return x @ f.T, f @ p @ f.T + psd[:, None, None] * q
 
 
-def _forward(t, z, r, usable, psd, rate_var):
-    """Kalman filter over one segment; row 0 must be usable.  Filtered and predicted states and covariances:
-    x (n, 2 signals, 2), p (n, 2 signals, 2, 2)."""
-    n = len(t)
-    x, p = np.zeros((n, 2, 2)), np.zeros((n, 2, 2, 2))
-    x_pred, p_pred = np.zeros_like(x), np.zeros_like(p)
-    x_pred[0, :, 0], p_pred[0, :, 0, 0], p_pred[0, :, 1, 1] = z[0], r[0], rate_var
-    for i in range(n):
-        if i:
-            x_pred[i], p_pred[i] = _predict(x[i - 1], p[i - 1], t[i] - t[i - 1], psd)
-        x[i], p[i] = x_pred[i], p_pred[i]
-        for k in np.flatnonzero(usable[i]) if i else ():  # row 0 is the start itself, as in the filter
-            gain = p[i, k, :, 0] / (p[i, k, 0, 0] + r[i, k])  # (2,)
-            x[i, k] = x[i, k] + gain * (z[i, k] - x[i, k, 0])
-            p[i, k] = p[i, k] - np.outer(gain, p[i, k, 0])
-    return x, p, x_pred, p_pred
+def _filter_config(c: SmootherConfig) -> FilterConfig:
+    """The causal filter that is the smoother's forward pass: the same process noise and restarts."""
+    return FilterConfig(
+        speed_psd=c.speed_psd, yaw_rate_psd=c.yaw_rate_psd, max_gap_s=c.max_gap_s, initial_rate_std=c.initial_rate_std
+    )
+
+
+def _forward(t, z, s, config: SmootherConfig):
+    """The causal filter over one segment (row 0 usable, no gap): its states x (n, 2 signals, 2) and
+    covariances p (n, 2 signals, 2, 2) after each row."""
+    motion_filter = MotionFilter(_filter_config(config))
+    states = []
+    for ti, zi, si in zip(t, z, s):
+        motion_filter.update(float(ti), zi, si)
+        states.append(motion_filter.state)
+    return np.stack([x for x, _ in states]), np.stack([p for _, p in states])
+
+
+def _predictions(t, x, p, psd) -> tuple[np.ndarray, np.ndarray]:
+    """Each row's state and covariance predicted from the row before (row 0: its own), for the backward pass."""
+    x_pred, p_pred = x.copy(), p.copy()
+    for j in range(1, len(t)):
+        x_pred[j], p_pred[j] = _predict(x[j - 1], p[j - 1], t[j] - t[j - 1], psd)
+    return x_pred, p_pred
 
 
 def _backward(t, x, p, x_pred, p_pred) -> np.ndarray:
@@ -158,7 +166,6 @@ def smooth_estimates(
         )
     usable = np.isfinite(estimates) & np.isfinite(sigmas) & (sigmas > 0)
     psd = np.array([config.speed_psd, config.yaw_rate_psd])
-    rate_var = np.square(np.asarray(config.initial_rate_std, np.float64))
     out = np.full_like(estimates, np.nan)
     for rows in _segments(t, config.max_gap_s):
         both = np.flatnonzero(usable[rows].all(axis=1))
@@ -166,7 +173,8 @@ def smooth_estimates(
             continue
         rows = rows[both[0] :]
         seg_t = t[rows]
-        x, p, x_pred, p_pred = _forward(seg_t, estimates[rows], sigmas[rows] ** 2, usable[rows], psd, rate_var)
+        x, p = _forward(seg_t, estimates[rows], sigmas[rows], config)
+        x_pred, p_pred = _predictions(seg_t, x, p, psd)
         smoothed = _backward_fixed_lag(seg_t, x, p, x_pred, p_pred, config.max_lag_scans)
         lead = config.lead_periods * _periods(seg_t)[:, None]  # (n, 1) s
         out[rows] = smoothed[:, :, 0] + lead * smoothed[:, :, 1]
@@ -199,15 +207,8 @@ class FixedLagSmoother:
         if not isinstance(lag_scans, int) or not 1 <= lag_scans <= MAX_LAG_SCANS:
             raise ValueError(f"lag_scans must be a whole number from 1 to {MAX_LAG_SCANS}, got {lag_scans!r}")
         self.config = (config or SmootherConfig()).model_copy(update={"max_lag_scans": lag_scans})
-        c = self.config
-        self._psd = np.array([c.speed_psd, c.yaw_rate_psd])
-        filter_config = FilterConfig(
-            speed_psd=c.speed_psd,
-            yaw_rate_psd=c.yaw_rate_psd,
-            max_gap_s=c.max_gap_s,
-            initial_rate_std=c.initial_rate_std,
-        )
-        self._filter = MotionFilter(filter_config)
+        self._psd = np.array([self.config.speed_psd, self.config.yaw_rate_psd])
+        self._filter = MotionFilter(_filter_config(self.config))
         self._window: deque[tuple[float, np.ndarray, np.ndarray]] = deque(maxlen=lag_scans + 1)  # filtered states
         self._steps: deque[float] = deque(maxlen=PERIOD_WINDOW + lag_scans)  # the segment's latest time steps
 
@@ -236,10 +237,7 @@ class FixedLagSmoother:
             return None
         t_w = np.array([w[0] for w in self._window])
         x, p = np.stack([w[1] for w in self._window]), np.stack([w[2] for w in self._window])
-        x_pred, p_pred = np.empty_like(x), np.empty_like(p)
-        for j in range(1, len(t_w)):
-            x_pred[j], p_pred[j] = _predict(x[j - 1], p[j - 1], t_w[j] - t_w[j - 1], self._psd)
-        smoothed = _backward(t_w, x, p, x_pred, p_pred)[0]
+        smoothed = _backward(t_w, x, p, *_predictions(t_w, x, p, self._psd))[0]
         steps = list(self._steps)
         before = steps[: len(steps) - (len(t_w) - 1)]  # the steps into the rows up to the emitted one
         period = float(np.median(before[-PERIOD_WINDOW:] if before else steps[:1]))  # as _periods
