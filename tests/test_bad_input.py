@@ -1,4 +1,4 @@
-"""Issue 15's battery: every bad input gives a clean non-zero exit naming the file, field or flag.
+"""The bad-input battery: every bad input gives a clean non-zero exit naming the file, field or flag.
 
 One row per case: a setup that builds the inputs in ``tmp_path`` and returns the command line,
 the expected exit code, the words the output must contain, words it must not contain, and an
@@ -9,77 +9,20 @@ from __future__ import annotations
 
 import json
 import socket
-from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
-from typer.testing import CliRunner
 
+import _battery_data
+import _battery_inference
+import _battery_misc
+import _battery_outputs
+import _battery_training
+from _battery import Case, app, build, capture, checkpoint, kitti, runner, store
 from _synthetic import write_kitti_sequence
-from _synthetic_store import make_synthetic_store
-from lidarodom.cli import app
-from lidarodom.image import ImageSpec
-from lidarodom.models import create_model
-from lidarodom.models.checkpoint import Checkpoint, save_checkpoint
 from lidarodom.sources.kitti import write_kitti_bin
-
-runner = CliRunner()
-
-
-@dataclass
-class Case:
-    setup: Callable[[Path, list], list[str]]  # (tmp_path, cleanups) -> argv
-    code: int
-    words: tuple[str, ...]
-    absent: tuple[str, ...] = ("Traceback", "np.float64", "weights_only=False")
-    check: Callable[[Path, str], None] | None = None
-    absent_extra: tuple[str, ...] = field(default=())
-
-
-# ----------------------------------------------------------------------------- inputs
-def _kitti(tmp: Path, name: str = "00", **kw) -> Path:
-    write_kitti_sequence(tmp / "k", name, **kw)
-    return tmp / "k"
-
-
-def _store(tmp: Path) -> Path:
-    return make_synthetic_store(tmp / "st", n_train=24, n_test=12)
-
-
-def _checkpoint(path: Path, *, sensors=()) -> Path:
-    torch.manual_seed(0)
-    kwargs = {"width": 8, "fc": 32}
-    ckpt = Checkpoint(
-        model_name="odonet",
-        model_kwargs=kwargs,
-        spec=ImageSpec().model_dump(mode="json"),
-        target_mean=[8.0, 0.0],
-        target_std=[3.0, 0.2],
-        model_state=create_model("odonet", **kwargs).state_dict(),
-        sensors=list(sensors),
-    )
-    return save_checkpoint(ckpt, path)
-
-
-def _capture(path: Path) -> Path:
-    """A VLP-16 capture of a few revolutions (as tests/sources/test_pcap.py writes it)."""
-    from _synthetic import known_vlp16_scan
-    from lidarodom.sim import pcap as sim_pcap
-
-    ranges, az, t, _ = known_vlp16_scan(4 * 1824)
-    payloads, first = sim_pcap.encode_vlp16_packets(ranges, np.full(ranges.shape, 100, np.uint8), az, t)
-    writer = sim_pcap.Vlp16PcapWriter(path)
-    writer.write_packets(payloads, first)
-    writer.close()
-    return path
-
-
-def _build(src: Path, out: Path, *extra: str) -> None:
-    result = runner.invoke(app, ["build", str(src), "--out", str(out), "--workers", "1", *extra])
-    assert result.exit_code == 0, result.output
 
 
 # ----------------------------------------------------------------------------- data loss 1-3
@@ -88,7 +31,7 @@ def resume_without_last(tmp, _):
     run.mkdir()
     (run / "best.pt").write_bytes(b"my best model")
     (run / "metrics.jsonl").write_text('{"epoch": 1}\n')
-    return ["train", str(_store(tmp)), "--out", str(run), "--resume", "--epochs", "1"]
+    return ["train", str(store(tmp)), "--out", str(run), "--resume", "--epochs", "1"]
 
 
 def resume_kept_files(tmp, _out):
@@ -98,7 +41,7 @@ def resume_kept_files(tmp, _out):
 
 
 def simulate_onto_kitti(tmp, _):
-    _kitti(tmp, "01", n=4)
+    kitti(tmp, "01", n=4)
     return ["simulate", "--preset", "tiny", "--out", str(tmp / "k")]
 
 
@@ -111,7 +54,7 @@ def build_into_foreign(tmp, _):
     (tmp / "mine" / ".tmp-keep").mkdir(parents=True)
     (tmp / "mine" / ".lock").write_text("my lock\n")
     (tmp / "mine" / "notes.txt").write_text("x")
-    return ["build", str(_kitti(tmp, n=4)), "--out", str(tmp / "mine")]
+    return ["build", str(kitti(tmp, n=4)), "--out", str(tmp / "mine")]
 
 
 def build_foreign_kept(tmp, _out):
@@ -121,13 +64,13 @@ def build_foreign_kept(tmp, _out):
 
 # ----------------------------------------------------------------------------- wrong results 4-14
 def times_in_ms(tmp, _):
-    seq = _kitti(tmp, n=5) / "dataset" / "sequences" / "00"
+    seq = kitti(tmp, n=5) / "dataset" / "sequences" / "00"
     (seq / "times.txt").write_text("".join(f"{k * 103.6:.3f}\n" for k in range(5)))
     return ["build", str(tmp / "k"), "--out", str(tmp / "st")]
 
 
 def evaluate_second_recording(tmp, _):
-    ckpt = _checkpoint(tmp / "m.pt")
+    ckpt = checkpoint(tmp / "m.pt")
     write_kitti_sequence(tmp / "a", "00", n=5)
     write_kitti_sequence(tmp / "b", "07", n=4)
     first = runner.invoke(app, ["evaluate", str(ckpt), str(tmp / "a"), "--out", str(tmp / "R"), "--baseline", ""])
@@ -143,15 +86,15 @@ def evaluate_counted_only_second(tmp, _out):
 def vlp16_model_on_hdl64e(tmp, _):
     return [
         "evaluate",
-        str(_checkpoint(tmp / "m.pt", sensors=["vlp16"])),
-        str(_kitti(tmp, n=4)),
+        str(checkpoint(tmp / "m.pt", sensors=["vlp16"])),
+        str(kitti(tmp, n=4)),
         "--out",
         str(tmp / "R"),
     ]
 
 
 def mixed_sensor_store(tmp, _):
-    _build(_kitti(tmp, n=4), tmp / "st")  # hdl64e (KITTI)
+    build(kitti(tmp, n=4), tmp / "st")  # hdl64e (KITTI)
     write_kitti_sequence(tmp / "v", "01", n=4)
     manifest = {"generator": "lidarodom.sim", "sensor": "vlp16", "sequences": [{"sequence": "01", "role": "train"}]}
     (tmp / "v" / "manifest.json").write_text(json.dumps(manifest))
@@ -159,11 +102,11 @@ def mixed_sensor_store(tmp, _):
 
 
 def rebuilt_after_fix(tmp, _):
-    src = _kitti(tmp, n=5)
+    src = kitti(tmp, n=5)
     good = src / "dataset" / "sequences" / "00" / "velodyne" / "000002.bin"
     data = good.read_bytes()
     good.write_bytes(data[:-3])  # truncated: skipped on the first build
-    _build(src, tmp / "st")
+    build(src, tmp / "st")
     good.write_bytes(data)  # fixed
     return ["build", str(src), "--out", str(tmp / "st")]
 
@@ -173,24 +116,24 @@ def rebuilt_has_all(tmp, _out):
 
 
 def force_rebuilds(tmp, _):
-    _build(_kitti(tmp, n=4), tmp / "st")
+    build(kitti(tmp, n=4), tmp / "st")
     return ["build", str(tmp / "k"), "--out", str(tmp / "st"), "--force"]
 
 
 def pcap_gt_not_overlapping(tmp, _):
-    pcap = _capture(tmp / "drive.pcap")
+    pcap = capture(tmp / "drive.pcap")
     (tmp / "gt.csv").write_text("t,speed,yaw_rate\n" + "".join(f"{k * 0.01:.2f},5,0\n" for k in range(500)))
     return ["build", str(pcap), "--model", "VLP16", "--gt", str(tmp / "gt.csv"), "--out", str(tmp / "st")]
 
 
 def poses_short(tmp, _):
-    return ["build", str(_kitti(tmp, n=8, n_poses=5)), "--out", str(tmp / "st")]
+    return ["build", str(kitti(tmp, n=8, n_poses=5)), "--out", str(tmp / "st")]
 
 
 def two_period_gap(tmp, _):
-    seq = _kitti(tmp, n=3) / "dataset" / "sequences" / "00"
+    seq = kitti(tmp, n=3) / "dataset" / "sequences" / "00"
     (seq / "times.txt").write_text("0.0\n0.1\n0.3\n")
-    _build(tmp / "k", tmp / "st")
+    build(tmp / "k", tmp / "st")
     return ["info", str(tmp / "st"), "--json"]
 
 
@@ -199,7 +142,7 @@ def gap_is_no_pair(_tmp, out):
 
 
 def info_truncated_images(tmp, _):
-    _build(_kitti(tmp, n=4), tmp / "st")
+    build(kitti(tmp, n=4), tmp / "st")
     images = next((tmp / "st").glob("seq-*/images.npy"))
     images.write_bytes(images.read_bytes()[:-100])
     return ["info", str(tmp / "st")]
@@ -211,7 +154,7 @@ def live_port_taken(tmp, cleanups):
     cleanups.append(sock.close)
     port = sock.getsockname()[1]
     tmp.joinpath("port").write_text(str(port))
-    model = _checkpoint(tmp / "m.pt")
+    model = checkpoint(tmp / "m.pt")
     return ["live", str(model), "--backend", "torch", "--host", "127.0.0.1", "--port", str(port), "--duration", "0.1"]
 
 
@@ -234,7 +177,7 @@ def no_png(tmp, _out):
 
 
 def replay_truncated(tmp, _):
-    pcap = _capture(tmp / "cut.pcap")
+    pcap = capture(tmp / "cut.pcap")
     pcap.write_bytes(pcap.read_bytes()[:-500])
     return ["replay", str(pcap), "--rate", "0"]
 
@@ -243,7 +186,7 @@ def replay_truncated(tmp, _):
 def port(command: str, value: str):
     def setup(tmp, _):
         if command == "live":
-            return ["live", str(_checkpoint(tmp / "m.pt")), "--port", value]
+            return ["live", str(checkpoint(tmp / "m.pt")), "--port", value]
         return ["replay", str(tmp / "x.pcap"), "--port", value]
 
     return setup
@@ -251,12 +194,12 @@ def port(command: str, value: str):
 
 def train_out_file(tmp, _):
     (tmp / "f").write_text("mine")
-    return ["train", str(_store(tmp)), "--out", str(tmp / "f")]
+    return ["train", str(store(tmp)), "--out", str(tmp / "f")]
 
 
 def evaluate_out_file(tmp, _):
     (tmp / "f").write_text("mine")
-    return ["evaluate", str(_checkpoint(tmp / "m.pt")), str(_store(tmp)), "--out", str(tmp / "f")]
+    return ["evaluate", str(checkpoint(tmp / "m.pt")), str(store(tmp)), "--out", str(tmp / "f")]
 
 
 def file_kept(tmp, _out):
@@ -265,7 +208,7 @@ def file_kept(tmp, _out):
 
 def export_onnx_dir(tmp, _):
     (tmp / "d").mkdir()
-    return ["export", str(_checkpoint(tmp / "m.pt")), "--onnx", str(tmp / "d")]
+    return ["export", str(checkpoint(tmp / "m.pt")), "--onnx", str(tmp / "d")]
 
 
 def dir_left_empty(tmp, _out):
@@ -291,15 +234,15 @@ def image_over_a_file(tmp, _):
 
 
 def export_over_a_file(tmp, _):
-    return ["export", str(_checkpoint(tmp / "m.pt")), "--onnx", str(_mine(tmp))]
+    return ["export", str(checkpoint(tmp / "m.pt")), "--onnx", str(_mine(tmp))]
 
 
 def predict_over_a_file(tmp, _):
-    return ["predict", str(_kitti(tmp)), "--model", str(_checkpoint(tmp / "m.pt")), "--out", str(_mine(tmp))]
+    return ["predict", str(kitti(tmp)), "--model", str(checkpoint(tmp / "m.pt")), "--out", str(_mine(tmp))]
 
 
 def live_over_a_file(tmp, _):
-    return ["live", str(_checkpoint(tmp / "m.pt")), "--port", "0", "--out", str(_mine(tmp))]
+    return ["live", str(checkpoint(tmp / "m.pt")), "--port", "0", "--out", str(_mine(tmp))]
 
 
 def store_json(content: str):
@@ -313,7 +256,7 @@ def store_json(content: str):
 
 def bad_manifest(content: str):
     def setup(tmp, _):
-        _kitti(tmp, n=4)
+        kitti(tmp, n=4)
         (tmp / "k" / "manifest.json").write_text(content)
         return ["build", str(tmp / "k"), "--out", str(tmp / "st")]
 
@@ -328,7 +271,7 @@ def random_pcap(tmp, _):
 
 def pcap_without(flag: str):
     def setup(tmp, _):
-        pcap = _capture(tmp / "drive.pcap")
+        pcap = capture(tmp / "drive.pcap")
         (tmp / "gt.csv").write_text("t,speed,yaw_rate\n0,1,0\n")
         args = {"--model": ["--gt", str(tmp / "gt.csv"), "--model", "VLP99"], "--gt": ["--model", "VLP16"]}[flag]
         return ["build", str(pcap), *args, "--out", str(tmp / "st")]
@@ -342,12 +285,12 @@ def object_checkpoint(tmp, _):
             return (print, ("pwned",))
 
     torch.save({"format": "lidarodom-checkpoint", "version": 1, "x": Evil()}, tmp / "evil.pt")
-    return ["evaluate", str(tmp / "evil.pt"), str(_kitti(tmp, n=4)), "--out", str(tmp / "R")]
+    return ["evaluate", str(tmp / "evil.pt"), str(kitti(tmp, n=4)), "--out", str(tmp / "R")]
 
 
 def times_file(content: str):
     def setup(tmp, _):
-        seq = _kitti(tmp, n=4) / "dataset" / "sequences" / "00"
+        seq = kitti(tmp, n=4) / "dataset" / "sequences" / "00"
         (seq / "times.txt").write_text(content)
         return ["build", str(tmp / "k"), "--out", str(tmp / "st")]
 
@@ -380,18 +323,18 @@ def nothing_left(name: str):
 
 
 def implausible_labels(tmp, _):
-    return ["build", str(_kitti(tmp, n=4, speed=500.0)), "--out", str(tmp / "st")]  # fails while writing
+    return ["build", str(kitti(tmp, n=4, speed=500.0)), "--out", str(tmp / "st")]  # fails while writing
 
 
 def failed_evaluation(tmp, _):
-    return ["evaluate", str(_checkpoint(tmp / "m.pt")), str(tmp / "nothing-here"), "--out", str(tmp / "R")]
+    return ["evaluate", str(checkpoint(tmp / "m.pt")), str(tmp / "nothing-here"), "--out", str(tmp / "R")]
 
 
 def resumed_progress(tmp, _):
     cfg = tmp / "fast.toml"
     cfg.write_text('[run]\nprecision = "fp32"\ndevice = "cpu"\n[data]\nbatch_size = 16\n[optim]\nepochs = 2\n')
-    store = _store(tmp)
-    base = ["train", str(store), "--out", str(tmp / "run"), "--config", str(cfg)]
+    st = store(tmp)
+    base = ["train", str(st), "--out", str(tmp / "run"), "--config", str(cfg)]
     first = runner.invoke(app, [*base, "--stop-after-epochs", "1"], terminal_width=200)
     assert first.exit_code == 0, first.output
     return [*base, "--resume"]
@@ -472,6 +415,10 @@ CASES = {
     "30b failed evaluation leaves no folder": Case(failed_evaluation, 1, ("nothing-here",), check=nothing_left("R")),
     "31 progress reaches 100% after --resume": Case(resumed_progress, 0, ("100%",)),
 }
+# Round two: one module per area, each case named "2.NN ..." after its number in the battery.
+for _module in (_battery_data, _battery_outputs, _battery_training, _battery_inference, _battery_misc):
+    assert not set(_module.CASES) & set(CASES), "a round-two case reuses a name"
+    CASES.update(_module.CASES)
 
 
 @pytest.mark.parametrize("name", list(CASES))

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
 import typer
 from rich.console import Console
 from rich.markup import escape
@@ -35,16 +39,46 @@ def _root(
     """Vehicle speed and yaw rate from 3D LiDAR with a convolutional network."""
 
 
-def check_new_file(path, flag: str, *, force: bool, example: str = "") -> None:
-    """Refuse to write onto a folder, or over an existing file unless ``--force`` (a file lidarodom did not write
-    must never be lost to a repeated command).  ``example``: a file name for the folder case's hint."""
-    if path is None:
-        return
-    if path.is_dir():
-        hint = f", e.g. {flag} {path / example}" if example else ""
-        raise fail(f"{flag} {path}: is a folder; give a file name{hint}")
-    if path.exists() and not force:
-        raise fail(f"{flag} {path}: exists; pass --force to overwrite it, or choose another name")
+@dataclass(frozen=True)
+class OutputFile:
+    """One file a command will write: its flag, its path (None: not asked for), the suffixes its format takes
+    (empty: any), and a file name for the hint when the path is a folder."""
+
+    flag: str
+    path: Path | None
+    suffixes: tuple[str, ...] = ()
+    example: str = ""
+
+
+def check_outputs(*outputs: OutputFile, force: bool) -> None:
+    """The one output-path check every command runs before it writes anything.
+
+    Refuses two outputs on one path (the last written would silently replace the others), a folder
+    where a file goes, a suffix its format does not take, and an existing file unless ``--force``
+    (a file lidarodom did not write must never be lost to a repeated command).
+    """
+    seen: dict[Path, str] = {}
+    for out in outputs:
+        if out.path is None:
+            continue
+        path = Path(out.path)
+        key = Path(os.path.abspath(path))
+        if key in seen:
+            raise fail(f"{seen[key]} and {out.flag} both name {path}: give each output its own file")
+        seen[key] = out.flag
+        if path.is_dir():
+            hint = f", e.g. {out.flag} {path / out.example}" if out.example else ""
+            raise fail(f"{out.flag} {path}: is a folder; give a file name{hint}")
+        if out.suffixes and path.suffix.lower() not in out.suffixes:
+            wanted = " or ".join(out.suffixes)
+            raise fail(f"{out.flag} {path}: this output is written as {wanted}; give a file name ending in {wanted}")
+        if path.exists() and not force:
+            raise fail(f"{out.flag} {path}: exists; pass --force to overwrite it, or choose another name")
+
+
+def check_new_file(path, flag: str, *, force: bool, example: str = "", suffixes: tuple[str, ...] = ()) -> None:
+    """:func:`check_outputs` for a single output."""
+    check_outputs(OutputFile(flag, path, suffixes, example), force=force)
 
 
 FORCE_HELP = "Overwrite output files that exist."

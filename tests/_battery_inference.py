@@ -1,0 +1,7 @@
+"""Round two of the bad-input battery: inference."""
+
+from __future__ import annotations
+
+from _battery import Case
+
+CASES: dict[str, Case] = {}
