@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -25,8 +26,24 @@ def _temp_beside(target: Path, suffix: str | None) -> Path:
         raise IsADirectoryError(f"{target}: is a folder; give a file name")
     target.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=suffix or target.suffix)
-    os.close(fd)
+    try:
+        # mkstemp makes the file 0600 whatever the umask; a kept output is a file like any other,
+        # readable by a colleague or a web server where the umask says so (0644 under umask 022).
+        os.fchmod(fd, 0o666 & ~_current_umask())
+    finally:
+        os.close(fd)
     return Path(tmp)
+
+
+_UMASK_LOCK = threading.Lock()
+
+
+def _current_umask() -> int:
+    """The process's umask (os.umask can only be read by setting it: set and restore under a lock)."""
+    with _UMASK_LOCK:
+        mask = os.umask(0o077)
+        os.umask(mask)
+    return mask
 
 
 @contextlib.contextmanager
