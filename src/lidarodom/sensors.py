@@ -9,6 +9,8 @@ else is SI.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
@@ -21,12 +23,14 @@ __all__ = [
     "PUCK_HIRES",
     "VLP16",
     "VLP32C",
+    "SensorMismatchError",
     "SensorModel",
     "VelodynePackets",
     "get_sensor",
     "list_sensors",
     "sensor_of_model",
     "packet_sensors",
+    "sensor_rule",
 ]
 
 
@@ -283,3 +287,36 @@ def sensor_of_model(model: str | None) -> str:
     if key.startswith("hdl-64") or key.startswith("hdl64"):
         return "hdl64e"
     return _ALIASES.get(key, "")
+
+
+class SensorMismatchError(ValueError):
+    """A model trained on one sensor meets the scans of another (see :func:`sensor_rule`)."""
+
+
+def sensor_rule(trained: Iterable[str], data: Iterable[str], *, where: str, any_sensor: bool = False) -> list[str]:
+    """The one rule every command applies to a model's sensors and the data's: the warnings to record.
+
+    A model trained on a single sensor, given the scans of another named sensor, is refused
+    (SensorMismatchError) unless ``any_sensor``: another beam layout, so its estimates are not
+    comparable, and a report or a CSV of them looks like any other.  A model trained on several
+    sensors (a sensor-randomised store, or the bundled model) is meant for sensors it never saw:
+    there the mismatch is a warning.  Unnamed sensors on either side: nothing to compare.  The
+    data-based half of the rule, the elevation-band check (every row of the image must get
+    returns), is applied by the same commands wherever scans are read.
+    """
+    trained_set, data_set = set(trained) - {""}, set(data) - {""}
+    if not trained_set or not data_set or data_set <= trained_set:
+        return []
+    unseen = ", ".join(sorted(data_set - trained_set))
+    if len(trained_set) > 1:
+        return [
+            f"the model was trained on {len(trained_set)} sensors ({', '.join(sorted(trained_set))}), "
+            f"not on {unseen} ({where}): a sensor it never saw"
+        ]
+    msg = (
+        f"the model was trained on {', '.join(sorted(trained_set))} scans, the data ({where}) holds "
+        f"{', '.join(sorted(data_set))}: another beam layout, so its estimates are not comparable"
+    )
+    if not any_sensor:
+        raise SensorMismatchError(f"{msg}; use data of the model's sensor, or pass --any-sensor to do it anyway")
+    return [msg]
