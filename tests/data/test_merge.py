@@ -159,3 +159,40 @@ def test_only_the_named_sequences_are_copied_and_an_unknown_name_writes_nothing(
     assert result.exit_code == 0, result.output
     assert "2 sequence(s) copied" in result.output
     assert [s.name for s in open_store(tmp_path / "cli.store").sequences] == ["train0", "train0"]
+
+
+def test_a_merge_failing_at_its_second_copy_undoes_the_first(two_stores, tmp_path, monkeypatch):
+    a, b = two_stores
+    out = tmp_path / "ab.store"
+    merge_stores([a], out)
+    before = (out / "store.json").read_text(), sorted(p.name for p in out.iterdir())
+    real_copytree, calls = shutil.copytree, []
+
+    def second_fails(src, dst, **kw):
+        calls.append(src)
+        if len(calls) == 2:
+            raise OSError("disk full")
+        return real_copytree(src, dst, **kw)
+
+    monkeypatch.setattr(shutil, "copytree", second_fails)
+    with pytest.raises(OSError, match="disk full"):
+        merge_stores([b], out)
+    assert ((out / "store.json").read_text(), sorted(p.name for p in out.iterdir())) == before
+    calls.clear()
+    with pytest.raises(OSError, match="disk full"):
+        merge_stores([a, b], tmp_path / "new.store")
+    assert not (tmp_path / "new.store").exists()
+
+
+def test_every_refusal_comes_before_the_output_exists(two_stores, tmp_path):
+    a, _ = two_stores
+    other = make_synthetic_store(tmp_path / "rows.store", spec=ImageSpec(n_rows=4), n_train=20, n_test=10)
+    with pytest.raises(StoreError, match="n_rows 4 vs 8"):
+        merge_stores([a, other], tmp_path / "x.store")
+    with pytest.raises(StoreError, match="names no sequence"):
+        merge_stores([a], tmp_path / "x.store", sequences=set())
+    images = next(a.glob("seq-*/images.npy"))
+    images.write_bytes(images.read_bytes()[:-10])
+    with pytest.raises(StoreError, match="cut off"):
+        merge_stores([a], tmp_path / "x.store")
+    assert not (tmp_path / "x.store").exists()

@@ -10,7 +10,7 @@ from typer.testing import CliRunner
 
 from _synthetic import synthetic_scan, write_kitti_sequence
 from lidarodom.cli import app
-from lidarodom.data import build as build_module
+from lidarodom.data import build_pool
 from lidarodom.data.build import build_store
 from lidarodom.data.store import StoreError, open_store
 from lidarodom.data.store_writer import StoreWriter
@@ -54,7 +54,7 @@ def test_building_twice_does_not_duplicate_and_appending_adds(two_sequences, tmp
 
 def test_a_killed_build_never_leaves_a_complete_looking_sequence(two_sequences, tmp_path, monkeypatch):
     calls = {"n": 0}
-    real = build_module.make_image
+    real = build_pool.make_image
 
     def dies_on_second_sequence(points, *, spec):
         calls["n"] += 1
@@ -62,7 +62,7 @@ def test_a_killed_build_never_leaves_a_complete_looking_sequence(two_sequences, 
             raise KeyboardInterrupt  # as if killed in the middle of sequence 01
         return real(points, spec=spec)
 
-    monkeypatch.setattr(build_module, "make_image", dies_on_second_sequence)
+    monkeypatch.setattr(build_pool, "make_image", dies_on_second_sequence)
     with pytest.raises(KeyboardInterrupt):
         build_store(open_source(two_sequences), tmp_path / "s", workers=1)
     store = open_store(tmp_path / "s")

@@ -60,3 +60,22 @@ def test_simulate_wide_with_and_without_a_sensor(tmp_path, monkeypatch):
         else:
             assert manifest["sensor"] == sensor and {s["sensor"] for s in seqs} == {sensor}
         assert {s["frame_areas"] for s in seqs} == {"FFFFF", "PPPPP", "TTTTT"}
+
+
+def test_a_stream_that_fails_leaves_no_side_files_behind(tiny_sim, tmp_path, monkeypatch):
+    import pytest
+
+    import lidarodom.data.build as build
+    from lidarodom.sim.to_store import stream_to_store
+
+    def fails(*_args, **_kwargs):
+        raise ValueError("render failed")
+
+    monkeypatch.setattr(build, "build_store", fails)  # after the side files are written
+    with pytest.raises(ValueError, match="render failed"):
+        stream_to_store(tiny_sim, tmp_path / "st")
+    assert not (tmp_path / "st").exists()
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ValueError, match="render failed"):
+        stream_to_store(tiny_sim, tmp_path / "empty")
+    assert list((tmp_path / "empty").iterdir()) == []  # the folder was the user's: kept, and left empty

@@ -61,17 +61,19 @@ def build_command(
 
     if format not in FORMAT_CHOICES:
         raise fail(f"--format must be one of {', '.join(FORMAT_CHOICES)}, not {format!r}")
-    options = {
-        "kitti": {"labels": labels},
-        "sim": {"labels": labels},
-        "pcd": {"gt": gt},
-        "pcap": {"gt": gt, "model": model, "gt_time_offset_s": gt_time_offset},
-        "rosbag": {"scan_topic": scan_topic, "gt_topic": gt_topic, "yaw_topic": yaw_topic, "model": model},
+    given = {
+        "--labels": None if labels == "auto" else labels,  # auto: each format's own default
+        "--gt": gt,
+        "--gt-time-offset": gt_time_offset,
+        "--model": model,
+        "--scan-topic": scan_topic,
+        "--gt-topic": gt_topic,
+        "--yaw-topic": yaw_topic,
     }
     logging.basicConfig(level=logging.ERROR)  # warnings are summarised after the table
     try:
         image_spec = get_spec(spec)
-        sequences = _open_all(sources, format, options)
+        sequences = _open_all(sources, format, {flag: v for flag, v in given.items() if v is not None})
         if sensor:
             from lidarodom.sensors import get_sensor
 
@@ -108,13 +110,37 @@ def build_command(
     console.print(f"[green]store[/] {out}: run `lidarodom info {out}` for totals")
 
 
-def _open_all(sources: list[Path], format: str, options: dict[str, dict]) -> list:
+# each format-specific flag -> the reader option it sets (FORMATS lists which formats take which)
+FLAG_OPTIONS = {
+    "--labels": "labels",
+    "--gt": "gt",
+    "--gt-time-offset": "gt_time_offset_s",
+    "--model": "model",
+    "--scan-topic": "scan_topic",
+    "--gt-topic": "gt_topic",
+    "--yaw-topic": "yaw_topic",
+}
+
+
+def _open_all(sources: list[Path], format: str, given: dict[str, object]) -> list:
+    """Open every source with the flags its format takes; a flag that none of them takes is refused
+    (it would be silently ignored), naming the flag, the sources' formats and those that take it."""
     from lidarodom.sources import guess_format, open_source
 
+    formats = [guess_format(src) if format == "auto" else format for src in sources]
+    for flag, value in given.items():
+        takers = [fmt for fmt, (_, _, options) in FORMATS.items() if FLAG_OPTIONS[flag] in options]
+        if not any(fmt in takers for fmt in formats):
+            found = ", ".join(f"{src} (format {fmt})" for src, fmt in zip(sources, formats))
+            raise fail(
+                f"{flag} {value}: does not apply to {found}; it is for {' and '.join(takers)} recordings. "
+                f"Leave {flag} out"
+            )
     sequences = []
-    for src in sources:
-        fmt = guess_format(src) if format == "auto" else format
-        sequences += open_source(src, fmt, **options.get(fmt, {}))
+    for src, fmt in zip(sources, formats):
+        options = FORMATS[fmt][2]
+        kwargs = {FLAG_OPTIONS[flag]: v for flag, v in given.items() if FLAG_OPTIONS[flag] in options}
+        sequences += open_source(src, fmt, **kwargs)
     return sequences
 
 

@@ -48,7 +48,9 @@ def simulate(
         "--all-rays",
         help="--store: cast every ray, not only those the data image can use (same images, about 1.6x slower).",
     ),
-    force: bool = typer.Option(False, "--force", help="--out: write into a folder that is not a simulation."),
+    force: bool = typer.Option(
+        False, "--force", help="--out only: write into a folder that is not a simulation (--store never overwrites)."
+    ),
 ) -> None:
     """Simulate urban drives with a roof LiDAR and exact ground truth.
 
@@ -82,6 +84,8 @@ def simulate(
         raise fail("give exactly one of --out (KITTI layout) or --store (stream into a dataset store)")
     if store is not None and pcap:
         raise fail("--pcap writes the scans as packets; it needs --out, not --store")
+    if store is not None and force:
+        raise fail("--force applies to --out only; --store appends to a store and never overwrites: leave --force out")
     try:
         config = make_preset(preset, seed=seed, sensor=sensor)
     except ValueError as exc:
@@ -97,6 +101,8 @@ def simulate(
             check_sim_folder(out, force=force)
         except ValueError as exc:
             raise fail(str(exc)) from None
+    else:  # before the planning too: a store that cannot take these images is refused at once
+        image_spec = _store_target(store, spec, image_dtype)
     console.print(
         f"planning the town and the drives (preset [bold]{preset}[/], seed {seed}, {sensor or config.sensor}) ..."
     )
@@ -106,7 +112,7 @@ def simulate(
     except (ValueError, RuntimeError) as exc:
         raise fail(f"could not set up the simulation: {exc}") from None
     if store is not None:
-        where = _stream_with_progress(sim, store, spec, image_dtype, labels, "all" if all_rays else "image")
+        where = _stream_with_progress(sim, store, image_spec, image_dtype, labels, "all" if all_rays else "image")
     else:
         _check_disk(sim, out, pcap)
         _write_with_progress(sim, out, pcap, force)
@@ -135,18 +141,29 @@ def _progress_bar() -> Progress:
     return Progress(*columns, console=console, transient=False)
 
 
-def _stream_with_progress(sim, store: Path, spec_name: str, image_dtype: str, labels: str, rays: str) -> Path:
-    """Stream into the store with a progress bar; returns the side-file folder."""
+def _store_target(store: Path, spec_name: str, image_dtype: str):
+    """The image spec for --store, once the store is known to take its images (every refusal, nothing written)."""
     from lidarodom.data.store import IMAGE_DTYPES
     from lidarodom.image import get_spec
-    from lidarodom.sim.to_store import stream_to_store
+    from lidarodom.sim.to_store import check_store
 
     if image_dtype not in IMAGE_DTYPES:
         raise fail(f"--image-dtype must be one of {', '.join(IMAGE_DTYPES)}, not {image_dtype!r}")
     try:
         image_spec = get_spec(spec_name)
     except ValueError as exc:
+        raise fail(f"--spec: {exc}") from None
+    try:
+        check_store(store, spec=image_spec, image_dtype=image_dtype)
+    except (OSError, ValueError) as exc:
         raise fail(str(exc)) from None
+    return image_spec
+
+
+def _stream_with_progress(sim, store: Path, image_spec, image_dtype: str, labels: str, rays: str) -> Path:
+    """Stream into the store with a progress bar; returns the side-file folder."""
+    from lidarodom.sim.to_store import stream_to_store
+
     _check_store_disk(sim, store, image_spec, image_dtype)
     offset = {d.config.sequence: sum(e.config.n_frames for e in sim.drives[:k]) for k, d in enumerate(sim.drives)}
     with _progress_bar() as progress:
@@ -161,8 +178,8 @@ def _stream_with_progress(sim, store: Path, spec_name: str, image_dtype: str, la
             folder, reports = stream_to_store(
                 sim, store, spec=image_spec, image_dtype=image_dtype, labels=labels, rays=rays, on_progress=on_progress
             )
-        except (OSError, ValueError) as exc:
-            raise fail(f"could not stream into {store}: {exc}") from None
+        except (OSError, ValueError) as exc:  # the message names the store or the file
+            raise fail(str(exc)) from None
     for r in reports:
         skipped = ", ".join(f"{n} {why}" for why, n in sorted(r.skipped.items())) or "none skipped"
         console.print(

@@ -1,4 +1,5 @@
-"""Build a store from sources: data images in a process pool, labels and writing in this process.
+"""Build a store from sources: data images in a pool (:mod:`lidarodom.data.build_pool`), labels and
+writing in this process.
 
 Work is cut into chunks of frames (a long drive is parallel too); results come back
 in order, a bounded number in flight, so memory stays flat.  Per frame:
@@ -13,18 +14,17 @@ in order, a bounded number in flight, so memory stays flat.  Per frame:
 
 from __future__ import annotations
 
-import functools
 import logging
-import multiprocessing as mp
-from collections import Counter, deque
-from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
+from collections import Counter
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from lidarodom.data.store import sequence_key, valid_pairs
+from lidarodom.data.build_pool import Chunk, chunks_of, make_executor, ordered, tasks_of
+from lidarodom.data.store import StoredSequence, sequence_key, valid_pairs
+from lidarodom.data.store_target import DEFAULT_FLAGS, StoreFlags, check_target
 from lidarodom.data.store_writer import StoreWriter
 from lidarodom.image import ImageSpec, make_image
 from lidarodom.sources.base import (
@@ -42,7 +42,6 @@ from lidarodom.sources.streams import GroundTruthStream
 __all__ = ["SequenceReport", "build_store", "build_from_frames", "write_sequence"]
 
 log = logging.getLogger(__name__)
-CHUNK_FRAMES = 32
 
 
 @dataclass
@@ -62,86 +61,10 @@ class SequenceReport:
     warnings: list[str] = field(default_factory=list)
 
 
-@dataclass
-class _Chunk:
-    images: np.ndarray  # (k, H, W) float32 of the kept frames
-    kept: np.ndarray  # indices into the sequence
-    skipped: Counter
-    nonfinite: int
-    warnings: list[str]
-
-
-def _image_of(seq: Sequence, i: int, spec: ImageSpec, strict: bool, chunk: _Chunk) -> np.ndarray | None:
-    where = seq.describe(i)
-    try:
-        raw = seq.read_points(i)
-        points, n_bad = clean_points(raw, where=where)
-    except (ValueError, OSError) as exc:
-        if strict:
-            raise SourceError(f"{where}: {exc}") from exc
-        chunk.skipped["unreadable scan"] += 1
-        chunk.warnings.append(f"{where}: skipped, {exc}")
-        return None
-    chunk.nonfinite += n_bad
-    if points.shape[0] == 0:
-        chunk.skipped["empty scan"] += 1
-        chunk.warnings.append(f"{where}: skipped, empty scan")
-        return None
-    return make_image(points, spec=spec)
-
-
-def _chunk_images(seq: Sequence, start: int, stop: int, spec: ImageSpec, strict: bool) -> _Chunk:
-    chunk = _Chunk(np.zeros((0, *spec.shape), np.float32), np.zeros(0, np.int64), Counter(), 0, [])
-    images, kept = [], []
-    for i in range(start, stop):
-        img = _image_of(seq, i, spec, strict, chunk)
-        if img is not None:
-            images.append(img)
-            kept.append(i)
-    if images:
-        chunk.images, chunk.kept = np.stack(images), np.array(kept, dtype=np.int64)
-    return chunk
-
-
-_WORKER: dict = {}
-
-
-def _init_worker(sequences: list[Sequence], spec: ImageSpec, strict: bool) -> None:
-    _WORKER.update(sequences=sequences, spec=spec, strict=strict)
-
-
-def _worker_chunk(k: int, start: int, stop: int) -> _Chunk:
-    return _chunk_images(_WORKER["sequences"][k], start, stop, _WORKER["spec"], _WORKER["strict"])
-
-
-class _InlineExecutor(Executor):
-    """Runs tasks when submitted: one worker, no processes (tests, tiny builds)."""
-
-    def submit(self, fn, *args, **kwargs) -> Future:
-        fut: Future = Future()
-        try:
-            fut.set_result(fn(*args, **kwargs))
-        except BaseException as exc:  # re-raised by result(), as a pool would
-            fut.set_exception(exc)
-        return fut
-
-
-def _ordered(executor: Executor, fn: Callable, tasks: Iterable[tuple], window: int) -> Iterator[tuple[tuple, _Chunk]]:
-    pending: deque[tuple[tuple, Future]] = deque()
-    for task in tasks:
-        pending.append((task, executor.submit(fn, *task)))
-        if len(pending) >= window:
-            t, fut = pending.popleft()
-            yield t, fut.result()
-    while pending:
-        t, fut = pending.popleft()
-        yield t, fut.result()
-
-
 def write_sequence(
     writer: StoreWriter,
     seq: Sequence,
-    chunks: Iterable[_Chunk],
+    chunks: Iterable[Chunk],
     report: SequenceReport,
     limits: LabelLimits = LabelLimits(),
     max_gap_factor: float = 1.5,
@@ -314,6 +237,7 @@ def build_store(
     on_progress: Callable[[str, int, int], None] | None = None,
     force: bool = False,
     mix_sensors: bool = False,
+    flags: StoreFlags = DEFAULT_FLAGS,
 ) -> list[SequenceReport]:
     """Add ``sequences`` to the store at ``out`` (created if needed); returns one report each.
 
@@ -326,100 +250,99 @@ def build_store(
 
     A stored sequence whose source files changed since (sizes, modification times) is
     rebuilt (status ``rebuilt``); ``force=True`` rebuilds every one, and also lets the store
-    go into a folder that is not one (``--force``).  The scan period is checked (times in
-    seconds) and sensors are not mixed in one store unless ``mix_sensors``.
+    go into a folder that is not one (``--force``); one whose stored files are broken (cut off,
+    of another shape) is rebuilt too.  The scan period is checked (times in seconds), sensors
+    are not mixed in one store unless ``mix_sensors``, and a recording given twice is refused,
+    all before anything is written.  ``flags``: the command's flags, for what messages advise.
     """
-    reports: list[SequenceReport] = []
     for seq in sequences:
         check_scan_period(seq.times, where=_times_where(seq), frames=seq.frame_numbers, sensor=seq.sensor)
-    with StoreWriter(out, spec=spec, image_dtype=image_dtype, force=force, mix_sensors=mix_sensors) as writer:
-        writer.check_sensors([seq.sensor for seq in sequences])
-        todo, replace = [], {}
-        for k, seq in enumerate(sequences):
-            rep = SequenceReport(seq.name, str(seq.path), frames=len(seq) + sum(seq.skipped.values()))
-            rep.skipped.update(seq.skipped)
-            rep.warnings.extend(getattr(seq, "warnings", []))
-            reports.append(rep)
-            entry = writer.entry(sequence_key(seq.tags(), seq.key_options(), spec))
-            stale = entry is not None and entry.get("fingerprint") not in (None, seq.fingerprint())
-            if entry is not None and not (force or stale):
-                rep.status = "already in store"
-                if entry.get("skipped"):
-                    n = sum(entry["skipped"].values())
-                    rep.warnings.append(
-                        f"{seq.path}: already in the store, built with {n} frame(s) skipped; pass --force to rebuild it"
-                    )
-                if on_progress:
-                    on_progress(seq.name, len(seq), len(seq))
-            else:
-                if entry is not None:
-                    rep.status = "rebuilt"
-                    replace[k] = True
-                    if stale and not force:
-                        rep.warnings.append(f"{seq.path}: changed since it was stored; rebuilt")
-                todo.append(k)
+    keys = _keys_once(sequences, spec)
+    sensors = [seq.sensor for seq in sequences]
+    check_target(
+        out, spec=spec, image_dtype=image_dtype, force=force, flags=flags, sensors=sensors, mix_sensors=mix_sensors
+    )
+    with StoreWriter(
+        out, spec=spec, image_dtype=image_dtype, force=force, mix_sensors=mix_sensors, flags=flags
+    ) as writer:
+        writer.check_sensors(sensors)
+        reports, todo, replace = _plan(writer, sequences, keys, force, on_progress)
         if not todo:
             return reports
-        tasks = [
-            (k, a, min(a + _chunk_size(sequences[k]), len(sequences[k])))
-            for k in todo
-            for a in range(0, len(sequences[k]), _chunk_size(sequences[k]))
-        ]
+        tasks = tasks_of(sequences, todo)
         n_workers = min(workers, len(tasks))
-        pool, fn = _make_executor(executor, sequences, spec, strict, n_workers)
+        pool, fn = make_executor(executor, sequences, spec, strict, n_workers)
         with pool:
             # inline: compute each chunk when it is consumed; pools: keep both workers busy
-            stream = _ordered(pool, fn, tasks, window=4 * n_workers if n_workers > 1 else 1)
+            stream = ordered(pool, fn, tasks, window=4 * n_workers if n_workers > 1 else 1)
             for k in todo:
                 seq = sequences[k]
                 write_sequence(
-                    writer, seq, _chunks_of(stream, k, seq, on_progress), reports[k], limits, replace=k in replace
+                    writer, seq, chunks_of(stream, k, seq, on_progress), reports[k], limits, replace=k in replace
                 )
                 for w in reports[k].warnings[:20]:
                     log.warning(w)
     return reports
 
 
+def _plan(
+    writer: StoreWriter, sequences: list[Sequence], keys: list[str], force: bool, on_progress
+) -> tuple[list[SequenceReport], list[int], set[int]]:
+    """One report per sequence, the indices to build and those of them that replace a stored copy."""
+    reports, todo, replace = [], [], set()
+    for k, seq in enumerate(sequences):
+        rep = SequenceReport(seq.name, str(seq.path), frames=len(seq) + sum(seq.skipped.values()))
+        rep.skipped.update(seq.skipped)
+        rep.warnings.extend(getattr(seq, "warnings", []))
+        reports.append(rep)
+        entry = writer.entry(keys[k])
+        why = _why_rebuild(writer, entry, seq, force)
+        if entry is not None and why is None:
+            rep.status = "already in store"
+            if entry.get("skipped"):
+                n = sum(entry["skipped"].values())
+                rep.warnings.append(
+                    f"{seq.path}: already in the store, built with {n} frame(s) skipped; pass --force to rebuild it"
+                )
+            if on_progress:
+                on_progress(seq.name, len(seq), len(seq))
+            continue
+        if entry is not None:
+            rep.status = "rebuilt"
+            replace.add(k)
+            if why:
+                rep.warnings.append(why)
+        todo.append(k)
+    return reports, todo, replace
+
+
+def _keys_once(sequences: list[Sequence], spec: ImageSpec) -> list[str]:
+    """Each sequence's store key; SourceError naming a recording given twice (its frames would count twice)."""
+    keys, seen = [], {}
+    for seq in sequences:
+        key = sequence_key(seq.tags(), seq.key_options(), spec)
+        if key in seen:
+            raise SourceError(
+                f"{seq.path}: sequence {seq.name} is given twice (as argument {seen[key] + 1} and "
+                f"{len(keys) + 1}); give each recording once"
+            )
+        seen[key] = len(keys)
+        keys.append(key)
+    return keys
+
+
+def _why_rebuild(writer: StoreWriter, entry: dict | None, seq: Sequence, force: bool) -> str | None:
+    """Why a stored sequence is built again ('' for --force), or None when it stays as it is."""
+    if entry is None or force:
+        return ""
+    if entry.get("fingerprint") not in (None, seq.fingerprint()):
+        return f"{seq.path}: changed since it was stored; rebuilt"
+    problem = StoredSequence(writer.root, entry, writer.spec.shape, writer.image_dtype).problem()
+    if problem:
+        return f"{seq.path}: its stored copy is broken ({problem}); rebuilt"
+    return None
+
+
 def _times_where(seq: Sequence) -> str:
     times_file = getattr(seq, "times_file", None)
     return str(times_file) if times_file else f"{seq.path} (timestamps)"
-
-
-def _chunk_size(seq: Sequence) -> int:
-    # A stream that decodes sequentially (pcap) is one task: restarting it per chunk is quadratic.
-    return max(len(seq), 1) if getattr(seq, "sequential", False) else CHUNK_FRAMES
-
-
-def _chunks_of(stream: Iterator, k: int, seq: Sequence, on_progress) -> Iterator[_Chunk]:
-    n_chunks = -(-len(seq) // _chunk_size(seq))
-    for _ in range(n_chunks):
-        (kk, _, stop), chunk = next(stream)
-        assert kk == k, "chunks arrive in submission order"
-        if on_progress:
-            on_progress(seq.name, stop, len(seq))
-        yield chunk
-
-
-def _make_executor(
-    kind: str, sequences: list[Sequence], spec: ImageSpec, strict: bool, workers: int
-) -> tuple[Executor, Callable[[int, int, int], _Chunk]]:
-    """The pool and the task function (sequence index, start, stop) -> chunk."""
-    if kind not in ("process", "thread"):
-        raise ValueError(f"executor must be 'process' or 'thread', not {kind!r}")
-    local = functools.partial(_indexed_chunk, sequences, spec, strict)
-    if workers <= 1:
-        return _InlineExecutor(), local
-    if kind == "thread":
-        return ThreadPoolExecutor(max_workers=workers, thread_name_prefix="lidarodom-build"), local
-    # spawn, not fork: the parent may hold torch/numba threads, which fork does not copy safely.
-    pool = ProcessPoolExecutor(
-        max_workers=workers,
-        mp_context=mp.get_context("spawn"),
-        initializer=_init_worker,
-        initargs=(sequences, spec, strict),
-    )
-    return pool, _worker_chunk
-
-
-def _indexed_chunk(sequences: list[Sequence], spec: ImageSpec, strict: bool, k: int, start: int, stop: int) -> _Chunk:
-    return _chunk_images(sequences[k], start, stop, spec, strict)

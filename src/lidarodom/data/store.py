@@ -28,10 +28,12 @@ from pathlib import Path
 
 import numpy as np
 
+from lidarodom.data.store_files import ARRAYS, IMAGE_DTYPES, npy_problem
 from lidarodom.image import ImageSpec
 from lidarodom.io_utils import npy_reason, one_line
 
 __all__ = [
+    "REBUILD_HINT",
     "STORE_FORMAT",
     "STORE_VERSION",
     "IMAGE_DTYPES",
@@ -41,17 +43,30 @@ __all__ = [
     "open_store",
     "valid_pairs",
     "sequence_key",
+    "spec_difference",
 ]
 
 log = logging.getLogger(__name__)
 
 STORE_FORMAT = "lidarodom-store"
 STORE_VERSION = 1
-IMAGE_DTYPES = ("float16", "float32", "uint8")
 
 
 class StoreError(ValueError):
     """A store is missing, incomplete, of another version or inconsistent with a request."""
+
+
+# What to do about a store lidarodom cannot read: build cannot append to it, so a new folder.
+NEW_STORE_HINT = "build it again from its sources into a new folder (`lidarodom build SOURCE... --out NEW.store`)"
+# What to do about one broken sequence: build appends to the store and rebuilds what is broken.
+REBUILD_HINT = "run the `lidarodom build` (or `simulate --store`) that stored it again: it rebuilds a broken sequence"
+
+
+def spec_difference(a: ImageSpec, b: ImageSpec) -> str:
+    """The fields in which two image specs differ, as ``field A vs B`` (plain numbers, no dicts)."""
+    da, db = a.model_dump(), b.model_dump()
+    diff = [f"{k} {da[k]} vs {db[k]}" for k in da if k != "name" and da[k] != db[k]]
+    return ", ".join(diff) or "the same numbers under another name"
 
 
 def encode_images(images: np.ndarray, dtype: str) -> np.ndarray:
@@ -122,6 +137,8 @@ class StoredSequence:
 
     root: Path
     entry: dict
+    image_shape: tuple[int, ...] = ()  # (H, W) of the store's spec; () = not checked
+    image_dtype: str = ""
     _cache: dict = field(default_factory=dict, repr=False)
 
     @property
@@ -147,8 +164,24 @@ class StoredSequence:
 
     def check(self) -> None:
         """Open every array (images memory-mapped): StoreError naming the file when one is missing or cut off."""
-        for name in ("images", "times", "frames", "labels", "areas"):
+        problem = self.problem()
+        if problem:
+            raise StoreError(f"{problem}; {REBUILD_HINT}")
+        for name in ARRAYS:
             self._array(name)
+
+    def problem(self) -> str | None:
+        """What is wrong with its files, from the ``.npy`` headers and sizes alone (cheap): a file missing,
+        cut off, of another shape or dtype than store.json and the spec say; None when all are sound."""
+        for name, (tail, kinds) in ARRAYS.items():
+            if name == "images":
+                if not self.image_shape:
+                    continue
+                tail, kinds = self.image_shape, self.image_dtype
+            problem = npy_problem(self.folder / f"{name}.npy", (self.n_frames, *tail), kinds)
+            if problem:
+                return problem
+        return None
 
     @property
     def folder(self) -> Path:
@@ -160,7 +193,7 @@ class StoredSequence:
             try:
                 arr = np.load(path, mmap_mode="r" if name == "images" else None, allow_pickle=False)
             except (OSError, ValueError) as exc:
-                raise StoreError(f"{path}: unreadable ({npy_reason(exc)}); rebuild the store") from None
+                raise StoreError(f"{path}: unreadable ({npy_reason(exc)}); {REBUILD_HINT}") from None
             if len(arr) != self.n_frames:
                 raise StoreError(f"{path}: {len(arr)} rows, store.json says {self.n_frames} frames")
             self._cache[name] = arr
@@ -179,13 +212,15 @@ class StoredSequence:
         return self._cache["meta"]
 
     def __getstate__(self) -> dict:  # memmaps are reopened in each DataLoader worker
-        return {"root": self.root, "entry": self.entry, "_cache": {}}
+        return {**self.__dict__, "_cache": {}}
 
 
 class Store:
     """A complete store opened for reading (see :func:`open_store`)."""
 
-    def __init__(self, root: str | os.PathLike) -> None:
+    def __init__(self, root: str | os.PathLike, *, check_files: bool = True) -> None:
+        """``check_files``: refuse a store any of whose sequence files is missing, cut off or of another
+        shape (from the headers, cheap); False only for a writer, which rebuilds such sequences."""
         self.root = Path(root)
         index = self.root / "store.json"
         if not index.is_file():
@@ -193,20 +228,21 @@ class Store:
             raise StoreError(f"{self.root}: not a lidarodom store, no store.json{hint}")
         try:
             self.index = json.loads(index.read_text())
-        except json.JSONDecodeError as exc:
-            raise StoreError(f"{index}: corrupt ({exc})") from None
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise StoreError(f"{index}: corrupt, not JSON ({exc}); {NEW_STORE_HINT}") from None
         if not isinstance(self.index, dict):
             raise StoreError(
-                f"{index}: corrupt (a JSON {type(self.index).__name__}, expected an object); rebuild the store"
+                f"{index}: corrupt (a JSON {_json_type(self.index)}, expected an object); {NEW_STORE_HINT}"
             )
         if self.index.get("format") != STORE_FORMAT:
             raise StoreError(f"{index}: format {self.index.get('format')!r}, expected {STORE_FORMAT!r}")
-        if self.index.get("version") != STORE_VERSION:
-            raise StoreError(
-                f"{index}: store version {self.index.get('version')}, this lidarodom reads "
-                f"version {STORE_VERSION}; rebuild the store with `lidarodom build`"
-            )
+        _check_version(index, self.index.get("version"))
         self.spec, self.image_dtype, self.sequences = _read_index(index, self.index, self.root)
+        if check_files:
+            for seq in self.sequences:
+                problem = seq.problem()
+                if problem:
+                    raise StoreError(f"{problem}; {REBUILD_HINT}")
         names = [s.name for s in self.sequences]
         # how reports name a sequence: its name, or NAME@KEY where names repeat (a merged store)
         self._labels = {s.key: f"{s.name}@{s.key}" if names.count(s.name) > 1 else s.name for s in self.sequences}
@@ -288,16 +324,36 @@ class Store:
         }
 
 
+def _json_type(value) -> str:
+    """The JSON name of a parsed value's type (what the user wrote, not Python's name for it)."""
+    if value is None or isinstance(value, bool):
+        return {None: "null", True: "true", False: "false"}[value]
+    names = {dict: "object", list: "list", str: "string", int: "number", float: "number"}
+    return names.get(type(value), type(value).__name__)
+
+
+def _check_version(index: Path, version) -> None:
+    if isinstance(version, int) and not isinstance(version, bool) and version == STORE_VERSION:
+        return
+    shown = "missing" if version is None else f"{version!r}"
+    kind = "" if isinstance(version, int) or version is None else f" (a JSON {_json_type(version)}, not a number)"
+    raise StoreError(
+        f"{index}: store version {shown}{kind}; this lidarodom reads version {STORE_VERSION} (the number) "
+        f"only, and cannot append to another; {NEW_STORE_HINT}"
+    )
+
+
 def _read_index(index: Path, tree: dict, root: Path) -> tuple[ImageSpec, str, list[StoredSequence]]:
     """The spec, image dtype and sequences of store.json, or a StoreError naming the field."""
     from pydantic import ValidationError
 
-    fix = "; rebuild the store with `lidarodom build`"
+    fix = f"; {NEW_STORE_HINT}"
     for key, kind in (("spec", dict), ("image_dtype", str), ("sequences", list)):
         if key not in tree:
             raise StoreError(f"{index}: no {key!r} field{fix}")
         if not isinstance(tree[key], kind):
-            raise StoreError(f"{index}: {key!r} is a JSON {type(tree[key]).__name__}, expected a {kind.__name__}{fix}")
+            wanted = {dict: "an object", str: "a string", list: "a list"}[kind]
+            raise StoreError(f"{index}: {key!r} is a JSON {_json_type(tree[key])}, expected {wanted}{fix}")
     try:
         spec = ImageSpec(**tree["spec"])
     except (ValidationError, TypeError) as exc:
@@ -309,9 +365,11 @@ def _read_index(index: Path, tree: dict, root: Path) -> tuple[ImageSpec, str, li
         need = ("dir", "key", "name", "n_frames")
         if not isinstance(e, dict) or any(f not in e for f in need):
             raise StoreError(f"{index}: sequences[{k}] lacks one of the fields {', '.join(need)}{fix}")
-        if not isinstance(e["n_frames"], int) or e["n_frames"] < 0:
+        if not isinstance(e["n_frames"], int) or isinstance(e["n_frames"], bool) or e["n_frames"] < 0:
             raise StoreError(f"{index}: sequences[{k}] ({e['name']}): n_frames {e['n_frames']!r} is not a count")
-        sequences.append(StoredSequence(root, e))
+        if not isinstance(e["dir"], str) or Path(e["dir"]).name != e["dir"] or e["dir"] in ("", ".", ".."):
+            raise StoreError(f"{index}: sequences[{k}] ({e['name']}): 'dir' must name a folder inside the store")
+        sequences.append(StoredSequence(root, e, spec.shape, tree["image_dtype"]))
     return spec, tree["image_dtype"], sequences
 
 
@@ -321,5 +379,6 @@ def _counts(values: np.ndarray) -> dict[str, int]:
 
 
 def open_store(path: str | os.PathLike) -> Store:
-    """Open a complete store for reading; raises :class:`StoreError` with the reason otherwise."""
+    """Open a complete store for reading; raises :class:`StoreError` with the reason otherwise
+    (a sequence file missing, cut off or of another shape than store.json and the spec say included)."""
     return Store(path)

@@ -3,12 +3,15 @@
 A :class:`StoreWriter` holds the store's lock; each :class:`SequenceWriter` appends one
 sequence's frames into a temporary folder, and ``commit`` renames it into place and then
 replaces ``store.json`` atomically, so a killed build leaves only what a later writer
-recognises and clears (``.tmp-seq-*``).  :mod:`lidarodom.data.store` reads.
+recognises and clears: ``.tmp-seq-*`` folders holding its marker file (a user's folder of
+that name is never touched).  :func:`~lidarodom.data.store_target.check_target` decides every
+refusal before anything is written.  :mod:`lidarodom.data.store` reads.
 """
 
 from __future__ import annotations
 
 import contextlib
+import copy
 import fcntl
 import json
 import os
@@ -18,11 +21,21 @@ from pathlib import Path
 
 import numpy as np
 
-from lidarodom.data.store import IMAGE_DTYPES, STORE_FORMAT, STORE_VERSION, Store, StoreError, encode_images
+from lidarodom.data.store import STORE_FORMAT, STORE_VERSION, Store, StoreError, encode_images
+from lidarodom.data.store_target import (
+    DEFAULT_FLAGS,
+    LOCK_MARKER,
+    TEMP_MARKER,
+    StoreFlags,
+    check_sensor_mix,
+    check_target,
+    make_temp_folder,
+    own_temp,
+)
 from lidarodom.image import ImageSpec
 from lidarodom.io_utils import atomic_write_text
 
-__all__ = ["LOCK_MARKER", "SequenceWriter", "StoreWriter"]
+__all__ = ["LOCK_MARKER", "SequenceWriter", "StoreFlags", "StoreWriter", "check_target", "make_temp_folder"]
 
 _HEADER_BYTES = 128  # npy v1 header of a 3-D array is always padded to 128 bytes
 
@@ -40,9 +53,7 @@ class SequenceWriter:
         self.dirname = f"seq-{_safe(tags['name'])}-{key}"
         if replaces is not None:
             self.dirname += f"-r{time.time_ns() % 10**12:012d}"
-        self.tmp = store.root / f".tmp-{self.dirname}-{os.getpid()}"
-        shutil.rmtree(self.tmp, ignore_errors=True)
-        self.tmp.mkdir(parents=True)
+        self.tmp = make_temp_folder(store.root, self.dirname)
         self.shape = store.spec.shape
         self._fh = open(self.tmp / "images.npy", "wb")  # noqa: SIM115 - appended to chunk by chunk, closed in close()
         self._write_header(0)
@@ -106,10 +117,7 @@ class SequenceWriter:
         }
         # inside the temporary folder, which is published by one rename below
         atomic_write_text(self.tmp / "meta.json", json.dumps(entry, indent=1))
-        target = self.store.root / self.dirname
-        shutil.rmtree(target, ignore_errors=True)  # an orphan from a killed build: never listed
-        os.replace(self.tmp, target)
-        self.store._add(entry, replaces=self.replaces)
+        self.store.publish(self.tmp, entry, replaces=self.replaces)
         if self.replaces is not None and self.replaces["dir"] != self.dirname:
             shutil.rmtree(self.store.root / self.replaces["dir"], ignore_errors=True)  # no longer listed
         return entry
@@ -124,18 +132,13 @@ def _safe(name: str) -> str:
     return "".join(c if c.isalnum() or c in "-_." else "_" for c in name)[:40]
 
 
-LOCK_MARKER = "lidarodom-store lock\n"
-_OWN_ENTRIES = (".lock", "simulations")  # besides store.json, seq-*/ and .tmp-seq-*/
-
-
 class StoreWriter:
     """Open (or create) a store for appending; one writer at a time (a lock file).
 
-    It writes only into a folder it recognises as a store: a new or empty folder, a
-    store (``store.json``), or what a killed build leaves (``.lock``, ``.tmp-seq-*``,
-    ``simulations/``).  Any other folder is refused unless ``force=True`` (``--force``),
-    and even then nothing that is not the store's own is deleted.  A writer that
-    created the folder and published no sequence removes it again on :meth:`close`.
+    It writes only into a folder it recognises as a store (see :func:`check_target`); even
+    with ``force=True`` (``--force``) nothing that is not the store's own is deleted or
+    overwritten.  A writer that created the folder and published no sequence removes it
+    again on :meth:`close`; :meth:`rollback` unlists and removes what it added.
     """
 
     def __init__(
@@ -146,32 +149,16 @@ class StoreWriter:
         image_dtype: str = "float16",
         force: bool = False,
         mix_sensors: bool = False,
+        flags: StoreFlags = DEFAULT_FLAGS,
     ) -> None:
-        if image_dtype not in IMAGE_DTYPES:
-            raise StoreError(f"image dtype must be one of {IMAGE_DTYPES}, not {image_dtype!r}")
         self.root = Path(root)
-        self.mix_sensors = mix_sensors
-        if self.root.exists() and not self.root.is_dir():
-            raise StoreError(f"{self.root}: exists and is not a folder; choose another --out")
-        if not force:
-            _check_own_folder(self.root)
+        self.mix_sensors, self.flags = mix_sensors, flags
+        existing = check_target(self.root, spec=spec, image_dtype=image_dtype, force=force, flags=flags)
         self._created = not self.root.exists()
         self.root.mkdir(parents=True, exist_ok=True)
-        lock_path = self.root / ".lock"
-        self._made_lock = not lock_path.exists()
-        self._lock = open(lock_path, "a+")  # noqa: SIM115 - held (flock) for the writer's lifetime; never truncated
-        try:
-            fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            self._lock.close()
-            raise StoreError(f"{self.root}: another build is writing this store") from None
-        self._lock.seek(0)
-        if self._lock.read() != LOCK_MARKER:
-            self._lock.truncate(0)
-            self._lock.write(LOCK_MARKER)
-            self._lock.flush()
-        for stale in self.root.glob(".tmp-seq-*"):  # left by a killed build; we hold the lock
-            if stale.is_dir():
+        self._take_lock()
+        for stale in self.root.glob(".tmp-seq-*"):  # left by a killed writer; we hold the lock
+            if own_temp(stale):
                 shutil.rmtree(stale, ignore_errors=True)
         self.spec, self.image_dtype = spec, image_dtype
         self.index = {
@@ -182,21 +169,28 @@ class StoreWriter:
             "sequences": [],
         }
         try:
-            if (self.root / "store.json").is_file():
-                self._check_existing(Store(self.root))
+            if existing is not None:  # read again under the lock: another writer may have added to it
+                self.index = Store(self.root, check_files=False).index
         except BaseException:
             self.close()
             raise
+        self._had_index = existing is not None
+        self._at_open = copy.deepcopy(self.index)
+        self._added: list[str] = []  # folders of the sequences this writer added (for rollback)
 
-    def _check_existing(self, existing: Store) -> None:
-        if existing.spec != self.spec:
-            raise StoreError(
-                f"{self.root}: the store was built with ImageSpec {existing.spec.name!r} "
-                f"({existing.index['spec']}), not {self.spec.name!r}; use another --out"
-            )
-        if existing.image_dtype != self.image_dtype:
-            raise StoreError(f"{self.root}: the store holds {existing.image_dtype} images, not {self.image_dtype}")
-        self.index = existing.index
+    def _take_lock(self) -> None:
+        lock_path = self.root / ".lock"
+        self._made_lock = not lock_path.exists()
+        self._lock = open(lock_path, "a+")  # noqa: SIM115 - held (flock) for the writer's lifetime; never truncated
+        try:
+            fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            self._lock.close()
+            raise StoreError(f"{self.root}: another build is writing this store") from None
+        self._lock.seek(0)
+        if self._lock.read() == "":  # checked before: empty or ours, never someone else's file
+            self._lock.write(LOCK_MARKER)
+            self._lock.flush()
 
     def has(self, key: str) -> bool:
         return any(e["key"] == key for e in self.index["sequences"])
@@ -205,15 +199,9 @@ class StoreWriter:
         return next((e for e in self.index["sequences"] if e["key"] == key), None)
 
     def check_sensors(self, sensors) -> None:
-        """Refuse to mix sensors in one store (their scans differ; a model trained on both is neither's)."""
-        known = {str(s) for s in sensors if s} | {e.get("sensor") for e in self.index["sequences"] if e.get("sensor")}
-        if len(known) > 1 and not self.mix_sensors:
-            held = sorted({e.get("sensor") for e in self.index["sequences"] if e.get("sensor")})
-            raise StoreError(
-                f"{self.root}: would mix sensors {', '.join(sorted(known))}"
-                + (f" (the store holds {', '.join(held)})" if held else "")
-                + "; build each sensor into its own --out, or pass --mix-sensors"
-            )
+        """Refuse to add sequences of ``sensors`` where that would mix sensors (unless ``mix_sensors``)."""
+        held = [e.get("sensor") for e in self.index["sequences"]]
+        check_sensor_mix(self.root, held, sensors, mix_sensors=self.mix_sensors, flags=self.flags)
 
     def sequence(self, key: str, tags: dict, *, replace: bool = False) -> SequenceWriter:
         old = self.entry(key)
@@ -229,16 +217,18 @@ class StoreWriter:
         if same:  # the same recording with other options (labels, topics): its frames would count twice
             raise StoreError(
                 f"{self.root}: {tags['path']} (sequence {tags['name']}) is already stored with other "
-                f"options (label source {same[0].get('label_source')!r}); build into another --out"
+                f"options (label source {same[0].get('label_source')!r}); build into another {self.flags.out}"
             )
         self.check_sensors([tags.get("sensor")])
         return SequenceWriter(self, key, tags, replaces=old)
 
-    def add_copied(self, entry: dict) -> None:
-        """List a sequence folder already renamed into place (a copy from another store: data/merge.py)."""
-        if not (self.root / entry["dir"]).is_dir():
-            raise StoreError(f"{self.root}: no folder {entry['dir']} to list")
-        self._add(entry)
+    def publish(self, tmp: Path, entry: dict, *, replaces: dict | None = None) -> None:
+        """Rename a complete temporary folder (:func:`make_temp_folder`) to ``entry['dir']``, then list it."""
+        target = self.root / entry["dir"]
+        shutil.rmtree(target, ignore_errors=True)  # an orphan from a killed writer: never listed
+        os.replace(tmp, target)
+        self._add(entry, replaces=replaces)
+        (target / TEMP_MARKER).unlink(missing_ok=True)  # listed now: no longer a temporary
 
     def _add(self, entry: dict, *, replaces: dict | None = None) -> None:
         row = {k: v for k, v in entry.items() if k != "summary"}
@@ -246,10 +236,28 @@ class StoreWriter:
         at = next((i for i, e in enumerate(seqs) if replaces is not None and e["key"] == replaces["key"]), None)
         if at is None:
             seqs.append(row)
+            self._added.append(row["dir"])
         else:
             seqs[at] = row
         self.index["updated"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
         atomic_write_text(self.root / "store.json", json.dumps(self.index, indent=1), fsync=True)
+
+    def rollback(self) -> None:
+        """Unlist and remove the sequences this writer added, so a failed command leaves the store as it was.
+
+        (Rebuilt sequences replaced their old folders and stay: only :func:`~lidarodom.data.merge.merge_stores`,
+        which never rebuilds, rolls back.)
+        """
+        if not self._added:
+            return
+        self.index = copy.deepcopy(self._at_open)
+        if self._had_index:
+            atomic_write_text(self.root / "store.json", json.dumps(self.index, indent=1), fsync=True)
+        else:
+            (self.root / "store.json").unlink(missing_ok=True)
+        for name in self._added:
+            shutil.rmtree(self.root / name, ignore_errors=True)
+        self._added = []
 
     def close(self) -> None:
         if self._lock.closed:
@@ -268,20 +276,3 @@ class StoreWriter:
 
     def __exit__(self, *exc) -> None:
         self.close()
-
-
-def _check_own_folder(root: Path) -> None:
-    """StoreError unless ``root`` is absent, empty, a store or what a killed build of one leaves."""
-    if not root.is_dir() or (root / "store.json").is_file():
-        return  # a new folder, or a store (checked when opened)
-    names = sorted(p.name for p in root.iterdir())
-    foreign = [n for n in names if n not in _OWN_ENTRIES and not n.startswith(".tmp-seq-")]
-    lock = root / ".lock"
-    if lock.is_file() and lock.read_text(errors="replace") not in ("", LOCK_MARKER):
-        foreign.insert(0, ".lock")
-    if foreign:
-        shown = ", ".join(foreign[:4]) + (f" and {len(foreign) - 4} more" if len(foreign) > 4 else "")
-        raise StoreError(
-            f"{root}: exists and is not a lidarodom store (it holds {shown}); choose a new --out, "
-            "or pass --force to add a store to this folder"
-        )

@@ -25,24 +25,32 @@ would not reproduce it (another simulator version: the fingerprint differs).
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import logging
 import os
+import shutil
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import numpy as np
 
+from lidarodom.data.store_target import StoreFlags, check_target
 from lidarodom.image import ImageSpec
+from lidarodom.io_utils import one_line
 from lidarodom.sources.base import Sequence, SourceError, TransitionLabels, check_times, read_number_column
+from lidarodom.sources.manifest import check_manifest, manifest_areas, manifest_entry, read_manifest
 from lidarodom.sources.streams import read_gt_csv
 
-__all__ = ["SimSequence", "open_sim", "side_files_folder", "stream_to_store"]
+__all__ = ["STORE_FLAGS", "SimSequence", "check_store", "open_sim", "side_files_folder", "stream_to_store"]
 
 log = logging.getLogger(__name__)
 LABEL_CHOICES = ("auto", "imu", "imu-true")
 RAYS_CHOICES = ("image", "all")
+# What the store's messages advise: `simulate` names the store --store and has no --force or
+# --mix-sensors for it (a simulation of several sensors mixes them by design).
+STORE_FLAGS = StoreFlags(out="--store", force=None, mix=None)
 
 
 class SimSequence(Sequence):
@@ -51,10 +59,20 @@ class SimSequence(Sequence):
     format = "sim"
 
     def __init__(
-        self, sim, index: int, seq_dir: str | os.PathLike, manifest: dict, *, labels: str = "imu", cast_mask=None
+        self,
+        sim,
+        index: int,
+        seq_dir: str | os.PathLike,
+        manifest: dict,
+        *,
+        labels: str = "imu",
+        cast_mask=None,
+        manifest_where: str = "",
     ) -> None:
         """``cast_mask``: render only the rays it picks (:class:`~lidarodom.sim.image_rays.ImageRays`
-        when only the data image is kept); None: whole scans."""
+        when only the data image is kept); None: whole scans.  ``manifest``: the side files'
+        manifest.json (checked by :func:`~lidarodom.sources.manifest.check_manifest`), read from
+        ``manifest_where`` (default: three folders above ``seq_dir``)."""
         super().__init__()
         self._cast_mask = cast_mask
         if labels not in LABEL_CHOICES:
@@ -66,10 +84,14 @@ class SimSequence(Sequence):
         self.times = check_times(read_number_column(times_path), where=str(times_path))
         self.times_file = times_path
         self.frame_numbers = np.arange(len(self.times), dtype=np.int64)
-        entry = _manifest_entry(manifest, self.name, where=self.path)
-        self.role = str(entry.get("role", ""))
+        where = manifest_where or str(self.path.parent.parent.parent / "manifest.json")
+        entry = _manifest_entry(check_manifest(manifest, where=where), self.name, where=where)
+        self.role = entry.get("role") or ""
         self.sensor = sim.drives[index].sensor.name  # each drive may carry its own sensor (preset wide)
-        self.areas = np.array(list(entry["frame_areas"]))
+        areas = manifest_areas(entry, f"{where}: sequence {self.name}")
+        if areas is None:
+            raise SourceError(f"{where}: sequence {self.name} has no 'frame_areas' (one area tag per frame)")
+        self.areas = areas
         if len(self.areas) != len(self.times):
             raise SourceError(f"{self.path}: {len(self.areas)} area tags for {len(self.times)} frames")
         self.label_mode = "imu" if labels == "auto" else labels
@@ -91,11 +113,11 @@ class SimSequence(Sequence):
         return {**super().tags(), "label_source_file": str(self.path / "imu.csv")}
 
 
-def _manifest_entry(manifest: dict, name: str, *, where: Path) -> dict:
-    for entry in manifest.get("sequences", []):
-        if entry.get("sequence") == name:
-            return entry
-    raise SourceError(f"{where}: the simulation manifest lists no sequence {name!r}")
+def _manifest_entry(manifest: dict, name: str, *, where: str | Path) -> dict:
+    entry = manifest_entry(manifest, name)
+    if entry is None:
+        raise SourceError(f"{where}: the simulation manifest lists no sequence {name!r}")
+    return entry
 
 
 def _find_manifest(path: Path) -> Path:
@@ -118,11 +140,13 @@ def open_sim(path: str | os.PathLike, *, labels: str = "auto", sequences: list[s
     path = Path(path)
     manifest_path = _find_manifest(path)
     root = manifest_path.parent
+    manifest = read_manifest(manifest_path)  # every entry checked before the (slow) re-simulation
     try:
-        manifest = json.loads(manifest_path.read_text())
         sim = Simulation(SimConfig(**manifest["config"]))
-    except (ValueError, KeyError) as exc:
-        raise SourceError(f"{manifest_path}: not a simulation manifest this lidarodom can replay ({exc})") from None
+    except (ValueError, KeyError, TypeError) as exc:
+        raise SourceError(
+            f"{manifest_path}: not a simulation manifest this lidarodom can replay ({one_line(exc)})"
+        ) from None
     wanted = set(sequences or [])
     if path != root and path.parent.name == "sequences":
         wanted.add(path.name)
@@ -138,7 +162,8 @@ def open_sim(path: str | os.PathLike, *, labels: str = "auto", sequences: list[s
                 "simulator changed since it was streamed), so its raw scans cannot be recovered; simulate it "
                 "again in KITTI layout (lidarodom simulate --out) for baselines that need raw scans"
             )
-        out.append(SimSequence(sim, i, root / "dataset" / "sequences" / name, manifest, labels=labels))
+        seq_dir = root / "dataset" / "sequences" / name
+        out.append(SimSequence(sim, i, seq_dir, manifest, labels=labels, manifest_where=str(manifest_path)))
     if not out:
         raise SourceError(f"{root}: none of the sequences {sorted(wanted)} is in the simulation")
     return out
@@ -161,14 +186,14 @@ def _write_side_files(sim, folder: Path) -> dict:
 
     existing = folder / "manifest.json"
     if existing.is_file():
-        manifest = json.loads(existing.read_text())
-        stored = {e["sequence"]: e.get("fingerprint") for e in manifest.get("sequences", [])}
+        manifest = read_manifest(existing)
         now = {d.config.sequence: drive_fingerprint(sim, i) for i, d in enumerate(sim.drives)}
+        stored = {name: (manifest_entry(manifest, name) or {}).get("fingerprint") for name in now}
         if stored == now:
             return manifest
         raise ValueError(
             f"{folder}: holds a streamed simulation of the same configuration by another "
-            "simulator version (fingerprints differ); stream into another store"
+            "simulator version (fingerprints differ); stream into another --store"
         )
     return write_kitti_dataset(sim, folder, scans=False)
 
@@ -213,37 +238,73 @@ def stream_to_store(
     ``on_progress(sequence, done, total)`` is called every chunk of frames.
     """
     from lidarodom.data.build import build_store
-    from lidarodom.data.store_writer import StoreWriter
     from lidarodom.sim.image_rays import ImageRays
 
     if rays not in RAYS_CHOICES:
         raise ValueError(f"rays must be one of {', '.join(RAYS_CHOICES)}, not {rays!r}")
     wanted = _wanted_drives(sim, drives)  # before anything is written
-    cast_mask = ImageRays(spec) if rays == "image" else None
-    StoreWriter(store, spec=spec, image_dtype=image_dtype).close()  # spec/dtype mismatch: fail before writing
-    folder = side_files_folder(store, sim)
-    manifest = _write_side_files(sim, folder)
-    sequences = [
-        SimSequence(
-            sim, i, folder / "dataset" / "sequences" / d.config.sequence, manifest, labels=labels, cast_mask=cast_mask
-        )
-        for i, d in enumerate(sim.drives)
-        if d.config.sequence in wanted
-    ]
-    # One worker: rendering is the cost (~20 ms a frame against <1 ms for the image) and
-    # the simulation is not known to be thread-safe; strict: a failed render is an error.
     # A simulation whose drives carry several sensors (preset wide) is a sensor-randomised
     # training set by design: its store holds them all.
-    mixed = len({d.sensor.name for d in sim.drives if d.config.sequence in wanted}) > 1
-    reports = build_store(
-        sequences,
-        store,
-        spec=spec,
-        image_dtype=image_dtype,
-        workers=1,
-        strict=True,
-        on_progress=on_progress,
-        mix_sensors=mixed,
-    )
+    sensors = [d.sensor.name for d in sim.drives if d.config.sequence in wanted]
+    mixed = len(set(sensors)) > 1
+    check_store(store, spec=spec, image_dtype=image_dtype, sensors=sensors, mix_sensors=mixed)
+    cast_mask = ImageRays(spec) if rays == "image" else None
+    store, folder = Path(store), side_files_folder(store, sim)
+    made = [p for p in (folder, folder.parent, store) if not p.exists()]  # what a failure must not leave
+    try:
+        manifest = _write_side_files(sim, folder)
+        sequences = [
+            SimSequence(
+                sim,
+                i,
+                folder / "dataset" / "sequences" / d.config.sequence,
+                manifest,
+                labels=labels,
+                cast_mask=cast_mask,
+                manifest_where=str(folder / "manifest.json"),
+            )
+            for i, d in enumerate(sim.drives)
+            if d.config.sequence in wanted
+        ]
+        # One worker: rendering is the cost (~20 ms a frame against <1 ms for the image) and
+        # the simulation is not known to be thread-safe; strict: a failed render is an error.
+        reports = build_store(
+            sequences,
+            store,
+            spec=spec,
+            image_dtype=image_dtype,
+            workers=1,
+            strict=True,
+            on_progress=on_progress,
+            mix_sensors=mixed,
+            flags=STORE_FLAGS,
+        )
+    except Exception:
+        _drop_unused(folder, made, store)
+        raise
     log.info("streamed %d frames into %s", sum(len(s) for s in sequences), store)
     return folder, reports
+
+
+def check_store(
+    store: str | os.PathLike, *, spec: ImageSpec, image_dtype: str, sensors: Iterable[str] = (), mix_sensors=False
+) -> None:
+    """Every refusal of streaming into ``store``, decided before anything is simulated or written
+    (StoreError, a ValueError, advising ``simulate``'s own flags)."""
+    check_target(store, spec=spec, image_dtype=image_dtype, flags=STORE_FLAGS, sensors=sensors, mix_sensors=mix_sensors)
+
+
+def _drop_unused(folder: Path, made: list[Path], store: Path) -> None:
+    """After a failed stream, remove what it made (the side-file ``folder``, ``simulations/``, the store
+    folder), unless the store lists a sequence that reads the side files (one streamed before the failure)."""
+    index = store / "store.json"
+    try:
+        listed = [str(e.get("path", "")) for e in json.loads(index.read_text())["sequences"]] if index.is_file() else []
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return  # not sure what the store uses: keep everything
+    if folder in made and not any(p.startswith(str(folder)) for p in listed):
+        shutil.rmtree(folder, ignore_errors=True)
+    for path in (folder.parent, store):
+        if path in made:
+            with contextlib.suppress(OSError):
+                path.rmdir()  # only when empty

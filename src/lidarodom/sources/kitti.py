@@ -7,7 +7,7 @@
     ROOT/[dataset/]sequences/NN/calib.txt             ``Tr:`` = T_cam0_velo (3x4)
     ROOT/[dataset/]poses/NN.txt                       cam0 pose of each frame (3x4)
     ROOT/[dataset/]sequences/NN/imu.csv               simulator only: t, speed, yaw_rate (SI)
-    ROOT/manifest.json                                simulator only: roles and areas
+    ROOT/manifest.json                                simulator only: roles and areas (sources/manifest.py)
 
 Scans and poses are matched by frame number (the file name), so a partial download
 works.  Poses come from ``poses/NN.txt``, else ``sequences/NN/poses.txt``, else the
@@ -26,7 +26,6 @@ so every label matches its scans.  The simulator writes the end of each sweep.
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 import re
@@ -36,6 +35,7 @@ import numpy as np
 
 from lidarodom.io_utils import atomic_write_bytes
 from lidarodom.sources.base import Sequence, SourceError, TransitionLabels, check_times, read_number_column
+from lidarodom.sources.manifest import check_manifest, manifest_areas, manifest_entry, manifest_sensor, read_manifest
 from lidarodom.sources.streams import read_gt_csv
 
 __all__ = ["read_kitti_bin", "write_kitti_bin", "read_kitti_calib", "KittiOdometrySequence", "open_kitti"]
@@ -139,7 +139,10 @@ class KittiOdometrySequence(Sequence):
         labels: str = "auto",
         poses: str | os.PathLike | None = None,
         manifest: dict | None = None,
+        manifest_path: str = "",
     ) -> None:
+        """``manifest``: the simulator's manifest.json (read and checked by
+        :func:`~lidarodom.sources.manifest.read_manifest`), read from ``manifest_path``."""
         super().__init__()
         self.path = Path(seq_dir)
         self.name = self.path.name
@@ -160,7 +163,7 @@ class KittiOdometrySequence(Sequence):
             self.stream = read_gt_csv(imu, source=self.label_mode, columns=("speed" + suffix, "yaw_rate" + suffix))
         else:
             self._load_poses(poses)
-        self._apply_manifest(manifest or {})
+        self._apply_manifest(check_manifest(manifest or {}, where=manifest_path or "manifest.json"), manifest_path)
 
     def _list_frames(self) -> None:
         numbers = []
@@ -205,18 +208,16 @@ class KittiOdometrySequence(Sequence):
                 f"{last}: {uncovered} scan(s) have no pose, so their transitions get no label"
             )
 
-    def _apply_manifest(self, manifest: dict) -> None:
-        self.sensor = _manifest_sensor(manifest)
-        entry = _manifest_entry(manifest, self.name)
-        role = entry.get("role", "") or ""
-        if not isinstance(role, str):
-            raise SourceError(f"manifest.json: sequence {self.name}: 'role' must be a string, not {role!r}")
-        self.role = role
-        areas = _manifest_areas(entry, self.name)
+    def _apply_manifest(self, manifest: dict, path: str) -> None:
+        where = path or "manifest.json"
+        self.sensor = manifest_sensor(manifest, where=where)
+        entry = manifest_entry(manifest, self.name) or {}
+        self.role = entry.get("role") or ""
+        areas = manifest_areas(entry, f"{where}: sequence {self.name}")
         if areas is not None:
             if len(areas) <= int(self.frame_numbers.max()):
                 raise SourceError(
-                    f"manifest.json: sequence {self.name}: {len(areas)} area tags for "
+                    f"{where}: sequence {self.name}: {len(areas)} area tags for "
                     f"frames up to {int(self.frame_numbers.max())}"
                 )
             self.areas = areas[self.frame_numbers]
@@ -250,62 +251,6 @@ class KittiOdometrySequence(Sequence):
         return tags
 
 
-def _manifest_sensor(manifest: dict) -> str:
-    """The manifest's sensor (the simulator writes one), else the KITTI car's HDL-64E."""
-    from lidarodom.sensors import get_sensor
-
-    name = manifest.get("sensor") or "hdl64e"
-    try:
-        return get_sensor(str(name)).name
-    except ValueError as exc:
-        raise SourceError(f"manifest.json: 'sensor': {exc}") from None
-
-
-def _manifest_entry(manifest: dict, name: str) -> dict:
-    """The simulator's entry for sequence ``name`` (a list of {"sequence": ..}, or a dict by name)."""
-    seqs = manifest.get("sequences", [])
-    if not isinstance(seqs, (list, dict)):
-        raise SourceError(f"manifest.json: 'sequences' must be a list or an object, not {type(seqs).__name__}")
-    items = (
-        seqs.items()
-        if isinstance(seqs, dict)
-        else ((e.get("sequence", e.get("name", e.get("id"))), e) for e in seqs if isinstance(e, dict))
-    )
-    for key, value in items:
-        key = str(key)
-        if key == name or (key.isdigit() and name.isdigit() and int(key) == int(name)):
-            return value if isinstance(value, dict) else {}
-    return {}
-
-
-def _manifest_areas(entry: dict, name: str = "?") -> np.ndarray | None:
-    """Per-frame area tags: ``frame_areas`` (one character per frame, or a list), ``areas``,
-    or ``area_segments`` ([{"area", "first", "last"}]); SourceError naming the field when malformed."""
-    where = f"manifest.json: sequence {name}"
-    areas = entry.get("frame_areas", entry.get("areas"))
-    if isinstance(areas, str):
-        return np.array(list(areas))
-    if areas is not None:
-        if not isinstance(areas, list):
-            raise SourceError(f"{where}: 'frame_areas' must be a string or a list, not {type(areas).__name__}")
-        return np.asarray([str(a) for a in areas])
-    segments = entry.get("area_segments")
-    if segments:
-        try:
-            bounds = [(int(seg["first"]), int(seg["last"]), str(seg["area"])) for seg in segments]
-        except (TypeError, KeyError, ValueError):
-            raise SourceError(
-                f'{where}: \'area_segments\' must be a list of {{"area", "first", "last"}} objects'
-            ) from None
-        if any(a < 0 or b < a for a, b, _ in bounds):
-            raise SourceError(f"{where}: 'area_segments' need 0 <= first <= last")
-        out = np.full(max(b for _, b, _ in bounds) + 1, "", dtype=object)
-        for a, b, area in bounds:
-            out[a : b + 1] = area
-        return out.astype(str)
-    return None
-
-
 def _sequence_dirs(root: Path) -> list[Path]:
     if (root / "velodyne").is_dir():
         return [root]
@@ -317,22 +262,13 @@ def _sequence_dirs(root: Path) -> list[Path]:
     raise SourceError(f"{root}: no KITTI odometry sequences (expected [dataset/]sequences/NN/velodyne/*.bin)")
 
 
-def _find_manifest_path(seq_dir: Path) -> Path | None:
-    return next((p / "manifest.json" for p in list(seq_dir.parents)[:4] if (p / "manifest.json").is_file()), None)
-
-
-def _find_manifest(seq_dir: Path) -> dict:
+def _find_manifest(seq_dir: Path) -> tuple[str, dict]:
+    """(path, checked manifest) of the simulator's manifest.json up to 4 folders above, or ("", {})."""
     for parent in list(seq_dir.parents)[:4]:
         path = parent / "manifest.json"
         if path.is_file():
-            try:
-                manifest = json.loads(path.read_text())
-            except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-                raise SourceError(f"{path}: not valid JSON ({exc})") from None
-            if not isinstance(manifest, dict):
-                raise SourceError(f"{path}: a JSON {type(manifest).__name__}, expected an object with 'sequences'")
-            return manifest
-    return {}
+            return str(path), read_manifest(path)
+    return "", {}
 
 
 def open_kitti(
@@ -350,10 +286,5 @@ def open_kitti(
         dirs = [d for d in dirs if d.name in wanted]
         if not dirs:
             raise SourceError(f"{root}: none of the sequences {sorted(wanted)} has scans")
-    manifest = _find_manifest(dirs[0])
-    try:
-        return [KittiOdometrySequence(d, labels=labels, poses=poses, manifest=manifest) for d in dirs]
-    except SourceError as exc:
-        if str(exc).startswith("manifest.json:"):  # name the file that was read
-            raise SourceError(f"{_find_manifest_path(dirs[0])}{str(exc)[len('manifest.json') :]}") from None
-        raise
+    where, manifest = _find_manifest(dirs[0])
+    return [KittiOdometrySequence(d, labels=labels, poses=poses, manifest=manifest, manifest_path=where) for d in dirs]

@@ -1,0 +1,137 @@
+"""The simulator's ``manifest.json`` (lidarodom.sim.writer), one validation for every reader.
+
+Both readers of a simulated recording take their roles, areas and sensor from it: the KITTI
+reader (:mod:`lidarodom.sources.kitti`, a simulation written in KITTI layout) and the streamed
+store's side files (:mod:`lidarodom.sim.to_store`).  :func:`read_manifest` checks the whole
+file before either uses it, so a malformed entry (``"sequences": [1, 2]``, ``"sequence":
+null``, a role that is not text) is an error naming the file and the field, never roles and
+areas silently dropped.
+
+``sequences`` is a list of objects, each naming its sequence by ``sequence`` (or ``name``,
+``id``), or an object keyed by sequence name; an entry may carry ``role`` (text),
+``frame_areas`` (one character per frame, or a list) or ``areas``, or ``area_segments``
+([{"area", "first", "last"}]).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from lidarodom.sources.base import SourceError
+
+__all__ = ["check_manifest", "manifest_areas", "manifest_entry", "manifest_sensor", "read_manifest"]
+
+_NAME_KEYS = ("sequence", "name", "id")
+
+
+def _json_type(value) -> str:
+    if value is None or isinstance(value, bool):
+        return {None: "null", True: "true", False: "false"}[value]
+    names = {dict: "an object", list: "a list", str: "a string", int: "a number", float: "a number"}
+    return names.get(type(value), type(value).__name__)
+
+
+def read_manifest(path: str | os.PathLike) -> dict:
+    """Load and check a manifest (:func:`check_manifest`); SourceError naming the file otherwise."""
+    path = Path(path)
+    try:
+        manifest = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise SourceError(f"{path}: not valid JSON ({exc})") from None
+    return check_manifest(manifest, where=str(path))
+
+
+def check_manifest(manifest, *, where: str = "manifest.json") -> dict:
+    """The manifest itself when every field the readers use is well formed; SourceError naming the field."""
+    if not isinstance(manifest, dict):
+        raise SourceError(f"{where}: the file holds {_json_type(manifest)}, expected an object with 'sequences'")
+    if manifest.get("sensor") is not None and not isinstance(manifest["sensor"], str):
+        raise SourceError(f"{where}: 'sensor' is {_json_type(manifest['sensor'])}; it must name a sensor, e.g. vlp16")
+    seqs = manifest.get("sequences", [])
+    if isinstance(seqs, dict):
+        items = [(str(name), entry, f"sequences[{name!r}]") for name, entry in seqs.items()]
+    elif isinstance(seqs, list):
+        items = [
+            (_entry_name(entry, f"{where}: sequences[{k}]"), entry, f"sequences[{k}]") for k, entry in enumerate(seqs)
+        ]
+    else:
+        raise SourceError(f"{where}: 'sequences' is {_json_type(seqs)}; it must be a list of objects or an object")
+    seen: set[str] = set()
+    for name, entry, field in items:
+        if not isinstance(entry, dict):
+            raise SourceError(
+                f"{where}: {field} is {_json_type(entry)}, expected an object with 'sequence', 'role' and 'frame_areas'"
+            )
+        if _canonical(name) in seen:
+            raise SourceError(f"{where}: sequence {name} is listed twice; list each sequence once")
+        seen.add(_canonical(name))
+        role = entry.get("role")
+        if role is not None and not isinstance(role, str):
+            raise SourceError(f"{where}: sequence {name}: 'role' is {_json_type(role)}; it must be text such as train")
+        manifest_areas(entry, f"{where}: sequence {name}")
+    return manifest
+
+
+def _entry_name(entry, where: str) -> str:
+    if not isinstance(entry, dict):
+        return ""  # refused by the caller, naming the entry
+    key = next((k for k in _NAME_KEYS if k in entry), "sequence")
+    name = entry.get(key)
+    if isinstance(name, bool) or not isinstance(name, (str, int)) or str(name) == "":
+        shown = "missing" if key not in entry else f"is {_json_type(name)}"
+        raise SourceError(f"{where}: '{key}' {shown}; it must name the sequence's folder, e.g. \"00\"")
+    return str(name)
+
+
+def _canonical(name: str) -> str:
+    return str(int(name)) if name.isdigit() else name  # "0" and "00" name the same folder
+
+
+def manifest_entry(manifest: dict, name: str) -> dict | None:
+    """The entry of sequence ``name`` in a checked manifest ("05" matches 5), or None when it has none."""
+    seqs = manifest.get("sequences", [])
+    items = seqs.items() if isinstance(seqs, dict) else ((_entry_name(e, ""), e) for e in seqs)
+    return next((entry for key, entry in items if _canonical(str(key)) == _canonical(name)), None)
+
+
+def manifest_sensor(manifest: dict, *, where: str = "manifest.json") -> str:
+    """The manifest's sensor (the simulator writes one), else the KITTI car's HDL-64E."""
+    from lidarodom.sensors import get_sensor
+
+    name = manifest.get("sensor") or "hdl64e"
+    try:
+        return get_sensor(str(name)).name
+    except ValueError as exc:
+        raise SourceError(f"{where}: 'sensor': {exc}") from None
+
+
+def manifest_areas(entry: dict, where: str = "manifest.json") -> np.ndarray | None:
+    """Per-frame area tags: ``frame_areas`` (one character per frame, or a list), ``areas``,
+    or ``area_segments`` ([{"area", "first", "last"}]); SourceError naming the field when malformed."""
+    field = "frame_areas" if "frame_areas" in entry else "areas"
+    areas = entry.get(field)
+    if isinstance(areas, str):
+        return np.array(list(areas))
+    if areas is not None:
+        if not isinstance(areas, list) or not all(isinstance(a, str) for a in areas):
+            raise SourceError(f"{where}: '{field}' must be a string or a list of strings, not {_json_type(areas)}")
+        return np.asarray(areas, dtype=str)
+    segments = entry.get("area_segments")
+    if segments:
+        try:
+            bounds = [(int(seg["first"]), int(seg["last"]), str(seg["area"])) for seg in segments]
+        except (TypeError, KeyError, ValueError):
+            raise SourceError(
+                f'{where}: \'area_segments\' must be a list of {{"area", "first", "last"}} objects'
+            ) from None
+        if any(a < 0 or b < a for a, b, _ in bounds):
+            raise SourceError(f"{where}: 'area_segments' need 0 <= first <= last")
+        out = np.full(max(b for _, b, _ in bounds) + 1, "", dtype=object)
+        for a, b, area in bounds:
+            out[a : b + 1] = area
+        return out.astype(str)
+    return None
