@@ -148,7 +148,7 @@ def _store_target(store: Path, spec_name: str, image_dtype: str):
     from lidarodom.sim.to_store import check_store
 
     if image_dtype not in IMAGE_DTYPES:
-        raise fail(f"--image-dtype must be one of {', '.join(IMAGE_DTYPES)}, not {image_dtype!r}")
+        raise fail(f"--image-dtype {image_dtype}: unknown; use one of {', '.join(IMAGE_DTYPES)}")
     try:
         image_spec = get_spec(spec_name)
     except ValueError as exc:

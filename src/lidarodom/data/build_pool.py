@@ -132,7 +132,7 @@ def make_executor(
 ) -> tuple[Executor, Callable[[int, int, int], Chunk]]:
     """The pool and the task function (sequence index, start, stop) -> chunk."""
     if kind not in ("process", "thread"):
-        raise ValueError(f"executor must be 'process' or 'thread', not {kind!r}")
+        raise ValueError(f"--executor {kind}: unknown; use process or thread")
     local = functools.partial(_indexed_chunk, sequences, spec, strict)
     if workers <= 1:
         return _InlineExecutor(), local

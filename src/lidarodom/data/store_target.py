@@ -97,7 +97,7 @@ def check_target(
     """
     root = Path(root)
     if image_dtype not in IMAGE_DTYPES:
-        raise StoreError(f"image dtype must be one of {', '.join(IMAGE_DTYPES)}, not {image_dtype!r}")
+        raise StoreError(f"--image-dtype {image_dtype}: unknown; use one of {', '.join(IMAGE_DTYPES)}")
     if root.exists() and not root.is_dir():
         raise StoreError(f"{root}: exists and is not a folder; choose another {flags.out}")
     if not force:

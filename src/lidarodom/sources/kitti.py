@@ -158,7 +158,10 @@ class KittiOdometrySequence(Sequence):
         self.poses = self.Tr = None
         if self.label_mode in ("imu", "imu-true"):
             if not imu.is_file():
-                raise SourceError(f"{imu}: labels={self.label_mode!r} but the sequence has no imu.csv")
+                raise SourceError(
+                    f"{imu}: no such file, and the labels were asked from it (--labels {self.label_mode}); "
+                    "use --labels poses, or auto to take imu.csv where there is one"
+                )
             suffix = "_true" if self.label_mode == "imu-true" else ""
             self.stream = read_gt_csv(imu, source=self.label_mode, columns=("speed" + suffix, "yaw_rate" + suffix))
         else:
