@@ -97,6 +97,29 @@ def test_an_unreadable_frame_is_skipped_named_and_never_filled(recording, checkp
     assert frames == [1, 2, 5, 6, 7]
 
 
+@pytest.mark.parametrize("content", ["empty", "nan"])
+def test_a_scan_without_finite_points_is_skipped_as_build_skips_it(recording, checkpoint, content):
+    scan = recording / "dataset" / "sequences" / "00" / "velodyne" / "000003.bin"
+    n = scan.stat().st_size // 16
+    scan.write_bytes(b"" if content == "empty" else np.full((n, 4), np.nan, np.float32).tobytes())
+    run = predict_recording(recording, Predictor.load(checkpoint), check_rows=False)
+    assert len(run.skipped) == 1 and run.skipped[0].startswith("00, frame 3: empty scan")
+    assert "000003.bin" in run.skipped[0]
+    assert [r[1] for r in run.rows] == [1, 2, 5, 6, 7]  # neither pair that touches frame 3
+
+
+def test_non_finite_points_are_dropped_and_counted(recording, checkpoint):
+    scan = recording / "dataset" / "sequences" / "00" / "velodyne" / "000003.bin"
+    points = np.fromfile(scan, np.float32).reshape(-1, 4)
+    clean = predict_recording(recording, Predictor.load(checkpoint), check_rows=False)
+    bad = points[:100].copy()
+    bad[:, 0] = np.inf
+    np.concatenate([points, bad]).tofile(scan)  # the same finite points, and 100 with x = inf
+    run = predict_recording(recording, Predictor.load(checkpoint), check_rows=False)
+    assert run.nonfinite_points == 100 and not run.skipped
+    np.testing.assert_allclose([r[3:5] for r in run.rows], [r[3:5] for r in clean.rows], rtol=1e-6)
+
+
 def test_rows_outside_the_sensor_band_are_refused_naming_them():
     spec = ImageSpec()
     az = np.radians(np.arange(0, 360, 0.5))

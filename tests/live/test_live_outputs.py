@@ -189,7 +189,7 @@ def test_live_view_and_mcap_on_replayed_packets(onnx_model, tmp_path):
         assert msg.twist.twist.linear.x * 3.6 == pytest.approx(line["speed_kmh"], abs=1e-5)
         assert np.degrees(msg.twist.twist.angular.z) == pytest.approx(line["yaw_rate_dps"], abs=1e-5)
         assert msg.twist.covariance[0] == pytest.approx((2 / 3.6) ** 2)
-    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".live.mcap")]  # no temporary left
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith((".live.mcap", "live.mcap."))]  # no temporary left
 
 
 @pytest.mark.slow

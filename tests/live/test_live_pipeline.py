@@ -207,6 +207,20 @@ def test_a_decoder_error_is_counted_not_raised(pipeline, drive):
     assert len(feed_all(pipeline, drive[11:])) >= 3  # a fresh decoder carries on
 
 
+def test_a_non_finite_estimate_is_counted_never_emitted(pipeline, drive, clean, caplog):
+    real, calls = pipeline.predictor._run, []
+
+    def second_pair_nan(x):
+        calls.append(1)
+        return real(x) * (np.nan if len(calls) == 2 else 1.0)
+
+    pipeline.predictor._run = second_pair_nan
+    est = motion(feed_all(pipeline, drive))
+    assert np.isfinite(est).all() and pipeline.status()["scans"]["errors"] == 1
+    assert len(est) == len(clean[0]) - 2  # the NaN pair, and the next (its predecessor was forgotten)
+    assert "not finite" in caplog.text
+
+
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(st.lists(st.one_of(st.binary(max_size=1300), st.integers(0, 400)), max_size=40))
 def test_any_datagram_sequence_never_raises(drive, shared_predictor, data):

@@ -20,6 +20,11 @@ Offline: ``predict_batch`` on pairs, ``predict_dataset`` on a
 mirrored pair (speed kept, yaw rate negated), which cancels any left/right bias of
 the network; it applies to every path and doubles the network's cost.
 
+Finite estimates or a refusal (:mod:`lidarodom.inference.finite`): a loaded model is run
+once on a probe pair, and every batch after that is checked; NaN or ±inf raises
+:class:`~lidarodom.inference.finite.NonFiniteEstimateError` (a ValueError) naming the
+model's file (``source``) and the pair, and is never returned as an estimate.
+
 Uncertainty: a network with a sigma head (``sigma=True``) gives each estimate its own
 standard deviation (``Estimate.speed_sigma`` / ``yaw_rate_sigma``; ``predict_batch(...,
 return_sigma=True)``), scaled by the checkpoint's ``sigma_scale`` (fitted on the validation
@@ -37,9 +42,7 @@ torch's process-wide thread count, and None (the default) leaves it alone.
 from __future__ import annotations
 
 import os
-import sys
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -47,9 +50,10 @@ import numpy as np
 
 from lidarodom.image import ImageSpec, make_image, mirror_image
 from lidarodom.inference.backends import BACKENDS, Runner, make_runner, model_device
+from lidarodom.inference.estimate import Estimate, as_vector2, is_tensor
+from lidarodom.inference.finite import PROBE_WHERE, NonFiniteEstimateError, check_finite, pair_name, probe_pair
 from lidarodom.inference.uncertainty import ModelSigma, sigma_from_metrics, sigma_scale_from_metrics, sigma_to_si
 from lidarodom.labels import mirror_labels
-from lidarodom.units import to_kmh
 
 if TYPE_CHECKING:  # torch is imported where a model runs: an exported graph (live's start) needs none of it
     import torch
@@ -58,44 +62,10 @@ if TYPE_CHECKING:  # torch is imported where a model runs: an exported graph (li
     from lidarodom.data.dataset import PairDataset
     from lidarodom.models.checkpoint import Checkpoint
 
-__all__ = ["BACKENDS", "DEFAULT_MAX_GAP_S", "Estimate", "Predictor"]
+__all__ = ["BACKENDS", "DEFAULT_MAX_GAP_S", "Estimate", "NonFiniteEstimateError", "Predictor"]
 
 # 1.5 revolutions at 10 Hz: jitter passes, a lost scan (a 0.2 s pair, twice the trained motion) resets
 DEFAULT_MAX_GAP_S = 0.15
-
-
-@dataclass(frozen=True)
-class Estimate:
-    """The motion over the transition ending at ``stamp`` (SI units)."""
-
-    speed: float  # m/s, mean over (t-1, t]
-    yaw_rate: float  # rad/s, positive counter-clockwise (left turn)
-    stamp: float  # s, the scan's timestamp (end of its sweep)
-    latency_s: float  # data image + network, measured around update()
-    dt: float  # s, time since the previous scan
-    # A model's own standard deviation of this estimate (m/s, rad/s); None: the model has no sigma
-    # head, and a writer takes the model's constant instead (Predictor.model_sigma).
-    speed_sigma: float | None = None
-    yaw_rate_sigma: float | None = None
-
-    @property
-    def speed_kmh(self) -> float:
-        return to_kmh(self.speed)
-
-    @property
-    def yaw_rate_dps(self) -> float:
-        return float(np.degrees(self.yaw_rate))
-
-
-def _is_tensor(value) -> bool:
-    torch = sys.modules.get("torch")  # without torch imported, nothing is a tensor
-    return torch is not None and isinstance(value, torch.Tensor)
-
-
-def _vector2(values) -> np.ndarray:
-    if _is_tensor(values):
-        values = values.detach().cpu().numpy()
-    return np.asarray(values, np.float64).reshape(2)
 
 
 class Predictor:
@@ -117,6 +87,7 @@ class Predictor:
         runner: Runner | None = None,
         model_sigma: ModelSigma | None = None,
         sigma_scale=(1.0, 1.0),
+        source: str = "the model",
     ) -> None:
         """Either ``model`` (run with ``backend``, exported on the fly for the ONNX ones) or a ready ``runner``.
 
@@ -127,6 +98,7 @@ class Predictor:
         ``model_sigma``: the model's constant sigma (its validation RMS), for the covariance of
         estimates that carry none (:mod:`lidarodom.inference.uncertainty`).
         ``sigma_scale``: (speed, yaw rate) factors on a sigma head's standard deviations.
+        ``source``: what the model is (its file), for the error on a non-finite estimate.
         """
         if backend not in BACKENDS:
             raise ValueError(f"unknown backend {backend!r}; known: {', '.join(BACKENDS)}")
@@ -137,7 +109,7 @@ class Predictor:
             self.device = torch.device(device) if device is not None else model_device(model)
         else:
             self.device = "cpu"  # a ready runner (an ONNX graph): no torch needed
-        self.mean, self.std = _vector2(target_mean), _vector2(target_std)
+        self.mean, self.std = as_vector2(target_mean), as_vector2(target_std)
         if runner is None:
             if model is None:
                 raise ValueError("Predictor needs a model or a runner")
@@ -153,7 +125,8 @@ class Predictor:
             )
         self._run = runner
         self.model_sigma = model_sigma
-        self.sigma_scale = _vector2(sigma_scale)
+        self.sigma_scale = as_vector2(sigma_scale)
+        self.source = str(source)
         self.cached_graph: Path | None = None  # the graph file a cached start loaded (from_checkpoint(cache=True))
         self.cache_hit = False
         self._previous: np.ndarray | None = None
@@ -174,14 +147,19 @@ class Predictor:
         device: str | torch.device = "cpu",
         mirror: bool = False,
         cache: bool = False,
+        source: str | os.PathLike | None = None,
     ) -> Predictor:
         """A predictor for a training checkpoint (a loaded one, or a ``.pt`` loaded with ``weights_only=True``).
+
+        Refused (:class:`NonFiniteEstimateError`) when its estimate of a probe pair is not finite;
+        ``source`` names the model in that error (default: the file given).
 
         ``cache=True`` with an ONNX backend and a checkpoint file: the exported graph is
         kept beside the checkpoint and reused while the checkpoint and the export settings
         stay the same (:mod:`lidarodom.inference.graph_cache`); ``cached_graph`` then
         names the file and ``cache_hit`` says whether this start found it.
         """
+        source = str(source or (path if isinstance(path, (str, os.PathLike)) else "the checkpoint"))
         on_cpu = str(device).split(":")[0] == "cpu"
         cacheable = isinstance(path, (str, os.PathLike)) and calibration_pairs is None and on_cpu
         if cache and backend in ("onnx", "onnx-int8") and cacheable:  # before torch is imported: ~2 s
@@ -189,7 +167,9 @@ class Predictor:
                 from lidarodom.models.bundled import resolve_model_path
 
                 path = resolve_model_path(path)
-            return cls._from_cached_graph(Path(path), backend, threads=threads, max_gap_s=max_gap_s, mirror=mirror)
+            return cls._from_cached_graph(
+                Path(path), backend, threads=threads, max_gap_s=max_gap_s, mirror=mirror, source=source
+            )
         from lidarodom.models.checkpoint import Checkpoint, build_model, load_checkpoint
 
         ckpt = path if isinstance(path, Checkpoint) else load_checkpoint(path)
@@ -206,7 +186,8 @@ class Predictor:
             calibration_pairs=calibration_pairs,
             model_sigma=sigma_from_metrics(ckpt.metrics),
             sigma_scale=sigma_scale_from_metrics(ckpt.metrics),
-        )
+            source=source,
+        )._probed()
 
     @classmethod
     def _from_cached_graph(cls, path: Path, backend: str, **kwargs) -> Predictor:
@@ -217,7 +198,7 @@ class Predictor:
             from lidarodom.models.checkpoint import build_model, load_checkpoint
 
             ckpt = load_checkpoint(path)
-            mean, std = _vector2(ckpt.target_mean), _vector2(ckpt.target_std)
+            mean, std = as_vector2(ckpt.target_mean), as_vector2(ckpt.target_std)
             model = build_model(ckpt)
             return export_graph(
                 model,
@@ -243,8 +224,12 @@ class Predictor:
         threads: int | None = None,
         max_gap_s: float = DEFAULT_MAX_GAP_S,
         mirror: bool = False,
+        source: str | None = None,
     ) -> Predictor:
-        """A predictor for a graph written by ``lidarodom export`` (fp32 or int8; spec in its metadata)."""
+        """A predictor for a graph written by ``lidarodom export`` (fp32 or int8; spec in its metadata).
+
+        Refused as :meth:`from_checkpoint` is; ``source`` names it (default: the file given).
+        """
         from lidarodom.export import onnx_session, run_onnx, session_info
 
         session = onnx_session(path, threads=threads or 1)
@@ -260,7 +245,8 @@ class Predictor:
             runner=lambda x: run_onnx(session, x),
             model_sigma=sigma_from_metrics(info.get("metrics")),
             sigma_scale=sigma_scale_from_metrics(info.get("metrics")),
-        )
+            source=source or (str(path) if not isinstance(path, bytes) else "the ONNX graph"),
+        )._probed()
 
     @classmethod
     def load(
@@ -287,12 +273,14 @@ class Predictor:
         The first calls compile the image kernel (numba) and let ONNX Runtime plan its
         memory; without this the first live scan waits hundreds of milliseconds.
         """
-        ring = np.linspace(0.0, 2.0 * np.pi, 720, endpoint=False)
-        dummy = np.stack([10.0 * np.cos(ring), 10.0 * np.sin(ring), np.full_like(ring, -0.2)], axis=1)
-        image = make_image(dummy.astype(np.float32), spec=self.spec)
-        pair = np.stack([image, image])[None]
+        pair = probe_pair(self.spec)
         for _ in range(max(1, runs)):
             self._run(pair)
+
+    def _probed(self) -> Predictor:
+        """This predictor, once its estimate of the probe pair is finite (else NonFiniteEstimateError)."""
+        self._predict_si(probe_pair(self.spec), lambda _k: PROBE_WHERE)
+        return self
 
     @property
     def last_image(self) -> np.ndarray | None:
@@ -330,7 +318,7 @@ class Predictor:
             self.resets += 1
             return None
         pair = np.stack([image, previous])[None]  # (1, 2, H, W), channel 0 = t
-        out, sigma = self._predict_si(pair)
+        out, sigma = self._predict_si(pair, lambda _k: f"the scan at t={stamp:.6f} s")
         speed_sigma, yaw_sigma = (float(v) for v in sigma[0]) if sigma is not None else (None, None)
         latency = time.perf_counter() - start
         return Estimate(float(out[0, 0]), float(out[0, 1]), stamp, latency, dt, speed_sigma, yaw_sigma)
@@ -342,15 +330,11 @@ class Predictor:
         ``return_sigma=True``: a tuple (estimates, sigmas), sigmas (B, 2) in m/s and rad/s,
         or None when the network has no sigma head.
         """
-        x = pairs.detach().cpu().numpy() if _is_tensor(pairs) else pairs
-        x = np.asarray(x, np.float32)
-        x = x[None] if x.ndim == 3 else x
-        if x.ndim != 4 or tuple(x.shape[1:]) != (2, *self.spec.shape):
-            raise ValueError(
-                f"pairs {x.shape} do not match the model's spec {self.spec.name!r}: "
-                f"expected (B, 2, {self.spec.shape[0]}, {self.spec.shape[1]})"
-            )
-        parts = [self._predict_si(np.ascontiguousarray(x[a : a + batch_size])) for a in range(0, len(x), batch_size)]
+        x = self._as_pairs(pairs)
+        parts = [
+            self._predict_si(np.ascontiguousarray(x[a : a + batch_size]), lambda k, a=a: f"pair {a + k} of the batch")
+            for a in range(0, len(x), batch_size)
+        ]
         out = np.concatenate([p[0] for p in parts]) if parts else np.empty((0, 2))
         if not return_sigma:
             return out
@@ -367,8 +351,8 @@ class Predictor:
         check_spec(self.spec, dataset.spec)
         out, sigma = np.empty((len(dataset), 2)), None
         for a in range(0, len(dataset), batch_size):
-            x, _ = dataset.get_batch(np.arange(a, min(a + batch_size, len(dataset))))
-            pred, pred_sigma = self.predict_batch(x, batch_size=batch_size, return_sigma=True)
+            x = self._as_pairs(dataset.get_batch(np.arange(a, min(a + batch_size, len(dataset))))[0])
+            pred, pred_sigma = self._predict_si(x, lambda k, a=a: pair_name(dataset, a + k))
             out[a : a + len(x)] = pred
             if pred_sigma is not None:
                 sigma = np.empty((len(dataset), 2)) if sigma is None else sigma
@@ -380,12 +364,27 @@ class Predictor:
         self.reset()
         return [self.update(points, stamp) for points, stamp in zip(scans, stamps)]
 
-    def _predict_si(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    def _as_pairs(self, pairs) -> np.ndarray:
+        """(B, 2, H, W) or (2, H, W) numpy or torch -> contiguous float32 (B, 2, H, W) of this spec."""
+        x = pairs.detach().cpu().numpy() if is_tensor(pairs) else pairs
+        x = np.asarray(x, np.float32)
+        x = x[None] if x.ndim == 3 else x
+        if x.ndim != 4 or tuple(x.shape[1:]) != (2, *self.spec.shape):
+            raise ValueError(
+                f"pairs {x.shape} do not match the model's spec {self.spec.name!r}: "
+                f"expected (B, 2, {self.spec.shape[0]}, {self.spec.shape[1]})"
+            )
+        return np.ascontiguousarray(x)
+
+    def _predict_si(self, x: np.ndarray, where) -> tuple[np.ndarray, np.ndarray | None]:
         """Contiguous float32 pairs -> (B, 2) float64 in SI, mirror-averaged when asked for, speed >= 0,
-        and their (B, 2) sigmas in SI (None without a sigma head)."""
+        and their (B, 2) sigmas in SI (None without a sigma head); ``where(k)`` names pair k in the
+        error on a non-finite estimate (checked before the clamp, which would hide -inf as 0)."""
         out, sigma = self._to_si(self._run(x))
+        check_finite(out, source=self.source, where=where)
         if self.mirror:
             mirrored, mirrored_sigma = self._to_si(self._run(mirror_image(x)))
+            check_finite(mirrored, source=self.source, where=lambda k: f"the mirror image of {where(k)}")
             out = 0.5 * (out + mirror_labels(mirrored))
             if sigma is not None:  # the two errors are nearly the same error: the mean sigma, not a smaller one
                 sigma = 0.5 * (sigma + mirrored_sigma)

@@ -3,6 +3,11 @@
 What ``lidarodom predict`` runs.  Each sequence streams through a :class:`Predictor`
 frame by frame; a frame that cannot be read is skipped, counted and named, and the
 scan after it gets no estimate (the pair would span two periods): nothing is filled in.
+A scan is usable by the rule ``build`` stores it by (``lidarodom.sources.base.clean_points``):
+its non-finite points are dropped (and counted), and a scan with no point left (a 0-byte
+file, an all-NaN scan) is skipped like an unreadable one: neither pair that touches it is
+estimated.  A model's estimate that is not finite stops the run
+(:class:`~lidarodom.inference.finite.NonFiniteEstimateError`, naming the sequence and frame).
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from lidarodom.image import ImageSpec, row_point_counts
+from lidarodom.inference.finite import NonFiniteEstimateError
 from lidarodom.inference.motion_filter import FilterConfig, filter_drives
 from lidarodom.inference.motion_smoother import SmootherConfig, smooth_drives
 from lidarodom.inference.predictor import Estimate, Predictor
@@ -56,7 +62,8 @@ class PredictionRun:
 
     rows: list[tuple[str, int, float, float, float, float, float]] = field(default_factory=list)  # CSV_COLUMNS
     frames: int = 0
-    skipped: list[str] = field(default_factory=list)  # "where: why" of each unreadable frame
+    skipped: list[str] = field(default_factory=list)  # "where: why" of each unreadable or empty frame
+    nonfinite_points: int = 0  # NaN/inf points dropped from scans that were used (as build counts them)
     without_estimate: int = 0  # first scans of sequences and scans after a gap or a skipped frame
     estimates: list[Estimate] = field(default_factory=list)  # SI, one per row (dt, sigma for the MCAP)
     # sigma of estimates without their own (a model without a sigma head): the validation RMS
@@ -136,7 +143,7 @@ class PredictionRun:
         The file appears only complete (temporary name, then a rename).
         """
         names = list(dict.fromkeys(r[0] for r in self.rows))
-        writer = McapEstimateWriter(path, sigma=sigma, **opts)
+        writer = McapEstimateWriter(path, sigma=sigma, streaming=False, **opts)  # written at once: no .partial
         with writer:
             if input_bag is not None:
                 writer.copy_bag(input_bag, bag_paths=_bag_paths(Path(input_bag)))
@@ -194,7 +201,10 @@ def _estimate_frames(predictor: Predictor, run: PredictionRun, name: str, frames
             checked += 1
             if checked == ROW_CHECK_SCANS:
                 check_elevation_band(counts, predictor.spec, where=name, scans=checked)
-        estimate = predictor.update(points, stamp) if points is not None else None
+        try:
+            estimate = predictor.update(points, stamp) if points is not None else None
+        except NonFiniteEstimateError as exc:
+            raise exc.at(f"sequence {name}, frame {frame}") from None
         if estimate is None:
             run.without_estimate += 1
             continue
@@ -203,16 +213,22 @@ def _estimate_frames(predictor: Predictor, run: PredictionRun, name: str, frames
         check_elevation_band(counts, predictor.spec, where=name, scans=checked)
 
 
-def _source_frames(sequence) -> Iterable[tuple[int, float, np.ndarray | None, str | None]]:
+def _source_frames(sequence, run: PredictionRun) -> Iterable[tuple[int, float, np.ndarray | None, str | None]]:
+    """(frame, time, points, None) of each usable scan, (frame, time, None, why) of the others."""
     from lidarodom.sources import SourceError
+    from lidarodom.sources.base import clean_points
 
     for i in range(len(sequence)):
         frame, stamp = int(sequence.frame_numbers[i]), float(sequence.times[i])
         try:
-            points = sequence.read_points(i)
+            points, n_bad = clean_points(sequence.read_points(i), where=sequence.describe(i))
         except (SourceError, OSError, ValueError) as exc:
             yield frame, stamp, None, str(exc)
             continue
+        if points.shape[0] == 0:  # build's rule: a scan with no finite point is no scan
+            yield frame, stamp, None, f"empty scan, no point with finite coordinates in {sequence.frame_path(i)}"
+            continue
+        run.nonfinite_points += n_bad
         yield frame, stamp, points, None
 
 
@@ -244,7 +260,7 @@ def predict_recording(
     for sequence in open_source(path, fmt, **(source_options or {})):
         if on_sequence:
             on_sequence(sequence.name, len(sequence))
-        frames = _source_frames(sequence)
+        frames = _source_frames(sequence, run)
         _estimate_frames(predictor, run, sequence.name, _ticking(frames, on_frame), check_rows)
     return run
 
@@ -265,7 +281,10 @@ def _predict_store(path: Path, predictor: Predictor, run: PredictionRun, on_sequ
         predictor.reset()
         for image, stamp, frame in zip(seq.images, seq.times, seq.frames):
             run.frames += 1
-            estimate = predictor.update_image(decode_images(np.asarray(image)), float(stamp))
+            try:
+                estimate = predictor.update_image(decode_images(np.asarray(image)), float(stamp))
+            except NonFiniteEstimateError as exc:
+                raise exc.at(f"sequence {label}, frame {frame}") from None
             if on_frame:
                 on_frame()
             if estimate is None:

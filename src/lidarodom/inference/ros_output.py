@@ -15,6 +15,10 @@ An estimate whose sigma (or value) is not finite and positive is never written: 
 flagged, counted (:attr:`McapEstimateWriter.flagged`) and logged.  The file is written
 under a temporary name beside the target and renamed by :meth:`McapEstimateWriter.close`;
 a failure (or :meth:`discard`) removes it, so no complete-looking file is left behind.
+Streaming (the default, ``live``'s recording) the temporary name is ``PATH.partial`` and
+every estimate is flushed to it as its own chunk, so a killed process leaves a readable
+recording of all but its last estimate (:mod:`lidarodom.inference.mcap_recovery`); a batch
+writer (``predict``, ``streaming=False``) uses a hidden name and one chunk per megabyte.
 A metadata record ``lidarodom`` says where sigma came from (``sigma_source``), the frames,
 and how many estimates were written and flagged.
 
@@ -34,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lidarodom.inference.mcap_recovery import PartialFile
 from lidarodom.inference.uncertainty import (
     ModelSigma,
     estimate_sigma,
@@ -123,7 +128,11 @@ class McapEstimateWriter:
         twist_topic: str = DEFAULT_TWIST_TOPIC,
         odom_topic: str = DEFAULT_ODOM_TOPIC,
         metadata: dict[str, str] | None = None,
+        streaming: bool = True,
+        force: bool = False,
     ) -> None:
+        """``streaming``: write to ``PATH.partial``, flushed per estimate (see the module docstring);
+        ``force``: record over a ``PATH.partial`` left by an earlier run (else FileExistsError)."""
         self.frame_id = check_frame_id(frame_id, option="--frame-id")
         self.odom_frame = check_frame_id(odom_frame, option="--odom-frame")
         self.twist_topic = check_topic(twist_topic, option="--twist-topic")
@@ -137,11 +146,17 @@ class McapEstimateWriter:
         from rosbags.typesys import Stores, get_typestore
 
         self._ts = get_typestore(Stores.ROS2_HUMBLE)
-        self.path = Path(path)
-        self._file = AtomicFile(self.path)
+        self.path, self.streaming = Path(path), bool(streaming)
+        self._file = PartialFile(self.path, force=force) if self.streaming else AtomicFile(self.path)
+        # an mcap without Writer.flush() cannot end a chunk on demand: one chunk per message then
+        chunk_size = 1 if self.streaming and not hasattr(mcap_writer.Writer, "flush") else 1024 * 1024
         try:
-            self._writer = mcap_writer.Writer(self._file.file, compression=_compression(mcap_writer))
+            self._writer = mcap_writer.Writer(
+                self._file.file, chunk_size=chunk_size, compression=_compression(mcap_writer)
+            )
             self._writer.start(profile="ros2", library="lidarodom")
+            if self.streaming:  # a valid MCAP start on disk from the first moment
+                self._file.flush()
         except BaseException:
             self._file.discard()
             raise
@@ -233,6 +248,10 @@ class McapEstimateWriter:
         )
         track.sequence += 1
         self.written += 1
+        if self.streaming:  # this estimate's chunk onto the disk now: a crash keeps it
+            if hasattr(self._writer, "flush"):
+                self._writer.flush()
+            self._file.flush()
         return True
 
     def _header(self, stamp_ns: int, frame: str):

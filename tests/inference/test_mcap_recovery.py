@@ -1,0 +1,127 @@
+"""A streaming MCAP recording: on disk estimate by estimate as PATH.partial, recoverable after a crash."""
+
+from __future__ import annotations
+
+import math
+import shutil
+
+import pytest
+
+from lidarodom.inference.predictor import Estimate
+from lidarodom.inference.uncertainty import ModelSigma
+
+pytest.importorskip("rosbags", reason="needs the 'ros' extra")
+pytest.importorskip("mcap", reason="needs the 'ros' extra (mcap)")
+mcap_ros2_reader = pytest.importorskip("mcap_ros2.reader", reason="needs the 'ros' extra (mcap-ros2-support)")
+
+from lidarodom.inference.mcap_recovery import PartialRecordingExists, partial_path, recover_mcap  # noqa: E402
+from lidarodom.inference.ros_output import McapEstimateWriter  # noqa: E402
+
+SIGMA = ModelSigma(1.0, math.radians(2.0), "validation_rms")
+TWIST = "/lidarodom/twist"
+
+
+def _estimate(k: int) -> Estimate:
+    return Estimate(10.0 + k, 0.1, 100.0 + 0.1 * k, 0.0, 0.1)
+
+
+def _linear_twists(path) -> list[float]:
+    """Speeds of the twists the mcap readers get out of ``path`` read linearly, up to where it ends."""
+    from mcap.reader import NonSeekingReader
+    from mcap_ros2.decoder import DecoderFactory
+
+    speeds = []
+    with open(path, "rb") as fh:
+        reader = NonSeekingReader(fh, decoder_factories=[DecoderFactory()])
+        try:
+            for _s, channel, _m, msg in reader.iter_decoded_messages(log_time_order=False):
+                if channel.topic == TWIST:
+                    speeds.append(msg.twist.twist.linear.x)
+        except Exception:  # the end of a file without a footer
+            pass
+    return speeds
+
+
+def _indexed_twists(path) -> list[float]:
+    return [m.ros_msg.twist.twist.linear.x for m in mcap_ros2_reader.read_ros2_messages(str(path), topics=[TWIST])]
+
+
+def _crash(tmp_path, n: int):
+    """A streaming writer after ``n`` estimates, copied as a kill -9 would leave it (never closed)."""
+    writer = McapEstimateWriter(tmp_path / "drive.mcap", sigma=SIGMA)
+    for k in range(n):
+        writer.add(_estimate(k))
+    left = tmp_path / "left.mcap.partial"
+    shutil.copy(partial_path(writer.path), left)
+    return writer, left
+
+
+def test_every_estimate_is_on_disk_as_soon_as_it_is_added(tmp_path):
+    writer, left = _crash(tmp_path, 5)
+    assert not writer.path.exists() and partial_path(writer.path).name == "drive.mcap.partial"
+    assert _linear_twists(left) == [10.0, 11.0, 12.0, 13.0, 14.0]
+    writer.close()
+    assert _indexed_twists(writer.path) == [10.0, 11.0, 12.0, 13.0, 14.0]
+    assert not partial_path(writer.path).exists()
+
+
+def test_recovery_writes_a_complete_indexed_copy(tmp_path):
+    writer, left = _crash(tmp_path, 4)
+    writer.discard()
+    assert list(tmp_path.iterdir()) == [left]  # discard removes its partial file
+    recovery = recover_mcap(left, tmp_path / "recovered.mcap")
+    assert recovery.messages == 8 and not recovery.complete and "summary" in recovery.stopped_by
+    assert _indexed_twists(recovery.path) == [10.0, 11.0, 12.0, 13.0]
+    odometry = list(mcap_ros2_reader.read_ros2_messages(str(recovery.path), topics=["/lidarodom/odometry"]))
+    assert odometry[-1].ros_msg.pose.pose.position.x > 0  # the dead-reckoned pose came along
+
+
+def test_a_cut_last_chunk_costs_only_its_estimate(tmp_path):
+    writer, left = _crash(tmp_path, 5)
+    five = left.stat().st_size
+    writer.add(_estimate(5))
+    data = partial_path(writer.path).read_bytes()
+    left.write_bytes(data[: (five + len(data)) // 2])  # killed in the middle of writing the sixth estimate
+    writer.discard()
+    assert len(_linear_twists(left)) >= 5
+    recovery = recover_mcap(left, tmp_path / "recovered.mcap")
+    assert _indexed_twists(recovery.path) == [10.0, 11.0, 12.0, 13.0, 14.0]
+    assert not recovery.complete and recovery.messages == 10
+
+
+def test_a_complete_file_is_copied_whole(tmp_path):
+    with McapEstimateWriter(tmp_path / "drive.mcap", sigma=SIGMA) as writer:
+        writer.add(_estimate(0))
+    recovery = recover_mcap(writer.path, tmp_path / "copy.mcap")
+    assert recovery.complete and recovery.messages == 2 and _indexed_twists(recovery.path) == [10.0]
+
+
+def test_a_partial_file_is_never_recorded_over_without_force(tmp_path):
+    left = partial_path(tmp_path / "drive.mcap")
+    left.write_bytes(b"the only copy of a crashed drive")
+    with pytest.raises(PartialRecordingExists, match=r"drive\.mcap\.partial: exists.*mcap recover.*--force"):
+        McapEstimateWriter(tmp_path / "drive.mcap", sigma=SIGMA)
+    assert left.read_bytes() == b"the only copy of a crashed drive" and not (tmp_path / "drive.mcap").exists()
+    with McapEstimateWriter(tmp_path / "drive.mcap", sigma=SIGMA, force=True) as writer:
+        writer.add(_estimate(0))
+    assert _indexed_twists(writer.path) == [10.0] and not left.exists()
+
+
+def test_a_batchwriter_uses_no_partial_file(tmp_path):
+    partial_path(tmp_path / "e.mcap").write_bytes(b"mine")
+    with McapEstimateWriter(tmp_path / "e.mcap", sigma=SIGMA, streaming=False) as writer:
+        writer.add(_estimate(0))
+    assert partial_path(writer.path).read_bytes() == b"mine" and _indexed_twists(writer.path) == [10.0]
+
+
+def test_recovery_refuses_what_it_cannot_read_or_must_not_overwrite(tmp_path):
+    (tmp_path / "junk.mcap").write_bytes(b"not an mcap at all")
+    with pytest.raises(ValueError, match=r"junk\.mcap: not an MCAP file"):
+        recover_mcap(tmp_path / "junk.mcap", tmp_path / "out.mcap")
+    (tmp_path / "out.mcap").write_text("mine")
+    with pytest.raises(FileExistsError, match="out.mcap: exists"):
+        recover_mcap(tmp_path / "junk.mcap", tmp_path / "out.mcap")
+    assert (tmp_path / "out.mcap").read_text() == "mine" and sorted(p.name for p in tmp_path.iterdir()) == [
+        "junk.mcap",
+        "out.mcap",
+    ]
