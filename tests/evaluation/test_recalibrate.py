@@ -111,9 +111,21 @@ def test_training_data_and_models_without_a_head_are_refused(store, trained, tmp
     assert not any((tmp_path / n).exists() for n in ("a.pt", "b.pt", "c.pt"))
 
 
+@pytest.mark.parametrize("n_test", [2, 40, 99])
+def test_one_minimum_of_pairs_before_the_network_runs(store, trained, tmp_path, monkeypatch, n_test):
+    """1 transition was refused "needs a few hundred pairs" while 39 were fitted: 100 are needed, whatever
+    the data, and the count is checked before predicting (the work)."""
+    held_out = make_synthetic_store(tmp_path / "few", n_train=2, n_test=n_test, seed=5)
+    monkeypatch.setattr(Predictor, "predict_dataset", lambda *a, **k: pytest.fail("predicted"))
+    n = n_test  # the test drive's n - 1 pairs and the one of the 2-frame training drive
+    with pytest.raises(RecalibrateError, match=f"{n} transitions with ground truth; .*needs at least 100"):
+        recalibrate_sigma(trained, held_out, tmp_path / "cal.pt")
+    assert not (tmp_path / "cal.pt").exists()
+
+
 def test_a_training_drive_is_known_by_its_key_not_its_name(store, trained, tmp_path):
     """In a merged store two drives can share a name: only the one the model trained on is refused."""
-    other = make_synthetic_store(tmp_path / "other.store", n_train=60, n_test=20, seed=7)  # same names, new drives
+    other = make_synthetic_store(tmp_path / "other.store", n_train=60, n_test=60, seed=7)  # same names, new drives
     recalibrate_sigma(trained, other, tmp_path / "ok.pt")  # its 'train0' is not the model's
     merge_stores([other, store.root], tmp_path / "merged.store")
     with pytest.raises(RecalibrateError, match="sequence train0 is one the model trained on"):

@@ -96,6 +96,18 @@ def test_other_versions_and_files_are_refused(tmp_path):
         load_checkpoint(tmp_path / "v.pt")
 
 
+@pytest.mark.parametrize("value", [float("nan"), float("inf")])
+def test_weights_that_are_not_finite_are_refused_naming_the_tensor(tmp_path, value):
+    """torch checks no checksum: a file damaged inside a weight tensor loads, its NaNs would be estimates."""
+    ckpt = _checkpoint()
+    name = next(k for k, v in ckpt.model_state.items() if v.is_floating_point())
+    ckpt.model_state[name] = ckpt.model_state[name].clone().fill_(value)
+    path = save_checkpoint(ckpt, tmp_path / "bad.pt")
+    n = ckpt.model_state[name].numel()
+    with pytest.raises(CheckpointError, match=rf"bad.pt: weight {name} is not finite \({n} of {n} values"):
+        load_checkpoint(path)
+
+
 def test_predictor_from_checkpoint_denormalises_and_mirrors(tmp_path):
     path = save_checkpoint(_checkpoint(), tmp_path / "a.pt")
     pred = Predictor.from_checkpoint(path)

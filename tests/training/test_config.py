@@ -62,3 +62,13 @@ def test_target_weights_are_two_positive_numbers():
     for bad in ("[1.0, 0.0]", "[1.0]", "[1.0, -2.0]"):
         with pytest.raises(ValueError):
             TrainConfig().with_overrides(**parse_overrides([f"optim.target_weights={bad}"]))
+
+
+@pytest.mark.parametrize("bad", ["optim.lr=inf", "optim.lr=nan", "optim.weight_decay=inf", "data.stop_noise=nan"])
+def test_every_float_must_be_finite(bad):
+    """`--set optim.lr=inf` passed `gt=0` and trained a network of NaNs to "completed"."""
+    from lidarodom.io_utils import one_line
+
+    with pytest.raises(ValueError) as refused:
+        TrainConfig().with_overrides(**parse_overrides([bad]))
+    assert one_line(refused.value) == f"{bad.partition('=')[0]}: Input should be a finite number"  # as the CLI says

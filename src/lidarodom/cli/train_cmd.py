@@ -95,7 +95,9 @@ def train_command(
     init: str = typer.Option(
         None, "--init", help="Fine-tune from a checkpoint ('default' = the bundled model); --set model.init=..."
     ),
-    epochs: int = typer.Option(None, help="Number of epochs; short for --set optim.epochs=N."),
+    epochs: int = typer.Option(
+        None, help="Number of epochs; short for --set optim.epochs=N. With --resume: the run's new length in all."
+    ),
     time_budget: float = typer.Option(None, help="Stop after this many seconds of training (schedule fits it)."),
     device: str = typer.Option("auto", help="auto, cpu or cuda."),
     split: str = typer.Option(
@@ -145,11 +147,12 @@ def train_command(
     try:
         if is_main:
             with TrainProgress() as progress:
-                result = train(store, out, cfg, resume=resume, progress=progress, force=force)
+                result = train(store, out, cfg, resume=resume, progress=progress, force=force, epochs=epochs)
         else:
-            result = train(store, out, cfg, resume=resume, force=force)
+            result = train(store, out, cfg, resume=resume, force=force, epochs=epochs)
     except (TrainError, StoreError, ModelError, ValueError, RuntimeError, OSError) as exc:
         raise fail(str(exc)) from None
     if is_main:
         console.print(_summary(result))
-        console.print(f"checkpoints: {out / 'best.pt'}, {out / 'last.pt'}; log: {out / 'metrics.jsonl'}")
+        written = [str(out / n) for n in ("best.pt", "last.pt") if (out / n).is_file()]  # only what is there
+        console.print(f"checkpoints: {', '.join(written) or 'none'}; log: {out / 'metrics.jsonl'}")

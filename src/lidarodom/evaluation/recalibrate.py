@@ -22,7 +22,7 @@ import numpy as np
 
 from lidarodom.data.dataset import PairDataset
 from lidarodom.evaluation.metrics import motion_calibration
-from lidarodom.evaluation.run import check_sensors, open_or_build_store
+from lidarodom.evaluation.run import check_sensors, open_or_build_store, trained_on
 from lidarodom.inference.predictor import Predictor
 from lidarodom.inference.uncertainty import (
     SIGMA_CALIBRATION_METHODS,
@@ -34,7 +34,12 @@ from lidarodom.inference.uncertainty import (
 from lidarodom.models.checkpoint import load_checkpoint, save_checkpoint
 from lidarodom.units import SI_TO_REPORT
 
-__all__ = ["RecalibrateError", "RecalibrationResult", "recalibrate_sigma"]
+__all__ = ["MIN_CALIBRATION_PAIRS", "RecalibrateError", "RecalibrationResult", "recalibrate_sigma"]
+
+# The fewest transitions the factors are fitted on: the 2-sigma share of 100 errors is known to about
+# +-2 %, and neighbouring transitions' errors are correlated, so fewer would fit noise.  One minimum
+# for every data set (it used to refuse 1 transition and fit 39).
+MIN_CALIBRATION_PAIRS = 100
 
 
 class RecalibrateError(ValueError):
@@ -73,10 +78,12 @@ def recalibrate_sigma(
         check_sensors(ckpt, store, any_sensor=any_sensor)
         _refuse_training_data(ckpt.split, store, roles)
         dataset = PairDataset(store, roles=roles, mirror=False, spec=ckpt.image_spec)
-        if len(dataset) < 2:
+        n = len(dataset)
+        if n < MIN_CALIBRATION_PAIRS:  # before predicting: that is the work
             raise RecalibrateError(
-                f"{data}: {len(dataset)} transitions with ground truth"
-                f"{f' in roles {roles}' if roles else ''}; the factors need held-out data (a few hundred pairs)"
+                f"{data}: {n} transition{'' if n == 1 else 's'} with ground truth"
+                f"{f' in roles {roles}' if roles else ''}; fitting the sigma factors needs at least "
+                f"{MIN_CALIBRATION_PAIRS} held-out pairs (a few hundred are better): give more held-out data"
             )
         pred, sigma = predictor.predict_dataset(dataset, return_sigma=True)
         truth = dataset.labels.astype(np.float64)
@@ -115,19 +122,8 @@ def _refuse_training_data(split: dict, store, roles: list[str] | None) -> None:
     for seq in store.sequences:
         if roles and seq.role not in roles:
             continue
-        if _trained_on(split, seq):
+        if trained_on(split, seq):
             raise RecalibrateError(
                 f"{store.root}: sequence {seq.name} is one the model trained on; fitting the sigmas on it would "
                 "make them too small. Give held-out data, or --role to choose the held-out sequences"
             )
-
-
-def _trained_on(split: dict, seq) -> bool:
-    """Whether the split record says ``seq`` trained: by key (``train_keys``), and by name and key (older
-    runs' records, which a head refit extends with ``train_keys``)."""
-    if seq.key in split.get("train_keys", ()):
-        return True
-    keys, train_roles = split.get("keys", {}), set(split.get("train_roles") or [])
-    trained_names = set(split.get("parts", {}).get("train", {}))
-    trained = seq.name in trained_names or (split.get("kind") == "roles" and seq.role in train_roles)
-    return keys.get(seq.name) == seq.key and trained

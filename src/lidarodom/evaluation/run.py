@@ -44,10 +44,12 @@ from lidarodom.models.checkpoint import load_checkpoint
 __all__ = [
     "EvaluateError",
     "EvaluationResult",
+    "check_held_out",
     "check_image_rows",
     "check_report_folder",
     "evaluate",
     "open_or_build_store",
+    "trained_on",
 ]
 
 log = logging.getLogger(__name__)
@@ -152,17 +154,64 @@ def check_sensors(ckpt, store: Store, *, any_sensor: bool = False) -> list[str]:
 
 
 def _choose_dataset(store: Store, roles: list[str] | None, spec, split: dict | None = None) -> tuple[PairDataset, str]:
-    """The test sequences when the store marks any, else the run's recorded test part, else every sequence."""
-    if roles is None and not any(s.role == "test" for s in store.sequences) and split and split.get("parts"):
-        keys = split.get("keys", {})
-        test = {n: tuple(r) for n, r in split["parts"].get("test", {}).items()}
-        held = {store.label(s): s.key for s in store.sequences}
-        if test and all(held.get(n) == keys.get(n) for n in test):  # the very store the run was split on
+    """The run's recorded test part on the store it was split on, else the test sequences when the store
+    marks any, else every sequence.
+
+    Never the drives the model trained on (:func:`check_held_out`); a run split without a test part
+    is refused, naming ``--split``, where it would score the sequences that trained or validated it.
+    """
+    split = split or {}
+    test = {n: tuple(r) for n, r in split.get("parts", {}).get("test", {}).items()}
+    if roles is None and test:
+        keys, held = split.get("keys", {}), {store.label(s): s.key for s in store.sequences}
+        if all(held.get(n) == keys.get(n) for n in test):  # the very store the run was split on
             return PairDataset(store, frame_ranges=test, mirror=False, spec=spec), "the run's test split"
     if roles is None:
         roles = ["test"] if any(s.role == "test" for s in store.sequences) else None
     what = f"roles {roles}" if roles else "every sequence"
-    return PairDataset(store, roles=roles, mirror=False, spec=spec), what
+    dataset = PairDataset(store, roles=roles, mirror=False, spec=spec)
+    chosen = [store.sequences[k] for k in dataset.sequence_indices]
+    if split.get("parts") and not test:
+        _refuse_split_without_test(split, store, chosen)
+    check_held_out(split, store, chosen)
+    return dataset, what
+
+
+def _refuse_split_without_test(split: dict, store: Store, chosen) -> None:
+    """EvaluateError naming --split when a chosen sequence is in the train or validation part of a run
+    split without a test part (``seq:01,02/05``): it used to score every sequence, silently."""
+    keys = split.get("keys", {})
+    used = {keys.get(n) for part in ("train", "val") for n in split["parts"].get(part, {})}
+    names = [store.label(s) for s in chosen if s.key in used]
+    if names:
+        raise EvaluateError(
+            f"{store.root}: the run was split --split {split.get('spec', split.get('description'))} with no test "
+            f"part, and {', '.join(names)} trained or validated it. Evaluate on held-out data (or --role of "
+            "held-out sequences), or train with a test part (--split seq:TRAIN/VAL/TEST, or --split time)"
+        )
+
+
+def trained_on(split: dict, seq) -> bool:
+    """Whether the split record says ``seq`` trained: by key (``train_keys``), and by name and key (older
+    runs' records, which a head refit extends with ``train_keys``)."""
+    if seq.key in split.get("train_keys", ()):
+        return True
+    keys, train_roles = split.get("keys", {}), set(split.get("train_roles") or [])
+    trained_names = set(split.get("parts", {}).get("train", {}))
+    trained = seq.name in trained_names or (split.get("kind") == "roles" and seq.role in train_roles)
+    return keys.get(seq.name) == seq.key and trained
+
+
+def check_held_out(split: dict | None, store: Store, sequences) -> None:
+    """EvaluateError naming the chosen sequences the model trained on (or refitted its head on): scored,
+    they would flatter it; ``calibrate`` refuses them by the same rule."""
+    names = [s.name for s in sequences if trained_on(split or {}, s)]
+    if names:
+        which = f"sequence {names[0]} is one" if len(names) == 1 else f"sequences {', '.join(names)} are ones"
+        raise EvaluateError(
+            f"{store.root}: {which} the model trained on (or refitted its head on): scores there would "
+            "flatter it. Give held-out data, or --role to choose the held-out sequences"
+        )
 
 
 def training_areas(store: Store) -> set[str]:

@@ -108,9 +108,29 @@ def load_checkpoint(path: str | os.PathLike, *, map_location: str | torch.device
     fields = {k: v for k, v in payload.items() if k not in ("format", "version")}
     fields["model_kwargs"] = _with_sigma_features(fields.get("model_kwargs"), fields.get("model_state"))
     try:
-        return Checkpoint(**fields)
+        ckpt = Checkpoint(**fields)
     except TypeError as exc:
         raise CheckpointError(f"{path}: unexpected checkpoint content ({exc})") from None
+    _check_finite(ckpt.model_state, path)
+    return ckpt
+
+
+def _check_finite(state: Any, path) -> None:
+    """CheckpointError naming the first weight tensor with NaN or inf values.
+
+    torch checks no checksum of a tensor's bytes: a file damaged inside a weight loads, and
+    its NaNs would only surface as NaN estimates (or a fine-tuning that trains nothing).
+    """
+    if not isinstance(state, dict):
+        raise CheckpointError(f"{path}: unexpected checkpoint content (its model_state is not a dict of tensors)")
+    for name, tensor in state.items():
+        if isinstance(tensor, torch.Tensor) and tensor.is_floating_point():
+            bad = int((~torch.isfinite(tensor)).sum())
+            if bad:
+                raise CheckpointError(
+                    f"{path}: weight {name} is not finite ({bad} of {tensor.numel()} values NaN or inf): the file "
+                    "is corrupt or its training diverged; use another checkpoint (e.g. the run's last.pt) or retrain"
+                )
 
 
 def _with_sigma_features(kwargs: Any, state: Any) -> Any:

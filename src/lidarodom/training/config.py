@@ -32,7 +32,9 @@ __all__ = [
 ]
 
 RECIPES_DIR = Path(__file__).resolve().parent / "recipes"
-_STRICT = ConfigDict(extra="forbid")
+# inf and NaN are refused in every float field: `--set optim.lr=inf` passes `gt=0` otherwise, and trains
+# a network of NaNs to "completed"
+_STRICT = ConfigDict(extra="forbid", allow_inf_nan=False)
 
 
 SPLIT_HELP = (
@@ -95,8 +97,8 @@ class DataConfig(BaseModel):
 class ModelConfig(BaseModel):
     """A registered model (``lidarodom.models.list_models()``) and its constructor arguments."""
 
-    model_config = ConfigDict(extra="forbid", protected_namespaces=())
-    name: str = "odonet"
+    model_config = ConfigDict(extra="forbid", protected_namespaces=(), allow_inf_nan=False)
+    name: str | None = Field("odonet", description="None: the network of model.init")
     kwargs: dict[str, Any] = Field(
         {"width": 16, "fc": 512, "dropout": 0.3, "diff_channel": True, "extra_pool": True, "sigma": True},
         description="constructor arguments; input_shape comes from the store's spec",
@@ -104,8 +106,16 @@ class ModelConfig(BaseModel):
     init: str | None = Field(
         None,
         description="fine-tune: start from this checkpoint ('default' = the bundled model); its network, "
-        "arguments and target normalisation replace name and kwargs",
+        "arguments and target normalisation replace name and kwargs (given with it, they must match it)",
     )
+
+    @model_validator(mode="after")
+    def _check(self) -> ModelConfig:
+        if self.name is None and not self.init:
+            raise ValueError("model.name: give a network (odonet, corrnet, paper), or model.init to fine-tune one")
+        if self.init and "kwargs" not in self.model_fields_set:
+            self.kwargs = {}  # the defaults are another network's: the checkpoint's arguments rule
+        return self
 
 
 class OptimConfig(BaseModel):
@@ -182,11 +192,18 @@ class TrainConfig(BaseModel):
         """A copy with ``{"optim.epochs": 3, "model.kwargs.width": 8}``-style overrides (None = keep).
 
         Changing ``model.name`` alone drops the old model's ``kwargs`` (another network's
-        constructor arguments would not fit), unless ``model.kwargs`` is given too.
+        constructor arguments would not fit), unless ``model.kwargs`` is given too.  Setting
+        ``model.init`` leaves the network to the checkpoint (name None, kwargs empty: the recipe's
+        are placeholders); a ``model.name`` or ``model.kwargs`` given with it must match the
+        checkpoint's (the trainer refuses a contradiction).
         """
         tree = self.model_dump()
         dotted = {k: v for k, v in dotted.items() if v is not None}
-        if dotted.get("model.name", tree["model"]["name"]) != tree["model"]["name"]:
+        if "model.init" in dotted:
+            if "model.name" not in dotted:
+                tree["model"]["name"] = None
+            tree["model"]["kwargs"] = {}  # only those given with it are checked against the checkpoint
+        elif dotted.get("model.name", tree["model"]["name"]) != tree["model"]["name"]:
             tree["model"]["kwargs"] = {}
         for key, value in dotted.items():
             *parents, leaf = key.split(".")

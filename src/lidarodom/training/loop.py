@@ -25,20 +25,21 @@ import torch
 import torch.distributed as dist
 import torch.nn as nn
 
-from lidarodom.data.dataset import PairDataset, check_spec
+from lidarodom.data.dataset import PairDataset
 from lidarodom.data.store import Store, open_store
-from lidarodom.evaluation.metrics import motion_calibration, motion_metrics, to_report_units
-from lidarodom.inference.predictor import Predictor
-from lidarodom.inference.uncertainty import SIGMA_SCALE_KEYS, fit_sigma_scale
 from lidarodom.models import create_model
-from lidarodom.models.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
+from lidarodom.models.checkpoint import load_checkpoint, save_checkpoint
 from lidarodom.training.augment import augment_batch
 from lidarodom.training.config import TrainConfig
+from lidarodom.training.finetune import init_checkpoint, with_init_model
 from lidarodom.training.losses import motion_loss
 from lidarodom.training.optim import clip_groups, lr_at, make_optimizer
 from lidarodom.training.run_folder import (
     TrainError,
     TrainState,
+    check_left_to_train,
+    discard_failed_run,
+    existing_names,
     make_checkpoint,
     open_run_folder,
     prepare_run_dir,
@@ -49,13 +50,14 @@ from lidarodom.training.run_folder import (
 )
 from lidarodom.training.runtime import Runtime, resolve_runtime, shutdown_runtime
 from lidarodom.training.split import (
+    checked_datasets,
     epoch_batches,
     make_datasets,
     make_split,
     pair_periods,
-    split_datasets,
     target_normalisation,
 )
+from lidarodom.training.validation import validate
 
 __all__ = [
     "TrainError",
@@ -148,6 +150,7 @@ def _run_epoch(loop: _Loop, state: TrainState, epoch: int) -> dict:
         x, y = loop.train_ds.get_batch(idx)  # (B, 2, H, W), (B, 2) SI
         augment_batch(x, y, loop.periods[idx], cfg.data, aug, loop.train_ds.spec)
         loss = _train_step(loop, x, y, lr_at(progress, cfg.optim))
+        _check_finite_loss(loop, loss, epoch + 1, state.step + 1)
         loss_sum += loss * len(idx)
         n_seen += len(idx)
         state.step += 1
@@ -173,6 +176,24 @@ def _run_epoch(loop: _Loop, state: TrainState, epoch: int) -> dict:
     }
 
 
+def _check_finite_loss(loop: _Loop, loss: torch.Tensor, epoch: int, step: int) -> None:
+    """TrainError naming the step and the setting when the loss is NaN or inf (on any rank: all stop together).
+
+    A diverged network trains NaNs from then on, validates as never best and leaves no best.pt,
+    while the run used to end "completed".
+    """
+    bad = (~torch.isfinite(loss)).to(torch.float32).reshape(1)
+    if loop.rt.distributed:
+        dist.all_reduce(bad, op=dist.ReduceOp.MAX)
+    if bad.item():
+        raise TrainError(_diverged(loop, f"loss is {float(loss)} at epoch {epoch}, step {step}"))
+
+
+def _diverged(loop: _Loop, what: str) -> str:
+    hint = ', or run.precision = "fp32"' if loop.rt.amp_dtype == torch.float16 else ""
+    return f"{what}: the training diverged; lower optim.lr (now {loop.cfg.optim.lr:g}){hint}"
+
+
 def _progress(loop: _Loop, state: TrainState, *, sync: bool = True) -> float:
     """Fraction of the run done: steps of the schedule, or elapsed time of a time budget if that is further.
 
@@ -191,50 +212,6 @@ def _progress(loop: _Loop, state: TrainState, *, sync: bool = True) -> float:
     return p
 
 
-def _validate(loop: _Loop) -> dict:
-    """Validation metrics (rank 0): RMS etc. in report units plus the standardised MSE score.
-
-    A network with a sigma head also gets its sigma factors fitted here (the scale that
-    makes its sigmas the maximum-likelihood ones on this validation drive: they travel with
-    the checkpoint) and its calibration after that scale.
-    """
-    std = loop.std.cpu().numpy()
-    predictor = Predictor(
-        loop.core,
-        spec=loop.val_ds.spec,
-        target_mean=loop.mean,
-        target_std=loop.std,
-        device=loop.rt.device,
-        mirror=loop.cfg.run.eval_mirror,
-    )
-    pred, sigma = predictor.predict_dataset(loop.val_ds, batch_size=loop.cfg.data.eval_batch_size, return_sigma=True)
-    truth = loop.val_ds.labels.astype(np.float64)
-    rep = to_report_units(motion_metrics(pred, truth))
-    weights = np.asarray(loop.cfg.optim.target_weights)  # the training loss's, so that best.pt is its best
-    score = float(np.mean(((pred - truth) / std) ** 2 * weights)) if len(truth) else math.nan
-    row = {
-        "val_loss": score,
-        "val_rms_speed_kmh": rep["speed_kmh"]["rms"],
-        "val_rms_yaw_degs": rep["yaw_rate_degs"]["rms"],
-        "val_mae_speed_kmh": rep["speed_kmh"]["mae"],
-        "val_mae_yaw_degs": rep["yaw_rate_degs"]["mae"],
-    }
-    if sigma is None or not len(truth):
-        return row
-    return row | _sigma_row(pred, sigma, truth, loop.cfg.optim.sigma_calibration)
-
-
-def _sigma_row(pred: np.ndarray, sigma: np.ndarray, truth: np.ndarray, method: str) -> dict:
-    """The validation-fitted sigma factors, and the calibration they give (the coverage shares)."""
-    scale = fit_sigma_scale(pred - truth, sigma, method=method)
-    calibration = motion_calibration(pred, sigma * scale, truth)
-    row = dict(zip(SIGMA_SCALE_KEYS, map(float, scale)))
-    for key, name in (("speed", "speed"), ("yaw_rate", "yaw")):
-        row[f"val_within_1sigma_{name}"] = calibration[key]["within_1sigma"]
-        row[f"val_within_2sigma_{name}"] = calibration[key]["within_2sigma"]
-    return row
-
-
 # ----------------------------------------------------------------------------- the run
 def train(
     store: Store | str | os.PathLike,
@@ -244,10 +221,14 @@ def train(
     resume: bool = False,
     progress: ProgressFn | None = None,
     force: bool = False,
+    epochs: int | None = None,
 ) -> TrainResult:
     """Train on ``store`` into ``run_dir``; ``resume=True`` continues from ``run_dir/last.pt``.
 
     ``force=True`` writes into a folder that is not (only) a run folder, replacing a run there.
+    ``epochs``: with ``resume``, the run's new length in all (else its saved ``optim.epochs``);
+    a resumed run with nothing left to train is refused.  An invocation that fails removes
+    the files it wrote, unless the run has a ``last.pt`` to resume from.
 
     ``progress(event)`` receives dicts with ``event`` = ``start``, ``step`` (with
     ``progress`` in [0, 1]) and ``epoch`` (rank 0 only).  Under torchrun (``WORLD_SIZE > 1``) this joins the
@@ -257,25 +238,15 @@ def train(
     run_dir = Path(run_dir)
     config = config or TrainConfig()
     rt = resolve_runtime(config.run)
+    before = existing_names(run_dir)
     try:
-        return _train(store, run_dir, config, rt, resume, progress, force)
+        return _train(store, run_dir, config, rt, resume, progress, force, epochs)
+    except BaseException:
+        if rt.is_main:  # a failed command leaves nothing behind, but a run it can resume
+            discard_failed_run(run_dir, before)
+        raise
     finally:
         shutdown_runtime(rt)
-
-
-def _init_checkpoint(cfg: TrainConfig, store: Store) -> Checkpoint | None:
-    """The checkpoint a fine-tuning run starts from (``model.init``), checked against the store's spec."""
-    if not cfg.model.init:
-        return None
-    init = load_checkpoint(cfg.model.init)
-    check_spec(init.image_spec, store, what=f"model.init {cfg.model.init}")
-    return init
-
-
-def _model_of(ckpt: Checkpoint) -> dict:
-    """The ModelConfig fields of a checkpoint's network (``input_shape`` comes from the store)."""
-    kwargs = {k: v for k, v in ckpt.model_kwargs.items() if k != "input_shape"}
-    return {"name": ckpt.model_name, "kwargs": kwargs}
 
 
 def _build(store: Store, cfg: TrainConfig, rt: Runtime) -> tuple[nn.Module, dict]:
@@ -295,15 +266,15 @@ def _train(
     resume: bool,
     progress: ProgressFn | None,
     force: bool = False,
+    epochs: int | None = None,
 ) -> TrainResult:
     resuming = prepare_run_dir(run_dir, resume, force)
     rt.barrier()  # every rank checked the folder before rank 0 writes to it
-    cfg = resolve_config(run_dir, config, resuming)
+    cfg = resolve_config(run_dir, config, resuming, epochs)
     split = (saved_split(run_dir) if resuming else None) or make_split(store, cfg.data)
-    train_ds, val_ds, test_ds = _checked_datasets(store, cfg, split, rt)
-    init = _init_checkpoint(cfg, store) if not resuming else None
-    if init:
-        cfg = cfg.model_copy(update={"model": cfg.model.model_copy(update=_model_of(init))})
+    train_ds, val_ds, test_ds = checked_datasets(store, cfg, split, rt.world_size)
+    init = init_checkpoint(cfg, store) if not resuming else None
+    cfg = with_init_model(cfg, init)
     core, kwargs = _build(store, cfg, rt)
     if init:
         core.load_state_dict(init.model_state)
@@ -316,7 +287,9 @@ def _train(
         else target_normalisation(train_ds, cfg.optim.standardise_targets)
     )
     state = restore_checkpoint(ckpt, core, opt, rt) if ckpt else TrainState()
-    if not ckpt:
+    if ckpt:
+        check_left_to_train(run_dir, state, cfg)  # before anything is written
+    if not ckpt or cfg.optim.epochs != ckpt.config.get("optim", {}).get("epochs"):  # new, or a new length
         state.total_steps = cfg.optim.epochs * len(
             epoch_batches(len(train_ds), cfg.data.batch_size, seed=0, epoch=0, rank=0, world_size=rt.world_size)
         )
@@ -351,22 +324,6 @@ def _train(
     )
 
 
-def _checked_datasets(store: Store, cfg: TrainConfig, split: dict, rt: Runtime):
-    """(train, val, test) datasets of ``split``; a TrainError when too few to train on, with a hint."""
-    train_ds, val_ds, test_ds = split_datasets(store, cfg.data, split)
-    if len(train_ds) < 2 * rt.world_size or len(val_ds) == 0:
-        hint = (
-            f"roles {cfg.data.train_roles} train; pass --split time (per sequence) or --split seq:TRAIN/VAL/TEST"
-            if split["kind"] == "roles"
-            else "the store needs more transitions with ground truth (see `lidarodom info`), or another --split"
-        )
-        raise TrainError(
-            f"{store.root}: split {split['description']} gives {len(train_ds)} training and {len(val_ds)} "
-            f"validation samples; need at least {2 * rt.world_size} and 1 ({hint})"
-        )
-    return train_ds, val_ds, test_ds
-
-
 def _start_event(loop: _Loop, state: TrainState, test_pairs: int) -> dict:
     cfg, rt = loop.cfg, loop.rt
     return {
@@ -397,7 +354,9 @@ def _epochs(loop: _Loop, state: TrainState, store: Store, norm, kwargs, run_dir:
         row = {"epoch": epoch + 1, **_run_epoch(loop, state, epoch)}
         state.epoch = epoch + 1
         if rt.is_main:
-            row |= _validate(loop)
+            row |= validate(loop.core, loop.val_ds, loop.mean, loop.std, rt.device, cfg)
+            if not math.isfinite(row["val_loss"]):
+                raise TrainError(_diverged(loop, f"the validation loss is {row['val_loss']} after epoch {epoch + 1}"))
             state.elapsed_s += time.perf_counter() - t0
             row |= {
                 "step": state.step,

@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import shutil
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -32,6 +33,9 @@ __all__ = [
     "MetricsLog",
     "TrainError",
     "TrainState",
+    "check_left_to_train",
+    "discard_failed_run",
+    "existing_names",
     "make_checkpoint",
     "open_run_folder",
     "prepare_run_dir",
@@ -196,13 +200,60 @@ def saved_split(run_dir: Path) -> dict | None:
         raise TrainError(f"{path}: unreadable ({exc}); the run cannot be resumed exactly") from None
 
 
-def resolve_config(run_dir: Path, config: TrainConfig, resuming: bool) -> TrainConfig:
-    """On resume the saved config rules, except where and how long this invocation runs."""
+def resolve_config(run_dir: Path, config: TrainConfig, resuming: bool, epochs: int | None = None) -> TrainConfig:
+    """On resume the saved config rules, except where and how long this invocation runs, and
+    ``epochs`` (``--epochs``): the run's new length in all."""
     if not resuming:
         return config
     saved = TrainConfig(**json.loads((run_dir / "config.json").read_text()))
     run = saved.run.model_copy(update={k: getattr(config.run, k) for k in ("device", "threads", "stop_after_epochs")})
-    return saved.model_copy(update={"run": run})
+    optim = saved.optim.model_copy(update={"epochs": epochs}) if epochs else saved.optim
+    return saved.model_copy(update={"run": run, "optim": optim})
+
+
+def check_left_to_train(run_dir: Path, state: TrainState, cfg: TrainConfig) -> None:
+    """TrainError, before anything is written, when a resumed run has nothing left to train.
+
+    It used to show its last epoch at 100 % and end "completed", having trained nothing.
+    """
+    done, wanted = state.epoch, cfg.optim.epochs
+    if done >= wanted:
+        raise TrainError(
+            f"--resume: {run_dir} already trained {done} of {wanted} epochs; nothing was changed. "
+            f"Pass --epochs N with N > {done} to train more"
+        )
+    budget = cfg.optim.time_budget_s
+    if budget and state.elapsed_s >= budget:
+        raise TrainError(
+            f"--resume: {run_dir} already used its time budget ({state.elapsed_s:.0f} of {budget:g} s, "
+            f"{done} of {wanted} epochs); nothing was changed. To train on, fine-tune a new run from it: "
+            f"--init {run_dir / 'best.pt'} --out NEW_RUN"
+        )
+
+
+def existing_names(run_dir: Path) -> set[str] | None:
+    """The names in ``run_dir`` before a run writes there; None when it does not exist yet."""
+    return {p.name for p in run_dir.iterdir()} if run_dir.is_dir() else None
+
+
+def discard_failed_run(run_dir: Path, before: set[str] | None) -> None:
+    """After a failed invocation: remove the run files it created, and the folder if it created that too.
+
+    A run with a ``last.pt`` stays as it is: it resumes from its last epoch (``--resume``).
+    Only names that were not in the folder before (``before``, :func:`existing_names`) go.
+    """
+    if not run_dir.is_dir() or (run_dir / "last.pt").is_file():
+        return
+    for name in RUN_FILES:
+        path = run_dir / name
+        if before is not None and name in before:
+            continue
+        if path.is_dir():
+            shutil.rmtree(path, ignore_errors=True)
+        elif path.exists():
+            path.unlink()
+    if before is None and not any(run_dir.iterdir()):
+        run_dir.rmdir()
 
 
 def open_run_folder(run_dir: Path, cfg: TrainConfig, split: dict, state: TrainState) -> MetricsLog:

@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 
 from lidarodom.data.dataset import PairDataset
 from lidarodom.data.store import Store, valid_pairs
-from lidarodom.training.config import DataConfig, parse_split
+from lidarodom.training.config import DataConfig, TrainConfig, parse_split
+from lidarodom.training.run_folder import TrainError
 
 __all__ = [
     "DataSplitError",
+    "checked_datasets",
     "epoch_batches",
     "make_datasets",
     "make_split",
@@ -19,6 +23,7 @@ __all__ = [
 ]
 
 PARTS = ("train", "val", "test")
+log = logging.getLogger(__name__)
 
 
 class DataSplitError(ValueError):
@@ -49,7 +54,7 @@ def make_split(store: Store, cfg: DataConfig) -> dict:
             + (f"the last {cfg.val_fraction:.0%} of each" if cfg.val_split == "time" else f"{cfg.val_sequences}")
             + "; test = role 'test'"
         )
-        return record
+        return _with_roleless(record, store, cfg)
     parts: dict[str, dict[str, list[int]]] = {p: {} for p in PARTS}
     if kind == "seq":
         known = {s.name for s in store.sequences} | {store.label(s) for s in store.sequences}
@@ -81,6 +86,86 @@ def make_split(store: Store, cfg: DataConfig) -> dict:
     return record
 
 
+def checked_datasets(store: Store, cfg: TrainConfig, split: dict, world_size: int = 1):
+    """(train, val, test) datasets of ``split``; a TrainError when too few to train on, with a hint."""
+    train_ds, val_ds, test_ds = split_datasets(store, cfg.data, split)
+    if len(train_ds) < 2 * world_size or len(val_ds) == 0:
+        hint = (
+            f"roles {cfg.data.train_roles} train; pass --split time (per sequence) or --split seq:TRAIN/VAL/TEST"
+            if split["kind"] == "roles"
+            else "the store needs more transitions with ground truth (see `lidarodom info`), or another --split"
+        )
+        raise TrainError(
+            f"{store.root}: split {split['description']} gives {len(train_ds)} training and {len(val_ds)} "
+            f"validation samples; need at least {2 * world_size} and 1 ({hint})"
+        )
+    return train_ds, val_ds, test_ds
+
+
+def _with_roleless(record: dict, store: Store, cfg: DataConfig) -> dict:
+    """A role split of a store that also holds sequences without a role (a merge of a simulation and a
+    recording): those are split by time like a role-less store's, so their pairs train too.
+
+    The whole split is then recorded as ``parts`` (frame ranges), the role sequences' parts being
+    exactly the pairs the plain role split takes.  Sequences of another role (neither trained on
+    nor tested) are left out, counted and named in the description and a warning.
+    """
+    roles = cfg.train_roles
+    if roles is None:
+        return record  # every sequence trains
+    other = [s for s in store.sequences if _part_of(cfg, s) is None]
+    if other:
+        unused = ", ".join(f"{store.label(s)} (role {s.role!r})" for s in other)
+        log.warning("%s: %d sequence(s) not used (roles not in data.train_roles): %s", store.root, len(other), unused)
+        record["description"] += f"; {len(other)} sequence(s) not used: {unused}"
+    loose = [s for s in store.sequences if _part_of(cfg, s) == "time"]
+    if not loose:
+        return record
+    parts: dict[str, dict[str, list[int]]] = {p: {} for p in PARTS}
+    for s in store.sequences:
+        for part, (lo, hi) in _part_ranges(store, cfg, s).items():
+            parts[part][store.label(s)] = [lo, hi]
+    record["parts"] = parts
+    record["train_keys"] = sorted({*record["train_keys"], *(s.key for s in loose)})
+    train_share = 1 - cfg.val_fraction - cfg.test_fraction
+    record["description"] += (
+        f"; the {len(loose)} sequence(s) without a role ({', '.join(store.label(s) for s in loose)}) by time: "
+        f"the first {train_share:.0%} train, the next {cfg.val_fraction:.0%} validate, the last "
+        f"{cfg.test_fraction:.0%} test"
+    )
+    return record
+
+
+def _part_of(cfg: DataConfig, s) -> str | None:
+    """Where a sequence goes in a role split: val, train (a training role), test, time (no role) or None."""
+    if cfg.val_split == "sequence" and s.name in cfg.val_sequences:
+        return "val"
+    if s.role in cfg.train_roles:
+        return "train"
+    if s.role == "test":
+        return "test"
+    return "time" if not s.role else None
+
+
+def _part_ranges(store: Store, cfg: DataConfig, s) -> dict[str, tuple[int, int]]:
+    """{part: (first, last) frame number of the frame at t} of one sequence of a role split with role-less ones."""
+    part = _part_of(cfg, s)
+    whole = (int(s.frames.min()), int(s.frames.max())) if s.n_frames else (0, -1)
+    if part == "time":
+        frames = s.frames[valid_pairs(s.times, s.labels)]
+        cuts = _time_cuts(len(frames), cfg.val_fraction, cfg.test_fraction)
+        return {p: (int(frames[a]), int(frames[b - 1])) for p, (a, b) in zip(PARTS, cuts) if b > a}
+    if part != "train" or cfg.val_split == "sequence":
+        return {part: whole} if part else {}
+    cut = 1.0 - cfg.val_fraction  # the pairs PairDataset's time_fraction takes in the plain role split
+    out = {}
+    for name, fraction in (("train", (0.0, cut)), ("val", (cut, 1.0))):
+        frame_to = PairDataset(store, sequences=[s.key], time_fraction=fraction).pair_info()["frame_to"]
+        if len(frame_to):
+            out[name] = (int(frame_to.min()), int(frame_to.max()))
+    return out
+
+
 def _time_cuts(n: int, val: float, test: float) -> list[tuple[int, int]]:
     """[start, stop) of train, val, test among n time-ordered pairs; val and test get one pair when n >= 3."""
     n_test = int(round(test * n))
@@ -94,7 +179,7 @@ def _time_cuts(n: int, val: float, test: float) -> list[tuple[int, int]]:
 
 def split_datasets(store: Store, cfg: DataConfig, record: dict) -> tuple[PairDataset, PairDataset, PairDataset]:
     """(train, val, test) datasets of a split record (:func:`make_split`); train mirrored per ``cfg``."""
-    if record["kind"] == "roles":
+    if record["kind"] == "roles" and "parts" not in record:  # a role split with role-less sequences has parts
         train, val = _role_datasets(store, cfg)
         test = PairDataset(store, roles=["test"])
     else:
