@@ -15,7 +15,16 @@ from lidarodom.geometry import (
     yaw_of,
 )
 from lidarodom.image import PAPER_SPEC, make_image
-from lidarodom.sensors import HDL64E, VLP16, SensorModel, get_sensor, list_sensors, packet_sensors
+from lidarodom.sensors import (
+    HDL64E,
+    VLP16,
+    SensorMismatchError,
+    SensorModel,
+    get_sensor,
+    list_sensors,
+    packet_sensors,
+    sensor_rule,
+)
 
 
 def test_inverse_and_relative_transforms():
@@ -73,3 +82,22 @@ def test_each_paper_row_holds_exactly_one_vlp16_beam():
     pts = polar_points(A.ravel(), E.ravel(), (8.0 / np.cos(np.radians(E))).ravel())  # wall 8 m away horizontally
     img = make_image(pts)
     assert np.all(img < 1.0)
+
+
+def test_the_sensor_rule_refuses_a_single_sensor_model_on_another_sensor():
+    with pytest.raises(SensorMismatchError, match=r"vlp16 scans, the data \(rec\) holds hdl64e.*--any-sensor"):
+        sensor_rule(["vlp16"], ["hdl64e"], where="rec")
+    (warning,) = sensor_rule(["vlp16"], ["hdl64e"], where="rec", any_sensor=True)
+    assert "another beam layout" in warning
+
+
+def test_the_sensor_rule_only_warns_for_a_multi_sensor_model():
+    (warning,) = sensor_rule(["vlp16", "hdl32e"], ["hdl64e", "vlp16"], where="rec")
+    assert "2 sensors" in warning and "not on hdl64e" in warning and "vlp16 (" not in warning
+
+
+@pytest.mark.parametrize(
+    ("trained", "data"), [([], ["hdl64e"]), (["vlp16"], []), (["vlp16"], [""]), (["vlp16"], ["vlp16"])]
+)
+def test_the_sensor_rule_has_nothing_to_say_without_a_mismatch(trained, data):
+    assert sensor_rule(trained, data, where="rec") == []

@@ -13,6 +13,7 @@ the model trained on would shrink the sigmas.
 from __future__ import annotations
 
 import dataclasses
+import logging
 import os
 import tempfile
 from dataclasses import dataclass
@@ -22,7 +23,7 @@ import numpy as np
 
 from lidarodom.data.dataset import PairDataset
 from lidarodom.evaluation.metrics import motion_calibration
-from lidarodom.evaluation.run import check_sensors, open_or_build_store, trained_on
+from lidarodom.evaluation.run import check_image_rows, check_sensors, open_or_build_store, trained_on
 from lidarodom.inference.predictor import Predictor
 from lidarodom.inference.uncertainty import (
     SIGMA_CALIBRATION_METHODS,
@@ -40,6 +41,8 @@ __all__ = ["MIN_CALIBRATION_PAIRS", "RecalibrateError", "RecalibrationResult", "
 # +-2 %, and neighbouring transitions' errors are correlated, so fewer would fit noise.  One minimum
 # for every data set (it used to refuse 1 transition and fit 39).
 MIN_CALIBRATION_PAIRS = 100
+
+log = logging.getLogger(__name__)
 
 
 class RecalibrateError(ValueError):
@@ -75,9 +78,11 @@ def recalibrate_sigma(
     predictor = Predictor.from_checkpoint(ckpt, mirror=mirror)
     with tempfile.TemporaryDirectory(prefix="lidarodom-calibrate-") as tmp:
         store = open_or_build_store(data, ckpt.image_spec, Path(tmp))
-        check_sensors(ckpt, store, any_sensor=any_sensor)
+        for warning in check_sensors(ckpt, store, any_sensor=any_sensor):
+            log.warning("%s", warning)
         _refuse_training_data(ckpt.split, store, roles)
         dataset = PairDataset(store, roles=roles, mirror=False, spec=ckpt.image_spec)
+        check_image_rows(dataset)  # the data half of the sensor rule, as evaluate and predict apply it
         n = len(dataset)
         if n < MIN_CALIBRATION_PAIRS:  # before predicting: that is the work
             raise RecalibrateError(

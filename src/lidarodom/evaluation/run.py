@@ -40,6 +40,7 @@ from lidarodom.inference.predictor import Predictor
 from lidarodom.inference.recording import check_stored_rows
 from lidarodom.io_utils import atomic_path, atomic_write_text
 from lidarodom.models.checkpoint import load_checkpoint
+from lidarodom.sensors import sensor_rule
 
 __all__ = [
     "EvaluateError",
@@ -130,27 +131,9 @@ def check_image_rows(dataset: PairDataset) -> None:
 
 
 def check_sensors(ckpt, store: Store, *, any_sensor: bool = False) -> list[str]:
-    """EvaluateError when a single-sensor model meets another sensor's data (``any_sensor``: a warning).
-
-    A model trained on several sensors (a sensor-randomised store, such as the simulator's
-    ``wide`` preset, or the bundled model) is meant for sensors it has not seen: for it the
-    mismatch is a warning in the report, not an error.
-    """
-    trained, data = set(ckpt.sensors), set(store.sensors)
-    if not trained or not data or data <= trained:
-        return []
-    msg = (
-        f"the model was trained on {', '.join(sorted(trained))} scans, the data ({store.root}) holds "
-        f"{', '.join(sorted(data))}: another beam layout, so its estimates are not comparable"
-    )
-    if len(trained) > 1:
-        return [
-            f"the model was trained on {len(trained)} sensors ({', '.join(sorted(trained))}), not on "
-            f"{', '.join(sorted(data - trained))}: a sensor it never saw"
-        ]
-    if not any_sensor:
-        raise EvaluateError(f"{msg}; evaluate on data of the model's sensor, or pass --any-sensor to do it anyway")
-    return [msg]
+    """The one sensor rule (:func:`lidarodom.sensors.sensor_rule`) for a checkpoint and a store: the warnings
+    to record; SensorMismatchError (a ValueError) for a single-sensor model on another sensor's data."""
+    return sensor_rule(ckpt.sensors, store.sensors, where=str(store.root), any_sensor=any_sensor)
 
 
 def _choose_dataset(store: Store, roles: list[str] | None, spec, split: dict | None = None) -> tuple[PairDataset, str]:

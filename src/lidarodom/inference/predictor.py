@@ -56,6 +56,8 @@ from lidarodom.inference.uncertainty import ModelSigma, sigma_from_metrics, sigm
 from lidarodom.labels import mirror_labels
 
 if TYPE_CHECKING:  # torch is imported where a model runs: an exported graph (live's start) needs none of it
+    from collections.abc import Sequence
+
     import torch
     from torch import nn
 
@@ -88,6 +90,7 @@ class Predictor:
         model_sigma: ModelSigma | None = None,
         sigma_scale=(1.0, 1.0),
         source: str = "the model",
+        sensors: Sequence[str] = (),
     ) -> None:
         """Either ``model`` (run with ``backend``, exported on the fly for the ONNX ones) or a ready ``runner``.
 
@@ -99,6 +102,7 @@ class Predictor:
         estimates that carry none (:mod:`lidarodom.inference.uncertainty`).
         ``sigma_scale``: (speed, yaw rate) factors on a sigma head's standard deviations.
         ``source``: what the model is (its file), for the error on a non-finite estimate.
+        ``sensors``: those of the model's training data, for the sensor rule (:func:`lidarodom.sensors.sensor_rule`).
         """
         if backend not in BACKENDS:
             raise ValueError(f"unknown backend {backend!r}; known: {', '.join(BACKENDS)}")
@@ -127,6 +131,7 @@ class Predictor:
         self.model_sigma = model_sigma
         self.sigma_scale = as_vector2(sigma_scale)
         self.source = str(source)
+        self.sensors = tuple(sensors)
         self.cached_graph: Path | None = None  # the graph file a cached start loaded (from_checkpoint(cache=True))
         self.cache_hit = False
         self._previous: np.ndarray | None = None
@@ -187,6 +192,7 @@ class Predictor:
             model_sigma=sigma_from_metrics(ckpt.metrics),
             sigma_scale=sigma_scale_from_metrics(ckpt.metrics),
             source=source,
+            sensors=ckpt.sensors,
         )._probed()
 
     @classmethod
@@ -246,6 +252,7 @@ class Predictor:
             model_sigma=sigma_from_metrics(info.get("metrics")),
             sigma_scale=sigma_scale_from_metrics(info.get("metrics")),
             source=source or (str(path) if not isinstance(path, bytes) else "the ONNX graph"),
+            sensors=info.get("sensors") or (),
         )._probed()
 
     @classmethod

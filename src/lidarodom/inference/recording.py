@@ -31,6 +31,7 @@ from lidarodom.inference.predictor import Estimate, Predictor
 from lidarodom.inference.ros_output import McapEstimateWriter
 from lidarodom.inference.uncertainty import ModelSigma, estimate_sigma, report_sigma
 from lidarodom.io_utils import atomic_write_text
+from lidarodom.sensors import sensor_rule
 from lidarodom.units import SI_TO_REPORT, to_degs, to_kmh
 
 __all__ = [
@@ -63,6 +64,7 @@ class PredictionRun:
     rows: list[tuple[str, int, float, float, float, float, float]] = field(default_factory=list)  # CSV_COLUMNS
     frames: int = 0
     skipped: list[str] = field(default_factory=list)  # "where: why" of each unreadable or empty frame
+    warnings: list[str] = field(default_factory=list)  # what the estimates should be read with (the sensor rule)
     nonfinite_points: int = 0  # NaN/inf points dropped from scans that were used (as build counts them)
     without_estimate: int = 0  # first scans of sequences and scans after a gap or a skipped frame
     estimates: list[Estimate] = field(default_factory=list)  # SI, one per row (dt, sigma for the MCAP)
@@ -242,8 +244,13 @@ def predict_recording(
     on_sequence: Callable[[str, int], None] | None = None,
     on_frame: Callable[[], None] | None = None,
     fallback_sigma: ModelSigma | None = None,
+    any_sensor: bool = False,
 ) -> PredictionRun:
     """Estimates for every scan of ``recording`` (a store, or anything ``open_source`` reads).
+
+    The sensor rule of every command (:func:`lidarodom.sensors.sensor_rule`): a single-sensor model
+    is refused another sensor's scans unless ``any_sensor``; a multi-sensor model's mismatch goes
+    into :attr:`PredictionRun.warnings`.  The elevation-band check is ``check_rows``.
 
     Each row's sigma is the estimate's own (a sigma head's), else ``fallback_sigma``, else
     the predictor's ``model_sigma`` (the validation RMS), else none (empty CSV cells).
@@ -253,11 +260,15 @@ def predict_recording(
     path = Path(recording)
     run = PredictionRun(fallback_sigma=fallback_sigma or predictor.model_sigma)
     if (path / "store.json").is_file():
-        _predict_store(path, predictor, run, on_sequence, on_frame, check_rows)
+        _predict_store(path, predictor, run, on_sequence, on_frame, check_rows, any_sensor)
         return run
     from lidarodom.sources import open_source
 
-    for sequence in open_source(path, fmt, **(source_options or {})):
+    sequences = list(open_source(path, fmt, **(source_options or {})))
+    for sequence in sequences:  # every sequence checked before the first is estimated
+        where = f"{path}: sequence {sequence.name}"
+        _add_warnings(run, sensor_rule(predictor.sensors, [sequence.sensor], where=where, any_sensor=any_sensor))
+    for sequence in sequences:
         if on_sequence:
             on_sequence(sequence.name, len(sequence))
         frames = _source_frames(sequence, run)
@@ -265,13 +276,23 @@ def predict_recording(
     return run
 
 
-def _predict_store(path: Path, predictor: Predictor, run: PredictionRun, on_sequence, on_frame, check_rows) -> None:
+def _add_warnings(run: PredictionRun, warnings: list[str]) -> None:
+    for warning in warnings:
+        if warning not in run.warnings:
+            run.warnings.append(warning)
+            log.warning("%s", warning)
+
+
+def _predict_store(
+    path: Path, predictor: Predictor, run: PredictionRun, on_sequence, on_frame, check_rows, any_sensor
+) -> None:
     """A store holds images, not scans: they go straight to the network (same spec required)."""
     from lidarodom.data.dataset import check_spec
     from lidarodom.data.store import decode_images, open_store
 
     store = open_store(path)
     check_spec(predictor.spec, store)
+    _add_warnings(run, sensor_rule(predictor.sensors, store.sensors, where=str(path), any_sensor=any_sensor))
     for seq in store.sequences:
         if check_rows:
             check_stored_rows(store, seq)

@@ -30,7 +30,9 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from lidarodom.data.dataset import PairDataset
 from lidarodom.data.store import open_store
+from lidarodom.inference.recording import check_stored_rows
 from lidarodom.models.checkpoint import Checkpoint, build_model, load_checkpoint, save_checkpoint
+from lidarodom.sensors import sensor_rule
 from lidarodom.training.losses import motion_loss
 
 __all__ = ["HeadRefitConfig", "HeadRefitResult", "pooled_features", "refit_head"]
@@ -41,7 +43,7 @@ log = logging.getLogger(__name__)
 class HeadRefitConfig(BaseModel):
     """How the head is refitted (AdamW on the training's loss, the trunk frozen)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     epochs: int = Field(40, ge=1, description="passes over the cached features")
     lr: float = Field(1e-3, gt=0, description="the peak: it falls on a cosine to 0 over the epochs")
@@ -49,6 +51,7 @@ class HeadRefitConfig(BaseModel):
     batch_size: int = Field(256, ge=1)
     seed: int = 0
     roles: list[str] | None = Field(None, description="store roles whose pairs refit the head; None: every sequence")
+    any_sensor: bool = Field(False, description="refit a single-sensor model on another sensor's scans anyway")
 
 
 class HeadRefitResult(BaseModel):
@@ -76,13 +79,17 @@ def pooled_features(model: torch.nn.Module, dataset: PairDataset, *, batch_size:
     return torch.cat(parts)
 
 
-def _datasets(ckpt: Checkpoint, stores: Sequence[str | os.PathLike], roles) -> list[PairDataset]:
-    """Every store opened and checked (spec, pairs) before the trunk runs on any of them."""
-    datasets = []
+def _datasets(ckpt: Checkpoint, stores: Sequence[str | os.PathLike], cfg: HeadRefitConfig) -> list[PairDataset]:
+    """Every store opened and checked (spec, pairs, the sensor rule) before the trunk runs on any of them."""
+    datasets, roles = [], cfg.roles
     for path in stores:
         dataset = PairDataset(open_store(path), roles=roles, mirror=False, spec=ckpt.image_spec)
         if len(dataset) == 0:
             raise ValueError(f"{path}: no pair to refit the head on (roles {roles or 'any'})")
+        for warning in sensor_rule(ckpt.sensors, dataset.store.sensors, where=str(path), any_sensor=cfg.any_sensor):
+            log.warning("%s", warning)
+        for k in dataset.sequence_indices:  # the data half of the rule, as evaluate and predict apply it
+            check_stored_rows(dataset.store, dataset.store.sequences[k])
         used = sorted({dataset.store.sequences[k].role for k in dataset.sequence_indices})
         if "test" in used:
             log.warning("%s: refitting on sequences of role 'test' too; never evaluate on them", path)
@@ -172,7 +179,7 @@ def refit_head(
     if getattr(model, "sigma_head", None) is None:
         # the refit drops the old head's validation figures; only `calibrate` (a sigma head) records new ones
         raise ValueError(f"{checkpoint}: needs a corrnet with a sigma head (sigma=True, sigma_features 'detached')")
-    datasets = _datasets(ckpt, stores, cfg.roles)
+    datasets = _datasets(ckpt, stores, cfg)
     with torch.random.fork_rng():  # the seed is the refit's own: the caller's random state is left as it was
         torch.manual_seed(cfg.seed)
         features, targets, keys = _training_data(model, ckpt, datasets)
