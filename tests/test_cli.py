@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from typer.testing import CliRunner
 
 import lidarodom
@@ -82,3 +83,35 @@ def test_image_command_rejects_missing_file_and_unknown_spec(tmp_path):
     scan_path, _ = _scan_file(tmp_path)
     result = runner.invoke(app, ["image", str(scan_path), "--spec", "wide"])
     assert result.exit_code != 0 and "unknown image spec" in result.output
+
+
+def _refusal(capsys, *outputs, force=False) -> str:
+    import typer
+
+    from lidarodom.cli.app import check_outputs
+
+    with pytest.raises(typer.Exit) as exit_info:
+        check_outputs(*outputs, force=force)
+    assert exit_info.value.exit_code == 1
+    return " ".join(capsys.readouterr().err.split())
+
+
+def test_check_outputs_refuses_each_bad_path_before_anything_is_written(tmp_path, capsys):
+    from lidarodom.cli.app import OutputFile, check_outputs
+
+    csv, png = OutputFile("--out", tmp_path / "e.csv", (".csv",)), OutputFile("--plot", None, (".png",))
+    check_outputs(csv, png, force=False)  # new files, an output not asked for: fine
+    same = OutputFile("--mcap", tmp_path / "sub" / ".." / "e.csv", (".csv",))
+    assert "--out and --mcap both name" in _refusal(capsys, csv, same)
+    (tmp_path / "d").mkdir()
+    text = _refusal(capsys, OutputFile("--out", tmp_path / "d", (".csv",), "e.csv"))
+    assert "is a folder" in text and str(tmp_path / "d" / "e.csv") in text
+    text = _refusal(capsys, OutputFile("--plot", tmp_path / "p.txt", (".png", ".svg")))
+    assert "--plot" in text and ".png or .svg" in text
+    check_outputs(OutputFile("--plot", tmp_path / "P.PNG", (".png",)), force=False)  # the suffix's case is free
+    (tmp_path / "e.csv").write_text("mine")
+    assert "exists; pass --force" in _refusal(capsys, csv)
+    check_outputs(csv, force=True)
+    as_json = OutputFile("--out", tmp_path / "e.csv", (".json",))
+    assert "this output is written as .json" in _refusal(capsys, as_json, force=True)
+    assert (tmp_path / "e.csv").read_text() == "mine"

@@ -7,6 +7,7 @@ import json
 import pytest
 
 from lidarodom.data.store import open_store
+from lidarodom.demo import DEMO_FOLDER_MARKER, check_demo_folder
 from lidarodom.training.config import load_config
 
 pytest.importorskip("lidarodom.sim", reason="the simulator (lidarodom.sim) is not installed")
@@ -15,9 +16,10 @@ pytest.importorskip("lidarodom.sim", reason="the simulator (lidarodom.sim) is no
 def test_demo_pipeline_on_the_tiny_preset(tmp_path):
     from lidarodom.demo import _simulate, run_demo
 
-    cfg = load_config("demo").with_overrides(
+    # the demo-scratch recipe, small: the demo recipe fine-tunes the bundled network, whose size is fixed
+    cfg = load_config("demo-scratch").with_overrides(
         **{
-            "model.kwargs": {"width": 8, "fc": 32},
+            "model.kwargs": {"width": 8, "fc": 32, "sigma": True},
             "optim.epochs": 2,
             "data.batch_size": 32,
             "run.threads": 1,
@@ -54,3 +56,36 @@ def test_demo_pipeline_on_the_tiny_preset(tmp_path):
     assert (store / "store.json").stat().st_mtime_ns == before
     _simulate(store, "tiny", 1, None)  # another seed: simulated afresh, never appended to the old drives
     assert json.loads((store / "demo.json").read_text())["seed"] == 1 and len(open_store(store).sequences) == 2
+    assert (tmp_path / "demo" / DEMO_FOLDER_MARKER).is_file()
+    check_demo_folder(tmp_path / "demo")  # the demo's own folder is reused without --force
+
+
+def test_demo_folder_check_refuses_a_users_folder_and_reuses_its_own(tmp_path):
+    check_demo_folder(tmp_path / "new")  # absent
+    (tmp_path / "empty").mkdir()
+    check_demo_folder(tmp_path / "empty")
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "metrics.json").write_text("{}")
+    with pytest.raises(ValueError, match=r"--out .*mine: not empty and not a lidarodom demo folder .*--force"):
+        check_demo_folder(mine)
+    check_demo_folder(mine, force=True)
+    (mine / DEMO_FOLDER_MARKER).write_text("not the demo's mark")
+    with pytest.raises(ValueError, match="metrics.json"):
+        check_demo_folder(mine)
+    (mine / DEMO_FOLDER_MARKER).write_text(json.dumps({"format": "lidarodom-demo", "version": 1}))
+    check_demo_folder(mine)
+    (tmp_path / "f").write_text("x")
+    with pytest.raises(ValueError, match="is a file"):
+        check_demo_folder(tmp_path / "f", force=True)
+
+
+def test_run_demo_refuses_a_users_folder_before_writing(tmp_path):
+    from lidarodom.demo import run_demo
+
+    (tmp_path / "mine" / "run").mkdir(parents=True)
+    (tmp_path / "mine" / "run" / "best.pt").write_text("my model")
+    with pytest.raises(ValueError, match="--force"):
+        run_demo(tmp_path / "mine", preset="tiny")
+    assert sorted(p.name for p in (tmp_path / "mine").iterdir()) == ["run"]
+    assert (tmp_path / "mine" / "run" / "best.pt").read_text() == "my model"

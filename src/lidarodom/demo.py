@@ -12,6 +12,10 @@ epochs, seeds), so it gives the same figures on any machine, and writes, under `
     speed.png       prediction vs truth over the test drive, area B shaded (paper Figure 6)
     yaw_rate.png    the same for the yaw rate (paper Figure 7)
     report.md       a short report; metrics.json the numbers (km/h, deg/s)
+    lidarodom-demo.json
+                    the mark of a folder the demo wrote, written before anything else: such a
+                    folder is reused; any other folder that is not empty is refused unless
+                    ``force`` (the demo replaces the files above and deletes ``run/``)
 
 The test figures are those of :func:`lidarodom.evaluation.evaluate`, so the demo and
 ``lidarodom evaluate`` report the same numbers for the same checkpoint.
@@ -40,7 +44,15 @@ from lidarodom.training.config import TrainConfig, load_config
 from lidarodom.training.loop import train
 from lidarodom.units import MPS_TO_KMH, RADS_TO_DEGS
 
-__all__ = ["DEMO_BASELINES", "DemoResult", "evaluate_test_drive", "plot_test_drive", "run_demo"]
+__all__ = [
+    "DEMO_BASELINES",
+    "DEMO_FOLDER_MARKER",
+    "DemoResult",
+    "check_demo_folder",
+    "evaluate_test_drive",
+    "plot_test_drive",
+    "run_demo",
+]
 
 log = logging.getLogger(__name__)
 ProgressFn = Callable[[dict], None]
@@ -48,6 +60,8 @@ EVAL_RESERVE_S = 30.0  # kept back from training for evaluation, plots and the r
 # the cheap floors only: KISS-ICP would re-read and register every test scan (~17 ms each) inside the budget
 DEMO_BASELINES = ("constant", "zero")
 DEMO_MARKER = "demo.json"  # in the store: the preset and seed it was simulated with, written once complete
+DEMO_FOLDER_MARKER = "lidarodom-demo.json"  # in the demo's folder: it is the demo's own to overwrite
+_FOLDER_MARK = {"format": "lidarodom-demo", "version": 1}
 
 
 @dataclass
@@ -92,6 +106,37 @@ def _simulate(store_dir: Path, preset: str, seed: int, progress: ProgressFn | No
 
     stream_to_store(sim, store_dir, on_progress=on_progress)
     _write(marker, json.dumps({"preset": preset, "seed": seed}))  # last: the store is complete
+
+
+def _is_demo_folder(out: Path) -> bool:
+    """Whether ``out`` carries the demo's mark (or, written before the mark, a demo store)."""
+    try:
+        if json.loads((out / DEMO_FOLDER_MARKER).read_text()) == _FOLDER_MARK:
+            return True
+    except (OSError, ValueError):
+        pass
+    return (out / "store" / DEMO_MARKER).is_file()
+
+
+def check_demo_folder(out_dir: str | os.PathLike, *, force: bool = False) -> None:
+    """ValueError unless ``out_dir`` is new, empty or a folder the demo wrote (``force``: any folder).
+
+    The demo replaces report.md, metrics.json, the plots, ``store/``, ``run/`` and ``evaluation/``:
+    in a folder of the user's, those would be theirs.
+    """
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out}: is a file; give a folder for the demo's outputs")
+    if force or not out.is_dir() or _is_demo_folder(out):
+        return
+    names = sorted(p.name for p in out.iterdir())
+    if names:
+        shown = ", ".join(names[:4]) + (f" and {len(names) - 4} more" if len(names) > 4 else "")
+        raise ValueError(
+            f"--out {out}: not empty and not a lidarodom demo folder (it holds {shown}; a demo folder holds "
+            f"{DEMO_FOLDER_MARKER}); the demo would replace its report, plots, store/ and run/. "
+            "Choose a new --out, or pass --force"
+        )
 
 
 def evaluate_test_drive(
@@ -185,16 +230,20 @@ def run_demo(
     preset: str = "demo",
     config: TrainConfig | None = None,
     progress: ProgressFn | None = None,
+    force: bool = False,
 ) -> DemoResult:
     """Simulate into the store, train, evaluate, plot and report.
 
     The training is sized by work, the ``demo`` recipe's epochs (and its ``model.init``),
     so the figures are the same on any machine; ``budget_s`` instead fits the training
     into what is left of that many seconds (faster machines then train more).
+    ``out_dir`` must be new, empty or the demo's own (:func:`check_demo_folder`) unless ``force``.
     """
     t0 = time.perf_counter()
     out = Path(out_dir)
+    check_demo_folder(out, force=force)
     out.mkdir(parents=True, exist_ok=True)
+    _write(out / DEMO_FOLDER_MARKER, json.dumps(_FOLDER_MARK))  # first: the folder is the demo's from now on
     timings: dict[str, float] = {}
     _simulate(out / "store", preset, seed, progress)
     timings["simulate"] = time.perf_counter() - t0  # straight into the store: no build stage

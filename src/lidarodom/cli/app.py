@@ -69,11 +69,11 @@ def check_outputs(*outputs: OutputFile, force: bool) -> None:
         if path.is_dir():
             hint = f", e.g. {out.flag} {path / out.example}" if out.example else ""
             raise fail(f"{out.flag} {path}: is a folder; give a file name{hint}")
+        if path.exists() and not force:  # before the suffix: a user's file is what matters most
+            raise fail(f"{out.flag} {path}: exists; pass --force to overwrite it, or choose another name")
         if out.suffixes and path.suffix.lower() not in out.suffixes:
             wanted = " or ".join(out.suffixes)
             raise fail(f"{out.flag} {path}: this output is written as {wanted}; give a file name ending in {wanted}")
-        if path.exists() and not force:
-            raise fail(f"{out.flag} {path}: exists; pass --force to overwrite it, or choose another name")
 
 
 def check_new_file(path, flag: str, *, force: bool, example: str = "", suffixes: tuple[str, ...] = ()) -> None:
@@ -82,6 +82,15 @@ def check_new_file(path, flag: str, *, force: bool, example: str = "", suffixes:
 
 
 FORCE_HELP = "Overwrite output files that exist."
+# the suffixes each output format takes (what check_outputs compares a path's suffix with)
+FIGURE_SUFFIXES = (".png", ".pdf", ".svg")  # matplotlib picks the format from the suffix
+ONNX_SUFFIXES = (".onnx",)
+CHECKPOINT_SUFFIXES = (".pt",)
+CSV_SUFFIXES = (".csv",)
+MCAP_SUFFIXES = (".mcap",)
+JSON_SUFFIXES = (".json",)
+JSON_LINES_SUFFIXES = (".jsonl", ".ndjson", ".json")
+NPY_SUFFIXES = (".npy",)
 
 
 def fail(message: str, code: int = 1) -> typer.Exit:

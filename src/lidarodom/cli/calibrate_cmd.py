@@ -7,7 +7,7 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
-from lidarodom.cli.app import FORCE_HELP, app, check_new_file, console, fail
+from lidarodom.cli.app import CHECKPOINT_SUFFIXES, FORCE_HELP, app, check_new_file, console, fail
 
 
 @app.command("calibrate")
@@ -36,7 +36,7 @@ def calibrate_command(
     from lidarodom.evaluation.recalibrate import recalibrate_sigma
     from lidarodom.models.checkpoint import CheckpointError
 
-    check_new_file(out, "--out", force=force, example="calibrated.pt")
+    check_new_file(out, "--out", force=force, example="calibrated.pt", suffixes=CHECKPOINT_SUFFIXES)
     try:
         with console.status("predicting ..."):
             result = recalibrate_sigma(

@@ -105,7 +105,13 @@ def _table(result) -> Table:
 
 @app.command("demo")
 def demo_command(
-    out: Path = typer.Option(Path("demo_out"), "--out", "-o", help="Folder for the drives, store, run, plots, report."),
+    out: Path = typer.Option(
+        Path("demo_out"),
+        "--out",
+        "-o",
+        help="Folder for the store, run, plots and report: new, empty, or one the demo wrote (it holds "
+        "lidarodom-demo.json), which it reuses.",
+    ),
     budget: float = typer.Option(
         None, help="Fit the training into this many seconds in all (default: the demo recipe's fixed epochs)."
     ),
@@ -116,11 +122,18 @@ def demo_command(
         "--config",
         help="Training recipe: demo (fine-tune the bundled model, one epoch) or demo-scratch (odonet, 50 epochs).",
     ),
+    force: bool = typer.Option(
+        False,
+        "--force",
+        help="Write into a folder the demo did not write: its report.md, metrics.json, speed.png, yaw_rate.png, "
+        "store/, run/ and evaluation/ are replaced.",
+    ),
 ) -> None:
     """Simulate the demo drives into a store, train (fine-tune the bundled model), evaluate on the unseen test drive.
 
     Prints the test RMS of speed (km/h) and yaw rate (deg/s) beside the paper's 3.61 km/h
     and 2.8 deg/s, and writes prediction-vs-truth plots (area B shaded) and a report.
+    A folder that is not empty must be one the demo wrote (it reuses its store), else --force.
 
     Example:
 
@@ -128,13 +141,16 @@ def demo_command(
 
         lidarodom demo --out demo_scratch --config demo-scratch   # a network from nothing, 50 epochs
     """
-    from lidarodom.demo import run_demo
+    from lidarodom.demo import check_demo_folder, run_demo
     from lidarodom.training.config import load_config
 
     try:
+        check_demo_folder(out, force=force)  # before the progress bars: a refusal is all the output
         with DemoProgress() as progress:
             recipe = load_config(config)
-            result = run_demo(out, budget_s=budget, seed=seed, preset=preset, config=recipe, progress=progress)
+            result = run_demo(
+                out, budget_s=budget, seed=seed, preset=preset, config=recipe, progress=progress, force=force
+            )
     except ImportError as exc:
         raise fail(f"the simulator is not available ({exc})") from None
     except (ValueError, RuntimeError, OSError) as exc:

@@ -7,7 +7,16 @@ from pathlib import Path
 import numpy as np
 import typer
 
-from lidarodom.cli.app import FORCE_HELP, app, check_new_file, console, fail
+from lidarodom.cli.app import (
+    FIGURE_SUFFIXES,
+    FORCE_HELP,
+    NPY_SUFFIXES,
+    OutputFile,
+    app,
+    check_outputs,
+    console,
+    fail,
+)
 
 
 @app.command("image")
@@ -25,8 +34,11 @@ def image_command(
 
         lidarodom image ../shared/data/real/kitti_odom_mini/dataset/sequences/05/velodyne/000001.bin --out image.png
     """
-    check_new_file(out, "--out", force=force, example="image.png")
-    check_new_file(npy, "--npy", force=force, example="image.npy")
+    check_outputs(
+        OutputFile("--out", out, FIGURE_SUFFIXES, "image.png"),
+        OutputFile("--npy", npy, NPY_SUFFIXES, "image.npy"),
+        force=force,
+    )
     from lidarodom.image import get_spec, make_image
     from lidarodom.image.plot import plot_data_image
     from lidarodom.io_utils import atomic_path, save_figure
@@ -40,13 +52,16 @@ def image_command(
     except (ValueError, FileNotFoundError, ImportError) as exc:
         raise fail(str(exc)) from None
     fig = plot_data_image(image, spec=image_spec, title=f"{scan.name} (t)", previous=prev_image)
+    written: list[Path] = []
     try:
-        save_figure(fig, out)
+        written.append(save_figure(fig, out))
         if npy:
             with atomic_path(npy, suffix=".npy") as tmp:
                 np.save(tmp, image)
     except (OSError, ValueError) as exc:
-        raise fail(f"could not write {out}: {exc}") from None
+        for path in written:  # a failed command leaves nothing behind
+            path.unlink(missing_ok=True)
+        raise fail(f"could not write {npy if written else out}: {exc}") from None
     filled = float((image < 1.0).mean())
     console.print(
         f"[green]wrote[/] {out}  ·  {points.shape[0]:,} points → image {image.shape[0]}×{image.shape[1]} "

@@ -13,7 +13,17 @@ from pathlib import Path
 import typer
 from rich.markup import escape
 
-from lidarodom.cli.app import FORCE_HELP, app, check_new_file, err_console, fail
+from lidarodom.cli.app import (
+    FORCE_HELP,
+    JSON_LINES_SUFFIXES,
+    JSON_SUFFIXES,
+    MCAP_SUFFIXES,
+    OutputFile,
+    app,
+    check_outputs,
+    err_console,
+    fail,
+)
 from lidarodom.cli.ros_options import (
     FRAME_ID_OPTION,
     ODOM_FRAME_OPTION,
@@ -122,24 +132,29 @@ def live_command(
     model: Path = typer.Argument(..., help="A checkpoint (.pt) or a graph from `lidarodom export` (.onnx)."),
     port: int = typer.Option(2368, min=0, max=65535, help="UDP port of the Velodyne data packets (0: any free)."),
     host: str = typer.Option("0.0.0.0", help="Address to listen on (the sensor's network interface)."),
-    sensor: str = typer.Option("vlp16", help="Sensor: vlp16, puck-hires, hdl32e, vlp32c."),
-    out: Path = typer.Option(None, "--out", "-o", help="Write the JSON lines here (default: stdout)."),
+    sensor: str = typer.Option("vlp16", help="Sensor: vlp16, puck-hires, hdl32e, vlp32c (the Velodynes live decodes)."),
+    out: Path = typer.Option(None, "--out", "-o", help="Write the JSON lines here (.jsonl; default: stdout)."),
     backend: str = typer.Option("onnx-int8", help="For a .pt checkpoint: torch, onnx or onnx-int8."),
     cut_angle: float = typer.Option(
         None,
         help="Velodyne azimuth [deg] where revolutions are cut (default: where "
         "the stream starts); 178 for the simulator's pcaps.",
     ),
-    duration: float = typer.Option(0.0, help="Stop after this many seconds (0 = until Ctrl-C/SIGTERM)."),
-    status_every: float = typer.Option(1.0, help="Seconds between status lines on stderr (0 = none)."),
-    summary: Path = typer.Option(None, help="Write the final counters (what was dropped and why) as JSON."),
+    duration: float = typer.Option(
+        None, help="Stop after this many seconds (more than 0; default: run until Ctrl-C/SIGTERM)."
+    ),
+    status_every: float = typer.Option(1.0, min=0.0, help="Seconds between status lines on stderr (0 = none)."),
+    summary: Path = typer.Option(None, help="Write the final counters (what was dropped and why) as JSON (.json)."),
     cache: bool = typer.Option(
         True,
         help="For a .pt checkpoint and an ONNX backend: keep the exported graph beside the checkpoint "
-        "(best.pt.onnx-int8-<hash>.onnx) and reuse it while the checkpoint is unchanged.",
+        "(best.pt.onnx-int8-<hash>.onnx) and reuse it while the checkpoint is unchanged; --no-cache "
+        "exports in memory on every start.",
     ),
     realtime_priority: int = typer.Option(
         0,
+        min=0,
+        max=99,
         help="Run under SCHED_FIFO at this priority (1-99; 0 = normal): "
         "the latency tail on a busy machine is other processes taking the core.",
     ),
@@ -188,17 +203,21 @@ def live_command(
     """
     from lidarodom.inference.motion_filter import MotionFilter
     from lidarodom.inference.motion_smoother import FixedLagSmoother
-    from lidarodom.inference.predictor import Predictor
     from lidarodom.live import LivePipeline, UdpReceiver, estimate_record, run_live
     from lidarodom.live.realtime import freeze_gc, set_realtime_priority
 
-    for flag, path in (("--out", out), ("--summary", summary), ("--mcap", mcap)):
-        check_new_file(path, flag, force=force)
+    sensor = _check_options(sensor, backend, duration, cut_angle)
+    check_outputs(
+        OutputFile("--out", out, JSON_LINES_SUFFIXES, "estimates.jsonl"),
+        OutputFile("--summary", summary, JSON_SUFFIXES, "summary.json"),
+        OutputFile("--mcap", mcap, MCAP_SUFFIXES, "drive.mcap"),
+        force=force,
+    )
     mcap_opts = mcap_options(mcap, frame_id, odom_frame, twist_topic, odom_topic)
     try:
         if realtime_priority:  # before the receiver starts its thread: threads inherit the policy
             set_realtime_priority(realtime_priority)
-        predictor = Predictor.load(model, backend=backend, cache=cache)
+        predictor = _load_predictor(model, backend, cache)
         pipeline = LivePipeline(predictor, sensor=sensor, cut_angle_deg=cut_angle)
         sigma = model_sigma(predictor, sigma_speed_kmh, sigma_yaw_degs, required=mcap is not None)
         outputs = _Outputs(mcap, mcap_opts, sigma, view, view_host, view_port, predictor, pipeline)
@@ -210,7 +229,7 @@ def live_command(
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    deadline = time.monotonic() + duration if duration > 0 else float("inf")
+    deadline = time.monotonic() + duration if duration is not None else float("inf")
     sink = open(out, "w", encoding="utf-8") if out else sys.stdout  # noqa: SIM115 - closed in the finally below
 
     motion_filter = MotionFilter() if filtered else None
@@ -254,6 +273,65 @@ def live_command(
     if outputs.error:
         raise fail(outputs.error)
     _exit_now_if_standalone()
+
+
+# why a sensor lidarodom knows for recordings and simulation is not one live decodes
+_NOT_LIVE = {
+    "hdl64e": "its packets need the per-laser calibration that velodyne-decoder gathers from a whole "
+    "recorded capture, so live has no decoder for them; record a pcap and run `lidarodom predict` on it",
+    "os1-64": "it is an Ouster, whose packets are not Velodyne packets",
+    "os1-128": "it is an Ouster, whose packets are not Velodyne packets",
+}
+
+
+def _check_options(sensor: str, backend: str, duration: float | None, cut_angle: float | None) -> str:
+    """Refuse (exit 2) the values typer's ranges cannot express; the sensor's table name."""
+    import math
+
+    from lidarodom.inference.backends import BACKENDS
+
+    if duration is not None and not duration > 0:  # also NaN; a negative one would never stop
+        raise fail(
+            f"--duration {duration:g}: give a positive number of seconds, or leave it out to run until stopped", 2
+        )
+    if cut_angle is not None and not math.isfinite(cut_angle):
+        raise fail(f"--cut-angle {cut_angle}: give an azimuth in degrees (0-360), or leave it out", 2)
+    if backend not in BACKENDS:
+        raise fail(f"--backend {backend}: unknown; give one of {', '.join(BACKENDS)}", 2)
+    return _live_sensor(sensor)
+
+
+def _live_sensor(name: str) -> str:
+    """The table name of ``--sensor`` (aliases and case as :func:`lidarodom.sensors.get_sensor` takes them),
+    refused (exit 2) unless live decodes its packets."""
+    from lidarodom.sensors import get_sensor, packet_sensors
+
+    live = ", ".join(packet_sensors())
+    try:
+        sensor = get_sensor(name).name
+    except ValueError:
+        raise fail(f"--sensor {name}: not a sensor lidarodom knows; live decodes {live}", 2) from None
+    if sensor not in packet_sensors():
+        why = _NOT_LIVE.get(sensor, "live has no decoder for its packets")
+        raise fail(f"--sensor {name}: live decodes only {live}; not {sensor}: {why}", 2)
+    return sensor
+
+
+def _load_predictor(model: Path, backend: str, cache: bool):
+    """:meth:`Predictor.load`; a cached graph of live's own that no longer loads is named as such."""
+    from lidarodom.inference.graph_cache import unreadable_cached_graph
+    from lidarodom.inference.predictor import Predictor
+
+    try:
+        return Predictor.load(model, backend=backend, cache=cache)
+    except ValueError as exc:
+        broken = unreadable_cached_graph(model, backend) if cache else None
+        if broken is None:
+            raise
+        raise ValueError(
+            f"{broken}: the graph live exported from {model.name} and cached beside it does not load (cut off "
+            "or corrupt); it is live's own cache, not your file: delete it to export afresh, or pass --no-cache"
+        ) from exc
 
 
 def _exit_now_if_standalone() -> None:

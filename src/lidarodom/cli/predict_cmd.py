@@ -8,7 +8,17 @@ import typer
 from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from lidarodom.cli.app import FORCE_HELP, app, check_new_file, console, fail
+from lidarodom.cli.app import (
+    CSV_SUFFIXES,
+    FIGURE_SUFFIXES,
+    FORCE_HELP,
+    MCAP_SUFFIXES,
+    OutputFile,
+    app,
+    check_outputs,
+    console,
+    fail,
+)
 from lidarodom.cli.ros_options import (
     FRAME_ID_OPTION,
     ODOM_FRAME_OPTION,
@@ -27,7 +37,7 @@ def predict_command(
     out: Path = typer.Option(Path("estimates.csv"), "--out", "-o", help="CSV: sequence,frame,t,speed_kmh,..."),
     model: str = typer.Option("default", "--model", "-m", help="'default' (bundled), a checkpoint .pt or an .onnx."),
     format: str = typer.Option("auto", "--format", help="Format of RECORDING (see `lidarodom build --help`)."),
-    plot: Path = typer.Option(None, "--plot", help="Also draw speed and yaw rate over time (PNG)."),
+    plot: Path = typer.Option(None, "--plot", help="Also draw speed and yaw rate over time (PNG, PDF or SVG)."),
     mirror: bool = typer.Option(False, help="Average each estimate with that of the mirrored pair."),
     filtered: bool = typer.Option(
         False, "--filter", help="Add speed_kmh_filtered, yaw_rate_degs_filtered: through the causal filter."
@@ -70,8 +80,12 @@ def predict_command(
     from lidarodom.inference.recording import predict_recording
     from lidarodom.models.checkpoint import CheckpointError
 
-    for flag, path in (("--out", out), ("--plot", plot), ("--mcap", mcap)):
-        check_new_file(path, flag, force=force)
+    check_outputs(
+        OutputFile("--out", out, CSV_SUFFIXES, "estimates.csv"),
+        OutputFile("--plot", plot, FIGURE_SUFFIXES, "estimates.png"),
+        OutputFile("--mcap", mcap, MCAP_SUFFIXES, "estimates.mcap"),
+        force=force,
+    )
     mcap_opts = mcap_options(mcap, frame_id, odom_frame, twist_topic, odom_topic)
     if mcap_with_input:
         _check_bag_input(mcap, recording, format)
@@ -108,27 +122,13 @@ def predict_command(
                 apply()
         except ValueError as exc:
             raise fail(f"{flag}: {exc}; give --sigma-speed-kmh and --sigma-yaw-degs") from None
-    run.write_csv(out)
-    if mcap is not None:
-        try:
-            writer = run.write_mcap(mcap, sigma=sigma, input_bag=recording if mcap_with_input else None, **mcap_opts)
-        except (ValueError, OSError, ImportError) as exc:
-            raise fail(f"--mcap {mcap}: {exc}; nothing written") from None
-        copied = f" and {writer.copied:,} input messages" if mcap_with_input else ""
-        console.print(
-            f"{writer.written:,} twist + odometry messages{copied} -> [bold]{mcap}[/] (sigma: "
-            f"{', '.join(sorted(writer.sigma_sources)) or 'none'})"
-        )
-        if writer.flagged:
-            console.print(
-                f"[yellow]{len(writer.flagged)} estimate(s) not written to the MCAP[/] "
-                f"(no finite sigma), e.g. {escape(writer.flagged[0])}"
-            )
-    if plot is not None:
-        from lidarodom.evaluation.plots import plot_estimates
-        from lidarodom.io_utils import save_figure
-
-        save_figure(plot_estimates(run), plot)
+    written: list[Path] = []
+    try:
+        _write_outputs(run, out, plot, mcap, sigma, recording if mcap_with_input else None, mcap_opts, written)
+    except BaseException:
+        for path in written:  # a failed command leaves nothing behind
+            path.unlink(missing_ok=True)
+        raise
     console.print(
         f"{len(run.rows):,} estimates from {run.frames:,} frames -> [bold]{out}[/]"
         + (f", plot [bold]{plot}[/]" if plot else "")
@@ -149,3 +149,33 @@ def _check_bag_input(mcap: Path | None, recording: Path, fmt: str) -> None:
         raise fail(str(exc)) from None
     if kind != "rosbag":
         raise fail(f"--mcap-with-input: {recording} is a {kind} recording, not a ROS bag; drop the flag")
+
+
+def _write_outputs(run, out: Path, plot, mcap, sigma, input_bag, mcap_opts: dict, written: list[Path]) -> None:
+    """The CSV, then the MCAP and the plot; ``written`` collects each file once it is complete."""
+    run.write_csv(out)
+    written.append(out)
+    if mcap is not None:
+        try:
+            writer = run.write_mcap(mcap, sigma=sigma, input_bag=input_bag, **mcap_opts)
+        except (ValueError, OSError, ImportError) as exc:
+            raise fail(f"--mcap {mcap}: {exc}; nothing written") from None
+        written.append(mcap)
+        copied = f" and {writer.copied:,} input messages" if input_bag is not None else ""
+        console.print(
+            f"{writer.written:,} twist + odometry messages{copied} -> [bold]{mcap}[/] (sigma: "
+            f"{', '.join(sorted(writer.sigma_sources)) or 'none'})"
+        )
+        if writer.flagged:
+            console.print(
+                f"[yellow]{len(writer.flagged)} estimate(s) not written to the MCAP[/] "
+                f"(no finite sigma), e.g. {escape(writer.flagged[0])}"
+            )
+    if plot is not None:
+        from lidarodom.evaluation.plots import plot_estimates
+        from lidarodom.io_utils import save_figure
+
+        try:
+            written.append(save_figure(plot_estimates(run), plot))
+        except (ValueError, OSError) as exc:
+            raise fail(f"--plot {plot}: could not draw the plot ({exc}); nothing written") from None

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from lidarodom.cli.app import FORCE_HELP, app, check_new_file, console, fail
+from lidarodom.cli.app import CHECKPOINT_SUFFIXES, FORCE_HELP, app, check_new_file, console, fail
 
 
 @app.command("refit-head")
@@ -36,7 +36,7 @@ def refit_head_command(
     from lidarodom.models.checkpoint import CheckpointError
     from lidarodom.training.head_refit import HeadRefitConfig, refit_head
 
-    check_new_file(out, "--out", force=force, example="refitted.pt")
+    check_new_file(out, "--out", force=force, example="refitted.pt", suffixes=CHECKPOINT_SUFFIXES)
     try:
         config = HeadRefitConfig(epochs=epochs, lr=lr, seed=seed, roles=[role] if role else None)
         with console.status("trunk features ...") as status:

@@ -5,7 +5,8 @@
 - :mod:`.passes`: graph rewrites that keep the numbers;
 - :mod:`.quantise`: static int8 QDQ quantisation;
 - :mod:`.calibration`: the pairs that calibrate it;
-- :mod:`.session`: ONNX Runtime sessions and output comparison.
+- :mod:`.session`: ONNX Runtime sessions and output comparison;
+- :mod:`.checkpoint_export`: ``lidarodom export`` as one call, every check before the first write.
 
 Needs the ``onnx`` extra (``pip install 'lidarodom[onnx]'``); importing this package does not, and
 its names are imported on first use (running a graph never imports torch).
@@ -14,6 +15,7 @@ its names are imported on first use (running a graph never imports torch).
 from lidarodom._lazy import lazy_exports
 
 _EXPORTS = {
+    "CalibrationError": "lidarodom.export.calibration",
     "store_calibration_pairs": "lidarodom.export.calibration",
     "synthetic_pairs": "lidarodom.export.calibration",
     "synthetic_scan": "lidarodom.export.calibration",
@@ -23,6 +25,9 @@ _EXPORTS = {
     "read_onnx_info": "lidarodom.export.metadata",
     "require_onnx": "lidarodom.export.metadata",
     "session_info": "lidarodom.export.metadata",
+    "ExportMismatch": "lidarodom.export.checkpoint_export",
+    "ExportReport": "lidarodom.export.checkpoint_export",
+    "export_checkpoint": "lidarodom.export.checkpoint_export",
     "ExportableLRN": "lidarodom.export.onnx_graph",
     "export_onnx": "lidarodom.export.onnx_graph",
     "export_ready": "lidarodom.export.onnx_graph",

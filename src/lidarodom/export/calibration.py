@@ -3,12 +3,17 @@
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import numpy as np
 
 from lidarodom.image import ImageSpec, make_image, make_pair
 
-__all__ = ["store_calibration_pairs", "synthetic_pairs", "synthetic_scan"]
+__all__ = ["CalibrationError", "store_calibration_pairs", "synthetic_pairs", "synthetic_scan"]
+
+
+class CalibrationError(ValueError):
+    """The calibration store is missing, not a store, or holds no pairs of the model's spec."""
 
 
 def synthetic_scan(
@@ -64,12 +69,25 @@ def synthetic_pairs(spec: ImageSpec, n: int, *, seed: int = 0) -> np.ndarray:
 
 
 def store_calibration_pairs(store: str | os.PathLike, spec: ImageSpec, n: int = 64) -> np.ndarray:
-    """``n`` pairs (n, 2, H, W) spread evenly over a dataset store (its spec must be ``spec``)."""
+    """``n`` pairs (n, 2, H, W) spread evenly over a dataset store (its spec must be ``spec``).
+
+    Raises :class:`CalibrationError` (naming the store and what to do) when there are none to take.
+    """
     from lidarodom.data.dataset import PairDataset
 
-    dataset = PairDataset(store, spec=spec)
+    root = Path(store)
+    if not (root / "store.json").is_file():
+        what = "does not exist" if not root.exists() else "is not a lidarodom store (no store.json)"
+        raise CalibrationError(
+            f"{root}: {what}; calibrate on a dataset store (`lidarodom build {root.name} --out calibration.store` "
+            "makes one of a recording), or leave it out to calibrate on synthetic street scans"
+        )
+    try:
+        dataset = PairDataset(root, spec=spec)
+    except (ValueError, OSError) as exc:  # the store's own errors name it and the reason
+        raise CalibrationError(str(exc)) from None
     if len(dataset) == 0:
-        raise ValueError(f"{store}: no pairs to calibrate on")
+        raise CalibrationError(f"{root}: no pairs to calibrate on")
     indices = np.unique(np.linspace(0, len(dataset) - 1, min(n, len(dataset))).astype(int))
     x, _ = dataset.get_batch(indices)
     return np.asarray(x, np.float32)

@@ -10,7 +10,9 @@ gives another key, so a stale graph is never used; older graphs of the same chec
 file are removed when a new one is written.  The write is atomic
 (:func:`lidarodom.io_utils.atomic_write_bytes`), so a start that is killed midway
 leaves no half-written graph.  A folder that cannot be written to only costs the
-cache: the graph is then exported in memory, as before.
+cache: the graph is then exported in memory, as before.  A cached graph that no longer
+loads (cut off or corrupted after it was written) is not replaced behind the user's back:
+:func:`unreadable_cached_graph` names it, so the caller can say whose file it is.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ from pathlib import Path
 
 from lidarodom.inference.backends import CALIBRATION_PAIRS
 
-__all__ = ["CACHE_FORMAT", "cache_key", "cached_graph", "cached_graph_path"]
+__all__ = ["CACHE_FORMAT", "cache_key", "cached_graph", "cached_graph_path", "unreadable_cached_graph"]
 
 log = logging.getLogger(__name__)
 # Bump when the export or the quantisation changes what the graph holds
@@ -88,3 +90,30 @@ def cached_graph(checkpoint: str | os.PathLike, backend: str, export: Callable[[
         if stale != path:
             stale.unlink(missing_ok=True)
     return path, False
+
+
+def unreadable_cached_graph(checkpoint: str | os.PathLike, backend: str) -> Path | None:
+    """The cached graph of ``checkpoint`` for ``backend`` if one exists and ONNX Runtime cannot run it, else None.
+
+    For after a cached start failed: it tells a broken cache file from a broken checkpoint
+    (a hit is not checked on every start, which would parse the graph twice).
+    """
+    if backend not in _ONNX_BACKENDS:
+        return None
+    from lidarodom.export import onnx_session, session_info
+
+    try:
+        if str(checkpoint) == "default":
+            from lidarodom.models.bundled import resolve_model_path
+
+            checkpoint = resolve_model_path(checkpoint)
+        path = cached_graph_path(checkpoint, backend)
+    except (OSError, ValueError):  # no checkpoint to hash: the failure is not the cache's
+        return None
+    if not path.is_file():
+        return None
+    try:
+        session_info(onnx_session(path))
+    except ValueError:
+        return path
+    return None
