@@ -44,16 +44,20 @@ def store(tmp: Path) -> Path:
     return make_synthetic_store(tmp / "st", n_train=24, n_test=12)
 
 
-def checkpoint(path: Path, *, sensors=()) -> Path:
+SMALL_CORRNET = {"width": 8, "enc_width": 4, "max_shift": 3, "fc": 16, "sigma": True}
+
+
+def checkpoint(path: Path, *, sensors=(), model: str = "odonet", kwargs: dict | None = None) -> Path:
+    """A small untrained checkpoint (odonet, or ``model`` with ``kwargs``, e.g. SMALL_CORRNET)."""
     torch.manual_seed(0)
-    kwargs = {"width": 8, "fc": 32}
+    kwargs = kwargs or {"width": 8, "fc": 32}
     ckpt = Checkpoint(
-        model_name="odonet",
+        model_name=model,
         model_kwargs=kwargs,
         spec=ImageSpec().model_dump(mode="json"),
         target_mean=[8.0, 0.0],
         target_std=[3.0, 0.2],
-        model_state=create_model("odonet", **kwargs).state_dict(),
+        model_state=create_model(model, **kwargs).state_dict(),
         sensors=list(sensors),
     )
     return save_checkpoint(ckpt, path)

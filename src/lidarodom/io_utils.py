@@ -141,7 +141,15 @@ def one_line(exc: Exception) -> str:
     errors = getattr(exc, "errors", None)
     if callable(errors):
         try:
-            return "; ".join(f"{'.'.join(str(p) for p in e['loc']) or 'value'}: {e['msg']}" for e in errors()[:3])
+            return "; ".join(_pydantic_line(e) for e in errors()[:3])
         except Exception:  # not a pydantic error after all
             pass
     return (str(exc).strip().splitlines() or [type(exc).__name__])[0][:200]
+
+
+def _pydantic_line(error: dict) -> str:
+    """``field: reason`` of one pydantic error, without pydantic's "Value error, " wording; a
+    model-level check (no field) is its reason alone (it names its own flag or field)."""
+    where = ".".join(str(p) for p in error["loc"])
+    reason = str(error["msg"]).removeprefix("Value error, ")
+    return f"{where}: {reason}" if where else reason

@@ -51,7 +51,7 @@ def test_refusals_write_nothing(tmp_path):
     assert (tmp_path / "f" / ".lock").read_text() == "another tool's lock\n"
     with pytest.raises(StoreError, match="would mix sensors hdl64e, vlp16"):
         check_target(tmp_path / "new", spec=ImageSpec(), image_dtype="float16", sensors=["vlp16", "hdl64e"])
-    with pytest.raises(StoreError, match="image dtype"):
+    with pytest.raises(StoreError, match="--image-dtype int8: unknown"):
         check_target(tmp_path / "new", spec=ImageSpec(), image_dtype="int8")
     assert not (tmp_path / "new").exists()
 

@@ -24,10 +24,11 @@ def test_the_wide_preset_streams_into_one_store_with_its_sensors(tmp_path):
 
 
 def test_sensor_check_refuses_single_sensor_models_and_warns_for_randomised_ones(tmp_path):
-    from lidarodom.evaluation.run import EvaluateError, check_sensors
+    from lidarodom.evaluation.run import check_sensors
+    from lidarodom.sensors import SensorMismatchError
 
     store = SimpleNamespace(sensors=["hdl64e"], root=tmp_path)
-    with pytest.raises(EvaluateError, match="--any-sensor"):
+    with pytest.raises(SensorMismatchError, match="--any-sensor"):
         check_sensors(SimpleNamespace(sensors=["vlp16"]), store)
     warnings = check_sensors(SimpleNamespace(sensors=["vlp16", "vlp32c", "os1-64"]), store)
     assert len(warnings) == 1 and "never saw" in warnings[0] and "hdl64e" in warnings[0]

@@ -66,7 +66,7 @@ class _Outputs:
     cannot publish a scan logs it and goes on.
     """
 
-    def __init__(self, mcap, mcap_opts, sigma, view, view_host, view_port, predictor, pipeline) -> None:
+    def __init__(self, mcap, mcap_opts, sigma, view, view_host, view_port, predictor, pipeline, force) -> None:
         self.mcap, self.predictor, self.pipeline = mcap, predictor, pipeline
         self.writer = self.view = None
         self.error: str | None = None
@@ -74,7 +74,9 @@ class _Outputs:
         if mcap is not None:
             from lidarodom.inference.ros_output import McapEstimateWriter
 
-            self.writer = McapEstimateWriter(mcap, sigma=sigma, metadata={"source": "lidarodom live"}, **mcap_opts)
+            self.writer = McapEstimateWriter(
+                mcap, sigma=sigma, metadata={"source": "lidarodom live"}, force=force, **mcap_opts
+            )
         if view:
             from lidarodom.live.view import LiveView
 
@@ -181,6 +183,9 @@ def live_command(
     view: bool = typer.Option(False, "--view", help="Serve a Foxglove WebSocket: points, data image, estimates."),
     view_host: str = typer.Option("127.0.0.1", help="--view: address to serve on (0.0.0.0: every interface)."),
     view_port: int = typer.Option(8765, min=0, max=65535, help="--view: WebSocket port (Foxglove's default 8765)."),
+    any_sensor: bool = typer.Option(
+        False, "--any-sensor", help="Run anyway when a single-sensor model meets another --sensor."
+    ),
     force: bool = typer.Option(False, "--force", help=FORCE_HELP),
 ) -> None:
     """Receive Velodyne packets, assemble revolutions, and print one estimate per scan as a JSON line.
@@ -205,6 +210,7 @@ def live_command(
     from lidarodom.inference.motion_smoother import FixedLagSmoother
     from lidarodom.live import LivePipeline, UdpReceiver, estimate_record, run_live
     from lidarodom.live.realtime import freeze_gc, set_realtime_priority
+    from lidarodom.sensors import sensor_rule
 
     sensor = _check_options(sensor, backend, duration, cut_angle)
     check_outputs(
@@ -220,7 +226,9 @@ def live_command(
         predictor = _load_predictor(model, backend, cache)
         pipeline = LivePipeline(predictor, sensor=sensor, cut_angle_deg=cut_angle)
         sigma = model_sigma(predictor, sigma_speed_kmh, sigma_yaw_degs, required=mcap is not None)
-        outputs = _Outputs(mcap, mcap_opts, sigma, view, view_host, view_port, predictor, pipeline)
+        for warning in sensor_rule(predictor.sensors, [sensor], where=f"--sensor {sensor}", any_sensor=any_sensor):
+            err_console.print(f"[yellow]warning:[/] {escape(warning)}")
+        outputs = _Outputs(mcap, mcap_opts, sigma, view, view_host, view_port, predictor, pipeline, force)
         receiver = UdpReceiver(host, port)
     except (ImportError, ValueError, FileNotFoundError, OSError) as exc:
         if "outputs" in locals():
@@ -236,9 +244,9 @@ def live_command(
     smoother = FixedLagSmoother(smooth_lag) if smooth_lag else None
 
     def emit(item) -> None:
+        outputs.emit(item)  # first: every line a consumer has seen is in the recording too, should it crash
         sink.write(json.dumps(estimate_record(item, sigma, motion_filter, smoother)) + "\n")
         sink.flush()  # one line per scan, visible to a consumer at once
-        outputs.emit(item)
 
     if outputs.view is not None:
         err_console.print(f"live view: Foxglove -> Open connection -> {outputs.view.url}", highlight=False)

@@ -48,6 +48,9 @@ def predict_command(
         help="Add speed_kmh_smoothed, yaw_rate_degs_smoothed: through the offline smoother (uses later scans).",
     ),
     row_check: bool = typer.Option(True, help="Refuse a sensor whose elevation band misses the model's rows."),
+    any_sensor: bool = typer.Option(
+        False, "--any-sensor", help="Estimate anyway when a single-sensor model meets another sensor's scans."
+    ),
     scan_topic: str = typer.Option(None, help="ROS bag: the PointCloud2 or VelodyneScan topic (auto when unique)."),
     gt_topic: str = typer.Option(None, help="ROS bag: the Odometry or TwistStamped topic (auto when unique)."),
     mcap: Path = typer.Option(
@@ -92,7 +95,8 @@ def predict_command(
     try:
         predictor = Predictor.load(model, mirror=mirror)
     except (CheckpointError, FileNotFoundError, ValueError, ImportError) as exc:
-        raise fail(f"--model {model}: {exc}") from None
+        text = str(exc)  # the checkpoint's errors start with its file name already
+        raise fail(f"--model {text}" if text.startswith(str(model)) else f"--model {model}: {text}") from None
     sigma = model_sigma(predictor, sigma_speed_kmh, sigma_yaw_degs, required=mcap is not None)
     columns = (TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
     try:
@@ -111,11 +115,12 @@ def predict_command(
                 on_sequence=on_sequence,
                 on_frame=lambda: progress.advance(task),
                 fallback_sigma=sigma,
+                any_sensor=any_sensor,
             )
     except (ValueError, FileNotFoundError, OSError, ImportError) as exc:
         raise fail(str(exc)) from None
     if not run.rows:
-        raise fail(f"{recording}: no estimate ({run.frames} frames read, {len(run.skipped)} unreadable)")
+        raise fail(f"{recording}: no estimate ({run.frames} frames read, {len(run.skipped)} unreadable or empty)")
     for flag, wanted, apply in (("--filter", filtered, run.apply_filter), ("--smooth", smoothed, run.apply_smoother)):
         try:
             if wanted:
@@ -134,7 +139,9 @@ def predict_command(
         + (f", plot [bold]{plot}[/]" if plot else "")
     )
     if run.skipped:
-        console.print(f"[yellow]{len(run.skipped)} unreadable frame(s) skipped[/], e.g. {run.skipped[0]}")
+        console.print(f"[yellow]{len(run.skipped)} unreadable or empty frame(s) skipped[/], e.g. {run.skipped[0]}")
+    for warning in run.warnings:
+        console.print(f"[yellow]warning:[/] {escape(warning)}")
 
 
 def _check_bag_input(mcap: Path | None, recording: Path, fmt: str) -> None:

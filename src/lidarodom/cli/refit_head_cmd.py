@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import typer
@@ -18,6 +19,9 @@ def refit_head_command(
     lr: float = typer.Option(1e-3, help="AdamW learning rate."),
     role: str = typer.Option(None, help="Only sequences with this role (default: every sequence)."),
     seed: int = typer.Option(0, help="Shuffling and dropout seed."),
+    any_sensor: bool = typer.Option(
+        False, "--any-sensor", help="Refit anyway when a single-sensor model meets another sensor's scans."
+    ),
     force: bool = typer.Option(False, "--force", help=FORCE_HELP),
 ) -> None:
     """Refit the head of a correlation network on frozen trunk features of plain (un-augmented) pairs.
@@ -37,8 +41,10 @@ def refit_head_command(
     from lidarodom.training.head_refit import HeadRefitConfig, refit_head
 
     check_new_file(out, "--out", force=force, example="refitted.pt", suffixes=CHECKPOINT_SUFFIXES)
+    if not (math.isfinite(lr) and lr > 0):
+        raise fail(f"--lr {lr:g}: the learning rate must be a positive number, e.g. --lr 1e-3", code=2)
+    config = HeadRefitConfig(epochs=epochs, lr=lr, seed=seed, roles=[role] if role else None, any_sensor=any_sensor)
     try:
-        config = HeadRefitConfig(epochs=epochs, lr=lr, seed=seed, roles=[role] if role else None)
         with console.status("trunk features ...") as status:
             result = refit_head(
                 checkpoint,

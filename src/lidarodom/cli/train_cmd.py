@@ -142,7 +142,8 @@ def train_command(
         }
         cfg = load_config(config).with_overrides(**{**shortcuts, **parse_overrides(overrides)})
     except (OSError, ValueError) as exc:
-        raise fail(f"config: {one_line(exc)}") from None
+        text = one_line(exc)  # a shortcut's check names its own flag; a recipe field is named as config's
+        raise fail(text if text.startswith("--") else f"config: {text}") from None
     is_main = int(os.environ.get("RANK", "0")) == 0
     try:
         if is_main:

@@ -78,6 +78,7 @@ def export_checkpoint(
         model_name=ckpt.model_name,
         model_kwargs=ckpt.model_kwargs,
         metrics=ckpt.metrics,
+        sensors=ckpt.sensors,
     )
     with torch.inference_mode():
         reference = model(torch.from_numpy(pairs)).numpy()

@@ -21,6 +21,7 @@ import io
 import json
 import os
 import warnings
+from collections.abc import Sequence
 from typing import Any
 
 import torch
@@ -122,11 +123,13 @@ def export_onnx(
     model_name: str = "",
     model_kwargs: dict | None = None,
     metrics: dict | None = None,
+    sensors: Sequence[str] = (),
 ) -> bytes:
     """Export ``model`` to ONNX (dynamic batch); write it to ``path`` if given; return the bytes.
 
     ``metrics``: the checkpoint's; its validation RMS and sigma factors travel in the metadata (the sigma a
-    covariance is built from, :mod:`lidarodom.inference.uncertainty`).
+    covariance is built from, :mod:`lidarodom.inference.uncertainty`).  ``sensors``: the checkpoint's, so
+    that a graph meets the sensor rule (:func:`lidarodom.sensors.sensor_rule`) as its checkpoint does.
     """
     require_onnx()
     import onnx
@@ -160,6 +163,8 @@ def export_onnx(
         "model_kwargs": model_kwargs or {},
         "precision": "fp32",
     }
+    if sensors:
+        info["sensors"] = sorted(sensors)
     kept = {k: float(v) for k, v in (metrics or {}).items() if k in EXPORTED_METRICS}
     if kept:
         info["metrics"] = kept

@@ -8,7 +8,7 @@ device; the ONNX backends export it on the fly and run it in ONNX Runtime on CPU
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -73,10 +73,12 @@ def export_graph(
     model_name: str = "",
     model_kwargs: dict | None = None,
     metrics: dict | None = None,
+    sensors: Sequence[str] = (),
 ) -> bytes:
     """The ONNX graph of ``model`` for ``backend`` ``onnx`` (fp32) or ``onnx-int8`` (quantised), as bytes.
 
-    ``metrics``: the checkpoint's; its validation RMS (the estimates' sigma) goes into the metadata."""
+    ``metrics``: the checkpoint's; its validation RMS (the estimates' sigma) goes into the metadata, and so
+    do its ``sensors`` (the sensor rule)."""
     from lidarodom.export import export_onnx, quantize_int8, synthetic_pairs
 
     graph = export_onnx(
@@ -88,6 +90,7 @@ def export_graph(
         model_name=model_name,
         model_kwargs=model_kwargs,
         metrics=metrics,
+        sensors=sensors,
     )
     if backend == "onnx-int8":
         if calibration_pairs is None:

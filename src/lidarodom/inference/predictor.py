@@ -215,6 +215,7 @@ class Predictor:
                 model_name=ckpt.model_name,
                 model_kwargs=ckpt.model_kwargs,
                 metrics=ckpt.metrics,
+                sensors=ckpt.sensors,
             )
 
         graph, hit = cached_graph(path, backend, export)

@@ -55,6 +55,12 @@ def create_model(name: str, **kwargs) -> nn.Module:
         return factory(**kwargs)
     except TypeError as exc:  # an unexpected keyword argument
         raise ModelError(f"model {name!r}: {exc}") from None
+    except (RuntimeError, ValueError):  # a size torch cannot make (negative, zero): not torch's wording
+        given = ", ".join(f"{k}={v}" for k, v in kwargs.items()) or "the defaults"
+        raise ModelError(
+            f"model {name!r} cannot be built from model.kwargs {given}: every width and size must be a positive "
+            "whole number"
+        ) from None
 
 
 def model_summary(model: nn.Module) -> dict:

@@ -97,8 +97,9 @@ def load_checkpoint(path: str | os.PathLike, *, map_location: str | torch.device
             f"{path}: holds Python objects beyond plain data, which lidarodom does not load (that would "
             "run code from the file); use a checkpoint written by `lidarodom train`"
         ) from None
-    except Exception as exc:  # corrupt file: say so, without torch's advice
-        raise CheckpointError(f"{path}: not a readable checkpoint ({_first_line(exc)})") from None
+    except Exception as exc:  # corrupt file: say so, without torch's advice or its zip library's wording
+        why = "cut off or corrupt: not a whole PyTorch file" if _is_zip_error(exc) else _first_line(exc)
+        raise CheckpointError(f"{path}: not a readable checkpoint ({why}); write it again or use another") from None
     if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
         raise CheckpointError(f"{path}: not a lidarodom checkpoint")
     if payload.get("version") != CHECKPOINT_VERSION:
@@ -140,6 +141,12 @@ def _with_sigma_features(kwargs: Any, state: Any) -> Any:
     if isinstance(state, dict) and any(str(k).startswith("sigma_head.") for k in state):
         return kwargs
     return {**kwargs, "sigma_features": "shared"}
+
+
+def _is_zip_error(exc: Exception) -> bool:
+    """torch's archive reader (miniz) failing: a file cut off or overwritten, whatever its message says."""
+    text = str(exc)
+    return "PytorchStreamReader" in text or "zip archive" in text or "miniz" in text
 
 
 def _first_line(exc: Exception) -> str:
