@@ -198,6 +198,6 @@ CASES: dict[str, Case] = {
         _live_broken, 1, ("bad.pt", "estimate is not finite"), check=_nothing_written("e.jsonl")
     ),
     "r2_08e evaluate with weights that overflow": Case(
-        _evaluate_broken, 1, ("estimate is not finite",), check=_nothing_written("R")
+        _evaluate_broken, 1, ("bad.pt", "estimate is not finite"), check=_nothing_written("R")
     ),
 }

@@ -151,3 +151,12 @@ CASES.update(
         ),
     }
 )
+
+
+def live_bad_host(tmp, _):
+    return ["live", str(checkpoint(tmp / "m.pt")), "--backend", "torch", "--host", "999.1.1.1", "--duration", "0.2"]
+
+
+CASES["r2_29h live --host that is no address"] = Case(
+    live_bad_host, 1, ("999.1.1.1", "--host"), absent=(*PYTHONIC, "[Errno")
+)

@@ -308,7 +308,7 @@ def _evaluate(
 ) -> EvaluationResult:
     step = on_step or (lambda _msg: None)
     ckpt = load_checkpoint(checkpoint)
-    predictor = Predictor.from_checkpoint(ckpt, mirror=mirror)
+    predictor = Predictor.from_checkpoint(ckpt, mirror=mirror, source=checkpoint)
     step("reading data")
     store = open_or_build_store(data, ckpt.image_spec, out, fmt=fmt)
     warnings = check_sensors(ckpt, store, any_sensor=any_sensor)

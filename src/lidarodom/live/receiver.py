@@ -47,14 +47,13 @@ class UdpReceiver:
         except OSError as exc:
             self._sock.close()
             if exc.errno == errno.EADDRINUSE:
-                raise OSError(
-                    exc.errno,
+                why = (
                     f"UDP port {port} on {host} is already in use (another `lidarodom live`?); "
-                    "stop it or pick another --port",
-                ) from None
-            raise OSError(
-                exc.errno, f"cannot listen on {host}:{port} ({exc.strerror}); check --host and --port"
-            ) from None
+                    "stop it or pick another --port"
+                )
+            else:
+                why = f"cannot listen on {host}:{port} ({exc.strerror}); check --host and --port"
+            raise _bind_error(exc.errno, why) from None
         self._sock.setblocking(False)
         self.address = self._sock.getsockname()  # (host, port): port 0 picks a free one
         self.received = 0
@@ -121,3 +120,11 @@ class UdpReceiver:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _bind_error(code: int | None, message: str) -> OSError:
+    """An OSError whose text is ``message`` alone (``OSError(errno, text)`` would print "[Errno N] text")
+    and whose ``errno`` still tells the cause."""
+    error = OSError(message)
+    error.errno = code
+    return error
