@@ -160,3 +160,22 @@ def live_bad_host(tmp, _):
 CASES["r2_29h live --host that is no address"] = Case(
     live_bad_host, 1, ("999.1.1.1", "--host"), absent=(*PYTHONIC, "[Errno")
 )
+
+
+def predict_bundled_on_kitti(*extra: str):
+    def setup(tmp, _):
+        return ["predict", str(kitti(tmp, n=4)), "--out", str(tmp / "e.csv"), *extra]
+
+    return setup
+
+
+CASES.update(
+    {
+        "r2_27g predict: the bundled (VLP-16) model on HDL-64E scans": Case(
+            predict_bundled_on_kitti(), 1, SENSOR_WORDS, check=predict_refused_wrote_nothing
+        ),
+        "r2_27h predict --any-sensor: the bundled model zero-shot, warned": Case(
+            predict_bundled_on_kitti("--any-sensor"), 0, ("warning", "vlp16", "hdl64e", "3 estimates")
+        ),
+    }
+)

@@ -125,3 +125,19 @@ def test_recovery_refuses_what_it_cannot_read_or_must_not_overwrite(tmp_path):
         "junk.mcap",
         "out.mcap",
     ]
+
+
+def test_a_failed_write_keeps_what_was_recorded(tmp_path):
+    """One bad estimate (or a full disk) after hours of driving must not delete the recording: the
+    partial file stays, as a crash would have left it; a recording that holds nothing yet is dropped."""
+    writer = McapEstimateWriter(tmp_path / "drive.mcap", sigma=SIGMA)
+    for k in range(3):
+        writer.add(_estimate(k))
+    with pytest.raises(ValueError):
+        writer.add(Estimate(10.0, 0.1, -5.0, 0.0, 0.1))  # a stamp before the epoch: no ROS time
+    assert writer.kept_partial == partial_path(writer.path) and not writer.path.exists()
+    assert _linear_twists(writer.kept_partial) == [10.0, 11.0, 12.0]
+    empty = McapEstimateWriter(tmp_path / "empty.mcap", sigma=SIGMA)
+    with pytest.raises(ValueError):
+        empty.add(Estimate(10.0, 0.1, -5.0, 0.0, 0.1))
+    assert empty.kept_partial is None and not partial_path(empty.path).exists()

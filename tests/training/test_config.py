@@ -72,3 +72,12 @@ def test_every_float_must_be_finite(bad):
     with pytest.raises(ValueError) as refused:
         TrainConfig().with_overrides(**parse_overrides([bad]))
     assert one_line(refused.value) == f"{bad.partition('=')[0]}: Input should be a finite number"  # as the CLI says
+
+
+def test_init_alone_leaves_the_network_to_the_checkpoint():
+    """A recipe or API call that sets only model.init must not carry the default network's name into the
+    contradiction check (it would refuse "--model odonet" that nobody gave)."""
+    from lidarodom.training.config import ModelConfig
+
+    assert ModelConfig(init="default").name is None and ModelConfig(init="default").kwargs == {}
+    assert ModelConfig(init="default", name="corrnet").name == "corrnet"  # given: checked against the checkpoint

@@ -41,7 +41,7 @@ def _stop_at(kind: str, epoch: int):
 
 
 def test_a_diverging_loss_stops_naming_the_step_and_the_setting(store, tmp_path):
-    with pytest.raises(TrainError, match=r"loss is (nan|inf) at epoch 1, step \d+: .*lower optim.lr \(now 1e\+30\)"):
+    with pytest.raises(TrainError, match=r"loss is not finite at epoch 1, step \d+: .*lower optim.lr \(now 1e\+30\)"):
         train(store, tmp_path / "run", _config(**{"optim.lr": 1e30}))
     assert not (tmp_path / "run").exists()  # nothing half-written: no best.pt was ever promised
 

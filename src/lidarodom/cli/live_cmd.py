@@ -90,8 +90,8 @@ class _Outputs:
         if self.writer is not None:
             try:
                 self.writer.add(item.estimate)
-            except (OSError, ValueError) as exc:  # the writer has removed its temporary file
-                self.error = f"--mcap {self.mcap}: recording failed ({exc}); no file written"
+            except (OSError, ValueError) as exc:  # the writer kept what it had recorded, or nothing
+                self.error = _recording_failed(self.mcap, self.writer, exc)
                 err_console.print(f"[red]{escape(self.error)}[/]; the run goes on", highlight=False)
                 self.writer = None
         if self.view is not None:
@@ -114,12 +114,22 @@ class _Outputs:
                     writer.close()
                     out["mcap"] = {"path": str(self.mcap), "written": writer.written, "flagged": len(writer.flagged)}
                 except (OSError, ValueError) as exc:
-                    self.error = f"--mcap {self.mcap}: recording failed ({exc}); no file written"
+                    self.error = _recording_failed(self.mcap, writer, exc)
         if self.view is not None:
             view, self.view = self.view, None
             out["view"] = {"published": view.published, "errors": self.view_errors}
             view.close()
         return out
+
+
+def _recording_failed(mcap: Path, writer, exc: Exception) -> str:
+    kept = writer.kept_partial
+    if kept is None:
+        return f"--mcap {mcap}: recording failed ({exc}); no file written"
+    return (
+        f"--mcap {mcap}: recording failed ({exc}); the {writer.written} estimates recorded before are kept in "
+        f"{kept}: recover it as docs/realtime.md says (`mcap recover`)"
+    )
 
 
 def _summary(pipeline, receiver) -> dict:

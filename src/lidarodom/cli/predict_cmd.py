@@ -71,7 +71,9 @@ def predict_command(
 
     Example:
 
-        lidarodom predict ../shared/data/real/kitti_odom_mini --out estimates.csv --plot estimates.png
+        lidarodom predict drive.pcap --out estimates.csv --plot estimates.png
+
+        lidarodom predict ../shared/data/real/kitti_odom_mini --any-sensor --out kitti.csv   # VLP-16 model, HDL-64E
 
         lidarodom predict drive.pcap --out estimates.csv --filter
 

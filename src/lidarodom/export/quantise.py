@@ -89,6 +89,10 @@ def quantize_int8(
                 per_channel=True,
                 activation_type=QuantType.QUInt8,
                 weight_type=QuantType.QInt8,
+                # 7-bit weights: on an x86 CPU without VNNI (AVX2 only), ONNX Runtime's u8 x s8 kernels add
+                # pairs of products in int16 (vpmaddubsw) and saturate with full-range weights (255*127*2 >
+                # 32767); with 7 bits 255*64*2 fits (tests/live/test_end_to_end_truth.py caught it).
+                reduce_range=True,
                 nodes_to_exclude=excluded,
             )
         proto = onnx.load(str(out))

@@ -13,6 +13,7 @@ writes a complete, indexed copy.  docs/realtime.md says the same for users.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 from dataclasses import dataclass
@@ -72,6 +73,12 @@ class PartialFile:
         if not self.file.closed:
             self.file.close()
             self.partial.unlink(missing_ok=True)
+
+    def keep(self) -> None:
+        """Close without renaming: ``PATH.partial`` stays, readable up to its last complete chunk."""
+        if not self.file.closed:
+            with contextlib.suppress(OSError):  # the flush that failed again (a full disk): what reached the OS stays
+                self.file.close()
 
 
 @dataclass(frozen=True)

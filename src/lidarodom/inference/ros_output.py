@@ -164,6 +164,7 @@ class McapEstimateWriter:
         self._topics: set[str] = set()
         self._tracks: dict[str, _Track] = {}
         self.written = 0
+        self._kept = False
         self.flagged: list[str] = []  # "where: why" of each estimate not written
         self.copied = 0  # messages of the input bag
         self.sigma_sources: set[str] = set()
@@ -202,7 +203,7 @@ class McapEstimateWriter:
         try:
             return self._add(estimate, sequence, where)
         except BaseException:
-            self.discard()
+            self._abandon()
             raise
 
     def _add(self, estimate, sequence: str | None, where: str) -> bool:
@@ -321,8 +322,22 @@ class McapEstimateWriter:
             self._closed = True
             return self._file.commit()
         except BaseException:
-            self.discard()
+            self._abandon()
             raise
+
+    @property
+    def kept_partial(self) -> Path | None:
+        """The ``PATH.partial`` a failed streaming recording left for recovery (None: nothing kept)."""
+        return self._file.partial if self._kept else None
+
+    def _abandon(self) -> None:
+        """After a failed write: drop a recording that holds nothing yet; keep a streaming one that does,
+        as ``PATH.partial`` (a crash would have kept it too: a disk-full flush must not lose the drive)."""
+        if self.streaming and self.written > 0:
+            self._closed = self._kept = True
+            self._file.keep()
+        else:
+            self.discard()
 
     def discard(self) -> None:
         """Drop everything written so far (the target path is untouched)."""

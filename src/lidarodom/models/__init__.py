@@ -51,11 +51,15 @@ def create_model(name: str, **kwargs) -> nn.Module:
         factory = _REGISTRY[name]
     except KeyError:
         raise ModelError(f"unknown model {name!r}; known: {', '.join(list_models())}") from None
+    bad = sorted(k for k, v in kwargs.items() if isinstance(v, int) and not isinstance(v, bool) and v < 0)
+    if bad:  # torch's own wording would be "Trying to create tensor with negative dimension"
+        given = ", ".join(f"{k}={kwargs[k]}" for k in bad)
+        raise ModelError(f"model {name!r}: model.kwargs {given}: a width or size must be a positive whole number")
     try:
         return factory(**kwargs)
-    except TypeError as exc:  # an unexpected keyword argument
+    except (TypeError, ValueError) as exc:  # an unexpected keyword argument, or the network's own check
         raise ModelError(f"model {name!r}: {exc}") from None
-    except (RuntimeError, ValueError):  # a size torch cannot make (negative, zero): not torch's wording
+    except RuntimeError:  # a size torch cannot make (zero): not torch's wording
         given = ", ".join(f"{k}={v}" for k, v in kwargs.items()) or "the defaults"
         raise ModelError(
             f"model {name!r} cannot be built from model.kwargs {given}: every width and size must be a positive "

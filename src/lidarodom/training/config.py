@@ -115,6 +115,8 @@ class ModelConfig(BaseModel):
             raise ValueError("model.name: give a network (odonet, corrnet, paper), or model.init to fine-tune one")
         if self.init and "kwargs" not in self.model_fields_set:
             self.kwargs = {}  # the defaults are another network's: the checkpoint's arguments rule
+        if self.init and "name" not in self.model_fields_set:
+            self.name = None  # the default name is another network's too: the checkpoint's network rules
         return self
 
 

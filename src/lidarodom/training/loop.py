@@ -27,6 +27,7 @@ import torch.nn as nn
 
 from lidarodom.data.dataset import PairDataset
 from lidarodom.data.store import Store, open_store
+from lidarodom.inference.finite import NonFiniteEstimateError
 from lidarodom.models import create_model
 from lidarodom.models.checkpoint import load_checkpoint, save_checkpoint
 from lidarodom.training.augment import augment_batch
@@ -143,6 +144,7 @@ def _run_epoch(loop: _Loop, state: TrainState, epoch: int) -> dict:
     aug = np.random.default_rng([cfg.run.seed, epoch, rt.rank, 7])
     loop.model.train()
     loss_sum, n_seen, t0 = torch.zeros((), device=rt.device), 0, time.perf_counter()
+    first_bad = torch.full((1,), -1.0, device=rt.device)  # the first step whose loss was not finite (-1: none)
     for i, idx in enumerate(batches):
         progress = _progress(loop, state)
         if progress >= 1.0:
@@ -150,7 +152,9 @@ def _run_epoch(loop: _Loop, state: TrainState, epoch: int) -> dict:
         x, y = loop.train_ds.get_batch(idx)  # (B, 2, H, W), (B, 2) SI
         augment_batch(x, y, loop.periods[idx], cfg.data, aug, loop.train_ds.spec)
         loss = _train_step(loop, x, y, lr_at(progress, cfg.optim))
-        _check_finite_loss(loop, loss, epoch + 1, state.step + 1)
+        first_bad = _mark_nonfinite(first_bad, loss, state.step + 1)
+        if rt.device.type == "cpu" or i % 5 == 4 or i == len(batches) - 1:  # a GPU is not synced every step
+            _check_finite_loss(loop, first_bad, epoch + 1)
         loss_sum += loss * len(idx)
         n_seen += len(idx)
         state.step += 1
@@ -176,17 +180,24 @@ def _run_epoch(loop: _Loop, state: TrainState, epoch: int) -> dict:
     }
 
 
-def _check_finite_loss(loop: _Loop, loss: torch.Tensor, epoch: int, step: int) -> None:
-    """TrainError naming the step and the setting when the loss is NaN or inf (on any rank: all stop together).
+def _mark_nonfinite(first_bad: torch.Tensor, loss: torch.Tensor, step: int) -> torch.Tensor:
+    """``first_bad`` with ``step`` recorded if it is the first whose loss is NaN or inf (on the device: no sync)."""
+    bad = ~torch.isfinite(loss.detach()).reshape(1)
+    return torch.where(bad & (first_bad < 0), torch.full_like(first_bad, step), first_bad)
+
+
+def _check_finite_loss(loop: _Loop, first_bad: torch.Tensor, epoch: int) -> None:
+    """TrainError naming the step and the setting once a loss was NaN or inf (on any rank: all stop together).
 
     A diverged network trains NaNs from then on, validates as never best and leaves no best.pt,
     while the run used to end "completed".
     """
-    bad = (~torch.isfinite(loss)).to(torch.float32).reshape(1)
+    flag = first_bad.clone()
     if loop.rt.distributed:
-        dist.all_reduce(bad, op=dist.ReduceOp.MAX)
-    if bad.item():
-        raise TrainError(_diverged(loop, f"loss is {float(loss)} at epoch {epoch}, step {step}"))
+        dist.all_reduce(flag, op=dist.ReduceOp.MAX)  # every rank sees a step >= 0 if any rank diverged
+    step = int(flag.item())
+    if step >= 0:
+        raise TrainError(_diverged(loop, f"the loss is not finite at epoch {epoch}, step {step}"))
 
 
 def _diverged(loop: _Loop, what: str) -> str:
@@ -354,7 +365,12 @@ def _epochs(loop: _Loop, state: TrainState, store: Store, norm, kwargs, run_dir:
         row = {"epoch": epoch + 1, **_run_epoch(loop, state, epoch)}
         state.epoch = epoch + 1
         if rt.is_main:
-            row |= validate(loop.core, loop.val_ds, loop.mean, loop.std, rt.device, cfg)
+            try:
+                row |= validate(loop.core, loop.val_ds, loop.mean, loop.std, rt.device, cfg)
+            except NonFiniteEstimateError:  # weights went non-finite on the epoch's last steps
+                raise TrainError(
+                    _diverged(loop, f"the network's estimates are not finite after epoch {epoch + 1}")
+                ) from None
             if not math.isfinite(row["val_loss"]):
                 raise TrainError(_diverged(loop, f"the validation loss is {row['val_loss']} after epoch {epoch + 1}"))
             state.elapsed_s += time.perf_counter() - t0
