@@ -14,6 +14,7 @@ __all__ = [
     "atomic_path",
     "atomic_write_bytes",
     "atomic_write_text",
+    "json_type",
     "npy_reason",
     "one_line",
     "save_figure",
@@ -39,7 +40,15 @@ _UMASK_LOCK = threading.Lock()
 
 
 def _current_umask() -> int:
-    """The process's umask (os.umask can only be read by setting it: set and restore under a lock)."""
+    """The process's umask: read from /proc where Linux has it (setting it, the only other way, would
+    briefly give files other threads create at that moment a private mode), else set and restored."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
     with _UMASK_LOCK:
         mask = os.umask(0o077)
         os.umask(mask)
@@ -153,3 +162,13 @@ def _pydantic_line(error: dict) -> str:
     where = ".".join(str(p) for p in error["loc"])
     reason = str(error["msg"]).removeprefix("Value error, ")
     return f"{where}: {reason}" if where else reason
+
+
+def json_type(value, *, article: bool = False) -> str:
+    """The JSON name of a parsed value's type (what the user wrote, not Python's name for it):
+    object, list, string, number, true, false or null; ``article``: "an object", "a list", ..."""
+    if value is None or isinstance(value, bool):
+        return {None: "null", True: "true", False: "false"}[value]
+    names = {dict: "object", list: "list", str: "string", int: "number", float: "number"}
+    name = names.get(type(value), type(value).__name__)
+    return f"{'an' if name[0] in 'aeiou' else 'a'} {name}" if article and type(value) in names else name

@@ -30,7 +30,7 @@ import numpy as np
 
 from lidarodom.data.store_files import ARRAYS, IMAGE_DTYPES, npy_problem
 from lidarodom.image import ImageSpec
-from lidarodom.io_utils import npy_reason, one_line
+from lidarodom.io_utils import json_type, npy_reason, one_line
 
 __all__ = [
     "REBUILD_HINT",
@@ -231,9 +231,7 @@ class Store:
         except (json.JSONDecodeError, UnicodeDecodeError) as exc:
             raise StoreError(f"{index}: corrupt, not JSON ({exc}); {NEW_STORE_HINT}") from None
         if not isinstance(self.index, dict):
-            raise StoreError(
-                f"{index}: corrupt (a JSON {_json_type(self.index)}, expected an object); {NEW_STORE_HINT}"
-            )
+            raise StoreError(f"{index}: corrupt (a JSON {json_type(self.index)}, expected an object); {NEW_STORE_HINT}")
         if self.index.get("format") != STORE_FORMAT:
             raise StoreError(f"{index}: format {self.index.get('format')!r}, expected {STORE_FORMAT!r}")
         _check_version(index, self.index.get("version"))
@@ -324,19 +322,11 @@ class Store:
         }
 
 
-def _json_type(value) -> str:
-    """The JSON name of a parsed value's type (what the user wrote, not Python's name for it)."""
-    if value is None or isinstance(value, bool):
-        return {None: "null", True: "true", False: "false"}[value]
-    names = {dict: "object", list: "list", str: "string", int: "number", float: "number"}
-    return names.get(type(value), type(value).__name__)
-
-
 def _check_version(index: Path, version) -> None:
     if isinstance(version, int) and not isinstance(version, bool) and version == STORE_VERSION:
         return
     shown = "missing" if version is None else f"{version!r}"
-    kind = "" if isinstance(version, int) or version is None else f" (a JSON {_json_type(version)}, not a number)"
+    kind = "" if isinstance(version, int) or version is None else f" (a JSON {json_type(version)}, not a number)"
     raise StoreError(
         f"{index}: store version {shown}{kind}; this lidarodom reads version {STORE_VERSION} (the number) "
         f"only, and cannot append to another; {NEW_STORE_HINT}"
@@ -353,7 +343,7 @@ def _read_index(index: Path, tree: dict, root: Path) -> tuple[ImageSpec, str, li
             raise StoreError(f"{index}: no {key!r} field{fix}")
         if not isinstance(tree[key], kind):
             wanted = {dict: "an object", str: "a string", list: "a list"}[kind]
-            raise StoreError(f"{index}: {key!r} is a JSON {_json_type(tree[key])}, expected {wanted}{fix}")
+            raise StoreError(f"{index}: {key!r} is a JSON {json_type(tree[key])}, expected {wanted}{fix}")
     try:
         spec = ImageSpec(**tree["spec"])
     except (ValidationError, TypeError) as exc:

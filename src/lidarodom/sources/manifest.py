@@ -21,18 +21,12 @@ from pathlib import Path
 
 import numpy as np
 
+from lidarodom.io_utils import json_type
 from lidarodom.sources.base import SourceError
 
 __all__ = ["check_manifest", "manifest_areas", "manifest_entry", "manifest_sensor", "read_manifest"]
 
 _NAME_KEYS = ("sequence", "name", "id")
-
-
-def _json_type(value) -> str:
-    if value is None or isinstance(value, bool):
-        return {None: "null", True: "true", False: "false"}[value]
-    names = {dict: "an object", list: "a list", str: "a string", int: "a number", float: "a number"}
-    return names.get(type(value), type(value).__name__)
 
 
 def read_manifest(path: str | os.PathLike) -> dict:
@@ -48,9 +42,13 @@ def read_manifest(path: str | os.PathLike) -> dict:
 def check_manifest(manifest, *, where: str = "manifest.json") -> dict:
     """The manifest itself when every field the readers use is well formed; SourceError naming the field."""
     if not isinstance(manifest, dict):
-        raise SourceError(f"{where}: the file holds {_json_type(manifest)}, expected an object with 'sequences'")
+        raise SourceError(
+            f"{where}: the file holds {json_type(manifest, article=True)}, expected an object with 'sequences'"
+        )
     if manifest.get("sensor") is not None and not isinstance(manifest["sensor"], str):
-        raise SourceError(f"{where}: 'sensor' is {_json_type(manifest['sensor'])}; it must name a sensor, e.g. vlp16")
+        raise SourceError(
+            f"{where}: 'sensor' is {json_type(manifest['sensor'], article=True)}; it must name a sensor, e.g. vlp16"
+        )
     seqs = manifest.get("sequences", [])
     if isinstance(seqs, dict):
         items = [(str(name), entry, f"sequences[{name!r}]") for name, entry in seqs.items()]
@@ -59,19 +57,24 @@ def check_manifest(manifest, *, where: str = "manifest.json") -> dict:
             (_entry_name(entry, f"{where}: sequences[{k}]"), entry, f"sequences[{k}]") for k, entry in enumerate(seqs)
         ]
     else:
-        raise SourceError(f"{where}: 'sequences' is {_json_type(seqs)}; it must be a list of objects or an object")
+        raise SourceError(
+            f"{where}: 'sequences' is {json_type(seqs, article=True)}; it must be a list of objects or an object"
+        )
     seen: set[str] = set()
     for name, entry, field in items:
         if not isinstance(entry, dict):
             raise SourceError(
-                f"{where}: {field} is {_json_type(entry)}, expected an object with 'sequence', 'role' and 'frame_areas'"
+                f"{where}: {field} is {json_type(entry, article=True)}, expected an object with 'sequence', "
+                "'role' and 'frame_areas'"
             )
         if _canonical(name) in seen:
             raise SourceError(f"{where}: sequence {name} is listed twice; list each sequence once")
         seen.add(_canonical(name))
         role = entry.get("role")
         if role is not None and not isinstance(role, str):
-            raise SourceError(f"{where}: sequence {name}: 'role' is {_json_type(role)}; it must be text such as train")
+            raise SourceError(
+                f"{where}: sequence {name}: 'role' is {json_type(role, article=True)}; it must be text such as train"
+            )
         manifest_areas(entry, f"{where}: sequence {name}")
     return manifest
 
@@ -82,7 +85,7 @@ def _entry_name(entry, where: str) -> str:
     key = next((k for k in _NAME_KEYS if k in entry), "sequence")
     name = entry.get(key)
     if isinstance(name, bool) or not isinstance(name, (str, int)) or str(name) == "":
-        shown = "missing" if key not in entry else f"is {_json_type(name)}"
+        shown = "missing" if key not in entry else f"is {json_type(name, article=True)}"
         raise SourceError(f"{where}: '{key}' {shown}; it must name the sequence's folder, e.g. \"00\"")
     return str(name)
 
@@ -118,7 +121,9 @@ def manifest_areas(entry: dict, where: str = "manifest.json") -> np.ndarray | No
         return np.array(list(areas))
     if areas is not None:
         if not isinstance(areas, list) or not all(isinstance(a, str) for a in areas):
-            raise SourceError(f"{where}: '{field}' must be a string or a list of strings, not {_json_type(areas)}")
+            raise SourceError(
+                f"{where}: '{field}' must be a string or a list of strings, not {json_type(areas, article=True)}"
+            )
         return np.asarray(areas, dtype=str)
     segments = entry.get("area_segments")
     if segments:
