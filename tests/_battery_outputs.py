@@ -57,18 +57,14 @@ def image_twice_one_path(tmp, _):
     return ["image", str(_scan(tmp)), "--out", str(tmp / "x.png"), "--npy", str(tmp / "x.png")]
 
 
-def predict_twice_one_path(tmp, _):
+def _predict(tmp, *outputs: str) -> list[str]:
+    """predict of a small checkpoint over a 3-scan KITTI sequence, with these output options."""
     model = checkpoint(tmp / "m.pt")
-    return [
-        "predict",
-        str(kitti(tmp, n=3)),
-        "--model",
-        str(model),
-        "--out",
-        str(tmp / "x.csv"),
-        "--mcap",
-        str(tmp / "x.csv"),
-    ]
+    return ["predict", str(kitti(tmp, n=3)), "--model", str(model), *outputs]
+
+
+def predict_twice_one_path(tmp, _):
+    return _predict(tmp, "--out", str(tmp / "x.csv"), "--mcap", str(tmp / "x.csv"))
 
 
 def live_twice_one_path(tmp, _):
@@ -107,17 +103,7 @@ def export_with(*extra: str, recording: bool = False):
 
 # ----------------------------------------------------------------------------- 15: predict --plot p.txt
 def predict_plot_txt(tmp, _):
-    model = checkpoint(tmp / "m.pt")
-    return [
-        "predict",
-        str(kitti(tmp, n=3)),
-        "--model",
-        str(model),
-        "--out",
-        str(tmp / "e.csv"),
-        "--plot",
-        str(tmp / "p.txt"),
-    ]
+    return _predict(tmp, "--out", str(tmp / "e.csv"), "--plot", str(tmp / "p.txt"))
 
 
 # ----------------------------------------------------------------------------- 25: a corrupt live ONNX cache

@@ -261,9 +261,12 @@ def test_a_non_finite_sigma_is_flagged_counted_and_never_written(tmp_path):
     assert meta["flagged"] == "3" and meta["sigma_source"] == "model,validation_rms"
 
 
-def test_a_write_that_fails_midway_leaves_no_file(tmp_path, monkeypatch):
+@pytest.mark.parametrize("streaming", [True, False])
+def test_a_write_that_fails_midway(tmp_path, monkeypatch, streaming):
+    """A full disk midway: a live (streaming) recording keeps what reached the disk as PATH.partial, as a
+    crash would; a file written whole at the end (predict's) leaves nothing."""
     path = tmp_path / "e.mcap"
-    writer = McapEstimateWriter(path, sigma=ModelSigma(SIGMA_V, SIGMA_W, "validation_rms"))
+    writer = McapEstimateWriter(path, sigma=ModelSigma(SIGMA_V, SIGMA_W, "validation_rms"), streaming=streaming)
     writer.add(_estimate(0))
     calls = {"n": 0}
     real = writer._ts.serialize_cdr
@@ -278,7 +281,10 @@ def test_a_write_that_fails_midway_leaves_no_file(tmp_path, monkeypatch):
     with pytest.raises(OSError, match="No space"):
         for k in range(1, 10):
             writer.add(_estimate(k))
-    assert not path.exists() and list(tmp_path.iterdir()) == []  # neither the file nor its temporary
+    assert not path.exists()
+    kept = [p.name for p in tmp_path.iterdir()]
+    assert kept == (["e.mcap.partial"] if streaming else [])  # no other temporary either
+    assert (writer.kept_partial is not None) == streaming
 
 
 def test_names_are_checked():
