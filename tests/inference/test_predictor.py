@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -311,3 +312,16 @@ def test_a_cached_start_does_not_import_torch(tmp_path):
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
     assert out == ["True", "False"]
+
+
+def test_the_bundled_models_graph_is_cached_in_the_users_cache_folder_not_the_package(tmp_path, monkeypatch):
+    """A read-only site-packages, or a checkout that `live default` would dirty: never write into the package."""
+    from lidarodom.inference.graph_cache import cached_graph_path
+    from lidarodom.models.bundled import resolve_model_path
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    bundled = resolve_model_path("default")
+    path = cached_graph_path(bundled, "onnx-int8", key="k")
+    assert path == tmp_path / "cache" / "lidarodom" / "graphs" / f"{Path(bundled).name}.onnx-int8-k.onnx"
+    mine = tmp_path / "runs" / "best.pt"  # a user's checkpoint: beside it, as before
+    assert cached_graph_path(mine, "onnx", key="k") == tmp_path / "runs" / "best.pt.onnx-k.onnx"

@@ -13,6 +13,10 @@ leaves no half-written graph.  A folder that cannot be written to only costs the
 cache: the graph is then exported in memory, as before.  A cached graph that no longer
 loads (cut off or corrupted after it was written) is not replaced behind the user's back:
 :func:`unreadable_cached_graph` names it, so the caller can say whose file it is.
+
+The bundled model's graphs never go into the installed package (a read-only site-packages,
+or a checkout that a start would dirty): they go to the user's cache folder
+(``platformdirs.user_cache_path("lidarodom") / "graphs"``, e.g. ``~/.cache/lidarodom/graphs``).
 """
 
 from __future__ import annotations
@@ -66,7 +70,17 @@ def cached_graph_path(checkpoint: str | os.PathLike, backend: str, key: str | No
         raise ValueError(f"only the ONNX backends {_ONNX_BACKENDS} have a cached graph, not {backend!r}")
     checkpoint = Path(checkpoint)
     key = key or cache_key(checkpoint, backend)
-    return checkpoint.with_name(f"{checkpoint.name}.{backend}-{key}.onnx")
+    return _cache_folder(checkpoint) / f"{checkpoint.name}.{backend}-{key}.onnx"
+
+
+def _cache_folder(checkpoint: Path) -> Path:
+    """Beside the checkpoint, or the user's cache folder for one inside the installed package."""
+    package = Path(__file__).resolve().parents[1]  # src/lidarodom (or site-packages/lidarodom)
+    if checkpoint.resolve().is_relative_to(package):
+        from platformdirs import user_cache_path
+
+        return user_cache_path("lidarodom") / "graphs"
+    return checkpoint.parent
 
 
 def cached_graph(checkpoint: str | os.PathLike, backend: str, export: Callable[[], bytes]) -> tuple[Path | bytes, bool]:
@@ -87,7 +101,7 @@ def cached_graph(checkpoint: str | os.PathLike, backend: str, export: Callable[[
     except OSError as exc:
         log.warning("cannot cache the exported graph beside %s (%s); exporting on every start", checkpoint, exc)
         return graph, False
-    for stale in path.parent.glob(f"{Path(checkpoint).name}.{backend}-*.onnx"):
+    for stale in path.parent.glob(f"{Path(checkpoint).name}.{backend}-*.onnx"):  # this checkpoint's only
         if stale != path:
             stale.unlink(missing_ok=True)
     return path, False
