@@ -115,3 +115,21 @@ def test_check_outputs_refuses_each_bad_path_before_anything_is_written(tmp_path
     as_json = OutputFile("--out", tmp_path / "e.csv", (".json",))
     assert "this output is written as .json" in _refusal(capsys, as_json, force=True)
     assert (tmp_path / "e.csv").read_text() == "mine"
+
+
+def test_units_in_square_brackets_survive_rich_markup():
+    """Rich reads "[s]" or "[km/h]" as a markup tag and drops it: help texts and table headers escape them."""
+    from types import SimpleNamespace
+
+    from rich.console import Console
+
+    from lidarodom.cli.train_cmd import _summary
+
+    result = runner.invoke(app, ["live", "--help"], env={"COLUMNS": "250"})
+    text = " ".join(result.output.split())
+    assert "sensor_time [s], speed_kmh" in text and "dt [s]" in text and "azimuth [deg]" in text
+    row = {"epoch": 3, "val_rms_speed_kmh": 1.5, "val_rms_yaw_degs": 0.9}
+    console = Console(width=200, record=True)
+    console.print(_summary(SimpleNamespace(run_dir="run", stopped="completed", best=row, last=row)))
+    rendered = console.export_text()
+    assert "val RMS speed [km/h]" in rendered and "val RMS yaw rate [deg/s]" in rendered

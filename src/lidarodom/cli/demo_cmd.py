@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import typer
+from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
@@ -74,7 +75,7 @@ def _table(result) -> Table:
 
     table = Table(title="RMS error: this demo (simulated) beside the paper (real data)")
     for col in ("", "speed [km/h]", "yaw rate [deg/s]"):
-        table.add_column(col, justify="right" if col else "left")
+        table.add_column(escape(col), justify="right" if col else "left")  # "[km/h]" is no markup
 
     def ok(value: float, paper: float) -> str:
         return f"[green]{value:.2f}[/]" if value < paper else f"[red]{value:.2f}[/]"

@@ -6,6 +6,7 @@ import os
 from pathlib import Path
 
 import typer
+from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
@@ -76,7 +77,7 @@ class TrainProgress:
 def _summary(result) -> Table:
     table = Table(title=f"run {result.run_dir} ({result.stopped})")
     for col in ("", "epoch", "val RMS speed [km/h]", "val RMS yaw rate [deg/s]"):
-        table.add_column(col, justify="right")
+        table.add_column(escape(col), justify="right")  # "[km/h]" is no markup
     for name, row in (("best", result.best), ("last", result.last)):
         if row:
             table.add_row(name, str(row["epoch"]), f"{row['val_rms_speed_kmh']:.2f}", f"{row['val_rms_yaw_degs']:.2f}")
