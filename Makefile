@@ -5,7 +5,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test test-fast lint bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -33,6 +33,11 @@ test: lint
 	bash .ci/wheel_smoke.sh $(PY)
 	$(PY) -m pytest -q
 	LIDARODOM_DISABLE_BF16=1 $(PY) -m pytest -q $(BF16_OFF_TESTS)
+
+# The fast loop while developing: everything but the tests marked slow (training, simulation, the
+# demo, KISS-ICP, real processes); about a minute and a half on 2 cores. CI runs `make test`.
+test-fast: $(STAMP)
+	$(PY) -m pytest -q -m "not slow"
 
 bench: $(STAMP)
 	$(PY) benchmarks/run_all.py

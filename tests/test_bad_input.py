@@ -421,7 +421,13 @@ for _module in (_battery_data, _battery_outputs, _battery_training, _battery_inf
     CASES.update(_module.CASES)
 
 
-@pytest.mark.parametrize("name", list(CASES))
+# Cases of over ~0.7 s each on the 2-core development machine: `make test` runs them, `make test-fast` does not.
+SLOW_CASES = {"05", "31", "r2_04", "r2_13", "r2_20a", "r2_20b", "r2_20c", "r2_27f"}
+
+
+@pytest.mark.parametrize(
+    "name", [pytest.param(n, marks=pytest.mark.slow) if n.split()[0] in SLOW_CASES else n for n in CASES]
+)
 def test_bad_input(name, tmp_path):
     case = CASES[name]
     cleanups: list = []

@@ -13,6 +13,7 @@ from lidarodom.training.config import load_config
 pytest.importorskip("lidarodom.sim", reason="the simulator (lidarodom.sim) is not installed")
 
 
+@pytest.mark.slow
 def test_demo_pipeline_on_the_tiny_preset(tmp_path):
     from lidarodom.demo import _simulate, run_demo
 

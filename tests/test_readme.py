@@ -17,6 +17,7 @@ def _worked_example() -> str:
     return examples[0]
 
 
+@pytest.mark.slow
 def test_the_readme_python_example_runs(tmp_path, monkeypatch, capsys):
     pytest.importorskip("embreex", reason="the example simulates a drive: needs the 'sim' extra")
     monkeypatch.chdir(tmp_path)

@@ -114,6 +114,7 @@ def test_image_dtypes(two_sequences, tmp_path, dtype, tol):
 
 
 @pytest.mark.parametrize("executor", ["process", "thread"])
+@pytest.mark.slow
 def test_parallel_build_equals_serial(two_sequences, tmp_path, executor):
     build_store(open_source(two_sequences), tmp_path / "a", workers=1)
     build_store(open_source(two_sequences), tmp_path / "b", workers=2, executor=executor)
@@ -183,6 +184,7 @@ build_store(seqs, sys.argv[2], workers=1)
 """
 
 
+@pytest.mark.slow
 def test_a_build_killed_by_sigkill_leaves_only_complete_sequences(two_sequences, tmp_path):
     import subprocess
     import sys

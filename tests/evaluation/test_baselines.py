@@ -28,6 +28,7 @@ def _kitti_truth(root, seq: str):
 
 
 @pytest.mark.parametrize("seq", ["02", "05"])
+@pytest.mark.slow
 def test_kiss_icp_recovers_speed_and_yaw_rate_on_real_straight_drives(kitti_mini, seq):
     pytest.importorskip("kiss_icp", reason="kiss-icp not installed (pip install 'lidarodom[baseline]')")
     scans, times = _kitti_sequence(kitti_mini, seq)

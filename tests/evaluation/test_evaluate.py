@@ -44,6 +44,7 @@ def sim_store(tmp_path_factory):
     return root / "store"
 
 
+@pytest.mark.slow
 def test_report_is_complete_and_consistent(sim_store, tmp_path):
     ckpt = _random_checkpoint(tmp_path / "model.pt")
     result = evaluate(ckpt, sim_store, tmp_path / "report", baselines=["constant", "zero"])
@@ -85,6 +86,7 @@ def test_report_is_complete_and_consistent(sim_store, tmp_path):
     assert set(metrics["lag"]) == set(metrics["models"]) and "Lag behind the truth" in html
 
 
+@pytest.mark.slow
 def test_a_sigma_head_is_reported_calibrated_plotted_and_written(sim_store, tmp_path):
     ckpt = _random_checkpoint(tmp_path / "model.pt", sigma=True)
     out = evaluate(ckpt, sim_store, tmp_path / "report", baselines=["zero"]).out_dir
@@ -119,6 +121,7 @@ def test_a_sigma_head_is_reported_calibrated_plotted_and_written(sim_store, tmp_
     assert "speed_sigma_kmh" not in (plain.out_dir / "predictions.csv").read_text().splitlines()[0]
 
 
+@pytest.mark.slow
 def test_evaluate_on_real_kitti_with_kiss_icp(kitti_mini, tmp_path):
     pytest.importorskip("kiss_icp", reason="kiss-icp not installed")
     ckpt = _random_checkpoint(tmp_path / "model.pt", mean=(8.0, 0.0))
@@ -152,6 +155,7 @@ def test_evaluate_rejects_a_store_of_another_spec(sim_store, tmp_path):
         evaluate(path, sim_store, tmp_path / "r")
 
 
+@pytest.mark.slow
 def test_a_sensor_that_leaves_a_row_empty_is_refused_naming_the_row(tmp_path):
     """A Puck Hi-Res (-10..+10 deg) never reaches the paper spec's last row (-10..-12 deg)."""
     from _synthetic_store import synthetic_drive

@@ -72,6 +72,7 @@ def _agree(ours: float, theirs: float, rel: float) -> bool:
     return abs(ours - theirs) <= rel * abs(ours)
 
 
+@pytest.mark.slow
 def test_evo_agrees_with_our_drift_and_endpoint_error_on_a_long_drive(tmp_path):
     """3 km, a 1 % speed bias, a yaw-rate bias and noise: the error pattern of a real model."""
     rng = np.random.default_rng(0)
@@ -117,6 +118,7 @@ def report(tmp_path_factory):
     return evaluate(ckpt, store, root / "report", baselines=["constant", "zero"])
 
 
+@pytest.mark.slow
 def test_evaluate_writes_tum_and_kitti_for_every_model_and_the_truth(report):
     folder = report.out_dir / "trajectories" / "test"
     names = {p.name for p in folder.iterdir()}

@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 
 import numpy as np
+import pytest
 
 from lidarodom.evaluation import figures
 
@@ -24,6 +25,7 @@ def test_the_cap_keeps_all_seven_sequences_of_kitti_odom_mini():
     assert figures.MAX_SEQUENCE_FIGURES >= 7
 
 
+@pytest.mark.slow
 def test_sequences_up_to_the_cap_get_figures_and_the_rest_are_logged_as_left_out(tmp_path, caplog, monkeypatch):
     monkeypatch.setattr(figures, "MAX_SEQUENCE_FIGURES", 2)  # 3 sequences: 2 plotted, 1 logged
     table, preds, tracks = _table(3, per_sequence=3)

@@ -38,6 +38,7 @@ def _checkpoint(path, split: dict) -> str:
     return str(save_checkpoint(ckpt, path))
 
 
+@pytest.mark.slow
 def test_a_training_drive_is_refused_and_a_held_out_one_scored(store, tmp_path):
     ckpt = _checkpoint(tmp_path / "m.pt", make_split(store, DataConfig()))
     with pytest.raises(EvaluateError, match="sequence train0 is one the model trained on .*--role"):
@@ -52,6 +53,7 @@ def test_a_head_refits_drives_are_refused_like_training_ones(store, tmp_path):
         evaluate(_checkpoint(tmp_path / "rh.pt", split), store.root, tmp_path / "r", baselines=[])
 
 
+@pytest.mark.slow
 def test_a_split_without_a_test_part_is_refused_on_its_store_only(store, tmp_path):
     root = make_synthetic_store(tmp_path / "plain", n_train=20, n_test=8, seed=3)
     meta = json.loads((root / "store.json").read_text())
@@ -67,6 +69,7 @@ def test_a_split_without_a_test_part_is_refused_on_its_store_only(store, tmp_pat
     assert other.metrics["sequences"] == ["test"]
 
 
+@pytest.mark.slow
 def test_a_time_split_run_is_scored_on_its_own_test_part(store, tmp_path):
     """Every sequence of a time split trained; its test part is held out all the same, roles or not."""
     ckpt = _checkpoint(tmp_path / "m.pt", make_split(store, DataConfig(split="time")))

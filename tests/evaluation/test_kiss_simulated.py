@@ -37,6 +37,7 @@ def _true_mean_motion(drive):
     return np.diff(state["s"]) / np.diff(drive.frame_times), state["yaw_rate"], state["speed"]
 
 
+@pytest.mark.slow
 def test_the_simulated_window_is_a_straight_drive_at_constant_speed(straight_drive):
     sim, scans = straight_drive
     drive = sim.drives[0]
@@ -48,6 +49,7 @@ def test_the_simulated_window_is_a_straight_drive_at_constant_speed(straight_dri
     assert min(len(s) for s in scans) > 10_000  # a real town around the car, not an empty plain
 
 
+@pytest.mark.slow
 def test_kiss_icp_on_a_simulated_straight_drive_recovers_the_speed_within_1_kmh(straight_drive):
     pytest.importorskip("kiss_icp", reason="kiss-icp not installed (pip install 'lidarodom[baseline]')")
     from lidarodom.evaluation.baselines import kiss_icp_motion

@@ -67,6 +67,7 @@ def _checkpoint(tmp_path, *, sigma: bool = True):
     return save_checkpoint(ckpt, tmp_path / "model.pt")
 
 
+@pytest.mark.slow
 def test_the_factors_are_refitted_on_the_data_and_the_estimates_stay(store, trained, tmp_path):
     result = recalibrate_sigma(trained, store.root, tmp_path / "cal.pt", roles=["test"])
     before = np.asarray([load_checkpoint(trained).metrics[k] for k in SIGMA_SCALE_KEYS])
@@ -85,6 +86,7 @@ def test_the_factors_are_refitted_on_the_data_and_the_estimates_stay(store, trai
     np.testing.assert_allclose(sig_new, sig_old * expected / before, rtol=1e-9)
 
 
+@pytest.mark.slow
 def test_a_weight_average_gets_its_held_out_rms_as_its_validation_rms(store, trained, tmp_path):
     from lidarodom.models.checkpoint import average_checkpoints
 

@@ -24,6 +24,7 @@ def ckpt(tmp_path_factory):
     return save_checkpoint(Checkpoint("odonet", kwargs, spec, [8.0, 0.0], [3.0, 0.2], model.state_dict()), path)
 
 
+@pytest.mark.slow
 def test_writes_both_graphs_and_reports_them(ckpt, tmp_path):
     report = export_checkpoint(ckpt, tmp_path / "m.onnx", tmp_path / "q.onnx", n_calibration=4)
     assert report.written == (tmp_path / "m.onnx", tmp_path / "q.onnx") and report.n_pairs == 4

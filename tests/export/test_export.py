@@ -57,6 +57,7 @@ def test_export_ready_copy_keeps_outputs_and_leaves_the_model_alone(paper, pairs
 
 
 @pytest.mark.parametrize("name", ["paper", "odonet"])
+@pytest.mark.slow
 def test_onnx_runtime_equals_pytorch_within_1e4_relative(name, pairs, tmp_path):
     torch.manual_seed(2)
     model = create_model(name).eval()
@@ -78,6 +79,7 @@ def test_the_graph_carries_spec_and_normalisation(paper, tmp_path):
     assert info["model"] == "paper" and info["precision"] == "fp32"
 
 
+@pytest.mark.slow
 def test_int8_graph_is_quantised_and_close_to_fp32(paper, pairs, tmp_path):
     graph = export_onnx(paper, None, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD)
     q = quantize_int8(graph, pairs[:8], tmp_path / "q.onnx")
@@ -104,6 +106,7 @@ def test_missing_onnx_extra_gives_the_install_hint(monkeypatch):
         require_onnx()
 
 
+@pytest.mark.slow
 def test_export_command_writes_both_graphs(paper, tmp_path):
     ckpt_mod = pytest.importorskip("lidarodom.models.checkpoint")
     from typer.testing import CliRunner
@@ -206,6 +209,7 @@ def _dequantize_nodes_at_run_time(int8: bytes, tmp_path) -> int:
     return sum(n.op_type == "DequantizeLinear" for n in onnx.load(tmp_path / "optimised.onnx").graph.node)
 
 
+@pytest.mark.slow
 def test_corrnet_int8_dequantises_the_correlation_features_once(tmp_path, monkeypatch):
     """Not once per column shift: ONNX Runtime gives each consumer of a quantised tensor its own copy."""
     from lidarodom.export import quantise

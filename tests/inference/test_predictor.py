@@ -245,6 +245,7 @@ def _estimates(predictor, scans) -> np.ndarray:
     return np.array([[e.speed, e.yaw_rate] for e in predictor.predict_scans(scans, [0.1 * k for k in range(5)]) if e])
 
 
+@pytest.mark.slow
 def test_the_exported_graph_is_cached_beside_the_checkpoint(scans, tmp_path, monkeypatch):
     pytest.importorskip("onnxruntime", reason="needs the 'onnx' extra")
     import lidarodom
@@ -283,6 +284,7 @@ def test_the_exported_graph_is_cached_beside_the_checkpoint(scans, tmp_path, mon
     assert not list(tmp_path.glob(".*")), "no temporary files left"
 
 
+@pytest.mark.slow
 def test_an_unwritable_cache_only_costs_the_export(scans, tmp_path, monkeypatch):
     pytest.importorskip("onnxruntime", reason="needs the 'onnx' extra")
     import lidarodom.io_utils
@@ -297,6 +299,7 @@ def test_an_unwritable_cache_only_costs_the_export(scans, tmp_path, monkeypatch)
     assert not list(tmp_path.glob("best.pt.*"))
 
 
+@pytest.mark.slow
 def test_a_cached_start_does_not_import_torch(tmp_path):
     """What makes `lidarodom live best.pt` start in ~2 s: torch's import alone is ~2 s on 2 cores."""
     pytest.importorskip("onnxruntime", reason="needs the 'onnx' extra")

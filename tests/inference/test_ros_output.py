@@ -205,6 +205,7 @@ def test_frames_and_topics_are_configurable_and_the_user_sigma_is_recorded(recor
         (["--sigma-speed-kmh", "nan", "--sigma-yaw-degs", "1"], "must be finite and positive"),
     ],
 )
+@pytest.mark.slow
 def test_bad_mcap_options_are_clear_errors_and_write_nothing(recording, checkpoint, tmp_path, args, message):
     mcap = tmp_path / "est.mcap"
     result = _predict(str(recording), "--model", str(checkpoint), "--out", str(tmp_path / "e.csv"), "--mcap", str(mcap))
@@ -378,6 +379,7 @@ def _write_bag(path, kind: str):
 
 
 @pytest.mark.parametrize("kind", ["ros1", "ros2-mcap"])
+@pytest.mark.slow
 def test_a_bag_in_gives_the_bag_plus_the_estimates(tmp_path, checkpoint, kind):
     bag = _write_bag(tmp_path / ("drive.bag" if kind == "ros1" else "drive"), kind)
     out, mcap = tmp_path / "e.csv", tmp_path / "e.mcap"

@@ -223,6 +223,7 @@ def test_a_non_finite_estimate_is_counted_never_emitted(pipeline, drive, clean, 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(st.lists(st.one_of(st.binary(max_size=1300), st.integers(0, 400)), max_size=40))
+@pytest.mark.slow
 def test_any_datagram_sequence_never_raises(drive, shared_predictor, data):
     pipe = LivePipeline(shared_predictor)
     for item in data:

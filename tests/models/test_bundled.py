@@ -57,6 +57,7 @@ def test_the_bundled_sigmas_come_from_a_detached_head_calibrated_off_the_trainin
     )
 
 
+@pytest.mark.slow
 def test_the_bundled_model_holds_issue_11s_targets_on_real_kitti_zero_shot(kitti_mini, tmp_path):
     """What a user of `lidarodom predict` relies on: on real scans it never saw, from another sensor,
     it stays within 3.0 km/h and 2.0 deg/s RMS and beats constant velocity (a check, never a choice:

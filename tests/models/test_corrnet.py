@@ -72,6 +72,7 @@ def test_asymmetric_head_is_not_equivariant():
     assert _mirror_error(_model(symmetric=False), torch.rand(5, 2, 8, 300)) > 1e-3
 
 
+@pytest.mark.slow
 def test_onnx_export_round_trip_and_backends():
     pytest.importorskip("onnxruntime", reason="the export tests need the 'onnx' extra")
     from lidarodom.export import export_onnx, onnx_session, run_onnx, synthetic_pairs
@@ -97,6 +98,7 @@ def test_onnx_export_round_trip_and_backends():
     assert np.abs(int8_pred - reference)[:, 0].max() <= 0.05 * np.abs(reference[:, 0]).max()
 
 
+@pytest.mark.slow
 def test_corrnet_recipe_learns_a_tiny_store(tmp_path):
     store = open_store(make_synthetic_store(tmp_path / "store", n_train=150, n_test=30))
     cfg = load_config("corrnet").with_overrides(

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import json
 
+import pytest
 from typer.testing import CliRunner
 
 from lidarodom.cli import app
 
 
+@pytest.mark.slow
 def test_simulate_tiny_with_preview(tmp_path):
     out = tmp_path / "sim"
     result = CliRunner().invoke(app, ["simulate", "--preset", "tiny", "--out", str(out), "--seed", "2", "--preview"])
@@ -30,6 +32,7 @@ def test_bad_arguments_fail_clearly(tmp_path):
     assert not (tmp_path / "y" / "manifest.json").exists()
 
 
+@pytest.mark.slow
 def test_simulate_wide_with_and_without_a_sensor(tmp_path, monkeypatch):
     import lidarodom.sim as sim_package
 

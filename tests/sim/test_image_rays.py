@@ -21,6 +21,7 @@ def _frames(sim: Simulation, every: int = 7):
 
 
 @pytest.mark.parametrize("spec_name", SPECS)
+@pytest.mark.slow
 def test_the_image_of_the_image_rays_is_the_image_of_the_whole_scan(tiny_sim, spec_name):
     spec = get_spec(spec_name)
     mask = ImageRays(spec)
@@ -43,6 +44,7 @@ def tilted_sims():
 
 
 @pytest.mark.parametrize("spec_name", ("paper", "vlp16_rows"))
+@pytest.mark.slow
 def test_the_same_holds_for_other_sensors_and_a_tilted_mount(tilted_sims, spec_name):
     spec = get_spec(spec_name)
     for sim in tilted_sims:

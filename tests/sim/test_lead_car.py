@@ -39,6 +39,7 @@ def _relative(drive, frame: int, xy: np.ndarray) -> np.ndarray:
     return (xy - T[:2, 3]) @ T[:2, :2]
 
 
+@pytest.mark.slow
 def test_a_scan_during_a_traffic_stop_sees_the_lead_car_a_few_metres_ahead_in_the_lane(stop_and_go):
     config, sim, stops = stop_and_go
     drive = sim.drives[0]

@@ -27,6 +27,7 @@ def _lidar_poses(seq_dir: Path, pose_file: Path) -> np.ndarray:
     return np.linalg.inv(tr) @ P @ tr
 
 
+@pytest.mark.slow
 def test_kitti_layout_and_manifest(tiny_out):
     out, manifest = tiny_out
     assert json.loads((out / "manifest.json").read_text()) == manifest
@@ -57,6 +58,7 @@ def test_scans_are_float32_points_in_range(tiny_out):
     assert np.percentile(pts[:, 2], 5) == pytest.approx(-1.8, abs=0.1)  # the road under a 1.8 m roof sensor
 
 
+@pytest.mark.slow
 def test_same_seed_same_files_other_seed_other_files(tiny_out, tmp_path):
     out, _ = tiny_out
     again = tmp_path / "again"
@@ -121,6 +123,7 @@ def test_streamed_frames_equal_the_written_scans(tiny_out, tiny_sim):
     assert frame.time_s == pytest.approx(np.loadtxt(out / "dataset" / "sequences" / "01" / "times.txt")[7])
 
 
+@pytest.mark.slow
 def test_a_rerun_is_incomplete_until_the_manifest_is_written(tiny_out, tmp_path, monkeypatch):
     out = tmp_path / "partial"
     sim = Simulation(make_preset("tiny", seed=3))

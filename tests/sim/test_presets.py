@@ -26,6 +26,7 @@ def test_scenes_are_new_kinds_of_road_with_the_towns_sensor_and_mount():
     assert make_preset("scenes", seed=0, sensor="hdl64e").sensor == "hdl64e"
 
 
+@pytest.mark.slow
 def test_scenes_drive_at_town_speeds():
     sim = Simulation(make_preset("scenes", seed=1))  # plans the roads and drives, renders nothing
     for d in sim.drives:

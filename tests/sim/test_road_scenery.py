@@ -47,6 +47,7 @@ def test_houses_stand_clear_of_the_paved_surface(kind):
     assert distance.min() >= world.kind.paved + 1.0 - 1e-6
 
 
+@pytest.mark.slow
 def test_the_same_seed_gives_the_same_scenery_and_another_seed_another():
     def triangles(seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         world = build_road(RoadConfig(kind="highway"), 1200.0, np.random.default_rng(seed))

@@ -28,6 +28,7 @@ def both_stores(tmp_path_factory, tiny_sim, tiny_out):
     return open_store(root / "built"), open_store(root / "streamed"), folder, reports
 
 
+@pytest.mark.slow
 def test_streamed_store_equals_the_store_built_from_the_kitti_layout(both_stores):
     built, streamed, _, reports = both_stores
     assert [r.status for r in reports] == ["built", "built"]
@@ -48,6 +49,7 @@ def test_streamed_store_equals_the_store_built_from_the_kitti_layout(both_stores
     assert info_a["pairs"] == info_b["pairs"] and info_a["label_ranges"] == info_b["label_ranges"]
 
 
+@pytest.mark.slow
 def test_one_drive_alone_is_the_same_drive_and_an_unknown_one_is_named(both_stores, tiny_sim, tmp_path):
     from lidarodom.sim import Simulation
 
@@ -108,6 +110,7 @@ def test_a_changed_simulator_is_refused_when_re_simulating(both_stores, tmp_path
         open_sim(fake)
 
 
+@pytest.mark.slow
 def test_cli_streams_into_a_store(tmp_path):
     store = tmp_path / "tiny.store"
     result = CliRunner().invoke(app, ["simulate", "--preset", "tiny", "--seed", "2", "--store", str(store)])
@@ -128,6 +131,7 @@ def test_cli_refuses_contradictory_outputs(tmp_path):
     assert not (tmp_path / "s").exists()
 
 
+@pytest.mark.slow
 def test_kiss_icp_gets_the_raw_scans_of_a_streamed_store(both_stores, tiny_out):
     """The evaluate baselines re-read scans with open_source(path, format="sim"): they are re-simulated."""
     from lidarodom.evaluation.baseline_runs import _scans_of

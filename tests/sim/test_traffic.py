@@ -21,6 +21,7 @@ def _ahead(points, max_range):
     return (np.abs(az) < 6) & (r > 4.0) & (r < max_range) & (points[:, 2] > -1.5) & (points[:, 2] < -0.5)
 
 
+@pytest.mark.slow
 def test_a_car_waits_ahead_when_the_ego_stops_behind_traffic(stop_and_go):
     sim = Simulation(stop_and_go)
     drive = sim.drives[0]

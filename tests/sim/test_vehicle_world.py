@@ -27,6 +27,7 @@ def long_drive(town):
     return traj, t, traj.sample(t)
 
 
+@pytest.mark.slow
 def test_speed_acceleration_and_yaw_rate_stay_in_bounds(long_drive):
     _, t, st = long_drive
     assert st["speed"].min() >= 0.0 and st["speed"].max() * 3.6 <= 50.0 + 1e-6
@@ -87,6 +88,7 @@ def test_areas_a_and_b_are_disjoint_and_different(town):
     assert np.sum(halls & (centroid_x > net.x_split)) > np.sum(halls & (centroid_x < net.x_split))
 
 
+@pytest.mark.slow
 def test_training_stays_in_a_and_the_test_drive_goes_from_a_to_b():
     config = SimConfig(
         seed=2,
@@ -105,6 +107,7 @@ def test_training_stays_in_a_and_the_test_drive_goes_from_a_to_b():
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.slow
 def test_the_a_to_b_drive_takes_its_share_of_a_and_never_turns_on_the_spot(seed):
     # The demo's test drive once joined its walk in A to the link road by a U-turn
     # on the spot (radius ~1 m at 2 km/h), which no car can drive.
@@ -121,6 +124,7 @@ def test_the_a_to_b_drive_takes_its_share_of_a_and_never_turns_on_the_spot(seed)
     assert turning_radius.min() > 4.5  # a passenger car turns no tighter than ~5 m
 
 
+@pytest.mark.slow
 def test_some_outer_streets_of_a_face_open_land_and_b_has_none(town):
     from lidarodom.sim.network import AreaConfig
 

@@ -68,6 +68,7 @@ def test_the_split_holds_out_scenes_and_a_sensor():
     assert all(b < 16 for d in forced.drives for b in d.lidar.dead_lasers)
 
 
+@pytest.mark.slow
 def test_same_seed_same_bytes_other_seed_other_bytes():
     def digest(sim, order):
         h = hashlib.sha1()
@@ -86,6 +87,7 @@ def test_same_seed_same_bytes_other_seed_other_bytes():
     assert digest(other, frames) != digest(a, frames)
 
 
+@pytest.mark.slow
 def test_the_envelope_from_the_ground_truth(wide_sim):
     by_seq = {d.config.sequence: d for d in wide_sim.drives}
     truth = {}

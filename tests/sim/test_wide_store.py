@@ -10,6 +10,7 @@ import pytest
 pytest.importorskip("embreex", reason="the simulator needs the 'sim' extra")
 
 
+@pytest.mark.slow
 def test_the_wide_preset_streams_into_one_store_with_its_sensors(tmp_path):
     from lidarodom import open_store
     from lidarodom.sim import Simulation, make_preset

@@ -34,6 +34,7 @@ def first_run(tmp_path_factory):
     return root, store
 
 
+@pytest.mark.slow
 def test_init_starts_from_the_checkpoints_network_weights_and_scale(first_run):
     root, store = first_run
     init = load_checkpoint(root / "first" / "best.pt")

@@ -72,6 +72,7 @@ def _point_rms(path, dataset) -> np.ndarray:
     return np.sqrt(np.mean((out - np.asarray(y)) ** 2, axis=0))
 
 
+@pytest.mark.slow
 def test_only_the_head_moves_the_estimates_improve_and_the_refit_is_recorded(store, tmp_path):
     trained = PairDataset(store, roles=["train"], mirror=False)
     labels = np.asarray(trained.labels)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 
+import pytest
 from typer.testing import CliRunner
 
 from _shared import KITTI_MINI_SEQUENCES
@@ -23,6 +24,7 @@ def _ok(argv):
     return " ".join(result.output.split())
 
 
+@pytest.mark.slow
 def test_build_train_evaluate_on_kitti_mini(kitti_mini, tmp_path):
     store, run, report = tmp_path / "st", tmp_path / "run", tmp_path / "report"
     _ok(["build", kitti_mini, "--out", store])
@@ -39,6 +41,7 @@ def test_build_train_evaluate_on_kitti_mini(kitti_mini, tmp_path):
     assert metrics["n_transitions"] == 7 and metrics["sensors"] == {"model": ["hdl64e"], "data": ["hdl64e"]}
 
 
+@pytest.mark.slow
 def test_split_by_sequence(kitti_mini, tmp_path):
     store = tmp_path / "st"
     _ok(["build", kitti_mini, "--out", store])

@@ -84,6 +84,7 @@ def test_epoch_batches_shard_disjointly():
     assert not np.array_equal(one, np.concatenate(epoch_batches(102, 10, seed=3, epoch=2)))
 
 
+@pytest.mark.slow
 def test_training_reduces_the_loss_and_writes_the_run(store, tmp_path):
     events = []
     result = train(store, tmp_path / "run", _config(**{"optim.epochs": 3}), progress=events.append)
@@ -127,6 +128,7 @@ def test_target_weights_reach_the_loss_and_the_validation_score(store, tmp_path,
     assert row["val_loss"] == pytest.approx(np.mean(np.multiply(weights, standardised_ms)), rel=1e-6)
 
 
+@pytest.mark.slow
 def test_a_sigma_head_trains_and_its_scale_is_fitted_on_validation(store, tmp_path):
     cfg = _config(**{"model.kwargs": {**SMALL, "sigma": True}, "optim.epochs": 3})
     result = train(store, tmp_path / "run", cfg)
@@ -147,6 +149,7 @@ def test_a_sigma_head_trains_and_its_scale_is_fitted_on_validation(store, tmp_pa
     ("name", "kwargs"),
     [("odonet", SMALL), ("corrnet", {"enc_width": 4, "max_shift": 3, "width": 8, "fc": 16, "early_pool": True})],
 )
+@pytest.mark.slow
 def test_the_sigma_head_leaves_the_estimates_as_without_it(store, tmp_path, name, kwargs):
     # the issue-14 promise "no loss in RMS against the same model without the head": by construction,
     # the same seed gives the very same estimates (dropout, augmentation and gradient clipping on)
@@ -164,6 +167,7 @@ def test_the_sigma_head_leaves_the_estimates_as_without_it(store, tmp_path, name
     np.testing.assert_array_equal(estimates[True], estimates[False])
 
 
+@pytest.mark.slow
 def test_paper_model_trains_a_few_steps(tmp_path):
     small = make_synthetic_store(tmp_path / "small", n_train=50, n_test=10)
     cfg = load_config("paper").with_overrides(**{"optim.epochs": 1, "optim.lr": 1e-4, "data.batch_size": 32, **FP32})
@@ -171,6 +175,7 @@ def test_paper_model_trains_a_few_steps(tmp_path):
     assert result.steps == 3 and np.isfinite(result.last["val_loss"])
 
 
+@pytest.mark.slow
 def test_resume_continues_exactly(store, tmp_path):
     full = train(store, tmp_path / "full", _config())
     first = train(store, tmp_path / "killed", _config(**{"run.stop_after_epochs": 1}))
@@ -191,6 +196,7 @@ def test_resume_on_a_store_of_another_spec_fails(store, tmp_path):
         train(other, tmp_path / "run", _config(**{"optim.epochs": 2}), resume=True)
 
 
+@pytest.mark.slow
 def test_time_budget_fits_the_schedule(store, tmp_path):
     cfg = _config(**{"optim.epochs": 50, "optim.time_budget_s": 3.0})
     result = train(store, tmp_path / "budget", cfg)
@@ -227,6 +233,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+@pytest.mark.slow
 def test_ddp_two_processes_gloo(store, tmp_path):
     cfg = _config(**{"optim.epochs": 2, "run.threads": None})
     (tmp_path / "cfg.json").write_text(cfg.model_dump_json())
