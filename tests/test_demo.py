@@ -10,7 +10,7 @@ from lidarodom.data.store import open_store
 from lidarodom.demo import DEMO_FOLDER_MARKER, check_demo_folder
 from lidarodom.training.config import load_config
 
-pytest.importorskip("lidarodom.sim", reason="the simulator (lidarodom.sim) is not installed")
+pytest.importorskip("embreex", reason="the simulator's ray casting needs the 'sim' extra (embreex)")
 
 
 @pytest.mark.slow

@@ -108,10 +108,10 @@ def test_missing_onnx_extra_gives_the_install_hint(monkeypatch):
 
 @pytest.mark.slow
 def test_export_command_writes_both_graphs(paper, tmp_path):
-    ckpt_mod = pytest.importorskip("lidarodom.models.checkpoint")
     from typer.testing import CliRunner
 
     from lidarodom.cli import app
+    from lidarodom.models import checkpoint as ckpt_mod
 
     ckpt = ckpt_mod.Checkpoint(
         model_name="paper",

@@ -81,7 +81,8 @@ def test_bad_inputs_raise_clearly(model):
 
 
 def test_from_checkpoint_rebuilds_model_spec_and_normalisation(model, scans, tmp_path):
-    ckpt_mod = pytest.importorskip("lidarodom.models.checkpoint")
+    from lidarodom.models import checkpoint as ckpt_mod
+
     ckpt = ckpt_mod.Checkpoint(
         model_name="paper",
         model_kwargs={},

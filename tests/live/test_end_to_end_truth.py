@@ -22,7 +22,8 @@ from lidarodom.labels import mean_over_intervals
 
 pytest.importorskip("velodyne_decoder", reason="needs the 'pcap' extra (velodyne-decoder)")
 pytest.importorskip("onnxruntime", reason="live's default backend needs the 'onnx' extra")
-sim = pytest.importorskip("lidarodom.sim", reason="needs the simulator (extra 'sim')")
+pytest.importorskip("embreex", reason="needs the simulator's ray casting (extra 'sim')")
+import lidarodom.sim as sim
 
 pytestmark = pytest.mark.slow
 

@@ -54,7 +54,8 @@ def test_replayed_pcap_into_live_equals_the_offline_predictor(onnx_model, tmp_pa
 def test_simulated_drive_pcap_into_live_equals_the_offline_predictor(onnx_model, tmp_path):
     """The simulator's own pcap (its test drive): every revolution arrives, estimates match offline."""
     vd = pytest.importorskip("velodyne_decoder")
-    sim = pytest.importorskip("lidarodom.sim", reason="needs the simulator (extra 'sim')")
+    pytest.importorskip("embreex", reason="needs the simulator's ray casting (extra 'sim')")
+    import lidarodom.sim as sim
     from lidarodom.sim.pcap import DECODER_CUT_ANGLE_DEG, write_vlp16_pcap
 
     simulation = sim.Simulation(sim.make_preset("tiny", seed=3))

@@ -17,8 +17,9 @@ from lidarodom.live import LivePipeline, read_pcap_udp
 
 pytest.importorskip("velodyne_decoder", reason="needs the 'pcap' extra (velodyne-decoder)")
 
-sim = pytest.importorskip("lidarodom.sim", reason="needs the simulator (extra 'sim')")
-sim_pcap = pytest.importorskip("lidarodom.sim.pcap")
+pytest.importorskip("embreex", reason="needs the simulator's ray casting (extra 'sim')")
+import lidarodom.sim as sim
+from lidarodom.sim import pcap as sim_pcap
 
 N_FRAMES = 8
 

@@ -10,7 +10,7 @@ from lidarodom.data.build import build_store
 from lidarodom.sources import SourceError, open_source
 
 pytest.importorskip("velodyne_decoder")
-sim_pcap = pytest.importorskip("lidarodom.sim.pcap")
+from lidarodom.sim import pcap as sim_pcap
 
 
 def write_capture(path, n_sequences: int):

@@ -128,11 +128,11 @@ VELODYNE_MSGS = {
 
 def test_velodyne_scan_packets_decode_like_the_pcap(tmp_path):
     pytest.importorskip("velodyne_decoder")
-    sim_pcap = pytest.importorskip("lidarodom.sim.pcap")
     from rosbags.rosbag1 import Writer
     from rosbags.typesys import get_types_from_msg
 
     from _synthetic import known_vlp16_scan
+    from lidarodom.sim import pcap as sim_pcap
 
     ts = get_typestore(Stores.ROS1_NOETIC)
     for name, text in VELODYNE_MSGS.items():
