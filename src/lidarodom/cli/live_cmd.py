@@ -34,6 +34,7 @@ from lidarodom.cli.ros_options import (
     mcap_options,
     model_sigma,
 )
+from lidarodom.sensors import sensor_rule
 
 
 class _StatusLine:
@@ -220,7 +221,6 @@ def live_command(
     from lidarodom.inference.motion_smoother import FixedLagSmoother
     from lidarodom.live import LivePipeline, UdpReceiver, estimate_record, run_live
     from lidarodom.live.realtime import freeze_gc, set_realtime_priority
-    from lidarodom.sensors import sensor_rule
 
     sensor = _check_options(sensor, backend, duration, cut_angle)
     check_outputs(
@@ -233,11 +233,9 @@ def live_command(
     try:
         if realtime_priority:  # before the receiver starts its thread: threads inherit the policy
             set_realtime_priority(realtime_priority)
-        predictor = _load_predictor(model, backend, cache)
+        predictor = _load_predictor(model, backend, cache, sensor=sensor, any_sensor=any_sensor)
         pipeline = LivePipeline(predictor, sensor=sensor, cut_angle_deg=cut_angle)
         sigma = model_sigma(predictor, sigma_speed_kmh, sigma_yaw_degs, required=mcap is not None)
-        for warning in sensor_rule(predictor.sensors, [sensor], where=f"--sensor {sensor}", any_sensor=any_sensor):
-            err_console.print(f"[yellow]warning:[/] {escape(warning)}")
         outputs = _Outputs(mcap, mcap_opts, sigma, view, view_host, view_port, predictor, pipeline, force)
         receiver = UdpReceiver(host, port)
     except (ImportError, ValueError, FileNotFoundError, OSError) as exc:
@@ -260,12 +258,7 @@ def live_command(
 
     if outputs.view is not None:
         err_console.print(f"live view: Foxglove -> Open connection -> {outputs.view.url}", highlight=False)
-    graph = ""
-    if predictor.cached_graph is not None:
-        graph = f", {'cached' if predictor.cache_hit else 'exported to'} {predictor.cached_graph.name}"
-    err_console.print(
-        f"listening on {receiver.address[0]}:{receiver.port} ({sensor}, {predictor.backend}{graph})", highlight=False
-    )
+    err_console.print(_ready_line(receiver, sensor, predictor), highlight=False)
     freeze_gc()  # everything loaded now lives for the whole run: a full collection here took 284 ms
     try:
         run_live(
@@ -335,8 +328,23 @@ def _live_sensor(name: str) -> str:
     return sensor
 
 
-def _load_predictor(model: Path, backend: str, cache: bool):
-    """:meth:`Predictor.load`; a cached graph of live's own that no longer loads is named as such."""
+def _ready_line(receiver, sensor: str, predictor) -> str:
+    graph = ""
+    if predictor.cached_graph is not None:
+        graph = f", {'cached' if predictor.cache_hit else 'exported to'} {predictor.cached_graph.name}"
+    return f"listening on {receiver.address[0]}:{receiver.port} ({sensor}, {predictor.backend}{graph})"
+
+
+def _load_predictor(model: Path, backend: str, cache: bool, *, sensor: str, any_sensor: bool):
+    """:meth:`Predictor.load`, held to the sensor rule for ``--sensor`` (its warnings printed); a cached graph
+    of live's own that no longer loads is named as such."""
+    predictor = _load_cached(model, backend, cache)
+    for warning in sensor_rule(predictor.sensors, [sensor], where=f"--sensor {sensor}", any_sensor=any_sensor):
+        err_console.print(f"[yellow]warning:[/] {escape(warning)}")
+    return predictor
+
+
+def _load_cached(model: Path, backend: str, cache: bool):
     from lidarodom.inference.graph_cache import unreadable_cached_graph
     from lidarodom.inference.predictor import Predictor
 
