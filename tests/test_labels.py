@@ -127,3 +127,25 @@ def test_real_kitti_pairs_match_the_independently_derived_ground_truth(kitti_min
             assert np.degrees(yaw_rate[i]) == pytest.approx(float(row["yawrate_degs_kittigt"]), abs=0.01)
             checked += 1
     assert checked == 63
+
+
+def test_nominal_period_is_the_median_step_and_ignores_a_lost_scan():
+    from lidarodom.labels import nominal_period
+
+    t = np.array([0.0, 0.1003, 0.1998, 0.3001, 0.5, 0.6002])  # jitter, and one lost scan
+    assert nominal_period(t) == pytest.approx(0.1001, abs=2e-4)
+    assert np.isnan(nominal_period(np.array([1.0])))
+
+
+def test_labels_at_the_reference_period_and_back():
+    from lidarodom.labels import REFERENCE_PERIOD_S, from_reference_period, to_reference_period
+
+    labels = np.array([[10.0, 0.2], [20.0, -0.1]])
+    at_20hz = to_reference_period(labels, 0.05)  # half the motion per scan: read as half the speed
+    np.testing.assert_allclose(at_20hz, labels / 2)
+    np.testing.assert_allclose(from_reference_period(at_20hz, 0.05), labels)
+    np.testing.assert_allclose(to_reference_period(labels, [0.2, REFERENCE_PERIOD_S]), [[20.0, 0.4], [20.0, -0.1]])
+    with pytest.raises(ValueError, match="finite and positive"):
+        to_reference_period(labels, 0.0)
+    with pytest.raises(ValueError, match="one value or one per label"):
+        from_reference_period(labels, [0.1, 0.1, 0.1])

@@ -10,6 +10,14 @@ Two ways to get them, both pure numpy:
   paper's speedometer and gyro give (also OXTS ``vf``/``wu``, CAN bus).
 
 Units are SI: m/s and rad/s.
+
+The scan rate (:func:`to_reference_period`, :func:`from_reference_period`): two scans
+``P`` seconds apart show the scene moved by ``v * P`` and turned by ``w * P``, and the
+motion distortion within a sweep of a spinning LiDAR scales the same way (a sweep lasts
+one period).  A network therefore reads the motion per scan, not per second: it is
+trained on labels expressed at the reference period (:data:`REFERENCE_PERIOD_S`, 10 Hz,
+the rate of every training drive before scan rates varied) and its estimates are brought
+back to SI at each recording's own period.  At 10 Hz both conversions are the identity.
 """
 
 from __future__ import annotations
@@ -18,7 +26,18 @@ import numpy as np
 
 from lidarodom.geometry import as_transforms, invert_transforms, relative_transforms, yaw_of
 
-__all__ = ["motion_from_poses", "mean_over_intervals", "mirror_labels", "check_times"]
+__all__ = [
+    "REFERENCE_PERIOD_S",
+    "check_times",
+    "from_reference_period",
+    "mean_over_intervals",
+    "mirror_labels",
+    "motion_from_poses",
+    "nominal_period",
+    "to_reference_period",
+]
+
+REFERENCE_PERIOD_S = 0.1  # s: the scan period a network's outputs are expressed at (10 Hz)
 
 
 def check_times(
@@ -129,3 +148,44 @@ def mirror_labels(labels: np.ndarray) -> np.ndarray:
         raise ValueError(f"expected labels (..., 2) = (speed, yaw rate), got shape {out.shape}")
     out[..., 1] *= -1
     return out
+
+
+def nominal_period(times: np.ndarray) -> float:
+    """The scan period of a sequence: the median of its positive time steps [s] (NaN for < 2 scans).
+
+    The median, not each pair's step: logged stamps jitter by milliseconds around the
+    sensor's steady rotation, and a lost scan is a gap, not a new rate.
+    """
+    t = np.asarray(times, np.float64).reshape(-1)
+    steps = np.diff(t)
+    steps = steps[np.isfinite(steps) & (steps > 0)]
+    return float(np.median(steps)) if len(steps) else float("nan")
+
+
+def _period_ratio(period, reference: float, n: int) -> np.ndarray:
+    p = np.asarray(period, np.float64).reshape(-1)
+    if len(p) not in (1, n):
+        raise ValueError(f"period: one value or one per label ({n}), got {len(p)}")
+    if not (np.all(np.isfinite(p)) and np.all(p > 0)) or not reference > 0:
+        raise ValueError(f"scan periods must be finite and positive, got {p[~(np.isfinite(p) & (p > 0))][:3]}")
+    return (p / reference)[:, None]
+
+
+def to_reference_period(labels: np.ndarray, period, *, reference: float = REFERENCE_PERIOD_S) -> np.ndarray:
+    """Labels (N, 2) SI over scans ``period`` s apart -> the same motion per scan at the reference period.
+
+    ``period``: a scalar or (N,) seconds.  Speed and yaw rate both scale by period / reference:
+    the pair's displacement and rotation, read as if they took one reference period.
+    """
+    y = np.asarray(labels, np.float64)
+    if y.ndim != 2 or y.shape[1] != 2:
+        raise ValueError(f"expected labels (N, 2) = (speed, yaw rate), got shape {y.shape}")
+    return y * _period_ratio(period, reference, len(y))
+
+
+def from_reference_period(values: np.ndarray, period, *, reference: float = REFERENCE_PERIOD_S) -> np.ndarray:
+    """The inverse of :func:`to_reference_period`: network outputs (N, 2) (or sigmas) -> SI at ``period``."""
+    y = np.asarray(values, np.float64)
+    if y.ndim != 2 or y.shape[1] != 2:
+        raise ValueError(f"expected values (N, 2) = (speed, yaw rate), got shape {y.shape}")
+    return y / _period_ratio(period, reference, len(y))

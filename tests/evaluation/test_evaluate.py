@@ -54,7 +54,7 @@ def test_report_is_complete_and_consistent(sim_store, tmp_path):
     assert set(metrics["models"]) == {"network", "constant", "zero"}
     assert set(metrics["sequences"]) == {"01"}  # the test drive only, by default
     for model in metrics["models"].values():
-        for group in ("per_sequence", "per_area", "per_speed_band"):
+        for group in ("per_sequence", "per_area", "per_speed_band", "per_speed_bin"):
             assert model[group], group
         assert set(model["overall"]["speed_kmh"]) >= {"rms", "mae", "bias", "p95", "max"}
     rows = (out / "predictions.csv").read_text().splitlines()
@@ -102,6 +102,16 @@ def test_a_sigma_head_is_reported_calibrated_plotted_and_written(sim_store, tmp_
     assert overall["speed_kmh"]["mean_sigma"] == pytest.approx(rows["speed_sigma_kmh"].mean(), rel=1e-3)
     assert (out / "reliability.png").read_bytes()[:8] == PNG
     assert "Calibration of the network's sigma" in (out / "report.md").read_text()
+    # per 20 km/h bin of true speed: every transition in one bin, the network's sigma covering its errors
+    bins = metrics["models"]["network"]["per_speed_bin"]
+    assert sum(b["n"] for b in bins.values()) == metrics["n_transitions"]
+    for b in bins.values():
+        assert b["range_kmh"][1] - b["range_kmh"][0] == 20.0 and np.isfinite(b["yaw_rate_degs"]["bias"])
+        assert 0.0 <= b["speed_kmh"]["within_1sigma"] <= b["speed_kmh"]["within_2sigma"] <= 1.0
+    assert "within_1sigma" not in next(iter(metrics["models"]["zero"]["per_speed_bin"].values()))["speed_kmh"]
+    md = (out / "report.md").read_text()
+    assert "## Per speed bin (true speed" in md and f"| network | {next(iter(bins))} |" in md
+    assert "| network | B (town area B) (unseen) |" in md and metrics["area_names"] == {"B": "town area B"}
     # with sigmas come the causal filter and the offline smoother
     assert set(metrics["models"]) == {"network", "filtered", "smoothed", "zero"}
     assert "| filtered (the network + the causal filter) |" in (out / "report.md").read_text()

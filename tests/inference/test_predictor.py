@@ -51,6 +51,21 @@ def test_update_equals_the_batch_api_on_the_same_pairs(model, scans):
     np.testing.assert_allclose(batch, raw * np.array(STD) + np.array(MEAN), rtol=1e-5, atol=1e-7)
 
 
+@pytest.mark.parametrize("hz", [5.0, 20.0])
+def test_one_model_serves_every_scan_rate(model, scans, hz):
+    """The same scans at another rate: the same motion per scan, so speed and yaw rate times 10 Hz / rate."""
+    p = Predictor(model, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD)
+    at_10 = [e for e in p.predict_scans(scans, [0.1 * k for k in range(5)]) if e is not None]
+    at_hz = [e for e in p.predict_scans(scans, [k / hz for k in range(5)]) if e is not None]
+    assert len(at_hz) == 4 and p.resets == 0
+    np.testing.assert_allclose(
+        [[e.speed, e.yaw_rate] for e in at_hz], [[e.speed * hz / 10, e.yaw_rate * hz / 10] for e in at_10], rtol=1e-6
+    )
+    images = [make_image(s, spec=PAPER_SPEC) for s in scans]
+    pairs = np.stack([make_pair(images[k], images[k - 1]) for k in range(1, 5)])
+    np.testing.assert_allclose(p.predict_batch(pairs, period_s=1 / hz), [[e.speed, e.yaw_rate] for e in at_hz], rtol=1e-6)
+
+
 def test_each_scan_is_imaged_once(model, scans, monkeypatch):
     from lidarodom.inference import predictor as infer
 

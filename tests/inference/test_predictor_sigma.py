@@ -51,7 +51,7 @@ def test_corrnet_sigmas_are_mirror_invariant():
 
 
 def test_sigmas_are_the_heads_in_si_times_the_scale(model, pairs):
-    p = Predictor(model, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD, sigma_scale=(2.0, 0.5))
+    p = Predictor(model, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD, sigma_scale=(2.0, 0.5), honest_sigma=False)
     est, sigma = p.predict_batch(pairs, return_sigma=True)
     raw = _raw(model, pairs)
     np.testing.assert_allclose(est, np.maximum(raw[:, :2] * STD + MEAN, [0, -np.inf]), rtol=1e-5, atol=1e-7)
@@ -67,8 +67,8 @@ def test_streaming_estimates_carry_their_sigma(model):
 
 
 def test_mirror_averaging_averages_the_sigmas(model, pairs):
-    plain = Predictor(model, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD)
-    mirrored = Predictor(model, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD, mirror=True)
+    plain = Predictor(model, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD, honest_sigma=False)
+    mirrored = Predictor(model, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD, mirror=True, honest_sigma=False)
     _, s = plain.predict_batch(pairs, return_sigma=True)
     _, s_m = plain.predict_batch(np.ascontiguousarray(mirror_image(pairs)), return_sigma=True)
     _, got = mirrored.predict_batch(pairs, return_sigma=True)
@@ -88,13 +88,18 @@ def test_the_checkpoint_scale_reaches_torch_onnx_and_int8(model, pairs, tmp_path
     ckpt.metrics = metrics
     path = save_checkpoint(ckpt, tmp_path / "m.pt")
     torch_pred = Predictor.from_checkpoint(path)
+    torch_pred.honest_sigma = False  # the head's own sigmas: what the scale multiplies
     est, sigma = torch_pred.predict_batch(pairs, return_sigma=True)
     np.testing.assert_allclose(sigma, np.exp(_raw(model, pairs)[:, 2:]) * STD * [1.5, 3.0], rtol=1e-5)
     graph = export_onnx(model, tmp_path / "m.onnx", spec=PAPER_SPEC, target_mean=MEAN, target_std=STD, metrics=metrics)
-    onnx_est, onnx_sigma = Predictor.from_onnx(tmp_path / "m.onnx").predict_batch(pairs, return_sigma=True)
+    onnx_pred = Predictor.from_onnx(tmp_path / "m.onnx")
+    onnx_pred.honest_sigma = False
+    onnx_est, onnx_sigma = onnx_pred.predict_batch(pairs, return_sigma=True)
     np.testing.assert_allclose(onnx_est, est, rtol=1e-4, atol=1e-5)
     np.testing.assert_allclose(onnx_sigma, sigma, rtol=1e-4)
     quantize_int8(graph, pairs, tmp_path / "q.onnx")
-    _, int8_sigma = Predictor.from_onnx(tmp_path / "q.onnx").predict_batch(pairs, return_sigma=True)
+    int8_pred = Predictor.from_onnx(tmp_path / "q.onnx")
+    int8_pred.honest_sigma = False
+    _, int8_sigma = int8_pred.predict_batch(pairs, return_sigma=True)
     assert int8_sigma is not None
     assert np.abs(np.log(int8_sigma / sigma)).max() < 0.1  # int8 keeps the head: sigmas within 10 %

@@ -12,7 +12,15 @@ from _synthetic import write_kitti_sequence
 from lidarodom.cli import app
 from lidarodom.image import PAPER_SPEC, ImageSpec, row_point_counts
 from lidarodom.inference import Predictor
-from lidarodom.inference.recording import CSV_COLUMNS, ElevationBandError, check_elevation_band, predict_recording
+from lidarodom.inference.estimate import VALID_QUALITY, Estimate
+from lidarodom.inference.recording import (
+    CSV_COLUMNS,
+    ElevationBandError,
+    PredictionRun,
+    check_elevation_band,
+    predict_recording,
+)
+from lidarodom.inference.uncertainty import INVALID_VARIANCE_FACTOR, ModelSigma
 from lidarodom.models import create_model
 from lidarodom.models.checkpoint import Checkpoint, save_checkpoint
 
@@ -41,9 +49,12 @@ def test_one_estimate_per_scan_after_the_first(recording, checkpoint):
     run = predict_recording(recording, Predictor.load(checkpoint), check_rows=False)
     assert run.frames == 8 and len(run.rows) == 7 and run.without_estimate == 1 and not run.skipped
     assert [r[1] for r in run.rows] == list(range(1, 8))  # the frame at t of each transition
-    seq, frame, t, v, w, v_sigma, w_sigma = run.rows[0]
+    seq, frame, t, v, w, v_sigma, w_sigma, quality, valid = run.rows[0]
     assert seq == "00" and np.isfinite([t, v, w]).all()
     assert np.isnan([v_sigma, w_sigma]).all() and run.sigma_source is None  # no head, no validation RMS: none
+    for row, estimate in zip(run.rows, run.estimates):  # quality as the predictor gave it (None until it does)
+        assert row[7] == estimate.quality and row[8] is estimate.valid
+        assert row[8] is (row[7] is None or row[7] >= VALID_QUALITY)
 
 
 @pytest.fixture(scope="module")
@@ -159,6 +170,44 @@ def test_predict_cli_writes_the_csv_and_a_plot(recording, checkpoint, tmp_path):
     with out.open() as fh:
         rows = list(csv.reader(fh))
     assert tuple(rows[0]) == CSV_COLUMNS and len(rows) == 8 and plot.stat().st_size > 1000
+    _assert_valid_matches_quality(list(csv.DictReader(out.read_text().splitlines())))
+
+
+def _assert_valid_matches_quality(rows: list[dict]) -> None:
+    """Every row has ``quality`` (empty or 4 decimals in [0, 1]) and ``valid`` (1 exactly when quality is
+    unknown or at least VALID_QUALITY): the one comparison a consumer makes."""
+    for row in rows:
+        assert row["valid"] in ("0", "1")
+        if row["quality"] == "":
+            assert row["valid"] == "1"
+        else:
+            assert 0.0 <= float(row["quality"]) <= 1.0 and len(row["quality"].split(".")[1]) == 4
+            assert row["valid"] == ("1" if float(row["quality"]) >= VALID_QUALITY else "0")
+
+
+def test_the_csv_carries_quality_and_valid_after_the_sigmas():
+    before = ("sequence", "frame", "t", "speed_kmh", "yaw_rate_degs", "speed_sigma_kmh", "yaw_rate_sigma_degs")
+    assert CSV_COLUMNS[: len(before)] == before and CSV_COLUMNS[len(before) :] == ("quality", "valid")
+    run = PredictionRun(fallback_sigma=ModelSigma(1.0, 0.05, "validation_rms"))
+    for k, quality in enumerate([0.2, 0.9, None, 0.5]):
+        run.add("00", k + 1, Estimate(10.0, 0.1, 0.1 * (k + 1), 0.0, 0.1, quality=quality))
+    rows = list(csv.DictReader(run.to_csv().splitlines()))
+    assert [(r["quality"], r["valid"]) for r in rows] == [("0.2000", "0"), ("0.9000", "1"), ("", "1"), ("0.5000", "1")]
+    assert {r["speed_sigma_kmh"] for r in rows} == {"3.6000"}  # the CSV's sigma is the estimate's; valid says the rest
+    _assert_valid_matches_quality(rows)
+    assert [kept["frame"] for kept in rows if kept["valid"] == "1"] == ["2", "3", "4"]
+
+
+def test_the_filter_weighs_an_invalid_estimate_by_its_inflated_sigma():
+    run = PredictionRun(fallback_sigma=ModelSigma(1.0, 0.05, "validation_rms"))
+    run.add("00", 1, Estimate(10.0, 0.0, 0.1, 0.0, 0.1, quality=0.9))
+    run.add("00", 2, Estimate(30.0, 0.5, 0.2, 0.0, 0.1, quality=0.2))  # an outlier the flag says to skip
+    run.add("00", 3, Estimate(10.0, 0.0, 0.3, 0.0, 0.1))
+    sigmas = run._weighted_rows()[3]
+    np.testing.assert_allclose(sigmas[1] ** 2, np.array([1.0, 0.05**2]) * INVALID_VARIANCE_FACTOR)
+    np.testing.assert_allclose(sigmas[[0, 2]], [[1.0, 0.05], [1.0, 0.05]])
+    run.apply_filter()
+    assert abs(run.filtered[1, 0] - 36.0) < 0.1  # km/h: the invalid 108 km/h barely moves it
 
 
 def test_predict_cli_names_a_missing_model(recording, tmp_path):
@@ -196,9 +245,10 @@ def test_predict_cli_filter_adds_the_causal_columns_and_needs_a_sigma(
     with out.open() as fh:
         header, *rows = list(csv.reader(fh))
     assert tuple(header) == CSV_COLUMNS + FILTERED_COLUMNS and len(rows) == 7
-    values = np.array([[float(x) for x in r[3:]] for r in rows])  # estimate, sigma, filtered: km/h, deg/s
-    assert values[0, 4:] == pytest.approx(values[0, :2], abs=1e-4)  # a start takes the estimate as it is
-    assert np.isfinite(values[:, 4:]).all()
+    values = _numbers(header, rows, ("speed_kmh", "yaw_rate_degs") + FILTERED_COLUMNS)
+    assert values[0, 2:] == pytest.approx(values[0, :2], abs=1e-4)  # a start takes the estimate as it is
+    assert np.isfinite(values[:, 2:]).all()
+    _assert_valid_matches_quality([dict(zip(header, r)) for r in rows])
     refused = CliRunner().invoke(app, [*base, "--force", "--model", str(checkpoint)])
     assert refused.exit_code != 0 and "--filter" in refused.output
     plain = predict_recording(recording, Predictor.load(checkpoint), check_rows=False)  # no sigma anywhere
@@ -222,12 +272,18 @@ def test_predict_cli_smooth_adds_the_offline_columns_after_the_filtered_ones(rec
     with out.open() as fh:
         header, *rows = list(csv.reader(fh))
     assert tuple(header) == CSV_COLUMNS + FILTERED_COLUMNS + SMOOTHED_COLUMNS and len(rows) == 7
-    values = np.array([[float(x) for x in r[3:]] for r in rows])  # estimate, sigma, filtered, smoothed
-    assert np.isfinite(values[:, 6:]).all()
-    assert not np.allclose(values[:-1, 6:], values[:-1, 4:6])  # earlier rows also hear the later scans
+    values = _numbers(header, rows, FILTERED_COLUMNS + SMOOTHED_COLUMNS)
+    assert np.isfinite(values[:, 2:]).all()
+    assert not np.allclose(values[:-1, 2:], values[:-1, :2])  # earlier rows also hear the later scans
     alone = CliRunner().invoke(app, [*base, "--smooth", "--force"])
     assert alone.exit_code == 0, alone.output
     with out.open() as fh:
         header, *again = list(csv.reader(fh))
     assert tuple(header) == CSV_COLUMNS + SMOOTHED_COLUMNS
-    assert [r[7:] for r in again] == [r[9:] for r in rows]  # the same smoothed values with or without the filter
+    assert [r[len(CSV_COLUMNS) :] for r in again] == [r[len(CSV_COLUMNS) + 2 :] for r in rows]  # with or without
+
+
+def _numbers(header: list[str], rows: list[list[str]], columns: tuple[str, ...]) -> np.ndarray:
+    """The named columns of a CSV's rows as floats."""
+    index = [header.index(c) for c in columns]
+    return np.array([[float(r[i]) for i in index] for r in rows])

@@ -15,7 +15,13 @@ from lidarodom.cli import app
 from lidarodom.evaluation.trajectory import dead_reckon
 from lidarodom.image import PAPER_SPEC
 from lidarodom.inference.predictor import Estimate
-from lidarodom.inference.uncertainty import UNOBSERVED_VARIANCE, ModelSigma, sigma_from_metrics
+from lidarodom.inference.uncertainty import (
+    INVALID_VARIANCE_FACTOR,
+    UNOBSERVED_VARIANCE,
+    ModelSigma,
+    propagate_pose,
+    sigma_from_metrics,
+)
 from lidarodom.models import create_model
 from lidarodom.models.checkpoint import Checkpoint, save_checkpoint
 
@@ -80,6 +86,12 @@ def _stamp(header) -> float:
     return header.stamp.sec + header.stamp.nanosec * 1e-9
 
 
+def _factor(row: dict) -> float:
+    """What a row's variances are multiplied by in the MCAP: INVALID_VARIANCE_FACTOR where ``valid`` is 0."""
+    assert row["valid"] in ("0", "1") and "quality" in row
+    return 1.0 if row["valid"] == "1" else INVALID_VARIANCE_FACTOR
+
+
 def test_sigma_from_the_checkpoints_validation_rms_in_si():
     sigma = sigma_from_metrics(VAL_RMS)
     assert sigma.source == "validation_rms"
@@ -108,7 +120,10 @@ def test_predict_mcap_reads_back_with_both_libraries_and_equals_the_csv(recordin
         assert msg.twist.twist.linear.x * 3.6 == pytest.approx(float(row["speed_kmh"]), abs=1e-4)
         assert math.degrees(msg.twist.twist.angular.z) == pytest.approx(float(row["yaw_rate_degs"]), abs=1e-4)
         cov = np.reshape(msg.twist.covariance, (6, 6))
-        np.testing.assert_allclose(np.diag(cov), [SIGMA_V**2, *[UNOBSERVED_VARIANCE] * 4, SIGMA_W**2])
+        var_v, var_w = (float(row["speed_sigma_kmh"]) / 3.6) ** 2, np.radians(float(row["yaw_rate_sigma_degs"])) ** 2
+        expected = np.array([var_v, *[UNOBSERVED_VARIANCE] * 4, var_w])
+        expected[[0, 5]] *= _factor(row)  # an estimate that is not valid: variances x 1e4
+        np.testing.assert_allclose(np.diag(cov), expected, rtol=1e-3)
         assert np.count_nonzero(cov - np.diag(np.diag(cov))) == 0
 
     # the dead-reckoned path: the evaluation's integration of the CSV's values
@@ -157,8 +172,8 @@ def test_a_sigma_head_gives_each_message_its_own_covariance_equal_to_the_csv(rec
     assert len(twists) == len(rows) == 7
     speed_var = [np.reshape(m.ros_msg.twist.covariance, (6, 6))[0, 0] for m in twists]
     for row, m, var in zip(rows, twists, speed_var):
-        cov = np.reshape(m.ros_msg.twist.covariance, (6, 6))
-        assert math.sqrt(var) * 3.6 == pytest.approx(float(row["speed_sigma_kmh"]), abs=1e-4)
+        cov = np.reshape(m.ros_msg.twist.covariance, (6, 6)) / _factor(row)
+        assert math.sqrt(var / _factor(row)) * 3.6 == pytest.approx(float(row["speed_sigma_kmh"]), abs=1e-4)
         assert math.degrees(math.sqrt(cov[5, 5])) == pytest.approx(float(row["yaw_rate_sigma_degs"]), abs=1e-4)
     assert len(set(np.round(speed_var, 12))) > 1, "a sigma per estimate, not one per model"
     from mcap.reader import make_reader
@@ -190,7 +205,9 @@ def test_frames_and_topics_are_configurable_and_the_user_sigma_is_recorded(recor
     assert result.exit_code == 0, result.output
     twists = _read_mcap_ros2(mcap)["/car/lidar_twist"]
     assert twists[0].ros_msg.header.frame_id == "vehicle"
-    assert twists[0].ros_msg.twist.covariance[0] == pytest.approx(4.0)  # (7.2 km/h = 2 m/s)^2
+    first = _csv(tmp_path / "est.csv")[0]
+    speed_sigma = float(first["speed_sigma_kmh"]) / 3.6  # 2 m/s (7.2 km/h) unless the predictor raised it
+    assert twists[0].ros_msg.twist.covariance[0] == pytest.approx(speed_sigma**2 * _factor(first), rel=1e-3)
 
 
 @pytest.mark.parametrize(
@@ -260,6 +277,38 @@ def test_a_non_finite_sigma_is_flagged_counted_and_never_written(tmp_path):
     with open(path, "rb") as fh:
         meta = next(iter(make_reader(fh).iter_metadata())).metadata
     assert meta["flagged"] == "3" and meta["sigma_source"] == "model,validation_rms"
+
+
+def test_an_invalid_estimate_is_written_with_inflated_covariances_and_counted(tmp_path):
+    """quality 0.2: written, its twist variances (twist and odometry) x 1e4 and its pose covariance grown by
+    those; quality 0.9 and unknown: the covariance unchanged."""
+    path = tmp_path / "e.mcap"
+    qualities = [0.9, 0.2, None, 0.2]
+    with McapEstimateWriter(path, sigma=ModelSigma(SIGMA_V, SIGMA_W, "validation_rms"), streaming=False) as writer:
+        for k, quality in enumerate(qualities):
+            assert writer.add(Estimate(10.0, 0.1, 100.0 + 0.1 * k, 0.0, 0.1, quality=quality))
+    assert writer.written == 4 and writer.invalid == 2 and not writer.flagged
+    topics = _read_mcap_ros2(path)
+    twists, odoms = topics["/lidarodom/twist"], topics["/lidarodom/odometry"]
+    assert len(twists) == len(odoms) == 4  # the scan rate kept: a gap in quality, no hole
+    state, cov = np.zeros(3), np.zeros((3, 3))
+    for quality, twist, odom in zip(qualities, twists, odoms):
+        factor = INVALID_VARIANCE_FACTOR if quality is not None and quality < 0.5 else 1.0
+        want = np.array([SIGMA_V**2 * factor, *[UNOBSERVED_VARIANCE] * 4, SIGMA_W**2 * factor])
+        for msg in (twist.ros_msg.twist, odom.ros_msg.twist):
+            np.testing.assert_allclose(np.diag(np.reshape(msg.covariance, (6, 6))), want, rtol=1e-12)
+        assert twist.ros_msg.twist.twist.linear.x == 10.0  # the value as it is: the covariance carries the flag
+        state, cov = propagate_pose(state, cov, 10.0, 0.1, 0.1, want[0], want[5])
+        pose_cov = np.reshape(odom.ros_msg.pose.covariance, (6, 6))
+        np.testing.assert_allclose(pose_cov[np.ix_([0, 1, 5], [0, 1, 5])], cov, rtol=1e-9, atol=1e-15)
+    var_x = [np.reshape(m.ros_msg.pose.covariance, (6, 6))[0, 0] for m in odoms]
+    assert var_x[1] > 1e3 * var_x[0] and var_x[2] < 1.01 * var_x[1]  # the invalid step is what grew it
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as fh:
+        meta = next(iter(make_reader(fh).iter_metadata())).metadata
+    assert meta["invalid"] == "2" and meta["written"] == "4"
+    assert float(meta["valid_quality"]) == 0.5 and float(meta["invalid_variance_factor"]) == INVALID_VARIANCE_FACTOR
 
 
 @pytest.mark.parametrize("streaming", [True, False])

@@ -23,7 +23,7 @@ from live_helpers import free_port, start_live, stop_process
 from vlp16_packets import drive_packets, write_pcap
 
 from lidarodom.inference.predictor import Estimate
-from lidarodom.inference.uncertainty import ModelSigma
+from lidarodom.inference.uncertainty import INVALID_VARIANCE_FACTOR, ModelSigma
 from lidarodom.live import LiveEstimate
 
 TOPICS = ("/lidarodom/points", "/lidarodom/image", "/lidarodom/estimate")
@@ -104,6 +104,38 @@ def _item(k: int) -> LiveEstimate:
     return LiveEstimate(est, 3_600_000.0 + 0.1 * k, 0.002, 500)
 
 
+@pytest.mark.parametrize("quality, valid", [(0.2, False), (0.9, True), (None, True)])
+def test_a_json_line_carries_quality_and_valid(quality, valid):
+    from dataclasses import replace
+
+    from lidarodom.live import estimate_record
+
+    item = _item(0)
+    item = replace(item, estimate=replace(item.estimate, quality=quality))
+    line = json.loads(json.dumps(estimate_record(item, ModelSigma(1.0, 0.05, "validation_rms")), allow_nan=False))
+    assert line["quality"] == quality and line["valid"] is valid
+    assert line["speed_sigma_kmh"] == pytest.approx(3.6)  # the line's sigma is the estimate's; valid says the rest
+    nan = replace(item, estimate=replace(item.estimate, quality=float("nan")))
+    assert json.dumps(estimate_record(nan), allow_nan=False)  # a NaN quality: null, never NaN in the JSON
+    assert estimate_record(nan)["quality"] is None and estimate_record(nan)["valid"] is False
+
+
+def test_live_filtering_weighs_an_invalid_estimate_by_its_inflated_sigma():
+    from dataclasses import replace
+
+    from lidarodom.inference.motion_filter import MotionFilter
+    from lidarodom.live import estimate_record
+
+    sigma, motion_filter = ModelSigma(1.0, 0.05, "validation_rms"), MotionFilter()
+    lines = []
+    for k, (speed, quality) in enumerate([(10.0, 0.9), (10.0, 0.9), (30.0, 0.2), (10.0, None)]):
+        item = _item(k)
+        item = replace(item, estimate=replace(item.estimate, speed=speed, quality=quality))
+        lines.append(estimate_record(item, sigma, motion_filter))
+    assert [line["valid"] for line in lines] == [True, True, False, True]
+    assert abs(lines[2]["speed_kmh_filtered"] - 36.0) < 0.1  # the invalid 108 km/h next to ignored
+
+
 def test_the_view_serves_points_image_and_estimates_with_sigma_bands():
     pytest.importorskip("foxglove", reason="needs the 'view' extra (foxglove-sdk)")
     pytest.importorskip("websockets", reason="the test client needs websockets")
@@ -131,6 +163,7 @@ def test_the_view_serves_points_image_and_estimates_with_sigma_bands():
     record = json.loads(payload)
     assert log_ns == round(record["sensor_time"] * 1e9)
     assert record["speed_kmh_sigma"] == pytest.approx(3.6) and record["sigma_source"] == "validation_rms"
+    assert record["quality"] is None and record["valid"] is True  # a hand-built estimate: no quality known
     assert record["speed_kmh_lower"] == pytest.approx(record["speed_kmh"] - 3.6)
     assert record["yaw_rate_degs_upper"] == pytest.approx(record["yaw_rate_degs"] + np.degrees(0.05))
     assert len(client.messages["/lidarodom/points"][-1][1]) >= points.nbytes  # x y z float32, and the header
@@ -149,6 +182,25 @@ def test_no_sigma_leaves_the_band_out_instead_of_drawing_nan():
     for r in (record, nan_sigma):
         assert r["speed_kmh_sigma"] is None and r["speed_kmh_upper"] is None and r["sigma_source"] is None
         json.dumps(r, allow_nan=False)  # valid JSON: no NaN
+
+
+@pytest.mark.parametrize("quality, valid", [(0.2, False), (0.9, True), (None, True), (float("nan"), False)])
+def test_the_views_estimate_message_carries_quality_and_valid(quality, valid):
+    pytest.importorskip("foxglove", reason="needs the 'view' extra (foxglove-sdk)")
+    from dataclasses import replace
+
+    from lidarodom.live.view import ESTIMATE_SCHEMA, LiveView
+
+    assert ESTIMATE_SCHEMA["properties"]["quality"] == {"type": ["number", "null"]}
+    assert ESTIMATE_SCHEMA["properties"]["valid"] == {"type": "boolean"}
+    item = _item(0)
+    with LiveView("127.0.0.1", 0, sigma=ModelSigma(1.0, 0.05, "validation_rms")) as view:
+        record = view.estimate_record(replace(item, estimate=replace(item.estimate, quality=quality)))
+    assert record["valid"] is valid
+    assert record["quality"] == (None if quality is None or quality != quality else quality)
+    assert set(record) <= set(ESTIMATE_SCHEMA["properties"])  # every field in the schema
+    assert record["speed_kmh_sigma"] == pytest.approx(3.6)  # the band is the estimate's sigma, not inflated
+    json.dumps(record, allow_nan=False)
 
 
 @pytest.mark.slow
@@ -177,18 +229,27 @@ def test_live_view_and_mcap_on_replayed_packets(onnx_model, tmp_path):
     assert rc == 0 and client.error is None, client.error
     lines = [json.loads(line) for line in (tmp_path / "est.jsonl").read_text().splitlines()]
     assert len(lines) == 11
+    for line in lines:  # quality as the predictor gives it (None until it does); valid consistent with it
+        assert line["valid"] is (line["quality"] is None or line["quality"] >= 0.5)
+    estimates = [json.loads(p) for _, p in client.messages["/lidarodom/estimate"]]
+    assert all(e["valid"] is (e["quality"] is None or e["quality"] >= 0.5) for e in estimates)
     assert all(len(client.messages[t]) >= 5 for t in TOPICS), {t: len(m) for t, m in client.messages.items()}
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["mcap"]["written"] == len(lines) and summary["view"]["published"] == len(lines)
 
-    twists = [m for m in mcap_ros2_reader.read_ros2_messages(str(mcap)) if m.channel.topic == "/lidarodom/twist"]
+    messages = list(mcap_ros2_reader.read_ros2_messages(str(mcap)))
+    twists = [m for m in messages if m.channel.topic == "/lidarodom/twist"]
+    odoms = [m for m in messages if m.channel.topic == "/lidarodom/odometry"]
     assert len(twists) == len(lines)
-    for line, m in zip(lines, twists):
+    assert len(odoms) == len(twists)
+    for line, m, odom in zip(lines, twists, odoms):
         msg = m.ros_msg
         assert msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9 == pytest.approx(line["sensor_time"], abs=1e-6)
         assert msg.twist.twist.linear.x * 3.6 == pytest.approx(line["speed_kmh"], abs=1e-5)
         assert np.degrees(msg.twist.twist.angular.z) == pytest.approx(line["yaw_rate_dps"], abs=1e-5)
-        assert msg.twist.covariance[0] == pytest.approx((2 / 3.6) ** 2)
+        factor = 1.0 if line["valid"] else INVALID_VARIANCE_FACTOR  # the covariance carries the flag
+        assert msg.twist.covariance[0] == pytest.approx((line["speed_sigma_kmh"] / 3.6) ** 2 * factor, rel=1e-4)
+        assert list(odom.ros_msg.twist.covariance) == list(msg.twist.covariance)
     assert not [p for p in tmp_path.iterdir() if p.name.startswith((".live.mcap", "live.mcap."))]  # no temporary left
 
 

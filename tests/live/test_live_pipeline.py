@@ -50,6 +50,14 @@ def test_json_record_has_the_cli_units(pipeline, drive):
     assert rec["speed_kmh"] == pytest.approx(item.estimate.speed * 3.6, abs=1e-6)
     assert rec["yaw_rate_dps"] == pytest.approx(np.degrees(item.estimate.yaw_rate), abs=1e-6)
     assert rec["speed_sigma_kmh"] is rec["yaw_rate_sigma_degs"] is rec["sigma_source"] is None  # none known
+    # quality as the predictor gives it (None until it does); valid consistent with it
+    assert rec["quality"] is None or 0.0 <= rec["quality"] <= 1.0
+    assert rec["valid"] is (rec["quality"] is None or rec["quality"] >= 0.5) is item.estimate.valid
+
+
+def test_the_counters_count_the_invalid_estimates(clean):
+    est, status = clean
+    assert 0 <= status["scans"]["invalid_estimates"] <= status["scans"]["estimates"] == len(est)
 
 
 def test_json_record_carries_a_sigma(pipeline, drive):
@@ -69,6 +77,14 @@ def test_json_record_carries_a_sigma(pipeline, drive):
     assert rec["sigma_source"] == "model"
 
 
+def _weights(items, fallback) -> np.ndarray:
+    """(n, 2) the sigmas predict --filter weighs the estimates by: the fallback's, or the estimate's own,
+    inflated for an estimate that is not valid."""
+    from lidarodom.inference.uncertainty import output_sigma
+
+    return np.array([output_sigma(item.estimate, fallback)[:2] for item in items])
+
+
 def test_json_record_with_a_filter_carries_the_causal_estimates_in_order(pipeline, drive):
     from lidarodom.inference.motion_filter import MotionFilter, filter_estimates
     from lidarodom.inference.uncertainty import ModelSigma
@@ -79,7 +95,7 @@ def test_json_record_with_a_filter_carries_the_causal_estimates_in_order(pipelin
     records = [estimate_record(item, fallback, motion_filter) for item in items]
     t = np.array([item.sensor_time for item in items])
     raw = np.array([(item.estimate.speed, item.estimate.yaw_rate) for item in items])
-    offline = filter_estimates(t, raw, np.tile([1.0, 0.1], (len(items), 1)))  # what predict --filter computes
+    offline = filter_estimates(t, raw, _weights(items, fallback))  # what predict --filter computes
     live = np.array([(r["speed_kmh_filtered"], r["yaw_rate_dps_filtered"]) for r in records])
     np.testing.assert_allclose(live, offline * [3.6, np.degrees(1.0)], atol=1e-5)
     assert "speed_kmh_filtered" not in estimate_record(items[0], fallback)  # without a filter: the plain line
@@ -96,7 +112,7 @@ def test_json_record_with_a_smoother_carries_the_scan_lag_back_smoothed(pipeline
     assert records[0]["smoothed_sensor_time"] is None and records[0]["speed_kmh_smoothed"] is None
     t = np.array([item.sensor_time for item in items])
     raw = np.array([(item.estimate.speed, item.estimate.yaw_rate) for item in items])
-    offline = smooth_estimates(t, raw, np.tile([1.0, 0.1], (len(items), 1)), config=SmootherConfig(max_lag_scans=1))
+    offline = smooth_estimates(t, raw, _weights(items, fallback), config=SmootherConfig(max_lag_scans=1))
     assert [r["smoothed_sensor_time"] for r in records[1:]] == pytest.approx(t[:-1].tolist(), abs=1e-6)
     live = np.array([(r["speed_kmh_smoothed"], r["yaw_rate_dps_smoothed"]) for r in records[1:]])
     np.testing.assert_allclose(live, offline[:-1] * [3.6, np.degrees(1.0)], atol=1e-5)

@@ -57,7 +57,9 @@ def test_simulated_pcap_scans_images_and_estimates(simulated):
         reference = make_image(frame.points[:, :3], spec=predictor.spec)
         assert np.mean(np.abs(image - reference) < 2e-3) > 0.97
     offline = make_predictor()
-    offline.update_image(images[0], estimates[0].sensor_time - 0.1)
+    offline.update_image(
+        images[0], estimates[0].sensor_time - estimates[0].estimate.dt
+    )  # the same steps: the same period
     for image, est in zip(images[1:], estimates):
         again = offline.update_image(image, est.sensor_time)
         assert (again.speed, again.yaw_rate) == (est.estimate.speed, est.estimate.yaw_rate)

@@ -201,9 +201,9 @@ def live_command(
 ) -> None:
     """Receive Velodyne packets, assemble revolutions, and print one estimate per scan as a JSON line.
 
-    Each line: sensor_time \\[s], speed_kmh, yaw_rate_dps (positive = left turn), speed_sigma_kmh and
-    yaw_rate_sigma_degs (the model's own with a sigma head, else its validation RMS; sigma_source
-    says which), latency_ms (from the packet that completed the scan to the estimate), dt \\[s], points;
+    Each line: sensor_time \\[s], speed_kmh, yaw_rate_dps (positive = left turn), speed_sigma_kmh, yaw_rate_sigma_degs
+    (the model's own with a sigma head, else its validation RMS; sigma_source says which), quality and valid (drop
+    lines with valid false), latency_ms (from the packet that completed the scan to the estimate), dt \\[s], points;
     with --filter also speed_kmh_filtered and yaw_rate_dps_filtered (the causal Kalman filter); with
     --smooth-lag K also smoothed_sensor_time, speed_kmh_smoothed and yaw_rate_dps_smoothed (the scan K
     lines back, smoothed with the K after it: later, and more accurate).

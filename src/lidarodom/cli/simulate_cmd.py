@@ -27,7 +27,7 @@ def simulate(
         "--store",
         help="Stream the frames straight into this dataset store instead (no scans on disk; created or appended to).",
     ),
-    preset: str = typer.Option("demo", "--preset", "-p", help="tiny | demo | paper | wide | scenes"),
+    preset: str = typer.Option("demo", "--preset", "-p", help="tiny | demo | paper | wide | scenes | envelope"),
     seed: int = typer.Option(0, "--seed", help="Random seed: same seed, same files."),
     sensor: str = typer.Option(
         None,
@@ -54,17 +54,17 @@ def simulate(
 ) -> None:
     """Simulate urban drives with a roof LiDAR and exact ground truth.
 
-    With --out: writes OUT/dataset/sequences/NN/{velodyne/*.bin, times.txt, calib.txt,
-    imu.csv}, OUT/dataset/poses/NN.txt and, last, OUT/manifest.json.  With --store:
-    the same drives go straight into the dataset store, as `lidarodom build` of the
-    --out folder would store them, with the side files (no scans) under
-    STORE/simulations/; only the rays the data image can use are cast (the images are
-    those of whole scans, bit for bit; --all-rays casts them all).  Sequence 00 is the
-    training drive (area A), 01 the test drive (A, then the unseen area B).  Preset
-    wide: drives 00-07 train, 08-09 validate (role val), 10-11 test, over the town,
-    highway, rural roads, fields, a car park, a suburb and a tree-lined avenue, each
-    with its own sensor and mount.  Preset scenes: four training drives on kinds of road
-    a town has none of (a suburb, fields, a rural road, a car park) at town speeds.
+    With --out: writes OUT/dataset/sequences/NN/{velodyne/*.bin, times.txt, calib.txt, imu.csv},
+    OUT/dataset/poses/NN.txt and, last, OUT/manifest.json.  With --store: the same drives go straight
+    into the dataset store, as `lidarodom build` of the --out folder would store them, with the side
+    files (no scans) under STORE/simulations/; only the rays the data image can use are cast (the images
+    are those of whole scans, bit for bit; --all-rays casts them all).  Sequence 00 is the training
+    drive (area A), 01 the test drive (A, then the unseen area B).  Preset wide: drives 00-07 train,
+    08-09 validate (role val), 10-11 test, over the town, highway, rural roads, fields, a car park, a
+    suburb and a tree-lined avenue, each with its own sensor and mount.  Preset scenes: four training
+    drives on kinds of road a town has none of (a suburb, fields, a rural road, a car park) at town
+    speeds.  Preset envelope: 27 drives (21 train, 6 val) over highways, roads and the town, 0-150
+    km/h, each scanned at 5, 10 or 20 Hz (13,250 frames; --pcap refuses its 20 Hz drives).
 
     Examples (tiny: about 100 frames, a few seconds; paper: 40,756 frames, ~200 MB;
     wide: 5,700 frames, a few minutes):
@@ -92,8 +92,8 @@ def simulate(
         raise fail(str(exc)) from None
     if no_distortion:
         config.lidar.motion_distortion = False
-    if pcap and config.sensor not in ("vlp16", "vlp-16"):
-        raise fail("--pcap writes VLP-16 packets; use --sensor vlp16")
+    if pcap:
+        _check_pcap(config)
     if out is not None:  # before the (slow) planning: a real dataset is never overwritten
         from lidarodom.sim.writer import check_sim_folder
 
@@ -128,6 +128,21 @@ def simulate(
         f"[green]done[/]: {store or out}  ({sim.n_frames} frames in {elapsed:.1f} s, "
         f"{sim.n_frames / elapsed:.0f} frames/s)"
     )
+
+
+def _check_pcap(config) -> None:
+    """--pcap: VLP-16 drives whose revolutions fill whole packets (5 or 10 Hz), refused before the planning."""
+    from lidarodom.sensors import get_sensor
+    from lidarodom.sim.lidar import sensor_at_rate
+    from lidarodom.sim.pcap import check_pcap_rate
+
+    if config.sensor not in ("vlp16", "vlp-16"):
+        raise fail("--pcap writes VLP-16 packets; use --sensor vlp16")
+    for d in config.drives:
+        try:
+            check_pcap_rate(sensor_at_rate(get_sensor(config.sensor), d.rotation_hz), f"sequence {d.sequence}")
+        except ValueError as exc:
+            raise fail(str(exc)) from None
 
 
 def _progress_bar() -> Progress:
@@ -254,7 +269,7 @@ def _print_summary(sim, summaries: list[dict], elapsed: float) -> None:
             drive.config.sequence,
             drive.config.role,
             drive.scene,
-            drive.sensor.name,
+            drive.sensor.name + ("" if drive.config.rotation_hz is None else f" {drive.sensor.rotation_hz:g} Hz"),
             str(s["n_frames"]),
             areas,
             f"{s['distance_km']:.2f}",

@@ -21,7 +21,7 @@ import torch
 
 from lidarodom.data.store import Store, StoreError, decode_images, open_store, valid_pairs
 from lidarodom.image import ImageSpec, mirror_image
-from lidarodom.labels import mirror_labels
+from lidarodom.labels import mirror_labels, nominal_period, to_reference_period
 
 __all__ = ["PairDataset", "SpecMismatchError", "check_spec", "split_by_time"]
 
@@ -97,9 +97,11 @@ class PairDataset(torch.utils.data.Dataset):
         self._frame = np.concatenate(frame_idx) if frame_idx else np.zeros(0, np.int64)
         self._images = {k: s.images for k, s in chosen}
         self._labels = np.zeros((len(self._seq), 2), np.float32)
+        self._periods = np.zeros(len(self._seq), np.float64)
         for k, s in chosen:
             m = self._seq == k
             self._labels[m] = s.labels[self._frame[m]]
+            self._periods[m] = nominal_period(s.times)
         self.n_pairs = len(self._seq)
 
     def _choose_sequences(self, sequences, roles) -> list:
@@ -138,6 +140,17 @@ class PairDataset(torch.utils.data.Dataset):
         if not self.mirror:
             return self._labels.copy()
         return np.concatenate([self._labels, self._labels * np.float32([1, -1])])
+
+    @property
+    def nominal_periods(self) -> np.ndarray:
+        """The scan period [s] of every sample's sequence (``labels.nominal_period``), in sample order."""
+        return np.concatenate([self._periods, self._periods]) if self.mirror else self._periods.copy()
+
+    @property
+    def reference_labels(self) -> np.ndarray:
+        """:attr:`labels` (float64) at the reference period (``labels.to_reference_period``): what a network reads."""
+        labels = self.labels.astype(np.float64)
+        return to_reference_period(labels, self.nominal_periods) if len(labels) else labels
 
     def pair_info(self) -> dict[str, np.ndarray]:
         """Per un-mirrored pair: sequence label (``Store.label``), frame numbers and times of t-1 and t, area at t."""

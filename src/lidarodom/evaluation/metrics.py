@@ -7,6 +7,7 @@ metrics dict to km/h and deg/s for reports and the CLI, the units of the paper.
 from __future__ import annotations
 
 import math
+import numbers
 
 import numpy as np
 
@@ -26,6 +27,7 @@ __all__ = [
     "PAPER_TEST_RMS",
     "drive_rows",
     "PAPER_TRAIN_RMS",
+    "speed_bin_metrics",
 ]
 
 #: The paper's results (section IV), in report units.
@@ -169,4 +171,60 @@ def estimate_lag(
         best = int(np.argmin(rms))
         zero = int(np.argmin(np.abs(lags)))
         out[key] = {"lag_s": float(lags[best]), "rms_at_lag": float(rms[best]), "rms": float(rms[zero]), "n": n}
+    return out
+
+
+def _speed_bin_index(speed_kmh: np.ndarray, bin_kmh: float) -> np.ndarray:
+    """The bin k of each speed, with k * bin_kmh <= speed < (k + 1) * bin_kmh as the edges print."""
+    k = np.floor(speed_kmh / bin_kmh)
+    k += speed_kmh >= (k + 1) * bin_kmh  # floor of a quotient rounded down across an edge
+    k -= speed_kmh < k * bin_kmh
+    return k.astype(np.int64)
+
+
+def _bin_output_stats(err: np.ndarray, sig: np.ndarray | None, scale: float) -> dict[str, float]:
+    """RMS and bias of one output's errors (SI) in report units; with sigmas, their 1- and 2-sigma coverage."""
+    out = {"rms": float(np.sqrt(np.mean(err**2)) * scale), "bias": float(np.mean(err) * scale)}
+    if sig is not None:
+        ok = np.isfinite(sig) & (sig > 0) & np.isfinite(err)
+        for k, key in ((1.0, "within_1sigma"), (2.0, "within_2sigma")):
+            out[key] = float(np.mean(np.abs(err[ok]) <= k * sig[ok])) if ok.any() else math.nan
+    return out
+
+
+def speed_bin_metrics(
+    pred: np.ndarray, truth: np.ndarray, *, sigma: np.ndarray | None = None, bin_kmh: float = 20.0
+) -> dict[str, dict]:
+    """Errors per bin of TRUE speed, in report units (km/h, deg/s).
+
+    ``pred``, ``truth`` and ``sigma`` (optional: a sigma head's standard deviations) are (N, 2)
+    speed and yaw rate in SI.  The bins are ``bin_kmh`` wide by true speed: [0, w), [w, 2w), ...
+    up to the one holding the highest true speed; a bin without a pair is left out.  Keyed
+    ``"0-20 km/h"`` in increasing speed, each bin holds ``range_kmh`` ([lo, hi]), ``n`` and, for
+    ``speed_kmh`` and ``yaw_rate_degs``, ``rms`` and ``bias`` (the mean of estimate - truth); with
+    ``sigma`` also ``within_1sigma`` and ``within_2sigma``: the share of |error| <= 1 and 2 sigma
+    among the bin's pairs whose sigma is finite and positive (NaN when there is none).
+    """
+    pred, truth = np.asarray(pred, np.float64), np.asarray(truth, np.float64)
+    if pred.ndim != 2 or pred.shape[1] != 2 or pred.shape != truth.shape:
+        raise ValueError(f"expected pred and truth as two (N, 2) arrays, got {pred.shape} and {truth.shape}")
+    if sigma is not None:
+        sigma = np.asarray(sigma, np.float64)
+        if sigma.shape != pred.shape:
+            raise ValueError(f"sigma must be (N, 2) like pred {pred.shape}, got {sigma.shape}")
+    if isinstance(bin_kmh, bool) or not isinstance(bin_kmh, numbers.Real) or not (0 < bin_kmh < math.inf):
+        raise ValueError(f"bin_kmh must be a finite number > 0, got {bin_kmh!r}")
+    speed_kmh = truth[:, 0] * MPS_TO_KMH
+    if not np.all(np.isfinite(speed_kmh) & (speed_kmh >= 0)):
+        raise ValueError("every true speed must be finite and >= 0 (a speed is a magnitude)")
+    index = _speed_bin_index(speed_kmh, float(bin_kmh))
+    out = {}
+    for k in np.unique(index).tolist():
+        rows = index == k
+        lo, hi = k * float(bin_kmh), (k + 1) * float(bin_kmh)
+        err = pred[rows] - truth[rows]
+        entry = {"range_kmh": [lo, hi], "n": int(rows.sum())}
+        for i, (key, scale) in enumerate((("speed_kmh", MPS_TO_KMH), ("yaw_rate_degs", RADS_TO_DEGS))):
+            entry[key] = _bin_output_stats(err[:, i], None if sigma is None else sigma[rows, i], scale)
+        out[f"{lo:g}-{hi:g} km/h"] = entry
     return out

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import base64
 import html
+import math
 from pathlib import Path
 
 from lidarodom.evaluation.calibration import CALIBRATION_HEADER, calibration_rows
+from lidarodom.evaluation.table import area_label
 from lidarodom.io_utils import atomic_path
 from lidarodom.units import MPS_TO_KMH, RADS_TO_DEGS
 
@@ -39,10 +41,29 @@ def headline_rows(metrics: dict) -> list[list[str]]:
 
 
 def _area_rows(metrics: dict) -> list[list[str]]:
+    """Per area, each tag with the scene it names (``H (highway)``), ``(unseen)`` where no training drive went."""
     unseen = set(metrics.get("unseen_areas", []))
     rows = _group_rows(metrics, "per_area")
     for row in rows:
-        row[1] = f"{row[1]} (unseen)" if row[1] in unseen else row[1]
+        row[1] = area_label(row[1]) + (" (unseen)" if row[1] in unseen else "")
+    return rows
+
+
+def _fmt(value, spec: str) -> str:
+    return "–" if value is None or not math.isfinite(value) else format(value, spec)
+
+
+def _speed_bin_rows(metrics: dict) -> list[list[str]]:
+    """Per model and bin of true speed: n, then RMS, bias and 1σ/2σ coverage of speed and of yaw rate."""
+    rows = []
+    for model, m in metrics["models"].items():
+        for key, b in m.get("per_speed_bin", {}).items():
+            row = [model, key, str(b["n"])]
+            for out in ("speed_kmh", "yaw_rate_degs"):
+                s = b[out]
+                row += [_fmt(s["rms"], ".2f"), _fmt(s["bias"], "+.2f")]
+                row += [_fmt(s.get("within_1sigma"), ".2f"), _fmt(s.get("within_2sigma"), ".2f")]
+            rows.append(row)
     return rows
 
 
@@ -123,11 +144,29 @@ _GROUP_HEADER = [
     "p95",
     "max",
 ]
+_SPEED_BIN_HEADER = [
+    "model",
+    "bin",
+    "n",
+    "speed RMS km/h",
+    "bias",
+    "within 1σ",
+    "2σ",
+    "yaw RMS deg/s",
+    "bias",
+    "within 1σ",
+    "2σ",
+]
 _SECTIONS = (
     ("Headline (km/h, deg/s)", ["model", "speed RMS km/h", "yaw-rate RMS deg/s", "ms/frame"], headline_rows),
     ("Per sequence (speed km/h, yaw rate deg/s)", _GROUP_HEADER, lambda m: _group_rows(m, "per_sequence")),
     ("Per area (unseen: no training sequence of the store visits it)", _GROUP_HEADER, _area_rows),
     ("Per true-speed band", _GROUP_HEADER, lambda m: _group_rows(m, "per_speed_band")),
+    (
+        "Per speed bin (true speed; σ coverage of the network's own sigma, ideal 0.68 and 0.95)",
+        _SPEED_BIN_HEADER,
+        _speed_bin_rows,
+    ),
     (
         "Dead-reckoned trajectory (drift over 100–800 m segments, KITTI-style)",
         ["sequence", "model", "distance m", "end-point error m", "end-point %", "translation %", "rotation deg/100 m"],

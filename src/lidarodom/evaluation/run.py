@@ -6,7 +6,7 @@ Everything lands in one folder::
     REPORT/predictions_filtered.csv   the network through the causal filter (a model with a sigma head)
     REPORT/predictions_smoothed.csv   the network through the offline smoother (a model with a sigma head)
     REPORT/predictions_<baseline>.csv each baseline on the same transitions
-    REPORT/metrics.json               headline RMS + per sequence / area / speed band, drift, timings
+    REPORT/metrics.json               headline RMS + per sequence / area / speed band / speed bin, drift, timings
     REPORT/trajectories/SEQ/MODEL.tum   dead-reckoned poses of the network, each baseline and the
     REPORT/trajectories/SEQ/MODEL.kitti ground truth ("truth"), for evo (docs/evaluation.md)
     REPORT/*.png                      Figures 6 and 7, histograms, scatter, trajectories
@@ -32,7 +32,7 @@ from lidarodom.evaluation.baseline_runs import run_baselines
 from lidarodom.evaluation.calibration import calibration_metrics
 from lidarodom.evaluation.metrics import PAPER_TEST_RMS, estimate_lag
 from lidarodom.evaluation.report import write_reports
-from lidarodom.evaluation.table import breakdown, write_predictions_csv
+from lidarodom.evaluation.table import AREA_NAMES, breakdown, write_predictions_csv
 from lidarodom.evaluation.trajectory import dead_reckon, endpoint_error, kitti_text, segment_drift, tum_text
 from lidarodom.inference.motion_filter import filter_drives
 from lidarodom.inference.motion_smoother import smooth_drives
@@ -327,7 +327,7 @@ def _evaluate(
         runs["smoothed"] = _through(smooth_drives, table, pred, sigma, ms_network)
     runs.update(run_baselines(store, table, list(baselines), spec=ckpt.image_spec, on_step=step))
     step("metrics and plots")
-    metrics = _metrics(ckpt, checkpoint, data, table, runs)
+    metrics = _metrics(ckpt, checkpoint, data, table, runs, sigma)
     metrics["unseen_areas"] = sorted(set(table["area"][table["unseen"]].tolist()))
     metrics["evaluated_on"] = chosen
     metrics["sensors"] = {"model": list(ckpt.sensors), "data": store.sensors}
@@ -349,10 +349,10 @@ def _evaluate(
     return EvaluationResult(out, metrics, table, {k: v[0] for k, v in runs.items()})
 
 
-def _metrics(ckpt, checkpoint, data, table: dict, runs: dict) -> dict:
+def _metrics(ckpt, checkpoint, data, table: dict, runs: dict, sigma: np.ndarray | None) -> dict:
     per_model = {}
-    for name, (p, ms) in runs.items():
-        per_model[name] = {**breakdown(table, p), "ms_per_frame": ms}
+    for name, (p, ms) in runs.items():  # only the network's own estimates have sigmas
+        per_model[name] = {**breakdown(table, p, sigma=sigma if name == "network" else None), "ms_per_frame": ms}
     headline = per_model["network"]["overall"]
     return {
         "speed_rms_kmh": headline["speed_kmh"]["rms"],
@@ -364,5 +364,6 @@ def _metrics(ckpt, checkpoint, data, table: dict, runs: dict) -> dict:
         "data": str(data),
         "n_transitions": int(len(table["truth"])),
         "sequences": sorted(set(table["sequence"].tolist())),
+        "area_names": {a: AREA_NAMES[a] for a in sorted(set(table["area"].tolist())) if a in AREA_NAMES},
         "models": per_model,
     }

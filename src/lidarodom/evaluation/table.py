@@ -1,4 +1,4 @@
-"""Per-transition prediction tables and their breakdowns (per sequence, area, speed band).
+"""Per-transition prediction tables and their breakdowns (per sequence, area, speed band and bin).
 
 A table is a dict of equal-length numpy columns in SI units; the CSV writer
 converts to the report units (km/h, deg/s) with the column names of the
@@ -12,14 +12,35 @@ import os
 
 import numpy as np
 
-from lidarodom.evaluation.metrics import motion_metrics, to_report_units
+from lidarodom.evaluation.metrics import motion_metrics, speed_bin_metrics, to_report_units
 from lidarodom.io_utils import atomic_path
 from lidarodom.units import MPS_TO_KMH, RADS_TO_DEGS
 
-__all__ = ["SPEED_BANDS_KMH", "breakdown", "write_predictions_csv"]
+__all__ = ["AREA_NAMES", "SPEED_BANDS_KMH", "area_label", "breakdown", "write_predictions_csv"]
 
 #: Speed bands of the breakdown, by true speed [km/h]; the last one is open.
 SPEED_BANDS_KMH = (0.0, 10.0, 20.0, 30.0, 40.0, 50.0)
+
+
+#: What each area tag of a frame names.  The town's areas are A and B (lidarodom.sim.network); a
+#: road's letter is that of lidarodom.sim.roads.AREA_LETTER (src/lidarodom/sim/roads.py, the source:
+#: a test holds the two equal).  Kept here so that an evaluation does not load the simulator.
+AREA_NAMES = {
+    "A": "town area A",
+    "B": "town area B",
+    "H": "highway",
+    "R": "rural",
+    "T": "avenue",
+    "F": "fields",
+    "S": "suburb",
+    "P": "carpark",
+}
+
+
+def area_label(tag: str) -> str:
+    """An area tag with the scene it names, e.g. ``"H (highway)"``; a tag of no known scene as it is."""
+    name = AREA_NAMES.get(tag)
+    return f"{tag} ({name})" if name else tag
 
 
 def _stats(pred: np.ndarray, truth: np.ndarray) -> dict:
@@ -31,11 +52,13 @@ def _band_names() -> list[tuple[str, float, float]]:
     return [(f"{a:g}-{b:g} km/h" if np.isfinite(b) else f">={a:g} km/h", a, b) for a, b in zip(edges[:-1], edges[1:])]
 
 
-def breakdown(table: dict[str, np.ndarray], pred: np.ndarray) -> dict:
-    """Metrics (report units) overall, per sequence, per area and per true-speed band.
+def breakdown(table: dict[str, np.ndarray], pred: np.ndarray, *, sigma: np.ndarray | None = None) -> dict:
+    """Metrics (report units) overall, per sequence, per area, per true-speed band and per speed bin.
 
-    ``table`` holds ``sequence``, ``area`` and ``truth`` (N, 2) in SI; ``pred``
-    is (N, 2) in SI.  Groups without a transition are left out.
+    ``table`` holds ``sequence``, ``area`` and ``truth`` (N, 2) in SI; ``pred`` is (N, 2) in SI,
+    and ``sigma`` (N, 2, SI) its standard deviations when it has any: ``per_speed_bin``
+    (:func:`~lidarodom.evaluation.metrics.speed_bin_metrics`) then holds their coverage.
+    Groups without a transition are left out.
     """
     truth = table["truth"]
     out = {"overall": _stats(pred, truth), "per_sequence": {}, "per_area": {}, "per_speed_band": {}}
@@ -50,6 +73,7 @@ def breakdown(table: dict[str, np.ndarray], pred: np.ndarray) -> dict:
         m = (speed_kmh >= lo) & (speed_kmh < hi)
         if m.any():
             out["per_speed_band"][label] = _stats(pred[m], truth[m])
+    out["per_speed_bin"] = speed_bin_metrics(pred, truth, sigma=sigma)
     return out
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import sys
 from dataclasses import dataclass
 
@@ -9,7 +10,10 @@ import numpy as np
 
 from lidarodom.units import to_kmh
 
-__all__ = ["Estimate"]
+__all__ = ["VALID_QUALITY", "Estimate", "reported_quality"]
+
+#: an estimate is valid when its quality is at least this (docs/realtime.md, "Quality and the valid flag")
+VALID_QUALITY = 0.5
 
 
 @dataclass(frozen=True)
@@ -25,6 +29,14 @@ class Estimate:
     # head, and a writer takes the model's constant instead (Predictor.model_sigma).
     speed_sigma: float | None = None
     yaw_rate_sigma: float | None = None
+    # How far the pair is one the network can be trusted on, in [0, 1] (the Predictor's measure,
+    # docs/realtime.md "How quality is measured"); None: not known (an estimate built by hand).
+    quality: float | None = None
+
+    @property
+    def valid(self) -> bool:
+        """True unless a quality is known and below :data:`VALID_QUALITY` (a NaN quality is not valid)."""
+        return self.quality is None or float(self.quality) >= VALID_QUALITY
 
     @property
     def speed_kmh(self) -> float:
@@ -33,6 +45,12 @@ class Estimate:
     @property
     def yaw_rate_dps(self) -> float:
         return float(np.degrees(self.yaw_rate))
+
+
+def reported_quality(estimate) -> float | None:
+    """The quality an output writes for ``estimate``: a finite float, else None (unknown, or not finite)."""
+    quality = getattr(estimate, "quality", None)
+    return float(quality) if quality is not None and math.isfinite(float(quality)) else None
 
 
 def is_tensor(value) -> bool:

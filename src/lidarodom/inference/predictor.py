@@ -52,8 +52,10 @@ from lidarodom.image import ImageSpec, make_image, mirror_image
 from lidarodom.inference.backends import BACKENDS, Runner, make_runner, model_device
 from lidarodom.inference.estimate import Estimate, as_vector2, is_tensor
 from lidarodom.inference.finite import PROBE_WHERE, NonFiniteEstimateError, check_finite, pair_name, probe_pair
+from lidarodom.inference.quality import honest_sigma, image_flow, pair_quality
+from lidarodom.inference.scan_period import ScanPeriod
 from lidarodom.inference.uncertainty import ModelSigma, sigma_from_metrics, sigma_scale_from_metrics, sigma_to_si
-from lidarodom.labels import mirror_labels
+from lidarodom.labels import REFERENCE_PERIOD_S, from_reference_period, mirror_labels
 
 if TYPE_CHECKING:  # torch is imported where a model runs: an exported graph (live's start) needs none of it
     from collections.abc import Sequence
@@ -66,8 +68,9 @@ if TYPE_CHECKING:  # torch is imported where a model runs: an exported graph (li
 
 __all__ = ["BACKENDS", "DEFAULT_MAX_GAP_S", "Estimate", "NonFiniteEstimateError", "Predictor"]
 
-# 1.5 revolutions at 10 Hz: jitter passes, a lost scan (a 0.2 s pair, twice the trained motion) resets
-DEFAULT_MAX_GAP_S = 0.15
+# None: 1.5 of the recording's own scan period once it is known (at 10 Hz 0.15 s: jitter passes, a lost
+# scan resets), before that 1.5 periods of the slowest rate served, 5 Hz (inference/scan_period.py)
+DEFAULT_MAX_GAP_S = None
 
 
 class Predictor:
@@ -84,13 +87,14 @@ class Predictor:
         device: str | torch.device | None = None,
         mirror: bool = False,
         threads: int | None = None,
-        max_gap_s: float = DEFAULT_MAX_GAP_S,
+        max_gap_s: float | None = DEFAULT_MAX_GAP_S,
         calibration_pairs: np.ndarray | None = None,
         runner: Runner | None = None,
         model_sigma: ModelSigma | None = None,
         sigma_scale=(1.0, 1.0),
         source: str = "the model",
         sensors: Sequence[str] = (),
+        honest_sigma: bool = True,
     ) -> None:
         """Either ``model`` (run with ``backend``, exported on the fly for the ONNX ones) or a ready ``runner``.
 
@@ -103,10 +107,13 @@ class Predictor:
         ``sigma_scale``: (speed, yaw rate) factors on a sigma head's standard deviations.
         ``source``: what the model is (its file), for the error on a non-finite estimate.
         ``sensors``: those of the model's training data, for the sensor rule (:func:`lidarodom.sensors.sensor_rule`).
+        ``honest_sigma``: widen the sigma head's sigmas by the quality's witness
+        (:func:`lidarodom.inference.quality.honest_sigma`); False gives the head's own.
         """
         if backend not in BACKENDS:
             raise ValueError(f"unknown backend {backend!r}; known: {', '.join(BACKENDS)}")
-        self.spec, self.backend, self.max_gap_s, self.mirror = spec, backend, float(max_gap_s), bool(mirror)
+        self.spec, self.backend, self.mirror = spec, backend, bool(mirror)
+        self.max_gap_s = None if max_gap_s is None else float(max_gap_s)
         if device is not None or model is not None:
             import torch
 
@@ -132,10 +139,12 @@ class Predictor:
         self.sigma_scale = as_vector2(sigma_scale)
         self.source = str(source)
         self.sensors = tuple(sensors)
+        self.honest_sigma = bool(honest_sigma)
         self.cached_graph: Path | None = None  # the graph file a cached start loaded (from_checkpoint(cache=True))
         self.cache_hit = False
         self._previous: np.ndarray | None = None
         self._previous_stamp: float | None = None
+        self._period = ScanPeriod(self.max_gap_s)
         self.resets = 0  # starts over after a gap or a step back in time
         self.scans = 0
 
@@ -147,7 +156,7 @@ class Predictor:
         *,
         backend: str = "torch",
         threads: int | None = None,
-        max_gap_s: float = DEFAULT_MAX_GAP_S,
+        max_gap_s: float | None = DEFAULT_MAX_GAP_S,
         calibration_pairs: np.ndarray | None = None,
         device: str | torch.device = "cpu",
         mirror: bool = False,
@@ -229,7 +238,7 @@ class Predictor:
         path: str | os.PathLike | bytes,
         *,
         threads: int | None = None,
-        max_gap_s: float = DEFAULT_MAX_GAP_S,
+        max_gap_s: float | None = DEFAULT_MAX_GAP_S,
         mirror: bool = False,
         source: str | None = None,
     ) -> Predictor:
@@ -263,7 +272,7 @@ class Predictor:
         *,
         backend: str = "torch",
         threads: int | None = None,
-        max_gap_s: float = DEFAULT_MAX_GAP_S,
+        max_gap_s: float | None = DEFAULT_MAX_GAP_S,
         mirror: bool = False,
         cache: bool = False,
     ) -> Predictor:
@@ -298,12 +307,14 @@ class Predictor:
     def reset(self) -> None:
         """Forget the previous scan: the next update starts a new sequence."""
         self._previous, self._previous_stamp = None, None
+        self._period.reset()
 
     def update(self, points: np.ndarray, stamp: float) -> Estimate | None:
         """Image ``points`` (N, >=3, sensor frame) taken at ``stamp`` [s]; the estimate since the previous scan.
 
         None for the first scan, and after a gap longer than ``max_gap_s`` or a stamp
-        that is not after the previous one (the pair would not be a 0.1 s transition).
+        that is not after the previous one (the pair would not be one scan period); the estimate is
+        brought to SI at the recording's own period (the median of its recent steps: any scan rate).
         """
         start = time.perf_counter()
         image = make_image(points, spec=self.spec)
@@ -322,50 +333,74 @@ class Predictor:
         if previous is None:
             return None
         dt = stamp - previous_stamp
-        if not (0.0 < dt <= self.max_gap_s):
+        period = self._period.observe(dt)
+        if period is None:
             self.resets += 1
             return None
         pair = np.stack([image, previous])[None]  # (1, 2, H, W), channel 0 = t
-        out, sigma = self._predict_si(pair, lambda _k: f"the scan at t={stamp:.6f} s")
+        out, sigma, quality = self._predict_si(pair, lambda _k: f"the scan at t={stamp:.6f} s", period)
         speed_sigma, yaw_sigma = (float(v) for v in sigma[0]) if sigma is not None else (None, None)
         latency = time.perf_counter() - start
-        return Estimate(float(out[0, 0]), float(out[0, 1]), stamp, latency, dt, speed_sigma, yaw_sigma)
+        return Estimate(
+            float(out[0, 0]), float(out[0, 1]), stamp, latency, dt, speed_sigma, yaw_sigma, quality=float(quality[0])
+        )
 
     # -- offline ----------------------------------------------------------------------------
-    def predict_batch(self, pairs: np.ndarray | torch.Tensor, *, batch_size: int = 256, return_sigma: bool = False):
+    def predict_batch(
+        self,
+        pairs: np.ndarray | torch.Tensor,
+        *,
+        batch_size: int = 256,
+        return_sigma: bool = False,
+        period_s=REFERENCE_PERIOD_S,
+        return_quality: bool = False,
+    ):
         """Pairs (B, 2, H, W) or (2, H, W) -> (B, 2) float64: speed m/s, yaw rate rad/s.
 
+        ``period_s``: the pairs' scan period, one value or (B,) [s] (default 0.1 s, 10 Hz).
         ``return_sigma=True``: a tuple (estimates, sigmas), sigmas (B, 2) in m/s and rad/s,
-        or None when the network has no sigma head.
+        or None when the network has no sigma head; ``return_quality=True`` appends the (B,)
+        qualities in [0, 1] (:mod:`lidarodom.inference.quality`).
         """
         x = self._as_pairs(pairs)
+        period = np.broadcast_to(np.asarray(period_s, np.float64).reshape(-1), (len(x),))
         parts = [
-            self._predict_si(np.ascontiguousarray(x[a : a + batch_size]), lambda k, a=a: f"pair {a + k} of the batch")
+            self._predict_si(
+                np.ascontiguousarray(x[a : a + batch_size]),
+                lambda k, a=a: f"pair {a + k} of the batch",
+                period[a : a + batch_size],
+            )
             for a in range(0, len(x), batch_size)
         ]
         out = np.concatenate([p[0] for p in parts]) if parts else np.empty((0, 2))
-        if not return_sigma:
-            return out
+        quality = np.concatenate([p[2] for p in parts]) if parts else np.empty(0)
         has_sigma = bool(parts) and parts[0][1] is not None
-        return out, (np.concatenate([p[1] for p in parts]) if has_sigma else None)
+        sigma = np.concatenate([p[1] for p in parts]) if has_sigma else None
+        result = (out,) + ((sigma,) if return_sigma else ()) + ((quality,) if return_quality else ())
+        return result if len(result) > 1 else out
 
-    def predict_dataset(self, dataset: PairDataset, *, batch_size: int = 512, return_sigma: bool = False):
+    def predict_dataset(
+        self, dataset: PairDataset, *, batch_size: int = 512, return_sigma: bool = False, return_quality: bool = False
+    ):
         """Predictions (len(dataset), 2) in SI, in the dataset's sample order; its spec must be the model's.
 
-        ``return_sigma``: as for :meth:`predict_batch`.
+        Each at its sequence's own scan period (``PairDataset.nominal_periods``).
+        ``return_sigma``, ``return_quality``: as for :meth:`predict_batch`.
         """
         from lidarodom.data.dataset import check_spec
 
         check_spec(self.spec, dataset.spec)
-        out, sigma = np.empty((len(dataset), 2)), None
+        out, sigma, quality = np.empty((len(dataset), 2)), None, np.empty(len(dataset))
+        periods = dataset.nominal_periods
         for a in range(0, len(dataset), batch_size):
             x = self._as_pairs(dataset.get_batch(np.arange(a, min(a + batch_size, len(dataset))))[0])
-            pred, pred_sigma = self._predict_si(x, lambda k, a=a: pair_name(dataset, a + k))
-            out[a : a + len(x)] = pred
+            pred, pred_sigma, q = self._predict_si(x, lambda k, a=a: pair_name(dataset, a + k), periods[a : a + len(x)])
+            out[a : a + len(x)], quality[a : a + len(x)] = pred, q
             if pred_sigma is not None:
                 sigma = np.empty((len(dataset), 2)) if sigma is None else sigma
                 sigma[a : a + len(x)] = pred_sigma
-        return (out, sigma) if return_sigma else out
+        result = (out,) + ((sigma,) if return_sigma else ()) + ((quality,) if return_quality else ())
+        return result if len(result) > 1 else out
 
     def predict_scans(self, scans, stamps) -> list[Estimate | None]:
         """:meth:`update` over a sequence of scans from a fresh state (the offline twin of ``live``)."""
@@ -384,10 +419,13 @@ class Predictor:
             )
         return np.ascontiguousarray(x)
 
-    def _predict_si(self, x: np.ndarray, where) -> tuple[np.ndarray, np.ndarray | None]:
-        """Contiguous float32 pairs -> (B, 2) float64 in SI, mirror-averaged when asked for, speed >= 0,
-        and their (B, 2) sigmas in SI (None without a sigma head); ``where(k)`` names pair k in the
-        error on a non-finite estimate (checked before the clamp, which would hide -inf as 0)."""
+    def _predict_si(
+        self, x: np.ndarray, where, period=REFERENCE_PERIOD_S
+    ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+        """Contiguous float32 pairs -> (B, 2) float64 in SI at ``period`` (scalar or (B,) s), mirror-averaged
+        when asked for, speed >= 0, their (B, 2) sigmas in SI (None without a sigma head; widened by
+        :func:`~lidarodom.inference.quality.honest_sigma`) and (B,) qualities; ``where(k)`` names pair k
+        in the error on a non-finite estimate (checked before the clamp, which would hide -inf as 0)."""
         out, sigma = self._to_si(self._run(x))
         check_finite(out, source=self.source, where=where)
         if self.mirror:
@@ -399,7 +437,17 @@ class Predictor:
         # Speed is the odometer's magnitude: never below zero.  The regression can overshoot
         # into negative values at a standstill; the nearest physical value is 0.
         out[:, 0] = np.maximum(out[:, 0], 0.0)
-        return out, sigma
+        period = np.broadcast_to(np.asarray(period, np.float64).reshape(-1), (len(x),))
+        out = from_reference_period(out, period)  # the network reads motion per scan (labels.py)
+        sigma = None if sigma is None else from_reference_period(sigma, period)
+        flow = image_flow(x, spec=self.spec)
+        fallback = None
+        if sigma is None and self.model_sigma is not None:  # a model without a sigma head: its validation RMS
+            fallback = np.array([[self.model_sigma.speed, self.model_sigma.yaw_rate]])
+        quality = pair_quality(out, sigma if sigma is not None else fallback, period, flow)
+        if sigma is not None and self.honest_sigma:
+            sigma = honest_sigma(out, sigma, period, flow)
+        return out, sigma, quality
 
     def _to_si(self, outputs: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         outputs = np.asarray(outputs, np.float64)  # (B, 2), or (B, 4) with a sigma head

@@ -24,12 +24,13 @@ from pathlib import Path
 import numpy as np
 
 from lidarodom.image import ImageSpec, row_point_counts
+from lidarodom.inference.estimate import reported_quality
 from lidarodom.inference.finite import NonFiniteEstimateError
 from lidarodom.inference.motion_filter import FilterConfig, filter_drives
 from lidarodom.inference.motion_smoother import SmootherConfig, smooth_drives
 from lidarodom.inference.predictor import Estimate, Predictor
 from lidarodom.inference.ros_output import McapEstimateWriter
-from lidarodom.inference.uncertainty import ModelSigma, estimate_sigma, report_sigma
+from lidarodom.inference.uncertainty import ModelSigma, estimate_sigma, output_sigma, report_sigma
 from lidarodom.io_utils import atomic_write_text
 from lidarodom.sensors import sensor_rule
 from lidarodom.units import SI_TO_REPORT, to_degs, to_kmh
@@ -47,7 +48,17 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-CSV_COLUMNS = ("sequence", "frame", "t", "speed_kmh", "yaw_rate_degs", "speed_sigma_kmh", "yaw_rate_sigma_degs")
+CSV_COLUMNS = (
+    "sequence",
+    "frame",
+    "t",
+    "speed_kmh",
+    "yaw_rate_degs",
+    "speed_sigma_kmh",
+    "yaw_rate_sigma_degs",
+    "quality",  # in [0, 1], 4 decimals; empty when the predictor gave none
+    "valid",  # 1 or 0 (Estimate.valid): `valid == 1` keeps the estimates to use
+)
 FILTERED_COLUMNS = ("speed_kmh_filtered", "yaw_rate_degs_filtered")  # after CSV_COLUMNS, with a filter
 SMOOTHED_COLUMNS = ("speed_kmh_smoothed", "yaw_rate_degs_smoothed")  # after those, with the smoother
 ROW_CHECK_SCANS = 50  # 5 s at 10 Hz: a row empty for that long is outside the sensor's band, not sky
@@ -61,7 +72,8 @@ class ElevationBandError(ValueError):
 class PredictionRun:
     """The estimates of a recording, and what could not be estimated."""
 
-    rows: list[tuple[str, int, float, float, float, float, float]] = field(default_factory=list)  # CSV_COLUMNS
+    # CSV_COLUMNS: sequence, frame, t, km/h, deg/s, their sigmas (NaN: none), quality (None: none), valid
+    rows: list[tuple[str, int, float, float, float, float, float, float | None, bool]] = field(default_factory=list)
     frames: int = 0
     skipped: list[str] = field(default_factory=list)  # "where: why" of each unreadable or empty frame
     warnings: list[str] = field(default_factory=list)  # what the estimates should be read with (the sensor rule)
@@ -102,8 +114,8 @@ class PredictionRun:
         t = np.array([e.stamp for e in self.estimates], np.float64)
         estimates = np.array([(e.speed, e.yaw_rate) for e in self.estimates], np.float64).reshape(-1, 2)
         sigmas = np.array(
-            [(estimate_sigma(e, self.fallback_sigma) or (math.nan, math.nan))[:2] for e in self.estimates], np.float64
-        ).reshape(-1, 2)
+            [(output_sigma(e, self.fallback_sigma) or (math.nan, math.nan))[:2] for e in self.estimates], np.float64
+        ).reshape(-1, 2)  # an estimate that is not valid weighs as it does in the MCAP: next to nothing
         drives = np.array([r[0] for r in self.rows], dtype=object)
         return drives, t, estimates, sigmas
 
@@ -114,10 +126,11 @@ class PredictionRun:
             (c, v) for c, v in ((FILTERED_COLUMNS, self.filtered), (SMOOTHED_COLUMNS, self.smoothed)) if v is not None
         ]
         writer.writerow(CSV_COLUMNS + tuple(name for columns, _ in added for name in columns))
-        for i, (seq, frame, t, v, w, v_sigma, w_sigma) in enumerate(self.rows):
+        for i, (seq, frame, t, v, w, v_sigma, w_sigma, quality, valid) in enumerate(self.rows):
             sigmas = [f"{v_sigma:.4f}", f"{w_sigma:.4f}"] if math.isfinite(v_sigma) else ["", ""]
+            flags = ["" if quality is None else f"{quality:.4f}", int(valid)]
             extra = [f"{x:.4f}" if math.isfinite(x) else "" for _, values in added for x in values[i]]
-            writer.writerow([seq, frame, f"{t:.6f}", f"{v:.4f}", f"{w:.4f}", *sigmas, *extra])
+            writer.writerow([seq, frame, f"{t:.6f}", f"{v:.4f}", f"{w:.4f}", *sigmas, *flags, *extra])
         return buffer.getvalue()
 
     def write_csv(self, path: str | os.PathLike) -> Path:
@@ -132,7 +145,7 @@ class PredictionRun:
             self.invalid_sigma += 1
             log.warning("%s, frame %s: sigma %r is not finite and positive; written without one", name, frame, unusable)
         row = (name, int(frame), float(estimate.stamp), to_kmh(estimate.speed), to_degs(estimate.yaw_rate))
-        self.rows.append((*row, v_sigma, w_sigma))
+        self.rows.append((*row, v_sigma, w_sigma, reported_quality(estimate), bool(estimate.valid)))
         self.estimates.append(estimate)
 
     def write_mcap(
@@ -253,7 +266,8 @@ def predict_recording(
     into :attr:`PredictionRun.warnings`.  The elevation-band check is ``check_rows``.
 
     Each row's sigma is the estimate's own (a sigma head's), else ``fallback_sigma``, else
-    the predictor's ``model_sigma`` (the validation RMS), else none (empty CSV cells).
+    the predictor's ``model_sigma`` (the validation RMS), else none (empty CSV cells).  Each row
+    also carries the estimate's quality (empty: none) and its valid flag (``Estimate.valid``).
 
     ``source_options``: the format's options (e.g. ``scan_topic`` for a bag; None values are defaults).
     """

@@ -11,8 +11,13 @@ time is the same instant):
   the first estimate), its first-order covariance (independent errors assumed: a lower
   bound), and the same twist with ``child_frame_id`` = ``frame_id``.
 
-An estimate whose sigma (or value) is not finite and positive is never written: it is
-flagged, counted (:attr:`McapEstimateWriter.flagged`) and logged.  The file is written
+An estimate that is not valid (``Estimate.valid``: its quality below ``VALID_QUALITY``) is
+written as any other, at the scan rate, but with its twist variances (in both messages, and
+those its pose covariance grows by) times ``INVALID_VARIANCE_FACTOR``
+(:func:`~lidarodom.inference.uncertainty.output_sigma`): the covariance is what carries the
+flag, as neither message has a field for a quality; a filter that trusts covariances gives
+it no weight.  An estimate whose sigma (or value) is not finite and positive is never
+written: it is flagged, counted (:attr:`McapEstimateWriter.flagged`) and logged.  The file is written
 under a temporary name beside the target and renamed by :meth:`McapEstimateWriter.close`;
 a failure (or :meth:`discard`) removes it, so no complete-looking file is left behind.
 Streaming (the default, ``live``'s recording) the temporary name is ``PATH.partial`` and
@@ -20,7 +25,8 @@ every estimate is flushed to it as its own chunk, so a killed process leaves a r
 recording of all but its last estimate (:mod:`lidarodom.inference.mcap_recovery`); a batch
 writer (``predict``, ``streaming=False``) uses a hidden name and one chunk per megabyte.
 A metadata record ``lidarodom`` says where sigma came from (``sigma_source``), the frames,
-and how many estimates were written and flagged.
+how many estimates were written, flagged and written as not valid (``invalid``), and the
+rule (``valid_quality``, ``invalid_variance_factor``).
 
 Serialisation and the message definitions come from ``rosbags`` (its ROS 2 Humble type
 store), the container from ``mcap``: both in the ``ros`` extra.  With :meth:`copy_bag`
@@ -32,16 +38,26 @@ from __future__ import annotations
 import logging
 import math
 import os
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from lidarodom.inference.estimate import VALID_QUALITY
 from lidarodom.inference.mcap_recovery import PartialFile
+from lidarodom.inference.ros_names import (
+    DEFAULT_FRAME_ID,
+    DEFAULT_ODOM_FRAME,
+    DEFAULT_ODOM_TOPIC,
+    DEFAULT_TWIST_TOPIC,
+    check_frame_id,
+    check_topic,
+    sequence_topic,
+)
 from lidarodom.inference.uncertainty import (
+    INVALID_VARIANCE_FACTOR,
     ModelSigma,
-    estimate_sigma,
+    output_sigma,
     pose_covariance,
     propagate_pose,
     twist_covariance,
@@ -63,41 +79,8 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-DEFAULT_TWIST_TOPIC = "/lidarodom/twist"
-DEFAULT_ODOM_TOPIC = "/lidarodom/odometry"
-DEFAULT_FRAME_ID = "base_link"
-DEFAULT_ODOM_FRAME = "odom"
 TWIST_TYPE = "geometry_msgs/msg/TwistWithCovarianceStamped"
 ODOM_TYPE = "nav_msgs/msg/Odometry"
-_TOKEN = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
-_FRAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_./-]*")
-
-
-def check_topic(topic: str, *, option: str = "topic") -> str:
-    """``topic`` if it is a fully qualified ROS 2 topic name (``/a/b``), else ValueError naming ``option``."""
-    tokens = topic.split("/")[1:] if topic.startswith("/") else []
-    if not tokens or not all(_TOKEN.fullmatch(t) for t in tokens):
-        raise ValueError(
-            f"{option} {topic!r}: not a ROS 2 topic name; use '/name/other' (letters, digits and '_', "
-            "each part starting with a letter or '_')"
-        )
-    return topic
-
-
-def check_frame_id(frame: str, *, option: str = "frame_id") -> str:
-    """``frame`` if it is a usable tf2 frame id (no spaces, no leading '/'), else ValueError naming ``option``."""
-    if not _FRAME.fullmatch(frame or ""):
-        raise ValueError(
-            f"{option} {frame!r}: not a tf2 frame id; use letters, digits, '_', '.', '-' or '/' without spaces "
-            "and not starting with '/' (e.g. base_link)"
-        )
-    return frame
-
-
-def sequence_topic(topic: str, sequence: str) -> str:
-    """``topic`` under a namespace for ``sequence`` (``/sequence_00/lidarodom/twist``): one drive per namespace."""
-    token = re.sub(r"[^A-Za-z0-9_]", "_", sequence)
-    return f"/sequence_{token}{topic}"
 
 
 def _ns(stamp: float) -> int:
@@ -164,6 +147,7 @@ class McapEstimateWriter:
         self._topics: set[str] = set()
         self._tracks: dict[str, _Track] = {}
         self.written = 0
+        self.invalid = 0  # of those written, estimates that are not valid (written with inflated covariances)
         self._kept = False
         self.flagged: list[str] = []  # "where: why" of each estimate not written
         self.copied = 0  # messages of the input bag
@@ -207,7 +191,7 @@ class McapEstimateWriter:
             raise
 
     def _add(self, estimate, sequence: str | None, where: str) -> bool:
-        sigma = estimate_sigma(estimate, self.sigma)
+        sigma = output_sigma(estimate, self.sigma)  # inflated when the estimate is not valid
         if sigma is None:
             raise ValueError(
                 "no sigma for the covariance: the model carries no validation RMS (checkpoint metrics "
@@ -226,10 +210,19 @@ class McapEstimateWriter:
         track = self._track(sequence)
         self.sigma_sources.add(source)
         track.state, track.cov = propagate_pose(track.state, track.cov, v, w, dt, s_v**2, s_w**2)
-        header = self._header(stamp_ns, self.frame_id)
-        twist = self._twist(v, w, twist_covariance(s_v, s_w))
+        self._write_messages(track, stamp_ns, self._twist(v, w, twist_covariance(s_v, s_w)))
+        self.written += 1
+        self.invalid += not getattr(estimate, "valid", True)
+        if self.streaming:  # this estimate's chunk onto the disk now: a crash keeps it
+            if hasattr(self._writer, "flush"):
+                self._writer.flush()
+            self._file.flush()
+        return True
+
+    def _write_messages(self, track: _Track, stamp_ns: int, twist) -> None:
+        """The twist and the odometry (``track``'s pose, the same ``twist``) at ``stamp_ns``."""
         ts = self._ts.types
-        msg = ts[TWIST_TYPE](header=header, twist=twist)
+        msg = ts[TWIST_TYPE](header=self._header(stamp_ns, self.frame_id), twist=twist)
         self._writer.add_message(
             track.twist_channel, stamp_ns, self._ts.serialize_cdr(msg, TWIST_TYPE), stamp_ns, track.sequence
         )
@@ -248,12 +241,6 @@ class McapEstimateWriter:
             track.odom_channel, stamp_ns, self._ts.serialize_cdr(odom, ODOM_TYPE), stamp_ns, track.sequence
         )
         track.sequence += 1
-        self.written += 1
-        if self.streaming:  # this estimate's chunk onto the disk now: a crash keeps it
-            if hasattr(self._writer, "flush"):
-                self._writer.flush()
-            self._file.flush()
-        return True
 
     def _header(self, stamp_ns: int, frame: str):
         ts = self._ts.types
@@ -311,6 +298,9 @@ class McapEstimateWriter:
                 "odom_topic": self.odom_topic,
                 "written": str(self.written),
                 "flagged": str(len(self.flagged)),
+                "invalid": str(self.invalid),
+                "valid_quality": repr(VALID_QUALITY),
+                "invalid_variance_factor": repr(INVALID_VARIANCE_FACTOR),
                 "copied_input_messages": str(self.copied),
                 **(self.sigma.as_metadata() if self.sigma else {}),
                 **self.metadata,

@@ -18,6 +18,11 @@ The 6x6 twist covariance (row-major, axes x y z roll pitch yaw of the vehicle fr
 holds var(speed) at [0, 0], var(yaw rate) at [5, 5] and :data:`UNOBSERVED_VARIANCE` on
 the diagonal of the four axes the network does not estimate, so a filter that fuses the
 message anyway gives them no weight.
+
+An estimate that is not valid (``Estimate.valid``: its quality below ``VALID_QUALITY``) is
+still written, with its variances times :data:`INVALID_VARIANCE_FACTOR` (sigma times 100,
+:func:`inflated_sigma`; :func:`output_sigma` applies the rule to an estimate), so a filter
+that trusts covariances gives it no weight; its pose covariance grows by the same variances.
 """
 
 from __future__ import annotations
@@ -33,6 +38,7 @@ from lidarodom.units import MPS_TO_KMH, RADS_TO_DEGS
 __all__ = [
     "CALIBRATION_LEVELS",
     "CALIBRATION_QUANTILES",
+    "INVALID_VARIANCE_FACTOR",
     "LOG_SIGMA_RANGE",
     "SIGMA_CALIBRATION_METHODS",
     "SIGMA_SCALE_KEYS",
@@ -40,6 +46,8 @@ __all__ = [
     "ModelSigma",
     "estimate_sigma",
     "fit_sigma_scale",
+    "inflated_sigma",
+    "output_sigma",
     "pose_covariance",
     "report_sigma",
     "sigma_from_metrics",
@@ -50,6 +58,8 @@ __all__ = [
 
 #: variance [(m/s)^2 or (rad/s)^2] on the axes the network does not observe (y, z, roll, pitch rates)
 UNOBSERVED_VARIANCE = 1e6
+#: what the variances of an estimate that is not valid are multiplied by in the covariances written (sigma x 100)
+INVALID_VARIANCE_FACTOR = 1e4
 #: the central-interval probabilities of a reliability plot (expected vs observed coverage)
 CALIBRATION_LEVELS = tuple(round(0.05 * k, 2) for k in range(1, 20)) + (0.99,)
 #: the half-width of each of those central intervals, in standard deviations (1.0 is ~68 %)
@@ -181,6 +191,24 @@ def estimate_sigma(estimate, fallback: ModelSigma | None) -> tuple[float, float,
         float(own_w) if own_w is not None else fallback.yaw_rate,
         fallback.source,
     )
+
+
+def inflated_sigma(speed_sigma: float, yaw_rate_sigma: float, valid: bool) -> tuple[float, float]:
+    """The sigmas a covariance is written with: as given when ``valid``, else times
+    sqrt(:data:`INVALID_VARIANCE_FACTOR`), so the variances grow by that factor."""
+    if valid:
+        return float(speed_sigma), float(yaw_rate_sigma)
+    factor = math.sqrt(INVALID_VARIANCE_FACTOR)
+    return float(speed_sigma) * factor, float(yaw_rate_sigma) * factor
+
+
+def output_sigma(estimate, fallback: ModelSigma | None) -> tuple[float, float, str] | None:
+    """:func:`estimate_sigma`, inflated by :func:`inflated_sigma` when the estimate is not valid
+    (``estimate.valid``; an object without it counts as valid): what a covariance or a filter weighs it by."""
+    sigma = estimate_sigma(estimate, fallback)
+    if sigma is None:
+        return None
+    return (*inflated_sigma(sigma[0], sigma[1], bool(getattr(estimate, "valid", True))), sigma[2])
 
 
 def usable_sigma(*sigmas: float) -> bool:

@@ -21,10 +21,11 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from lidarodom.inference.estimate import reported_quality
 from lidarodom.inference.motion_filter import MotionFilter
 from lidarodom.inference.motion_smoother import FixedLagSmoother
 from lidarodom.inference.predictor import Estimate, Predictor
-from lidarodom.inference.uncertainty import ModelSigma, estimate_sigma, report_sigma
+from lidarodom.inference.uncertainty import ModelSigma, output_sigma, report_sigma
 from lidarodom.live.packets import PacketCounters, PacketGate, Verdict
 from lidarodom.optional import require
 from lidarodom.sensors import get_sensor, packet_sensors
@@ -47,6 +48,7 @@ class ScanCounters:
     partial_scans: int = 0  # dropped: the first revolution after a (re)start, cut short by the cut angle
     empty_scans: int = 0  # dropped: no point at all
     estimates: int = 0
+    invalid_estimates: int = 0  # of those, estimates that are not valid (quality below VALID_QUALITY)
     sequence_starts: int = 0  # scans that started a new pair sequence (first, after a gap, a restart)
     errors: int = 0  # decoder or predictor exceptions (logged, never raised)
 
@@ -67,10 +69,13 @@ def estimate_record(
     motion_filter: MotionFilter | None = None,
     smoother: FixedLagSmoother | None = None,
 ) -> dict:
-    """One JSON line: sensor time [s], speed [km/h], yaw rate [deg/s], their sigmas, latency [ms].
+    """One JSON line: sensor time [s], speed [km/h], yaw rate [deg/s], their sigmas, quality, valid, latency [ms].
 
     The sigmas are the estimate's own (a sigma head's), else ``fallback_sigma`` (the validation
     RMS); null when there is none or it is not finite and positive (``sigma_source`` says which).
+    ``quality`` is the estimate's (null when unknown), ``valid`` its :attr:`Estimate.valid`: a
+    consumer drops the lines with ``valid`` false.  The filter and the smoother weigh an estimate
+    that is not valid by its inflated sigma (:func:`~lidarodom.inference.uncertainty.output_sigma`).
     ``motion_filter``: also ``speed_kmh_filtered`` and ``yaw_rate_dps_filtered``, the estimate
     through that causal filter (updated here, so one filter per stream, every estimate in order).
     ``smoother``: also ``smoothed_sensor_time``, ``speed_kmh_smoothed`` and ``yaw_rate_dps_smoothed``:
@@ -78,7 +83,7 @@ def estimate_record(
     null until there is one; updated here as the filter is.
     """
     est = item.estimate
-    sigma = report_sigma(est, fallback_sigma)
+    sigma, quality = report_sigma(est, fallback_sigma), reported_quality(est)
     record = {
         "sensor_time": round(item.sensor_time, 6),
         "speed_kmh": round(est.speed_kmh, 6),
@@ -86,11 +91,13 @@ def estimate_record(
         "speed_sigma_kmh": round(sigma[0], 6) if sigma else None,
         "yaw_rate_sigma_degs": round(sigma[1], 6) if sigma else None,
         "sigma_source": sigma[2] if sigma else None,
+        "quality": round(quality, 6) if quality is not None else None,
+        "valid": bool(est.valid),
         "latency_ms": round(item.latency_s * 1e3, 3),
         "dt": round(est.dt, 6),
         "points": item.points,
     }
-    si_sigma = (estimate_sigma(est, fallback_sigma) or (np.nan, np.nan))[:2]  # unusable: predicted through
+    si_sigma = (output_sigma(est, fallback_sigma) or (np.nan, np.nan))[:2]  # unusable: predicted through
     if motion_filter is not None:
         value, _ = motion_filter.update(item.sensor_time, (est.speed, est.yaw_rate), si_sigma)
         record.update(_report_pair(value, "filtered"))
@@ -204,6 +211,7 @@ class LivePipeline:
             counters.sequence_starts += 1
             return None
         counters.estimates += 1
+        counters.invalid_estimates += not estimate.valid
         return LiveEstimate(estimate, float(stamps.device), time.time() - arrival, len(points))
 
     def status(self) -> dict:

@@ -8,7 +8,8 @@ Channels, each message stamped with the scan's sensor time:
   drawn ``image_row_scale`` pixels high (8 rows are too thin to see);
 * ``/lidarodom/estimate`` (JSON): ``speed_kmh`` and ``yaw_rate_degs`` with their sigma and
   the 1-sigma band (``*_lower``, ``*_upper``) for a Plot panel; ``sigma_source`` says where
-  sigma came from (:mod:`lidarodom.inference.uncertainty`), null fields when there is none.
+  sigma came from (:mod:`lidarodom.inference.uncertainty`), null fields when there is none;
+  ``quality`` (null when unknown) and ``valid`` (``Estimate.valid``).
 
 Nothing is encoded while no client is subscribed to a channel, so the view costs the
 pipeline nothing until someone looks.  Open it in Foxglove: *Open connection* ->
@@ -21,6 +22,7 @@ import logging
 
 import numpy as np
 
+from lidarodom.inference.estimate import reported_quality
 from lidarodom.inference.uncertainty import ModelSigma, report_sigma
 from lidarodom.optional import require
 from lidarodom.units import MPS_TO_KMH, RADS_TO_DEGS
@@ -41,6 +43,8 @@ ESTIMATE_SCHEMA = {
             for suffix in ("", "_sigma", "_lower", "_upper")
         },
         "sigma_source": {"type": ["string", "null"]},
+        "quality": _NUMBER,
+        "valid": {"type": "boolean"},
         "latency_ms": {"type": "number"},
         "points": {"type": "integer"},
     },
@@ -119,6 +123,7 @@ class LiveView:
         else:  # no usable sigma: the band is left out, never drawn from a NaN
             record |= {f"{n}{s}": None for n in ("speed_kmh", "yaw_rate_degs") for s in ("_sigma", "_lower", "_upper")}
             record["sigma_source"] = None
+        record |= {"quality": reported_quality(est), "valid": bool(est.valid)}
         record |= {"latency_ms": float(item.latency_s) * 1e3, "points": int(item.points)}
         return record
 

@@ -1,7 +1,8 @@
 """A spinning multi-beam LiDAR sweeping the town from a moving vehicle.
 
-One revolution takes 1/rotation_hz seconds and is cut at a fixed azimuth
-(behind the car, where the data image does not look).  It starts at a random
+One revolution takes 1/rotation_hz seconds (a drive may turn the sensor at another
+rate than its own: :func:`sensor_at_rate`, whose azimuth step scales with the rate) and
+is cut at a fixed azimuth (behind the car, where the data image does not look).  It starts at a random
 fraction of an azimuth step (a new one each revolution, any real number), so
 that rays do not sit on image column edges.
 The head turns clockwise seen from above, as Velodyne sensors do.  With motion
@@ -45,6 +46,8 @@ __all__ = [
     "laser_azimuth_offsets",
     "laser_vertical_offsets",
     "mount_rotation",
+    "n_columns",
+    "sensor_at_rate",
     "sweep",
     "sweep_rays",
 ]
@@ -155,9 +158,26 @@ def laser_vertical_offsets(sensor: SensorModel) -> np.ndarray:
     return VLP16_VERTICAL_OFFSETS_M.copy() if sensor.n_beams == 16 else np.zeros(sensor.n_beams)
 
 
+def sensor_at_rate(sensor: SensorModel, rotation_hz: float | None) -> SensorModel:
+    """``sensor`` turning at ``rotation_hz`` (None or its own rate: ``sensor`` itself).
+
+    A spinning LiDAR fires at the same rate whatever it turns at, so its azimuth step
+    scales with the rotation rate: a VLP-16 is 0.1 deg at 5 Hz, 0.2 at 10 Hz, 0.4 at 20 Hz.
+    """
+    if rotation_hz is None or rotation_hz == sensor.rotation_hz:
+        return sensor
+    step = sensor.azimuth_resolution_deg * rotation_hz / sensor.rotation_hz
+    return sensor.model_copy(update={"rotation_hz": float(rotation_hz), "azimuth_resolution_deg": step})
+
+
+def n_columns(sensor: SensorModel) -> int:
+    """Firing columns per revolution (1800 for a VLP-16 at 10 Hz)."""
+    return int(round(360.0 / sensor.azimuth_resolution_deg))
+
+
 def column_layout(sensor: SensorModel, cfg: LidarConfig, t_end: float, rng: np.random.Generator):
     """Column azimuths (rad, decreasing: clockwise) and firing times of one revolution."""
-    n_cols = int(round(360.0 / sensor.azimuth_resolution_deg))
+    n_cols = n_columns(sensor)
     step_deg = 360.0 / n_cols
     # A continuous phase: with any grid of phases (even the packets' 0.01 degree), some
     # laser of the VLP-16 (they lag by 1/120 degree each) would sit on the image's

@@ -17,6 +17,10 @@ random phase), so the last packet of each one spans about 175.2-180 degrees:
 decode with velodyne-decoder's ``cut_angle`` = :data:`DECODER_CUT_ANGLE_DEG`
 (degrees) and its scans are exactly the simulated frames, stamped (host time)
 at the simulated scan times plus :data:`PCAP_EPOCH_S`.
+
+The firing rate is the same at any rotation rate, so a revolution is 75 packets at
+10 Hz and 150 at 5 Hz; at 20 Hz it is 37.5, which a writer of whole revolutions cannot
+send: :func:`check_pcap_rate` refuses such a drive.
 """
 
 from __future__ import annotations
@@ -29,7 +33,8 @@ from pathlib import Path
 import numpy as np
 
 from lidarodom.io_utils import AtomicFile
-from lidarodom.sim.lidar import VLP16_SEQUENCE_DT_S, LidarSweep
+from lidarodom.sensors import SensorModel
+from lidarodom.sim.lidar import VLP16_SEQUENCE_DT_S, LidarSweep, n_columns
 
 __all__ = [
     "DECODER_CUT_ANGLE_DEG",
@@ -37,6 +42,7 @@ __all__ = [
     "PCAP_EPOCH_S",
     "VLP16_PORT",
     "Vlp16PcapWriter",
+    "check_pcap_rate",
     "encode_vlp16_packets",
     "write_vlp16_pcap",
 ]
@@ -85,6 +91,17 @@ def encode_vlp16_packets(
     pk["stamp"] = (np.round(first * 1e6).astype(np.int64) % 3_600_000_000).astype("<u4")
     pk["mode"], pk["model"] = 0x37, 0x22
     return pk.view(np.uint8).reshape(n_packets, PAYLOAD_BYTES), first
+
+
+def check_pcap_rate(sensor: SensorModel, where: str) -> None:
+    """ValueError unless a revolution of ``sensor`` fills whole packets (a VLP-16 at 5 or 10 Hz, not 20)."""
+    n = n_columns(sensor)
+    if n % FIRINGS_PER_PACKET:
+        raise ValueError(
+            f"--pcap: {where} turns at {sensor.rotation_hz:g} Hz, {n} firings a revolution, i.e. "
+            f"{n / FIRINGS_PER_PACKET:g} packets of {FIRINGS_PER_PACKET}: the pcap writer sends whole revolutions "
+            "and would drop firings at every seam. Write pcaps of drives at 5 or 10 Hz, or leave --pcap out"
+        )
 
 
 def _udp_header_template() -> bytes:

@@ -22,6 +22,13 @@
   rural road with grades, a car park.  Four training drives, 3,400 frames.  More
   kinds of scene at the speeds the model covers, not faster roads (the tree-lined
   avenue is left out: it is one of ``wide``'s test scenes).
+- ``envelope``: the whole speed envelope at every scan rate (issue 28): 27 drives
+  over highways (from standing, and cruising at 90-150 km/h, with lane changes),
+  rural roads and fields (60-110), an avenue (50-90), a suburb (30-50) and the town's
+  areas A and B (the demo's styles, with stops), each at 5, 10 or 20 Hz (every kind of
+  scene at every rate; the order is seeded); the VLP-16 on a mount and with faults drawn
+  as in ``wide``.  21 drives train, 6 validate (fast and slow, every rate); no test
+  drives (a benchmark takes them from other seeds).  See :mod:`lidarodom.sim.envelope`.
 """
 
 from __future__ import annotations
@@ -38,7 +45,7 @@ from lidarodom.sim.vehicle import DriveStyle
 
 __all__ = ["PRESETS", "make_preset"]
 
-PRESETS = ("tiny", "demo", "paper", "wide", "scenes")
+PRESETS = ("tiny", "demo", "paper", "wide", "scenes", "envelope")
 
 # Training drives favour turns: the learned model fails where it has few
 # training pairs above 20 deg/s, and corners are where those come from.
@@ -129,16 +136,16 @@ def _wide_style(kind: str) -> DriveStyle:
     raise ValueError(kind)
 
 
-def _wide_sensor_setup(seed: int, index: int, sensor: str) -> tuple[SensorMount, LidarConfig]:
-    """A drive's mount and sensor faults, drawn from (seed, purpose, drive)."""
+def _wide_sensor_setup(seed: int, index: int, sensor: str, purpose: int = 1001) -> tuple[SensorMount, LidarConfig]:
+    """A drive's mount and sensor faults, drawn from (seed, purpose, drive) and (seed, purpose + 1, drive)."""
     model = get_sensor(sensor)
-    mount_rng = np.random.default_rng([seed, 1001, index])
+    mount_rng = np.random.default_rng([seed, purpose, index])
     mount = SensorMount(
         height_m=round(float(mount_rng.uniform(1.4, 2.2)), 3),
         pitch_deg=round(float(mount_rng.uniform(-3.0, 3.0)), 3),
         roll_deg=round(float(mount_rng.uniform(-3.0, 3.0)), 3),
     )
-    rng = np.random.default_rng([seed, 1002, index])
+    rng = np.random.default_rng([seed, purpose + 1, index])
     noise = round(float(model.range_noise_std_m * rng.uniform(0.7, 2.0)), 4)
     dropout = round(float(rng.uniform(0.005, 0.03)), 4)
     dead = sorted(int(b) for b in rng.choice(model.n_beams, size=int(rng.integers(1, 3)), replace=False))
@@ -214,12 +221,17 @@ def make_preset(name: str, *, seed: int = 0, sensor: str | None = None) -> SimCo
     """The :class:`SimConfig` of a named preset.
 
     ``sensor``: the sensor of every drive (default: the VLP-16; in ``wide`` a sensor
-    drawn per drive, and the Ouster OS1-128 for the test drives).
+    drawn per drive, and the Ouster OS1-128 for the test drives).  ``envelope`` turns
+    the sensor of each drive at its own rate (5, 10 or 20 Hz).
     """
     if name == "wide":
         return _wide(seed, sensor)
     if name == "scenes":
         return _scenes(seed, sensor)
+    if name == "envelope":  # its own module (it reuses this one's styles)
+        from lidarodom.sim.envelope import envelope
+
+        return envelope(seed, sensor)
     sensor = sensor or "vlp16"
     if name == "tiny":
         return SimConfig(

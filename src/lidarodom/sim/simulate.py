@@ -10,7 +10,8 @@ gives the same frames in any order of consumption.
 A drive runs in the simulation's town (``DriveConfig.road = None``) or on a
 road of its own (:mod:`lidarodom.sim.roads`: highway, rural road, avenue, fields,
 suburb, car park); it may carry its own sensor, mount (height, pitch, roll) and
-sensor faults (``DriveConfig.sensor``, ``mount``, ``lidar``).
+sensor faults (``DriveConfig.sensor``, ``mount``, ``lidar``) and turn its sensor at
+a rate of its own (``DriveConfig.rotation_hz``, 5-20 Hz: one scan per revolution).
 """
 
 from __future__ import annotations
@@ -21,18 +22,28 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_serializer
 
 from lidarodom.geometry import transform_from_xy_yaw
 from lidarodom.sensors import SensorModel, get_sensor
 from lidarodom.sim.instruments import InstrumentConfig, InstrumentStreams, measure
-from lidarodom.sim.lidar import LidarConfig, LidarSweep, SensorMount, SweepRays, mount_rotation, sweep, sweep_rays
+from lidarodom.sim.lidar import (
+    LidarConfig,
+    LidarSweep,
+    SensorMount,
+    SweepRays,
+    mount_rotation,
+    sensor_at_rate,
+    sweep,
+    sweep_rays,
+)
 from lidarodom.sim.network import StreetNetwork, TownConfig
 from lidarodom.sim.raycast import RayCaster
 from lidarodom.sim.roads import RoadConfig, RoadTraffic, RoadWorld, build_road, default_length
 from lidarodom.sim.traffic import Traffic, TrafficConfig
 from lidarodom.sim.vehicle import DriveStyle, Trajectory, plan_trajectory, random_walk
 from lidarodom.sim.world import World, build_world
+from lidarodom.sources.base import ROTATION_HZ_RANGE
 
 __all__ = ["Drive", "DriveConfig", "SimConfig", "SimFrame", "Simulation", "iter_frames"]
 
@@ -57,6 +68,21 @@ class DriveConfig(BaseModel):
     sensor: str | None = Field(None, description="None: the simulation's sensor")
     mount: SensorMount | None = Field(None, description="None: level, at the sensor's typical height")
     lidar: LidarConfig | None = Field(None, description="None: the simulation's lidar settings (noise, faults)")
+    rotation_hz: float | None = Field(
+        None,
+        ge=ROTATION_HZ_RANGE[0],
+        le=ROTATION_HZ_RANGE[1],
+        description="scans per second (5-20); None: the sensor's own (10 Hz); the azimuth step scales with it",
+    )
+
+    @model_serializer(mode="wrap")
+    def _dump(self, handler):
+        # A drive at its sensor's own rate dumps as before the field existed, so the configs
+        # of the older presets, their hashes and their stores' side-file folders are unchanged.
+        out = handler(self)
+        if out.get("rotation_hz", 0) is None:
+            del out["rotation_hz"]
+        return out
 
 
 class SimConfig(BaseModel):
@@ -286,7 +312,7 @@ class Simulation:
             self._static = RayCaster(self.world.vertices, self.world.faces, self.world.materials)
         self.drives = []
         for i, d in enumerate(config.drives):
-            sensor = get_sensor(d.sensor) if d.sensor is not None else self.sensor
+            sensor = sensor_at_rate(get_sensor(d.sensor) if d.sensor is not None else self.sensor, d.rotation_hz)
             drive = plan_drive(self.world, d, config, i, sensor)
             drive.caster = (
                 self._static

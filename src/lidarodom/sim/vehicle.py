@@ -2,7 +2,8 @@
 
 The route is a random walk over the directed street network (no U-turns,
 turns weighted up to make drives curve-rich).  The speed profile along the
-path respects a per-street target speed (up to 50 km/h), a lateral
+path respects a per-street target speed (30-50 km/h in a town, up to
+:data:`MAX_STREET_SPEED_KMH` on a road of its own), a lateral
 acceleration limit and a yaw-rate limit in bends, stops at some stop lines
 and behind traffic, and accelerates/brakes within limits (forward/backward
 passes on v^2).  With ``DriveStyle.jerk_window_s`` the profile is then made
@@ -23,14 +24,18 @@ from dataclasses import dataclass, field
 
 import numba
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from lidarodom.sim.network import StreetNetwork
 from lidarodom.sim.path import PathGeometry, build_path
 
-__all__ = ["DriveStyle", "Trajectory", "plan_trajectory", "profile_path", "random_walk"]
+__all__ = ["MAX_STREET_SPEED_KMH", "DriveStyle", "Trajectory", "plan_trajectory", "profile_path", "random_walk"]
 
 log = logging.getLogger(__name__)
+
+# Nothing else caps the speed (bends, lane changes and the road's length follow the drive);
+# the dataset store refuses labels above 252 km/h (LabelLimits), so targets stay below that.
+MAX_STREET_SPEED_KMH = 240.0
 
 
 class DriveStyle(BaseModel):
@@ -52,6 +57,13 @@ class DriveStyle(BaseModel):
     jerk_window_s: float = Field(
         0.0, ge=0, description="0: acceleration steps; > 0: v(t) averaged over this window (jerk-limited)"
     )
+
+    @field_validator("street_speed_kmh")
+    @classmethod
+    def _speed_range(cls, v: tuple[float, float]) -> tuple[float, float]:
+        if not 0 < v[0] <= v[1] <= MAX_STREET_SPEED_KMH:
+            raise ValueError(f"street_speed_kmh {v}: need 0 < low <= high <= {MAX_STREET_SPEED_KMH:g} km/h")
+        return v
 
 
 @dataclass

@@ -77,7 +77,7 @@ def drive_summary(drive: Drive) -> dict:
     areas, counts = np.unique(drive.frame_areas, return_counts=True)
     return {
         "n_frames": int(drive.config.n_frames),
-        "duration_s": round(float(drive.frame_times[-1] - drive.frame_times[0] + 0.1), 3),
+        "duration_s": round(float(drive.frame_times[-1] - drive.frame_times[0] + drive.sensor.sweep_period_s), 3),
         "distance_km": round(drive.distance_m / 1000.0, 4),
         "speed_kmh_range": [round(float(to_kmh(st["speed"].min())), 2), round(float(to_kmh(st["speed"].max())), 2)],
         "yaw_rate_degs_range": [
@@ -142,6 +142,8 @@ def _write_drive(
         "role": drive.config.role,
         "scene": drive.scene,
         "sensor": drive.sensor.name,
+        "rotation_hz": drive.sensor.rotation_hz,
+        "sweep_period_s": drive.sensor.sweep_period_s,
         "mount": {
             "height_m": drive.sensor.mount_height_m if drive.mount.height_m is None else drive.mount.height_m,
             "pitch_deg": drive.mount.pitch_deg,
@@ -225,17 +227,23 @@ def write_kitti_dataset(
     """
     out = Path(out)
     check_sim_folder(out, force=force)
+    if pcap and not scans:
+        raise ValueError("pcap=True needs the scans (scans=True)")
+    if pcap and any(d.sensor.n_beams != 16 for d in sim.drives):
+        raise ValueError(f"--pcap needs the VLP-16 (16 beams), not {', '.join(sorted(set(sim.sensors)))}")
+    if pcap:  # before anything is written
+        from lidarodom.sim.pcap import check_pcap_rate
+
+        for d in sim.drives:
+            check_pcap_rate(d.sensor, f"sequence {d.config.sequence}")
     out.mkdir(parents=True, exist_ok=True)
     _write_text(out / SIM_MARKER, "written by lidarodom simulate\n")
     manifest_path = out / "manifest.json"
     if manifest_path.exists():
         manifest_path.unlink()  # a re-run must not look complete until it is
-    if pcap and not scans:
-        raise ValueError("pcap=True needs the scans (scans=True)")
-    if pcap and any(d.sensor.n_beams != 16 for d in sim.drives):
-        raise ValueError(f"--pcap needs the VLP-16 (16 beams), not {', '.join(sorted(set(sim.sensors)))}")
     (out / "dataset" / "poses").mkdir(parents=True, exist_ok=True)
     sequences = [_write_drive(sim, i, out, pcap, scans, on_frame) for i in range(len(sim.drives))]
+    periods = {d.sensor.sweep_period_s for d in sim.drives}  # each sequence has its own; one here if all agree
     manifest = {
         "format": "kitti_odometry",
         "generator": "lidarodom.sim",
@@ -243,7 +251,7 @@ def write_kitti_dataset(
         "preset": sim.config.preset,
         "sensor": sim.sensor.name if sim.sensor is not None else "mixed",
         "scan_time": "end of sweep",
-        "sweep_period_s": 1.0 / sim.drives[0].sensor.rotation_hz,
+        "sweep_period_s": periods.pop() if len(periods) == 1 else None,  # None: see each sequence's
         "motion_distortion": sim.config.lidar.motion_distortion,
         "scans": "velodyne/*.bin" if scans else "none (streamed into a dataset store)",
         "imu_columns": ["t", "speed", "yaw_rate", "speed_true", "yaw_rate_true"],

@@ -103,7 +103,7 @@ def _training_data(model, ckpt: Checkpoint, datasets: list[PairDataset]) -> tupl
     for dataset in datasets:
         log.info("%s: trunk features of %d pairs", dataset.store.root, len(dataset))
         features.append(pooled_features(model, dataset))
-        labels.append(torch.as_tensor(np.asarray(dataset.labels, np.float64), dtype=torch.float32))
+        labels.append(torch.as_tensor(dataset.reference_labels, dtype=torch.float32))  # what the network reads
         keys += [dataset.store.sequences[k].key for k in dataset.sequence_indices]
     mean, std = torch.tensor(ckpt.target_mean), torch.tensor(ckpt.target_std)
     return torch.cat(features), (torch.cat(labels) - mean) / std, keys

@@ -28,6 +28,7 @@ import torch.nn as nn
 from lidarodom.data.dataset import PairDataset
 from lidarodom.data.store import Store, open_store
 from lidarodom.inference.finite import NonFiniteEstimateError
+from lidarodom.labels import REFERENCE_PERIOD_S
 from lidarodom.models import create_model
 from lidarodom.models.checkpoint import load_checkpoint, save_checkpoint
 from lidarodom.training.augment import augment_batch
@@ -108,6 +109,8 @@ class _Loop:
     started: float = field(default_factory=time.perf_counter)  # this invocation's start, for the time budget
     elapsed_before: float = 0.0  # run time of earlier invocations (resume)
     periods: np.ndarray | None = None  # (len(train_ds),) time step of each training sample [s]
+    # (len(train_ds),) nominal period / reference period: the labels' factor to what the network reads
+    rate_ratio: np.ndarray | None = None
     split: dict = field(default_factory=dict)  # the train/val/test split record (split.json)
 
 
@@ -151,6 +154,7 @@ def _run_epoch(loop: _Loop, state: TrainState, epoch: int) -> dict:
             break
         x, y = loop.train_ds.get_batch(idx)  # (B, 2, H, W), (B, 2) SI
         augment_batch(x, y, loop.periods[idx], cfg.data, aug, loop.train_ds.spec)
+        y *= torch.from_numpy(loop.rate_ratio[idx]).float()[:, None]  # SI -> per scan at the reference period
         loss = _train_step(loop, x, y, lr_at(progress, cfg.optim))
         first_bad = _mark_nonfinite(first_bad, loss, state.step + 1)
         if rt.device.type == "cpu" or i % 5 == 4 or i == len(batches) - 1:  # a GPU is not synced every step
@@ -319,6 +323,7 @@ def _train(
         progress,
         elapsed_before=state.elapsed_s,
         periods=pair_periods(train_ds),
+        rate_ratio=(train_ds.nominal_periods / REFERENCE_PERIOD_S).astype(np.float32),
     )
     loop.split = split
     mlog = None

@@ -216,10 +216,11 @@ def _role_datasets(store: Store, cfg: DataConfig) -> tuple[PairDataset, PairData
 
 
 def target_normalisation(train: PairDataset, standardise: bool) -> tuple[list[float], list[float]]:
-    """Mean and std of the training labels (SI), or (0, 1) when targets are not standardised."""
+    """Mean and std of the training labels at the reference period (SI at 10 Hz: what the network
+    reads, ``PairDataset.reference_labels``), or (0, 1) when targets are not standardised."""
     if not standardise:
         return [0.0, 0.0], [1.0, 1.0]
-    labels = train.labels.astype(np.float64)
+    labels = train.reference_labels
     std = np.maximum(labels.std(axis=0), 1e-3)  # a constant target must not divide by zero
     return labels.mean(axis=0).tolist(), std.tolist()
 
