@@ -62,6 +62,11 @@ def test_report_is_complete_and_consistent(sim_store, tmp_path):
         "sequence,frame,t,area,speed_kmh_true,speed_kmh_pred,yaw_rate_degs_true,yaw_rate_degs_pred"
     )
     assert len(rows) - 1 == metrics["n_transitions"]
+    table = np.genfromtxt(out / "predictions.csv", delimiter=",", names=True, dtype=None, encoding=None)
+    assert np.all((table["quality"] >= 0) & (table["quality"] <= 1))
+    assert np.array_equal(table["valid"], (table["quality"] >= 0.5).astype(int))  # one comparison drops the rest
+    assert metrics["quality"]["valid_share"] == pytest.approx(np.mean(table["valid"]))
+    assert "Quality and the valid flag" in (out / "report.md").read_text()
     zero = np.genfromtxt(out / "predictions_zero.csv", delimiter=",", names=True, dtype=None, encoding=None)
     truth = zero["speed_kmh_true"]
     assert metrics["models"]["zero"]["overall"]["speed_kmh"]["rms"] == pytest.approx(

@@ -73,7 +73,9 @@ def test_the_factors_are_refitted_on_the_data_and_the_estimates_stay(store, trai
     before = np.asarray([load_checkpoint(trained).metrics[k] for k in SIGMA_SCALE_KEYS])
     assert result.pairs == 119 and result.scale_before == tuple(before)
     dataset = PairDataset(store, roles=["test"])
-    est_old, sig_old = Predictor.from_checkpoint(trained).predict_dataset(dataset, return_sigma=True)
+    old = Predictor.from_checkpoint(trained)
+    old.honest_sigma = False  # the head's own sigmas, times the factors: what calibrate fits
+    est_old, sig_old = old.predict_dataset(dataset, return_sigma=True)
     # the factors fit_sigma_scale gives for these errors and the head's own sigmas (its known answers: test_uncertainty)
     expected = fit_sigma_scale(est_old - dataset.labels, sig_old / before)
     np.testing.assert_allclose(result.scale_after, expected, rtol=1e-12)
@@ -81,7 +83,9 @@ def test_the_factors_are_refitted_on_the_data_and_the_estimates_stay(store, trai
     assert saved.metrics["sigma_recalibration"]["pairs"] == 119
     assert saved.metrics["sigma_recalibration"]["scale_before"] == before.tolist()
     assert tuple(saved.metrics[k] for k in SIGMA_SCALE_KEYS) == result.scale_after
-    est_new, sig_new = Predictor.from_checkpoint(saved).predict_dataset(dataset, return_sigma=True)
+    new = Predictor.from_checkpoint(saved)
+    new.honest_sigma = False
+    est_new, sig_new = new.predict_dataset(dataset, return_sigma=True)
     np.testing.assert_array_equal(est_new, est_old)
     np.testing.assert_allclose(sig_new, sig_old * expected / before, rtol=1e-9)
 

@@ -63,7 +63,9 @@ def test_one_model_serves_every_scan_rate(model, scans, hz):
     )
     images = [make_image(s, spec=PAPER_SPEC) for s in scans]
     pairs = np.stack([make_pair(images[k], images[k - 1]) for k in range(1, 5)])
-    np.testing.assert_allclose(p.predict_batch(pairs, period_s=1 / hz), [[e.speed, e.yaw_rate] for e in at_hz], rtol=1e-6)
+    np.testing.assert_allclose(
+        p.predict_batch(pairs, period_s=1 / hz), [[e.speed, e.yaw_rate] for e in at_hz], rtol=1e-6
+    )
 
 
 def test_each_scan_is_imaged_once(model, scans, monkeypatch):

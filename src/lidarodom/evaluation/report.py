@@ -129,6 +129,13 @@ def _lag_rows(metrics: dict) -> list[list[str]]:
     return rows
 
 
+def _quality_rows(quality: dict | None) -> list[list[str]]:
+    if not quality:
+        return []
+    keys = ("valid_share", "median_quality", "valid_speed_rms_kmh", "valid_yaw_rate_rms_degs")
+    return [[f"{quality[k]:.3f}" if k in keys[:2] else f"{quality[k]:.2f}" for k in keys]]
+
+
 _GROUP_HEADER = [
     "model",
     "group",
@@ -183,6 +190,11 @@ _SECTIONS = (
             "yaw RMS deg/s → at lag",
         ],
         _lag_rows,
+    ),
+    (
+        "Quality and the valid flag (docs/realtime.md: invalid = quality < 0.5)",
+        ["valid share", "median quality", "speed RMS of the valid km/h", "yaw RMS of the valid deg/s"],
+        lambda m: _quality_rows(m.get("quality")),
     ),
     (
         "Calibration of the network's sigma (ideal: 0.68 within 1σ, 0.95 within 2σ)",

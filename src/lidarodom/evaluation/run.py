@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import os
 import time
 from collections.abc import Callable
@@ -30,10 +31,11 @@ from lidarodom.data.store import Store, open_store
 from lidarodom.evaluation import figures
 from lidarodom.evaluation.baseline_runs import run_baselines
 from lidarodom.evaluation.calibration import calibration_metrics
-from lidarodom.evaluation.metrics import PAPER_TEST_RMS, estimate_lag
+from lidarodom.evaluation.metrics import PAPER_TEST_RMS, estimate_lag, motion_metrics, to_report_units
 from lidarodom.evaluation.report import write_reports
 from lidarodom.evaluation.table import AREA_NAMES, breakdown, write_predictions_csv
 from lidarodom.evaluation.trajectory import dead_reckon, endpoint_error, kitti_text, segment_drift, tum_text
+from lidarodom.inference.estimate import VALID_QUALITY
 from lidarodom.inference.motion_filter import filter_drives
 from lidarodom.inference.motion_smoother import smooth_drives
 from lidarodom.inference.predictor import Predictor
@@ -218,11 +220,23 @@ def _table(dataset: PairDataset, seen_areas: set[str]) -> dict[str, np.ndarray]:
     }
 
 
-def _predict(predictor: Predictor, dataset: PairDataset) -> tuple[np.ndarray, np.ndarray | None, float]:
-    """Estimates (N, 2), their sigmas (N, 2) or None without a sigma head (SI), and ms per frame."""
+def _predict(predictor: Predictor, dataset: PairDataset) -> tuple[np.ndarray, np.ndarray | None, np.ndarray, float]:
+    """Estimates (N, 2), their sigmas (N, 2) or None without a sigma head (SI), qualities (N,), ms per frame."""
     start = time.perf_counter()
-    pred, sigma = predictor.predict_dataset(dataset, return_sigma=True)
-    return pred, sigma, 1e3 * (time.perf_counter() - start) / max(len(dataset), 1)
+    pred, sigma, quality = predictor.predict_dataset(dataset, return_sigma=True, return_quality=True)
+    return pred, sigma, quality, 1e3 * (time.perf_counter() - start) / max(len(dataset), 1)
+
+
+def quality_metrics(table: dict, pred: np.ndarray, quality: np.ndarray) -> dict:
+    """The share of estimates flagged valid, the median quality, and the RMS of the valid ones (km/h, deg/s)."""
+    valid = quality >= VALID_QUALITY
+    rms = to_report_units(motion_metrics(pred[valid], table["truth"][valid])) if valid.any() else None
+    return {
+        "valid_share": float(np.mean(valid)) if len(valid) else math.nan,
+        "median_quality": float(np.median(quality)) if len(quality) else math.nan,
+        "valid_speed_rms_kmh": rms["speed_kmh"]["rms"] if rms else math.nan,
+        "valid_yaw_rate_rms_degs": rms["yaw_rate_degs"]["rms"] if rms else math.nan,
+    }
 
 
 def _through(over_drives, table: dict, pred: np.ndarray, sigma: np.ndarray, ms_network: float):
@@ -320,7 +334,8 @@ def _evaluate(
     out.mkdir(parents=True, exist_ok=True)
     table = _table(dataset, training_areas(store))
     step("network")
-    pred, sigma, ms_network = _predict(predictor, dataset)
+    pred, sigma, quality, ms_network = _predict(predictor, dataset)
+    table["quality"] = quality
     runs = {"network": (pred, ms_network)}
     if filtered and sigma is not None:
         runs["filtered"] = _through(filter_drives, table, pred, sigma, ms_network)
@@ -332,6 +347,7 @@ def _evaluate(
     metrics["evaluated_on"] = chosen
     metrics["sensors"] = {"model": list(ckpt.sensors), "data": store.sensors}
     metrics["warnings"] = warnings
+    metrics["quality"] = quality_metrics(table, pred, quality)
     if sigma is not None:
         metrics["calibration"] = calibration_metrics(table, pred, sigma)
     metrics["lag"] = {
@@ -341,7 +357,8 @@ def _evaluate(
     write_trajectories(out, tracks, times)
     for name, (p, _) in runs.items():
         csv_path = out / ("predictions.csv" if name == "network" else f"predictions_{name}.csv")
-        write_predictions_csv(csv_path, table, p, sigma=sigma if name == "network" else None)
+        own = name == "network"
+        write_predictions_csv(csv_path, table, p, sigma=sigma if own else None, quality=quality if own else None)
     plots = figures.write_all(out, table, {k: v[0] for k, v in runs.items()}, tracks, sigma=sigma, metrics=metrics)
     with atomic_path(out / "metrics.json") as tmp:
         tmp.write_text(json.dumps(metrics, indent=2))

@@ -13,6 +13,7 @@ import os
 import numpy as np
 
 from lidarodom.evaluation.metrics import motion_metrics, speed_bin_metrics, to_report_units
+from lidarodom.inference.estimate import VALID_QUALITY
 from lidarodom.io_utils import atomic_path
 from lidarodom.units import MPS_TO_KMH, RADS_TO_DEGS
 
@@ -78,16 +79,24 @@ def breakdown(table: dict[str, np.ndarray], pred: np.ndarray, *, sigma: np.ndarr
 
 
 def write_predictions_csv(
-    path: str | os.PathLike, table: dict[str, np.ndarray], pred: np.ndarray, *, sigma: np.ndarray | None = None
+    path: str | os.PathLike,
+    table: dict[str, np.ndarray],
+    pred: np.ndarray,
+    *,
+    sigma: np.ndarray | None = None,
+    quality: np.ndarray | None = None,
 ) -> None:
     """One row per transition: sequence, frame (at t), t, area, truth and prediction in km/h and deg/s.
 
-    With ``sigma`` (N, 2) in SI (a sigma head's), two more columns: ``speed_sigma_kmh``, ``yaw_rate_sigma_degs``.
+    With ``sigma`` (N, 2) in SI (a sigma head's), two more columns: ``speed_sigma_kmh``, ``yaw_rate_sigma_degs``;
+    with ``quality`` (N,), ``quality`` and ``valid`` (1 or 0: quality >= 0.5, as ``Estimate.valid``).
     """
     columns = ["sequence", "frame", "t", "area", "speed_kmh_true", "speed_kmh_pred"]
     columns += ["yaw_rate_degs_true", "yaw_rate_degs_pred"]
     if sigma is not None:
         columns += ["speed_sigma_kmh", "yaw_rate_sigma_degs"]
+    if quality is not None:
+        columns += ["quality", "valid"]
     with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(columns)
@@ -97,4 +106,6 @@ def write_predictions_csv(
             row += [f"{table['truth'][i, 1] * RADS_TO_DEGS:.4f}", f"{pred[i, 1] * RADS_TO_DEGS:.4f}"]
             if sigma is not None:
                 row += [f"{sigma[i, 0] * MPS_TO_KMH:.4f}", f"{sigma[i, 1] * RADS_TO_DEGS:.4f}"]
+            if quality is not None:
+                row += [f"{quality[i]:.4f}", int(quality[i] >= VALID_QUALITY)]
             writer.writerow(row)

@@ -64,3 +64,97 @@ def match_sector(t, p, max_shift, window, texture_min, distinct_ratio, shift, fl
             offset = 0.5 * (lo - hi) / curvature if curvature > 0 else 0.0
             shift[h, w] = best - max_shift + min(max(offset, -0.5), 0.5)
             flags[h, w] |= MATCHED
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _solve(y, lever, keep):
+    """Least squares of y = a * lever - b over ``keep``: (a, b, RMS residual, var factor of a, of b)."""
+    n = s_l = s_ll = s_y = s_ly = 0.0
+    for i in range(y.shape[0]):
+        if keep[i]:
+            n += 1.0
+            s_l += lever[i]
+            s_ll += lever[i] * lever[i]
+            s_y += y[i]
+            s_ly += lever[i] * y[i]
+    det = n * s_ll - s_l * s_l
+    if n < 6 or det <= 0:
+        return np.nan, np.nan, np.inf, np.inf, np.inf
+    a = (n * s_ly - s_l * s_y) / det  # y = a * lever + c, c = -b
+    c = (s_y - a * s_l) / n
+    ss = 0.0
+    for i in range(y.shape[0]):
+        if keep[i]:
+            r = y[i] - (a * lever[i] + c)
+            ss += r * r
+    return a, -c, np.sqrt(ss / n), n / det, s_ll / det
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def robust_fit(y, lever, rounds, k_sigma, out):
+    """Robust fit of y = vP * lever - wP: ``rounds`` refits without the residuals beyond ``k_sigma``
+    robust sigmas; out[:] = vP, wP, se(vP), se(wP), pixels kept, RMS residual (same units as y)."""
+    m = y.shape[0]
+    keep = np.ones(m, np.bool_)
+    resid = np.empty(m)
+    for _ in range(rounds):
+        a, b, _rms, _va, _vb = _solve(y, lever, keep)
+        if not np.isfinite(a):
+            break
+        kept = np.empty(int(keep.sum()))
+        j = 0
+        for i in range(m):
+            resid[i] = abs(y[i] - (a * lever[i] - b))
+            if keep[i]:
+                kept[j] = resid[i]
+                j += 1
+        scale = 1.4826 * np.median(kept) + 1e-12
+        for i in range(m):
+            keep[i] = resid[i] <= k_sigma * scale
+    a, b, rms, va, vb = _solve(y, lever, keep)
+    out[0], out[1] = a, b
+    out[2], out[3] = np.sqrt(va) * rms, np.sqrt(vb) * rms
+    out[4], out[5] = keep.sum() if np.isfinite(a) else 0.0, rms
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def flow_pair(t, p, edges, lever_of_range, r_min, log_span, cw, max_shift, window, texture_min, distinct_ratio, out):
+    """One pair's witness: t, p (H, W) float32 normalised log range, ``edges`` the sector column bounds,
+    ``lever_of_range`` (H, W) sin(azimuth) / cos(elevation).  out[:] = vP, wP, se(vP), se(wP),
+    pixels kept, RMS residual [columns], out-of-range share, matched pixels."""
+    rows, cols = t.shape
+    shift = np.zeros((rows, cols))
+    flags = np.zeros((rows, cols), np.uint8)
+    for s in range(edges.shape[0] - 1):
+        c0, c1 = edges[s], edges[s + 1]
+        match_sector(
+            np.ascontiguousarray(t[:, c0:c1]),
+            np.ascontiguousarray(p[:, c0:c1]),
+            max_shift,
+            window,
+            texture_min,
+            distinct_ratio,
+            shift[:, c0:c1],
+            flags[:, c0:c1],
+        )
+    n_ok = n_structured = n_edge = 0
+    for h in range(rows):
+        for w in range(cols):
+            f = flags[h, w]
+            n_ok += (f & MATCHED) > 0
+            n_structured += (f & STRUCTURED) > 0
+            n_edge += (f & AT_EDGE) > 0
+    y, lever = np.empty(n_ok), np.empty(n_ok)
+    j = 0
+    for h in range(rows):
+        for w in range(cols):
+            if flags[h, w] & MATCHED:
+                y[j] = shift[h, w] * cw
+                lever[j] = lever_of_range[h, w] / (r_min * np.exp(t[h, w] * log_span))
+                j += 1
+    fit = np.zeros(6)
+    robust_fit(y, lever, 3, 3.0, fit)
+    out[:6] = fit
+    out[5] = fit[5] / cw
+    out[6] = n_edge / max(n_structured, 1)
+    out[7] = n_ok

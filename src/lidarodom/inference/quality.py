@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lidarodom.image import ImageSpec
-from lidarodom.inference._match_kernel import AT_EDGE, MATCHED, STRUCTURED, match_sector
+from lidarodom.inference._match_kernel import flow_pair
 
 __all__ = ["PairFlow", "honest_sigma", "image_flow", "pair_quality"]
 
@@ -65,30 +65,6 @@ class PairFlow:
     inlier_share: np.ndarray  # (B,) the fit's pixels over the matched ones
 
 
-def _fit(shift_rad: np.ndarray, lever: np.ndarray) -> tuple[np.ndarray, np.ndarray, int, float]:
-    """Robust least squares of shift = vP * lever - wP over matched pixels.
-
-    Returns (vP, wP), their standard errors, the pixels kept and the RMS residual of those [rad].
-    """
-    keep = np.ones(len(shift_rad), bool)
-    for _ in range(3):
-        if keep.sum() < 6:
-            return np.full(2, np.nan), np.full(2, np.inf), int(keep.sum()), math.inf
-        a = np.stack([lever[keep], -np.ones(int(keep.sum()))], axis=1)
-        coef, *_ = np.linalg.lstsq(a, shift_rad[keep], rcond=None)
-        resid = shift_rad - (coef[0] * lever - coef[1])
-        scale = 1.4826 * np.median(np.abs(resid[keep])) + 1e-12
-        keep = np.abs(resid) <= 3.0 * scale
-    n = int(keep.sum())
-    if n < 6:
-        return np.full(2, np.nan), np.full(2, np.inf), n, math.inf
-    a = np.stack([lever[keep], -np.ones(n)], axis=1)
-    coef, *_ = np.linalg.lstsq(a, shift_rad[keep], rcond=None)
-    noise = float(np.sqrt(np.mean((shift_rad[keep] - a @ coef) ** 2)))
-    cov = np.linalg.pinv(a.T @ a) * noise**2
-    return coef, np.sqrt(np.maximum(np.diag(cov), 0.0)), n, noise
-
-
 def image_flow(pairs: np.ndarray, *, spec: ImageSpec, max_shift: int = MAX_SHIFT, window: int = WINDOW) -> PairFlow:
     """The witness (:class:`PairFlow`) of pairs (B, 2, H, W) of ``spec`` (channel 0 = t, 1 = t-1)."""
     x = np.asarray(pairs, np.float32)
@@ -106,27 +82,18 @@ def image_flow(pairs: np.ndarray, *, spec: ImageSpec, max_shift: int = MAX_SHIFT
     lever_of_range = np.sin(np.radians(spec.column_centres_deg()))[None, :] * (
         1.0 / np.cos(np.radians(spec.row_centres_deg()))[:, None]
     )  # (H, W): sin(azimuth) / cos(elevation); divided by the range below
-    edges = np.concatenate([[0], np.cumsum(spec.sector_columns)]).astype(int)
-    shift, flags = np.zeros(spec.shape), np.zeros(spec.shape, np.uint8)
+    edges = np.concatenate([[0], np.cumsum(spec.sector_columns)]).astype(np.int64)
+    span = math.log(spec.r_max / spec.r_min)
+    fit = np.zeros(8)
     for k in range(b):
         t, p = np.ascontiguousarray(x[k, 0]), np.ascontiguousarray(x[k, 1])
-        for c0, c1 in zip(edges[:-1], edges[1:]):
-            match_sector(
-                t[:, c0:c1],
-                p[:, c0:c1],
-                max_shift,
-                window,
-                TEXTURE_MIN,
-                DISTINCT_RATIO,
-                shift[:, c0:c1],
-                flags[:, c0:c1],
-            )
-        ok = (flags & MATCHED) > 0
-        structured = int(np.count_nonzero(flags & STRUCTURED))
-        out_of_range[k] = np.count_nonzero(flags & AT_EDGE) / max(structured, 1)
-        lever = lever_of_range[ok] / spec.denormalise(t[ok])
-        motion[k], se[k], matched[k], noise = _fit(shift[ok] * cw, lever)
-        residual[k], inlier_share[k] = noise / cw, matched[k] / max(int(np.count_nonzero(ok)), 1)
+        flow_pair(
+            t, p, edges, lever_of_range, spec.r_min, span, cw, max_shift, window, TEXTURE_MIN, DISTINCT_RATIO, fit
+        )
+        out_of_range[k] = fit[6]
+        if fit[4] >= 6:
+            motion[k], se[k], matched[k], residual[k] = fit[:2], fit[2:4], int(fit[4]), fit[5]
+        inlier_share[k] = matched[k] / max(fit[7], 1.0)
     floor = SHIFT_NOISE * cw  # a fit over few pixels can look exact: its error never below one pixel's noise
     se = np.sqrt(se**2 + (floor / np.sqrt(np.maximum(matched, 1)))[:, None] ** 2)
     return PairFlow(motion, se, matched, out_of_range, residual, inlier_share)

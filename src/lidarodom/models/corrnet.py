@@ -10,6 +10,12 @@ negated) only swaps the two sector views.  Per sector view:
   with those at t-1 shifted by d columns, d = -max_shift..max_shift (zero padded at the
   sector's ends): 2 max_shift + 1 channels that say how far the scene moved, whatever it
   looks like.
+* **Coarse correlation** (``coarse`` = k > 0, for motion beyond ``max_shift`` columns per scan:
+  fast driving, slow scan rates).  The same correlation on the encoder features averaged over
+  k columns, over ``coarse_shift`` coarse columns each way (k x ``coarse_shift`` degrees at the
+  paper spec: 6 x 12 = 72), joins the trunk after its first pool (averaged over rows, repeated
+  over columns to that resolution).  Its weights in the trunk start at zero
+  (:func:`grow_coarse`), so a network grown from one without it starts with its estimates.
 * **Range.** The log-range image at t is appended (``range_channel``): a column shift
   is an angle, and the same angle is a longer distance further away.  With ``flow``,
   three more channels: the soft-argmax shift of the correlation, that shift times the
@@ -45,7 +51,7 @@ import torch.nn.functional as F
 
 from lidarodom.models.layers import conv_same, make_sigma_head, n_outputs, run_head, with_sigma
 
-__all__ = ["CorrNet"]
+__all__ = ["CorrNet", "grow_coarse"]
 
 
 def _bn_block(c_in: int, c_out: int, kernel: tuple[int, int]) -> nn.Sequential:
@@ -77,6 +83,8 @@ class CorrNet(nn.Module):
         r_max: float = 100.0,
         sigma: bool = False,
         sigma_features: str = "detached",
+        coarse: int = 0,
+        coarse_shift: int = 12,
     ) -> None:
         super().__init__()
         channels, rows, cols = (int(v) for v in input_shape)
@@ -89,6 +97,12 @@ class CorrNet(nn.Module):
         self.symmetric, self.pool = bool(symmetric), pool
         self.log_span, self.r_min = math.log(r_max / r_min), float(r_min)
         half = cols // 2
+        self.coarse, self.coarse_shift = int(coarse), int(coarse_shift)
+        if self.coarse < 0 or (self.coarse and (half % self.coarse or self.coarse_shift < 1)):
+            raise ValueError(
+                f"coarse must be 0 or divide the {half} columns of a sector, and coarse_shift >= 1; "
+                f"got coarse={coarse}, coarse_shift={coarse_shift}"
+            )
         self.encoder = nn.Sequential(_bn_block(1, enc_width, (3, 7)), _bn_block(enc_width, enc_width, (3, 7)))
         self.register_buffer("shifts", torch.arange(-self.max_shift, self.max_shift + 1, dtype=torch.float32))
         # sin(azimuth) of each column of a sector view, front to rear
@@ -97,19 +111,29 @@ class CorrNet(nn.Module):
         self.register_buffer("sin_azimuth", torch.sin(centres).reshape(1, 1, 1, half))
         self.sharpness = nn.Parameter(torch.tensor(10.0)) if self.flow else None
         c_in = 2 * self.max_shift + 1 + (1 if self.range_channel else 0) + (3 if self.flow else 0)
+        extra = 2 * self.coarse_shift + 1 if self.coarse else 0  # coarse channels, joined after the first pool
         layers: list[nn.Module] = [_bn_block(c_in, width, (3, 5))]
         if early_pool:  # only the first trunk convolution at full resolution: ~40 % fewer operations
             rows, half = self._pool(layers, rows, half)
-        layers += [_bn_block(width, width, (3, 5))]
+        self.coarse_at = len(layers)
+        layers += [_bn_block(width + (extra if early_pool else 0), width, (3, 5))]
         if not early_pool:
             rows, half = self._pool(layers, rows, half)
-        layers += [_bn_block(width, 2 * width, (3, 5))]
+            self.coarse_at = len(layers)
+        layers += [_bn_block(width + (0 if early_pool else extra), 2 * width, (3, 5))]
         if early_pool:
             rows, half = self._pool(layers, rows, half)
         layers += [_bn_block(2 * width, 2 * width, (3, 5))]
         if not early_pool:
             self._pool(layers, rows, half)
         self.trunk = nn.Sequential(*layers)
+        self._coarse_rows, self._coarse_repeat = 0, 0
+        if self.coarse:
+            pooled_rows, pooled_cols = self._first_pool_shape(layers, int(input_shape[1]), cols // 2)
+            self._coarse_rows = int(input_shape[1]) // pooled_rows
+            self._coarse_repeat = pooled_cols // (cols // 2 // self.coarse)
+            if self._coarse_repeat < 1 or pooled_cols % (cols // 2 // self.coarse):
+                raise ValueError(f"coarse={coarse}: its {cols // 2 // self.coarse} columns do not tile {pooled_cols}")
         stats = 2 if pool == "meanmax" else 1
         self.head = nn.Sequential(
             nn.Linear(2 * stats * 2 * width, fc),
@@ -118,6 +142,12 @@ class CorrNet(nn.Module):
             nn.Linear(fc, n_outputs(sigma, sigma_features)),
         )
         self.sigma_head = make_sigma_head(sigma, sigma_features, fc)  # last: the layers above initialise as without it
+
+    @staticmethod
+    def _first_pool_shape(layers: list[nn.Module], rows: int, cols: int) -> tuple[int, int]:
+        pool = next(layer for layer in layers if isinstance(layer, nn.MaxPool2d))
+        kr, kc = pool.kernel_size
+        return rows // kr, cols // kc
 
     @staticmethod
     def _pool(layers: list[nn.Module], rows: int, cols: int) -> tuple[int, int]:
@@ -130,13 +160,13 @@ class CorrNet(nn.Module):
         half = self.input_shape[2] // 2  # a Python int: static slices in the ONNX graph
         return torch.cat([x[..., :half], torch.flip(x[..., half:], dims=[-1])], dim=0)
 
-    def correlation(self, ft: torch.Tensor, fp: torch.Tensor) -> torch.Tensor:
+    def correlation(self, ft: torch.Tensor, fp: torch.Tensor, max_shift: int | None = None) -> torch.Tensor:
         """(N, C, H, W) features at t and t-1 -> (N, 2D+1, H, W): channel mean of ft(w) * fp(w - d).
 
         One slice, product and mean per shift (a one-hot depthwise convolution making all shifted
         copies at once was measured 1.5-2x slower, in torch and in ONNX Runtime).
         """
-        d, width = self.max_shift, int(ft.shape[-1])  # static under ONNX tracing
+        d, width = self.max_shift if max_shift is None else max_shift, int(ft.shape[-1])  # static under tracing
         padded = F.pad(fp, (d, d))
         return torch.cat(
             [(ft * padded[..., d - s : d - s + width]).mean(dim=1, keepdim=True) for s in range(-d, d + 1)], dim=1
@@ -158,12 +188,26 @@ class CorrNet(nn.Module):
             shift = (weights * self.shifts.reshape(1, -1, 1, 1)).sum(dim=1, keepdim=True)  # columns
             metres = torch.exp(image_t * self.log_span) * self.r_min
             parts += [shift / self.max_shift, shift * metres / 10.0, self.sin_azimuth.expand_as(image_t)]
-        z = self.trunk(torch.cat(parts, dim=1))  # (N, 2 width, h, w)
+        z = torch.cat(parts, dim=1)
+        coarse = self._coarse_correlation(ft, fp) if self.coarse else None
+        for i, layer in enumerate(self.trunk):
+            if i == self.coarse_at and coarse is not None:
+                z = torch.cat([z, coarse], dim=1)
+            z = layer(z)  # finally (N, 2 width, h, w)
         if self.pool == "mean":
             return z.mean(dim=(2, 3))
         if self.pool == "max":
             return z.amax(dim=(2, 3))
         return torch.cat([z.mean(dim=(2, 3)), z.amax(dim=(2, 3))], dim=1)
+
+    def _coarse_correlation(self, ft: torch.Tensor, fp: torch.Tensor) -> torch.Tensor:
+        """The correlation of column-averaged features, at the trunk's resolution after its first pool."""
+        k = (1, self.coarse)
+        corr = self.correlation(F.avg_pool2d(ft, k, k), F.avg_pool2d(fp, k, k), self.coarse_shift)
+        if self._coarse_rows > 1:
+            corr = F.avg_pool2d(corr, (self._coarse_rows, 1), (self._coarse_rows, 1))
+        n, c, h, w = (int(v) for v in corr.shape)
+        return corr.unsqueeze(-1).expand(n, c, h, w, self._coarse_repeat).reshape(n, c, h, w * self._coarse_repeat)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.head_forward(*self.pooled_features(x))
@@ -190,3 +234,26 @@ class CorrNet(nn.Module):
             return out
         log_sigma = 0.5 * (self.sigma_head(hidden) + self.sigma_head(hidden_swapped))  # (B, 2) mirror-invariant
         return torch.cat([out, log_sigma], dim=1)
+
+
+def grow_coarse(model: CorrNet, kwargs: dict, *, coarse: int = 6, coarse_shift: int = 12) -> tuple[CorrNet, dict]:
+    """A copy of ``model`` (built with ``kwargs``) with a coarse correlation, computing the same outputs.
+
+    Every weight is copied; the trunk convolution that the coarse channels join gets zero
+    weights for them, so the grown network starts where ``model`` is and training grows the rest.
+    """
+    if model.coarse:
+        raise ValueError("the network already has a coarse correlation")
+    grown_kwargs = {**kwargs, "coarse": int(coarse), "coarse_shift": int(coarse_shift)}
+    grown = CorrNet(**grown_kwargs)
+    state = model.state_dict()
+    target = grown.state_dict()
+    for key, value in state.items():
+        if target[key].shape == value.shape:
+            target[key] = value.clone()
+        else:  # the joined convolution: (out, in + extra, kh, kw); the extra inputs start at zero
+            padded = torch.zeros_like(target[key])
+            padded[:, : value.shape[1]] = value
+            target[key] = padded
+    grown.load_state_dict(target)
+    return grown, grown_kwargs

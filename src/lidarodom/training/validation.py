@@ -27,7 +27,13 @@ def validate(
     the checkpoint) and its calibration after that scale.
     """
     predictor = Predictor(
-        core, spec=val_ds.spec, target_mean=mean, target_std=std, device=device, mirror=cfg.run.eval_mirror
+        core,
+        spec=val_ds.spec,
+        target_mean=mean,
+        target_std=std,
+        device=device,
+        mirror=cfg.run.eval_mirror,
+        honest_sigma=False,  # the sigma factors fitted here scale the head's own sigmas
     )
     pred, sigma = predictor.predict_dataset(val_ds, batch_size=cfg.data.eval_batch_size, return_sigma=True)
     truth = val_ds.labels.astype(np.float64)
