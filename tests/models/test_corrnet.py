@@ -54,7 +54,9 @@ def _mirror_error(model: torch.nn.Module, x: torch.Tensor) -> float:
     return float((mirrored - expected).abs().max() / out.abs().max())
 
 
-@pytest.mark.parametrize("kwargs", [{}, {"flow": True}, {"pool": "mean"}])
+@pytest.mark.parametrize(
+    "kwargs", [{}, {"flow": True}, {"pool": "mean"}, {"coarse": 6}, {"coarse": 10, "early_pool": True}]
+)
 def test_symmetric_model_is_mirror_equivariant(kwargs):
     x = torch.rand(5, 2, 8, 300)
     assert _mirror_error(_model(**kwargs), x) < 1e-5
@@ -78,7 +80,7 @@ def test_onnx_export_round_trip_and_backends():
     from lidarodom.export import export_onnx, onnx_session, run_onnx, synthetic_pairs
 
     pairs = synthetic_pairs(PAPER_SPEC, 6, seed=2)
-    for kwargs in ({}, {"flow": True}):
+    for kwargs in ({}, {"flow": True}, {"coarse": 6, "early_pool": True}):
         model = _model(**kwargs)
         graph = export_onnx(model, None, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD, model_name="corrnet")
         with torch.inference_mode():
@@ -140,3 +142,30 @@ def test_int8_keeps_the_correlation_in_fp32():
         export_onnx(create_model("paper").eval(), None, spec=PAPER_SPEC, target_mean=MEAN, target_std=STD)
     )
     assert fp32_node_names(paper, ("correlation",)) == []
+
+
+def test_a_grown_coarse_correlation_starts_with_the_same_estimates_and_then_sees_far():
+    from lidarodom.models.corrnet import grow_coarse
+
+    kwargs = {"early_pool": True, "sigma": True}
+    base = _model(**kwargs)
+    grown, grown_kwargs = grow_coarse(base, kwargs, coarse=6, coarse_shift=12)
+    assert grown_kwargs == {**kwargs, "coarse": 6, "coarse_shift": 12}
+    x = torch.rand(4, 2, 8, 300)
+    with torch.inference_mode():
+        torch.testing.assert_close(grown.eval()(x), base(x), rtol=0, atol=0)
+    joined = grown.trunk[grown.coarse_at][0].weight  # the convolution the 25 coarse channels join
+    assert joined.shape[1] == base.trunk[base.coarse_at][0].weight.shape[1] + 25
+    assert torch.count_nonzero(joined[:, -25:]) == 0
+    with pytest.raises(ValueError, match="already has"):
+        grow_coarse(grown, grown_kwargs)
+    with pytest.raises(ValueError, match="coarse must"):
+        create_model("corrnet", coarse=7)  # 7 does not divide a sector's 150 columns
+
+
+def test_the_coarse_correlation_peaks_at_a_shift_beyond_the_fine_one():
+    model = _model(coarse=6)
+    feature = torch.randn(1, 4, 8, 150).relu()
+    moved = torch.roll(feature, shifts=48, dims=-1)  # 48 columns: 4x the fine correlation's 12
+    coarse = model._coarse_correlation(moved, feature)  # (1, 25, 4, 75): 8 coarse columns of shift
+    assert int(coarse[0, :, :, 30:60].mean(dim=(1, 2)).argmax()) - 12 == 8
