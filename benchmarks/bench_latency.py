@@ -131,6 +131,24 @@ def make_scans(n: int, seed: int = 0) -> tuple[list[np.ndarray], str]:
         return scans, "synthetic VLP-16-like street scans"
 
 
+def measure_witness(scans: list[np.ndarray], spec, rounds: int, *, priority: int | None = None) -> Timings:
+    """The quality witness alone on each consecutive pair (part of every backend's latency since issue 28)."""
+    from lidarodom.image import make_image
+    from lidarodom.inference.quality import image_flow
+
+    images = [make_image(s, spec=spec) for s in scans]
+    pairs = [np.stack([b, a])[None] for a, b in zip(images, images[1:])]
+    witness = functools.partial(image_flow, spec=spec)
+    witness(pairs[0])  # compiled
+    out = Timings()
+    for _ in range(rounds):
+        with realtime_priority(priority):
+            for pair in pairs:
+                out.add(*timed(witness, pair)[1:])
+        _between_blocks(priority)
+    return out
+
+
 def measure_image(scans: list[np.ndarray], spec, rounds: int, *, priority: int | None = None) -> Timings:
     """The data image alone (the image part of every backend's latency)."""
     from lidarodom.image import make_image
@@ -303,7 +321,9 @@ def _row(name: str, t: Timings, ref: float) -> str:
     )
 
 
-def print_latency(lat: dict[str, Timings], image_only: Timings, kiss: Timings | None, header: str) -> None:
+def print_latency(
+    lat: dict[str, Timings], image_only: Timings, kiss: Timings | None, header: str, witness: Timings | None = None
+) -> None:
     ref = float(np.percentile(lat["torch"].wall, 50))
     print(header)
     print(
@@ -319,6 +339,8 @@ def print_latency(lat: dict[str, Timings], image_only: Timings, kiss: Timings | 
     for name, timings in lat.items():
         print(_row(names[name], timings, ref))
     print(_row("(data image alone, warm cache)", image_only, ref))
+    if witness is not None:
+        print(_row("(quality witness alone, per pair: in every row above)", witness, ref))
     if kiss is not None:
         print(_row("KISS-ICP, per frame (same scans, full 360°)", kiss, ref))
     else:
@@ -412,6 +434,7 @@ def main() -> None:
         blocks[INT8_NORMAL] = (predictors["onnx-int8"], None)
     lat = measure_latency(blocks, scans, args.rounds, period_s=args.period_ms / 1e3)
     image_only = measure_image(scans, spec, args.rounds, priority=args.realtime)
+    witness = measure_witness(scans, spec, args.rounds, priority=args.realtime)
     kiss = measure_kiss_icp(scans, max(1, args.rounds // 5), priority=args.realtime)
     policy = "SCHED_OTHER" if args.realtime is None else f"SCHED_FIFO {args.realtime} while timing"
     pacing = "back to back" if args.period_ms <= 0 else f"one scan per {args.period_ms:g} ms"
@@ -422,7 +445,9 @@ def main() -> None:
         f"## Per-scan latency, one core (CPU {core}, torch {torch.__version__}, {len(lat['torch'].wall)} "
         f"scans per backend, in alternating blocks, {pacing}; {policy}; load average "
         f"{os.getloadavg()[0]:.1f})\n\nModel: {label}; scans: {scans_label}, "
-        f"{np.mean([len(s) for s in scans]):,.0f} points on average; latency = data image + network.\n",
+        f"{np.mean([len(s) for s in scans]):,.0f} points on average; latency = data image + network "
+        "+ quality witness.\n",
+        witness,
     )
     print_accuracy(accuracy(model, spec, mean, std, args.store, args.role, 64))
     if args.live_seconds > 0:

@@ -103,3 +103,17 @@ def test_the_bundled_model_flags_an_unrelated_pair_and_widens_its_sigma():
     _, own = predictor.predict_batch(pairs, return_sigma=True)
     assert quality[1] < VALID_QUALITY and np.all(sigma[1] > 3 * own[1])
     assert np.all(sigma >= own * (1 - 1e-9))
+
+
+def test_the_compiled_median_is_numpys_median_of_the_finite_costs():
+    from lidarodom.inference._match_kernel import finite_median
+
+    rng = np.random.default_rng(0)
+    scratch = np.empty(64)
+    for n in (1, 2, 3, 8, 61):
+        for _ in range(50):
+            values = rng.normal(size=n)
+            values[rng.random(n) < 0.2] = np.inf  # shifts that leave the sector
+            finite = values[np.isfinite(values)]
+            expected = np.median(finite) if len(finite) else np.nan
+            assert finite_median(values, scratch) == pytest.approx(expected, nan_ok=True, abs=0)

@@ -16,6 +16,50 @@ import numpy as np
 STRUCTURED, MATCHED, AT_EDGE = 1, 2, 4
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _select(buf, n, k):
+    """The k-th smallest of buf[:n] (reorders buf[:n]; Hoare's selection, no allocation)."""
+    lo, hi = 0, n - 1
+    while lo < hi:
+        pivot = buf[(lo + hi) // 2]
+        i, j = lo, hi
+        while i <= j:
+            while buf[i] < pivot:
+                i += 1
+            while buf[j] > pivot:
+                j -= 1
+            if i <= j:
+                buf[i], buf[j] = buf[j], buf[i]
+                i += 1
+                j -= 1
+        if k <= j:
+            hi = j
+        elif k >= i:
+            lo = i
+        else:
+            break
+    return buf[k]
+
+
+@numba.njit(cache=True, nogil=True)
+def finite_median(values, buf):
+    """np.median of the finite entries of ``values``, through ``buf`` (at least as long; no allocation)."""
+    n = 0
+    for v in values:
+        if np.isfinite(v):
+            buf[n] = v
+            n += 1
+    if n == 0:
+        return np.nan
+    upper = _select(buf, n, n // 2)
+    if n % 2:
+        return upper
+    lower = buf[0]
+    for i in range(n // 2):  # after the selection, buf[:n // 2] holds the smaller half
+        lower = max(lower, buf[i])
+    return 0.5 * (lower + upper)
+
+
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def match_sector(t, p, max_shift, window, texture_min, distinct_ratio, shift, flags):
     """t, p (H, n) float32 -> shift (H, n) float64 [columns], flags (H, n) uint8 (in place)."""
@@ -23,6 +67,7 @@ def match_sector(t, p, max_shift, window, texture_min, distinct_ratio, shift, fl
     half = window // 2
     n_shifts = 2 * max_shift + 1
     costs = np.empty(n_shifts)
+    scratch = np.empty(n_shifts)
     for h in range(rows):
         for w in range(half, n - half):
             texture = 0.0
@@ -48,7 +93,7 @@ def match_sector(t, p, max_shift, window, texture_min, distinct_ratio, shift, fl
                     best, best_cost = k, c
             if n_finite < 3:
                 continue
-            median = np.median(costs[np.isfinite(costs)])
+            median = finite_median(costs, scratch)
             if (
                 best == 0
                 or best == n_shifts - 1
