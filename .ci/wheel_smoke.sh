@@ -34,5 +34,5 @@ lo="$work/venv/bin/lidarodom"
 "$lo" evaluate run/best.pt store --out report --baseline constant > /dev/null
 test -s report/metrics.json
 "$lo" predict sim --out estimates.csv > /dev/null  # the bundled model, shipped inside the wheel
-test "$(head -1 estimates.csv)" = "sequence,frame,t,speed_kmh,yaw_rate_degs,speed_sigma_kmh,yaw_rate_sigma_degs"
+test "$(head -1 estimates.csv)" = "sequence,frame,t,speed_kmh,yaw_rate_degs,speed_sigma_kmh,yaw_rate_sigma_degs,quality,valid"
 echo "wheel smoke: simulate, build, train, evaluate, predict (bundled model) from the installed wheel: ok"

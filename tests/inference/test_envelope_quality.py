@@ -41,3 +41,24 @@ def test_pairs_at_200_km_h_are_flagged_and_their_sigma_widened():
     assert np.median(widened) >= 2.0 and np.all(widened >= 1.0)
     # (the miss itself is not covered: at 5.5 m a scan, the witness aliases as the network does;
     # the valid flag is what a consumer has here, docs/realtime.md)
+
+
+@pytest.mark.slow
+def test_a_20_hz_town_drive_is_read_at_its_own_period():
+    """The bundled model (10 Hz training) on a 20 Hz drive: the speeds come back at 20 Hz, not halved."""
+    from lidarodom.sim import make_preset
+
+    cfg = make_preset("envelope", seed=5)
+    town = next(d for d in cfg.drives if d.road is None and d.areas == "A")
+    drive = town.model_copy(update={"n_frames": 160, "rotation_hz": 20.0, "mount": None, "lidar": None})
+    frames = list(Simulation(cfg.model_copy(update={"drives": [drive]})).iter_frames())
+    assert np.allclose(np.diff([f.time_s for f in frames]), 0.05)
+    estimates = _estimates(frames, honest=True)
+    assert len(estimates) == len(frames) - 1  # no pair taken for a gap at 20 Hz
+    truth = np.array([[0.5 * (a.speed + b.speed), 0.5 * (a.yaw_rate + b.yaw_rate)] for a, b in zip(frames, frames[1:])])
+    assert truth[:, 0].mean() * 3.6 > 15.0  # the car moves
+    err = np.array([[e.speed, e.yaw_rate] for e in estimates]) - truth
+    rms = np.sqrt(np.mean(err**2, axis=0)) * [3.6, np.degrees(1.0)]
+    assert rms[0] <= 3.5 and rms[1] <= 2.5, rms  # 2.1-3.4 km/h on the benchmark's 20 Hz towns
+    assert abs(err[:, 0].mean() * 3.6) <= 2.0  # read as 10 Hz it would be half the speed
+    assert np.mean([e.valid for e in estimates]) >= 0.9
