@@ -133,7 +133,10 @@ def test_nominal_period_is_the_median_step_and_ignores_a_lost_scan():
     from lidarodom.labels import nominal_period
 
     t = np.array([0.0, 0.1003, 0.1998, 0.3001, 0.5, 0.6002])  # jitter, and one lost scan
-    assert nominal_period(t) == pytest.approx(0.1001, abs=2e-4)
+    assert nominal_period(t) == 0.1  # the set rate: 10 Hz
+    assert nominal_period(np.arange(10) * 0.1039) == 0.1  # KITTI's late stamps: a 10 Hz sensor
+    assert nominal_period(np.arange(10) * 0.05) == 0.05 and nominal_period(np.arange(10) * 0.2) == 0.2
+    assert nominal_period(np.arange(5) * 2.5) == 2.5  # below 1 Hz: as measured
     assert np.isnan(nominal_period(np.array([1.0])))
 
 

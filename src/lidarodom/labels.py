@@ -34,6 +34,7 @@ __all__ = [
     "mirror_labels",
     "motion_from_poses",
     "nominal_period",
+    "set_rate_period",
     "to_reference_period",
 ]
 
@@ -151,15 +152,25 @@ def mirror_labels(labels: np.ndarray) -> np.ndarray:
 
 
 def nominal_period(times: np.ndarray) -> float:
-    """The scan period of a sequence: the median of its positive time steps [s] (NaN for < 2 scans).
+    """The scan period of a sequence [s]: its sensor's set rate, in whole Hz, from the median step
+    between its scans (NaN for < 2 scans).
 
-    The median, not each pair's step: logged stamps jitter by milliseconds around the
-    sensor's steady rotation, and a lost scan is a gap, not a new rate.
+    The median, not each pair's step: logged stamps jitter by milliseconds around the sensor's
+    steady rotation, and a lost scan is a gap, not a new rate.  Whole Hz: spinning LiDARs are set
+    in whole revolutions per second (a VLP-16 at 300-1200 RPM in steps of 60, an HDL-64E at
+    5-15 Hz, an Ouster at 10 or 20), so a sequence whose steps average 0.1039 s (KITTI's) is a
+    10 Hz sensor whose stamps are late, not a 9.6 Hz one (docs/conventions.md, "Decisions").
     """
     t = np.asarray(times, np.float64).reshape(-1)
     steps = np.diff(t)
     steps = steps[np.isfinite(steps) & (steps > 0)]
-    return float(np.median(steps)) if len(steps) else float("nan")
+    return set_rate_period(float(np.median(steps))) if len(steps) else float("nan")
+
+
+def set_rate_period(step_s: float) -> float:
+    """The period of the whole-Hz rate nearest to one scan every ``step_s`` seconds (as is below 1 Hz)."""
+    hz = 1.0 / step_s
+    return 1.0 / round(hz) if hz >= 1.0 else float(step_s)
 
 
 def _period_ratio(period, reference: float, n: int) -> np.ndarray:

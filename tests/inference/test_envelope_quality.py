@@ -39,7 +39,7 @@ def test_pairs_at_200_km_h_are_flagged_and_their_sigma_widened():
     assert np.all([e.quality < VALID_QUALITY for e in honest[-3:]])
     widened = np.array([e.speed_sigma for e in honest]) / np.array([e.speed_sigma for e in own])
     assert np.median(widened) >= 2.0 and np.all(widened >= 1.0)
-    # (the miss itself is not covered: at 5.5 m a scan, the witness aliases as the network does;
+    # (the miss itself is not covered: at 5.5 m a scan the witness reads low as the network does;
     # the valid flag is what a consumer has here, docs/realtime.md)
 
 

@@ -2,7 +2,8 @@
 
 A network reads the motion per scan (lidarodom.labels, "The scan rate"), so the predictor
 needs each pair's period.  Logged stamps jitter by milliseconds around a steady rotation,
-so the period is the median of the recent steps, not the step itself.  A step longer than
+so the period is that of the whole-Hz rate nearest the median of the recent steps
+(``labels.nominal_period``), not the step itself.  A step longer than
 1.5 periods is a lost scan or a restart: the pair is not one scan's motion, and the
 predictor starts over.  Before any period is known, steps up to 1.5 periods of the slowest
 rate served (5 Hz) pass.
@@ -13,6 +14,8 @@ from __future__ import annotations
 from collections import deque
 
 import numpy as np
+
+from lidarodom.labels import set_rate_period
 
 __all__ = ["FIRST_MAX_GAP_S", "GAP_FACTOR", "ScanPeriod"]
 
@@ -35,8 +38,9 @@ class ScanPeriod:
 
     @property
     def period(self) -> float | None:
-        """The current period [s], None before the first accepted step."""
-        return float(np.median(self._steps)) if self._steps else None
+        """The current period [s]: the set rate in whole Hz nearest the median step (``labels.nominal_period``);
+        None before the first accepted step."""
+        return set_rate_period(float(np.median(self._steps))) if self._steps else None
 
     def observe(self, dt: float) -> float | None:
         """The period to read the pair ``dt`` seconds long at, or None when the pair is a gap (or not forward)."""

@@ -206,8 +206,8 @@ class CorrNet(nn.Module):
         corr = self.correlation(F.avg_pool2d(ft, k, k), F.avg_pool2d(fp, k, k), self.coarse_shift)
         if self._coarse_rows > 1:
             corr = F.avg_pool2d(corr, (self._coarse_rows, 1), (self._coarse_rows, 1))
-        n, c, h, w = (int(v) for v in corr.shape)
-        return corr.unsqueeze(-1).expand(n, c, h, w, self._coarse_repeat).reshape(n, c, h, w * self._coarse_repeat)
+        # -1 and flatten keep the batch axis dynamic in an exported graph
+        return corr.unsqueeze(-1).expand(-1, -1, -1, -1, self._coarse_repeat).flatten(3)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.head_forward(*self.pooled_features(x))
