@@ -117,3 +117,16 @@ def test_the_compiled_median_is_numpys_median_of_the_finite_costs():
             finite = values[np.isfinite(values)]
             expected = np.median(finite) if len(finite) else np.nan
             assert finite_median(values, scratch) == pytest.approx(expected, nan_ok=True, abs=0)
+
+
+def test_without_the_witness_there_is_no_quality_and_the_heads_own_sigma():
+    predictor = Predictor.from_checkpoint("default")
+    pairs = _pair(0, 0.8, 0.0, other=7)  # a pair the witness would flag
+    predictor.honest_sigma = False
+    _, own, _ = predictor.predict_batch(pairs, return_sigma=True, return_quality=True)
+    predictor.witness = False
+    _, sigma, quality = predictor.predict_batch(pairs, return_sigma=True, return_quality=True)
+    assert np.isnan(quality).all() and np.array_equal(sigma, own)
+    scans = [_posts(0), _seen_after(_posts(0), 0.8, 0.0)]
+    estimate = predictor.predict_scans(scans, [0.0, 0.1])[1]
+    assert estimate.quality is None and estimate.valid

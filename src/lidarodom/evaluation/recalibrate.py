@@ -77,6 +77,7 @@ def recalibrate_sigma(
         raise RecalibrateError(f"{checkpoint}: the model has no sigma head (model.kwargs.sigma); nothing to calibrate")
     predictor = Predictor.from_checkpoint(ckpt, mirror=mirror, source=checkpoint)
     predictor.honest_sigma = False  # the factors scale the head's own sigmas; the widening comes after
+    predictor.witness = False  # nor is a quality needed
     with tempfile.TemporaryDirectory(prefix="lidarodom-calibrate-") as tmp:
         store = open_or_build_store(data, ckpt.image_spec, Path(tmp))
         for warning in check_sensors(ckpt, store, any_sensor=any_sensor):

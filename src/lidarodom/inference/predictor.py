@@ -95,6 +95,7 @@ class Predictor:
         source: str = "the model",
         sensors: Sequence[str] = (),
         honest_sigma: bool = True,
+        witness: bool = True,
     ) -> None:
         """Either ``model`` (run with ``backend``, exported on the fly for the ONNX ones) or a ready ``runner``.
 
@@ -109,6 +110,8 @@ class Predictor:
         ``sensors``: those of the model's training data, for the sensor rule (:func:`lidarodom.sensors.sensor_rule`).
         ``honest_sigma``: widen the sigma head's sigmas by the quality's witness
         (:func:`lidarodom.inference.quality.honest_sigma`); False gives the head's own.
+        ``witness=False`` skips the witness altogether (no quality: NaN, sigmas the head's own),
+        for the trainer's validation and ``calibrate``, which need neither.
         """
         if backend not in BACKENDS:
             raise ValueError(f"unknown backend {backend!r}; known: {', '.join(BACKENDS)}")
@@ -140,6 +143,7 @@ class Predictor:
         self.source = str(source)
         self.sensors = tuple(sensors)
         self.honest_sigma = bool(honest_sigma)
+        self.witness = bool(witness)
         self.cached_graph: Path | None = None  # the graph file a cached start loaded (from_checkpoint(cache=True))
         self.cache_hit = False
         self._previous: np.ndarray | None = None
@@ -342,7 +346,14 @@ class Predictor:
         speed_sigma, yaw_sigma = (float(v) for v in sigma[0]) if sigma is not None else (None, None)
         latency = time.perf_counter() - start
         return Estimate(
-            float(out[0, 0]), float(out[0, 1]), stamp, latency, dt, speed_sigma, yaw_sigma, quality=float(quality[0])
+            float(out[0, 0]),
+            float(out[0, 1]),
+            stamp,
+            latency,
+            dt,
+            speed_sigma,
+            yaw_sigma,
+            quality=float(quality[0]) if self.witness else None,
         )
 
     # -- offline ----------------------------------------------------------------------------
@@ -440,6 +451,8 @@ class Predictor:
         period = np.broadcast_to(np.asarray(period, np.float64).reshape(-1), (len(x),))
         out = from_reference_period(out, period)  # the network reads motion per scan (labels.py)
         sigma = None if sigma is None else from_reference_period(sigma, period)
+        if not self.witness:
+            return out, sigma, np.full(len(x), np.nan)
         flow = image_flow(x, spec=self.spec)
         fallback = None
         if sigma is None and self.model_sigma is not None:  # a model without a sigma head: its validation RMS

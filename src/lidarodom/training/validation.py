@@ -34,6 +34,7 @@ def validate(
         device=device,
         mirror=cfg.run.eval_mirror,
         honest_sigma=False,  # the sigma factors fitted here scale the head's own sigmas
+        witness=False,  # no quality needed here: the witness's time stays out of every epoch
     )
     pred, sigma = predictor.predict_dataset(val_ds, batch_size=cfg.data.eval_batch_size, return_sigma=True)
     truth = val_ds.labels.astype(np.float64)
