@@ -7,9 +7,9 @@
 The drives are the ``envelope`` preset's 27 drives (highway from standing and at cruise,
 rural roads, fields, an avenue, a suburb, both town areas; each at 5, 10 or 20 Hz, every kind
 at every rate; a level mount and no sensor faults, so that speed and rate are what varies) of a
-seed no model trained on (the bundled model's envelope training used seed
-0), each cut to ``--frames`` scans and written in the KITTI layout, so that KISS-ICP reads the
-raw scans.  Every model is scored by ``lidarodom evaluate`` on every pair; then, per 20 km/h
+seed no model trained on (the bundled model never saw the preset; the envelope trainings tried
+in BENCHMARKS.md used seed 0), each cut to ``--frames`` scans and written in the KITTI layout,
+so that KISS-ICP reads the raw scans.  Every model is scored by ``lidarodom evaluate`` on every pair; then, per 20 km/h
 bin of true speed and per scan rate: RMS and bias, the share of errors within 1 and 2 sigma
 (the honest sigma, and the sigma head's own), the share of estimates flagged valid, and the
 cost per scan (the data image + the network, torch fp32, the batch path; KISS-ICP's per scan).

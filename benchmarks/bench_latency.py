@@ -131,6 +131,17 @@ def make_scans(n: int, seed: int = 0) -> tuple[list[np.ndarray], str]:
         return scans, "synthetic VLP-16-like street scans"
 
 
+def _time_each(fn, items: list, rounds: int, priority: int | None) -> Timings:
+    """``fn`` on every item, ``rounds`` times, each round a block at ``priority``."""
+    out = Timings()
+    for _ in range(rounds):
+        with realtime_priority(priority):
+            for item in items:
+                out.add(*timed(fn, item)[1:])
+        _between_blocks(priority)
+    return out
+
+
 def measure_witness(scans: list[np.ndarray], spec, rounds: int, *, priority: int | None = None) -> Timings:
     """The quality witness alone on each consecutive pair (part of every backend's latency since issue 28)."""
     from lidarodom.image import make_image
@@ -140,27 +151,14 @@ def measure_witness(scans: list[np.ndarray], spec, rounds: int, *, priority: int
     pairs = [np.stack([b, a])[None] for a, b in zip(images, images[1:])]
     witness = functools.partial(image_flow, spec=spec)
     witness(pairs[0])  # compiled
-    out = Timings()
-    for _ in range(rounds):
-        with realtime_priority(priority):
-            for pair in pairs:
-                out.add(*timed(witness, pair)[1:])
-        _between_blocks(priority)
-    return out
+    return _time_each(witness, pairs, rounds, priority)
 
 
 def measure_image(scans: list[np.ndarray], spec, rounds: int, *, priority: int | None = None) -> Timings:
     """The data image alone (the image part of every backend's latency)."""
     from lidarodom.image import make_image
 
-    image = functools.partial(make_image, spec=spec)
-    out = Timings()
-    for _ in range(rounds):
-        with realtime_priority(priority):
-            for s in scans:
-                out.add(*timed(image, s)[1:])
-        _between_blocks(priority)
-    return out
+    return _time_each(functools.partial(make_image, spec=spec), scans, rounds, priority)
 
 
 def measure_latency(
