@@ -449,7 +449,7 @@ def test_a_bag_in_gives_the_bag_plus_the_estimates(tmp_path, checkpoint, kind):
         assert _stamp(m.ros_msg.header) == pytest.approx(float(row["t"]), abs=1e-6)
     # and the whole file is itself a bag lidarodom reads: the estimates of the copy equal the original's
     again = tmp_path / "again.csv"
-    result = _predict(str(mcap), "--model", str(checkpoint), "--out", str(again), "--gt-topic", "/vehicle/twist")
+    result = _predict(str(mcap), "--model", str(checkpoint), "--out", str(again))
     assert result.exit_code == 0, result.output
     assert [r["speed_kmh"] for r in _csv(again)] == [r["speed_kmh"] for r in rows]
 

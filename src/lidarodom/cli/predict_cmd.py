@@ -52,7 +52,6 @@ def predict_command(
         False, "--any-sensor", help="Estimate anyway when a single-sensor model meets another sensor's scans."
     ),
     scan_topic: str = typer.Option(None, help="ROS bag: the PointCloud2 or VelodyneScan topic (auto when unique)."),
-    gt_topic: str = typer.Option(None, help="ROS bag: the Odometry or TwistStamped topic (auto when unique)."),
     mcap: Path = typer.Option(
         None, "--mcap", help="Also write ROS 2 TwistWithCovarianceStamped + Odometry messages to this MCAP file."
     ),
@@ -112,7 +111,7 @@ def predict_command(
                 recording,
                 predictor,
                 fmt=format,
-                source_options={"scan_topic": scan_topic, "gt_topic": gt_topic},
+                source_options={"scan_topic": scan_topic},  # scans only: predict never reads the truth
                 check_rows=row_check,
                 on_sequence=on_sequence,
                 on_frame=lambda: progress.advance(task),

@@ -270,6 +270,7 @@ def predict_recording(
     also carries the estimate's quality (empty: none) and its valid flag (``Estimate.valid``).
 
     ``source_options``: the format's options (e.g. ``scan_topic`` for a bag; None values are defaults).
+    Recordings are opened scans only (``truth=False``): predict never uses their ground truth.
     """
     path = Path(recording)
     run = PredictionRun(fallback_sigma=fallback_sigma or predictor.model_sigma)
@@ -278,7 +279,7 @@ def predict_recording(
         return run
     from lidarodom.sources import open_source
 
-    sequences = list(open_source(path, fmt, **(source_options or {})))
+    sequences = list(open_source(path, fmt, truth=False, **(source_options or {})))
     for sequence in sequences:  # every sequence checked before the first is estimated
         where = f"{path}: sequence {sequence.name}"
         _add_warnings(run, sensor_rule(predictor.sensors, [sequence.sensor], where=where, any_sensor=any_sensor))

@@ -20,7 +20,8 @@ same bit for bit, the frames' other points are never made.
 
 Whoever needs the scans again (KISS-ICP) gets them from :func:`open_sim`, which
 re-simulates the drive from the manifest's configuration and refuses when that
-would not reproduce it (another simulator version: the fingerprint differs).
+would not reproduce it (another simulator version: the fingerprint differs).  With
+``truth=False`` it reads no ``imu.csv`` (scans only: labels NaN, source ``none``).
 """
 
 from __future__ import annotations
@@ -39,7 +40,16 @@ import numpy as np
 from lidarodom.data.store_target import StoreFlags, check_target
 from lidarodom.image import ImageSpec
 from lidarodom.io_utils import one_line
-from lidarodom.sources.base import Sequence, SourceError, TransitionLabels, check_times, read_number_column
+from lidarodom.sources.base import (
+    NO_TRUTH,
+    Sequence,
+    SourceError,
+    TransitionLabels,
+    check_times,
+    no_labels,
+    read_number_column,
+    refuse_truth_options,
+)
 from lidarodom.sources.manifest import check_manifest, manifest_areas, manifest_entry, read_manifest
 from lidarodom.sources.streams import read_gt_csv
 
@@ -57,6 +67,7 @@ class SimSequence(Sequence):
     """Drive ``index`` of a simulation: side files read from ``seq_dir``, scans rendered when asked."""
 
     format = "sim"
+    truth_names = ("imu.csv",)
 
     def __init__(
         self,
@@ -68,12 +79,16 @@ class SimSequence(Sequence):
         labels: str = "imu",
         cast_mask=None,
         manifest_where: str = "",
+        truth: bool = True,
     ) -> None:
         """``cast_mask``: render only the rays it picks (:class:`~lidarodom.sim.image_rays.ImageRays`
         when only the data image is kept); None: whole scans.  ``manifest``: the side files'
         manifest.json (checked by :func:`~lidarodom.sources.manifest.check_manifest`), read from
-        ``manifest_where`` (default: three folders above ``seq_dir``)."""
+        ``manifest_where`` (default: three folders above ``seq_dir``).  ``truth=False``: scans
+        only, ``imu.csv`` is never read."""
         super().__init__()
+        self.truth = truth
+        refuse_truth_options(truth, where=seq_dir, labels=(labels, "imu"))
         self._cast_mask = cast_mask
         if labels not in LABEL_CHOICES:
             raise SourceError(f"{seq_dir}: labels must be one of {', '.join(LABEL_CHOICES)}, not {labels!r}")
@@ -94,22 +109,28 @@ class SimSequence(Sequence):
         self.areas = areas
         if len(self.areas) != len(self.times):
             raise SourceError(f"{self.path}: {len(self.areas)} area tags for {len(self.times)} frames")
-        self.label_mode = "imu" if labels == "auto" else labels
-        suffix = "_true" if self.label_mode == "imu-true" else ""
-        self.stream = read_gt_csv(
-            self.path / "imu.csv", source=self.label_mode, columns=("speed" + suffix, "yaw_rate" + suffix)
-        )
+        self.label_mode, self.stream = NO_TRUTH, None
+        if truth:
+            self.label_mode = "imu" if labels == "auto" else labels
+            suffix = "_true" if self.label_mode == "imu-true" else ""
+            self.stream = read_gt_csv(
+                self.path / "imu.csv", source=self.label_mode, columns=("speed" + suffix, "yaw_rate" + suffix)
+            )
 
     def read_points(self, i: int) -> np.ndarray:
         return self._sim.render(self._index, int(self.frame_numbers[i]), cast_mask=self._cast_mask).points
 
     def labels(self, kept: np.ndarray) -> TransitionLabels:
+        if not self.truth:
+            return no_labels(kept)
         return self.stream.labels_for(self.times[np.asarray(kept, dtype=np.int64)])
 
     def key_options(self) -> dict:
-        return {"labels": self.label_mode}
+        return {"labels": self.label_mode}  # NO_TRUTH when scans only: never a labelled key
 
     def tags(self) -> dict:
+        if not self.truth:
+            return super().tags()
         return {**super().tags(), "label_source_file": str(self.path / "imu.csv")}
 
 
@@ -127,16 +148,22 @@ def _find_manifest(path: Path) -> Path:
     raise SourceError(f"{path}: no manifest.json here or above; not the side files of a simulation")
 
 
-def open_sim(path: str | os.PathLike, *, labels: str = "auto", sequences: list[str] | None = None) -> list[SimSequence]:
+def open_sim(
+    path: str | os.PathLike, *, labels: str = "auto", sequences: list[str] | None = None, truth: bool = True
+) -> list[SimSequence]:
     """Re-simulate the drives whose side files are at ``path`` (their folder or one sequence folder).
 
     Builds the town and plans the drives again from the manifest's configuration
     (seconds; ~10 s for the paper preset), then checks each drive's fingerprint:
     a simulator that would render other scans raises :class:`SourceError`.
+    ``truth=False``: scans only, no ``imu.csv`` read (``labels=`` refused, before the re-simulation).
     """
     from lidarodom.sim.simulate import SimConfig, Simulation
     from lidarodom.sim.writer import drive_fingerprint
 
+    refuse_truth_options(truth, where=path, labels=(labels, "auto"))
+    # SimSequence's own default (imu) when scans only: labels="auto" is no truth option given
+    label_opts = {"labels": labels} if truth else {"truth": False}
     path = Path(path)
     manifest_path = _find_manifest(path)
     root = manifest_path.parent
@@ -163,7 +190,7 @@ def open_sim(path: str | os.PathLike, *, labels: str = "auto", sequences: list[s
                 "again in KITTI layout (lidarodom simulate --out) for baselines that need raw scans"
             )
         seq_dir = root / "dataset" / "sequences" / name
-        out.append(SimSequence(sim, i, seq_dir, manifest, labels=labels, manifest_where=str(manifest_path)))
+        out.append(SimSequence(sim, i, seq_dir, manifest, manifest_where=str(manifest_path), **label_opts))
     if not out:
         raise SourceError(f"{root}: none of the sequences {sorted(wanted)} is in the simulation")
     return out

@@ -3,6 +3,11 @@
 ``open_source(path, format="auto", **opts)`` returns a list of
 :class:`~lidarodom.sources.base.Sequence`; ``guess_format(path)`` names the format
 from the path alone.  Optional dependencies are imported only by their reader.
+
+``truth=False`` opens every format scans only: no ground-truth file is opened (nor a bag's
+ground-truth topic read), labels are NaN with source ``none``, and the options of
+:data:`TRUTH_OPTIONS` are refused rather than silently ignored.  For commands that never
+use labels (``predict``, ``adapt``), so they also read recordings that have none.
 """
 
 from __future__ import annotations
@@ -15,6 +20,7 @@ from lidarodom.sources.base import Frame, LabelLimits, Sequence, SourceError, Tr
 
 __all__ = [
     "FORMATS",
+    "TRUTH_OPTIONS",
     "guess_format",
     "open_source",
     "Frame",
@@ -32,6 +38,16 @@ FORMATS: dict[str, tuple[str, str, tuple[str, ...]]] = {
     "rosbag": ("lidarodom.sources.rosbag", "open_rosbag", ("scan_topic", "gt_topic", "yaw_topic", "model")),
     "pcd": ("lidarodom.sources.pcd", "open_pcd", ("times", "gt")),
     "sim": ("lidarodom.sim.to_store", "open_sim", ("labels", "sequences")),  # re-simulates a streamed store's scans
+}
+# format -> its options that only select ground truth: given (not None, not the default) with
+# truth=False they are a SourceError naming them (the readers check; listed here for commands)
+TRUTH_OPTIONS: dict[str, tuple[str, ...]] = {
+    "kitti": ("labels", "poses"),
+    "kitti-raw": (),
+    "pcap": ("gt", "gt_time_offset_s"),
+    "rosbag": ("gt_topic", "yaw_topic"),
+    "pcd": ("gt",),
+    "sim": ("labels",),
 }
 
 
@@ -74,8 +90,11 @@ def _subdirs(p: Path) -> list[Path]:
     return [d for d in p.iterdir() if d.is_dir()]
 
 
-def open_source(path: str | os.PathLike, format: str = "auto", **opts) -> list[Sequence]:
-    """Open a recording as a list of sequences; ``opts`` are the format's options (None = default)."""
+def open_source(path: str | os.PathLike, format: str = "auto", *, truth: bool = True, **opts) -> list[Sequence]:
+    """Open a recording as a list of sequences; ``opts`` are the format's options (None = default).
+
+    ``truth=False``: scans only, the ground truth never opened (module docstring).
+    """
     fmt = guess_format(path) if format == "auto" else format
     if fmt not in FORMATS:
         raise SourceError(f"unknown format {fmt!r}; known: auto, {', '.join(FORMATS)}")
@@ -86,4 +105,4 @@ def open_source(path: str | os.PathLike, format: str = "auto", **opts) -> list[S
         raise SourceError(
             f"{path}: option(s) {sorted(unknown)} do not apply to format {fmt!r} (it takes {list(allowed)})"
         )
-    return getattr(importlib.import_module(module), opener)(path, **given)
+    return getattr(importlib.import_module(module), opener)(path, truth=truth, **given)

@@ -12,6 +12,7 @@ Everything here is SI: metres, seconds, m/s, rad/s.
 
 from __future__ import annotations
 
+import fnmatch
 import functools
 import logging
 from abc import ABC, abstractmethod
@@ -34,6 +35,9 @@ __all__ = [
     "check_labels",
     "check_scan_period",
     "clean_points",
+    "no_labels",
+    "NO_TRUTH",
+    "refuse_truth_options",
     "read_number_column",
     "require_extra",
 ]
@@ -67,6 +71,32 @@ class TransitionLabels:
     speed: np.ndarray
     yaw_rate: np.ndarray
     source: str
+
+
+#: The label source of a sequence opened without its ground truth (``truth=False``).
+NO_TRUTH = "none"
+
+
+def no_labels(kept: np.ndarray) -> TransitionLabels:
+    """NaN labels for the transitions between ``kept`` frames: what a scans-only sequence knows."""
+    n = max(len(kept) - 1, 0)
+    return TransitionLabels(np.full(n, np.nan), np.full(n, np.nan), NO_TRUTH)
+
+
+def refuse_truth_options(truth: bool, *, where: str | Path, **options: tuple[object, object]) -> None:
+    """SourceError naming the first option (``name=(value, default)``) that only selects ground truth
+    but was given with ``truth=False``: a scans-only reader never honours it, so it must not look honoured.
+
+    None and the default value count as not given.
+    """
+    if truth:
+        return
+    for name, (value, default) in options.items():
+        if value is not None and value != default:
+            raise SourceError(
+                f"{where}: option {name}={value!r} selects ground truth, but the recording is opened without "
+                "it (truth=False, scans only); leave the option out"
+            )
 
 
 class LabelLimits(BaseModel):
@@ -203,6 +233,10 @@ class Sequence(ABC):
     areas: np.ndarray | None = None
     time_reference: str = "end of sweep"
     sensor: str = ""  # a lidarodom.sensors name; '' when the source does not say
+    truth: bool = True  # False: opened scans only, its ground truth never read (labels all NaN, source "none")
+    # Names (fnmatch patterns) of files or folders in ``path`` that hold ground truth; a scans-only
+    # sequence leaves them out of its fingerprint, so its key never depends on a file it never reads.
+    truth_names: tuple[str, ...] = ()
 
     def __init__(self) -> None:
         self.skipped: dict[str, int] = {}
@@ -240,11 +274,18 @@ class Sequence(ABC):
     def fingerprint_files(self) -> list[Path]:
         """The files whose change means the stored sequence is stale (sizes and times are compared)."""
         root = Path(self.path)
-        files = sorted(f for f in root.rglob("*") if f.is_file()) if root.is_dir() else [root]
+        if not root.is_dir():
+            files = [root]
+        else:  # ground truth a scans-only sequence ignores is left out by name, before any stat
+            files = sorted(f for f in root.rglob("*") if not self._is_truth_file(f.relative_to(root)) and f.is_file())
         extra = self.tags().get("label_source_file")
         if extra and Path(extra).is_file() and Path(extra) not in files:
             files.append(Path(extra))
         return files
+
+    def _is_truth_file(self, relative: Path) -> bool:
+        """Whether a file under ``path`` is ground truth that a scans-only sequence ignores (names, no stat)."""
+        return not self.truth and any(fnmatch.fnmatch(part, pat) for part in relative.parts for pat in self.truth_names)
 
     def fingerprint(self) -> str:
         """A digest of the names, sizes and modification times of :meth:`fingerprint_files`."""

@@ -18,6 +18,10 @@ the paper) and the poses otherwise; ``imu`` and ``poses`` force one; ``imu-true`
 takes the simulator's noise-free ``speed_true``/``yaw_rate_true`` columns.  Pose labels need
 ``Tr`` from calib.txt; its absence is an error.
 
+Scans only (``truth=False``): neither ``imu.csv`` nor a pose file (nor calib.txt, which
+only serves the poses) is looked at, so a folder of scans, times.txt and calib.txt reads;
+labels are NaN (source ``none``) and ``labels=``/``poses=`` are refused.
+
 Times: ``times.txt`` is used as given.  KITTI derives it from the scanner's
 synchronisation with the cameras, i.e. the moment the scanner faces forward, which
 for KITTI's rear-starting sweeps is mid-sweep; labels from poses use the same times,
@@ -34,7 +38,16 @@ from pathlib import Path
 import numpy as np
 
 from lidarodom.io_utils import atomic_write_bytes
-from lidarodom.sources.base import Sequence, SourceError, TransitionLabels, check_times, read_number_column
+from lidarodom.sources.base import (
+    NO_TRUTH,
+    Sequence,
+    SourceError,
+    TransitionLabels,
+    check_times,
+    no_labels,
+    read_number_column,
+    refuse_truth_options,
+)
 from lidarodom.sources.manifest import check_manifest, manifest_areas, manifest_entry, manifest_sensor, read_manifest
 from lidarodom.sources.streams import read_gt_csv
 
@@ -131,6 +144,7 @@ class KittiOdometrySequence(Sequence):
     """One ``sequences/NN`` folder; see the module docstring for layout and label choice."""
 
     format = "kitti"
+    truth_names = ("imu.csv", "poses*.txt")
 
     def __init__(
         self,
@@ -140,22 +154,33 @@ class KittiOdometrySequence(Sequence):
         poses: str | os.PathLike | None = None,
         manifest: dict | None = None,
         manifest_path: str = "",
+        truth: bool = True,
     ) -> None:
         """``manifest``: the simulator's manifest.json (read and checked by
-        :func:`~lidarodom.sources.manifest.read_manifest`), read from ``manifest_path``."""
+        :func:`~lidarodom.sources.manifest.read_manifest`), read from ``manifest_path``.
+        ``truth=False``: scans only, no label file is opened (module docstring)."""
         super().__init__()
         self.path = Path(seq_dir)
         self.name = self.path.name
+        self.truth = truth
+        refuse_truth_options(truth, where=self.path, labels=(labels, "auto"), poses=(poses, None))
         if labels not in LABEL_CHOICES:
             raise SourceError(f"{self.path}: labels must be one of {', '.join(LABEL_CHOICES)}, not {labels!r}")
         self.bins = sorted(self.path.glob("velodyne/*.bin"))
         if not self.bins:
             raise SourceError(f"{self.path}: no velodyne/*.bin scans")
         self._list_frames()
-        imu = self.path / "imu.csv"
-        self.label_mode = ("imu" if imu.is_file() else "poses") if labels == "auto" else labels
         self.stream = None
         self.poses = self.Tr = None
+        if truth:
+            self._load_truth(labels, poses)
+        else:
+            self.label_mode = NO_TRUTH
+        self._apply_manifest(check_manifest(manifest or {}, where=manifest_path or "manifest.json"), manifest_path)
+
+    def _load_truth(self, labels: str, poses: str | os.PathLike | None) -> None:
+        imu = self.path / "imu.csv"
+        self.label_mode = ("imu" if imu.is_file() else "poses") if labels == "auto" else labels
         if self.label_mode in ("imu", "imu-true"):
             if not imu.is_file():
                 raise SourceError(
@@ -166,7 +191,6 @@ class KittiOdometrySequence(Sequence):
             self.stream = read_gt_csv(imu, source=self.label_mode, columns=("speed" + suffix, "yaw_rate" + suffix))
         else:
             self._load_poses(poses)
-        self._apply_manifest(check_manifest(manifest or {}, where=manifest_path or "manifest.json"), manifest_path)
 
     def _list_frames(self) -> None:
         numbers = []
@@ -233,6 +257,8 @@ class KittiOdometrySequence(Sequence):
 
     def labels(self, kept: np.ndarray) -> TransitionLabels:
         kept = np.asarray(kept, dtype=np.int64)
+        if not self.truth:
+            return no_labels(kept)
         if self.stream is not None:
             return self.stream.labels_for(self.times[kept])
         from lidarodom.labels import motion_from_poses
@@ -250,6 +276,8 @@ class KittiOdometrySequence(Sequence):
 
     def tags(self) -> dict:
         tags = super().tags()
+        if not self.truth:
+            return tags  # no label file: nothing of the ground truth in the fingerprint either
         tags["label_source_file"] = str(getattr(self, "pose_path", self.path / "imu.csv"))
         return tags
 
@@ -280,9 +308,14 @@ def open_kitti(
     labels: str = "auto",
     sequences: list[str] | None = None,
     poses: str | os.PathLike | None = None,
+    truth: bool = True,
 ) -> list[KittiOdometrySequence]:
-    """All sequences under a KITTI odometry root (or one sequence folder) that hold scans."""
+    """All sequences under a KITTI odometry root (or one sequence folder) that hold scans.
+
+    ``truth=False``: scans only (no imu.csv, poses or calib.txt read), for commands that never use labels.
+    """
     root = Path(path)
+    refuse_truth_options(truth, where=root, labels=(labels, "auto"), poses=(poses, None))  # before any search
     dirs = _sequence_dirs(root)
     if sequences:
         wanted = set(sequences)
@@ -290,4 +323,7 @@ def open_kitti(
         if not dirs:
             raise SourceError(f"{root}: none of the sequences {sorted(wanted)} has scans")
     where, manifest = _find_manifest(dirs[0])
-    return [KittiOdometrySequence(d, labels=labels, poses=poses, manifest=manifest, manifest_path=where) for d in dirs]
+    return [
+        KittiOdometrySequence(d, labels=labels, poses=poses, manifest=manifest, manifest_path=where, truth=truth)
+        for d in dirs
+    ]

@@ -17,6 +17,8 @@ written, float64: sub-microsecond resolution).
 Labels: speed = |(vf, vl, vu)| (the magnitude, as pose labels use) and yaw rate =
 ``wu`` (rotation about the up axis, counter-clockwise positive), averaged over each
 transition.  The OXTS unit sits near the LiDAR; the lever arm is neglected.
+
+Scans only (``truth=False``): ``oxts/`` is never looked at (it may be absent); labels are NaN.
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lidarodom.sources.base import Sequence, SourceError, TransitionLabels, check_times
+from lidarodom.sources.base import NO_TRUTH, Sequence, SourceError, TransitionLabels, check_times, no_labels
 from lidarodom.sources.kitti import read_kitti_bin
 from lidarodom.sources.streams import GroundTruthStream
 
@@ -78,9 +80,12 @@ class KittiRawDrive(Sequence):
 
     sensor = "hdl64e"  # the KITTI car's Velodyne
     format = "kitti-raw"
+    truth_names = ("oxts",)
 
-    def __init__(self, drive: str | os.PathLike, *, time: str = "sync") -> None:
+    def __init__(self, drive: str | os.PathLike, *, time: str = "sync", truth: bool = True) -> None:
+        """``truth=False``: scans only, the OXTS folder is never read."""
         super().__init__()
+        self.truth = truth
         self.path = Path(drive)
         self.name = self.path.name
         if time not in _TIME_FILES:
@@ -109,7 +114,7 @@ class KittiRawDrive(Sequence):
             numbers[have],
             check_times(times[have], where=str(times_path), frames=numbers[have]),
         )
-        self.stream = _read_oxts(self.path)
+        self.stream = _read_oxts(self.path) if truth else None
 
     def frame_path(self, i: int) -> str:
         return str(self.bins[i])
@@ -118,18 +123,21 @@ class KittiRawDrive(Sequence):
         return read_kitti_bin(self.bins[i])
 
     def labels(self, kept: np.ndarray) -> TransitionLabels:
+        if not self.truth:
+            return no_labels(kept)
         return self.stream.labels_for(self.times[np.asarray(kept)])
 
     def key_options(self) -> dict:
-        return {"time": self.time_mode}
+        # labelled keys stay as they were; a scans-only one can never equal them
+        return {"time": self.time_mode} if self.truth else {"time": self.time_mode, "labels": NO_TRUTH}
 
 
-def open_kitti_raw(path: str | os.PathLike, *, time: str = "sync") -> list[KittiRawDrive]:
-    """One drive folder, or a date folder holding several ``*_sync`` drives."""
+def open_kitti_raw(path: str | os.PathLike, *, time: str = "sync", truth: bool = True) -> list[KittiRawDrive]:
+    """One drive folder, or a date folder holding several ``*_sync`` drives (``truth=False``: no OXTS read)."""
     root = Path(path)
     if (root / "velodyne_points").is_dir():
-        return [KittiRawDrive(root, time=time)]
+        return [KittiRawDrive(root, time=time, truth=truth)]
     drives = sorted(d for d in root.iterdir() if (d / "velodyne_points").is_dir()) if root.is_dir() else []
     if not drives:
         raise SourceError(f"{root}: no KITTI raw drive (expected DRIVE/velodyne_points/data/*.bin)")
-    return [KittiRawDrive(d, time=time) for d in drives]
+    return [KittiRawDrive(d, time=time, truth=truth) for d in drives]

@@ -11,6 +11,8 @@ times in the same clock as the frames, or shifted into it by ``gt_time_offset_s`
 the simulator's pcap clock is its drive time + ``lidarodom.sim.pcap.PCAP_EPOCH_S``).
 ``gt="gprmc"`` takes the GNSS fixes of the capture's position packets instead
 (``lidarodom.sources.nmea``: coarse, ~1 Hz, yaw rate from the course).
+Scans only (``truth=False``): no CSV is opened and no GPRMC sentence is parsed
+(``gt=`` and ``gt_time_offset_s=`` are refused); labels are NaN.
 
 The capture must be classic libpcap (not pcapng); a file cut off mid-record is an
 error naming the record.  The first and last frames of a capture may be partial
@@ -32,7 +34,16 @@ from pathlib import Path
 import numpy as np
 
 from lidarodom.sensors import sensor_of_model
-from lidarodom.sources.base import Sequence, SourceError, TransitionLabels, check_times, require_extra
+from lidarodom.sources.base import (
+    NO_TRUTH,
+    Sequence,
+    SourceError,
+    TransitionLabels,
+    check_times,
+    no_labels,
+    refuse_truth_options,
+    require_extra,
+)
 from lidarodom.sources.nmea import GprmcGroundTruth, parse_gprmc
 from lidarodom.sources.pcap_file import check_pcap_header, iter_udp_datagrams
 from lidarodom.sources.streams import read_gt_csv
@@ -113,10 +124,14 @@ class PcapSequence(Sequence):
         model: str | None = None,
         clock: str = "host",
         gt_time_offset_s: float = 0.0,
+        truth: bool = True,
     ) -> None:
+        """``truth=False``: scans only, neither a CSV nor the position packets' GPRMC are read."""
         super().__init__()
-        vd = require_extra("velodyne_decoder", "pcap")
         self.path = Path(path)
+        self.truth = truth
+        refuse_truth_options(truth, where=self.path, gt=(gt, None), gt_time_offset_s=(gt_time_offset_s, 0.0))
+        vd = require_extra("velodyne_decoder", "pcap")
         self.name = self.path.stem
         if not self.path.is_file():
             raise SourceError(f"{self.path}: no such capture")
@@ -126,24 +141,29 @@ class PcapSequence(Sequence):
         check_pcap_header(self.path)  # "not a pcap" before "cannot tell the sensor model"
         self._config = _config(vd, self.path, model)
         self.sensor = sensor_of_model(model or str(self._config.model).rsplit(".", 1)[-1])
-        fixes: list = []
+        fixes: list | None = [] if truth else None  # scans only: the GNSS sentences are ground truth too
         stamps = [getattr(stamp, clock) for stamp, _ in _iter_revolutions(self.path, self._config, fixes)]
         if not stamps:
             raise SourceError(f"{self.path}: no Velodyne data packets (port 2368, 1206-byte payloads)")
         self.frame_numbers = np.arange(len(stamps), dtype=np.int64)
         self.times = check_times(np.array(stamps), where=f"{self.path} (scan stamps)")
+        self.gt_path, self.stream, self.gt_time_offset_s = None, None, 0.0
+        self._cursor = None
+        if truth:
+            self._load_truth(gt, float(gt_time_offset_s), fixes)
+
+    def _load_truth(self, gt: str | os.PathLike | None, gt_time_offset_s: float, fixes: list) -> None:
         if gt is None:
             raise SourceError(
                 f"{self.path}: no ground truth; pass --gt CSV (t, speed, yaw_rate) or --gt gprmc (the GNSS fixes)"
             )
         self.gt_path = Path(gt)
-        self.gt_time_offset_s = float(gt_time_offset_s)
+        self.gt_time_offset_s = gt_time_offset_s
         if str(gt) == "gprmc":
             self.stream = GprmcGroundTruth(fixes, where=self.path)
         else:
             stream = read_gt_csv(self.gt_path, source="csv")
             self.stream = dataclasses.replace(stream, t=stream.t + self.gt_time_offset_s)
-        self._cursor = None
 
     def __getstate__(self) -> dict:  # the decoder stream does not cross processes
         state = {**self.__dict__, "_cursor": None}
@@ -167,20 +187,26 @@ class PcapSequence(Sequence):
         return np.ascontiguousarray(item[1][:, :4], dtype=np.float32)
 
     def labels(self, kept: np.ndarray) -> TransitionLabels:
+        if not self.truth:
+            return no_labels(kept)
         return self.stream.labels_for(self.times[np.asarray(kept)])
 
     def key_options(self) -> dict:
+        if not self.truth:
+            return {"model": self.model, "clock": self.clock, "labels": NO_TRUTH}
         gt = "gprmc" if str(self.gt_path) == "gprmc" else str(self.gt_path.resolve())
         return {"model": self.model, "clock": self.clock, "gt": gt, "gt_time_offset_s": self.gt_time_offset_s}
 
     def tags(self) -> dict:
+        if not self.truth:
+            return super().tags()
         return {**super().tags(), "label_source_file": str(self.gt_path)}
 
 
-def open_pcap(path: str | os.PathLike, **opts) -> list[PcapSequence]:
-    """One capture file, or every ``*.pcap`` in a folder (the same options for each)."""
+def open_pcap(path: str | os.PathLike, *, truth: bool = True, **opts) -> list[PcapSequence]:
+    """One capture file, or every ``*.pcap`` in a folder (the same options for each; ``truth=False``: scans only)."""
     root = Path(path)
     files = sorted(root.glob("*.pcap")) if root.is_dir() else [root]
     if not files:
         raise SourceError(f"{root}: no .pcap files")
-    return [PcapSequence(f, **opts) for f in files]
+    return [PcapSequence(f, truth=truth, **opts) for f in files]

@@ -8,6 +8,9 @@
     FOLDER/gt.csv         ground truth: t, speed, yaw_rate, units in the header
                           (``lidarodom.sources.streams``); ``imu.csv`` is accepted too
 
+Scans only (``truth=False``): neither gt.csv nor imu.csv is looked at (``gt=`` is refused);
+labels are NaN.
+
 The frame number is the file's stem when it is an integer, else its position.
 Times are taken as given (document your recorder's convention; the end of the
 sweep is this project's default).
@@ -22,11 +25,14 @@ from pathlib import Path
 import numpy as np
 
 from lidarodom.sources.base import (
+    NO_TRUTH,
     Sequence,
     SourceError,
     TransitionLabels,
     check_times,
+    no_labels,
     read_number_column,
+    refuse_truth_options,
     require_extra,
 )
 from lidarodom.sources.streams import read_gt_csv
@@ -99,13 +105,22 @@ class PcdFolder(Sequence):
     """One folder of PCD scans."""
 
     format = "pcd"
+    truth_names = ("gt.csv", "imu.csv")
 
     def __init__(
-        self, folder: str | os.PathLike, *, times: str | os.PathLike | None = None, gt: str | os.PathLike | None = None
+        self,
+        folder: str | os.PathLike,
+        *,
+        times: str | os.PathLike | None = None,
+        gt: str | os.PathLike | None = None,
+        truth: bool = True,
     ) -> None:
+        """``truth=False``: scans only, no ground-truth CSV is looked for or read."""
         super().__init__()
         self.path = Path(folder)
         self.name = self.path.name
+        self.truth = truth
+        refuse_truth_options(truth, where=self.path, gt=(gt, None))
         self.files = sorted(self.path.glob("*.pcd"))
         if not self.files:
             raise SourceError(f"{self.path}: no .pcd files")
@@ -115,6 +130,11 @@ class PcdFolder(Sequence):
         )
         t = _read_times(self.path, self.files, Path(times) if times else None)
         self.times = check_times(t, where=f"{self.path} (times)", frames=self.frame_numbers)
+        self.gt_path, self.stream = None, None
+        if truth:
+            self._load_truth(gt)
+
+    def _load_truth(self, gt: str | os.PathLike | None) -> None:
         gt_path = (
             Path(gt) if gt else next((self.path / n for n in ("gt.csv", "imu.csv") if (self.path / n).is_file()), None)
         )
@@ -130,18 +150,26 @@ class PcdFolder(Sequence):
         return read_pcd(self.files[i])
 
     def labels(self, kept: np.ndarray) -> TransitionLabels:
+        if not self.truth:
+            return no_labels(kept)
         return self.stream.labels_for(self.times[np.asarray(kept)])
 
+    def key_options(self) -> dict:
+        return {} if self.truth else {"labels": NO_TRUTH}  # labelled keys stay as they were
+
     def tags(self) -> dict:
+        if not self.truth:
+            return super().tags()
         return {**super().tags(), "label_source_file": str(self.gt_path)}
 
 
-def open_pcd(path: str | os.PathLike, **opts) -> list[PcdFolder]:
-    """A PCD folder, or a folder of PCD folders (one sequence each)."""
+def open_pcd(path: str | os.PathLike, *, truth: bool = True, **opts) -> list[PcdFolder]:
+    """A PCD folder, or a folder of PCD folders (one sequence each); ``truth=False``: scans only."""
     root = Path(path)
+    refuse_truth_options(truth, where=root, gt=(opts.get("gt"), None))  # before any folder is searched
     if any(root.glob("*.pcd")):
-        return [PcdFolder(root, **opts)]
+        return [PcdFolder(root, truth=truth, **opts)]
     subs = sorted(d for d in root.iterdir() if d.is_dir() and any(d.glob("*.pcd"))) if root.is_dir() else []
     if not subs:
         raise SourceError(f"{root}: no .pcd files here or in its subfolders")
-    return [PcdFolder(d, **opts) for d in subs]
+    return [PcdFolder(d, truth=truth, **opts) for d in subs]

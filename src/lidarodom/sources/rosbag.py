@@ -11,6 +11,10 @@ when exactly one topic of a suitable type exists (an error lists the candidates
 otherwise).  Times are the messages' header stamps (the driver's convention; the ROS
 Velodyne driver stamps a scan with its last packet, i.e. the end of the sweep).
 The frame number is the message's index on the scan topic.
+
+Scans only (``truth=False``): no ground-truth topic is picked and none of its messages is
+read or deserialised (``gt_topic=`` and ``yaw_topic=`` are refused); labels are NaN.  A bag
+with no Odometry/TwistStamped topic, or several, then reads as well.
 """
 
 from __future__ import annotations
@@ -24,7 +28,16 @@ from pathlib import Path
 import numpy as np
 
 from lidarodom.sensors import sensor_of_model
-from lidarodom.sources.base import Sequence, SourceError, TransitionLabels, check_times, require_extra
+from lidarodom.sources.base import (
+    NO_TRUTH,
+    Sequence,
+    SourceError,
+    TransitionLabels,
+    check_times,
+    no_labels,
+    refuse_truth_options,
+    require_extra,
+)
 from lidarodom.sources.streams import GroundTruthStream
 
 __all__ = ["RosbagSequence", "open_rosbag", "pointcloud2_to_points"]
@@ -115,30 +128,41 @@ class RosbagSequence(Sequence):
         gt_topic: str | None = None,
         yaw_topic: str | None = None,
         model: str | None = None,
+        truth: bool = True,
     ) -> None:
+        """``truth=False``: scans only, no ground-truth topic is picked or read."""
         super().__init__()
         self.path = Path(path)
+        self.truth = truth
+        refuse_truth_options(truth, where=self.path, gt_topic=(gt_topic, None), yaw_topic=(yaw_topic, None))
         self.model = model
         self.sensor = sensor_of_model(model)
+        self.gt_topic = self.yaw_topic = None
+        self.speed_stream = self.yaw_stream = None
         reader = _open_reader(self.path)
         try:
             self.scan_topic = _pick(reader, self.path, scan_topic, SCAN_TYPES, "scan")
             if self.scan_topic is None:
                 raise SourceError(f"{self.path}: no PointCloud2 or VelodyneScan topic")
             self.name = f"{self.path.stem}{self.scan_topic.replace('/', '_')}"
-            self.gt_topic = _pick(reader, self.path, gt_topic, GT_TYPES, "gt")
-            self.yaw_topic = _pick(reader, self.path, yaw_topic, (IMU_TYPE,), "yaw") if yaw_topic else None
-            if self.gt_topic is None:
-                raise SourceError(
-                    f"{self.path}: no Odometry or TwistStamped topic for the speed; "
-                    f"topics: {sorted({c.topic for c in reader.connections})}"
-                )
+            if truth:
+                self._pick_truth(reader, gt_topic, yaw_topic)
             self._index_scans(reader)
-            self.speed_stream = self._read_gt(reader, self.gt_topic)
-            self.yaw_stream = self._read_gt(reader, self.yaw_topic) if self.yaw_topic else self.speed_stream
+            if truth:
+                self.speed_stream = self._read_gt(reader, self.gt_topic)
+                self.yaw_stream = self._read_gt(reader, self.yaw_topic) if self.yaw_topic else self.speed_stream
         finally:
             reader.close()
         self._readers: dict[int, object] = {}  # one open reader per thread, for random access
+
+    def _pick_truth(self, reader, gt_topic: str | None, yaw_topic: str | None) -> None:
+        self.gt_topic = _pick(reader, self.path, gt_topic, GT_TYPES, "gt")
+        self.yaw_topic = _pick(reader, self.path, yaw_topic, (IMU_TYPE,), "yaw") if yaw_topic else None
+        if self.gt_topic is None:
+            raise SourceError(
+                f"{self.path}: no Odometry or TwistStamped topic for the speed; "
+                f"topics: {sorted({c.topic for c in reader.connections})}"
+            )
 
     def _index_scans(self, reader) -> None:
         conns = [c for c in reader.connections if c.topic == self.scan_topic]
@@ -234,6 +258,8 @@ class RosbagSequence(Sequence):
         return f"{self.path}, topic {self.scan_topic}, frame {int(self.frame_numbers[i])}"
 
     def labels(self, kept: np.ndarray) -> TransitionLabels:
+        if not self.truth:
+            return no_labels(kept)
         t = self.times[np.asarray(kept)]
         a = self.speed_stream.labels_for(t)
         b = self.yaw_stream.labels_for(t) if self.yaw_stream is not self.speed_stream else a
@@ -241,8 +267,11 @@ class RosbagSequence(Sequence):
         return TransitionLabels(a.speed, b.yaw_rate, src)
 
     def key_options(self) -> dict:
+        if not self.truth:
+            return {"scan_topic": self.scan_topic, "labels": NO_TRUTH}
         return {"scan_topic": self.scan_topic, "gt_topic": self.gt_topic, "yaw_topic": self.yaw_topic}
 
 
-def open_rosbag(path: str | os.PathLike, **opts) -> list[RosbagSequence]:
-    return [RosbagSequence(path, **opts)]
+def open_rosbag(path: str | os.PathLike, *, truth: bool = True, **opts) -> list[RosbagSequence]:
+    """The one bag at ``path`` as one sequence (``truth=False``: scans only, no ground-truth topic read)."""
+    return [RosbagSequence(path, truth=truth, **opts)]
