@@ -24,10 +24,11 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff format --check src tests benchmarks
 
 # Lint, the built wheel installed in a fresh venv outside the checkout (.ci/wheel_smoke.sh), the suite.
-# The tests that train or run a network run a second time as on a CPU without bf16
-# (issue 12): precision "auto" then resolves to fp32, so both paths are tested wherever CI runs.
-BF16_OFF_TESTS := tests/training tests/models tests/inference tests/export tests/test_demo.py \
-	tests/live/test_end_to_end_truth.py
+# The tests that train a network run a second time as on a CPU without bf16 (issue 12):
+# precision "auto" then resolves to fp32, so both paths are tested wherever CI runs.  Only
+# training reads the bf16 flag (training/runtime.py); inference, export and adapt (its fit is
+# fp32 always) take the same path either way, so their tests run once.
+BF16_OFF_TESTS := tests/training tests/models tests/test_demo.py tests/live/test_end_to_end_truth.py
 
 test: lint
 	bash .ci/wheel_smoke.sh $(PY)

@@ -23,6 +23,7 @@ ALLOWED = {
     "evaluation": BELOW_EVALUATE,
     "live": BELOW_EVALUATE,
     "demo": BELOW_EVALUATE | {"training", "evaluation", "live"},
+    "adapt": BELOW_EVALUATE | {"training", "evaluation"},
     "cli": None,  # the top: anything
     "__main__": {"cli"},
     "lidarodom": CORE,  # the package's __init__ names its lazy exports by string only

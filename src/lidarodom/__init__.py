@@ -38,6 +38,9 @@ _EXPORTS = {
     "TrainConfig": "lidarodom.training.config",
     "load_config": "lidarodom.training.config",
     "train": "lidarodom.training.loop",
+    # adapting to a vehicle without ground truth
+    "adapt": "lidarodom.adapt",
+    "AdaptConfig": "lidarodom.adapt",
     # models and inference
     "create_model": "lidarodom.models",
     "load_checkpoint": "lidarodom.models.checkpoint",

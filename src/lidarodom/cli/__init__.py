@@ -21,6 +21,7 @@ COMMAND_MODULES = (
     "evaluate_cmd",
     "calibrate_cmd",
     "refit_head_cmd",
+    "adapt_cmd",
     "predict_cmd",
     "image_cmd",
     "export_cmd",

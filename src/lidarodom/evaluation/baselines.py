@@ -18,7 +18,7 @@ from lidarodom.image import ImageSpec, field_of_view_mask
 from lidarodom.labels import check_times, motion_from_poses
 from lidarodom.optional import require
 
-__all__ = ["BaselineResult", "kiss_icp_motion", "constant_velocity", "zero_motion", "list_baselines"]
+__all__ = ["BaselineResult", "kiss_icp_motion", "kiss_pipeline", "constant_velocity", "zero_motion", "list_baselines"]
 
 log = logging.getLogger(__name__)
 
@@ -50,7 +50,13 @@ def constant_velocity(true_speed: np.ndarray, true_yaw_rate: np.ndarray) -> Base
     return BaselineResult("constant", np.concatenate([[0.0], v[:-1]]), np.concatenate([[0.0], w[:-1]]), 0.0)
 
 
-def _kiss_pipeline(max_range: float, min_range: float):
+def kiss_pipeline(max_range: float, min_range: float):
+    """A fresh KISS-ICP pipeline in this project's one configuration (the baseline's and the adapt teacher's).
+
+    One place, so the teacher that labels recordings and the baseline it is compared with
+    register scans alike: no deskew (scans carry no per-point times), KISS-ICP's own voxel
+    rule, one thread (the figures are timed per scan).
+    """
     purpose = "the KISS-ICP baseline needs kiss-icp"
     KISSConfig = require("kiss_icp.config", extra="baseline", purpose=purpose).KISSConfig
     KissICP = require("kiss_icp.kiss_icp", extra="baseline", purpose=purpose).KissICP
@@ -77,7 +83,7 @@ def kiss_icp_motion(
     registration, so ICP sees what the network sees.
     """
     t = check_times(times)
-    icp = _kiss_pipeline(max_range, min_range)
+    icp = kiss_pipeline(max_range, min_range)
     poses, elapsed = [], 0.0
     for _k, scan in enumerate(scans):
         pts = np.asarray(scan)[:, :3].astype(np.float64)

@@ -1,0 +1,472 @@
+"""Self-supervised geometric labels: point-to-plane agreement of two consecutive scans.
+
+Adapting the network to a vehicle without ground truth needs a signal that says how
+wrong a predicted (speed, yaw rate) is.  Scan t-1, moved by the predicted planar motion,
+should lie on the surfaces of scan t: the point-to-plane residual measures that.
+
+The work splits in two so that training stays cheap:
+
+* :func:`pair_geometry` (numpy, once per pair, before training): voxel-downsample the
+  scans, pick up to ``max_points`` well-shaped source points of scan t-1, match them to
+  local planes of scan t and refine (v, w) with a few robust 2-DOF Gauss-Newton steps,
+  re-matching at each.  The result is a fixed set of correspondences (a
+  :class:`PairGeometry`) and a refined motion, itself a pseudo-label.
+* :func:`point_to_plane_loss` (torch, every step): the robust mean residual of those
+  fixed correspondences at the network's (v, w); differentiable in both.
+
+Motion model (see :mod:`lidarodom.labels`): the pose of the sensor at t in the frame of
+t-1 is ``D = [R_z(theta), d]`` with ``theta = w dt`` and
+``d = v dt (cos(theta/2), sin(theta/2), 0)``, the chord of a constant-curvature arc, so
+``|d| / dt`` is the speed label.  A static point ``p`` of frame t-1 reads
+``R_z(theta)^T (p - d)`` in frame t.  Only two degrees of freedom are fitted: ground
+points (normals near +z) carry no information on them, which is why their share among
+the sampled points is capped.
+
+Needs scipy (``scipy.spatial.cKDTree``) for the neighbour searches.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+__all__ = [
+    "MIN_INLIER_FRACTION",
+    "MIN_MATCHES",
+    "PairGeometry",
+    "pair_geometry",
+    "planar_motion",
+    "point_to_plane_loss",
+    "stack_geometries",
+    "warp_points",
+]
+
+log = logging.getLogger(__name__)
+
+MIN_INLIER_FRACTION = 0.4  # below this share of the sampled points matched at the end, drop the pair
+MIN_MATCHES = 30  # fewer matches than this cannot pin two parameters robustly; inlier_fraction is then 0
+# A neighbourhood is a plane when its covariance's eigenvalues l0 <= l1 <= l2 satisfy:
+FLATNESS_MAX = 0.1  # l0 / l1 at most: thin across (rejects blobs: foliage, corners, mixed surfaces)
+LINE_RATIO_MIN = 0.02  # l1 / l2 at least: wide enough (rejects a single scan ring, whose normal is any)
+GROUND_NZ = 0.9  # |n_z| above this (within ~26 deg of vertical) counts as ground
+MIN_RANGE_M = 2.0  # nearer returns are the vehicle itself or its mount and move with the sensor
+MAX_RANGE_M = 80.0  # farther returns are too sparse for a local plane
+FINAL_DISTANCE_M = 0.33  # the matching threshold at the last iteration and for the returned matches
+_HUBER_ABOVE_M = 0.5  # Gauss-Newton weights: Huber at wider matching thresholds, Geman-McClure below
+_CANDIDATES_PER_POINT = 4  # source candidates examined per sampled point
+_POOL_PER_POINT = 1.5  # planar candidates kept after the first matching, per sampled point
+_GN_STEPS = 2  # Gauss-Newton steps per correspondence set (the residual is near linear in s, theta)
+
+
+def planar_motion(speed, yaw_rate, dt) -> np.ndarray:
+    """Transforms (..., 4, 4) of frame t in frame t-1 for a planar constant-curvature motion.
+
+    ``speed`` [m/s], ``yaw_rate`` [rad/s] and ``dt`` [s] broadcast together.  The
+    translation is the arc's chord, so its length is ``speed * dt`` as in the labels.
+    """
+    v, w, t = np.broadcast_arrays(*(np.asarray(a, dtype=np.float64) for a in (speed, yaw_rate, dt)))
+    s, theta = v * t, w * t
+    T = np.zeros(v.shape + (4, 4))
+    c, sn = np.cos(theta), np.sin(theta)
+    T[..., 0, 0], T[..., 0, 1], T[..., 1, 0], T[..., 1, 1] = c, -sn, sn, c
+    T[..., 2, 2] = T[..., 3, 3] = 1.0
+    T[..., 0, 3] = s * np.cos(theta / 2)
+    T[..., 1, 3] = s * np.sin(theta / 2)
+    return T
+
+
+def warp_points(points: np.ndarray, *, speed: float, yaw_rate: float, dt: float) -> np.ndarray:
+    """Points (N, >=3) of scan t-1 expressed in the frame of scan t -> (N, 3) float64.
+
+    Forward motion moves static points backwards (-x); a left turn (positive yaw rate)
+    turns them clockwise.
+    """
+    p = _check_points(points, "points")
+    return _warp(np.asarray(p, dtype=np.float64), float(speed) * float(dt), float(yaw_rate) * float(dt))
+
+
+@dataclass(frozen=True)
+class PairGeometry:
+    """Fixed correspondences of one scan pair, the input of :func:`point_to_plane_loss`.
+
+    ``points`` (M, 3) float32: source points of scan t-1 in its own frame; ``targets``
+    (M, 3): the centroid of the local plane of scan t each one matched (frame t);
+    ``normals`` (M, 3): that plane's unit normal; ``dt`` [s] between the scans.
+    ``inlier_fraction``: share of the sampled source points that found a plane within the
+    final distance threshold (0 when fewer than :data:`MIN_MATCHES` did);
+    ``rms_residual`` [m]: point-to-plane RMS at the motion the matches were found at.
+    """
+
+    points: np.ndarray
+    targets: np.ndarray
+    normals: np.ndarray
+    dt: float
+    inlier_fraction: float
+    rms_residual: float
+
+    @property
+    def usable(self) -> bool:
+        """Whether the pair has enough matches to be trusted (the caller drops the rest)."""
+        return self.inlier_fraction >= MIN_INLIER_FRACTION and len(self.points) >= MIN_MATCHES
+
+
+def pair_geometry(
+    points_prev: np.ndarray,
+    points_next: np.ndarray,
+    *,
+    speed: float,
+    yaw_rate: float,
+    dt: float,
+    max_points: int = 1024,
+    voxel_m: float = 0.3,
+    max_distance_m: float = 2.0,
+    normal_neighbours: int = 8,
+    iterations: int = 5,
+    ground_share: float = 0.2,
+    seed: int = 0,
+) -> tuple[PairGeometry, float, float]:
+    """Match scan t-1 to the surfaces of scan t and refine (speed, yaw_rate) from there.
+
+    ``points_prev``/``points_next`` (N, >=3) in their own sensor frames (extra columns such
+    as intensity are ignored); ``speed``/``yaw_rate`` the initial motion [m/s, rad/s];
+    ``dt`` [s].  The matching threshold shrinks from ``max_distance_m`` to a third of it
+    over the ``iterations``; the final matches are found at the refined motion.  Returns
+    ``(geometry, speed, yaw_rate)``.  A pair without enough matches is not an error: its
+    refined motion is the initial one and its ``inlier_fraction`` is below
+    :data:`MIN_INLIER_FRACTION`.
+    """
+    _check_options(speed, yaw_rate, dt, max_points, voxel_m, max_distance_m, normal_neighbours, iterations)
+    if not 0.0 <= ground_share <= 1.0:
+        raise ValueError(f"ground_share must lie in [0, 1], got {ground_share}")
+    from scipy.spatial import cKDTree
+
+    source_cloud = _prepare_cloud(points_prev, "points_prev", voxel_m)
+    target_cloud = _prepare_cloud(points_next, "points_next", voxel_m)
+    k = normal_neighbours
+    if len(source_cloud) <= k or len(target_cloud) <= k:
+        return _empty_geometry(dt), float(speed), float(yaw_rate)
+    rng = np.random.default_rng(seed)
+    candidates = source_cloud[rng.permutation(len(source_cloud))[: _CANDIDATES_PER_POINT * max_points]]
+    target = (target_cloud, cKDTree(target_cloud), k)
+    s, theta = float(speed) * dt, float(yaw_rate) * dt
+    thresholds = np.geomspace(max_distance_m, min(max_distance_m, FINAL_DISTANCE_M), iterations + 1)
+    pool = candidates
+    for i, thr in enumerate(thresholds[:-1]):
+        ok, plane, targets, normals = _match(target, _warp(pool, s, theta), thr)
+        if i == 0:
+            # From here on only the points that landed on a plane of scan t, whatever their
+            # distance: those far off at a wrong start are the ones that will correct it.
+            keep = _balanced(plane, normals, int(_POOL_PER_POINT * max_points), ground_share)
+            pool, ok, targets, normals = pool[keep], ok[keep], targets[keep], normals[keep]
+        pick = _balanced(ok, normals, max_points, ground_share)
+        if len(pick) < MIN_MATCHES:
+            log.debug("pair_geometry: %d matches within %.2f m, the motion is left at its start", len(pick), thr)
+            return _empty_geometry(dt), float(speed), float(yaw_rate)
+        s, theta = _gauss_newton(
+            pool[pick], targets[pick], normals[pick], s, theta, scale=thr / 3.0, huber=thr > _HUBER_ABOVE_M
+        )
+    geometry = _final_geometry(candidates, target, s, theta, thresholds[-1], dt, max_points, ground_share)
+    return geometry, s / dt, theta / dt
+
+
+def _final_geometry(candidates, target, s, theta, max_distance_m, dt, max_points, ground_share) -> PairGeometry:
+    """All candidates matched again at the refined motion, so that the loss on these matches is least there.
+
+    The inlier fraction counts, among the candidates that land on a plane of scan t (ground
+    capped as for the matches), those within ``max_distance_m``: all at the final motion,
+    so that it does not depend on where the refinement started.
+    """
+    ok, plane, targets, normals = _match(target, _warp(candidates, s, theta), max_distance_m)
+    sampled = _balanced(plane, normals, int(_POOL_PER_POINT * max_points), ground_share)
+    n_ok = int(ok[sampled].sum())
+    pick = _balanced(ok, normals, max_points, ground_share)
+    points, targets, normals = candidates[pick], targets[pick], normals[pick]
+    r = _residuals(points, targets, normals, s, theta)
+    return PairGeometry(
+        points=points.astype(np.float32),
+        targets=targets.astype(np.float32),
+        normals=normals.astype(np.float32),
+        dt=float(dt),
+        inlier_fraction=n_ok / len(sampled) if n_ok >= MIN_MATCHES else 0.0,
+        rms_residual=float(np.sqrt(np.mean(r**2))) if len(r) else float("nan"),
+    )
+
+
+def _balanced(ok: np.ndarray, normals: np.ndarray, max_points: int, ground_share: float) -> np.ndarray:
+    """Indices of at most ``max_points`` matched points, ground (by its normal) at most ``ground_share``.
+
+    Ground normals are orthogonal to both fitted motions: ground matches add cost and
+    dilute the loss without constraining it, while facades, walls and poles do the work.
+    The points come in random order, so the first of each kind are a fair sample.
+    """
+    if ground_share >= 1.0:  # no cap: the matches as they come
+        return np.flatnonzero(ok)[:max_points]
+    flat = np.abs(normals[:, 2]) > GROUND_NZ
+    walls, flats = np.flatnonzero(ok & ~flat), np.flatnonzero(ok & flat)
+    n_flat = min(len(flats), int(ground_share * max_points))
+    n_wall = min(len(walls), max_points - n_flat)
+    n_flat = min(n_flat, int(np.ceil(ground_share / (1.0 - ground_share) * n_wall)))  # scarce walls: keep the share
+    return np.sort(np.concatenate([walls[:n_wall], flats[:n_flat]]))
+
+
+def _check_points(points: np.ndarray, name: str) -> np.ndarray:
+    """The xyz columns (N, 3) of (N, >=3) points, unconverted (often a float32 view)."""
+    arr = np.asarray(points)
+    if arr.ndim != 2 or arr.shape[1] < 3:
+        raise ValueError(f"{name}: expected shape (N, 3) or (N, 4+), got {arr.shape}")
+    if not np.issubdtype(arr.dtype, np.floating):
+        arr = arr.astype(np.float64)
+    return arr[:, :3]
+
+
+def _prepare_cloud(points: np.ndarray, name: str, voxel_m: float) -> np.ndarray:
+    """Finite points within range, the first of each occupied voxel, in scan order -> float64 (N', 3).
+
+    One raw return per voxel, not an average across surfaces.  A compiled hash (not a
+    numpy sort) because this ran twice per pair over 120k HDL-64E points.
+    """
+    xyz = _check_points(points, name)
+    if MAX_RANGE_M / voxel_m > 1e5:
+        raise ValueError(f"voxel_m {voxel_m} is too fine for points up to {MAX_RANGE_M} m away")
+    keep = _voxel_first(xyz, float(voxel_m), MIN_RANGE_M, MAX_RANGE_M)
+    return np.ascontiguousarray(xyz[keep], dtype=np.float64)
+
+
+def _check_options(speed, yaw_rate, dt, max_points, voxel_m, max_distance_m, k, iterations) -> None:
+    for name, value in (("speed", speed), ("yaw_rate", yaw_rate)):
+        if not np.isfinite(value):
+            raise ValueError(f"{name} must be finite, got {value}")
+    for name, value in (("dt", dt), ("voxel_m", voxel_m), ("max_distance_m", max_distance_m)):
+        if not (np.isfinite(value) and value > 0):
+            raise ValueError(f"{name} must be positive, got {value}")
+    if max_points < MIN_MATCHES:
+        raise ValueError(f"max_points must be at least {MIN_MATCHES}, got {max_points}")
+    if k < 3:
+        raise ValueError(f"normal_neighbours must be at least 3 (a plane), got {k}")
+    if iterations < 1:
+        raise ValueError(f"iterations must be at least 1, got {iterations}")
+
+
+def _match(target, warped: np.ndarray, max_distance_m: float):
+    """Local plane of the target cloud at each warped point -> (ok, plane, centroids, normals).
+
+    ``target`` is (cloud (N, 3), its KD-tree, neighbours per plane).  ``plane`` (M,): the
+    k nearest target points form a plane (:data:`FLATNESS_MAX`, :data:`LINE_RATIO_MIN`);
+    ``ok``: that, and the nearest lies within ``max_distance_m``.  The match is the
+    neighbourhood's centroid rather than the nearest return: it averages k returns' noise.
+    """
+    cloud, tree, k = target
+    dist, idx = tree.query(warped, k=k)
+    m = len(warped)
+    centroids, normals, plane = np.empty((m, 3)), np.empty((m, 3)), np.empty(m, dtype=np.bool_)
+    _planes(cloud, idx, FLATNESS_MAX, LINE_RATIO_MIN, centroids, normals, plane)
+    return (dist[:, 0] <= max_distance_m) & plane, plane, centroids, normals
+
+
+def _warp(p: np.ndarray, s: float, theta: float) -> np.ndarray:
+    c, sn = np.cos(theta), np.sin(theta)
+    q0 = p[:, 0] - s * np.cos(theta / 2)
+    q1 = p[:, 1] - s * np.sin(theta / 2)
+    return np.stack([c * q0 + sn * q1, -sn * q0 + c * q1, p[:, 2]], axis=1)
+
+
+def _residuals(p, targets, normals, s: float, theta: float) -> np.ndarray:
+    return np.einsum("ij,ij->i", _warp(p, s, theta) - targets, normals)
+
+
+def _gauss_newton(p, targets, normals, s: float, theta: float, *, scale: float, huber: bool) -> tuple[float, float]:
+    """A few robustly weighted Gauss-Newton steps on (s = v dt, theta = w dt).
+
+    Huber (``huber``) while the matching threshold is wide: its bounded but never vanishing
+    pull lets a far start (zero motion) travel to the truth, where Geman-McClure would
+    ignore the very points that disagree with the start.  Geman-McClure at the end: wrong
+    matches (moving cars, a facade's far side) then get a vanishing weight.  Speed is a
+    forward magnitude, so ``s`` is kept at or above zero.
+    """
+    for _ in range(_GN_STEPS):
+        x = _warp(p, s, theta)
+        r = np.einsum("ij,ij->i", x - targets, normals)
+        u = theta / 2
+        j_s = -(normals[:, 0] * np.cos(u) - normals[:, 1] * np.sin(u))
+        j_t = normals[:, 0] * (x[:, 1] - s / 2 * np.sin(u)) - normals[:, 1] * (x[:, 0] + s / 2 * np.cos(u))
+        J = np.stack([j_s, j_t], axis=1)
+        if huber:
+            w = np.minimum(1.0, scale / np.maximum(np.abs(r), 1e-12))
+        else:
+            w = (scale**2 / (scale**2 + r**2)) ** 2
+        H = J.T @ (w[:, None] * J)
+        g = J.T @ (w * r)
+        # A little damping keeps an unobservable direction (a corridor without walls ahead) at its start.
+        H += np.eye(2) * (1e-6 * np.trace(H) + 1e-12)
+        ds, dtheta = -np.linalg.solve(H, g)
+        s, theta = max(s + ds, 0.0), theta + dtheta
+    return float(s), float(theta)
+
+
+def _empty_geometry(dt: float) -> PairGeometry:
+    empty = np.zeros((0, 3), dtype=np.float32)
+    return PairGeometry(empty, empty, empty, float(dt), inlier_fraction=0.0, rms_residual=float("nan"))
+
+
+@numba.njit(cache=True, nogil=True)
+def _voxel_first(xyz, voxel_m, r_min, r_max):  # pragma: no cover - compiled
+    """Indices of the first point (in scan order) of each occupied voxel, among the finite in-range ones.
+
+    Open addressing on the exact voxel key: no two voxels are merged, and the result does
+    not depend on the hash.
+    """
+    n = xyz.shape[0]
+    bits = 1
+    while (1 << bits) < 2 * n + 2:  # load factor at most 1/2
+        bits += 1
+    mask = (1 << bits) - 1
+    table = np.full(1 << bits, -1, np.int64)
+    out = np.empty(n, np.int64)
+    m = 0
+    inv = 1.0 / voxel_m
+    half = int(math.ceil(r_max * inv)) + 1  # cells lie within +-half of the sensor
+    side = 2 * half + 1
+    for i in range(n):
+        x, y, z = np.float64(xyz[i, 0]), np.float64(xyz[i, 1]), np.float64(xyz[i, 2])
+        r2 = x * x + y * y + z * z
+        if not (r2 >= r_min * r_min and r2 <= r_max * r_max):  # NaN fails too
+            continue
+        cx, cy, cz = math.floor(x * inv) + half, math.floor(y * inv) + half, math.floor(z * inv) + half
+        key = (int(cx) * side + int(cy)) * side + int(cz)
+        h = ((key * 0x9E3779B1) ^ (key >> 15)) & mask
+        while table[h] != -1 and table[h] != key:
+            h = (h + 1) & mask
+        if table[h] == -1:
+            table[h] = key
+            out[m] = i
+            m += 1
+    return out[:m]
+
+
+@numba.njit(cache=True, nogil=True)
+def _planes(cloud, idx, flat_max, line_min, centroids, normals, plane):  # pragma: no cover - compiled
+    """Centroid, unit normal and plane test of each neighbourhood ``cloud[idx[m]]``, written in place.
+
+    Eigenvalues l0 <= l1 <= l2 of the covariance in closed form (Smith 1961), the normal
+    as the longest cross product of two rows of ``C - l0 I``.  A plane has
+    ``l0 <= flat_max * l1`` (thin) and ``l1 >= line_min * l2`` (not one scan ring).
+    """
+    k = idx.shape[1]
+    for m in range(idx.shape[0]):
+        mx = my = mz = 0.0
+        for j in range(k):
+            mx += cloud[idx[m, j], 0]
+            my += cloud[idx[m, j], 1]
+            mz += cloud[idx[m, j], 2]
+        mx, my, mz = mx / k, my / k, mz / k
+        a00 = a11 = a22 = a01 = a02 = a12 = 0.0
+        for j in range(k):
+            dx, dy, dz = cloud[idx[m, j], 0] - mx, cloud[idx[m, j], 1] - my, cloud[idx[m, j], 2] - mz
+            a00 += dx * dx
+            a11 += dy * dy
+            a22 += dz * dz
+            a01 += dx * dy
+            a02 += dx * dz
+            a12 += dy * dz
+        centroids[m, 0], centroids[m, 1], centroids[m, 2] = mx, my, mz
+        q = (a00 + a11 + a22) / 3.0
+        b00, b11, b22 = a00 - q, a11 - q, a22 - q
+        p = math.sqrt((b00 * b00 + b11 * b11 + b22 * b22 + 2.0 * (a01 * a01 + a02 * a02 + a12 * a12)) / 6.0)
+        if not p > 0.0:  # all k points coincide (or NaN): no plane
+            plane[m] = False
+            normals[m, 0], normals[m, 1], normals[m, 2] = 0.0, 0.0, 1.0
+            continue
+        det = b00 * (b11 * b22 - a12 * a12) - a01 * (a01 * b22 - a12 * a02) + a02 * (a01 * a12 - b11 * a02)
+        phi = math.acos(min(max(det / (2.0 * p * p * p), -1.0), 1.0)) / 3.0
+        l2 = q + 2.0 * p * math.cos(phi)
+        l0 = q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
+        l1 = 3.0 * q - l2 - l0
+        plane[m] = l0 <= flat_max * l1 and l1 >= line_min * l2
+        r00, r11, r22 = a00 - l0, a11 - l0, a22 - l0
+        best, nx, ny, nz = -1.0, 0.0, 0.0, 1.0
+        for ux, uy, uz, vx, vy, vz in (
+            (r00, a01, a02, a01, r11, a12),
+            (r00, a01, a02, a02, a12, r22),
+            (a01, r11, a12, a02, a12, r22),
+        ):
+            cx, cy, cz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+            c2 = cx * cx + cy * cy + cz * cz
+            if c2 > best:
+                best, nx, ny, nz = c2, cx, cy, cz
+        inv = 1.0 / math.sqrt(best) if best > 0.0 else 0.0
+        normals[m, 0], normals[m, 1], normals[m, 2] = nx * inv, ny * inv, nz * inv
+
+
+def stack_geometries(geometries: list[PairGeometry], *, max_points: int) -> dict:
+    """Pad a batch of pairs to ``max_points`` each -> dict of torch tensors.
+
+    Keys: ``points``, ``targets``, ``normals`` (B, max_points, 3) float32, ``mask``
+    (B, max_points) bool (True = a real match), ``dt`` (B,) float32.  A pair with more
+    matches keeps its first ``max_points`` (they are in random order, so that is a fair
+    subsample).
+    """
+    import torch
+
+    if max_points < 1:
+        raise ValueError(f"max_points must be positive, got {max_points}")
+    B = len(geometries)
+    arrays = {key: np.zeros((B, max_points, 3), dtype=np.float32) for key in ("points", "targets", "normals")}
+    mask = np.zeros((B, max_points), dtype=bool)
+    for b, g in enumerate(geometries):
+        m = min(len(g.points), max_points)
+        for key in arrays:
+            arrays[key][b, :m] = getattr(g, key)[:m]
+        mask[b, :m] = True
+    out = {key: torch.from_numpy(a) for key, a in arrays.items()}
+    out["mask"] = torch.from_numpy(mask)
+    out["dt"] = torch.tensor([g.dt for g in geometries], dtype=torch.float32)
+    return out
+
+
+def point_to_plane_loss(points, targets, normals, mask, speed, yaw_rate, dt, *, scale_m: float = 0.1):
+    """Robust mean point-to-plane residual per pair at the predicted motion -> (B,) tensor.
+
+    ``points``/``targets``/``normals`` (B, M, 3), ``mask`` (B, M) bool, ``speed`` [m/s] and
+    ``yaw_rate`` [rad/s] (B,) (from the network: gradients flow into both), ``dt`` (B,) [s].
+    Huber with threshold ``scale_m`` [m] (0.5 r^2 inside, linear outside, units m^2): convex
+    in the residual, so the gradient points toward the minimum from any start, while a
+    wrong match pulls with a bounded force.  A pair without any real match gives 0.
+    """
+    import torch
+
+    _check_batch(points, targets, normals, mask, speed, yaw_rate, dt)
+    if not scale_m > 0:
+        raise ValueError(f"scale_m must be positive, got {scale_m}")
+    s = (speed * dt)[:, None]
+    theta = (yaw_rate * dt)[:, None]
+    c, sn = torch.cos(theta), torch.sin(theta)
+    q0 = points[..., 0] - s * torch.cos(theta / 2)
+    q1 = points[..., 1] - s * torch.sin(theta / 2)
+    x0 = c * q0 + sn * q1
+    x1 = -sn * q0 + c * q1
+    r = (
+        normals[..., 0] * (x0 - targets[..., 0])
+        + normals[..., 1] * (x1 - targets[..., 1])
+        + normals[..., 2] * (points[..., 2] - targets[..., 2])
+    )
+    rho = torch.nn.functional.huber_loss(r, torch.zeros_like(r), reduction="none", delta=scale_m)
+    rho = torch.where(mask, rho, torch.zeros_like(rho))  # padding may hold anything, even NaN
+    return rho.sum(dim=1) / mask.sum(dim=1).clamp(min=1).to(rho.dtype)
+
+
+def _check_batch(points, targets, normals, mask, speed, yaw_rate, dt) -> None:
+    if points.ndim != 3 or points.shape[-1] != 3:
+        raise ValueError(f"points: expected shape (B, M, 3), got {tuple(points.shape)}")
+    B, M = points.shape[:2]
+    for name, t in (("targets", targets), ("normals", normals)):
+        if tuple(t.shape) != (B, M, 3):
+            raise ValueError(f"{name}: expected shape {(B, M, 3)} like points, got {tuple(t.shape)}")
+    if tuple(mask.shape) != (B, M) or mask.dtype != __import__("torch").bool:
+        raise ValueError(f"mask: expected a bool tensor of shape {(B, M)}, got {mask.dtype} {tuple(mask.shape)}")
+    for name, t in (("speed", speed), ("yaw_rate", yaw_rate), ("dt", dt)):
+        if tuple(t.shape) != (B,):
+            raise ValueError(f"{name}: expected shape {(B,)} (one per pair), got {tuple(t.shape)}")

@@ -1,0 +1,65 @@
+"""``lidarodom adapt``: adapt a model to a vehicle and sensor from recordings without ground truth."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from lidarodom.cli.app import FORCE_HELP, app, console, fail
+
+
+@app.command("adapt")
+def adapt_command(
+    recordings: list[Path] = typer.Argument(..., help="Recordings of scans (any format lidarodom reads)."),
+    out: Path = typer.Option(..., "--out", "-o", help="The run folder: best.pt, adapt_report.md, plots/."),
+    init: str = typer.Option("default", help="The model to adapt (a checkpoint, or default)."),
+    fmt: str = typer.Option("auto", "--format", help="The recordings' format (default: guessed from the path)."),
+    epochs: int = typer.Option(30, min=1, help="Passes over the adaptation pairs."),
+    seed: int = typer.Option(0, help="Shuffling and dropout seed."),
+    force: bool = typer.Option(False, "--force", help=FORCE_HELP),
+) -> None:
+    """Adapt a model to your vehicle from its own drives: scans only, no ground truth read.
+
+    A KISS-ICP teacher runs forward and backward over the scans and labels the pairs;
+    the head is refitted on them with simulated pairs rehearsed alongside, and the sigma
+    is calibrated on each recording's held-out tail.  Poses are never opened, even where
+    a recording has them.  A killed run continues when given the same command.
+
+    Example:
+
+        lidarodom adapt my_drives/ --out runs/adapted
+
+        lidarodom predict my_drives/ --model runs/adapted/best.pt --out estimates.csv
+    """
+    from lidarodom.adapt import AdaptConfig, AdaptError, adapt
+    from lidarodom.models.checkpoint import CheckpointError
+    from lidarodom.sources import SourceError
+
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    try:
+        with Progress(*columns, console=console) as progress:
+            task = progress.add_task("opening", total=None)
+            result = adapt(
+                recordings,
+                out,
+                init=init,
+                config=AdaptConfig(epochs=epochs, seed=seed),
+                fmt=fmt,
+                force=force,
+                on_stage=lambda name, n: progress.reset(task, total=n, description=name),
+                on_step=lambda: progress.advance(task),
+            )
+    except (AdaptError, SourceError, CheckpointError, ValueError, OSError, ImportError) as exc:
+        raise fail(str(exc)) from None
+    for r in result.recordings:
+        console.print(
+            f"{r.label}: {r.usable_pairs} pairs; against the teacher (held out) "
+            f"{r.before['holdout'][0]:.2f} -> {r.after['holdout'][0]:.2f} km/h, "
+            f"{r.before['holdout'][1]:.2f} -> {r.after['holdout'][1]:.2f} deg/s"
+        )
+    console.print(
+        f"epoch kept: {result.chosen_epoch}; written: [bold]{result.checkpoint}[/] and "
+        f"{result.run_dir / 'adapt_report.md'} ({result.seconds:.0f} s)"
+    )
