@@ -77,7 +77,7 @@ def test_adapt_never_opens_the_ground_truth_of_a_recording_that_has_it(recording
 
 
 @pytest.mark.slow
-def test_adapt_writes_a_checkpoint_predict_and_evaluate_take(recording, adapted, tmp_path):
+def test_adapt_writes_a_checkpoint_predict_evaluate_and_export_take(recording, adapted, tmp_path):
     from lidarodom.inference.predictor import Predictor
     from lidarodom.inference.recording import predict_recording
     from lidarodom.models.checkpoint import load_checkpoint
@@ -93,6 +93,17 @@ def test_adapt_writes_a_checkpoint_predict_and_evaluate_take(recording, adapted,
     for name in ("adapt_report.md", "adapt_metrics.json"):
         assert (result.run_dir / name).stat().st_size > 0
     assert len(list((result.run_dir / "plots").glob("*.png"))) == 1
+    from typer.testing import CliRunner
+
+    from lidarodom.cli import app
+
+    for args in (
+        ["evaluate", str(result.checkpoint), str(recording), "--out", str(tmp_path / "report"), "--any-sensor"],
+        ["export", str(result.checkpoint), "--onnx", str(tmp_path / "adapted.onnx")],
+    ):
+        ran = CliRunner().invoke(app, args)
+        assert ran.exit_code == 0, ran.output
+    assert (tmp_path / "report" / "metrics.json").is_file() and (tmp_path / "adapted.onnx").stat().st_size > 0
     # the student agrees with the teacher on the held-out tails about as well as before, or better
     for r in result.recordings:
         assert r.after["holdout"][0] <= 1.5 * r.before["holdout"][0] + 0.5
@@ -177,3 +188,32 @@ def test_the_sigma_factor_never_falls_below_a_quarter_of_the_plain_one():
 def test_sigma_calibration_checks_shapes():
     with pytest.raises(ValueError, match="must all be"):
         fit_scale_with_noise(np.zeros((3, 2)), np.ones((3, 2)), np.ones((2, 2)))
+
+
+def test_a_teacher_locked_near_zero_is_dropped_but_a_faster_teacher_is_kept():
+    """KISS-ICP's failure where nothing pins the forward motion is to read a standstill; a teacher
+    faster than the model (the real drive it is meant to fix) is the case adaptation is for."""
+    from collections import Counter
+
+    from lidarodom.adapt.pairs import PairSet, drop_locked_teacher
+
+    teacher = np.array([0.1, 12.0, 11.0, 0.05, 0.0])  # m/s
+    student = np.array([11.0, 6.0, 11.0, 0.1, 11.0])  # locked, faster teacher, agree, standstill, locked (k=2)
+    n = len(teacher)
+    pairs = PairSet(
+        x=np.zeros((n, 2, 8, 300), np.float32),
+        y=np.stack([teacher, np.zeros(n)], axis=1),
+        dt=np.full(n, 0.1),
+        teacher_sigma=np.ones((n, 2)),
+        recording=np.zeros(n, np.int64),
+        step=np.array([1, 1, 1, 1, 2]),
+        t=np.arange(n, dtype=float),
+        holdout=np.zeros(n, bool),
+        dropped=[Counter()],
+        usable=[4],
+    )
+    kept = drop_locked_teacher(pairs, student)
+    np.testing.assert_array_equal(kept.y[:, 0], [12.0, 11.0, 0.05])
+    assert kept.dropped == [Counter({"teacher locked near zero": 1})] and kept.usable == [3]
+    with pytest.raises(ValueError, match="student_speed"):
+        drop_locked_teacher(pairs, student[:3])

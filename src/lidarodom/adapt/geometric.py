@@ -1,28 +1,28 @@
 """Self-supervised geometric labels: point-to-plane agreement of two consecutive scans.
 
 Adapting the network to a vehicle without ground truth needs a signal that says how
-wrong a predicted (speed, yaw rate) is.  Scan t-1, moved by the predicted planar motion,
-should lie on the surfaces of scan t: the point-to-plane residual measures that.
+wrong a predicted (speed, yaw rate) is: scan t-1, moved by the predicted planar motion,
+should lie on the surfaces of scan t.  The work splits in two so that training stays cheap:
 
-The work splits in two so that training stays cheap:
-
-* :func:`pair_geometry` (numpy, once per pair, before training): voxel-downsample the
-  scans, pick up to ``max_points`` well-shaped source points of scan t-1, match them to
-  local planes of scan t and refine (v, w) with a few robust 2-DOF Gauss-Newton steps,
-  re-matching at each.  The result is a fixed set of correspondences (a
-  :class:`PairGeometry`) and a refined motion, itself a pseudo-label.
+* :func:`pair_geometry` (numpy, once per pair): voxel-downsample both scans, match
+  random source points of scan t-1 to local planes of scan t (k nearest neighbours,
+  PCA) and refine (v, w) by robust 2-DOF Gauss-Newton, re-matching at every iteration
+  with a shrinking threshold.  It returns the matches at the refined motion (a
+  :class:`PairGeometry`) and that motion, itself a pseudo-label.
 * :func:`point_to_plane_loss` (torch, every step): the robust mean residual of those
-  fixed correspondences at the network's (v, w); differentiable in both.
+  fixed matches at the network's (v, w), differentiable in both.
 
 Motion model (see :mod:`lidarodom.labels`): the pose of the sensor at t in the frame of
 t-1 is ``D = [R_z(theta), d]`` with ``theta = w dt`` and
 ``d = v dt (cos(theta/2), sin(theta/2), 0)``, the chord of a constant-curvature arc, so
 ``|d| / dt`` is the speed label.  A static point ``p`` of frame t-1 reads
-``R_z(theta)^T (p - d)`` in frame t.  Only two degrees of freedom are fitted: ground
-points (normals near +z) carry no information on them, which is why their share among
-the sampled points is capped.
+``R_z(theta)^T (p - d)`` in frame t.  Only these two degrees of freedom are fitted, and
+ground normals (near +z) are orthogonal to both: the share of ground among the matches is
+capped so that facades and walls, which make the forward motion observable, dominate.
 
-Needs scipy (``scipy.spatial.cKDTree``) for the neighbour searches.
+The scans are taken as they come: a spinning sensor's sweep is not deskewed (the points
+carry no time), so the refined motion lags a change of speed or yaw rate by about half a
+sweep.  Needs scipy (``scipy.spatial.cKDTree``) and numba.
 """
 
 from __future__ import annotations
@@ -47,7 +47,7 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-MIN_INLIER_FRACTION = 0.4  # below this share of the sampled points matched at the end, drop the pair
+MIN_INLIER_FRACTION = 0.6  # converged pairs measured >= 0.76, pairs misregistered by 0.6 m or 1 deg mostly < 0.5
 MIN_MATCHES = 30  # fewer matches than this cannot pin two parameters robustly; inlier_fraction is then 0
 # A neighbourhood is a plane when its covariance's eigenvalues l0 <= l1 <= l2 satisfy:
 FLATNESS_MAX = 0.1  # l0 / l1 at most: thin across (rejects blobs: foliage, corners, mixed surfaces)
@@ -128,34 +128,47 @@ def pair_geometry(
     iterations: int = 5,
     ground_share: float = 0.2,
     seed: int = 0,
+    workers: int = 1,
 ) -> tuple[PairGeometry, float, float]:
     """Match scan t-1 to the surfaces of scan t and refine (speed, yaw_rate) from there.
 
     ``points_prev``/``points_next`` (N, >=3) in their own sensor frames (extra columns such
-    as intensity are ignored); ``speed``/``yaw_rate`` the initial motion [m/s, rad/s];
-    ``dt`` [s].  The matching threshold shrinks from ``max_distance_m`` to a third of it
-    over the ``iterations``; the final matches are found at the refined motion.  Returns
-    ``(geometry, speed, yaw_rate)``.  A pair without enough matches is not an error: its
-    refined motion is the initial one and its ``inlier_fraction`` is below
-    :data:`MIN_INLIER_FRACTION`.
+    as intensity are ignored; non-finite rows dropped); ``speed``/``yaw_rate`` the initial
+    motion [m/s, rad/s]; ``dt`` [s].  The matching threshold shrinks geometrically from
+    ``max_distance_m`` (wide enough for a start at zero motion at 50 km/h) to
+    :data:`FINAL_DISTANCE_M` over the ``iterations``; the returned matches are found at
+    the refined motion, at most ``max_points`` of them and ground at most ``ground_share``.
+    ``workers``: threads for the neighbour searches (scipy's; -1 = all cores).  Returns
+    ``(geometry, speed, yaw_rate)``.  A pair without enough matches is not an error: the
+    motion is left at its start and ``inlier_fraction`` is below :data:`MIN_INLIER_FRACTION`.
     """
-    _check_options(speed, yaw_rate, dt, max_points, voxel_m, max_distance_m, normal_neighbours, iterations)
-    if not 0.0 <= ground_share <= 1.0:
-        raise ValueError(f"ground_share must lie in [0, 1], got {ground_share}")
+    _check_options(
+        speed, yaw_rate, dt, max_points, voxel_m, max_distance_m, normal_neighbours, iterations, ground_share
+    )
     from scipy.spatial import cKDTree
 
     source_cloud = _prepare_cloud(points_prev, "points_prev", voxel_m)
     target_cloud = _prepare_cloud(points_next, "points_next", voxel_m)
-    k = normal_neighbours
-    if len(source_cloud) <= k or len(target_cloud) <= k:
+    if len(source_cloud) <= normal_neighbours or len(target_cloud) <= normal_neighbours:
         return _empty_geometry(dt), float(speed), float(yaw_rate)
-    rng = np.random.default_rng(seed)
-    candidates = source_cloud[rng.permutation(len(source_cloud))[: _CANDIDATES_PER_POINT * max_points]]
-    target = (target_cloud, cKDTree(target_cloud), k)
-    s, theta = float(speed) * dt, float(yaw_rate) * dt
+    order = np.random.default_rng(seed).permutation(len(source_cloud))
+    candidates = source_cloud[order[: _CANDIDATES_PER_POINT * max_points]]  # random order matters, see _balanced
+    target = (target_cloud, cKDTree(target_cloud), normal_neighbours, workers)
     thresholds = np.geomspace(max_distance_m, min(max_distance_m, FINAL_DISTANCE_M), iterations + 1)
+    refined = _refine(
+        candidates, target, float(speed) * dt, float(yaw_rate) * dt, thresholds[:-1], max_points, ground_share
+    )
+    if refined is None:
+        return _empty_geometry(dt), float(speed), float(yaw_rate)
+    s, theta = refined
+    geometry = _final_geometry(candidates, target, s, theta, thresholds[-1], dt, max_points, ground_share)
+    return geometry, s / dt, theta / dt
+
+
+def _refine(candidates, target, s, theta, thresholds, max_points, ground_share) -> tuple[float, float] | None:
+    """(s, theta) after one matching and Gauss-Newton per threshold; None when too few points match."""
     pool = candidates
-    for i, thr in enumerate(thresholds[:-1]):
+    for i, thr in enumerate(thresholds):
         ok, plane, targets, normals = _match(target, _warp(pool, s, theta), thr)
         if i == 0:
             # From here on only the points that landed on a plane of scan t, whatever their
@@ -165,12 +178,10 @@ def pair_geometry(
         pick = _balanced(ok, normals, max_points, ground_share)
         if len(pick) < MIN_MATCHES:
             log.debug("pair_geometry: %d matches within %.2f m, the motion is left at its start", len(pick), thr)
-            return _empty_geometry(dt), float(speed), float(yaw_rate)
-        s, theta = _gauss_newton(
-            pool[pick], targets[pick], normals[pick], s, theta, scale=thr / 3.0, huber=thr > _HUBER_ABOVE_M
-        )
-    geometry = _final_geometry(candidates, target, s, theta, thresholds[-1], dt, max_points, ground_share)
-    return geometry, s / dt, theta / dt
+            return None
+        huber = thr > _HUBER_ABOVE_M
+        s, theta = _gauss_newton(pool[pick], targets[pick], normals[pick], s, theta, scale=thr / 3.0, huber=huber)
+    return s, theta
 
 
 def _final_geometry(candidates, target, s, theta, max_distance_m, dt, max_points, ground_share) -> PairGeometry:
@@ -185,7 +196,7 @@ def _final_geometry(candidates, target, s, theta, max_distance_m, dt, max_points
     n_ok = int(ok[sampled].sum())
     pick = _balanced(ok, normals, max_points, ground_share)
     points, targets, normals = candidates[pick], targets[pick], normals[pick]
-    r = _residuals(points, targets, normals, s, theta)
+    r = _residuals(np, points, targets, normals, s, theta)
     return PairGeometry(
         points=points.astype(np.float32),
         targets=targets.astype(np.float32),
@@ -230,52 +241,62 @@ def _prepare_cloud(points: np.ndarray, name: str, voxel_m: float) -> np.ndarray:
     numpy sort) because this ran twice per pair over 120k HDL-64E points.
     """
     xyz = _check_points(points, name)
-    if MAX_RANGE_M / voxel_m > 1e5:
-        raise ValueError(f"voxel_m {voxel_m} is too fine for points up to {MAX_RANGE_M} m away")
     keep = _voxel_first(xyz, float(voxel_m), MIN_RANGE_M, MAX_RANGE_M)
     return np.ascontiguousarray(xyz[keep], dtype=np.float64)
 
 
-def _check_options(speed, yaw_rate, dt, max_points, voxel_m, max_distance_m, k, iterations) -> None:
-    for name, value in (("speed", speed), ("yaw_rate", yaw_rate)):
-        if not np.isfinite(value):
-            raise ValueError(f"{name} must be finite, got {value}")
-    for name, value in (("dt", dt), ("voxel_m", voxel_m), ("max_distance_m", max_distance_m)):
-        if not (np.isfinite(value) and value > 0):
-            raise ValueError(f"{name} must be positive, got {value}")
-    if max_points < MIN_MATCHES:
-        raise ValueError(f"max_points must be at least {MIN_MATCHES}, got {max_points}")
-    if k < 3:
-        raise ValueError(f"normal_neighbours must be at least 3 (a plane), got {k}")
-    if iterations < 1:
-        raise ValueError(f"iterations must be at least 1, got {iterations}")
+def _check_options(speed, yaw_rate, dt, max_points, voxel_m, max_distance_m, k, iterations, ground_share) -> None:
+    checks = [
+        (np.isfinite(speed), f"speed must be finite, got {speed}"),
+        (np.isfinite(yaw_rate), f"yaw_rate must be finite, got {yaw_rate}"),
+        (np.isfinite(dt) and dt > 0, f"dt must be positive, got {dt}"),
+        (np.isfinite(max_distance_m) and max_distance_m > 0, f"max_distance_m must be positive, got {max_distance_m}"),
+        # 1 mm at least: the voxel keys of points up to MAX_RANGE_M away must fit an int64
+        (np.isfinite(voxel_m) and voxel_m >= 1e-3, f"voxel_m must be at least 0.001 m, got {voxel_m}"),
+        (max_points >= MIN_MATCHES, f"max_points must be at least {MIN_MATCHES}, got {max_points}"),
+        (k >= 3, f"normal_neighbours must be at least 3 (a plane), got {k}"),
+        (iterations >= 1, f"iterations must be at least 1, got {iterations}"),
+        (0.0 <= ground_share <= 1.0, f"ground_share must lie in [0, 1], got {ground_share}"),
+    ]
+    for ok, message in checks:
+        if not ok:
+            raise ValueError(message)
 
 
 def _match(target, warped: np.ndarray, max_distance_m: float):
     """Local plane of the target cloud at each warped point -> (ok, plane, centroids, normals).
 
-    ``target`` is (cloud (N, 3), its KD-tree, neighbours per plane).  ``plane`` (M,): the
+    ``target`` is (cloud (N, 3), its KD-tree, neighbours per plane, threads).  ``plane`` (M,): the
     k nearest target points form a plane (:data:`FLATNESS_MAX`, :data:`LINE_RATIO_MIN`);
     ``ok``: that, and the nearest lies within ``max_distance_m``.  The match is the
     neighbourhood's centroid rather than the nearest return: it averages k returns' noise.
     """
-    cloud, tree, k = target
-    dist, idx = tree.query(warped, k=k)
+    cloud, tree, k, workers = target
+    dist, idx = tree.query(warped, k=k, workers=workers)
     m = len(warped)
     centroids, normals, plane = np.empty((m, 3)), np.empty((m, 3)), np.empty(m, dtype=np.bool_)
     _planes(cloud, idx, FLATNESS_MAX, LINE_RATIO_MIN, centroids, normals, plane)
     return (dist[:, 0] <= max_distance_m) & plane, plane, centroids, normals
 
 
+def _warped_xy(lib, p, s, theta):
+    """x and y in frame t of points ``p`` (..., 3) of frame t-1, ``R_z(theta)^T (p - d)``; numpy or torch."""
+    c, sn = lib.cos(theta), lib.sin(theta)
+    q0 = p[..., 0] - s * lib.cos(theta / 2)
+    q1 = p[..., 1] - s * lib.sin(theta / 2)
+    return c * q0 + sn * q1, -sn * q0 + c * q1
+
+
 def _warp(p: np.ndarray, s: float, theta: float) -> np.ndarray:
-    c, sn = np.cos(theta), np.sin(theta)
-    q0 = p[:, 0] - s * np.cos(theta / 2)
-    q1 = p[:, 1] - s * np.sin(theta / 2)
-    return np.stack([c * q0 + sn * q1, -sn * q0 + c * q1, p[:, 2]], axis=1)
+    x, y = _warped_xy(np, p, s, theta)
+    return np.stack([x, y, p[:, 2]], axis=1)
 
 
-def _residuals(p, targets, normals, s: float, theta: float) -> np.ndarray:
-    return np.einsum("ij,ij->i", _warp(p, s, theta) - targets, normals)
+def _residuals(lib, p, targets, normals, s, theta):
+    """Signed point-to-plane distances of the warped ``p`` from their planes (numpy or torch)."""
+    x, y = _warped_xy(lib, p, s, theta)
+    dz = p[..., 2] - targets[..., 2]
+    return normals[..., 0] * (x - targets[..., 0]) + normals[..., 1] * (y - targets[..., 1]) + normals[..., 2] * dz
 
 
 def _gauss_newton(p, targets, normals, s: float, theta: float, *, scale: float, huber: bool) -> tuple[float, float]:
@@ -289,7 +310,7 @@ def _gauss_newton(p, targets, normals, s: float, theta: float, *, scale: float, 
     """
     for _ in range(_GN_STEPS):
         x = _warp(p, s, theta)
-        r = np.einsum("ij,ij->i", x - targets, normals)
+        r = _residuals(np, p, targets, normals, s, theta)
         u = theta / 2
         j_s = -(normals[:, 0] * np.cos(u) - normals[:, 1] * np.sin(u))
         j_t = normals[:, 0] * (x[:, 1] - s / 2 * np.sin(u)) - normals[:, 1] * (x[:, 0] + s / 2 * np.cos(u))
@@ -320,11 +341,9 @@ def _voxel_first(xyz, voxel_m, r_min, r_max):  # pragma: no cover - compiled
     not depend on the hash.
     """
     n = xyz.shape[0]
-    bits = 1
-    while (1 << bits) < 2 * n + 2:  # load factor at most 1/2
-        bits += 1
-    mask = (1 << bits) - 1
-    table = np.full(1 << bits, -1, np.int64)
+    size = 1 << int(math.ceil(math.log2(2 * n + 2)))  # load factor at most 1/2
+    mask = size - 1
+    table = np.full(size, -1, np.int64)
     out = np.empty(n, np.int64)
     m = 0
     inv = 1.0 / voxel_m
@@ -438,34 +457,27 @@ def point_to_plane_loss(points, targets, normals, mask, speed, yaw_rate, dt, *, 
     """
     import torch
 
-    _check_batch(points, targets, normals, mask, speed, yaw_rate, dt)
+    _check_batch(torch, points, targets, normals, mask, speed, yaw_rate, dt)
     if not scale_m > 0:
         raise ValueError(f"scale_m must be positive, got {scale_m}")
-    s = (speed * dt)[:, None]
-    theta = (yaw_rate * dt)[:, None]
-    c, sn = torch.cos(theta), torch.sin(theta)
-    q0 = points[..., 0] - s * torch.cos(theta / 2)
-    q1 = points[..., 1] - s * torch.sin(theta / 2)
-    x0 = c * q0 + sn * q1
-    x1 = -sn * q0 + c * q1
-    r = (
-        normals[..., 0] * (x0 - targets[..., 0])
-        + normals[..., 1] * (x1 - targets[..., 1])
-        + normals[..., 2] * (points[..., 2] - targets[..., 2])
+    # Padding may hold anything, even NaN: zero it before use, as a NaN masked only afterwards
+    # still turns the gradient into NaN.
+    points, targets, normals = (
+        torch.where(mask[..., None], a, torch.zeros_like(a)) for a in (points, targets, normals)
     )
-    rho = torch.nn.functional.huber_loss(r, torch.zeros_like(r), reduction="none", delta=scale_m)
-    rho = torch.where(mask, rho, torch.zeros_like(rho))  # padding may hold anything, even NaN
+    r = _residuals(torch, points, targets, normals, (speed * dt)[:, None], (yaw_rate * dt)[:, None])
+    rho = torch.nn.functional.huber_loss(r, torch.zeros_like(r), reduction="none", delta=scale_m) * mask
     return rho.sum(dim=1) / mask.sum(dim=1).clamp(min=1).to(rho.dtype)
 
 
-def _check_batch(points, targets, normals, mask, speed, yaw_rate, dt) -> None:
+def _check_batch(torch, points, targets, normals, mask, speed, yaw_rate, dt) -> None:
     if points.ndim != 3 or points.shape[-1] != 3:
         raise ValueError(f"points: expected shape (B, M, 3), got {tuple(points.shape)}")
     B, M = points.shape[:2]
     for name, t in (("targets", targets), ("normals", normals)):
         if tuple(t.shape) != (B, M, 3):
             raise ValueError(f"{name}: expected shape {(B, M, 3)} like points, got {tuple(t.shape)}")
-    if tuple(mask.shape) != (B, M) or mask.dtype != __import__("torch").bool:
+    if tuple(mask.shape) != (B, M) or mask.dtype != torch.bool:
         raise ValueError(f"mask: expected a bool tensor of shape {(B, M)}, got {mask.dtype} {tuple(mask.shape)}")
     for name, t in (("speed", speed), ("yaw_rate", yaw_rate), ("dt", dt)):
         if tuple(t.shape) != (B,):

@@ -96,3 +96,29 @@ def make_pairs(
         )
     merged = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]} if parts else {}
     return PairSet(**merged, dropped=dropped, usable=usable)
+
+
+#: The teacher "stands still" while the initial model reads motion: below this share of the model's
+#: speed, with the model above MIN_MOVING_MPS.  KISS-ICP's failure on scenes that do not pin the
+#: forward motion is to lock near zero (both passes alike); a real standstill is read near zero by
+#: the model too.  A teacher faster than the model (the real suburban drive of the feasibility note:
+#: 38-49 km/h read as 21-44) is never dropped by this rule.
+LOCKED_RATIO = 0.25
+MIN_MOVING_MPS = 10.0 / 3.6
+
+
+def drop_locked_teacher(pairs: PairSet, student_speed: np.ndarray) -> PairSet:
+    """``pairs`` without those where the teacher reads a standstill and the initial model motion."""
+    student = np.asarray(student_speed, np.float64)
+    if student.shape != (len(pairs),):
+        raise ValueError(f"student_speed: expected ({len(pairs)},), got {student.shape}")
+    locked = (student > MIN_MOVING_MPS) & (pairs.y[:, 0] < LOCKED_RATIO * student)
+    dropped = [Counter(c) for c in pairs.dropped]
+    usable = list(pairs.usable)
+    for r in np.unique(pairs.recording[locked & (pairs.step == 1)]):
+        n = int(np.count_nonzero(locked & (pairs.step == 1) & (pairs.recording == r)))
+        dropped[r]["teacher locked near zero"] += n
+        usable[r] -= n
+    out = pairs.select(~locked)
+    out.dropped, out.usable = dropped, usable
+    return out

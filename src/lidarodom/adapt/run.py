@@ -31,7 +31,7 @@ import torch
 from lidarodom.adapt.calibrate import fit_scale_with_noise, within_sigma
 from lidarodom.adapt.config import AdaptConfig, AdaptError
 from lidarodom.adapt.fit import EpochRow, fit_head, fit_set
-from lidarodom.adapt.pairs import PairSet, make_pairs
+from lidarodom.adapt.pairs import PairSet, drop_locked_teacher, make_pairs
 from lidarodom.adapt.recordings import RecordingData, read_recordings
 from lidarodom.adapt.run_folder import MIN_CALIBRATION_PAIRS, prepare_run, refuse_short
 from lidarodom.models.checkpoint import Checkpoint, build_model, load_checkpoint, save_checkpoint
@@ -287,6 +287,7 @@ def adapt(
     pairs = make_pairs(
         datas, steps=cfg.steps, max_displacement_m=cfg.max_displacement_m, holdout_fraction=cfg.holdout_fraction
     )
+    pairs = drop_locked_teacher(pairs, _predict(ckpt, pairs)[0][:, 0])
     refuse_short(datas, pairs)
     clock.lap("images and teacher")
     sensor = _sensor_of(datas, ckpt)
