@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	# other torch spec would download a multi-GB CUDA build.
 	$(PY) -m pip install --quiet torch==2.13.0
 	$(PY) -m pip install --quiet "setuptools>=68" wheel
-	$(PY) -m pip install --quiet -e ".[dev,sim,baseline,pcap,ros,pcd,onnx,view,evo]"
+	$(PY) -m pip install --quiet -e ".[dev,sim,baseline,adapt,pcap,ros,pcd,onnx,view,evo]"
 	touch $(STAMP)
 
 demo: $(STAMP)

@@ -28,11 +28,13 @@ sweep.  Needs scipy (``scipy.spatial.cKDTree``) and numba.
 from __future__ import annotations
 
 import logging
-import math
 from dataclasses import dataclass
 
-import numba
 import numpy as np
+
+from lidarodom.adapt._geometric_kernel import local_planes as _planes
+from lidarodom.adapt._geometric_kernel import voxel_first as _voxel_first
+from lidarodom.optional import require
 
 __all__ = [
     "MIN_INLIER_FRACTION",
@@ -47,7 +49,7 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-MIN_INLIER_FRACTION = 0.6  # converged pairs measured >= 0.76, pairs misregistered by 0.6 m or 1 deg mostly < 0.5
+MIN_INLIER_FRACTION = 0.6  # converged pairs >= 0.76 (KITTI, sim); off by 0.6 m or 1 deg per scan: median < 0.5
 MIN_MATCHES = 30  # fewer matches than this cannot pin two parameters robustly; inlier_fraction is then 0
 # A neighbourhood is a plane when its covariance's eigenvalues l0 <= l1 <= l2 satisfy:
 FLATNESS_MAX = 0.1  # l0 / l1 at most: thin across (rejects blobs: foliage, corners, mixed surfaces)
@@ -55,10 +57,12 @@ LINE_RATIO_MIN = 0.02  # l1 / l2 at least: wide enough (rejects a single scan ri
 GROUND_NZ = 0.9  # |n_z| above this (within ~26 deg of vertical) counts as ground
 MIN_RANGE_M = 2.0  # nearer returns are the vehicle itself or its mount and move with the sensor
 MAX_RANGE_M = 80.0  # farther returns are too sparse for a local plane
-FINAL_DISTANCE_M = 0.33  # the matching threshold at the last iteration and for the returned matches
+FINAL_DISTANCE_M = 0.33  # m: threshold of the returned matches; the iterations shrink toward it
 _HUBER_ABOVE_M = 0.5  # Gauss-Newton weights: Huber at wider matching thresholds, Geman-McClure below
-_CANDIDATES_PER_POINT = 4  # source candidates examined per sampled point
+_CANDIDATES_PER_POINT = 4  # random source points examined per returned match (KITTI has few walls)
 _POOL_PER_POINT = 1.5  # planar candidates kept after the first matching, per sampled point
+_SETTLED_M = 0.005  # a Huber stage that moves points by less than this (at _LEVER_M) ends them
+_LEVER_M = 30.0  # a typical range: turns a yaw change into a displacement
 _GN_STEPS = 2  # Gauss-Newton steps per correspondence set (the residual is near linear in s, theta)
 
 
@@ -85,8 +89,8 @@ def warp_points(points: np.ndarray, *, speed: float, yaw_rate: float, dt: float)
     Forward motion moves static points backwards (-x); a left turn (positive yaw rate)
     turns them clockwise.
     """
-    p = _check_points(points, "points")
-    return _warp(np.asarray(p, dtype=np.float64), float(speed) * float(dt), float(yaw_rate) * float(dt))
+    p = _check_points(points, "points")[:, :3].astype(np.float64)
+    return _warp(p, float(speed) * float(dt), float(yaw_rate) * float(dt))
 
 
 @dataclass(frozen=True)
@@ -96,8 +100,9 @@ class PairGeometry:
     ``points`` (M, 3) float32: source points of scan t-1 in its own frame; ``targets``
     (M, 3): the centroid of the local plane of scan t each one matched (frame t);
     ``normals`` (M, 3): that plane's unit normal; ``dt`` [s] between the scans.
-    ``inlier_fraction``: share of the sampled source points that found a plane within the
-    final distance threshold (0 when fewer than :data:`MIN_MATCHES` did);
+    ``inlier_fraction``: at the refined motion, the share of the sampled source points that
+    land on a plane of scan t (ground capped as for the matches) whose nearest point lies
+    within :data:`FINAL_DISTANCE_M` (0 when fewer than :data:`MIN_MATCHES` do);
     ``rms_residual`` [m]: point-to-plane RMS at the motion the matches were found at.
     """
 
@@ -128,7 +133,6 @@ def pair_geometry(
     iterations: int = 5,
     ground_share: float = 0.2,
     seed: int = 0,
-    workers: int = 1,
 ) -> tuple[PairGeometry, float, float]:
     """Match scan t-1 to the surfaces of scan t and refine (speed, yaw_rate) from there.
 
@@ -138,14 +142,13 @@ def pair_geometry(
     ``max_distance_m`` (wide enough for a start at zero motion at 50 km/h) to
     :data:`FINAL_DISTANCE_M` over the ``iterations``; the returned matches are found at
     the refined motion, at most ``max_points`` of them and ground at most ``ground_share``.
-    ``workers``: threads for the neighbour searches (scipy's; -1 = all cores).  Returns
-    ``(geometry, speed, yaw_rate)``.  A pair without enough matches is not an error: the
+    Returns ``(geometry, speed, yaw_rate)``.  A pair without enough matches is not an error: the
     motion is left at its start and ``inlier_fraction`` is below :data:`MIN_INLIER_FRACTION`.
     """
     _check_options(
         speed, yaw_rate, dt, max_points, voxel_m, max_distance_m, normal_neighbours, iterations, ground_share
     )
-    from scipy.spatial import cKDTree
+    cKDTree = require("scipy.spatial", extra="adapt", purpose="adapt's geometry needs scipy").cKDTree
 
     source_cloud = _prepare_cloud(points_prev, "points_prev", voxel_m)
     target_cloud = _prepare_cloud(points_next, "points_next", voxel_m)
@@ -153,7 +156,7 @@ def pair_geometry(
         return _empty_geometry(dt), float(speed), float(yaw_rate)
     order = np.random.default_rng(seed).permutation(len(source_cloud))
     candidates = source_cloud[order[: _CANDIDATES_PER_POINT * max_points]]  # random order matters, see _balanced
-    target = (target_cloud, cKDTree(target_cloud), normal_neighbours, workers)
+    target = (target_cloud, cKDTree(target_cloud), normal_neighbours)
     thresholds = np.geomspace(max_distance_m, min(max_distance_m, FINAL_DISTANCE_M), iterations + 1)
     refined = _refine(
         candidates, target, float(speed) * dt, float(yaw_rate) * dt, thresholds[:-1], max_points, ground_share
@@ -166,9 +169,16 @@ def pair_geometry(
 
 
 def _refine(candidates, target, s, theta, thresholds, max_points, ground_share) -> tuple[float, float] | None:
-    """(s, theta) after one matching and Gauss-Newton per threshold; None when too few points match."""
-    pool = candidates
+    """(s, theta) after a matching and Gauss-Newton per threshold; None when too few points match.
+
+    Once a Huber stage moves the motion by less than :data:`_SETTLED_M` the remaining
+    Huber stages are skipped (a good start needs one): only the Geman-McClure ones follow.
+    """
+    pool, settled = candidates, False
     for i, thr in enumerate(thresholds):
+        huber = thr > _HUBER_ABOVE_M
+        if huber and settled:
+            continue
         ok, plane, targets, normals = _match(target, _warp(pool, s, theta), thr)
         if i == 0:
             # From here on only the points that landed on a plane of scan t, whatever their
@@ -179,8 +189,9 @@ def _refine(candidates, target, s, theta, thresholds, max_points, ground_share) 
         if len(pick) < MIN_MATCHES:
             log.debug("pair_geometry: %d matches within %.2f m, the motion is left at its start", len(pick), thr)
             return None
-        huber = thr > _HUBER_ABOVE_M
+        before = (s, theta)
         s, theta = _gauss_newton(pool[pick], targets[pick], normals[pick], s, theta, scale=thr / 3.0, huber=huber)
+        settled = abs(s - before[0]) + _LEVER_M * abs(theta - before[1]) < _SETTLED_M
     return s, theta
 
 
@@ -225,13 +236,16 @@ def _balanced(ok: np.ndarray, normals: np.ndarray, max_points: int, ground_share
 
 
 def _check_points(points: np.ndarray, name: str) -> np.ndarray:
-    """The xyz columns (N, 3) of (N, >=3) points, unconverted (often a float32 view)."""
+    """(N, >=3) points as a C-contiguous float array, columns kept (the kernels read the first three).
+
+    Not sliced to xyz: a strided view would compile the kernels once more for its layout.
+    """
     arr = np.asarray(points)
     if arr.ndim != 2 or arr.shape[1] < 3:
         raise ValueError(f"{name}: expected shape (N, 3) or (N, 4+), got {arr.shape}")
-    if not np.issubdtype(arr.dtype, np.floating):
+    if arr.dtype not in (np.float32, np.float64):
         arr = arr.astype(np.float64)
-    return arr[:, :3]
+    return np.ascontiguousarray(arr)
 
 
 def _prepare_cloud(points: np.ndarray, name: str, voxel_m: float) -> np.ndarray:
@@ -240,9 +254,9 @@ def _prepare_cloud(points: np.ndarray, name: str, voxel_m: float) -> np.ndarray:
     One raw return per voxel, not an average across surfaces.  A compiled hash (not a
     numpy sort) because this ran twice per pair over 120k HDL-64E points.
     """
-    xyz = _check_points(points, name)
-    keep = _voxel_first(xyz, float(voxel_m), MIN_RANGE_M, MAX_RANGE_M)
-    return np.ascontiguousarray(xyz[keep], dtype=np.float64)
+    arr = _check_points(points, name)
+    keep = _voxel_first(arr, float(voxel_m), MIN_RANGE_M, MAX_RANGE_M)
+    return arr[keep, :3].astype(np.float64)
 
 
 def _check_options(speed, yaw_rate, dt, max_points, voxel_m, max_distance_m, k, iterations, ground_share) -> None:
@@ -266,13 +280,13 @@ def _check_options(speed, yaw_rate, dt, max_points, voxel_m, max_distance_m, k, 
 def _match(target, warped: np.ndarray, max_distance_m: float):
     """Local plane of the target cloud at each warped point -> (ok, plane, centroids, normals).
 
-    ``target`` is (cloud (N, 3), its KD-tree, neighbours per plane, threads).  ``plane`` (M,): the
+    ``target`` is (cloud (N, 3), its KD-tree, neighbours per plane).  ``plane`` (M,): the
     k nearest target points form a plane (:data:`FLATNESS_MAX`, :data:`LINE_RATIO_MIN`);
     ``ok``: that, and the nearest lies within ``max_distance_m``.  The match is the
     neighbourhood's centroid rather than the nearest return: it averages k returns' noise.
     """
-    cloud, tree, k, workers = target
-    dist, idx = tree.query(warped, k=k, workers=workers)
+    cloud, tree, k = target
+    dist, idx = tree.query(warped, k=k)
     m = len(warped)
     centroids, normals, plane = np.empty((m, 3)), np.empty((m, 3)), np.empty(m, dtype=np.bool_)
     _planes(cloud, idx, FLATNESS_MAX, LINE_RATIO_MIN, centroids, normals, plane)
@@ -331,93 +345,6 @@ def _gauss_newton(p, targets, normals, s: float, theta: float, *, scale: float, 
 def _empty_geometry(dt: float) -> PairGeometry:
     empty = np.zeros((0, 3), dtype=np.float32)
     return PairGeometry(empty, empty, empty, float(dt), inlier_fraction=0.0, rms_residual=float("nan"))
-
-
-@numba.njit(cache=True, nogil=True)
-def _voxel_first(xyz, voxel_m, r_min, r_max):  # pragma: no cover - compiled
-    """Indices of the first point (in scan order) of each occupied voxel, among the finite in-range ones.
-
-    Open addressing on the exact voxel key: no two voxels are merged, and the result does
-    not depend on the hash.
-    """
-    n = xyz.shape[0]
-    size = 1 << int(math.ceil(math.log2(2 * n + 2)))  # load factor at most 1/2
-    mask = size - 1
-    table = np.full(size, -1, np.int64)
-    out = np.empty(n, np.int64)
-    m = 0
-    inv = 1.0 / voxel_m
-    half = int(math.ceil(r_max * inv)) + 1  # cells lie within +-half of the sensor
-    side = 2 * half + 1
-    for i in range(n):
-        x, y, z = np.float64(xyz[i, 0]), np.float64(xyz[i, 1]), np.float64(xyz[i, 2])
-        r2 = x * x + y * y + z * z
-        if not (r2 >= r_min * r_min and r2 <= r_max * r_max):  # NaN fails too
-            continue
-        cx, cy, cz = math.floor(x * inv) + half, math.floor(y * inv) + half, math.floor(z * inv) + half
-        key = (int(cx) * side + int(cy)) * side + int(cz)
-        h = ((key * 0x9E3779B1) ^ (key >> 15)) & mask
-        while table[h] != -1 and table[h] != key:
-            h = (h + 1) & mask
-        if table[h] == -1:
-            table[h] = key
-            out[m] = i
-            m += 1
-    return out[:m]
-
-
-@numba.njit(cache=True, nogil=True)
-def _planes(cloud, idx, flat_max, line_min, centroids, normals, plane):  # pragma: no cover - compiled
-    """Centroid, unit normal and plane test of each neighbourhood ``cloud[idx[m]]``, written in place.
-
-    Eigenvalues l0 <= l1 <= l2 of the covariance in closed form (Smith 1961), the normal
-    as the longest cross product of two rows of ``C - l0 I``.  A plane has
-    ``l0 <= flat_max * l1`` (thin) and ``l1 >= line_min * l2`` (not one scan ring).
-    """
-    k = idx.shape[1]
-    for m in range(idx.shape[0]):
-        mx = my = mz = 0.0
-        for j in range(k):
-            mx += cloud[idx[m, j], 0]
-            my += cloud[idx[m, j], 1]
-            mz += cloud[idx[m, j], 2]
-        mx, my, mz = mx / k, my / k, mz / k
-        a00 = a11 = a22 = a01 = a02 = a12 = 0.0
-        for j in range(k):
-            dx, dy, dz = cloud[idx[m, j], 0] - mx, cloud[idx[m, j], 1] - my, cloud[idx[m, j], 2] - mz
-            a00 += dx * dx
-            a11 += dy * dy
-            a22 += dz * dz
-            a01 += dx * dy
-            a02 += dx * dz
-            a12 += dy * dz
-        centroids[m, 0], centroids[m, 1], centroids[m, 2] = mx, my, mz
-        q = (a00 + a11 + a22) / 3.0
-        b00, b11, b22 = a00 - q, a11 - q, a22 - q
-        p = math.sqrt((b00 * b00 + b11 * b11 + b22 * b22 + 2.0 * (a01 * a01 + a02 * a02 + a12 * a12)) / 6.0)
-        if not p > 0.0:  # all k points coincide (or NaN): no plane
-            plane[m] = False
-            normals[m, 0], normals[m, 1], normals[m, 2] = 0.0, 0.0, 1.0
-            continue
-        det = b00 * (b11 * b22 - a12 * a12) - a01 * (a01 * b22 - a12 * a02) + a02 * (a01 * a12 - b11 * a02)
-        phi = math.acos(min(max(det / (2.0 * p * p * p), -1.0), 1.0)) / 3.0
-        l2 = q + 2.0 * p * math.cos(phi)
-        l0 = q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
-        l1 = 3.0 * q - l2 - l0
-        plane[m] = l0 <= flat_max * l1 and l1 >= line_min * l2
-        r00, r11, r22 = a00 - l0, a11 - l0, a22 - l0
-        best, nx, ny, nz = -1.0, 0.0, 0.0, 1.0
-        for ux, uy, uz, vx, vy, vz in (
-            (r00, a01, a02, a01, r11, a12),
-            (r00, a01, a02, a02, a12, r22),
-            (a01, r11, a12, a02, a12, r22),
-        ):
-            cx, cy, cz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
-            c2 = cx * cx + cy * cy + cz * cz
-            if c2 > best:
-                best, nx, ny, nz = c2, cx, cy, cz
-        inv = 1.0 / math.sqrt(best) if best > 0.0 else 0.0
-        normals[m, 0], normals[m, 1], normals[m, 2] = nx * inv, ny * inv, nz * inv
 
 
 def stack_geometries(geometries: list[PairGeometry], *, max_points: int) -> dict:
