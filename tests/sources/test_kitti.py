@@ -66,6 +66,24 @@ def test_manifest_roles_and_areas_reach_the_store(tmp_path):
     assert list(store.sequences[1].areas) == ["A", "A", "B", "B"]
 
 
+def test_a_mixed_simulation_names_each_drives_sensor(tmp_path):
+    """The wide preset's manifest says "mixed" and gives every drive its own sensor."""
+    import json
+
+    write_kitti_sequence(tmp_path, "00", n=4)
+    write_kitti_sequence(tmp_path, "01", n=4)
+    write_manifest(tmp_path, {"00": {"role": "train", "areas": ["A"] * 4}, "01": {"role": "test", "areas": ["B"] * 4}})
+    manifest = json.loads((tmp_path / "manifest.json").read_text())
+    manifest["sensor"] = "mixed"
+    manifest["sequences"][0]["sensor"], manifest["sequences"][1]["sensor"] = "vlp16", "os1-128"
+    (tmp_path / "manifest.json").write_text(json.dumps(manifest))
+    assert [s.sensor for s in open_kitti(tmp_path)] == ["vlp16", "os1-128"]
+    del manifest["sequences"][1]["sensor"]
+    (tmp_path / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(SourceError, match="unknown sensor 'mixed'"):
+        open_kitti(tmp_path)
+
+
 def test_partial_download_matches_scans_and_poses_by_frame_number(tmp_path):
     write_kitti_sequence(tmp_path, "00", n=10, missing=(4,))
     (seq,) = open_kitti(tmp_path)

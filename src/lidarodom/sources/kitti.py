@@ -237,8 +237,9 @@ class KittiOdometrySequence(Sequence):
 
     def _apply_manifest(self, manifest: dict, path: str) -> None:
         where = path or "manifest.json"
-        self.sensor = manifest_sensor(manifest, where=where)
         entry = manifest_entry(manifest, self.name) or {}
+        # a drive's own sensor first: the wide preset's manifest says "mixed" and names each drive's
+        self.sensor = manifest_sensor({"sensor": entry.get("sensor") or manifest.get("sensor")}, where=where)
         self.role = entry.get("role") or ""
         areas = manifest_areas(entry, f"{where}: sequence {self.name}")
         if areas is not None:
