@@ -1,15 +1,18 @@
 """Benchmark: ``lidarodom adapt`` under three protocols, zero-shot, adapted and KISS-ICP side by side.
 
     python benchmarks/bench_adapt.py                        # all three protocols
-    python benchmarks/bench_adapt.py --only sim --frames 200 # a smoke run
+    python benchmarks/bench_adapt.py --only sim --frames 100 # a smoke run
 
-- **sim**: the bundled model (a VLP-16 model) adapted on the scans of an HDL-64E town drive
-  (another sensor; seed 2031, never trained on), tested on another drive of that town
-  (area B, another route) with its truth.
+- **sim**: the bundled model (a VLP-16 model) adapted on the unlabelled scans of drives it never
+  saw, tested on the same kind of drive from another seed with its truth:
+  - another sensor: the ``wide`` preset's drive 11 (an Ouster OS1-128 on a tilted mount, the
+    town's area B), seed 701 adapted on, seed 702 tested;
+  - open roads: the ``scenes`` preset's fields and rural drives, seed 113 adapted on, 112 tested
+    (where KISS-ICP cannot see the forward motion: ``adapt`` refuses, and says why).
 - **real**: ``kitti_odom_mini`` split by sequence: adapted on the scans of 01, 02, 04, 05
   and 07 (the project's training and validation part), tested on 09 and 10 (its test part).
-- **transductive**: adapted on a recording's own scans and tested on its truth: the sim
-  protocol's test drive, and kitti_odom_mini's 09 and 10.
+- **transductive**: adapted on a recording's own scans and tested on its truth: the OS1-128
+  test drive, and kitti_odom_mini's 09 and 10.
 
 Every model is scored by ``lidarodom evaluate`` (KISS-ICP on the full scans of the same
 pairs); the cost is the adaptation's wall time and its pairs.  The adaptation never opens
@@ -33,7 +36,7 @@ import numpy as np
 
 KMH, DEGS = 3.6, float(np.degrees(1.0))
 KITTI = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "real" / "kitti_odom_mini"
-SIM_SEED = 2031
+WIDE_ADAPT_SEED, WIDE_TEST_SEED = 701, 702  # never trained on (the bundled model saw no wide drive)
 SCENE_DRIVES = ("01", "02")  # fields and rural road: where the bundled model is weakest (BENCHMARKS.md)
 SCENES_ADAPT_SEED, SCENES_TEST_SEED = 113, 112  # 112: the seed BENCHMARKS.md's zero-shot figures use
 
@@ -54,20 +57,17 @@ def _link_sequences(src: Path, dest: Path, sequences: list[str], *, poses: bool)
     return dest
 
 
-def simulate(out: Path, frames: int) -> Path:
-    """Two HDL-64E drives of one town: 00 to adapt on (area A), 01 to test on (area B)."""
-    from lidarodom.sim import DriveConfig, SimConfig, Simulation, write_kitti_dataset
-    from lidarodom.sim.vehicle import DriveStyle
+def simulate_wide(out: Path, seed: int, frames: int) -> Path:
+    """The ``wide`` preset's test drive 11 of ``seed`` (an Ouster OS1-128 through the town's area B, a
+    tilted mount: a sensor no training drive has), cut to ``frames`` scans, in KITTI layout."""
+    from lidarodom.sim import Simulation, make_preset, write_kitti_dataset
 
-    data = out / f"hdl64e_seed{SIM_SEED}_{frames}"
+    data = out / f"wide11_seed{seed}_{frames}"
     if (data / "manifest.json").is_file():
         return data
-    curvy = DriveStyle(turn_weight=4.0, stop_probability=0.15, street_speed_kmh=(30.0, 55.0))
-    drives = [
-        DriveConfig(sequence="00", role="train", n_frames=frames, areas="A", skip_s=5.0, style=curvy),
-        DriveConfig(sequence="01", role="test", n_frames=300, areas="B", skip_s=15.0, style=DriveStyle(turn_weight=2)),
-    ]
-    write_kitti_dataset(Simulation(SimConfig(seed=SIM_SEED, sensor="hdl64e", drives=drives)), data, force=True)
+    cfg = make_preset("wide", seed=seed)
+    drives = [d.model_copy(update={"n_frames": min(d.n_frames, frames)}) for d in cfg.drives if d.sequence == "11"]
+    write_kitti_dataset(Simulation(cfg.model_copy(update={"drives": drives})), data, force=True)
     return data
 
 
@@ -122,13 +122,16 @@ def score(model: str, data: Path, out: Path, *, kiss: bool) -> dict:
     return row
 
 
-def run_protocol(name: str, adapt_on: list[Path], test_on: Path, out: Path, epochs: int) -> dict:
-    from lidarodom.adapt import AdaptConfig, adapt
+def run_protocol(name: str, adapt_on: list[Path], test_on: Path, out: Path) -> dict:
+    from lidarodom.adapt import AdaptConfig, AdaptError, adapt
 
     work = out / name
     work.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    result = adapt(adapt_on, work / "run", config=AdaptConfig(epochs=epochs), force=True)
+    try:
+        result = adapt(adapt_on, work / "run", config=AdaptConfig(), force=True)
+    except AdaptError as exc:  # a refusal is a result: the teacher could label nothing there
+        return {"protocol": name, "refused": str(exc), "adapt_seconds": round(time.perf_counter() - start, 1)}
     seconds = time.perf_counter() - start
     zero = score("default", test_on, work, kiss=True)
     adapted = score(str(result.checkpoint), test_on, work, kiss=False)
@@ -147,6 +150,8 @@ def run_protocol(name: str, adapt_on: list[Path], test_on: Path, out: Path, epoc
 
 
 def _cells(r: dict) -> str:
+    if "refused" in r:
+        return f"| {r['protocol']} | refused: {r['refused']} ({r['adapt_seconds']:.0f} s) |||||||| "
     z, a = r["zero_shot"], r["adapted"]
 
     def pair(v, fmt=".2f"):
@@ -164,46 +169,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--only", choices=["scenes", "sim", "real", "transductive"], action="append")
     parser.add_argument("--scene-frames", type=int, default=400, help="scans of each scenes drive")
-    parser.add_argument("--frames", type=int, default=600, help="scans of the simulated drive adapted on")
-    parser.add_argument("--epochs", type=int, default=30)
+    parser.add_argument("--frames", type=int, default=400, help="scans of each OS1-128 drive")
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", "2")
     out = args.out or Path(tempfile.mkdtemp(prefix="bench_adapt_"))
     only = set(args.only or ["scenes", "sim", "real", "transductive"])
-    results = []
-    if only & {"scenes", "transductive"}:
-        scenes_test = simulate_scenes(out, SCENES_TEST_SEED, args.scene_frames)
-    if "scenes" in only:
-        adapt_on = _link_sequences(
-            simulate_scenes(out, SCENES_ADAPT_SEED, args.scene_frames),
-            out / "scenes_adapt_on",
-            list(SCENE_DRIVES),
-            poses=False,
-        )
-        results.append(
-            run_protocol("sim (scenes fields + rural, another seed)", [adapt_on], scenes_test, out, args.epochs)
-        )
-    sim = simulate(out, args.frames) if only & {"sim", "transductive"} else None  # another sensor
-    if "sim" in only:
-        adapt_on = _link_sequences(sim, out / "sim_adapt_on", ["00"], poses=False)
-        results.append(
-            run_protocol("sim (HDL-64E town, another route)", [adapt_on], _test_folder(sim, out), out, args.epochs)
-        )
-    has_kitti = KITTI.is_dir()
-    if "real" in only and has_kitti:
-        adapt_on = _link_sequences(KITTI, out / "kitti_train", ["01", "02", "04", "05", "07"], poses=False)
-        test = _link_sequences(KITTI, out / "kitti_test", ["09", "10"], poses=True)
-        results.append(run_protocol("real (kitti_odom_mini 09, 10)", [adapt_on], test, out, args.epochs))
-    if "transductive" in only:
-        results.append(
-            run_protocol("transductive, scenes fields + rural", [scenes_test], scenes_test, out, args.epochs)
-        )
-        test = _test_folder(sim, out)
-        results.append(run_protocol("transductive, sim test drive", [test], test, out, args.epochs))
-        if has_kitti:
-            test = _link_sequences(KITTI, out / "kitti_test", ["09", "10"], poses=True)
-            results.append(run_protocol("transductive, kitti 09, 10", [test], test, out, args.epochs))
+    results = [run_protocol(name, adapt_on, test, out) for name, adapt_on, test in _protocols(out, only, args)]
     print(
         f"\n{datetime.date.today()}, {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
         f"python {sys.version.split()[0]}; out {out}\n"
@@ -217,8 +189,27 @@ def main() -> None:
     (out / "results.json").write_text(json.dumps(results, indent=1) + "\n")
 
 
-def _test_folder(sim: Path, out: Path) -> Path:
-    return _link_sequences(sim, out / "sim_test", ["01"], poses=True)
+def _protocols(out: Path, only: set[str], args) -> list[tuple[str, list[Path], Path]]:
+    """(name, folders to adapt on, folder to test on) of each protocol asked for."""
+    protocols = []
+    if "scenes" in only:
+        adapt_on = simulate_scenes(out, SCENES_ADAPT_SEED, args.scene_frames)
+        test = simulate_scenes(out, SCENES_TEST_SEED, args.scene_frames)
+        protocols.append(("sim, open roads (scenes fields + rural), another seed", [adapt_on], test))
+    if only & {"sim", "transductive"}:
+        wide_test = simulate_wide(out, WIDE_TEST_SEED, args.frames)
+    if "sim" in only:
+        adapt_on = simulate_wide(out, WIDE_ADAPT_SEED, args.frames)
+        protocols.append(("sim, another sensor (OS1-128, town B), another seed", [adapt_on], wide_test))
+    kitti_test = _link_sequences(KITTI, out / "kitti_test", ["09", "10"], poses=True) if KITTI.is_dir() else None
+    if "real" in only and kitti_test:
+        adapt_on = _link_sequences(KITTI, out / "kitti_train", ["01", "02", "04", "05", "07"], poses=False)
+        protocols.append(("real, kitti_odom_mini 01-07 -> 09, 10", [adapt_on], kitti_test))
+    if "transductive" in only:
+        protocols.append(("transductive, the OS1-128 test drive", [wide_test], wide_test))
+        if kitti_test:
+            protocols.append(("transductive, kitti_odom_mini 09, 10", [kitti_test], kitti_test))
+    return protocols
 
 
 if __name__ == "__main__":

@@ -15,7 +15,7 @@ from lidarodom.adapt import AdaptConfig, AdaptError, adapt
 from lidarodom.adapt.calibrate import fit_scale_with_noise, within_sigma
 from lidarodom.adapt.config import MIN_RECORDING_PAIRS
 
-TINY = AdaptConfig(rehearsal_frames=60, validation_frames=40, epochs=3)
+TINY = AdaptConfig(rehearsal_frames=60, validation_frames=40, anchors=[1.0, 0.1])
 
 _OPENED: list[str] = []
 _RECORDING = [False]
@@ -86,7 +86,7 @@ def test_adapt_writes_a_checkpoint_predict_evaluate_and_export_take(recording, a
     ckpt = load_checkpoint(result.checkpoint)
     record = ckpt.metrics["adaptation"]
     assert record["poses_read"] is False and record["pairs"]["train"] > 0
-    assert 0 <= result.chosen_epoch <= TINY.epochs
+    assert 0 <= result.chosen_epoch <= len(TINY.anchors)
     run = predict_recording(recording, Predictor.load(result.checkpoint), any_sensor=True)
     speeds = np.array([row[3] for row in run.rows])
     assert len(speeds) >= 35 and np.all(np.isfinite(speeds))
@@ -116,7 +116,7 @@ def test_adapt_on_a_folder_of_scans_alone(recording, tmp_path):
     shutil.copytree(recording, scans_only)
     for path in _truth_files(scans_only):
         path.unlink()
-    config = TINY.model_copy(update={"epochs": 1})
+    config = TINY.model_copy(update={"anchors": [1.0]})
     result = adapt([scans_only], tmp_path / "run", config=config)
     assert result.checkpoint.is_file() and [r.label.rsplit(":", 1)[1] for r in result.recordings] == ["01"]
 
@@ -158,7 +158,7 @@ def test_a_killed_run_continues_from_its_cache_and_a_finished_one_is_kept(record
     assert len(again.checkpoint.read_bytes()) == len(first)
     with pytest.raises(AdaptError, match="other recordings or settings"):
         again.checkpoint.unlink()
-        adapt([recording], result.run_dir, config=TINY.model_copy(update={"epochs": 2}))
+        adapt([recording], result.run_dir, config=TINY.model_copy(update={"anchors": [3.0]}))
 
 
 def test_the_sigma_factor_discounts_the_teachers_noise():
@@ -217,3 +217,19 @@ def test_a_teacher_locked_near_zero_is_dropped_but_a_faster_teacher_is_kept():
     assert kept.dropped == [Counter({"teacher locked near zero": 1})] and kept.usable == [3]
     with pytest.raises(ValueError, match="student_speed"):
         drop_locked_teacher(pairs, student[:3])
+
+
+def test_the_anchored_least_squares_goes_from_the_initial_weights_to_the_plain_fit():
+    import torch
+
+    from lidarodom.adapt.fit import _solve
+
+    rng = np.random.default_rng(2)
+    g = torch.as_tensor(rng.normal(size=(400, 5)))
+    w_true, w0 = torch.arange(1.0, 6.0, dtype=torch.float64), torch.zeros(5, dtype=torch.float64)
+    y = g @ w_true
+    torch.testing.assert_close(_solve([(g, y, 1.0)], w0, 1e-9), w_true)
+    torch.testing.assert_close(_solve([(g, y, 1.0)], w0, 1e9), w0, atol=1e-6, rtol=0)
+    # a second set weighs in by its factor: two sets that disagree meet in between
+    half = _solve([(g, y, 1.0), (g, torch.zeros_like(y), 1.0)], w0, 1e-9)
+    torch.testing.assert_close(half, w_true / 2)

@@ -2,8 +2,8 @@
 
 The labels come from a teacher (:mod:`lidarodom.adapt.teacher`): KISS-ICP run forward and
 backward over the full scans of each recording, its pairs weighed by how well the two passes
-agree, the doubtful ones dropped.  The head is refitted on the kept pairs with simulated pairs
-rehearsed alongside (:mod:`lidarodom.adapt.fit`), and the sigma calibrated on held-out teacher
+agree, the doubtful ones dropped.  The head's last layer is refitted on the kept pairs with simulated
+pairs rehearsed alongside (:mod:`lidarodom.adapt.fit`), and the sigma calibrated on held-out teacher
 residuals (:mod:`lidarodom.adapt.calibrate`).  docs/adapt.md says why each piece is there.
 """
 

@@ -39,15 +39,15 @@ class AdaptConfig(BaseModel):
     rehearsal_frames: int = Field(600, ge=20, description="simulated frames rehearsed alongside (truth labels)")
     validation_frames: int = Field(300, ge=20, description="a simulated drive unlike the recordings, to validate on")
     rehearsal_weight: float = Field(1.0, ge=0, description="the rehearsal pairs' loss weight against the adaptation's")
-    anchor_weight: float = Field(1e-2, ge=0, description="L2 pull of the head's weights toward the initial ones")
-    epochs: int = Field(30, ge=1)
-    lr: float = Field(1e-3, gt=0, description="the peak; cosine to 0 over the epochs")
-    weight_decay: float = Field(0.0, ge=0, description="none by default: the anchor is the regulariser")
-    batch_size: int = Field(128, ge=4)
+    anchors: list[float] = Field(
+        [100.0, 30.0, 10.0, 3.0, 1.0, 0.3, 0.1, 0.03, 0.01],
+        min_length=1,
+        description="the pulls toward the initial last layer tried, strongest first (the initial layer is always "
+        "a candidate too)",
+    )
     sim_tolerance: float = Field(
         0.10,
         ge=0,
         description="an epoch is eligible if its simulated validation score is at most (1 + this) x zero-shot",
     )
-    seed: int = 0
     max_range_m: float = Field(100.0, gt=0, description="KISS-ICP's range")

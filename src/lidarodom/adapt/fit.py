@@ -1,25 +1,29 @@
-"""The adaptation fit: the head refitted on cached trunk features, with rehearsal and an anchor.
+"""The adaptation fit: the head's last layer refitted in closed form, anchored, with rehearsal.
 
 What simulation taught is kept three ways, after the feasibility note's lesson that a head
 refitted on one real drive's pairs reads every drive at that drive's speeds:
 
-- **rehearsal**: every batch of adaptation pairs comes with as many simulated pairs with
-  their true labels;
-- **an anchor**: an L2 pull of the head's weights toward the initial ones (L2-SP, Li et al.
-  2018), which keeps the head near a solution that works everywhere simulation reaches;
-- **the validation rule**: each epoch is scored on the recordings' held-out tails (teacher
-  labels) and on a simulated drive unlike them (truth); the epoch kept is the best on the
-  held-out tails among those whose simulated score is at most ``1 + sim_tolerance`` times
-  the initial model's, and epoch 0 (the initial head) is a candidate, so the result is
-  never worse than zero-shot on either by that rule.
+- **only the last layer moves**, in closed form: for each output, the weights that minimise
+  the mean squared error on the adaptation pairs, plus ``rehearsal_weight`` times that on
+  simulated pairs with their true labels, plus ``anchor * |w - w0|^2``, the pull toward the
+  initial weights (L2-SP, Li et al. 2018).  A gradient refit of the whole head moved the
+  simulated validation score by 30-200 % within one epoch, even on simulated pairs alone and
+  at a learning rate of 1e-4 (BENCHMARKS.md, "Adapting to a vehicle"); a ridge solution moves
+  exactly as far as its anchor allows;
+- **the candidates** are a grid of anchors, from the initial layer (an infinite anchor) down;
+- **the validation rule**: each candidate is scored on the recordings' held-out tails (teacher
+  labels) and on a simulated drive unlike them (truth); the one kept is the best on the
+  held-out tails among those whose simulated score is at most ``1 + sim_tolerance`` times the
+  initial model's.  The initial layer is a candidate, so the result is never worse than
+  zero-shot on either by that rule.
 
-The trunk stays as it is (its features are computed once per pair), which is what makes a
-fit over thousands of pairs take seconds an epoch on two cores.
+The symmetric correlation network reads speed from the mean of the hidden features of the
+pair and its mirror, and yaw rate from half their difference (``CorrNet.head_forward``), so
+each output is linear in its row of the last layer: the fit is exact least squares.
 """
 
 from __future__ import annotations
 
-import copy
 import logging
 import math
 from collections.abc import Callable
@@ -50,8 +54,10 @@ class FitSet:
 
 @dataclass
 class EpochRow:
-    epoch: int  # 0: the initial head
-    train_loss: float
+    """One candidate of the fit: ``epoch`` is its index (0: the initial layer), ``anchor`` its pull."""
+
+    epoch: int
+    anchor: float
     holdout_score: float  # the recordings' held-out tails against the teacher
     sim_score: float  # the simulated validation drive against the truth (NaN: none)
     eligible: bool = True
@@ -102,12 +108,48 @@ def score(model, data: FitSet | None, weights: torch.Tensor) -> float:
     return float((((mu - data.targets) ** 2) * weights).mean())
 
 
-def _anchor(params: list[torch.nn.Parameter], initial: list[torch.Tensor]) -> torch.Tensor:
-    return sum(((p - p0) ** 2).sum() for p, p0 in zip(params, initial))
+def hidden_features(model, data: FitSet) -> tuple[torch.Tensor, torch.Tensor]:
+    """(N, F+1) speed and (N, F) yaw-rate regressors of the last layer: the mean and half the
+    difference of the hidden features of each pair and its mirror (a bias column for speed)."""
+    from lidarodom.models.layers import run_head
+
+    model.eval()
+    with torch.no_grad():
+        left, right = data.features[:, 0], data.features[:, 1]
+        _, h1 = run_head(model.head, torch.cat([left, right], dim=1))
+        _, h2 = run_head(model.head, torch.cat([right, left], dim=1))
+    ones = torch.ones((len(h1), 1), dtype=h1.dtype)
+    return torch.cat([0.5 * (h1 + h2), ones], dim=1).double(), (0.5 * (h1 - h2)).double()
+
+
+def _last_layer(model) -> torch.nn.Linear:
+    layer = list(model.head)[-1]
+    if not isinstance(layer, torch.nn.Linear) or layer.out_features != 2 or not getattr(model, "symmetric", False):
+        raise ValueError("adapt refits the last layer of a symmetric corrnet head (2 outputs)")
+    return layer
+
+
+def _solve(regressors: list[tuple[torch.Tensor, torch.Tensor, float]], w0: torch.Tensor, anchor: float) -> torch.Tensor:
+    """argmin_w sum_i c_i mean((G_i w - y_i)^2) + anchor |w - w0|^2, for (G_i, y_i, c_i)."""
+    a = anchor * torch.eye(len(w0), dtype=torch.float64)
+    b = anchor * w0
+    for g, y, c in regressors:
+        if len(y) and c:
+            a = a + c * g.T @ g / len(y)
+            b = b + c * g.T @ y / len(y)
+    return torch.linalg.solve(a, b)
+
+
+def _set_layer(layer: torch.nn.Linear, w_speed: torch.Tensor, w_yaw: torch.Tensor) -> None:
+    """The last layer from its two rows; the yaw rate's bias cancels in the symmetric head and stays."""
+    with torch.no_grad():
+        layer.weight[0] = w_speed[:-1].to(layer.weight.dtype)
+        layer.bias[0] = w_speed[-1].to(layer.bias.dtype)
+        layer.weight[1] = w_yaw.to(layer.weight.dtype)
 
 
 def _choose(rows: list[EpochRow], tolerance: float) -> EpochRow:
-    """The validation rule (module docstring): the best held-out score among the eligible epochs."""
+    """The validation rule (module docstring): the best held-out score among the eligible candidates."""
     base = rows[0].sim_score
     for row in rows:
         row.eligible = math.isnan(base) or row.sim_score <= (1.0 + tolerance) * base
@@ -122,60 +164,32 @@ def fit_head(
     holdout: FitSet,
     sim_val: FitSet | None,
     cfg: AdaptConfig,
-    loss_of: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
     *,
     target_weights: tuple[float, float] = (1.0, 1.0),
-    train_loss: Callable[[torch.Tensor, torch.Tensor], torch.Tensor] | None = None,
-    on_epoch: Callable[[EpochRow], None] | None = None,
-) -> tuple[dict, list[EpochRow], EpochRow]:
-    """Fit the head (estimate and sigma heads) of ``model``; (chosen state dict, rows, chosen row).
+    on_candidate: Callable[[EpochRow], None] | None = None,
+) -> tuple[list[EpochRow], EpochRow]:
+    """Refit the last layer of ``model``'s head for each anchor of ``cfg.anchors``; (rows, chosen row).
 
-    ``train_loss(outputs, batch)``: the adaptation pairs' loss given the head's outputs and the
-    batch's indices into ``train`` (default: ``loss_of`` against ``train.targets``; the geometric
-    labels replace it).  ``model`` is left with the chosen epoch's weights.
+    ``model`` is left with the chosen candidate's layer (row 0: the initial one).
     """
-    if train_loss is None:
-
-        def train_loss(out: torch.Tensor, batch: torch.Tensor) -> torch.Tensor:
-            return loss_of(out, train.targets[batch])
-
     weights = torch.tensor(target_weights, dtype=torch.float32)
-    params = list(model.head.parameters()) + (list(model.sigma_head.parameters()) if model.sigma_head else [])
-    initial = [p.detach().clone() for p in params]
-    optimiser = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
-    steps = cfg.epochs * math.ceil(len(train) / cfg.batch_size)
-    schedule = torch.optim.lr_scheduler.LambdaLR(optimiser, lambda k: 0.5 * (1 + math.cos(math.pi * min(k / steps, 1))))
-    generator = torch.Generator().manual_seed(cfg.seed)
-    rows = [EpochRow(0, math.nan, score(model, holdout, weights), score(model, sim_val, weights))]
-    states = {0: copy.deepcopy(model.state_dict())}
-    if on_epoch:
-        on_epoch(rows[0])
-    for epoch in range(1, cfg.epochs + 1):
-        model.eval()  # the trunk is not run; the head's dropout trains
-        model.head.train()
-        order, total = torch.randperm(len(train), generator=generator), 0.0
-        for a in range(0, len(order), cfg.batch_size):
-            batch = order[a : a + cfg.batch_size]
-            loss = train_loss(model.head_forward(train.features[batch, 0], train.features[batch, 1]), batch)
-            if rehearsal is not None and len(rehearsal) and cfg.rehearsal_weight:
-                r = torch.randint(len(rehearsal), (len(batch),), generator=generator)
-                out = model.head_forward(rehearsal.features[r, 0], rehearsal.features[r, 1])
-                loss = loss + cfg.rehearsal_weight * loss_of(out, rehearsal.targets[r])
-            if cfg.anchor_weight:
-                loss = loss + cfg.anchor_weight * _anchor(params, initial)
-            optimiser.zero_grad()
-            loss.backward()
-            optimiser.step()
-            schedule.step()
-            total += float(loss.detach()) * len(batch)
-        row = EpochRow(epoch, total / len(order), score(model, holdout, weights), score(model, sim_val, weights))
-        if not math.isfinite(row.train_loss):
-            raise ValueError(f"the adaptation diverged at epoch {epoch} (loss {row.train_loss}); lower lr")
-        rows.append(row)
-        states[epoch] = copy.deepcopy(model.state_dict())
-        if on_epoch:
-            on_epoch(row)
+    layer = _last_layer(model)
+    w0_speed = torch.cat([layer.weight[0], layer.bias[:1]]).detach().double()
+    w0_yaw = layer.weight[1].detach().double()
+    sets = [(train, 1.0)] + ([(rehearsal, cfg.rehearsal_weight)] if rehearsal is not None else [])
+    features = [(hidden_features(model, data), data.targets.double(), c) for data, c in sets]
+    rows = [EpochRow(0, math.inf, score(model, holdout, weights), score(model, sim_val, weights))]
+    solutions = {0: (w0_speed, w0_yaw)}
+    for k, anchor in enumerate(cfg.anchors, start=1):
+        w_speed = _solve([(g[0], y[:, 0], c) for g, y, c in features], w0_speed, anchor)
+        w_yaw = _solve([(g[1], y[:, 1], c) for g, y, c in features], w0_yaw, anchor)
+        _set_layer(layer, w_speed, w_yaw)
+        solutions[k] = (w_speed, w_yaw)
+        rows.append(EpochRow(k, anchor, score(model, holdout, weights), score(model, sim_val, weights)))
+    for row in rows:
+        if on_candidate:
+            on_candidate(row)
     chosen = _choose(rows, cfg.sim_tolerance)
-    model.load_state_dict(states[chosen.epoch])
+    _set_layer(layer, *solutions[chosen.epoch])
     model.eval()
-    return states[chosen.epoch], rows, chosen
+    return rows, chosen

@@ -63,11 +63,11 @@ def _recording_rows(result) -> list[str]:
 
 
 def _epoch_rows(result) -> list[str]:
-    lines = ["| epoch | train loss | held-out score | simulated score | eligible |", "|---:|---:|---:|---:|---|"]
+    lines = ["| candidate | anchor | held-out score | simulated score | eligible |", "|---:|---:|---:|---:|---|"]
     for row in result.epochs:
         mark = " **(kept)**" if row.epoch == result.chosen_epoch else ""
         lines.append(
-            f"| {row.epoch}{mark} | {row.train_loss:.4f} | {row.holdout_score:.4f} | {row.sim_score:.4f} | "
+            f"| {row.epoch}{mark} | {row.anchor:g} | {row.holdout_score:.4f} | {row.sim_score:.4f} | "
             f"{'yes' if row.eligible else 'no'} |"
         )
     return lines
@@ -121,8 +121,9 @@ def write_report(result, cfg: AdaptConfig) -> Path:
         "",
         f"Pairs: {result.pairs['train']} trained on (and their mirror images), {result.pairs['holdout']} held out, "
         f"{result.pairs['rehearsal']} simulated pairs rehearsed, {result.pairs['sim_val']} simulated validation "
-        f"pairs. The epoch kept is the best on the held-out tails among those whose simulated score is at most "
-        f"{1 + cfg.sim_tolerance:.2f} x the initial model's (epoch 0).",
+        "pairs. The head's last layer is refitted in closed form for each anchor (its pull toward the initial "
+        "weights; candidate 0 is the initial layer). The candidate kept is the best on the held-out tails among "
+        f"those whose simulated score is at most {1 + cfg.sim_tolerance:.2f} x the initial model's.",
         "",
         *_epoch_rows(result),
         "",

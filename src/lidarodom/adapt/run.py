@@ -7,7 +7,7 @@ The steps (docs/adapt.md), each cached in the run folder so that a killed run co
 2. label (t, t-k) pairs with the teacher and drop the doubtful ones, saying why
    (:mod:`lidarodom.adapt.pairs`); refuse a recording with too few usable pairs;
 3. simulate a rehearsal and a validation drive of the recordings' sensor (``RUN/rehearsal.store``);
-4. refit the head with rehearsal and an anchor, the epoch chosen by the validation rule
+4. refit the head's last layer with rehearsal and an anchor, the candidate chosen by the validation rule
    (:mod:`lidarodom.adapt.fit`);
 5. fit the sigma factors on the held-out tails' teacher residuals, the teacher's noise
    accounted for (:mod:`lidarodom.adapt.calibrate`);
@@ -77,20 +77,6 @@ def _sensor_of(datas: list[RecordingData], ckpt: Checkpoint) -> str:
     if len(named) > 1:
         log.warning("recordings of several sensors (%s): the rehearsal simulates the most common", dict(named))
     return named.most_common(1)[0][0] if named else (ckpt.sensors[0] if ckpt.sensors else "vlp16")
-
-
-def _loss(ckpt: Checkpoint):
-    from lidarodom.training.losses import motion_loss
-
-    optim = ckpt.config.get("optim", {}) if ckpt.config else {}
-    weights = tuple(optim.get("target_weights", (1.0, 1.0)))
-
-    def loss_of(outputs: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-        return motion_loss(
-            outputs, y, optim.get("loss", "mse"), sigma_weight=optim.get("sigma_weight", 1.0), target_weights=weights
-        )
-
-    return loss_of, weights
 
 
 def _sim_sets(model, ckpt: Checkpoint, store: Path):
@@ -219,19 +205,17 @@ def _load_init(init) -> tuple[Checkpoint, torch.nn.Module]:
 
 def _fit(model, ckpt: Checkpoint, pairs: PairSet, store: Path, cfg: AdaptConfig, on_stage, on_step):
     """Features of every set, then the head's fit; (epoch rows, chosen row, pair counts)."""
-    torch.manual_seed(cfg.seed)
     mean, std = ckpt.target_mean, ckpt.target_std
     train_pairs, held_pairs = pairs.select(~pairs.holdout), pairs.select(pairs.holdout)
     train = fit_set(model, train_pairs.x, train_pairs.y, train_pairs.dt, mean, std, mirror=True)
     holdout = fit_set(model, held_pairs.x, held_pairs.y, held_pairs.dt, mean, std, mirror=False)
     rehearsal, sim_val = _sim_sets(model, ckpt, store)
-    loss_of, weights = _loss(ckpt)
+    optim = ckpt.config.get("optim", {}) if ckpt.config else {}
+    weights = tuple(optim.get("target_weights", (1.0, 1.0)))  # the training's, so the scores weigh alike
     if on_stage:
-        on_stage("refitting the head", cfg.epochs + 1)
+        on_stage("refitting the last layer", len(cfg.anchors) + 1)
     tick = (lambda _row: on_step()) if on_step else None
-    _, rows, chosen = fit_head(
-        model, train, rehearsal, holdout, sim_val, cfg, loss_of, target_weights=weights, on_epoch=tick
-    )
+    rows, chosen = fit_head(model, train, rehearsal, holdout, sim_val, cfg, target_weights=weights, on_candidate=tick)
     counts = {
         "train": len(train_pairs),
         "holdout": len(held_pairs),

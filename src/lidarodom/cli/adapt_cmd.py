@@ -16,8 +16,6 @@ def adapt_command(
     out: Path = typer.Option(..., "--out", "-o", help="The run folder: best.pt, adapt_report.md, plots/."),
     init: str = typer.Option("default", help="The model to adapt (a checkpoint, or default)."),
     fmt: str = typer.Option("auto", "--format", help="The recordings' format (default: guessed from the path)."),
-    epochs: int = typer.Option(30, min=1, help="Passes over the adaptation pairs."),
-    seed: int = typer.Option(0, help="Shuffling and dropout seed."),
     force: bool = typer.Option(False, "--force", help=FORCE_HELP),
 ) -> None:
     """Adapt a model to your vehicle from its own drives: scans only, no ground truth read.
@@ -45,7 +43,7 @@ def adapt_command(
                 recordings,
                 out,
                 init=init,
-                config=AdaptConfig(epochs=epochs, seed=seed),
+                config=AdaptConfig(),
                 fmt=fmt,
                 force=force,
                 on_stage=lambda name, n: progress.reset(task, total=n, description=name),
@@ -60,6 +58,6 @@ def adapt_command(
             f"{r.before['holdout'][1]:.2f} -> {r.after['holdout'][1]:.2f} deg/s"
         )
     console.print(
-        f"epoch kept: {result.chosen_epoch}; written: [bold]{result.checkpoint}[/] and "
+        f"candidate kept: {result.chosen_epoch} (0: the initial layer); written: [bold]{result.checkpoint}[/] and "
         f"{result.run_dir / 'adapt_report.md'} ({result.seconds:.0f} s)"
     )
