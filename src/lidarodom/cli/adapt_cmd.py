@@ -16,6 +16,9 @@ def adapt_command(
     out: Path = typer.Option(..., "--out", "-o", help="The run folder: best.pt, adapt_report.md, plots/."),
     init: str = typer.Option("default", help="The model to adapt (a checkpoint, or default)."),
     fmt: str = typer.Option("auto", "--format", help="The recordings' format (default: guessed from the path)."),
+    sim_tolerance: float = typer.Option(
+        None, min=0.0, help="How much worse than zero-shot a refit may be on a simulated drive (default 0.1: 10 %)."
+    ),
     force: bool = typer.Option(False, "--force", help=FORCE_HELP),
 ) -> None:
     """Adapt a model to your vehicle from its own drives: scans only, no ground truth read.
@@ -43,7 +46,7 @@ def adapt_command(
                 recordings,
                 out,
                 init=init,
-                config=AdaptConfig(),
+                config=AdaptConfig() if sim_tolerance is None else AdaptConfig(sim_tolerance=sim_tolerance),
                 fmt=fmt,
                 force=force,
                 on_stage=lambda name, n: progress.reset(task, total=n, description=name),
