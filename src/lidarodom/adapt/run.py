@@ -139,6 +139,7 @@ def _calibrate(adapted: Checkpoint, pairs: PairSet) -> tuple[np.ndarray, dict, d
     The one-scan pairs are used, all held-out pairs when those are fewer than
     :data:`MIN_CALIBRATION_PAIRS`; with fewer still, the initial model's factors are kept
     (a factor fitted on a few pairs of one straight stretch would promise far too much).
+    A fitted factor may grow the initial one, never shrink it.
     """
     from lidarodom.inference.uncertainty import SIGMA_SCALE_KEYS, sigma_scale_from_metrics
 
@@ -149,7 +150,11 @@ def _calibrate(adapted: Checkpoint, pairs: PairSet) -> tuple[np.ndarray, dict, d
     initial = np.asarray(sigma_scale_from_metrics(adapted.metrics), np.float64)
     raw = sigma / initial
     fitted = len(held) >= MIN_CALIBRATION_PAIRS
-    scale = fit_scale_with_noise(pred - held.y, raw, held.teacher_sigma) if fitted else initial
+    # Never below the initial factors: the student and the teacher share biases (both read the
+    # scans without deskew), so residuals against the teacher understate the error against the
+    # truth. On validation seeds a yaw factor shrunk from 0.74 to 0.49 cut the share of truth
+    # errors within 1 sigma from 75 % to 59 % (BENCHMARKS.md, "Adapting to a vehicle").
+    scale = np.maximum(fit_scale_with_noise(pred - held.y, raw, held.teacher_sigma), initial) if fitted else initial
     errors = pred - held.y
     calibration = {
         "pairs": len(held),
