@@ -143,7 +143,7 @@ def run_protocol(name: str, adapt_on: list[Path], test_on: Path, out: Path) -> d
         "adapt_seconds": round(seconds, 1),
         "adapt_scans": scans,
         "pairs": result.pairs,
-        "chosen_epoch": result.chosen_epoch,
+        "chosen_candidate": result.chosen_candidate,
         "sigma_scale": result.sigma_scale,
         "teacher_ms_per_scan": float(np.mean([r.teacher_ms_per_scan for r in result.recordings])),
     }

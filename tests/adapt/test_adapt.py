@@ -86,7 +86,7 @@ def test_adapt_writes_a_checkpoint_predict_evaluate_and_export_take(recording, a
     ckpt = load_checkpoint(result.checkpoint)
     record = ckpt.metrics["adaptation"]
     assert record["poses_read"] is False and record["pairs"]["train"] > 0
-    assert 0 <= result.chosen_epoch <= len(TINY.anchors)
+    assert 0 <= result.chosen_candidate <= len(TINY.anchors)
     run = predict_recording(recording, Predictor.load(result.checkpoint), any_sensor=True)
     speeds = np.array([row[3] for row in run.rows])
     assert len(speeds) >= 35 and np.all(np.isfinite(speeds))
@@ -154,7 +154,7 @@ def test_a_killed_run_continues_from_its_cache_and_a_finished_one_is_kept(record
     monkeypatch.setattr(teacher, "teacher_poses", lambda *a, **k: calls.append(1) or real(*a, **k))
     again = adapt([recording], result.run_dir, config=TINY)
     assert len(calls) == 1, "the intact cache is reused, the cut one read again"
-    assert again.chosen_epoch == result.chosen_epoch
+    assert again.chosen_candidate == result.chosen_candidate
     assert len(again.checkpoint.read_bytes()) == len(first)
     with pytest.raises(AdaptError, match="other recordings or settings"):
         again.checkpoint.unlink()

@@ -48,6 +48,6 @@ class AdaptConfig(BaseModel):
     sim_tolerance: float = Field(
         0.10,
         ge=0,
-        description="an epoch is eligible if its simulated validation score is at most (1 + this) x zero-shot",
+        description="a candidate is eligible if its simulated validation score is at most (1 + this) x zero-shot",
     )
     max_range_m: float = Field(100.0, gt=0, description="KISS-ICP's range")

@@ -36,7 +36,7 @@ from lidarodom.adapt.config import AdaptConfig
 from lidarodom.image import mirror_image
 from lidarodom.labels import mirror_labels, to_reference_period
 
-__all__ = ["EpochRow", "FitSet", "fit_head", "head_outputs", "pair_features"]
+__all__ = ["Candidate", "FitSet", "fit_head", "head_outputs", "pair_features"]
 
 log = logging.getLogger(__name__)
 
@@ -53,10 +53,10 @@ class FitSet:
 
 
 @dataclass
-class EpochRow:
-    """One candidate of the fit: ``epoch`` is its index (0: the initial layer), ``anchor`` its pull."""
+class Candidate:
+    """One candidate of the fit: its index (0: the initial layer), its anchor, and its two scores."""
 
-    epoch: int
+    index: int
     anchor: float
     holdout_score: float  # the recordings' held-out tails against the teacher
     sim_score: float  # the simulated validation drive against the truth (NaN: none)
@@ -148,7 +148,7 @@ def _set_layer(layer: torch.nn.Linear, w_speed: torch.Tensor, w_yaw: torch.Tenso
         layer.weight[1] = w_yaw.to(layer.weight.dtype)
 
 
-def _choose(rows: list[EpochRow], tolerance: float) -> EpochRow:
+def _choose(rows: list[Candidate], tolerance: float) -> Candidate:
     """The validation rule (module docstring): the best held-out score among the eligible candidates."""
     base = rows[0].sim_score
     for row in rows:
@@ -166,8 +166,8 @@ def fit_head(
     cfg: AdaptConfig,
     *,
     target_weights: tuple[float, float] = (1.0, 1.0),
-    on_candidate: Callable[[EpochRow], None] | None = None,
-) -> tuple[list[EpochRow], EpochRow]:
+    on_candidate: Callable[[Candidate], None] | None = None,
+) -> tuple[list[Candidate], Candidate]:
     """Refit the last layer of ``model``'s head for each anchor of ``cfg.anchors``; (rows, chosen row).
 
     ``model`` is left with the chosen candidate's layer (row 0: the initial one).
@@ -178,18 +178,18 @@ def fit_head(
     w0_yaw = layer.weight[1].detach().double()
     sets = [(train, 1.0)] + ([(rehearsal, cfg.rehearsal_weight)] if rehearsal is not None else [])
     features = [(hidden_features(model, data), data.targets.double(), c) for data, c in sets]
-    rows = [EpochRow(0, math.inf, score(model, holdout, weights), score(model, sim_val, weights))]
+    rows = [Candidate(0, math.inf, score(model, holdout, weights), score(model, sim_val, weights))]
     solutions = {0: (w0_speed, w0_yaw)}
     for k, anchor in enumerate(cfg.anchors, start=1):
         w_speed = _solve([(g[0], y[:, 0], c) for g, y, c in features], w0_speed, anchor)
         w_yaw = _solve([(g[1], y[:, 1], c) for g, y, c in features], w0_yaw, anchor)
         _set_layer(layer, w_speed, w_yaw)
         solutions[k] = (w_speed, w_yaw)
-        rows.append(EpochRow(k, anchor, score(model, holdout, weights), score(model, sim_val, weights)))
+        rows.append(Candidate(k, anchor, score(model, holdout, weights), score(model, sim_val, weights)))
     for row in rows:
         if on_candidate:
             on_candidate(row)
     chosen = _choose(rows, cfg.sim_tolerance)
-    _set_layer(layer, *solutions[chosen.epoch])
+    _set_layer(layer, *solutions[chosen.index])
     model.eval()
     return rows, chosen

@@ -62,12 +62,12 @@ def _recording_rows(result) -> list[str]:
     return lines
 
 
-def _epoch_rows(result) -> list[str]:
+def _candidate_rows(result) -> list[str]:
     lines = ["| candidate | anchor | held-out score | simulated score | eligible |", "|---:|---:|---:|---:|---|"]
-    for row in result.epochs:
-        mark = " **(kept)**" if row.epoch == result.chosen_epoch else ""
+    for row in result.candidates:
+        mark = " **(kept)**" if row.index == result.chosen_candidate else ""
         lines.append(
-            f"| {row.epoch}{mark} | {row.anchor:g} | {row.holdout_score:.4f} | {row.sim_score:.4f} | "
+            f"| {row.index}{mark} | {row.anchor:g} | {row.holdout_score:.4f} | {row.sim_score:.4f} | "
             f"{'yes' if row.eligible else 'no'} |"
         )
     return lines
@@ -125,14 +125,14 @@ def write_report(result, cfg: AdaptConfig) -> Path:
         "weights; candidate 0 is the initial layer). The candidate kept is the best on the held-out tails among "
         f"those whose simulated score is at most {1 + cfg.sim_tolerance:.2f} x the initial model's.",
         "",
-        *_epoch_rows(result),
+        *_candidate_rows(result),
         "",
     ]
     path = atomic_write_text(run_dir / "adapt_report.md", "\n".join(lines))
     metrics = {
         "recordings": [r.__dict__ for r in result.recordings],
-        "epochs": [e.__dict__ for e in result.epochs],
-        "chosen_epoch": result.chosen_epoch,
+        "candidates": [e.__dict__ for e in result.candidates],
+        "chosen_candidate": result.chosen_candidate,
         "sigma_scale": list(result.sigma_scale),
         "calibration": c,
         "pairs": result.pairs,

@@ -30,7 +30,7 @@ import torch
 
 from lidarodom.adapt.calibrate import fit_scale_with_noise, within_sigma
 from lidarodom.adapt.config import AdaptConfig, AdaptError
-from lidarodom.adapt.fit import EpochRow, fit_head, fit_set
+from lidarodom.adapt.fit import Candidate, FitSet, fit_head, fit_set
 from lidarodom.adapt.pairs import PairSet, drop_locked_teacher, make_pairs
 from lidarodom.adapt.recordings import RecordingData, read_recordings
 from lidarodom.adapt.run_folder import MIN_CALIBRATION_PAIRS, prepare_run, refuse_short
@@ -60,8 +60,8 @@ class AdaptResult:
     run_dir: Path
     checkpoint: Path
     recordings: list[RecordingSummary]
-    epochs: list[EpochRow]
-    chosen_epoch: int
+    candidates: list[Candidate]
+    chosen_candidate: int
     sigma_scale: tuple[float, float]
     calibration: dict  # held-out within 1 and 2 sigma (teacher noise included), speed and yaw
     pairs: dict[str, int]  # train, holdout, rehearsal, sim_val
@@ -90,8 +90,6 @@ def _sim_sets(model, ckpt: Checkpoint, store: Path):
         ds = PairDataset(open_store(store), roles=[role], mirror=mirror, spec=ckpt.image_spec)
         mean, std = np.asarray(ckpt.target_mean), np.asarray(ckpt.target_std)
         targets = torch.as_tensor((ds.reference_labels - mean) / std, dtype=torch.float32)
-        from lidarodom.adapt.fit import FitSet
-
         out.append(FitSet(pooled_features(model, ds), targets) if len(ds) else None)
     return out
 
@@ -209,7 +207,7 @@ def _load_init(init) -> tuple[Checkpoint, torch.nn.Module]:
 
 
 def _fit(model, ckpt: Checkpoint, pairs: PairSet, store: Path, cfg: AdaptConfig, on_stage, on_step):
-    """Features of every set, then the head's fit; (epoch rows, chosen row, pair counts)."""
+    """Features of every set, then the head's fit; (candidates, the chosen one, pair counts)."""
     mean, std = ckpt.target_mean, ckpt.target_std
     train_pairs, held_pairs = pairs.select(~pairs.holdout), pairs.select(pairs.holdout)
     train = fit_set(model, train_pairs.x, train_pairs.y, train_pairs.dt, mean, std, mirror=True)
@@ -298,7 +296,7 @@ def adapt(
         "recordings": [str(r) for r in recordings],
         "labels": cfg.labels,
         "poses_read": False,
-        "chosen_epoch": chosen.epoch,
+        "chosen_candidate": chosen.index,
         "sensor": sensor,
         "pairs": counts,
         "config": cfg.model_dump(),
@@ -311,8 +309,8 @@ def adapt(
         run_dir=run_dir,
         checkpoint=run_dir / "best.pt",
         recordings=_summaries(datas, one_scan, before, after),
-        epochs=rows,
-        chosen_epoch=chosen.epoch,
+        candidates=rows,
+        chosen_candidate=chosen.index,
         sigma_scale=(float(scale[0]), float(scale[1])),
         calibration=calibration,
         pairs=counts,

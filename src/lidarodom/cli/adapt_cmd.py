@@ -61,6 +61,6 @@ def adapt_command(
             f"{r.before['holdout'][1]:.2f} -> {r.after['holdout'][1]:.2f} deg/s"
         )
     console.print(
-        f"candidate kept: {result.chosen_epoch} (0: the initial layer); written: [bold]{result.checkpoint}[/] and "
+        f"candidate kept: {result.chosen_candidate} (0: the initial layer); written: [bold]{result.checkpoint}[/] and "
         f"{result.run_dir / 'adapt_report.md'} ({result.seconds:.0f} s)"
     )
