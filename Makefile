@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	# other torch spec would download a multi-GB CUDA build.
 	$(PY) -m pip install --quiet torch==2.13.0
 	$(PY) -m pip install --quiet "setuptools>=68" wheel
-	$(PY) -m pip install --quiet -e ".[dev,sim,baseline,adapt,pcap,ros,pcd,onnx,view,evo]"
+	$(PY) -m pip install --quiet -e ".[dev,sim,baseline,adapt,pcap,ros,pcd,onnx,view,evo,ros2]"
 	touch $(STAMP)
 
 demo: $(STAMP)
@@ -24,7 +24,7 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff format --check src tests benchmarks
 
 # Lint, the built wheel installed in a fresh venv outside the checkout (.ci/wheel_smoke.sh), the suite.
-# The tests that train a network run a second time as on a CPU without bf16 (issue 12):
+# The tests that train a network run a second time as on a CPU without bf16:
 # precision "auto" then resolves to fp32, so both paths are tested wherever CI runs.  Only
 # training reads the bf16 flag (training/runtime.py); inference, export and adapt (its fit is
 # fp32 always) take the same path either way, so their tests run once.

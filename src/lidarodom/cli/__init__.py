@@ -27,6 +27,7 @@ COMMAND_MODULES = (
     "export_cmd",
     "live_cmd",
     "replay_cmd",
+    "ros2_cmd",
 )
 for _name in COMMAND_MODULES:
     importlib.import_module(f"lidarodom.cli.{_name}")
