@@ -149,22 +149,6 @@ def test_cli_build_and_info(two_sequences, tmp_path):
     assert res.exit_code != 0 and "no such file" in " ".join(res.output.split())
 
 
-def test_streamed_frames_go_straight_into_the_store(tmp_path):
-    from lidarodom.data.build import build_from_frames
-    from lidarodom.sources.streams import GroundTruthStream
-
-    t_gt = np.arange(0.0, 1.01, 0.01)
-    gt = GroundTruthStream(t_gt, np.full_like(t_gt, 6.0), np.full_like(t_gt, -0.2), "imu")
-    frames = ((synthetic_scan(k), 0.1 * k, k, "AB"[k // 4]) for k in range(8))
-    rep = build_from_frames(tmp_path / "s", frames, name="sim00", path="sim://seed0/00", gt=gt, role="train")
-    assert rep.status == "built" and rep.stored == 8 and rep.pairs == 7
-    s = open_store(tmp_path / "s").sequence("sim00")
-    assert s.role == "train" and list(s.areas) == ["A"] * 4 + ["B"] * 4
-    np.testing.assert_allclose(s.labels[1:], [[6.0, -0.2]] * 7)
-    again = build_from_frames(tmp_path / "s", iter([]), name="sim00", path="sim://seed0/00", gt=gt)
-    assert again.status == "already in store"
-
-
 KILLED_BUILD = """
 import sys, time
 from lidarodom.data.build import build_store

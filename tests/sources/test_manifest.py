@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from types import SimpleNamespace
 
+import numpy as np
 import pytest
 
 from _synthetic import write_kitti_sequence
@@ -59,3 +60,46 @@ def test_both_readers_refuse_it(tmp_path):
         SimSequence(sim, 0, seq_dir, {"sequences": [1]})
     with pytest.raises(SourceError, match="no 'frame_areas'"):
         SimSequence(sim, 0, seq_dir, {"sequences": [{"sequence": "00", "role": "train"}]})
+
+
+def _stand_in_sim_dir(root, n: int):
+    seq_dir = root / "dataset" / "sequences" / "00"
+    seq_dir.mkdir(parents=True)
+    (seq_dir / "times.txt").write_text("".join(f"{0.1 * k:.1f}\n" for k in range(n)))
+    drive = SimpleNamespace(config=SimpleNamespace(sequence="00"), sensor=SimpleNamespace(name="vlp16"))
+    return SimpleNamespace(drives=[drive]), seq_dir
+
+
+def test_both_readers_find_the_manifest_and_read_an_entry_alike(tmp_path):
+    from lidarodom.sim.to_store import SimSequence, open_sim
+    from lidarodom.sources.manifest import find_manifest, sequence_tags
+
+    manifest = {"sensor": "vlp16", "sequences": {"0": {"role": "train", "frame_areas": "AABB"}}}
+    seq_dir = write_kitti_sequence(tmp_path / "k", "00", n=4)
+    (tmp_path / "k" / "manifest.json").write_text(json.dumps(manifest))
+    assert find_manifest(seq_dir) == find_manifest(tmp_path / "k") == tmp_path / "k" / "manifest.json"
+    assert find_manifest(tmp_path) is None
+    sim, side_dir = _stand_in_sim_dir(tmp_path / "side", 4)
+    (kitti,) = open_kitti(tmp_path / "k")
+    side = SimSequence(sim, 0, side_dir, manifest, truth=False)  # "00" is entry "0" in both
+    for seq in (kitti, side):
+        assert seq.role == "train" and list(seq.areas) == list("AABB") and seq.sensor == "vlp16"
+    tags = sequence_tags(manifest, "00", frames=np.array([1, 3]))  # a partial download: its frames' areas
+    assert list(tags.areas) == ["A", "B"] and tags.role == "train"
+    with pytest.raises(SourceError, match="side: no manifest.json here or above"):
+        open_sim(tmp_path / "side")
+
+
+def test_areas_short_of_the_frames_are_refused_by_both_readers_with_one_message(tmp_path):
+    from lidarodom.sim.to_store import SimSequence
+
+    manifest = {"sequences": [{"sequence": "00", "role": "train", "frame_areas": "AAA"}]}
+    write_kitti_sequence(tmp_path / "k", "00", n=4)
+    (tmp_path / "k" / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(SourceError, match="sequence 00: 3 area tags for frames up to 3"):
+        open_kitti(tmp_path / "k")
+    sim, side_dir = _stand_in_sim_dir(tmp_path / "side", 4)
+    with pytest.raises(SourceError, match="sequence 00: 3 area tags for frames up to 3"):
+        SimSequence(sim, 0, side_dir, manifest, truth=False)
+    with pytest.raises(SourceError, match="lists no sequence '00'"):  # a streamed store needs its entry
+        SimSequence(sim, 0, side_dir, {"sequences": []}, truth=False)

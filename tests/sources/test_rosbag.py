@@ -162,3 +162,40 @@ def test_velodyne_scan_packets_decode_like_the_pcap(tmp_path):
     decoded = np.concatenate([seq[i].points for i in range(len(seq))])
     assert decoded.shape == (len(expected), 4)
     assert np.linalg.norm(decoded[:, :3] - expected, axis=1).max() < 0.002
+
+
+def test_bag_paths_name_what_rosbags_opens_for_each_layout(tmp_path):
+    from lidarodom.sources.rosbag import _bag_paths, bag_paths
+
+    folder = write_bag(tmp_path / "ros2", "sqlite3")  # metadata.yaml and its .db3
+    (db3,) = folder.glob("*.db3")
+    assert bag_paths(folder) == [folder] and bag_paths(db3) == [folder]  # the bag is its folder
+    split = tmp_path / "split"
+    split.mkdir()
+    for name in ("b.bag", "a.bag"):
+        (split / name).write_bytes(b"")
+    assert bag_paths(split) == [split / "a.bag", split / "b.bag"]  # a split ROS 1 bag, in name order
+    assert bag_paths(tmp_path / "x.bag") == [tmp_path / "x.bag"] and _bag_paths is bag_paths
+    (split / "c.mcap").write_bytes(b"")
+    several = r"split: no metadata.yaml and several bag files \['a.bag', 'b.bag', 'c.mcap'\]"
+    with pytest.raises(SourceError, match=several):
+        bag_paths(split)
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(SourceError, match="empty: not a ROS bag folder"):
+        bag_paths(tmp_path / "empty")
+    with pytest.raises(SourceError, match="scan.txt: not a ROS bag"):
+        bag_paths(tmp_path / "scan.txt")
+
+
+def test_a_bare_mcap_file_and_one_in_a_folder_without_metadata_read(tmp_path):
+    folder = write_bag(tmp_path / "ros2", "mcap")
+    (mcap,) = folder.glob("*.mcap")
+    alone = tmp_path / "alone"
+    alone.mkdir()
+    bare = alone / "drive.mcap"
+    bare.write_bytes(mcap.read_bytes())  # no metadata.yaml beside it: the file is the bag
+    for path in (bare, alone):
+        (seq,) = open_source(path, "rosbag")
+        assert len(seq) == N_SCANS
+        np.testing.assert_allclose(seq.labels(np.arange(N_SCANS)).speed, SPEED)
+        np.testing.assert_array_equal(seq[2].points, synthetic_scan(2))

@@ -26,7 +26,7 @@ from lidarodom.data.build_pool import Chunk, chunks_of, make_executor, ordered, 
 from lidarodom.data.store import StoredSequence, sequence_key, valid_pairs
 from lidarodom.data.store_target import DEFAULT_FLAGS, StoreFlags, check_target
 from lidarodom.data.store_writer import StoreWriter
-from lidarodom.image import ImageSpec, make_image
+from lidarodom.image import ImageSpec
 from lidarodom.sources.base import (
     LabelLimits,
     Sequence,
@@ -34,12 +34,9 @@ from lidarodom.sources.base import (
     TransitionLabels,
     check_labels,
     check_scan_period,
-    check_times,
-    clean_points,
 )
-from lidarodom.sources.streams import GroundTruthStream
 
-__all__ = ["SequenceReport", "build_store", "build_from_frames", "write_sequence"]
+__all__ = ["BuildPlan", "SequenceReport", "build_store", "execute_build", "plan_build", "write_sequence"]
 
 log = logging.getLogger(__name__)
 
@@ -142,86 +139,113 @@ def _label_and_commit(
     out.commit(labels, label_source=label_source, summary=summary)
 
 
-def _unpack_frame(item) -> tuple[np.ndarray, float, int, str]:
-    """A streamed frame: an object with points, t/time_s, frame/index[, area], or a tuple of those."""
-    if isinstance(item, tuple):
-        points, t, number, *rest = item
-        return points, float(t), int(number), str(rest[0]) if rest else ""
-    t = getattr(item, "t", None)
-    t = item.time_s if t is None else t
-    number = getattr(item, "frame", None)
-    number = item.index if number is None else number
-    return item.points, float(t), int(number), str(getattr(item, "area", "") or "")
+@dataclass
+class BuildPlan:
+    """What :func:`build_store` will do, decided before anything is written (:func:`plan_build`).
+
+    ``reports`` has one row per sequence (status ``already in store`` for those kept as they
+    are); ``todo`` are the indices of the sequences to build, ``replace`` those of them that
+    replace a stored copy.  ``frames`` is the number of frames to read and ``image_bytes``
+    the images they will write at most (the store's disk need, indexes and labels aside).
+    """
+
+    out: Path
+    sequences: list[Sequence]
+    keys: list[str]
+    reports: list[SequenceReport]
+    todo: list[int]
+    replace: set[int]
+    spec: ImageSpec
+    image_dtype: str
+    force: bool = False
+    mix_sensors: bool = False
+    flags: StoreFlags = DEFAULT_FLAGS
+
+    @property
+    def frames(self) -> int:
+        return sum(len(self.sequences[k]) for k in self.todo)
+
+    @property
+    def image_bytes(self) -> int:
+        per_image = int(np.prod(self.spec.shape)) * np.dtype(self.image_dtype).itemsize
+        return self.frames * per_image
 
 
-def build_from_frames(
+def plan_build(
+    sequences: list[Sequence],
     out: str | Path,
-    frames: Iterable,
     *,
-    name: str,
-    path: str,
-    gt: GroundTruthStream,
-    role: str = "",
-    format: str = "stream",
     spec: ImageSpec = ImageSpec(),
     image_dtype: str = "float16",
-    options: dict | None = None,
-    limits: LabelLimits = LabelLimits(),
-    max_gap_factor: float = 1.5,
-    sensor: str = "",
     force: bool = False,
-) -> SequenceReport:
-    """Stream one sequence's frames straight into the store (e.g. ``lidarodom.sim``'s ``iter_frames``).
+    mix_sensors: bool = False,
+    flags: StoreFlags = DEFAULT_FLAGS,
+) -> BuildPlan:
+    """Which sequences a build of ``out`` makes, rebuilds or keeps, and what it will write; writes nothing.
 
-    ``frames`` yields ``(points, t, frame[, area])`` or objects with those attributes
-    (``SimFrame``: ``points``, ``time_s``, ``index``, ``area``); ``gt`` gives the labels,
-    averaged over each transition.  Images are made in this process, one frame at a
-    time; ``(path, format, name, options, spec)`` is the idempotency key.
+    Every refusal is raised here (SourceError, StoreError): a scan period that is not in
+    seconds, a recording given twice, a target that cannot take the store, sensors that
+    would mix without ``mix_sensors``.
     """
-    report = SequenceReport(name, str(path))
-    tags = {
-        "name": name,
-        "path": str(path),
-        "format": format,
-        "role": role,
-        "time_reference": "end of sweep",
-        "sensor": sensor,
-    }
-    with StoreWriter(out, spec=spec, image_dtype=image_dtype, force=force) as writer:
-        key = sequence_key(tags, options or {}, spec)
-        if writer.has(key):
-            report.status = "already in store"
-            return report
-        seq_out = writer.sequence(key, tags)
-        try:
-            times, numbers = [], []
-            for item in frames:
-                points, t, number, area = _unpack_frame(item)
-                report.frames += 1
-                pts, n_bad = clean_points(points, where=f"{path}, frame {number}")
-                report.nonfinite_points += n_bad
-                if pts.shape[0] == 0:
-                    report.skipped["empty scan"] += 1
-                    continue
-                seq_out.append(make_image(pts, spec=spec), t, number, [area])
-                times.append(t)
-                numbers.append(number)
-            t_arr = check_times(np.array(times), where=f"{path} (streamed times)", frames=np.array(numbers))
-            check_scan_period(t_arr, where=f"{path} (streamed times)", frames=np.array(numbers), sensor=sensor)
-            _label_and_commit(
-                seq_out,
-                report,
-                t_arr,
-                np.array(numbers),
-                lambda: gt.labels_for(t_arr),
-                str(path),
-                limits,
-                max_gap_factor,
-            )
-        except BaseException:
-            seq_out.abort()
-            raise
-    return report
+    for seq in sequences:
+        check_scan_period(seq.times, where=_times_where(seq), frames=seq.frame_numbers, sensor=seq.sensor)
+    keys = _keys_once(sequences, spec)
+    sensors = [seq.sensor for seq in sequences]
+    existing = check_target(
+        out, spec=spec, image_dtype=image_dtype, force=force, flags=flags, sensors=sensors, mix_sensors=mix_sensors
+    )
+    plan = BuildPlan(Path(out), sequences, keys, [], [], set(), spec, image_dtype, force, mix_sensors, flags)
+    _decide(plan, existing.index["sequences"] if existing is not None else [])
+    return plan
+
+
+def execute_build(
+    plan: BuildPlan,
+    *,
+    workers: int = 2,
+    executor: str = "thread",
+    strict: bool = False,
+    limits: LabelLimits = LabelLimits(),
+    on_progress: Callable[[str, int, int], None] | None = None,
+) -> list[SequenceReport]:
+    """Carry out ``plan``: build its sequences into the store and return its reports.
+
+    The decisions are taken again under the store's lock, from the index as it is then (another
+    build may have added a sequence since the plan was made).
+    """
+    with StoreWriter(
+        plan.out,
+        spec=plan.spec,
+        image_dtype=plan.image_dtype,
+        force=plan.force,
+        mix_sensors=plan.mix_sensors,
+        flags=plan.flags,
+    ) as writer:
+        writer.check_sensors([seq.sensor for seq in plan.sequences])
+        _decide(plan, writer.index["sequences"])
+        if on_progress:
+            for k, rep in enumerate(plan.reports):
+                if rep.status == "already in store":
+                    on_progress(rep.name, len(plan.sequences[k]), len(plan.sequences[k]))
+        if plan.todo:
+            _build_todo(writer, plan, workers, executor, strict, limits, on_progress)
+    return plan.reports
+
+
+def _build_todo(writer: StoreWriter, plan: BuildPlan, workers, executor, strict, limits, on_progress) -> None:
+    sequences = plan.sequences
+    tasks = tasks_of(sequences, plan.todo)
+    n_workers = min(workers, len(tasks))
+    pool, fn = make_executor(executor, sequences, plan.spec, strict, n_workers)
+    with pool:
+        # inline: compute each chunk when it is consumed; pools: keep both workers busy
+        stream = ordered(pool, fn, tasks, window=4 * n_workers if n_workers > 1 else 1)
+        for k in plan.todo:
+            seq, report = sequences[k], plan.reports[k]
+            chunks = chunks_of(stream, k, seq, on_progress)
+            write_sequence(writer, seq, chunks, report, limits, replace=k in plan.replace)
+            for w in report.warnings[:20]:
+                log.warning(w)
 
 
 def build_store(
@@ -254,49 +278,27 @@ def build_store(
     of another shape) is rebuilt too.  The scan period is checked (times in seconds), sensors
     are not mixed in one store unless ``mix_sensors``, and a recording given twice is refused,
     all before anything is written.  ``flags``: the command's flags, for what messages advise.
+    The two steps are :func:`plan_build` (no writes) and :func:`execute_build`.
     """
-    for seq in sequences:
-        check_scan_period(seq.times, where=_times_where(seq), frames=seq.frame_numbers, sensor=seq.sensor)
-    keys = _keys_once(sequences, spec)
-    sensors = [seq.sensor for seq in sequences]
-    check_target(
-        out, spec=spec, image_dtype=image_dtype, force=force, flags=flags, sensors=sensors, mix_sensors=mix_sensors
+    plan = plan_build(
+        sequences, out, spec=spec, image_dtype=image_dtype, force=force, mix_sensors=mix_sensors, flags=flags
     )
-    with StoreWriter(
-        out, spec=spec, image_dtype=image_dtype, force=force, mix_sensors=mix_sensors, flags=flags
-    ) as writer:
-        writer.check_sensors(sensors)
-        reports, todo, replace = _plan(writer, sequences, keys, force, on_progress)
-        if not todo:
-            return reports
-        tasks = tasks_of(sequences, todo)
-        n_workers = min(workers, len(tasks))
-        pool, fn = make_executor(executor, sequences, spec, strict, n_workers)
-        with pool:
-            # inline: compute each chunk when it is consumed; pools: keep both workers busy
-            stream = ordered(pool, fn, tasks, window=4 * n_workers if n_workers > 1 else 1)
-            for k in todo:
-                seq = sequences[k]
-                write_sequence(
-                    writer, seq, chunks_of(stream, k, seq, on_progress), reports[k], limits, replace=k in replace
-                )
-                for w in reports[k].warnings[:20]:
-                    log.warning(w)
-    return reports
+    return execute_build(
+        plan, workers=workers, executor=executor, strict=strict, limits=limits, on_progress=on_progress
+    )
 
 
-def _plan(
-    writer: StoreWriter, sequences: list[Sequence], keys: list[str], force: bool, on_progress
-) -> tuple[list[SequenceReport], list[int], set[int]]:
-    """One report per sequence, the indices to build and those of them that replace a stored copy."""
-    reports, todo, replace = [], [], set()
-    for k, seq in enumerate(sequences):
+def _decide(plan: BuildPlan, entries: list[dict]) -> None:
+    """Fill the plan's reports, ``todo`` and ``replace`` from the store's index ``entries``."""
+    by_key = {e["key"]: e for e in entries}
+    plan.reports, plan.todo, plan.replace = [], [], set()
+    for k, seq in enumerate(plan.sequences):
         rep = SequenceReport(seq.name, str(seq.path), frames=len(seq) + sum(seq.skipped.values()))
         rep.skipped.update(seq.skipped)
-        rep.warnings.extend(getattr(seq, "warnings", []))
-        reports.append(rep)
-        entry = writer.entry(keys[k])
-        why = _why_rebuild(writer, entry, seq, force)
+        rep.warnings.extend(seq.warnings)
+        plan.reports.append(rep)
+        entry = by_key.get(plan.keys[k])
+        why = _why_rebuild(plan, entry, seq)
         if entry is not None and why is None:
             rep.status = "already in store"
             if entry.get("skipped"):
@@ -304,16 +306,13 @@ def _plan(
                 rep.warnings.append(
                     f"{seq.path}: already in the store, built with {n} frame(s) skipped; pass --force to rebuild it"
                 )
-            if on_progress:
-                on_progress(seq.name, len(seq), len(seq))
             continue
         if entry is not None:
             rep.status = "rebuilt"
-            replace.add(k)
+            plan.replace.add(k)
             if why:
                 rep.warnings.append(why)
-        todo.append(k)
-    return reports, todo, replace
+        plan.todo.append(k)
 
 
 def _keys_once(sequences: list[Sequence], spec: ImageSpec) -> list[str]:
@@ -331,18 +330,17 @@ def _keys_once(sequences: list[Sequence], spec: ImageSpec) -> list[str]:
     return keys
 
 
-def _why_rebuild(writer: StoreWriter, entry: dict | None, seq: Sequence, force: bool) -> str | None:
+def _why_rebuild(plan: BuildPlan, entry: dict | None, seq: Sequence) -> str | None:
     """Why a stored sequence is built again ('' for --force), or None when it stays as it is."""
-    if entry is None or force:
+    if entry is None or plan.force:
         return ""
     if entry.get("fingerprint") not in (None, seq.fingerprint()):
         return f"{seq.path}: changed since it was stored; rebuilt"
-    problem = StoredSequence(writer.root, entry, writer.spec.shape, writer.image_dtype).problem()
+    problem = StoredSequence(plan.out, entry, plan.spec.shape, plan.image_dtype).problem()
     if problem:
         return f"{seq.path}: its stored copy is broken ({problem}); rebuilt"
     return None
 
 
 def _times_where(seq: Sequence) -> str:
-    times_file = getattr(seq, "times_file", None)
-    return str(times_file) if times_file else f"{seq.path} (timestamps)"
+    return str(seq.times_file) if seq.times_file else f"{seq.path} (timestamps)"

@@ -114,7 +114,7 @@ def tasks_of(sequences: list[Sequence], todo: list[int]) -> list[tuple[int, int,
 
 def chunk_size(seq: Sequence) -> int:
     # A stream that decodes sequentially (pcap) is one task: restarting it per chunk is quadratic.
-    return max(len(seq), 1) if getattr(seq, "sequential", False) else CHUNK_FRAMES
+    return max(len(seq), 1) if seq.sequential else CHUNK_FRAMES
 
 
 def chunks_of(stream: Iterator, k: int, seq: Sequence, on_progress) -> Iterator[Chunk]:

@@ -44,13 +44,11 @@ from lidarodom.sources.base import (
     NO_TRUTH,
     Sequence,
     SourceError,
-    TransitionLabels,
     check_times,
-    no_labels,
     read_number_column,
     refuse_truth_options,
 )
-from lidarodom.sources.manifest import check_manifest, manifest_areas, manifest_entry, read_manifest
+from lidarodom.sources.manifest import check_manifest, find_manifest, manifest_entry, read_manifest, sequence_tags
 from lidarodom.sources.streams import read_gt_csv
 
 __all__ = ["STORE_FLAGS", "SimSequence", "check_store", "open_sim", "side_files_folder", "stream_to_store"]
@@ -100,15 +98,12 @@ class SimSequence(Sequence):
         self.times_file = times_path
         self.frame_numbers = np.arange(len(self.times), dtype=np.int64)
         where = manifest_where or str(self.path.parent.parent.parent / "manifest.json")
-        entry = _manifest_entry(check_manifest(manifest, where=where), self.name, where=where)
-        self.role = entry.get("role") or ""
-        self.sensor = sim.drives[index].sensor.name  # each drive may carry its own sensor (preset wide)
-        areas = manifest_areas(entry, f"{where}: sequence {self.name}")
-        if areas is None:
-            raise SourceError(f"{where}: sequence {self.name} has no 'frame_areas' (one area tag per frame)")
-        self.areas = areas
-        if len(self.areas) != len(self.times):
-            raise SourceError(f"{self.path}: {len(self.areas)} area tags for {len(self.times)} frames")
+        tags = sequence_tags(
+            check_manifest(manifest, where=where), self.name, frames=self.frame_numbers, where=where, required=True
+        )
+        self.role, self.areas = tags.role, tags.areas
+        # the drive's own sensor (each drive may carry its own, preset wide): the simulation renders its scans
+        self.sensor = sim.drives[index].sensor.name
         self.label_mode, self.stream = NO_TRUTH, None
         if truth:
             self.label_mode = "imu" if labels == "auto" else labels
@@ -120,11 +115,6 @@ class SimSequence(Sequence):
     def read_points(self, i: int) -> np.ndarray:
         return self._sim.render(self._index, int(self.frame_numbers[i]), cast_mask=self._cast_mask).points
 
-    def labels(self, kept: np.ndarray) -> TransitionLabels:
-        if not self.truth:
-            return no_labels(kept)
-        return self.stream.labels_for(self.times[np.asarray(kept, dtype=np.int64)])
-
     def key_options(self) -> dict:
         return {"labels": self.label_mode}  # NO_TRUTH when scans only: never a labelled key
 
@@ -134,18 +124,11 @@ class SimSequence(Sequence):
         return {**super().tags(), "label_source_file": str(self.path / "imu.csv")}
 
 
-def _manifest_entry(manifest: dict, name: str, *, where: str | Path) -> dict:
-    entry = manifest_entry(manifest, name)
-    if entry is None:
-        raise SourceError(f"{where}: the simulation manifest lists no sequence {name!r}")
-    return entry
-
-
-def _find_manifest(path: Path) -> Path:
-    for folder in [path, *list(path.parents)[:4]]:
-        if (folder / "manifest.json").is_file():
-            return folder / "manifest.json"
-    raise SourceError(f"{path}: no manifest.json here or above; not the side files of a simulation")
+def _manifest_path(path: Path) -> Path:
+    found = find_manifest(path)
+    if found is None:
+        raise SourceError(f"{path}: no manifest.json here or above; not the side files of a simulation")
+    return found
 
 
 def open_sim(
@@ -165,7 +148,7 @@ def open_sim(
     # SimSequence's own default (imu) when scans only: labels="auto" is no truth option given
     label_opts = {"labels": labels} if truth else {"truth": False}
     path = Path(path)
-    manifest_path = _find_manifest(path)
+    manifest_path = _manifest_path(path)
     root = manifest_path.parent
     manifest = read_manifest(manifest_path)  # every entry checked before the (slow) re-simulation
     try:
@@ -182,7 +165,9 @@ def open_sim(
         name = drive.config.sequence
         if wanted and name not in wanted:
             continue
-        entry = _manifest_entry(manifest, name, where=manifest_path)
+        entry = manifest_entry(manifest, name)
+        if entry is None:
+            raise SourceError(f"{manifest_path}: the simulation manifest lists no sequence {name!r}")
         if entry.get("fingerprint") != drive_fingerprint(sim, i):
             raise SourceError(
                 f"{manifest_path}: sequence {name}: re-simulating does not reproduce the stored drive (the "

@@ -5,7 +5,8 @@ A *source* is a list of :class:`Sequence` objects.  A sequence is random access:
 and ``seq.labels(kept)`` the ground-truth speed and yaw rate of each transition
 between consecutive kept frames.  Readers list frames cheaply when opened (file
 names, timestamps, ground truth) and read the points only on ``seq[i]``, so a
-sequence pickles small and a process pool can share the work.
+sequence pickles small and a process pool can share the work.  The members every
+reader has are declared once, on :class:`Sequence` (docs/sources.md, "The protocol").
 
 Everything here is SI: metres, seconds, m/s, rad/s.
 """
@@ -18,12 +19,17 @@ import logging
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from lidarodom.errors import LidarodomError
 from lidarodom.labels import check_times as _check_times
 from lidarodom.optional import require
+
+if TYPE_CHECKING:  # streams imports this module: the annotation only, no import cycle
+    from lidarodom.sources.streams import GroundTruthStream
 
 __all__ = [
     "Frame",
@@ -45,7 +51,7 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 
-class SourceError(ValueError):
+class SourceError(LidarodomError, ValueError):
     """A recording cannot be read as asked; the message names file, frame and field."""
 
 
@@ -217,11 +223,23 @@ def clean_points(points: np.ndarray, *, where: str) -> tuple[np.ndarray, int]:
 class Sequence(ABC):
     """One continuous recording of one sensor: frames in time order plus ground truth.
 
-    Subclasses set ``name``, ``path`` (file or folder read), ``format`` and the
-    per-frame arrays ``times`` (float64 s, strictly increasing) and
-    ``frame_numbers`` (int64), and may set ``role`` (``train``/``test``) and
-    ``areas`` (one string per frame).  ``skipped`` counts frames dropped while
-    listing (reason -> count), for the build summary.
+    The protocol every reader follows (build, predict and adapt use nothing else):
+
+    - set by each reader: ``name``, ``path`` (file or folder read), ``format``, and the
+      per-frame arrays ``times`` (float64 s, strictly increasing) and ``frame_numbers``
+      (int64), and :meth:`read_points`;
+    - optional, with defaults here: ``role`` (``train``/``test``), ``areas`` (one string
+      per frame), ``sensor``, ``time_reference``, ``truth`` (False: opened scans only),
+      ``truth_names``, ``sequential`` (True: frames decode in order, so a build reads the
+      whole sequence in one task), ``times_file`` (the file the times come from, for
+      messages) and ``stream`` (the :class:`~lidarodom.sources.streams.GroundTruthStream`
+      the default :meth:`labels` averages; None when the labels come from elsewhere);
+    - filled while listing: ``skipped`` (reason -> frames dropped) and ``warnings``
+      (messages for the build summary).
+
+    ``seq[i]`` is a :class:`Frame`; :meth:`labels` defaults to the mean of ``stream`` over
+    each transition (NaN labels when opened scans only); a reader whose truth is not one
+    stream (poses, two topics) overrides it.
     """
 
     name: str
@@ -237,6 +255,11 @@ class Sequence(ABC):
     # Names (fnmatch patterns) of files or folders in ``path`` that hold ground truth; a scans-only
     # sequence leaves them out of its fingerprint, so its key never depends on a file it never reads.
     truth_names: tuple[str, ...] = ()
+    # True when reading frame i continues from frame i-1 (a pcap's decoder): restarting the
+    # stream per chunk would be quadratic, so a build reads the whole sequence in one task.
+    sequential: bool = False
+    times_file: Path | None = None  # where the times were read, named by the scan-period check
+    stream: GroundTruthStream | None = None  # the ground truth the default labels() averages
 
     def __init__(self) -> None:
         self.skipped: dict[str, int] = {}
@@ -304,9 +327,20 @@ class Sequence(ABC):
     def read_points(self, i: int) -> np.ndarray:
         """Float32 (N, >=3) points of frame ``i`` (raw: may contain non-finite rows)."""
 
-    @abstractmethod
     def labels(self, kept: np.ndarray) -> TransitionLabels:
-        """Ground truth of the transitions between consecutive frames ``kept`` (indices, increasing)."""
+        """Ground truth of the transitions between consecutive frames ``kept`` (indices, increasing).
+
+        The mean of ``stream`` over each transition; NaN (source ``none``) when opened scans only.
+        """
+        kept = np.asarray(kept, dtype=np.int64)
+        if not self.truth:
+            return no_labels(kept)
+        if self.stream is None:
+            raise SourceError(
+                f"{self.path}: {type(self).__name__} has no ground-truth stream; a reader whose labels "
+                "come from elsewhere overrides labels()"
+            )
+        return self.stream.labels_for(self.times[kept])
 
     def key_options(self) -> dict:
         """Options that change what is stored; part of the idempotency key."""

@@ -44,11 +44,10 @@ from lidarodom.sources.base import (
     SourceError,
     TransitionLabels,
     check_times,
-    no_labels,
     read_number_column,
     refuse_truth_options,
 )
-from lidarodom.sources.manifest import check_manifest, manifest_areas, manifest_entry, manifest_sensor, read_manifest
+from lidarodom.sources.manifest import check_manifest, find_manifest, read_manifest, sequence_tags
 from lidarodom.sources.streams import read_gt_csv
 
 __all__ = ["read_kitti_bin", "write_kitti_bin", "read_kitti_calib", "KittiOdometrySequence", "open_kitti"]
@@ -236,19 +235,10 @@ class KittiOdometrySequence(Sequence):
             )
 
     def _apply_manifest(self, manifest: dict, path: str) -> None:
-        where = path or "manifest.json"
-        entry = manifest_entry(manifest, self.name) or {}
-        # a drive's own sensor first: the wide preset's manifest says "mixed" and names each drive's
-        self.sensor = manifest_sensor({"sensor": entry.get("sensor") or manifest.get("sensor")}, where=where)
-        self.role = entry.get("role") or ""
-        areas = manifest_areas(entry, f"{where}: sequence {self.name}")
-        if areas is not None:
-            if len(areas) <= int(self.frame_numbers.max()):
-                raise SourceError(
-                    f"{where}: sequence {self.name}: {len(areas)} area tags for "
-                    f"frames up to {int(self.frame_numbers.max())}"
-                )
-            self.areas = areas[self.frame_numbers]
+        tags = sequence_tags(manifest, self.name, frames=self.frame_numbers, where=path or "manifest.json")
+        self.sensor, self.role = tags.sensor, tags.role
+        if tags.areas is not None:
+            self.areas = tags.areas
 
     def frame_path(self, i: int) -> str:
         return str(self.bins[i])
@@ -257,11 +247,10 @@ class KittiOdometrySequence(Sequence):
         return read_kitti_bin(self.bins[i])
 
     def labels(self, kept: np.ndarray) -> TransitionLabels:
+        # Its own: labels come from imu.csv (the default, a stream) or from the poses, which are no stream.
         kept = np.asarray(kept, dtype=np.int64)
-        if not self.truth:
-            return no_labels(kept)
-        if self.stream is not None:
-            return self.stream.labels_for(self.times[kept])
+        if not self.truth or self.stream is not None:
+            return super().labels(kept)
         from lidarodom.labels import motion_from_poses
 
         frames = self.frame_numbers[kept]
@@ -295,12 +284,9 @@ def _sequence_dirs(root: Path) -> list[Path]:
 
 
 def _find_manifest(seq_dir: Path) -> tuple[str, dict]:
-    """(path, checked manifest) of the simulator's manifest.json up to 4 folders above, or ("", {})."""
-    for parent in list(seq_dir.parents)[:4]:
-        path = parent / "manifest.json"
-        if path.is_file():
-            return str(path), read_manifest(path)
-    return "", {}
+    """(path, checked manifest) of the simulator's manifest.json at or above ``seq_dir``, or ("", {})."""
+    path = find_manifest(seq_dir)
+    return ("", {}) if path is None else (str(path), read_manifest(path))
 
 
 def open_kitti(

@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lidarodom.sources.base import NO_TRUTH, Sequence, SourceError, TransitionLabels, check_times, no_labels
+from lidarodom.sources.base import NO_TRUTH, Sequence, SourceError, check_times
 from lidarodom.sources.kitti import read_kitti_bin
 from lidarodom.sources.streams import GroundTruthStream
 
@@ -121,11 +121,6 @@ class KittiRawDrive(Sequence):
 
     def read_points(self, i: int) -> np.ndarray:
         return read_kitti_bin(self.bins[i])
-
-    def labels(self, kept: np.ndarray) -> TransitionLabels:
-        if not self.truth:
-            return no_labels(kept)
-        return self.stream.labels_for(self.times[np.asarray(kept)])
 
     def key_options(self) -> dict:
         # labelled keys stay as they were; a scans-only one can never equal them

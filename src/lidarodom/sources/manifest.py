@@ -11,12 +11,18 @@ areas silently dropped.
 ``id``), or an object keyed by sequence name; an entry may carry ``role`` (text),
 ``frame_areas`` (one character per frame, or a list) or ``areas``, or ``area_segments``
 ([{"area", "first", "last"}]).
+
+Both readers find the file with :func:`find_manifest` and take a sequence's role, areas and
+sensor with :func:`sequence_tags`, so they agree on where the file is looked for, on how an
+entry is matched ("05" is 5), and on the areas covering every listed frame; the streamed
+store's reader only also requires its sequence's entry and areas (``required=True``).
 """
 
 from __future__ import annotations
 
 import json
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -24,9 +30,64 @@ import numpy as np
 from lidarodom.io_utils import json_type
 from lidarodom.sources.base import SourceError
 
-__all__ = ["check_manifest", "manifest_areas", "manifest_entry", "manifest_sensor", "read_manifest"]
+__all__ = [
+    "SequenceTags",
+    "check_manifest",
+    "find_manifest",
+    "manifest_areas",
+    "manifest_entry",
+    "manifest_sensor",
+    "read_manifest",
+    "sequence_tags",
+]
 
 _NAME_KEYS = ("sequence", "name", "id")
+# A manifest sits at the simulation's root: ROOT/dataset/sequences/NN is three folders below it.
+SEARCH_LEVELS = 4
+
+
+def find_manifest(path: str | os.PathLike, *, levels: int = SEARCH_LEVELS) -> Path | None:
+    """The ``manifest.json`` in folder ``path`` or in one of the ``levels`` folders above it, or None."""
+    path = Path(path)
+    for folder in [path, *list(path.parents)[:levels]]:
+        if (folder / "manifest.json").is_file():
+            return folder / "manifest.json"
+    return None
+
+
+@dataclass(frozen=True)
+class SequenceTags:
+    """What a checked manifest says of one sequence: its role, per-frame areas and sensor."""
+
+    role: str  # '' when not listed
+    areas: np.ndarray | None  # one tag per listed frame; None when the entry has none
+    sensor: str  # a lidarodom.sensors name: the entry's, else the manifest's, else hdl64e
+
+
+def sequence_tags(
+    manifest: dict, name: str, *, frames: np.ndarray, where: str = "manifest.json", required: bool = False
+) -> SequenceTags:
+    """The tags of sequence ``name`` whose listed frames are ``frames`` (frame numbers).
+
+    The areas must cover every listed frame (a partial download lists fewer, never more);
+    ``required``: the sequence must be listed and have areas (a streamed store's side files).
+    SourceError naming ``where`` and the field otherwise.
+    """
+    entry = manifest_entry(manifest, name)
+    if entry is None and required:
+        raise SourceError(f"{where}: the simulation manifest lists no sequence {name!r}")
+    entry = entry or {}
+    areas = manifest_areas(entry, f"{where}: sequence {name}")
+    if areas is None and required:
+        raise SourceError(f"{where}: sequence {name} has no 'frame_areas' (one area tag per frame)")
+    frames = np.asarray(frames, dtype=np.int64)
+    if areas is not None and frames.size:
+        if len(areas) <= int(frames.max()):
+            raise SourceError(f"{where}: sequence {name}: {len(areas)} area tags for frames up to {int(frames.max())}")
+        areas = areas[frames]
+    # a drive's own sensor first: the wide preset's manifest says "mixed" and names each drive's
+    sensor = manifest_sensor({"sensor": entry.get("sensor") or manifest.get("sensor")}, where=where)
+    return SequenceTags(entry.get("role") or "", areas, sensor)
 
 
 def read_manifest(path: str | os.PathLike) -> dict:

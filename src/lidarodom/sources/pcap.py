@@ -38,9 +38,7 @@ from lidarodom.sources.base import (
     NO_TRUTH,
     Sequence,
     SourceError,
-    TransitionLabels,
     check_times,
-    no_labels,
     refuse_truth_options,
     require_extra,
 )
@@ -185,11 +183,6 @@ class PcapSequence(Sequence):
         if item is None:
             raise SourceError(f"{self.describe(i)}: the capture ended early (read it again?)")
         return np.ascontiguousarray(item[1][:, :4], dtype=np.float32)
-
-    def labels(self, kept: np.ndarray) -> TransitionLabels:
-        if not self.truth:
-            return no_labels(kept)
-        return self.stream.labels_for(self.times[np.asarray(kept)])
 
     def key_options(self) -> dict:
         if not self.truth:

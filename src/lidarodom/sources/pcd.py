@@ -28,9 +28,7 @@ from lidarodom.sources.base import (
     NO_TRUTH,
     Sequence,
     SourceError,
-    TransitionLabels,
     check_times,
-    no_labels,
     read_number_column,
     refuse_truth_options,
     require_extra,
@@ -148,11 +146,6 @@ class PcdFolder(Sequence):
 
     def read_points(self, i: int) -> np.ndarray:
         return read_pcd(self.files[i])
-
-    def labels(self, kept: np.ndarray) -> TransitionLabels:
-        if not self.truth:
-            return no_labels(kept)
-        return self.stream.labels_for(self.times[np.asarray(kept)])
 
     def key_options(self) -> dict:
         return {} if self.truth else {"labels": NO_TRUTH}  # labelled keys stay as they were

@@ -40,7 +40,7 @@ from lidarodom.sources.base import (
 )
 from lidarodom.sources.streams import GroundTruthStream
 
-__all__ = ["RosbagSequence", "open_rosbag", "pointcloud2_to_points"]
+__all__ = ["RosbagSequence", "bag_paths", "open_rosbag", "pointcloud2_to_points"]
 
 log = logging.getLogger(__name__)
 SCAN_TYPES = ("sensor_msgs/msg/PointCloud2", "velodyne_msgs/msg/VelodyneScan")
@@ -71,13 +71,43 @@ def pointcloud2_to_points(msg) -> np.ndarray:
     return np.stack([cloud[n].astype(np.float32) for n in names], axis=1)
 
 
-def _bag_paths(path: Path) -> list[Path]:
-    if path.is_dir() or path.suffix == ".bag":
+def bag_paths(path: str | os.PathLike) -> list[Path]:
+    """What ``rosbags``' AnyReader opens for the bag at ``path``, for every reader of a bag.
+
+    A ROS 2 bag folder (``metadata.yaml``, which lists its one or several ``.db3``/``.mcap``
+    files) is itself; a ``.db3``/``.mcap`` inside such a folder is that folder (the bag is the
+    folder: all its files, its metadata); a bare ``.mcap``/``.db3`` or a ROS 1 ``.bag`` file is
+    itself; a folder without ``metadata.yaml`` holding ROS 1 ``.bag`` files (a split bag) is
+    those files, in name order, or its only ``.mcap``/``.db3``.  SourceError otherwise.
+    """
+    path = Path(path)
+    if path.is_dir():
+        return _folder_bag_paths(path)
+    if path.suffix == ".bag":
         return [path]
     if path.suffix in (".db3", ".mcap"):
-        # a ROS2 bag is its folder (metadata.yaml); a bare .mcap may stand alone
         return [path.parent] if (path.parent / "metadata.yaml").is_file() else [path]
-    raise SourceError(f"{path}: not a ROS bag (.bag, .db3, .mcap or a ROS2 bag folder)")
+    raise SourceError(f"{path}: not a ROS bag (.bag, .db3, .mcap or a ROS 2 bag folder)")
+
+
+def _folder_bag_paths(folder: Path) -> list[Path]:
+    if (folder / "metadata.yaml").is_file():
+        return [folder]
+    bags = sorted(folder.glob("*.bag"))
+    ros2 = sorted(p for p in folder.iterdir() if p.suffix in (".db3", ".mcap") and p.is_file())
+    if bags and not ros2:
+        return bags  # AnyReader reads several ROS 1 bags as one recording
+    if len(ros2) == 1 and not bags:
+        return ros2
+    if not bags and not ros2:
+        raise SourceError(f"{folder}: not a ROS bag folder (no metadata.yaml, no .bag, .db3 or .mcap file)")
+    names = [p.name for p in bags + ros2]
+    raise SourceError(
+        f"{folder}: no metadata.yaml and several bag files {names}, which do not make one bag; give one file"
+    )
+
+
+_bag_paths = bag_paths  # the old private name, kept while callers move to bag_paths
 
 
 def _open_reader(path: Path):
@@ -85,7 +115,7 @@ def _open_reader(path: Path):
     from rosbags.typesys import Stores, get_typestore
 
     try:
-        reader = rosbags.AnyReader(_bag_paths(path), default_typestore=get_typestore(Stores.ROS2_HUMBLE))
+        reader = rosbags.AnyReader(bag_paths(path), default_typestore=get_typestore(Stores.ROS2_HUMBLE))
         reader.open()
     except SourceError:
         raise
@@ -258,9 +288,11 @@ class RosbagSequence(Sequence):
         return f"{self.path}, topic {self.scan_topic}, frame {int(self.frame_numbers[i])}"
 
     def labels(self, kept: np.ndarray) -> TransitionLabels:
+        # Its own: the speed and the yaw rate may come from two topics (yaw_topic=), two streams.
+        kept = np.asarray(kept, dtype=np.int64)
         if not self.truth:
             return no_labels(kept)
-        t = self.times[np.asarray(kept)]
+        t = self.times[kept]
         a = self.speed_stream.labels_for(t)
         b = self.yaw_stream.labels_for(t) if self.yaw_stream is not self.speed_stream else a
         src = a.source if b is a else f"{a.source}+{b.source}"
