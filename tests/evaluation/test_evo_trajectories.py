@@ -14,6 +14,7 @@ pose: the same number.
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -160,3 +161,91 @@ def test_evo_on_the_reports_files_agrees_with_its_metrics(report):
             assert _agree(ours[key], theirs[key], 0.01), (model, key, ours[key], theirs[key])
             checked += 1
     assert checked == 4
+
+
+# -- .kitti files in the recording's own pose frame ------------------------------------------------
+KITTI_MINI = Path("/work/shared/data/real/kitti_odom_mini/dataset")
+
+
+def _random_checkpoint(path) -> Path:
+    torch.manual_seed(0)
+    kwargs = {"width": 8, "fc": 16}
+    model = create_model("odonet", **kwargs)
+    ckpt = Checkpoint("odonet", kwargs, PAPER_SPEC.model_dump(mode="json"), [7.0, 0.0], [3.0, 0.2], model.state_dict())
+    return save_checkpoint(ckpt, path)
+
+
+def _kitti_poses(path) -> np.ndarray:
+    """(N, 4, 4) of a KITTI pose file, read by evo."""
+    return np.array(file_interface.read_kitti_poses_file(str(path)).poses_se3)
+
+
+def _ape(reference: np.ndarray, estimate: np.ndarray) -> float:
+    """evo's APE (translation, no alignment) RMSE between two lists of poses."""
+    from evo.core.trajectory import PosePath3D
+
+    ape = evo_metrics.APE(evo_metrics.PoseRelation.translation_part)
+    ape.process_data((PosePath3D(poses_se3=list(reference)), PosePath3D(poses_se3=list(estimate))))
+    return float(ape.get_statistic(evo_metrics.StatisticsType.rmse))
+
+
+def _check_pose_frame(report_dir: Path, seq: str, pose_file: Path, frames: np.ndarray, tr: np.ndarray) -> float:
+    """truth.kitti is the recording's poses at ``frames``; every model starts at the first one. Returns evo's
+    APE, in the recording's frame, of the dead-reckoned true motion (what a perfect network gives)."""
+    from lidarodom.evaluation.trajectory import in_pose_frame
+
+    recorded = _kitti_poses(pose_file)[frames]
+    folder = report_dir / "trajectories" / seq
+    truth = _kitti_poses(folder / "truth.kitti")
+    np.testing.assert_allclose(truth, recorded, rtol=1e-8, atol=1e-9)  # %.9e: float precision
+    assert _ape(recorded, truth) < 1e-6  # evo_ape kitti poses/NN.txt truth.kitti, no --align: ~0
+    for model in ("network", "constant"):
+        np.testing.assert_allclose(_kitti_poses(folder / f"{model}.kitti")[0], recorded[0], rtol=1e-8, atol=1e-9)
+    perfect = in_pose_frame(_planar(folder / "truth.tum"), start_pose=recorded[0], T_pose_sensor=tr)
+    return _ape(recorded, perfect)
+
+
+def test_kitti_trajectories_are_in_the_recordings_pose_frame(tmp_path):
+    """A KITTI-layout recording: its poses (cam0) and Tr, the truth written as the poses themselves."""
+    from _synthetic import KITTI_TR, write_kitti_sequence
+
+    root = tmp_path / "rec"
+    write_kitti_sequence(root, "00", n=12, speed=8.0, yaw_rate=0.3)
+    report = evaluate(
+        _random_checkpoint(tmp_path / "m.pt"), root, tmp_path / "report", baselines=["constant"], row_check=False
+    )
+    tr = np.eye(4)
+    tr[:3, :4] = KITTI_TR.reshape(3, 4)
+    frames = np.arange(12)  # frame 0 (the first transition's start), then 1..11
+    assert report.metrics["n_transitions"] == 11
+    ape = _check_pose_frame(report.out_dir, "00", root / "dataset" / "poses" / "00.txt", frames, tr)
+    assert ape < 1e-3  # the labels' chords integrated as arcs, back in cam0: within a millimetre
+
+
+@pytest.mark.skipif(not KITTI_MINI.is_dir(), reason="needs /work/shared/data/real/kitti_odom_mini")
+def test_real_kitti_trajectories_start_at_the_recordings_pose_and_truth_is_its_poses(tmp_path):
+    """Real KITTI (sequences 07 and 09, 10 scans each): truth.kitti equals poses/NN.txt for the evaluated
+    frames, evo's APE of it against the poses is ~0 without alignment, and every model starts at the
+    recording's first pose; the perfect network's track stays within centimetres in cam0's frame."""
+    from lidarodom.sources.kitti import read_kitti_calib
+
+    root = tmp_path / "kitti"
+    (root / "sequences").mkdir(parents=True)
+    (root / "poses").mkdir()
+    for seq in ("07", "09"):
+        (root / "sequences" / seq).symlink_to(KITTI_MINI / "sequences" / seq)
+        (root / "poses" / f"{seq}.txt").symlink_to(KITTI_MINI / "poses" / f"{seq}.txt")
+    report = evaluate(
+        _random_checkpoint(tmp_path / "m.pt"),
+        root,
+        tmp_path / "report",
+        baselines=["constant"],
+        any_sensor=True,
+        row_check=False,
+    )
+    for seq in ("07", "09"):
+        tr = np.eye(4)
+        tr[:3, :4] = read_kitti_calib(root / "sequences" / seq / "calib.txt")["Tr"].reshape(3, 4)
+        frames = np.arange(10)
+        ape = _check_pose_frame(report.out_dir, seq, root / "poses" / f"{seq}.txt", frames, tr)
+        assert ape < 0.05, (seq, ape)  # the vehicle frame gave metres (6.5 m on a 10 m drive)

@@ -60,3 +60,28 @@ def test_short_drive_has_no_segments_and_endpoint_error():
     assert end["endpoint_error_m"] == pytest.approx(1.0) and end["endpoint_error_pct"] == pytest.approx(10.0)
     with pytest.raises(ValueError, match="same shape"):
         segment_drift(gt, est[:-1])
+
+
+def test_in_pose_frame_gives_the_recordings_own_poses_back():
+    """KITTI's poses P_i = T_cam0(0)_cam0(i) with Tr = T_cam0_velo: the planar LiDAR track of the same
+    motion, put into the pose frame from the first pose, is P itself (here from a pose that is not
+    the identity, as a later part of a drive starts)."""
+    from _synthetic import KITTI_TR, arc_motion
+    from lidarodom.evaluation.trajectory import in_pose_frame, kitti_text
+    from lidarodom.geometry import invert_transforms
+
+    tr = np.eye(4)
+    tr[:3, :4] = KITTI_TR.reshape(3, 4)
+    u, _, vt = np.linalg.svd(tr[:3, :3])
+    tr[:3, :3] = u @ vt  # exactly orthonormal (its 12 printed digits are so to ~1e-8 only): an exact answer
+    _, T_lidar = arc_motion(40, 0.1, 9.0, 0.25)  # LiDAR poses from the identity
+    start = transform_from_xy_yaw(3.0, -4.0, 0.7)
+    P = start @ tr @ T_lidar @ invert_transforms(tr)  # the recording's poses, starting at `start`'s
+    planar = np.column_stack([T_lidar[:, 0, 3], T_lidar[:, 1, 3], np.arctan2(T_lidar[:, 1, 0], T_lidar[:, 0, 0])])
+    got = in_pose_frame(planar, start_pose=P[0], T_pose_sensor=tr)
+    np.testing.assert_allclose(got, P, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(got[0], P[0], rtol=0, atol=1e-15)  # it starts at the recording's first pose
+    lines = [np.array(line.split(), float) for line in kitti_text(got).splitlines()]
+    np.testing.assert_allclose(np.array(lines), got[:, :3, :4].reshape(-1, 12), rtol=1e-8, atol=1e-12)
+    with pytest.raises(ValueError, match="T_pose_sensor must be a finite 4x4"):
+        in_pose_frame(planar, start_pose=P[0], T_pose_sensor=tr[:3])

@@ -1,4 +1,4 @@
-"""A streaming MCAP recording: on disk estimate by estimate as PATH.partial, recoverable after a crash."""
+"""A streaming recording: on disk estimate by estimate in the BAG.partial folder, recoverable after a crash."""
 
 from __future__ import annotations
 
@@ -15,6 +15,7 @@ pytest.importorskip("mcap", reason="needs the 'ros' extra (mcap)")
 mcap_ros2_reader = pytest.importorskip("mcap_ros2.reader", reason="needs the 'ros' extra (mcap-ros2-support)")
 
 from lidarodom.inference.mcap_recovery import PartialRecordingExists, partial_path, recover_mcap  # noqa: E402
+from lidarodom.inference.ros_bag import recover_bag  # noqa: E402
 from lidarodom.inference.ros_output import McapEstimateWriter  # noqa: E402
 
 SIGMA = ModelSigma(1.0, math.radians(2.0), "validation_rms")
@@ -46,23 +47,29 @@ def _indexed_twists(path) -> list[float]:
     return [m.ros_msg.twist.twist.linear.x for m in mcap_ros2_reader.read_ros2_messages(str(path), topics=[TWIST])]
 
 
+def _writing(writer):
+    """The MCAP a streaming writer is writing: BAG.partial/NAME.mcap."""
+    return partial_path(writer.bag) / writer.path.name
+
+
 def _crash(tmp_path, n: int):
     """A streaming writer after ``n`` estimates, copied as a kill -9 would leave it (never closed)."""
     writer = McapEstimateWriter(tmp_path / "drive.mcap", sigma=SIGMA)
     for k in range(n):
         writer.add(_estimate(k))
     left = tmp_path / "left.mcap.partial"
-    shutil.copy(partial_path(writer.path), left)
+    shutil.copy(_writing(writer), left)
     return writer, left
 
 
 def test_every_estimate_is_on_disk_as_soon_as_it_is_added(tmp_path):
     writer, left = _crash(tmp_path, 5)
-    assert not writer.path.exists() and partial_path(writer.path).name == "drive.mcap.partial"
+    assert not writer.bag.exists() and _writing(writer) == tmp_path / "drive.partial" / "drive.mcap"
     assert _linear_twists(left) == [10.0, 11.0, 12.0, 13.0, 14.0]
     writer.close()
+    assert writer.path == tmp_path / "drive" / "drive.mcap" and (tmp_path / "drive" / "metadata.yaml").is_file()
     assert _indexed_twists(writer.path) == [10.0, 11.0, 12.0, 13.0, 14.0]
-    assert not partial_path(writer.path).exists()
+    assert not partial_path(writer.bag).exists()
 
 
 def test_recovery_writes_a_complete_indexed_copy(tmp_path):
@@ -80,7 +87,7 @@ def test_a_cut_last_chunk_costs_only_its_estimate(tmp_path):
     writer, left = _crash(tmp_path, 5)
     five = left.stat().st_size
     writer.add(_estimate(5))
-    data = partial_path(writer.path).read_bytes()
+    data = _writing(writer).read_bytes()
     left.write_bytes(data[: (five + len(data)) // 2])  # killed in the middle of writing the sixth estimate
     writer.discard()
     assert len(_linear_twists(left)) >= 5
@@ -96,22 +103,48 @@ def test_a_complete_file_is_copied_whole(tmp_path):
     assert recovery.complete and recovery.messages == 2 and _indexed_twists(recovery.path) == [10.0]
 
 
-def test_a_partial_file_is_never_recorded_over_without_force(tmp_path):
-    left = partial_path(tmp_path / "drive.mcap")
+def test_a_partial_recording_is_never_recorded_over_without_force(tmp_path):
+    left = tmp_path / "drive.partial" / "drive.mcap"
+    left.parent.mkdir()
     left.write_bytes(b"the only copy of a crashed drive")
-    with pytest.raises(PartialRecordingExists, match=r"drive\.mcap\.partial: exists.*mcap recover.*--force"):
+    with pytest.raises(PartialRecordingExists, match=r"drive\.partial: exists.*recover_bag.*--force"):
         McapEstimateWriter(tmp_path / "drive.mcap", sigma=SIGMA)
-    assert left.read_bytes() == b"the only copy of a crashed drive" and not (tmp_path / "drive.mcap").exists()
+    assert left.read_bytes() == b"the only copy of a crashed drive" and not (tmp_path / "drive").exists()
     with McapEstimateWriter(tmp_path / "drive.mcap", sigma=SIGMA, force=True) as writer:
         writer.add(_estimate(0))
-    assert _indexed_twists(writer.path) == [10.0] and not left.exists()
+    assert _indexed_twists(writer.path) == [10.0] and not left.parent.exists()
 
 
-def test_a_batchwriter_uses_no_partial_file(tmp_path):
-    partial_path(tmp_path / "e.mcap").write_bytes(b"mine")
+def test_a_batchwriter_uses_no_partial_folder(tmp_path):
+    (tmp_path / "e.partial").write_bytes(b"mine")
     with McapEstimateWriter(tmp_path / "e.mcap", sigma=SIGMA, streaming=False) as writer:
         writer.add(_estimate(0))
-    assert partial_path(writer.path).read_bytes() == b"mine" and _indexed_twists(writer.path) == [10.0]
+    assert (tmp_path / "e.partial").read_bytes() == b"mine" and _indexed_twists(writer.path) == [10.0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["e", "e.partial"]
+
+
+def test_a_crashed_recording_is_recovered_into_a_rosbag2(tmp_path):
+    writer, _ = _crash(tmp_path, 3)
+    crashed = partial_path(writer.bag)  # what kill -9 leaves: the folder, its MCAP without a summary
+    shutil.copytree(crashed, tmp_path / "drive.partial.copy")
+    writer.discard()  # (the crash)
+    shutil.copytree(tmp_path / "drive.partial.copy", crashed)
+    recovery = recover_bag(crashed)
+    assert recovery.path == tmp_path / "drive" / "drive.mcap" and recovery.messages == 6 and not recovery.complete
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    with Reader(tmp_path / "drive") as reader:  # a rosbag2: metadata.yaml, QoS on every connection
+        assert all(c.ext.offered_qos_profiles for c in reader.connections) and reader.ros_distro == "humble"
+        speeds = [
+            ts.deserialize_cdr(raw, c.msgtype).twist.twist.linear.x
+            for c, _, raw in reader.messages()
+            if c.topic == TWIST
+        ]
+    assert speeds == [10.0, 11.0, 12.0] and crashed.is_dir()  # the partial stays until the user removes it
+    with pytest.raises(FileExistsError, match="drive: exists"):
+        recover_bag(crashed)
 
 
 def test_recovery_refuses_what_it_cannot_read_or_must_not_overwrite(tmp_path):
@@ -135,9 +168,9 @@ def test_a_failed_write_keeps_what_was_recorded(tmp_path):
         writer.add(_estimate(k))
     with pytest.raises(ValueError):
         writer.add(Estimate(10.0, 0.1, -5.0, 0.0, 0.1))  # a stamp before the epoch: no ROS time
-    assert writer.kept_partial == partial_path(writer.path) and not writer.path.exists()
-    assert _linear_twists(writer.kept_partial) == [10.0, 11.0, 12.0]
+    assert writer.kept_partial == tmp_path / "drive.partial" and not writer.bag.exists()
+    assert _linear_twists(writer.kept_partial / "drive.mcap") == [10.0, 11.0, 12.0]
     empty = McapEstimateWriter(tmp_path / "empty.mcap", sigma=SIGMA)
     with pytest.raises(ValueError):
         empty.add(Estimate(10.0, 0.1, -5.0, 0.0, 0.1))
-    assert empty.kept_partial is None and not partial_path(empty.path).exists()
+    assert empty.kept_partial is None and not (tmp_path / "empty.partial").exists()

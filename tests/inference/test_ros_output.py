@@ -1,9 +1,12 @@
-"""`predict --mcap`: ROS 2 messages written with rosbags + mcap, read back with mcap-ros2-support and rosbags."""
+"""`predict --mcap`: a rosbag2 of ROS 2 messages written with rosbags + mcap, read back with mcap-ros2-support
+and rosbags; the MCAP ros2 profile's rules checked with the mcap reader."""
 
 from __future__ import annotations
 
 import csv
 import math
+import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -64,22 +67,46 @@ def _csv(path) -> list[dict]:
         return list(csv.DictReader(fh))
 
 
+def _bag(path) -> Path:
+    """The rosbag2 folder `--mcap PATH` writes: est.mcap -> est/ (holding est.mcap and metadata.yaml)."""
+    return Path(path).with_name(Path(path).stem)
+
+
+def _file(path) -> Path:
+    """The MCAP file inside that folder: est.mcap -> est/est.mcap."""
+    return _bag(path) / Path(path).name
+
+
 def _read_mcap_ros2(path) -> dict[str, list]:
-    """Every message by topic, decoded by mcap-ros2-support from the file's own schemas."""
+    """Every message by topic, decoded by mcap-ros2-support from the file's own schemas (`path`: the --mcap)."""
     out: dict[str, list] = {}
-    for m in mcap_ros2_reader.read_ros2_messages(str(path)):
+    for m in mcap_ros2_reader.read_ros2_messages(str(_file(path))):
         out.setdefault(m.channel.topic, []).append(m)
     return out
 
 
 def _read_rosbags(path) -> dict[str, list]:
+    """Every message by topic, read by rosbags as a rosbag2 (its metadata.yaml, QoS on every connection)."""
     from rosbags.highlevel import AnyReader
 
     out: dict[str, list] = {}
-    with AnyReader([path]) as reader:
+    assert (_bag(path) / "metadata.yaml").is_file()
+    with AnyReader([_bag(path)]) as reader:
+        assert reader.is2 and all(conn.ext.offered_qos_profiles for conn in reader.connections)
         for conn, ns, raw in reader.messages():
             out.setdefault(conn.topic, []).append((ns, reader.deserialize(raw, conn.msgtype)))
+    from rosbags.rosbag2 import Reader
+
+    with Reader(_bag(path)) as bag:
+        assert bag.ros_distro == "humble"  # metadata.yaml's ros_distro
     return out
+
+
+def _lidarodom_metadata(path) -> dict[str, str]:
+    from mcap.reader import make_reader
+
+    with open(_file(path), "rb") as fh:
+        return next(m.metadata for m in make_reader(fh).iter_metadata() if m.name == "lidarodom")
 
 
 def _stamp(header) -> float:
@@ -120,7 +147,7 @@ def test_predict_mcap_reads_back_with_both_libraries_and_equals_the_csv(recordin
         assert msg.twist.twist.linear.x * 3.6 == pytest.approx(float(row["speed_kmh"]), abs=1e-4)
         assert math.degrees(msg.twist.twist.angular.z) == pytest.approx(float(row["yaw_rate_degs"]), abs=1e-4)
         cov = np.reshape(msg.twist.covariance, (6, 6))
-        var_v, var_w = (float(row["speed_sigma_kmh"]) / 3.6) ** 2, np.radians(float(row["yaw_rate_sigma_degs"])) ** 2
+        var_v, var_w = (float(row["speed_kmh_sigma"]) / 3.6) ** 2, np.radians(float(row["yaw_rate_degs_sigma"])) ** 2
         expected = np.array([var_v, *[UNOBSERVED_VARIANCE] * 4, var_w])
         expected[[0, 5]] *= _factor(row)  # an estimate that is not valid: variances x 1e4
         np.testing.assert_allclose(np.diag(cov), expected, rtol=1e-3)
@@ -141,20 +168,17 @@ def test_predict_mcap_reads_back_with_both_libraries_and_equals_the_csv(recordin
     pos_var = [np.reshape(m.ros_msg.pose.covariance, (6, 6))[0, 0] for m in odoms]
     assert all(b > a for a, b in zip(pos_var, pos_var[1:]))  # the uncertainty of the path grows
 
-    # rosbags: the other reader, the same values
+    # rosbags: the other reader, reading the folder as a rosbag2, the same values
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["est", "est.csv"]  # no temporary left
     other = _read_rosbags(mcap)
     assert len(other["/lidarodom/twist"]) == len(rows)
     for row, (ns, msg) in zip(rows, other["/lidarodom/twist"]):
         assert msg.twist.twist.linear.x * 3.6 == pytest.approx(float(row["speed_kmh"]), abs=1e-4)
         assert ns == round(float(row["t"]) * 1e9)
 
-    from mcap.reader import make_reader
-
-    with open(mcap, "rb") as fh:
-        meta = {m.name: m.metadata for m in make_reader(fh).iter_metadata()}
-    assert meta["lidarodom"]["sigma_source"] == "validation_rms"
-    assert meta["lidarodom"]["written"] == "7" and meta["lidarodom"]["flagged"] == "0"
-    assert float(meta["lidarodom"]["speed_sigma_mps"]) == pytest.approx(SIGMA_V)
+    meta = _lidarodom_metadata(mcap)
+    assert meta["sigma_source"] == "validation_rms" and meta["written"] == "7" and meta["flagged"] == "0"
+    assert float(meta["speed_sigma_mps"]) == pytest.approx(SIGMA_V)
 
 
 def test_a_sigma_head_gives_each_message_its_own_covariance_equal_to_the_csv(recording, tmp_path):
@@ -173,14 +197,10 @@ def test_a_sigma_head_gives_each_message_its_own_covariance_equal_to_the_csv(rec
     speed_var = [np.reshape(m.ros_msg.twist.covariance, (6, 6))[0, 0] for m in twists]
     for row, m, var in zip(rows, twists, speed_var):
         cov = np.reshape(m.ros_msg.twist.covariance, (6, 6)) / _factor(row)
-        assert math.sqrt(var / _factor(row)) * 3.6 == pytest.approx(float(row["speed_sigma_kmh"]), abs=1e-4)
-        assert math.degrees(math.sqrt(cov[5, 5])) == pytest.approx(float(row["yaw_rate_sigma_degs"]), abs=1e-4)
+        assert math.sqrt(var / _factor(row)) * 3.6 == pytest.approx(float(row["speed_kmh_sigma"]), abs=1e-4)
+        assert math.degrees(math.sqrt(cov[5, 5])) == pytest.approx(float(row["yaw_rate_degs_sigma"]), abs=1e-4)
     assert len(set(np.round(speed_var, 12))) > 1, "a sigma per estimate, not one per model"
-    from mcap.reader import make_reader
-
-    with open(mcap, "rb") as fh:
-        meta = {m.name: m.metadata for m in make_reader(fh).iter_metadata()}
-    assert meta["lidarodom"]["sigma_source"] == "model"
+    assert _lidarodom_metadata(mcap)["sigma_source"] == "model"
 
 
 def test_frames_and_topics_are_configurable_and_the_user_sigma_is_recorded(recording, checkpoint, tmp_path):
@@ -206,7 +226,7 @@ def test_frames_and_topics_are_configurable_and_the_user_sigma_is_recorded(recor
     twists = _read_mcap_ros2(mcap)["/car/lidar_twist"]
     assert twists[0].ros_msg.header.frame_id == "vehicle"
     first = _csv(tmp_path / "est.csv")[0]
-    speed_sigma = float(first["speed_sigma_kmh"]) / 3.6  # 2 m/s (7.2 km/h) unless the predictor raised it
+    speed_sigma = float(first["speed_kmh_sigma"]) / 3.6  # 2 m/s (7.2 km/h) unless the predictor raised it
     assert twists[0].ros_msg.twist.covariance[0] == pytest.approx(speed_sigma**2 * _factor(first), rel=1e-3)
 
 
@@ -227,7 +247,7 @@ def test_bad_mcap_options_are_clear_errors_and_write_nothing(recording, checkpoi
     mcap = tmp_path / "est.mcap"
     result = _predict(str(recording), "--model", str(checkpoint), "--out", str(tmp_path / "e.csv"), "--mcap", str(mcap))
     assert result.exit_code == 0
-    mcap.unlink()
+    shutil.rmtree(_bag(mcap))
     result = _predict(
         str(recording),
         "--model",
@@ -240,7 +260,7 @@ def test_bad_mcap_options_are_clear_errors_and_write_nothing(recording, checkpoi
         *args,
     )
     assert result.exit_code == 1 and message in " ".join(result.output.split()), result.output
-    assert not mcap.exists()
+    assert not mcap.exists() and not _bag(mcap).exists()
 
 
 def test_a_model_without_validation_rms_needs_an_explicit_sigma(recording, tmp_path):
@@ -272,10 +292,7 @@ def test_a_non_finite_sigma_is_flagged_counted_and_never_written(tmp_path):
     assert [round(_stamp(m.ros_msg.header), 3) for m in twists] == [100.0, 100.4]
     assert twists[1].ros_msg.twist.covariance[0] == pytest.approx(0.25)
     assert all(np.isfinite(m.ros_msg.twist.covariance).all() for m in twists)
-    from mcap.reader import make_reader
-
-    with open(path, "rb") as fh:
-        meta = next(iter(make_reader(fh).iter_metadata())).metadata
+    meta = _lidarodom_metadata(path)
     assert meta["flagged"] == "3" and meta["sigma_source"] == "model,validation_rms"
 
 
@@ -303,10 +320,7 @@ def test_an_invalid_estimate_is_written_with_inflated_covariances_and_counted(tm
         np.testing.assert_allclose(pose_cov[np.ix_([0, 1, 5], [0, 1, 5])], cov, rtol=1e-9, atol=1e-15)
     var_x = [np.reshape(m.ros_msg.pose.covariance, (6, 6))[0, 0] for m in odoms]
     assert var_x[1] > 1e3 * var_x[0] and var_x[2] < 1.01 * var_x[1]  # the invalid step is what grew it
-    from mcap.reader import make_reader
-
-    with open(path, "rb") as fh:
-        meta = next(iter(make_reader(fh).iter_metadata())).metadata
+    meta = _lidarodom_metadata(path)
     assert meta["invalid"] == "2" and meta["written"] == "4"
     assert float(meta["valid_quality"]) == 0.5 and float(meta["invalid_variance_factor"]) == INVALID_VARIANCE_FACTOR
 
@@ -331,9 +345,11 @@ def test_a_write_that_fails_midway(tmp_path, monkeypatch, streaming):
     with pytest.raises(OSError, match="No space"):
         for k in range(1, 10):
             writer.add(_estimate(k))
-    assert not path.exists()
+    assert not path.exists() and not _bag(path).exists()
     kept = [p.name for p in tmp_path.iterdir()]
-    assert kept == (["e.mcap.partial"] if streaming else [])  # no other temporary either
+    assert kept == (["e.partial"] if streaming else [])  # no other temporary either
+    if streaming:
+        assert [p.name for p in (tmp_path / "e.partial").iterdir()] == ["e.mcap"]
     assert (writer.kept_partial is not None) == streaming
 
 
@@ -447,9 +463,14 @@ def test_a_bag_in_gives_the_bag_plus_the_estimates(tmp_path, checkpoint, kind):
     assert cloud.width == len(synthetic_scan(2)) and _stamp(cloud.header) == pytest.approx(T0 + 0.2)
     for row, m in zip(rows, topics["/lidarodom/twist"]):
         assert _stamp(m.ros_msg.header) == pytest.approx(float(row["t"]), abs=1e-6)
-    # and the whole file is itself a bag lidarodom reads: the estimates of the copy equal the original's
+    assert {t: len(m) for t, m in _read_rosbags(mcap).items()} == {t: len(m) for t, m in topics.items()}
+    from mcap.reader import make_reader
+
+    with open(_file(mcap), "rb") as fh:  # the ros2 profile's QoS on the copied channels too
+        assert all("offered_qos_profiles" in c.metadata for c in make_reader(fh).get_summary().channels.values())
+    # and the whole bag is itself a bag lidarodom reads: the estimates of the copy equal the original's
     again = tmp_path / "again.csv"
-    result = _predict(str(mcap), "--model", str(checkpoint), "--out", str(again))
+    result = _predict(str(_bag(mcap)), "--model", str(checkpoint), "--out", str(again))
     assert result.exit_code == 0, result.output
     assert [r["speed_kmh"] for r in _csv(again)] == [r["speed_kmh"] for r in rows]
 
@@ -460,4 +481,4 @@ def test_an_absent_topic_is_a_clear_error(tmp_path, checkpoint):
     result = _predict(str(bag), "--model", str(checkpoint), "--mcap", str(mcap), "--scan-topic", "/points")
     assert result.exit_code == 1
     assert "no topic '/points'; topics: ['/vehicle/twist', '/velodyne_points']" in " ".join(result.output.split())
-    assert not mcap.exists()
+    assert not mcap.exists() and not _bag(mcap).exists()

@@ -6,7 +6,9 @@ same integration of the ground-truth labels gives the reference trajectory,
 so the drift measured is the drift caused by the errors in v and w alone.
 Drift follows the KITTI odometry benchmark: relative pose errors over
 segments of 100 ... 800 m, as % of the distance (translation) and deg/100 m
-(rotation).
+(rotation).  :func:`in_pose_frame` puts a dead-reckoned trajectory into a
+recording's own pose frame (KITTI: cam0's, through ``Tr``), so it can be compared
+with the recording's poses without an alignment.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ __all__ = [
     "DEFAULT_SEGMENTS_M",
     "dead_reckon",
     "endpoint_error",
+    "in_pose_frame",
     "kitti_text",
     "path_lengths",
     "segment_drift",
@@ -148,10 +151,37 @@ def tum_text(times: np.ndarray, xy_yaw: np.ndarray) -> str:
     return "\n".join(lines) + "\n"
 
 
-def kitti_text(xy_yaw: np.ndarray) -> str:
+def in_pose_frame(xy_yaw: np.ndarray, *, start_pose: np.ndarray, T_pose_sensor: np.ndarray) -> np.ndarray:
+    """A planar sensor trajectory from its first pose (N, 3) as the recording's poses (N, 4, 4).
+
+    ``start_pose`` is the recording's pose at the trajectory's first pose (KITTI: the row of
+    ``poses/NN.txt`` of that frame, ``T_cam0(0)_cam0(i)``) and ``T_pose_sensor`` takes sensor
+    coordinates into the pose's (KITTI: ``Tr`` = ``T_cam0_velo``).  Pose ``i`` is
+    ``start_pose @ T_pose_sensor @ D_i @ inv(T_pose_sensor)``, ``D_i`` the planar pose: the
+    inverse of ``T_lidar_i = inv(Tr) P_i Tr`` (docs/conventions.md), so the true motion gives
+    the recording's poses back and the first pose is ``start_pose`` itself.
+    """
+    D = transform_from_xy_yaw(*_check_poses(xy_yaw).T)
+    start, T = _check_transform(start_pose, "start_pose"), _check_transform(T_pose_sensor, "T_pose_sensor")
+    # the general inverse, not R^T: a calibration printed to 7-12 digits is orthonormal only to ~1e-8,
+    # and T @ inv(T) must be the identity for the first pose to be start_pose itself
+    return start @ T @ D @ np.linalg.inv(T)
+
+
+def _check_transform(T, name: str) -> np.ndarray:
+    T = np.asarray(T, dtype=np.float64)
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        raise ValueError(f"{name} must be a finite 4x4 transform, got shape {T.shape}")
+    return T
+
+
+def kitti_text(poses: np.ndarray) -> str:
     """A trajectory in the KITTI odometry format: the 3x4 pose matrix, row-major, per line (no times).
 
-    The same poses as :func:`tum_text`, in the vehicle frame (not KITTI's camera frame).
+    ``poses``: planar (N, 3) = (x, y, yaw), written as the same poses as :func:`tum_text` in
+    the vehicle frame; or pose matrices (N, 4, 4) (e.g. :func:`in_pose_frame`'s), written as
+    they are.
     """
-    T = transform_from_xy_yaw(*_check_poses(xy_yaw).T)
+    p = np.asarray(poses, dtype=np.float64)
+    T = p if p.ndim == 3 and p.shape[1:] == (4, 4) else transform_from_xy_yaw(*_check_poses(p).T)
     return "\n".join(" ".join(f"{v:.9e}" for v in pose[:3, :4].reshape(12)) for pose in T) + "\n"

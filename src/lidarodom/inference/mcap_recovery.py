@@ -1,14 +1,16 @@
-"""A recording that survives a crash: the MCAP written as ``PATH.partial`` and what a crash leaves of it.
+"""A recording that survives a crash: an MCAP written under ``PATH.partial`` and what a crash leaves of it.
 
 :class:`~lidarodom.inference.ros_output.McapEstimateWriter` (``streaming=True``, what ``live
---mcap`` uses) writes to :func:`partial_path` beside the target and ends a chunk after every
-estimate, so the file on disk always holds every estimate but the one being written.  A clean
-close adds the index and the summary and renames it onto the target (so a complete-looking
-file is a complete one); ``kill -9``, an out-of-memory kill or a crash leaves ``PATH.partial``:
-an MCAP without its summary and footer.  The mcap readers read it linearly
+--mcap`` uses) builds its rosbag2 folder as :func:`partial_path` of the bag (``drive`` ->
+``drive.partial``) and ends a chunk after every estimate, so the MCAP on disk always holds every
+estimate but the one being written.  A clean close adds the index, the summary and
+``metadata.yaml`` and renames the folder onto the bag (so a complete-looking bag is a complete
+one); ``kill -9``, an out-of-memory kill or a crash leaves ``drive.partial/drive.mcap``: an MCAP
+without its summary and footer.  The mcap readers read it linearly
 (``mcap.reader.NonSeekingReader``: every message up to the cut, then an error at the end);
-:func:`recover_mcap` (or ``mcap recover PATH.partial -o PATH``, the mcap command-line tool)
-writes a complete, indexed copy.  docs/realtime.md says the same for users.
+:func:`recover_mcap` (or ``mcap recover FILE -o OUT``, the mcap command-line tool) writes a
+complete, indexed copy, and :func:`lidarodom.inference.ros_bag.recover_bag` a complete rosbag2.
+:class:`PartialFile` is the same rule for a single file.  docs/realtime.md says the same for users.
 """
 
 from __future__ import annotations

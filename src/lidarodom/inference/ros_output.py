@@ -1,4 +1,4 @@
-"""Estimates as ROS 2 messages in an MCAP file: what a fusion filter (robot_localization, an EKF) reads.
+"""Estimates as ROS 2 messages in a rosbag2 (MCAP storage): what a fusion filter (robot_localization, an EKF) reads.
 
 Per estimate, two messages stamped with the scan time (``header.stamp``; the MCAP log
 time is the same instant):
@@ -17,16 +17,25 @@ those its pose covariance grows by) times ``INVALID_VARIANCE_FACTOR``
 (:func:`~lidarodom.inference.uncertainty.output_sigma`): the covariance is what carries the
 flag, as neither message has a field for a quality; a filter that trusts covariances gives
 it no weight.  An estimate whose sigma (or value) is not finite and positive is never
-written: it is flagged, counted (:attr:`McapEstimateWriter.flagged`) and logged.  The file is written
-under a temporary name beside the target and renamed by :meth:`McapEstimateWriter.close`;
-a failure (or :meth:`discard`) removes it, so no complete-looking file is left behind.
-Streaming (the default, ``live``'s recording) the temporary name is ``PATH.partial`` and
-every estimate is flushed to it as its own chunk, so a killed process leaves a readable
-recording of all but its last estimate (:mod:`lidarodom.inference.mcap_recovery`); a batch
-writer (``predict``, ``streaming=False``) uses a hidden name and one chunk per megabyte.
-A metadata record ``lidarodom`` says where sigma came from (``sigma_source``), the frames,
-how many estimates were written, flagged and written as not valid (``invalid``), and the
-rule (``valid_quality``, ``invalid_variance_factor``).
+written: it is flagged, counted (:attr:`McapEstimateWriter.flagged`) and logged.
+
+The output is a rosbag2 folder (:mod:`lidarodom.inference.ros_bag`): ``drive.mcap`` gives
+``drive/drive.mcap`` and ``drive/metadata.yaml``, with the MCAP ``ros2`` profile's records (QoS
+on every channel, ``ROS_DISTRO``).  The folder is built under a temporary name beside the
+target and renamed by :meth:`McapEstimateWriter.close`; a failure (or :meth:`discard`) removes
+it, so no complete-looking bag is left behind.  Streaming (the default, ``live``'s recording)
+the temporary folder is ``drive.partial`` and every estimate is flushed to its MCAP as its own
+chunk, so a killed process leaves a readable recording of all but its last estimate
+(:func:`~lidarodom.inference.ros_bag.recover_bag`); a batch writer (``predict``,
+``streaming=False``) uses a hidden name and one chunk per megabyte.
+
+Stamps are the scans' own.  Drives of one recording share one timeline: a drive whose first
+stamp is not after the last stamp of the drives written before it (KITTI: every sequence's
+``times.txt`` starts at 0) has all its stamps moved later by whole seconds, the fewest that
+start it at least 1 s after them; the first drive, and drives that do not overlap, keep theirs.
+The metadata record ``lidarodom`` says what was moved (``time_offset_s.SEQUENCE``), where sigma
+came from (``sigma_source``), the frames, how many estimates were written, flagged and written
+as not valid (``invalid``), and the rule (``valid_quality``, ``invalid_variance_factor``).
 
 Serialisation and the message definitions come from ``rosbags`` (its ROS 2 Humble type
 store), the container from ``mcap``: both in the ``ros`` extra.  With :meth:`copy_bag`
@@ -44,7 +53,7 @@ from pathlib import Path
 import numpy as np
 
 from lidarodom.inference.estimate import VALID_QUALITY
-from lidarodom.inference.mcap_recovery import PartialFile
+from lidarodom.inference.ros_bag import ROS_DISTRO, BagFolder, cdr_converter, channel_metadata, ros2_typestore
 from lidarodom.inference.ros_names import (
     DEFAULT_FRAME_ID,
     DEFAULT_ODOM_FRAME,
@@ -63,7 +72,6 @@ from lidarodom.inference.uncertainty import (
     twist_covariance,
     usable_sigma,
 )
-from lidarodom.io_utils import AtomicFile
 from lidarodom.optional import require
 
 __all__ = [
@@ -96,6 +104,8 @@ class _Track:
     state: np.ndarray = field(default_factory=lambda: np.zeros(3))
     cov: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
     sequence: int = 0
+    offset_ns: int = 0  # added to its stamps: whole seconds that keep it off the drives before it
+    last_ns: int = -1  # its latest stamp as written (offset included)
 
 
 class McapEstimateWriter:
@@ -129,8 +139,9 @@ class McapEstimateWriter:
         from rosbags.typesys import Stores, get_typestore
 
         self._ts = get_typestore(Stores.ROS2_HUMBLE)
-        self.path, self.streaming = Path(path), bool(streaming)
-        self._file = PartialFile(self.path, force=force) if self.streaming else AtomicFile(self.path)
+        self.streaming = bool(streaming)
+        self._file = BagFolder(path, streaming=self.streaming, force=force)
+        self.bag, self.path = self._file.bag, self._file.final_mcap  # the rosbag2 folder, the MCAP in it
         # an mcap without Writer.flush() cannot end a chunk on demand: one chunk per message then
         chunk_size = 1 if self.streaming and not hasattr(mcap_writer.Writer, "flush") else 1024 * 1024
         try:
@@ -138,6 +149,7 @@ class McapEstimateWriter:
                 self._file.file, chunk_size=chunk_size, compression=_compression(mcap_writer)
             )
             self._writer.start(profile="ros2", library="lidarodom")
+            self._writer.add_metadata("rosbag2", {"ROS_DISTRO": ROS_DISTRO})  # as rosbag2's own MCAP plugin
             if self.streaming:  # a valid MCAP start on disk from the first moment
                 self._file.flush()
         except BaseException:
@@ -161,20 +173,37 @@ class McapEstimateWriter:
             self._schemas[msgtype] = self._writer.register_schema(msgtype, "ros2msg", text.encode())
         return self._schemas[msgtype]
 
-    def _channel(self, topic: str, msgtype: str, typestore=None) -> int:
+    def _channel(self, topic: str, msgtype: str, typestore=None, qos: str | None = None) -> int:
         if topic in self._topics:
             raise ValueError(f"topic {topic!r} is written twice (an input topic of the same name?); rename ours")
         self._topics.add(topic)
-        return self._writer.register_channel(topic, "cdr", self._schema(msgtype, typestore))
+        try:
+            type_hash = (typestore or self._ts).hash_rihs01(msgtype)
+        except Exception:  # a type rosbags cannot hash (an odd input definition): the hash is optional
+            type_hash = ""
+        meta = channel_metadata(qos, type_hash)
+        return self._writer.register_channel(topic, "cdr", self._schema(msgtype, typestore), meta)
 
-    def _track(self, sequence: str | None) -> _Track:
+    def _track(self, sequence: str | None, first_ns: int) -> _Track:
+        """The drive's channels; a new drive that would start before the earlier ones end is moved later."""
         key = sequence or ""
         if key not in self._tracks:
             twist, odom = self.twist_topic, self.odom_topic
             if sequence is not None:
                 twist, odom = sequence_topic(twist, sequence), sequence_topic(odom, sequence)
-            self._tracks[key] = _Track(self._channel(twist, TWIST_TYPE), self._channel(odom, ODOM_TYPE))
+            track = _Track(self._channel(twist, TWIST_TYPE), self._channel(odom, ODOM_TYPE))
+            end = max((t.last_ns for t in self._tracks.values()), default=-1)
+            if self._tracks and first_ns <= end:  # e.g. KITTI: every sequence's times.txt starts at 0
+                shift_ns = end + 1_000_000_000 - first_ns  # what starts it 1 s after them
+                track.offset_ns = -(-shift_ns // 1_000_000_000) * 1_000_000_000  # rounded up to whole seconds
+                log.info("%s: stamps moved %d s later, after the drives before it", key, track.offset_ns // 10**9)
+            self._tracks[key] = track
         return self._tracks[key]
+
+    @property
+    def time_offsets(self) -> dict[str, int]:
+        """Whole seconds added to the stamps of each drive that was moved (module docstring), by sequence."""
+        return {key: t.offset_ns // 1_000_000_000 for key, t in self._tracks.items() if t.offset_ns}
 
     # -- estimates --------------------------------------------------------------------------
     def add(self, estimate, *, sequence: str | None = None, where: str | None = None) -> bool:
@@ -207,7 +236,9 @@ class McapEstimateWriter:
         stamp_ns = _ns(float(estimate.stamp))
         if stamp_ns < 0:
             raise ValueError(f"{where}: the scan time {estimate.stamp} s is negative; MCAP log times start at 0")
-        track = self._track(sequence)
+        track = self._track(sequence, stamp_ns)
+        stamp_ns += track.offset_ns
+        track.last_ns = max(track.last_ns, stamp_ns)
         self.sigma_sources.add(source)
         track.state, track.cov = propagate_pose(track.state, track.cov, v, w, dt, s_v**2, s_w**2)
         self._write_messages(track, stamp_ns, self._twist(v, w, twist_covariance(s_v, s_w)))
@@ -272,11 +303,11 @@ class McapEstimateWriter:
         except Exception as exc:
             raise ValueError(f"{path}: cannot open as a ROS bag ({type(exc).__name__}: {exc})") from None
         try:
-            target, converters = _ros2_typestore(reader), {}
+            target, converters = ros2_typestore(reader), {}
             channels = {}
             for conn in reader.connections:
-                channels[conn.id] = self._channel(conn.topic, conn.msgtype, target)
-                converters[conn.id] = _converter(reader, target, conn.msgtype)
+                channels[conn.id] = self._channel(conn.topic, conn.msgtype, target, _offered_qos(conn))
+                converters[conn.id] = cdr_converter(reader, target, conn.msgtype)
             for conn, log_ns, raw in reader.messages():
                 data = bytes(converters[conn.id](raw))
                 self._writer.add_message(channels[conn.id], int(log_ns), data, int(log_ns))
@@ -287,7 +318,7 @@ class McapEstimateWriter:
 
     # -- the end ----------------------------------------------------------------------------
     def close(self) -> Path:
-        """Write the metadata and the index, and rename the file into place."""
+        """Write the metadata, the index and metadata.yaml, and rename the bag folder into place; the folder."""
         if self._closed:
             return self.path
         try:
@@ -307,6 +338,7 @@ class McapEstimateWriter:
             }
             if self.sigma_sources:
                 meta["sigma_source"] = ",".join(sorted(self.sigma_sources))
+            meta |= {f"time_offset_s.{key}": str(offset) for key, offset in self.time_offsets.items()}
             self._writer.add_metadata("lidarodom", meta)
             self._writer.finish()
             self._closed = True
@@ -317,8 +349,8 @@ class McapEstimateWriter:
 
     @property
     def kept_partial(self) -> Path | None:
-        """The ``PATH.partial`` a failed streaming recording left for recovery (None: nothing kept)."""
-        return self._file.partial if self._kept else None
+        """The ``BAG.partial`` folder a failed streaming recording left for recovery (None: nothing kept)."""
+        return self._file.folder if self._kept else None
 
     def _abandon(self) -> None:
         """After a failed write: drop a recording that holds nothing yet; keep a streaming one that does,
@@ -344,33 +376,14 @@ class McapEstimateWriter:
             self.discard()
 
 
-def _ros2_typestore(reader):
-    """The bag's types, with ROS 2's Header (no ``seq``) when the bag is ROS 1 (as ``rosbags-convert`` does)."""
-    if reader.is2:
-        return reader.typestore
-    from rosbags.typesys import Stores, get_typestore
+def _offered_qos(conn) -> str | None:
+    """A ROS 2 input connection's own offered QoS, as rosbag2 writes it (None: the default profile)."""
+    profiles = getattr(getattr(conn, "ext", None), "offered_qos_profiles", None)
+    if not profiles:
+        return None
+    from rosbags.rosbag2.metadata import dump_qos_v8
 
-    header = get_typestore(Stores.ROS2_HUMBLE).fielddefs["std_msgs/msg/Header"]
-    store = get_typestore(Stores.EMPTY)
-    store.register({**reader.typestore.fielddefs, "std_msgs/msg/Header": header})
-    return store
-
-
-def _converter(reader, target, msgtype: str):
-    """raw message of the bag -> CDR bytes of ``target``'s definition (rosbags' own converter)."""
-    import contextlib
-    import io
-
-    from rosbags.convert.converter import generate_message_converter
-
-    said = io.StringIO()
-    with contextlib.redirect_stdout(said):  # it echoes a migration; the library logs instead
-        convert = generate_message_converter(
-            reader.typestore, target, msgtype, msgtype, {}, src_is2=reader.is2, dst_is2=True
-        )
-    if said.getvalue().strip():
-        log.info("%s", said.getvalue().strip())
-    return convert
+    return dump_qos_v8(list(profiles)) if not isinstance(profiles, str) else profiles
 
 
 def _compression(mcap_writer):

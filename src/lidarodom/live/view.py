@@ -6,18 +6,23 @@ Channels, each message stamped with the scan's sensor time:
   float32 in the sensor frame (``frame_id``);
 * ``/lidarodom/image`` (``foxglove.RawImage``, mono8): the scan's data image, each of its rows
   drawn ``image_row_scale`` pixels high (8 rows are too thin to see);
-* ``/lidarodom/estimate`` (JSON): ``speed_kmh`` and ``yaw_rate_degs`` with their sigma and
-  the 1-sigma band (``*_lower``, ``*_upper``) for a Plot panel; ``sigma_source`` says where
-  sigma came from (:mod:`lidarodom.inference.uncertainty`), null fields when there is none;
-  ``quality`` (null when unknown) and ``valid`` (``Estimate.valid``).
+* ``/lidarodom/estimate`` (JSON, the schema ``lidarodom.Estimate``: :data:`ESTIMATE_SCHEMA`):
+  ``speed_kmh`` and ``yaw_rate_degs`` with their sigma and the 1-sigma band (``*_lower``,
+  ``*_upper``) for a Plot panel; ``sigma_source`` says where sigma came from
+  (:mod:`lidarodom.inference.uncertainty`), null fields when there is none; ``quality`` (null
+  when unknown) and ``valid`` (``Estimate.valid``).
 
 Nothing is encoded while no client is subscribed to a channel, so the view costs the
 pipeline nothing until someone looks.  Open it in Foxglove: *Open connection* ->
-*Foxglove WebSocket* -> ``ws://HOST:PORT`` (docs/realtime.md).
+*Foxglove WebSocket* -> ``ws://HOST:PORT`` (docs/realtime.md).  The server speaks the
+subprotocol ``foxglove.sdk.v1`` only (foxglove-sdk 0.30 offers no other): a client that offers
+only the older ``foxglove.websocket.v1`` (clients written for foxglove_bridge 0.x, e.g.
+Lichtblick releases before it added ``foxglove.sdk.v1``) is refused with HTTP 400.
 """
 
 from __future__ import annotations
 
+import json
 import logging
 
 import numpy as np
@@ -27,11 +32,12 @@ from lidarodom.inference.uncertainty import ModelSigma, report_sigma
 from lidarodom.optional import require
 from lidarodom.units import MPS_TO_KMH, RADS_TO_DEGS
 
-__all__ = ["DEFAULT_VIEW_PORT", "ESTIMATE_SCHEMA", "LiveView"]
+__all__ = ["DEFAULT_VIEW_PORT", "ESTIMATE_SCHEMA", "ESTIMATE_SCHEMA_NAME", "LiveView"]
 
 log = logging.getLogger(__name__)
 
 DEFAULT_VIEW_PORT = 8765  # Foxglove's default
+ESTIMATE_SCHEMA_NAME = "lidarodom.Estimate"  # what Foxglove's panels list (a bare dict gets "schema-<hash>")
 _NUMBER = {"type": ["number", "null"]}
 ESTIMATE_SCHEMA = {
     "type": "object",
@@ -80,7 +86,12 @@ class LiveView:
         self.host = host
         self._points = PointCloudChannel("/lidarodom/points", context=self._context)
         self._image = RawImageChannel("/lidarodom/image", context=self._context)
-        self._estimate = fg.Channel("/lidarodom/estimate", schema=ESTIMATE_SCHEMA, context=self._context)
+        schema = fg.Schema(
+            name=ESTIMATE_SCHEMA_NAME, encoding="jsonschema", data=json.dumps(ESTIMATE_SCHEMA).encode("utf-8")
+        )
+        self._estimate = fg.Channel(
+            "/lidarodom/estimate", schema=schema, message_encoding="json", context=self._context
+        )
         self.published = 0
 
     @property
