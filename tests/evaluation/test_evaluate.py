@@ -50,7 +50,7 @@ def test_report_is_complete_and_consistent(sim_store, tmp_path):
     result = evaluate(ckpt, sim_store, tmp_path / "report", baselines=["constant", "zero"])
     out = result.out_dir
     metrics = json.loads((out / "metrics.json").read_text())
-    assert metrics["speed_rms_kmh"] == pytest.approx(result.speed_rms_kmh) and metrics["yaw_rate_rms_degs"] > 0
+    assert metrics["speed_kmh_rms"] == pytest.approx(result.speed_kmh_rms) and metrics["yaw_rate_degs_rms"] > 0
     assert set(metrics["models"]) == {"network", "constant", "zero"}
     assert set(metrics["sequences"]) == {"01"}  # the test drive only, by default
     for model in metrics["models"].values():
@@ -195,3 +195,65 @@ def test_a_sensor_that_leaves_a_row_empty_is_refused_naming_the_row(tmp_path):
     with pytest.raises(ElevationBandError, match="sequence puck: no point in row 7"):  # predict on the store too
         predict_recording(tmp_path / "s", Predictor.from_checkpoint(ckpt))
     assert len(predict_recording(tmp_path / "s", Predictor.from_checkpoint(ckpt), check_rows=False).rows) == 79
+
+
+def _frames(report) -> list[tuple[str, int]]:
+    import csv
+
+    with (report / "predictions.csv").open() as fh:
+        return [(row["sequence"], int(row["frame"])) for row in csv.DictReader(fh)]
+
+
+def test_a_selection_of_a_store_evaluates_the_pairs_within_those_scans(sim_store, tmp_path):
+    from lidarodom.data.store import open_store
+    from lidarodom.sources.selection import Selection
+
+    ckpt = _random_checkpoint(tmp_path / "model.pt")
+    result = evaluate(
+        ckpt, sim_store, tmp_path / "r", baselines=[], selection=Selection(sequence="01", n_scans=5, jump=2)
+    )
+    (seq,) = [s for s in open_store(sim_store).sequences if s.name == "01"]
+    assert _frames(result.out_dir) == [("01", int(f)) for f in seq.frames[3:7]]
+    assert result.metrics["n_transitions"] == 4 and result.metrics["evaluated_on"].startswith("the selected scans")
+
+
+def test_evaluate_cli_n_scans_after_a_jump_of_a_recording(tmp_path):
+    from typer.testing import CliRunner
+
+    from _synthetic import write_kitti_sequence
+    from lidarodom.cli import app
+
+    write_kitti_sequence(tmp_path / "rec", "00", n=10)
+    write_kitti_sequence(tmp_path / "rec", "01", n=6)
+    ckpt = _random_checkpoint(tmp_path / "model.pt")
+    args = ["evaluate", str(ckpt), str(tmp_path / "rec"), "--out", str(tmp_path / "r"), "--baseline", ""]
+    result = CliRunner().invoke(app, [*args, "--no-row-check", "--sequence", "00", "--n-scans", "5", "--jump", "2"])
+    assert result.exit_code == 0, result.output
+    assert _frames(tmp_path / "r") == [("00", 3), ("00", 4), ("00", 5), ("00", 6)]
+    past = CliRunner().invoke(app, [*args, "--force", "--no-row-check", "--jump", "6"])
+    assert past.exit_code == 1 and "sequence 01: jump 6 skips past the end: it has 6 scan(s)" in past.output
+
+
+def test_the_metrics_of_the_release_before_read_with_todays_names(tmp_path):
+    from lidarodom.evaluation.run import read_metrics
+
+    old = {"speed_rms_kmh": 1.5, "yaw_rate_rms_degs": 0.9, "quality": {"valid_speed_rms_kmh": 1.2}, "n_transitions": 3}
+    (tmp_path / "metrics.json").write_text(json.dumps(old))
+    metrics = read_metrics(tmp_path / "metrics.json")
+    assert metrics == {
+        "speed_kmh_rms": 1.5,
+        "yaw_rate_degs_rms": 0.9,
+        "quality": {"speed_kmh_rms_valid": 1.2},
+        "n_transitions": 3,
+    }
+
+
+def test_the_old_headline_properties_still_read_with_a_deprecation_warning(tmp_path):
+    from lidarodom.evaluation.run import EvaluationResult
+
+    result = EvaluationResult(tmp_path, {"speed_kmh_rms": 1.5, "yaw_rate_degs_rms": 0.9})
+    assert (result.speed_kmh_rms, result.yaw_rate_degs_rms) == (1.5, 0.9)
+    with pytest.warns(DeprecationWarning, match="speed_kmh_rms"):
+        assert result.speed_rms_kmh == 1.5
+    with pytest.warns(DeprecationWarning, match="yaw_rate_degs_rms"):
+        assert result.yaw_rate_rms_degs == 0.9

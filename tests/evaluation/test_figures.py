@@ -1,9 +1,10 @@
-"""Per-sequence figures: up to the cap each sequence gets its own; those beyond it are logged."""
+"""Per-sequence figures: up to the cap each sequence gets its own, those beyond it are logged; predict's plot."""
 
 from __future__ import annotations
 
 import logging
 
+import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 
@@ -45,3 +46,50 @@ def test_unseen_areas_are_those_no_training_sequence_visits():
     store = SimpleNamespace(sequences=[seq("train", ["A", "A", "town"]), seq("test", ["A", "B", "fields"])])
     assert training_areas(store) == {"A", "town"}  # the test drive's own areas do not count as seen
     assert training_areas(SimpleNamespace(sequences=[seq("test", ["B"])])) == set()
+
+
+def _prediction_run(truth: bool = True):
+    from lidarodom.inference.estimate import Estimate
+    from lidarodom.inference.recording import PredictionRun
+    from lidarodom.inference.uncertainty import ModelSigma
+
+    run = PredictionRun(fallback_sigma=ModelSigma(1.0, 0.05, "validation_rms"))
+    for k in range(6):
+        run.add("00", k + 1, Estimate(10.0 + k, 0.1, 0.1 * (k + 1), 0.0, 0.1))
+    if truth:
+        run.truth = np.column_stack([np.full(6, 40.0), np.full(6, 6.0)])
+    return run
+
+
+def test_predict_plot_draws_the_sigma_band_the_truth_and_the_smoothed_line():
+    from matplotlib.collections import PolyCollection
+
+    from lidarodom.evaluation.plots import plot_estimates
+
+    run = _prediction_run()
+    run.apply_smoother()
+    fig = plot_estimates(run)
+    speed_ax, yaw_ax = fig.axes[:2]
+    lines = {line.get_label(): line for line in speed_ax.get_lines()}
+    assert set(lines) == {"network", "smoothed", "ground truth"}
+    np.testing.assert_allclose(lines["network"].get_ydata(), 36.0 + 3.6 * np.arange(6), atol=1e-9)
+    np.testing.assert_allclose(lines["ground truth"].get_ydata(), 40.0)
+    np.testing.assert_allclose(lines["smoothed"].get_ydata(), run.smoothed[:, 0])
+    band = [c for c in speed_ax.collections if isinstance(c, PolyCollection)]
+    assert len(band) == 1  # ±1σ: 1 m/s is 3.6 km/h either side of the estimate
+    ys = band[0].get_paths()[0].vertices[:, 1]
+    assert ys.min() == pytest.approx(36.0 - 3.6) and ys.max() == pytest.approx(36.0 + 5 * 3.6 + 3.6)
+    assert {line.get_label() for line in yaw_ax.get_lines()} == {"network", "smoothed", "ground truth"}
+    legend = [t.get_text() for t in speed_ax.get_legend().get_texts()]
+    assert legend == ["network", "±1σ", "smoothed", "ground truth"]
+    plt.close(fig)
+
+
+def test_predict_plot_without_truth_or_sigma_draws_the_estimates_alone():
+    from lidarodom.evaluation.plots import plot_estimates
+
+    run = _prediction_run(truth=False)
+    run.rows = [(*r[:5], float("nan"), float("nan"), *r[7:]) for r in run.rows]  # no sigma anywhere
+    fig = plot_estimates(run)
+    assert [line.get_label() for line in fig.axes[0].get_lines()] == ["network"] and not fig.axes[0].collections
+    plt.close(fig)

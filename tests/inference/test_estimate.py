@@ -56,3 +56,39 @@ def test_output_sigma_applies_the_rule_to_the_estimates_own_sigma_or_the_fallbac
     assert output_sigma(_estimate(quality=0.2), None) is None  # no sigma: nothing to inflate
     nan = output_sigma(_estimate(speed_sigma=float("nan"), yaw_rate_sigma=0.01, quality=0.2), None)
     assert math.isnan(nan[0])  # still not finite: a writer flags it as before
+
+
+def test_report_unit_properties_follow_the_field_names():
+    est = Estimate(10.0, math.radians(5.0), 100.0, 0.002, 0.1, 0.5, math.radians(2.0))
+    assert est.speed_kmh == pytest.approx(36.0) and est.yaw_rate_degs == pytest.approx(5.0)
+    assert est.speed_kmh_sigma == pytest.approx(1.8) and est.yaw_rate_degs_sigma == pytest.approx(2.0)
+    assert _estimate().speed_kmh_sigma is None and _estimate().yaw_rate_degs_sigma is None  # no sigma head
+
+
+def test_the_old_yaw_rate_name_still_reads_with_a_deprecation_warning():
+    est = _estimate()
+    with pytest.warns(DeprecationWarning, match="yaw_rate_degs"):
+        assert est.yaw_rate_dps == pytest.approx(est.yaw_rate_degs)
+
+
+def test_field_names_are_quantity_unit_then_modifiers_and_old_names_upgrade():
+    from lidarodom.inference.estimate import RENAMED_FIELDS, field_name, upgrade_field_names
+
+    assert field_name("speed_kmh", "sigma") == "speed_kmh_sigma"
+    assert field_name("yaw_rate_degs", "rms", "valid") == "yaw_rate_degs_rms_valid"
+    with pytest.raises(ValueError, match="known: speed_kmh, yaw_rate_degs"):
+        field_name("speed_mps")
+    with pytest.raises(ValueError, match="modifier 'mean'"):
+        field_name("speed_kmh", "mean")
+    old = ["sequence", "speed_kmh", "yaw_rate_dps", "speed_sigma_kmh", "yaw_rate_sigma_degs", "yaw_rate_dps_filtered"]
+    assert upgrade_field_names(old) == [
+        "sequence",
+        "speed_kmh",
+        "yaw_rate_degs",
+        "speed_kmh_sigma",
+        "yaw_rate_degs_sigma",
+        "yaw_rate_degs_filtered",
+    ]
+    assert upgrade_field_names({"speed_rms_kmh": 1.5, "n": 3}) == {"speed_kmh_rms": 1.5, "n": 3}
+    assert upgrade_field_names({"yaw_rate_dps": 1.0, "yaw_rate_degs": 2.0}) == {"yaw_rate_degs": 2.0}  # today's wins
+    assert not set(RENAMED_FIELDS) & set(RENAMED_FIELDS.values())  # never renamed onto an old name

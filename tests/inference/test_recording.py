@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import io
 
 import numpy as np
 import pytest
@@ -15,6 +16,7 @@ from lidarodom.inference import Predictor
 from lidarodom.inference.estimate import VALID_QUALITY, Estimate
 from lidarodom.inference.recording import (
     CSV_COLUMNS,
+    TRUTH_COLUMNS,
     ElevationBandError,
     PredictionRun,
     check_elevation_band,
@@ -73,8 +75,8 @@ def test_rows_carry_the_models_sigma_and_the_csv_writes_it(recording, sigma_chec
     assert run.sigma_source == "model" and run.invalid_sigma == 0
     rows = list(csv.DictReader(run.to_csv().splitlines()))
     for row, estimate in zip(rows, run.estimates):
-        assert float(row["speed_sigma_kmh"]) == pytest.approx(estimate.speed_sigma * 3.6, abs=1e-4)
-        assert float(row["yaw_rate_sigma_degs"]) == pytest.approx(np.degrees(estimate.yaw_rate_sigma), abs=1e-4)
+        assert float(row["speed_kmh_sigma"]) == pytest.approx(estimate.speed_sigma * 3.6, abs=1e-4)
+        assert float(row["yaw_rate_degs_sigma"]) == pytest.approx(np.degrees(estimate.yaw_rate_sigma), abs=1e-4)
 
 
 def test_without_a_head_the_csv_sigma_is_the_validation_rms(recording, checkpoint):
@@ -84,7 +86,7 @@ def test_without_a_head_the_csv_sigma_is_the_validation_rms(recording, checkpoin
     run = predict_recording(recording, Predictor.load(checkpoint), check_rows=False, fallback_sigma=fallback)
     rows = list(csv.DictReader(run.to_csv().splitlines()))
     assert run.sigma_source == "validation_rms"
-    assert {row["speed_sigma_kmh"] for row in rows} == {"3.0000"} and {r["yaw_rate_sigma_degs"] for r in rows} == {
+    assert {row["speed_kmh_sigma"] for row in rows} == {"3.0000"} and {r["yaw_rate_degs_sigma"] for r in rows} == {
         "2.0000"
     }
 
@@ -96,7 +98,7 @@ def test_a_non_finite_sigma_is_flagged_counted_and_never_written(recording, sigm
     run = predict_recording(recording, predictor, check_rows=False)
     assert run.invalid_sigma == len(run.rows) == 7
     rows = list(csv.DictReader(run.to_csv().splitlines()))
-    assert all(row["speed_sigma_kmh"] == row["yaw_rate_sigma_degs"] == "" for row in rows)
+    assert all(row["speed_kmh_sigma"] == row["yaw_rate_degs_sigma"] == "" for row in rows)
 
 
 def test_an_unreadable_frame_is_skipped_named_and_never_filled(recording, checkpoint):
@@ -169,7 +171,7 @@ def test_predict_cli_writes_the_csv_and_a_plot(recording, checkpoint, tmp_path):
     assert result.exit_code == 0, result.output
     with out.open() as fh:
         rows = list(csv.reader(fh))
-    assert tuple(rows[0]) == CSV_COLUMNS and len(rows) == 8 and plot.stat().st_size > 1000
+    assert tuple(rows[0]) == CSV_COLUMNS + TRUTH_COLUMNS and len(rows) == 8 and plot.stat().st_size > 1000
     _assert_valid_matches_quality(list(csv.DictReader(out.read_text().splitlines())))
 
 
@@ -186,14 +188,14 @@ def _assert_valid_matches_quality(rows: list[dict]) -> None:
 
 
 def test_the_csv_carries_quality_and_valid_after_the_sigmas():
-    before = ("sequence", "frame", "t", "speed_kmh", "yaw_rate_degs", "speed_sigma_kmh", "yaw_rate_sigma_degs")
+    before = ("sequence", "frame", "t", "speed_kmh", "yaw_rate_degs", "speed_kmh_sigma", "yaw_rate_degs_sigma")
     assert CSV_COLUMNS[: len(before)] == before and CSV_COLUMNS[len(before) :] == ("quality", "valid")
     run = PredictionRun(fallback_sigma=ModelSigma(1.0, 0.05, "validation_rms"))
     for k, quality in enumerate([0.2, 0.9, None, 0.5]):
         run.add("00", k + 1, Estimate(10.0, 0.1, 0.1 * (k + 1), 0.0, 0.1, quality=quality))
     rows = list(csv.DictReader(run.to_csv().splitlines()))
     assert [(r["quality"], r["valid"]) for r in rows] == [("0.2000", "0"), ("0.9000", "1"), ("", "1"), ("0.5000", "1")]
-    assert {r["speed_sigma_kmh"] for r in rows} == {"3.6000"}  # the CSV's sigma is the estimate's; valid says the rest
+    assert {r["speed_kmh_sigma"] for r in rows} == {"3.6000"}  # the CSV's sigma is the estimate's; valid says the rest
     _assert_valid_matches_quality(rows)
     assert [kept["frame"] for kept in rows if kept["valid"] == "1"] == ["2", "3", "4"]
 
@@ -244,7 +246,7 @@ def test_predict_cli_filter_adds_the_causal_columns_and_needs_a_sigma(
     assert result.exit_code == 0, result.output
     with out.open() as fh:
         header, *rows = list(csv.reader(fh))
-    assert tuple(header) == CSV_COLUMNS + FILTERED_COLUMNS and len(rows) == 7
+    assert tuple(header) == CSV_COLUMNS + FILTERED_COLUMNS + TRUTH_COLUMNS and len(rows) == 7
     values = _numbers(header, rows, ("speed_kmh", "yaw_rate_degs") + FILTERED_COLUMNS)
     assert values[0, 2:] == pytest.approx(values[0, :2], abs=1e-4)  # a start takes the estimate as it is
     assert np.isfinite(values[:, 2:]).all()
@@ -271,7 +273,7 @@ def test_predict_cli_smooth_adds_the_offline_columns_after_the_filtered_ones(rec
     assert result.exit_code == 0, result.output
     with out.open() as fh:
         header, *rows = list(csv.reader(fh))
-    assert tuple(header) == CSV_COLUMNS + FILTERED_COLUMNS + SMOOTHED_COLUMNS and len(rows) == 7
+    assert tuple(header) == CSV_COLUMNS + FILTERED_COLUMNS + SMOOTHED_COLUMNS + TRUTH_COLUMNS and len(rows) == 7
     values = _numbers(header, rows, FILTERED_COLUMNS + SMOOTHED_COLUMNS)
     assert np.isfinite(values[:, 2:]).all()
     assert not np.allclose(values[:-1, 2:], values[:-1, :2])  # earlier rows also hear the later scans
@@ -279,7 +281,7 @@ def test_predict_cli_smooth_adds_the_offline_columns_after_the_filtered_ones(rec
     assert alone.exit_code == 0, alone.output
     with out.open() as fh:
         header, *again = list(csv.reader(fh))
-    assert tuple(header) == CSV_COLUMNS + SMOOTHED_COLUMNS
+    assert tuple(header) == CSV_COLUMNS + SMOOTHED_COLUMNS + TRUTH_COLUMNS
     assert [r[len(CSV_COLUMNS) :] for r in again] == [r[len(CSV_COLUMNS) + 2 :] for r in rows]  # with or without
 
 
@@ -287,3 +289,82 @@ def _numbers(header: list[str], rows: list[list[str]], columns: tuple[str, ...])
     """The named columns of a CSV's rows as floats."""
     index = [header.index(c) for c in columns]
     return np.array([[float(r[i]) for i in index] for r in rows])
+
+
+def _small_run() -> PredictionRun:
+    run = PredictionRun(fallback_sigma=ModelSigma(1.0, 0.05, "validation_rms"))
+    for k in range(3):
+        run.add("00", k + 1, Estimate(10.0, 0.1, 0.1 * (k + 1), 0.0, 0.1, quality=0.9))
+    return run
+
+
+def test_write_csv_takes_a_text_stream_as_well_as_a_path(tmp_path):
+    run, stream = _small_run(), io.StringIO()
+    assert run.write_csv(stream) is None and stream.getvalue() == run.to_csv()
+    assert run.write_csv(tmp_path / "e.csv") == tmp_path / "e.csv"
+    assert (tmp_path / "e.csv").read_text() == run.to_csv()
+
+
+def test_an_estimates_csv_of_the_release_before_reads_with_todays_names(tmp_path):
+    from lidarodom.inference.recording import read_estimates_csv
+
+    old = tmp_path / "old.csv"
+    old.write_text(
+        "sequence,frame,t,speed_kmh,yaw_rate_degs,speed_sigma_kmh,yaw_rate_sigma_degs,quality,valid\n"
+        "00,1,0.100000,36.0000,5.7296,3.6000,2.8648,0.9000,1\n"
+    )
+    (row,) = read_estimates_csv(old)
+    assert row["speed_kmh_sigma"] == "3.6000" and row["yaw_rate_degs_sigma"] == "2.8648"
+    rows = read_estimates_csv(io.StringIO(_small_run().to_csv()))  # an open stream reads too
+    assert [r["frame"] for r in rows] == ["1", "2", "3"] and rows[0]["speed_kmh_sigma"] == "3.6000"
+
+
+def test_the_truth_is_read_apart_and_a_recording_without_it_has_none(recording, checkpoint, tmp_path):
+    import shutil
+
+    run = predict_recording(recording, Predictor.load(checkpoint), check_rows=False)
+    assert run.truth is not None and run.truth.shape == (7, 2) and not run.warnings
+    from _synthetic import expected_pose_labels
+
+    speed, yaw_rate = expected_pose_labels(0.1, 10.0, 0.2)  # write_kitti_sequence's drive
+    np.testing.assert_allclose(run.truth, [[speed * 3.6, np.degrees(yaw_rate)]] * 7, atol=1e-4)  # poses in text
+    bare = tmp_path / "bare"
+    shutil.copytree(recording, bare)
+    shutil.rmtree(bare / "dataset" / "poses")
+    none = predict_recording(bare, Predictor.load(checkpoint), check_rows=False)
+    assert none.truth is None and "poses" in none.why_no_truth and not none.warnings and len(none.rows) == 7
+    assert "speed_kmh_true" not in none.to_csv().splitlines()[0]
+
+
+def test_a_failure_reading_the_truth_other_than_its_absence_is_a_logged_warning(
+    recording, checkpoint, monkeypatch, caplog
+):
+    import lidarodom.sources as sources
+
+    real = sources.open_source
+
+    def broken(path, fmt="auto", *, truth=True, **opts):
+        if truth:
+            raise OSError(f"{path}/dataset/poses/00.txt: Input/output error")
+        return real(path, fmt, truth=truth, **opts)
+
+    monkeypatch.setattr(sources, "open_source", broken)
+    with caplog.at_level("WARNING", logger="lidarodom.inference.recording_truth"):
+        run = predict_recording(recording, Predictor.load(checkpoint), check_rows=False)
+    assert run.truth is None and len(run.rows) == 7  # the estimates stand
+    assert len(run.warnings) == 1 and "ground truth not read (OSError" in run.warnings[0]
+    assert any("Input/output error" in r.getMessage() for r in caplog.records)
+
+
+def test_a_store_is_selected_like_a_recording_and_its_labels_are_the_truth(checkpoint, tmp_path):
+    from _synthetic_store import make_synthetic_store
+    from lidarodom.data.store import open_store
+    from lidarodom.sources.selection import Selection
+
+    path = make_synthetic_store(tmp_path / "st", n_train=12, n_test=6)
+    store = open_store(path)
+    name = store.label(store.sequences[0])
+    run = predict_recording(path, Predictor.load(checkpoint), selection=Selection(sequence=name, n_scans=5, jump=2))
+    frames = store.sequences[0].frames
+    assert [r[1] for r in run.rows] == [int(f) for f in frames[3:7]] and {r[0] for r in run.rows} == {name}
+    np.testing.assert_allclose(run.truth, store.sequences[0].labels[3:7] * [3.6, np.degrees(1.0)], rtol=1e-9)

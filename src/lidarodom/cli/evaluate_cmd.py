@@ -7,7 +7,8 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
-from lidarodom.cli.app import app, console, err_console, fail
+from lidarodom.cli.app import app, console, handle_errors, warn
+from lidarodom.cli.selection_options import JUMP_OPTION, N_SCANS_OPTION, SEQUENCE_OPTION, selection_from_options
 
 
 @app.command("evaluate")
@@ -37,51 +38,60 @@ def evaluate_command(
         "--row-check/--no-row-check",
         help="Refuse data whose sensor leaves rows of the model's image empty over the first 50 scans.",
     ),
+    sequence: str = SEQUENCE_OPTION,
+    n_scans: int = N_SCANS_OPTION,
+    jump: int = JUMP_OPTION,
 ) -> None:
     """Evaluate like the paper (RMS in km/h and deg/s, Figures 6 and 7) and beyond (breakdowns, drift, baselines).
 
     Example:
 
         lidarodom evaluate runs/demo/best.pt demo_out/store --out report --baseline kiss-icp,kiss-icp-fov,constant,zero
+
+        lidarodom evaluate default kitti_root --sequence 07 --jump 100 --n-scans 200 --out report_07
     """
     from lidarodom.evaluation import evaluate
-    from lidarodom.evaluation.report import headline_rows
     from lidarodom.models.checkpoint import CheckpointError
 
+    selection = selection_from_options(sequence, n_scans, jump)
     names = [b.strip() for b in baseline.split(",") if b.strip()]
-    try:
-        with console.status("evaluating ...") as status:
-            result = evaluate(
-                checkpoint,
-                data,
-                out,
-                baselines=names,
-                roles=[role] if role else None,
-                mirror=mirror,
-                fmt=format,
-                on_step=lambda msg: status.update(f"evaluating: {msg} ..."),
-                force=force,
-                any_sensor=any_sensor,
-                filtered=filtered,
-                row_check=row_check,
-            )
-    except (CheckpointError, ValueError, OSError, ImportError) as exc:
-        raise fail(str(exc)) from None
+    with handle_errors(CheckpointError), console.status("evaluating ...") as status:
+        result = evaluate(
+            checkpoint,
+            data,
+            out,
+            baselines=names,
+            roles=[role] if role else None,
+            mirror=mirror,
+            fmt=format,
+            on_step=lambda msg: status.update(f"evaluating: {msg} ..."),
+            force=force,
+            any_sensor=any_sensor,
+            filtered=filtered,
+            row_check=row_check,
+            selection=selection,
+        )
     for w in result.metrics.get("warnings", []):
-        err_console.print(f"[yellow]warning:[/] {w}", soft_wrap=True)
-    console.print(f"evaluated on {result.metrics['evaluated_on']}")
-    table = Table(title=f"{result.metrics['n_transitions']} transitions of {', '.join(result.metrics['sequences'])}")
+        warn(w)
+    _summarise(result.metrics)
+    console.print(f"report: [bold]{out / 'report.html'}[/] (also report.md, metrics.json, predictions*.csv, *.png)")
+
+
+def _summarise(metrics: dict) -> None:
+    """The headline table and, for a sigma head, how well its sigmas held (ideal 0.68 and 0.95)."""
+    from lidarodom.evaluation.report import headline_rows
+
+    console.print(f"evaluated on {metrics['evaluated_on']}")
+    table = Table(title=f"{metrics['n_transitions']} transitions of {', '.join(metrics['sequences'])}")
     for column in ("model", "speed RMS km/h", "yaw-rate RMS deg/s", "ms/frame"):
         table.add_column(column, justify="right" if column != "model" else "left")
-    for row in headline_rows(result.metrics):
+    for row in headline_rows(metrics):
         table.add_row(*row)
     console.print(table)
-    calibration = result.metrics.get("calibration")
-    if calibration:  # a sigma head: how well its sigmas held (ideal 0.68 and 0.95)
-        for key, label in (("speed_kmh", "speed"), ("yaw_rate_degs", "yaw rate")):
-            c = calibration["overall"][key]
+    for key, label in (("speed_kmh", "speed"), ("yaw_rate_degs", "yaw rate")):
+        c = (metrics.get("calibration") or {}).get("overall", {}).get(key)
+        if c:
             console.print(
                 f"sigma of the {label}: {c['within_1sigma']:.0%} of errors within 1σ, {c['within_2sigma']:.0%} "
                 f"within 2σ (ideal 68 %, 95 %); corr(σ, |error|) {c['sigma_error_corr']:+.2f}"
             )
-    console.print(f"report: [bold]{out / 'report.html'}[/] (also report.md, metrics.json, predictions*.csv, *.png)")

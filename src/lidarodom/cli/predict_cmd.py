@@ -2,22 +2,31 @@
 
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
 from pathlib import Path
 
 import typer
 from rich.markup import escape
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from lidarodom.cli.app import (
     CSV_SUFFIXES,
     FIGURE_SUFFIXES,
-    FORCE_HELP,
+    FORCE_OPTION,
     MCAP_SUFFIXES,
+    QUIET_OPTION,
+    STDOUT,
     OutputFile,
     app,
     check_outputs,
     console,
     fail,
+    handle_errors,
+    open_data_output,
+    progress_bar,
+    set_output_mode,
+    warn,
 )
 from lidarodom.cli.ros_options import (
     FRAME_ID_OPTION,
@@ -29,12 +38,15 @@ from lidarodom.cli.ros_options import (
     mcap_options,
     model_sigma,
 )
+from lidarodom.cli.selection_options import JUMP_OPTION, N_SCANS_OPTION, SEQUENCE_OPTION, selection_from_options
 
 
 @app.command("predict")
 def predict_command(
     recording: Path = typer.Argument(..., help="A recording (KITTI, pcap, bag, PCD folder, simulator) or a store."),
-    out: Path = typer.Option(Path("estimates.csv"), "--out", "-o", help="CSV: sequence,frame,t,speed_kmh,..."),
+    out: Path = typer.Option(
+        Path("estimates.csv"), "--out", "-o", help="CSV: sequence,frame,t,speed_kmh,... ('-': to stdout)."
+    ),
     model: str = typer.Option("default", "--model", "-m", help="'default' (bundled), a checkpoint .pt or an .onnx."),
     format: str = typer.Option("auto", "--format", help="Format of RECORDING (see `lidarodom build --help`)."),
     plot: Path = typer.Option(None, "--plot", help="Also draw speed and yaw rate over time (PNG, PDF or SVG)."),
@@ -64,7 +76,11 @@ def predict_command(
     odom_topic: str = ODOM_TOPIC_OPTION,
     sigma_speed_kmh: float = SIGMA_SPEED_OPTION,
     sigma_yaw_degs: float = SIGMA_YAW_OPTION,
-    force: bool = typer.Option(False, "--force", help=FORCE_HELP),
+    sequence: str = SEQUENCE_OPTION,
+    n_scans: int = N_SCANS_OPTION,
+    jump: int = JUMP_OPTION,
+    quiet: bool = QUIET_OPTION,
+    force: bool = FORCE_OPTION,
 ) -> None:
     """Estimate speed and yaw rate for every scan of a recording with the bundled model (or --model).
 
@@ -79,13 +95,18 @@ def predict_command(
         lidarodom predict drive.pcap --out estimates.csv --smooth     # offline: each scan also from the next ones
 
         lidarodom predict drive.bag --mcap estimates.mcap --mcap-with-input --frame-id base_link
-    """
-    from lidarodom.inference import Predictor
-    from lidarodom.inference.recording import predict_recording
-    from lidarodom.models.checkpoint import CheckpointError
 
+        lidarodom predict kitti_root --sequence 07 --jump 100 --n-scans 50 --out - | head   # CSV on stdout
+
+    Where the recording has ground truth (poses, a ground-truth topic ...), the CSV also holds
+    speed_kmh_true and yaw_rate_degs_true, and the plot draws it.
+    """
+    from lidarodom.inference.recording import predict_recording
+
+    to_stdout = str(out) == STDOUT
+    set_output_mode(quiet=quiet, data_on_stdout=to_stdout)
     check_outputs(
-        OutputFile("--out", out, CSV_SUFFIXES, "estimates.csv"),
+        OutputFile("--out", None if to_stdout else out, CSV_SUFFIXES, "estimates.csv"),
         OutputFile("--plot", plot, FIGURE_SUFFIXES, "estimates.png"),
         OutputFile("--mcap", mcap, MCAP_SUFFIXES, "estimates.mcap"),
         force=force,
@@ -93,97 +114,109 @@ def predict_command(
     mcap_opts = mcap_options(mcap, frame_id, odom_frame, twist_topic, odom_topic)
     if mcap_with_input:
         _check_bag_input(mcap, recording, format)
+    selection = selection_from_options(sequence, n_scans, jump)
+    predictor = _load_predictor(model, mirror)
+    sigma = model_sigma(predictor, sigma_speed_kmh, sigma_yaw_degs, required=mcap is not None)
+    with handle_errors(), progress_bar("reading") as progress:
+        task = progress.task_ids[0]
+        run = predict_recording(
+            recording,
+            predictor,
+            fmt=format,
+            source_options={"scan_topic": scan_topic},
+            check_rows=row_check,
+            on_sequence=lambda name, n: progress.reset(task, total=n, description=f"sequence {name}"),
+            on_frame=lambda: progress.advance(task),
+            fallback_sigma=sigma,
+            any_sensor=any_sensor,
+            selection=selection,
+        )
+    if not run.rows:
+        raise fail(f"{recording}: no estimate ({run.frames} frames read, {len(run.skipped)} unreadable or empty)")
+    with handle_errors():
+        run.apply(filtered=filtered, smoothed=smoothed)
+    _write_outputs(run, open_data_output(out), plot, mcap, sigma, recording if mcap_with_input else None, mcap_opts)
+    _summarise(run, "stdout" if to_stdout else out, plot)
+
+
+def _load_predictor(model: str, mirror: bool):
+    """The model of ``--model``; a clear one-line error naming the flag when it cannot be loaded."""
+    from lidarodom.inference import Predictor
+    from lidarodom.models.checkpoint import CheckpointError
+
     try:
-        predictor = Predictor.load(model, mirror=mirror)
+        return Predictor.load(model, mirror=mirror)
     except (CheckpointError, FileNotFoundError, ValueError, ImportError) as exc:
         text = str(exc)  # the checkpoint's errors start with its file name already
         raise fail(f"--model {text}" if text.startswith(str(model)) else f"--model {model}: {text}") from None
-    sigma = model_sigma(predictor, sigma_speed_kmh, sigma_yaw_degs, required=mcap is not None)
-    columns = (TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
-    try:
-        with Progress(*columns, console=console) as progress:
-            task = progress.add_task("reading", total=None)
 
-            def on_sequence(name: str, n: int) -> None:
-                progress.reset(task, total=n, description=f"sequence {name}")
 
-            run = predict_recording(
-                recording,
-                predictor,
-                fmt=format,
-                source_options={"scan_topic": scan_topic},  # scans only: predict never reads the truth
-                check_rows=row_check,
-                on_sequence=on_sequence,
-                on_frame=lambda: progress.advance(task),
-                fallback_sigma=sigma,
-                any_sensor=any_sensor,
-            )
-    except (ValueError, FileNotFoundError, OSError, ImportError) as exc:
-        raise fail(str(exc)) from None
-    if not run.rows:
-        raise fail(f"{recording}: no estimate ({run.frames} frames read, {len(run.skipped)} unreadable or empty)")
-    for flag, wanted, apply in (("--filter", filtered, run.apply_filter), ("--smooth", smoothed, run.apply_smoother)):
-        try:
-            if wanted:
-                apply()
-        except ValueError as exc:
-            raise fail(f"{flag}: {exc}; give --sigma-speed-kmh and --sigma-yaw-degs") from None
-    written: list[Path] = []
-    try:
-        _write_outputs(run, out, plot, mcap, sigma, recording if mcap_with_input else None, mcap_opts, written)
-    except BaseException:
-        for path in written:  # a failed command leaves nothing behind
-            path.unlink(missing_ok=True)
-        raise
+def _summarise(run, out, plot: Path | None) -> None:
+    """What was written and what to read the estimates with (on stderr when the CSV is on stdout)."""
+    truth = " with the ground truth" if run.truth is not None else ""
     console.print(
-        f"{len(run.rows):,} estimates from {run.frames:,} frames -> [bold]{out}[/]"
+        f"{len(run.rows):,} estimates from {run.frames:,} frames{truth} -> [bold]{out}[/]"
         + (f", plot [bold]{plot}[/]" if plot else "")
     )
+    if run.truth is None and run.why_no_truth:  # a recording without truth is fine: said, not warned
+        console.print(f"no ground truth columns: {escape(run.why_no_truth)}", soft_wrap=True)
     if run.skipped:
         console.print(f"[yellow]{len(run.skipped)} unreadable or empty frame(s) skipped[/], e.g. {run.skipped[0]}")
     for warning in run.warnings:
-        console.print(f"[yellow]warning:[/] {escape(warning)}")
+        warn(warning)
 
 
 def _check_bag_input(mcap: Path | None, recording: Path, fmt: str) -> None:
     """--mcap-with-input needs --mcap and a ROS bag."""
-    from lidarodom.sources import SourceError, guess_format
+    from lidarodom.sources import guess_format
 
     if mcap is None:
         raise fail("--mcap-with-input needs --mcap FILE")
-    try:
+    with handle_errors():
         kind = guess_format(recording) if fmt == "auto" else fmt
-    except SourceError as exc:
-        raise fail(str(exc)) from None
     if kind != "rosbag":
         raise fail(f"--mcap-with-input: {recording} is a {kind} recording, not a ROS bag; drop the flag")
 
 
-def _write_outputs(run, out: Path, plot, mcap, sigma, input_bag, mcap_opts: dict, written: list[Path]) -> None:
-    """The CSV, then the MCAP and the plot; ``written`` collects each file once it is complete."""
-    run.write_csv(out)
-    written.append(out)
-    if mcap is not None:
-        try:
-            writer = run.write_mcap(mcap, sigma=sigma, input_bag=input_bag, **mcap_opts)
-        except (ValueError, OSError, ImportError) as exc:
-            raise fail(f"--mcap {mcap}: {exc}; nothing written") from None
-        written.append(mcap)
-        copied = f" and {writer.copied:,} input messages" if input_bag is not None else ""
-        console.print(
-            f"{writer.written:,} twist + odometry messages{copied} -> [bold]{mcap}[/] (sigma: "
-            f"{', '.join(sorted(writer.sigma_sources)) or 'none'})"
-        )
-        if writer.flagged:
-            console.print(
-                f"[yellow]{len(writer.flagged)} estimate(s) not written to the MCAP[/] "
-                f"(no finite sigma), e.g. {escape(writer.flagged[0])}"
-            )
-    if plot is not None:
-        from lidarodom.evaluation.plots import plot_estimates
-        from lidarodom.io_utils import save_figure
+def _write_outputs(run, out, plot, mcap, sigma, input_bag, mcap_opts: dict) -> None:
+    """The MCAP and the plot, then the CSV (a path, or stdout last: a failure leaves no half output);
+    a failed command removes the files it wrote."""
+    written: list[Path] = []
+    try:
+        if mcap is not None:
+            written.append(_write_mcap(run, mcap, sigma, input_bag, mcap_opts))
+        if plot is not None:
+            from lidarodom.evaluation.plots import write_estimates_plot
 
-        try:
-            written.append(save_figure(plot_estimates(run), plot))
-        except (ValueError, OSError) as exc:
-            raise fail(f"--plot {plot}: could not draw the plot ({exc}); nothing written") from None
+            with handle_errors(flag=f"--plot {plot}: could not draw the plot:"):
+                written.append(write_estimates_plot(run, plot))
+        _write_csv(run, out)
+    except BaseException:
+        for path in written:
+            path.unlink(missing_ok=True)
+        raise
+
+
+def _write_csv(run, out) -> None:
+    """The CSV to its file, or to stdout; a reader that stops early (``| head``) is no error."""
+    try:
+        run.write_csv(out)
+        if out is sys.stdout:
+            out.flush()
+    except BrokenPipeError:
+        with contextlib.suppress(OSError, ValueError, AttributeError):  # no fileno: a test's captured stream
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit
+
+
+def _write_mcap(run, mcap: Path, sigma, input_bag, mcap_opts: dict) -> Path:
+    with handle_errors(flag=f"--mcap {mcap}:"):
+        writer = run.write_mcap(mcap, sigma=sigma, input_bag=input_bag, **mcap_opts)
+    copied = f" and {writer.copied:,} input messages" if input_bag is not None else ""
+    sources = ", ".join(sorted(writer.sigma_sources)) or "none"
+    console.print(f"{writer.written:,} twist + odometry messages{copied} -> [bold]{mcap}[/] (sigma: {sources})")
+    if writer.flagged:
+        console.print(
+            f"[yellow]{len(writer.flagged)} estimate(s) not written to the MCAP[/] "
+            f"(no finite sigma), e.g. {escape(writer.flagged[0])}"
+        )
+    return mcap

@@ -6,13 +6,29 @@ matplotlib Figure; nothing is written here.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.figure import Figure
 
-__all__ = ["plot_time_series", "plot_error_histograms", "plot_scatter", "plot_trajectories", "shade_spans"]
+__all__ = [
+    "plot_estimates",
+    "plot_time_series",
+    "plot_error_histograms",
+    "plot_scatter",
+    "plot_trajectories",
+    "shade_spans",
+    "write_estimates_plot",
+]
 
 _BASELINE_STYLE = {"kiss-icp": ":", "kiss-icp-fov": "-.", "constant": "--", "zero": (0, (1, 3))}
+# predict's extra lines: the truth as evaluate draws it, the filter and the smoother apart from the estimate
+_ESTIMATE_STYLE = {
+    "ground truth": {"color": "black", "lw": 1.4, "zorder": 1},
+    "filtered": {"color": "tab:blue", "lw": 1.0, "ls": "--"},
+    "smoothed": {"color": "tab:green", "lw": 1.2},
+}
 
 
 def shade_spans(ax, t: np.ndarray, mask: np.ndarray, *, label: str = "area never seen in training") -> None:
@@ -101,18 +117,44 @@ def plot_trajectories(true_xy: np.ndarray, estimates: dict[str, np.ndarray], *, 
 
 
 def plot_estimates(run) -> Figure:
-    """Speed and yaw rate over time of each sequence of a :class:`~lidarodom.inference.recording.PredictionRun`."""
+    """Speed and yaw rate over time of each sequence of a :class:`~lidarodom.inference.recording.PredictionRun`.
+
+    As :func:`plot_time_series` draws an evaluation: the estimates with their ±1σ band (where the
+    rows have a sigma), the causal filter's and the smoother's lines when the run has them, and the
+    ground truth in black when the recording has it.
+    """
     names = list(dict.fromkeys(row[0] for row in run.rows))
-    fig, (ax_v, ax_w) = plt.subplots(2, 1, figsize=(11, 5.5), sharex=True, layout="constrained")
-    for name in names:
-        s = run.series(name)
-        t = s[:, 0] - s[0, 0]
-        ax_v.plot(t, s[:, 1], lw=1.0, label=f"sequence {name}")
-        ax_w.plot(t, s[:, 2], lw=1.0)
-    ax_v.set_ylabel("speed (km/h)")
-    ax_w.set_ylabel("yaw rate (deg/s)")
-    ax_w.set_xlabel("time since the sequence's first estimate (s)")
-    if len(names) <= 10:
-        ax_v.legend(fontsize=8, ncols=min(len(names), 5))
-    ax_v.set_title("estimates per scan", loc="left", fontsize=10)
+    seq = np.array([row[0] for row in run.rows], dtype=object)
+    values = np.array([row[2:7] for row in run.rows], np.float64).reshape(-1, 5)  # t, v, w, v_sigma, w_sigma
+    extra = {"filtered": run.filtered, "smoothed": run.smoothed, "ground truth": run.truth}
+    fig, axes = plt.subplots(2, 1, figsize=(11, 5.5), sharex=True, layout="constrained")
+    for k, name in enumerate(names):
+        rows = seq == name
+        t = values[rows, 0] - values[rows, 0][0]
+        color = f"C{k % 10}" if len(names) > 1 else "tab:red"
+        for column, ax in enumerate(axes):
+            est, sigma = values[rows, 1 + column], values[rows, 3 + column]
+            ax.plot(t, est, color=color, lw=1.0, label=f"sequence {name}" if len(names) > 1 else "network")
+            if np.isfinite(sigma).any():
+                ax.fill_between(t, est - sigma, est + sigma, color=color, alpha=0.2, lw=0, label="±1σ")
+            for what, array in extra.items():
+                if array is not None:
+                    ax.plot(t, array[rows, column], **_ESTIMATE_STYLE[what], label=what)
+    axes[0].set_ylabel("speed (km/h)")
+    axes[1].set_ylabel("yaw rate (deg/s)")
+    axes[1].set_xlabel("time since the sequence's first estimate (s)")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    handles, labels = axes[0].get_legend_handles_labels()
+    unique = dict(zip(labels, handles))  # one entry per line kind, not one per sequence
+    if len(unique) <= 12:
+        axes[0].legend(unique.values(), unique.keys(), fontsize=8, ncols=min(len(unique), 5), loc="upper right")
+    axes[0].set_title("estimates per scan", loc="left", fontsize=10)
     return fig
+
+
+def write_estimates_plot(run, path) -> Path:
+    """:func:`plot_estimates` of ``run`` saved to ``path`` (PNG, PDF or SVG; atomically), its path returned."""
+    from lidarodom.io_utils import save_figure
+
+    return save_figure(plot_estimates(run), path)

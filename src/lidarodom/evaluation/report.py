@@ -132,7 +132,7 @@ def _lag_rows(metrics: dict) -> list[list[str]]:
 def _quality_rows(quality: dict | None) -> list[list[str]]:
     if not quality:
         return []
-    keys = ("valid_share", "median_quality", "valid_speed_rms_kmh", "valid_yaw_rate_rms_degs")
+    keys = ("valid_share", "median_quality", "speed_kmh_rms_valid", "yaw_rate_degs_rms_valid")
     return [[f"{quality[k]:.3f}" if k in keys[:2] else f"{quality[k]:.2f}" for k in keys]]
 
 

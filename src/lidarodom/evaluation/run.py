@@ -23,26 +23,45 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from warnings import warn
 
 import numpy as np
 
-from lidarodom.data.dataset import PairDataset, check_spec
-from lidarodom.data.store import Store, open_store
+from lidarodom.data.dataset import PairDataset
 from lidarodom.evaluation import figures
 from lidarodom.evaluation.baseline_runs import run_baselines
 from lidarodom.evaluation.calibration import calibration_metrics
+from lidarodom.evaluation.choose import (
+    EvaluateError,
+    check_held_out,
+    check_image_rows,
+    check_report_folder,
+    check_sensors,
+    choose_dataset,
+    open_or_build_store,
+    selected_frame_ranges,
+    trained_on,
+    training_areas,
+)
 from lidarodom.evaluation.metrics import PAPER_TEST_RMS, estimate_lag, motion_metrics, to_report_units
+from lidarodom.evaluation.pose_frame import recording_poses
 from lidarodom.evaluation.report import write_reports
 from lidarodom.evaluation.table import AREA_NAMES, breakdown, write_predictions_csv
-from lidarodom.evaluation.trajectory import dead_reckon, endpoint_error, kitti_text, segment_drift, tum_text
-from lidarodom.inference.estimate import VALID_QUALITY
+from lidarodom.evaluation.trajectory import (
+    dead_reckon,
+    endpoint_error,
+    in_pose_frame,
+    kitti_text,
+    segment_drift,
+    tum_text,
+)
+from lidarodom.inference.estimate import VALID_QUALITY, upgrade_field_names
 from lidarodom.inference.motion_filter import filter_drives
 from lidarodom.inference.motion_smoother import smooth_drives
 from lidarodom.inference.predictor import Predictor
-from lidarodom.inference.recording import check_stored_rows
 from lidarodom.io_utils import atomic_path, atomic_write_text
 from lidarodom.models.checkpoint import load_checkpoint
-from lidarodom.sensors import sensor_rule
+from lidarodom.sources.selection import Selection
 
 __all__ = [
     "EvaluateError",
@@ -52,6 +71,7 @@ __all__ = [
     "check_report_folder",
     "evaluate",
     "open_or_build_store",
+    "read_metrics",
     "trained_on",
 ]
 
@@ -66,142 +86,35 @@ class EvaluationResult:
     predictions: dict[str, np.ndarray] = field(default_factory=dict)  # model name -> (N, 2) in SI, rows of table
 
     @property
+    def speed_kmh_rms(self) -> float:
+        """The network's speed RMS over the evaluated transitions, km/h."""
+        return self.metrics["speed_kmh_rms"]
+
+    @property
+    def yaw_rate_degs_rms(self) -> float:
+        """The network's yaw-rate RMS over the evaluated transitions, deg/s."""
+        return self.metrics["yaw_rate_degs_rms"]
+
+    @property
     def speed_rms_kmh(self) -> float:
-        return self.metrics["speed_rms_kmh"]
+        """Deprecated name of :attr:`speed_kmh_rms` (read for one release)."""
+        warn("EvaluationResult.speed_rms_kmh is renamed speed_kmh_rms", DeprecationWarning, stacklevel=2)
+        return self.speed_kmh_rms
 
     @property
     def yaw_rate_rms_degs(self) -> float:
-        return self.metrics["yaw_rate_rms_degs"]
+        """Deprecated name of :attr:`yaw_rate_degs_rms` (read for one release)."""
+        warn("EvaluationResult.yaw_rate_rms_degs is renamed yaw_rate_degs_rms", DeprecationWarning, stacklevel=2)
+        return self.yaw_rate_degs_rms
 
 
-REPORT_FILES = ("metrics.json", "report.md", "report.html", "store")  # what marks a report folder as ours
-
-
-class EvaluateError(ValueError):
-    """An evaluation cannot run as asked; the message names the file or flag."""
-
-
-def open_or_build_store(data: str | os.PathLike, spec, out_dir: Path, *, fmt: str = "auto") -> Store:
-    """A store as it is, or any readable recording converted on the fly with ``spec`` into OUT/store.
-
-    OUT/store is built afresh for each evaluation (into a temporary folder, then renamed),
-    so a report never counts the transitions of a recording evaluated before.
-    """
-    data = Path(data)
-    if (data / "store.json").is_file():
-        store = open_store(data)
-        check_spec(spec, store)
-        return store
-    import shutil
-    import tempfile
-
-    from lidarodom.data.build import build_store
-    from lidarodom.sources import open_source
-
-    sequences = open_source(data, fmt)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=out_dir, prefix=".store-"))
-    try:
-        build_store(sequences, tmp / "store", spec=spec)
-        shutil.rmtree(out_dir / "store", ignore_errors=True)  # the previous evaluation's: ours
-        os.replace(tmp / "store", out_dir / "store")
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-    return open_store(out_dir / "store")
-
-
-def check_report_folder(out: Path, *, force: bool = False) -> None:
-    """EvaluateError unless ``out`` is new, empty or a report folder (``force``: any folder)."""
-    if out.exists() and not out.is_dir():
-        raise EvaluateError(f"--out {out}: is a file, not a folder; choose a report folder")
-    if force or not out.is_dir():
-        return
-    names = [p.name for p in out.iterdir() if not p.name.startswith(".")]
-    if names and not any(n in REPORT_FILES for n in names):
-        raise EvaluateError(
-            f"--out {out}: not a report folder (it holds {', '.join(sorted(names)[:4])}); choose a new folder, "
-            "or pass --force to write the report into it"
-        )
-
-
-def check_image_rows(dataset: PairDataset) -> None:
-    """ElevationBandError naming the rows of the model's image that no return reached in the first
-    scans of an evaluated sequence: the sensor does not cover them, and the network never saw such
-    an image.  The rule and message of ``predict``'s row check."""
-    for k in dataset.sequence_indices:
-        check_stored_rows(dataset.store, dataset.store.sequences[k])
-
-
-def check_sensors(ckpt, store: Store, *, any_sensor: bool = False) -> list[str]:
-    """The one sensor rule (:func:`lidarodom.sensors.sensor_rule`) for a checkpoint and a store: the warnings
-    to record; SensorMismatchError (a ValueError) for a single-sensor model on another sensor's data."""
-    return sensor_rule(ckpt.sensors, store.sensors, where=str(store.root), any_sensor=any_sensor)
-
-
-def _choose_dataset(store: Store, roles: list[str] | None, spec, split: dict | None = None) -> tuple[PairDataset, str]:
-    """The run's recorded test part on the store it was split on, else the test sequences when the store
-    marks any, else every sequence.
-
-    Never the drives the model trained on (:func:`check_held_out`); a run split without a test part
-    is refused, naming ``--split``, where it would score the sequences that trained or validated it.
-    """
-    split = split or {}
-    test = {n: tuple(r) for n, r in split.get("parts", {}).get("test", {}).items()}
-    if roles is None and test:
-        keys, held = split.get("keys", {}), {store.label(s): s.key for s in store.sequences}
-        if all(held.get(n) == keys.get(n) for n in test):  # the very store the run was split on
-            return PairDataset(store, frame_ranges=test, mirror=False, spec=spec), "the run's test split"
-    if roles is None:
-        roles = ["test"] if any(s.role == "test" for s in store.sequences) else None
-    what = f"roles {roles}" if roles else "every sequence"
-    dataset = PairDataset(store, roles=roles, mirror=False, spec=spec)
-    chosen = [store.sequences[k] for k in dataset.sequence_indices]
-    if split.get("parts") and not test:
-        _refuse_split_without_test(split, store, chosen)
-    check_held_out(split, store, chosen)
-    return dataset, what
-
-
-def _refuse_split_without_test(split: dict, store: Store, chosen) -> None:
-    """EvaluateError naming --split when a chosen sequence is in the train or validation part of a run
-    split without a test part (``seq:01,02/05``): it used to score every sequence, silently."""
-    keys = split.get("keys", {})
-    used = {keys.get(n) for part in ("train", "val") for n in split["parts"].get(part, {})}
-    names = [store.label(s) for s in chosen if s.key in used]
-    if names:
-        raise EvaluateError(
-            f"{store.root}: the run was split --split {split.get('spec', split.get('description'))} with no test "
-            f"part, and {', '.join(names)} trained or validated it. Evaluate on held-out data (or --role of "
-            "held-out sequences), or train with a test part (--split seq:TRAIN/VAL/TEST, or --split time)"
-        )
-
-
-def trained_on(split: dict, seq) -> bool:
-    """Whether the split record says ``seq`` trained: by key (``train_keys``), and by name and key (older
-    runs' records, which a head refit extends with ``train_keys``)."""
-    if seq.key in split.get("train_keys", ()):
-        return True
-    keys, train_roles = split.get("keys", {}), set(split.get("train_roles") or [])
-    trained_names = set(split.get("parts", {}).get("train", {}))
-    trained = seq.name in trained_names or (split.get("kind") == "roles" and seq.role in train_roles)
-    return keys.get(seq.name) == seq.key and trained
-
-
-def check_held_out(split: dict | None, store: Store, sequences) -> None:
-    """EvaluateError naming the chosen sequences the model trained on (or refitted its head on): scored,
-    they would flatter it; ``calibrate`` refuses them by the same rule."""
-    names = [s.name for s in sequences if trained_on(split or {}, s)]
-    if names:
-        which = f"sequence {names[0]} is one" if len(names) == 1 else f"sequences {', '.join(names)} are ones"
-        raise EvaluateError(
-            f"{store.root}: {which} the model trained on (or refitted its head on): scores there would "
-            "flatter it. Give held-out data, or --role to choose the held-out sequences"
-        )
-
-
-def training_areas(store: Store) -> set[str]:
-    """The area tags of the store's training sequences (role ``train``): the places a model saw."""
-    return {str(a) for s in store.sequences if s.role == "train" for a in np.unique(s.areas) if str(a)}
+def read_metrics(path: str | os.PathLike) -> dict:
+    """A report's metrics.json with its keys named as today (docs/conventions.md, "Field names"): the
+    metrics.json of the release before (``speed_rms_kmh`` ...) reads the same."""
+    metrics = upgrade_field_names(json.loads(Path(path).read_text()))
+    if isinstance(metrics.get("quality"), dict):
+        metrics["quality"] = upgrade_field_names(metrics["quality"])
+    return metrics
 
 
 def _table(dataset: PairDataset, seen_areas: set[str]) -> dict[str, np.ndarray]:
@@ -234,8 +147,8 @@ def quality_metrics(table: dict, pred: np.ndarray, quality: np.ndarray) -> dict:
     return {
         "valid_share": float(np.mean(valid)) if len(valid) else math.nan,
         "median_quality": float(np.median(quality)) if len(quality) else math.nan,
-        "valid_speed_rms_kmh": rms["speed_kmh"]["rms"] if rms else math.nan,
-        "valid_yaw_rate_rms_degs": rms["yaw_rate_degs"]["rms"] if rms else math.nan,
+        "speed_kmh_rms_valid": rms["speed_kmh"]["rms"] if rms else math.nan,
+        "yaw_rate_degs_rms_valid": rms["yaw_rate_degs"]["rms"] if rms else math.nan,
     }
 
 
@@ -265,15 +178,26 @@ def _trajectory_metrics(table: dict, predictions: dict[str, np.ndarray]) -> tupl
     return metrics, tracks, times
 
 
-def write_trajectories(out: Path, tracks: dict, times: dict) -> list[Path]:
-    """OUT/trajectories/SEQ/MODEL.tum and .kitti for every sequence and model (``truth`` included)."""
+def write_trajectories(out: Path, tracks: dict, times: dict, pose_frames: dict | None = None) -> list[Path]:
+    """OUT/trajectories/SEQ/MODEL.tum and .kitti for every sequence and model (``truth`` included).
+
+    ``.tum``: the vehicle frame at the first pose, planar (what the drift figures use).  ``.kitti``:
+    the recording's own pose frame where ``pose_frames`` has the sequence
+    (:func:`~lidarodom.evaluation.pose_frame.recording_poses`: KITTI's cam0 through ``Tr``, from the
+    recording's pose at the first frame; ``truth`` is then the recording's poses themselves), else
+    the vehicle frame too.
+    """
     import re
 
     written = []
     for seq, models in tracks.items():
         folder = out / "trajectories" / (re.sub(r"[^A-Za-z0-9_.-]", "_", str(seq)) or "sequence")
+        frame = (pose_frames or {}).get(seq)
         for model, poses in models.items():
             written.append(atomic_write_text(folder / f"{model}.tum", tum_text(times[seq], poses)))
+            if frame is not None:  # the recording's poses as they are; the models from its first one
+                recorded, tr = frame
+                poses = recorded if model == "truth" else in_pose_frame(poses, start_pose=recorded[0], T_pose_sensor=tr)
             written.append(atomic_write_text(folder / f"{model}.kitti", kitti_text(poses)))
     return written
 
@@ -292,6 +216,7 @@ def evaluate(
     any_sensor: bool = False,
     filtered: bool = True,
     row_check: bool = True,
+    selection: Selection | None = None,
 ) -> EvaluationResult:
     """Evaluate ``checkpoint`` on ``data`` (a store or a recording); write the report folder.
 
@@ -302,13 +227,16 @@ def evaluate(
     as the model ``filtered``, and through the offline smoother
     (:mod:`lidarodom.inference.motion_smoother`) as ``smoothed``, when the network gives sigmas.
     ``row_check``: refuse data whose sensor leaves rows of the model's image empty
-    (:func:`check_image_rows`), as ``predict`` does.
+    (:func:`check_image_rows`), as ``predict`` does.  ``selection``
+    (:class:`~lidarodom.sources.selection.Selection`): one sequence, the first N scans after skipping
+    J; the pairs within them are evaluated.
     """
     out = Path(out_dir)
     check_report_folder(out, force=force)
     created = not out.exists()
     try:
-        return _evaluate(checkpoint, data, out, baselines, roles, mirror, fmt, on_step, any_sensor, filtered, row_check)
+        options = (baselines, roles, mirror, fmt, on_step, any_sensor, filtered, row_check, selection)
+        return _evaluate(checkpoint, data, out, *options)
     except BaseException:
         if created:
             import shutil
@@ -318,15 +246,17 @@ def evaluate(
 
 
 def _evaluate(
-    checkpoint, data, out: Path, baselines, roles, mirror, fmt, on_step, any_sensor, filtered, row_check
+    checkpoint, data, out: Path, baselines, roles, mirror, fmt, on_step, any_sensor, filtered, row_check, selection
 ) -> EvaluationResult:
     step = on_step or (lambda _msg: None)
     ckpt = load_checkpoint(checkpoint)
     predictor = Predictor.from_checkpoint(ckpt, mirror=mirror, source=checkpoint)
     step("reading data")
-    store = open_or_build_store(data, ckpt.image_spec, out, fmt=fmt)
+    given_store = (Path(data) / "store.json").is_file()
+    store = open_or_build_store(data, ckpt.image_spec, out, fmt=fmt, selection=selection)
+    ranges = selected_frame_ranges(store, selection) if given_store else None  # a built store holds only them
     warnings = check_sensors(ckpt, store, any_sensor=any_sensor)
-    dataset, chosen = _choose_dataset(store, roles, ckpt.image_spec, ckpt.split)
+    dataset, chosen = choose_dataset(store, roles, ckpt.image_spec, ckpt.split, frame_ranges=ranges)
     if len(dataset) == 0:
         raise EvaluateError(f"{data}: no transition with ground truth to evaluate on ({chosen}; see --role)")
     if row_check:
@@ -354,7 +284,7 @@ def _evaluate(
         name: estimate_lag(table["sequence"], table["t"], p, table["truth"]) for name, (p, _) in runs.items()
     }
     metrics["trajectory"], tracks, times = _trajectory_metrics(table, {k: v[0] for k, v in runs.items()})
-    write_trajectories(out, tracks, times)
+    write_trajectories(out, tracks, times, recording_poses(store, table))
     for name, (p, _) in runs.items():
         csv_path = out / ("predictions.csv" if name == "network" else f"predictions_{name}.csv")
         own = name == "network"
@@ -372,8 +302,8 @@ def _metrics(ckpt, checkpoint, data, table: dict, runs: dict, sigma: np.ndarray 
         per_model[name] = {**breakdown(table, p, sigma=sigma if name == "network" else None), "ms_per_frame": ms}
     headline = per_model["network"]["overall"]
     return {
-        "speed_rms_kmh": headline["speed_kmh"]["rms"],
-        "yaw_rate_rms_degs": headline["yaw_rate_degs"]["rms"],
+        "speed_kmh_rms": headline["speed_kmh"]["rms"],
+        "yaw_rate_degs_rms": headline["yaw_rate_degs"]["rms"],
         "paper_test_rms": {"speed_kmh": PAPER_TEST_RMS["speed_kmh"], "yaw_rate_degs": PAPER_TEST_RMS["yaw_rate_degs"]},
         "checkpoint": str(checkpoint),
         "model": ckpt.model_name,

@@ -1,16 +1,77 @@
-"""One estimate of the motion between two scans, and the small conversions the predictor shares."""
+"""One estimate of the motion between two scans, the field names every output uses, and small conversions.
+
+The names (docs/conventions.md, "Field names") are ``quantity_unit[_modifier]``: ``speed_kmh``,
+``yaw_rate_degs``, ``speed_kmh_sigma``, ``yaw_rate_degs_filtered``, ``speed_kmh_true`` ...  The
+CSV of ``predict``, the live JSON lines, metrics.json and :class:`Estimate`'s report-unit
+properties all spell them so; the attributes in SI (``speed``, ``speed_sigma``) carry no unit,
+as everything inside the library is SI.  :data:`RENAMED_FIELDS` maps the names of earlier
+releases onto these, for readers of files written before (:func:`upgrade_field_names`).
+"""
 
 from __future__ import annotations
 
 import math
 import sys
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
-from lidarodom.units import to_kmh
+from lidarodom.units import to_degs, to_kmh
 
-__all__ = ["VALID_QUALITY", "Estimate", "reported_quality"]
+__all__ = [
+    "FIELD_MODIFIERS",
+    "QUANTITY_FIELDS",
+    "RENAMED_FIELDS",
+    "VALID_QUALITY",
+    "Estimate",
+    "field_name",
+    "reported_quality",
+    "upgrade_field_names",
+]
+
+#: The two estimated quantities in report units, as every output names them.
+QUANTITY_FIELDS = ("speed_kmh", "yaw_rate_degs")
+#: What may follow a quantity's name: its standard deviation, the causal filter's and the offline
+#: smoother's value, the ground truth, an evaluation's prediction next to that truth; in a
+#: report, a statistic of it (``rms``), and ``valid`` for one over the estimates flagged valid.
+FIELD_MODIFIERS = ("sigma", "filtered", "smoothed", "true", "pred", "rms", "valid")
+#: Names of earlier releases -> today's; read for one release, never written.
+RENAMED_FIELDS = {
+    "yaw_rate_dps": "yaw_rate_degs",
+    "speed_sigma_kmh": "speed_kmh_sigma",
+    "yaw_rate_sigma_degs": "yaw_rate_degs_sigma",
+    "yaw_rate_dps_filtered": "yaw_rate_degs_filtered",
+    "yaw_rate_dps_smoothed": "yaw_rate_degs_smoothed",
+    "speed_rms_kmh": "speed_kmh_rms",
+    "yaw_rate_rms_degs": "yaw_rate_degs_rms",
+    "valid_speed_rms_kmh": "speed_kmh_rms_valid",
+    "valid_yaw_rate_rms_degs": "yaw_rate_degs_rms_valid",
+}
+
+
+def field_name(quantity: str, *modifiers: str) -> str:
+    """``speed_kmh`` / ``yaw_rate_degs`` followed by its modifiers: ``field_name("speed_kmh", "sigma")``."""
+    if quantity not in QUANTITY_FIELDS:
+        raise ValueError(f"unknown quantity {quantity!r}; known: {', '.join(QUANTITY_FIELDS)}")
+    for modifier in modifiers:
+        if modifier not in FIELD_MODIFIERS:
+            raise ValueError(f"unknown field modifier {modifier!r}; known: {', '.join(FIELD_MODIFIERS)}")
+    return "_".join((quantity, *modifiers))
+
+
+def upgrade_field_names(names):
+    """Today's name of each of ``names`` (a list of column names, or a dict's keys with its values kept).
+
+    For a reader of a CSV, JSON line or metrics.json written by an earlier release; a name
+    that was never renamed comes back as it is.  When a file holds both spellings, today's wins.
+    """
+    if isinstance(names, dict):
+        out = {RENAMED_FIELDS.get(k, k): v for k, v in names.items() if k in RENAMED_FIELDS}
+        out.update({k: v for k, v in names.items() if k not in RENAMED_FIELDS})
+        return out
+    return [RENAMED_FIELDS.get(n, n) for n in names]
+
 
 #: an estimate is valid when its quality is at least this (docs/realtime.md, "Quality and the valid flag")
 VALID_QUALITY = 0.5
@@ -40,11 +101,29 @@ class Estimate:
 
     @property
     def speed_kmh(self) -> float:
+        """The speed in km/h."""
         return to_kmh(self.speed)
 
     @property
+    def yaw_rate_degs(self) -> float:
+        """The yaw rate in deg/s (positive: a left turn)."""
+        return float(to_degs(self.yaw_rate))
+
+    @property
+    def speed_kmh_sigma(self) -> float | None:
+        """The model's own standard deviation of the speed in km/h; None without a sigma head."""
+        return None if self.speed_sigma is None else float(to_kmh(self.speed_sigma))
+
+    @property
+    def yaw_rate_degs_sigma(self) -> float | None:
+        """The model's own standard deviation of the yaw rate in deg/s; None without a sigma head."""
+        return None if self.yaw_rate_sigma is None else float(to_degs(self.yaw_rate_sigma))
+
+    @property
     def yaw_rate_dps(self) -> float:
-        return float(np.degrees(self.yaw_rate))
+        """Deprecated name of :attr:`yaw_rate_degs` (read for one release)."""
+        warnings.warn("Estimate.yaw_rate_dps is renamed yaw_rate_degs", DeprecationWarning, stacklevel=2)
+        return self.yaw_rate_degs
 
 
 def reported_quality(estimate) -> float | None:

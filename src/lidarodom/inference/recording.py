@@ -8,6 +8,9 @@ its non-finite points are dropped (and counted), and a scan with no point left (
 file, an all-NaN scan) is skipped like an unreadable one: neither pair that touches it is
 estimated.  A model's estimate that is not finite stops the run
 (:class:`~lidarodom.inference.finite.NonFiniteEstimateError`, naming the sequence and frame).
+Where the recording has ground truth, the CSV also holds it (``speed_kmh_true``, ``yaw_rate_degs_true``),
+read apart from the scans (:mod:`lidarodom.inference.recording_truth`).  Column names follow
+docs/conventions.md, "Field names"; :func:`read_estimates_csv` also reads those of earlier releases.
 """
 
 from __future__ import annotations
@@ -20,16 +23,19 @@ import os
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TextIO
 
 import numpy as np
 
-from lidarodom.image import ImageSpec, row_point_counts
-from lidarodom.inference.estimate import reported_quality
+from lidarodom.image import row_point_counts
+from lidarodom.inference.estimate import reported_quality, upgrade_field_names
 from lidarodom.inference.finite import NonFiniteEstimateError
 from lidarodom.inference.motion_filter import FilterConfig, filter_drives
 from lidarodom.inference.motion_smoother import SmootherConfig, smooth_drives
 from lidarodom.inference.predictor import Estimate, Predictor
+from lidarodom.inference.recording_truth import RecordingTruth, read_recording_truth
 from lidarodom.inference.ros_output import McapEstimateWriter
+from lidarodom.inference.row_check import ROW_CHECK_SCANS, ElevationBandError, check_elevation_band, check_stored_rows
 from lidarodom.inference.uncertainty import ModelSigma, estimate_sigma, output_sigma, report_sigma
 from lidarodom.io_utils import atomic_write_text
 from lidarodom.sensors import sensor_rule
@@ -39,11 +45,13 @@ __all__ = [
     "CSV_COLUMNS",
     "FILTERED_COLUMNS",
     "SMOOTHED_COLUMNS",
+    "TRUTH_COLUMNS",
     "ElevationBandError",
     "check_stored_rows",
     "PredictionRun",
     "check_elevation_band",
     "predict_recording",
+    "read_estimates_csv",
 ]
 
 log = logging.getLogger(__name__)
@@ -54,18 +62,14 @@ CSV_COLUMNS = (
     "t",
     "speed_kmh",
     "yaw_rate_degs",
-    "speed_sigma_kmh",
-    "yaw_rate_sigma_degs",
+    "speed_kmh_sigma",
+    "yaw_rate_degs_sigma",
     "quality",  # in [0, 1], 4 decimals; empty when the predictor gave none
     "valid",  # 1 or 0 (Estimate.valid): `valid == 1` keeps the estimates to use
 )
 FILTERED_COLUMNS = ("speed_kmh_filtered", "yaw_rate_degs_filtered")  # after CSV_COLUMNS, with a filter
 SMOOTHED_COLUMNS = ("speed_kmh_smoothed", "yaw_rate_degs_smoothed")  # after those, with the smoother
-ROW_CHECK_SCANS = 50  # 5 s at 10 Hz: a row empty for that long is outside the sensor's band, not sky
-
-
-class ElevationBandError(ValueError):
-    """The recording's sensor does not cover rows of the model's data image."""
+TRUTH_COLUMNS = ("speed_kmh_true", "yaw_rate_degs_true")  # last, where the recording has ground truth
 
 
 @dataclass
@@ -86,6 +90,8 @@ class PredictionRun:
     invalid_sigma: int = 0  # estimates whose sigma was not finite and positive: written without one
     filtered: np.ndarray | None = None  # (rows, 2) km/h, deg/s through the causal filter (apply_filter)
     smoothed: np.ndarray | None = None  # (rows, 2) km/h, deg/s through the offline smoother (apply_smoother)
+    truth: np.ndarray | None = None  # (rows, 2) km/h, deg/s of the ground truth (NaN: none there); None: no truth
+    why_no_truth: str = ""  # why truth is None, when it was looked for
 
     def apply_filter(self, config: FilterConfig | None = None) -> None:
         """Fill :attr:`filtered`: each sequence's rows through the causal filter, with the rows' sigmas.
@@ -119,12 +125,39 @@ class PredictionRun:
         drives = np.array([r[0] for r in self.rows], dtype=object)
         return drives, t, estimates, sigmas
 
+    def apply(self, *, filtered: bool = False, smoothed: bool = False) -> None:
+        """:meth:`apply_filter` and :meth:`apply_smoother` as asked; ValueError naming ``--filter`` or ``--smooth``."""
+        steps = (("--filter", filtered, self.apply_filter), ("--smooth", smoothed, self.apply_smoother))
+        for flag, wanted, method in steps:
+            if wanted:
+                try:
+                    method()
+                except ValueError as exc:
+                    raise ValueError(f"{flag}: {exc}; give --sigma-speed-kmh and --sigma-yaw-degs") from None
+
+    def set_truth(self, truth: RecordingTruth) -> None:
+        """Fill :attr:`truth` (report units) from the ground truth of the rows' sequences and frames."""
+        self.why_no_truth = truth.why_none
+        _add_warnings(self, truth.warnings)
+        if truth.why_none or not self.rows:
+            self.truth = None
+            return
+        names = np.array([r[0] for r in self.rows], dtype=object)
+        frames = np.array([r[1] for r in self.rows], dtype=np.int64)
+        si = np.full((len(self.rows), 2), np.nan)
+        for name in dict.fromkeys(names.tolist()):
+            rows = names == name
+            si[rows] = truth.at(name, frames[rows])
+        self.truth = si * SI_TO_REPORT if np.isfinite(si).any() else None
+        if self.truth is None:
+            self.why_no_truth = "the ground truth covers none of the estimated transitions"
+
     def to_csv(self) -> str:
+        """The CSV text: :data:`CSV_COLUMNS`, then the filtered, smoothed and truth columns there are."""
         buffer = io.StringIO()
         writer = csv.writer(buffer, lineterminator="\n")
-        added = [
-            (c, v) for c, v in ((FILTERED_COLUMNS, self.filtered), (SMOOTHED_COLUMNS, self.smoothed)) if v is not None
-        ]
+        pairs = ((FILTERED_COLUMNS, self.filtered), (SMOOTHED_COLUMNS, self.smoothed), (TRUTH_COLUMNS, self.truth))
+        added = [(c, v) for c, v in pairs if v is not None]
         writer.writerow(CSV_COLUMNS + tuple(name for columns, _ in added for name in columns))
         for i, (seq, frame, t, v, w, v_sigma, w_sigma, quality, valid) in enumerate(self.rows):
             sigmas = [f"{v_sigma:.4f}", f"{w_sigma:.4f}"] if math.isfinite(v_sigma) else ["", ""]
@@ -133,8 +166,13 @@ class PredictionRun:
             writer.writerow([seq, frame, f"{t:.6f}", f"{v:.4f}", f"{w:.4f}", *sigmas, *flags, *extra])
         return buffer.getvalue()
 
-    def write_csv(self, path: str | os.PathLike) -> Path:
-        return atomic_write_text(path, self.to_csv())
+    def write_csv(self, target: str | os.PathLike | TextIO) -> Path | None:
+        """The CSV to a file (atomically: a temporary name, then a rename; returns its path) or to an
+        open text stream such as ``sys.stdout`` (written as it is, returns None)."""
+        if hasattr(target, "write"):
+            target.write(self.to_csv())
+            return None
+        return atomic_write_text(target, self.to_csv())
 
     def add(self, name: str, frame: int, estimate: Estimate) -> None:
         sigma = report_sigma(estimate, self.fallback_sigma)
@@ -157,11 +195,13 @@ class PredictionRun:
         (``/sequence_<name>/...``).  ``input_bag``: also copy that bag's messages.
         The file appears only complete (temporary name, then a rename).
         """
+        from lidarodom.sources.rosbag import bag_paths  # the one rule of what rosbags opens for a bag
+
         names = list(dict.fromkeys(r[0] for r in self.rows))
         writer = McapEstimateWriter(path, sigma=sigma, streaming=False, **opts)  # written at once: no .partial
         with writer:
             if input_bag is not None:
-                writer.copy_bag(input_bag, bag_paths=_bag_paths(Path(input_bag)))
+                writer.copy_bag(input_bag, bag_paths=bag_paths(input_bag))
             for (name, frame, *_), estimate in zip(self.rows, self.estimates):
                 writer.add(estimate, sequence=name if len(names) > 1 else None, where=f"{name}, frame {frame}")
         return writer
@@ -169,34 +209,6 @@ class PredictionRun:
     def series(self, sequence: str) -> np.ndarray:
         """(n, 3) t, km/h, deg/s of one sequence."""
         return np.array([(t, v, w) for s, _, t, v, w, *_ in self.rows if s == sequence], float).reshape(-1, 3)
-
-
-def check_elevation_band(counts: np.ndarray, spec: ImageSpec, *, where: str, scans: int) -> None:
-    """Raise :class:`ElevationBandError` naming the rows of ``spec`` no point fell into over ``scans`` scans."""
-    empty = np.flatnonzero(np.asarray(counts) == 0)
-    if empty.size == 0 or scans == 0:
-        return
-    top = spec.elevation_top_deg
-    bands = ", ".join(
-        f"row {r} ({top - r * spec.row_height_deg:+.0f}..{top - (r + 1) * spec.row_height_deg:+.0f} deg)" for r in empty
-    )
-    raise ElevationBandError(
-        f"{where}: no point in {bands} over the first {scans} scans: the sensor's elevation band does not "
-        f"cover the model's rows (spec {spec.name!r}); use a model built for this sensor, or --no-row-check "
-        "if the rows are only empty for now (open sky)"
-    )
-
-
-def check_stored_rows(store, seq) -> None:
-    """:func:`check_elevation_band` on a stored sequence's first images: a row with no pixel below
-    r_max in any of them had no return (a Puck Hi-Res, for one, stops at -10 deg, above the
-    ``paper`` spec's last row)."""
-    from lidarodom.data.store import decode_images
-
-    first = decode_images(np.asarray(seq.images[:ROW_CHECK_SCANS]))  # (n, rows, cols) in [0, 1]
-    with_return = (first < 1.0).any(axis=2).sum(axis=0)  # (rows,) scans with a return in each row
-    where = f"{store.root}: sequence {store.label(seq)}"
-    check_elevation_band(with_return, store.spec, where=where, scans=len(first))
 
 
 def _estimate_frames(predictor: Predictor, run: PredictionRun, name: str, frames: Iterable, check_rows: bool) -> None:
@@ -258,6 +270,8 @@ def predict_recording(
     on_frame: Callable[[], None] | None = None,
     fallback_sigma: ModelSigma | None = None,
     any_sensor: bool = False,
+    selection=None,
+    truth: bool = True,
 ) -> PredictionRun:
     """Estimates for every scan of ``recording`` (a store, or anything ``open_source`` reads).
 
@@ -270,16 +284,22 @@ def predict_recording(
     also carries the estimate's quality (empty: none) and its valid flag (``Estimate.valid``).
 
     ``source_options``: the format's options (e.g. ``scan_topic`` for a bag; None values are defaults).
-    Recordings are opened scans only (``truth=False``): predict never uses their ground truth.
+    ``selection`` (:class:`~lidarodom.sources.selection.Selection`): one sequence, the first N scans
+    after skipping J; the first selected scan of a sequence has no estimate (no predecessor in it).
+    The estimates come from the scans alone (the recording opened ``truth=False``); with ``truth``,
+    the ground truth is then read apart (:func:`~lidarodom.inference.recording_truth.read_recording_truth`)
+    into :attr:`PredictionRun.truth`, None where the recording has none.
     """
     path = Path(recording)
     run = PredictionRun(fallback_sigma=fallback_sigma or predictor.model_sigma)
     if (path / "store.json").is_file():
-        _predict_store(path, predictor, run, on_sequence, on_frame, check_rows, any_sensor)
+        _predict_store(path, predictor, run, on_sequence, on_frame, check_rows, any_sensor, selection, truth)
         return run
     from lidarodom.sources import open_source
+    from lidarodom.sources.selection import select_sequences
 
-    sequences = list(open_source(path, fmt, truth=False, **(source_options or {})))
+    opened = open_source(path, fmt, truth=False, **(source_options or {}))
+    sequences = select_sequences(opened, selection, where=str(path))
     for sequence in sequences:  # every sequence checked before the first is estimated
         where = f"{path}: sequence {sequence.name}"
         _add_warnings(run, sensor_rule(predictor.sensors, [sequence.sensor], where=where, any_sensor=any_sensor))
@@ -288,6 +308,8 @@ def predict_recording(
             on_sequence(sequence.name, len(sequence))
         frames = _source_frames(sequence, run)
         _estimate_frames(predictor, run, sequence.name, _ticking(frames, on_frame), check_rows)
+    if truth and run.rows:
+        run.set_truth(read_recording_truth(path, fmt=fmt, source_options=source_options, selection=selection))
     return run
 
 
@@ -299,41 +321,61 @@ def _add_warnings(run: PredictionRun, warnings: list[str]) -> None:
 
 
 def _predict_store(
-    path: Path, predictor: Predictor, run: PredictionRun, on_sequence, on_frame, check_rows, any_sensor
+    path: Path,
+    predictor: Predictor,
+    run: PredictionRun,
+    on_sequence,
+    on_frame,
+    check_rows,
+    any_sensor,
+    selection,
+    truth,
 ) -> None:
-    """A store holds images, not scans: they go straight to the network (same spec required)."""
+    """A store holds images, not scans: they go straight to the network (same spec required); its
+    labels are the truth.  ``selection`` picks sequences by their store label and cuts their images."""
     from lidarodom.data.dataset import check_spec
-    from lidarodom.data.store import decode_images, open_store
+    from lidarodom.data.store import open_store
+    from lidarodom.sources.selection import pick_sequences, scan_range
 
     store = open_store(path)
     check_spec(predictor.spec, store)
     _add_warnings(run, sensor_rule(predictor.sensors, store.sensors, where=str(path), any_sensor=any_sensor))
-    for seq in store.sequences:
+    labels = [store.label(seq) for seq in store.sequences]  # unique even in a merged store
+    n_scans, jump = getattr(selection, "n_scans", None), getattr(selection, "jump", 0)
+    found = {}
+    for k in pick_sequences(labels, getattr(selection, "sequence", None), where=str(path)):
+        seq, label = store.sequences[k], labels[k]
         if check_rows:
             check_stored_rows(store, seq)
-        label = store.label(seq)  # unique even in a merged store
+        kept = slice(*scan_range(len(seq.times), n_scans=n_scans, jump=jump, where=f"{path}: sequence {label}"))
         if on_sequence:
-            on_sequence(label, len(seq.times))
-        predictor.reset()
-        for image, stamp, frame in zip(seq.images, seq.times, seq.frames):
-            run.frames += 1
-            try:
-                estimate = predictor.update_image(decode_images(np.asarray(image)), float(stamp))
-            except NonFiniteEstimateError as exc:
-                raise exc.at(f"sequence {label}, frame {frame}") from None
-            if on_frame:
-                on_frame()
-            if estimate is None:
-                run.without_estimate += 1
-                continue
-            run.add(label, frame, estimate)
+            on_sequence(label, len(seq.times[kept]))
+        _predict_images(predictor, run, label, seq, kept, on_frame)
+        stored = np.array(seq.labels[kept], np.float64)
+        stored[:1] = np.nan  # the first kept image has no transition in the selection
+        found[label] = (np.asarray(seq.frames[kept], np.int64), stored)
+    if truth and run.rows:
+        with_truth = {name: v for name, v in found.items() if np.isfinite(v[1]).any()}
+        run.set_truth(RecordingTruth(with_truth) if with_truth else RecordingTruth(why_none=f"{path}: no labels"))
 
 
-def _bag_paths(path: Path) -> list[Path]:
-    """What rosbags opens for the bag at ``path``: the ROS 2 bag folder of a .db3/.mcap inside one."""
-    if path.suffix in (".db3", ".mcap") and (path.parent / "metadata.yaml").is_file():
-        return [path.parent]
-    return [path]
+def _predict_images(predictor: Predictor, run: PredictionRun, label: str, seq, kept: slice, on_frame) -> None:
+    """One stored sequence's images ``kept`` through the predictor."""
+    from lidarodom.data.store import decode_images
+
+    predictor.reset()
+    for image, stamp, frame in zip(seq.images[kept], seq.times[kept], seq.frames[kept]):
+        run.frames += 1
+        try:
+            estimate = predictor.update_image(decode_images(np.asarray(image)), float(stamp))
+        except NonFiniteEstimateError as exc:
+            raise exc.at(f"sequence {label}, frame {frame}") from None
+        if on_frame:
+            on_frame()
+        if estimate is None:
+            run.without_estimate += 1
+            continue
+        run.add(label, frame, estimate)
 
 
 def _ticking(frames: Iterable, on_frame: Callable[[], None] | None) -> Iterable:
@@ -341,3 +383,21 @@ def _ticking(frames: Iterable, on_frame: Callable[[], None] | None) -> Iterable:
         yield item
         if on_frame:
             on_frame()
+
+
+def read_estimates_csv(source: str | os.PathLike | TextIO) -> list[dict[str, str]]:
+    """The rows of an estimates CSV (``predict --out``; a path or an open text stream) as dicts keyed by
+    today's column names: a file of an earlier release (``speed_sigma_kmh``, ...) reads the same."""
+    if hasattr(source, "read"):
+        text = source.read()
+    else:
+        try:
+            text = Path(source).read_text()
+        except OSError as exc:
+            raise OSError(f"{source}: cannot read the estimates CSV ({exc.strerror or exc})") from None
+    reader = csv.reader(io.StringIO(text))
+    header = next(reader, None)
+    if header is None:
+        raise ValueError(f"{source}: empty, expected an estimates CSV with a header line")
+    names = upgrade_field_names(header)
+    return [dict(zip(names, row)) for row in reader if row]
