@@ -14,6 +14,8 @@ from collections.abc import Iterable
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from lidarodom.errors import LidarodomError
+
 __all__ = [
     "SENSORS",
     "HDL32E",
@@ -289,7 +291,7 @@ def sensor_of_model(model: str | None) -> str:
     return _ALIASES.get(key, "")
 
 
-class SensorMismatchError(ValueError):
+class SensorMismatchError(LidarodomError, ValueError):
     """A model trained on one sensor meets the scans of another (see :func:`sensor_rule`)."""
 
 

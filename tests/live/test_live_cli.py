@@ -31,7 +31,7 @@ def _offline(onnx_model, scans) -> np.ndarray:
     estimates = Predictor.from_onnx(onnx_model).predict_scans(
         [s.points[:, :3] for s in scans], [s.stamp.device for s in scans]
     )
-    return np.array([[e.stamp % 3600, e.speed_kmh, e.yaw_rate_dps] for e in estimates if e is not None])
+    return np.array([[e.stamp % 3600, e.speed_kmh, e.yaw_rate_degs] for e in estimates if e is not None])
 
 
 def _as_array(lines: list[dict]) -> np.ndarray:

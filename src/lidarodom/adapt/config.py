@@ -6,6 +6,8 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from lidarodom.errors import LidarodomError
+
 __all__ = ["AdaptConfig", "AdaptError", "MIN_RECORDING_PAIRS", "MIN_TOTAL_PAIRS"]
 
 #: The fewest usable one-scan teacher pairs a recording must give: a recording with fewer is refused.
@@ -15,7 +17,7 @@ MIN_RECORDING_PAIRS = 8
 MIN_TOTAL_PAIRS = 24
 
 
-class AdaptError(ValueError):
+class AdaptError(LidarodomError, ValueError):
     """An adaptation cannot run as asked; the message names the recording, folder or option."""
 
 

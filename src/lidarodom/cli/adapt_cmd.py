@@ -5,9 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import typer
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from lidarodom.cli.app import FORCE_HELP, app, console, fail
+from lidarodom.cli.app import FORCE_OPTION, app, console, handle_errors, progress_bar
 
 
 @app.command("adapt")
@@ -19,7 +18,7 @@ def adapt_command(
     sim_tolerance: float = typer.Option(
         None, min=0.0, help="How much worse than zero-shot a refit may be on a simulated drive (default 0.1: 10 %)."
     ),
-    force: bool = typer.Option(False, "--force", help=FORCE_HELP),
+    force: bool = FORCE_OPTION,
 ) -> None:
     """Adapt a model to your vehicle from its own drives: scans only, no ground truth read.
 
@@ -34,26 +33,20 @@ def adapt_command(
 
         lidarodom predict my_drives/ --model runs/adapted/best.pt --out estimates.csv
     """
-    from lidarodom.adapt import AdaptConfig, AdaptError, adapt
-    from lidarodom.models.checkpoint import CheckpointError
-    from lidarodom.sources import SourceError
+    from lidarodom.adapt import AdaptConfig, adapt
 
-    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
-    try:
-        with Progress(*columns, console=console) as progress:
-            task = progress.add_task("opening", total=None)
-            result = adapt(
-                recordings,
-                out,
-                init=init,
-                config=AdaptConfig() if sim_tolerance is None else AdaptConfig(sim_tolerance=sim_tolerance),
-                fmt=fmt,
-                force=force,
-                on_stage=lambda name, n: progress.reset(task, total=n, description=name),
-                on_step=lambda: progress.advance(task),
-            )
-    except (AdaptError, SourceError, CheckpointError, ValueError, OSError, ImportError) as exc:
-        raise fail(str(exc)) from None
+    with handle_errors(), progress_bar("opening") as progress:
+        task = progress.task_ids[0]
+        result = adapt(
+            recordings,
+            out,
+            init=init,
+            config=AdaptConfig() if sim_tolerance is None else AdaptConfig(sim_tolerance=sim_tolerance),
+            fmt=fmt,
+            force=force,
+            on_stage=lambda name, n: progress.reset(task, total=n, description=name),
+            on_step=lambda: progress.advance(task),
+        )
     for r in result.recordings:
         console.print(
             f"{r.label}: {r.usable_pairs} pairs; against the teacher (held out) "

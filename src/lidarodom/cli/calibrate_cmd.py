@@ -5,9 +5,16 @@ from __future__ import annotations
 from pathlib import Path
 
 import typer
-from rich.table import Table
 
-from lidarodom.cli.app import CHECKPOINT_SUFFIXES, FORCE_HELP, app, check_new_file, console, fail
+from lidarodom.cli.app import (
+    CHECKPOINT_SUFFIXES,
+    FORCE_OPTION,
+    app,
+    check_new_file,
+    console,
+    handle_errors,
+    summary_table,
+)
 
 
 @app.command("calibrate")
@@ -21,7 +28,7 @@ def calibrate_command(
     ),
     mirror: bool = typer.Option(False, help="Test-time mirror averaging, as you will predict."),
     any_sensor: bool = typer.Option(False, "--any-sensor", help="Allow data of a sensor the model never saw."),
-    force: bool = typer.Option(False, "--force", help=FORCE_HELP),
+    force: bool = FORCE_OPTION,
 ) -> None:
     """Refit the sigma factors of a model on held-out data, so that its sigmas hold on your domain.
 
@@ -34,25 +41,18 @@ def calibrate_command(
         lidarodom calibrate default my_drives.store --out calibrated.pt --any-sensor
     """
     from lidarodom.evaluation.recalibrate import recalibrate_sigma
-    from lidarodom.models.checkpoint import CheckpointError
 
     check_new_file(out, "--out", force=force, example="calibrated.pt", suffixes=CHECKPOINT_SUFFIXES)
-    try:
-        with console.status("predicting ..."):
-            result = recalibrate_sigma(
-                checkpoint,
-                data,
-                out,
-                roles=[role] if role else None,
-                method=method,
-                mirror=mirror,
-                any_sensor=any_sensor,
-            )
-    except (CheckpointError, ValueError, OSError, ImportError) as exc:
-        raise fail(str(exc)) from None
-    table = Table(title=f"sigma factors fitted on {result.pairs} transitions of {data}")
-    for column in ("", "factor", "within 1σ", "within 2σ"):
-        table.add_column(column, justify="left" if not column else "right")
+    with console.status("predicting ..."), handle_errors():
+        roles = [role] if role else None
+        result = recalibrate_sigma(
+            checkpoint, data, out, roles=roles, method=method, mirror=mirror, any_sensor=any_sensor
+        )
+    table = summary_table(
+        f"sigma factors fitted on {result.pairs} transitions of {data}",
+        ("", "factor", "within 1σ", "within 2σ"),
+        right=True,
+    )
     for i, (key, label) in enumerate((("speed", "speed"), ("yaw_rate", "yaw rate"))):
         for when, scale, cal in (
             ("before", result.scale_before, result.before),

@@ -2,14 +2,15 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import typer
-from rich.markup import escape
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+from rich.progress import BarColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
-from lidarodom.cli.app import app, console, fail
+from lidarodom.cli.app import QUIET_OPTION, app, console, handle_errors, progress_bar, set_output_mode, summary_table
 
 _STAGES = {
     "simulate": "simulate the drives into the store",
@@ -21,17 +22,18 @@ _STAGES = {
 class DemoProgress:
     """One progress bar per stage, fed by :func:`lidarodom.demo.run_demo`'s events."""
 
+    COLUMNS = (
+        TextColumn("{task.description:<28}"),
+        BarColumn(),
+        TextColumn("{task.fields[info]}"),
+        TimeElapsedColumn(),
+        TextColumn("ETA"),
+        TimeRemainingColumn(),
+    )
+
     def __init__(self) -> None:
-        self.bar = Progress(
-            TextColumn("{task.description:<28}"),
-            BarColumn(),
-            TextColumn("{task.fields[info]}"),
-            TimeElapsedColumn(),
-            TextColumn("ETA"),
-            TimeRemainingColumn(),
-            console=console,
-        )
-        self.tasks: dict[str, int] = {}
+        self.bar = progress_bar(_STAGES["simulate"], None, columns=self.COLUMNS, info="")
+        self.tasks: dict[str, int] = {"simulate": self.bar.task_ids[0]}
 
     def __enter__(self) -> DemoProgress:
         self.bar.start()
@@ -43,6 +45,7 @@ class DemoProgress:
     def _task(self, stage: str, total: float) -> int:
         if stage not in self.tasks:
             self.tasks[stage] = self.bar.add_task(_STAGES[stage], total=total, info="")
+        self.bar.update(self.tasks[stage], total=total)
         return self.tasks[stage]
 
     def __call__(self, event: dict) -> None:
@@ -60,7 +63,7 @@ class DemoProgress:
                 info=f"epoch {event['epoch']}, {event['samples_per_s']:.0f} samples/s, loss {event['loss']:.3f}",
             )
         elif stage == "train" and event.get("event") == "epoch":
-            self.bar.console.print(
+            console.print(
                 f"  epoch {event['epoch']}: validation RMS {event['val_rms_speed_kmh']:.2f} km/h, "
                 f"{event['val_rms_yaw_degs']:.2f} deg/s"
             )
@@ -73,9 +76,8 @@ class DemoProgress:
 def _table(result) -> Table:
     from lidarodom.evaluation.metrics import PAPER_TEST_RMS, PAPER_TRAIN_RMS
 
-    table = Table(title="RMS error: this demo (simulated) beside the paper (real data)")
-    for col in ("", "speed [km/h]", "yaw rate [deg/s]"):
-        table.add_column(escape(col), justify="right" if col else "left")  # "[km/h]" is no markup
+    headers = ("", "speed [km/h]", "yaw rate [deg/s]")
+    table = summary_table("RMS error: this demo (simulated) beside the paper (real data)", headers, right=True)
 
     def ok(value: float, paper: float) -> str:
         return f"[green]{value:.2f}[/]" if value < paper else f"[red]{value:.2f}[/]"
@@ -129,6 +131,7 @@ def demo_command(
         help="Write into a folder the demo did not write: its report.md, metrics.json, speed.png, yaw_rate.png, "
         "store/, run/ and evaluation/ are replaced.",
     ),
+    quiet: bool = QUIET_OPTION,
 ) -> None:
     """Simulate the demo drives into a store, train (fine-tune the bundled model), evaluate on the unseen test drive.
 
@@ -145,17 +148,14 @@ def demo_command(
     from lidarodom.demo import check_demo_folder, run_demo
     from lidarodom.training.config import load_config
 
-    try:
+    set_output_mode(quiet=quiet, data_on_stdout=False)
+    with handle_errors(RuntimeError), _simulator_needed():
         check_demo_folder(out, force=force)  # before the progress bars: a refusal is all the output
+        recipe = load_config(config)
         with DemoProgress() as progress:
-            recipe = load_config(config)
             result = run_demo(
                 out, budget_s=budget, seed=seed, preset=preset, config=recipe, progress=progress, force=force
             )
-    except ImportError as exc:
-        raise fail(f"the simulator is not available ({exc})") from None
-    except (ValueError, RuntimeError, OSError) as exc:
-        raise fail(str(exc)) from None
     console.print(_table(result))
     verdict = (
         "[green]beats both of the paper's test figures[/]"
@@ -169,3 +169,12 @@ def demo_command(
     )
     for name, path in result.files.items():
         console.print(f"  {name:<14} {path}")
+
+
+@contextmanager
+def _simulator_needed() -> Iterator[None]:
+    """A missing optional package is the simulator's (the demo runs on it): say so."""
+    try:
+        yield
+    except ImportError as exc:
+        raise ImportError(f"the simulator is not available ({exc})") from None

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import typer
 
-from lidarodom.cli.app import FORCE_HELP, ONNX_SUFFIXES, OutputFile, app, check_outputs, console, fail
+from lidarodom.cli.app import FORCE_OPTION, ONNX_SUFFIXES, OutputFile, app, check_outputs, console, handle_errors
 from lidarodom.units import to_kmh
 
 
@@ -21,7 +23,7 @@ def export_command(
     n_calibration: int = typer.Option(
         64, min=1, help="Pairs that check both graphs against PyTorch and calibrate int8 (at least 1)."
     ),
-    force: bool = typer.Option(False, "--force", help=FORCE_HELP),
+    force: bool = FORCE_OPTION,
 ) -> None:
     """Export a checkpoint to ONNX; check that ONNX Runtime reproduces PyTorch (within 1e-4 relative).
 
@@ -40,15 +42,10 @@ def export_command(
         OutputFile("--int8", int8, ONNX_SUFFIXES, "model.int8.onnx"),
         force=force,
     )
-    try:
-        from lidarodom.export import CalibrationError, export_checkpoint
-        from lidarodom.models.checkpoint import CheckpointError
+    from lidarodom.export import export_checkpoint
 
+    with handle_errors(), _calibration_errors():
         report = export_checkpoint(checkpoint, onnx, int8, calibration=calibration, n_calibration=n_calibration)
-    except CalibrationError as exc:
-        raise fail(f"--calibration {exc}") from None
-    except (ImportError, ValueError, OSError, CheckpointError) as exc:
-        raise fail(str(exc)) from None
 
     def sigma(gap: float | None) -> str:
         return "" if gap is None else f", sigma within {gap:.1%}"
@@ -64,3 +61,14 @@ def export_command(
             f"{to_kmh(q['rms'][0]):.3f} km/h ({q['rel_rms'][0]:.2%} of the label std), "
             f"{np.degrees(q['rms'][1]):.3f} deg/s ({q['rel_rms'][1]:.2%}){sigma(report.int8_sigma_gap)}"
         )
+
+
+@contextmanager
+def _calibration_errors() -> Iterator[None]:
+    """A calibration store's error is named as --calibration's."""
+    from lidarodom.export import CalibrationError
+
+    try:
+        yield
+    except CalibrationError as exc:
+        raise ValueError(f"--calibration {exc}") from None

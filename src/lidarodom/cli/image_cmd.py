@@ -9,13 +9,14 @@ import typer
 
 from lidarodom.cli.app import (
     FIGURE_SUFFIXES,
-    FORCE_HELP,
+    FORCE_OPTION,
     NPY_SUFFIXES,
     OutputFile,
     app,
     check_outputs,
     console,
     fail,
+    handle_errors,
 )
 
 
@@ -26,7 +27,7 @@ def image_command(
     spec: str = typer.Option("paper", help="Image spec: paper, vlp16_rows, full360, half_degree."),
     previous: Path = typer.Option(None, help="The scan at t-1, drawn below (the network's second channel)."),
     npy: Path = typer.Option(None, help="Also save the image array (float32) as .npy."),
-    force: bool = typer.Option(False, "--force", help=FORCE_HELP),
+    force: bool = FORCE_OPTION,
 ) -> None:
     """Render a scan's data image like the paper's Figure 4 (both sectors, rows, columns, colour bar).
 
@@ -44,13 +45,11 @@ def image_command(
     from lidarodom.io_utils import atomic_path, save_figure
     from lidarodom.sources.scan_file import read_scan
 
-    try:
+    with handle_errors():
         image_spec = get_spec(spec)
         points = read_scan(scan)
         image = make_image(points, spec=image_spec)
         prev_image = make_image(read_scan(previous), spec=image_spec) if previous else None
-    except (ValueError, FileNotFoundError, ImportError) as exc:
-        raise fail(str(exc)) from None
     fig = plot_data_image(image, spec=image_spec, title=f"{scan.name} (t)", previous=prev_image)
     written: list[Path] = []
     try:

@@ -5,9 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import typer
-from rich.table import Table
 
-from lidarodom.cli.app import app, console, fail
+from lidarodom.cli.app import app, console, handle_errors, summary_table
 
 
 @app.command("merge")
@@ -37,18 +36,13 @@ def merge_command(
         lidarodom merge scenes1.store scenes2.store --out built_up.store --sequences 00,03
     """
     from lidarodom.data.merge import merge_stores
-    from lidarodom.data.store import StoreError
 
-    try:
-        names = None if sequences is None else {n.strip() for n in sequences.split(",") if n.strip()}
+    names = None if sequences is None else {n.strip() for n in sequences.split(",") if n.strip()}
+    with handle_errors():
         rows = merge_stores(stores, out, mix_sensors=mix_sensors, force=force, sequences=names)
-    except (StoreError, OSError) as exc:
-        raise fail(str(exc)) from None
-    table = Table(title=f"merged into {out}")
-    for column in ("from", "sequence", "role", "frames", "status"):
-        table.add_column(column, justify="right" if column == "frames" else "left")
-    for r in rows:
-        table.add_row(r.source, r.name, r.role or "-", f"{r.n_frames:,}", r.status)
-    console.print(table)
+    table = ((r.source, r.name, r.role or "-", f"{r.n_frames:,}", r.status) for r in rows)
+    console.print(
+        summary_table(f"merged into {out}", ("from", "sequence", "role", "frames", "status"), table, right=("frames",))
+    )
     copied = sum(r.status == "copied" for r in rows)
     console.print(f"{copied} sequence(s) copied, {len(rows) - copied} already in {out}")

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from lidarodom.cli.app import CHECKPOINT_SUFFIXES, FORCE_HELP, app, check_new_file, console, fail
+from lidarodom.cli.app import CHECKPOINT_SUFFIXES, FORCE_OPTION, app, check_new_file, console, fail, handle_errors
 
 
 @app.command("refit-head")
@@ -22,7 +22,7 @@ def refit_head_command(
     any_sensor: bool = typer.Option(
         False, "--any-sensor", help="Refit anyway when a single-sensor model meets another sensor's scans."
     ),
-    force: bool = typer.Option(False, "--force", help=FORCE_HELP),
+    force: bool = FORCE_OPTION,
 ) -> None:
     """Refit the head of a correlation network on frozen trunk features of plain (un-augmented) pairs.
 
@@ -37,26 +37,18 @@ def refit_head_command(
 
         lidarodom calibrate refitted.pt unseen_town.store --out calibrated.pt
     """
-    from lidarodom.models.checkpoint import CheckpointError
     from lidarodom.training.head_refit import HeadRefitConfig, refit_head
 
     check_new_file(out, "--out", force=force, example="refitted.pt", suffixes=CHECKPOINT_SUFFIXES)
     if not (math.isfinite(lr) and lr > 0):
         raise fail(f"--lr {lr:g}: the learning rate must be a positive number, e.g. --lr 1e-3", code=2)
     config = HeadRefitConfig(epochs=epochs, lr=lr, seed=seed, roles=[role] if role else None, any_sensor=any_sensor)
-    try:
-        with console.status("trunk features ...") as status:
-            result = refit_head(
-                checkpoint,
-                stores,
-                out,
-                config=config,
-                on_epoch=lambda epoch, loss: status.update(
-                    f"refitting the head: epoch {epoch}/{epochs}, loss {loss:.4f}"
-                ),
-            )
-    except (CheckpointError, ValueError, OSError, ImportError) as exc:
-        raise fail(str(exc)) from None
+    with console.status("trunk features ...") as status, handle_errors():
+
+        def on_epoch(epoch: int, loss: float) -> None:
+            status.update(f"refitting the head: epoch {epoch}/{epochs}, loss {loss:.4f}")
+
+        result = refit_head(checkpoint, stores, out, config=config, on_epoch=on_epoch)
     console.print(
         f"head refitted on {result.pairs:,} pairs of {len(result.stores)} store(s), {result.epochs} epochs: "
         f"loss {result.first_epoch_loss:.4f} -> {result.last_epoch_loss:.4f}"

@@ -7,9 +7,8 @@ import threading
 from pathlib import Path
 
 import typer
-from rich.markup import escape
 
-from lidarodom.cli.app import app, console, fail
+from lidarodom.cli.app import app, console, handle_errors
 
 
 @app.command("replay")
@@ -36,12 +35,10 @@ def replay_command(
     """
     from lidarodom.live.replay import PcapError, load_datagrams, replay_datagrams
 
-    try:
+    with handle_errors():
         datagrams = load_datagrams(pcap, port=None if source_port < 0 else source_port)
         if not datagrams:
             raise PcapError(f"{pcap}: no UDP datagrams to port {source_port} (see --source-port)")
-    except (PcapError, OSError) as exc:
-        raise fail(escape(str(exc))) from None  # rich would eat "[onnx]"
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
@@ -50,10 +47,8 @@ def replay_command(
         f"replaying {len(datagrams):,} packets ({span:.1f} s recorded) to {host}:{port} at rate {rate:g}"
         f"{' in a loop' if loop else ''}"
     )
-    try:
+    with handle_errors():
         stats = replay_datagrams(datagrams, host=host, port=port, rate=rate, loop=loop, should_stop=stop.is_set)
-    except (ValueError, OSError) as exc:
-        raise fail(escape(str(exc))) from None  # rich would eat "[onnx]"
     console.print(
         f"sent {stats.sent:,} packets in {stats.elapsed_s:.2f} s ({stats.loops} pass(es)), "
         f"{stats.late} more than 10 ms late"

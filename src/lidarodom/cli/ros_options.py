@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from lidarodom.cli.app import fail
+from lidarodom.cli.app import fail, handle_errors
 
 # The options both commands take, defined once (typer reads a parameter's default Option object)
 FRAME_ID_OPTION = typer.Option("base_link", help="MCAP: frame of the twist (the vehicle's).")
@@ -29,16 +29,28 @@ def mcap_options(
 
     if mcap is None:
         return {}
-    try:
+    with handle_errors():
         check_frame_id(frame_id, option="--frame-id")
         check_frame_id(odom_frame, option="--odom-frame")
         check_topic(twist_topic, option="--twist-topic")
         check_topic(odom_topic, option="--odom-topic")
-    except ValueError as exc:
-        raise fail(str(exc)) from None
     if twist_topic == odom_topic:
         raise fail(f"--twist-topic and --odom-topic are both {twist_topic!r}; give them different names")
     return {"frame_id": frame_id, "odom_frame": odom_frame, "twist_topic": twist_topic, "odom_topic": odom_topic}
+
+
+def user_sigma(speed_kmh: float | None, yaw_degs: float | None):
+    """The sigma given on the command line (a ModelSigma in SI), checked; None when not given."""
+    from lidarodom.inference.uncertainty import ModelSigma, usable_sigma
+    from lidarodom.units import MPS_TO_KMH, RADS_TO_DEGS
+
+    if (speed_kmh is None) != (yaw_degs is None):
+        raise fail("--sigma-speed-kmh and --sigma-yaw-degs go together; give both or neither")
+    if speed_kmh is None:
+        return None
+    if not usable_sigma(speed_kmh, yaw_degs):
+        raise fail(f"--sigma-speed-kmh {speed_kmh}, --sigma-yaw-degs {yaw_degs}: must be finite and positive")
+    return ModelSigma(speed_kmh / MPS_TO_KMH, yaw_degs / RADS_TO_DEGS, "user")
 
 
 def model_sigma(predictor, speed_kmh: float | None, yaw_degs: float | None, *, required: bool = True):
@@ -46,15 +58,9 @@ def model_sigma(predictor, speed_kmh: float | None, yaw_degs: float | None, *, r
 
     ``required``: fail when there is none (an MCAP needs a covariance); else None.
     """
-    from lidarodom.inference.uncertainty import ModelSigma, usable_sigma
-    from lidarodom.units import MPS_TO_KMH, RADS_TO_DEGS
-
-    if (speed_kmh is None) != (yaw_degs is None):
-        raise fail("--sigma-speed-kmh and --sigma-yaw-degs go together; give both or neither")
-    if speed_kmh is not None:
-        if not usable_sigma(speed_kmh, yaw_degs):
-            raise fail(f"--sigma-speed-kmh {speed_kmh}, --sigma-yaw-degs {yaw_degs}: must be finite and positive")
-        return ModelSigma(speed_kmh / MPS_TO_KMH, yaw_degs / RADS_TO_DEGS, "user")
+    given = user_sigma(speed_kmh, yaw_degs)
+    if given is not None:
+        return given
     if predictor.model_sigma is None and required:
         raise fail(
             "--mcap: the model records no validation RMS to take sigma from (a checkpoint from "

@@ -5,18 +5,19 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-import numpy as np
 import typer
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    TextColumn,
-    TimeRemainingColumn,
-)
-from rich.table import Table
+from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeRemainingColumn
 
-from lidarodom.cli.app import app, console, fail
+from lidarodom.cli.app import (
+    QUIET_OPTION,
+    app,
+    console,
+    fail,
+    handle_errors,
+    progress_bar,
+    set_output_mode,
+    summary_table,
+)
 
 
 @app.command()
@@ -51,6 +52,7 @@ def simulate(
     force: bool = typer.Option(
         False, "--force", help="--out only: write into a folder that is not a simulation (--store never overwrites)."
     ),
+    quiet: bool = QUIET_OPTION,
 ) -> None:
     """Simulate urban drives with a roof LiDAR and exact ground truth.
 
@@ -77,44 +79,28 @@ def simulate(
 
         lidarodom simulate --preset wide --sensor hdl64e --store wide_hdl64.store
     """
-    from lidarodom.sim import Simulation, make_preset
+    from lidarodom.sim import Simulation
     from lidarodom.sim.writer import drive_summary
 
-    if (out is None) == (store is None):
-        raise fail("give exactly one of --out (KITTI layout) or --store (stream into a dataset store)")
-    if store is not None and pcap:
-        raise fail("--pcap writes the scans as packets; it needs --out, not --store")
-    if store is not None and force:
-        raise fail("--force applies to --out only; --store appends to a store and never overwrites: leave --force out")
-    try:
-        config = make_preset(preset, seed=seed, sensor=sensor)
-    except ValueError as exc:
-        raise fail(str(exc)) from None
-    if no_distortion:
-        config.lidar.motion_distortion = False
-    if pcap:
-        _check_pcap(config)
-    if out is not None:  # before the (slow) planning: a real dataset is never overwritten
-        from lidarodom.sim.writer import check_sim_folder
+    set_output_mode(quiet=quiet, data_on_stdout=False)
+    _check_flags(out, store, pcap, force)
+    with handle_errors():
+        config = _config(preset, seed, sensor, no_distortion=no_distortion, pcap=pcap)
+        if out is not None:  # before the (slow) planning: a real dataset is never overwritten
+            from lidarodom.sim.writer import check_sim_folder
 
-        try:
             check_sim_folder(out, force=force)
-        except ValueError as exc:
-            raise fail(str(exc)) from None
-    else:  # before the planning too: a store that cannot take these images is refused at once
-        image_spec = _store_target(store, spec, image_dtype)
+        else:  # before the planning too: a store that cannot take these images is refused at once
+            image_spec = _store_target(store, spec, image_dtype)
     console.print(
         f"planning the town and the drives (preset [bold]{preset}[/], seed {seed}, {sensor or config.sensor}) ..."
     )
     started = time.perf_counter()
-    try:
+    with handle_errors(RuntimeError, flag="could not set up the simulation:"):
         sim = Simulation(config)
-    except (ValueError, RuntimeError) as exc:
-        raise fail(f"could not set up the simulation: {exc}") from None
     if store is not None:
         where = _stream_with_progress(sim, store, image_spec, image_dtype, labels, "all" if all_rays else "image")
     else:
-        _check_disk(sim, out, pcap)
         _write_with_progress(sim, out, pcap, force)
         where = out
     elapsed = time.perf_counter() - started
@@ -130,22 +116,35 @@ def simulate(
     )
 
 
-def _check_pcap(config) -> None:
-    """--pcap: VLP-16 drives whose revolutions fill whole packets (5 or 10 Hz), refused before the planning."""
+def _check_flags(out: Path | None, store: Path | None, pcap: bool, force: bool) -> None:
+    """The combinations of flags that cannot go together."""
+    if (out is None) == (store is None):
+        raise fail("give exactly one of --out (KITTI layout) or --store (stream into a dataset store)")
+    if store is not None and pcap:
+        raise fail("--pcap writes the scans as packets; it needs --out, not --store")
+    if store is not None and force:
+        raise fail("--force applies to --out only; --store appends to a store and never overwrites: leave --force out")
+
+
+def _config(preset: str, seed: int, sensor: str | None, *, no_distortion: bool, pcap: bool):
+    """The preset's configuration with the flags applied; --pcap's drives checked before the planning."""
     from lidarodom.sensors import get_sensor
+    from lidarodom.sim import make_preset
     from lidarodom.sim.lidar import sensor_at_rate
     from lidarodom.sim.pcap import check_pcap_rate
 
-    if config.sensor not in ("vlp16", "vlp-16"):
-        raise fail("--pcap writes VLP-16 packets; use --sensor vlp16")
-    for d in config.drives:
-        try:
+    config = make_preset(preset, seed=seed, sensor=sensor)
+    if no_distortion:
+        config.lidar.motion_distortion = False
+    if pcap:  # VLP-16 drives whose revolutions fill whole packets (5 or 10 Hz)
+        if config.sensor not in ("vlp16", "vlp-16"):
+            raise fail("--pcap writes VLP-16 packets; use --sensor vlp16")
+        for d in config.drives:
             check_pcap_rate(sensor_at_rate(get_sensor(config.sensor), d.rotation_hz), f"sequence {d.sequence}")
-        except ValueError as exc:
-            raise fail(str(exc)) from None
+    return config
 
 
-def _progress_bar() -> Progress:
+def _progress(total: int):
     columns = (
         TextColumn("[bold]simulating"),
         BarColumn(),
@@ -153,7 +152,7 @@ def _progress_bar() -> Progress:
         TextColumn("{task.fields[fps]:.0f} frames/s"),
         TimeRemainingColumn(),
     )
-    return Progress(*columns, console=console, transient=False)
+    return progress_bar("frames", total, columns=columns, fps=0.0)
 
 
 def _store_target(store: Path, spec_name: str, image_dtype: str):
@@ -164,123 +163,76 @@ def _store_target(store: Path, spec_name: str, image_dtype: str):
 
     if image_dtype not in IMAGE_DTYPES:
         raise fail(f"--image-dtype {image_dtype}: unknown; use one of {', '.join(IMAGE_DTYPES)}")
-    try:
+    with handle_errors(flag="--spec:"):
         image_spec = get_spec(spec_name)
-    except ValueError as exc:
-        raise fail(f"--spec: {exc}") from None
-    try:
-        check_store(store, spec=image_spec, image_dtype=image_dtype)
-    except (OSError, ValueError) as exc:
-        raise fail(str(exc)) from None
+    check_store(store, spec=image_spec, image_dtype=image_dtype)
     return image_spec
 
 
 def _stream_with_progress(sim, store: Path, image_spec, image_dtype: str, labels: str, rays: str) -> Path:
     """Stream into the store with a progress bar; returns the side-file folder."""
+    from lidarodom.sim.disk import store_disk_need
     from lidarodom.sim.to_store import stream_to_store
 
-    _check_store_disk(sim, store, image_spec, image_dtype)
+    with handle_errors():
+        need = store_disk_need(sim, store, spec=image_spec, image_dtype=image_dtype)
+        console.print(need.describe())
+        need.check()
     offset = {d.config.sequence: sum(e.config.n_frames for e in sim.drives[:k]) for k, d in enumerate(sim.drives)}
-    with _progress_bar() as progress:
-        task = progress.add_task("frames", total=sim.n_frames, fps=0.0)
-        t0 = time.perf_counter()
+    with handle_errors(), _progress(sim.n_frames) as progress:  # the message names the store or the file
+        task, t0 = progress.task_ids[0], time.perf_counter()
 
         def on_progress(name: str, done: int, _total: int) -> None:
             completed = offset[name] + done
             progress.update(task, completed=completed, fps=completed / max(time.perf_counter() - t0, 1e-9))
 
-        try:
-            folder, reports = stream_to_store(
-                sim, store, spec=image_spec, image_dtype=image_dtype, labels=labels, rays=rays, on_progress=on_progress
-            )
-        except (OSError, ValueError) as exc:  # the message names the store or the file
-            raise fail(str(exc)) from None
+        folder, reports = stream_to_store(
+            sim, store, spec=image_spec, image_dtype=image_dtype, labels=labels, rays=rays, on_progress=on_progress
+        )
     for r in reports:
         skipped = ", ".join(f"{n} {why}" for why, n in sorted(r.skipped.items())) or "none skipped"
-        console.print(
-            f"sequence {r.name}: {r.status}"
-            + (
-                f", {r.stored} frames, {r.pairs} pairs, labels {r.label_source}, {skipped}"
-                if r.status == "built"
-                else ""
-            )
-        )
+        built = f", {r.stored} frames, {r.pairs} pairs, labels {r.label_source}, {skipped}"
+        console.print(f"sequence {r.name}: {r.status}" + (built if r.status == "built" else ""))
     console.print(f"store {store}; side files (times, poses, imu.csv, manifest; no scans) in {folder}")
     return folder
 
 
-def _check_store_disk(sim, store: Path, spec, image_dtype: str) -> None:
-    import shutil
-
-    per_image = int(np.prod(spec.shape)) * np.dtype(image_dtype).itemsize
-    imu_rows = sum(d.instruments.t.size for d in sim.drives)
-    need = sim.n_frames * per_image + imu_rows * 50  # images + imu.csv (~50 bytes a row)
-    free = shutil.disk_usage(_existing_parent(store)).free
-    console.print(f"about {need / 1e6:.0f} MB will be written into the store ({free / 1e9:.0f} GB free)")
-    if need > free:
-        raise fail(f"{store}: needs about {need / 1e6:.0f} MB but only {free / 1e6:.0f} MB are free")
-
-
-def _existing_parent(path: Path) -> Path:
-    probe = path
-    while not probe.exists() and probe != probe.parent:
-        probe = probe.parent
-    return probe
-
-
-def _check_disk(sim, out: Path, pcap: bool) -> None:
-    """Refuse to start a run that cannot fit (the paper preset's raw scans take ~17 GB)."""
-    import shutil
-
-    rays = sum(d.config.n_frames * d.sensor.points_per_revolution for d in sim.drives)
-    need = rays * 16 * (1.6 if pcap else 1.0)  # float32 x4 per return (+ packets)
-    free = shutil.disk_usage(_existing_parent(out)).free
-    console.print(f"about {need / 1e9:.1f} GB of scans will be written ({free / 1e9:.0f} GB free)")
-    if need > free:
-        raise fail(
-            f"{out}: needs about {need / 1e9:.1f} GB but only {free / 1e9:.1f} GB are free; "
-            "stream long drives into the dataset store instead (--store STORE)"
-        )
-
-
 def _write_with_progress(sim, out: Path, pcap: bool, force: bool = False) -> None:
     from lidarodom.sim import write_kitti_dataset
+    from lidarodom.sim.disk import kitti_disk_need
 
-    with _progress_bar() as progress:
-        task = progress.add_task("frames", total=sim.n_frames, fps=0.0)
-        t0 = time.perf_counter()
+    with handle_errors():  # refuse to start a run that cannot fit (the paper preset's scans take ~17 GB)
+        need = kitti_disk_need(sim, out, pcap=pcap)
+        console.print(need.describe())
+        need.check()
+    with handle_errors(flag=f"could not write {out}:"), _progress(sim.n_frames) as progress:
+        task, t0 = progress.task_ids[0], time.perf_counter()
 
         def on_frame(_frame) -> None:
             progress.update(task, advance=1, fps=(progress.tasks[0].completed + 1) / (time.perf_counter() - t0))
 
-        try:
-            write_kitti_dataset(sim, out, pcap=pcap, on_frame=on_frame, force=force)
-        except (OSError, ValueError) as exc:
-            raise fail(f"could not write {out}: {exc}") from None
+        write_kitti_dataset(sim, out, pcap=pcap, on_frame=on_frame, force=force)
 
 
 def _print_summary(sim, summaries: list[dict], elapsed: float) -> None:
-    table = Table(title="simulated drives")
-    for col in ("seq", "role", "scene", "sensor", "frames", "areas", "km", "min", "speed km/h", "yaw rate deg/s"):
-        table.add_column(col)
+    # units without brackets: "yaw rate deg/s" wraps in an 80-column terminal where "[deg/s]" would be cut
+    headers = ("seq", "role", "scene", "sensor", "frames", "areas", "km", "min", "speed km/h", "yaw rate deg/s")
+    table = summary_table("simulated drives", headers)
     for drive, s in zip(sim.drives, summaries):
-        areas = ", ".join(f"{a}: {n}" for a, n in s["frames_per_area"].items())
+        rate = "" if drive.config.rotation_hz is None else f" {drive.sensor.rotation_hz:g} Hz"
         table.add_row(
             drive.config.sequence,
             drive.config.role,
             drive.scene,
-            drive.sensor.name + ("" if drive.config.rotation_hz is None else f" {drive.sensor.rotation_hz:g} Hz"),
+            drive.sensor.name + rate,
             str(s["n_frames"]),
-            areas,
+            ", ".join(f"{a}: {n}" for a, n in s["frames_per_area"].items()),
             f"{s['distance_km']:.2f}",
             f"{s['duration_s'] / 60:.1f}",
             "{:.0f} .. {:.0f}".format(*s["speed_kmh_range"]),
             "{:+.0f} .. {:+.0f}".format(*s["yaw_rate_degs_range"]),
         )
     console.print(table)
-    km = sum(s["distance_km"] for s in summaries)
-    minutes = sum(s["duration_s"] for s in summaries) / 60
-    console.print(
-        f"total {km:.2f} km, {minutes:.1f} min of driving; {int(np.sum([s['n_frames'] for s in summaries]))} "
-        f"frames simulated in {elapsed:.1f} s"
-    )
+    km, minutes = sum(s["distance_km"] for s in summaries), sum(s["duration_s"] for s in summaries) / 60
+    frames = sum(s["n_frames"] for s in summaries)
+    console.print(f"total {km:.2f} km, {minutes:.1f} min of driving; {frames} frames simulated in {elapsed:.1f} s")

@@ -6,29 +6,39 @@ import os
 from pathlib import Path
 
 import typer
-from rich.markup import escape
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+from rich.progress import BarColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
-from lidarodom.cli.app import app, console, fail
+from lidarodom.cli.app import (
+    QUIET_OPTION,
+    app,
+    console,
+    fail,
+    handle_errors,
+    progress_bar,
+    set_output_mode,
+    summary_table,
+)
 from lidarodom.io_utils import one_line
 
 
 class TrainProgress:
-    """A rich progress bar fed by :func:`lidarodom.training.loop.train`'s progress events."""
+    """A progress bar (stderr) fed by :func:`lidarodom.training.loop.train`'s progress events."""
+
+    COLUMNS = (
+        TextColumn("[bold]epoch {task.fields[epoch]}"),
+        BarColumn(),
+        TextColumn("{task.percentage:>3.0f}%  step {task.fields[step]}"),
+        TextColumn("{task.fields[rate]:>6.0f} samples/s  loss {task.fields[loss]:.4f}"),
+        TimeElapsedColumn(),
+        TextColumn("ETA"),
+        TimeRemainingColumn(),
+    )
 
     def __init__(self) -> None:
-        self.bar = Progress(
-            TextColumn("[bold]epoch {task.fields[epoch]}"),
-            BarColumn(),
-            TextColumn("{task.percentage:>3.0f}%  step {task.fields[step]}"),
-            TextColumn("{task.fields[rate]:>6.0f} samples/s  loss {task.fields[loss]:.4f}"),
-            TimeElapsedColumn(),
-            TextColumn("ETA"),
-            TimeRemainingColumn(),
-            console=console,
-        )
-        self.task = None
+        fields = {"step": 0, "epoch": 1, "rate": 0.0, "loss": float("nan"), "visible": False}  # shown at "start"
+        self.bar = progress_bar("train", 1.0, columns=self.COLUMNS, **fields)
+        self.task = self.bar.task_ids[0]
 
     def __enter__(self) -> TrainProgress:
         self.bar.start()
@@ -47,15 +57,7 @@ class TrainProgress:
             )
             console.print(f"split {event['split']} ({event['test_pairs']:,} test pairs); recorded in split.json")
             done = event["step"] / max(event["total_steps"], 1)
-            self.task = self.bar.add_task(
-                "train",
-                total=1.0,
-                completed=done,
-                step=event["step"],
-                epoch=event["start_epoch"] + 1,
-                rate=0.0,
-                loss=float("nan"),
-            )
+            self.bar.update(self.task, completed=done, step=event["step"], epoch=event["start_epoch"] + 1, visible=True)
         elif kind == "step":  # the bar shows the run's progress: steps, or the clock of a time budget
             self.bar.update(
                 self.task,
@@ -67,7 +69,7 @@ class TrainProgress:
             )
         elif kind == "epoch":
             mark = " [green]best[/]" if event["best"] else ""
-            self.bar.console.print(
+            console.print(
                 f"epoch {event['epoch']:>3}: loss {event['train_loss']:.4f}  val RMS "
                 f"{event['val_rms_speed_kmh']:.2f} km/h, {event['val_rms_yaw_degs']:.2f} deg/s  "
                 f"{event['samples_per_s']:.0f} samples/s{mark}"
@@ -75,9 +77,8 @@ class TrainProgress:
 
 
 def _summary(result) -> Table:
-    table = Table(title=f"run {result.run_dir} ({result.stopped})")
-    for col in ("", "epoch", "val RMS speed [km/h]", "val RMS yaw rate [deg/s]"):
-        table.add_column(escape(col), justify="right")  # "[km/h]" is no markup
+    headers = ("", "epoch", "val RMS speed [km/h]", "val RMS yaw rate [deg/s]")
+    table = summary_table(f"run {result.run_dir} ({result.stopped})", headers, right=True)
     for name, row in (("best", result.best), ("last", result.last)):
         if row:
             table.add_row(name, str(row["epoch"]), f"{row['val_rms_speed_kmh']:.2f}", f"{row['val_rms_yaw_degs']:.2f}")
@@ -109,6 +110,7 @@ def train_command(
     resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from its last.pt."),
     force: bool = typer.Option(False, "--force", help="Start a new run in --out even if it holds other files."),
     stop_after_epochs: int = typer.Option(None, hidden=True, help="End after so many epochs (resumable)."),
+    quiet: bool = QUIET_OPTION,
 ) -> None:
     """Train a network on a store; prints progress and a summary of the validation RMS.
 
@@ -124,11 +126,10 @@ def train_command(
 
         torchrun --nproc_per_node 2 -m lidarodom train store --out runs/ddp
     """
-    from lidarodom.data.store import StoreError
-    from lidarodom.models import ModelError
     from lidarodom.training.config import load_config, parse_overrides
-    from lidarodom.training.loop import TrainError, train
+    from lidarodom.training.loop import train
 
+    set_output_mode(quiet=quiet, data_on_stdout=False)
     if device not in ("auto", "cpu", "cuda"):
         raise fail(f"--device must be auto, cpu or cuda, not {device!r}")
     try:
@@ -146,14 +147,12 @@ def train_command(
         text = one_line(exc)  # a shortcut's check names its own flag; a recipe field is named as config's
         raise fail(text if text.startswith("--") else f"config: {text}") from None
     is_main = int(os.environ.get("RANK", "0")) == 0
-    try:
+    with handle_errors(RuntimeError):  # RuntimeError: a failed process group, a CUDA error
         if is_main:
             with TrainProgress() as progress:
                 result = train(store, out, cfg, resume=resume, progress=progress, force=force, epochs=epochs)
         else:
             result = train(store, out, cfg, resume=resume, force=force, epochs=epochs)
-    except (TrainError, StoreError, ModelError, ValueError, RuntimeError, OSError) as exc:
-        raise fail(str(exc)) from None
     if is_main:
         console.print(_summary(result))
         written = [str(out / n) for n in ("best.pt", "last.pt") if (out / n).is_file()]  # only what is there

@@ -20,13 +20,14 @@ import numpy as np
 import torch
 
 from lidarodom.data.store import Store, StoreError, decode_images, open_store, valid_pairs
+from lidarodom.errors import LidarodomError
 from lidarodom.image import ImageSpec, mirror_image
 from lidarodom.labels import mirror_labels, nominal_period, to_reference_period
 
 __all__ = ["PairDataset", "SpecMismatchError", "check_spec", "split_by_time"]
 
 
-class SpecMismatchError(ValueError):
+class SpecMismatchError(LidarodomError, ValueError):
     """A model and a store disagree on the ImageSpec: its images would be misread."""
 
 

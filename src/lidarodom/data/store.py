@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from lidarodom.data.store_files import ARRAYS, IMAGE_DTYPES, npy_problem
+from lidarodom.errors import LidarodomError
 from lidarodom.image import ImageSpec
 from lidarodom.io_utils import json_type, npy_reason, one_line
 
@@ -52,7 +53,7 @@ STORE_FORMAT = "lidarodom-store"
 STORE_VERSION = 1
 
 
-class StoreError(ValueError):
+class StoreError(LidarodomError, ValueError):
     """A store is missing, incomplete, of another version or inconsistent with a request."""
 
 

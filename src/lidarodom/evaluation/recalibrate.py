@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from lidarodom.data.dataset import PairDataset
+from lidarodom.errors import LidarodomError
 from lidarodom.evaluation.metrics import motion_calibration
 from lidarodom.evaluation.run import check_image_rows, check_sensors, open_or_build_store, trained_on
 from lidarodom.inference.predictor import Predictor
@@ -45,7 +46,7 @@ MIN_CALIBRATION_PAIRS = 100
 log = logging.getLogger(__name__)
 
 
-class RecalibrateError(ValueError):
+class RecalibrateError(LidarodomError, ValueError):
     """The factors cannot be refitted as asked; the message names the file, sequence or flag."""
 
 

@@ -6,7 +6,7 @@
 - :mod:`.quantise`: static int8 QDQ quantisation;
 - :mod:`.calibration`: the pairs that calibrate it;
 - :mod:`.session`: ONNX Runtime sessions and output comparison;
-- :mod:`.checkpoint_export`: ``lidarodom export`` as one call, every check before the first write.
+- :mod:`.checkpoint_export`: the one export chain (export, check, quantise, check), and ``lidarodom export``.
 
 Needs the ``onnx`` extra (``pip install 'lidarodom[onnx]'``); importing this package does not, and
 its names are imported on first use (running a graph never imports torch).
@@ -27,7 +27,10 @@ _EXPORTS = {
     "session_info": "lidarodom.export.metadata",
     "ExportMismatch": "lidarodom.export.checkpoint_export",
     "ExportReport": "lidarodom.export.checkpoint_export",
+    "ExportedGraphs": "lidarodom.export.checkpoint_export",
+    "checkpoint_graphs": "lidarodom.export.checkpoint_export",
     "export_checkpoint": "lidarodom.export.checkpoint_export",
+    "export_model": "lidarodom.export.checkpoint_export",
     "ExportableLRN": "lidarodom.export.onnx_graph",
     "export_onnx": "lidarodom.export.onnx_graph",
     "export_ready": "lidarodom.export.onnx_graph",

@@ -7,12 +7,13 @@ from pathlib import Path
 
 import numpy as np
 
+from lidarodom.errors import LidarodomError
 from lidarodom.image import ImageSpec, make_image, make_pair
 
 __all__ = ["CalibrationError", "store_calibration_pairs", "synthetic_pairs", "synthetic_scan"]
 
 
-class CalibrationError(ValueError):
+class CalibrationError(LidarodomError, ValueError):
     """The calibration store is missing, not a store, or holds no pairs of the model's spec."""
 
 

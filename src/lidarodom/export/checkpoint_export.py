@@ -1,8 +1,10 @@
-"""``lidarodom export`` as one call: a checkpoint to its fp32 graph (and int8 fast path), checked, then written.
+"""The one export chain: a network to its fp32 ONNX graph (and int8 fast path), each checked against PyTorch.
 
-Every check comes before the first write: the calibration pairs are drawn, the graph is exported
-and compared with PyTorch, and the int8 graph quantised, all in memory; only then are the files
-written (each atomically).  An export that fails therefore leaves neither file.
+:func:`export_model` exports, compares ONNX Runtime with PyTorch on calibration pairs (refused
+beyond :data:`FP32_TOLERANCE`), quantises and compares again, all in memory;
+:func:`checkpoint_graphs` does it for a checkpoint file (the graph cache and the ONNX backends
+use these two); :func:`export_checkpoint` (``lidarodom export``) then writes the files, each
+atomically, only once every check has passed, so an export that fails leaves neither file.
 """
 
 from __future__ import annotations
@@ -13,18 +15,28 @@ from pathlib import Path
 
 import numpy as np
 
+from lidarodom.errors import LidarodomError
 from lidarodom.export.calibration import store_calibration_pairs, synthetic_pairs
 from lidarodom.export.onnx_graph import export_onnx
 from lidarodom.export.quantise import quantize_int8
 from lidarodom.export.session import compare_outputs, onnx_session, run_onnx
 from lidarodom.io_utils import atomic_write_bytes
 
-__all__ = ["FP32_TOLERANCE", "ExportMismatch", "ExportReport", "export_checkpoint"]
+__all__ = [
+    "FP32_TOLERANCE",
+    "ExportMismatch",
+    "ExportReport",
+    "ExportedGraphs",
+    "checkpoint_graphs",
+    "export_checkpoint",
+    "export_model",
+]
 
 FP32_TOLERANCE = 1e-4  # largest relative difference of ONNX Runtime's fp32 outputs from PyTorch's
+DEFAULT_CALIBRATION = 64  # synthetic pairs that check the graphs and calibrate int8 when no store is given
 
 
-class ExportMismatch(ValueError):
+class ExportMismatch(LidarodomError, ValueError):
     """ONNX Runtime does not reproduce PyTorch within :data:`FP32_TOLERANCE`."""
 
 
@@ -42,47 +54,49 @@ class ExportReport:
     written: tuple[Path, ...] = ()
 
 
-def export_checkpoint(
-    checkpoint: str | os.PathLike,
-    onnx_path: str | os.PathLike,
-    int8_path: str | os.PathLike | None = None,
+@dataclass
+class ExportedGraphs:
+    """The checked graphs of one export, in memory: fp32, the int8 one if asked for, and the report."""
+
+    fp32: bytes
+    int8: bytes | None
+    report: ExportReport
+
+    @property
+    def graph(self) -> bytes:
+        """The graph to run: the int8 one when there is one, else fp32."""
+        return self.int8 if self.int8 is not None else self.fp32
+
+
+def export_model(
+    model,
     *,
-    calibration: str | os.PathLike | None = None,
-    n_calibration: int = 64,
-) -> ExportReport:
-    """Export ``checkpoint`` to ``onnx_path`` (fp32) and, if given, ``int8_path`` (int8).
+    spec,
+    target_mean,
+    target_std,
+    int8: bool = False,
+    pairs: np.ndarray | None = None,
+    n_calibration: int = DEFAULT_CALIBRATION,
+    model_name: str = "",
+    model_kwargs: dict | None = None,
+    metrics: dict | None = None,
+    sensors=(),
+    where: str = "the model",
+) -> ExportedGraphs:
+    """Export ``model`` to ONNX, check it against PyTorch, quantise it (``int8``), check that too: in memory.
 
-    ``calibration``: a dataset store whose pairs calibrate int8 and check both graphs (default:
-    ``n_calibration`` synthetic street scans).  Raises before writing anything when the options,
-    the checkpoint or the calibration store are unusable, or when the fp32 graph differs from
-    PyTorch by more than :data:`FP32_TOLERANCE` (:class:`ExportMismatch`).
+    ``pairs`` (N, 2, H, W) check both graphs and calibrate int8 (default: ``n_calibration`` synthetic
+    street pairs).  Raises :class:`ExportMismatch` (naming ``where``) when the fp32 graph differs from
+    PyTorch by more than :data:`FP32_TOLERANCE`; the int8 graph's difference is reported, not refused.
     """
-    import torch
-
-    from lidarodom.models.checkpoint import build_model, load_checkpoint
-
-    if int(n_calibration) < 1:
-        raise ValueError(f"n_calibration {n_calibration}: at least one calibration pair is needed")
-    ckpt = load_checkpoint(checkpoint)
-    model, spec = build_model(ckpt), ckpt.image_spec
-    if calibration is not None:
-        pairs = store_calibration_pairs(calibration, spec, n_calibration)
-    else:
-        pairs = synthetic_pairs(spec, n_calibration)
-    graph = export_onnx(
-        model,
-        None,
-        spec=spec,
-        target_mean=ckpt.target_mean,
-        target_std=ckpt.target_std,
-        model_name=ckpt.model_name,
-        model_kwargs=ckpt.model_kwargs,
-        metrics=ckpt.metrics,
-        sensors=ckpt.sensors,
-    )
-    with torch.inference_mode():
-        reference = model(torch.from_numpy(pairs)).numpy()
-    std, mean = np.asarray(ckpt.target_std, float), np.asarray(ckpt.target_mean, float)
+    if pairs is None:
+        if int(n_calibration) < 1:
+            raise ValueError(f"n_calibration {n_calibration}: at least one calibration pair is needed")
+        pairs = synthetic_pairs(spec, int(n_calibration))
+    meta = {"model_name": model_name, "model_kwargs": model_kwargs, "metrics": metrics, "sensors": sensors}
+    graph = export_onnx(model, None, spec=spec, target_mean=target_mean, target_std=target_std, **meta)
+    reference = _torch_outputs(model, pairs)
+    std, mean = np.asarray(target_std, float), np.asarray(target_mean, float)
 
     def check(candidate: bytes) -> tuple[dict, float | None]:
         outputs = run_onnx(onnx_session(candidate), pairs)
@@ -90,19 +104,89 @@ def export_checkpoint(
         return gap, sigma_gap(reference, outputs)
 
     fp32, fp32_sigma = check(graph)
-    report = ExportReport(ckpt.model_name, spec.name, len(pairs), fp32, fp32_sigma)
+    report = ExportReport(model_name, spec.name, len(pairs), fp32, fp32_sigma)
     if fp32["max_rel"] > FP32_TOLERANCE:
         raise ExportMismatch(
-            f"{checkpoint}: ONNX Runtime differs from PyTorch by {fp32['max_rel']:.1e} "
+            f"{where}: ONNX Runtime differs from PyTorch by {fp32['max_rel']:.1e} "
             f"(> {FP32_TOLERANCE:.0e} relative); nothing written"
         )
-    files = {Path(onnx_path): graph}
-    if int8_path is not None:
+    quantised = None
+    if int8:
         quantised = quantize_int8(graph, pairs)
         report.int8, report.int8_sigma_gap = check(quantised)
-        files[Path(int8_path)] = quantised
-    report.written = _write_all(files)
-    return report
+    return ExportedGraphs(graph, quantised, report)
+
+
+def checkpoint_graphs(
+    checkpoint: str | os.PathLike,
+    *,
+    int8: bool = False,
+    calibration: str | os.PathLike | None = None,
+    n_calibration: int = DEFAULT_CALIBRATION,
+) -> ExportedGraphs:
+    """:func:`export_model` of a checkpoint file (read with ``weights_only=True``), its pairs from the
+    ``calibration`` store if given; raises before any export when the checkpoint or the store is unusable."""
+    from lidarodom.models.checkpoint import build_model, load_checkpoint
+
+    if int(n_calibration) < 1:
+        raise ValueError(f"n_calibration {n_calibration}: at least one calibration pair is needed")
+    ckpt = load_checkpoint(checkpoint)
+    model, spec = build_model(ckpt), ckpt.image_spec
+    pairs = store_calibration_pairs(calibration, spec, n_calibration) if calibration is not None else None
+    return export_model(
+        model,
+        spec=spec,
+        target_mean=ckpt.target_mean,
+        target_std=ckpt.target_std,
+        int8=int8,
+        pairs=pairs,
+        n_calibration=n_calibration,
+        model_name=ckpt.model_name,
+        model_kwargs=ckpt.model_kwargs,
+        metrics=ckpt.metrics,
+        sensors=ckpt.sensors,
+        where=str(checkpoint),
+    )
+
+
+def export_checkpoint(
+    checkpoint: str | os.PathLike,
+    onnx_path: str | os.PathLike,
+    int8_path: str | os.PathLike | None = None,
+    *,
+    calibration: str | os.PathLike | None = None,
+    n_calibration: int = DEFAULT_CALIBRATION,
+) -> ExportReport:
+    """Export ``checkpoint`` to ``onnx_path`` (fp32) and, if given, ``int8_path`` (int8), every check first.
+
+    ``calibration``: a dataset store whose pairs calibrate int8 and check both graphs (default:
+    ``n_calibration`` synthetic street scans).  Raises before writing anything when the options,
+    the checkpoint or the calibration store are unusable, or when the fp32 graph differs from
+    PyTorch by more than :data:`FP32_TOLERANCE` (:class:`ExportMismatch`).
+    """
+    graphs = checkpoint_graphs(
+        checkpoint, int8=int8_path is not None, calibration=calibration, n_calibration=n_calibration
+    )
+    files = {Path(onnx_path): graphs.fp32}
+    if int8_path is not None:
+        files[Path(int8_path)] = graphs.int8
+    graphs.report.written = _write_all(files)
+    return graphs.report
+
+
+def _torch_outputs(model, pairs: np.ndarray) -> np.ndarray:
+    """The model's outputs for ``pairs`` in eval mode, on its own device; a model in training mode is put back."""
+    import torch
+
+    was_training = model.training
+    model.eval()
+    try:
+        parameter = next(model.parameters(), None)
+        device = parameter.device if parameter is not None else torch.device("cpu")
+        with torch.inference_mode():
+            return model(torch.from_numpy(pairs).to(device)).float().cpu().numpy()
+    finally:
+        model.train(was_training)
 
 
 def sigma_gap(reference: np.ndarray, outputs: np.ndarray) -> float | None:

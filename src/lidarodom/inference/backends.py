@@ -79,24 +79,21 @@ def export_graph(
 
     ``metrics``: the checkpoint's; its validation RMS (the estimates' sigma) goes into the metadata, and so
     do its ``sensors`` (the sensor rule)."""
-    from lidarodom.export import export_onnx, quantize_int8, synthetic_pairs
+    from lidarodom.export import export_model
 
-    graph = export_onnx(
+    return export_model(
         model,
-        None,
         spec=spec,
         target_mean=mean,
         target_std=std,
+        int8=backend == "onnx-int8",
+        pairs=calibration_pairs,
+        n_calibration=CALIBRATION_PAIRS,
         model_name=model_name,
         model_kwargs=model_kwargs,
         metrics=metrics,
         sensors=sensors,
-    )
-    if backend == "onnx-int8":
-        if calibration_pairs is None:
-            calibration_pairs = synthetic_pairs(spec, CALIBRATION_PAIRS)
-        graph = quantize_int8(graph, calibration_pairs)
-    return graph
+    ).graph
 
 
 def torch_runner(model: nn.Module, device: torch.device, threads: int | None) -> Runner:

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from lidarodom.errors import LidarodomError
 from lidarodom.image import ImageSpec, make_image
 
 if TYPE_CHECKING:
@@ -26,7 +27,7 @@ __all__ = ["NonFiniteEstimateError", "check_finite", "pair_name", "probe_pair"]
 PROBE_WHERE = "the test pair every model is run on when it is loaded (a synthetic street scan)"
 
 
-class NonFiniteEstimateError(ValueError):
+class NonFiniteEstimateError(LidarodomError, ValueError):
     """The model's estimate of one pair is NaN or infinite: its weights are broken."""
 
     def __init__(self, source: str, where: str, speed: float, yaw_rate: float) -> None:

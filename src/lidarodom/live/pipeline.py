@@ -87,7 +87,7 @@ def estimate_record(
     record = {
         "sensor_time": round(item.sensor_time, 6),
         "speed_kmh": round(est.speed_kmh, 6),
-        "yaw_rate_dps": round(est.yaw_rate_dps, 6),
+        "yaw_rate_dps": round(est.yaw_rate_degs, 6),
         "speed_sigma_kmh": round(sigma[0], 6) if sigma else None,
         "yaw_rate_sigma_degs": round(sigma[1], 6) if sigma else None,
         "sigma_source": sigma[2] if sigma else None,

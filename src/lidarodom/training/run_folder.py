@@ -23,6 +23,7 @@ import torch.nn as nn
 
 from lidarodom.data.dataset import check_spec
 from lidarodom.data.store import Store
+from lidarodom.errors import LidarodomError
 from lidarodom.io_utils import atomic_path
 from lidarodom.models.checkpoint import Checkpoint, load_checkpoint
 from lidarodom.training.config import TrainConfig
@@ -49,7 +50,7 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 
-class TrainError(RuntimeError):
+class TrainError(LidarodomError, RuntimeError):
     """A run cannot start or continue (empty data, an existing run without --resume, ...)."""
 
 

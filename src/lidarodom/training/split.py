@@ -8,6 +8,7 @@ import numpy as np
 
 from lidarodom.data.dataset import PairDataset
 from lidarodom.data.store import Store, valid_pairs
+from lidarodom.errors import LidarodomError
 from lidarodom.training.config import DataConfig, TrainConfig, parse_split
 from lidarodom.training.run_folder import TrainError
 
@@ -26,7 +27,7 @@ PARTS = ("train", "val", "test")
 log = logging.getLogger(__name__)
 
 
-class DataSplitError(ValueError):
+class DataSplitError(LidarodomError, ValueError):
     """The configured split names sequences the store does not hold."""
 
 

@@ -1,0 +1,399 @@
+"""A whole live run: model, receiver, outputs, status, stop on a signal or a deadline, the final counters.
+
+:class:`LiveSession` is ``lidarodom live`` without its command line: it loads the predictor (held
+to the sensor rule), opens the optional MCAP recording and Foxglove view, receives until SIGINT,
+SIGTERM or the deadline, and returns the counters of what was received, dropped and why.  It
+never prints: every line for a person (ready, status, warnings) goes to the ``report`` callback.
+
+    summary = LiveSession(LiveConfig(model=Path("m.int8.onnx"), duration_s=10)).run(report=print_line)
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TextIO
+
+from lidarodom.errors import LidarodomError
+from lidarodom.sensors import sensor_rule
+
+__all__ = [
+    "LIVE_OPTIONS",
+    "LiveConfig",
+    "LiveError",
+    "LiveOutputs",
+    "LiveSession",
+    "LiveSummary",
+    "Report",
+    "check_live_options",
+]
+
+log = logging.getLogger(__name__)
+
+#: ``report(level, line)``: level "info" (ready, the view's address), "status" (the periodic line),
+#: "warning" or "error" (the run goes on); the line is plain text.
+Report = Callable[[str, str], None]
+
+# why a sensor lidarodom knows for recordings and simulation is not one live decodes
+_NOT_LIVE = {
+    "hdl64e": "its packets need the per-laser calibration that velodyne-decoder gathers from a whole "
+    "recorded capture, so live has no decoder for them; record a pcap and run `lidarodom predict` on it",
+    "os1-64": "it is an Ouster, whose packets are not Velodyne packets",
+    "os1-128": "it is an Ouster, whose packets are not Velodyne packets",
+}
+
+
+class LiveError(LidarodomError, ValueError):
+    """A live run cannot start as asked; the message names the option or file."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class LiveConfig:
+    """What a live run needs; the defaults are ``lidarodom live``'s."""
+
+    model: Path
+    backend: str = "onnx-int8"  # for a .pt checkpoint
+    cache: bool = True  # keep a .pt checkpoint's exported graph beside it
+    sensor: str = "vlp16"  # a table name (check_live_options)
+    any_sensor: bool = False
+    host: str = "0.0.0.0"
+    port: int = 2368
+    cut_angle_deg: float | None = None
+    duration_s: float | None = None  # None: until SIGINT/SIGTERM
+    status_every_s: float = 1.0  # 0: no status line
+    realtime_priority: int = 0  # SCHED_FIFO priority, 0: normal
+    out: Path | None = None  # the JSON lines; None: stdout
+    summary: Path | None = None  # the final counters as JSON
+    mcap: Path | None = None
+    mcap_options: dict = field(default_factory=dict)
+    sigma: object | None = None  # a ModelSigma for estimates without their own; None: the model's
+    filtered: bool = False
+    smooth_lag: int = 0
+    view: bool = False
+    view_host: str = "127.0.0.1"
+    view_port: int = 8765
+    force: bool = False
+
+
+#: The fields of :class:`LiveConfig` that ``lidarodom live`` takes as they are (one option each, same name).
+LIVE_OPTIONS = (
+    "model",
+    "backend",
+    "cache",
+    "any_sensor",
+    "host",
+    "port",
+    "cut_angle_deg",
+    "duration_s",
+    "status_every_s",
+    "realtime_priority",
+    "summary",
+    "mcap",
+    "filtered",
+    "smooth_lag",
+    "view",
+    "view_host",
+    "view_port",
+    "force",
+)
+
+
+@dataclass
+class LiveSummary:
+    """The final counters (as written to ``summary``) and the recording's failure, if any."""
+
+    counters: dict
+    error: str | None = None
+
+
+def check_live_options(*, sensor: str, backend: str, duration_s: float | None, cut_angle_deg: float | None) -> str:
+    """The values typer's ranges cannot express, refused with :class:`LiveError`; the sensor's table name."""
+    from lidarodom.inference.backends import BACKENDS
+    from lidarodom.sensors import get_sensor, packet_sensors
+
+    if duration_s is not None and not duration_s > 0:  # also NaN; a negative one would never stop
+        raise LiveError(
+            f"--duration {duration_s:g}: give a positive number of seconds, or leave it out to run until stopped"
+        )
+    if cut_angle_deg is not None and not math.isfinite(cut_angle_deg):
+        raise LiveError(f"--cut-angle {cut_angle_deg}: give an azimuth in degrees (0-360), or leave it out")
+    if backend not in BACKENDS:
+        raise LiveError(f"--backend {backend}: unknown; give one of {', '.join(BACKENDS)}")
+    live = ", ".join(packet_sensors())
+    try:
+        name = get_sensor(sensor).name
+    except ValueError:
+        raise LiveError(f"--sensor {sensor}: not a sensor lidarodom knows; live decodes {live}") from None
+    if name not in packet_sensors():
+        why = _NOT_LIVE.get(name, "live has no decoder for its packets")
+        raise LiveError(f"--sensor {sensor}: live decodes only {live}; not {name}: {why}")
+    return name
+
+
+class LiveSession:
+    """One live run of ``config`` (see the module docstring)."""
+
+    def __init__(self, config: LiveConfig) -> None:
+        self.config = config
+        self.predictor = self.pipeline = self.receiver = self.outputs = None
+        self.sigma = None
+        self._recorded: dict = {}
+        self._stop = threading.Event()
+
+    def stop(self) -> None:
+        """Ask :meth:`run` to return (thread-safe; what SIGINT and SIGTERM do)."""
+        self._stop.set()
+
+    def run(self, *, report: Report | None = None) -> LiveSummary:
+        """Start, receive until a signal, :meth:`stop` or the deadline, close everything; the final counters.
+
+        Raises (nothing started, nothing left open) when the model, an output or the address is unusable.
+        """
+        report = report or _log_report
+        previous = _catch_signals(self.stop)  # before the ready line: a signal right after it must stop the run
+        try:
+            self._start(report)
+            deadline = time.monotonic() + self.config.duration_s if self.config.duration_s else math.inf
+            self._receive(report, deadline)
+        finally:
+            _restore_signals(previous)
+        return self._summary()
+
+    def _start(self, report: Report) -> None:
+        from lidarodom.live.pipeline import LivePipeline
+        from lidarodom.live.realtime import set_realtime_priority
+        from lidarodom.live.receiver import UdpReceiver
+
+        c = self.config
+        try:
+            if c.realtime_priority:  # before the receiver starts its thread: threads inherit the policy
+                set_realtime_priority(c.realtime_priority)
+            self.predictor = _load_predictor(c, report)
+            self.pipeline = LivePipeline(self.predictor, sensor=c.sensor, cut_angle_deg=c.cut_angle_deg)
+            self.sigma = _sigma(c, self.predictor)
+            self.outputs = LiveOutputs(c, self.sigma, self.predictor, self.pipeline, report)
+            self.receiver = UdpReceiver(c.host, c.port)
+        except BaseException:
+            if self.outputs is not None:
+                self.outputs.close(failed=True)
+            raise
+        if self.outputs.view is not None:
+            report("info", f"live view: Foxglove -> Open connection -> {self.outputs.view.url}")
+        report("info", _ready_line(self.receiver, c.sensor, self.predictor))
+
+    def _receive(self, report: Report, deadline: float) -> None:
+        from lidarodom.live.pipeline import run_live
+        from lidarodom.live.realtime import freeze_gc
+
+        c = self.config
+        sink: TextIO = open(c.out, "w", encoding="utf-8") if c.out else sys.stdout  # noqa: SIM115 - closed below
+        emit = self._emitter(sink)
+        status = _StatusLine(self.pipeline, self.receiver, report) if c.status_every_s > 0 else None
+        freeze_gc()  # everything loaded now lives for the whole run: a full collection here took 284 ms
+        try:
+            run_live(
+                self.pipeline,
+                self.receiver,
+                emit=emit,
+                should_stop=lambda: self._stop.is_set() or time.monotonic() > deadline,
+                on_tick=status,
+                tick_s=c.status_every_s or 1.0,
+            )
+        finally:
+            self.receiver.close()
+            if c.out:
+                sink.close()
+            self._recorded = self.outputs.close()
+
+    def _emitter(self, sink: TextIO) -> Callable:
+        from lidarodom.inference.motion_filter import MotionFilter
+        from lidarodom.inference.motion_smoother import FixedLagSmoother
+        from lidarodom.live.pipeline import estimate_record
+
+        c, outputs, sigma = self.config, self.outputs, self.sigma
+        motion_filter = MotionFilter() if c.filtered else None
+        smoother = FixedLagSmoother(c.smooth_lag) if c.smooth_lag else None
+
+        def emit(item) -> None:
+            outputs.emit(item)  # first: every line a consumer has seen is in the recording too, should it crash
+            sink.write(json.dumps(estimate_record(item, sigma, motion_filter, smoother)) + "\n")
+            sink.flush()  # one line per scan, visible to a consumer at once
+
+        return emit
+
+    def _summary(self) -> LiveSummary:
+        counters = self.pipeline.status()
+        counters["packets"]["overflow"] = self.receiver.overflow
+        counters["packets"]["dropped"] += self.receiver.overflow
+        counters.update(self._recorded)
+        if self.config.summary:
+            from lidarodom.io_utils import atomic_write_text
+
+            atomic_write_text(self.config.summary, json.dumps(counters, indent=2))
+        return LiveSummary(counters, self.outputs.error)
+
+
+class _StatusLine:
+    """Scans/s, estimates and dropped packets since the last line."""
+
+    def __init__(self, pipeline, receiver, report: Report) -> None:
+        self.pipeline, self.receiver, self.report = pipeline, receiver, report
+        self._last_time, self._last_scans = time.monotonic(), 0
+
+    def __call__(self) -> None:
+        now, status = time.monotonic(), self.pipeline.status()
+        scans = status["scans"]["scans"]
+        rate = (scans - self._last_scans) / max(now - self._last_time, 1e-9)
+        self._last_time, self._last_scans = now, scans
+        p, overflow = status["packets"], self.receiver.overflow
+        self.report(
+            "status",
+            f"{rate:5.1f} scans/s · {status['scans']['estimates']} estimates · packets "
+            f"{p['received']:,} received, {p['dropped'] + overflow} dropped "
+            f"(garbage {p['garbage']}, duplicate {p['duplicate']}, reordered {p['reordered']}, "
+            f"overflow {overflow}), {p['lost']} lost, {p['restarts']} restarts",
+        )
+
+
+def _sigma(config: LiveConfig, predictor):
+    """The sigma of estimates without their own: the given one, else the model's validation RMS."""
+    sigma = config.sigma if config.sigma is not None else predictor.model_sigma
+    if sigma is None and config.mcap is not None:
+        raise LiveError(
+            "--mcap: the model records no validation RMS to take sigma from (a checkpoint from "
+            "`lidarodom train` or `lidarodom calibrate` does); give --sigma-speed-kmh and --sigma-yaw-degs"
+        )
+    return sigma
+
+
+def _load_predictor(config: LiveConfig, report: Report):
+    """:meth:`Predictor.load`, held to the sensor rule (its warnings reported); a cached graph of live's
+    own that no longer loads is named as such."""
+    from lidarodom.inference.graph_cache import unreadable_cached_graph
+    from lidarodom.inference.predictor import Predictor
+
+    model = Path(config.model)
+    try:
+        predictor = Predictor.load(model, backend=config.backend, cache=config.cache)
+    except ValueError as exc:
+        broken = unreadable_cached_graph(model, config.backend) if config.cache else None
+        if broken is None:
+            raise
+        raise LiveError(
+            f"{broken}: the graph live exported from {model.name} and cached beside it does not load (cut off "
+            "or corrupt); it is live's own cache, not your file: delete it to export afresh, or pass --no-cache"
+        ) from exc
+    where = f"--sensor {config.sensor}"
+    for warning in sensor_rule(predictor.sensors, [config.sensor], where=where, any_sensor=config.any_sensor):
+        report("warning", warning)
+    return predictor
+
+
+def _ready_line(receiver, sensor: str, predictor) -> str:
+    graph = ""
+    if predictor.cached_graph is not None:
+        graph = f", {'cached' if predictor.cache_hit else 'exported to'} {predictor.cached_graph.name}"
+    return f"listening on {receiver.address[0]}:{receiver.port} ({sensor}, {predictor.backend}{graph})"
+
+
+def _catch_signals(handler: Callable[[], None]) -> dict:
+    """SIGINT and SIGTERM call ``handler`` (main thread only: elsewhere Python cannot set them); the old ones."""
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    return {sig: signal.signal(sig, lambda *_: handler()) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+
+def _restore_signals(previous: dict) -> None:
+    for sig, old in previous.items():
+        signal.signal(sig, old)
+
+
+def _log_report(level: str, line: str) -> None:
+    log.log(logging.WARNING if level in ("warning", "error") else logging.INFO, "%s", line)
+
+
+class LiveOutputs:
+    """The optional outputs of a live run: the MCAP recording and the Foxglove view.
+
+    A failed MCAP write stops the recording (its temporary file is removed: no complete-looking
+    file) but not the run; :attr:`error` says so at the end.  A view that cannot publish a scan
+    reports it once and goes on.
+    """
+
+    def __init__(self, config: LiveConfig, sigma, predictor, pipeline, report: Report) -> None:
+        self.mcap, self.predictor, self.pipeline, self.report = config.mcap, predictor, pipeline, report
+        self.writer = self.view = None
+        self.error: str | None = None
+        self.view_errors = 0
+        if config.mcap is not None:
+            from lidarodom.inference.ros_output import McapEstimateWriter
+
+            self.writer = McapEstimateWriter(
+                config.mcap,
+                sigma=sigma,
+                metadata={"source": "lidarodom live"},
+                force=config.force,
+                **config.mcap_options,
+            )
+        if config.view:
+            from lidarodom.live.view import LiveView
+
+            try:
+                self.view = LiveView(config.view_host, config.view_port, sigma=sigma)
+            except BaseException:
+                self.close(failed=True)
+                raise
+
+    def emit(self, item) -> None:
+        """Record and publish one estimate."""
+        if self.writer is not None:
+            try:
+                self.writer.add(item.estimate)
+            except (OSError, ValueError) as exc:  # the writer kept what it had recorded, or nothing
+                self.error = _recording_failed(self.mcap, self.writer, exc)
+                self.report("error", f"{self.error}; the run goes on")
+                self.writer = None
+        if self.view is not None:
+            try:
+                self.view.publish(item, self.pipeline.last_points, self.predictor.last_image)
+            except Exception as exc:  # a viewer's trouble must never stop the estimates
+                self.view_errors += 1
+                if self.view_errors == 1:
+                    self.report("warning", f"live view: {exc}")
+
+    def close(self, *, failed: bool = False) -> dict:
+        """Finish the recording (or drop it) and stop the view; what goes into the summary."""
+        out: dict = {}
+        if self.writer is not None:
+            writer, self.writer = self.writer, None
+            if failed:
+                writer.discard()
+            else:
+                try:
+                    writer.close()
+                    out["mcap"] = {"path": str(self.mcap), "written": writer.written, "flagged": len(writer.flagged)}
+                except (OSError, ValueError) as exc:
+                    self.error = _recording_failed(self.mcap, writer, exc)
+        if self.view is not None:
+            view, self.view = self.view, None
+            out["view"] = {"published": view.published, "errors": self.view_errors}
+            view.close()
+        return out
+
+
+def _recording_failed(mcap: Path, writer, exc: Exception) -> str:
+    kept = writer.kept_partial
+    if kept is None:
+        return f"--mcap {mcap}: recording failed ({exc}); no file written"
+    return (
+        f"--mcap {mcap}: recording failed ({exc}); the {writer.written} estimates recorded before are kept in "
+        f"{kept}: recover it as docs/realtime.md says (`mcap recover`)"
+    )
