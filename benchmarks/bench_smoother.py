@@ -65,7 +65,7 @@ def _report_rows(folder: Path) -> tuple[np.ndarray, ...]:
         np.array([r["sequence"] for r in rows]),
         np.array([float(r["t"]) for r in rows]),
         pair("speed_kmh_pred", "yaw_rate_degs_pred"),
-        pair("speed_sigma_kmh", "yaw_rate_sigma_degs"),
+        pair("speed_kmh_sigma", "yaw_rate_degs_sigma"),
         pair("speed_kmh_true", "yaw_rate_degs_true"),
     )
 

@@ -49,7 +49,7 @@ def _evaluate(ckpt: Path, data: Path, out: Path, roles, mirror: bool) -> dict:
 
     result = evaluate(ckpt, data, out, baselines=[], roles=roles, mirror=mirror, force=True, any_sensor=True)
     m = result.metrics
-    row = {"rms": [m["speed_rms_kmh"], m["yaw_rate_rms_degs"]], "n": m["n_transitions"]}
+    row = {"rms": [m["speed_kmh_rms"], m["yaw_rate_degs_rms"]], "n": m["n_transitions"]}
     if "calibration" in m:
         row["calibration"] = {k: m["calibration"]["overall"][k] for k in ("speed_kmh", "yaw_rate_degs")}
     return row

@@ -48,7 +48,7 @@ def test_demo_pipeline_on_the_tiny_preset(tmp_path):
     network = evaluated["models"]["network"]
     assert result.filtered == evaluated["models"]["filtered"]["overall"]
     assert result.smoothed == evaluated["models"]["smoothed"]["overall"]
-    assert metrics["test"] == network["overall"] and result.test["speed_kmh"]["rms"] == evaluated["speed_rms_kmh"]
+    assert metrics["test"] == network["overall"] and result.test["speed_kmh"]["rms"] == evaluated["speed_kmh_rms"]
     assert result.by_area == {a: m for a, m in network["per_area"].items() if a != "unknown"}
     assert len((evaluation / "predictions.csv").read_text().splitlines()) == 1 + 39
     store = tmp_path / "demo" / "store"

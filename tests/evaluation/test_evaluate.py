@@ -103,8 +103,8 @@ def test_a_sigma_head_is_reported_calibrated_plotted_and_written(sim_store, tmp_
         assert stats["n"] == metrics["n_transitions"] and len(stats["reliability"]) == 20
     assert set(metrics["calibration"]["per_sequence"]) == set(metrics["sequences"])
     rows = np.genfromtxt(out / "predictions.csv", delimiter=",", names=True, dtype=None, encoding=None)
-    assert (rows["speed_sigma_kmh"] > 0).all() and (rows["yaw_rate_sigma_degs"] > 0).all()
-    assert overall["speed_kmh"]["mean_sigma"] == pytest.approx(rows["speed_sigma_kmh"].mean(), rel=1e-3)
+    assert (rows["speed_kmh_sigma"] > 0).all() and (rows["yaw_rate_degs_sigma"] > 0).all()
+    assert overall["speed_kmh"]["mean_sigma"] == pytest.approx(rows["speed_kmh_sigma"].mean(), rel=1e-3)
     assert (out / "reliability.png").read_bytes()[:8] == PNG
     assert "Calibration of the network's sigma" in (out / "report.md").read_text()
     # per 20 km/h bin of true speed: every transition in one bin, the network's sigma covering its errors
@@ -133,7 +133,7 @@ def test_a_sigma_head_is_reported_calibrated_plotted_and_written(sim_store, tmp_
     plain = evaluate(_random_checkpoint(tmp_path / "plain.pt"), sim_store, tmp_path / "plain", baselines=[])
     assert "calibration" not in plain.metrics and not (plain.out_dir / "reliability.png").exists()
     assert set(plain.metrics["models"]) == {"network"}  # no sigma, nothing to weigh the estimates by
-    assert "speed_sigma_kmh" not in (plain.out_dir / "predictions.csv").read_text().splitlines()[0]
+    assert "speed_kmh_sigma" not in (plain.out_dir / "predictions.csv").read_text().splitlines()[0]
 
 
 @pytest.mark.slow

@@ -36,7 +36,7 @@ def test_first_scan_gives_none_then_one_estimate_per_scan(model, scans):
     assert [e.stamp for e in est] == pytest.approx([10.1, 10.2, 10.3, 10.4])
     assert all(e.dt == pytest.approx(0.1) and e.latency_s > 0 for e in est)
     assert est[0].speed_kmh == pytest.approx(est[0].speed * 3.6)
-    assert est[0].yaw_rate_dps == pytest.approx(np.degrees(est[0].yaw_rate))
+    assert est[0].yaw_rate_degs == pytest.approx(np.degrees(est[0].yaw_rate))
 
 
 def test_update_equals_the_batch_api_on_the_same_pairs(model, scans):

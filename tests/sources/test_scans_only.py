@@ -319,7 +319,7 @@ def _tiny_checkpoint(path: Path) -> Path:
 
 
 @pytest.mark.slow  # torch and a model: about 3 s
-def test_predict_reads_a_scans_only_folder_and_never_the_truth(tmp_path):
+def test_predict_reads_a_scans_only_folder_and_truth_false_never_opens_the_truth(tmp_path):
     from lidarodom.inference import Predictor
     from lidarodom.inference.recording import predict_recording
 
@@ -332,6 +332,8 @@ def test_predict_reads_a_scans_only_folder_and_never_the_truth(tmp_path):
     labelled = tmp_path / "labelled"
     seq_dir = write_kitti_sequence(labelled, "00", n=4, imu=True)
     with opened_paths() as seen:
-        run = predict_recording(labelled, Predictor.load(tmp_path / "model.pt"), check_rows=False)
+        run = predict_recording(labelled, Predictor.load(tmp_path / "model.pt"), check_rows=False, truth=False)
     assert len(run.rows) == 3
+    # truth=False (what adapt relies on): the estimates never open the recording's truth; predict's
+    # own truth columns come from a separate pass (inference/recording_truth.py)
     assert not _touches(seen, seq_dir / "imu.csv") and not _touches(seen, labelled / "dataset" / "poses")

@@ -88,13 +88,13 @@ def write_predictions_csv(
 ) -> None:
     """One row per transition: sequence, frame (at t), t, area, truth and prediction in km/h and deg/s.
 
-    With ``sigma`` (N, 2) in SI (a sigma head's), two more columns: ``speed_sigma_kmh``, ``yaw_rate_sigma_degs``;
+    With ``sigma`` (N, 2) in SI (a sigma head's), two more columns: ``speed_kmh_sigma``, ``yaw_rate_degs_sigma``;
     with ``quality`` (N,), ``quality`` and ``valid`` (1 or 0: quality >= 0.5, as ``Estimate.valid``).
     """
     columns = ["sequence", "frame", "t", "area", "speed_kmh_true", "speed_kmh_pred"]
     columns += ["yaw_rate_degs_true", "yaw_rate_degs_pred"]
     if sigma is not None:
-        columns += ["speed_sigma_kmh", "yaw_rate_sigma_degs"]
+        columns += ["speed_kmh_sigma", "yaw_rate_degs_sigma"]
     if quality is not None:
         columns += ["quality", "valid"]
     with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
