@@ -34,10 +34,10 @@ def _library_errors() -> dict[type, type]:
     from lidarodom.adapt.config import AdaptError
     from lidarodom.data.dataset import SpecMismatchError
     from lidarodom.data.store import StoreError
-    from lidarodom.evaluation.recalibrate import RecalibrateError
     from lidarodom.evaluation.run import EvaluateError
-    from lidarodom.export.calibration import CalibrationError
+    from lidarodom.evaluation.sigma_refit import RecalibrateError
     from lidarodom.export.checkpoint_export import ExportMismatch
+    from lidarodom.export.int8_inputs import CalibrationError
     from lidarodom.inference.finite import NonFiniteEstimateError
     from lidarodom.inference.recording import ElevationBandError
     from lidarodom.live.session import LiveError
@@ -46,7 +46,7 @@ def _library_errors() -> dict[type, type]:
     from lidarodom.sensors import SensorMismatchError
     from lidarodom.sim.disk import DiskSpaceError
     from lidarodom.sources.base import SourceError
-    from lidarodom.sources.pcap_file import PcapError
+    from lidarodom.sources.libpcap import PcapError
     from lidarodom.training.run_folder import TrainError
     from lidarodom.training.split import DataSplitError
 
@@ -149,7 +149,7 @@ def test_units_in_brackets_survive_the_help_and_the_summary_headers() -> None:
     from lidarodom.cli.train_cmd import _summary
 
     text = " ".join(runner.invoke(app, ["live", "--help"], env={"COLUMNS": "220"}).output.split())
-    assert "sensor_time [s], speed_kmh [km/h], yaw_rate_dps [deg/s]" in text
+    assert "sensor_time [s], speed_kmh [km/h], yaw_rate_degs [deg/s]" in text
     row = {"epoch": 1, "val_rms_speed_kmh": 1.0, "val_rms_yaw_degs": 2.0}
     train = type("Run", (), {"run_dir": "run", "stopped": "done", "best": row, "last": row})()
     metric = {"speed_kmh": {"rms": 1.0}, "yaw_rate_degs": {"rms": 1.0}}

@@ -18,7 +18,7 @@ from vlp16_packets import drive_packets, write_pcap
 from lidarodom.live.packets import PacketGate, Verdict  # imported here: the first example must not pay for it
 from lidarodom.sources.base import SourceError, read_number_column
 from lidarodom.sources.kitti import _read_poses, read_kitti_bin, read_kitti_calib
-from lidarodom.sources.pcap_file import PcapError, iter_udp_datagrams
+from lidarodom.sources.libpcap import PcapError, iter_udp_datagrams
 
 FUZZ = settings(
     max_examples=60,

@@ -134,7 +134,7 @@ def test_cli_refuses_contradictory_outputs(tmp_path):
 @pytest.mark.slow
 def test_kiss_icp_gets_the_raw_scans_of_a_streamed_store(both_stores, tiny_out):
     """The evaluate baselines re-read scans with open_source(path, format="sim"): they are re-simulated."""
-    from lidarodom.evaluation.baseline_runs import _scans_of
+    from lidarodom.evaluation.baselines import _scans_of
 
     _, streamed, _, _ = both_stores
     scans, times, frames = _scans_of(streamed, "00")

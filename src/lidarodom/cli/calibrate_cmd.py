@@ -40,7 +40,7 @@ def calibrate_command(
 
         lidarodom calibrate default my_drives.store --out calibrated.pt --any-sensor
     """
-    from lidarodom.evaluation.recalibrate import recalibrate_sigma
+    from lidarodom.evaluation.sigma_refit import recalibrate_sigma
 
     check_new_file(out, "--out", force=force, example="calibrated.pt", suffixes=CHECKPOINT_SUFFIXES)
     with console.status("predicting ..."), handle_errors():

@@ -7,7 +7,7 @@ import html
 import math
 from pathlib import Path
 
-from lidarodom.evaluation.calibration import CALIBRATION_HEADER, calibration_rows
+from lidarodom.evaluation.sigma_coverage import CALIBRATION_HEADER, calibration_rows
 from lidarodom.evaluation.table import area_label
 from lidarodom.io_utils import atomic_path
 from lidarodom.units import MPS_TO_KMH, RADS_TO_DEGS

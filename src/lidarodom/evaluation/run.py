@@ -28,9 +28,8 @@ from warnings import warn
 import numpy as np
 
 from lidarodom.data.dataset import PairDataset
-from lidarodom.evaluation import figures
-from lidarodom.evaluation.baseline_runs import run_baselines
-from lidarodom.evaluation.calibration import calibration_metrics
+from lidarodom.evaluation import plot_files
+from lidarodom.evaluation.baselines import run_baselines
 from lidarodom.evaluation.choose import (
     EvaluateError,
     check_held_out,
@@ -46,6 +45,7 @@ from lidarodom.evaluation.choose import (
 from lidarodom.evaluation.metrics import PAPER_TEST_RMS, estimate_lag, motion_metrics, to_report_units
 from lidarodom.evaluation.pose_frame import recording_poses
 from lidarodom.evaluation.report import write_reports
+from lidarodom.evaluation.sigma_coverage import calibration_metrics
 from lidarodom.evaluation.table import AREA_NAMES, breakdown, write_predictions_csv
 from lidarodom.evaluation.trajectory import (
     dead_reckon,
@@ -289,7 +289,7 @@ def _evaluate(
         csv_path = out / ("predictions.csv" if name == "network" else f"predictions_{name}.csv")
         own = name == "network"
         write_predictions_csv(csv_path, table, p, sigma=sigma if own else None, quality=quality if own else None)
-    plots = figures.write_all(out, table, {k: v[0] for k, v in runs.items()}, tracks, sigma=sigma, metrics=metrics)
+    plots = plot_files.write_all(out, table, {k: v[0] for k, v in runs.items()}, tracks, sigma=sigma, metrics=metrics)
     with atomic_path(out / "metrics.json") as tmp:
         tmp.write_text(json.dumps(metrics, indent=2))
     write_reports(out, metrics, plots)

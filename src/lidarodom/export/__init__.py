@@ -15,10 +15,10 @@ its names are imported on first use (running a graph never imports torch).
 from lidarodom._lazy import lazy_exports
 
 _EXPORTS = {
-    "CalibrationError": "lidarodom.export.calibration",
-    "store_calibration_pairs": "lidarodom.export.calibration",
-    "synthetic_pairs": "lidarodom.export.calibration",
-    "synthetic_scan": "lidarodom.export.calibration",
+    "CalibrationError": "lidarodom.export.int8_inputs",
+    "store_calibration_pairs": "lidarodom.export.int8_inputs",
+    "synthetic_pairs": "lidarodom.export.int8_inputs",
+    "synthetic_scan": "lidarodom.export.int8_inputs",
     "ONNX_INPUT": "lidarodom.export.metadata",
     "ONNX_OUTPUT": "lidarodom.export.metadata",
     "OnnxModelInfo": "lidarodom.export.metadata",

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from lidarodom.errors import LidarodomError
-from lidarodom.export.calibration import store_calibration_pairs, synthetic_pairs
+from lidarodom.export.int8_inputs import store_calibration_pairs, synthetic_pairs
 from lidarodom.export.onnx_graph import export_onnx
 from lidarodom.export.quantise import quantize_int8
 from lidarodom.export.session import compare_outputs, onnx_session, run_onnx

@@ -1,6 +1,6 @@
 """Replay a pcap's Velodyne datagrams over UDP at their recorded timing (times ``rate``).
 
-The pcap is read by :mod:`lidarodom.sources.pcap_file`, the reader ``lidarodom build``
+The pcap is read by :mod:`lidarodom.sources.libpcap`, the reader ``lidarodom build``
 uses too: classic libpcap (microsecond or nanosecond, either byte order) with Ethernet
 (optionally VLAN-tagged), Linux cooked (SLL), raw IPv4 or BSD loopback framing,
 IPv4/UDP datagrams to one destination port.  Fragmented datagrams are skipped; pcapng,
@@ -16,7 +16,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-from lidarodom.sources.pcap_file import PcapError, iter_udp_datagrams
+from lidarodom.sources.libpcap import PcapError, iter_udp_datagrams
 
 __all__ = ["PcapError", "ReplayStats", "load_datagrams", "read_pcap_udp", "replay_datagrams"]
 
@@ -24,7 +24,7 @@ __all__ = ["PcapError", "ReplayStats", "load_datagrams", "read_pcap_udp", "repla
 def read_pcap_udp(path: str | os.PathLike, *, port: int | None = 2368) -> Iterator[tuple[float, bytes]]:
     """(capture time [s], UDP payload) of every datagram to ``port`` (None: any port), in file order.
 
-    The shared reader (:mod:`lidarodom.sources.pcap_file`): a capture cut off mid-record is a
+    The shared reader (:mod:`lidarodom.sources.libpcap`): a capture cut off mid-record is a
     :class:`PcapError`, as it is for ``lidarodom build``.
     """
     for _k, stamp, payload in iter_udp_datagrams(path, port=port):

@@ -42,8 +42,8 @@ from lidarodom.sources.base import (
     refuse_truth_options,
     require_extra,
 )
+from lidarodom.sources.libpcap import check_pcap_header, iter_udp_datagrams
 from lidarodom.sources.nmea import GprmcGroundTruth, parse_gprmc
-from lidarodom.sources.pcap_file import check_pcap_header, iter_udp_datagrams
 from lidarodom.sources.streams import read_gt_csv
 
 __all__ = ["PcapSequence", "open_pcap"]

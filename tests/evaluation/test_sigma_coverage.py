@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from lidarodom.evaluation.calibration import calibration_metrics, calibration_rows, plot_reliability
 from lidarodom.evaluation.metrics import CALIBRATION_LEVELS, calibration_stats, motion_calibration
+from lidarodom.evaluation.sigma_coverage import calibration_metrics, calibration_rows, plot_reliability
 
 
 @pytest.fixture(scope="module")

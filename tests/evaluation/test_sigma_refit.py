@@ -12,7 +12,7 @@ from lidarodom.cli import app
 from lidarodom.data.dataset import PairDataset
 from lidarodom.data.merge import merge_stores
 from lidarodom.data.store import open_store
-from lidarodom.evaluation.recalibrate import RecalibrateError, recalibrate_sigma
+from lidarodom.evaluation.sigma_refit import RecalibrateError, recalibrate_sigma
 from lidarodom.image import ImageSpec
 from lidarodom.inference.predictor import Predictor
 from lidarodom.inference.uncertainty import SIGMA_SCALE_KEYS, fit_sigma_scale

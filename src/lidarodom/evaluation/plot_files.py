@@ -1,4 +1,4 @@
-"""Write the evaluation's figures for a prediction table (PNG files in the report folder)."""
+"""Write the evaluation's plot files for a prediction table (PNG files in the report folder)."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from lidarodom.evaluation.calibration import plot_reliability
 from lidarodom.evaluation.plots import plot_error_histograms, plot_scatter, plot_time_series, plot_trajectories
+from lidarodom.evaluation.sigma_coverage import plot_reliability
 from lidarodom.io_utils import save_figure
 from lidarodom.units import MPS_TO_KMH, RADS_TO_DEGS
 

@@ -8,7 +8,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 
-from lidarodom.evaluation import figures
+from lidarodom.evaluation import plot_files
 
 
 def _table(n_sequences: int, per_sequence: int = 5):
@@ -23,15 +23,15 @@ def _table(n_sequences: int, per_sequence: int = 5):
 
 
 def test_the_cap_keeps_all_seven_sequences_of_kitti_odom_mini():
-    assert figures.MAX_SEQUENCE_FIGURES >= 7
+    assert plot_files.MAX_SEQUENCE_FIGURES >= 7
 
 
 @pytest.mark.slow
 def test_sequences_up_to_the_cap_get_figures_and_the_rest_are_logged_as_left_out(tmp_path, caplog, monkeypatch):
-    monkeypatch.setattr(figures, "MAX_SEQUENCE_FIGURES", 2)  # 3 sequences: 2 plotted, 1 logged
+    monkeypatch.setattr(plot_files, "MAX_SEQUENCE_FIGURES", 2)  # 3 sequences: 2 plotted, 1 logged
     table, preds, tracks = _table(3, per_sequence=3)
-    with caplog.at_level(logging.WARNING, logger="lidarodom.evaluation.figures"):
-        written = {file for _, file in figures.write_all(tmp_path, table, preds, tracks)}
+    with caplog.at_level(logging.WARNING, logger="lidarodom.evaluation.plot_files"):
+        written = {file for _, file in plot_files.write_all(tmp_path, table, preds, tracks)}
     assert {"speed_00.png", "yaw_rate_01.png", "trajectory_01.png"} <= written
     assert not any("02" in file for file in written) and not (tmp_path / "speed_02.png").exists()
     assert "left out: 02" in caplog.text
