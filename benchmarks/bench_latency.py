@@ -143,7 +143,7 @@ def _time_each(fn, items: list, rounds: int, priority: int | None) -> Timings:
 
 
 def measure_witness(scans: list[np.ndarray], spec, rounds: int, *, priority: int | None = None) -> Timings:
-    """The quality witness alone on each consecutive pair (part of every backend's latency since issue 28)."""
+    """The quality witness alone on each consecutive pair (part of every backend's latency)."""
     from lidarodom.image import make_image
     from lidarodom.inference.quality import image_flow
 

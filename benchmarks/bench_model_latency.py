@@ -1,4 +1,4 @@
-"""int8 latency of trained models against the int8 `odonet` reference (issue 11: within 2x), one core.
+"""int8 latency of trained models against the int8 `odonet` reference (the aim: within 2x), one core.
 
     python benchmarks/bench_model_latency.py                      # the bundled model
     python benchmarks/bench_model_latency.py default RUN/best.pt model.int8.onnx --store STORE --rounds 10

@@ -1,4 +1,4 @@
-"""KISS-ICP on a simulated straight drive recovers the speed within 1 km/h (issue 6).
+"""KISS-ICP on a simulated straight drive recovers the speed within 1 km/h.
 
 The drive is the normal town generation (area A: facades, parked cars, trees,
 lamps, traffic), driven with a style that keeps straight on at a constant

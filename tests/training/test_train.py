@@ -27,7 +27,7 @@ from lidarodom.units import MPS_TO_KMH, RADS_TO_DEGS
 
 SMALL = {"width": 8, "fc": 32, "dropout": 0.1}
 # Every training test pins fp32: with precision "auto" its numerics, and whether it passes,
-# would depend on whether the CPU has bf16 (issue 12).
+# would depend on whether the CPU has bf16.
 FP32 = {"run.precision": "fp32", "run.threads": 1}
 
 

@@ -3,7 +3,7 @@
 Training shows the head augmented pairs (mirrored, column-rotated, time-scaled, stopped:
 ``DataConfig``), mixed from several kinds of drive.  The trunk's pooled features of plain
 pairs hold more than that head reads from them: refitted on them alone, the head does
-better on drives it never saw (BENCHMARKS.md, "Now: stage 12").  The
+better on drives it never saw (BENCHMARKS.md, "The bundled model").  The
 trunk stays as it is, so its features are computed once per pair and the head (the
 estimate head and the sigma head, with the training's own loss) trains on them in
 seconds per epoch: a full epoch of the network costs minutes.
