@@ -166,18 +166,19 @@ def _readable_twists(path: Path) -> int:
 
 
 def _half_kept(tmp, out):
-    partial = tmp / "live.mcap.partial"
-    assert not (tmp / "live.mcap").exists()  # never a complete-looking file that is not complete
-    assert _readable_twists(partial) >= KILLED_AFTER / 2
-    from lidarodom.inference.mcap_recovery import recover_mcap
+    partial = tmp / "live.partial"  # --mcap live.mcap records into live.partial/live.mcap until it closes
+    assert not (tmp / "live").exists() and not (tmp / "live.mcap").exists()  # never a complete-looking bag
+    assert _readable_twists(partial / "live.mcap") >= KILLED_AFTER / 2
+    from lidarodom.inference.ros_bag import recover_bag
 
-    recovered = recover_mcap(partial, tmp / "recovered.mcap")
+    recovered = recover_bag(partial)
+    assert recovered.path == tmp / "live" / "live.mcap" and (tmp / "live" / "metadata.yaml").is_file()
     assert recovered.messages >= KILLED_AFTER  # twist + odometry per estimate
 
 
 CASES: dict[str, Case] = {
     "r2_04 live --mcap killed with kill -9": Case(
-        _killed_recording, 1, ("live.mcap.partial", "did not finish", "mcap recover", "--force"), check=_half_kept
+        _killed_recording, 1, ("live.partial", "did not finish", "recover_bag", "--force"), check=_half_kept
     ),
     "r2_05a predict on a 0-byte scan": Case(
         _predict_with_scan(lambda n: b""), 0, ("00, frame 2", "no point", "skipped"), check=_frames_around_hole

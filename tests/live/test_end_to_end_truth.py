@@ -33,7 +33,7 @@ SMALL_NET = {"width": 8, "fc": 32, "dropout": 0.0}
 # turns at up to 26 deg/s).  The network of the last epoch, fp32, measured through PyTorch over seeds
 # 0-5: RMS at most 0.15x the mean's (0.09-0.29 km/h, 0.45-1.4 deg/s).  best.pt is not used: it is
 # chosen on a 5-pair validation split and was, for some seeds, an early epoch at 0.7x the mean's
-# (the failure of issue 12, seen there as a CPU difference).  The bounds leave 3x room for int8 and
+# (a failure first taken for a CPU difference).  The bounds leave 3x room for int8 and
 # another machine's rounding.
 SPEED_RMS_MAX_KMH, YAW_RMS_MAX_DPS = 1.0, 4.0
 BETTER_THAN_MEAN = 0.5  # RMS at most half the mean predictor's
@@ -107,7 +107,7 @@ def test_live_estimates_of_a_replayed_drive_match_the_ground_truth(trained_drive
     assert len(lines) == N_FRAMES - 2
     got_t = np.array([r["sensor_time"] % 3600 for r in lines])  # packets carry microseconds past the hour
     np.testing.assert_allclose(got_t, times[2:], atol=2e-3)
-    got = np.array([[r["speed_kmh"], r["yaw_rate_dps"]] for r in lines])
+    got = np.array([[r["speed_kmh"], r["yaw_rate_degs"]] for r in lines])
     want = truth[1:]  # truth[k] is the transition ending at frame k + 1
     rms = np.sqrt(np.mean((got - want) ** 2, axis=0))
     rms_of_mean = want.std(axis=0)  # the best constant prediction

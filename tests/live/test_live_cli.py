@@ -35,7 +35,7 @@ def _offline(onnx_model, scans) -> np.ndarray:
 
 
 def _as_array(lines: list[dict]) -> np.ndarray:
-    return np.array([[r["sensor_time"] % 3600, r["speed_kmh"], r["yaw_rate_dps"]] for r in lines])
+    return np.array([[r["sensor_time"] % 3600, r["speed_kmh"], r["yaw_rate_degs"]] for r in lines])
 
 
 def test_replayed_pcap_into_live_equals_the_offline_predictor(onnx_model, tmp_path):

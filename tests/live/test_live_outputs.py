@@ -114,7 +114,7 @@ def test_a_json_line_carries_quality_and_valid(quality, valid):
     item = replace(item, estimate=replace(item.estimate, quality=quality))
     line = json.loads(json.dumps(estimate_record(item, ModelSigma(1.0, 0.05, "validation_rms")), allow_nan=False))
     assert line["quality"] == quality and line["valid"] is valid
-    assert line["speed_sigma_kmh"] == pytest.approx(3.6)  # the line's sigma is the estimate's; valid says the rest
+    assert line["speed_kmh_sigma"] == pytest.approx(3.6)  # the line's sigma is the estimate's; valid says the rest
     nan = replace(item, estimate=replace(item.estimate, quality=float("nan")))
     assert json.dumps(estimate_record(nan), allow_nan=False)  # a NaN quality: null, never NaN in the JSON
     assert estimate_record(nan)["quality"] is None and estimate_record(nan)["valid"] is False
@@ -236,8 +236,10 @@ def test_live_view_and_mcap_on_replayed_packets(onnx_model, tmp_path):
     assert all(len(client.messages[t]) >= 5 for t in TOPICS), {t: len(m) for t, m in client.messages.items()}
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["mcap"]["written"] == len(lines) and summary["view"]["published"] == len(lines)
+    bag = tmp_path / "live"  # --mcap live.mcap: the rosbag2 folder live/ holding live.mcap
+    assert summary["mcap"]["path"] == str(bag) and (bag / "metadata.yaml").is_file()
 
-    messages = list(mcap_ros2_reader.read_ros2_messages(str(mcap)))
+    messages = list(mcap_ros2_reader.read_ros2_messages(str(bag / "live.mcap")))
     twists = [m for m in messages if m.channel.topic == "/lidarodom/twist"]
     odoms = [m for m in messages if m.channel.topic == "/lidarodom/odometry"]
     assert len(twists) == len(lines)
@@ -246,11 +248,11 @@ def test_live_view_and_mcap_on_replayed_packets(onnx_model, tmp_path):
         msg = m.ros_msg
         assert msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9 == pytest.approx(line["sensor_time"], abs=1e-6)
         assert msg.twist.twist.linear.x * 3.6 == pytest.approx(line["speed_kmh"], abs=1e-5)
-        assert np.degrees(msg.twist.twist.angular.z) == pytest.approx(line["yaw_rate_dps"], abs=1e-5)
+        assert np.degrees(msg.twist.twist.angular.z) == pytest.approx(line["yaw_rate_degs"], abs=1e-5)
         factor = 1.0 if line["valid"] else INVALID_VARIANCE_FACTOR  # the covariance carries the flag
-        assert msg.twist.covariance[0] == pytest.approx((line["speed_sigma_kmh"] / 3.6) ** 2 * factor, rel=1e-4)
+        assert msg.twist.covariance[0] == pytest.approx((line["speed_kmh_sigma"] / 3.6) ** 2 * factor, rel=1e-4)
         assert list(odom.ros_msg.twist.covariance) == list(msg.twist.covariance)
-    assert not [p for p in tmp_path.iterdir() if p.name.startswith((".live.mcap", "live.mcap."))]  # no temporary left
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith((".live.", "live.partial"))]  # no temporary left
 
 
 @pytest.mark.slow
@@ -265,4 +267,52 @@ def test_live_mcap_without_a_sigma_is_refused_before_it_listens(onnx_model, tmp_
         app, ["live", str(onnx_model), "--port", "0", "--mcap", str(tmp_path / "x.mcap"), "--frame-id", "my car"]
     )
     assert result.exit_code == 1 and "not a tf2 frame id" in result.output
-    assert not (tmp_path / "x.mcap").exists()
+    assert not (tmp_path / "x.mcap").exists() and not (tmp_path / "x").exists()
+    assert not list(tmp_path.iterdir())  # no bag folder, no x.partial, no temporary
+
+
+@pytest.mark.parametrize("force", [False, True])
+def test_live_mcap_refuses_a_folder_in_the_way_before_the_model_loads(tmp_path, force):
+    from typer.testing import CliRunner
+
+    from lidarodom.cli import app
+
+    (tmp_path / "x").mkdir()
+    (tmp_path / "x" / "notes.txt").write_text("a user's folder")
+    model = tmp_path / "never-read.pt"  # the check comes first: no model is loaded, so none is needed
+    argv = ["live", str(model), "--port", "0", "--mcap", str(tmp_path / "x.mcap"), "--sigma-speed-kmh", "2"]
+    result = CliRunner().invoke(app, [*argv, "--sigma-yaw-degs", "1", *(["--force"] if force else [])])
+    assert result.exit_code == 1, result.output
+    text = " ".join(result.output.split())
+    assert f"its rosbag2 folder {tmp_path / 'x'} exists" in text and "never-read.pt" not in text
+    assert ("not a bag lidarodom wrote" in text) is force  # --force replaces only a bag lidarodom wrote
+    assert (tmp_path / "x" / "notes.txt").read_text() == "a user's folder"
+
+
+def test_live_mcap_refuses_a_crashed_recording_and_says_how_to_recover_it(tmp_path):
+    from typer.testing import CliRunner
+
+    from lidarodom.cli import app
+
+    (tmp_path / "x.partial").mkdir()
+    (tmp_path / "x.partial" / "x.mcap").write_bytes(b"\x89MCAP0\r\n")  # what kill -9 leaves, cut short
+    argv = ["live", str(tmp_path / "never-read.pt"), "--port", "0", "--mcap", str(tmp_path / "x.mcap")]
+    result = CliRunner().invoke(app, [*argv, "--sigma-speed-kmh", "2", "--sigma-yaw-degs", "1"])
+    assert result.exit_code == 1, result.output
+    text = " ".join(result.output.split())
+    assert "did not finish" in text and "recover_bag(" in text and "--force" in text
+    assert (tmp_path / "x.partial" / "x.mcap").read_bytes() == b"\x89MCAP0\r\n"  # left as it is
+    assert not (tmp_path / "x").exists()
+
+
+def test_a_failed_recording_names_the_partial_folder_and_recover_bag(tmp_path):
+    from types import SimpleNamespace
+
+    from lidarodom.live.session import _recording_failed
+
+    kept = SimpleNamespace(kept_partial=tmp_path / "d.partial", written=3, bag=tmp_path / "d")
+    message = _recording_failed(tmp_path / "d.mcap", kept, OSError("disk full"))
+    assert f"recover_bag('{tmp_path / 'd.partial'}')" in message and str(tmp_path / "d") in message
+    assert "3 estimates" in message and "disk full" in message
+    empty = SimpleNamespace(kept_partial=None, written=0, bag=tmp_path / "d")
+    assert "no bag written" in _recording_failed(tmp_path / "d.mcap", empty, OSError("disk full"))

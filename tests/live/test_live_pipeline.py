@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from live_helpers import feed_all, make_predictor, motion
 from vlp16_packets import drive_packets
 
+from lidarodom.inference.estimate import RENAMED_FIELDS
 from lidarodom.live import LivePipeline, estimate_record
 
 pytest.importorskip("velodyne_decoder", reason="needs the 'pcap' extra (velodyne-decoder)")
@@ -46,10 +47,11 @@ def test_clean_stream_gives_one_estimate_per_revolution_after_the_first(clean, d
 def test_json_record_has_the_cli_units(pipeline, drive):
     item = feed_all(pipeline, drive)[0]
     rec = estimate_record(item)
-    assert set(rec) >= {"sensor_time", "speed_kmh", "yaw_rate_dps", "latency_ms"}
+    assert set(rec) >= {"sensor_time", "speed_kmh", "yaw_rate_degs", "latency_ms"}
+    assert not set(rec) & set(RENAMED_FIELDS)  # docs/conventions.md's names only, never the old ones
     assert rec["speed_kmh"] == pytest.approx(item.estimate.speed * 3.6, abs=1e-6)
-    assert rec["yaw_rate_dps"] == pytest.approx(np.degrees(item.estimate.yaw_rate), abs=1e-6)
-    assert rec["speed_sigma_kmh"] is rec["yaw_rate_sigma_degs"] is rec["sigma_source"] is None  # none known
+    assert rec["yaw_rate_degs"] == pytest.approx(np.degrees(item.estimate.yaw_rate), abs=1e-6)
+    assert rec["speed_kmh_sigma"] is rec["yaw_rate_degs_sigma"] is rec["sigma_source"] is None  # none known
     # quality as the predictor gives it (None until it does); valid consistent with it
     assert rec["quality"] is None or 0.0 <= rec["quality"] <= 1.0
     assert rec["valid"] is (rec["quality"] is None or rec["quality"] >= 0.5) is item.estimate.valid
@@ -68,10 +70,10 @@ def test_json_record_carries_a_sigma(pipeline, drive):
     item = feed_all(pipeline, drive)[0]
     fallback = ModelSigma(1.0, 0.1, "validation_rms")
     rec = estimate_record(item, fallback)
-    assert rec["speed_sigma_kmh"] == pytest.approx(3.6) and rec["sigma_source"] == "validation_rms"
+    assert rec["speed_kmh_sigma"] == pytest.approx(3.6) and rec["sigma_source"] == "validation_rms"
     own = replace(item, estimate=replace(item.estimate, speed_sigma=0.5, yaw_rate_sigma=0.02))
     rec = estimate_record(own, fallback)  # the model's own sigma wins over the fallback
-    assert rec["speed_sigma_kmh"] == pytest.approx(1.8) and rec["yaw_rate_sigma_degs"] == pytest.approx(
+    assert rec["speed_kmh_sigma"] == pytest.approx(1.8) and rec["yaw_rate_degs_sigma"] == pytest.approx(
         np.degrees(0.02), abs=1e-6
     )
     assert rec["sigma_source"] == "model"
@@ -96,7 +98,7 @@ def test_json_record_with_a_filter_carries_the_causal_estimates_in_order(pipelin
     t = np.array([item.sensor_time for item in items])
     raw = np.array([(item.estimate.speed, item.estimate.yaw_rate) for item in items])
     offline = filter_estimates(t, raw, _weights(items, fallback))  # what predict --filter computes
-    live = np.array([(r["speed_kmh_filtered"], r["yaw_rate_dps_filtered"]) for r in records])
+    live = np.array([(r["speed_kmh_filtered"], r["yaw_rate_degs_filtered"]) for r in records])
     np.testing.assert_allclose(live, offline * [3.6, np.degrees(1.0)], atol=1e-5)
     assert "speed_kmh_filtered" not in estimate_record(items[0], fallback)  # without a filter: the plain line
 
@@ -114,9 +116,10 @@ def test_json_record_with_a_smoother_carries_the_scan_lag_back_smoothed(pipeline
     raw = np.array([(item.estimate.speed, item.estimate.yaw_rate) for item in items])
     offline = smooth_estimates(t, raw, _weights(items, fallback), config=SmootherConfig(max_lag_scans=1))
     assert [r["smoothed_sensor_time"] for r in records[1:]] == pytest.approx(t[:-1].tolist(), abs=1e-6)
-    live = np.array([(r["speed_kmh_smoothed"], r["yaw_rate_dps_smoothed"]) for r in records[1:]])
+    live = np.array([(r["speed_kmh_smoothed"], r["yaw_rate_degs_smoothed"]) for r in records[1:]])
     np.testing.assert_allclose(live, offline[:-1] * [3.6, np.degrees(1.0)], atol=1e-5)
     assert "speed_kmh_smoothed" not in estimate_record(items[0], fallback)  # without a smoother: the plain line
+    assert not set(records[-1]) & set(RENAMED_FIELDS)
 
 
 def test_duplicates_are_dropped_and_change_nothing(pipeline, drive, clean):

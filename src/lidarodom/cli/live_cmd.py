@@ -74,7 +74,10 @@ def live_command(
         "the latency tail on a busy machine is other processes taking the core.",
     ),
     mcap: Path = typer.Option(
-        None, "--mcap", help="Record ROS 2 TwistWithCovarianceStamped + Odometry to this MCAP as it runs."
+        None,
+        "--mcap",
+        help="Record ROS 2 TwistWithCovarianceStamped + Odometry as it runs, as a rosbag2 folder: drive.mcap "
+        "writes drive/ (drive.mcap, metadata.yaml), built in drive.partial/ until it stops.",
     ),
     frame_id: str = FRAME_ID_OPTION,
     odom_frame: str = ODOM_FRAME_OPTION,
@@ -83,14 +86,14 @@ def live_command(
     sigma_speed_kmh: float = SIGMA_SPEED_OPTION,
     sigma_yaw_degs: float = SIGMA_YAW_OPTION,
     filtered: bool = typer.Option(
-        False, "--filter", help="Add speed_kmh_filtered, yaw_rate_dps_filtered: through the causal filter."
+        False, "--filter", help="Add speed_kmh_filtered, yaw_rate_degs_filtered: through the causal filter."
     ),
     smooth_lag: int = typer.Option(
         0,
         "--smooth-lag",
         min=0,
         max=20,
-        help="Add smoothed_sensor_time, speed_kmh_smoothed, yaw_rate_dps_smoothed: the scan this many back, "
+        help="Add smoothed_sensor_time, speed_kmh_smoothed, yaw_rate_degs_smoothed: the scan this many back, "
         "smoothed with the ones after it (0: off).",
     ),
     view: bool = typer.Option(False, "--view", help="Serve a Foxglove WebSocket: points, data image, estimates."),
@@ -104,13 +107,13 @@ def live_command(
 ) -> None:
     """Receive Velodyne packets, assemble revolutions, and print one estimate per scan as a JSON line.
 
-    Each line: sensor_time \\[s], speed_kmh \\[km/h], yaw_rate_dps \\[deg/s] (positive = left turn), speed_sigma_kmh,
-    yaw_rate_sigma_degs
-    (the model's own with a sigma head, else its validation RMS; sigma_source says which), quality and valid (drop
-    lines with valid false), latency_ms (from the packet that completed the scan to the estimate), dt \\[s], points;
-    with --filter also speed_kmh_filtered and yaw_rate_dps_filtered (the causal Kalman filter); with
-    --smooth-lag K also smoothed_sensor_time, speed_kmh_smoothed and yaw_rate_dps_smoothed (the scan K
-    lines back, smoothed with the K after it: later, and more accurate).
+    Each line: sensor_time \\[s], speed_kmh \\[km/h], yaw_rate_degs \\[deg/s] (positive = left turn),
+    speed_kmh_sigma, yaw_rate_degs_sigma (the model's own with a sigma head, else its validation RMS;
+    sigma_source says which), quality and valid (drop lines with valid false), latency_ms (from the packet
+    that completed the scan to the estimate), dt \\[s], points; with --filter also speed_kmh_filtered and
+    yaw_rate_degs_filtered (the causal Kalman filter); with --smooth-lag K also smoothed_sensor_time,
+    speed_kmh_smoothed and yaw_rate_degs_smoothed (the scan K lines back, smoothed with the K after it:
+    later, and more accurate).
     Ctrl-C or SIGTERM stops it within 0.2 s and prints the counters of dropped, duplicate, reordered and lost packets.
 
     Example:

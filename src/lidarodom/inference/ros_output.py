@@ -319,8 +319,8 @@ class McapEstimateWriter:
     # -- the end ----------------------------------------------------------------------------
     def close(self) -> Path:
         """Write the metadata, the index and metadata.yaml, and rename the bag folder into place; the folder."""
-        if self._closed:
-            return self.path
+        if self._closed:  # a second close gives what the first did: the bag folder
+            return self.bag
         try:
             meta = {
                 "frame_id": self.frame_id,

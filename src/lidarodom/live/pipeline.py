@@ -21,7 +21,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from lidarodom.inference.estimate import reported_quality
+from lidarodom.inference.estimate import QUANTITY_FIELDS, field_name, reported_quality
 from lidarodom.inference.motion_filter import MotionFilter
 from lidarodom.inference.motion_smoother import FixedLagSmoother
 from lidarodom.inference.predictor import Estimate, Predictor
@@ -71,25 +71,30 @@ def estimate_record(
 ) -> dict:
     """One JSON line: sensor time [s], speed [km/h], yaw rate [deg/s], their sigmas, quality, valid, latency [ms].
 
+    The names are docs/conventions.md's ("Field names"; :func:`~lidarodom.inference.estimate.field_name`):
+    ``sensor_time``, ``speed_kmh``, ``yaw_rate_degs``, ``speed_kmh_sigma``, ``yaw_rate_degs_sigma``,
+    ``sigma_source``, ``quality``, ``valid``, ``latency_ms``, ``dt``, ``points``.
+
     The sigmas are the estimate's own (a sigma head's), else ``fallback_sigma`` (the validation
     RMS); null when there is none or it is not finite and positive (``sigma_source`` says which).
     ``quality`` is the estimate's (null when unknown), ``valid`` its :attr:`Estimate.valid`: a
     consumer drops the lines with ``valid`` false.  The filter and the smoother weigh an estimate
     that is not valid by its inflated sigma (:func:`~lidarodom.inference.uncertainty.output_sigma`).
-    ``motion_filter``: also ``speed_kmh_filtered`` and ``yaw_rate_dps_filtered``, the estimate
+    ``motion_filter``: also ``speed_kmh_filtered`` and ``yaw_rate_degs_filtered``, the estimate
     through that causal filter (updated here, so one filter per stream, every estimate in order).
-    ``smoother``: also ``smoothed_sensor_time``, ``speed_kmh_smoothed`` and ``yaw_rate_dps_smoothed``:
+    ``smoother``: also ``smoothed_sensor_time``, ``speed_kmh_smoothed`` and ``yaw_rate_degs_smoothed``:
     the estimate of that earlier scan (``smoother``'s lag back) through the fixed-lag smoother,
     null until there is one; updated here as the filter is.
     """
     est = item.estimate
     sigma, quality = report_sigma(est, fallback_sigma), reported_quality(est)
+    speed, yaw_rate = QUANTITY_FIELDS
     record = {
         "sensor_time": round(item.sensor_time, 6),
-        "speed_kmh": round(est.speed_kmh, 6),
-        "yaw_rate_dps": round(est.yaw_rate_degs, 6),
-        "speed_sigma_kmh": round(sigma[0], 6) if sigma else None,
-        "yaw_rate_sigma_degs": round(sigma[1], 6) if sigma else None,
+        speed: round(est.speed_kmh, 6),
+        yaw_rate: round(est.yaw_rate_degs, 6),
+        field_name(speed, "sigma"): round(sigma[0], 6) if sigma else None,
+        field_name(yaw_rate, "sigma"): round(sigma[1], 6) if sigma else None,
         "sigma_source": sigma[2] if sigma else None,
         "quality": round(quality, 6) if quality is not None else None,
         "valid": bool(est.valid),
@@ -108,12 +113,12 @@ def estimate_record(
     return record
 
 
-def _report_pair(value_si: np.ndarray, suffix: str) -> dict:
-    """``speed_kmh_<suffix>`` and ``yaw_rate_dps_<suffix>`` of a (speed, yaw rate) pair in SI; null if not finite."""
+def _report_pair(value_si: np.ndarray, modifier: str) -> dict:
+    """``speed_kmh_<modifier>``, ``yaw_rate_degs_<modifier>`` of a (speed, yaw rate) pair in SI; null if not finite."""
     value = np.asarray(value_si, np.float64) * SI_TO_REPORT
     return {
-        f"{name}_{suffix}": round(float(v), 6) if np.isfinite(v) else None
-        for name, v in zip(("speed_kmh", "yaw_rate_dps"), value)
+        field_name(name, modifier): round(float(v), 6) if np.isfinite(v) else None
+        for name, v in zip(QUANTITY_FIELDS, value)
     }
 
 

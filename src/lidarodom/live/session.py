@@ -1,9 +1,10 @@
 """A whole live run: model, receiver, outputs, status, stop on a signal or a deadline, the final counters.
 
 :class:`LiveSession` is ``lidarodom live`` without its command line: it loads the predictor (held
-to the sensor rule), opens the optional MCAP recording and Foxglove view, receives until SIGINT,
-SIGTERM or the deadline, and returns the counters of what was received, dropped and why.  It
-never prints: every line for a person (ready, status, warnings) goes to the ``report`` callback.
+to the sensor rule), opens the optional recording (a rosbag2 folder) and Foxglove view, receives
+until SIGINT, SIGTERM or the deadline, and returns the counters of what was received, dropped and
+why.  It never prints: every line for a person (ready, status, warnings) goes to the ``report``
+callback.
 
     summary = LiveSession(LiveConfig(model=Path("m.int8.onnx"), duration_s=10)).run(report=print_line)
 """
@@ -72,7 +73,7 @@ class LiveConfig:
     realtime_priority: int = 0  # SCHED_FIFO priority, 0: normal
     out: Path | None = None  # the JSON lines; None: stdout
     summary: Path | None = None  # the final counters as JSON
-    mcap: Path | None = None
+    mcap: Path | None = None  # drive.mcap: the rosbag2 folder drive/ (lidarodom.inference.ros_bag.bag_layout)
     mcap_options: dict = field(default_factory=dict)
     sigma: object | None = None  # a ModelSigma for estimates without their own; None: the model's
     filtered: bool = False
@@ -174,6 +175,7 @@ class LiveSession:
 
         c = self.config
         try:
+            _check_recording(c)  # before the model loads (seconds): a bag in the way is refused at once
             if c.realtime_priority:  # before the receiver starts its thread: threads inherit the policy
                 set_realtime_priority(c.realtime_priority)
             self.predictor = _load_predictor(c, report)
@@ -274,6 +276,31 @@ def _sigma(config: LiveConfig, predictor):
     return sigma
 
 
+def _check_recording(config: LiveConfig) -> None:
+    """Refuse an ``--mcap`` whose rosbag2 folder exists (unless ``force`` and it is lidarodom's), or whose
+    ``BAG.partial`` a recording that did not finish left (unless ``force``): :class:`LiveError`."""
+    if config.mcap is None:
+        return
+    from lidarodom.inference.mcap_recovery import partial_path
+    from lidarodom.inference.ros_bag import bag_layout, is_lidarodom_bag
+
+    try:
+        bag, _ = bag_layout(config.mcap)
+    except ValueError as exc:
+        raise LiveError(f"--mcap {exc}") from None
+    ours = bag.is_dir() and is_lidarodom_bag(bag)
+    if bag.exists() and not (config.force and ours):
+        hint = "pass --force to replace it, or" if ours else "not a bag lidarodom wrote, so never replaced:"
+        raise LiveError(f"--mcap {config.mcap}: its rosbag2 folder {bag} exists; {hint} choose another name")
+    partial = partial_path(bag)
+    if partial.exists() and not config.force:
+        raise LiveError(
+            f"--mcap {config.mcap}: {partial} exists, left by a recording that did not finish (or not lidarodom's); "
+            f"recover it first (lidarodom.inference.ros_bag.recover_bag({str(partial)!r}) writes {bag}; "
+            'docs/realtime.md, "A crash of live --mcap"), move it away, or pass --force to record over it'
+        )
+
+
 def _load_predictor(config: LiveConfig, report: Report):
     """:meth:`Predictor.load`, held to the sensor rule (its warnings reported); a cached graph of live's
     own that no longer loads is named as such."""
@@ -321,11 +348,14 @@ def _log_report(level: str, line: str) -> None:
 
 
 class LiveOutputs:
-    """The optional outputs of a live run: the MCAP recording and the Foxglove view.
+    """The optional outputs of a live run: the MCAP recording (a rosbag2 folder) and the Foxglove view.
 
-    A failed MCAP write stops the recording (its temporary file is removed: no complete-looking
-    file) but not the run; :attr:`error` says so at the end.  A view that cannot publish a scan
-    reports it once and goes on.
+    The recording is built in ``BAG.partial`` and renamed onto the bag folder when it closes
+    (:mod:`lidarodom.inference.ros_bag`).  A failed write stops the recording but not the run:
+    a recording that holds estimates keeps its ``BAG.partial`` for
+    :func:`~lidarodom.inference.ros_bag.recover_bag`, an empty one is removed, and never is a bag
+    folder left that looks complete; :attr:`error` says so at the end.  A view that cannot
+    publish a scan reports it once and goes on.
     """
 
     def __init__(self, config: LiveConfig, sigma, predictor, pipeline, report: Report) -> None:
@@ -378,8 +408,8 @@ class LiveOutputs:
                 writer.discard()
             else:
                 try:
-                    writer.close()
-                    out["mcap"] = {"path": str(self.mcap), "written": writer.written, "flagged": len(writer.flagged)}
+                    writer.close()  # the rosbag2 folder renamed into place: the summary names the folder
+                    out["mcap"] = {"path": str(writer.bag), "written": writer.written, "flagged": len(writer.flagged)}
                 except (OSError, ValueError) as exc:
                     self.error = _recording_failed(self.mcap, writer, exc)
         if self.view is not None:
@@ -392,8 +422,9 @@ class LiveOutputs:
 def _recording_failed(mcap: Path, writer, exc: Exception) -> str:
     kept = writer.kept_partial
     if kept is None:
-        return f"--mcap {mcap}: recording failed ({exc}); no file written"
+        return f"--mcap {mcap}: recording failed ({exc}); no bag written"
     return (
         f"--mcap {mcap}: recording failed ({exc}); the {writer.written} estimates recorded before are kept in "
-        f"{kept}: recover it as docs/realtime.md says (`mcap recover`)"
+        f"{kept}: recover them with lidarodom.inference.ros_bag.recover_bag({str(kept)!r}), which writes "
+        f'{writer.bag} (docs/realtime.md, "A crash of live --mcap")'
     )
