@@ -7,8 +7,8 @@ import pytest
 
 from lidarodom.sim import DriveConfig, SimConfig, Simulation
 from lidarodom.sim.meshes import MATERIAL_ID
-from lidarodom.sim.network import TownConfig
 from lidarodom.sim.presets import _CURVY, _tiny_town
+from lidarodom.sim.streets import TownConfig
 from lidarodom.sim.vehicle import plan_trajectory, random_walk
 from lidarodom.sim.world import build_world
 
@@ -126,7 +126,7 @@ def test_the_a_to_b_drive_takes_its_share_of_a_and_never_turns_on_the_spot(seed)
 
 @pytest.mark.slow
 def test_some_outer_streets_of_a_face_open_land_and_b_has_none(town):
-    from lidarodom.sim.network import AreaConfig
+    from lidarodom.sim.streets import AreaConfig
 
     closed = build_world(TownConfig(area_a=AreaConfig(open_outer_share=0.0)), seed=11)
     net = town.network

@@ -11,6 +11,7 @@ from collections.abc import Callable
 
 import torch.nn as nn
 
+from lidarodom.errors import LidarodomError
 from lidarodom.models.corrnet import CorrNet
 from lidarodom.models.layers import LocalResponseNorm
 from lidarodom.models.odonet import OdoNet
@@ -29,7 +30,7 @@ __all__ = [
 ]
 
 
-class ModelError(ValueError):
+class ModelError(LidarodomError, ValueError):
     """An unknown model name or invalid constructor arguments."""
 
 

@@ -2,80 +2,87 @@
 
 ``load_checkpoint("default")``, ``Predictor.from_checkpoint("default")``,
 ``lidarodom evaluate default DATA``, ``lidarodom live default``, ``lidarodom train STORE
---init default``.  The file is ``models/bundled/default.pt`` (package data); its recipe and
-the command that produced it are in ``models/bundled/README.md`` and docs/training.md.
-A file literally named ``default`` is reached as ``./default``.
+--init default``.  The file is ``models/bundled/default.pt`` (package data); how it was made
+is ``models/bundled/README.md`` (the commands) and ``models/bundled/provenance.json`` (its
+sha256, every training stage with its parent's hash, the commit, the store seeds), which
+:func:`bundled_provenance` reads.  A file literally named ``default`` is reached as ``./default``.
+
+The names live in :mod:`lidarodom.models.locate` (finding the file) and
+:mod:`lidarodom.models.packaging` (making one); this module gathers them, so that neither the
+checkpoint reader nor the packager imports the other's module.
 """
 
 from __future__ import annotations
 
-import os
-from pathlib import Path
+import json
+from typing import Any
+
+from lidarodom.models.locate import (
+    BUNDLED_DIR,
+    DEFAULT_MODEL,
+    PROVENANCE_FILE,
+    bundled_model_path,
+    resolve_model_path,
+)
+from lidarodom.models.packaging import MAX_BUNDLED_BYTES, package_checkpoint
 
 __all__ = [
     "BUNDLED_DIR",
     "DEFAULT_MODEL",
     "MAX_BUNDLED_BYTES",
+    "PROVENANCE_FIELDS",
+    "PROVENANCE_FILE",
+    "STAGE_FIELDS",
     "bundled_model_path",
+    "bundled_provenance",
     "package_checkpoint",
     "resolve_model_path",
 ]
 
-BUNDLED_DIR = Path(__file__).resolve().parent / "bundled"
-DEFAULT_MODEL = "default"
-MAX_BUNDLED_BYTES = 10 * 1024 * 1024  # the wheel carries it: 10 MB at most
+# The documented fields of provenance.json (models/bundled/README.md, "How it was made") ...
+PROVENANCE_FIELDS = (
+    "file",
+    "sha256",
+    "bytes",
+    "lidarodom_commit",
+    "date",
+    "model",
+    "recipe",
+    "selection",
+    "calibration",
+    "packaging",
+    "stages",
+    "unknown",
+)
+# ... and of each of its stages, in training order.  A parent known only by the commit that
+# shipped it has ``parent_sha256`` None and says so in ``parent``.
+STAGE_FIELDS = (
+    "stage",
+    "parent",
+    "parent_sha256",
+    "parent_packaged",
+    "command",
+    "stores",
+    "epochs",
+    "overrides",
+    "score_unseen_town",
+)
 
 
-def bundled_model_path(name: str = DEFAULT_MODEL) -> Path:
-    """The bundled checkpoint ``name`` (``default``); FileNotFoundError if this install has none."""
-    path = BUNDLED_DIR / f"{name}.pt"
-    if not path.is_file():
-        known = sorted(p.stem for p in BUNDLED_DIR.glob("*.pt"))
-        raise FileNotFoundError(
-            f"no bundled model {name!r} in {BUNDLED_DIR} (bundled: {', '.join(known) or 'none'}); "
-            "pass a checkpoint path instead"
-        )
-    return path
+def bundled_provenance() -> dict[str, Any]:
+    """provenance.json of the bundled model as a dict; ValueError naming the file if a field is missing.
 
-
-def resolve_model_path(path: str | os.PathLike) -> Path:
-    """``default`` -> the bundled checkpoint; any other value is a path, returned as given."""
-    return bundled_model_path() if str(path) == DEFAULT_MODEL else Path(path)
-
-
-def package_checkpoint(source: str | os.PathLike, dest: str | os.PathLike) -> Path:
-    """A slim copy of a training checkpoint for shipping: weights, spec, normalisation, provenance.
-
-    The optimiser, schedule and random states (needed only to resume a run) are dropped.
+    Example: ``bundled_provenance()["sha256"]`` is the sha256 of ``default.pt``.
     """
-    from lidarodom.models.checkpoint import load_checkpoint, save_checkpoint
-
-    ckpt = load_checkpoint(source)
-    slim = type(ckpt)(
-        **{
-            **ckpt.__dict__,
-            "config": _pinned_init(ckpt.config),
-            "optimizer_state": None,
-            "schedule_state": None,
-            "rng_state": None,
-        },
-    )
-    path = save_checkpoint(slim, dest)
-    size = path.stat().st_size
-    if size > MAX_BUNDLED_BYTES:
-        path.unlink()
-        raise ValueError(f"{source}: {size} bytes slim, over the {MAX_BUNDLED_BYTES}-byte bundle limit")
-    return path
-
-
-def _pinned_init(config: dict) -> dict:
-    """A run fine-tuned from ``default`` names the bundled file by its sha256 (the file installed
-    when packaging, which must be the one it started from): once packaged in its place,
-    ``default`` would name the model itself."""
-    import hashlib
-
-    model = dict(config.get("model") or {})
-    if model.get("init") != DEFAULT_MODEL:
-        return config
-    digest = hashlib.sha256(bundled_model_path().read_bytes()).hexdigest()
-    return {**config, "model": {**model, "init": f"{DEFAULT_MODEL}@sha256:{digest}"}}
+    try:
+        data = json.loads(PROVENANCE_FILE.read_text())
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{PROVENANCE_FILE}: this install has no provenance of the bundled model") from None
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{PROVENANCE_FILE}: not valid JSON ({exc})") from None
+    missing = [name for name in PROVENANCE_FIELDS if name not in data]
+    for stage in data.get("stages", []):
+        missing += [f"stages[{stage.get('stage', '?')}].{name}" for name in STAGE_FIELDS if name not in stage]
+    if missing:
+        raise ValueError(f"{PROVENANCE_FILE}: missing field(s) {', '.join(missing)}")
+    return data

@@ -20,10 +20,12 @@ from typing import Any
 import torch
 import torch.nn as nn
 
+from lidarodom.errors import LidarodomError
 from lidarodom.image import ImageSpec
 from lidarodom.io_utils import atomic_path
 from lidarodom.models import create_model
-from lidarodom.models.bundled import resolve_model_path
+from lidarodom.models.locate import resolve_model_path
+from lidarodom.models.stamp import written_by
 
 __all__ = [
     "CHECKPOINT_FORMAT",
@@ -40,7 +42,7 @@ CHECKPOINT_FORMAT = "lidarodom-checkpoint"
 CHECKPOINT_VERSION = 1
 
 
-class CheckpointError(ValueError):
+class CheckpointError(LidarodomError, ValueError):
     """A file is not a readable lidarodom checkpoint of a supported version."""
 
 
@@ -63,6 +65,8 @@ class Checkpoint:
     config: dict[str, Any] = field(default_factory=dict)
     sensors: list[str] = field(default_factory=list)  # the training store's sensors ([] = not recorded)
     split: dict[str, Any] = field(default_factory=dict)  # the train/val/test split (lidarodom.training.split)
+    # who wrote the file: {"lidarodom": version, "commit": git sha or None}; {} in files from before the stamp
+    written_by: dict[str, Any] = field(default_factory=dict)
 
     @property
     def image_spec(self) -> ImageSpec:
@@ -70,8 +74,13 @@ class Checkpoint:
 
 
 def save_checkpoint(ckpt: Checkpoint, path: str | os.PathLike) -> Path:
-    """Write ``ckpt`` atomically to ``path``."""
-    payload = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, **asdict(ckpt)}
+    """Write ``ckpt`` atomically to ``path``, stamped with the writing lidarodom's version and commit.
+
+    The stamp (``written_by``: ``{"lidarodom": "0.1.0", "commit": SHA}``, the commit None outside a
+    git checkout) replaces the one ``ckpt`` carries: it says which code wrote this file.  ``ckpt``
+    itself is left as it is.
+    """
+    payload = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, **asdict(ckpt), "written_by": written_by()}
     with atomic_path(path) as tmp:
         torch.save(payload, tmp)
     return Path(path)

@@ -44,18 +44,15 @@ half.  Everything exports to ONNX opset 17 (Slice, Mul, ReduceMean, Concat, Conv
 from __future__ import annotations
 
 import math
+from typing import cast
 
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from lidarodom.models.layers import conv_same, make_sigma_head, n_outputs, run_head, with_sigma
+from lidarodom.models.layers import bn_conv, make_sigma_head, n_outputs, run_head, with_sigma
 
 __all__ = ["CorrNet", "grow_coarse"]
-
-
-def _bn_block(c_in: int, c_out: int, kernel: tuple[int, int]) -> nn.Sequential:
-    return nn.Sequential(conv_same(c_in, c_out, kernel, bias=False), nn.BatchNorm2d(c_out), nn.ReLU(inplace=True))
 
 
 def _pool_kernel(rows: int, cols: int) -> tuple[int, int]:
@@ -64,6 +61,9 @@ def _pool_kernel(rows: int, cols: int) -> tuple[int, int]:
 
 class CorrNet(nn.Module):
     """Correlation over column shifts + sector pooling; ``input_shape`` = (2, rows, cols) of the ImageSpec."""
+
+    shifts: torch.Tensor  # buffers (register_buffer), declared for type checkers
+    sin_azimuth: torch.Tensor
 
     def __init__(
         self,
@@ -103,7 +103,7 @@ class CorrNet(nn.Module):
                 f"coarse must be 0 or divide the {half} columns of a sector, and coarse_shift >= 1; "
                 f"got coarse={coarse}, coarse_shift={coarse_shift}"
             )
-        self.encoder = nn.Sequential(_bn_block(1, enc_width, (3, 7)), _bn_block(enc_width, enc_width, (3, 7)))
+        self.encoder = nn.Sequential(bn_conv(1, enc_width, (3, 7)), bn_conv(enc_width, enc_width, (3, 7)))
         self.register_buffer("shifts", torch.arange(-self.max_shift, self.max_shift + 1, dtype=torch.float32))
         # sin(azimuth) of each column of a sector view, front to rear
         az = torch.linspace(sector_deg[0], sector_deg[1], half + 1)
@@ -112,18 +112,18 @@ class CorrNet(nn.Module):
         self.sharpness = nn.Parameter(torch.tensor(10.0)) if self.flow else None
         c_in = 2 * self.max_shift + 1 + (1 if self.range_channel else 0) + (3 if self.flow else 0)
         extra = 2 * self.coarse_shift + 1 if self.coarse else 0  # coarse channels, joined after the first pool
-        layers: list[nn.Module] = [_bn_block(c_in, width, (3, 5))]
+        layers: list[nn.Module] = [bn_conv(c_in, width, (3, 5))]
         if early_pool:  # only the first trunk convolution at full resolution: ~40 % fewer operations
             rows, half = self._pool(layers, rows, half)
         self.coarse_at = len(layers)
-        layers += [_bn_block(width + (extra if early_pool else 0), width, (3, 5))]
+        layers += [bn_conv(width + (extra if early_pool else 0), width, (3, 5))]
         if not early_pool:
             rows, half = self._pool(layers, rows, half)
             self.coarse_at = len(layers)
-        layers += [_bn_block(width + (0 if early_pool else extra), 2 * width, (3, 5))]
+        layers += [bn_conv(width + (0 if early_pool else extra), 2 * width, (3, 5))]
         if early_pool:
             rows, half = self._pool(layers, rows, half)
-        layers += [_bn_block(2 * width, 2 * width, (3, 5))]
+        layers += [bn_conv(2 * width, 2 * width, (3, 5))]
         if not early_pool:
             self._pool(layers, rows, half)
         self.trunk = nn.Sequential(*layers)
@@ -146,7 +146,7 @@ class CorrNet(nn.Module):
     @staticmethod
     def _first_pool_shape(layers: list[nn.Module], rows: int, cols: int) -> tuple[int, int]:
         pool = next(layer for layer in layers if isinstance(layer, nn.MaxPool2d))
-        kr, kc = pool.kernel_size
+        kr, kc = cast(tuple[int, int], pool.kernel_size)  # _pool always gives a pair
         return rows // kr, cols // kc
 
     @staticmethod
@@ -184,7 +184,8 @@ class CorrNet(nn.Module):
         if self.range_channel:
             parts.append(image_t)
         if self.flow:
-            weights = torch.softmax(corr * self.sharpness, dim=1)
+            sharpness = cast(torch.Tensor, self.sharpness)  # a Parameter whenever flow is on
+            weights = torch.softmax(corr * sharpness, dim=1)
             shift = (weights * self.shifts.reshape(1, -1, 1, 1)).sum(dim=1, keepdim=True)  # columns
             metres = torch.exp(image_t * self.log_span) * self.r_min
             parts += [shift / self.max_shift, shift * metres / 10.0, self.sin_azimuth.expand_as(image_t)]

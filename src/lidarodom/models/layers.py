@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import cast
+
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
@@ -11,6 +13,7 @@ __all__ = [
     "LocalResponseNorm",
     "SameConv2d",
     "SigmaHead",
+    "bn_conv",
     "conv_same",
     "make_sigma_head",
     "n_outputs",
@@ -125,7 +128,7 @@ class SameConv2d(nn.Conv2d):
 
     def __init__(self, c_in: int, c_out: int, kernel: tuple[int, int], *, bias: bool = True) -> None:
         kh, kw = kernel
-        symmetric = tuple(k // 2 if k % 2 else 0 for k in kernel)
+        symmetric = (kh // 2 if kh % 2 else 0, kw // 2 if kw % 2 else 0)
         super().__init__(c_in, c_out, kernel, stride=1, padding=symmetric, bias=bias)
         # F.pad order: (left, right, top, bottom); only even kernels need explicit padding
         self.extra_pad = (*_even_pad(kw), *_even_pad(kh))
@@ -134,7 +137,7 @@ class SameConv2d(nn.Conv2d):
         if any(self.extra_pad):
             x = F.pad(x, self.extra_pad)
         if SLICED_WEIGHT_GRAD and self.kernel_size[1] > _WEIGHT_GRAD_COLUMNS and _wants_sliced(x, self.weight):
-            return wide_kernel_conv2d(x, self.weight, self.bias, self.padding)
+            return wide_kernel_conv2d(x, self.weight, self.bias, cast(tuple[int, int], self.padding))  # set as a pair
         return super().forward(x)
 
 
@@ -208,3 +211,13 @@ def _even_pad(k: int) -> tuple[int, int]:
 def conv_same(c_in: int, c_out: int, kernel: tuple[int, int], *, bias: bool = True) -> nn.Conv2d:
     """Stride-1 'same' convolution (see :class:`SameConv2d`)."""
     return SameConv2d(c_in, c_out, kernel, bias=bias)
+
+
+def bn_conv(c_in: int, c_out: int, kernel: tuple[int, int]) -> nn.Sequential:
+    """'Same' convolution (no bias), BatchNorm, ReLU: the block of odonet and corrnet.
+
+    A Sequential of exactly these three, so its weights are ``0.weight`` and ``1.*`` inside the
+    network: the names every saved checkpoint of those networks carries.
+    """
+    # the convolution's bias is redundant before BatchNorm, which adds its own
+    return nn.Sequential(conv_same(c_in, c_out, kernel, bias=False), nn.BatchNorm2d(c_out), nn.ReLU(inplace=True))

@@ -25,14 +25,9 @@ from __future__ import annotations
 import torch
 import torch.nn as nn
 
-from lidarodom.models.layers import conv_same, make_sigma_head, n_outputs, run_head, with_sigma
+from lidarodom.models.layers import bn_conv, make_sigma_head, n_outputs, run_head, with_sigma
 
 __all__ = ["OdoNet"]
-
-
-def _bn_block(c_in: int, c_out: int, kernel: tuple[int, int]) -> nn.Sequential:
-    # bias is redundant before BatchNorm
-    return nn.Sequential(conv_same(c_in, c_out, kernel, bias=False), nn.BatchNorm2d(c_out), nn.ReLU(inplace=True))
 
 
 def _pool_kernel(rows: int, cols: int) -> tuple[int, int]:
@@ -58,16 +53,16 @@ class OdoNet(nn.Module):
         channels, rows, cols = (int(v) for v in input_shape)
         self.input_shape, self.diff_channel = (channels, rows, cols), bool(diff_channel)
         c_in = channels + (1 if diff_channel else 0)
-        layers: list[nn.Module] = [_bn_block(c_in, width, (3, 15))]
+        layers: list[nn.Module] = [bn_conv(c_in, width, (3, 15))]
         if early_pool:  # the second wide convolution at half resolution: ~1/4 of its operations
             rows, cols = self._pool(layers, rows, cols)
-        layers += [_bn_block(width, width, (3, 15))]
+        layers += [bn_conv(width, width, (3, 15))]
         if not early_pool:
             rows, cols = self._pool(layers, rows, cols)
-        layers += [_bn_block(width, 2 * width, (2, 5)), _bn_block(2 * width, 2 * width, (2, 5))]
+        layers += [bn_conv(width, 2 * width, (2, 5)), bn_conv(2 * width, 2 * width, (2, 5))]
         rows, cols = self._pool(layers, rows, cols)
         if extra_pool:
-            layers += [_bn_block(2 * width, 2 * width, (2, 5))]
+            layers += [bn_conv(2 * width, 2 * width, (2, 5))]
             rows, cols = self._pool(layers, rows, cols)
         self.features = nn.Sequential(*layers)
         flat = 2 * width * rows * cols  # 64 * 1 * 37 = 2,368 for (8, 300) with extra_pool

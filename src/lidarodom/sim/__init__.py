@@ -14,7 +14,6 @@ See ``docs/simulator.md``.
 
 from lidarodom.sim.instruments import InstrumentConfig, InstrumentStreams
 from lidarodom.sim.lidar import LidarConfig, LidarSweep, SensorMount
-from lidarodom.sim.network import AreaConfig, TownConfig
 from lidarodom.sim.presets import PRESETS, make_preset
 from lidarodom.sim.roads import RoadConfig
 from lidarodom.sim.simulate import (
@@ -25,6 +24,7 @@ from lidarodom.sim.simulate import (
     Simulation,
     iter_frames,
 )
+from lidarodom.sim.streets import AreaConfig, TownConfig
 from lidarodom.sim.traffic import TrafficConfig
 from lidarodom.sim.vehicle import DriveStyle
 from lidarodom.sim.writer import write_kitti_dataset

@@ -225,6 +225,7 @@ def sweep(
     casters: list[RayCaster],
     t_end: float,
     rng: np.random.Generator,
+    *,
     mount: SensorMount | None = None,
     cast_mask=None,
 ) -> LidarSweep:

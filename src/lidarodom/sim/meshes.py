@@ -9,10 +9,26 @@ all a 16-beam LiDAR can tell apart at street scale.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
-__all__ = ["MATERIALS", "MATERIAL_ALBEDO", "MATERIAL_RETRO", "MeshBuilder", "box_mesh"]
+__all__ = [
+    "CAR_LENGTH_M",
+    "CAR_WIDTH_M",
+    "MATERIALS",
+    "MATERIAL_ALBEDO",
+    "MATERIAL_RETRO",
+    "CarPart",
+    "MeshBuilder",
+    "TreeShape",
+    "add_car",
+    "add_tree",
+    "box_mesh",
+    "car_boxes",
+    "car_parts",
+    "draw_car",
+]
 
 # name -> (albedo in [0, 1], retro-reflective?).  Dark car paint and asphalt
 # return little light, which thins the returns on them as on a real sensor.
@@ -192,3 +208,78 @@ class MeshBuilder:
             np.vstack(self._faces).astype(np.int32),
             np.concatenate(self._mats),
         )
+
+
+# Cars: what 16 beams resolve of one is a body and a cabin.  One shape for the parked cars of the
+# town and the roads and for the moving ones; each caller draws its cars' sizes in its own order.
+CAR_LENGTH_M = (3.8, 4.8)
+CAR_WIDTH_M = (1.7, 1.9)
+
+
+@dataclass(frozen=True)
+class CarPart:
+    """One box of a car, in the car's own frame; scalars or arrays (one value per car)."""
+
+    along: Any  # the box centre's offset along the car's axis from the car's centre [m], forward positive
+    height: float  # the box centre's height above the car's ground [m]
+    size: tuple[Any, Any, Any]  # length, width, height [m]
+    material: str | None  # None: the car's paint
+
+
+def car_parts(length: Any, width: Any) -> tuple[CarPart, CarPart]:
+    """The body and the cabin of cars of ``length`` and ``width`` (floats, or arrays of them).
+
+    Example: ``car_parts(4.0, 1.8)[1].along == -0.6`` (the cabin sits towards the rear).
+    """
+    body = CarPart(0.0, 0.6, (length, width, 0.8), None)
+    cabin = CarPart(-0.15 * length, 1.25, (0.55 * length, width - 0.1, 0.5), "car_glass")
+    return body, cabin
+
+
+def draw_car(
+    rng: np.random.Generator, *, length_m: tuple[float, float] = CAR_LENGTH_M, length: float | None = None
+) -> tuple[float, float, str]:
+    """(length, width, paint) of a random car: length (unless given), width, then paint, in that order."""
+    length = rng.uniform(*length_m) if length is None else length
+    width = rng.uniform(*CAR_WIDTH_M)
+    return length, width, "car_dark" if rng.random() < 0.5 else "car_light"
+
+
+def add_car(mb: MeshBuilder, xy, yaw: float, *, length: float, width: float, paint: str) -> None:
+    """A car standing on the ground at ``xy`` heading ``yaw``: its body and cabin boxes."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    for part in car_parts(length, width):
+        centre = (xy[0] + c * part.along, xy[1] + s * part.along, part.height)
+        mb.add_box(centre, part.size, yaw, part.material or paint)
+
+
+def car_boxes(poses: np.ndarray, length: np.ndarray, width: np.ndarray, *, z: Any = 0.0):
+    """Box centres (2N, 3), sizes (2N, 3) and yaws (2N,) of N cars (x, y, yaw): body, cabin, car by car."""
+    x, y, yaw = poses[:, 0], poses[:, 1], poses[:, 2]
+    n = len(x)
+    centres, sizes = [], []
+    for part in car_parts(length, width):
+        centres.append(np.c_[x + np.cos(yaw) * part.along, y + np.sin(yaw) * part.along, z + np.full(n, part.height)])
+        sizes.append(np.stack([np.broadcast_to(v, (n,)) for v in part.size], axis=1).astype(float))
+    return np.stack(centres, axis=1).reshape(-1, 3), np.stack(sizes, axis=1).reshape(-1, 3), np.repeat(yaw, 2)
+
+
+@dataclass(frozen=True)
+class TreeShape:
+    """Ranges a tree is drawn from: trunk height, trunk radius (a number: not drawn) and crown radius [m]."""
+
+    trunk_m: tuple[float, float] = (2.2, 3.5)
+    trunk_radius_m: tuple[float, float] | float = (0.12, 0.25)
+    crown_m: tuple[float, float] = (1.4, 2.8)
+
+
+def add_tree(mb: MeshBuilder, xy, rng: np.random.Generator, *, shape: TreeShape = TreeShape(), z: float = 0.0) -> None:
+    """A tree on the ground (height ``z``) at ``xy``: a six-sided trunk and an ellipsoid crown.
+
+    Draws the trunk height, its radius (unless fixed), then the crown radius, in that order.
+    """
+    trunk = rng.uniform(*shape.trunk_m)
+    radius = shape.trunk_radius_m if isinstance(shape.trunk_radius_m, float) else rng.uniform(*shape.trunk_radius_m)
+    crown = rng.uniform(*shape.crown_m)
+    mb.add(cylinder_mesh(xy, radius, z, z + trunk, sides=6), "bark")
+    mb.add(ellipsoid_mesh((xy[0], xy[1], z + trunk + 0.7 * crown), (crown, crown, 0.8 * crown)), "foliage")

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lidarodom.sim.network import StreetNetwork
+from lidarodom.sim.streets import StreetNetwork
 
 __all__ = ["ROUNDABOUT_RADIUS_M", "PathGeometry", "build_path"]
 

@@ -37,9 +37,9 @@ import numpy as np
 
 from lidarodom.sensors import get_sensor
 from lidarodom.sim.lidar import LidarConfig, SensorMount
-from lidarodom.sim.network import AreaConfig, TownConfig
 from lidarodom.sim.roads import RoadConfig
 from lidarodom.sim.simulate import DriveConfig, SimConfig
+from lidarodom.sim.streets import AreaConfig, TownConfig
 from lidarodom.sim.traffic import TrafficConfig
 from lidarodom.sim.vehicle import DriveStyle
 

@@ -4,22 +4,25 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from lidarodom.io_utils import save_figure
 from lidarodom.sim.simulate import Simulation
+from lidarodom.sim.world import World
 from lidarodom.units import to_kmh
 
 __all__ = ["write_preview"]
 
 
-def _draw_map(ax, sim: Simulation) -> None:
+def _draw_map(ax, sim: Simulation, world: World) -> None:
+    """The town's streets and building footprints, with the routes of its drives."""
     from matplotlib.collections import LineCollection, PolyCollection
 
-    net = sim.world.network
+    net = world.network
     ax.add_collection(
-        PolyCollection([f for f in sim.world.footprints], facecolors="0.75", edgecolors="0.6", linewidths=0.3)
+        PolyCollection([f for f in world.footprints], facecolors="0.75", edgecolors="0.6", linewidths=0.3)
     )
     segs = [net.xy[[a, b]] for a, b in net.edges]
     widths = [2 * hw * 0.35 for hw in net.edge_half_width]
@@ -47,10 +50,11 @@ def _draw_map(ax, sim: Simulation) -> None:
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.legend(loc="lower left", fontsize=7)
-    ax.set_title(f"town (seed {sim.config.seed}, {sim.world.n_triangles} triangles)")
+    ax.set_title(f"town (seed {sim.config.seed}, {world.n_triangles} triangles)")
 
 
-def _draw_scan(ax, frame) -> None:
+def _draw_scan(ax, frame) -> Any:
+    """Bird's-eye view of one scan, coloured by height; the scatter, for the colour bar."""
     pts = frame.points
     order = np.argsort(pts[:, 2])
     sc = ax.scatter(pts[order, 0], pts[order, 1], c=pts[order, 2], s=0.4, cmap="viridis", vmin=-1.9, vmax=3.0)
@@ -82,7 +86,7 @@ def write_preview(sim: Simulation, path: str | os.PathLike, frame_index: int | N
     frame = sim.render(0, k)
     fig, (ax_map, ax_scan) = plt.subplots(1, 2, figsize=(16, 7), gridspec_kw={"width_ratios": [1.6, 1]})
     if sim.world is not None:
-        _draw_map(ax_map, sim)
+        _draw_map(ax_map, sim, sim.world)
     else:
         ax_map.set_axis_off()
     sc = _draw_scan(ax_scan, frame)

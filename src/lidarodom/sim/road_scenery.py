@@ -13,24 +13,23 @@ generator, in a fixed order, so a seed gives the same scenery.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 
-from lidarodom.sim.meshes import MeshBuilder, boxes_mesh, cylinder_mesh, ellipsoid_mesh
-
-if TYPE_CHECKING:
-    from lidarodom.sim.roads import RoadWorld
+from lidarodom.sim.meshes import MeshBuilder, TreeShape, add_tree, boxes_mesh, car_parts, cylinder_mesh, draw_car
+from lidarodom.sim.road_like import Road
 
 __all__ = ["dress_road"]
 
+
+_ROADSIDE_TREE = TreeShape(trunk_m=(2.2, 4.0), trunk_radius_m=(0.12, 0.3), crown_m=(1.5, 3.2))
+_HEDGE_TREE = TreeShape(trunk_m=(2.2, 3.5), trunk_radius_m=0.2, crown_m=(1.5, 2.8))  # the car park's
 _BIN = 135.0  # metres: the terrain reaches 130 m beside the road
 
 
 class _Scene:
     """Accumulates the road's scenery, placed in road coordinates (s, lateral offset)."""
 
-    def __init__(self, world: RoadWorld, rng: np.random.Generator) -> None:
+    def __init__(self, world: Road, rng: np.random.Generator) -> None:
         self.w, self.rng = world, rng
         self.mb = MeshBuilder()
         self.boxes: dict[str, list] = {}
@@ -56,8 +55,8 @@ class _Scene:
         order = np.lexsort((keys[:, 1], keys[:, 0]))
         uniq, start = np.unique(keys[order], axis=0, return_index=True)
         for (i, j), a, b in zip(uniq, start, np.r_[start[1:], len(order)]):
-            cand = [self._bins.get((i + di, j + dj)) for di in (-1, 0, 1) for dj in (-1, 0, 1)]
-            cand = [c for c in cand if c is not None]
+            near = (self._bins.get((i + di, j + dj)) for di in (-1, 0, 1) for dj in (-1, 0, 1))
+            cand: list[np.ndarray] = [c for c in near if c is not None]
             if not cand:
                 continue
             k = np.concatenate(cand)
@@ -80,8 +79,18 @@ class _Scene:
         x, y, z, yaw = self.w.at(s, off)
         self.boxes.setdefault(material, []).append((float(x), float(y), float(z) + dz, *size, float(yaw) + yaw_extra))
 
-    def rail(self, s0, s1, off, z0, z1, material: str, step: float = 4.0, thick: float = 0.1) -> None:
-        """A continuous band (guard rail, wall, hedge) along the road, in segments of ``step``."""
+    def rail(
+        self,
+        *,
+        along: tuple[float, float],
+        off: float,
+        z: tuple[float, float],
+        material: str,
+        step: float = 4.0,
+        thick: float = 0.1,
+    ) -> None:
+        """A band (guard rail, wall, hedge) over ``along`` = (s0, s1) at ``off``, ``z`` = (z0, z1), in ``step``s."""
+        (s0, s1), (z0, z1) = along, z
         for s in np.arange(s0, s1, step):
             seg = min(step, s1 - s)
             self.box(s + seg / 2, off, (z0 + z1) / 2, (seg + 0.05, thick, z1 - z0), material)
@@ -90,31 +99,19 @@ class _Scene:
         if abs(off) > self.w.kind.paved + 8.0 and not self.clear(s, off, 2.5):
             return  # on the inside of a bend it would stand on the road further along
         x, y, z, _ = self.w.at(s, off)
-        trunk = self.rng.uniform(2.2, 4.0)
-        self.mb.add(
-            cylinder_mesh((float(x), float(y)), self.rng.uniform(0.12, 0.3), float(z), float(z) + trunk, 6), "bark"
-        )
-        r = self.rng.uniform(1.5, 3.2)
-        self.mb.add(ellipsoid_mesh((float(x), float(y), float(z) + trunk + 0.7 * r), (r, r, 0.8 * r)), "foliage")
+        add_tree(self.mb, (float(x), float(y)), self.rng, shape=_ROADSIDE_TREE, z=float(z))
 
     def pole(self, s, off, height, radius, material) -> None:
         x, y, z, _ = self.w.at(s, off)
         self.mb.add(cylinder_mesh((float(x), float(y)), radius, float(z), float(z) + height, 6), material)
 
     def car(self, s, off, yaw_extra=0.0) -> None:
-        length, width = self.rng.uniform(3.8, 4.8), self.rng.uniform(1.7, 1.9)
-        paint = "car_dark" if self.rng.random() < 0.5 else "car_light"
-        back = -0.15 * length
-        along = np.cos(yaw_extra)  # the cabin sits towards the car's rear, along its own axis
-        self.box(s, off, 0.6, (length, width, 0.8), paint, yaw_extra)
-        self.box(
-            s + along * back,
-            off + np.sin(yaw_extra) * back,
-            1.25,
-            (0.55 * length, width - 0.1, 0.5),
-            "car_glass",
-            yaw_extra,
-        )
+        """A parked car at (s, off), turned ``yaw_extra`` from the road's heading."""
+        length, width, paint = draw_car(self.rng)
+        along, across = np.cos(yaw_extra), np.sin(yaw_extra)  # the car's axis in road coordinates
+        for part in car_parts(length, width):
+            material = part.material or paint
+            self.box(s + along * part.along, off + across * part.along, part.height, part.size, material, yaw_extra)
 
     def house(self, s, off, width, depth, height, side) -> None:
         corners = [(s + a, off + side * b) for a in (-width / 2, width / 2) for b in (0.0, depth)]
@@ -193,15 +190,16 @@ def _sidewalks(scene: _Scene, kerb: float, width: float) -> None:
 
 def _highway(sc: _Scene, rng) -> None:
     L = sc.w.length
-    sc.rail(0.0, L, 0.0, 0.0, 0.8, "concrete", thick=0.5)  # the median barrier
+    sc.rail(along=(0.0, L), off=0.0, z=(0.0, 0.8), material="concrete", thick=0.5)  # the median barrier
     pos = 0.0
     while pos < L:
         span = rng.uniform(300.0, 800.0)
         for side in (1, -1):
             if rng.random() < 0.2:  # a noise wall instead of the guard rail
-                sc.rail(pos, pos + span, side * 17.0, 0.0, rng.uniform(3.0, 4.5), "concrete", thick=0.3)
+                wall = (0.0, rng.uniform(3.0, 4.5))
+                sc.rail(along=(pos, pos + span), off=side * 17.0, z=wall, material="concrete", thick=0.3)
             else:
-                sc.rail(pos, pos + span, side * 15.8, 0.45, 0.75, "metal")
+                sc.rail(along=(pos, pos + span), off=side * 15.8, z=(0.45, 0.75), material="metal")
                 for s in np.arange(pos, pos + span, 4.0):
                     sc.box(s, side * 15.9, 0.4, (0.12, 0.12, 0.8), "metal")
         pos += span
@@ -264,7 +262,7 @@ def _rural(sc: _Scene, rng, avenue: bool = False, fields: bool = False) -> None:
             side, off = rng.choice([-1, 1]), rng.uniform(hw + 4.0, hw + 12.0)
             for s in np.arange(pos, pos + span, 3.0):
                 sc.box(s, side * off, 0.6, (0.1, 0.1, 1.2), "wood")
-            sc.rail(pos, pos + span, side * off, 0.85, 0.95, "wood", step=6.0, thick=0.05)
+            sc.rail(along=(pos, pos + span), off=side * off, z=(0.85, 0.95), material="wood", step=6.0, thick=0.05)
         pos += span
     for s in np.arange(rng.uniform(100, 300), L, rng.uniform(250.0, 450.0)):
         if rng.random() < 0.4:
@@ -316,17 +314,9 @@ def _suburb(sc: _Scene, rng) -> None:
             if rng.random() < 0.5:
                 mat, z0, z1 = ("metal", 0.0, rng.uniform(0.9, 1.5)) if rng.random() < 0.6 else ("foliage", 0.0, 1.6)
                 gate = rng.uniform(1.0, width - 3.0)
-                sc.rail(s, s + gate, side * (front + 0.1), z0, z1, mat, step=3.0, thick=0.08 if mat == "metal" else 0.7)
-                sc.rail(
-                    s + gate + 2.5,
-                    s + width,
-                    side * (front + 0.1),
-                    z0,
-                    z1,
-                    mat,
-                    step=3.0,
-                    thick=0.08 if mat == "metal" else 0.7,
-                )
+                thick = 0.08 if mat == "metal" else 0.7
+                for along in ((s, s + gate), (s + gate + 2.5, s + width)):  # a fence or hedge, a gate between
+                    sc.rail(along=along, off=side * (front + 0.1), z=(z0, z1), material=mat, step=3.0, thick=thick)
             if rng.random() < 0.4:
                 sc.tree(s + width / 2, side * (front + rng.uniform(2.0, 4.0)))
             s += width + rng.uniform(6.0, 25.0)
@@ -347,14 +337,11 @@ def _carpark(sc: _Scene, rng, n_aisles: int, aisle_m: float, spacing: float) -> 
         for xc in np.arange(6.0, aisle_m - 6.0, bay):
             if rng.random() < share:
                 yaw = np.pi / 2 + (np.pi if rng.random() < 0.5 else 0.0) + rng.normal(0, 0.04)
-                length, width = rng.uniform(3.8, 4.9), rng.uniform(1.7, 1.9)
-                paint = "car_dark" if rng.random() < 0.5 else "car_light"
+                length, width, paint = draw_car(rng, length_m=(3.8, 4.9))
                 yc_j = yc + rng.normal(0, 0.15)
-                sc.boxes.setdefault(paint, []).append((xc, yc_j, 0.6, length, width, 0.8, yaw))
-                back = -0.15 * length
-                sc.boxes.setdefault("car_glass", []).append(
-                    (xc + np.cos(yaw) * back, yc_j + np.sin(yaw) * back, 1.25, 0.55 * length, width - 0.1, 0.5, yaw)
-                )
+                for part in car_parts(length, width):
+                    centre = (xc + np.cos(yaw) * part.along, yc_j + np.sin(yaw) * part.along, part.height)
+                    sc.boxes.setdefault(part.material or paint, []).append((*centre, *part.size, yaw))
     for k in range(n_aisles - 1):
         for xc in np.arange(10.0, aisle_m - 6.0, 28.0):
             sc.mb.add(cylinder_mesh((xc, k * spacing + spacing / 2), 0.12, 0.0, 9.0, 6), "metal")
@@ -364,15 +351,12 @@ def _carpark(sc: _Scene, rng, n_aisles: int, aisle_m: float, spacing: float) -> 
         sc.mb.add_box(((x0 + x1) / 2, yy, 0.8), (x1 - x0, 1.0, 1.6), 0.0, "foliage")
         for xc in np.arange(x0, x1, 12.0):
             if rng.random() < 0.6:
-                trunk, r = rng.uniform(2.2, 3.5), rng.uniform(1.5, 2.8)
-                p = (xc, yy + np.sign(yy) * 3.0)
-                sc.mb.add(cylinder_mesh(p, 0.2, 0.0, trunk, 6), "bark")
-                sc.mb.add(ellipsoid_mesh((p[0], p[1], trunk + 0.7 * r), (r, r, 0.8 * r)), "foliage")
+                add_tree(sc.mb, (xc, yy + np.sign(yy) * 3.0), rng, shape=_HEDGE_TREE)
     sc.mb.add_box((x0 - 1.0, (y0 + y1) / 2, 1.0), (0.3, y1 - y0, 2.0), 0.0, "concrete")
 
 
 def dress_road(
-    world: RoadWorld, rng: np.random.Generator, *, carpark_layout: tuple[int, float, float] | None = None
+    world: Road, rng: np.random.Generator, *, carpark_layout: tuple[int, float, float] | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(vertices, faces, materials) of the terrain, the road surface and the scenery of ``world``.
 
@@ -386,7 +370,7 @@ def dress_road(
         )
     sc = _Scene(world, rng)
     _terrain(sc, rng)
-    if kind_name == "carpark":
+    if carpark_layout is not None:  # a car park (checked above)
         _carpark(sc, rng, *carpark_layout)
     else:
         kind = world.kind

@@ -22,7 +22,7 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from lidarodom.sim.meshes import MATERIAL_ID
+from lidarodom.sim.meshes import CAR_LENGTH_M, CAR_WIDTH_M, MATERIAL_ID, car_parts
 from lidarodom.sim.path import PathGeometry, _finish
 from lidarodom.sim.road_scenery import dress_road
 from lidarodom.sim.traffic import Traffic
@@ -184,10 +184,10 @@ class RoadWorld:
 
 def _centreline(kind: _Kind, length: float, rng: np.random.Generator, ds: float):
     """(s, x, y, yaw) of a road of straights, clothoids and arcs, heading within 75 deg of the start."""
-    kappa = []
+    steps: list[float] = []  # curvature per ds
     heading = 0.0
-    while len(kappa) * ds < length:
-        kappa += [0.0] * int(rng.uniform(*kind.straight_m) / ds)
+    while len(steps) * ds < length:
+        steps += [0.0] * int(rng.uniform(*kind.straight_m) / ds)
         radius = rng.uniform(*kind.radius_m)
         turn = np.radians(rng.uniform(*kind.turn_deg))
         if heading > np.radians(25):
@@ -202,9 +202,9 @@ def _centreline(kind: _Kind, length: float, rng: np.random.Generator, ds: float)
         hold = max(radius * turn - lc, 0.0)  # two half-ramps count as one full-curvature length
         ramp = np.linspace(0.0, 1.0, n_c, endpoint=False)
         prof = np.r_[ramp, np.ones(int(hold / ds)), ramp[::-1]] * sign / radius
-        kappa += prof.tolist()
+        steps += prof.tolist()
         heading += float(np.sum(prof) * ds)
-    kappa = np.asarray(kappa[: int(length / ds) + 1])
+    kappa = np.asarray(steps[: int(length / ds) + 1])
     yaw = np.r_[0.0, np.cumsum(kappa[:-1] * ds)]
     x = np.r_[0.0, np.cumsum(np.cos(yaw[:-1]) * ds)]
     y = np.r_[0.0, np.cumsum(np.sin(yaw[:-1]) * ds)]
@@ -323,7 +323,7 @@ class RoadTraffic(Traffic):
                 size = (
                     (rng.uniform(10.0, 16.0), 2.5, 3.6)
                     if truck
-                    else (rng.uniform(3.8, 4.8), rng.uniform(1.7, 1.9), 0.0)
+                    else (rng.uniform(*CAR_LENGTH_M), rng.uniform(*CAR_WIDTH_M), 0.0)
                 )
                 rows.append((off, direction, rng.uniform(-0.2, 1.2) * world.length, speed, *size, rng.random() < 0.5))
         self._cars = np.array(rows, float).reshape(-1, 8)
@@ -347,12 +347,13 @@ class RoadTraffic(Traffic):
         if not len(c):
             return empty
         truck = c[:, 6] > 0
-        length, width = c[:, 4], c[:, 5]
-        back = -0.15 * length
-        body = np.c_[x, y, z + np.where(truck, c[:, 6] / 2 + 0.3, 0.6)]
-        body_size = np.c_[length, width, np.where(truck, c[:, 6], 0.8)]
-        cabin = np.c_[x + np.cos(yaw) * back, y + np.sin(yaw) * back, z + 1.25][~truck]
-        cabin_size = np.c_[0.55 * length, width - 0.1, np.full(len(c), 0.5)][~truck]
+        car_body, car_cabin = car_parts(c[:, 4], c[:, 5])  # a truck: a body of its own height, no cabin
+        length, width, body_height = car_body.size
+        body = np.c_[x, y, z + np.where(truck, c[:, 6] / 2 + 0.3, car_body.height)]
+        body_size = np.c_[length, width, np.where(truck, c[:, 6], body_height)]
+        back = car_cabin.along
+        cabin = np.c_[x + np.cos(yaw) * back, y + np.sin(yaw) * back, z + car_cabin.height][~truck]
+        cabin_size = np.c_[car_cabin.size[0], car_cabin.size[1], np.full(len(c), car_cabin.size[2])][~truck]
         paint = np.where(c[:, 7] > 0, MATERIAL_ID["car_dark"], MATERIAL_ID["car_light"])
         return (
             np.vstack([body, cabin]),

@@ -19,7 +19,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Iterator
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, cast
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_serializer
@@ -37,9 +37,9 @@ from lidarodom.sim.lidar import (
     sweep,
     sweep_rays,
 )
-from lidarodom.sim.network import StreetNetwork, TownConfig
 from lidarodom.sim.raycast import RayCaster
 from lidarodom.sim.roads import RoadConfig, RoadTraffic, RoadWorld, build_road, default_length
+from lidarodom.sim.streets import StreetNetwork, TownConfig
 from lidarodom.sim.traffic import Traffic, TrafficConfig
 from lidarodom.sim.vehicle import DriveStyle, Trajectory, plan_trajectory, random_walk
 from lidarodom.sim.world import World, build_world
@@ -102,7 +102,11 @@ class SimConfig(BaseModel):
 
 @dataclass
 class SimFrame:
-    """One scan and its ground truth."""
+    """One scan and its ground truth.
+
+    It reads as a :class:`lidarodom.sources.base.Frame` too: ``points``, ``t`` (= ``time_s``)
+    and ``frame`` (= ``index``), so code written for a reader's frames takes a simulated one.
+    """
 
     sequence: str
     index: int
@@ -114,6 +118,16 @@ class SimFrame:
     speed: float  # true speed [m/s] at the scan time
     yaw_rate: float  # true yaw rate [rad/s] at the scan time
     sweep: LidarSweep = field(repr=False)  # column-wise raw data (for the pcap writer)
+
+    @property
+    def t(self) -> float:
+        """The scan time [s] (end of sweep), as :class:`~lidarodom.sources.base.Frame` names it."""
+        return self.time_s
+
+    @property
+    def frame(self) -> int:
+        """The frame number, as :class:`~lidarodom.sources.base.Frame` names it."""
+        return self.index
 
 
 @dataclass
@@ -170,7 +184,7 @@ def _walk_to_link(net: StreetNetwork, length_a_m: float, rng, turn: float) -> li
     drive has neither a U-turn nor a loop back to reach the link, and its
     length follows ``length_a_m`` closely (which keeps the A share on target).
     """
-    into = {n: [] for n in net.out}  # node -> nodes with a legal street into it
+    into: dict[int, list[int]] = {n: [] for n in net.out}  # node -> nodes with a legal street into it
     for a, exits in net.out.items():
         for b, _ in exits:
             into[b].append(a)
@@ -229,19 +243,19 @@ def _plan_route(
     )
 
 
-def _plan_on_road(cfg: DriveConfig, sim: SimConfig, index: int, record_s: float) -> tuple[RoadWorld, Trajectory]:
-    """A road of the drive's kind long enough for ``record_s`` seconds after ``skip_s``."""
+def _plan_on_road(
+    road: RoadConfig, cfg: DriveConfig, sim: SimConfig, index: int, record_s: float
+) -> tuple[RoadWorld, Trajectory]:
+    """A road of kind ``road`` (the drive's) long enough for ``record_s`` seconds after ``skip_s``."""
     seconds = cfg.skip_s + record_s + cfg.style.start_dwell_s + 10.0
-    length = cfg.road.length_m or default_length(cfg.road.kind, seconds, cfg.style.street_speed_kmh[1] / 3.6)
+    length = road.length_m or default_length(road.kind, seconds, cfg.style.street_speed_kmh[1] / 3.6)
     for attempt in range(6):
-        world = build_road(cfg.road, length, _rng(sim.seed, _ROAD, index, attempt))
+        world = build_road(road, length, _rng(sim.seed, _ROAD, index, attempt))
         traj = world.plan(cfg.style, _rng(sim.seed, _ROUTE, index, attempt))
         if traj.duration >= cfg.skip_s + record_s:
             return world, traj
         length *= 1.5
-    raise RuntimeError(
-        f"could not plan a drive of {record_s:.0f} s on a {cfg.road.kind} road (sequence {cfg.sequence})"
-    )
+    raise RuntimeError(f"could not plan a drive of {record_s:.0f} s on a {road.kind} road (sequence {cfg.sequence})")
 
 
 def sensor_poses(state: dict, height: float, mount: SensorMount | None) -> np.ndarray:
@@ -267,10 +281,14 @@ def plan_drive(world: World | None, cfg: DriveConfig, sim: SimConfig, index: int
     """Route, trajectory, frame times, instruments and traffic of one drive."""
     period = 1.0 / sensor.rotation_hz
     duration = cfg.n_frames * period
+    scene: World | RoadWorld
     if cfg.road is None:
+        if world is None:
+            raise ValueError(f"drive {cfg.sequence}: a drive in the town needs the town (world is None)")
         traj, start = _plan_route(world, cfg, sim, index, duration + period)
+        scene = world
     else:
-        world, traj = _plan_on_road(cfg, sim, index, duration + period)
+        scene, traj = _plan_on_road(cfg.road, cfg, sim, index, duration + period)
         start = cfg.skip_s
     traj.t = traj.t - start  # recording time 0 = start s into the drive
     traj.traffic_stops = [(s, t0 - start, t1 - start) for s, t0, t1 in traj.traffic_stops]
@@ -280,15 +298,16 @@ def plan_drive(world: World | None, cfg: DriveConfig, sim: SimConfig, index: int
     height = sensor.mount_height_m if mount.height_m is None else mount.height_m
     poses = sensor_poses(st, height, mount)
     instruments = measure(traj, float(times[-1]), sim.instruments, _rng(sim.seed, _INSTR, index))
-    if cfg.road is None:
-        traffic = Traffic(world, sim.traffic, traj, float(times[-1]) + 1.0, _rng(sim.seed, _TRAFFIC, index))
-        areas = world.network.area_of_xy(st["x"])
+    traffic: Traffic
+    if isinstance(scene, World):
+        traffic = Traffic(scene, sim.traffic, traj, float(times[-1]) + 1.0, _rng(sim.seed, _TRAFFIC, index))
+        areas = scene.network.area_of_xy(st["x"])
     else:
-        traffic = RoadTraffic(world, traj, float(times[-1]) + 1.0, _rng(sim.seed, _TRAFFIC, index))
-        areas = world.area_of_xy(st["x"])
+        traffic = RoadTraffic(scene, traj, float(times[-1]) + 1.0, _rng(sim.seed, _TRAFFIC, index))
+        areas = scene.area_of_xy(st["x"])
     traffic.prepare(times - period / 2)
     lidar = cfg.lidar or sim.lidar
-    return Drive(cfg, traj, times, areas, poses, instruments, traffic, sensor, mount, lidar, world)
+    return Drive(cfg, traj, times, areas, poses, instruments, traffic, sensor, mount, lidar, scene)
 
 
 class Simulation:
@@ -312,7 +331,8 @@ class Simulation:
             self._static = RayCaster(self.world.vertices, self.world.faces, self.world.materials)
         self.drives = []
         for i, d in enumerate(config.drives):
-            sensor = sensor_at_rate(get_sensor(d.sensor) if d.sensor is not None else self.sensor, d.rotation_hz)
+            own = get_sensor(d.sensor) if d.sensor is not None else cast(SensorModel, self.sensor)  # set unless mixed
+            sensor = sensor_at_rate(own, d.rotation_hz)
             drive = plan_drive(self.world, d, config, i, sensor)
             drive.caster = (
                 self._static
@@ -362,7 +382,7 @@ class Simulation:
         pose_at, t_end, rng, mount = self._sweep_inputs(drive_index, frame)
         period = 1.0 / drive.sensor.rotation_hz
         dynamic = drive.traffic.caster_at(t_end - period / 2, drive.T_world_lidar[frame, :2, 3])
-        casters = [drive.caster, dynamic]
+        casters = [cast(RayCaster, drive.caster), dynamic]  # set by Simulation for every drive
         sw = sweep(drive.sensor, drive.lidar, pose_at, casters, t_end, rng, mount=mount, cast_mask=cast_mask)
         traj = drive.trajectory
         st = traj.sample(np.array([t_end]))

@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from lidarodom.sim.meshes import MATERIAL_ID, boxes_mesh
+from lidarodom.sim.meshes import MATERIAL_ID, boxes_mesh, car_boxes, draw_car
 from lidarodom.sim.raycast import RayCaster
 from lidarodom.sim.vehicle import DriveStyle, Trajectory, plan_trajectory, random_walk
 from lidarodom.sim.world import World
@@ -80,7 +80,8 @@ class Traffic:
                 )
                 traj = plan_trajectory(net, route, _OTHER_DRIVERS, rng)
                 traj.t = traj.t - head_start
-                self.cars.append((traj, rng.uniform(3.8, 4.8), rng.uniform(1.7, 1.9), bool(rng.random() < 0.5)))
+                length, width, paint = draw_car(rng)
+                self.cars.append((traj, length, width, paint == "car_dark"))
         spots = np.array(world.leaving_spots, float).reshape(-1, 4)
         self._spots = spots  # x, y, heading, lateral shift into the lane
         self._t_leave = rng.uniform(0.0, max(duration_s, 1.0), len(spots))
@@ -231,17 +232,8 @@ class Traffic:
 
 
 def _car_boxes(poses: np.ndarray, length: np.ndarray, width: np.ndarray, dark: np.ndarray):
-    """Body and cabin boxes of cars (x, y, yaw), interleaved car by car (as :func:`world.add_car`)."""
-    x, y, yaw = poses[:, 0], poses[:, 1], poses[:, 2]
-    back = -0.15 * length
-    body = np.c_[x, y, np.full(len(x), 0.6)]
-    cabin = np.c_[x + np.cos(yaw) * back, y + np.sin(yaw) * back, np.full(len(x), 1.25)]
-    body_size = np.c_[length, width, np.full(len(x), 0.8)]
-    cabin_size = np.c_[0.55 * length, width - 0.1, np.full(len(x), 0.5)]
+    """Body and cabin boxes of cars (x, y, yaw), car by car (:func:`meshes.car_boxes`), with their materials."""
+    centres, sizes, yaws = car_boxes(poses, length, width)
     paint = np.where(dark, MATERIAL_ID["car_dark"], MATERIAL_ID["car_light"])
-    return (
-        np.stack([body, cabin], axis=1).reshape(-1, 3),
-        np.stack([body_size, cabin_size], axis=1).reshape(-1, 3),
-        np.repeat(yaw, 2),
-        np.stack([paint, np.full(len(x), MATERIAL_ID["car_glass"])], axis=1).reshape(-1).astype(int),
-    )
+    glass = np.full(len(poses), MATERIAL_ID["car_glass"])
+    return centres, sizes, yaws, np.stack([paint, glass], axis=1).reshape(-1).astype(int)

@@ -26,8 +26,8 @@ import numba
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from lidarodom.sim.network import StreetNetwork
 from lidarodom.sim.path import PathGeometry, build_path
+from lidarodom.sim.streets import StreetNetwork
 
 __all__ = ["MAX_STREET_SPEED_KMH", "DriveStyle", "Trajectory", "plan_trajectory", "profile_path", "random_walk"]
 
@@ -80,6 +80,8 @@ class Trajectory:
     traffic_stops: list[tuple[float, float, float]] = field(default_factory=list)  # (s, t0, t1)
     z: np.ndarray | None = None  # road height under the vehicle (None: flat ground at 0)
     pitch: np.ndarray | None = None  # vehicle pitch, right-handed about its y axis (uphill < 0)
+    # sample indices 0..n-1, cached by sample() (made again if t changes length)
+    _index: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
 
     @property
     def duration(self) -> float:
@@ -92,7 +94,7 @@ class Trajectory:
     def sample(self, t: np.ndarray) -> dict[str, np.ndarray]:
         """State at times ``t``: x, y, yaw, speed, yaw_rate, s (linear between samples)."""
         t = np.asarray(t, float)
-        if getattr(self, "_index", None) is None or len(self._index) != len(self.t):
+        if self._index is None or len(self._index) != len(self.t):
             self._index = np.arange(len(self.t), dtype=float)
         pos = np.interp(t, self.t, self._index)
         i0 = np.minimum(pos.astype(np.int64), len(self.t) - 2)
@@ -211,9 +213,8 @@ def _choose_stops(path: PathGeometry, style: DriveStyle, rng):
             dwell.append(rng.uniform(*style.traffic_dwell_s))
             traffic.append(True)
     order = np.argsort(idx, kind="stable")
-    idx = np.minimum(np.array(idx)[order], len(path.s) - 1)
-    idx, first = np.unique(idx, return_index=True)
-    return idx, np.array(dwell)[order][first], np.array(traffic)[order][first]
+    stops, first = np.unique(np.minimum(np.array(idx)[order], len(path.s) - 1), return_index=True)
+    return stops, np.array(dwell)[order][first], np.array(traffic)[order][first]
 
 
 def plan_trajectory(net: StreetNetwork, route: list[int], style: DriveStyle, rng: np.random.Generator) -> Trajectory:
@@ -236,7 +237,9 @@ def profile_path(
     v_lim = _speed_limits(path, style, rng)
     stop_idx, dwell, is_traffic = _choose_stops(path, style, rng)
     if style.jerk_window_s > 0:
-        return _jerk_limited(path, style, v_lim, stop_idx, dwell, is_traffic, z, pitch)
+        return _jerk_limited(
+            path, style, v_lim=v_lim, stop_idx=stop_idx, dwell=dwell, is_traffic=is_traffic, z=z, pitch=pitch
+        )
     v_lim[stop_idx] = 0.0
     ds = np.diff(path.s)
     v = _limit_accel(v_lim, ds, style.max_accel, style.max_brake)
@@ -301,7 +304,7 @@ def _spread_minima(v: np.ndarray, reach: np.ndarray) -> np.ndarray:
     return out
 
 
-def _jerk_limited(path, style: DriveStyle, v_lim, stop_idx, dwell, is_traffic, z, pitch) -> Trajectory:
+def _jerk_limited(path, style: DriveStyle, *, v_lim, stop_idx, dwell, is_traffic, z, pitch) -> Trajectory:
     """A jerk-limited profile on a uniform time grid (see the module docstring)."""
     window = style.jerk_window_s
     n_box = max(int(round(window / _JERK_DT)) | 1, 3)

@@ -251,7 +251,15 @@ def recipe_path(name: str) -> Path:
 
 
 def load_config(source: str | os.PathLike | None = None) -> TrainConfig:
-    """A config from a recipe name (``paper``, ``default``), a .toml / .json file, or the defaults."""
+    """A config from a recipe name (``paper``, ``default``), a .toml / .json file, or the defaults.
+
+    A recipe holds only what it changes: every field it leaves out keeps its default (the
+    pydantic models' defaults, which ``recipes/default.toml`` spells out), section by section.
+    ``model.kwargs`` is the one value taken whole, never field by field: a recipe that names
+    another network than the default's (``model.name``) without ``model.kwargs`` gets that
+    network's own defaults (``{}``), not the default network's arguments.  Example:
+    ``load_config("finetune").optim.lr == 2e-4`` while its ``data.mirror`` is the default's.
+    """
     if source is None:
         return TrainConfig()
     path = Path(source)
@@ -260,4 +268,8 @@ def load_config(source: str | os.PathLike | None = None) -> TrainConfig:
     text = path.read_text()
     tree = json.loads(text) if path.suffix == ".json" else tomllib.loads(text)
     tree.setdefault("recipe", path.stem)
+    model = tree.get("model")
+    # another network's constructor arguments would not fit (as in TrainConfig.with_overrides)
+    if isinstance(model, dict) and model.get("name", ModelConfig().name) != ModelConfig().name:
+        tree["model"] = {**model, "kwargs": model.get("kwargs", {})}
     return TrainConfig(**tree)
