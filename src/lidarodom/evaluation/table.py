@@ -23,7 +23,7 @@ __all__ = ["AREA_NAMES", "SPEED_BANDS_KMH", "area_label", "breakdown", "write_pr
 SPEED_BANDS_KMH = (0.0, 10.0, 20.0, 30.0, 40.0, 50.0)
 
 
-#: What each area tag of a frame names.  The town's areas are A and B (lidarodom.sim.network); a
+#: What each area tag of a frame names.  The town's areas are A and B (lidarodom.sim.streets); a
 #: road's letter is that of lidarodom.sim.roads.AREA_LETTER (src/lidarodom/sim/roads.py, the source:
 #: a test holds the two equal).  Kept here so that an evaluation does not load the simulator.
 AREA_NAMES = {

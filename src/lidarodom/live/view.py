@@ -14,10 +14,16 @@ Channels, each message stamped with the scan's sensor time:
 
 Nothing is encoded while no client is subscribed to a channel, so the view costs the
 pipeline nothing until someone looks.  Open it in Foxglove: *Open connection* ->
-*Foxglove WebSocket* -> ``ws://HOST:PORT`` (docs/realtime.md).  The server speaks the
-subprotocol ``foxglove.sdk.v1`` only (foxglove-sdk 0.30 offers no other): a client that offers
-only the older ``foxglove.websocket.v1`` (clients written for foxglove_bridge 0.x, e.g.
-Lichtblick releases before it added ``foxglove.sdk.v1``) is refused with HTTP 400.
+*Foxglove WebSocket* -> ``ws://HOST:PORT`` (docs/realtime.md).
+
+The subprotocols: the SDK server speaks ``foxglove.sdk.v1`` (and ``foxglove.sdk.v1.1``) only,
+and foxglove-sdk 0.30 has no option for another.  So by default it listens on a loopback port
+of its own and a :class:`~lidarodom.live.view_relay.SubprotocolRelay` listens on ``host:port``:
+a client that offers only the older ``foxglove.websocket.v1`` (clients written for
+foxglove_bridge 0.x, e.g. Lichtblick releases before it added ``foxglove.sdk.v1``) is served
+``foxglove.sdk.v1``, the same protocol under its new name, and told ``foxglove.websocket.v1``;
+every other client's bytes pass through unchanged.  ``legacy_subprotocol=False`` puts the SDK
+server on ``host:port`` itself, no relay, and old-only clients are refused with HTTP 400.
 """
 
 from __future__ import annotations
@@ -29,6 +35,7 @@ import numpy as np
 
 from lidarodom.inference.estimate import reported_quality
 from lidarodom.inference.uncertainty import ModelSigma, report_sigma
+from lidarodom.live.view_relay import SubprotocolRelay
 from lidarodom.optional import require
 from lidarodom.units import MPS_TO_KMH, RADS_TO_DEGS
 
@@ -62,7 +69,11 @@ def _ns(stamp: float) -> int:
 
 
 class LiveView:
-    """A Foxglove WebSocket server on ``host:port`` (0: any free port, see :attr:`port`) and its channels."""
+    """A Foxglove WebSocket server on ``host:port`` (0: any free port, see :attr:`port`) and its channels.
+
+    ``legacy_subprotocol`` (default): clients offering only ``foxglove.websocket.v1`` are served
+    too, through a relay in front of the SDK server (the module's docstring).
+    """
 
     def __init__(
         self,
@@ -72,6 +83,7 @@ class LiveView:
         sigma: ModelSigma | None = None,
         frame_id: str = "velodyne",
         image_row_scale: int = 8,
+        legacy_subprotocol: bool = True,
     ) -> None:
         fg = require("foxglove", extra="view", purpose="live --view needs the 'view' extra (foxglove-sdk)")
         from foxglove.channels import PointCloudChannel, RawImageChannel
@@ -79,9 +91,19 @@ class LiveView:
         self._fg = fg
         self.sigma, self.frame_id, self.row_scale = sigma, frame_id, max(int(image_row_scale), 1)
         self._context = fg.Context()  # our own: two views in one process never share channels
+        self._relay: SubprotocolRelay | None = None
+        self._server = None
         try:
-            self._server = fg.start_server(name="lidarodom live", host=host, port=int(port), context=self._context)
+            if legacy_subprotocol:  # bound first, so a port in use fails before the SDK starts
+                self._relay = SubprotocolRelay(host, int(port))
+            sdk_host, sdk_port = ("127.0.0.1", 0) if self._relay is not None else (host, int(port))
+            self._server = fg.start_server(name="lidarodom live", host=sdk_host, port=sdk_port, context=self._context)
+            self._port = int(self._server.port)
+            if self._relay is not None:
+                self._relay.start(self._port)
+                self._port = self._relay.port
         except Exception as exc:  # the SDK raises its own error type for a port in use
+            self.close()
             raise OSError(f"cannot serve the live view on {host}:{port} ({exc}); pick another --view-port") from None
         self.host = host
         self._points = PointCloudChannel("/lidarodom/points", context=self._context)
@@ -96,7 +118,8 @@ class LiveView:
 
     @property
     def port(self) -> int:
-        return int(self._server.port)
+        """The port clients connect to (the relay's, or the SDK server's without one)."""
+        return self._port
 
     @property
     def url(self) -> str:
@@ -169,7 +192,13 @@ class LiveView:
         )
 
     def close(self) -> None:
-        self._server.stop()
+        """Stop the SDK server (it closes its clients' sessions), then the relay and its connections; idempotent."""
+        relay, self._relay = self._relay, None
+        server, self._server = self._server, None
+        if server is not None:
+            server.stop()
+        if relay is not None:
+            relay.close()
 
     def __enter__(self) -> LiveView:
         return self
