@@ -133,3 +133,13 @@ def test_units_in_square_brackets_survive_rich_markup():
     console.print(_summary(SimpleNamespace(run_dir="run", stopped="completed", best=row, last=row)))
     rendered = console.export_text()
     assert "val RMS speed [km/h]" in rendered and "val RMS yaw rate [deg/s]" in rendered
+
+
+def test_check_outputs_refuses_an_existing_bag_folder_of_an_mcap_output(tmp_path, capsys):
+    from lidarodom.cli.app import MCAP_SUFFIXES, OutputFile, check_outputs
+
+    mcap = OutputFile("--mcap", tmp_path / "est.mcap", MCAP_SUFFIXES)
+    check_outputs(mcap, force=False)  # no folder yet: fine
+    (tmp_path / "est").mkdir()
+    assert f"its rosbag2 folder {tmp_path / 'est'} exists; pass --force" in _refusal(capsys, mcap)
+    check_outputs(mcap, force=True)  # the writer then replaces only a bag lidarodom wrote

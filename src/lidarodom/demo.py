@@ -49,6 +49,7 @@ __all__ = [
     "DEMO_FOLDER_MARKER",
     "DemoResult",
     "check_demo_folder",
+    "comparison_rows",
     "evaluate_test_drive",
     "plot_test_drive",
     "run_demo",
@@ -81,6 +82,30 @@ class DemoResult:
             self.test["speed_kmh"]["rms"] < PAPER_TEST_RMS["speed_kmh"]
             and self.test["yaw_rate_degs"]["rms"] < PAPER_TEST_RMS["yaw_rate_degs"]
         )
+
+
+def comparison_rows(result: DemoResult) -> list[tuple[str, float, float, tuple[bool, bool] | None]]:
+    """The RMS of the demo beside the paper's, one row each: (label, speed km/h, yaw rate deg/s, beats).
+
+    ``beats``: whether the demo's test speed and yaw rate are each below the paper's (the demo's
+    test row only; None elsewhere).  Rows: the test drive, each area of it, the same estimates causally
+    filtered and smoothed offline (where the model has sigmas), then the paper's and the training drive's.
+    """
+
+    def rms(m: dict) -> tuple[float, float]:
+        return m["speed_kmh"]["rms"], m["yaw_rate_degs"]["rms"]
+
+    paper_test, paper_train = PAPER_TEST_RMS, PAPER_TRAIN_RMS
+    test = rms(result.test)
+    rows = [("demo, test drive", *test, (test[0] < paper_test["speed_kmh"], test[1] < paper_test["yaw_rate_degs"]))]
+    rows += [(f"  of which area {area}", *rms(m), None) for area, m in result.by_area.items()]
+    for label, f in (("causally filtered", result.filtered), ("smoothed offline", result.smoothed)):
+        if f:
+            rows.append((f"  the same, {label}", *rms(f), None))
+    rows.append(("paper, test drive", paper_test["speed_kmh"], paper_test["yaw_rate_degs"], None))
+    rows.append(("demo, training drive", result.train_rms["speed_kmh"], result.train_rms["yaw_rate_degs"], None))
+    rows.append(("paper, training drive", paper_train["speed_kmh"], paper_train["yaw_rate_degs"], None))
+    return rows
 
 
 def _simulate(store_dir: Path, preset: str, seed: int, progress: ProgressFn | None) -> None:
@@ -245,7 +270,10 @@ def run_demo(
     out.mkdir(parents=True, exist_ok=True)
     _write(out / DEMO_FOLDER_MARKER, json.dumps(_FOLDER_MARK))  # first: the folder is the demo's from now on
     timings: dict[str, float] = {}
-    _simulate(out / "store", preset, seed, progress)
+    try:
+        _simulate(out / "store", preset, seed, progress)
+    except ImportError as exc:  # a missing optional package is the simulator's (the demo runs on it): say so
+        raise ImportError(f"the simulator is not available ({exc})") from None
     timings["simulate"] = time.perf_counter() - t0  # straight into the store: no build stage
     store = open_store(out / "store")
     cfg = (config or load_config("demo")).with_overrides(**{"run.seed": seed})

@@ -9,8 +9,9 @@ from typer.testing import CliRunner
 
 from _synthetic import write_kitti_sequence
 from lidarodom.cli import app
-from lidarodom.cli.build_cmd import READER_FLAGS, takers
+from lidarodom.cli.build_cmd import READER_FLAGS
 from lidarodom.sources import FORMATS
+from lidarodom.sources.open_many import takers
 
 runner = CliRunner()
 

@@ -137,3 +137,27 @@ def test_a_reader_that_stops_early_is_no_error(model, tmp_path):
     assert done.returncode == 0, done.stderr
     assert len(done.stdout.splitlines()) == 2 and "Traceback" not in done.stderr and "BrokenPipe" not in done.stderr
     assert "1,202 estimates" in done.stderr
+
+
+def test_an_existing_bag_folder_is_refused_before_any_work_unless_force(recording, model, tmp_path):
+    (tmp_path / "est").mkdir()  # the rosbag2 folder that --mcap est.mcap would write
+    out = tmp_path / "e.csv"
+    args = ["predict", str(recording), "--model", str(tmp_path / "no_such.pt"), "--out", str(out)]
+    result = CliRunner().invoke(app, [*args, "--mcap", str(tmp_path / "est.mcap")], terminal_width=400)
+    assert result.exit_code == 1 and "its rosbag2 folder" in result.output and "pass --force" in result.output
+    assert "no_such.pt" not in result.output and not out.exists()  # refused before the model was even loaded
+    forced = CliRunner().invoke(app, [*args, "--mcap", str(tmp_path / "est.mcap"), "--force"], terminal_width=400)
+    assert forced.exit_code == 1 and "--model" in forced.output  # past the check: the writer decides with --force
+    assert list((tmp_path / "est").iterdir()) == []
+
+
+def test_force_replaces_the_bag_an_earlier_run_wrote_and_the_summary_names_the_folder(recording, model, tmp_path):
+    args = ["--sequence", "01", "--out", str(tmp_path / "e.csv"), "--mcap", str(tmp_path / "est.mcap")]
+    args += ["--sigma-speed-kmh", "2", "--sigma-yaw-degs", "1"]  # the test model records no validation RMS
+    first = _predict(recording, model, *args)
+    assert f"bag {tmp_path / 'est'}" in " ".join(first.output.split())
+    (tmp_path / "e.csv").unlink()  # only the bag in the way
+    again = CliRunner().invoke(app, ["predict", str(recording), "--model", str(model), "--no-row-check", *args])
+    assert again.exit_code == 1 and "pass --force to replace a bag lidarodom wrote" in again.output
+    _predict(recording, model, *args, "--force")
+    assert sorted(p.name for p in (tmp_path / "est").iterdir()) == ["est.mcap", "metadata.yaml"]

@@ -64,8 +64,8 @@ def check_outputs(*outputs: OutputFile, force: bool) -> None:
     """The one output-path check every command runs before it writes anything.
 
     Refuses two outputs on one path (the last written would silently replace the others), a folder
-    where a file goes, a suffix its format does not take, and an existing file unless ``--force``
-    (a file lidarodom did not write must never be lost to a repeated command).
+    where a file goes, a suffix its format does not take, and an existing file (for an MCAP output: its
+    rosbag2 folder) unless ``--force`` (a file lidarodom did not write must never be lost to a repeated command).
     """
     seen: dict[Path, str] = {}
     for out in outputs:
@@ -81,9 +81,25 @@ def check_outputs(*outputs: OutputFile, force: bool) -> None:
             raise fail(f"{out.flag} {path}: is a folder; give a file name{hint}")
         if path.exists() and not force:  # before the suffix: a user's file is what matters most
             raise fail(f"{out.flag} {path}: exists; pass --force to overwrite it, or choose another name")
+        if out.suffixes == MCAP_SUFFIXES and not force:
+            _refuse_existing_bag(out.flag, path)
         if out.suffixes and path.suffix.lower() not in out.suffixes:
             wanted = " or ".join(out.suffixes)
             raise fail(f"{out.flag} {path}: this output is written as {wanted}; give a file name ending in {wanted}")
+
+
+def _refuse_existing_bag(flag: str, path: Path) -> None:
+    """An MCAP output is written as a rosbag2 folder: one already there is refused before any work starts.
+
+    With ``--force`` the writer decides: it replaces a bag lidarodom wrote, never a user's folder.
+    """
+    from lidarodom.inference.ros_bag import bag_layout
+
+    with handle_errors(flag=flag):
+        bag = bag_layout(path)[0]
+    if bag.exists():
+        hint = "pass --force to replace a bag lidarodom wrote, or choose another name"
+        raise fail(f"{flag} {path}: its rosbag2 folder {bag} exists; {hint}")
 
 
 def check_new_file(path, flag: str, *, force: bool, example: str = "", suffixes: tuple[str, ...] = ()) -> None:
@@ -93,7 +109,17 @@ def check_new_file(path, flag: str, *, force: bool, example: str = "", suffixes:
 
 FORCE_HELP = "Overwrite output files that exist."
 FORCE_OPTION = typer.Option(False, "--force", help=FORCE_HELP)  # the one --force: each command's default help
-QUIET_OPTION = typer.Option(False, "--quiet", "-q", help="Print nothing but errors (the data still goes out).")
+
+
+def _quiet(value: bool) -> bool:
+    """--quiet takes effect as it is parsed: a command whose data goes to stdout says so in its body."""
+    set_output_mode(quiet=value, data_on_stdout=False)
+    return value
+
+
+QUIET_OPTION = typer.Option(
+    False, "--quiet", "-q", callback=_quiet, help="Print nothing but errors (the data still goes out)."
+)
 # the suffixes each output format takes (what check_outputs compares a path's suffix with)
 FIGURE_SUFFIXES = (".png", ".pdf", ".svg")  # matplotlib picks the format from the suffix
 ONNX_SUFFIXES = (".onnx",)

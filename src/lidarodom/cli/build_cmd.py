@@ -9,21 +9,9 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
-from lidarodom.cli.app import (
-    QUIET_OPTION,
-    app,
-    console,
-    fail,
-    handle_errors,
-    progress_bar,
-    set_output_mode,
-    summary_table,
-    warn,
-)
-from lidarodom.cli.selection_options import JUMP_OPTION, N_SCANS_OPTION, SEQUENCE_OPTION, apply_selection
-from lidarodom.sources import FORMATS
-
-FORMAT_CHOICES = ("auto", *FORMATS)  # derived: the registry is the one list of formats
+import lidarodom.cli.options as opt
+from lidarodom.cli.app import QUIET_OPTION, app, console, handle_errors, progress_bar, summary_table, warn
+from lidarodom.sources.open_many import format_choices, takers
 
 # The reader options build offers: flag, type and help; which formats take each comes from FORMATS.
 READER_FLAGS: dict[str, tuple[str, type, str]] = {
@@ -36,10 +24,8 @@ READER_FLAGS: dict[str, tuple[str, type, str]] = {
     "gt_time_offset_s": ("--gt-time-offset", float, "seconds added to the --gt times (into the capture clock)."),
 }
 
-
-def takers(option: str) -> list[str]:
-    """The formats whose reader takes ``option`` (sources.FORMATS)."""
-    return [fmt for fmt, (_, _, options) in FORMATS.items() if option in options]
+FLAG_NAMES = {"format": "--format", "sensor": "--sensor"}  # how open_sources's refusals name each option: its flag
+FLAG_NAMES |= {option: flag for option, (flag, _, _) in READER_FLAGS.items()}
 
 
 def with_reader_options(command):
@@ -61,7 +47,7 @@ def build_command(
         ..., help="Recordings: KITTI folders, KITTI raw drives, .pcap, bags, PCD folders."
     ),
     out: Path = typer.Option(..., "--out", "-o", help="The store folder (created, or appended to)."),
-    format: str = typer.Option("auto", "--format", "-f", help=f"{' | '.join(FORMAT_CHOICES)}."),
+    format: str = typer.Option("auto", "--format", "-f", help=f"{' | '.join(format_choices())}."),
     spec: str = typer.Option("paper", help="Image spec name (see `lidarodom image --help`)."),
     image_dtype: str = typer.Option("float16", help="Stored image dtype: float16 | float32 | uint8."),
     workers: int = typer.Option(2, min=1, max=2, help="Processes (or threads) computing images (at most 2)."),
@@ -72,13 +58,13 @@ def build_command(
     sensor: str = typer.Option(
         None, help="The sensor that recorded the sources (vlp16, hdl64e, ...), where the format does not say."
     ),
-    sequence: str = SEQUENCE_OPTION,
-    n_scans: int = N_SCANS_OPTION,
-    jump: int = JUMP_OPTION,
+    sequence: str = opt.SEQUENCE_OPTION,
+    n_scans: int = opt.N_SCANS_OPTION,
+    jump: int = opt.JUMP_OPTION,
     force: bool = typer.Option(
         False, "--force", help="Rebuild sequences already in the store; write into a folder that is not a store."
     ),
-    mix_sensors: bool = typer.Option(False, "--mix-sensors", help="Allow sequences of different sensors in one store."),
+    mix_sensors: bool = opt.MIX_SENSORS_OPTION,
     quiet: bool = QUIET_OPTION,
     **reader_options,
 ) -> None:
@@ -97,13 +83,13 @@ def build_command(
     """
     from lidarodom.data.build import build_store
     from lidarodom.image import get_spec
+    from lidarodom.sources import open_sources
 
-    set_output_mode(quiet=quiet, data_on_stdout=False)
     logging.basicConfig(level=logging.ERROR)  # warnings are summarised after the table
     with handle_errors():
         image_spec = get_spec(spec)
-        sequences = _open_all(sources, format, reader_options, sensor)
-    sequences = apply_selection(sequences, sequence, n_scans, jump)
+        sequences = open_sources(sources, format, reader_options, sensor=sensor, names=FLAG_NAMES)
+    sequences = opt.apply_selection(sequences, sequence, n_scans, jump)
     with handle_errors(), progress_bar("building") as progress:
         bars: dict[str, int] = {}
 
@@ -127,39 +113,6 @@ def build_command(
     console.print(_summary(reports))
     _print_warnings([w for r in reports for w in r.warnings])
     console.print(f"[green]store[/] {out}: run `lidarodom info {out}` for totals")
-
-
-def _open_all(sources: list[Path], format: str, options: dict[str, object], sensor: str | None) -> list:
-    """Open every source with the reader options its format takes; an option that none of them takes is
-    refused (it would be silently ignored), naming the flag, the sources' formats and those that take it."""
-    from lidarodom.sensors import get_sensor
-    from lidarodom.sources import guess_format, open_source
-
-    if format not in FORMAT_CHOICES:
-        raise fail(f"--format must be one of {', '.join(FORMAT_CHOICES)}, not {format!r}")
-    given = {k: v for k, v in options.items() if v is not None and not (k == "labels" and v == "auto")}
-    formats = [guess_format(src) if format == "auto" else format for src in sources]
-    for option, value in given.items():
-        flag, formats_taking = READER_FLAGS[option][0], takers(option)
-        if not any(fmt in formats_taking for fmt in formats):
-            found = ", ".join(f"{src} (format {fmt})" for src, fmt in zip(sources, formats))
-            raise fail(
-                f"{flag} {value}: does not apply to {found}; it is for {' and '.join(formats_taking)} recordings. "
-                f"Leave {flag} out"
-            )
-    name = None
-    if sensor:
-        try:
-            name = get_sensor(sensor).name
-        except ValueError as exc:
-            raise fail(f"--sensor: {exc}") from None
-    sequences = []
-    for src, fmt in zip(sources, formats):
-        taken = FORMATS[fmt][2]
-        sequences += open_source(src, fmt, **{k: v for k, v in given.items() if k in taken})
-    for seq in sequences if name else ():
-        seq.sensor = name
-    return sequences
 
 
 def _print_warnings(warnings: list[str], limit: int = 10) -> None:

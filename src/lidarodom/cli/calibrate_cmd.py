@@ -6,6 +6,7 @@ from pathlib import Path
 
 import typer
 
+import lidarodom.cli.options as opt
 from lidarodom.cli.app import (
     CHECKPOINT_SUFFIXES,
     FORCE_OPTION,
@@ -22,12 +23,12 @@ def calibrate_command(
     checkpoint: Path = typer.Argument(..., help="A checkpoint with a sigma head (RUN/best.pt, or default)."),
     data: Path = typer.Argument(..., help="Held-out data with ground truth: a store, or any readable recording."),
     out: Path = typer.Option(..., "--out", "-o", help="The recalibrated checkpoint to write."),
-    role: str = typer.Option(None, help="Only sequences with this role (default: every sequence)."),
+    role: str = opt.ROLE_OPTION,
     method: str = typer.Option(
         "two_sigma", help="two_sigma (the 2σ band holds 95 %), coverage (least squares over all bands) or nll."
     ),
-    mirror: bool = typer.Option(False, help="Test-time mirror averaging, as you will predict."),
-    any_sensor: bool = typer.Option(False, "--any-sensor", help="Allow data of a sensor the model never saw."),
+    mirror: bool = opt.MIRROR_OPTION,
+    any_sensor: bool = opt.ANY_SENSOR_OPTION,
     force: bool = FORCE_OPTION,
 ) -> None:
     """Refit the sigma factors of a model on held-out data, so that its sigmas hold on your domain.

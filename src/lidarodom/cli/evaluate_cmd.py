@@ -5,10 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import typer
-from rich.table import Table
 
-from lidarodom.cli.app import app, console, handle_errors, warn
-from lidarodom.cli.selection_options import JUMP_OPTION, N_SCANS_OPTION, SEQUENCE_OPTION, selection_from_options
+import lidarodom.cli.options as opt
+from lidarodom.cli.app import app, console, handle_errors, summary_table, warn
 
 
 @app.command("evaluate")
@@ -22,12 +21,10 @@ def evaluate_command(
     role: str = typer.Option(
         None, help="Only sequences with this role (default: 'test' when the store has any, else all)."
     ),
-    mirror: bool = typer.Option(False, help="Test-time mirror averaging."),
-    format: str = typer.Option("auto", "--format", help="Format of DATA when it is a recording."),
+    mirror: bool = opt.MIRROR_OPTION,
+    format: str = opt.FORMAT_OPTION,
     force: bool = typer.Option(False, "--force", help="Write the report into --out even if it is not a report folder."),
-    any_sensor: bool = typer.Option(
-        False, "--any-sensor", help="Evaluate a model on another sensor's data (refused otherwise; recorded)."
-    ),
+    any_sensor: bool = opt.ANY_SENSOR_OPTION,
     filtered: bool = typer.Option(
         True,
         "--filter/--no-filter",
@@ -38,9 +35,9 @@ def evaluate_command(
         "--row-check/--no-row-check",
         help="Refuse data whose sensor leaves rows of the model's image empty over the first 50 scans.",
     ),
-    sequence: str = SEQUENCE_OPTION,
-    n_scans: int = N_SCANS_OPTION,
-    jump: int = JUMP_OPTION,
+    sequence: str = opt.SEQUENCE_OPTION,
+    n_scans: int = opt.N_SCANS_OPTION,
+    jump: int = opt.JUMP_OPTION,
 ) -> None:
     """Evaluate like the paper (RMS in km/h and deg/s, Figures 6 and 7) and beyond (breakdowns, drift, baselines).
 
@@ -53,7 +50,7 @@ def evaluate_command(
     from lidarodom.evaluation import evaluate
     from lidarodom.models.checkpoint import CheckpointError
 
-    selection = selection_from_options(sequence, n_scans, jump)
+    selection = opt.selection_from_options(sequence, n_scans, jump)
     names = [b.strip() for b in baseline.split(",") if b.strip()]
     with handle_errors(CheckpointError), console.status("evaluating ...") as status:
         result = evaluate(
@@ -82,12 +79,9 @@ def _summarise(metrics: dict) -> None:
     from lidarodom.evaluation.report import headline_rows
 
     console.print(f"evaluated on {metrics['evaluated_on']}")
-    table = Table(title=f"{metrics['n_transitions']} transitions of {', '.join(metrics['sequences'])}")
-    for column in ("model", "speed RMS km/h", "yaw-rate RMS deg/s", "ms/frame"):
-        table.add_column(column, justify="right" if column != "model" else "left")
-    for row in headline_rows(metrics):
-        table.add_row(*row)
-    console.print(table)
+    title = f"{metrics['n_transitions']} transitions of {', '.join(metrics['sequences'])}"
+    headers = ("model", "speed RMS km/h", "yaw-rate RMS deg/s", "ms/frame")
+    console.print(summary_table(title, headers, headline_rows(metrics), right=True))
     for key, label in (("speed_kmh", "speed"), ("yaw_rate_degs", "yaw rate")):
         c = (metrics.get("calibration") or {}).get("overall", {}).get(key)
         if c:

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import typer
 
+import lidarodom.cli.options as opt
 from lidarodom.cli.app import app, console, handle_errors, summary_table
 
 
@@ -15,7 +16,7 @@ def merge_command(
         ..., help="Stores to copy, in order (made by `lidarodom build` or `simulate`)."
     ),
     out: Path = typer.Option(..., "--out", "-o", help="The store to copy into (created, or appended to)."),
-    mix_sensors: bool = typer.Option(False, "--mix-sensors", help="Allow sequences of different sensors in one store."),
+    mix_sensors: bool = opt.MIX_SENSORS_OPTION,
     force: bool = typer.Option(False, "--force", help="Write into a folder that is not a store."),
     sequences: str = typer.Option(
         None, "--sequences", help="Copy only the sequences of these names, comma-separated (e.g. 00,03)."

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import typer
 
+import lidarodom.cli.options as opt
 from lidarodom.cli.app import CHECKPOINT_SUFFIXES, FORCE_OPTION, app, check_new_file, console, fail, handle_errors
 
 
@@ -17,11 +18,9 @@ def refit_head_command(
     out: Path = typer.Option(..., "--out", "-o", help="The refitted checkpoint to write."),
     epochs: int = typer.Option(40, min=1, help="Passes over the cached trunk features."),
     lr: float = typer.Option(1e-3, help="AdamW learning rate."),
-    role: str = typer.Option(None, help="Only sequences with this role (default: every sequence)."),
+    role: str = opt.ROLE_OPTION,
     seed: int = typer.Option(0, help="Shuffling and dropout seed."),
-    any_sensor: bool = typer.Option(
-        False, "--any-sensor", help="Refit anyway when a single-sensor model meets another sensor's scans."
-    ),
+    any_sensor: bool = opt.ANY_SENSOR_OPTION,
     force: bool = FORCE_OPTION,
 ) -> None:
     """Refit the head of a correlation network on frozen trunk features of plain (un-augmented) pairs.

@@ -10,6 +10,7 @@ import time
 import typer
 from rich.markup import escape
 
+import lidarodom.cli.ros_options as ros
 from lidarodom.cli.app import app, console, fail
 
 
@@ -17,10 +18,10 @@ from lidarodom.cli.app import app, console, fail
 def ros2_command(
     model: str = typer.Argument("default", help="A checkpoint (.pt), an exported graph (.onnx), or 'default'."),
     input_topic: str = typer.Option("/points", help="The sensor_msgs/PointCloud2 topic."),
-    twist_topic: str = typer.Option("/lidarodom/twist", help="Topic of the TwistWithCovarianceStamped."),
-    odom_topic: str = typer.Option("/lidarodom/odometry", help="Topic of the Odometry."),
-    frame_id: str = typer.Option("base_link", help="The vehicle frame (the twist's, the odometry's child)."),
-    odom_frame: str = typer.Option("odom", help="Frame of the dead-reckoned Odometry pose."),
+    twist_topic: str = ros.TWIST_TOPIC_OPTION,
+    odom_topic: str = ros.ODOM_TOPIC_OPTION,
+    frame_id: str = ros.FRAME_ID_OPTION,
+    odom_frame: str = ros.ODOM_FRAME_OPTION,
     backend: str = typer.Option("torch", help="torch | onnx | onnx-int8."),
     smoothing: str = typer.Option("none", help="none | filter (causal Kalman) | smooth (fixed lag, late)."),
     smooth_lag: int = typer.Option(1, min=1, max=20, help="Scans the smoother waits (--smoothing smooth)."),

@@ -2,21 +2,21 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from pathlib import Path
 
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeRemainingColumn
 
-from lidarodom.cli.app import (
-    QUIET_OPTION,
-    app,
-    console,
-    fail,
-    handle_errors,
-    progress_bar,
-    set_output_mode,
-    summary_table,
+from lidarodom.cli.app import QUIET_OPTION, app, console, handle_errors, progress_bar, summary_table
+
+COLUMNS = (
+    TextColumn("[bold]simulating"),
+    BarColumn(),
+    MofNCompleteColumn(),
+    TextColumn("{task.fields[fps]:.0f} frames/s"),
+    TimeRemainingColumn(),
 )
 
 
@@ -80,159 +80,36 @@ def simulate(
         lidarodom simulate --preset wide --sensor hdl64e --store wide_hdl64.store
     """
     from lidarodom.sim import Simulation
-    from lidarodom.sim.writer import drive_summary
+    from lidarodom.sim.request import DRIVE_HEADERS, SimRequest, check_request, drive_table, run_request
 
-    set_output_mode(quiet=quiet, data_on_stdout=False)
-    _check_flags(out, store, pcap, force)
-    with handle_errors():
-        config = _config(preset, seed, sensor, no_distortion=no_distortion, pcap=pcap)
-        if out is not None:  # before the (slow) planning: a real dataset is never overwritten
-            from lidarodom.sim.writer import check_sim_folder
-
-            check_sim_folder(out, force=force)
-        else:  # before the planning too: a store that cannot take these images is refused at once
-            image_spec = _store_target(store, spec, image_dtype)
+    options = dict(locals())  # the parameters, named as SimRequest's fields
+    request = SimRequest(**{f.name: options[f.name] for f in dataclasses.fields(SimRequest)})
+    with handle_errors():  # every refusal before the (slow) planning
+        config, image_spec = check_request(request)
     console.print(
         f"planning the town and the drives (preset [bold]{preset}[/], seed {seed}, {sensor or config.sensor}) ..."
     )
     started = time.perf_counter()
     with handle_errors(RuntimeError, flag="could not set up the simulation:"):
         sim = Simulation(config)
-    if store is not None:
-        where = _stream_with_progress(sim, store, image_spec, image_dtype, labels, "all" if all_rays else "image")
-    else:
-        _write_with_progress(sim, out, pcap, force)
-        where = out
+    with (
+        handle_errors(flag=f"could not write {out}:" if out else ""),
+        progress_bar("frames", sim.n_frames, columns=COLUMNS, fps=0.0) as progress,
+    ):
+        t0 = time.perf_counter()  # the rate of the frames alone, the planning aside
+
+        def on_frames(done: int) -> None:
+            progress.update(progress.task_ids[0], completed=done, fps=done / max(time.perf_counter() - t0, 1e-9))
+
+        where = run_request(sim, request, image_spec, on_frames=on_frames, note=console.print)
     elapsed = time.perf_counter() - started
-    _print_summary(sim, [drive_summary(d) for d in sim.drives], elapsed)
+    rows, totals = drive_table(sim, elapsed)
+    console.print(summary_table("simulated drives", DRIVE_HEADERS, rows))
+    console.print(totals)
     if preview:
         from lidarodom.sim.preview import write_preview
 
         write_preview(sim, where / "preview.png")
         console.print(f"preview: {where / 'preview.png'}")
-    console.print(
-        f"[green]done[/]: {store or out}  ({sim.n_frames} frames in {elapsed:.1f} s, "
-        f"{sim.n_frames / elapsed:.0f} frames/s)"
-    )
-
-
-def _check_flags(out: Path | None, store: Path | None, pcap: bool, force: bool) -> None:
-    """The combinations of flags that cannot go together."""
-    if (out is None) == (store is None):
-        raise fail("give exactly one of --out (KITTI layout) or --store (stream into a dataset store)")
-    if store is not None and pcap:
-        raise fail("--pcap writes the scans as packets; it needs --out, not --store")
-    if store is not None and force:
-        raise fail("--force applies to --out only; --store appends to a store and never overwrites: leave --force out")
-
-
-def _config(preset: str, seed: int, sensor: str | None, *, no_distortion: bool, pcap: bool):
-    """The preset's configuration with the flags applied; --pcap's drives checked before the planning."""
-    from lidarodom.sensors import get_sensor
-    from lidarodom.sim import make_preset
-    from lidarodom.sim.lidar import sensor_at_rate
-    from lidarodom.sim.pcap import check_pcap_rate
-
-    config = make_preset(preset, seed=seed, sensor=sensor)
-    if no_distortion:
-        config.lidar.motion_distortion = False
-    if pcap:  # VLP-16 drives whose revolutions fill whole packets (5 or 10 Hz)
-        if config.sensor not in ("vlp16", "vlp-16"):
-            raise fail("--pcap writes VLP-16 packets; use --sensor vlp16")
-        for d in config.drives:
-            check_pcap_rate(sensor_at_rate(get_sensor(config.sensor), d.rotation_hz), f"sequence {d.sequence}")
-    return config
-
-
-def _progress(total: int):
-    columns = (
-        TextColumn("[bold]simulating"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("{task.fields[fps]:.0f} frames/s"),
-        TimeRemainingColumn(),
-    )
-    return progress_bar("frames", total, columns=columns, fps=0.0)
-
-
-def _store_target(store: Path, spec_name: str, image_dtype: str):
-    """The image spec for --store, once the store is known to take its images (every refusal, nothing written)."""
-    from lidarodom.data.store import IMAGE_DTYPES
-    from lidarodom.image import get_spec
-    from lidarodom.sim.to_store import check_store
-
-    if image_dtype not in IMAGE_DTYPES:
-        raise fail(f"--image-dtype {image_dtype}: unknown; use one of {', '.join(IMAGE_DTYPES)}")
-    with handle_errors(flag="--spec:"):
-        image_spec = get_spec(spec_name)
-    check_store(store, spec=image_spec, image_dtype=image_dtype)
-    return image_spec
-
-
-def _stream_with_progress(sim, store: Path, image_spec, image_dtype: str, labels: str, rays: str) -> Path:
-    """Stream into the store with a progress bar; returns the side-file folder."""
-    from lidarodom.sim.disk import store_disk_need
-    from lidarodom.sim.to_store import stream_to_store
-
-    with handle_errors():
-        need = store_disk_need(sim, store, spec=image_spec, image_dtype=image_dtype)
-        console.print(need.describe())
-        need.check()
-    offset = {d.config.sequence: sum(e.config.n_frames for e in sim.drives[:k]) for k, d in enumerate(sim.drives)}
-    with handle_errors(), _progress(sim.n_frames) as progress:  # the message names the store or the file
-        task, t0 = progress.task_ids[0], time.perf_counter()
-
-        def on_progress(name: str, done: int, _total: int) -> None:
-            completed = offset[name] + done
-            progress.update(task, completed=completed, fps=completed / max(time.perf_counter() - t0, 1e-9))
-
-        folder, reports = stream_to_store(
-            sim, store, spec=image_spec, image_dtype=image_dtype, labels=labels, rays=rays, on_progress=on_progress
-        )
-    for r in reports:
-        skipped = ", ".join(f"{n} {why}" for why, n in sorted(r.skipped.items())) or "none skipped"
-        built = f", {r.stored} frames, {r.pairs} pairs, labels {r.label_source}, {skipped}"
-        console.print(f"sequence {r.name}: {r.status}" + (built if r.status == "built" else ""))
-    console.print(f"store {store}; side files (times, poses, imu.csv, manifest; no scans) in {folder}")
-    return folder
-
-
-def _write_with_progress(sim, out: Path, pcap: bool, force: bool = False) -> None:
-    from lidarodom.sim import write_kitti_dataset
-    from lidarodom.sim.disk import kitti_disk_need
-
-    with handle_errors():  # refuse to start a run that cannot fit (the paper preset's scans take ~17 GB)
-        need = kitti_disk_need(sim, out, pcap=pcap)
-        console.print(need.describe())
-        need.check()
-    with handle_errors(flag=f"could not write {out}:"), _progress(sim.n_frames) as progress:
-        task, t0 = progress.task_ids[0], time.perf_counter()
-
-        def on_frame(_frame) -> None:
-            progress.update(task, advance=1, fps=(progress.tasks[0].completed + 1) / (time.perf_counter() - t0))
-
-        write_kitti_dataset(sim, out, pcap=pcap, on_frame=on_frame, force=force)
-
-
-def _print_summary(sim, summaries: list[dict], elapsed: float) -> None:
-    # units without brackets: "yaw rate deg/s" wraps in an 80-column terminal where "[deg/s]" would be cut
-    headers = ("seq", "role", "scene", "sensor", "frames", "areas", "km", "min", "speed km/h", "yaw rate deg/s")
-    table = summary_table("simulated drives", headers)
-    for drive, s in zip(sim.drives, summaries):
-        rate = "" if drive.config.rotation_hz is None else f" {drive.sensor.rotation_hz:g} Hz"
-        table.add_row(
-            drive.config.sequence,
-            drive.config.role,
-            drive.scene,
-            drive.sensor.name + rate,
-            str(s["n_frames"]),
-            ", ".join(f"{a}: {n}" for a, n in s["frames_per_area"].items()),
-            f"{s['distance_km']:.2f}",
-            f"{s['duration_s'] / 60:.1f}",
-            "{:.0f} .. {:.0f}".format(*s["speed_kmh_range"]),
-            "{:+.0f} .. {:+.0f}".format(*s["yaw_rate_degs_range"]),
-        )
-    console.print(table)
-    km, minutes = sum(s["distance_km"] for s in summaries), sum(s["duration_s"] for s in summaries) / 60
-    frames = sum(s["n_frames"] for s in summaries)
-    console.print(f"total {km:.2f} km, {minutes:.1f} min of driving; {frames} frames simulated in {elapsed:.1f} s")
+    rate = f"{sim.n_frames} frames in {elapsed:.1f} s, {sim.n_frames / elapsed:.0f} frames/s"
+    console.print(f"[green]done[/]: {store or out}  ({rate})")

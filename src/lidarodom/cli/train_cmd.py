@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import os
 from pathlib import Path
 
@@ -9,71 +10,43 @@ import typer
 from rich.progress import BarColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
-from lidarodom.cli.app import (
-    QUIET_OPTION,
-    app,
-    console,
-    fail,
-    handle_errors,
-    progress_bar,
-    set_output_mode,
-    summary_table,
-)
+from lidarodom.cli.app import QUIET_OPTION, app, console, fail, handle_errors, progress_bar, summary_table
 from lidarodom.io_utils import one_line
 
+COLUMNS = (
+    TextColumn("[bold]epoch {task.fields[epoch]}"),
+    BarColumn(),
+    TextColumn("{task.percentage:>3.0f}%  step {task.fields[step]}"),
+    TextColumn("{task.fields[rate]:>6.0f} samples/s  loss {task.fields[loss]:.4f}"),
+    TimeElapsedColumn(),
+    TextColumn("ETA"),
+    TimeRemainingColumn(),
+)
+FIELDS = {"step": 0, "epoch": 1, "rate": 0.0, "loss": float("nan"), "visible": False}  # shown at "start"
 
-class TrainProgress:
-    """A progress bar (stderr) fed by :func:`lidarodom.training.loop.train`'s progress events."""
 
-    COLUMNS = (
-        TextColumn("[bold]epoch {task.fields[epoch]}"),
-        BarColumn(),
-        TextColumn("{task.percentage:>3.0f}%  step {task.fields[step]}"),
-        TextColumn("{task.fields[rate]:>6.0f} samples/s  loss {task.fields[loss]:.4f}"),
-        TimeElapsedColumn(),
-        TextColumn("ETA"),
-        TimeRemainingColumn(),
-    )
-
-    def __init__(self) -> None:
-        fields = {"step": 0, "epoch": 1, "rate": 0.0, "loss": float("nan"), "visible": False}  # shown at "start"
-        self.bar = progress_bar("train", 1.0, columns=self.COLUMNS, **fields)
-        self.task = self.bar.task_ids[0]
-
-    def __enter__(self) -> TrainProgress:
-        self.bar.start()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.bar.stop()
-
-    def __call__(self, event: dict) -> None:
-        kind = event["event"]
-        if kind == "start":
-            console.print(
-                f"[bold]{event['model']}[/] ({event['parameters']:,} parameters) on {event['device']} "
-                f"({event['precision']}, {event['world_size']} process(es)): "
-                f"{event['train_samples']:,} training / {event['val_samples']:,} validation samples"
-            )
-            console.print(f"split {event['split']} ({event['test_pairs']:,} test pairs); recorded in split.json")
-            done = event["step"] / max(event["total_steps"], 1)
-            self.bar.update(self.task, completed=done, step=event["step"], epoch=event["start_epoch"] + 1, visible=True)
-        elif kind == "step":  # the bar shows the run's progress: steps, or the clock of a time budget
-            self.bar.update(
-                self.task,
-                completed=event["progress"],
-                step=event["step"],
-                epoch=event["epoch"],
-                rate=event["samples_per_s"],
-                loss=event["loss"],
-            )
-        elif kind == "epoch":
-            mark = " [green]best[/]" if event["best"] else ""
-            console.print(
-                f"epoch {event['epoch']:>3}: loss {event['train_loss']:.4f}  val RMS "
-                f"{event['val_rms_speed_kmh']:.2f} km/h, {event['val_rms_yaw_degs']:.2f} deg/s  "
-                f"{event['samples_per_s']:.0f} samples/s{mark}"
-            )
+def _on_event(bar, event: dict) -> None:
+    """The bar (stderr) fed by :func:`lidarodom.training.loop.train`'s progress events."""
+    kind, task = event["event"], bar.task_ids[0]
+    if kind == "start":
+        console.print(
+            f"[bold]{event['model']}[/] ({event['parameters']:,} parameters) on {event['device']} "
+            f"({event['precision']}, {event['world_size']} process(es)): "
+            f"{event['train_samples']:,} training / {event['val_samples']:,} validation samples"
+        )
+        console.print(f"split {event['split']} ({event['test_pairs']:,} test pairs); recorded in split.json")
+        done = event["step"] / max(event["total_steps"], 1)
+        bar.update(task, completed=done, step=event["step"], epoch=event["start_epoch"] + 1, visible=True)
+    elif kind == "step":  # the bar shows the run's progress: steps, or the clock of a time budget
+        fields = {"step": event["step"], "epoch": event["epoch"], "rate": event["samples_per_s"], "loss": event["loss"]}
+        bar.update(task, completed=event["progress"], **fields)
+    elif kind == "epoch":
+        mark = " [green]best[/]" if event["best"] else ""
+        console.print(
+            f"epoch {event['epoch']:>3}: loss {event['train_loss']:.4f}  val RMS "
+            f"{event['val_rms_speed_kmh']:.2f} km/h, {event['val_rms_yaw_degs']:.2f} deg/s  "
+            f"{event['samples_per_s']:.0f} samples/s{mark}"
+        )
 
 
 def _summary(result) -> Table:
@@ -129,7 +102,6 @@ def train_command(
     from lidarodom.training.config import load_config, parse_overrides
     from lidarodom.training.loop import train
 
-    set_output_mode(quiet=quiet, data_on_stdout=False)
     if device not in ("auto", "cpu", "cuda"):
         raise fail(f"--device must be auto, cpu or cuda, not {device!r}")
     try:
@@ -149,7 +121,8 @@ def train_command(
     is_main = int(os.environ.get("RANK", "0")) == 0
     with handle_errors(RuntimeError):  # RuntimeError: a failed process group, a CUDA error
         if is_main:
-            with TrainProgress() as progress:
+            with progress_bar("train", 1.0, columns=COLUMNS, **FIELDS) as bar:
+                progress = functools.partial(_on_event, bar)
                 result = train(store, out, cfg, resume=resume, progress=progress, force=force, epochs=epochs)
         else:
             result = train(store, out, cfg, resume=resume, force=force, epochs=epochs)

@@ -187,18 +187,24 @@ class PredictionRun:
         self.estimates.append(estimate)
 
     def write_mcap(
-        self, path: str | os.PathLike, *, sigma: ModelSigma | None, input_bag: str | os.PathLike | None = None, **opts
+        self,
+        path: str | os.PathLike,
+        *,
+        sigma: ModelSigma | None,
+        input_bag: str | os.PathLike | None = None,
+        force: bool = False,
+        **opts,
     ) -> McapEstimateWriter:
         """The estimates as ROS 2 messages (:mod:`lidarodom.inference.ros_output`); ``opts``: topics and frames.
 
         One drive keeps the plain topics; several go under one namespace each
         (``/sequence_<name>/...``).  ``input_bag``: also copy that bag's messages.
-        The file appears only complete (temporary name, then a rename).
+        The bag folder appears only complete (temporary name, then a rename); ``force`` replaces a lidarodom bag.
         """
         from lidarodom.sources.rosbag import bag_paths  # the one rule of what rosbags opens for a bag
 
         names = list(dict.fromkeys(r[0] for r in self.rows))
-        writer = McapEstimateWriter(path, sigma=sigma, streaming=False, **opts)  # written at once: no .partial
+        writer = McapEstimateWriter(path, sigma=sigma, streaming=False, force=force, **opts)  # at once: no .partial
         with writer:
             if input_bag is not None:
                 writer.copy_bag(input_bag, bag_paths=bag_paths(input_bag))

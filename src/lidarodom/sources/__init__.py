@@ -2,7 +2,8 @@
 
 ``open_source(path, format="auto", **opts)`` returns a list of
 :class:`~lidarodom.sources.base.Sequence`; ``guess_format(path)`` names the format
-from the path alone.  Optional dependencies are imported only by their reader.
+from the path alone; ``open_sources(paths, format, options)`` opens several, each with the
+options its format takes.  Optional dependencies are imported only by their reader.
 
 ``truth=False`` opens every format scans only: no ground-truth file is opened (nor a bag's
 ground-truth topic read), labels are NaN with source ``none``, and the options of
@@ -17,12 +18,14 @@ import os
 from pathlib import Path
 
 from lidarodom.sources.base import Frame, LabelLimits, Sequence, SourceError, TransitionLabels
+from lidarodom.sources.open_many import open_sources
 
 __all__ = [
     "FORMATS",
     "TRUTH_OPTIONS",
     "guess_format",
     "open_source",
+    "open_sources",
     "Frame",
     "Sequence",
     "SourceError",

@@ -1,9 +1,8 @@
-"""The options that pick part of a recording: ``--sequence``, ``--n-scans``, ``--jump`` (as kiss-icp's pipeline).
+"""The options several commands take, each declared once (typer reads a parameter's default Option object).
 
-A command takes the three options and turns them into one
-:class:`~lidarodom.sources.selection.Selection` with :func:`selection_from_options`, which it
-hands to its library function (``predict_recording(..., selection=...)``,
-``evaluate(..., selection=...)``); :func:`apply_selection` cuts a list of opened sequences.
+The part of a recording (``--sequence``, ``--n-scans``, ``--jump``, as kiss-icp's pipeline) becomes one
+:class:`~lidarodom.sources.selection.Selection` with :func:`selection_from_options`, handed to the
+library function; :func:`apply_selection` cuts a list of opened sequences.
 """
 
 from __future__ import annotations
@@ -12,8 +11,6 @@ import typer
 
 from lidarodom.cli.app import fail
 from lidarodom.sources.selection import Selection, select_sequences
-
-__all__ = ["JUMP_OPTION", "N_SCANS_OPTION", "SEQUENCE_OPTION", "apply_selection", "selection_from_options"]
 
 SEQUENCE_OPTION = typer.Option(
     None,
@@ -27,6 +24,13 @@ N_SCANS_OPTION = typer.Option(
     help="Only the first N scans of each sequence after --jump (N scans give N-1 estimates). Default: all.",
 )
 JUMP_OPTION = typer.Option(0, "--jump", min=0, help="Skip the first J scans of each sequence.")
+FORMAT_OPTION = typer.Option("auto", "--format", help="Format of the recording (see `lidarodom build --help`).")
+ANY_SENSOR_OPTION = typer.Option(
+    False, "--any-sensor", help="Run anyway when a single-sensor model meets another sensor's scans (recorded)."
+)
+MIRROR_OPTION = typer.Option(False, help="Test-time mirror averaging: each estimate with that of the mirrored pair.")
+ROLE_OPTION = typer.Option(None, help="Only sequences with this role (default: every sequence).")
+MIX_SENSORS_OPTION = typer.Option(False, "--mix-sensors", help="Allow sequences of different sensors in one store.")
 
 
 def selection_from_options(sequence: str | None, n_scans: int | None, jump: int) -> Selection:
