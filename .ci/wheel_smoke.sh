@@ -25,6 +25,9 @@ where = pathlib.Path(lidarodom.__file__).resolve()
 assert "site-packages" in where.parts, f"lidarodom imported from {where}, not from the wheel"
 from lidarodom import Predictor, evaluate, train, load_config  # the public API
 assert load_config("default").model.name  # the recipes are package data
+from lidarodom.models.bundled import bundled_model_path, bundled_provenance
+import hashlib
+assert bundled_provenance()["sha256"] == hashlib.sha256(bundled_model_path().read_bytes()).hexdigest()  # and its provenance
 print("wheel:", where.parent)
 PY
 lo="$work/venv/bin/lidarodom"
@@ -34,5 +37,5 @@ lo="$work/venv/bin/lidarodom"
 "$lo" evaluate run/best.pt store --out report --baseline constant > /dev/null
 test -s report/metrics.json
 "$lo" predict sim --out estimates.csv > /dev/null  # the bundled model, shipped inside the wheel
-test "$(head -1 estimates.csv)" = "sequence,frame,t,speed_kmh,yaw_rate_degs,speed_sigma_kmh,yaw_rate_sigma_degs,quality,valid"
+test "$(head -1 estimates.csv)" = "sequence,frame,t,speed_kmh,yaw_rate_degs,speed_kmh_sigma,yaw_rate_degs_sigma,quality,valid,speed_kmh_true,yaw_rate_degs_true"
 echo "wheel smoke: simulate, build, train, evaluate, predict (bundled model) from the installed wheel: ok"
