@@ -266,6 +266,22 @@ def test_no_import_cycle_between_modules():
     assert not cycles, "import cycles (module-level imports):\n" + "\n".join(" <-> ".join(c) for c in cycles)
 
 
+#: pairs that once imported each other: now one direction at most, counting every import (function level,
+#: TYPE_CHECKING) -- the checkpoint reader and the bundled model's module, the road builder and its scenery
+NEVER_BACK = [
+    ("models/bundled.py", "lidarodom.models.checkpoint"),
+    ("models/checkpoint.py", "lidarodom.models.bundled"),
+    ("sim/road_scenery.py", "lidarodom.sim.roads"),
+    ("sim/road_like.py", "lidarodom.sim.roads"),
+]
+
+
+def test_the_pairs_that_were_cycles_do_not_import_back_in_any_form():
+    for file, forbidden in NEVER_BACK:
+        imported, _ = edges(PACKAGE / file)
+        assert not any(m == forbidden or m.startswith(forbidden + ".") for m in imported), (file, forbidden)
+
+
 def test_the_graph_holds_module_level_imports_only():
     graph = import_graph()
     assert "lidarodom.labels" in graph["lidarodom.sources.base"]
