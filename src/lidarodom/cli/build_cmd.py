@@ -11,6 +11,8 @@ from rich.table import Table
 
 import lidarodom.cli.options as opt
 from lidarodom.cli.app import QUIET_OPTION, app, console, handle_errors, progress_bar, summary_table, warn
+from lidarodom.cli.model_options import build, options_from
+from lidarodom.data.build_options import BuildOptions
 from lidarodom.sources.open_many import format_choices, takers
 
 # The reader options build offers: flag, type and help; which formats take each comes from FORMATS.
@@ -41,6 +43,8 @@ def with_reader_options(command):
 
 
 @app.command("build")
+@options_from(BuildOptions, plain=("force", "mix_sensors"))
+@opt.PART_OPTIONS
 @with_reader_options
 def build_command(
     sources: list[Path] = typer.Argument(
@@ -48,24 +52,8 @@ def build_command(
     ),
     out: Path = typer.Option(..., "--out", "-o", help="The store folder (created, or appended to)."),
     format: str = typer.Option("auto", "--format", "-f", help=f"{' | '.join(format_choices())}."),
-    spec: str = typer.Option("paper", help="Image spec name (see `lidarodom image --help`)."),
-    image_dtype: str = typer.Option("float16", help="Stored image dtype: float16 | float32 | uint8."),
-    workers: int = typer.Option(2, min=1, max=2, help="Processes (or threads) computing images (at most 2)."),
-    executor: str = typer.Option(
-        "thread", help="thread (default: no start-up cost; the kernels release the GIL) | process (spawned pool)."
-    ),
-    strict: bool = typer.Option(False, help="Stop at the first unreadable scan instead of skipping it."),
-    sensor: str = typer.Option(
-        None, help="The sensor that recorded the sources (vlp16, hdl64e, ...), where the format does not say."
-    ),
-    sequence: str = opt.SEQUENCE_OPTION,
-    n_scans: int = opt.N_SCANS_OPTION,
-    jump: int = opt.JUMP_OPTION,
-    force: bool = typer.Option(
-        False, "--force", help="Rebuild sequences already in the store; write into a folder that is not a store."
-    ),
-    mix_sensors: bool = opt.MIX_SENSORS_OPTION,
     quiet: bool = QUIET_OPTION,
+    part: dict = None,
     **reader_options,
 ) -> None:
     """Build (or extend) a dataset store of data images and labels from recordings.
@@ -86,10 +74,11 @@ def build_command(
     from lidarodom.sources import open_sources
 
     logging.basicConfig(level=logging.ERROR)  # warnings are summarised after the table
+    options = build(BuildOptions, **{name: reader_options.pop(name) for name in BuildOptions.model_fields})
     with handle_errors():
-        image_spec = get_spec(spec)
-        sequences = open_sources(sources, format, reader_options, sensor=sensor, names=FLAG_NAMES)
-    sequences = opt.apply_selection(sequences, sequence, n_scans, jump)
+        image_spec = get_spec(options.spec)
+        sequences = open_sources(sources, format, reader_options, sensor=options.sensor, names=FLAG_NAMES)
+    sequences = opt.apply_selection(sequences, part)
     with handle_errors(), progress_bar("building") as progress:
         bars: dict[str, int] = {}
 
@@ -98,18 +87,8 @@ def build_command(
                 bars[name] = progress.add_task(name, total=total) if bars else progress.task_ids[0]
             progress.update(bars[name], description=name, total=total, completed=done)
 
-        reports = build_store(
-            sequences,
-            out,
-            spec=image_spec,
-            image_dtype=image_dtype,
-            workers=workers,
-            executor=executor,
-            strict=strict,
-            on_progress=on_progress,
-            force=force,
-            mix_sensors=mix_sensors,
-        )
+        settings = options.model_dump(exclude={"spec", "sensor"})
+        reports = build_store(sequences, out, spec=image_spec, on_progress=on_progress, **settings)
     console.print(_summary(reports))
     _print_warnings([w for r in reports for w in r.warnings])
     console.print(f"[green]store[/] {out}: run `lidarodom info {out}` for totals")

@@ -19,6 +19,7 @@ from lidarodom.cli.app import (
 
 
 @app.command("calibrate")
+@opt.predict_options("mirror", "any_sensor")
 def calibrate_command(
     checkpoint: Path = typer.Argument(..., help="A checkpoint with a sigma head (RUN/best.pt, or default)."),
     data: Path = typer.Argument(..., help="Held-out data with ground truth: a store, or any readable recording."),
@@ -27,9 +28,8 @@ def calibrate_command(
     method: str = typer.Option(
         "two_sigma", help="two_sigma (the 2σ band holds 95 %), coverage (least squares over all bands) or nll."
     ),
-    mirror: bool = opt.MIRROR_OPTION,
-    any_sensor: bool = opt.ANY_SENSOR_OPTION,
     force: bool = FORCE_OPTION,
+    **options,
 ) -> None:
     """Refit the sigma factors of a model on held-out data, so that its sigmas hold on your domain.
 
@@ -46,9 +46,7 @@ def calibrate_command(
     check_new_file(out, "--out", force=force, example="calibrated.pt", suffixes=CHECKPOINT_SUFFIXES)
     with console.status("predicting ..."), handle_errors():
         roles = [role] if role else None
-        result = recalibrate_sigma(
-            checkpoint, data, out, roles=roles, method=method, mirror=mirror, any_sensor=any_sensor
-        )
+        result = recalibrate_sigma(checkpoint, data, out, roles=roles, method=method, **options)
     table = summary_table(
         f"sigma factors fitted on {result.pairs} transitions of {data}",
         ("", "factor", "within 1σ", "within 2σ"),

@@ -11,6 +11,8 @@ from lidarodom.cli.app import app, console, handle_errors, summary_table, warn
 
 
 @app.command("evaluate")
+@opt.PART_OPTIONS
+@opt.predict_options("mirror", "format", "any_sensor")
 def evaluate_command(
     checkpoint: Path = typer.Argument(..., help="A trained checkpoint (RUN/best.pt)."),
     data: Path = typer.Argument(..., help="A store, or any readable recording (converted with the checkpoint's spec)."),
@@ -21,10 +23,7 @@ def evaluate_command(
     role: str = typer.Option(
         None, help="Only sequences with this role (default: 'test' when the store has any, else all)."
     ),
-    mirror: bool = opt.MIRROR_OPTION,
-    format: str = opt.FORMAT_OPTION,
     force: bool = typer.Option(False, "--force", help="Write the report into --out even if it is not a report folder."),
-    any_sensor: bool = opt.ANY_SENSOR_OPTION,
     filtered: bool = typer.Option(
         True,
         "--filter/--no-filter",
@@ -35,9 +34,8 @@ def evaluate_command(
         "--row-check/--no-row-check",
         help="Refuse data whose sensor leaves rows of the model's image empty over the first 50 scans.",
     ),
-    sequence: str = opt.SEQUENCE_OPTION,
-    n_scans: int = opt.N_SCANS_OPTION,
-    jump: int = opt.JUMP_OPTION,
+    part: dict = None,
+    **options,
 ) -> None:
     """Evaluate like the paper (RMS in km/h and deg/s, Figures 6 and 7) and beyond (breakdowns, drift, baselines).
 
@@ -50,7 +48,7 @@ def evaluate_command(
     from lidarodom.evaluation import evaluate
     from lidarodom.models.checkpoint import CheckpointError
 
-    selection = opt.selection_from_options(sequence, n_scans, jump)
+    selection = opt.selection_from_options(part)
     names = [b.strip() for b in baseline.split(",") if b.strip()]
     with handle_errors(CheckpointError), console.status("evaluating ...") as status:
         result = evaluate(
@@ -59,11 +57,11 @@ def evaluate_command(
             out,
             baselines=names,
             roles=[role] if role else None,
-            mirror=mirror,
-            fmt=format,
+            mirror=options["mirror"],
+            fmt=options["format"],
             on_step=lambda msg: status.update(f"evaluating: {msg} ..."),
             force=force,
-            any_sensor=any_sensor,
+            any_sensor=options["any_sensor"],
             filtered=filtered,
             row_check=row_check,
             selection=selection,

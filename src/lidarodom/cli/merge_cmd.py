@@ -6,21 +6,23 @@ from pathlib import Path
 
 import typer
 
-import lidarodom.cli.options as opt
 from lidarodom.cli.app import app, console, handle_errors, summary_table
+from lidarodom.cli.model_options import options_from
+from lidarodom.data.build_options import BuildOptions
 
 
 @app.command("merge")
+@options_from(BuildOptions, only=("mix_sensors",), plain=("mix_sensors",))
 def merge_command(
     stores: list[Path] = typer.Argument(
         ..., help="Stores to copy, in order (made by `lidarodom build` or `simulate`)."
     ),
     out: Path = typer.Option(..., "--out", "-o", help="The store to copy into (created, or appended to)."),
-    mix_sensors: bool = opt.MIX_SENSORS_OPTION,
     force: bool = typer.Option(False, "--force", help="Write into a folder that is not a store."),
     sequences: str = typer.Option(
         None, "--sequences", help="Copy only the sequences of these names, comma-separated (e.g. 00,03)."
     ),
+    **options,
 ) -> None:
     """Copy every sequence of STORES into one store, so that one training run reads them all.
 
@@ -40,7 +42,7 @@ def merge_command(
 
     names = None if sequences is None else {n.strip() for n in sequences.split(",") if n.strip()}
     with handle_errors():
-        rows = merge_stores(stores, out, mix_sensors=mix_sensors, force=force, sequences=names)
+        rows = merge_stores(stores, out, force=force, sequences=names, **options)
     table = ((r.source, r.name, r.role or "-", f"{r.n_frames:,}", r.status) for r in rows)
     console.print(
         summary_table(f"merged into {out}", ("from", "sequence", "role", "frames", "status"), table, right=("frames",))

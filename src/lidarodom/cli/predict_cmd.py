@@ -12,7 +12,6 @@ import lidarodom.cli.ros_options as ros
 from lidarodom.cli.app import (
     CSV_SUFFIXES,
     FIGURE_SUFFIXES,
-    FORCE_OPTION,
     MCAP_SUFFIXES,
     QUIET_OPTION,
     STDOUT,
@@ -27,49 +26,23 @@ from lidarodom.cli.app import (
     set_output_mode,
     warn,
 )
+from lidarodom.cli.model_options import build, options_from
+from lidarodom.inference.predict_options import PredictOptions
+
+_FLAGS = {"filtered": "--filter", "smoothed": "--smooth"}  # the fields whose flag is not --kebab-case of the name
+PLAIN = ("any_sensor", "mcap_with_input", "force")  # flags without a --no- form
 
 
 @app.command("predict")
+@opt.PART_OPTIONS
+@ros.ROS_OPTIONS
+@options_from(PredictOptions, flags=_FLAGS, short={"out": "-o", "model": "-m"}, plain=PLAIN)
 def predict_command(
     recording: Path = typer.Argument(..., help="A recording (KITTI, pcap, bag, PCD folder, simulator) or a store."),
-    out: Path = typer.Option(
-        Path("estimates.csv"), "--out", "-o", help="CSV: sequence,frame,t,speed_kmh,... ('-': to stdout)."
-    ),
-    model: str = typer.Option("default", "--model", "-m", help="'default' (bundled), a checkpoint .pt or an .onnx."),
-    format: str = opt.FORMAT_OPTION,
-    plot: Path = typer.Option(None, "--plot", help="Also draw speed and yaw rate over time (PNG, PDF or SVG)."),
-    mirror: bool = opt.MIRROR_OPTION,
-    filtered: bool = typer.Option(
-        False, "--filter", help="Add speed_kmh_filtered, yaw_rate_degs_filtered: through the causal filter."
-    ),
-    smoothed: bool = typer.Option(
-        False,
-        "--smooth",
-        help="Add speed_kmh_smoothed, yaw_rate_degs_smoothed: through the offline smoother (uses later scans).",
-    ),
-    row_check: bool = typer.Option(True, help="Refuse a sensor whose elevation band misses the model's rows."),
-    any_sensor: bool = opt.ANY_SENSOR_OPTION,
-    scan_topic: str = typer.Option(None, help="ROS bag: the PointCloud2 or VelodyneScan topic (auto when unique)."),
-    mcap: Path = typer.Option(
-        None,
-        "--mcap",
-        help="Also write ROS 2 TwistWithCovarianceStamped + Odometry messages as a rosbag2: "
-        "--mcap estimates.mcap writes the folder estimates/ (estimates.mcap and metadata.yaml in it).",
-    ),
-    mcap_with_input: bool = typer.Option(
-        False, "--mcap-with-input", help="ROS bag input: the bag written holds the input bag's messages too."
-    ),
-    frame_id: str = ros.FRAME_ID_OPTION,
-    odom_frame: str = ros.ODOM_FRAME_OPTION,
-    twist_topic: str = ros.TWIST_TOPIC_OPTION,
-    odom_topic: str = ros.ODOM_TOPIC_OPTION,
-    sigma_speed_kmh: float = ros.SIGMA_SPEED_OPTION,
-    sigma_yaw_degs: float = ros.SIGMA_YAW_OPTION,
-    sequence: str = opt.SEQUENCE_OPTION,
-    n_scans: int = opt.N_SCANS_OPTION,
-    jump: int = opt.JUMP_OPTION,
     quiet: bool = QUIET_OPTION,
-    force: bool = FORCE_OPTION,
+    part: dict = None,
+    mcap_names: dict = None,
+    **options,
 ) -> None:
     """Estimate speed and yaw rate for every scan of a recording with the bundled model (or --model).
 
@@ -93,43 +66,43 @@ def predict_command(
     from lidarodom.inference.prediction_outputs import check_bag_input
     from lidarodom.inference.recording import predict_recording
 
-    to_stdout = str(out) == STDOUT
+    o = build(PredictOptions, _FLAGS, **options)
+    to_stdout = str(o.out) == STDOUT
     set_output_mode(quiet=quiet, data_on_stdout=to_stdout)
     check_outputs(
-        OutputFile("--out", None if to_stdout else out, CSV_SUFFIXES, "estimates.csv"),
-        OutputFile("--plot", plot, FIGURE_SUFFIXES, "estimates.png"),
-        OutputFile("--mcap", mcap, MCAP_SUFFIXES, "estimates.mcap"),
-        force=force,
+        OutputFile("--out", None if to_stdout else o.out, CSV_SUFFIXES, "estimates.csv"),
+        OutputFile("--plot", o.plot, FIGURE_SUFFIXES, "estimates.png"),
+        OutputFile("--mcap", o.mcap, MCAP_SUFFIXES, "estimates.mcap"),
+        force=o.force,
     )
-    mcap_opts = ros.mcap_options(mcap, frame_id, odom_frame, twist_topic, odom_topic)
-    if mcap_with_input:
+    mcap_opts = ros.mcap_options(o.mcap, mcap_names)
+    if o.mcap_with_input:
         with handle_errors(flag="--mcap-with-input:"):
-            check_bag_input(recording, format, mcap=mcap)
-    selection = opt.selection_from_options(sequence, n_scans, jump)
-    predictor = _load_predictor(model, mirror)
-    sigma = ros.model_sigma(predictor, sigma_speed_kmh, sigma_yaw_degs, required=mcap is not None)
+            check_bag_input(recording, o.format, mcap=o.mcap)
+    selection = opt.selection_from_options(part)
+    predictor = _load_predictor(o.model, o.mirror)
+    sigma = ros.model_sigma(predictor, mcap_names, required=o.mcap is not None)
     with handle_errors(), progress_bar("reading") as progress:
         task = progress.task_ids[0]
         run = predict_recording(
             recording,
             predictor,
-            fmt=format,
-            source_options={"scan_topic": scan_topic},
-            check_rows=row_check,
+            fmt=o.format,
+            source_options={"scan_topic": o.scan_topic},
+            check_rows=o.row_check,
             on_sequence=lambda name, n: progress.reset(task, total=n, description=f"sequence {name}"),
             on_frame=lambda: progress.advance(task),
             fallback_sigma=sigma,
-            any_sensor=any_sensor,
+            any_sensor=o.any_sensor,
             selection=selection,
         )
     if not run.rows:
         raise fail(f"{recording}: no estimate ({run.frames} frames read, {len(run.skipped)} unreadable or empty)")
     with handle_errors():
-        run.apply(filtered=filtered, smoothed=smoothed)
-    input_bag = recording if mcap_with_input else None
-    options = {"mcap": mcap, "plot": plot, "sigma": sigma, "input_bag": input_bag, "mcap_options": mcap_opts}
-    bag = _write(run, open_data_output(out), force=force, **options)
-    _summarise(run, "stdout" if to_stdout else out, plot, bag)
+        run.apply(filtered=o.filtered, smoothed=o.smoothed)
+    input_bag = recording if o.mcap_with_input else None
+    bag = _write(run, open_data_output(o.out), o, sigma=sigma, input_bag=input_bag, mcap_options=mcap_opts)
+    _summarise(run, "stdout" if to_stdout else o.out, o.plot, bag)
 
 
 def _load_predictor(model: str, mirror: bool):
@@ -144,8 +117,9 @@ def _load_predictor(model: str, mirror: bool):
         raise fail(f"--model {text}" if text.startswith(str(model)) else f"--model {model}: {text}") from None
 
 
-def _write(run, out, **options) -> Path | None:
+def _write(run, out, o, **options) -> Path | None:
     """The outputs (the library removes what it wrote if one fails); the bag folder written, if any."""
+    options.update(mcap=o.mcap, plot=o.plot, force=o.force)
     from lidarodom.evaluation.plots import write_estimates_plot
     from lidarodom.inference.prediction_outputs import OutputWriteError, mcap_lines, write_prediction_outputs
 

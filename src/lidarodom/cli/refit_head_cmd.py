@@ -12,6 +12,7 @@ from lidarodom.cli.app import CHECKPOINT_SUFFIXES, FORCE_OPTION, app, check_new_
 
 
 @app.command("refit-head")
+@opt.predict_options("any_sensor")
 def refit_head_command(
     checkpoint: str = typer.Argument(..., help="A corrnet checkpoint (RUN/best.pt, or default)."),
     stores: list[Path] = typer.Argument(..., help="Stores whose plain pairs refit the head (not your test data)."),
@@ -20,8 +21,8 @@ def refit_head_command(
     lr: float = typer.Option(1e-3, help="AdamW learning rate."),
     role: str = opt.ROLE_OPTION,
     seed: int = typer.Option(0, help="Shuffling and dropout seed."),
-    any_sensor: bool = opt.ANY_SENSOR_OPTION,
     force: bool = FORCE_OPTION,
+    **options,
 ) -> None:
     """Refit the head of a correlation network on frozen trunk features of plain (un-augmented) pairs.
 
@@ -41,7 +42,7 @@ def refit_head_command(
     check_new_file(out, "--out", force=force, example="refitted.pt", suffixes=CHECKPOINT_SUFFIXES)
     if not (math.isfinite(lr) and lr > 0):
         raise fail(f"--lr {lr:g}: the learning rate must be a positive number, e.g. --lr 1e-3", code=2)
-    config = HeadRefitConfig(epochs=epochs, lr=lr, seed=seed, roles=[role] if role else None, any_sensor=any_sensor)
+    config = HeadRefitConfig(epochs=epochs, lr=lr, seed=seed, roles=[role] if role else None, **options)
     with console.status("trunk features ...") as status, handle_errors():
 
         def on_epoch(epoch: int, loss: float) -> None:

@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-import dataclasses
 import time
-from pathlib import Path
 
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeRemainingColumn
 
 from lidarodom.cli.app import QUIET_OPTION, app, console, handle_errors, progress_bar, summary_table
+from lidarodom.cli.model_options import build, options_from
+from lidarodom.sim.request import SimRequest
 
 COLUMNS = (
     TextColumn("[bold]simulating"),
@@ -21,38 +21,11 @@ COLUMNS = (
 
 
 @app.command()
+@options_from(SimRequest, short={"out": "-o", "preset": "-p"}, plain=("pcap", "no_distortion", "all_rays", "force"))
 def simulate(
-    out: Path = typer.Option(None, "--out", "-o", help="Output folder (KITTI Odometry layout inside)."),
-    store: Path = typer.Option(
-        None,
-        "--store",
-        help="Stream the frames straight into this dataset store instead (no scans on disk; created or appended to).",
-    ),
-    preset: str = typer.Option("demo", "--preset", "-p", help="tiny | demo | paper | wide | scenes | envelope"),
-    seed: int = typer.Option(0, "--seed", help="Random seed: same seed, same files."),
-    sensor: str = typer.Option(
-        None,
-        "--sensor",
-        help="Every drive's sensor: vlp16 (default) | puck-hires | vlp32c | hdl32e | hdl64e (as on the KITTI car) | "
-        "os1-64 | os1-128.  Preset wide: default one per drive (test drives: os1-128).",
-    ),
-    pcap: bool = typer.Option(False, "--pcap", help="Also write velodyne.pcap per sequence (VLP-16 only)."),
     preview: bool = typer.Option(False, "--preview", help="Also write preview.png (map + one scan)."),
-    no_distortion: bool = typer.Option(False, "--no-distortion", help="Fire the whole sweep from one pose."),
-    spec: str = typer.Option("paper", "--spec", help="--store: image spec name (see `lidarodom image --help`)."),
-    image_dtype: str = typer.Option("float16", "--image-dtype", help="--store: float16 | float32 | uint8."),
-    labels: str = typer.Option(
-        "imu", "--labels", help="--store: imu (measured, as `lidarodom build` takes imu.csv) | imu-true."
-    ),
-    all_rays: bool = typer.Option(
-        False,
-        "--all-rays",
-        help="--store: cast every ray, not only those the data image can use (same images, about 1.6x slower).",
-    ),
-    force: bool = typer.Option(
-        False, "--force", help="--out only: write into a folder that is not a simulation (--store never overwrites)."
-    ),
     quiet: bool = QUIET_OPTION,
+    **options,
 ) -> None:
     """Simulate urban drives with a roof LiDAR and exact ground truth.
 
@@ -80,10 +53,10 @@ def simulate(
         lidarodom simulate --preset wide --sensor hdl64e --store wide_hdl64.store
     """
     from lidarodom.sim import Simulation
-    from lidarodom.sim.request import DRIVE_HEADERS, SimRequest, check_request, drive_table, run_request
+    from lidarodom.sim.request import DRIVE_HEADERS, check_request, drive_table, run_request
 
-    options = dict(locals())  # the parameters, named as SimRequest's fields
-    request = SimRequest(**{f.name: options[f.name] for f in dataclasses.fields(SimRequest)})
+    request = build(SimRequest, **options)
+    preset, seed, sensor, out, store = request.preset, request.seed, request.sensor, request.out, request.store
     with handle_errors():  # every refusal before the (slow) planning
         config, image_spec = check_request(request)
     console.print(

@@ -11,7 +11,9 @@ from rich.progress import BarColumn, TextColumn, TimeElapsedColumn, TimeRemainin
 from rich.table import Table
 
 from lidarodom.cli.app import QUIET_OPTION, app, console, fail, handle_errors, progress_bar, summary_table
+from lidarodom.cli.model_options import build, options_from
 from lidarodom.io_utils import one_line
+from lidarodom.training.config import TrainShortcuts
 
 COLUMNS = (
     TextColumn("[bold]epoch {task.fields[epoch]}"),
@@ -59,6 +61,7 @@ def _summary(result) -> Table:
 
 
 @app.command("train")
+@options_from(TrainShortcuts)
 def train_command(
     store: Path = typer.Argument(..., help="A store made by `lidarodom build`."),
     out: Path = typer.Option(..., "--out", "-o", help="Run folder: config.json, metrics.jsonl, best.pt, last.pt."),
@@ -66,24 +69,11 @@ def train_command(
     overrides: list[str] = typer.Option(
         [], "--set", "-s", help="Override any recipe field, KEY=VALUE (TOML value); repeatable: --set optim.lr=1e-3"
     ),
-    model: str = typer.Option(None, help="Model name (paper, odonet); short for --set model.name=NAME."),
-    init: str = typer.Option(
-        None, "--init", help="Fine-tune from a checkpoint ('default' = the bundled model); --set model.init=..."
-    ),
-    epochs: int = typer.Option(
-        None, help="Number of epochs; short for --set optim.epochs=N. With --resume: the run's new length in all."
-    ),
-    time_budget: float = typer.Option(None, help="Stop after this many seconds of training (schedule fits it)."),
-    device: str = typer.Option("auto", help="auto, cpu or cuda."),
-    split: str = typer.Option(
-        None,
-        help="Train/validation/test split: auto (roles if the store has them, else time), time (each sequence "
-        "by time: 70/15/15 %), or seq:TRAIN/VAL/TEST (test optional), e.g. seq:01,02/05/07; overrides the recipe.",
-    ),
     resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from its last.pt."),
     force: bool = typer.Option(False, "--force", help="Start a new run in --out even if it holds other files."),
     stop_after_epochs: int = typer.Option(None, hidden=True, help="End after so many epochs (resumable)."),
     quiet: bool = QUIET_OPTION,
+    **shortcuts,
 ) -> None:
     """Train a network on a store; prints progress and a summary of the validation RMS.
 
@@ -102,19 +92,10 @@ def train_command(
     from lidarodom.training.config import load_config, parse_overrides
     from lidarodom.training.loop import train
 
-    if device not in ("auto", "cpu", "cuda"):
-        raise fail(f"--device must be auto, cpu or cuda, not {device!r}")
+    short = build(TrainShortcuts, **shortcuts)
     try:
-        shortcuts = {
-            "model.name": model,
-            "model.init": init,
-            "optim.epochs": epochs,
-            "run.device": device,
-            "optim.time_budget_s": time_budget,
-            "run.stop_after_epochs": stop_after_epochs,
-            "data.split": split,
-        }
-        cfg = load_config(config).with_overrides(**{**shortcuts, **parse_overrides(overrides)})
+        dotted = {**short.dotted(), "run.stop_after_epochs": stop_after_epochs}
+        cfg = load_config(config).with_overrides(**{**dotted, **parse_overrides(overrides)})
     except (OSError, ValueError) as exc:
         text = one_line(exc)  # a shortcut's check names its own flag; a recipe field is named as config's
         raise fail(text if text.startswith("--") else f"config: {text}") from None
@@ -123,9 +104,9 @@ def train_command(
         if is_main:
             with progress_bar("train", 1.0, columns=COLUMNS, **FIELDS) as bar:
                 progress = functools.partial(_on_event, bar)
-                result = train(store, out, cfg, resume=resume, progress=progress, force=force, epochs=epochs)
+                result = train(store, out, cfg, resume=resume, progress=progress, force=force, epochs=short.epochs)
         else:
-            result = train(store, out, cfg, resume=resume, force=force, epochs=epochs)
+            result = train(store, out, cfg, resume=resume, force=force, epochs=short.epochs)
     if is_main:
         console.print(_summary(result))
         written = [str(out / n) for n in ("best.pt", "last.pt") if (out / n).is_file()]  # only what is there

@@ -5,10 +5,32 @@ Each check raises ValueError naming the command-line option at fault, before any
 
 from __future__ import annotations
 
+from pydantic import BaseModel, ConfigDict, Field
+
+from lidarodom.inference.ros_names import DEFAULT_FRAME_ID, DEFAULT_ODOM_FRAME, DEFAULT_ODOM_TOPIC, DEFAULT_TWIST_TOPIC
 from lidarodom.inference.uncertainty import ModelSigma, usable_sigma
 from lidarodom.units import MPS_TO_KMH, RADS_TO_DEGS
 
-__all__ = ["check_mcap_options", "given_sigma", "resolve_sigma"]
+__all__ = ["McapNames", "check_mcap_options", "given_sigma", "resolve_sigma"]
+
+
+class McapNames(BaseModel):
+    """The frames and topics of an MCAP output and the sigma of estimates without their own (the options)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    frame_id: str = Field(DEFAULT_FRAME_ID, description="The vehicle frame (the twist's, the Odometry's child).")
+    odom_frame: str = Field(DEFAULT_ODOM_FRAME, description="Frame of the dead-reckoned Odometry pose.")
+    twist_topic: str = Field(DEFAULT_TWIST_TOPIC, description="Topic of the TwistWithCovarianceStamped.")
+    odom_topic: str = Field(DEFAULT_ODOM_TOPIC, description="Topic of the Odometry.")
+    sigma_speed_kmh: float | None = Field(
+        None,
+        description="Sigma of the speed, km/h, of estimates without their own (no sigma head); "
+        "default: the validation RMS.",
+    )
+    sigma_yaw_degs: float | None = Field(
+        None, description="Sigma of the yaw rate, deg/s, of estimates without their own; default: the validation RMS."
+    )
 
 
 def check_mcap_options(*, frame_id: str, odom_frame: str, twist_topic: str, odom_topic: str) -> dict[str, str]:

@@ -19,9 +19,11 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import TextIO
+from typing import Any, TextIO
+
+from pydantic import BaseModel, ConfigDict, Field
 
 from lidarodom.errors import LidarodomError
 from lidarodom.sensors import sensor_rule
@@ -56,32 +58,66 @@ class LiveError(LidarodomError, ValueError):
     """A live run cannot start as asked; the message names the option or file."""
 
 
-@dataclass(frozen=True, kw_only=True)
-class LiveConfig:
-    """What a live run needs; the defaults are ``lidarodom live``'s."""
+class LiveConfig(BaseModel):
+    """What a live run needs; the defaults are ``lidarodom live``'s, the descriptions its options' help."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, arbitrary_types_allowed=True)
 
     model: Path
-    backend: str = "onnx-int8"  # for a .pt checkpoint
-    cache: bool = True  # keep a .pt checkpoint's exported graph beside it
-    sensor: str = "vlp16"  # a table name (check_live_options)
-    any_sensor: bool = False
-    host: str = "0.0.0.0"
-    port: int = 2368
-    cut_angle_deg: float | None = None
-    duration_s: float | None = None  # None: until SIGINT/SIGTERM
-    status_every_s: float = 1.0  # 0: no status line
-    realtime_priority: int = 0  # SCHED_FIFO priority, 0: normal
-    out: Path | None = None  # the JSON lines; None: stdout
-    summary: Path | None = None  # the final counters as JSON
-    mcap: Path | None = None  # drive.mcap: the rosbag2 folder drive/ (lidarodom.inference.ros_bag.bag_layout)
-    mcap_options: dict = field(default_factory=dict)
-    sigma: object | None = None  # a ModelSigma for estimates without their own; None: the model's
-    filtered: bool = False
-    smooth_lag: int = 0
-    view: bool = False
-    view_host: str = "127.0.0.1"
-    view_port: int = 8765
-    force: bool = False
+    port: int = Field(2368, ge=0, le=65535, description="UDP port of the Velodyne data packets (0: any free).")
+    host: str = Field("0.0.0.0", description="Address to listen on (the sensor's network interface).")
+    sensor: str = Field(
+        "vlp16", description="Sensor: vlp16, puck-hires, hdl32e, vlp32c (the Velodynes live decodes)."
+    )  # a table name (check_live_options)
+    out: Path | None = Field(None, description="Write the JSON lines here (.jsonl; - or default: stdout).")
+    backend: str = Field("onnx-int8", description="For a .pt checkpoint: torch, onnx or onnx-int8.")
+    cut_angle_deg: float | None = Field(
+        None,
+        description="Velodyne azimuth [deg] where revolutions are cut (default: where the stream starts); "
+        "178 for the simulator's pcaps.",
+    )
+    duration_s: float | None = Field(
+        None, description="Stop after this many seconds (more than 0; default: run until Ctrl-C/SIGTERM)."
+    )
+    status_every_s: float = Field(1.0, ge=0.0, description="Seconds between status lines on stderr (0 = none).")
+    summary: Path | None = Field(
+        None, description="Write the final counters (what was dropped and why) as JSON (.json)."
+    )
+    cache: bool = Field(
+        True,
+        description="For a .pt checkpoint and an ONNX backend: keep the exported graph beside the checkpoint "
+        "(best.pt.onnx-int8-<hash>.onnx) and reuse it while the checkpoint is unchanged; --no-cache "
+        "exports in memory on every start.",
+    )
+    realtime_priority: int = Field(
+        0,
+        ge=0,
+        le=99,
+        description="Run under SCHED_FIFO at this priority (1-99; 0 = normal): "
+        "the latency tail on a busy machine is other processes taking the core.",
+    )
+    mcap: Path | None = Field(
+        None,
+        description="Record ROS 2 TwistWithCovarianceStamped + Odometry as it runs, as a rosbag2 folder: drive.mcap "
+        "writes drive/ (drive.mcap, metadata.yaml), built in drive.partial/ until it stops.",
+    )  # the rosbag2 folder: lidarodom.inference.ros_bag.bag_layout
+    mcap_options: dict = Field(default_factory=dict)
+    sigma: Any = None  # a ModelSigma for estimates without their own; None: the model's
+    filtered: bool = Field(
+        False, description="Add speed_kmh_filtered, yaw_rate_degs_filtered: through the causal filter."
+    )
+    smooth_lag: int = Field(
+        0,
+        ge=0,
+        le=20,
+        description="Add smoothed_sensor_time, speed_kmh_smoothed, yaw_rate_degs_smoothed: the scan this many back, "
+        "smoothed with the ones after it (0: off).",
+    )
+    view: bool = Field(False, description="Serve a Foxglove WebSocket: points, data image, estimates.")
+    view_host: str = Field("127.0.0.1", description="--view: address to serve on (0.0.0.0: every interface).")
+    view_port: int = Field(8765, ge=0, le=65535, description="--view: WebSocket port (Foxglove's default 8765).")
+    any_sensor: bool = Field(False, description="Run anyway when a single-sensor model meets another --sensor.")
+    force: bool = Field(False, description="Overwrite output files that exist.")
 
 
 #: The fields of :class:`LiveConfig` that ``lidarodom live`` takes as they are (one option each, same name).

@@ -30,35 +30,36 @@ class Ros2Config(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    input_topic: str = Field(DEFAULT_INPUT_TOPIC, description="the sensor_msgs/PointCloud2 topic to read")
-    twist_topic: str = Field(DEFAULT_TWIST_TOPIC, description="where the TwistWithCovarianceStamped goes")
-    odom_topic: str = Field(DEFAULT_ODOM_TOPIC, description="where the nav_msgs/Odometry goes")
-    frame_id: str = Field(DEFAULT_FRAME_ID, description="the vehicle frame: the twist's and the odometry's child")
-    odom_frame: str = Field(DEFAULT_ODOM_FRAME, description="the frame of the dead-reckoned odometry pose")
-    model: str = Field("default", description="a checkpoint (.pt), an exported graph (.onnx), or 'default'")
-    backend: str = Field("torch", description="torch | onnx | onnx-int8 (a .onnx file runs as it was exported)")
-    threads: int | None = Field(None, ge=1, description="CPU threads of the network (None: the backend's default)")
+    input_topic: str = Field(DEFAULT_INPUT_TOPIC, description="The sensor_msgs/PointCloud2 topic to read.")
+    twist_topic: str = Field(DEFAULT_TWIST_TOPIC, description="Topic of the TwistWithCovarianceStamped.")
+    odom_topic: str = Field(DEFAULT_ODOM_TOPIC, description="Topic of the nav_msgs/Odometry.")
+    frame_id: str = Field(DEFAULT_FRAME_ID, description="The vehicle frame (the twist's, the Odometry's child).")
+    odom_frame: str = Field(DEFAULT_ODOM_FRAME, description="Frame of the dead-reckoned Odometry pose.")
+    model: str = Field("default", description="A checkpoint (.pt), an exported graph (.onnx), or 'default'.")
+    backend: str = Field("torch", description="torch | onnx | onnx-int8 (a .onnx file runs as it was exported).")
+    threads: int | None = Field(None, ge=1, description="CPU threads of the network (None: the backend's default).")
     smoothing: Literal["none", "filter", "smooth"] = Field(
         "none",
         description="none: each estimate; filter: the causal Kalman filter; smooth: the fixed-lag smoother "
-        "(published smooth_lag scans late, stamped with its scan's time)",
+        "(published smooth_lag scans late, stamped with its scan's time).",
     )
-    smooth_lag: int = Field(1, ge=1, le=MAX_LAG_SCANS, description="scans the smoother waits (smoothing='smooth')")
+    smooth_lag: int = Field(1, ge=1, le=MAX_LAG_SCANS, description="Scans the smoother waits (smoothing smooth).")
     input_qos: Literal["sensor_data", "reliable"] = Field(
-        "sensor_data", description="sensor_data: best effort, keep last 5 (drivers' QoS); reliable: keep last 10"
+        "sensor_data", description="sensor_data: best effort, keep last 5 (drivers' QoS); reliable: keep last 10."
     )
-    domain_id: int = Field(0, ge=0, le=MAX_DOMAIN_ID, description="the DDS domain (ROS_DOMAIN_ID)")
+    domain_id: int = Field(0, ge=0, le=MAX_DOMAIN_ID, description="The DDS domain (default: $ROS_DOMAIN_ID, else 0).")
     network_interface: str | None = Field(
         None,
-        description="the network interface DDS uses ('lo': this machine only, unicast discovery); "
-        "None: Cyclone DDS's own choice (or CYCLONEDDS_URI)",
+        description="Network interface for DDS, e.g. lo (this machine only, unicast discovery) or eth0; "
+        "default: Cyclone DDS's own choice (or CYCLONEDDS_URI).",
     )
     sensor: str | None = Field(
-        None, description="the LiDAR's name in lidarodom.sensors (e.g. vlp16), for the sensor rule; None: not checked"
+        None, description="The LiDAR (e.g. vlp16), to hold the model to the sensor rule; default: not checked."
     )
-    any_sensor: bool = Field(False, description="run a single-sensor model on another sensor's clouds anyway")
+    any_sensor: bool = Field(False, description="Run a single-sensor model on another sensor's clouds anyway.")
     transport: Literal["auto", "dds", "rclpy"] = Field(
-        "auto", description="dds: cyclonedds, no ROS needed; rclpy: a ROS 2 installation's; auto: rclpy if importable"
+        "auto",
+        description="dds (cyclonedds, no ROS needed) | rclpy (a ROS 2 installation's) | auto (rclpy where importable).",
     )
 
     @field_validator("input_topic", "twist_topic", "odom_topic")

@@ -9,8 +9,9 @@ the summary table.  Nothing here prints: notes go to the ``note`` callback.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
+
+from pydantic import BaseModel, ConfigDict, Field
 
 __all__ = ["DRIVE_HEADERS", "SimRequest", "check_request", "drive_table", "run_request"]
 
@@ -18,22 +19,36 @@ __all__ = ["DRIVE_HEADERS", "SimRequest", "check_request", "drive_table", "run_r
 DRIVE_HEADERS = ("seq", "role", "scene", "sensor", "frames", "areas", "km", "min", "speed km/h", "yaw rate deg/s")
 
 
-@dataclass(frozen=True)
-class SimRequest:
+class SimRequest(BaseModel):
     """What to simulate and where: ``out`` (KITTI layout) or ``store`` (streamed), never both."""
 
-    preset: str = "demo"
-    seed: int = 0
-    sensor: str | None = None
-    out: Path | None = None
-    store: Path | None = None
-    pcap: bool = False
-    no_distortion: bool = False
-    spec: str = "paper"
-    image_dtype: str = "float16"
-    labels: str = "imu"
-    all_rays: bool = False
-    force: bool = False
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    out: Path | None = Field(None, description="Output folder (KITTI Odometry layout inside).")
+    store: Path | None = Field(
+        None,
+        description="Stream the frames straight into this dataset store instead (no scans on disk; "
+        "created or appended to).",
+    )
+    preset: str = Field("demo", description="tiny | demo | paper | wide | scenes | envelope")
+    seed: int = Field(0, description="Random seed: same seed, same files.")
+    sensor: str | None = Field(
+        None,
+        description="Every drive's sensor: vlp16 (default) | puck-hires | vlp32c | hdl32e | hdl64e (as on the KITTI "
+        "car) | os1-64 | os1-128.  Preset wide: default one per drive (test drives: os1-128).",
+    )
+    pcap: bool = Field(False, description="Also write velodyne.pcap per sequence (VLP-16 only).")
+    no_distortion: bool = Field(False, description="Fire the whole sweep from one pose.")
+    spec: str = Field("paper", description="--store: image spec name (see `lidarodom image --help`).")
+    image_dtype: str = Field("float16", description="--store: float16 | float32 | uint8.")
+    labels: str = Field("imu", description="--store: imu (measured, as `lidarodom build` takes imu.csv) | imu-true.")
+    all_rays: bool = Field(
+        False,
+        description="--store: cast every ray, not only those the data image can use (same images, about 1.6x slower).",
+    )
+    force: bool = Field(
+        False, description="--out only: write into a folder that is not a simulation (--store never overwrites)."
+    )
 
 
 def check_request(request: SimRequest):

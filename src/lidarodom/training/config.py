@@ -23,6 +23,7 @@ __all__ = [
     "OptimConfig",
     "RunConfig",
     "TrainConfig",
+    "TrainShortcuts",
     "load_config",
     "parse_overrides",
     "parse_split",
@@ -218,6 +219,33 @@ class TrainConfig(BaseModel):
                 raise ValueError(f"unknown config key {key!r}")
             node[leaf] = value
         return TrainConfig(**tree)
+
+
+class TrainShortcuts(BaseModel):
+    """The ``lidarodom train`` options that are short for one recipe field each (None: the recipe's value)."""
+
+    model_config = _STRICT
+    model: str | None = Field(None, description="Model name (paper, odonet); short for --set model.name=NAME.")
+    init: str | None = Field(
+        None, description="Fine-tune from a checkpoint ('default' = the bundled model); --set model.init=..."
+    )
+    epochs: int | None = Field(
+        None,
+        description="Number of epochs; short for --set optim.epochs=N. With --resume: the run's new length in all.",
+    )
+    time_budget: float | None = Field(None, description="Stop after this many seconds of training (schedule fits it).")
+    device: Literal["auto", "cpu", "cuda"] = Field("auto", description="auto, cpu or cuda.")
+    split: str | None = Field(
+        None,
+        description="Train/validation/test split: auto (roles if the store has them, else time), time (each sequence "
+        "by time: 70/15/15 %), or seq:TRAIN/VAL/TEST (test optional), e.g. seq:01,02/05/07; overrides the recipe.",
+    )
+
+    def dotted(self) -> dict[str, Any]:
+        """The recipe fields these set, for :meth:`TrainConfig.with_overrides`."""
+        names = {"model": "model.name", "init": "model.init", "epochs": "optim.epochs", "device": "run.device"}
+        names |= {"time_budget": "optim.time_budget_s", "split": "data.split"}
+        return {names[key]: value for key, value in self.model_dump().items()}
 
 
 def parse_overrides(assignments: list[str] | tuple[str, ...]) -> dict[str, Any]:
