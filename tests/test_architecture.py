@@ -170,7 +170,7 @@ def test_the_rule_catches_an_upward_import(tmp_path):
     assert not _allowed("sources", "lidarodom.sim.to_store")  # imported: refused
     assert _allowed("sources", "lidarodom.sim.to_store", by_name=True)  # the registry's plug-in, by name
     assert not _allowed("sources", "lidarodom.sim.writer", by_name=True)
-    assert not _allowed("ros2", "lidarodom.cli.app") and _allowed("ros2", "lidarodom.inference.predictor")
+    assert not _allowed("ros2", "lidarodom.cli.common") and _allowed("ros2", "lidarodom.inference.predictor")
 
 
 def test_every_kind_of_import_is_seen():

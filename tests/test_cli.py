@@ -88,7 +88,7 @@ def test_image_command_rejects_missing_file_and_unknown_spec(tmp_path):
 def _refusal(capsys, *outputs, force=False) -> str:
     import typer
 
-    from lidarodom.cli.app import check_outputs
+    from lidarodom.cli.common import check_outputs
 
     with pytest.raises(typer.Exit) as exit_info:
         check_outputs(*outputs, force=force)
@@ -97,7 +97,7 @@ def _refusal(capsys, *outputs, force=False) -> str:
 
 
 def test_check_outputs_refuses_each_bad_path_before_anything_is_written(tmp_path, capsys):
-    from lidarodom.cli.app import OutputFile, check_outputs
+    from lidarodom.cli.common import OutputFile, check_outputs
 
     csv, png = OutputFile("--out", tmp_path / "e.csv", (".csv",)), OutputFile("--plot", None, (".png",))
     check_outputs(csv, png, force=False)  # new files, an output not asked for: fine
@@ -123,20 +123,21 @@ def test_units_in_square_brackets_survive_rich_markup():
 
     from rich.console import Console
 
-    from lidarodom.cli.train_cmd import _summary
+    from lidarodom.cli.common import summary_table
+    from lidarodom.training.progress_view import run_table
 
     result = runner.invoke(app, ["live", "--help"], env={"COLUMNS": "250"})
     text = " ".join(result.output.split())
     assert "sensor_time [s], speed_kmh" in text and "dt [s]" in text and "azimuth [deg]" in text
     row = {"epoch": 3, "val_rms_speed_kmh": 1.5, "val_rms_yaw_degs": 0.9}
     console = Console(width=200, record=True)
-    console.print(_summary(SimpleNamespace(run_dir="run", stopped="completed", best=row, last=row)))
+    console.print(summary_table(**run_table(SimpleNamespace(run_dir="run", stopped="completed", best=row, last=row))))
     rendered = console.export_text()
     assert "val RMS speed [km/h]" in rendered and "val RMS yaw rate [deg/s]" in rendered
 
 
 def test_check_outputs_refuses_an_existing_bag_folder_of_an_mcap_output(tmp_path, capsys):
-    from lidarodom.cli.app import MCAP_SUFFIXES, OutputFile, check_outputs
+    from lidarodom.cli.common import MCAP_SUFFIXES, OutputFile, check_outputs
 
     mcap = OutputFile("--mcap", tmp_path / "est.mcap", MCAP_SUFFIXES)
     check_outputs(mcap, force=False)  # no folder yet: fine

@@ -47,12 +47,16 @@ from lidarodom.units import MPS_TO_KMH, RADS_TO_DEGS
 __all__ = [
     "DEMO_BASELINES",
     "DEMO_FOLDER_MARKER",
+    "STAGES",
     "DemoResult",
     "check_demo_folder",
     "comparison_rows",
+    "comparison_table",
     "evaluate_test_drive",
     "plot_test_drive",
+    "progress_view",
     "run_demo",
+    "summary_lines",
 ]
 
 log = logging.getLogger(__name__)
@@ -106,6 +110,49 @@ def comparison_rows(result: DemoResult) -> list[tuple[str, float, float, tuple[b
     rows.append(("demo, training drive", result.train_rms["speed_kmh"], result.train_rms["yaw_rate_degs"], None))
     rows.append(("paper, training drive", paper_train["speed_kmh"], paper_train["yaw_rate_degs"], None))
     return rows
+
+
+STAGES = {  # each stage of run_demo's progress events: its bar's description
+    "simulate": "simulate the drives into the store",
+    "train": "train",
+    "evaluate": "evaluate on the test drive",
+}
+
+
+def progress_view(event: dict) -> tuple[list[tuple[str, dict]], str | None]:
+    """What one of :func:`run_demo`'s progress events shows: (the bars to update, each (stage, its fields:
+    total, completed, info), a line to print or None).  A stage's bar counts to 1.0 until it knows its total."""
+    stage, kind = event["stage"], event.get("event")
+    if stage == "simulate":
+        info = f"{event['done']:,}/{event['total']:,} frames"
+        return [(stage, {"total": event["total"], "completed": event["done"], "info": info})], None
+    if stage == "train" and kind == "step":
+        info = f"epoch {event['epoch']}, {event['samples_per_s']:.0f} samples/s, loss {event['loss']:.3f}"
+        return [(stage, {"completed": event["progress"], "info": info})], None
+    if stage == "train" and kind == "epoch":
+        rms = f"{event['val_rms_speed_kmh']:.2f} km/h, {event['val_rms_yaw_degs']:.2f} deg/s"
+        return [], f"  epoch {event['epoch']}: validation RMS {rms}"
+    if stage == "evaluate":
+        return [("train", {"completed": 1.0}), (stage, {"completed": 0.5})], None
+    return [], None
+
+
+def comparison_table(result: DemoResult) -> dict:
+    """:func:`comparison_rows` as the summary table: title, headers, rows (text), right-justified columns."""
+    rows = [(label, f"{speed:.2f}", f"{yaw:.2f}") for label, speed, yaw, _ in comparison_rows(result)]
+    title = "RMS error: this demo (simulated) beside the paper (real data)"
+    return {"title": title, "headers": ("", "speed [km/h]", "yaw rate [deg/s]"), "rows": rows, "right": True}
+
+
+def summary_lines(result: DemoResult) -> list[str]:
+    """The lines after the table: whether the demo beats the paper, the time taken, the files written."""
+    verdict = "beats both" if result.beats_paper else "does not beat both"
+    t = result.timings_s
+    lines = [
+        f"{verdict} of the paper's test figures; {t['total']:.0f} s in all "
+        f"(simulate into the store {t['simulate']:.0f} s, train {t['train']:.0f} s)"
+    ]
+    return lines + [f"  {name:<14} {path}" for name, path in result.files.items()]
 
 
 def _simulate(store_dir: Path, preset: str, seed: int, progress: ProgressFn | None) -> None:

@@ -1,4 +1,4 @@
-"""The command line's conventions, each defined once in lidarodom.cli.app: errors, streams, quiet, data outputs."""
+"""The command line's conventions, each defined once in lidarodom.cli.common: errors, streams, quiet, data outputs."""
 
 from __future__ import annotations
 
@@ -15,11 +15,11 @@ from typer.testing import CliRunner
 from _synthetic_store import make_synthetic_store
 from lidarodom.cli import app
 from lidarodom.cli import app as app_module
-from lidarodom.cli.app import console, handle_errors, open_data_output, progress_bar, set_output_mode
+from lidarodom.cli import common as cli
+from lidarodom.cli.common import console, handle_errors, open_data_output, progress_bar, set_output_mode
 from lidarodom.errors import LidarodomError
 
 runner = CliRunner()
-cli = sys.modules["lidarodom.cli.app"]  # the module (``lidarodom.cli.app`` the name is the Typer app)
 
 
 @pytest.fixture(autouse=True)
@@ -145,8 +145,9 @@ def test_the_progress_bar_is_on_stderr_and_off_when_quiet() -> None:
 
 
 def test_units_in_brackets_survive_the_help_and_the_summary_headers() -> None:
-    from lidarodom.cli.demo_cmd import _table
-    from lidarodom.cli.train_cmd import _summary
+    from lidarodom.cli.common import summary_table
+    from lidarodom.demo import comparison_table
+    from lidarodom.training.progress_view import run_table
 
     text = " ".join(runner.invoke(app, ["live", "--help"], env={"COLUMNS": "220"}).output.split())
     assert "sensor_time [s], speed_kmh [km/h], yaw_rate_degs [deg/s]" in text
@@ -155,7 +156,7 @@ def test_units_in_brackets_survive_the_help_and_the_summary_headers() -> None:
     metric = {"speed_kmh": {"rms": 1.0}, "yaw_rate_degs": {"rms": 1.0}}
     demo = type("Demo", (), {"test": metric, "by_area": {}, "filtered": None, "smoothed": None})()
     demo.train_rms = {"speed_kmh": 1.0, "yaw_rate_degs": 1.0}
-    for table in (_summary(train), _table(demo)):
+    for table in (summary_table(**run_table(train)), summary_table(**comparison_table(demo))):
         rendered = io.StringIO()
         Console(file=rendered, width=200).print(table)
         assert "[km/h]" in rendered.getvalue() and "[deg/s]" in rendered.getvalue()
@@ -164,3 +165,11 @@ def test_units_in_brackets_survive_the_help_and_the_summary_headers() -> None:
 def test_the_force_and_quiet_options_are_defined_once() -> None:
     assert app_module is not None
     assert cli.FORCE_OPTION.param_decls == ("--force",) and cli.QUIET_OPTION.param_decls == ("--quiet", "-q")
+
+
+def test_progress_columns_are_named_or_text_templates() -> None:
+    from rich.progress import BarColumn, TextColumn, TimeRemainingColumn
+
+    bar = progress_bar("x", 3, columns=("bar", "left", "{task.fields[info]}"), info="")
+    kinds = [type(c) for c in bar.columns]
+    assert kinds == [BarColumn, TimeRemainingColumn, TextColumn] and bar.columns[2].text_format == "{task.fields[info]}"

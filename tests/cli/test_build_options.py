@@ -9,16 +9,16 @@ from typer.testing import CliRunner
 
 from _synthetic import write_kitti_sequence
 from lidarodom.cli import app
-from lidarodom.cli.build_cmd import READER_FLAGS
 from lidarodom.sources import FORMATS
 from lidarodom.sources.open_many import takers
+from lidarodom.sources.reader_options import ReaderOptions
 
 runner = CliRunner()
 
 
 def test_every_reader_flag_is_an_option_of_a_registered_format() -> None:
     assert takers("gt") == ["pcap", "pcd"] and takers("scan_topic") == ["rosbag"]
-    for option in READER_FLAGS:
+    for option in ReaderOptions.model_fields:
         assert any(option in options for _, _, options in FORMATS.values()), option
     text = " ".join(runner.invoke(app, ["build", "--help"], env={"COLUMNS": "220"}).output.split())
     assert "--gt-time-offset <float> pcap: seconds added" in text and "--yaw-topic <str> rosbag: Imu topic" in text

@@ -10,7 +10,7 @@ import numpy as np
 from lidarodom.adapt.config import AdaptConfig
 from lidarodom.io_utils import atomic_write_text, save_figure
 
-__all__ = ["write_report"]
+__all__ = ["summary_lines", "write_report"]
 
 
 def _cell(values) -> str:
@@ -143,3 +143,16 @@ def write_report(result, cfg: AdaptConfig) -> Path:
     }
     atomic_write_text(run_dir / "adapt_metrics.json", json.dumps(metrics, indent=1, default=float) + "\n")
     return path
+
+
+def summary_lines(result) -> list[str]:
+    """What an adaptation (an :class:`~lidarodom.adapt.run.AdaptResult`) did, one line per recording and one
+    for the candidate kept and the files written."""
+    lines = [
+        f"{r.label}: {r.usable_pairs} pairs; against the teacher (held out) "
+        f"{r.before['holdout'][0]:.2f} -> {r.after['holdout'][0]:.2f} km/h, "
+        f"{r.before['holdout'][1]:.2f} -> {r.after['holdout'][1]:.2f} deg/s"
+        for r in result.recordings
+    ]
+    written = f"{result.checkpoint} and {result.run_dir / 'adapt_report.md'} ({result.seconds:.0f} s)"
+    return [*lines, f"candidate kept: {result.chosen_candidate} (0: the initial layer); written: {written}"]

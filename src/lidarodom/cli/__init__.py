@@ -7,30 +7,14 @@ from __future__ import annotations
 
 import importlib
 
-from lidarodom.cli.app import app
+from lidarodom.cli.common import app
 
 # Importing a command module registers its command; this order is the --help order:
 # the whole job first, then the pipeline's steps, then the real-time tools.
-COMMAND_MODULES = (
-    "demo_cmd",
-    "simulate_cmd",
-    "build_cmd",
-    "merge_cmd",
-    "info_cmd",
-    "train_cmd",
-    "evaluate_cmd",
-    "calibrate_cmd",
-    "refit_head_cmd",
-    "adapt_cmd",
-    "predict_cmd",
-    "image_cmd",
-    "export_cmd",
-    "live_cmd",
-    "replay_cmd",
-    "ros2_cmd",
-)
+COMMAND_MODULES = ("demo", "simulate", "build", "merge", "info", "train", "evaluate", "calibrate", "refit_head")
+COMMAND_MODULES += ("adapt", "predict", "image", "export", "live", "replay", "ros2")  # each NAME of cli/NAME_cmd.py
 for _name in COMMAND_MODULES:
-    importlib.import_module(f"lidarodom.cli.{_name}")
+    importlib.import_module(f"lidarodom.cli.{_name}_cmd")
 
 
 def main() -> None:

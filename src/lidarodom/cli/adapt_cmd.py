@@ -6,10 +6,10 @@ from pathlib import Path
 
 import typer
 
-from lidarodom.cli.app import FORCE_OPTION, app, console, handle_errors, progress_bar
+import lidarodom.cli.common as cli
 
 
-@app.command("adapt")
+@cli.app.command("adapt")
 def adapt_command(
     recordings: list[Path] = typer.Argument(..., help="Recordings of scans (any format lidarodom reads)."),
     out: Path = typer.Option(..., "--out", "-o", help="The run folder: best.pt, adapt_report.md, plots/."),
@@ -18,7 +18,7 @@ def adapt_command(
     sim_tolerance: float = typer.Option(
         None, min=0.0, help="How much worse than zero-shot a refit may be on a simulated drive (default 0.1: 10 %)."
     ),
-    force: bool = FORCE_OPTION,
+    force: bool = cli.FORCE_OPTION,
 ) -> None:
     """Adapt a model to your vehicle from its own drives: scans only, no ground truth read.
 
@@ -34,8 +34,9 @@ def adapt_command(
         lidarodom predict my_drives/ --model runs/adapted/best.pt --out estimates.csv
     """
     from lidarodom.adapt import AdaptConfig, adapt
+    from lidarodom.adapt.report import summary_lines
 
-    with handle_errors(), progress_bar("opening") as progress:
+    with cli.handle_errors(), cli.progress_bar("opening") as progress:
         task = progress.task_ids[0]
         result = adapt(
             recordings,
@@ -47,13 +48,4 @@ def adapt_command(
             on_stage=lambda name, n: progress.reset(task, total=n, description=name),
             on_step=lambda: progress.advance(task),
         )
-    for r in result.recordings:
-        console.print(
-            f"{r.label}: {r.usable_pairs} pairs; against the teacher (held out) "
-            f"{r.before['holdout'][0]:.2f} -> {r.after['holdout'][0]:.2f} km/h, "
-            f"{r.before['holdout'][1]:.2f} -> {r.after['holdout'][1]:.2f} deg/s"
-        )
-    console.print(
-        f"candidate kept: {result.chosen_candidate} (0: the initial layer); written: [bold]{result.checkpoint}[/] and "
-        f"{result.run_dir / 'adapt_report.md'} ({result.seconds:.0f} s)"
-    )
+    cli.show(*summary_lines(result))

@@ -6,19 +6,11 @@ from pathlib import Path
 
 import typer
 
+import lidarodom.cli.common as cli
 import lidarodom.cli.options as opt
-from lidarodom.cli.app import (
-    CHECKPOINT_SUFFIXES,
-    FORCE_OPTION,
-    app,
-    check_new_file,
-    console,
-    handle_errors,
-    summary_table,
-)
 
 
-@app.command("calibrate")
+@cli.app.command("calibrate")
 @opt.predict_options("mirror", "any_sensor")
 def calibrate_command(
     checkpoint: Path = typer.Argument(..., help="A checkpoint with a sigma head (RUN/best.pt, or default)."),
@@ -28,7 +20,7 @@ def calibrate_command(
     method: str = typer.Option(
         "two_sigma", help="two_sigma (the 2σ band holds 95 %), coverage (least squares over all bands) or nll."
     ),
-    force: bool = FORCE_OPTION,
+    force: bool = cli.FORCE_OPTION,
     **options,
 ) -> None:
     """Refit the sigma factors of a model on held-out data, so that its sigmas hold on your domain.
@@ -41,25 +33,11 @@ def calibrate_command(
 
         lidarodom calibrate default my_drives.store --out calibrated.pt --any-sensor
     """
-    from lidarodom.evaluation.sigma_refit import recalibrate_sigma
+    from lidarodom.evaluation.sigma_refit import factor_table, recalibrate_sigma
 
-    check_new_file(out, "--out", force=force, example="calibrated.pt", suffixes=CHECKPOINT_SUFFIXES)
-    with console.status("predicting ..."), handle_errors():
+    cli.check_new_file(out, "--out", force=force, example="calibrated.pt", suffixes=cli.CHECKPOINT_SUFFIXES)
+    with cli.console.status("predicting ..."), cli.handle_errors():
         roles = [role] if role else None
         result = recalibrate_sigma(checkpoint, data, out, roles=roles, method=method, **options)
-    table = summary_table(
-        f"sigma factors fitted on {result.pairs} transitions of {data}",
-        ("", "factor", "within 1σ", "within 2σ"),
-        right=True,
-    )
-    for i, (key, label) in enumerate((("speed", "speed"), ("yaw_rate", "yaw rate"))):
-        for when, scale, cal in (
-            ("before", result.scale_before, result.before),
-            ("after", result.scale_after, result.after),
-        ):
-            c = cal[key]
-            table.add_row(
-                f"{label}, {when}", f"{scale[i]:.3f}", f"{c['within_1sigma']:.0%}", f"{c['within_2sigma']:.0%}"
-            )
-    console.print(table)
-    console.print(f"written: [bold]{result.path}[/] (ideal: 68 % within 1σ, 95 % within 2σ)")
+    cli.show(factor_table(result, data))
+    cli.console.print(f"written: [bold]{result.path}[/] (ideal: 68 % within 1σ, 95 % within 2σ)")

@@ -6,64 +6,26 @@ import functools
 from pathlib import Path
 
 import typer
-from rich.progress import BarColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
-from rich.table import Table
 
-from lidarodom.cli.app import QUIET_OPTION, app, console, handle_errors, progress_bar, summary_table
+import lidarodom.cli.common as cli
 
-_STAGES = {
-    "simulate": "simulate the drives into the store",
-    "train": "train",
-    "evaluate": "evaluate on the test drive",
-}
-
-
-COLUMNS = (
-    TextColumn("{task.description:<28}"),
-    BarColumn(),
-    TextColumn("{task.fields[info]}"),
-    TimeElapsedColumn(),
-    TextColumn("ETA"),
-    TimeRemainingColumn(),
-)
+COLUMNS = ("{task.description:<28}", "bar", "{task.fields[info]}", "elapsed", "ETA", "left")
 
 
 def _on_event(bar, tasks: dict[str, int], event: dict) -> None:
-    """One bar per stage, fed by :func:`lidarodom.demo.run_demo`'s events."""
-    stage, kind = event["stage"], event.get("event")
-    if stage not in tasks:
-        tasks[stage] = bar.add_task(_STAGES[stage], total=1.0, info="")
-    if stage == "simulate":
-        info = f"{event['done']:,}/{event['total']:,} frames"
-        bar.update(tasks[stage], total=event["total"], completed=event["done"], info=info)
-    elif stage == "train" and kind == "step":
-        info = f"epoch {event['epoch']}, {event['samples_per_s']:.0f} samples/s, loss {event['loss']:.3f}"
-        bar.update(tasks[stage], completed=event["progress"], info=info)
-    elif stage == "train" and kind == "epoch":
-        console.print(
-            f"  epoch {event['epoch']}: validation RMS {event['val_rms_speed_kmh']:.2f} km/h, "
-            f"{event['val_rms_yaw_degs']:.2f} deg/s"
-        )
-    elif stage == "evaluate":
-        if "train" in tasks:
-            bar.update(tasks["train"], completed=1.0)
-        bar.update(tasks[stage], completed=0.5)
+    """One bar per stage, fed by :func:`lidarodom.demo.run_demo`'s events (:func:`lidarodom.demo.progress_view`)."""
+    from lidarodom.demo import STAGES, progress_view
+
+    if event["stage"] not in tasks:
+        tasks[event["stage"]] = bar.add_task(STAGES[event["stage"]], total=1.0, info="")
+    updates, line = progress_view(event)
+    for stage, fields in updates:
+        if stage in tasks:
+            bar.update(tasks[stage], **fields)
+    cli.show(line)
 
 
-def _table(result) -> Table:
-    from lidarodom.demo import comparison_rows
-
-    headers = ("", "speed [km/h]", "yaw rate [deg/s]")
-    table = summary_table("RMS error: this demo (simulated) beside the paper (real data)", headers, right=True)
-    for label, speed, yaw, beats in comparison_rows(result):
-        values = [f"{v:.2f}" for v in (speed, yaw)]
-        if beats is not None:
-            values = [f"[green]{v}[/]" if ok else f"[red]{v}[/]" for v, ok in zip(values, beats)]
-        table.add_row(f"[bold]{label}" if label.endswith("test drive") else label, *values)
-    return table
-
-
-@app.command("demo")
+@cli.app.command("demo")
 def demo_command(
     out: Path = typer.Option(
         Path("demo_out"),
@@ -88,7 +50,7 @@ def demo_command(
         help="Write into a folder the demo did not write: its report.md, metrics.json, speed.png, yaw_rate.png, "
         "store/, run/ and evaluation/ are replaced.",
     ),
-    quiet: bool = QUIET_OPTION,
+    quiet: bool = cli.QUIET_OPTION,
 ) -> None:
     """Simulate the demo drives into a store, train (fine-tune the bundled model), evaluate on the unseen test drive.
 
@@ -102,27 +64,15 @@ def demo_command(
 
         lidarodom demo --out demo_scratch --config demo-scratch   # a network from nothing, 50 epochs
     """
-    from lidarodom.demo import check_demo_folder, run_demo
+    from lidarodom.demo import STAGES, check_demo_folder, comparison_table, run_demo, summary_lines
     from lidarodom.training.config import load_config
 
-    with handle_errors(RuntimeError):
+    with cli.handle_errors(RuntimeError):
         check_demo_folder(out, force=force)  # before the progress bars: a refusal is all the output
         recipe = load_config(config)
-        with progress_bar(_STAGES["simulate"], None, columns=COLUMNS, info="") as bar:
+        with cli.progress_bar(STAGES["simulate"], None, columns=COLUMNS, info="") as bar:
             progress = functools.partial(_on_event, bar, {"simulate": bar.task_ids[0]})
             result = run_demo(
                 out, budget_s=budget, seed=seed, preset=preset, config=recipe, progress=progress, force=force
             )
-    console.print(_table(result))
-    verdict = (
-        "[green]beats both of the paper's test figures[/]"
-        if result.beats_paper
-        else "[yellow]does not beat both of the paper's test figures[/]"
-    )
-    console.print(
-        f"{verdict}; {result.timings_s['total']:.0f} s in all "
-        f"(simulate into the store {result.timings_s['simulate']:.0f} s, "
-        f"train {result.timings_s['train']:.0f} s)"
-    )
-    for name, path in result.files.items():
-        console.print(f"  {name:<14} {path}")
+    cli.show(comparison_table(result), *summary_lines(result))

@@ -6,11 +6,11 @@ from pathlib import Path
 
 import typer
 
+import lidarodom.cli.common as cli
 import lidarodom.cli.options as opt
-from lidarodom.cli.app import app, console, handle_errors, summary_table, warn
 
 
-@app.command("evaluate")
+@cli.app.command("evaluate")
 @opt.PART_OPTIONS
 @opt.predict_options("mirror", "format", "any_sensor")
 def evaluate_command(
@@ -46,11 +46,12 @@ def evaluate_command(
         lidarodom evaluate default kitti_root --sequence 07 --jump 100 --n-scans 200 --out report_07
     """
     from lidarodom.evaluation import evaluate
+    from lidarodom.evaluation.report import summary
     from lidarodom.models.checkpoint import CheckpointError
 
     selection = opt.selection_from_options(part)
     names = [b.strip() for b in baseline.split(",") if b.strip()]
-    with handle_errors(CheckpointError), console.status("evaluating ...") as status:
+    with cli.handle_errors(CheckpointError), cli.console.status("evaluating ...") as status:
         result = evaluate(
             checkpoint,
             data,
@@ -66,24 +67,6 @@ def evaluate_command(
             row_check=row_check,
             selection=selection,
         )
-    for w in result.metrics.get("warnings", []):
-        warn(w)
-    _summarise(result.metrics)
-    console.print(f"report: [bold]{out / 'report.html'}[/] (also report.md, metrics.json, predictions*.csv, *.png)")
-
-
-def _summarise(metrics: dict) -> None:
-    """The headline table and, for a sigma head, how well its sigmas held (ideal 0.68 and 0.95)."""
-    from lidarodom.evaluation.report import headline_rows
-
-    console.print(f"evaluated on {metrics['evaluated_on']}")
-    title = f"{metrics['n_transitions']} transitions of {', '.join(metrics['sequences'])}"
-    headers = ("model", "speed RMS km/h", "yaw-rate RMS deg/s", "ms/frame")
-    console.print(summary_table(title, headers, headline_rows(metrics), right=True))
-    for key, label in (("speed_kmh", "speed"), ("yaw_rate_degs", "yaw rate")):
-        c = (metrics.get("calibration") or {}).get("overall", {}).get(key)
-        if c:
-            console.print(
-                f"sigma of the {label}: {c['within_1sigma']:.0%} of errors within 1σ, {c['within_2sigma']:.0%} "
-                f"within 2σ (ideal 68 %, 95 %); corr(σ, |error|) {c['sigma_error_corr']:+.2f}"
-            )
+    cli.warn(*result.metrics.get("warnings", []))
+    cli.show(*summary(result.metrics))
+    cli.console.print(f"report: [bold]{out / 'report.html'}[/] (also report.md, metrics.json, predictions*.csv, *.png)")

@@ -7,27 +7,17 @@ from pathlib import Path
 import numpy as np
 import typer
 
-from lidarodom.cli.app import (
-    FIGURE_SUFFIXES,
-    FORCE_OPTION,
-    NPY_SUFFIXES,
-    OutputFile,
-    app,
-    check_outputs,
-    console,
-    fail,
-    handle_errors,
-)
+import lidarodom.cli.common as cli
 
 
-@app.command("image")
+@cli.app.command("image")
 def image_command(
     scan: Path = typer.Argument(..., help="A scan: KITTI .bin, .npy (N, >=3) or .pcd."),
     out: Path = typer.Option(Path("image.png"), "--out", "-o", help="PNG (or PDF/SVG) to write."),
     spec: str = typer.Option("paper", help="Image spec: paper, vlp16_rows, full360, half_degree."),
     previous: Path = typer.Option(None, help="The scan at t-1, drawn below (the network's second channel)."),
     npy: Path = typer.Option(None, help="Also save the image array (float32) as .npy."),
-    force: bool = FORCE_OPTION,
+    force: bool = cli.FORCE_OPTION,
 ) -> None:
     """Render a scan's data image like the paper's Figure 4 (both sectors, rows, columns, colour bar).
 
@@ -35,17 +25,17 @@ def image_command(
 
         lidarodom image ../shared/data/real/kitti_odom_mini/dataset/sequences/05/velodyne/000001.bin --out image.png
     """
-    check_outputs(
-        OutputFile("--out", out, FIGURE_SUFFIXES, "image.png"),
-        OutputFile("--npy", npy, NPY_SUFFIXES, "image.npy"),
+    cli.check_outputs(
+        cli.OutputFile("--out", out, cli.FIGURE_SUFFIXES, "image.png"),
+        cli.OutputFile("--npy", npy, cli.NPY_SUFFIXES, "image.npy"),
         force=force,
     )
     from lidarodom.image import get_spec, make_image
-    from lidarodom.image.plot import plot_data_image
+    from lidarodom.image.plot import image_line, plot_data_image
     from lidarodom.io_utils import atomic_path, save_figure
     from lidarodom.sources.scan_file import read_scan
 
-    with handle_errors():
+    with cli.handle_errors():
         image_spec = get_spec(spec)
         points = read_scan(scan)
         image = make_image(points, spec=image_spec)
@@ -60,10 +50,5 @@ def image_command(
     except (OSError, ValueError) as exc:
         for path in written:  # a failed command leaves nothing behind
             path.unlink(missing_ok=True)
-        raise fail(f"could not write {npy if written else out}: {exc}") from None
-    filled = float((image < 1.0).mean())
-    console.print(
-        f"[green]wrote[/] {out}  ·  {points.shape[0]:,} points → image {image.shape[0]}×{image.shape[1]} "
-        f"(spec {image_spec.name}), {filled:.0%} of pixels nearer than r_max, "
-        f"values {image.min():.3f}…{image.max():.3f}"
-    )
+        raise cli.fail(f"could not write {npy if written else out}: {exc}") from None
+    cli.show(image_line(out, points, image, image_spec))

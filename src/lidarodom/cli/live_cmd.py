@@ -10,22 +10,7 @@ from pathlib import Path
 import typer
 from rich.markup import escape
 
-from lidarodom.cli.app import (
-    JSON_LINES_SUFFIXES,
-    JSON_SUFFIXES,
-    MCAP_SUFFIXES,
-    QUIET_OPTION,
-    STDOUT,
-    OutputFile,
-    app,
-    check_outputs,
-    err_console,
-    fail,
-    handle_errors,
-    is_quiet,
-    set_output_mode,
-    warn,
-)
+import lidarodom.cli.common as cli
 from lidarodom.cli.model_options import build, options_from
 from lidarodom.cli.ros_options import ROS_OPTIONS, mcap_options, user_sigma
 from lidarodom.live.session import LiveConfig
@@ -36,12 +21,12 @@ _FLAGS["filtered"] = "--filter"
 PLAIN = ("view", "any_sensor", "force")
 
 
-@app.command("live")
+@cli.app.command("live")
 @ROS_OPTIONS
 @options_from(LiveConfig, exclude=("model", "mcap_options", "sigma"), flags=_FLAGS, short={"out": "-o"}, plain=PLAIN)
 def live_command(
     model: Path = typer.Argument(..., help="A checkpoint (.pt) or a graph from `lidarodom export` (.onnx)."),
-    quiet: bool = QUIET_OPTION,
+    quiet: bool = cli.QUIET_OPTION,
     **options,
 ) -> None:
     """Receive Velodyne packets, assemble revolutions, and print one estimate per scan as a JSON line.
@@ -66,36 +51,36 @@ def live_command(
     from lidarodom.live.session import LiveSession, check_live_options
 
     ros, out = options.pop("mcap_names"), options.pop("out")
-    out = None if out is None or str(out) == STDOUT else out  # the JSON lines are the data: stdout by default
-    set_output_mode(quiet=quiet, data_on_stdout=out is None)
-    with handle_errors(code=2):  # a value typer's ranges cannot express: a usage error
+    out = None if out is None or str(out) == cli.STDOUT else out  # the JSON lines are the data: stdout by default
+    cli.set_output_mode(quiet=quiet, data_on_stdout=out is None)
+    with cli.handle_errors(code=2):  # a value typer's ranges cannot express: a usage error
         checked = {k: options[k] for k in ("sensor", "backend", "duration_s", "cut_angle_deg")}
         options["sensor"] = check_live_options(**checked)
-    check_outputs(
-        OutputFile("--out", out, JSON_LINES_SUFFIXES, "estimates.jsonl"),
-        OutputFile("--summary", options["summary"], JSON_SUFFIXES, "summary.json"),
-        OutputFile("--mcap", options["mcap"], MCAP_SUFFIXES, "drive.mcap"),
+    cli.check_outputs(
+        cli.OutputFile("--out", out, cli.JSON_LINES_SUFFIXES, "estimates.jsonl"),
+        cli.OutputFile("--summary", options["summary"], cli.JSON_SUFFIXES, "summary.json"),
+        cli.OutputFile("--mcap", options["mcap"], cli.MCAP_SUFFIXES, "drive.mcap"),
         force=options["force"],
     )
     mcap_opts, sigma = mcap_options(options["mcap"], ros), user_sigma(ros)
     config = build(LiveConfig, _FLAGS, model=model, out=out, mcap_options=mcap_opts, sigma=sigma, **options)
-    with handle_errors():
+    with cli.handle_errors():
         result = LiveSession(config).run(report=_report)
-    if not is_quiet():
-        err_console.print(f"stopped: {json.dumps(result.counters)}", highlight=False, markup=False)
+    if not cli.is_quiet():
+        cli.err_console.print(f"stopped: {json.dumps(result.counters)}", highlight=False, markup=False)
     if result.error:
-        raise fail(result.error)
+        raise cli.fail(result.error)
     _exit_now_if_standalone()
 
 
 def _report(level: str, line: str) -> None:
     """A line of the live session, on stderr (stdout carries the estimates)."""
     if level == "warning":
-        warn(line)
+        cli.warn(line)
     elif level == "error":
-        err_console.print(f"[red]{escape(line)}[/]", highlight=False, soft_wrap=True)
-    elif not is_quiet():
-        err_console.print(line, highlight=False, markup=False)
+        cli.err_console.print(f"[red]{escape(line)}[/]", highlight=False, soft_wrap=True)
+    elif not cli.is_quiet():
+        cli.err_console.print(line, highlight=False, markup=False)
 
 
 def _exit_now_if_standalone() -> None:

@@ -6,12 +6,12 @@ from pathlib import Path
 
 import typer
 
-from lidarodom.cli.app import app, console, handle_errors, summary_table
+import lidarodom.cli.common as cli
 from lidarodom.cli.model_options import options_from
 from lidarodom.data.build_options import BuildOptions
 
 
-@app.command("merge")
+@cli.app.command("merge")
 @options_from(BuildOptions, only=("mix_sensors",), plain=("mix_sensors",))
 def merge_command(
     stores: list[Path] = typer.Argument(
@@ -41,11 +41,10 @@ def merge_command(
     from lidarodom.data.merge import merge_stores
 
     names = None if sequences is None else {n.strip() for n in sequences.split(",") if n.strip()}
-    with handle_errors():
+    with cli.handle_errors():
         rows = merge_stores(stores, out, force=force, sequences=names, **options)
     table = ((r.source, r.name, r.role or "-", f"{r.n_frames:,}", r.status) for r in rows)
-    console.print(
-        summary_table(f"merged into {out}", ("from", "sequence", "role", "frames", "status"), table, right=("frames",))
-    )
+    headers = ("from", "sequence", "role", "frames", "status")
+    cli.console.print(cli.summary_table(f"merged into {out}", headers, table, right=("frames",)))
     copied = sum(r.status == "copied" for r in rows)
-    console.print(f"{copied} sequence(s) copied, {len(rows) - copied} already in {out}")
+    cli.console.print(f"{copied} sequence(s) copied, {len(rows) - copied} already in {out}")

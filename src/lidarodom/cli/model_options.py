@@ -18,14 +18,15 @@ import annotated_types
 import typer
 from pydantic import BaseModel, ValidationError
 
-from lidarodom.cli.app import fail
+import lidarodom.cli.common as cli
 
 
 def options_from(
-    model: type[BaseModel], *, only=(), exclude=(), flags=None, plain=(), short=None, envvar=None, into=None
+    model: type[BaseModel], *, only=(), exclude=(), flags=None, plain=(), short=None, envvar=None, into=None, last=False
 ):
     """The decorator (see the module docstring); ``flags``/``short``/``envvar``: per field name; ``plain``: the
-    bool fields that are a plain ``--kebab-case`` flag (no ``--no-`` form)."""
+    bool fields that are a plain ``--kebab-case`` flag (no ``--no-`` form); ``last``: these options after the
+    command's own (the outermost ``options_from`` only)."""
     flags = {n: "--" + n.replace("_", "-") for n in plain} | (flags or {})
     short, envvar = short or {}, envvar or {}
     names = [n for n in only or model.model_fields if n not in exclude]
@@ -45,7 +46,8 @@ def options_from(
         args = [p for p in params if isinstance(p.default, typer.models.ArgumentInfo)]
         below = [p for p in params if p.name in getattr(func, "generated_options", ())]
         own = [p for p in params if p not in args and p not in below]
-        wrapper.__signature__ = inspect.Signature([*args, *below, *generated, *own], return_annotation=None)
+        order = [*args, *below, *own, *generated] if last else [*args, *below, *generated, *own]
+        wrapper.__signature__ = inspect.Signature(order, return_annotation=None)
         wrapper.generated_options = (*(p.name for p in below), *names)
         wrapper.__annotations__ = {p.name: p.annotation for p in wrapper.__signature__.parameters.values()}
         return wrapper
@@ -67,7 +69,7 @@ def build(model: type[BaseModel], flags=None, /, **values: Any):
         for error in exc.errors():
             flag = flag_of(str(error["loc"][0]), flags).split("/")[0] if error["loc"] else "options"
             parts.append(f"{flag}: {error['msg'].removeprefix('Value error, ')}")
-        raise fail("; ".join(parts), code=2) from None
+        raise cli.fail("; ".join(parts), code=2) from None
 
 
 def _parameter(name, field, flag, short, envvar) -> inspect.Parameter:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import typer
 
-from lidarodom.cli.app import fail
+import lidarodom.cli.common as cli
 from lidarodom.cli.model_options import options_from
 from lidarodom.inference.predict_options import PredictOptions, RecordingPart
 from lidarodom.sources.selection import Selection, select_sequences
@@ -31,7 +31,7 @@ def selection_from_options(part: dict) -> Selection:
         return Selection(**part)
     except ValueError as exc:
         flag = "--n-scans" if "n_scans" in str(exc) else "--jump"
-        raise fail(f"{flag}: {exc}") from None
+        raise cli.fail(f"{flag}: {exc}") from None
 
 
 def apply_selection(sequences, part: dict, *, where: str = "") -> list:
@@ -39,4 +39,4 @@ def apply_selection(sequences, part: dict, *, where: str = "") -> list:
     try:
         return select_sequences(sequences, selection_from_options(part), where=where)
     except ValueError as exc:  # SourceError: the message names the sequence, its length or the names there are
-        raise fail(str(exc)) from None
+        raise cli.fail(str(exc)) from None

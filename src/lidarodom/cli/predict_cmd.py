@@ -5,27 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import typer
-from rich.markup import escape
 
+import lidarodom.cli.common as cli
 import lidarodom.cli.options as opt
 import lidarodom.cli.ros_options as ros
-from lidarodom.cli.app import (
-    CSV_SUFFIXES,
-    FIGURE_SUFFIXES,
-    MCAP_SUFFIXES,
-    QUIET_OPTION,
-    STDOUT,
-    OutputFile,
-    app,
-    check_outputs,
-    console,
-    fail,
-    handle_errors,
-    open_data_output,
-    progress_bar,
-    set_output_mode,
-    warn,
-)
 from lidarodom.cli.model_options import build, options_from
 from lidarodom.inference.predict_options import PredictOptions
 
@@ -33,13 +16,13 @@ _FLAGS = {"filtered": "--filter", "smoothed": "--smooth"}  # the fields whose fl
 PLAIN = ("any_sensor", "mcap_with_input", "force")  # flags without a --no- form
 
 
-@app.command("predict")
+@cli.app.command("predict")
 @opt.PART_OPTIONS
 @ros.ROS_OPTIONS
 @options_from(PredictOptions, flags=_FLAGS, short={"out": "-o", "model": "-m"}, plain=PLAIN)
 def predict_command(
     recording: Path = typer.Argument(..., help="A recording (KITTI, pcap, bag, PCD folder, simulator) or a store."),
-    quiet: bool = QUIET_OPTION,
+    quiet: bool = cli.QUIET_OPTION,
     part: dict = None,
     mcap_names: dict = None,
     **options,
@@ -63,26 +46,26 @@ def predict_command(
     Where the recording has ground truth (poses, a ground-truth topic ...), the CSV also holds
     speed_kmh_true and yaw_rate_degs_true, and the plot draws it.
     """
-    from lidarodom.inference.prediction_outputs import check_bag_input
+    from lidarodom.inference.prediction_outputs import check_bag_input, summary_lines
     from lidarodom.inference.recording import predict_recording
 
     o = build(PredictOptions, _FLAGS, **options)
-    to_stdout = str(o.out) == STDOUT
-    set_output_mode(quiet=quiet, data_on_stdout=to_stdout)
-    check_outputs(
-        OutputFile("--out", None if to_stdout else o.out, CSV_SUFFIXES, "estimates.csv"),
-        OutputFile("--plot", o.plot, FIGURE_SUFFIXES, "estimates.png"),
-        OutputFile("--mcap", o.mcap, MCAP_SUFFIXES, "estimates.mcap"),
+    to_stdout = str(o.out) == cli.STDOUT
+    cli.set_output_mode(quiet=quiet, data_on_stdout=to_stdout)
+    cli.check_outputs(
+        cli.OutputFile("--out", None if to_stdout else o.out, cli.CSV_SUFFIXES, "estimates.csv"),
+        cli.OutputFile("--plot", o.plot, cli.FIGURE_SUFFIXES, "estimates.png"),
+        cli.OutputFile("--mcap", o.mcap, cli.MCAP_SUFFIXES, "estimates.mcap"),
         force=o.force,
     )
     mcap_opts = ros.mcap_options(o.mcap, mcap_names)
     if o.mcap_with_input:
-        with handle_errors(flag="--mcap-with-input:"):
+        with cli.handle_errors(flag="--mcap-with-input:"):
             check_bag_input(recording, o.format, mcap=o.mcap)
     selection = opt.selection_from_options(part)
     predictor = _load_predictor(o.model, o.mirror)
     sigma = ros.model_sigma(predictor, mcap_names, required=o.mcap is not None)
-    with handle_errors(), progress_bar("reading") as progress:
+    with cli.handle_errors(), cli.progress_bar("reading") as progress:
         task = progress.task_ids[0]
         run = predict_recording(
             recording,
@@ -97,12 +80,12 @@ def predict_command(
             selection=selection,
         )
     if not run.rows:
-        raise fail(f"{recording}: no estimate ({run.frames} frames read, {len(run.skipped)} unreadable or empty)")
-    with handle_errors():
+        raise cli.fail(f"{recording}: no estimate ({run.frames} frames read, {len(run.skipped)} unreadable or empty)")
+    with cli.handle_errors():
         run.apply(filtered=o.filtered, smoothed=o.smoothed)
-    input_bag = recording if o.mcap_with_input else None
-    bag = _write(run, open_data_output(o.out), o, sigma=sigma, input_bag=input_bag, mcap_options=mcap_opts)
-    _summarise(run, "stdout" if to_stdout else o.out, o.plot, bag)
+    bag = _write(run, recording, o, sigma=sigma, mcap_options=mcap_opts)
+    cli.show(*summary_lines(run, "stdout" if to_stdout else o.out, plot=o.plot, bag=bag))
+    cli.warn(*run.warnings)
 
 
 def _load_predictor(model: str, mirror: bool):
@@ -114,32 +97,19 @@ def _load_predictor(model: str, mirror: bool):
         return Predictor.load(model, mirror=mirror)
     except (CheckpointError, FileNotFoundError, ValueError, ImportError) as exc:
         text = str(exc)  # the checkpoint's errors start with its file name already
-        raise fail(f"--model {text}" if text.startswith(str(model)) else f"--model {model}: {text}") from None
+        raise cli.fail(f"--model {text}" if text.startswith(str(model)) else f"--model {model}: {text}") from None
 
 
-def _write(run, out, o, **options) -> Path | None:
+def _write(run, recording: Path, o, **options) -> Path | None:
     """The outputs (the library removes what it wrote if one fails); the bag folder written, if any."""
-    options.update(mcap=o.mcap, plot=o.plot, force=o.force)
+    input_bag = recording if o.mcap_with_input else None
+    options.update(mcap=o.mcap, plot=o.plot, force=o.force, input_bag=input_bag)
     from lidarodom.evaluation.plots import write_estimates_plot
     from lidarodom.inference.prediction_outputs import OutputWriteError, mcap_lines, write_prediction_outputs
 
     try:
-        writer = write_prediction_outputs(run, out, draw_plot=write_estimates_plot, **options)
+        writer = write_prediction_outputs(run, cli.open_data_output(o.out), draw_plot=write_estimates_plot, **options)
     except OutputWriteError as exc:
-        raise fail(f"--{exc.option} {exc}") from None
-    for line in mcap_lines(writer, with_input=options["input_bag"] is not None) if writer else ():
-        console.print(escape(line), soft_wrap=True)
+        raise cli.fail(f"--{exc.option} {exc}") from None
+    cli.show(*(mcap_lines(writer, with_input=input_bag is not None) if writer else ()))
     return writer.bag if writer else None
-
-
-def _summarise(run, out, plot: Path | None, bag: Path | None) -> None:
-    """What was written and what to read the estimates with (on stderr when the CSV is on stdout)."""
-    truth = " with the ground truth" if run.truth is not None else ""
-    wrote = "".join(f", {name} [bold]{path}[/]" for name, path in (("plot", plot), ("bag", bag)) if path)
-    console.print(f"{len(run.rows):,} estimates from {run.frames:,} frames{truth} -> [bold]{out}[/]{wrote}")
-    if run.truth is None and run.why_no_truth:  # a recording without truth is fine: said, not warned
-        console.print(f"no ground truth columns: {escape(run.why_no_truth)}", soft_wrap=True)
-    if run.skipped:
-        console.print(f"[yellow]{len(run.skipped)} unreadable or empty frame(s) skipped[/], e.g. {run.skipped[0]}")
-    for warning in run.warnings:
-        warn(warning)

@@ -7,11 +7,11 @@ from pathlib import Path
 
 import typer
 
+import lidarodom.cli.common as cli
 import lidarodom.cli.options as opt
-from lidarodom.cli.app import CHECKPOINT_SUFFIXES, FORCE_OPTION, app, check_new_file, console, fail, handle_errors
 
 
-@app.command("refit-head")
+@cli.app.command("refit-head")
 @opt.predict_options("any_sensor")
 def refit_head_command(
     checkpoint: str = typer.Argument(..., help="A corrnet checkpoint (RUN/best.pt, or default)."),
@@ -21,7 +21,7 @@ def refit_head_command(
     lr: float = typer.Option(1e-3, help="AdamW learning rate."),
     role: str = opt.ROLE_OPTION,
     seed: int = typer.Option(0, help="Shuffling and dropout seed."),
-    force: bool = FORCE_OPTION,
+    force: bool = cli.FORCE_OPTION,
     **options,
 ) -> None:
     """Refit the head of a correlation network on frozen trunk features of plain (un-augmented) pairs.
@@ -37,20 +37,16 @@ def refit_head_command(
 
         lidarodom calibrate refitted.pt unseen_town.store --out calibrated.pt
     """
-    from lidarodom.training.head_refit import HeadRefitConfig, refit_head
+    from lidarodom.training.head_refit import HeadRefitConfig, refit_head, summary_lines
 
-    check_new_file(out, "--out", force=force, example="refitted.pt", suffixes=CHECKPOINT_SUFFIXES)
+    cli.check_new_file(out, "--out", force=force, example="refitted.pt", suffixes=cli.CHECKPOINT_SUFFIXES)
     if not (math.isfinite(lr) and lr > 0):
-        raise fail(f"--lr {lr:g}: the learning rate must be a positive number, e.g. --lr 1e-3", code=2)
+        raise cli.fail(f"--lr {lr:g}: the learning rate must be a positive number, e.g. --lr 1e-3", code=2)
     config = HeadRefitConfig(epochs=epochs, lr=lr, seed=seed, roles=[role] if role else None, **options)
-    with console.status("trunk features ...") as status, handle_errors():
+    with cli.console.status("trunk features ...") as status, cli.handle_errors():
 
         def on_epoch(epoch: int, loss: float) -> None:
             status.update(f"refitting the head: epoch {epoch}/{epochs}, loss {loss:.4f}")
 
         result = refit_head(checkpoint, stores, out, config=config, on_epoch=on_epoch)
-    console.print(
-        f"head refitted on {result.pairs:,} pairs of {len(result.stores)} store(s), {result.epochs} epochs: "
-        f"loss {result.first_epoch_loss:.4f} -> {result.last_epoch_loss:.4f}"
-    )
-    console.print(f"written: [bold]{out}[/]; next: lidarodom calibrate {out} HELD_OUT --out calibrated.pt")
+    cli.show(*summary_lines(result, out))

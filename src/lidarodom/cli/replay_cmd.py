@@ -8,10 +8,10 @@ from pathlib import Path
 
 import typer
 
-from lidarodom.cli.app import app, console, handle_errors
+import lidarodom.cli.common as cli
 
 
-@app.command("replay")
+@cli.app.command("replay")
 def replay_command(
     pcap: Path = typer.Argument(..., help="A classic libpcap file with Velodyne UDP packets."),
     port: int = typer.Option(2368, min=1, max=65535, help="Destination UDP port."),
@@ -33,23 +33,16 @@ def replay_command(
 
         lidarodom replay sim/dataset/sequences/00/velodyne.pcap --port 2368 --rate 1.0 --loop
     """
-    from lidarodom.live.replay import PcapError, load_datagrams, replay_datagrams
+    from lidarodom.live.replay import PcapError, load_datagrams, plan_line, replay_datagrams, stats_line
 
-    with handle_errors():
+    with cli.handle_errors():
         datagrams = load_datagrams(pcap, port=None if source_port < 0 else source_port)
         if not datagrams:
             raise PcapError(f"{pcap}: no UDP datagrams to port {source_port} (see --source-port)")
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    span = datagrams[-1][0] - datagrams[0][0]
-    console.print(
-        f"replaying {len(datagrams):,} packets ({span:.1f} s recorded) to {host}:{port} at rate {rate:g}"
-        f"{' in a loop' if loop else ''}"
-    )
-    with handle_errors():
+    cli.show(plan_line(datagrams, host=host, port=port, rate=rate, loop=loop))
+    with cli.handle_errors():
         stats = replay_datagrams(datagrams, host=host, port=port, rate=rate, loop=loop, should_stop=stop.is_set)
-    console.print(
-        f"sent {stats.sent:,} packets in {stats.elapsed_s:.2f} s ({stats.loops} pass(es)), "
-        f"{stats.late} more than 10 ms late"
-    )
+    cli.show(stats_line(stats))

@@ -10,14 +10,14 @@ import time
 import typer
 from rich.markup import escape
 
-from lidarodom.cli.app import app, console, fail
+import lidarodom.cli.common as cli
 from lidarodom.cli.model_options import build, options_from
 from lidarodom.ros2.config import Ros2Config
 
 _FLAGS = {"network_interface": "--interface", "any_sensor": "--any-sensor"}  # fields whose flag is named otherwise
 
 
-@app.command("ros2")
+@cli.app.command("ros2")
 @options_from(Ros2Config, exclude=("model", "threads"), flags=_FLAGS, envvar={"domain_id": "ROS_DOMAIN_ID"})
 def ros2_command(
     model: str = typer.Argument("default", help="A checkpoint (.pt), an exported graph (.onnx), or 'default'."),
@@ -36,7 +36,7 @@ def ros2_command(
 
         ros2 topic echo /lidarodom/twist   # on any machine of the ROS 2 graph
     """
-    from lidarodom.ros2.node import serve
+    from lidarodom.ros2.node import node_errors, ready_line, serve
 
     config = build(Ros2Config, _FLAGS, model=model, **config_fields)
     stop = threading.Event()
@@ -45,28 +45,14 @@ def ros2_command(
     deadline = time.monotonic() + duration if duration is not None else float("inf")
 
     def ready(used: str, warnings: list[str]) -> None:
-        for warning in warnings:
-            console.print(f"[yellow]warning:[/] {escape(warning)}")
-        console.print(
-            f"listening on {config.input_topic} ({used}, domain {config.domain_id}); "
-            f"publishing {config.twist_topic}, {config.odom_topic}",
-            highlight=False,
-        )
+        for warning in warnings:  # on stdout, beside the ready line
+            cli.console.print(f"[yellow]warning:[/] {escape(warning)}")
+        cli.console.print(ready_line(config, used), highlight=False)
 
     try:
         used, counters, _ = serve(
             config, should_stop=lambda: stop.is_set() or time.monotonic() > deadline, on_ready=ready
         )
-    except _node_errors() as exc:
-        raise fail(str(exc)) from None
-    console.print(f"stopped ({used}): {json.dumps(counters.as_dict())}", highlight=False)
-
-
-def _node_errors() -> tuple[type[BaseException], ...]:
-    """What a node's start reports as a clear error: bad input, a missing extra, and DDS's own failures."""
-    errors: tuple[type[BaseException], ...] = (ImportError, ValueError, OSError, RuntimeError)
-    try:
-        from cyclonedds.core import DDSException
-    except ImportError:
-        return errors
-    return (*errors, DDSException)
+    except node_errors() as exc:
+        raise cli.fail(str(exc)) from None
+    cli.console.print(f"stopped ({used}): {json.dumps(counters.as_dict())}", highlight=False)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from lidarodom.cli.app import handle_errors
+import lidarodom.cli.common as cli
 from lidarodom.cli.model_options import options_from
 from lidarodom.inference.mcap_options import McapNames
 
@@ -18,7 +18,7 @@ def mcap_options(mcap: Path | None, ros: dict) -> dict[str, str]:
 
     if mcap is None:
         return {}
-    with handle_errors():
+    with cli.handle_errors():
         names = ("frame_id", "odom_frame", "twist_topic", "odom_topic")
         return check_mcap_options(**{name: ros[name] for name in names})
 
@@ -27,7 +27,7 @@ def user_sigma(ros: dict):
     """The sigma given on the command line (a ModelSigma in SI), checked; None when not given."""
     from lidarodom.inference.mcap_options import given_sigma
 
-    with handle_errors():
+    with cli.handle_errors():
         return given_sigma(ros["sigma_speed_kmh"], ros["sigma_yaw_degs"])
 
 
@@ -35,5 +35,5 @@ def model_sigma(predictor, ros: dict, *, required: bool = True):
     """The sigma given on the command line, else the model's (its validation RMS); ``required``: an MCAP needs one."""
     from lidarodom.inference.mcap_options import resolve_sigma
 
-    with handle_errors():
+    with cli.handle_errors():
         return resolve_sigma(predictor.model_sigma, ros["sigma_speed_kmh"], ros["sigma_yaw_degs"], required=required)

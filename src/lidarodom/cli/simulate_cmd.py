@@ -5,26 +5,19 @@ from __future__ import annotations
 import time
 
 import typer
-from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeRemainingColumn
 
-from lidarodom.cli.app import QUIET_OPTION, app, console, handle_errors, progress_bar, summary_table
+import lidarodom.cli.common as cli
 from lidarodom.cli.model_options import build, options_from
 from lidarodom.sim.request import SimRequest
 
-COLUMNS = (
-    TextColumn("[bold]simulating"),
-    BarColumn(),
-    MofNCompleteColumn(),
-    TextColumn("{task.fields[fps]:.0f} frames/s"),
-    TimeRemainingColumn(),
-)
+COLUMNS = ("[bold]simulating", "bar", "m/n", "{task.fields[fps]:.0f} frames/s", "left")
 
 
-@app.command()
+@cli.app.command()
 @options_from(SimRequest, short={"out": "-o", "preset": "-p"}, plain=("pcap", "no_distortion", "all_rays", "force"))
 def simulate(
     preview: bool = typer.Option(False, "--preview", help="Also write preview.png (map + one scan)."),
-    quiet: bool = QUIET_OPTION,
+    quiet: bool = cli.QUIET_OPTION,
     **options,
 ) -> None:
     """Simulate urban drives with a roof LiDAR and exact ground truth.
@@ -57,32 +50,32 @@ def simulate(
 
     request = build(SimRequest, **options)
     preset, seed, sensor, out, store = request.preset, request.seed, request.sensor, request.out, request.store
-    with handle_errors():  # every refusal before the (slow) planning
+    with cli.handle_errors():  # every refusal before the (slow) planning
         config, image_spec = check_request(request)
-    console.print(
+    cli.console.print(
         f"planning the town and the drives (preset [bold]{preset}[/], seed {seed}, {sensor or config.sensor}) ..."
     )
     started = time.perf_counter()
-    with handle_errors(RuntimeError, flag="could not set up the simulation:"):
+    with cli.handle_errors(RuntimeError, flag="could not set up the simulation:"):
         sim = Simulation(config)
     with (
-        handle_errors(flag=f"could not write {out}:" if out else ""),
-        progress_bar("frames", sim.n_frames, columns=COLUMNS, fps=0.0) as progress,
+        cli.handle_errors(flag=f"could not write {out}:" if out else ""),
+        cli.progress_bar("frames", sim.n_frames, columns=COLUMNS, fps=0.0) as progress,
     ):
         t0 = time.perf_counter()  # the rate of the frames alone, the planning aside
 
         def on_frames(done: int) -> None:
             progress.update(progress.task_ids[0], completed=done, fps=done / max(time.perf_counter() - t0, 1e-9))
 
-        where = run_request(sim, request, image_spec, on_frames=on_frames, note=console.print)
+        where = run_request(sim, request, image_spec, on_frames=on_frames, note=cli.console.print)
     elapsed = time.perf_counter() - started
     rows, totals = drive_table(sim, elapsed)
-    console.print(summary_table("simulated drives", DRIVE_HEADERS, rows))
-    console.print(totals)
+    cli.console.print(cli.summary_table("simulated drives", DRIVE_HEADERS, rows))
+    cli.console.print(totals)
     if preview:
         from lidarodom.sim.preview import write_preview
 
         write_preview(sim, where / "preview.png")
-        console.print(f"preview: {where / 'preview.png'}")
+        cli.console.print(f"preview: {where / 'preview.png'}")
     rate = f"{sim.n_frames} frames in {elapsed:.1f} s, {sim.n_frames / elapsed:.0f} frames/s"
-    console.print(f"[green]done[/]: {store or out}  ({rate})")
+    cli.console.print(f"[green]done[/]: {store or out}  ({rate})")

@@ -36,7 +36,15 @@ from lidarodom.sources.base import (
     check_scan_period,
 )
 
-__all__ = ["BuildPlan", "SequenceReport", "build_store", "execute_build", "plan_build", "write_sequence"]
+__all__ = [
+    "BuildPlan",
+    "SequenceReport",
+    "build_store",
+    "execute_build",
+    "plan_build",
+    "report_table",
+    "write_sequence",
+]
 
 log = logging.getLogger(__name__)
 
@@ -56,6 +64,21 @@ class SequenceReport:
     no_label: int = 0  # transitions without ground truth
     label_source: str = ""
     warnings: list[str] = field(default_factory=list)
+
+
+def report_table(reports: list[SequenceReport]) -> dict:
+    """The build summary, one row per sequence: a table's title, headers, rows (text), right-justified columns."""
+    rows = []
+    for r in reports:
+        why = ", ".join(f"{n} {reason}" for reason, n in sorted(r.skipped.items())) or "-"
+        stored, pairs = (str(r.stored), str(r.pairs)) if r.status != "already in store" else ("-", "-")
+        counts = (str(r.no_label), str(r.nonfinite_points))
+        rows.append((r.name, r.status, str(r.frames), stored, pairs, why, *counts, r.label_source or "-"))
+    # short headers: the table must fit an 80-column terminal
+    headers = ("seq", "status", "frames", "stored", "pairs", "skipped (why)", "no GT", "bad pts", "labels")
+    title = "build summary (no GT: transitions without ground truth; bad pts: NaN/inf points dropped)"
+    right = ("frames", "stored", "pairs", "no GT", "bad pts")
+    return {"title": title, "headers": headers, "rows": rows, "right": right}
 
 
 def write_sequence(

@@ -12,7 +12,7 @@ from lidarodom.evaluation.table import area_label
 from lidarodom.io_utils import atomic_path
 from lidarodom.units import MPS_TO_KMH, RADS_TO_DEGS
 
-__all__ = ["write_reports", "headline_rows"]
+__all__ = ["headline_rows", "summary", "write_reports"]
 
 
 # what a headline row's model is, where its key alone would not say
@@ -38,6 +38,22 @@ def headline_rows(metrics: dict) -> list[list[str]]:
     paper = metrics["paper_test_rms"]
     rows.append(["paper (its own test drive)", f"{paper['speed_kmh']:.2f}", f"{paper['yaw_rate_degs']:.2f}", "–"])
     return rows
+
+
+def summary(metrics: dict) -> list:
+    """What the evaluation shows in a terminal: where it was evaluated, the headline table (a dict of title,
+    headers, rows, right) and, for a sigma head, how well its sigmas held (ideal 0.68 and 0.95)."""
+    title = f"{metrics['n_transitions']} transitions of {', '.join(metrics['sequences'])}"
+    headers = ("model", "speed RMS km/h", "yaw-rate RMS deg/s", "ms/frame")
+    items: list = [f"evaluated on {metrics['evaluated_on']}"]
+    items.append({"title": title, "headers": headers, "rows": headline_rows(metrics), "right": True})
+    for key, label in (("speed_kmh", "speed"), ("yaw_rate_degs", "yaw rate")):
+        if c := (metrics.get("calibration") or {}).get("overall", {}).get(key):
+            items.append(
+                f"sigma of the {label}: {c['within_1sigma']:.0%} of errors within 1σ, {c['within_2sigma']:.0%} "
+                f"within 2σ (ideal 68 %, 95 %); corr(σ, |error|) {c['sigma_error_corr']:+.2f}"
+            )
+    return items
 
 
 def _area_rows(metrics: dict) -> list[list[str]]:

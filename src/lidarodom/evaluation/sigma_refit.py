@@ -36,7 +36,7 @@ from lidarodom.inference.uncertainty import (
 from lidarodom.models.checkpoint import load_checkpoint, save_checkpoint
 from lidarodom.units import SI_TO_REPORT
 
-__all__ = ["MIN_CALIBRATION_PAIRS", "RecalibrateError", "RecalibrationResult", "recalibrate_sigma"]
+__all__ = ["MIN_CALIBRATION_PAIRS", "RecalibrateError", "RecalibrationResult", "factor_table", "recalibrate_sigma"]
 
 # The fewest transitions the factors are fitted on: the 2-sigma share of 100 errors is known to about
 # +-2 %, and neighbouring transitions' errors are correlated, so fewer would fit noise.  One minimum
@@ -58,6 +58,23 @@ class RecalibrationResult:
     scale_after: tuple[float, float]
     before: dict  # motion_calibration of the data with the old factors
     after: dict  # and with the new ones
+
+
+def factor_table(result: RecalibrationResult, data) -> dict:
+    """The factors before and after, with the share of errors within 1σ and 2σ of each: a table's title,
+    headers, rows (text) and right-justified columns."""
+    rows = []
+    for i, (key, label) in enumerate((("speed", "speed"), ("yaw_rate", "yaw rate"))):
+        for when, scale, cal in (
+            ("before", result.scale_before, result.before),
+            ("after", result.scale_after, result.after),
+        ):
+            c = cal[key]
+            rows.append(
+                (f"{label}, {when}", f"{scale[i]:.3f}", f"{c['within_1sigma']:.0%}", f"{c['within_2sigma']:.0%}")
+            )
+    title = f"sigma factors fitted on {result.pairs} transitions of {data}"
+    return {"title": title, "headers": ("", "factor", "within 1σ", "within 2σ"), "rows": rows, "right": True}
 
 
 def recalibrate_sigma(

@@ -21,6 +21,7 @@ from lidarodom.export.onnx_graph import export_onnx
 from lidarodom.export.quantise import quantize_int8
 from lidarodom.export.session import compare_outputs, onnx_session, run_onnx
 from lidarodom.io_utils import atomic_write_bytes
+from lidarodom.units import to_kmh
 
 __all__ = [
     "FP32_TOLERANCE",
@@ -30,6 +31,7 @@ __all__ = [
     "checkpoint_graphs",
     "export_checkpoint",
     "export_model",
+    "report_lines",
 ]
 
 FP32_TOLERANCE = 1e-4  # largest relative difference of ONNX Runtime's fp32 outputs from PyTorch's
@@ -212,3 +214,22 @@ def _write_all(files: dict[Path, bytes]) -> tuple[Path, ...]:
             path.unlink(missing_ok=True)
         raise
     return tuple(written)
+
+
+def report_lines(report: ExportReport, onnx: Path, int8: Path | None = None) -> list[str]:
+    """What an export wrote and how close each graph is: fp32 to PyTorch, int8 to fp32 (km/h, deg/s)."""
+
+    def sigma(gap: float | None) -> str:
+        return "" if gap is None else f", sigma within {gap:.1%}"
+
+    lines = [
+        f"wrote {onnx}  ·  {report.model_name} for spec {report.spec_name!r}  ·  ONNX vs PyTorch: "
+        f"max relative difference {report.fp32['max_rel']:.1e}{sigma(report.fp32_sigma_gap)}"
+    ]
+    if (q := report.int8) is not None:
+        lines.append(
+            f"wrote {int8}  ·  int8 vs fp32 on {report.n_pairs} calibration pairs: RMS "
+            f"{to_kmh(q['rms'][0]):.3f} km/h ({q['rel_rms'][0]:.2%} of the label std), "
+            f"{np.degrees(q['rms'][1]):.3f} deg/s ({q['rel_rms'][1]:.2%}){sigma(report.int8_sigma_gap)}"
+        )
+    return lines

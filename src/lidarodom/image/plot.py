@@ -12,7 +12,7 @@ from matplotlib.figure import Figure
 
 from lidarodom.image import PAPER_SPEC, ImageSpec
 
-__all__ = ["plot_data_image"]
+__all__ = ["image_line", "plot_data_image"]
 
 
 def _azimuth_ticks(spec: ImageSpec, every_deg: float = 30.0) -> tuple[list[float], list[str]]:
@@ -74,3 +74,12 @@ def plot_data_image(
     cbar.set_ticks(spec.normalise(np.array(r_ticks)), labels=[f"{r} m" for r in r_ticks], fontsize=7)
     cbar.set_label("range (log-normalised to 0–1)", fontsize=8)
     return fig
+
+
+def image_line(out, points, image, spec) -> str:
+    """What ``lidarodom image`` wrote: the points, the image's size and spec, its share of near pixels, its values."""
+    filled = float((image < 1.0).mean())
+    return (
+        f"wrote {out}  ·  {points.shape[0]:,} points → image {image.shape[0]}×{image.shape[1]} "
+        f"(spec {spec.name}), {filled:.0%} of pixels nearer than r_max, values {image.min():.3f}…{image.max():.3f}"
+    )

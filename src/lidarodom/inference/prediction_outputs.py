@@ -16,7 +16,14 @@ from typing import TextIO
 
 from lidarodom.errors import LidarodomError
 
-__all__ = ["OutputWriteError", "check_bag_input", "mcap_lines", "write_csv", "write_prediction_outputs"]
+__all__ = [
+    "OutputWriteError",
+    "check_bag_input",
+    "mcap_lines",
+    "summary_lines",
+    "write_csv",
+    "write_prediction_outputs",
+]
 
 
 class OutputWriteError(LidarodomError):
@@ -101,4 +108,16 @@ def mcap_lines(writer, *, with_input: bool) -> list[str]:
     lines = [f"{writer.written:,} twist + odometry messages{copied} -> {writer.bag} (sigma: {sources})"]
     if writer.flagged:
         lines.append(f"{len(writer.flagged)} estimate(s) not in the bag (no finite sigma), e.g. {writer.flagged[0]}")
+    return lines
+
+
+def summary_lines(run, out, *, plot: Path | None = None, bag: Path | None = None) -> list[str]:
+    """What a run wrote (``out``: the CSV's path, or ``stdout``) and what it could not read, one line each."""
+    truth = " with the ground truth" if run.truth is not None else ""
+    wrote = "".join(f", {name} {path}" for name, path in (("plot", plot), ("bag", bag)) if path)
+    lines = [f"{len(run.rows):,} estimates from {run.frames:,} frames{truth} -> {out}{wrote}"]
+    if run.truth is None and run.why_no_truth:  # a recording without truth is fine: said, not warned
+        lines.append(f"no ground truth columns: {run.why_no_truth}")
+    if run.skipped:
+        lines.append(f"{len(run.skipped)} unreadable or empty frame(s) skipped, e.g. {run.skipped[0]}")
     return lines

@@ -18,7 +18,7 @@ from pathlib import Path
 
 from lidarodom.sources.libpcap import PcapError, iter_udp_datagrams
 
-__all__ = ["PcapError", "ReplayStats", "load_datagrams", "read_pcap_udp", "replay_datagrams"]
+__all__ = ["PcapError", "ReplayStats", "load_datagrams", "plan_line", "read_pcap_udp", "replay_datagrams", "stats_line"]
 
 
 def read_pcap_udp(path: str | os.PathLike, *, port: int | None = 2368) -> Iterator[tuple[float, bytes]]:
@@ -94,3 +94,16 @@ def _wait_until(deadline: float, should_stop: Callable[[], bool], stats: ReplayS
 def load_datagrams(path: str | os.PathLike, *, port: int | None = 2368) -> list[tuple[float, bytes]]:
     """All datagrams of a pcap in memory (a VLP-16 minute is ~55 MB)."""
     return list(read_pcap_udp(Path(path), port=port))
+
+
+def plan_line(datagrams: list[tuple[float, bytes]], *, host: str, port: int, rate: float, loop: bool) -> str:
+    """What a replay is about to send, and where."""
+    span = datagrams[-1][0] - datagrams[0][0]
+    where = f"{host}:{port} at rate {rate:g}{' in a loop' if loop else ''}"
+    return f"replaying {len(datagrams):,} packets ({span:.1f} s recorded) to {where}"
+
+
+def stats_line(stats: ReplayStats) -> str:
+    """What a replay sent, and how many datagrams went out late."""
+    passes = f"{stats.loops} pass(es)"
+    return f"sent {stats.sent:,} packets in {stats.elapsed_s:.2f} s ({passes}), {stats.late} more than 10 ms late"

@@ -32,7 +32,7 @@ from lidarodom.optional import require
 from lidarodom.ros2.config import Ros2Config
 from lidarodom.ros2.process import CloudProcessor, NodeCounters, load_predictor
 
-__all__ = ["Ros2Node", "domain_xml", "serve"]
+__all__ = ["Ros2Node", "domain_xml", "node_errors", "ready_line", "serve"]
 
 log = logging.getLogger(__name__)
 
@@ -213,3 +213,19 @@ def serve(
             on_ready(transport, node.warnings)
         node.spin(until=should_stop)
         return transport, node.counters, node.warnings
+
+
+def node_errors() -> tuple[type[BaseException], ...]:
+    """What a node's start reports as a clear error: bad input, a missing extra, and DDS's own failures."""
+    errors: tuple[type[BaseException], ...] = (ImportError, ValueError, OSError, RuntimeError)
+    try:
+        from cyclonedds.core import DDSException
+    except ImportError:
+        return errors
+    return (*errors, DDSException)
+
+
+def ready_line(config, used: str) -> str:
+    """What a started node listens on (``used``: the backend) and publishes."""
+    listening = f"listening on {config.input_topic} ({used}, domain {config.domain_id})"
+    return f"{listening}; publishing {config.twist_topic}, {config.odom_topic}"

@@ -35,7 +35,7 @@ from lidarodom.models.checkpoint import Checkpoint, build_model, load_checkpoint
 from lidarodom.sensors import sensor_rule
 from lidarodom.training.losses import motion_loss
 
-__all__ = ["HeadRefitConfig", "HeadRefitResult", "pooled_features", "refit_head"]
+__all__ = ["HeadRefitConfig", "HeadRefitResult", "pooled_features", "refit_head", "summary_lines"]
 
 log = logging.getLogger(__name__)
 
@@ -213,3 +213,12 @@ def refit_head(
     )
     save_checkpoint(refitted, Path(out))
     return result
+
+
+def summary_lines(result: HeadRefitResult, out: Path) -> list[str]:
+    """What a refit did (the pairs, the epochs, the loss) and what to run next on the checkpoint ``out``."""
+    return [
+        f"head refitted on {result.pairs:,} pairs of {len(result.stores)} store(s), {result.epochs} epochs: "
+        f"loss {result.first_epoch_loss:.4f} -> {result.last_epoch_loss:.4f}",
+        f"written: {out}; next: lidarodom calibrate {out} HELD_OUT --out calibrated.pt",
+    ]

@@ -6,18 +6,19 @@ import os
 import sys
 from collections.abc import Iterable, Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass
 from pathlib import Path
 from typing import TextIO
 
 import typer
 from rich.console import Console
 from rich.markup import escape
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
 import lidarodom
+from lidarodom import output_paths
 from lidarodom.errors import LidarodomError
+from lidarodom.output_paths import OutputFile
 
 app = typer.Typer(
     name="lidarodom",
@@ -49,57 +50,13 @@ def _root(
     set_output_mode(quiet=False, data_on_stdout=False)  # each invocation starts afresh (tests run many)
 
 
-@dataclass(frozen=True)
-class OutputFile:
-    """One file a command will write: its flag, its path (None: not asked for), the suffixes its format takes
-    (empty: any), and a file name for the hint when the path is a folder."""
-
-    flag: str
-    path: Path | None
-    suffixes: tuple[str, ...] = ()
-    example: str = ""
-
-
 def check_outputs(*outputs: OutputFile, force: bool) -> None:
-    """The one output-path check every command runs before it writes anything.
-
-    Refuses two outputs on one path (the last written would silently replace the others), a folder
-    where a file goes, a suffix its format does not take, and an existing file (for an MCAP output: its
-    rosbag2 folder) unless ``--force`` (a file lidarodom did not write must never be lost to a repeated command).
-    """
-    seen: dict[Path, str] = {}
-    for out in outputs:
-        if out.path is None:
-            continue
-        path = Path(out.path)
-        key = Path(os.path.abspath(path))
-        if key in seen:
-            raise fail(f"{seen[key]} and {out.flag} both name {path}: give each output its own file")
-        seen[key] = out.flag
-        if path.is_dir():
-            hint = f", e.g. {out.flag} {path / out.example}" if out.example else ""
-            raise fail(f"{out.flag} {path}: is a folder; give a file name{hint}")
-        if path.exists() and not force:  # before the suffix: a user's file is what matters most
-            raise fail(f"{out.flag} {path}: exists; pass --force to overwrite it, or choose another name")
-        if out.suffixes == MCAP_SUFFIXES and not force:
-            _refuse_existing_bag(out.flag, path)
-        if out.suffixes and path.suffix.lower() not in out.suffixes:
-            wanted = " or ".join(out.suffixes)
-            raise fail(f"{out.flag} {path}: this output is written as {wanted}; give a file name ending in {wanted}")
-
-
-def _refuse_existing_bag(flag: str, path: Path) -> None:
-    """An MCAP output is written as a rosbag2 folder: one already there is refused before any work starts.
-
-    With ``--force`` the writer decides: it replaces a bag lidarodom wrote, never a user's folder.
-    """
+    """The one output-path check every command runs before it writes anything
+    (:func:`lidarodom.output_paths.check_outputs`, an MCAP output's rosbag2 folder included): a refusal exits 1."""
     from lidarodom.inference.ros_bag import bag_layout
 
-    with handle_errors(flag=flag):
-        bag = bag_layout(path)[0]
-    if bag.exists():
-        hint = "pass --force to replace a bag lidarodom wrote, or choose another name"
-        raise fail(f"{flag} {path}: its rosbag2 folder {bag} exists; {hint}")
+    with handle_errors():
+        output_paths.check_outputs(*outputs, force=force, bag_folder=lambda path: bag_layout(path)[0])
 
 
 def check_new_file(path, flag: str, *, force: bool, example: str = "", suffixes: tuple[str, ...] = ()) -> None:
@@ -125,7 +82,7 @@ FIGURE_SUFFIXES = (".png", ".pdf", ".svg")  # matplotlib picks the format from t
 ONNX_SUFFIXES = (".onnx",)
 CHECKPOINT_SUFFIXES = (".pt",)
 CSV_SUFFIXES = (".csv",)
-MCAP_SUFFIXES = (".mcap",)
+MCAP_SUFFIXES = output_paths.MCAP_SUFFIXES  # the one check_outputs knows as a rosbag2 folder
 JSON_SUFFIXES = (".json",)
 JSON_LINES_SUFFIXES = (".jsonl", ".ndjson", ".json")
 NPY_SUFFIXES = (".npy",)
@@ -139,9 +96,12 @@ def fail(message: str, code: int = 1) -> typer.Exit:
     return typer.Exit(code)
 
 
-def warn(message: str) -> None:
-    """A warning on stderr (escaped: it quotes paths and units in brackets); nothing when ``--quiet``."""
-    if not _mode["quiet"]:
+def warn(*messages: str, limit: int | None = None) -> None:
+    """Warnings on stderr (escaped: they quote paths and units in brackets), past ``limit`` one line that says
+    how many more; nothing when ``--quiet``."""
+    more = len(messages) - limit if limit is not None else 0
+    shown = (*messages[:limit], f"... {more} more warnings") if more > 0 else messages
+    for message in shown if not _mode["quiet"] else ():
         err_console.print(f"[yellow]warning:[/] {escape(message)}", soft_wrap=True, highlight=False)
 
 
@@ -172,14 +132,19 @@ def open_data_output(path: str | os.PathLike) -> TextIO | Path:
     return Path(path)
 
 
+BAR_COLUMNS = {"bar": BarColumn, "m/n": MofNCompleteColumn, "elapsed": TimeElapsedColumn, "left": TimeRemainingColumn}
+
+
 def progress_bar(description: str, total: int | None = None, *, columns: Sequence = (), **fields) -> Progress:
     """The one progress bar: on stderr (data may be on stdout), off when ``--quiet``.
 
     It starts with one task, ``description`` (``progress.task_ids[0]``; ``total`` None: not yet known),
-    carrying ``fields`` for custom ``columns`` (default: description, bar, done/total, elapsed).
+    carrying ``fields`` for custom ``columns`` (default: description, bar, done/total, elapsed): each a name
+    of :data:`BAR_COLUMNS`, or a text template such as ``"{task.fields[info]}"``.
     """
+    columns = columns or ("{task.description}", "bar", "m/n", "elapsed")
     progress = Progress(
-        *(columns or (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())),
+        *(BAR_COLUMNS[c]() if c in BAR_COLUMNS else TextColumn(c) for c in columns),
         console=err_console,
         disable=_mode["quiet"],
     )
@@ -213,13 +178,27 @@ def _os_message(exc: OSError, flag: str) -> str:
     return f"{flag} {text}" if flag else text
 
 
-def summary_table(title: str, headers: Sequence[str], rows: Iterable[Sequence[str]] = (), *, right=()) -> Table:
+def summary_table(
+    title: str, headers: Sequence[str], rows: Iterable[Sequence[str]] = (), *, right=(), total=None
+) -> Table:
     """A summary table: the headers escaped (``[km/h]`` is a unit, not markup), the columns in ``right``
-    right-justified (``right=True``: all but the first)."""
+    right-justified (``right=True``: all but the first), a ``total`` row last in bold."""
     table = Table(title=title)
     for i, header in enumerate(headers):
         justify = "right" if (right is True and i > 0) or (right is not True and header in right) else "left"
         table.add_column(escape(header), justify=justify)
     for row in rows:
         table.add_row(*row)
+    if total:
+        table.add_row(*total, style="bold")
     return table
+
+
+def show(*items: dict | str | None) -> None:
+    """The one renderer of the library's summaries: a dict is a table (:func:`summary_table`'s arguments),
+    a string a line, printed as it is (no markup, never wrapped: greppable); None nothing."""
+    for item in items:
+        if isinstance(item, dict):
+            console.print(summary_table(**item))
+        elif item:
+            console.print(item, markup=False, soft_wrap=True)
