@@ -31,23 +31,26 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+from pydantic import BaseModel, Field
 
-from lidarodom.data.dataset import PairDataset
 from lidarodom.data.store import open_store
-from lidarodom.evaluation import EvaluationResult, evaluate
 from lidarodom.evaluation.metrics import PAPER_TEST_RMS, PAPER_TRAIN_RMS, motion_metrics, to_report_units
 from lidarodom.inference.predictor import Predictor
 from lidarodom.io_utils import atomic_path, save_figure
 from lidarodom.training.config import TrainConfig, load_config
-from lidarodom.training.loop import train
 from lidarodom.units import MPS_TO_KMH, RADS_TO_DEGS
+
+if TYPE_CHECKING:  # the training and the evaluation load torch: imported on use (the CLI reads DemoOptions)
+    from lidarodom.evaluation import EvaluationResult
 
 __all__ = [
     "DEMO_BASELINES",
     "DEMO_FOLDER_MARKER",
     "STAGES",
+    "DemoOptions",
     "DemoResult",
     "check_demo_folder",
     "comparison_rows",
@@ -67,6 +70,31 @@ DEMO_BASELINES = ("constant", "zero")
 DEMO_MARKER = "demo.json"  # in the store: the preset and seed it was simulated with, written once complete
 DEMO_FOLDER_MARKER = "lidarodom-demo.json"  # in the demo's folder: it is the demo's own to overwrite
 _FOLDER_MARK = {"format": "lidarodom-demo", "version": 1}
+
+
+class DemoOptions(BaseModel):
+    """The options of ``lidarodom demo`` (each description is its command-line help)."""
+
+    out: Path = Field(
+        Path("demo_out"),
+        description="Folder for the store, run, plots and report: new, empty, or one the demo wrote (it holds "
+        "lidarodom-demo.json), which it reuses.",
+    )
+    budget: float | None = Field(
+        None, description="Fit the training into this many seconds in all (default: the demo recipe's fixed epochs)."
+    )
+    seed: int = Field(0, description="Seed of the simulation and the training.")
+    preset: str = Field("demo", description="Simulator preset: demo (default) or tiny (a quick check).")
+    config: str = Field(
+        "demo",
+        description="Training recipe: demo (fine-tune the bundled model, one epoch) or demo-scratch "
+        "(odonet, 50 epochs).",
+    )
+    force: bool = Field(
+        False,
+        description="Write into a folder the demo did not write: its report.md, metrics.json, speed.png, "
+        "yaw_rate.png, store/, run/ and evaluation/ are replaced.",
+    )
 
 
 @dataclass
@@ -219,6 +247,8 @@ def evaluate_test_drive(
     progress: ProgressFn | None = None,
 ) -> EvaluationResult:
     """``lidarodom evaluate`` of ``checkpoint`` on the store's test drive, with mirror averaging as in training."""
+    from lidarodom.evaluation import evaluate
+
     on_step = (lambda step: progress({"stage": "evaluate", "step": step})) if progress else None
     return evaluate(
         checkpoint, store_dir, report_dir, baselines=list(DEMO_BASELINES), roles=["test"], mirror=True, on_step=on_step
@@ -234,6 +264,8 @@ def _test_metrics(evaluation: EvaluationResult) -> tuple[dict, dict]:
 
 def _training_rms(checkpoint: Path, store, max_pairs: int = 1500) -> dict:
     """RMS over (an even subsample of) the training drive, the paper's 'learning RMS'."""
+    from lidarodom.data.dataset import PairDataset
+
     ds = PairDataset(store, roles=["train"])
     idx = np.linspace(0, len(ds) - 1, min(max_pairs, len(ds))).astype(int)
     x, y = ds.get_batch(idx)
@@ -329,6 +361,8 @@ def run_demo(
         cfg = cfg.with_overrides(**{"optim.time_budget_s": min(cfg.optim.time_budget_s or train_budget, train_budget)})
     shutil.rmtree(out / "run", ignore_errors=True)  # the demo always trains afresh
     t_train = time.perf_counter()
+    from lidarodom.training.loop import train
+
     trained = train(
         store, out / "run", cfg, progress=(lambda e: progress({"stage": "train", **e})) if progress else None
     )

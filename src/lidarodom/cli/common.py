@@ -153,12 +153,15 @@ def progress_bar(description: str, total: int | None = None, *, columns: Sequenc
 
 
 @contextmanager
-def handle_errors(*also: type[BaseException], flag: str = "", code: int = 1) -> Iterator[None]:
+def handle_errors(
+    *also: type[BaseException], flag: str = "", flags: dict[type[BaseException], str] | None = None, code: int = 1
+) -> Iterator[None]:
     """The one error mapper: a library error becomes its message on stderr and exit code 1.
 
     Maps :class:`LidarodomError`, the ``ValueError``/``ImportError`` of bad input and missing extras
     (their messages name the file, field or pip command), ``OSError`` (its path named) and the
-    classes in ``also``; ``flag`` prefixes the message (the option whose value failed); ``code``: 2
+    classes in ``also``; ``flag`` prefixes the message (the option whose value failed), ``flags`` the
+    message of an error of one class (e.g. ``{CalibrationError: "--calibration"}``); ``code``: 2
     for a usage error.
     """
     try:
@@ -166,6 +169,7 @@ def handle_errors(*also: type[BaseException], flag: str = "", code: int = 1) -> 
     except typer.Exit:
         raise
     except (LidarodomError, ValueError, ImportError, *also) as exc:
+        flag = next((f for kind, f in (flags or {}).items() if isinstance(exc, kind)), flag)
         raise fail(f"{flag} {exc}" if flag else str(exc), code) from None
     except OSError as exc:
         raise fail(_os_message(exc, flag), code) from None

@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import functools
-from pathlib import Path
-
-import typer
 
 import lidarodom.cli.common as cli
+from lidarodom.cli.model_options import options_from
+from lidarodom.demo import DemoOptions
 
 COLUMNS = ("{task.description:<28}", "bar", "{task.fields[info]}", "elapsed", "ETA", "left")
 
@@ -26,32 +25,8 @@ def _on_event(bar, tasks: dict[str, int], event: dict) -> None:
 
 
 @cli.app.command("demo")
-def demo_command(
-    out: Path = typer.Option(
-        Path("demo_out"),
-        "--out",
-        "-o",
-        help="Folder for the store, run, plots and report: new, empty, or one the demo wrote (it holds "
-        "lidarodom-demo.json), which it reuses.",
-    ),
-    budget: float = typer.Option(
-        None, help="Fit the training into this many seconds in all (default: the demo recipe's fixed epochs)."
-    ),
-    seed: int = typer.Option(0, help="Seed of the simulation and the training."),
-    preset: str = typer.Option("demo", help="Simulator preset: demo (default) or tiny (a quick check)."),
-    config: str = typer.Option(
-        "demo",
-        "--config",
-        help="Training recipe: demo (fine-tune the bundled model, one epoch) or demo-scratch (odonet, 50 epochs).",
-    ),
-    force: bool = typer.Option(
-        False,
-        "--force",
-        help="Write into a folder the demo did not write: its report.md, metrics.json, speed.png, yaw_rate.png, "
-        "store/, run/ and evaluation/ are replaced.",
-    ),
-    quiet: bool = cli.QUIET_OPTION,
-) -> None:
+@options_from(DemoOptions, short={"out": "-o"}, plain=("force",))
+def demo_command(quiet: bool = cli.QUIET_OPTION, **o) -> None:
     """Simulate the demo drives into a store, train (fine-tune the bundled model), evaluate on the unseen test drive.
 
     Prints the test RMS of speed (km/h) and yaw rate (deg/s) beside the paper's 3.61 km/h
@@ -67,12 +42,11 @@ def demo_command(
     from lidarodom.demo import STAGES, check_demo_folder, comparison_table, run_demo, summary_lines
     from lidarodom.training.config import load_config
 
+    out = o.pop("out")
     with cli.handle_errors(RuntimeError):
-        check_demo_folder(out, force=force)  # before the progress bars: a refusal is all the output
-        recipe = load_config(config)
+        check_demo_folder(out, force=o["force"])  # before the progress bars: a refusal is all the output
+        o["config"] = load_config(o["config"])  # the recipe's name -> the recipe
         with cli.progress_bar(STAGES["simulate"], None, columns=COLUMNS, info="") as bar:
             progress = functools.partial(_on_event, bar, {"simulate": bar.task_ids[0]})
-            result = run_demo(
-                out, budget_s=budget, seed=seed, preset=preset, config=recipe, progress=progress, force=force
-            )
+            result = run_demo(out, budget_s=o.pop("budget"), progress=progress, **o)
     cli.show(comparison_table(result), *summary_lines(result))

@@ -8,32 +8,19 @@ import typer
 
 import lidarodom.cli.common as cli
 import lidarodom.cli.options as opt
+from lidarodom.cli.model_options import options_from
+from lidarodom.evaluation.options import EvaluateOptions
 
 
 @cli.app.command("evaluate")
+@options_from(
+    EvaluateOptions, short={"out": "-o"}, flags={"filtered": "--filter/--no-filter"}, plain=("force",), last=True
+)
 @opt.PART_OPTIONS
 @opt.predict_options("mirror", "format", "any_sensor")
 def evaluate_command(
     checkpoint: Path = typer.Argument(..., help="A trained checkpoint (RUN/best.pt)."),
     data: Path = typer.Argument(..., help="A store, or any readable recording (converted with the checkpoint's spec)."),
-    out: Path = typer.Option(Path("report"), "--out", "-o", help="Report folder to write."),
-    baseline: str = typer.Option(
-        "constant,zero", help="Comma-separated: kiss-icp, kiss-icp-fov, constant, zero ('' for none)."
-    ),
-    role: str = typer.Option(
-        None, help="Only sequences with this role (default: 'test' when the store has any, else all)."
-    ),
-    force: bool = typer.Option(False, "--force", help="Write the report into --out even if it is not a report folder."),
-    filtered: bool = typer.Option(
-        True,
-        "--filter/--no-filter",
-        help="Also report the estimates through the causal filter and the offline smoother (sigma head).",
-    ),
-    row_check: bool = typer.Option(
-        True,
-        "--row-check/--no-row-check",
-        help="Refuse data whose sensor leaves rows of the model's image empty over the first 50 scans.",
-    ),
     part: dict = None,
     **options,
 ) -> None:
@@ -50,23 +37,11 @@ def evaluate_command(
     from lidarodom.models.checkpoint import CheckpointError
 
     selection = opt.selection_from_options(part)
-    names = [b.strip() for b in baseline.split(",") if b.strip()]
+    out, role, fmt = options.pop("out"), options.pop("role"), options.pop("format")
+    names = [b.strip() for b in options.pop("baseline").split(",") if b.strip()]
+    options.update(baselines=names, roles=[role] if role else None, fmt=fmt, selection=selection)
     with cli.handle_errors(CheckpointError), cli.console.status("evaluating ...") as status:
-        result = evaluate(
-            checkpoint,
-            data,
-            out,
-            baselines=names,
-            roles=[role] if role else None,
-            mirror=options["mirror"],
-            fmt=options["format"],
-            on_step=lambda msg: status.update(f"evaluating: {msg} ..."),
-            force=force,
-            any_sensor=options["any_sensor"],
-            filtered=filtered,
-            row_check=row_check,
-            selection=selection,
-        )
+        result = evaluate(checkpoint, data, out, on_step=lambda msg: status.update(f"evaluating: {msg} ..."), **options)
     cli.warn(*result.metrics.get("warnings", []))
     cli.show(*summary(result.metrics))
     cli.console.print(f"report: [bold]{out / 'report.html'}[/] (also report.md, metrics.json, predictions*.csv, *.png)")

@@ -8,19 +8,15 @@ import typer
 
 import lidarodom.cli.common as cli
 from lidarodom.cli.model_options import options_from
-from lidarodom.data.build_options import BuildOptions
+from lidarodom.data.build_options import BuildOptions, MergeOptions
 
 
 @cli.app.command("merge")
+@options_from(MergeOptions, short={"out": "-o"}, plain=("force",), last=True)
 @options_from(BuildOptions, only=("mix_sensors",), plain=("mix_sensors",))
 def merge_command(
     stores: list[Path] = typer.Argument(
         ..., help="Stores to copy, in order (made by `lidarodom build` or `simulate`)."
-    ),
-    out: Path = typer.Option(..., "--out", "-o", help="The store to copy into (created, or appended to)."),
-    force: bool = typer.Option(False, "--force", help="Write into a folder that is not a store."),
-    sequences: str = typer.Option(
-        None, "--sequences", help="Copy only the sequences of these names, comma-separated (e.g. 00,03)."
     ),
     **options,
 ) -> None:
@@ -38,13 +34,10 @@ def merge_command(
 
         lidarodom merge scenes1.store scenes2.store --out built_up.store --sequences 00,03
     """
-    from lidarodom.data.merge import merge_stores
+    from lidarodom.data.merge import merge_stores, summary
 
+    out, sequences = options["out"], options.pop("sequences")
     names = None if sequences is None else {n.strip() for n in sequences.split(",") if n.strip()}
     with cli.handle_errors():
-        rows = merge_stores(stores, out, force=force, sequences=names, **options)
-    table = ((r.source, r.name, r.role or "-", f"{r.n_frames:,}", r.status) for r in rows)
-    headers = ("from", "sequence", "role", "frames", "status")
-    cli.console.print(cli.summary_table(f"merged into {out}", headers, table, right=("frames",)))
-    copied = sum(r.status == "copied" for r in rows)
-    cli.console.print(f"{copied} sequence(s) copied, {len(rows) - copied} already in {out}")
+        rows = merge_stores(stores, sequences=names, **options)
+    cli.show(*summary(rows, out))

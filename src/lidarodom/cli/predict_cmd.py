@@ -90,14 +90,10 @@ def predict_command(
 
 def _load_predictor(model: str, mirror: bool):
     """The model of ``--model``; a clear one-line error naming the flag when it cannot be loaded."""
-    from lidarodom.inference import Predictor
-    from lidarodom.models.checkpoint import CheckpointError
+    from lidarodom.inference.prediction_outputs import load_predictor
 
-    try:
-        return Predictor.load(model, mirror=mirror)
-    except (CheckpointError, FileNotFoundError, ValueError, ImportError) as exc:
-        text = str(exc)  # the checkpoint's errors start with its file name already
-        raise cli.fail(f"--model {text}" if text.startswith(str(model)) else f"--model {model}: {text}") from None
+    with cli.handle_errors(flag="--model"):
+        return load_predictor(model, mirror=mirror)
 
 
 def _write(run, recording: Path, o, **options) -> Path | None:

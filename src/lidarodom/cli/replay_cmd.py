@@ -9,21 +9,15 @@ from pathlib import Path
 import typer
 
 import lidarodom.cli.common as cli
+from lidarodom.cli.model_options import options_from
+from lidarodom.live.replay_options import ReplayOptions
 
 
 @cli.app.command("replay")
+@options_from(ReplayOptions, plain=("loop",))
 def replay_command(
     pcap: Path = typer.Argument(..., help="A classic libpcap file with Velodyne UDP packets."),
-    port: int = typer.Option(2368, min=1, max=65535, help="Destination UDP port."),
-    host: str = typer.Option("127.0.0.1", help="Destination address (loopback by default)."),
-    rate: float = typer.Option(1.0, help="Speed-up of the recorded timing; 0 = as fast as possible."),
-    loop: bool = typer.Option(False, "--loop", help="Start over at the end until interrupted."),
-    source_port: int = typer.Option(
-        2368,
-        min=-1,
-        max=65535,
-        help="Replay the recorded datagrams to this port (Velodyne data: 2368); -1 = every UDP datagram.",
-    ),
+    **o,
 ) -> None:
     """Replay a recorded (or simulated) drive into `lidarodom live` on this machine.
 
@@ -36,13 +30,14 @@ def replay_command(
     from lidarodom.live.replay import PcapError, load_datagrams, plan_line, replay_datagrams, stats_line
 
     with cli.handle_errors():
+        source_port = o.pop("source_port")
         datagrams = load_datagrams(pcap, port=None if source_port < 0 else source_port)
         if not datagrams:
             raise PcapError(f"{pcap}: no UDP datagrams to port {source_port} (see --source-port)")
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    cli.show(plan_line(datagrams, host=host, port=port, rate=rate, loop=loop))
+    cli.show(plan_line(datagrams, **o))
     with cli.handle_errors():
-        stats = replay_datagrams(datagrams, host=host, port=port, rate=rate, loop=loop, should_stop=stop.is_set)
+        stats = replay_datagrams(datagrams, **o, should_stop=stop.is_set)
     cli.show(stats_line(stats))

@@ -1,13 +1,16 @@
-"""The options of ``lidarodom build`` that :func:`~lidarodom.data.build.build_store` takes, as a pydantic model.
+"""The options of ``lidarodom build`` that :func:`~lidarodom.data.build.build_store` takes, and those of
+``lidarodom merge`` (:func:`~lidarodom.data.merge.merge_stores`), as pydantic models.
 
 Each field's description is its command-line help (the CLI generates its options from this model).
 """
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from pydantic import BaseModel, ConfigDict, Field
 
-__all__ = ["BuildOptions"]
+__all__ = ["BuildOptions", "MergeOptions"]
 
 
 class BuildOptions(BaseModel):
@@ -30,3 +33,15 @@ class BuildOptions(BaseModel):
         False, description="Rebuild sequences already in the store; write into a folder that is not a store."
     )
     mix_sensors: bool = Field(False, description="Allow sequences of different sensors in one store.")
+
+
+class MergeOptions(BaseModel):
+    """Where ``lidarodom merge`` copies to, and which sequences (``mix_sensors`` is :class:`BuildOptions`')."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    out: Path = Field(..., description="The store to copy into (created, or appended to).")
+    force: bool = Field(False, description="Write into a folder that is not a store.")
+    sequences: str | None = Field(
+        None, description="Copy only the sequences of these names, comma-separated (e.g. 00,03)."
+    )

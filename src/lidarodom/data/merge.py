@@ -24,7 +24,7 @@ from lidarodom.data.store_target import StoreFlags, check_target, make_temp_fold
 from lidarodom.data.store_writer import StoreWriter
 from lidarodom.io_utils import atomic_write_text
 
-__all__ = ["CopiedSequence", "merge_stores"]
+__all__ = ["CopiedSequence", "merge_stores", "summary"]
 
 log = logging.getLogger(__name__)
 MERGE_FLAGS = StoreFlags(spec=None, dtype=None)  # merge takes spec and dtype from its sources
@@ -139,3 +139,12 @@ def _copy_sequence(store: Store, entry: dict, writer: StoreWriter) -> None:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     log.info("copied %s (%s) from %s", entry["name"], entry["key"], store.root)
+
+
+def summary(rows: list[CopiedSequence], out: str | os.PathLike) -> tuple[dict, str]:
+    """The table of what a merge copied into ``out`` (``summary_table``'s arguments) and its count line."""
+    table = [(r.source, r.name, r.role or "-", f"{r.n_frames:,}", r.status) for r in rows]
+    headers = ("from", "sequence", "role", "frames", "status")
+    copied = sum(r.status == "copied" for r in rows)
+    line = f"{copied} sequence(s) copied, {len(rows) - copied} already in {out}"
+    return {"title": f"merged into {out}", "headers": headers, "rows": table, "right": ("frames",)}, line

@@ -1,10 +1,12 @@
 """Figures: the data image as the paper's Figure 4 shows it.
 
-Functions return matplotlib figures and never write files; callers save them
-(atomically, see :func:`lidarodom.io_utils.save_figure`).
+The plotting functions return matplotlib figures; :func:`write_image_files` saves one
+(atomically, see :func:`lidarodom.io_utils.save_figure`) with the image array beside it.
 """
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -12,7 +14,7 @@ from matplotlib.figure import Figure
 
 from lidarodom.image import PAPER_SPEC, ImageSpec
 
-__all__ = ["image_line", "plot_data_image"]
+__all__ = ["image_line", "plot_data_image", "write_image_files"]
 
 
 def _azimuth_ticks(spec: ImageSpec, every_deg: float = 30.0) -> tuple[list[float], list[str]]:
@@ -83,3 +85,20 @@ def image_line(out, points, image, spec) -> str:
         f"wrote {out}  ·  {points.shape[0]:,} points → image {image.shape[0]}×{image.shape[1]} "
         f"(spec {spec.name}), {filled:.0%} of pixels nearer than r_max, values {image.min():.3f}…{image.max():.3f}"
     )
+
+
+def write_image_files(fig: Figure, out: Path, image: np.ndarray, npy: Path | None = None) -> None:
+    """The figure to ``out`` and, with ``npy``, the image array (float32) as .npy; a failure leaves neither
+    and raises ``ValueError`` naming the file it could not write."""
+    from lidarodom.io_utils import atomic_path, save_figure
+
+    written: list[Path] = []
+    try:
+        written.append(save_figure(fig, out))
+        if npy:
+            with atomic_path(npy, suffix=".npy") as tmp:
+                np.save(tmp, image)
+    except (OSError, ValueError) as exc:
+        for path in written:
+            path.unlink(missing_ok=True)
+        raise ValueError(f"could not write {npy if written else out}: {exc}") from None

@@ -19,6 +19,7 @@ from lidarodom.errors import LidarodomError
 __all__ = [
     "OutputWriteError",
     "check_bag_input",
+    "load_predictor",
     "mcap_lines",
     "summary_lines",
     "write_csv",
@@ -32,6 +33,19 @@ class OutputWriteError(LidarodomError):
     def __init__(self, option: str, message: str) -> None:
         super().__init__(message)
         self.option = option
+
+
+def load_predictor(model: str, *, mirror: bool = False):
+    """:meth:`Predictor.load <lidarodom.inference.Predictor.load>`; a model that cannot be loaded is a
+    ``ValueError`` whose message starts with its name or file."""
+    from lidarodom.inference import Predictor
+    from lidarodom.models.checkpoint import CheckpointError
+
+    try:
+        return Predictor.load(model, mirror=mirror)
+    except (CheckpointError, FileNotFoundError, ValueError, ImportError) as exc:
+        text = str(exc)  # the checkpoint's errors start with its file name already
+        raise ValueError(text if text.startswith(str(model)) else f"{model}: {text}") from None
 
 
 def check_bag_input(recording: str | os.PathLike, fmt: str, *, mcap: Path | None) -> None:
