@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 import pytest
 
 from lidarodom.errors import LidarodomError
@@ -49,3 +52,14 @@ def test_an_mcap_output_refuses_its_existing_bag_folder(tmp_path) -> None:
         raise ValueError(f"{path}: give the recording a name (e.g. estimates.mcap)")
 
     assert _refusal(OutputFile("--mcap", tmp_path / "x.mcap", MCAP_SUFFIXES), bag_folder=refuses).startswith("--mcap ")
+
+
+def test_a_device_or_pipe_takes_only_a_streamed_output(tmp_path):
+    """``live --out /dev/null`` streams into it; a file written by rename (predict's CSV) would replace
+    the device itself, so that output refuses it, naming the flag."""
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    for device in (Path(os.devnull), fifo):
+        check_outputs(OutputFile("--out", device, (".jsonl",), stream=True), force=False)  # no suffix asked
+        with pytest.raises(OutputPathError, match=r"--out .*: is not a regular file; give a file name \(or - for"):
+            check_outputs(OutputFile("--out", device, (".csv",)), force=True)

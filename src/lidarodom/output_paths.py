@@ -33,6 +33,9 @@ class OutputFile:
     path: Path | None
     suffixes: tuple[str, ...] = ()
     example: str = ""
+    #: the command writes this output as a stream (opened, never renamed into place), so an existing
+    #: device or pipe such as /dev/null takes it; an atomic writer's rename would replace the device
+    stream: bool = False
 
 
 def check_outputs(*outputs: OutputFile, force: bool, bag_folder: Callable[[Path], Path] | None = None) -> None:
@@ -54,6 +57,10 @@ def check_outputs(*outputs: OutputFile, force: bool, bag_folder: Callable[[Path]
         if path.is_dir():
             hint = f", e.g. {out.flag} {path / out.example}" if out.example else ""
             raise OutputPathError(f"{out.flag} {path}: is a folder; give a file name{hint}")
+        if path.exists() and not path.is_file():  # a device, a pipe or a socket
+            if out.stream:
+                continue
+            raise OutputPathError(f"{out.flag} {path}: is not a regular file; give a file name (or - for stdout)")
         if path.exists() and not force:  # before the suffix: a user's file is what matters most
             raise OutputPathError(f"{out.flag} {path}: exists; pass --force to overwrite it, or choose another name")
         if out.suffixes == MCAP_SUFFIXES and not force and bag_folder is not None:

@@ -57,7 +57,7 @@ def live_command(
         checked = {k: options[k] for k in ("sensor", "backend", "duration_s", "cut_angle_deg")}
         options["sensor"] = check_live_options(**checked)
     cli.check_outputs(
-        cli.OutputFile("--out", out, cli.JSON_LINES_SUFFIXES, "estimates.jsonl"),
+        cli.OutputFile("--out", out, cli.JSON_LINES_SUFFIXES, "estimates.jsonl", stream=True),
         cli.OutputFile("--summary", options["summary"], cli.JSON_SUFFIXES, "summary.json"),
         cli.OutputFile("--mcap", options["mcap"], cli.MCAP_SUFFIXES, "drive.mcap"),
         force=options["force"],
