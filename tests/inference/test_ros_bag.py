@@ -15,6 +15,9 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
+from _ros_bags import mcap_file as _file
+from _ros_bags import read_mcap_ros2 as _read_mcap_ros2
+from _ros_bags import read_rosbags
 from _synthetic import write_kitti_sequence
 from lidarodom.cli import app
 from lidarodom.image import PAPER_SPEC
@@ -25,10 +28,10 @@ from lidarodom.models.checkpoint import Checkpoint, save_checkpoint
 
 pytest.importorskip("rosbags", reason="needs the 'ros' extra")
 pytest.importorskip("mcap", reason="needs the 'ros' extra (mcap)")
-mcap_ros2_reader = pytest.importorskip("mcap_ros2.reader", reason="needs the 'ros' extra (mcap-ros2-support)")
+pytest.importorskip("mcap_ros2.reader", reason="needs the 'ros' extra (mcap-ros2-support)")
 
-from lidarodom.inference.ros_bag import bag_layout  # noqa: E402 - after the skips
-from lidarodom.inference.ros_output import McapEstimateWriter  # noqa: E402
+from lidarodom.inference.ros_bag import bag_layout
+from lidarodom.inference.ros_output import McapEstimateWriter
 
 SIGMA_V, SIGMA_W = 1.0, math.radians(2.0)
 
@@ -49,31 +52,9 @@ def _predict(*args: str):
     return CliRunner().invoke(app, ["predict", *args, "--no-row-check"])
 
 
-def _bag(path) -> Path:
-    return Path(path).with_name(Path(path).stem)
-
-
-def _file(path) -> Path:
-    return _bag(path) / Path(path).name
-
-
-def _read_mcap_ros2(path) -> dict[str, list]:
-    out: dict[str, list] = {}
-    for m in mcap_ros2_reader.read_ros2_messages(str(_file(path))):
-        out.setdefault(m.channel.topic, []).append(m)
-    return out
-
-
 def _read_rosbags(path) -> dict[str, list[int]]:
     """Log times by topic, read by rosbags as a rosbag2 (its metadata.yaml, QoS on every connection)."""
-    from rosbags.highlevel import AnyReader
-
-    out: dict[str, list[int]] = {}
-    with AnyReader([_bag(path)]) as reader:
-        assert reader.is2 and all(conn.ext.offered_qos_profiles for conn in reader.connections)
-        for conn, ns, _raw in reader.messages():
-            out.setdefault(conn.topic, []).append(ns)
-    return out
+    return {topic: [ns for ns, _ in messages] for topic, messages in read_rosbags(path).items()}
 
 
 def _lidarodom_metadata(path) -> dict[str, str]:

@@ -6,13 +6,16 @@ from __future__ import annotations
 import csv
 import math
 import shutil
-from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 from typer.testing import CliRunner
 
+from _ros_bags import bag_folder as _bag
+from _ros_bags import mcap_file as _file
+from _ros_bags import read_mcap_ros2 as _read_mcap_ros2
+from _ros_bags import read_rosbags as _read_rosbags
 from _synthetic import synthetic_scan, write_kitti_sequence
 from lidarodom.cli import app
 from lidarodom.evaluation.trajectory import dead_reckon
@@ -30,9 +33,9 @@ from lidarodom.models.checkpoint import Checkpoint, save_checkpoint
 
 pytest.importorskip("rosbags", reason="needs the 'ros' extra")
 pytest.importorskip("mcap", reason="needs the 'ros' extra (mcap)")
-mcap_ros2_reader = pytest.importorskip("mcap_ros2.reader", reason="needs the 'ros' extra (mcap-ros2-support)")
+pytest.importorskip("mcap_ros2.reader", reason="needs the 'ros' extra (mcap-ros2-support)")
 
-from lidarodom.inference.ros_output import McapEstimateWriter, check_frame_id, check_topic  # noqa: E402 - after the skips
+from lidarodom.inference.ros_output import McapEstimateWriter, check_frame_id, check_topic
 
 VAL_RMS = {"val_rms_speed_kmh": 3.6, "val_rms_yaw_degs": 2.0}  # 1 m/s, 0.0349 rad/s
 SIGMA_V, SIGMA_W = 1.0, math.radians(2.0)
@@ -65,41 +68,6 @@ def _predict(*args: str):
 def _csv(path) -> list[dict]:
     with open(path) as fh:
         return list(csv.DictReader(fh))
-
-
-def _bag(path) -> Path:
-    """The rosbag2 folder `--mcap PATH` writes: est.mcap -> est/ (holding est.mcap and metadata.yaml)."""
-    return Path(path).with_name(Path(path).stem)
-
-
-def _file(path) -> Path:
-    """The MCAP file inside that folder: est.mcap -> est/est.mcap."""
-    return _bag(path) / Path(path).name
-
-
-def _read_mcap_ros2(path) -> dict[str, list]:
-    """Every message by topic, decoded by mcap-ros2-support from the file's own schemas (`path`: the --mcap)."""
-    out: dict[str, list] = {}
-    for m in mcap_ros2_reader.read_ros2_messages(str(_file(path))):
-        out.setdefault(m.channel.topic, []).append(m)
-    return out
-
-
-def _read_rosbags(path) -> dict[str, list]:
-    """Every message by topic, read by rosbags as a rosbag2 (its metadata.yaml, QoS on every connection)."""
-    from rosbags.highlevel import AnyReader
-
-    out: dict[str, list] = {}
-    assert (_bag(path) / "metadata.yaml").is_file()
-    with AnyReader([_bag(path)]) as reader:
-        assert reader.is2 and all(conn.ext.offered_qos_profiles for conn in reader.connections)
-        for conn, ns, raw in reader.messages():
-            out.setdefault(conn.topic, []).append((ns, reader.deserialize(raw, conn.msgtype)))
-    from rosbags.rosbag2 import Reader
-
-    with Reader(_bag(path)) as bag:
-        assert bag.ros_distro == "humble"  # metadata.yaml's ros_distro
-    return out
 
 
 def _lidarodom_metadata(path) -> dict[str, str]:
