@@ -15,9 +15,22 @@ from pathlib import Path
 
 from lidarodom.errors import LidarodomError
 
-__all__ = ["MCAP_SUFFIXES", "OutputFile", "OutputPathError", "check_new_file", "check_outputs"]
+__all__ = ["MCAP_SUFFIXES", "OutputFile", "OutputPathError", "Suffixes", "check_new_file", "check_outputs"]
 
 MCAP_SUFFIXES = (".mcap",)  # an output of these suffixes is written as a rosbag2 folder
+
+
+class Suffixes:
+    """The suffixes each output format takes (what :func:`check_outputs` compares a path's suffix with)."""
+
+    FIGURE = (".png", ".pdf", ".svg")  # matplotlib picks the format from the suffix
+    ONNX = (".onnx",)
+    CHECKPOINT = (".pt",)
+    CSV = (".csv",)
+    MCAP = MCAP_SUFFIXES  # the one check_outputs knows as a rosbag2 folder
+    JSON = (".json",)
+    JSON_LINES = (".jsonl", ".ndjson", ".json")
+    NPY = (".npy",)
 
 
 class OutputPathError(LidarodomError, ValueError):

@@ -173,3 +173,32 @@ def test_progress_columns_are_named_or_text_templates() -> None:
     bar = progress_bar("x", 3, columns=("bar", "left", "{task.fields[info]}"), info="")
     kinds = [type(c) for c in bar.columns]
     assert kinds == [BarColumn, TimeRemainingColumn, TextColumn] and bar.columns[2].text_format == "{task.fields[info]}"
+
+
+def test_stop_signal_is_true_after_sigterm_or_sigint_or_the_duration() -> None:
+    import os
+    import signal
+    import time
+
+    previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            should_stop = cli.stop_signal()
+            assert not should_stop()
+            os.kill(os.getpid(), sig)
+            time.sleep(0.01)  # the handler runs in the main thread, between bytecodes
+            assert should_stop()
+        should_stop = cli.stop_signal(0.05)
+        assert not should_stop()
+        time.sleep(0.1)
+        assert should_stop()
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def test_the_error_mapper_prefixes_an_os_error_with_its_flag() -> None:
+    error = FileNotFoundError(2, "No such file or directory", "/nowhere/x.csv")
+    text = "[Errno 2] No such file or directory: '/nowhere/x.csv'"  # the path once: the message has it
+    assert _exit_of(error, flag="--out") == (1, f"error: --out {text}")
+    assert _exit_of(error, flags={FileNotFoundError: "--model"}) == (1, f"error: --model {text}")

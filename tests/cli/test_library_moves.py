@@ -94,3 +94,18 @@ def test_a_live_session_reports_through_its_callback_and_writes_the_summary(pape
     assert result.error is None and result.counters["packets"]["received"] == 0
     assert json.loads((tmp_path / "s.json").read_text()) == result.counters
     assert (tmp_path / "e.jsonl").read_text() == ""
+
+
+def test_a_simulation_shows_its_planning_line_then_its_summary(monkeypatch) -> None:
+    from lidarodom.sim import request as R
+
+    monkeypatch.setattr(R, "drive_table", lambda sim, elapsed_s: ([("00",)], f"total: {elapsed_s:.1f} s"))
+    request = R.SimRequest(out=Path("sim"), preset="tiny", seed=3)
+    line = R.planning_line(request, SimpleNamespace(sensor="vlp16"))
+    assert line == "planning the town and the drives (preset tiny, seed 3, vlp16) ..."
+    sim = SimpleNamespace(n_frames=100)
+    table, totals, preview, done = R.summary_lines(sim, 2.0, Path("sim"), preview=Path("sim") / "preview.png")
+    assert table == {"title": "simulated drives", "headers": R.DRIVE_HEADERS, "rows": [("00",)]}
+    assert (totals, preview) == ("total: 2.0 s", f"preview: {Path('sim') / 'preview.png'}")
+    assert done == "done: sim  (100 frames in 2.0 s, 50 frames/s)"
+    assert R.summary_lines(sim, 2.0, Path("st"))[2] is None  # no --preview: no line

@@ -9,9 +9,9 @@ import lidarodom.cli
 
 CLI = Path(lidarodom.cli.__file__).parent
 MAX_BODY_LINES = 40  # a function's statements, signature and docstring aside
-# the whole cli/ folder: a ratchet at today's size (1,357 lines for 18 commands), so it cannot grow back;
+# the whole cli/ folder: a ratchet at today's size (1,299 lines for 16 commands), so it cannot grow back;
 # what is left is option help, worked examples and the conventions module
-MAX_CLI_LINES = 1400
+MAX_CLI_LINES = 1300
 
 
 def body_lines(func: ast.FunctionDef | ast.AsyncFunctionDef) -> int:

@@ -16,9 +16,5 @@ COMMAND_MODULES += ("adapt", "predict", "image", "export", "live", "replay", "ro
 for _name in COMMAND_MODULES:
     importlib.import_module(f"lidarodom.cli.{_name}_cmd")
 
-
-def main() -> None:
-    app()
-
-
+main = app  # the console script's entry point (pyproject.toml), and python -m lidarodom's
 __all__ = ["app", "main"]

@@ -24,9 +24,7 @@ FLAG_NAMES |= {option: flag_of(option, _FLAGS) for option in ReaderOptions.model
 @options_from(BuildOptions, plain=("force", "mix_sensors"))
 @opt.PART_OPTIONS
 def build_command(
-    sources: list[Path] = typer.Argument(
-        ..., help="Recordings: KITTI folders, KITTI raw drives, .pcap, bags, PCD folders."
-    ),
+    sources: list[Path] = typer.Argument(..., help="Recordings: KITTI (odometry or raw), .pcap, bags, PCD folders."),
     out: Path = typer.Option(..., "--out", "-o", help="The store folder (created, or appended to)."),
     format: str = typer.Option("auto", "--format", "-f", help=f"{' | '.join(format_choices())}."),
     quiet: bool = cli.QUIET_OPTION,

@@ -35,9 +35,8 @@ def calibrate_command(
     """
     from lidarodom.evaluation.sigma_refit import factor_table, recalibrate_sigma
 
-    cli.check_new_file(out, "--out", force=force, example="calibrated.pt", suffixes=cli.CHECKPOINT_SUFFIXES)
+    cli.check_outputs(cli.OutputFile("--out", out, cli.Suffixes.CHECKPOINT, "calibrated.pt"), force=force)
     with cli.console.status("predicting ..."), cli.handle_errors():
-        roles = [role] if role else None
-        result = recalibrate_sigma(checkpoint, data, out, roles=roles, method=method, **options)
+        result = recalibrate_sigma(checkpoint, data, out, roles=[role] if role else None, method=method, **options)
     cli.show(factor_table(result, data))
     cli.console.print(f"written: [bold]{result.path}[/] (ideal: 68 % within 1σ, 95 % within 2σ)")

@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import os
+import signal
 import sys
-from collections.abc import Iterable, Iterator, Sequence
+import threading
+import time
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import TextIO
@@ -18,11 +21,10 @@ from rich.table import Table
 import lidarodom
 from lidarodom import output_paths
 from lidarodom.errors import LidarodomError
-from lidarodom.output_paths import OutputFile
+from lidarodom.output_paths import OutputFile, Suffixes
 
 app = typer.Typer(
     name="lidarodom",
-    help="Vehicle speed and yaw rate from 3D LiDAR with a convolutional network.",
     no_args_is_help=True,
     add_completion=False,
     rich_markup_mode="rich",
@@ -30,7 +32,6 @@ app = typer.Typer(
 )
 console = Console()  # summaries; set_output_mode() sends it to stderr, or silences it
 err_console = Console(stderr=True)  # errors, warnings, progress bars
-_mode = {"quiet": False}
 
 
 def _version_callback(value: bool) -> None:
@@ -59,13 +60,7 @@ def check_outputs(*outputs: OutputFile, force: bool) -> None:
         output_paths.check_outputs(*outputs, force=force, bag_folder=lambda path: bag_layout(path)[0])
 
 
-def check_new_file(path, flag: str, *, force: bool, example: str = "", suffixes: tuple[str, ...] = ()) -> None:
-    """:func:`check_outputs` for a single output."""
-    check_outputs(OutputFile(flag, path, suffixes, example), force=force)
-
-
-FORCE_HELP = "Overwrite output files that exist."
-FORCE_OPTION = typer.Option(False, "--force", help=FORCE_HELP)  # the one --force: each command's default help
+FORCE_OPTION = typer.Option(False, "--force", help="Overwrite output files that exist.")  # the one --force
 
 
 def _quiet(value: bool) -> bool:
@@ -77,15 +72,7 @@ def _quiet(value: bool) -> bool:
 QUIET_OPTION = typer.Option(
     False, "--quiet", "-q", callback=_quiet, help="Print nothing but errors (the data still goes out)."
 )
-# the suffixes each output format takes (what check_outputs compares a path's suffix with)
-FIGURE_SUFFIXES = (".png", ".pdf", ".svg")  # matplotlib picks the format from the suffix
-ONNX_SUFFIXES = (".onnx",)
-CHECKPOINT_SUFFIXES = (".pt",)
-CSV_SUFFIXES = (".csv",)
-MCAP_SUFFIXES = output_paths.MCAP_SUFFIXES  # the one check_outputs knows as a rosbag2 folder
-JSON_SUFFIXES = (".json",)
-JSON_LINES_SUFFIXES = (".jsonl", ".ndjson", ".json")
-NPY_SUFFIXES = (".npy",)
+MCAP_SUFFIXES = Suffixes.MCAP  # the outputs written as a rosbag2 folder (Suffixes: each format's suffixes)
 STDOUT = "-"  # a data output given as "-" goes to stdout
 
 
@@ -101,7 +88,7 @@ def warn(*messages: str, limit: int | None = None) -> None:
     how many more; nothing when ``--quiet``."""
     more = len(messages) - limit if limit is not None else 0
     shown = (*messages[:limit], f"... {more} more warnings") if more > 0 else messages
-    for message in shown if not _mode["quiet"] else ():
+    for message in shown if not console.quiet else ():
         err_console.print(f"[yellow]warning:[/] {escape(message)}", soft_wrap=True, highlight=False)
 
 
@@ -111,14 +98,13 @@ def set_output_mode(*, quiet: bool, data_on_stdout: bool) -> None:
     Errors (:func:`fail`) always reach stderr.  The root callback resets the mode at the start of
     every invocation, so a command run after another in the same process never inherits it.
     """
-    _mode["quiet"] = quiet
-    console.quiet = quiet
+    console.quiet = quiet  # also what is_quiet() says, and what silences warnings and progress bars
     console.stderr = data_on_stdout  # resolved at each print: follows a replaced sys.stderr (tests)
 
 
 def is_quiet() -> bool:
     """Whether the invocation asked for ``--quiet``."""
-    return _mode["quiet"]
+    return console.quiet
 
 
 def open_data_output(path: str | os.PathLike) -> TextIO | Path:
@@ -130,6 +116,14 @@ def open_data_output(path: str | os.PathLike) -> TextIO | Path:
     if str(path) == STDOUT:
         return sys.stdout
     return Path(path)
+
+
+def stop_signal(duration: float | None = None) -> Callable[[], bool]:
+    """``should_stop()`` of a long-running command: true after Ctrl-C (SIGINT), SIGTERM, or ``duration`` seconds."""
+    stop, deadline = threading.Event(), time.monotonic() + duration if duration is not None else float("inf")
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    return lambda: stop.is_set() or time.monotonic() > deadline
 
 
 BAR_COLUMNS = {"bar": BarColumn, "m/n": MofNCompleteColumn, "elapsed": TimeElapsedColumn, "left": TimeRemainingColumn}
@@ -146,7 +140,7 @@ def progress_bar(description: str, total: int | None = None, *, columns: Sequenc
     progress = Progress(
         *(BAR_COLUMNS[c]() if c in BAR_COLUMNS else TextColumn(c) for c in columns),
         console=err_console,
-        disable=_mode["quiet"],
+        disable=console.quiet,
     )
     progress.add_task(description, total=total, **fields)
     return progress
@@ -168,18 +162,11 @@ def handle_errors(
         yield
     except typer.Exit:
         raise
-    except (LidarodomError, ValueError, ImportError, *also) as exc:
-        flag = next((f for kind, f in (flags or {}).items() if isinstance(exc, kind)), flag)
-        raise fail(f"{flag} {exc}" if flag else str(exc), code) from None
-    except OSError as exc:
-        raise fail(_os_message(exc, flag), code) from None
-
-
-def _os_message(exc: OSError, flag: str) -> str:
-    text = str(exc)
-    if exc.filename is not None and str(exc.filename) not in text:
-        text = f"{exc.filename}: {text}"
-    return f"{flag} {text}" if flag else text
+    except (LidarodomError, ValueError, ImportError, OSError, *also) as exc:
+        flag, text = next((f for kind, f in (flags or {}).items() if isinstance(exc, kind)), flag), str(exc)
+        if isinstance(exc, OSError) and exc.filename is not None and str(exc.filename) not in text:
+            text = f"{exc.filename}: {text}"  # the path, where the message leaves it out
+        raise fail(f"{flag} {text}" if flag else text, code) from None
 
 
 def summary_table(

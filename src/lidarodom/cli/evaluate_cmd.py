@@ -11,11 +11,11 @@ import lidarodom.cli.options as opt
 from lidarodom.cli.model_options import options_from
 from lidarodom.evaluation.options import EvaluateOptions
 
+FLAGS = {"filtered": "--filter/--no-filter"}  # the field whose flag is not --kebab-case of its name
+
 
 @cli.app.command("evaluate")
-@options_from(
-    EvaluateOptions, short={"out": "-o"}, flags={"filtered": "--filter/--no-filter"}, plain=("force",), last=True
-)
+@options_from(EvaluateOptions, short={"out": "-o"}, flags=FLAGS, plain=("force",), last=True)
 @opt.PART_OPTIONS
 @opt.predict_options("mirror", "format", "any_sensor")
 def evaluate_command(
@@ -36,10 +36,9 @@ def evaluate_command(
     from lidarodom.evaluation.report import summary
     from lidarodom.models.checkpoint import CheckpointError
 
-    selection = opt.selection_from_options(part)
     out, role, fmt = options.pop("out"), options.pop("role"), options.pop("format")
     names = [b.strip() for b in options.pop("baseline").split(",") if b.strip()]
-    options.update(baselines=names, roles=[role] if role else None, fmt=fmt, selection=selection)
+    options.update(baselines=names, roles=[role] if role else None, fmt=fmt, selection=opt.selection_from_options(part))
     with cli.handle_errors(CheckpointError), cli.console.status("evaluating ...") as status:
         result = evaluate(checkpoint, data, out, on_step=lambda msg: status.update(f"evaluating: {msg} ..."), **options)
     cli.warn(*result.metrics.get("warnings", []))

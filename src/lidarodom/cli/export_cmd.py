@@ -29,8 +29,8 @@ def export_command(
     """
     onnx, int8 = o.pop("onnx"), o.pop("int8")
     cli.check_outputs(
-        cli.OutputFile("--onnx", onnx, cli.ONNX_SUFFIXES, "model.onnx"),
-        cli.OutputFile("--int8", int8, cli.ONNX_SUFFIXES, "model.int8.onnx"),
+        cli.OutputFile("--onnx", onnx, cli.Suffixes.ONNX, "model.onnx"),
+        cli.OutputFile("--int8", int8, cli.Suffixes.ONNX, "model.int8.onnx"),
         force=o.pop("force"),
     )
     from lidarodom.export import CalibrationError

@@ -23,10 +23,9 @@ def image_command(
 
         lidarodom image ../shared/data/real/kitti_odom_mini/dataset/sequences/05/velodyne/000001.bin --out image.png
     """
-    out, npy, previous = o["out"], o["npy"], o["previous"]
     cli.check_outputs(
-        cli.OutputFile("--out", out, cli.FIGURE_SUFFIXES, "image.png"),
-        cli.OutputFile("--npy", npy, cli.NPY_SUFFIXES, "image.npy"),
+        cli.OutputFile("--out", o["out"], cli.Suffixes.FIGURE, "image.png"),
+        cli.OutputFile("--npy", o["npy"], cli.Suffixes.NPY, "image.npy"),
         force=o["force"],
     )
     from lidarodom.image import get_spec, make_image
@@ -37,8 +36,8 @@ def image_command(
         image_spec = get_spec(o["spec"])
         points = read_scan(scan)
         image = make_image(points, spec=image_spec)
-        prev_image = make_image(read_scan(previous), spec=image_spec) if previous else None
+        prev_image = make_image(read_scan(o["previous"]), spec=image_spec) if o["previous"] else None
     fig = plot_data_image(image, spec=image_spec, title=f"{scan.name} (t)", previous=prev_image)
     with cli.handle_errors():
-        write_image_files(fig, out, image, npy)
-    cli.show(image_line(out, points, image, image_spec))
+        write_image_files(fig, o["out"], image, o["npy"])
+    cli.show(image_line(o["out"], points, image, image_spec))

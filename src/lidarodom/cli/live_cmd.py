@@ -12,7 +12,7 @@ from rich.markup import escape
 
 import lidarodom.cli.common as cli
 from lidarodom.cli.model_options import build, options_from
-from lidarodom.cli.ros_options import ROS_OPTIONS, mcap_options, user_sigma
+from lidarodom.cli.options import ROS_OPTIONS, mcap_options, user_sigma
 from lidarodom.live.session import LiveConfig
 
 # the fields whose flag is not --kebab-case of their name (a bool's flag given is a plain flag)
@@ -57,17 +57,16 @@ def live_command(
         checked = {k: options[k] for k in ("sensor", "backend", "duration_s", "cut_angle_deg")}
         options["sensor"] = check_live_options(**checked)
     cli.check_outputs(
-        cli.OutputFile("--out", out, cli.JSON_LINES_SUFFIXES, "estimates.jsonl", stream=True),
-        cli.OutputFile("--summary", options["summary"], cli.JSON_SUFFIXES, "summary.json"),
-        cli.OutputFile("--mcap", options["mcap"], cli.MCAP_SUFFIXES, "drive.mcap"),
+        cli.OutputFile("--out", out, cli.Suffixes.JSON_LINES, "estimates.jsonl", stream=True),
+        cli.OutputFile("--summary", options["summary"], cli.Suffixes.JSON, "summary.json"),
+        cli.OutputFile("--mcap", options["mcap"], cli.Suffixes.MCAP, "drive.mcap"),
         force=options["force"],
     )
     mcap_opts, sigma = mcap_options(options["mcap"], ros), user_sigma(ros)
     config = build(LiveConfig, _FLAGS, model=model, out=out, mcap_options=mcap_opts, sigma=sigma, **options)
     with cli.handle_errors():
         result = LiveSession(config).run(report=_report)
-    if not cli.is_quiet():
-        cli.err_console.print(f"stopped: {json.dumps(result.counters)}", highlight=False, markup=False)
+    _report("info", f"stopped: {json.dumps(result.counters)}")
     if result.error:
         raise cli.fail(result.error)
     _exit_now_if_standalone()

@@ -15,9 +15,7 @@ from lidarodom.data.build_options import BuildOptions, MergeOptions
 @options_from(MergeOptions, short={"out": "-o"}, plain=("force",), last=True)
 @options_from(BuildOptions, only=("mix_sensors",), plain=("mix_sensors",))
 def merge_command(
-    stores: list[Path] = typer.Argument(
-        ..., help="Stores to copy, in order (made by `lidarodom build` or `simulate`)."
-    ),
+    stores: list[Path] = typer.Argument(..., help="Stores to copy in order (made by `lidarodom build` or `simulate`)."),
     **options,
 ) -> None:
     """Copy every sequence of STORES into one store, so that one training run reads them all.

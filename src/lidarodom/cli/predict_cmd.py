@@ -8,7 +8,6 @@ import typer
 
 import lidarodom.cli.common as cli
 import lidarodom.cli.options as opt
-import lidarodom.cli.ros_options as ros
 from lidarodom.cli.model_options import build, options_from
 from lidarodom.inference.predict_options import PredictOptions
 
@@ -18,7 +17,7 @@ PLAIN = ("any_sensor", "mcap_with_input", "force")  # flags without a --no- form
 
 @cli.app.command("predict")
 @opt.PART_OPTIONS
-@ros.ROS_OPTIONS
+@opt.ROS_OPTIONS
 @options_from(PredictOptions, flags=_FLAGS, short={"out": "-o", "model": "-m"}, plain=PLAIN)
 def predict_command(
     recording: Path = typer.Argument(..., help="A recording (KITTI, pcap, bag, PCD folder, simulator) or a store."),
@@ -53,18 +52,18 @@ def predict_command(
     to_stdout = str(o.out) == cli.STDOUT
     cli.set_output_mode(quiet=quiet, data_on_stdout=to_stdout)
     cli.check_outputs(
-        cli.OutputFile("--out", None if to_stdout else o.out, cli.CSV_SUFFIXES, "estimates.csv"),
-        cli.OutputFile("--plot", o.plot, cli.FIGURE_SUFFIXES, "estimates.png"),
-        cli.OutputFile("--mcap", o.mcap, cli.MCAP_SUFFIXES, "estimates.mcap"),
+        cli.OutputFile("--out", None if to_stdout else o.out, cli.Suffixes.CSV, "estimates.csv"),
+        cli.OutputFile("--plot", o.plot, cli.Suffixes.FIGURE, "estimates.png"),
+        cli.OutputFile("--mcap", o.mcap, cli.Suffixes.MCAP, "estimates.mcap"),
         force=o.force,
     )
-    mcap_opts = ros.mcap_options(o.mcap, mcap_names)
+    mcap_opts = opt.mcap_options(o.mcap, mcap_names)
     if o.mcap_with_input:
         with cli.handle_errors(flag="--mcap-with-input:"):
             check_bag_input(recording, o.format, mcap=o.mcap)
     selection = opt.selection_from_options(part)
     predictor = _load_predictor(o.model, o.mirror)
-    sigma = ros.model_sigma(predictor, mcap_names, required=o.mcap is not None)
+    sigma = opt.model_sigma(predictor, mcap_names, required=o.mcap is not None)
     with cli.handle_errors(), cli.progress_bar("reading") as progress:
         task = progress.task_ids[0]
         run = predict_recording(

@@ -39,7 +39,7 @@ def refit_head_command(
     """
     from lidarodom.training.head_refit import HeadRefitConfig, refit_head, summary_lines
 
-    cli.check_new_file(out, "--out", force=force, example="refitted.pt", suffixes=cli.CHECKPOINT_SUFFIXES)
+    cli.check_outputs(cli.OutputFile("--out", out, cli.Suffixes.CHECKPOINT, "refitted.pt"), force=force)
     if not (math.isfinite(lr) and lr > 0):
         raise cli.fail(f"--lr {lr:g}: the learning rate must be a positive number, e.g. --lr 1e-3", code=2)
     config = HeadRefitConfig(epochs=epochs, lr=lr, seed=seed, roles=[role] if role else None, **options)

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import signal
-import threading
 from pathlib import Path
 
 import typer
@@ -34,10 +32,8 @@ def replay_command(
         datagrams = load_datagrams(pcap, port=None if source_port < 0 else source_port)
         if not datagrams:
             raise PcapError(f"{pcap}: no UDP datagrams to port {source_port} (see --source-port)")
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    should_stop = cli.stop_signal()
     cli.show(plan_line(datagrams, **o))
     with cli.handle_errors():
-        stats = replay_datagrams(datagrams, **o, should_stop=stop.is_set)
+        stats = replay_datagrams(datagrams, **o, should_stop=should_stop)
     cli.show(stats_line(stats))

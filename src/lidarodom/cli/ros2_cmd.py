@@ -3,9 +3,6 @@
 from __future__ import annotations
 
 import json
-import signal
-import threading
-import time
 
 import typer
 from rich.markup import escape
@@ -39,20 +36,13 @@ def ros2_command(
     from lidarodom.ros2.node import node_errors, ready_line, serve
 
     config = build(Ros2Config, _FLAGS, model=model, **config_fields)
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
-    deadline = time.monotonic() + duration if duration is not None else float("inf")
+    should_stop = cli.stop_signal(duration)
 
     def ready(used: str, warnings: list[str]) -> None:
         for warning in warnings:  # on stdout, beside the ready line
             cli.console.print(f"[yellow]warning:[/] {escape(warning)}")
         cli.console.print(ready_line(config, used), highlight=False)
 
-    try:
-        used, counters, _ = serve(
-            config, should_stop=lambda: stop.is_set() or time.monotonic() > deadline, on_ready=ready
-        )
-    except node_errors() as exc:
-        raise cli.fail(str(exc)) from None
+    with cli.handle_errors(*node_errors()):
+        used, counters, _ = serve(config, should_stop=should_stop, on_ready=ready)
     cli.console.print(f"stopped ({used}): {json.dumps(counters.as_dict())}", highlight=False)

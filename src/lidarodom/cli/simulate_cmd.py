@@ -46,20 +46,17 @@ def simulate(
         lidarodom simulate --preset wide --sensor hdl64e --store wide_hdl64.store
     """
     from lidarodom.sim import Simulation
-    from lidarodom.sim.request import DRIVE_HEADERS, check_request, drive_table, run_request
+    from lidarodom.sim.request import check_request, planning_line, run_request, summary_lines
 
     request = build(SimRequest, **options)
-    preset, seed, sensor, out, store = request.preset, request.seed, request.sensor, request.out, request.store
     with cli.handle_errors():  # every refusal before the (slow) planning
         config, image_spec = check_request(request)
-    cli.console.print(
-        f"planning the town and the drives (preset [bold]{preset}[/], seed {seed}, {sensor or config.sensor}) ..."
-    )
+    cli.show(planning_line(request, config))
     started = time.perf_counter()
     with cli.handle_errors(RuntimeError, flag="could not set up the simulation:"):
         sim = Simulation(config)
     with (
-        cli.handle_errors(flag=f"could not write {out}:" if out else ""),
+        cli.handle_errors(flag=f"could not write {request.out}:" if request.out else ""),
         cli.progress_bar("frames", sim.n_frames, columns=COLUMNS, fps=0.0) as progress,
     ):
         t0 = time.perf_counter()  # the rate of the frames alone, the planning aside
@@ -68,14 +65,9 @@ def simulate(
             progress.update(progress.task_ids[0], completed=done, fps=done / max(time.perf_counter() - t0, 1e-9))
 
         where = run_request(sim, request, image_spec, on_frames=on_frames, note=cli.console.print)
-    elapsed = time.perf_counter() - started
-    rows, totals = drive_table(sim, elapsed)
-    cli.console.print(cli.summary_table("simulated drives", DRIVE_HEADERS, rows))
-    cli.console.print(totals)
-    if preview:
+    elapsed, picture = time.perf_counter() - started, (where / "preview.png" if preview else None)
+    if picture:
         from lidarodom.sim.preview import write_preview
 
-        write_preview(sim, where / "preview.png")
-        cli.console.print(f"preview: {where / 'preview.png'}")
-    rate = f"{sim.n_frames} frames in {elapsed:.1f} s, {sim.n_frames / elapsed:.0f} frames/s"
-    cli.console.print(f"[green]done[/]: {store or out}  ({rate})")
+        write_preview(sim, picture)
+    cli.show(*summary_lines(sim, elapsed, request.store or request.out, preview=picture))

@@ -67,13 +67,9 @@ def train_command(
     except (OSError, ValueError) as exc:
         text = one_line(exc)  # a shortcut's check names its own flag; a recipe field is named as config's
         raise cli.fail(text if text.startswith("--") else f"config: {text}") from None
-    is_main = int(os.environ.get("RANK", "0")) == 0
-    with cli.handle_errors(RuntimeError):  # RuntimeError: a failed process group, a CUDA error
-        if is_main:
-            with cli.progress_bar("train", 1.0, columns=COLUMNS, **FIELDS) as bar:
-                progress = functools.partial(_on_event, bar)
-                result = train(store, out, cfg, resume=resume, progress=progress, force=force, epochs=short.epochs)
-        else:
-            result = train(store, out, cfg, resume=resume, force=force, epochs=short.epochs)
-    if is_main:
-        cli.show(run_table(result), checkpoint_line(out))
+    if int(os.environ.get("RANK", "0")) != 0:  # under torchrun, rank 0 alone shows the progress and the summary
+        cli.set_output_mode(quiet=True, data_on_stdout=False)  # (errors still reach stderr from every rank)
+    with cli.handle_errors(RuntimeError), cli.progress_bar("train", 1.0, columns=COLUMNS, **FIELDS) as bar:
+        progress = functools.partial(_on_event, bar)  # RuntimeError: a failed process group, a CUDA error
+        result = train(store, out, cfg, resume=resume, progress=progress, force=force, epochs=short.epochs)
+    cli.show(run_table(result), checkpoint_line(out))

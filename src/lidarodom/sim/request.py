@@ -2,8 +2,9 @@
 
 :func:`check_request` refuses what cannot go together and returns the configuration (and, to
 stream into a store, the image spec the store takes); :func:`run_request` writes the KITTI
-layout or streams into the store, reporting progress by callback; :func:`drive_table` is
-the summary table.  Nothing here prints: notes go to the ``note`` callback.
+layout or streams into the store, reporting progress by callback; :func:`planning_line` and
+:func:`summary_lines` (the drives' table, :func:`drive_table`) are what a command shows.  Nothing here prints:
+notes go to the ``note`` callback.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from pathlib import Path
 
 from pydantic import BaseModel, ConfigDict, Field
 
-__all__ = ["DRIVE_HEADERS", "SimRequest", "check_request", "drive_table", "run_request"]
+__all__ = ["SimRequest", "check_request", "drive_table", "planning_line", "run_request", "summary_lines"]
 
 # units without brackets: "yaw rate deg/s" wraps in an 80-column terminal where "[deg/s]" would be cut
 DRIVE_HEADERS = ("seq", "role", "scene", "sensor", "frames", "areas", "km", "min", "speed km/h", "yaw rate deg/s")
@@ -180,3 +181,18 @@ def drive_table(sim, elapsed_s: float) -> tuple[list[tuple[str, ...]], str]:
     km, minutes = sum(s["distance_km"] for s in summaries), sum(s["duration_s"] for s in summaries) / 60
     frames = sum(s["n_frames"] for s in summaries)
     return rows, f"total {km:.2f} km, {minutes:.1f} min of driving; {frames} frames simulated in {elapsed_s:.1f} s"
+
+
+def planning_line(request: SimRequest, config) -> str:
+    """The line shown while the town and the drives are planned (``config``: :func:`check_request`'s)."""
+    sensor = request.sensor or config.sensor
+    return f"planning the town and the drives (preset {request.preset}, seed {request.seed}, {sensor}) ..."
+
+
+def summary_lines(sim, elapsed_s: float, where: Path, *, preview: Path | None = None) -> list[dict | str | None]:
+    """What a finished simulation shows: the drives' table (``summary_table``'s arguments), the totals, the
+    preview written (if any) and the done line naming ``where`` (the folder or the store) and the frame rate."""
+    rows, totals = drive_table(sim, elapsed_s)
+    rate = f"{sim.n_frames} frames in {elapsed_s:.1f} s, {sim.n_frames / elapsed_s:.0f} frames/s"
+    table = {"title": "simulated drives", "headers": DRIVE_HEADERS, "rows": rows}
+    return [table, totals, f"preview: {preview}" if preview else None, f"done: {where}  ({rate})"]
