@@ -73,25 +73,38 @@ def _rows(pred, truth, sigma, own, quality, masks: dict[str, np.ndarray]) -> dic
     return rows
 
 
-def score_model(model: str, data: Path, out: Path, *, kiss: bool) -> dict:
+def score_model(model: str, data: Path, out: Path, *, kiss: bool, refine: bool = True) -> dict:
     """Evaluate ``model`` on ``data``; per-bin and per-rate rows for it (and KISS-ICP), and its cost per scan."""
     from lidarodom.data.dataset import PairDataset
+    from lidarodom.data.store import open_store
+    from lidarodom.evaluation.refined import refine_dataset
     from lidarodom.evaluation.run import evaluate
     from lidarodom.inference.predictor import Predictor
 
     report = out / f"report_{len(list(out.glob('report_*')))}"
-    result = evaluate(model, data, report, baselines=["kiss-icp"] if kiss else ["constant"], filtered=False, force=True)
-    dataset = PairDataset(report / "store")
+    baselines = ["kiss-icp"] if kiss else ["constant"]
+    result = evaluate(model, data, report, baselines=baselines, filtered=False, force=True, refine=refine)
+    store = open_store(report / "store")
+    dataset = PairDataset(store)
     predictor = Predictor.from_checkpoint(model)
-    pred, sigma, quality = predictor.predict_dataset(dataset, return_sigma=True, return_quality=True)
+    predictor.refine = predictor.refine if refine else None
+    plain = predictor.predict_dataset(dataset, return_sigma=True, return_quality=True)
+    (pred, sigma, quality), _ = refine_dataset(predictor, store, dataset, plain)
     predictor.honest_sigma = False
-    _, own = predictor.predict_dataset(dataset, return_sigma=True)
+    (_, own, _), _ = refine_dataset(
+        predictor, store, dataset, predictor.predict_dataset(dataset, return_sigma=True, return_quality=True)
+    )
     truth = dataset.labels.astype(np.float64)
     speed, period = truth[:, 0] * KMH, dataset.nominal_periods
     masks = {"all": np.ones(len(truth), bool)}
     masks |= {f"{lo}-{lo + 20} km/h": (speed >= lo) & (speed < lo + 20) for lo in range(0, 160, 20)}
     masks |= {f"{hz} Hz": np.isclose(period, 1.0 / hz, rtol=0.02) for hz in (5, 10, 20)}
-    row = {"model": model, "network": _rows(pred, truth, sigma, own, quality, masks)}
+    row = {
+        "model": model if refine else f"{model} (plain, not refined)",
+        "network": _rows(pred, truth, sigma, own, quality, masks),
+    }
+    row["evaluate_ms_per_pair"] = result.metrics["models"]["network"]["ms_per_frame"]  # the refinement included
+    row["refinement"] = result.metrics["refinement"]
     start = time.perf_counter()
     x = dataset.get_batch(np.arange(min(len(dataset), 512)))[0].numpy()
     predictor.predict_batch(x, period_s=period[: len(x)])
@@ -116,7 +129,13 @@ def _pair_text(values: list[float], fmt: str = ".2f") -> str:
 def print_tables(results: list[dict]) -> None:
     for r in results:
         kiss_cost = f", KISS-ICP {r['kiss_ms_per_frame']:.1f} ms/scan" if "kiss_ms_per_frame" in r else ""
-        print(f"\n### {r['model']}: network {r['network_ms_per_pair']:.2f} ms/pair (torch fp32, batch){kiss_cost}\n")
+        cost = f"network {r['network_ms_per_pair']:.2f} ms/pair (torch fp32, batch, not refined)"
+        cost += f", as evaluated {r['evaluate_ms_per_pair']:.2f} ms/pair"
+        print(f"\n### {r['model']}: {cost}{kiss_cost}\n")
+        ref = r["refinement"]
+        if ref.get("enabled"):
+            done = f"{ref['accepted']} accepted, {ref['refused']} refused"
+            print(f"refined {ref['refined']} pairs ({ref['steps']} steps): {done}\n")
         print(_HEADER)
         for name, n in r["network"].items():
             k = r.get("kiss-icp", {}).get(name)
@@ -136,6 +155,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=1000, help="envelope preset seed (never trained on)")
     ap.add_argument("--frames", type=int, default=150, help="scans per drive (27 drives)")
     ap.add_argument("--no-kiss", action="store_true", help="skip KISS-ICP")
+    ap.add_argument("--no-plain", action="store_true", help="skip the first model's plain (unrefined) reference")
     ap.add_argument("--out", type=Path, help="keep the drives, reports and results.json here")
     args = ap.parse_args(argv)
     out = args.out or Path(tempfile.mkdtemp(prefix="bench_envelope_"))
@@ -148,6 +168,8 @@ def main(argv: list[str] | None = None) -> int:
     data = simulate_drives(out, args.seed, args.frames)
     print(f"drives: {data} ({time.perf_counter() - start:.0f} s)")
     results = [score_model(m, data, out, kiss=not args.no_kiss and i == 0) for i, m in enumerate(args.models)]
+    if not args.no_plain:  # the same model without refinement, in the same run
+        results.append(score_model(args.models[0], data, out, kiss=False, refine=False))
     (out / "results.json").write_text(json.dumps(results, indent=1))
     print_tables(results)
     return 0

@@ -16,3 +16,24 @@ def polar_points(az_deg, el_deg, r) -> np.ndarray:
     az, el, r = (np.atleast_1d(np.asarray(v, dtype=np.float64)) for v in (az_deg, el_deg, r))
     az, el, r = np.broadcast_arrays(np.radians(az), np.radians(el), r)
     return np.stack([r * np.cos(el) * np.cos(az), r * np.cos(el) * np.sin(az), r * np.sin(el)], axis=1)
+
+
+def street_of_posts(seed: int) -> np.ndarray:
+    """A street of posts and walls on both sides: vertical lines of points (x forward, y left, z up)."""
+    rng = np.random.default_rng(seed)
+    n = 160
+    x = rng.uniform(-60.0, 60.0, n)
+    y = rng.choice([-1.0, 1.0], n) * rng.uniform(4.0, 25.0, n)
+    z = np.linspace(-1.7, 4.0, 60)
+    posts = np.stack(np.broadcast_arrays(x[:, None], y[:, None], z[None, :]), axis=-1).reshape(-1, 3)
+    offsets = rng.normal(0.0, 0.15, (len(posts), 2))  # each post 30 cm thick
+    posts[:, :2] += offsets
+    return posts
+
+
+def street_seen_after(points: np.ndarray, forward_m: float, yaw_rad: float) -> np.ndarray:
+    """The points in the sensor frame after the sensor moved ``forward_m`` and turned ``yaw_rad``."""
+    from lidarodom.geometry import transform_from_xy_yaw
+
+    T = np.linalg.inv(transform_from_xy_yaw(forward_m, 0.0, yaw_rad))
+    return points @ T[:3, :3].T + T[:3, 3]

@@ -16,6 +16,7 @@ __all__ = [
     "transform_from_xy_yaw",
     "transform_points",
     "kitti_line_to_transform",
+    "warp_planar",
 ]
 
 
@@ -90,3 +91,20 @@ def kitti_line_to_transform(values: np.ndarray) -> np.ndarray:
     T[..., :3, :4] = v.reshape(v.shape[:-1] + (3, 4))
     T[..., 3, 3] = 1.0
     return T
+
+
+def warp_planar(points: np.ndarray, *, distance: float, yaw: float) -> np.ndarray:
+    """Points (N, >=3) of scan t-1 seen from scan t after a planar move -> (N, 3) float64.
+
+    The move is an arc of chord ``distance`` [m] that turns by ``yaw`` [rad] (positive: left),
+    so the chord points at ``yaw / 2``: ``p_t = R_z(yaw)^T (p_{t-1} - chord)``.  Forward
+    motion moves static points backwards (-x); a left turn turns them clockwise.
+    """
+    p = np.asarray(points)
+    if p.ndim != 2 or p.shape[1] < 3:
+        raise ValueError(f"points must be (N, >=3), got shape {p.shape}")
+    p = p[:, :3].astype(np.float64)
+    c, sn = np.cos(yaw), np.sin(yaw)
+    q0 = p[:, 0] - distance * np.cos(yaw / 2)
+    q1 = p[:, 1] - distance * np.sin(yaw / 2)
+    return np.stack([c * q0 + sn * q1, -sn * q0 + c * q1, p[:, 2]], axis=1)

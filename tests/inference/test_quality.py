@@ -7,30 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from lidarodom.geometry import transform_from_xy_yaw
+from _shared import street_of_posts as _posts
+from _shared import street_seen_after as _seen_after
 from lidarodom.image import PAPER_SPEC, make_image
 from lidarodom.inference.estimate import VALID_QUALITY
 from lidarodom.inference.predictor import Predictor
 from lidarodom.inference.quality import PairFlow, honest_sigma, image_flow, pair_quality
-
-
-def _posts(seed: int) -> np.ndarray:
-    """A street of posts and walls on both sides: vertical lines of points (x forward, y left, z up)."""
-    rng = np.random.default_rng(seed)
-    n = 160
-    x = rng.uniform(-60.0, 60.0, n)
-    y = rng.choice([-1.0, 1.0], n) * rng.uniform(4.0, 25.0, n)
-    z = np.linspace(-1.7, 4.0, 60)
-    posts = np.stack(np.broadcast_arrays(x[:, None], y[:, None], z[None, :]), axis=-1).reshape(-1, 3)
-    offsets = rng.normal(0.0, 0.15, (len(posts), 2))  # each post 30 cm thick
-    posts[:, :2] += offsets
-    return posts
-
-
-def _seen_after(points: np.ndarray, forward_m: float, yaw_rad: float) -> np.ndarray:
-    """The points in the sensor frame after the sensor moved ``forward_m`` and turned ``yaw_rad``."""
-    T = np.linalg.inv(transform_from_xy_yaw(forward_m, 0.0, yaw_rad))
-    return points @ T[:3, :3].T + T[:3, 3]
 
 
 def _pair(seed: int, forward_m: float, yaw_rad: float, other: int | None = None) -> np.ndarray:

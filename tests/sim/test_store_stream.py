@@ -134,10 +134,10 @@ def test_cli_refuses_contradictory_outputs(tmp_path):
 @pytest.mark.slow
 def test_kiss_icp_gets_the_raw_scans_of_a_streamed_store(both_stores, tiny_out):
     """The evaluate baselines re-read scans with open_source(path, format="sim"): they are re-simulated."""
-    from lidarodom.evaluation.baselines import _scans_of
+    from lidarodom.evaluation.baselines import scans_of
 
     _, streamed, _, _ = both_stores
-    scans, times, frames = _scans_of(streamed, "00")
+    scans, times, frames = scans_of(streamed, "00")
     kitti_dir, _ = tiny_out
     np.testing.assert_array_equal(times, streamed.sequence("00").times)
     written = np.fromfile(kitti_dir / "dataset" / "sequences" / "00" / "velodyne" / f"{frames[-1]:06d}.bin", "<f4")

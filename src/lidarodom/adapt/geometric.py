@@ -34,6 +34,7 @@ import numpy as np
 
 from lidarodom.adapt._geometric_kernel import local_planes as _planes
 from lidarodom.adapt._geometric_kernel import voxel_first as _voxel_first
+from lidarodom.geometry import warp_planar
 from lidarodom.optional import require
 
 __all__ = [
@@ -89,8 +90,8 @@ def warp_points(points: np.ndarray, *, speed: float, yaw_rate: float, dt: float)
     Forward motion moves static points backwards (-x); a left turn (positive yaw rate)
     turns them clockwise.
     """
-    p = _check_points(points, "points")[:, :3].astype(np.float64)
-    return _warp(p, float(speed) * float(dt), float(yaw_rate) * float(dt))
+    p = _check_points(points, "points")
+    return warp_planar(p, distance=float(speed) * float(dt), yaw=float(yaw_rate) * float(dt))
 
 
 @dataclass(frozen=True)

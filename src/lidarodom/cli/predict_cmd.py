@@ -62,7 +62,7 @@ def predict_command(
         with cli.handle_errors(flag="--mcap-with-input:"):
             check_bag_input(recording, o.format, mcap=o.mcap)
     selection = opt.selection_from_options(part)
-    predictor = _load_predictor(o.model, o.mirror)
+    predictor = _load_predictor(o)
     sigma = opt.model_sigma(predictor, mcap_names, required=o.mcap is not None)
     with cli.handle_errors(), cli.progress_bar("reading") as progress:
         task = progress.task_ids[0]
@@ -87,12 +87,12 @@ def predict_command(
     cli.warn(*run.warnings)
 
 
-def _load_predictor(model: str, mirror: bool):
+def _load_predictor(o):
     """The model of ``--model``; a clear one-line error naming the flag when it cannot be loaded."""
     from lidarodom.inference.prediction_outputs import load_predictor
 
     with cli.handle_errors(flag="--model"):
-        return load_predictor(model, mirror=mirror)
+        return load_predictor(o.model, mirror=o.mirror, refine=o.refine)
 
 
 def _write(run, recording: Path, o, **options) -> Path | None:

@@ -115,7 +115,7 @@ def kiss_icp_motion(
     return BaselineResult(name, speed, yaw_rate, 1e3 * elapsed / max(len(poses), 1))
 
 
-def _scans_of(store: Store, name: str) -> tuple[Iterator[np.ndarray], np.ndarray, np.ndarray]:
+def scans_of(store: Store, name: str) -> tuple[Iterator[np.ndarray], np.ndarray, np.ndarray]:
     """Raw scans (streamed: one in memory at a time), times and frame numbers of stored sequence
     ``name``, re-read from its source."""
     stored = store.sequence(name)
@@ -139,7 +139,7 @@ def _kiss_for_table(store: Store, table: dict, fov: ImageSpec | None, timings: l
     """(N, 2) KISS-ICP motion for every row of the table (NaN where it has no transition)."""
     out = np.full((len(table["sequence"]), 2), np.nan)
     for name in dict.fromkeys(table["sequence"].tolist()):
-        scans, times, frames = _scans_of(store, name)
+        scans, times, frames = scans_of(store, name)
         result = kiss_icp_motion(scans, times, fov=fov)
         timings.append(result.ms_per_frame)
         transition_of = {int(f): k for k, f in enumerate(frames[1:])}  # frame at t -> transition index

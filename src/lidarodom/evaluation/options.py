@@ -6,6 +6,8 @@ from pathlib import Path
 
 from pydantic import BaseModel, Field
 
+from lidarodom.inference.refine import REFINE_HELP
+
 __all__ = ["EvaluateOptions"]
 
 
@@ -26,3 +28,4 @@ class EvaluateOptions(BaseModel):
     row_check: bool = Field(
         True, description="Refuse data whose sensor leaves rows of the model's image empty over the first 50 scans."
     )
+    refine: bool = Field(True, description=REFINE_HELP)

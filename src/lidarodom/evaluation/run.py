@@ -44,6 +44,7 @@ from lidarodom.evaluation.choose import (
 )
 from lidarodom.evaluation.metrics import PAPER_TEST_RMS, estimate_lag, motion_metrics, to_report_units
 from lidarodom.evaluation.pose_frame import recording_poses
+from lidarodom.evaluation.refined import refine_dataset
 from lidarodom.evaluation.report import write_reports
 from lidarodom.evaluation.sigma_coverage import calibration_metrics
 from lidarodom.evaluation.table import AREA_NAMES, breakdown, write_predictions_csv
@@ -133,11 +134,13 @@ def _table(dataset: PairDataset, seen_areas: set[str]) -> dict[str, np.ndarray]:
     }
 
 
-def _predict(predictor: Predictor, dataset: PairDataset) -> tuple[np.ndarray, np.ndarray | None, np.ndarray, float]:
-    """Estimates (N, 2), their sigmas (N, 2) or None without a sigma head (SI), qualities (N,), ms per frame."""
+def _predict(predictor: Predictor, dataset: PairDataset, store) -> tuple[tuple, float, dict]:
+    """(estimates (N, 2), their sigmas (N, 2) or None without a sigma head (SI), qualities (N,)), ms per
+    frame, and the refinement's summary: refined where the predictor asks for it."""
     start = time.perf_counter()
-    pred, sigma, quality = predictor.predict_dataset(dataset, return_sigma=True, return_quality=True)
-    return pred, sigma, quality, 1e3 * (time.perf_counter() - start) / max(len(dataset), 1)
+    plain = predictor.predict_dataset(dataset, return_sigma=True, return_quality=True)
+    refined, summary = refine_dataset(predictor, store, dataset, plain)
+    return refined, 1e3 * (time.perf_counter() - start) / max(len(dataset), 1), summary
 
 
 def quality_metrics(table: dict, pred: np.ndarray, quality: np.ndarray) -> dict:
@@ -217,6 +220,7 @@ def evaluate(
     filtered: bool = True,
     row_check: bool = True,
     selection: Selection | None = None,
+    refine: bool = True,
 ) -> EvaluationResult:
     """Evaluate ``checkpoint`` on ``data`` (a store or a recording); write the report folder.
 
@@ -229,13 +233,14 @@ def evaluate(
     ``row_check``: refuse data whose sensor leaves rows of the model's image empty
     (:func:`check_image_rows`), as ``predict`` does.  ``selection``
     (:class:`~lidarodom.sources.selection.Selection`): one sequence, the first N scans after skipping
-    J; the pairs within them are evaluated.
+    J; the pairs within them are evaluated.  ``refine``: refine the estimates beyond the network's
+    reach coarse to fine on the raw scans (:mod:`lidarodom.evaluation.refined`), as ``predict`` does.
     """
     out = Path(out_dir)
     check_report_folder(out, force=force)
     created = not out.exists()
     try:
-        options = (baselines, roles, mirror, fmt, on_step, any_sensor, filtered, row_check, selection)
+        options = (baselines, roles, mirror, fmt, on_step, any_sensor, filtered, row_check, selection, refine)
         return _evaluate(checkpoint, data, out, *options)
     except BaseException:
         if created:
@@ -246,11 +251,24 @@ def evaluate(
 
 
 def _evaluate(
-    checkpoint, data, out: Path, baselines, roles, mirror, fmt, on_step, any_sensor, filtered, row_check, selection
+    checkpoint,
+    data,
+    out: Path,
+    baselines,
+    roles,
+    mirror,
+    fmt,
+    on_step,
+    any_sensor,
+    filtered,
+    row_check,
+    selection,
+    refine,
 ) -> EvaluationResult:
     step = on_step or (lambda _msg: None)
     ckpt = load_checkpoint(checkpoint)
     predictor = Predictor.from_checkpoint(ckpt, mirror=mirror, source=checkpoint)
+    predictor.refine = predictor.refine if refine else None
     step("reading data")
     given_store = (Path(data) / "store.json").is_file()
     store = open_or_build_store(data, ckpt.image_spec, out, fmt=fmt, selection=selection)
@@ -264,7 +282,7 @@ def _evaluate(
     out.mkdir(parents=True, exist_ok=True)
     table = _table(dataset, training_areas(store))
     step("network")
-    pred, sigma, quality, ms_network = _predict(predictor, dataset)
+    (pred, sigma, quality), ms_network, refinement = _predict(predictor, dataset, store)
     table["quality"] = quality
     runs = {"network": (pred, ms_network)}
     if filtered and sigma is not None:
@@ -278,6 +296,7 @@ def _evaluate(
     metrics["sensors"] = {"model": list(ckpt.sensors), "data": store.sensors}
     metrics["warnings"] = warnings
     metrics["quality"] = quality_metrics(table, pred, quality)
+    metrics["refinement"] = refinement
     if sigma is not None:
         metrics["calibration"] = calibration_metrics(table, pred, sigma)
     metrics["lag"] = {

@@ -9,6 +9,8 @@ from pathlib import Path
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from lidarodom.inference.refine import REFINE_HELP
+
 __all__ = ["PredictOptions", "RecordingPart"]
 
 
@@ -48,6 +50,7 @@ class PredictOptions(BaseModel):
         description="Add speed_kmh_smoothed, yaw_rate_degs_smoothed: through the offline smoother (uses later scans).",
     )
     row_check: bool = Field(True, description="Refuse a sensor whose elevation band misses the model's rows.")
+    refine: bool = Field(True, description=REFINE_HELP)
     any_sensor: bool = Field(
         False, description="Run anyway when a single-sensor model meets another sensor's scans (recorded)."
     )

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import TextIO
 
 from lidarodom.errors import LidarodomError
+from lidarodom.inference.refine import RefineConfig
 
 __all__ = [
     "OutputWriteError",
@@ -35,14 +36,17 @@ class OutputWriteError(LidarodomError):
         self.option = option
 
 
-def load_predictor(model: str, *, mirror: bool = False):
-    """:meth:`Predictor.load <lidarodom.inference.Predictor.load>`; a model that cannot be loaded is a
+def load_predictor(model: str, *, mirror: bool = False, refine: bool = True):
+    """:meth:`Predictor.load <lidarodom.inference.Predictor.load>`, refining beyond the network's reach
+    when ``refine`` (:mod:`lidarodom.inference.refine`); a model that cannot be loaded is a
     ``ValueError`` whose message starts with its name or file."""
     from lidarodom.inference import Predictor
     from lidarodom.models.checkpoint import CheckpointError
 
     try:
-        return Predictor.load(model, mirror=mirror)
+        predictor = Predictor.load(model, mirror=mirror)
+        predictor.refine = RefineConfig(enabled=refine)
+        return predictor
     except (CheckpointError, FileNotFoundError, ValueError, ImportError) as exc:
         text = str(exc)  # the checkpoint's errors start with its file name already
         raise ValueError(text if text.startswith(str(model)) else f"{model}: {text}") from None

@@ -53,6 +53,7 @@ from lidarodom.inference.backends import BACKENDS, Runner, make_runner, model_de
 from lidarodom.inference.estimate import Estimate, as_vector2, is_tensor
 from lidarodom.inference.finite import PROBE_WHERE, NonFiniteEstimateError, check_finite, pair_name, probe_pair
 from lidarodom.inference.quality import honest_sigma, image_flow, pair_quality
+from lidarodom.inference.refine import RefineConfig, refine_estimates
 from lidarodom.inference.scan_period import ScanPeriod
 from lidarodom.inference.uncertainty import ModelSigma, sigma_from_metrics, sigma_scale_from_metrics, sigma_to_si
 from lidarodom.labels import REFERENCE_PERIOD_S, from_reference_period, mirror_labels
@@ -148,6 +149,9 @@ class Predictor:
         self.cache_hit = False
         self._previous: np.ndarray | None = None
         self._previous_stamp: float | None = None
+        # coarse to fine beyond the network's reach (inference/refine.py); None or enabled=False: off
+        self.refine: RefineConfig | None = RefineConfig()
+        self._previous_points: np.ndarray | None = None
         self._period = ScanPeriod(self.max_gap_s)
         self.resets = 0  # starts over after a gap or a step back in time
         self.scans = 0
@@ -310,7 +314,7 @@ class Predictor:
 
     def reset(self) -> None:
         """Forget the previous scan: the next update starts a new sequence."""
-        self._previous, self._previous_stamp = None, None
+        self._previous, self._previous_stamp, self._previous_points = None, None, None
         self._period.reset()
 
     def update(self, points: np.ndarray, stamp: float) -> Estimate | None:
@@ -322,7 +326,7 @@ class Predictor:
         """
         start = time.perf_counter()
         image = make_image(points, spec=self.spec)
-        return self._advance(image, float(stamp), start)
+        return self._advance(image, float(stamp), start, points)
 
     def update_image(self, image: np.ndarray, stamp: float) -> Estimate | None:
         """:meth:`update` for a scan already imaged with this predictor's spec."""
@@ -330,10 +334,12 @@ class Predictor:
             raise ValueError(f"image {image.shape} does not match the spec {self.spec.name!r} {self.spec.shape}")
         return self._advance(np.asarray(image, np.float32), float(stamp), time.perf_counter())
 
-    def _advance(self, image: np.ndarray, stamp: float, start: float) -> Estimate | None:
+    def _advance(self, image: np.ndarray, stamp: float, start: float, points=None) -> Estimate | None:
         self.scans += 1
-        previous, previous_stamp = self._previous, self._previous_stamp
+        previous, previous_stamp, previous_points = self._previous, self._previous_stamp, self._previous_points
         self._previous, self._previous_stamp = image, stamp
+        refining = points is not None and self.refine is not None and self.refine.enabled
+        self._previous_points = np.array(points[:, :3], np.float32) if refining else None  # a copy: buffers get reused
         if previous is None:
             return None
         dt = stamp - previous_stamp
@@ -343,6 +349,10 @@ class Predictor:
             return None
         pair = np.stack([image, previous])[None]  # (1, 2, H, W), channel 0 = t
         out, sigma, quality = self._predict_si(pair, lambda _k: f"the scan at t={stamp:.6f} s", period)
+        if previous_points is not None:
+            out, sigma, quality, *_ = refine_estimates(
+                self, pair, [previous_points], (out, sigma, quality), period, self.refine
+            )
         speed_sigma, yaw_sigma = (float(v) for v in sigma[0]) if sigma is not None else (None, None)
         latency = time.perf_counter() - start
         return Estimate(
@@ -417,6 +427,12 @@ class Predictor:
         """:meth:`update` over a sequence of scans from a fresh state (the offline twin of ``live``)."""
         self.reset()
         return [self.update(points, stamp) for points, stamp in zip(scans, stamps)]
+
+    def network_per_scan(self, pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """The network's own reading of pairs (B, 2, H, W): motion per scan (B, 2) [m, rad] and its
+        sigma per scan (None without a sigma head); unclamped, unmirrored (what refinement reads)."""
+        out, sigma = self._to_si(self._run(np.ascontiguousarray(pairs, np.float32)))
+        return out * REFERENCE_PERIOD_S, None if sigma is None else sigma * REFERENCE_PERIOD_S
 
     def _as_pairs(self, pairs) -> np.ndarray:
         """(B, 2, H, W) or (2, H, W) numpy or torch -> contiguous float32 (B, 2, H, W) of this spec."""

@@ -26,6 +26,7 @@ from typing import Any, TextIO
 from pydantic import BaseModel, ConfigDict, Field
 
 from lidarodom.errors import LidarodomError
+from lidarodom.inference.refine import REFINE_HELP, RefineConfig
 from lidarodom.sensors import sensor_rule
 
 __all__ = [
@@ -71,6 +72,7 @@ class LiveConfig(BaseModel):
     )  # a table name (check_live_options)
     out: Path | None = Field(None, description="Write the JSON lines here (.jsonl; - or default: stdout).")
     backend: str = Field("onnx-int8", description="For a .pt checkpoint: torch, onnx or onnx-int8.")
+    refine: bool = Field(True, description=REFINE_HELP)
     cut_angle_deg: float | None = Field(
         None,
         description="Velodyne azimuth [deg] where revolutions are cut (default: where the stream starts); "
@@ -354,6 +356,7 @@ def _load_predictor(config: LiveConfig, report: Report):
             f"{broken}: the graph live exported from {model.name} and cached beside it does not load (cut off "
             "or corrupt); it is live's own cache, not your file: delete it to export afresh, or pass --no-cache"
         ) from exc
+    predictor.refine = RefineConfig(enabled=config.refine)
     where = f"--sensor {config.sensor}"
     for warning in sensor_rule(predictor.sensors, [config.sensor], where=where, any_sensor=config.any_sensor):
         report("warning", warning)

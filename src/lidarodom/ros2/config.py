@@ -8,6 +8,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 
 from lidarodom.inference.backends import BACKENDS
 from lidarodom.inference.motion_smoother import MAX_LAG_SCANS
+from lidarodom.inference.refine import REFINE_HELP
 from lidarodom.inference.ros_names import (
     DEFAULT_FRAME_ID,
     DEFAULT_ODOM_FRAME,
@@ -38,6 +39,7 @@ class Ros2Config(BaseModel):
     model: str = Field("default", description="A checkpoint (.pt), an exported graph (.onnx), or 'default'.")
     backend: str = Field("torch", description="torch | onnx | onnx-int8 (a .onnx file runs as it was exported).")
     threads: int | None = Field(None, ge=1, description="CPU threads of the network (None: the backend's default).")
+    refine: bool = Field(True, description=REFINE_HELP)
     smoothing: Literal["none", "filter", "smooth"] = Field(
         "none",
         description="none: each estimate; filter: the causal Kalman filter; smooth: the fixed-lag smoother "

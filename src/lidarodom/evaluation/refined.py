@@ -1,0 +1,70 @@
+"""The network's estimates of a store's pairs refined coarse to fine (:mod:`lidarodom.inference.refine`).
+
+A store keeps data images, not scans; a refinement needs the raw points of each pair's scan
+t-1, so they are read again from the source the store records (as KISS-ICP's are), and only
+for the sequences that hold a pair beyond ``start_m`` a scan.  A sequence whose source is gone,
+or a store built without one, keeps its plain estimates, and the summary says which.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from lidarodom.data.dataset import PairDataset
+from lidarodom.data.store import Store
+from lidarodom.evaluation.baselines import scans_of
+from lidarodom.inference.predictor import Predictor
+from lidarodom.inference.refine import refine_estimates
+
+log = logging.getLogger(__name__)
+
+__all__ = ["refine_dataset"]
+
+
+def refine_dataset(
+    predictor: Predictor,
+    store: Store,
+    dataset: PairDataset,
+    plain: tuple[np.ndarray, np.ndarray | None, np.ndarray],
+) -> tuple[tuple[np.ndarray, np.ndarray | None, np.ndarray], dict]:
+    """``plain`` (estimates, sigmas or None, qualities; SI, in ``dataset``'s order) refined where
+    the predictor's ``refine`` asks for it -> (the same three, a summary for metrics.json)."""
+    config = predictor.refine
+    estimate, sigma, quality = (None if a is None else np.array(a) for a in plain)
+    summary = {"refined": 0, "accepted": 0, "refused": 0, "steps": 0, "without_scans": []}
+    if config is None or not config.enabled or len(dataset) == 0:
+        return (estimate, sigma, quality), {**summary, "enabled": False}
+    periods, info = dataset.nominal_periods, dataset.pair_info()
+    beyond = estimate[:, 0] * periods > config.start_m
+    for name in dict.fromkeys(info["sequence"][beyond].tolist()):
+        rows = np.flatnonzero(beyond & (info["sequence"] == name))
+        try:
+            previous = _points_of_frames(store, name, info["frame_from"][rows])
+        except (ValueError, OSError) as exc:
+            log.warning("not refined: %s", exc)
+            summary["without_scans"].append(name)
+            continue
+        pairs = dataset.get_batch(rows)[0].numpy()
+        part = (estimate[rows], None if sigma is None else sigma[rows], quality[rows])
+        est, sig, q, steps, accepted = refine_estimates(predictor, pairs, previous, part, periods[rows], config)
+        estimate[rows], quality[rows] = est, q
+        if sigma is not None:
+            sigma[rows] = sig
+        summary["refined"] += int((steps > 0).sum())
+        summary["steps"] += int(steps.sum())
+        summary["accepted"] += int(accepted.sum())
+    summary["refused"] = summary["refined"] - summary["accepted"]
+    return (estimate, sigma, quality), {**summary, "enabled": True, "config": config.model_dump()}
+
+
+def _points_of_frames(store: Store, name: str, frames: np.ndarray) -> list[np.ndarray]:
+    """The raw points (N, 3) of sequence ``name``'s ``frames``, re-read from its source, in their order."""
+    wanted = {int(f) for f in frames}
+    scans, _times, stored_frames = scans_of(store, name)
+    found = {}
+    for frame, points in zip(stored_frames, scans):
+        if int(frame) in wanted:
+            found[int(frame)] = np.asarray(points[:, :3], np.float32)
+    return [found[int(f)] for f in frames]

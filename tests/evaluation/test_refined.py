@@ -1,0 +1,55 @@
+"""``evaluate`` of a recording refines the pairs beyond the network's reach on the re-read scans."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from _shared import street_of_posts as _posts
+from _shared import street_seen_after as _seen_after
+from lidarodom.evaluation.run import evaluate
+from lidarodom.sources.kitti import write_kitti_bin
+
+STEP_M, PERIOD_S = 2.5, 0.1  # 90 km/h at 10 Hz: beyond the plain network's reach
+
+
+@pytest.fixture(scope="module")
+def fast_street(tmp_path_factory) -> Path:
+    """A KITTI-layout recording of 5 scans along the street of posts, 2.5 m apart, with its imu.csv."""
+    root = tmp_path_factory.mktemp("fast_street")
+    seq = root / "dataset" / "sequences" / "00"
+    (seq / "velodyne").mkdir(parents=True)
+    world = _posts(0)
+    for k in range(5):
+        write_kitti_bin(
+            seq / "velodyne" / f"{k:06d}.bin", np.c_[_seen_after(world, k * STEP_M, 0.0), np.zeros(len(world))]
+        )
+    (seq / "times.txt").write_text("".join(f"{k * PERIOD_S:.6e}\n" for k in range(5)))
+    t = np.arange(0.0, 0.41, 0.01)
+    rows = "".join(f"{x:.2f},{STEP_M / PERIOD_S:.6f},0.0\n" for x in t)
+    (seq / "imu.csv").write_text("t,speed,yaw_rate\n" + rows)
+    return root
+
+
+@pytest.mark.parametrize("refine", [True, False])
+def test_evaluate_refines_the_fast_pairs_and_says_so(fast_street, tmp_path, refine):
+    result = evaluate(
+        "default",
+        fast_street,
+        tmp_path / "report",
+        baselines=[],
+        any_sensor=True,
+        row_check=False,
+        filtered=False,
+        refine=refine,
+    )
+    summary, speed = result.metrics["refinement"], result.predictions["network"][:, 0]
+    assert len(speed) == 4
+    if refine:
+        assert summary["enabled"] and summary["refined"] == summary["accepted"] == 4 and summary["refused"] == 0
+        np.testing.assert_allclose(speed * PERIOD_S, STEP_M, atol=0.15)
+    else:
+        assert not summary["enabled"] and summary["refined"] == 0
+        assert np.all(speed * PERIOD_S < STEP_M - 0.4)  # the plain network reads low
