@@ -53,3 +53,15 @@ def test_evaluate_refines_the_fast_pairs_and_says_so(fast_street, tmp_path, refi
     else:
         assert not summary["enabled"] and summary["refined"] == 0
         assert np.all(speed * PERIOD_S < STEP_M - 0.4)  # the plain network reads low
+
+
+def test_predict_refines_the_same_pairs_streaming_and_counts_them(fast_street):
+    from lidarodom.inference.prediction_outputs import load_predictor, summary_lines
+    from lidarodom.inference.recording import predict_recording
+
+    run = predict_recording(fast_street, load_predictor("default"), any_sensor=True, check_rows=False)
+    assert run.refined == (4, 0)
+    np.testing.assert_allclose([e.speed * PERIOD_S for e in run.estimates], STEP_M, atol=0.15)
+    assert any("4 estimate(s) refined" in line for line in summary_lines(run, "stdout"))
+    plain = predict_recording(fast_street, load_predictor("default", refine=False), any_sensor=True, check_rows=False)
+    assert plain.refined == (0, 0) and not any("refined" in line for line in summary_lines(plain, "stdout"))

@@ -138,4 +138,9 @@ def summary_lines(run, out, *, plot: Path | None = None, bag: Path | None = None
         lines.append(f"no ground truth columns: {run.why_no_truth}")
     if run.skipped:
         lines.append(f"{len(run.skipped)} unreadable or empty frame(s) skipped, e.g. {run.skipped[0]}")
+    if run.refined[0]:
+        refined, refused = run.refined
+        lines.append(
+            f"{refined:,} estimate(s) refined beyond the network's reach, {refused:,} of them refused (not valid)"
+        )
     return lines

@@ -154,6 +154,7 @@ class Predictor:
         self._previous_points: np.ndarray | None = None
         self._period = ScanPeriod(self.max_gap_s)
         self.resets = 0  # starts over after a gap or a step back in time
+        self.refined = self.refused = 0  # estimates refined beyond the network's reach; of those, refused
         self.scans = 0
 
     # -- construction -----------------------------------------------------------------------
@@ -350,9 +351,12 @@ class Predictor:
         pair = np.stack([image, previous])[None]  # (1, 2, H, W), channel 0 = t
         out, sigma, quality = self._predict_si(pair, lambda _k: f"the scan at t={stamp:.6f} s", period)
         if previous_points is not None:
-            out, sigma, quality, *_ = refine_estimates(
-                self, pair, [previous_points], (out, sigma, quality), period, self.refine
+            plain = (out, sigma, quality)
+            out, sigma, quality, steps, accepted = refine_estimates(
+                self, pair, [previous_points], plain, period, self.refine
             )
+            self.refined += int(steps[0] > 0)
+            self.refused += int(steps[0] > 0 and not accepted[0])
         speed_sigma, yaw_sigma = (float(v) for v in sigma[0]) if sigma is not None else (None, None)
         latency = time.perf_counter() - start
         return Estimate(
