@@ -65,3 +65,18 @@ def test_predict_refines_the_same_pairs_streaming_and_counts_them(fast_street):
     assert any("4 estimate(s) refined" in line for line in summary_lines(run, "stdout"))
     plain = predict_recording(fast_street, load_predictor("default", refine=False), any_sensor=True, check_rows=False)
     assert plain.refined == (0, 0) and not any("refined" in line for line in summary_lines(plain, "stdout"))
+
+
+def test_a_mirrored_dataset_is_refused_not_refined_against_unmirrored_scans(fast_street, tmp_path):
+    from lidarodom.data.dataset import PairDataset
+    from lidarodom.data.store import open_store
+    from lidarodom.evaluation.refined import refine_dataset
+    from lidarodom.inference.prediction_outputs import load_predictor
+
+    evaluate("default", fast_street, tmp_path / "r", baselines=[], any_sensor=True, row_check=False, filtered=False)
+    store = open_store(tmp_path / "r" / "store")
+    dataset = PairDataset(store, mirror=True)
+    predictor = load_predictor("default")
+    plain = predictor.predict_dataset(dataset, return_sigma=True, return_quality=True)
+    with pytest.raises(ValueError, match="mirrored dataset cannot be refined"):
+        refine_dataset(predictor, store, dataset, plain)

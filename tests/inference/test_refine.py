@@ -12,10 +12,12 @@ import lidarodom.inference.refine as refine_module
 from _shared import street_of_posts as _posts
 from _shared import street_seen_after as _seen_after
 from lidarodom.geometry import warp_planar
-from lidarodom.image import PAPER_SPEC
+from lidarodom.image import PAPER_SPEC, make_image
 from lidarodom.inference.estimate import VALID_QUALITY
+from lidarodom.inference.finite import NonFiniteEstimateError
 from lidarodom.inference.predictor import Predictor
 from lidarodom.inference.refine import REFUSED_QUALITY, RefineConfig, refine_estimates, refine_motion
+from lidarodom.inference.uncertainty import ModelSigma
 
 
 def test_the_warp_moves_static_points_back_and_turns_them_against_the_turn():
@@ -164,3 +166,56 @@ def test_every_command_refines_by_default_and_can_turn_it_off():
     assert load_predictor("default").refine.enabled and not load_predictor("default", refine=False).refine.enabled
     predictor, _ = ros2_predictor(Ros2Config(refine=False))
     assert not predictor.refine.enabled
+
+
+def test_the_int8_graph_reads_past_1_5_m_and_refines():
+    """Calibrated on pairs up to 3 m a scan: an int8 graph calibrated to 1.5 m clipped every reading there."""
+    predictor = Predictor.from_checkpoint("default", backend="onnx-int8", threads=1)
+    world = _posts(0)
+    plain, refined = _stream(predictor, world, 2.5, refine=False), _stream(predictor, world, 2.5, refine=True)
+    assert plain.speed * 0.1 > 1.6
+    assert refined.speed * 0.1 == pytest.approx(2.5, abs=0.15) and refined.valid
+
+
+def test_without_a_sigma_head_an_accepted_refinement_gets_the_witness_quality(bundled):
+    world = _posts(0)
+    pair = np.stack([make_image(_seen_after(world, 2.5, 0.0), spec=PAPER_SPEC), make_image(world, spec=PAPER_SPEC)])
+    no_head = SimpleNamespace(
+        network_per_scan=lambda pairs: (bundled.network_per_scan(pairs)[0], None),
+        spec=PAPER_SPEC,
+        witness=True,
+        honest_sigma=True,
+        model_sigma=ModelSigma(1.0, 0.02, "validation_rms"),
+    )
+    plain = (np.array([[17.8, 0.0]]), None, np.array([0.2]))
+    est, sigma, quality, _, accepted = refine_estimates(no_head, pair[None], [world], plain, 0.1, RefineConfig())
+    assert accepted[0] and sigma is None
+    assert est[0, 0] * 0.1 == pytest.approx(2.5, abs=0.15) and quality[0] >= VALID_QUALITY
+
+
+def test_turning_refinement_off_between_scans_is_allowed(bundled):
+    world = _posts(0)
+    bundled.refine = RefineConfig()
+    bundled.reset()
+    bundled.update(world.astype(np.float32), 0.0)
+    bundled.refine = None
+    estimate = bundled.update(_seen_after(world, 2.5, 0.0).astype(np.float32), 0.1)
+    assert estimate.speed * 0.1 < 2.1  # the plain reading
+
+
+def test_a_non_finite_reading_of_a_warped_pair_is_refused_loudly(bundled, monkeypatch):
+    world = _posts(0)
+    bundled.refine = RefineConfig()
+    bundled.reset()
+    bundled.update(world.astype(np.float32), 0.0)
+    run = bundled._run
+    calls = []
+
+    def broken(x):
+        calls.append(len(x))
+        out = np.array(run(x), np.float64)
+        return out if len(calls) == 1 else np.full_like(out, np.nan)  # the plain pass is fine
+
+    monkeypatch.setattr(bundled, "_run", broken)
+    with pytest.raises(NonFiniteEstimateError, match="warped pair 0 of a refinement"):
+        bundled.update(_seen_after(world, 2.5, 0.0).astype(np.float32), 0.1)

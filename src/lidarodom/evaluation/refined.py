@@ -16,7 +16,7 @@ from lidarodom.data.dataset import PairDataset
 from lidarodom.data.store import Store
 from lidarodom.evaluation.baselines import scans_of
 from lidarodom.inference.predictor import Predictor
-from lidarodom.inference.refine import refine_estimates
+from lidarodom.inference.refine import refinable_rows, refine_estimates
 
 log = logging.getLogger(__name__)
 
@@ -30,33 +30,55 @@ def refine_dataset(
     plain: tuple[np.ndarray, np.ndarray | None, np.ndarray],
 ) -> tuple[tuple[np.ndarray, np.ndarray | None, np.ndarray], dict]:
     """``plain`` (estimates, sigmas or None, qualities; SI, in ``dataset``'s order) refined where
-    the predictor's ``refine`` asks for it -> (the same three, a summary for metrics.json)."""
+    the predictor's ``refine`` asks for it -> (the same three, a summary for metrics.json).
+
+    The pairs are chosen on the stored images first (beyond ``start_m``, with lateral structure),
+    so only the sequences that hold one are read again.  A mirrored dataset is refused: its
+    mirrored images have no raw scans.
+    """
     config = predictor.refine
     estimate, sigma, quality = (None if a is None else np.array(a) for a in plain)
     summary = {"refined": 0, "accepted": 0, "refused": 0, "steps": 0, "without_scans": []}
     if config is None or not config.enabled or len(dataset) == 0:
         return (estimate, sigma, quality), {**summary, "enabled": False}
+    if dataset.mirror:
+        raise ValueError(f"{store.root}: a mirrored dataset cannot be refined (its mirrored pairs have no raw scans)")
     periods, info = dataset.nominal_periods, dataset.pair_info()
-    beyond = estimate[:, 0] * periods > config.start_m
-    for name in dict.fromkeys(info["sequence"][beyond].tolist()):
-        rows = np.flatnonzero(beyond & (info["sequence"] == name))
+    rows = _refinable(dataset, estimate, periods, predictor, config)
+    for name in dict.fromkeys(info["sequence"][rows].tolist()):
+        part_rows = rows[info["sequence"][rows] == name]
         try:
-            previous = _points_of_frames(store, name, info["frame_from"][rows])
+            previous = _points_of_frames(store, name, info["frame_from"][part_rows])
         except (ValueError, OSError) as exc:
             log.warning("not refined: %s", exc)
             summary["without_scans"].append(name)
             continue
-        pairs = dataset.get_batch(rows)[0].numpy()
-        part = (estimate[rows], None if sigma is None else sigma[rows], quality[rows])
-        est, sig, q, steps, accepted = refine_estimates(predictor, pairs, previous, part, periods[rows], config)
-        estimate[rows], quality[rows] = est, q
+        pairs = dataset.get_batch(part_rows)[0].numpy()
+        part = (estimate[part_rows], None if sigma is None else sigma[part_rows], quality[part_rows])
+        gated = config.model_copy(update={"min_matched": 0})  # _refinable has applied the gate
+        est, sig, q, steps, accepted = refine_estimates(predictor, pairs, previous, part, periods[part_rows], gated)
+        estimate[part_rows], quality[part_rows] = est, q
         if sigma is not None:
-            sigma[rows] = sig
+            sigma[part_rows] = sig
         summary["refined"] += int((steps > 0).sum())
         summary["steps"] += int(steps.sum())
         summary["accepted"] += int(accepted.sum())
     summary["refused"] = summary["refined"] - summary["accepted"]
     return (estimate, sigma, quality), {**summary, "enabled": True, "config": config.model_dump()}
+
+
+def _refinable(dataset: PairDataset, estimate: np.ndarray, periods: np.ndarray, predictor, config) -> np.ndarray:
+    """The dataset's rows to refine, chosen on the stored images (in batches: a drive's images stay on disk)."""
+    beyond = np.flatnonzero(estimate[:, 0] * periods > config.start_m)
+    chosen = []
+    for a in range(0, len(beyond), 256):
+        batch = beyond[a : a + 256]
+        pairs = dataset.get_batch(batch)[0].numpy()
+        keep = refinable_rows(
+            pairs, estimate[batch] * periods[batch, None], np.ones(len(batch), bool), spec=predictor.spec, config=config
+        )
+        chosen.append(batch[keep])
+    return np.concatenate(chosen) if chosen else np.zeros(0, np.int64)
 
 
 def _points_of_frames(store: Store, name: str, frames: np.ndarray) -> list[np.ndarray]:

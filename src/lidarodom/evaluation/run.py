@@ -297,6 +297,8 @@ def _evaluate(
     metrics["warnings"] = warnings
     metrics["quality"] = quality_metrics(table, pred, quality)
     metrics["refinement"] = refinement
+    if refinement["without_scans"]:
+        warnings.append(f"not refined (their raw scans could not be read): {', '.join(refinement['without_scans'])}")
     if sigma is not None:
         metrics["calibration"] = calibration_metrics(table, pred, sigma)
     metrics["lag"] = {

@@ -57,12 +57,17 @@ def _street_ranges(d: np.ndarray, rng: np.random.Generator, shift_m: float) -> n
 
 
 def synthetic_pairs(spec: ImageSpec, n: int, *, seed: int = 0) -> np.ndarray:
-    """``n`` network inputs (n, 2, H, W) from pairs of :func:`synthetic_scan` 0.1 s apart at 0-15 m/s."""
+    """``n`` network inputs (n, 2, H, W) from pairs of :func:`synthetic_scan` 0.1 s apart at 0-30 m/s.
+
+    Up to 3 m a scan, past the network's reach: the activation ranges set on them must hold the
+    readings of fast pairs (calibrated on 0-15 m/s, the int8 graph clipped every reading at 1.45 m a
+    scan, 52 km/h at 10 Hz, and never refined; BENCHMARKS.md "The speed envelope").
+    """
     rng = np.random.default_rng(seed)
     out = np.empty((n, 2, *spec.shape), np.float32)
     for i in range(n):
         scene_seed = int(rng.integers(1 << 30))
-        speed, yaw_rate = rng.uniform(0, 15.0), rng.normal(0, 0.2)
+        speed, yaw_rate = rng.uniform(0, 30.0), rng.normal(0, 0.2)
         prev = synthetic_scan(np.random.default_rng(scene_seed))
         cur = synthetic_scan(np.random.default_rng(scene_seed), shift_m=speed * 0.1, yaw_rad=yaw_rate * 0.1)
         out[i] = make_pair(make_image(cur, spec=spec), make_image(prev, spec=spec))

@@ -35,8 +35,8 @@ __all__ = ["CACHE_FORMAT", "cache_key", "cached_graph", "cached_graph_path", "un
 log = logging.getLogger(__name__)
 # Bump when the export or the quantisation changes what the graph holds
 # (2: corrnet's correlation features are dequantised once, export/quantise.py; 3: 7-bit int8 weights,
-# and the checkpoint's sensors in the metadata).
-CACHE_FORMAT = 3
+# and the checkpoint's sensors in the metadata; 4: int8 calibrated on pairs up to 3 m a scan).
+CACHE_FORMAT = 4
 _ONNX_BACKENDS = ("onnx", "onnx-int8")
 
 

@@ -350,7 +350,7 @@ class Predictor:
             return None
         pair = np.stack([image, previous])[None]  # (1, 2, H, W), channel 0 = t
         out, sigma, quality = self._predict_si(pair, lambda _k: f"the scan at t={stamp:.6f} s", period)
-        if previous_points is not None:
+        if previous_points is not None and self.refine is not None and self.refine.enabled:
             plain = (out, sigma, quality)
             out, sigma, quality, steps, accepted = refine_estimates(
                 self, pair, [previous_points], plain, period, self.refine
@@ -436,6 +436,7 @@ class Predictor:
         """The network's own reading of pairs (B, 2, H, W): motion per scan (B, 2) [m, rad] and its
         sigma per scan (None without a sigma head); unclamped, unmirrored (what refinement reads)."""
         out, sigma = self._to_si(self._run(np.ascontiguousarray(pairs, np.float32)))
+        check_finite(out, source=self.source, where=lambda k: f"warped pair {k} of a refinement")
         return out * REFERENCE_PERIOD_S, None if sigma is None else sigma * REFERENCE_PERIOD_S
 
     def _as_pairs(self, pairs) -> np.ndarray:

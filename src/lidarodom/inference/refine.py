@@ -168,45 +168,64 @@ def refine_estimates(
     previous_points: list[np.ndarray | None],
     plain: tuple[np.ndarray, np.ndarray | None, np.ndarray],
     period,
-    config: RefineConfig,
+    config: RefineConfig | None,
 ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray, np.ndarray, np.ndarray]:
     """The predictor's SI ``plain`` (estimates, sigmas or None, qualities) of ``pairs`` (B, 2, H, W),
-    refined where beyond ``config.start_m`` a scan and scan t-1's points are given.
+    refined where beyond ``config.start_m`` a scan and scan t-1's points are given (None: off).
 
     Returns (estimates, sigmas, qualities, steps (B,), accepted (B,)): SI, as
     :meth:`Predictor.predict_batch` gives them; ``steps`` 0 where not refined.
     """
     estimate, sigma, quality = (None if a is None else np.array(a, np.float64) for a in plain)
     p = np.broadcast_to(np.asarray(period, np.float64).reshape(-1), (len(pairs),))
-    per_scan = estimate * p[:, None]
-    has_points = np.array([q is not None for q in previous_points], bool)
-    rows = np.flatnonzero(config.enabled & has_points & (per_scan[:, 0] > config.start_m))
     steps, taken = np.zeros(len(pairs), np.int64), np.zeros(len(pairs), bool)
-    if len(rows) and config.min_matched > 0:  # open roads: the network reads a prior there, warped or not
-        rows = rows[image_flow(np.asarray(pairs, np.float32)[rows], spec=predictor.spec).matched >= config.min_matched]
+    has_points = np.array([q is not None for q in previous_points], bool)
+    pairs = np.asarray(pairs, np.float32)
+    rows = refinable_rows(pairs, estimate * p[:, None], has_points, spec=predictor.spec, config=config)
     if len(rows) == 0:
         return estimate, sigma, quality, steps, taken
     found = refine_motion(
         predictor.network_per_scan,
-        np.asarray(pairs, np.float32)[rows, 0],
+        pairs[rows, 0],
         [previous_points[i] for i in rows],
-        per_scan[rows],
+        estimate[rows] * p[rows, None],
         spec=predictor.spec,
         config=config,
     )
-    steps[rows], ok, pr = found.steps, found.accepted, p[rows][:, None]
+    ok, pr = found.accepted, p[rows][:, None]
     accepted, refused = rows[ok], rows[~ok]
-    taken[accepted] = True
+    steps[rows], taken[accepted] = found.steps, True
     estimate[accepted] = found.motion[ok] / pr[ok]
-    if sigma is not None and found.sigma is not None and ok.any():
-        s = found.sigma[ok] / pr[ok]
-        if predictor.witness:
-            flow = image_flow(found.near_pairs[ok], spec=predictor.spec)
-            left = (found.motion[ok] - found.near_hypothesis[ok]) / pr[ok]  # what the witness sees on the near pair
-            quality[accepted] = pair_quality(left, s, pr[ok, 0], flow)
-            s = honest_sigma(left, s, pr[ok, 0], flow) if predictor.honest_sigma else s
-        sigma[accepted] = config.sigma_factor * np.sqrt(s**2 + (0.5 * found.spread[ok] / pr[ok]) ** 2)
+    if ok.any():
+        _accepted_sigma_and_quality(predictor, found, ok, pr[ok], sigma, quality, accepted, config)
     quality[refused] = np.minimum(quality[refused], REFUSED_QUALITY)
     if sigma is not None:
         sigma[refused] = np.sqrt(sigma[refused] ** 2 + (found.spread[~ok] / pr[~ok]) ** 2)
     return estimate, sigma, quality, steps, taken
+
+
+def refinable_rows(
+    pairs: np.ndarray, per_scan: np.ndarray, has_points: np.ndarray, *, spec: ImageSpec, config: RefineConfig | None
+) -> np.ndarray:
+    """Indices of the pairs (B, 2, H, W) to refine: motion per scan (B, 2) beyond ``start_m``, scan
+    t-1's points at hand (``has_points``, (B,)), and lateral structure in the plain pair (``min_matched``)."""
+    if config is None or not config.enabled:
+        return np.zeros(0, np.int64)
+    rows = np.flatnonzero(np.asarray(has_points, bool) & (per_scan[:, 0] > config.start_m))
+    if len(rows) and config.min_matched > 0:  # open roads: the network reads a prior there, warped or not
+        rows = rows[image_flow(pairs[rows], spec=spec).matched >= config.min_matched]
+    return rows
+
+
+def _accepted_sigma_and_quality(predictor, found: Refinement, ok, period, sigma, quality, rows, config) -> None:
+    """In place: the sigmas and qualities of the accepted ``rows`` (the witness on their near pairs)."""
+    own = None if found.sigma is None else found.sigma[ok] / period
+    if predictor.witness:
+        model_sigma = predictor.model_sigma
+        fallback = None if model_sigma is None else np.array([[model_sigma.speed, model_sigma.yaw_rate]])
+        flow = image_flow(found.near_pairs[ok], spec=predictor.spec)
+        left = (found.motion[ok] - found.near_hypothesis[ok]) / period  # what the witness sees on the near pair
+        quality[rows] = pair_quality(left, own if own is not None else fallback, period[:, 0], flow)
+        own = honest_sigma(left, own, period[:, 0], flow) if own is not None and predictor.honest_sigma else own
+    if sigma is not None and own is not None:
+        sigma[rows] = config.sigma_factor * np.sqrt(own**2 + (0.5 * found.spread[ok] / period) ** 2)
