@@ -219,3 +219,16 @@ def test_a_non_finite_reading_of_a_warped_pair_is_refused_loudly(bundled, monkey
     monkeypatch.setattr(bundled, "_run", broken)
     with pytest.raises(NonFiniteEstimateError, match="warped pair 0 of a refinement"):
         bundled.update(_seen_after(world, 2.5, 0.0).astype(np.float32), 0.1)
+
+
+def test_a_flagged_estimate_below_start_is_refined_only_when_asked(hypothesis_images):
+    pairs = np.zeros((2, 2, *PAPER_SPEC.shape), np.float32)
+    plain = (np.array([[12.0, 0.0], [12.0, 0.0]]), np.full((2, 2), 0.3), np.array([0.2, 0.9]))  # 1.2 m a scan
+    points = [np.zeros((1, 3)), np.zeros((1, 3))]
+    network = _fake_predictor(_reader(2.0))
+    _, _, _, steps, _ = refine_estimates(network, pairs, points, plain, 0.1, RefineConfig(min_matched=0))
+    assert not steps.any()  # under start_m = 1.5
+    asked = RefineConfig(min_matched=0, start_invalid_m=1.0)
+    est, _, _, steps, accepted = refine_estimates(network, pairs, points, plain, 0.1, asked)
+    assert steps[0] > 0 and accepted[0] and est[0, 0] == pytest.approx(20.0, abs=1.0)  # the flagged one
+    assert steps[1] == 0  # the valid one stays plain

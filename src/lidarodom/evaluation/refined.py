@@ -44,7 +44,7 @@ def refine_dataset(
     if dataset.mirror:
         raise ValueError(f"{store.root}: a mirrored dataset cannot be refined (its mirrored pairs have no raw scans)")
     periods, info = dataset.nominal_periods, dataset.pair_info()
-    rows = _refinable(dataset, estimate, periods, predictor, config)
+    rows = _refinable(dataset, estimate, quality, periods, predictor, config)
     for name in dict.fromkeys(info["sequence"][rows].tolist()):
         part_rows = rows[info["sequence"][rows] == name]
         try:
@@ -67,16 +67,16 @@ def refine_dataset(
     return (estimate, sigma, quality), {**summary, "enabled": True, "config": config.model_dump()}
 
 
-def _refinable(dataset: PairDataset, estimate: np.ndarray, periods: np.ndarray, predictor, config) -> np.ndarray:
+def _refinable(dataset: PairDataset, estimate, quality, periods: np.ndarray, predictor, config) -> np.ndarray:
     """The dataset's rows to refine, chosen on the stored images (in batches: a drive's images stay on disk)."""
-    beyond = np.flatnonzero(estimate[:, 0] * periods > config.start_m)
+    low = config.start_m if config.start_invalid_m is None else min(config.start_m, config.start_invalid_m)
+    beyond = np.flatnonzero(estimate[:, 0] * periods > low)
     chosen = []
     for a in range(0, len(beyond), 256):
         batch = beyond[a : a + 256]
         pairs = dataset.get_batch(batch)[0].numpy()
-        keep = refinable_rows(
-            pairs, estimate[batch] * periods[batch, None], np.ones(len(batch), bool), spec=predictor.spec, config=config
-        )
+        per_scan, has_points = estimate[batch] * periods[batch, None], np.ones(len(batch), bool)
+        keep = refinable_rows(pairs, per_scan, has_points, spec=predictor.spec, config=config, quality=quality[batch])
         chosen.append(batch[keep])
     return np.concatenate(chosen) if chosen else np.zeros(0, np.int64)
 

@@ -39,6 +39,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from lidarodom.geometry import warp_planar
 from lidarodom.image import ImageSpec, make_image
+from lidarodom.inference.estimate import VALID_QUALITY
 from lidarodom.inference.quality import honest_sigma, image_flow, pair_quality
 
 if TYPE_CHECKING:
@@ -69,6 +70,9 @@ class RefineConfig(BaseModel):
 
     enabled: bool = Field(True, description="refine estimates beyond start_m a scan on warped pairs")
     start_m: float = Field(1.5, gt=0, description="motion per scan [m] of the plain estimate from which to refine")
+    start_invalid_m: float | None = Field(
+        None, gt=0, description="an estimate flagged not valid is refined from this motion per scan [m] (None: off)"
+    )
     lead_near_m: float = Field(0.4, ge=0, description="the nearer left-over [m] each warp leaves the network")
     lead_far_m: float = Field(1.0, gt=0, description="the farther left-over [m]")
     agree_m: float = Field(0.3, gt=0, description="the two readings must agree within this [m per scan]")
@@ -181,7 +185,7 @@ def refine_estimates(
     steps, taken = np.zeros(len(pairs), np.int64), np.zeros(len(pairs), bool)
     has_points = np.array([q is not None for q in previous_points], bool)
     pairs = np.asarray(pairs, np.float32)
-    rows = refinable_rows(pairs, estimate * p[:, None], has_points, spec=predictor.spec, config=config)
+    rows = refinable_rows(pairs, estimate * p[:, None], has_points, spec=predictor.spec, config=config, quality=quality)
     if len(rows) == 0:
         return estimate, sigma, quality, steps, taken
     found = refine_motion(
@@ -205,13 +209,23 @@ def refine_estimates(
 
 
 def refinable_rows(
-    pairs: np.ndarray, per_scan: np.ndarray, has_points: np.ndarray, *, spec: ImageSpec, config: RefineConfig | None
+    pairs: np.ndarray,
+    per_scan: np.ndarray,
+    has_points: np.ndarray,
+    *,
+    spec: ImageSpec,
+    config: RefineConfig | None,
+    quality: np.ndarray | None = None,
 ) -> np.ndarray:
     """Indices of the pairs (B, 2, H, W) to refine: motion per scan (B, 2) beyond ``start_m``, scan
     t-1's points at hand (``has_points``, (B,)), and lateral structure in the plain pair (``min_matched``)."""
     if config is None or not config.enabled:
         return np.zeros(0, np.int64)
-    rows = np.flatnonzero(np.asarray(has_points, bool) & (per_scan[:, 0] > config.start_m))
+    beyond = per_scan[:, 0] > config.start_m
+    if config.start_invalid_m is not None and quality is not None:  # NaN (no witness) is no flag
+        flagged = np.nan_to_num(np.asarray(quality, np.float64), nan=1.0) < VALID_QUALITY
+        beyond |= flagged & (per_scan[:, 0] > config.start_invalid_m)
+    rows = np.flatnonzero(np.asarray(has_points, bool) & beyond)
     if len(rows) and config.min_matched > 0:  # open roads: the network reads a prior there, warped or not
         rows = rows[image_flow(pairs[rows], spec=spec).matched >= config.min_matched]
     return rows
