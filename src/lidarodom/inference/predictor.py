@@ -324,6 +324,10 @@ class Predictor:
         None for the first scan, and after a gap longer than ``max_gap_s`` or a stamp
         that is not after the previous one (the pair would not be one scan period); the estimate is
         brought to SI at the recording's own period (the median of its recent steps: any scan rate).
+
+        With refinement on (``refine``, :mod:`lidarodom.inference.refine`) the array ``points`` is
+        kept until the next update, which may warp it: pass each scan in an array of its own (every
+        reader and decoder of this package does), not a buffer that is refilled in place.
         """
         start = time.perf_counter()
         image = make_image(points, spec=self.spec)
@@ -340,7 +344,8 @@ class Predictor:
         previous, previous_stamp, previous_points = self._previous, self._previous_stamp, self._previous_points
         self._previous, self._previous_stamp = image, stamp
         refining = points is not None and self.refine is not None and self.refine.enabled
-        self._previous_points = np.array(points[:, :3], np.float32) if refining else None  # a copy: buffers get reused
+        # kept, not copied (copying x, y, z of an HDL-64E scan costs 1.4 ms a scan): see update's docstring
+        self._previous_points = points if refining else None
         if previous is None:
             return None
         dt = stamp - previous_stamp
