@@ -232,3 +232,10 @@ def test_a_flagged_estimate_below_start_is_refined_only_when_asked(hypothesis_im
     est, _, _, steps, accepted = refine_estimates(network, pairs, points, plain, 0.1, asked)
     assert steps[0] > 0 and accepted[0] and est[0, 0] == pytest.approx(20.0, abs=1.0)  # the flagged one
     assert steps[1] == 0  # the valid one stays plain
+
+
+def test_the_far_lead_must_be_beyond_the_near_one():
+    with pytest.raises(ValueError, match="lead_far_m"):
+        RefineConfig(lead_near_m=1.0, lead_far_m=0.4)
+    with pytest.raises(ValueError, match="extra"):
+        RefineConfig(start=1.0)

@@ -35,7 +35,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from lidarodom.geometry import warp_planar
 from lidarodom.image import ImageSpec, make_image
@@ -84,6 +84,12 @@ class RefineConfig(BaseModel):
     min_matched: int = Field(
         130, ge=0, description="pixels the witness must match in the plain pair: the scene shows lateral structure"
     )
+
+    @model_validator(mode="after")
+    def _far_beyond_near(self) -> RefineConfig:
+        if self.lead_far_m <= self.lead_near_m:  # a climb reads the near lead as the one within reach
+            raise ValueError(f"lead_far_m ({self.lead_far_m}) must exceed lead_near_m ({self.lead_near_m})")
+        return self
 
 
 @dataclass(frozen=True)
