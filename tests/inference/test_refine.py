@@ -239,3 +239,9 @@ def test_the_far_lead_must_be_beyond_the_near_one():
         RefineConfig(lead_near_m=1.0, lead_far_m=0.4)
     with pytest.raises(ValueError, match="extra"):
         RefineConfig(start=1.0)
+
+
+def test_the_lowest_start_counts_the_flagged_start_when_there_is_one():
+    assert RefineConfig().lowest_start_m == 1.5
+    assert RefineConfig(start_invalid_m=0.8).lowest_start_m == 0.8
+    assert RefineConfig(start_invalid_m=2.0).lowest_start_m == 1.5

@@ -69,8 +69,7 @@ def refine_dataset(
 
 def _refinable(dataset: PairDataset, estimate, quality, periods: np.ndarray, predictor, config) -> np.ndarray:
     """The dataset's rows to refine, chosen on the stored images (in batches: a drive's images stay on disk)."""
-    low = config.start_m if config.start_invalid_m is None else min(config.start_m, config.start_invalid_m)
-    beyond = np.flatnonzero(estimate[:, 0] * periods > low)
+    beyond = np.flatnonzero(estimate[:, 0] * periods > config.lowest_start_m)  # the images of these only
     chosen = []
     for a in range(0, len(beyond), 256):
         batch = beyond[a : a + 256]

@@ -85,6 +85,11 @@ class RefineConfig(BaseModel):
         130, ge=0, description="pixels the witness must match in the plain pair: the scene shows lateral structure"
     )
 
+    @property
+    def lowest_start_m(self) -> float:
+        """The least motion per scan [m] from which any estimate is refined (flagged or not)."""
+        return self.start_m if self.start_invalid_m is None else min(self.start_m, self.start_invalid_m)
+
     @model_validator(mode="after")
     def _far_beyond_near(self) -> RefineConfig:
         if self.lead_far_m <= self.lead_near_m:  # a climb reads the near lead as the one within reach
