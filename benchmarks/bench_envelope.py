@@ -77,7 +77,7 @@ def score_model(model: str, data: Path, out: Path, *, kiss: bool, refine: bool =
     """Evaluate ``model`` on ``data``; per-bin and per-rate rows for it (and KISS-ICP), and its cost per scan."""
     from lidarodom.data.dataset import PairDataset
     from lidarodom.data.store import open_store
-    from lidarodom.evaluation.refined import refine_dataset
+    from lidarodom.evaluation.refined import refine_dataset, register_dataset
     from lidarodom.evaluation.run import evaluate
     from lidarodom.inference.predictor import Predictor
 
@@ -86,25 +86,29 @@ def score_model(model: str, data: Path, out: Path, *, kiss: bool, refine: bool =
     result = evaluate(model, data, report, baselines=baselines, filtered=False, force=True, refine=refine)
     store = open_store(report / "store")
     dataset = PairDataset(store)
-    predictor = Predictor.from_checkpoint(model)
-    predictor.refine = predictor.refine if refine else None
+    predictor = Predictor.from_checkpoint(model).use_refinement(refine)
     plain = predictor.predict_dataset(dataset, return_sigma=True, return_quality=True)
-    (pred, sigma, quality), _ = refine_dataset(predictor, store, dataset, plain)
+    refined, _ = refine_dataset(predictor, store, dataset, plain)
+    (pred, sigma, quality), _ = register_dataset(predictor, store, dataset, refined)
     predictor.honest_sigma = False
-    (_, own, _), _ = refine_dataset(
+    (refined_pred, own, _), _ = refine_dataset(
         predictor, store, dataset, predictor.predict_dataset(dataset, return_sigma=True, return_quality=True)
     )
+    if own is not None and sigma is not None:  # a registered estimate's sigma is its registration's, honest or not
+        registered = np.any(pred != refined_pred, axis=1)
+        own[registered] = sigma[registered]
     truth = dataset.labels.astype(np.float64)
     speed, period = truth[:, 0] * KMH, dataset.nominal_periods
     masks = {"all": np.ones(len(truth), bool)}
     masks |= {f"{lo}-{lo + 20} km/h": (speed >= lo) & (speed < lo + 20) for lo in range(0, 160, 20)}
     masks |= {f"{hz} Hz": np.isclose(period, 1.0 / hz, rtol=0.02) for hz in (5, 10, 20)}
     row = {
-        "model": model if refine else f"{model} (plain, not refined)",
+        "model": model if refine else f"{model} (plain: not refined, not registered)",
         "network": _rows(pred, truth, sigma, own, quality, masks),
     }
     row["evaluate_ms_per_pair"] = result.metrics["models"]["network"]["ms_per_frame"]  # the refinement included
     row["refinement"] = result.metrics["refinement"]
+    row["registration"] = result.metrics["registration"]
     start = time.perf_counter()
     x = dataset.get_batch(np.arange(min(len(dataset), 512)))[0].numpy()
     predictor.predict_batch(x, period_s=period[: len(x)])
@@ -136,6 +140,9 @@ def print_tables(results: list[dict]) -> None:
         if ref.get("enabled"):
             done = f"{ref['accepted']} accepted, {ref['refused']} refused"
             print(f"refined {ref['refined']} pairs ({ref['steps']} steps): {done}\n")
+        reg = r.get("registration", {})
+        if reg.get("enabled"):
+            print(f"registered {reg['registered']} pairs: {reg['accepted']} accepted, refused {reg['refused']}\n")
         print(_HEADER)
         for name, n in r["network"].items():
             k = r.get("kiss-icp", {}).get(name)

@@ -172,8 +172,11 @@ def measure_latency(
     a live system running that one backend would hold (interleaving scan by scan let
     PyTorch's 20 MB of fp32 weights evict the int8 ones before every scan).  Round 0
     warms up (allocations, first-call compilation); then the garbage collector is frozen.
+    Refinement and registration are turned off in each predictor (bench_register.py times them).
     """
     out = {name: Timings() for name in blocks}
+    for p, _ in blocks.values():  # image + network (issue 28's item 5): the stages on raw scans are timed elsewhere
+        p.use_refinement(False)
     for r in range(rounds + 1):
         if r == 1:
             freeze_gc()

@@ -37,3 +37,26 @@ def street_seen_after(points: np.ndarray, forward_m: float, yaw_rad: float) -> n
 
     T = np.linalg.inv(transform_from_xy_yaw(forward_m, 0.0, yaw_rad))
     return points @ T[:3, :3].T + T[:3, 3]
+
+
+# A street of planes (ground, facades at +-8 m, walls ahead and behind, a pillar with a corner)
+STREET_PLANES = [  # (corner, u, v, extent along u, extent along v) [m]
+    ((-20, -8, -1.7), (1, 0, 0), (0, 1, 0), 50, 16),  # ground
+    ((-20, 8, -1.7), (1, 0, 0), (0, 0, 1), 50, 6),  # left facade
+    ((-20, -8, -1.7), (1, 0, 0), (0, 0, 1), 50, 6),  # right facade
+    ((30, -8, -1.7), (0, 1, 0), (0, 0, 1), 16, 6),  # wall ahead
+    ((-20, -8, -1.7), (0, 1, 0), (0, 0, 1), 16, 6),  # wall behind
+    ((10, 2, -1.7), (1, 0, 0), (0, 0, 1), 3, 4),  # a pillar's face along the street
+    ((10, 2, -1.7), (0, 1, 0), (0, 0, 1), 2, 4),  # and across it: a corner
+]
+
+
+def planar_street(rng: np.random.Generator, n: int, planes=None) -> np.ndarray:
+    """``n`` points (N, 3) drawn uniformly over ``planes`` (default :data:`STREET_PLANES`), by area."""
+    planes = STREET_PLANES if planes is None else planes
+    area = np.array([eu * ev for *_, eu, ev in planes], dtype=float)
+    parts = []
+    for (origin, u, v, eu, ev), count in zip(planes, rng.multinomial(n, area / area.sum())):
+        a, b = rng.uniform(0, eu, count), rng.uniform(0, ev, count)
+        parts.append(np.array(origin) + a[:, None] * np.array(u) + b[:, None] * np.array(v))
+    return np.concatenate(parts)

@@ -11,35 +11,17 @@ import numpy as np
 import pytest
 import torch
 
+from _shared import planar_street
 from lidarodom.adapt import geometric as G
+from lidarodom.inference.registration import GROUND_NZ
 from lidarodom.labels import motion_from_poses
 
 SPEED, YAW_RATE, DT = 10.0, 0.2, 0.1  # 36 km/h, 11.5 deg/s, 10 Hz
-PLANES = [  # (corner, u, v, extent along u, extent along v) [m]
-    ((-20, -8, -1.7), (1, 0, 0), (0, 1, 0), 50, 16),  # ground
-    ((-20, 8, -1.7), (1, 0, 0), (0, 0, 1), 50, 6),  # left facade
-    ((-20, -8, -1.7), (1, 0, 0), (0, 0, 1), 50, 6),  # right facade
-    ((30, -8, -1.7), (0, 1, 0), (0, 0, 1), 16, 6),  # wall ahead
-    ((-20, -8, -1.7), (0, 1, 0), (0, 0, 1), 16, 6),  # wall behind
-    ((10, 2, -1.7), (1, 0, 0), (0, 0, 1), 3, 4),  # a pillar's face along the street
-    ((10, 2, -1.7), (0, 1, 0), (0, 0, 1), 2, 4),  # and across it: a corner
-]
-
-
-def _street(rng: np.random.Generator, n: int) -> np.ndarray:
-    area = np.array([eu * ev for *_, eu, ev in PLANES], dtype=float)
-    parts = []
-    for (origin, u, v, eu, ev), count in zip(PLANES, rng.multinomial(n, area / area.sum())):
-        a, b = rng.uniform(0, eu, count), rng.uniform(0, ev, count)
-        parts.append(np.array(origin) + a[:, None] * np.array(u) + b[:, None] * np.array(v))
-    return np.concatenate(parts)
-
-
 def _scan_pair(speed=SPEED, yaw_rate=YAW_RATE, dt=DT, *, n=30_000, noise_m=0.01, seed=0):
     """Scan t-1 (frame t-1 = world) and scan t (frame t), independent samples of the same street."""
     rng = np.random.default_rng(seed)
-    prev = _street(rng, n) + rng.normal(0, noise_m, (n, 3))
-    nxt = G.warp_points(_street(rng, n), speed=speed, yaw_rate=yaw_rate, dt=dt) + rng.normal(0, noise_m, (n, 3))
+    prev = planar_street(rng, n) + rng.normal(0, noise_m, (n, 3))
+    nxt = G.warp_points(planar_street(rng, n), speed=speed, yaw_rate=yaw_rate, dt=dt) + rng.normal(0, noise_m, (n, 3))
     return prev.astype(np.float32), nxt.astype(np.float32)
 
 
@@ -105,7 +87,7 @@ def test_pair_geometry_fields(street_geometry):
         assert a.shape == (m, 3) and a.dtype == np.float32
     np.testing.assert_allclose(np.linalg.norm(g.normals, axis=1), 1.0, atol=1e-5)
     assert g.dt == DT and 0.9 < g.inlier_fraction <= 1.0
-    ground = np.abs(g.normals[:, 2]) > G.GROUND_NZ
+    ground = np.abs(g.normals[:, 2]) > GROUND_NZ
     assert 0.0 < ground.mean() <= 0.2 + 1e-9  # the default cap: the facades keep the forward motion observable
     with pytest.raises(AttributeError):
         g.dt = 1.0  # frozen
@@ -117,7 +99,7 @@ def test_pair_geometry_is_deterministic_and_honours_its_options(street_pair):
     np.testing.assert_array_equal(a[0].points, b[0].points)
     assert a[1:] == b[1:]
     assert len(a[0].points) == 256
-    assert not (np.abs(a[0].normals[:, 2]) > G.GROUND_NZ).any()
+    assert not (np.abs(a[0].normals[:, 2]) > GROUND_NZ).any()
     other = G.pair_geometry(*street_pair, **{**kwargs, "seed": 4})[0]
     assert not np.array_equal(other.points, a[0].points)
 

@@ -80,3 +80,43 @@ def test_a_mirrored_dataset_is_refused_not_refined_against_unmirrored_scans(fast
     plain = predictor.predict_dataset(dataset, return_sigma=True, return_quality=True)
     with pytest.raises(ValueError, match="mirrored dataset cannot be refined"):
         refine_dataset(predictor, store, dataset, plain)
+
+
+@pytest.fixture(scope="module")
+def planar_street_drive(tmp_path_factory) -> Path:
+    """A KITTI-layout recording of 4 scans of the street of planes at 12 m/s, turning at 0.1 rad/s."""
+    from _shared import planar_street
+    from lidarodom.inference.registration import warp_points
+
+    root = tmp_path_factory.mktemp("planar_street")
+    seq = root / "dataset" / "sequences" / "00"
+    (seq / "velodyne").mkdir(parents=True)
+    rng = np.random.default_rng(0)
+    for k in range(4):
+        points = warp_points(planar_street(rng, 30_000), speed=12.0, yaw_rate=0.1, dt=k * PERIOD_S)
+        write_kitti_bin(seq / "velodyne" / f"{k:06d}.bin", np.c_[points, np.zeros(len(points))])
+    (seq / "times.txt").write_text("".join(f"{k * PERIOD_S:.6e}\n" for k in range(4)))
+    rows = "".join(f"{x:.2f},12.0,0.1\n" for x in np.arange(0.0, 0.31, 0.01))
+    (seq / "imu.csv").write_text("t,speed,yaw_rate\n" + rows)
+    return root
+
+
+@pytest.mark.parametrize("refine", [True, False])
+def test_evaluate_registers_every_pair_on_its_scans(planar_street_drive, tmp_path, refine):
+    result = evaluate(
+        "default",
+        planar_street_drive,
+        tmp_path / "r",
+        baselines=[],
+        any_sensor=True,
+        row_check=False,
+        filtered=False,
+        refine=refine,
+    )
+    summary, estimate = result.metrics["registration"], result.predictions["network"]
+    if refine:
+        assert summary["enabled"] and summary["registered"] == summary["accepted"] == 3
+        assert np.all(np.abs(estimate - [12.0, 0.1]) < [0.05, 0.003]), estimate
+    else:
+        assert not summary["enabled"] and summary["registered"] == 0
+        assert np.abs(estimate[:, 0] - 12.0).max() > 0.05

@@ -109,7 +109,9 @@ def test_only_estimates_beyond_start_with_scans_are_refined_and_a_refusal_is_fla
 
 @pytest.fixture(scope="module")
 def bundled():
-    return Predictor.from_checkpoint("default")
+    predictor = Predictor.from_checkpoint("default")
+    predictor.register = None  # the coarse-to-fine stage alone (registration: test_register.py)
+    return predictor
 
 
 def _stream(predictor: Predictor, world: np.ndarray, forward_m: float, *, refine: bool):
@@ -163,9 +165,10 @@ def test_every_command_refines_by_default_and_can_turn_it_off():
 
     assert EvaluateOptions().refine and PredictOptions().refine and Ros2Config().refine
     assert LiveConfig(model=Path("default")).refine
-    assert load_predictor("default").refine.enabled and not load_predictor("default", refine=False).refine.enabled
+    on, off = load_predictor("default"), load_predictor("default", refine=False)
+    assert on.refine.enabled and on.register.enabled and not (off.refine.enabled or off.register.enabled)
     predictor, _ = ros2_predictor(Ros2Config(refine=False))
-    assert not predictor.refine.enabled
+    assert not (predictor.refine.enabled or predictor.register.enabled)
 
 
 def test_the_int8_graph_reads_past_1_5_m_and_refines():

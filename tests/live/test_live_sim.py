@@ -35,7 +35,7 @@ def simulated(tmp_path_factory):
 
 def test_simulated_pcap_scans_images_and_estimates(simulated):
     frames, datagrams = simulated
-    predictor = make_predictor()
+    predictor = make_predictor().use_refinement(False)  # compared below with the image path, which has no scans
     pipe = LivePipeline(predictor, cut_angle_deg=sim_pcap.DECODER_CUT_ANGLE_DEG)
     estimates, images = [], []
     for stamp, payload in datagrams:

@@ -1,4 +1,5 @@
-"""The network's estimates of a store's pairs refined coarse to fine (:mod:`lidarodom.inference.refine`).
+"""The network's estimates of a store's pairs refined on the raw scans: coarse to fine
+(:mod:`lidarodom.inference.refine`), then registered (:mod:`lidarodom.inference.register`).
 
 A store keeps data images, not scans; a refinement needs the raw points of each pair's scan
 t-1, so they are read again from the source the store records (as KISS-ICP's are), and only
@@ -17,10 +18,11 @@ from lidarodom.data.store import Store
 from lidarodom.evaluation.baselines import scans_of
 from lidarodom.inference.predictor import Predictor
 from lidarodom.inference.refine import refinable_rows, refine_estimates
+from lidarodom.inference.register import register_estimates
 
 log = logging.getLogger(__name__)
 
-__all__ = ["refine_dataset"]
+__all__ = ["refine_dataset", "register_dataset"]
 
 
 def refine_dataset(
@@ -89,3 +91,56 @@ def _points_of_frames(store: Store, name: str, frames: np.ndarray) -> list[np.nd
         if int(frame) in wanted:
             found[int(frame)] = np.asarray(points[:, :3], np.float32)
     return [found[int(f)] for f in frames]
+
+
+def register_dataset(
+    predictor: Predictor,
+    store: Store,
+    dataset: PairDataset,
+    plain: tuple[np.ndarray, np.ndarray | None, np.ndarray],
+) -> tuple[tuple[np.ndarray, np.ndarray | None, np.ndarray], dict]:
+    """``plain`` (estimates, sigmas or None, qualities; SI, in ``dataset``'s order) with each pair
+    registered on its raw scans, re-read from the store's sources one sequence at a time (one
+    scan in memory besides the current) -> (the same three, a summary for metrics.json).
+
+    A sequence whose scans cannot be read keeps its estimates and is named in ``without_scans``.
+    """
+    config = predictor.register
+    estimate, sigma, quality = (None if a is None else np.array(a) for a in plain)
+    summary = {"registered": 0, "accepted": 0, "refused": {}, "without_scans": []}
+    if config is None or not config.enabled or len(dataset) == 0:
+        return (estimate, sigma, quality), {**summary, "enabled": False}
+    if dataset.mirror:
+        raise ValueError(f"{store.root}: a mirrored dataset cannot be registered (its mirrored pairs have no scans)")
+    info = dataset.pair_info()
+    for name in dict.fromkeys(info["sequence"].tolist()):
+        rows = np.flatnonzero(info["sequence"] == name)
+        row_of = {(int(info["frame_from"][r]), int(info["frame_to"][r])): int(r) for r in rows}
+        try:
+            for found in _registered_pairs(store, name, row_of, estimate, sigma, quality, info, config):
+                summary["registered"] += 1
+                summary["accepted"] += int(found.accepted)
+                if not found.accepted:
+                    summary["refused"][found.reason] = summary["refused"].get(found.reason, 0) + 1
+        except (ValueError, OSError) as exc:  # a store simulated without scans has none to read: not a fault
+            log.info("not registered: %s", exc)
+            summary["without_scans"].append(name)
+    return (estimate, sigma, quality), {**summary, "enabled": True, "config": config.model_dump()}
+
+
+def _registered_pairs(store, name, row_of, estimate, sigma, quality, info, config):
+    """Register, in place, each pair of sequence ``name`` whose two frames are consecutive scans; yield each result."""
+    scans, _times, frames = scans_of(store, name)
+    previous, previous_frame, last = None, None, None  # last: the row of the pair that ends at previous_frame
+    for frame, points in zip(frames, scans):
+        r = row_of.get((previous_frame, int(frame))) if previous is not None else None
+        if r is not None:
+            part = (estimate[r : r + 1], None if sigma is None else sigma[r : r + 1], quality[r : r + 1])
+            dt = np.array([info["t_to"][r] - info["t_from"][r]], np.float64)
+            before = None if last is None else estimate[last : last + 1]
+            est, sig, q, found = register_estimates([previous], [points], part, dt, config, before)
+            estimate[r], quality[r] = est[0], q[0]
+            if sigma is not None:
+                sigma[r] = sig[0]
+            yield found[0]
+        previous, previous_frame, last = points, int(frame), r

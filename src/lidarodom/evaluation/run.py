@@ -44,7 +44,7 @@ from lidarodom.evaluation.choose import (
 )
 from lidarodom.evaluation.metrics import PAPER_TEST_RMS, estimate_lag, motion_metrics, to_report_units
 from lidarodom.evaluation.pose_frame import recording_poses
-from lidarodom.evaluation.refined import refine_dataset
+from lidarodom.evaluation.refined import refine_dataset, register_dataset
 from lidarodom.evaluation.report import write_reports
 from lidarodom.evaluation.sigma_coverage import calibration_metrics
 from lidarodom.evaluation.table import AREA_NAMES, breakdown, write_predictions_csv
@@ -136,11 +136,13 @@ def _table(dataset: PairDataset, seen_areas: set[str]) -> dict[str, np.ndarray]:
 
 def _predict(predictor: Predictor, dataset: PairDataset, store) -> tuple[tuple, float, dict]:
     """(estimates (N, 2), their sigmas (N, 2) or None without a sigma head (SI), qualities (N,)), ms per
-    frame, and the refinement's summary: refined where the predictor asks for it."""
+    frame, and the summaries of the refinement and the registration, each run where the predictor asks for it."""
     start = time.perf_counter()
     plain = predictor.predict_dataset(dataset, return_sigma=True, return_quality=True)
-    refined, summary = refine_dataset(predictor, store, dataset, plain)
-    return refined, 1e3 * (time.perf_counter() - start) / max(len(dataset), 1), summary
+    refined, refinement = refine_dataset(predictor, store, dataset, plain)
+    registered, registration = register_dataset(predictor, store, dataset, refined)
+    summaries = {"refinement": refinement, "registration": registration}
+    return registered, 1e3 * (time.perf_counter() - start) / max(len(dataset), 1), summaries
 
 
 def quality_metrics(table: dict, pred: np.ndarray, quality: np.ndarray) -> dict:
@@ -268,7 +270,7 @@ def _evaluate(
     step = on_step or (lambda _msg: None)
     ckpt = load_checkpoint(checkpoint)
     predictor = Predictor.from_checkpoint(ckpt, mirror=mirror, source=checkpoint)
-    predictor.refine = predictor.refine if refine else None
+    predictor.refine, predictor.register = (predictor.refine, predictor.register) if refine else (None, None)
     step("reading data")
     given_store = (Path(data) / "store.json").is_file()
     store = open_or_build_store(data, ckpt.image_spec, out, fmt=fmt, selection=selection)
@@ -282,7 +284,7 @@ def _evaluate(
     out.mkdir(parents=True, exist_ok=True)
     table = _table(dataset, training_areas(store))
     step("network")
-    (pred, sigma, quality), ms_network, refinement = _predict(predictor, dataset, store)
+    (pred, sigma, quality), ms_network, summaries = _predict(predictor, dataset, store)
     table["quality"] = quality
     runs = {"network": (pred, ms_network)}
     if filtered and sigma is not None:
@@ -296,9 +298,10 @@ def _evaluate(
     metrics["sensors"] = {"model": list(ckpt.sensors), "data": store.sensors}
     metrics["warnings"] = warnings
     metrics["quality"] = quality_metrics(table, pred, quality)
-    metrics["refinement"] = refinement
-    if refinement["without_scans"]:
-        warnings.append(f"not refined (their raw scans could not be read): {', '.join(refinement['without_scans'])}")
+    metrics.update(summaries)
+    if summaries["refinement"]["without_scans"]:  # a store without scans is not registered: said in metrics.json only
+        unread = ", ".join(summaries["refinement"]["without_scans"])
+        warnings.append(f"not refined (their raw scans could not be read): {unread}")
     if sigma is not None:
         metrics["calibration"] = calibration_metrics(table, pred, sigma)
     metrics["lag"] = {

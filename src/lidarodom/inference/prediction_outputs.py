@@ -15,7 +15,6 @@ from pathlib import Path
 from typing import TextIO
 
 from lidarodom.errors import LidarodomError
-from lidarodom.inference.refine import RefineConfig
 
 __all__ = [
     "OutputWriteError",
@@ -45,7 +44,7 @@ def load_predictor(model: str, *, mirror: bool = False, refine: bool = True):
 
     try:
         predictor = Predictor.load(model, mirror=mirror)
-        predictor.refine = RefineConfig(enabled=refine)
+        predictor.use_refinement(refine)
         return predictor
     except (CheckpointError, FileNotFoundError, ValueError, ImportError) as exc:
         text = str(exc)  # the checkpoint's errors start with its file name already
@@ -143,4 +142,7 @@ def summary_lines(run, out, *, plot: Path | None = None, bag: Path | None = None
         lines.append(
             f"{refined:,} estimate(s) refined beyond the network's reach, {refused:,} of them refused (not valid)"
         )
+    if run.registered[0]:
+        registered, refused = run.registered
+        lines.append(f"{registered - refused:,} of {registered:,} pair(s) registered on their raw scans")
     return lines

@@ -54,6 +54,7 @@ from lidarodom.inference.estimate import Estimate, as_vector2, is_tensor
 from lidarodom.inference.finite import PROBE_WHERE, NonFiniteEstimateError, check_finite, pair_name, probe_pair
 from lidarodom.inference.quality import honest_sigma, image_flow, pair_quality
 from lidarodom.inference.refine import RefineConfig, refine_estimates
+from lidarodom.inference.register import RegisterConfig, register_estimates
 from lidarodom.inference.scan_period import ScanPeriod
 from lidarodom.inference.uncertainty import ModelSigma, sigma_from_metrics, sigma_scale_from_metrics, sigma_to_si
 from lidarodom.labels import REFERENCE_PERIOD_S, from_reference_period, mirror_labels
@@ -151,10 +152,14 @@ class Predictor:
         self._previous_stamp: float | None = None
         # coarse to fine beyond the network's reach (inference/refine.py); None or enabled=False: off
         self.refine: RefineConfig | None = RefineConfig()
+        # then registration of the raw scans from that estimate (inference/register.py); None: off
+        self.register: RegisterConfig | None = RegisterConfig()
         self._previous_points: np.ndarray | None = None
+        self._previous_motion: np.ndarray | None = None  # (1, 2) SI: the last estimate (registration's sigma)
         self._period = ScanPeriod(self.max_gap_s)
         self.resets = 0  # starts over after a gap or a step back in time
         self.refined = self.refused = 0  # estimates refined beyond the network's reach; of those, refused
+        self.registered = self.register_refused = 0  # pairs registered on their scans; of those, refused
         self.scans = 0
 
     # -- construction -----------------------------------------------------------------------
@@ -313,9 +318,16 @@ class Predictor:
         """The data image of the latest scan (channel 1 of the next pair), None after a reset."""
         return self._previous
 
+    def use_refinement(self, enabled: bool = True) -> Predictor:
+        """Both stages on the raw scans on (their default settings) or off: coarse to fine beyond the
+        network's reach (:attr:`refine`) and registration (:attr:`register`); returns self."""
+        self.refine, self.register = RefineConfig(enabled=enabled), RegisterConfig(enabled=enabled)
+        return self
+
     def reset(self) -> None:
         """Forget the previous scan: the next update starts a new sequence."""
         self._previous, self._previous_stamp, self._previous_points = None, None, None
+        self._previous_motion = None
         self._period.reset()
 
     def update(self, points: np.ndarray, stamp: float) -> Estimate | None:
@@ -343,7 +355,8 @@ class Predictor:
         self.scans += 1
         previous, previous_stamp, previous_points = self._previous, self._previous_stamp, self._previous_points
         self._previous, self._previous_stamp = image, stamp
-        refining = points is not None and self.refine is not None and self.refine.enabled
+        registering = self.register is not None and self.register.enabled
+        refining = points is not None and (registering or (self.refine is not None and self.refine.enabled))
         # kept, not copied (copying x, y, z of an HDL-64E scan costs 1.4 ms a scan): see update's docstring
         self._previous_points = points if refining else None
         if previous is None:
@@ -352,6 +365,7 @@ class Predictor:
         period = self._period.observe(dt)
         if period is None:
             self.resets += 1
+            self._previous_motion = None
             return None
         pair = np.stack([image, previous])[None]  # (1, 2, H, W), channel 0 = t
         out, sigma, quality = self._predict_si(pair, lambda _k: f"the scan at t={stamp:.6f} s", period)
@@ -362,6 +376,13 @@ class Predictor:
             )
             self.refined += int(steps[0] > 0)
             self.refused += int(steps[0] > 0 and not accepted[0])
+        if previous_points is not None and self.register is not None and self.register.enabled:
+            out, sigma, quality, found = register_estimates(
+                [previous_points], [points], (out, sigma, quality), np.array([dt]), self.register, self._previous_motion
+            )
+            self.registered += 1
+            self.register_refused += int(not found[0].accepted)
+        self._previous_motion = out[:1].copy()
         speed_sigma, yaw_sigma = (float(v) for v in sigma[0]) if sigma is not None else (None, None)
         latency = time.perf_counter() - start
         return Estimate(

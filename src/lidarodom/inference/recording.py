@@ -93,6 +93,7 @@ class PredictionRun:
     truth: np.ndarray | None = None  # (rows, 2) km/h, deg/s of the ground truth (NaN: none there); None: no truth
     why_no_truth: str = ""  # why truth is None, when it was looked for
     refined: tuple[int, int] = (0, 0)  # estimates refined beyond the network's reach, and of those refused
+    registered: tuple[int, int] = (0, 0)  # pairs registered on their raw scans, and of those refused
 
     def apply_filter(self, config: FilterConfig | None = None) -> None:
         """Fill :attr:`filtered`: each sequence's rows through the causal filter, with the rows' sigmas.
@@ -310,13 +311,14 @@ def predict_recording(
     for sequence in sequences:  # every sequence checked before the first is estimated
         where = f"{path}: sequence {sequence.name}"
         _add_warnings(run, sensor_rule(predictor.sensors, [sequence.sensor], where=where, any_sensor=any_sensor))
-    before = (predictor.refined, predictor.refused)
+    before = (predictor.refined, predictor.refused, predictor.registered, predictor.register_refused)
     for sequence in sequences:
         if on_sequence:
             on_sequence(sequence.name, len(sequence))
         frames = _source_frames(sequence, run)
         _estimate_frames(predictor, run, sequence.name, _ticking(frames, on_frame), check_rows)
     run.refined = (predictor.refined - before[0], predictor.refused - before[1])
+    run.registered = (predictor.registered - before[2], predictor.register_refused - before[3])
     if truth and run.rows:
         run.set_truth(read_recording_truth(path, fmt=fmt, source_options=source_options, selection=selection))
     return run

@@ -59,7 +59,10 @@ __all__ = [
 PerScanNetwork = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray | None]]
 
 
-REFINE_HELP = "Refine estimates beyond the network's reach (1.5 m a scan) on warped pairs (docs/realtime.md)."
+REFINE_HELP = (
+    "Refine estimates on the raw scans: beyond the network's reach (1.5 m a scan) on warped pairs, "
+    "then by registering each pair (docs/realtime.md)."
+)
 REFUSED_QUALITY = 0.25  # under the valid threshold (0.5): a reading that warps disagree on is not valid
 
 

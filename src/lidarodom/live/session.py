@@ -26,7 +26,7 @@ from typing import Any, TextIO
 from pydantic import BaseModel, ConfigDict, Field
 
 from lidarodom.errors import LidarodomError
-from lidarodom.inference.refine import REFINE_HELP, RefineConfig
+from lidarodom.inference.refine import REFINE_HELP
 from lidarodom.sensors import sensor_rule
 
 __all__ = [
@@ -356,7 +356,7 @@ def _load_predictor(config: LiveConfig, report: Report):
             f"{broken}: the graph live exported from {model.name} and cached beside it does not load (cut off "
             "or corrupt); it is live's own cache, not your file: delete it to export afresh, or pass --no-cache"
         ) from exc
-    predictor.refine = RefineConfig(enabled=config.refine)
+    predictor.use_refinement(config.refine)
     where = f"--sensor {config.sensor}"
     for warning in sensor_rule(predictor.sensors, [config.sensor], where=where, any_sensor=config.any_sensor):
         report("warning", warning)

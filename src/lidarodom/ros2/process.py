@@ -19,7 +19,6 @@ import numpy as np
 from lidarodom.image import row_point_counts
 from lidarodom.inference.predictor import Predictor
 from lidarodom.inference.recording import ROW_CHECK_SCANS, ElevationBandError, check_elevation_band
-from lidarodom.inference.refine import RefineConfig
 from lidarodom.ros2.config import Ros2Config
 from lidarodom.ros2.convert import cloud_to_points, seconds_to_time, time_to_seconds
 from lidarodom.ros2.output import OutputTrack, Published
@@ -50,7 +49,7 @@ def load_predictor(config: Ros2Config) -> tuple[Predictor, list[str]]:
     predictor (warmed up) and the rule's warnings.  SensorMismatchError (a ValueError) when a
     single-sensor model meets another sensor without ``any_sensor``."""
     predictor = Predictor.load(config.model, backend=config.backend, threads=config.threads)
-    predictor.refine = RefineConfig(enabled=config.refine)
+    predictor.use_refinement(config.refine)
     warnings: list[str] = []
     if config.sensor is not None:
         name = config.sensor

@@ -1,4 +1,4 @@
-"""The compiled inner loops of :mod:`lidarodom.adapt.geometric`: voxel picks and local planes (numba)."""
+"""The compiled inner loops of :mod:`lidarodom.inference.registration`: voxel picks and local planes (numba)."""
 
 from __future__ import annotations
 
