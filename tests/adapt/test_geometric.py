@@ -17,6 +17,8 @@ from lidarodom.inference.registration import GROUND_NZ
 from lidarodom.labels import motion_from_poses
 
 SPEED, YAW_RATE, DT = 10.0, 0.2, 0.1  # 36 km/h, 11.5 deg/s, 10 Hz
+
+
 def _scan_pair(speed=SPEED, yaw_rate=YAW_RATE, dt=DT, *, n=30_000, noise_m=0.01, seed=0):
     """Scan t-1 (frame t-1 = world) and scan t (frame t), independent samples of the same street."""
     rng = np.random.default_rng(seed)

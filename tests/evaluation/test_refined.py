@@ -15,36 +15,33 @@ from lidarodom.sources.kitti import write_kitti_bin
 STEP_M, PERIOD_S = 2.5, 0.1  # 90 km/h at 10 Hz: beyond the plain network's reach
 
 
-@pytest.fixture(scope="module")
-def fast_street(tmp_path_factory) -> Path:
-    """A KITTI-layout recording of 5 scans along the street of posts, 2.5 m apart, with its imu.csv."""
-    root = tmp_path_factory.mktemp("fast_street")
+def _write_drive(root: Path, scans: list[np.ndarray], speed: float, yaw_rate: float) -> Path:
+    """A KITTI-layout recording of ``scans`` (N, 3) at PERIOD_S, with an imu.csv of a constant motion."""
     seq = root / "dataset" / "sequences" / "00"
     (seq / "velodyne").mkdir(parents=True)
-    world = _posts(0)
-    for k in range(5):
-        write_kitti_bin(
-            seq / "velodyne" / f"{k:06d}.bin", np.c_[_seen_after(world, k * STEP_M, 0.0), np.zeros(len(world))]
-        )
-    (seq / "times.txt").write_text("".join(f"{k * PERIOD_S:.6e}\n" for k in range(5)))
-    t = np.arange(0.0, 0.41, 0.01)
-    rows = "".join(f"{x:.2f},{STEP_M / PERIOD_S:.6f},0.0\n" for x in t)
-    (seq / "imu.csv").write_text("t,speed,yaw_rate\n" + rows)
+    for k, points in enumerate(scans):
+        write_kitti_bin(seq / "velodyne" / f"{k:06d}.bin", np.c_[points, np.zeros(len(points))])
+    (seq / "times.txt").write_text("".join(f"{k * PERIOD_S:.6e}\n" for k in range(len(scans))))
+    t = np.arange(0.0, (len(scans) - 1) * PERIOD_S + 0.011, 0.01)
+    (seq / "imu.csv").write_text("t,speed,yaw_rate\n" + "".join(f"{x:.2f},{speed:.6f},{yaw_rate}\n" for x in t))
     return root
+
+
+def _evaluate(data: Path, out: Path, refine: bool):
+    return evaluate("default", data, out, baselines=[], any_sensor=True, row_check=False, filtered=False, refine=refine)
+
+
+@pytest.fixture(scope="module")
+def fast_street(tmp_path_factory) -> Path:
+    """5 scans along the street of posts, 2.5 m apart."""
+    world = _posts(0)
+    scans = [_seen_after(world, k * STEP_M, 0.0) for k in range(5)]
+    return _write_drive(tmp_path_factory.mktemp("fast_street"), scans, STEP_M / PERIOD_S, 0.0)
 
 
 @pytest.mark.parametrize("refine", [True, False])
 def test_evaluate_refines_the_fast_pairs_and_says_so(fast_street, tmp_path, refine):
-    result = evaluate(
-        "default",
-        fast_street,
-        tmp_path / "report",
-        baselines=[],
-        any_sensor=True,
-        row_check=False,
-        filtered=False,
-        refine=refine,
-    )
+    result = _evaluate(fast_street, tmp_path / "report", refine)
     summary, speed = result.metrics["refinement"], result.predictions["network"][:, 0]
     assert len(speed) == 4
     if refine:
@@ -84,35 +81,18 @@ def test_a_mirrored_dataset_is_refused_not_refined_against_unmirrored_scans(fast
 
 @pytest.fixture(scope="module")
 def planar_street_drive(tmp_path_factory) -> Path:
-    """A KITTI-layout recording of 4 scans of the street of planes at 12 m/s, turning at 0.1 rad/s."""
+    """4 scans of the street of planes at 12 m/s, turning at 0.1 rad/s."""
     from _shared import planar_street
     from lidarodom.inference.registration import warp_points
 
-    root = tmp_path_factory.mktemp("planar_street")
-    seq = root / "dataset" / "sequences" / "00"
-    (seq / "velodyne").mkdir(parents=True)
     rng = np.random.default_rng(0)
-    for k in range(4):
-        points = warp_points(planar_street(rng, 30_000), speed=12.0, yaw_rate=0.1, dt=k * PERIOD_S)
-        write_kitti_bin(seq / "velodyne" / f"{k:06d}.bin", np.c_[points, np.zeros(len(points))])
-    (seq / "times.txt").write_text("".join(f"{k * PERIOD_S:.6e}\n" for k in range(4)))
-    rows = "".join(f"{x:.2f},12.0,0.1\n" for x in np.arange(0.0, 0.31, 0.01))
-    (seq / "imu.csv").write_text("t,speed,yaw_rate\n" + rows)
-    return root
+    scans = [warp_points(planar_street(rng, 30_000), speed=12.0, yaw_rate=0.1, dt=k * PERIOD_S) for k in range(4)]
+    return _write_drive(tmp_path_factory.mktemp("planar_street"), scans, 12.0, 0.1)
 
 
 @pytest.mark.parametrize("refine", [True, False])
 def test_evaluate_registers_every_pair_on_its_scans(planar_street_drive, tmp_path, refine):
-    result = evaluate(
-        "default",
-        planar_street_drive,
-        tmp_path / "r",
-        baselines=[],
-        any_sensor=True,
-        row_check=False,
-        filtered=False,
-        refine=refine,
-    )
+    result = _evaluate(planar_street_drive, tmp_path / "r", refine)
     summary, estimate = result.metrics["registration"], result.predictions["network"]
     if refine:
         assert summary["enabled"] and summary["registered"] == summary["accepted"] == 3

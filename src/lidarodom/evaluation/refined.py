@@ -22,6 +22,8 @@ from lidarodom.inference.register import register_estimates
 
 log = logging.getLogger(__name__)
 
+Estimates = tuple[np.ndarray, np.ndarray | None, np.ndarray]  # SI estimates (N, 2), sigmas (N, 2) or None, qualities
+
 __all__ = ["refine_dataset", "register_dataset"]
 
 
@@ -29,8 +31,8 @@ def refine_dataset(
     predictor: Predictor,
     store: Store,
     dataset: PairDataset,
-    plain: tuple[np.ndarray, np.ndarray | None, np.ndarray],
-) -> tuple[tuple[np.ndarray, np.ndarray | None, np.ndarray], dict]:
+    plain: Estimates,
+) -> tuple[Estimates, dict]:
     """``plain`` (estimates, sigmas or None, qualities; SI, in ``dataset``'s order) refined where
     the predictor's ``refine`` asks for it -> (the same three, a summary for metrics.json).
 
@@ -97,8 +99,8 @@ def register_dataset(
     predictor: Predictor,
     store: Store,
     dataset: PairDataset,
-    plain: tuple[np.ndarray, np.ndarray | None, np.ndarray],
-) -> tuple[tuple[np.ndarray, np.ndarray | None, np.ndarray], dict]:
+    plain: Estimates,
+) -> tuple[Estimates, dict]:
     """``plain`` (estimates, sigmas or None, qualities; SI, in ``dataset``'s order) with each pair
     registered on its raw scans, re-read from the store's sources one sequence at a time (one
     scan in memory besides the current) -> (the same three, a summary for metrics.json).
