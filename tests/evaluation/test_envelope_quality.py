@@ -24,6 +24,8 @@ def _highway_frames(kmh: tuple[float, float], n_frames: int, *, at_least_kmh: fl
 def _estimates(frames, *, honest: bool):
     predictor = Predictor.from_checkpoint("default")
     predictor.honest_sigma = honest
+    if not honest:  # the head's own sigma: no registration to widen it either
+        predictor.register = None
     return [e for e in predictor.predict_scans([f.points for f in frames], [f.time_s for f in frames]) if e]
 
 

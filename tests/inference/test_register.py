@@ -111,3 +111,13 @@ def test_the_streaming_predictor_registers_each_pair_unless_refinement_is_off(st
     predictor.update(street[0], 0.0)
     plain = predictor.update(street[1], DT)
     assert predictor.registered == 1 and abs(plain.speed - SPEED) > 0.05  # the network's own reading
+
+
+def test_warm_up_registers_a_synthetic_pair_without_touching_the_stream():
+    from lidarodom.inference.predictor import Predictor
+    from lidarodom.inference.register import warm_up_registration
+
+    warm_up_registration(RegisterConfig())  # compiles or loads the kernels: no error, nothing returned
+    predictor = Predictor.from_checkpoint("default")
+    predictor.warm_up(runs=1)
+    assert predictor.registered == 0 and predictor.last_image is None

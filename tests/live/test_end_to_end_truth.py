@@ -96,6 +96,7 @@ def test_live_estimates_of_a_replayed_drive_match_the_ground_truth(trained_drive
         tmp_path,
         "--cut-angle",
         str(DECODER_CUT_ANGLE_DEG),
+        "--no-refine",  # what the network learned, through the live chain (registration: tests/inference)
         rate=3.0,
         in_process=True,
         expect_lines=N_FRAMES - 2,

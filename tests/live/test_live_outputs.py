@@ -215,7 +215,9 @@ def test_live_view_and_mcap_on_replayed_packets(onnx_model, tmp_path):
     pcap = tmp_path / "drive.pcap"
     write_pcap(pcap, drive_packets(12.2, speed=8.0))
     port, view_port, mcap = free_port(), _free_tcp_port(), tmp_path / "live.mcap"
-    args = ["--view", "--view-port", str(view_port), "--mcap", str(mcap), "--sigma-speed-kmh", "2"]
+    # --no-refine: the outputs are under test, and a registration per scan (40-70 ms here) would make a
+    # loaded machine lag the 2x replay, so that SIGINT comes before the last scans are written
+    args = ["--view", "--view-port", str(view_port), "--mcap", str(mcap), "--sigma-speed-kmh", "2", "--no-refine"]
     live = start_live(onnx_model, port, tmp_path, "--status-every", "0", *args, "--sigma-yaw-degs", "1.5")
     client = FoxgloveClient(f"ws://127.0.0.1:{view_port}")
     try:

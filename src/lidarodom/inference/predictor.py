@@ -54,7 +54,7 @@ from lidarodom.inference.estimate import Estimate, as_vector2, is_tensor
 from lidarodom.inference.finite import PROBE_WHERE, NonFiniteEstimateError, check_finite, pair_name, probe_pair
 from lidarodom.inference.quality import honest_sigma, image_flow, pair_quality
 from lidarodom.inference.refine import RefineConfig, refine_estimates
-from lidarodom.inference.register import RegisterConfig, register_estimates
+from lidarodom.inference.register import RegisterConfig, register_estimates, warm_up_registration
 from lidarodom.inference.scan_period import ScanPeriod
 from lidarodom.inference.uncertainty import ModelSigma, sigma_from_metrics, sigma_scale_from_metrics, sigma_to_si
 from lidarodom.labels import REFERENCE_PERIOD_S, from_reference_period, mirror_labels
@@ -307,6 +307,8 @@ class Predictor:
         pair = probe_pair(self.spec)
         for _ in range(max(1, runs)):
             self._run(pair)
+        if self.register is not None and self.register.enabled:  # its kernels compile, scipy loads
+            warm_up_registration(self.register)
 
     def _probed(self) -> Predictor:
         """This predictor, once its estimate of the probe pair is finite (else NonFiniteEstimateError)."""

@@ -37,7 +37,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from lidarodom.inference.registration import pair_geometry, pair_information
 
-__all__ = ["RegisterConfig", "Registration", "register_estimates", "register_pair"]
+__all__ = ["RegisterConfig", "Registration", "register_estimates", "register_pair", "warm_up_registration"]
 
 
 class RegisterConfig(BaseModel):
@@ -163,3 +163,20 @@ def register_estimates(
         elif reg.reason == "forward motion unobservable" and sigma is not None:
             sigma[b, 0] = np.hypot(sigma[b, 0], reg.speed - estimate[b, 0])
     return estimate, sigma, quality, found
+
+
+def warm_up_registration(config: RegisterConfig) -> None:
+    """One registration of a small synthetic pair (two walls and the ground, 0.5 m apart): the
+    first of a process compiles (or loads) the kernels and imports scipy, hundreds of ms."""
+    rng = np.random.default_rng(0)
+    n = 1500
+    u, v = rng.uniform(-10.0, 10.0, n), rng.uniform(-1.5, 2.0, n)
+    scene = np.concatenate(
+        [
+            np.stack([u, np.full(n, 6.0), v], 1),
+            np.stack([np.full(n, 12.0), u, v], 1),
+            np.stack([u, 0.5 * u, v * 0 - 1.7], 1),
+        ]
+    ).astype(np.float32)
+    moved = scene - np.array([0.5, 0.0, 0.0], np.float32)
+    register_pair(scene, moved, speed=5.0, yaw_rate=0.0, dt=0.1, config=config)
