@@ -100,3 +100,17 @@ def test_evaluate_registers_every_pair_on_its_scans(planar_street_drive, tmp_pat
     else:
         assert not summary["enabled"] and summary["registered"] == 0
         assert np.abs(estimate[:, 0] - 12.0).max() > 0.05
+
+
+def test_a_store_simulated_without_scans_is_not_recast_to_be_registered(tmp_path):
+    pytest.importorskip("embreex", reason="needs the simulator's ray casting (extra 'sim')")
+    from lidarodom.sim import Simulation, make_preset
+    from lidarodom.sim.to_store import stream_to_store
+
+    preset = make_preset("tiny", seed=1)
+    drive = preset.drives[0].model_copy(update={"n_frames": 6})
+    stream_to_store(Simulation(preset.model_copy(update={"drives": [drive]})), tmp_path / "s.store")
+    result = evaluate("default", tmp_path / "s.store", tmp_path / "r", baselines=[], row_check=False, filtered=False)
+    summary = result.metrics["registration"]
+    assert summary["enabled"] and summary["registered"] == 0 and summary["without_scans"] == ["00"]
+    assert not any("refined" in w for w in result.metrics["warnings"])  # said in metrics.json, not warned

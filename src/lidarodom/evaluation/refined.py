@@ -22,6 +22,8 @@ from lidarodom.inference.register import register_estimates
 
 log = logging.getLogger(__name__)
 
+SIMULATED = "sim"  # the format of a sequence simulated into the store: side files, its scans re-cast on reading
+
 Estimates = tuple[np.ndarray, np.ndarray | None, np.ndarray]  # SI estimates (N, 2), sigmas (N, 2) or None, qualities
 
 __all__ = ["refine_dataset", "register_dataset"]
@@ -105,7 +107,9 @@ def register_dataset(
     registered on its raw scans, re-read from the store's sources one sequence at a time (one
     scan in memory besides the current) -> (the same three, a summary for metrics.json).
 
-    A sequence whose scans cannot be read keeps its estimates and is named in ``without_scans``.
+    A sequence whose scans cannot be read keeps its estimates and is named in ``without_scans``; so
+    does one simulated straight into the store (``simulate --store``, the demo): it holds no scans,
+    and casting a whole drive's again to register it would cost far more than the evaluation.
     """
     config = predictor.register
     estimate, sigma, quality = (None if a is None else np.array(a) for a in plain)
@@ -116,6 +120,9 @@ def register_dataset(
         raise ValueError(f"{store.root}: a mirrored dataset cannot be registered (its mirrored pairs have no scans)")
     info = dataset.pair_info()
     for name in dict.fromkeys(info["sequence"].tolist()):
+        if store.sequence(name).entry.get("format") == SIMULATED:  # its scans would be cast again: not worth it
+            summary["without_scans"].append(name)
+            continue
         rows = np.flatnonzero(info["sequence"] == name)
         row_of = {(int(info["frame_from"][r]), int(info["frame_to"][r])): int(r) for r in rows}
         try:
