@@ -140,16 +140,17 @@ def register_dataset(
 def _registered_pairs(store, name, row_of, estimate, sigma, quality, info, config):
     """Register, in place, each pair of sequence ``name`` whose two frames are consecutive scans; yield each result."""
     scans, _times, frames = scans_of(store, name)
-    previous, previous_frame, last = None, None, None  # last: the row of the pair that ends at previous_frame
+    previous, previous_frame, before = None, None, None  # before: the registration of the pair ending there
     for frame, points in zip(frames, scans):
         r = row_of.get((previous_frame, int(frame))) if previous is not None else None
+        found = None
         if r is not None:
             part = (estimate[r : r + 1], None if sigma is None else sigma[r : r + 1], quality[r : r + 1])
             dt = np.array([info["t_to"][r] - info["t_from"][r]], np.float64)
-            before = None if last is None else estimate[last : last + 1]
-            est, sig, q, found = register_estimates([previous], [points], part, dt, config, before)
+            est, sig, q, (found,) = register_estimates([previous], [points], part, dt, config, before)
             estimate[r], quality[r] = est[0], q[0]
             if sigma is not None:
                 sigma[r] = sig[0]
-            yield found[0]
-        previous, previous_frame, last = points, int(frame), r
+            yield found
+        previous, previous_frame = points, int(frame)
+        before = None if found is None else np.array([[found.speed, found.yaw_rate]])

@@ -155,7 +155,7 @@ class Predictor:
         # then registration of the raw scans from that estimate (inference/register.py); None: off
         self.register: RegisterConfig | None = RegisterConfig()
         self._previous_points: np.ndarray | None = None
-        self._previous_motion: np.ndarray | None = None  # (1, 2) SI: the last estimate (registration's sigma)
+        self._previous_motion: np.ndarray | None = None  # (1, 2) SI: the last pair's registration, accepted or not
         self._period = ScanPeriod(self.max_gap_s)
         self.resets = 0  # starts over after a gap or a step back in time
         self.refined = self.refused = 0  # estimates refined beyond the network's reach; of those, refused
@@ -384,7 +384,7 @@ class Predictor:
             )
             self.registered += 1
             self.register_refused += int(not found[0].accepted)
-        self._previous_motion = out[:1].copy()
+            self._previous_motion = np.array([[found[0].speed, found[0].yaw_rate]])
         speed_sigma, yaw_sigma = (float(v) for v in sigma[0]) if sigma is not None else (None, None)
         latency = time.perf_counter() - start
         return Estimate(

@@ -138,9 +138,9 @@ def register_estimates(
 
     ``dts`` (B,) [s]: the time between each pair's stamps (the registration measures a
     distance; it is a speed over the real time, not the nominal period).  ``previous`` (B, 2):
-    the estimate of the pair before each (NaN or None: not known); a registration of scans that
-    are not deskewed lags a change by about half a sweep, so ``change_share`` of the change
-    since then joins an accepted estimate's sigma.
+    the registered motion of the pair before each, accepted or not (NaN or None: not known); a
+    registration of scans that are not deskewed lags a change by about half a sweep, so
+    ``change_share`` of the change between the two registrations joins an accepted estimate's sigma.
     """
     estimate, sigma, quality = (None if a is None else np.array(a, np.float64) for a in plain)
     if config is None or not config.enabled:
