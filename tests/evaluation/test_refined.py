@@ -112,5 +112,33 @@ def test_a_store_simulated_without_scans_is_not_recast_to_be_registered(tmp_path
     stream_to_store(Simulation(preset.model_copy(update={"drives": [drive]})), tmp_path / "s.store")
     result = evaluate("default", tmp_path / "s.store", tmp_path / "r", baselines=[], row_check=False, filtered=False)
     summary = result.metrics["registration"]
-    assert summary["enabled"] and summary["registered"] == 0 and summary["without_scans"] == ["00"]
+    assert summary["enabled"] and summary["registered"] == 0 and summary["simulated"] == ["00"]
+    assert summary["without_scans"] == []
     assert not any("refined" in w for w in result.metrics["warnings"])  # said in metrics.json, not warned
+
+
+def test_a_sequence_whose_scans_fail_midway_keeps_every_estimate_and_is_warned(
+    planar_street_drive, tmp_path, monkeypatch
+):
+    import lidarodom.evaluation.refined as refined
+
+    plain = _evaluate(planar_street_drive, tmp_path / "plain", False).predictions["network"]
+    real_scans_of = refined.scans_of
+
+    def failing_scans_of(store, name):
+        scans, times, frames = real_scans_of(store, name)
+
+        def scans_then_failure():
+            for k, points in enumerate(scans):
+                if k == 3:
+                    raise OSError(f"{name}: frame 3 unreadable")
+                yield points
+
+        return scans_then_failure(), times, frames
+
+    monkeypatch.setattr(refined, "scans_of", failing_scans_of)
+    result = _evaluate(planar_street_drive, tmp_path / "failed", True)
+    summary = result.metrics["registration"]
+    assert summary["without_scans"] == ["00"] and summary["registered"] == summary["accepted"] == 0
+    np.testing.assert_array_equal(result.predictions["network"], plain)  # the first pairs were not kept either
+    assert any("not refined" in w and "00" in w for w in result.metrics["warnings"])

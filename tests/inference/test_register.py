@@ -121,3 +121,41 @@ def test_warm_up_registers_a_synthetic_pair_without_touching_the_stream():
     predictor = Predictor.from_checkpoint("default")
     predictor.warm_up(runs=1)
     assert predictor.registered == 0 and predictor.last_image is None
+
+
+def test_a_pair_longer_than_the_period_starts_from_the_network_s_distance(street):
+    # a scan was skipped by the clock: 1.5 periods between the stamps.  The network reads the
+    # distance per scan, converted to SI at the nominal period; the registration must start from
+    # that distance, not from that speed over the longer time.
+    period, dt = DT, 1.5 * DT
+    prev, nxt = _pair(speed=SPEED * 1.5)  # the scene moved 1.5 * SPEED * DT in the pair
+    network = np.array([[SPEED * 1.5 * DT / period, 0.0]])  # a perfect network at the nominal period
+    tight = RegisterConfig(max_move_m=0.5)  # from a start 0.9 m off (that speed over dt) it would refuse
+    est, _, _, (reg,) = register_estimates(
+        [prev], [nxt], (network, None, np.ones(1)), np.array([dt]), tight, periods=np.array([period])
+    )
+    assert reg.accepted, reg.reason
+    assert est[0, 0] == pytest.approx(SPEED * DT * 1.5 / dt, abs=0.05)  # the distance over the real time
+
+
+def test_the_change_since_the_previous_accepted_registration_widens_the_sigma(street):
+    start, sigma, quality = np.array([[SPEED, YAW_RATE]]), np.array([[0.2, 0.01]]), np.array([0.9])
+    alone = register_estimates([street[0]], [street[1]], (start, sigma, quality), np.array([DT]), RegisterConfig())
+    previous = np.array([[SPEED - 2.0, YAW_RATE]])  # 2 m/s slower one pair before
+    after = register_estimates(
+        [street[0]], [street[1]], (start, sigma, quality), np.array([DT]), RegisterConfig(), previous
+    )
+    expected = np.hypot(alone[1][0, 0], 0.5 * abs(after[0][0, 0] - previous[0, 0]))
+    assert after[1][0, 0] == pytest.approx(expected) and after[1][0, 0] > 0.9
+    assert after[1][0, 1] == pytest.approx(alone[1][0, 1], abs=1e-3)  # the yaw rate did not change
+
+
+def test_an_image_after_a_scan_is_read_without_registration(street):
+    from lidarodom.image import make_image
+    from lidarodom.inference.predictor import Predictor
+
+    predictor = Predictor.from_checkpoint("default")
+    predictor.update(street[0], 0.0)
+    image = make_image(street[1], spec=predictor.spec)
+    assert predictor.update_image(image, DT) is not None  # no scan t to register against: the network's
+    assert predictor.registered == 0

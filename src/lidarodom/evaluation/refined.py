@@ -18,7 +18,7 @@ from lidarodom.data.store import Store
 from lidarodom.evaluation.baselines import scans_of
 from lidarodom.inference.predictor import Predictor
 from lidarodom.inference.refine import refinable_rows, refine_estimates
-from lidarodom.inference.register import register_estimates
+from lidarodom.inference.register import accepted_motion, register_estimates
 
 log = logging.getLogger(__name__)
 
@@ -107,50 +107,57 @@ def register_dataset(
     registered on its raw scans, re-read from the store's sources one sequence at a time (one
     scan in memory besides the current) -> (the same three, a summary for metrics.json).
 
-    A sequence whose scans cannot be read keeps its estimates and is named in ``without_scans``; so
-    does one simulated straight into the store (``simulate --store``, the demo): it holds no scans,
-    and casting a whole drive's again to register it would cost far more than the evaluation.
+    A sequence whose scans cannot be read keeps all its estimates (none of its pairs is changed
+    unless the whole sequence was read) and is named in ``without_scans``.  One simulated
+    straight into the store (``simulate --store``, the demo) is named in ``simulated``: it holds
+    no scans, and casting a whole drive's again would cost far more than the evaluation.
     """
     config = predictor.register
     estimate, sigma, quality = (None if a is None else np.array(a) for a in plain)
-    summary = {"registered": 0, "accepted": 0, "refused": {}, "without_scans": []}
+    summary = {"registered": 0, "accepted": 0, "refused": {}, "without_scans": [], "simulated": []}
     if config is None or not config.enabled or len(dataset) == 0:
         return (estimate, sigma, quality), {**summary, "enabled": False}
     if dataset.mirror:
         raise ValueError(f"{store.root}: a mirrored dataset cannot be registered (its mirrored pairs have no scans)")
-    info = dataset.pair_info()
+    info, periods = dataset.pair_info(), dataset.nominal_periods
     for name in dict.fromkeys(info["sequence"].tolist()):
         if store.sequence(name).entry.get("format") == SIMULATED:  # its scans would be cast again: not worth it
-            summary["without_scans"].append(name)
+            summary["simulated"].append(name)
             continue
         rows = np.flatnonzero(info["sequence"] == name)
-        row_of = {(int(info["frame_from"][r]), int(info["frame_to"][r])): int(r) for r in rows}
         try:
-            for found in _registered_pairs(store, name, row_of, estimate, sigma, quality, info, config):
-                summary["registered"] += 1
-                summary["accepted"] += int(found.accepted)
-                if not found.accepted:
-                    summary["refused"][found.reason] = summary["refused"].get(found.reason, 0) + 1
-        except (ValueError, OSError) as exc:  # a store simulated without scans has none to read: not a fault
-            log.info("not registered: %s", exc)
+            results = list(_registered_pairs(store, name, rows, (estimate, sigma, quality), info, periods, config))
+        except (ValueError, OSError) as exc:
+            log.warning("not registered: %s", exc)
             summary["without_scans"].append(name)
+            continue
+        for r, (est, sig, q, found) in results:  # the whole sequence was read: its pairs change now
+            estimate[r], quality[r] = est, q
+            if sigma is not None:
+                sigma[r] = sig
+            summary["registered"] += 1
+            summary["accepted"] += int(found.accepted)
+            if not found.accepted:
+                summary["refused"][found.reason] = summary["refused"].get(found.reason, 0) + 1
     return (estimate, sigma, quality), {**summary, "enabled": True, "config": config.model_dump()}
 
 
-def _registered_pairs(store, name, row_of, estimate, sigma, quality, info, config):
-    """Register, in place, each pair of sequence ``name`` whose two frames are consecutive scans; yield each result."""
+def _registered_pairs(store, name, rows, arrays, info, periods, config):
+    """(row, (estimate, sigma or None, quality, registration)) of each pair of sequence ``name`` whose two
+    frames are consecutive scans of its source; ``arrays`` are not written to."""
+    estimate, sigma, quality = arrays
+    row_of = {(int(info["frame_from"][r]), int(info["frame_to"][r])): int(r) for r in rows}
     scans, _times, frames = scans_of(store, name)
-    previous, previous_frame, before = None, None, None  # before: the registration of the pair ending there
+    previous, previous_frame, before = None, None, None  # before: the accepted registration of the pair ending there
     for frame, points in zip(frames, scans):
         r = row_of.get((previous_frame, int(frame))) if previous is not None else None
         found = None
         if r is not None:
             part = (estimate[r : r + 1], None if sigma is None else sigma[r : r + 1], quality[r : r + 1])
             dt = np.array([info["t_to"][r] - info["t_from"][r]], np.float64)
-            est, sig, q, (found,) = register_estimates([previous], [points], part, dt, config, before)
-            estimate[r], quality[r] = est[0], q[0]
-            if sigma is not None:
-                sigma[r] = sig[0]
-            yield found
+            est, sig, q, (found,) = register_estimates(
+                [previous], [points], part, dt, config, before, periods=periods[r : r + 1]
+            )
+            yield r, (est[0], None if sig is None else sig[0], q[0], found)
         previous, previous_frame = points, int(frame)
-        before = None if found is None else np.array([[found.speed, found.yaw_rate]])
+        before = None if found is None else accepted_motion(found)

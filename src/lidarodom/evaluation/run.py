@@ -299,9 +299,10 @@ def _evaluate(
     metrics["warnings"] = warnings
     metrics["quality"] = quality_metrics(table, pred, quality)
     metrics.update(summaries)
-    if summaries["refinement"]["without_scans"]:  # a store without scans is not registered: said in metrics.json only
-        unread = ", ".join(summaries["refinement"]["without_scans"])
-        warnings.append(f"not refined (their raw scans could not be read): {unread}")
+    # a store simulated without scans is not registered: said in metrics.json only (registration.simulated)
+    unread = dict.fromkeys(summaries["refinement"]["without_scans"] + summaries["registration"]["without_scans"])
+    if unread:
+        warnings.append(f"not refined (their raw scans could not be read): {', '.join(unread)}")
     if sigma is not None:
         metrics["calibration"] = calibration_metrics(table, pred, sigma)
     metrics["lag"] = {

@@ -54,7 +54,7 @@ from lidarodom.inference.estimate import Estimate, as_vector2, is_tensor
 from lidarodom.inference.finite import PROBE_WHERE, NonFiniteEstimateError, check_finite, pair_name, probe_pair
 from lidarodom.inference.quality import honest_sigma, image_flow, pair_quality
 from lidarodom.inference.refine import RefineConfig, refine_estimates
-from lidarodom.inference.register import RegisterConfig, register_estimates, warm_up_registration
+from lidarodom.inference.register import RegisterConfig, accepted_motion, register_estimates, warm_up_registration
 from lidarodom.inference.scan_period import ScanPeriod
 from lidarodom.inference.uncertainty import ModelSigma, sigma_from_metrics, sigma_scale_from_metrics, sigma_to_si
 from lidarodom.labels import REFERENCE_PERIOD_S, from_reference_period, mirror_labels
@@ -155,7 +155,7 @@ class Predictor:
         # then registration of the raw scans from that estimate (inference/register.py); None: off
         self.register: RegisterConfig | None = RegisterConfig()
         self._previous_points: np.ndarray | None = None
-        self._previous_motion: np.ndarray | None = None  # (1, 2) SI: the last pair's registration, accepted or not
+        self._previous_motion: np.ndarray | None = None  # (1, 2) SI: the last pair's registration if accepted
         self._period = ScanPeriod(self.max_gap_s)
         self.resets = 0  # starts over after a gap or a step back in time
         self.refined = self.refused = 0  # estimates refined beyond the network's reach; of those, refused
@@ -378,13 +378,16 @@ class Predictor:
             )
             self.refined += int(steps[0] > 0)
             self.refused += int(steps[0] > 0 and not accepted[0])
-        if previous_points is not None and self.register is not None and self.register.enabled:
-            out, sigma, quality, found = register_estimates(
-                [previous_points], [points], (out, sigma, quality), np.array([dt]), self.register, self._previous_motion
+        if points is not None and previous_points is not None and self.register is not None and self.register.enabled:
+            plain = (out, sigma, quality)
+            out, sigma, quality, (found,) = register_estimates(
+                [previous_points], [points], plain, np.array([dt]), self.register, self._previous_motion, periods=period
             )
             self.registered += 1
-            self.register_refused += int(not found[0].accepted)
-            self._previous_motion = np.array([[found[0].speed, found[0].yaw_rate]])
+            self.register_refused += int(not found.accepted)
+            self._previous_motion = accepted_motion(found)
+        else:
+            self._previous_motion = None
         speed_sigma, yaw_sigma = (float(v) for v in sigma[0]) if sigma is not None else (None, None)
         latency = time.perf_counter() - start
         return Estimate(

@@ -37,7 +37,14 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from lidarodom.inference.registration import pair_geometry, pair_information
 
-__all__ = ["RegisterConfig", "Registration", "register_estimates", "register_pair", "warm_up_registration"]
+__all__ = [
+    "RegisterConfig",
+    "Registration",
+    "accepted_motion",
+    "register_estimates",
+    "register_pair",
+    "warm_up_registration",
+]
 
 
 class RegisterConfig(BaseModel):
@@ -132,13 +139,17 @@ def register_estimates(
     dts: np.ndarray,
     config: RegisterConfig | None,
     previous: np.ndarray | None = None,
+    *,
+    periods: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray, list[Registration]]:
     """The SI ``plain`` (estimates (B, 2), sigmas (B, 2) or None, qualities (B,)) of B pairs, each
     registered on its raw scans -> (estimates, sigmas, qualities, registrations), new arrays.
 
     ``dts`` (B,) [s]: the time between each pair's stamps (the registration measures a
-    distance; it is a speed over the real time, not the nominal period).  ``previous`` (B, 2):
-    the registered motion of the pair before each, accepted or not (NaN or None: not known); a
+    distance; it is a speed over the real time, not the nominal period).  ``periods`` (B,) [s]:
+    the nominal period each estimate was read at (None: ``dts``); the registration starts from
+    the network's distance, ``estimate * period``, over the real ``dt``.  ``previous`` (B, 2): the
+    accepted registration of the pair before each (NaN or None: none, or it was refused); a
     registration of scans that are not deskewed lags a change by about half a sweep, so
     ``change_share`` of the change between the two registrations joins an accepted estimate's sigma.
     """
@@ -150,9 +161,12 @@ def register_estimates(
             f"{len(estimate)} estimates need as many scan pairs and dts, got {len(previous_points)}, "
             f"{len(current_points)} and {len(dts)}"
         )
+    dts = np.asarray(dts, np.float64).reshape(-1)
+    scale = np.ones(len(dts)) if periods is None else np.asarray(periods, np.float64).reshape(-1) / dts
     found = []
     for b, (prev, cur) in enumerate(zip(previous_points, current_points)):
-        reg = register_pair(prev, cur, speed=estimate[b, 0], yaw_rate=estimate[b, 1], dt=dts[b], config=config)
+        start = estimate[b] * scale[b]  # the network's motion per scan, over the real time between the stamps
+        reg = register_pair(prev, cur, speed=start[0], yaw_rate=start[1], dt=dts[b], config=config)
         found.append(reg)
         if reg.accepted:
             estimate[b] = (reg.speed, reg.yaw_rate)
@@ -161,8 +175,13 @@ def register_estimates(
                 change = 0.0 if previous is None else np.nan_to_num(np.abs(np.subtract(estimate[b], previous[b])))
                 sigma[b] = np.hypot(reg.sigma, config.change_share * change)
         elif reg.reason == "forward motion unobservable" and sigma is not None:
-            sigma[b, 0] = np.hypot(sigma[b, 0], reg.speed - estimate[b, 0])
+            sigma[b, 0] = np.hypot(sigma[b, 0], reg.speed - start[0])
     return estimate, sigma, quality, found
+
+
+def accepted_motion(registration: Registration) -> np.ndarray | None:
+    """(1, 2) the registered motion when it was accepted, else None: the ``previous`` of the next pair."""
+    return np.array([[registration.speed, registration.yaw_rate]]) if registration.accepted else None
 
 
 def warm_up_registration(config: RegisterConfig) -> None:
