@@ -270,7 +270,8 @@ def _evaluate(
     step = on_step or (lambda _msg: None)
     ckpt = load_checkpoint(checkpoint)
     predictor = Predictor.from_checkpoint(ckpt, mirror=mirror, source=checkpoint)
-    predictor.refine, predictor.register = (predictor.refine, predictor.register) if refine else (None, None)
+    if not refine:
+        predictor.use_refinement(False)
     step("reading data")
     given_store = (Path(data) / "store.json").is_file()
     store = open_or_build_store(data, ckpt.image_spec, out, fmt=fmt, selection=selection)

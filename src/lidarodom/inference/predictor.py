@@ -378,7 +378,7 @@ class Predictor:
             )
             self.refined += int(steps[0] > 0)
             self.refused += int(steps[0] > 0 and not accepted[0])
-        if points is not None and previous_points is not None and self.register is not None and self.register.enabled:
+        if registering and points is not None and previous_points is not None:
             plain = (out, sigma, quality)
             out, sigma, quality, (found,) = register_estimates(
                 [previous_points], [points], plain, np.array([dt]), self.register, self._previous_motion, periods=period
